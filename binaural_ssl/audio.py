@@ -1,0 +1,114 @@
+"""
+Audio validation, wav reading and resampling shared by every entry point.
+
+Arrays are ``(frames, 2)`` with channel 0 = left ear and channel 1 = right ear
+(INTERFACES.md); samples are float32 in [-1, 1] unless a function says otherwise.
+"""
+
+from math import gcd
+from pathlib import Path
+
+from binaural_ssl.errors import AudioFormatError, ParameterError
+import numpy as np
+import numpy.typing as npt
+import scipy.signal
+
+LEFT, RIGHT = 0, 1
+MIN_SAMPLE_RATE_HZ = 8000
+MAX_SAMPLE_RATE_HZ = 192000
+
+
+def validate_sample_rate(sample_rate_hz: float) -> int:
+    """Return the rate as int, or raise ``ParameterError`` naming the bound."""
+    if not np.isfinite(sample_rate_hz) or int(sample_rate_hz) != sample_rate_hz:
+        raise ParameterError(f'sample rate must be a whole number of Hz, got {sample_rate_hz}')
+    if not MIN_SAMPLE_RATE_HZ <= sample_rate_hz <= MAX_SAMPLE_RATE_HZ:
+        raise ParameterError(
+            f'sample rate must be between {MIN_SAMPLE_RATE_HZ} and {MAX_SAMPLE_RATE_HZ} Hz, '
+            f'got {sample_rate_hz}')
+    return int(sample_rate_hz)
+
+
+def validate_stereo(audio: npt.ArrayLike, *, name: str = 'audio',
+                    allow_empty: bool = False) -> npt.NDArray[np.float32]:
+    """
+    Check a ``(frames, 2)`` signal and return it as float32 in [-1, 1].
+
+    int16 input is scaled by 1/32768; float input is taken as is. Raises
+    ``AudioFormatError`` for a wrong type, shape, channel count, or non-finite samples.
+    """
+    if not isinstance(audio, np.ndarray):
+        raise AudioFormatError(f'{name} must be a numpy array, got {type(audio).__name__}')
+    if audio.ndim != 2 or audio.shape[1] != 2:
+        channels = 1 if audio.ndim == 1 else (audio.shape[1] if audio.ndim == 2 else None)
+        raise AudioFormatError(
+            f'{name} must have shape (frames, 2) (left, right ear), got shape {audio.shape}'
+            + (f' ({channels} channel(s))' if channels is not None else ''))
+    if audio.shape[0] == 0 and not allow_empty:
+        raise AudioFormatError(f'{name} is empty (0 frames)')
+    return to_float32(audio, name=name)
+
+
+def to_float32(audio: npt.NDArray, *, name: str = 'audio') -> npt.NDArray[np.float32]:
+    """Convert int16/int32/float audio to float32 in [-1, 1], rejecting NaN and inf."""
+    if audio.dtype == np.int16:
+        return audio.astype(np.float32) / 32768.0
+    if audio.dtype == np.int32:
+        return (audio.astype(np.float64) / 2147483648.0).astype(np.float32)
+    if not np.issubdtype(audio.dtype, np.floating):
+        raise AudioFormatError(f'{name} must be int16, int32 or float, got dtype {audio.dtype}')
+    out = np.asarray(audio, dtype=np.float32)
+    if not np.all(np.isfinite(out)):
+        raise AudioFormatError(f'{name} holds NaN or infinite samples')
+    return out
+
+
+def to_int16(audio: npt.NDArray[np.floating]) -> npt.NDArray[np.int16]:
+    """Float audio in [-1, 1] to int16, clipping out-of-range samples."""
+    return np.clip(np.round(np.asarray(audio) * 32768.0), -32768, 32767).astype(np.int16)
+
+
+def clipped_fraction(audio: npt.NDArray[np.float32], *, level: float = 0.999) -> float:
+    """Fraction of samples at or beyond full scale (a clipped recording)."""
+    return float(np.mean(np.abs(audio) >= level)) if audio.size else 0.0
+
+
+def resample(audio: npt.NDArray, *, from_rate_hz: int, to_rate_hz: int) -> npt.NDArray[np.float32]:
+    """Polyphase resampling along axis 0 (anti-aliased), float32 out."""
+    if from_rate_hz == to_rate_hz:
+        return np.asarray(audio, dtype=np.float32)
+    divisor = gcd(int(from_rate_hz), int(to_rate_hz))
+    out = scipy.signal.resample_poly(audio, int(to_rate_hz) // divisor,
+                                     int(from_rate_hz) // divisor, axis=0)
+    return out.astype(np.float32)
+
+
+def read_stereo_wav(path: str | Path) -> tuple[npt.NDArray[np.float32], int]:
+    """
+    Read a 2-channel audio file (wav/flac/ogg) as ``(float32 (frames, 2), rate_hz)``.
+
+    Raises ``AudioFormatError`` with one clear line for a missing, unreadable, mono,
+    multi-channel, empty or non-finite file.
+    """
+    import soundfile
+
+    path = Path(path)
+    if not path.is_file():
+        raise AudioFormatError(f'{path}: no such file')
+    try:
+        data, rate = soundfile.read(str(path), dtype='float32', always_2d=True)
+    except (RuntimeError, soundfile.LibsndfileError) as exc:
+        raise AudioFormatError(f'{path}: not a readable audio file ({exc})') from None
+    if data.shape[1] != 2:
+        raise AudioFormatError(
+            f'{path}: expected 2 channels (left, right ear), got {data.shape[1]}')
+    if data.shape[0] == 0:
+        raise AudioFormatError(f'{path}: the file holds no audio (0 frames)')
+    return validate_stereo(data, name=str(path)), validate_sample_rate(rate)
+
+
+def write_wav(path: str | Path, audio: npt.NDArray, sample_rate_hz: int) -> None:
+    """Write float audio as 16-bit PCM wav (clipping beyond full scale)."""
+    import soundfile
+
+    soundfile.write(str(path), to_int16(audio), int(sample_rate_hz), subtype='PCM_16')

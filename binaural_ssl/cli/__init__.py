@@ -1,0 +1,76 @@
+"""
+The ``binaural-ssl`` command: offline tools (simulate, train, localize, recognize, bag, ...).
+
+Each sub-command lives in its own module ``binaural_ssl.cli.<module>`` exposing
+``add_arguments(parser)`` and ``run(args) -> int``. Only the module of the chosen command is
+imported, so ``binaural-ssl bag info`` does not pay for torch. Any ``AuditionError`` (and a
+missing file) is printed as one line on stderr with a non-zero exit, never a traceback.
+"""
+
+import argparse
+import importlib
+import sys
+
+from binaural_ssl.errors import AuditionError
+
+# name -> (module, one-line help)
+COMMANDS = {
+    'simulate': ('simulate', 'render binaural audio with ground truth (one utterance or a scene)'),
+    'synthesize': ('synthesize', 'synthesize the domain corpus with offline TTS voices (cached)'),
+    'train': ('train', 'train an SSL model (IC weights + MLP) on simulated or recorded data'),
+    'localize': ('localize', 'localize the talker in a stereo wav, one line per window'),
+    'recognize': ('recognize', 'recognize domain sentences in a stereo wav'),
+    'bag': ('bag', 'rosbag2 tools: record a scene, play, info'),
+    'experiment': ('experiment', "run the paper's experiments (listening angle, dynamic SSL)"),
+    'benchmark': ('benchmark', 'print speed and accuracy figures (ssl, asr, nodes)'),
+    'demo': ('demo', 'closed loop in the virtual room: turn, listen, recognize'),
+}
+
+EXIT_USAGE = 2
+EXIT_ERROR = 1
+
+
+def _top_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog='binaural-ssl',
+        description='Biomimetic binaural sound source localization and ear-selected, '
+                    'domain-constrained speech recognition.')
+    sub = parser.add_subparsers(dest='command', metavar='COMMAND')
+    for name, (_, help_text) in COMMANDS.items():
+        sub.add_parser(name, help=help_text, add_help=False)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``binaural-ssl`` console script."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if not argv or argv[0] not in COMMANDS:
+        parser = _top_parser()
+        if argv and not argv[0].startswith('-'):
+            parser.print_usage(sys.stderr)
+            print(f'binaural-ssl: error: unknown command {argv[0]!r}', file=sys.stderr)
+            return EXIT_USAGE
+        parser.parse_args(argv)
+        parser.print_help()
+        return 0 if argv else EXIT_USAGE
+    name, rest = argv[0], argv[1:]
+    module_name, help_text = COMMANDS[name]
+    module = importlib.import_module(f'binaural_ssl.cli.{module_name}')
+    parser = argparse.ArgumentParser(prog=f'binaural-ssl {name}', description=help_text)
+    module.add_arguments(parser)
+    args = parser.parse_args(rest)
+    try:
+        return int(module.run(args) or 0)
+    except AuditionError as exc:
+        print(f'binaural-ssl {name}: error: {exc}', file=sys.stderr)
+        return EXIT_ERROR
+    except (FileNotFoundError, IsADirectoryError, PermissionError) as exc:
+        print(f'binaural-ssl {name}: error: {exc}', file=sys.stderr)
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        print(f'binaural-ssl {name}: interrupted', file=sys.stderr)
+        return 130
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,74 @@
+"""
+Message <-> numpy conversion, in this one module and nowhere else.
+
+``/audio/stereo`` is a ``std_msgs/Int16MultiArray`` of interleaved L,R frames with
+``layout.dim[0] = {'frames', N, 2N}`` and ``layout.dim[1] = {'channels', 2, 2}``
+(INTERFACES.md). Reading uses ``np.frombuffer``; writing fills ``msg.data`` from an
+``array.array('h')``, which is ~100x cheaper than assigning an ndarray.
+"""
+
+import array
+
+from binaural_ssl.errors import AudioFormatError
+import numpy as np
+import numpy.typing as npt
+from std_msgs.msg import Float32MultiArray, Int16MultiArray, MultiArrayDimension
+
+CHANNELS = 2
+
+
+def stereo_to_msg(audio: npt.NDArray) -> Int16MultiArray:
+    """Build an ``/audio/stereo`` message from ``(frames, 2)`` int16 or float audio."""
+    if audio.ndim != 2 or audio.shape[1] != CHANNELS:
+        raise AudioFormatError(f'audio must have shape (frames, 2), got {audio.shape}')
+    if audio.dtype != np.int16:
+        from binaural_ssl.audio import to_int16
+        audio = to_int16(audio)
+    frames = audio.shape[0]
+    msg = Int16MultiArray()
+    msg.layout.dim = [
+        MultiArrayDimension(label='frames', size=frames, stride=frames * CHANNELS),
+        MultiArrayDimension(label='channels', size=CHANNELS, stride=CHANNELS),
+    ]
+    msg.layout.data_offset = 0
+    msg.data = array.array('h', np.ascontiguousarray(audio).tobytes())
+    return msg
+
+
+def msg_to_stereo(msg: Int16MultiArray) -> npt.NDArray[np.int16]:
+    """
+    Return the ``(frames, 2)`` int16 frames of an ``/audio/stereo`` message.
+
+    Raises ``AudioFormatError`` (one line, for a throttled log and a drop counter) when the
+    layout does not match INTERFACES.md or the data length disagrees with it.
+    """
+    dims = msg.layout.dim
+    if len(dims) != 2:
+        raise AudioFormatError(
+            f'audio layout must have 2 dims (frames, channels), got {len(dims)}')
+    frames_dim, channels_dim = dims
+    if channels_dim.size != CHANNELS:
+        raise AudioFormatError(
+            f'audio must have 2 channels (left, right), got {channels_dim.size}')
+    if frames_dim.stride != frames_dim.size * CHANNELS or channels_dim.stride != CHANNELS:
+        raise AudioFormatError(
+            f'audio layout strides must be (2N, 2) for interleaved frames, got '
+            f'({frames_dim.stride}, {channels_dim.stride}) with N={frames_dim.size}')
+    data = np.frombuffer(msg.data, dtype=np.int16) if isinstance(msg.data, array.array) \
+        else np.asarray(msg.data, dtype=np.int16)
+    offset = msg.layout.data_offset
+    expected = frames_dim.size * CHANNELS
+    if data.size - offset != expected:
+        raise AudioFormatError(
+            f'audio data holds {data.size - offset} samples, layout says {expected} '
+            f'({frames_dim.size} frames x 2)')
+    return data[offset:].reshape(frames_dim.size, CHANNELS)
+
+
+def vector_to_msg(values: npt.ArrayLike, *, label: str) -> Float32MultiArray:
+    """Build a 1-D ``Float32MultiArray`` whose single dim carries ``label`` (e.g. bin centres)."""
+    values = np.asarray(values, dtype=np.float32).ravel()
+    msg = Float32MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=label, size=values.size, stride=values.size)]
+    msg.data = array.array('f', values.tobytes())
+    return msg

@@ -1,0 +1,44 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>binaural_ssl</name>
+  <version>0.1.0</version>
+  <description>
+    Biomimetic binaural sound source localization (gammatone, MSO/LSO, Bayesian IC, MLP) that
+    turns a robot head toward a talker and recognizes domain sentences from the better ear
+    (Davila-Chacon, Liu, Wermter, IEEE TNNLS 2018).
+  </description>
+  <maintainer email="binaural-ssl@example.org">binaural_ssl maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>trajectory_msgs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-torch</exec_depend>
+  <exec_depend>python3-soundfile</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-rapidfuzz-pip</exec_depend>
+  <exec_depend>python3-pocketsphinx-pip</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>python3-slab-pip</exec_depend>
+  <exec_depend>python3-pyroomacoustics-pip</exec_depend>
+  <exec_depend>libportaudio2</exec_depend>
+  <exec_depend>flite</exec_depend>
+  <exec_depend>festival</exec_depend>
+
+  <test_depend>ament_flake8</test_depend>
+  <test_depend>ament_pep257</test_depend>
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
