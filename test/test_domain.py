@@ -1,0 +1,39 @@
+"""Domain sentence files as INTERFACES.md defines them."""
+
+from binaural_ssl.domain import default_domain_path, load_domain, normalize_sentence
+from binaural_ssl.errors import DataFormatError
+import pytest
+
+
+def test_default_domain_has_the_corpus():
+    sentences = load_domain()
+    assert default_domain_path().name == 'domain_sentences.txt'
+    assert 150 <= len(sentences) <= 250
+    assert 'bring me the red cup' in sentences
+
+
+def test_comments_blanks_and_case_are_ignored(tmp_path):
+    path = tmp_path / 'd.txt'
+    path.write_text('# a comment\n\nHello,  Robot!\nhello robot\nturn left\n', encoding='utf-8')
+    assert load_domain(path) == ['hello robot', 'turn left']
+
+
+@pytest.mark.parametrize('content, match', [
+    (b'', 'no sentences'),
+    (b'# only a comment\n\n', 'no sentences'),
+    (b'caf\xe9 au lait\n', 'not UTF-8'),
+])
+def test_bad_domain_files(tmp_path, content, match):
+    path = tmp_path / 'bad.txt'
+    path.write_bytes(content)
+    with pytest.raises(DataFormatError, match=match):
+        load_domain(path)
+
+
+def test_missing_domain_file(tmp_path):
+    with pytest.raises(DataFormatError, match='no such domain file'):
+        load_domain(tmp_path / 'nope.txt')
+
+
+def test_normalize_keeps_apostrophes():
+    assert normalize_sentence("  What's ON the TABLE? ") == "what's on the table"
