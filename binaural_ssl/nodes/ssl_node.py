@@ -1,0 +1,387 @@
+"""
+The SSL node: ``/audio/stereo`` -> streaming localizer -> ``/ssl/azimuth``.
+
+Subscribes to the interleaved stereo audio of INTERFACES.md, feeds it to the streaming
+``binaural_ssl.localization.Localizer`` (resampled first when the topic's rate differs from the
+model's) and, for every analysis window that holds sound, publishes
+
+- ``/ssl/azimuth`` (PoseWithCovarianceStamped): orientation = rotation about z by the
+  head-relative azimuth, covariance[35] = its variance in rad^2, frame ``head_frame``;
+- ``/ssl/posterior`` (Float32MultiArray): probability per azimuth bin, summing to 1, with the
+  bin centres in ``layout.dim[0].label`` as ``'azimuth_deg:-90,-75,...,90'``;
+- ``/ssl/marker`` (visualization_msgs/Marker): an arrow for RViz, longer when more confident.
+
+Time stamps. ``Int16MultiArray`` has no header, so the node keeps an *audio clock*: at the first
+chunk it anchors ``t0 = now - chunk_duration`` (now = the node clock, i.e. sim time under bag
+replay with ``use_sim_time``), then counts samples; a window ending ``t_end_s`` seconds into the
+stream is stamped ``t0 + t_end_s``. When the audio falls behind the clock by more than
+``max_gap_s`` (the stream stopped) or the clock jumps backwards (a bag restarted), the clock is
+re-anchored and the localizer reset, so no window spans a gap.
+
+Malformed messages (wrong layout, wrong channel count, empty) are logged (throttled), counted in
+``dropped_malformed`` and dropped; the node keeps running.
+"""
+
+from collections import deque
+import math
+import time
+from typing import Callable
+
+from binaural_ssl.audio import resample, to_float32, validate_sample_rate
+from binaural_ssl.errors import AudioFormatError, AuditionError
+from binaural_ssl.nodes.conversions import msg_to_stereo, vector_to_msg
+from geometry_msgs.msg import PoseWithCovarianceStamped
+import numpy as np
+import numpy.typing as npt
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
+from std_msgs.msg import Float32MultiArray, Int16MultiArray
+from visualization_msgs.msg import Marker
+
+# Audio: best effort as qos_profile_sensor_data (a late chunk is worth nothing), but a deeper
+# queue than its 5 so that a busy core does not drop chunks while a window is analysed.
+AUDIO_QOS = QoSProfile(reliability=qos_profile_sensor_data.reliability,
+                       history=HistoryPolicy.KEEP_LAST, depth=50)
+# Estimates: reliable, small depth (few per second; the controller must not miss one).
+ESTIMATE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
+                          history=HistoryPolicy.KEEP_LAST, depth=10)
+
+CLIP_LEVEL = 32767
+DEFAULTS = {
+    'sample_rate_hz': 16000,
+    'model_path': '',
+    'window_s': 0.5,
+    'hop_s': 0.25,
+    'activity_db': 40.0,
+    'tracking': False,
+    'head_frame': 'head_link',
+    'max_gap_s': 1.0,
+}
+LocalizerFactory = Callable[..., object]
+
+
+def default_localizer_factory(*, model_path: str, window_s: float, hop_s: float,
+                              activity_db: float, tracking: bool):
+    """
+    Build the real streaming ``Localizer`` (imported here so tests can run without it).
+
+    ``model_path`` '' selects the shipped default model. Raises ``ParameterError`` for values
+    the core rejects and ``ModelError`` for a missing or corrupt model file.
+    """
+    from binaural_ssl.localization import Localizer, LocalizerConfig
+
+    config = LocalizerConfig(window_s=window_s, hop_s=hop_s, activity_db=activity_db,
+                             tracking=tracking)
+    return Localizer.from_file(model_path or None, config=config)
+
+
+class StreamingResampler:
+    """
+    Resample a ``(frames, 2)`` stream chunk by chunk, matching batch ``resample_poly``.
+
+    The polyphase filter of ``scipy.signal.resample_poly`` reaches ``10 * max(up, down) / up``
+    input samples either side, so the resampler keeps that much context and emits each output
+    sample once its support has arrived (a delay of a few input samples). Output sample ``n``
+    is at input time ``n * from_rate / to_rate`` exactly, so sample counting stays aligned.
+    """
+
+    def __init__(self, *, from_rate_hz: int, to_rate_hz: int):
+        self.from_rate_hz = int(from_rate_hz)
+        self.to_rate_hz = int(to_rate_hz)
+        divisor = math.gcd(self.from_rate_hz, self.to_rate_hz)
+        self._up = self.to_rate_hz // divisor
+        self._down = self.from_rate_hz // divisor
+        self._context = int(math.ceil(10 * max(self._up, self._down) / self._up)) + 2
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the stream (next chunk starts at time 0)."""
+        self._buffer = np.zeros((0, 2), np.float32)
+        self._start = 0          # global input index of _buffer[0], a multiple of _down
+        self._next_out = 0       # global output index to emit next
+
+    def process(self, chunk: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
+        """Push ``(n, 2)`` float32 input; return the ``(m, 2)`` output now complete."""
+        if self._up == self._down:
+            return chunk
+        self._buffer = np.concatenate([self._buffer, chunk.astype(np.float32)])
+        end = self._start + self._buffer.shape[0]
+        last_out = ((end - 1 - self._context) * self._up) // self._down
+        if last_out < self._next_out:
+            return np.zeros((0, 2), np.float32)
+        out = resample(self._buffer, from_rate_hz=self._down, to_rate_hz=self._up)
+        offset = self._start * self._up // self._down
+        result = out[self._next_out - offset:last_out + 1 - offset]
+        self._next_out = last_out + 1
+        keep_from = self._next_out * self._down // self._up - self._context - 1
+        keep_from = max(self._start, (keep_from // self._down) * self._down)
+        self._buffer = self._buffer[keep_from - self._start:]
+        self._start = keep_from
+        return result
+
+
+class AudioClock:
+    """
+    Time of the audio stream: an anchor from the node clock plus samples counted.
+
+    ``push(now_s, frames)`` returns True when the clock was (re-)anchored, i.e. the stream
+    (re)started, fell behind ``now`` by more than ``max_gap_s`` or the clock went backwards.
+    """
+
+    def __init__(self, *, sample_rate_hz: int, max_gap_s: float):
+        self.sample_rate_hz = sample_rate_hz
+        self.max_gap_s = max_gap_s
+        self.anchor_s: float | None = None
+        self.frames = 0
+        self._last_now_s = -math.inf
+
+    def push(self, now_s: float, frames: int) -> bool:
+        """Account for a chunk of ``frames`` arriving at ``now_s``; True if re-anchored."""
+        duration_s = frames / self.sample_rate_hz
+        anchored = False
+        if self.anchor_s is None:
+            anchored = True
+        else:
+            expected_end_s = self.anchor_s + (self.frames + frames) / self.sample_rate_hz
+            if now_s - expected_end_s > self.max_gap_s or now_s < self._last_now_s - 1e-9:
+                anchored = True
+        if anchored:
+            self.anchor_s = max(0.0, now_s - duration_s)
+            self.frames = 0
+        self.frames += frames
+        self._last_now_s = now_s
+        return anchored
+
+
+def posterior_label(bin_centres_deg: npt.ArrayLike) -> str:
+    """Return the ``layout.dim[0].label`` of ``/ssl/posterior``: ``'azimuth_deg:c0,c1,...'``."""
+    return 'azimuth_deg:' + ','.join(f'{c:g}' for c in np.asarray(bin_centres_deg, float))
+
+
+def parse_posterior_label(label: str) -> npt.NDArray[np.float64]:
+    """Return the bin centres (deg) encoded by :func:`posterior_label`."""
+    prefix = 'azimuth_deg:'
+    if not label.startswith(prefix):
+        raise AudioFormatError(f'posterior label must start with {prefix!r}, got {label!r}')
+    return np.array([float(v) for v in label[len(prefix):].split(',')])
+
+
+class SslNode(Node):
+    """Stream ``/audio/stereo`` through the localizer; publish azimuth, posterior, marker."""
+
+    def __init__(self, *, localizer_factory: LocalizerFactory | None = None, **kwargs):
+        super().__init__('ssl_node', **kwargs)
+        self._factory = localizer_factory or default_localizer_factory
+        self._declare_parameters()
+        self.sample_rate_hz = validate_sample_rate(
+            self.get_parameter('sample_rate_hz').value)
+        self.head_frame = self.get_parameter('head_frame').value
+        self._localizer = self._build_localizer({})
+        self._make_stream_state()
+        self.dropped_malformed = 0
+        self.clipped_chunks = 0
+        self.gaps = 0
+        self.chunks = 0
+        self.published = 0
+        self.windows = 0
+        self.latencies_s: deque[float] = deque(maxlen=10000)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        self._azimuth_pub = self.create_publisher(
+            PoseWithCovarianceStamped, '/ssl/azimuth', ESTIMATE_QOS)
+        self._posterior_pub = self.create_publisher(
+            Float32MultiArray, '/ssl/posterior', ESTIMATE_QOS)
+        self._marker_pub = self.create_publisher(Marker, '/ssl/marker', ESTIMATE_QOS)
+        self._audio_sub = self.create_subscription(
+            Int16MultiArray, '/audio/stereo', self._on_audio, AUDIO_QOS)
+        self.get_logger().info(
+            f'listening on /audio/stereo at {self.sample_rate_hz} Hz'
+            + (f' (resampled to {self._localizer.sample_rate_hz} Hz)'
+               if self._resampler is not None else '')
+            + f'; window {self.get_parameter("window_s").value} s, '
+            f'hop {self.get_parameter("hop_s").value} s')
+
+    # -- parameters ------------------------------------------------------------------------
+    def _declare_parameters(self) -> None:
+        def describe(text: str, *, read_only: bool = False, low=None, high=None,
+                     integer: bool = False) -> ParameterDescriptor:
+            descriptor = ParameterDescriptor(description=text, read_only=read_only)
+            if integer:
+                descriptor.integer_range = [IntegerRange(from_value=low, to_value=high, step=1)]
+            elif low is not None:
+                descriptor.floating_point_range = [
+                    FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+            return descriptor
+
+        self.declare_parameters('', [
+            ('sample_rate_hz', DEFAULTS['sample_rate_hz'], describe(
+                'rate of /audio/stereo (Hz); resampled to the model rate if different',
+                read_only=True, low=8000, high=192000, integer=True)),
+            ('model_path', DEFAULTS['model_path'], describe(
+                'SSL model file (.npz + .json); empty = the shipped default model',
+                read_only=True)),
+            ('window_s', DEFAULTS['window_s'], describe(
+                'analysis window (s)', low=0.05, high=2.0)),
+            ('hop_s', DEFAULTS['hop_s'], describe(
+                'hop between windows (s): one SSL iteration per hop', low=0.01, high=2.0)),
+            ('activity_db', DEFAULTS['activity_db'], describe(
+                'activity gate: windows below this level (dB SPL) are not published',
+                low=0.0, high=120.0)),
+            ('tracking', DEFAULTS['tracking'], describe(
+                'smooth estimates over time in the localizer')),
+            ('head_frame', DEFAULTS['head_frame'], describe(
+                'frame_id of /ssl/azimuth and the marker', read_only=True)),
+            ('max_gap_s', DEFAULTS['max_gap_s'], describe(
+                'audio this far behind the clock counts as a gap: re-anchor and reset (s)',
+                low=0.1, high=60.0)),
+        ])
+
+    def _localizer_kwargs(self, changes: dict) -> dict:
+        names = ('model_path', 'window_s', 'hop_s', 'activity_db', 'tracking')
+        return {name: changes.get(name, self.get_parameter(name).value) for name in names}
+
+    def _build_localizer(self, changes: dict):
+        return self._factory(**self._localizer_kwargs(changes))
+
+    def _make_stream_state(self) -> None:
+        model_rate = int(self._localizer.sample_rate_hz)
+        self._resampler = None if model_rate == self.sample_rate_hz else StreamingResampler(
+            from_rate_hz=self.sample_rate_hz, to_rate_hz=model_rate)
+        self._audio_clock = AudioClock(
+            sample_rate_hz=self.sample_rate_hz,
+            max_gap_s=float(self.get_parameter('max_gap_s').value))
+        self._label = posterior_label(self._localizer.bin_centres_deg)
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        changes = {p.name: p.value for p in params}
+        if 'max_gap_s' in changes:
+            self._audio_clock.max_gap_s = float(changes['max_gap_s'])
+        if not set(changes) & {'window_s', 'hop_s', 'activity_db', 'tracking'}:
+            return SetParametersResult(successful=True)
+        try:
+            localizer = self._build_localizer(changes)
+        except AuditionError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self._localizer = localizer
+        self._make_stream_state()
+        self.get_logger().info(f'localizer rebuilt with {changes}')
+        return SetParametersResult(successful=True)
+
+    # -- audio -----------------------------------------------------------------------------
+    def _drop(self, reason: str) -> None:
+        self.dropped_malformed += 1
+        self.get_logger().warning(
+            f'dropped /audio/stereo message ({self.dropped_malformed} so far): {reason}',
+            throttle_duration_sec=2.0)
+
+    def _on_audio(self, msg: Int16MultiArray) -> None:
+        arrival = time.perf_counter()
+        try:
+            frames = msg_to_stereo(msg)
+        except AudioFormatError as exc:
+            self._drop(str(exc))
+            return
+        if frames.shape[0] == 0:
+            self._drop('message holds 0 frames')
+            return
+        self.chunks += 1
+        if np.count_nonzero(np.abs(frames.astype(np.int32)) >= CLIP_LEVEL) > frames.size // 100:
+            self.clipped_chunks += 1
+            self.get_logger().warning(
+                f'/audio/stereo is clipping ({self.clipped_chunks} chunks so far): '
+                'estimates may be wrong; lower the input gain', throttle_duration_sec=5.0)
+        now_s = self.get_clock().now().nanoseconds * 1e-9
+        if self._audio_clock.push(now_s, frames.shape[0]):
+            if self.chunks > 1:
+                self.gaps += 1
+                self.get_logger().info(
+                    'audio gap or clock jump: audio clock re-anchored, localizer reset',
+                    throttle_duration_sec=2.0)
+            self._localizer.reset()
+            if self._resampler is not None:
+                self._resampler.reset()
+        audio = to_float32(frames)
+        if self._resampler is not None:
+            audio = self._resampler.process(audio)
+            if audio.shape[0] == 0:
+                return
+        try:
+            estimates = self._localizer.process(audio)
+        except AudioFormatError as exc:
+            self._drop(str(exc))
+            return
+        for estimate in estimates:
+            self.windows += 1
+            if estimate.active:
+                self._publish(estimate)
+                self.latencies_s.append(time.perf_counter() - arrival)
+
+    def _publish(self, estimate) -> None:
+        stamp_s = self._audio_clock.anchor_s + float(estimate.t_end_s)
+        stamp = Time(nanoseconds=int(round(stamp_s * 1e9)),
+                     clock_type=self.get_clock().clock_type).to_msg()
+        yaw_rad = math.radians(float(estimate.azimuth_deg))
+        pose = PoseWithCovarianceStamped()
+        pose.header.stamp = stamp
+        pose.header.frame_id = self.head_frame
+        pose.pose.pose.orientation.z = math.sin(yaw_rad / 2.0)
+        pose.pose.pose.orientation.w = math.cos(yaw_rad / 2.0)
+        covariance = [0.0] * 36
+        covariance[35] = float(estimate.variance_deg2) * (math.pi / 180.0) ** 2
+        pose.pose.covariance = covariance
+        self._azimuth_pub.publish(pose)
+
+        posterior = np.asarray(estimate.posterior, dtype=np.float64)
+        total = posterior.sum()
+        if total > 0 and np.all(np.isfinite(posterior)):
+            self._posterior_pub.publish(vector_to_msg(posterior / total, label=self._label))
+
+        marker = Marker()
+        marker.header = pose.header
+        marker.ns = 'ssl'
+        marker.id = 0
+        marker.type = Marker.ARROW
+        marker.action = Marker.ADD
+        marker.pose.orientation = pose.pose.pose.orientation
+        confidence = float(np.clip(estimate.confidence, 0.0, 1.0))
+        marker.scale.x = 0.3 + 0.7 * confidence
+        marker.scale.y = marker.scale.z = 0.04
+        marker.color.r = 1.0 - confidence
+        marker.color.g = confidence
+        marker.color.a = 1.0
+        marker.lifetime.sec = 1
+        self._marker_pub.publish(marker)
+        self.published += 1
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the SSL node (``ssl_node --ros-args --params-file config/ssl_node.yaml``)."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = SslNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except AuditionError as exc:
+        print(f'ssl_node: error: {exc}', flush=True)
+        code = 1
+    except ParameterException as exc:
+        print(f'ssl_node: error: invalid parameter: {exc}', flush=True)
+        code = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,11 @@
+# ssl_node parameters (ssl_node --ros-args --params-file config/ssl_node.yaml).
+ssl_node:
+  ros__parameters:
+    sample_rate_hz: 16000      # rate of /audio/stereo; resampled to the model's rate if different
+    model_path: ''             # '' = the shipped default KEMAR model
+    window_s: 0.5              # analysis window (s)
+    hop_s: 0.25                # hop between windows = one SSL iteration (s)
+    activity_db: 40.0          # activity gate (dB SPL): quieter windows are not published
+    tracking: false            # temporal smoothing in the localizer
+    head_frame: head_link      # frame_id of /ssl/azimuth
+    max_gap_s: 1.0             # audio this far behind the clock = a gap: re-anchor, reset

@@ -1,0 +1,306 @@
+"""ssl_node in-process: messages, stamps, resampling, drops, parameters (fake localizer)."""
+
+from dataclasses import dataclass
+import math
+import os
+import threading
+import time
+
+from binaural_ssl.errors import ParameterError
+from binaural_ssl.nodes.conversions import stereo_to_msg
+from binaural_ssl.nodes.ssl_node import (AudioClock, parse_posterior_label, posterior_label,
+                                         SslNode, StreamingResampler)
+from geometry_msgs.msg import PoseWithCovarianceStamped
+import numpy as np
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+import scipy.signal
+from std_msgs.msg import Float32MultiArray, Int16MultiArray
+
+pytestmark = pytest.mark.ros
+BINS_DEG = np.arange(-90.0, 91.0, 15.0)
+
+
+@dataclass
+class FakeEstimate:
+    """The fields of the core's Estimate the node reads."""
+
+    t_end_s: float
+    azimuth_deg: float
+    confidence: float
+    variance_deg2: float
+    posterior: np.ndarray
+    active: bool
+    front_back_ambiguous: bool = False
+
+
+class FakeLocalizer:
+    """Emit one estimate per hop at a fixed azimuth; active when the window's RMS > 0.01."""
+
+    def __init__(self, *, window_s, hop_s, azimuth_deg=30.0, sample_rate_hz=16000):
+        if window_s > 1.0:
+            raise ParameterError(f'window_s must be between 0.05 and 1.0 s, got {window_s}')
+        self.sample_rate_hz = sample_rate_hz
+        self.bin_centres_deg = BINS_DEG
+        self.window = int(window_s * sample_rate_hz)
+        self.hop = int(hop_s * sample_rate_hz)
+        self.azimuth_deg = azimuth_deg
+        self.resets = 0
+        self.frames_seen = 0
+        self.reset()
+
+    def reset(self):
+        """Forget the stream."""
+        self.buffer = np.zeros((0, 2), np.float32)
+        self.consumed = 0
+        self.resets += 1
+
+    def process(self, chunk):
+        """Return the estimates of the windows completed by ``chunk``."""
+        assert chunk.dtype == np.float32 and chunk.shape[1] == 2
+        self.frames_seen += chunk.shape[0]
+        self.buffer = np.concatenate([self.buffer, chunk])
+        out = []
+        while self.buffer.shape[0] >= self.window:
+            rms = float(np.sqrt(np.mean(self.buffer[:self.window] ** 2)))
+            posterior = np.exp(-0.5 * ((BINS_DEG - self.azimuth_deg) / 10.0) ** 2)
+            out.append(FakeEstimate(
+                t_end_s=(self.consumed + self.window) / self.sample_rate_hz,
+                azimuth_deg=self.azimuth_deg, confidence=0.8, variance_deg2=25.0,
+                posterior=posterior * 3.0, active=rms > 0.01))
+            self.buffer = self.buffer[self.hop:]
+            self.consumed += self.hop
+        return out
+
+
+class Harness:
+    """A private context, the node under test, a probe node and a spinning executor."""
+
+    def __init__(self):
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=100 + os.getpid() % 100)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.probe = rclpy.create_node('probe', context=self.context)
+        self.executor.add_node(self.probe)
+        self.nodes = []
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self):
+        try:
+            self.executor.spin()
+        except Exception:   # noqa: B902 - shutdown races end the spin
+            pass
+
+    def add(self, node):
+        """Spin ``node`` too; return it."""
+        self.nodes.append(node)
+        self.executor.add_node(node)
+        return node
+
+    def collect(self, msg_type, topic):
+        """Subscribe the probe to ``topic``; return the list that fills up."""
+        received = []
+        self.probe.create_subscription(msg_type, topic, received.append, 10)
+        return received
+
+    def close(self):
+        """Stop spinning and tear everything down."""
+        self.executor.shutdown(timeout_sec=2.0)
+        self.thread.join(timeout=5.0)
+        for node in self.nodes + [self.probe]:
+            node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def wait_for(predicate, timeout_s=10.0):
+    """Poll ``predicate`` until true; False on timeout."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.01)
+    return predicate()
+
+
+@pytest.fixture
+def ros():
+    """Give a harness and tear it down."""
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    harness = Harness()
+    yield harness
+    harness.close()
+
+
+def make_node(ros, *, overrides=(), azimuth_deg=30.0, model_rate_hz=16000):
+    """Start an SslNode with a FakeLocalizer; return (node, list of fakes built)."""
+    built = []
+
+    def factory(*, model_path, window_s, hop_s, activity_db, tracking):
+        fake = FakeLocalizer(window_s=window_s, hop_s=hop_s, azimuth_deg=azimuth_deg,
+                             sample_rate_hz=model_rate_hz)
+        built.append(fake)
+        return fake
+
+    params = [Parameter(name, value=value) for name, value in overrides]
+    node = ros.add(SslNode(localizer_factory=factory, context=ros.context,
+                           parameter_overrides=params))
+    return node, built
+
+
+def audio_publisher(ros):
+    """Return a publisher of /audio/stereo on the probe, once the node has subscribed."""
+    pub = ros.probe.create_publisher(Int16MultiArray, '/audio/stereo', 50)
+    assert wait_for(lambda: pub.get_subscription_count() > 0)
+    return pub
+
+
+def tone(frames, *, rate=16000, amplitude=0.3):
+    """Return a (frames, 2) 500 Hz stereo tone."""
+    t = np.arange(frames) / rate
+    mono = amplitude * np.sin(2 * np.pi * 500.0 * t)
+    return np.stack([mono, 0.8 * mono], axis=1).astype(np.float32)
+
+
+def test_streaming_resampler_matches_batch(rng):
+    """Chunked output equals batch resample_poly (after the filter's short delay)."""
+    for from_rate, to_rate in [(48000, 16000), (44100, 16000), (8000, 16000)]:
+        x = rng.standard_normal((from_rate // 2, 2)).astype(np.float32)
+        resampler = StreamingResampler(from_rate_hz=from_rate, to_rate_hz=to_rate)
+        pieces, start = [], 0
+        while start < x.shape[0]:
+            size = int(rng.integers(1, 3000))
+            pieces.append(resampler.process(x[start:start + size]))
+            start += size
+        streamed = np.concatenate(pieces)
+        divisor = math.gcd(from_rate, to_rate)
+        batch = scipy.signal.resample_poly(x, to_rate // divisor, from_rate // divisor, axis=0)
+        assert batch.shape[0] - 60 < streamed.shape[0] <= batch.shape[0]
+        np.testing.assert_allclose(streamed, batch[:streamed.shape[0]], atol=1e-5)
+
+
+def test_audio_clock_reanchors_on_gaps_and_backward_jumps():
+    """The clock anchors at the first chunk's start and re-anchors on a gap or a jump back."""
+    clock = AudioClock(sample_rate_hz=16000, max_gap_s=1.0)
+    assert clock.push(10.064, 1024) and clock.anchor_s == pytest.approx(10.0)
+    assert not clock.push(10.128, 1024)
+    assert not clock.push(10.5, 1024)            # late delivery within the gap tolerance
+    assert clock.push(20.0, 1024) and clock.anchor_s == pytest.approx(19.936)
+    assert clock.push(5.0, 1024)                 # a bag restarted: time went backwards
+
+
+def test_posterior_label_round_trip():
+    """Bin centres survive the label encoding."""
+    np.testing.assert_allclose(parse_posterior_label(posterior_label(BINS_DEG)), BINS_DEG)
+
+
+def test_publishes_pose_posterior_and_stamp_from_the_audio_clock(ros):
+    """Sim time 100 s: windows are stamped anchor + t_end, orientation = yaw about z."""
+    node, built = make_node(ros, overrides=[('use_sim_time', True)], azimuth_deg=30.0)
+    clock_pub = ros.probe.create_publisher(Clock, '/clock', 10)
+    assert wait_for(lambda: clock_pub.get_subscription_count() > 0)
+    clock_pub.publish(Clock(clock=rclpy.time.Time(seconds=100).to_msg()))
+    assert wait_for(lambda: node.get_clock().now().nanoseconds == 100 * 10 ** 9)
+    poses = ros.collect(PoseWithCovarianceStamped, '/ssl/azimuth')
+    posteriors = ros.collect(Float32MultiArray, '/ssl/posterior')
+    pub = audio_publisher(ros)
+    audio = tone(16000)                          # 1 s: windows end at 0.5, 0.75, 1.0 s
+    for start in range(0, 16000, 1000):
+        pub.publish(stereo_to_msg(audio[start:start + 1000]))
+    assert wait_for(lambda: len(poses) == 3 and len(posteriors) == 3)
+    stamps = [p.header.stamp.sec + p.header.stamp.nanosec * 1e-9 for p in poses]
+    anchor = 100.0 - 1000 / 16000                # first chunk arrived at 100 s, lasted 62.5 ms
+    np.testing.assert_allclose(stamps, [anchor + 0.5, anchor + 0.75, anchor + 1.0], atol=1e-6)
+    pose = poses[0]
+    assert pose.header.frame_id == 'head_link'
+    q = pose.pose.pose.orientation
+    assert math.degrees(2 * math.atan2(q.z, q.w)) == pytest.approx(30.0)
+    assert pose.pose.covariance[35] == pytest.approx(25.0 * (math.pi / 180) ** 2)
+    posterior = np.asarray(posteriors[0].data)
+    assert posterior.sum() == pytest.approx(1.0, abs=1e-5)
+    np.testing.assert_allclose(parse_posterior_label(posteriors[0].layout.dim[0].label),
+                               BINS_DEG)
+    assert BINS_DEG[int(np.argmax(posterior))] == 30.0
+
+    # A jump of the clock (a gap in the audio) re-anchors and resets the localizer.
+    resets = built[-1].resets
+    clock_pub.publish(Clock(clock=rclpy.time.Time(seconds=200).to_msg()))
+    assert wait_for(lambda: node.get_clock().now().nanoseconds == 200 * 10 ** 9)
+    for start in range(0, 16000, 1000):
+        pub.publish(stereo_to_msg(audio[start:start + 1000]))
+    assert wait_for(lambda: len(poses) == 6)
+    assert node.gaps == 1 and built[-1].resets == resets + 1
+    second = poses[3].header.stamp.sec + poses[3].header.stamp.nanosec * 1e-9
+    assert second == pytest.approx(200.0 - 1000 / 16000 + 0.5, abs=1e-6)
+
+
+def test_silence_is_not_published(ros):
+    """Windows without sound give no /ssl/azimuth message."""
+    node, _ = make_node(ros)
+    poses = ros.collect(PoseWithCovarianceStamped, '/ssl/azimuth')
+    pub = audio_publisher(ros)
+    for _ in range(16):
+        pub.publish(stereo_to_msg(np.zeros((1024, 2), np.int16)))
+    assert wait_for(lambda: node.windows >= 3)
+    assert node.published == 0 and poses == []
+
+
+def test_malformed_messages_are_counted_and_dropped(ros):
+    """Wrong layout, wrong length, mono and empty messages are dropped; audio still works."""
+    node, _ = make_node(ros)
+    poses = ros.collect(PoseWithCovarianceStamped, '/ssl/azimuth')
+    pub = audio_publisher(ros)
+    bad = []
+    msg = stereo_to_msg(np.zeros((100, 2), np.int16))
+    msg.data = msg.data[:-1]
+    bad.append(msg)
+    msg = stereo_to_msg(np.zeros((100, 2), np.int16))
+    msg.layout.dim[1].size = 1
+    bad.append(msg)
+    msg = stereo_to_msg(np.zeros((100, 2), np.int16))
+    msg.layout.dim = msg.layout.dim[:1]
+    bad.append(msg)
+    bad.append(Int16MultiArray())
+    bad.append(stereo_to_msg(np.zeros((0, 2), np.int16)))
+    for msg in bad:
+        pub.publish(msg)
+    assert wait_for(lambda: node.dropped_malformed == len(bad))
+    audio = tone(16000)
+    for start in range(0, 16000, 1024):
+        pub.publish(stereo_to_msg(audio[start:start + 1024]))
+    assert wait_for(lambda: len(poses) == 3)
+    assert node.dropped_malformed == len(bad)
+
+
+def test_other_topic_rate_is_resampled_to_the_model_rate(ros):
+    """A 48 kHz topic reaches a 16 kHz model as 16 kHz frames, with the same windows."""
+    node, built = make_node(ros, overrides=[('sample_rate_hz', 48000)])
+    poses = ros.collect(PoseWithCovarianceStamped, '/ssl/azimuth')
+    pub = audio_publisher(ros)
+    audio = tone(52800, rate=48000)             # 1.1 s: windows end at 0.5, 0.75, 1.0 s
+    for start in range(0, 52800, 3000):
+        pub.publish(stereo_to_msg(audio[start:start + 3000]))
+    assert wait_for(lambda: len(poses) == 3)
+    assert wait_for(lambda: 17600 - 20 < built[-1].frames_seen <= 17600)
+
+
+def test_parameters_are_validated_by_the_core(ros):
+    """A value the core rejects is refused with its message; read-only rate stays."""
+    node, built = make_node(ros)
+    result = node.set_parameters([Parameter('window_s', value=1.5)])[0]
+    assert not result.successful and 'window_s must be between' in result.reason
+    assert node.get_parameter('window_s').value == 0.5
+    result = node.set_parameters([Parameter('hop_s', value=0.1)])[0]
+    assert result.successful and built[-1].hop == 1600
+    result = node.set_parameters([Parameter('sample_rate_hz', value=8000)])[0]
+    assert not result.successful
+
+
+def test_out_of_range_override_fails_at_start_up(ros):
+    """A window beyond the descriptor's range stops the node at construction."""
+    with pytest.raises(rclpy.exceptions.InvalidParameterValueException):
+        make_node(ros, overrides=[('window_s', 5.0)])
