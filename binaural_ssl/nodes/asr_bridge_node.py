@@ -1,0 +1,272 @@
+"""
+The ASR bridge: ``/audio/stereo`` -> utterance detector -> speech pipeline -> ``/asr/*``.
+
+The DDS callback only converts the message and pushes it into the streaming
+``binaural_ssl.speech.UtteranceDetector`` (cheap), so audio is never dropped while a sentence is
+being decoded. Each detected utterance goes into a bounded queue served by one worker thread
+running ``binaural_ssl.speech.SpeechPipeline.recognize``. Every detected utterance yields exactly
+one ``/asr/result`` (std_msgs/String, a JSON object): accepted, rejected (``sentence`` null,
+``reason`` says why) or dropped because the queue was full (``reason`` starts with
+``dropped``). Accepted sentences also go out on ``/asr/sentence``.
+
+With ``channel: ssl`` the bridge also listens to ``/ssl/azimuth`` and passes the head-relative
+azimuth of the talker during the utterance (the circular mean of the estimates stamped inside
+it, else the latest recent one) so the pipeline can pick the ear facing the talker.
+
+Times in ``/asr/result`` (``start_s``, ``end_s``) are on the node clock (sim time under bag
+replay), from the same audio clock as the SSL node: arrival of the first chunk minus its
+duration, plus samples counted.
+"""
+
+from collections import deque
+import json
+import math
+import queue
+import threading
+from typing import Callable
+
+from binaural_ssl.audio import to_float32, validate_sample_rate
+from binaural_ssl.domain import load_domain
+from binaural_ssl.errors import AudioFormatError, AuditionError
+from binaural_ssl.nodes.conversions import msg_to_stereo
+from binaural_ssl.nodes.ssl_node import AUDIO_QOS, AudioClock, ESTIMATE_QOS, StreamingResampler
+from geometry_msgs.msg import PoseWithCovarianceStamped
+import numpy as np
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Int16MultiArray, String
+
+# Results: reliable with a deeper queue (one message per utterance; none may be lost).
+RESULT_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
+                        history=HistoryPolicy.KEEP_LAST, depth=50)
+ASR_RATE_HZ = 16000
+CHANNELS = ('louder', 'left', 'right', 'mix', 'ssl')
+
+
+def default_detector_factory(*, sample_rate_hz: int):
+    """Build the real ``UtteranceDetector`` (imported here so tests can run without it)."""
+    from binaural_ssl.speech import UtteranceDetector
+
+    return UtteranceDetector(sample_rate_hz=sample_rate_hz)
+
+
+def default_pipeline_factory(*, domain: list[str], sample_rate_hz: int, channel: str,
+                             nbest: int):
+    """Build the real ``SpeechPipeline`` (pocketsphinx + DOCKS matching)."""
+    from binaural_ssl.speech import SpeechPipeline
+
+    return SpeechPipeline(domain, sample_rate_hz=sample_rate_hz, channel=channel, nbest=nbest)
+
+
+def result_status(result: dict) -> str:
+    """Return 'accepted', 'rejected' or 'dropped' for an ``/asr/result`` dict."""
+    if result.get('sentence') is not None:
+        return 'accepted'
+    return 'dropped' if str(result.get('reason') or '').startswith('dropped') else 'rejected'
+
+
+def circular_mean_deg(azimuths_deg) -> float:
+    """Return the circular mean of angles in degrees."""
+    radians = np.radians(np.asarray(azimuths_deg, dtype=np.float64))
+    return float(np.degrees(math.atan2(np.sin(radians).mean(), np.cos(radians).mean())))
+
+
+class AsrBridgeNode(Node):
+    """Detect utterances in ``/audio/stereo``; recognize them off the callback thread."""
+
+    def __init__(self, *, detector_factory: Callable | None = None,
+                 pipeline_factory: Callable | None = None, **kwargs):
+        super().__init__('asr_bridge_node', **kwargs)
+        self.declare_parameters('', [
+            ('sample_rate_hz', 16000, ParameterDescriptor(
+                description='rate of /audio/stereo (Hz); resampled to 16 kHz for the ASR',
+                read_only=True,
+                integer_range=[IntegerRange(from_value=8000, to_value=192000, step=1)])),
+            ('domain_path', '', ParameterDescriptor(
+                description='domain sentences file; empty = config/domain_sentences.txt',
+                read_only=True)),
+            ('channel', 'louder', ParameterDescriptor(
+                description='ear selection: louder | left | right | mix | ssl', read_only=True)),
+            ('nbest', 10, ParameterDescriptor(
+                description='N-best hypotheses kept from the recognizer', read_only=True,
+                integer_range=[IntegerRange(from_value=1, to_value=100, step=1)])),
+            ('queue_size', 4, ParameterDescriptor(
+                description='utterances waiting for recognition before new ones are dropped',
+                read_only=True,
+                integer_range=[IntegerRange(from_value=1, to_value=100, step=1)])),
+            ('azimuth_max_age_s', 3.0, ParameterDescriptor(
+                description='ssl channel: ignore /ssl/azimuth older than this before the '
+                            'utterance end (s)')),
+        ])
+        value = self.get_parameter
+        self.sample_rate_hz = validate_sample_rate(value('sample_rate_hz').value)
+        self.channel = value('channel').value
+        if self.channel not in CHANNELS:
+            raise AuditionError(
+                f'channel must be one of {", ".join(CHANNELS)}, got {self.channel!r}')
+        domain = load_domain(value('domain_path').value or None)
+        detector_factory = detector_factory or default_detector_factory
+        pipeline_factory = pipeline_factory or default_pipeline_factory
+        self._detector_factory = detector_factory
+        self._detector = detector_factory(sample_rate_hz=ASR_RATE_HZ)
+        self._pipeline = pipeline_factory(domain=domain, sample_rate_hz=ASR_RATE_HZ,
+                                          channel=self.channel, nbest=value('nbest').value)
+        self._resampler = None if self.sample_rate_hz == ASR_RATE_HZ else StreamingResampler(
+            from_rate_hz=self.sample_rate_hz, to_rate_hz=ASR_RATE_HZ)
+        self._audio_clock = AudioClock(sample_rate_hz=self.sample_rate_hz, max_gap_s=1.0)
+        self._previous_anchor_s = 0.0
+        self._azimuths: deque[tuple[float, float]] = deque(maxlen=200)   # (stamp_s, deg)
+        self._queue: queue.Queue = queue.Queue(maxsize=value('queue_size').value)
+        self._lock = threading.Lock()
+        self.counts = {'chunks': 0, 'dropped_malformed': 0, 'utterances': 0,
+                       'accepted': 0, 'rejected': 0, 'dropped': 0}
+
+        self._sentence_pub = self.create_publisher(String, '/asr/sentence', RESULT_QOS)
+        self._result_pub = self.create_publisher(String, '/asr/result', RESULT_QOS)
+        self._audio_sub = self.create_subscription(
+            Int16MultiArray, '/audio/stereo', self._on_audio, AUDIO_QOS)
+        if self.channel == 'ssl':
+            self._azimuth_sub = self.create_subscription(
+                PoseWithCovarianceStamped, '/ssl/azimuth', self._on_azimuth, ESTIMATE_QOS)
+        self._worker = threading.Thread(target=self._work, name='asr_worker', daemon=True)
+        self._worker.start()
+        self.get_logger().info(
+            f'recognizing {len(domain)} domain sentences from /audio/stereo at '
+            f'{self.sample_rate_hz} Hz, channel {self.channel}')
+
+    # -- callbacks (DDS thread: cheap only) -------------------------------------------------
+    def _on_azimuth(self, msg: PoseWithCovarianceStamped) -> None:
+        q = msg.pose.pose.orientation
+        azimuth_deg = math.degrees(2.0 * math.atan2(q.z, q.w))
+        stamp_s = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        with self._lock:
+            self._azimuths.append((stamp_s, azimuth_deg))
+
+    def _azimuth_for(self, start_s: float, end_s: float) -> float | None:
+        with self._lock:
+            inside = [az for stamp, az in self._azimuths if start_s <= stamp <= end_s + 0.1]
+            if inside:
+                return circular_mean_deg(inside)
+            max_age_s = self.get_parameter('azimuth_max_age_s').value
+            recent = [az for stamp, az in self._azimuths if end_s - max_age_s <= stamp]
+        return recent[-1] if recent else None
+
+    def _on_audio(self, msg: Int16MultiArray) -> None:
+        try:
+            frames = msg_to_stereo(msg)
+            if frames.shape[0] == 0:
+                raise AudioFormatError('message holds 0 frames')
+        except AudioFormatError as exc:
+            self.counts['dropped_malformed'] += 1
+            self.get_logger().warning(
+                f'dropped /audio/stereo message ({self.counts["dropped_malformed"]} so far): '
+                f'{exc}', throttle_duration_sec=2.0)
+            return
+        self.counts['chunks'] += 1
+        now_s = self.get_clock().now().nanoseconds * 1e-9
+        if self._audio_clock.push(now_s, frames.shape[0]):
+            # A new stream (start, gap, clock jump): finish what was heard of the old one and
+            # restart the detector so its times count from the new anchor.
+            self._submit_all(self._detector.flush(), anchor_s=self._previous_anchor_s)
+            self._detector = self._detector_factory(sample_rate_hz=ASR_RATE_HZ)
+            if self._resampler is not None:
+                self._resampler.reset()
+        self._previous_anchor_s = self._audio_clock.anchor_s
+        audio = to_float32(frames)
+        if self._resampler is not None:
+            audio = self._resampler.process(audio)
+        if audio.shape[0]:
+            self._submit_all(self._detector.push(audio), anchor_s=self._audio_clock.anchor_s)
+
+    def _submit_all(self, utterances, *, anchor_s: float) -> None:
+        for utterance in utterances:
+            self.counts['utterances'] += 1
+            start_s = anchor_s + float(utterance.start_s)
+            end_s = anchor_s + float(utterance.end_s)
+            azimuth_deg = self._azimuth_for(start_s, end_s) if self.channel == 'ssl' else None
+            try:
+                self._queue.put_nowait((utterance.audio, start_s, end_s, azimuth_deg))
+            except queue.Full:
+                self._publish_result({
+                    'start_s': start_s, 'end_s': end_s, 'sentence': None, 'channel': None,
+                    'hypotheses': [], 'distance': None, 'confidence': 0.0,
+                    'reason': f'dropped: recognition queue full ({self._queue.maxsize} '
+                              'utterances waiting)'})
+
+    # -- worker thread ----------------------------------------------------------------------
+    def _work(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            audio, start_s, end_s, azimuth_deg = item
+            try:
+                result = self._pipeline.recognize(audio, start_s=start_s, end_s=end_s,
+                                                  azimuth_deg=azimuth_deg).to_dict()
+            except AuditionError as exc:
+                result = {'start_s': start_s, 'end_s': end_s, 'sentence': None,
+                          'channel': None, 'hypotheses': [], 'distance': None,
+                          'confidence': 0.0, 'reason': f'error: {exc}'}
+            if azimuth_deg is not None:
+                result.setdefault('azimuth_deg', azimuth_deg)
+            try:
+                self._publish_result(result)
+            except Exception as exc:   # noqa: B902 - the context may be shutting down
+                self.get_logger().warning(f'could not publish a result: {exc}')
+
+    def _publish_result(self, result: dict) -> None:
+        status = result_status(result)
+        with self._lock:
+            self.counts[status] += 1
+        result = dict(result, status=status)
+        self._result_pub.publish(String(data=json.dumps(result, default=_json_default)))
+        if status == 'accepted':
+            self._sentence_pub.publish(String(data=result['sentence']))
+            self.get_logger().info(f'heard: "{result["sentence"]}"')
+        else:
+            self.get_logger().info(f'{status}: {result.get("reason")}')
+
+    def destroy_node(self) -> None:
+        """Stop the worker (after the queued utterances) and destroy the node."""
+        self._queue.put(None)
+        self._worker.join(timeout=30.0)
+        super().destroy_node()
+
+
+def _json_default(value):
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f'not JSON serializable: {type(value).__name__}')
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the ASR bridge (``asr_bridge_node --ros-args --params-file ...``)."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = AsrBridgeNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except AuditionError as exc:
+        print(f'asr_bridge_node: error: {exc}', flush=True)
+        code = 1
+    except ParameterException as exc:
+        print(f'asr_bridge_node: error: invalid parameter: {exc}', flush=True)
+        code = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

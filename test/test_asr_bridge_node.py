@@ -1,0 +1,237 @@
+"""asr_bridge_node in-process: one result per utterance, worker thread, queue, ssl policy."""
+
+from dataclasses import dataclass
+import json
+import math
+import os
+import threading
+
+from binaural_ssl.nodes.asr_bridge_node import AsrBridgeNode, circular_mean_deg
+from binaural_ssl.nodes.conversions import stereo_to_msg
+from geometry_msgs.msg import PoseWithCovarianceStamped
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+from std_msgs.msg import Int16MultiArray, String
+from test_ssl_node import Harness, wait_for
+
+pytestmark = pytest.mark.ros
+RATE = 16000
+
+
+@dataclass
+class FakeUtterance:
+    """The fields of the core's Utterance."""
+
+    start_s: float
+    end_s: float
+    audio: np.ndarray
+
+
+class FakeDetector:
+    """An utterance is a run of loud chunks (RMS > 0.01) ended by a quiet chunk."""
+
+    def __init__(self, *, sample_rate_hz):
+        self.sample_rate_hz = sample_rate_hz
+        self.frames = 0
+        self.current = []
+        self.start = None
+        self.chunks = 0
+
+    def push(self, chunk):
+        """Return the utterances that ended in ``chunk``."""
+        self.chunks += 1
+        out = []
+        loud = float(np.sqrt(np.mean(chunk ** 2))) > 0.01
+        if loud:
+            if self.start is None:
+                self.start = self.frames
+            self.current.append(chunk)
+        elif self.start is not None:
+            out = self.flush()
+        self.frames += chunk.shape[0]
+        return out
+
+    def flush(self):
+        """Return the utterance in progress, if any."""
+        if self.start is None:
+            return []
+        audio = np.concatenate(self.current)
+        utterance = FakeUtterance(self.start / self.sample_rate_hz,
+                                  (self.start + audio.shape[0]) / self.sample_rate_hz, audio)
+        self.current, self.start = [], None
+        return [utterance]
+
+
+@dataclass
+class FakeResult:
+    """A recognition result: accepted when the utterance was loud (amplitude > 0.2)."""
+
+    values: dict
+
+    def to_dict(self):
+        """Return the result as the core's dict."""
+        return dict(self.values)
+
+
+class FakePipeline:
+    """'Recognize' by amplitude; ``gate`` (an Event) blocks decoding until set."""
+
+    def __init__(self, *, domain, sample_rate_hz, channel, nbest):
+        self.domain = domain
+        self.channel = channel
+        self.gate = threading.Event()
+        self.gate.set()
+        self.entered = threading.Event()
+        self.calls = []
+
+    def recognize(self, audio, *, start_s, end_s, azimuth_deg=None):
+        """Return a FakeResult after the gate opens."""
+        self.entered.set()
+        self.gate.wait(30.0)
+        self.calls.append(azimuth_deg)
+        loud = float(np.max(np.abs(audio))) > 0.2
+        return FakeResult({
+            'start_s': start_s, 'end_s': end_s,
+            'sentence': self.domain[0] if loud else None, 'channel': 'left',
+            'hypotheses': ['a hypothesis'], 'distance': 0.1 if loud else 0.9,
+            'confidence': 0.9 if loud else 0.1,
+            'reason': None if loud else 'distance above threshold'})
+
+
+@pytest.fixture
+def ros():
+    """Give a harness and tear it down."""
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    harness = Harness()
+    yield harness
+    harness.close()
+
+
+def make_bridge(ros, *, overrides=()):
+    """Start the bridge with fakes; return (node, detectors, pipeline)."""
+    detectors, pipelines = [], []
+
+    def detector_factory(**kwargs):
+        detectors.append(FakeDetector(**kwargs))
+        return detectors[-1]
+
+    def pipeline_factory(**kwargs):
+        pipelines.append(FakePipeline(**kwargs))
+        return pipelines[-1]
+
+    node = AsrBridgeNode(detector_factory=detector_factory, pipeline_factory=pipeline_factory,
+                         context=ros.context,
+                         parameter_overrides=[Parameter(n, value=v) for n, v in overrides])
+    ros.add(node)
+    return node, detectors, pipelines[0]
+
+
+def speak(pub, amplitude, *, chunks=8, chunk=1024):
+    """Publish a tone burst then two quiet chunks (ends the fake utterance)."""
+    t = np.arange(chunks * chunk) / RATE
+    mono = amplitude * np.sin(2 * np.pi * 300 * t)
+    audio = np.stack([mono, mono], axis=1).astype(np.float32)
+    for start in range(0, audio.shape[0], chunk):
+        pub.publish(stereo_to_msg(audio[start:start + chunk]))
+    for _ in range(2):
+        pub.publish(stereo_to_msg(np.zeros((chunk, 2), np.int16)))
+
+
+def publisher(ros, msg_type, topic):
+    """Return a probe publisher once the bridge has subscribed."""
+    pub = ros.probe.create_publisher(msg_type, topic, 50)
+    assert wait_for(lambda: pub.get_subscription_count() > 0)
+    return pub
+
+
+def test_every_utterance_gets_a_result_and_accepted_ones_a_sentence(ros):
+    """A loud and a quiet utterance: two results, one sentence, statuses and times."""
+    node, _, pipeline = make_bridge(ros)
+    results = ros.collect(String, '/asr/result')
+    sentences = ros.collect(String, '/asr/sentence')
+    pub = publisher(ros, Int16MultiArray, '/audio/stereo')
+    speak(pub, 0.5)
+    speak(pub, 0.05)
+    assert wait_for(lambda: len(results) == 2)
+    first, second = (json.loads(m.data) for m in results)
+    assert first['status'] == 'accepted' and first['sentence'] == pipeline.domain[0]
+    assert second['status'] == 'rejected' and second['sentence'] is None and second['reason']
+    assert first['end_s'] - first['start_s'] == pytest.approx(8 * 1024 / RATE)
+    assert second['start_s'] - first['start_s'] == pytest.approx(10 * 1024 / RATE)
+    assert wait_for(lambda: len(sentences) == 1)
+    assert sentences[0].data == pipeline.domain[0]
+    assert node.counts['accepted'] == 1 and node.counts['rejected'] == 1
+
+
+def test_decoding_never_blocks_audio_and_a_full_queue_reports_drops(ros):
+    """While decoding hangs, audio keeps flowing; overflow gives 'dropped' results."""
+    node, detectors, pipeline = make_bridge(ros, overrides=[('queue_size', 1)])
+    results = ros.collect(String, '/asr/result')
+    pub = publisher(ros, Int16MultiArray, '/audio/stereo')
+    pipeline.gate.clear()
+    speak(pub, 0.5)
+    assert pipeline.entered.wait(10.0)
+    for _ in range(3):
+        speak(pub, 0.5)
+    # 4 x 10 chunks arrive although the worker is stuck on the first utterance.
+    assert wait_for(lambda: detectors[-1].chunks == 40)
+    assert wait_for(lambda: len(results) == 2)       # 1 decoding, 1 queued, 2 dropped
+    dropped = [json.loads(m.data) for m in results]
+    assert all(r['status'] == 'dropped' and 'queue full' in r['reason'] for r in dropped)
+    pipeline.gate.set()
+    assert wait_for(lambda: len(results) == 4)
+    statuses = sorted(json.loads(m.data)['status'] for m in results)
+    assert statuses == ['accepted', 'accepted', 'dropped', 'dropped']
+    assert node.counts['utterances'] == 4
+
+
+def test_ssl_policy_passes_the_talker_azimuth(ros):
+    """With channel ssl, the azimuth of /ssl/azimuth during the utterance reaches recognize."""
+    node, _, pipeline = make_bridge(ros, overrides=[('channel', 'ssl')])
+    results = ros.collect(String, '/asr/result')
+    azimuth_pub = publisher(ros, PoseWithCovarianceStamped, '/ssl/azimuth')
+    pub = publisher(ros, Int16MultiArray, '/audio/stereo')
+    pose = PoseWithCovarianceStamped()
+    pose.header.stamp = node.get_clock().now().to_msg()
+    pose.pose.pose.orientation.z = math.sin(math.radians(-40) / 2)
+    pose.pose.pose.orientation.w = math.cos(math.radians(-40) / 2)
+    azimuth_pub.publish(pose)
+    assert wait_for(lambda: len(node._azimuths) == 1)
+    speak(pub, 0.5)
+    assert wait_for(lambda: len(results) == 1)
+    assert pipeline.calls == [pytest.approx(-40.0)]
+    assert json.loads(results[0].data)['azimuth_deg'] == pytest.approx(-40.0)
+
+
+def test_malformed_audio_is_counted_and_dropped(ros):
+    """A message with a wrong layout is dropped and counted; the next audio is used."""
+    node, detectors, _ = make_bridge(ros)
+    pub = publisher(ros, Int16MultiArray, '/audio/stereo')
+    msg = stereo_to_msg(np.zeros((64, 2), np.int16))
+    msg.layout.dim[1].size = 3
+    pub.publish(msg)
+    pub.publish(Int16MultiArray())
+    assert wait_for(lambda: node.counts['dropped_malformed'] == 2)
+    pub.publish(stereo_to_msg(np.zeros((64, 2), np.int16)))
+    assert wait_for(lambda: detectors[-1].chunks == 1)
+
+
+def test_unknown_channel_policy_is_refused():
+    """An unknown ear policy is a start-up error naming the choices."""
+    from binaural_ssl.errors import AuditionError
+    import rclpy
+    from rclpy.context import Context
+    context = Context()
+    rclpy.init(context=context, domain_id=100 + os.getpid() % 100)
+    try:
+        with pytest.raises(AuditionError, match='channel must be one of'):
+            make_bridge(type('R', (), {'context': context, 'add': None})(),
+                        overrides=[('channel', 'nose')])
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+def test_circular_mean_wraps():
+    """Angles either side of 180 deg average to 180, not 0."""
+    assert abs(circular_mean_deg([170.0, -170.0])) == pytest.approx(180.0)
