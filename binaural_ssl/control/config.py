@@ -1,0 +1,149 @@
+"""
+The head controller's frozen, self-validating configuration.
+
+One table (``RANGES``) holds the bounds of every numeric field; the dataclass validates against
+it and the ROS node builds its ``ParameterDescriptor`` ranges from it, so a value rejected at
+start-up and a value rejected at run time get the same message.
+"""
+
+from dataclasses import dataclass, fields
+import math
+
+from binaural_ssl.errors import ParameterError
+
+MODES = ('track', 'listen', 'hold')
+"""Controller modes (INTERFACES.md, "Head controller behaviour")."""
+
+EARS = ('auto', 'left', 'right')
+"""Values of ``preferred_ear``."""
+
+# name -> (lowest, highest, unit, meaning); integers are marked by an int bound.
+RANGES: dict[str, tuple[float, float, str, str]] = {
+    'listening_offset_deg': (
+        0.0, 90.0, 'deg',
+        'angle between the nose and the talker when presenting an ear in listen mode'),
+    'yaw_min_deg': (-180.0, 180.0, 'deg', 'lowest neck yaw the controller commands'),
+    'yaw_max_deg': (-180.0, 180.0, 'deg', 'highest neck yaw the controller commands'),
+    'max_velocity_deg_s': (1.0, 720.0, 'deg/s', 'neck speed used to time each trajectory'),
+    'dead_band_deg': (
+        0.0, 45.0, 'deg', 'errors up to this are not corrected; the lock criterion'),
+    'reacquire_deg': (
+        1.0, 180.0, 'deg', 'talker world-azimuth change that breaks a lock (talker moved)'),
+    'reacquire_count': (
+        1, 20, '', 'consecutive estimates beyond reacquire_deg needed to break a lock'),
+    'gain': (0.1, 1.0, '', 'fraction of the estimated error corrected per SSL iteration'),
+    'max_std_deg': (
+        0.1, 180.0, 'deg', 'estimates whose standard deviation exceeds this are dropped'),
+    'max_sweep_deg': (
+        0.0, 90.0, 'deg',
+        'estimates whose audio window saw the neck sweep more than this are dropped'),
+    'ssl_window_s': (
+        0.01, 10.0, 's', 'length of the SSL analysis window (header.stamp is its end)'),
+    'min_move_duration_s': (0.0, 10.0, 's', 'shortest time_from_start of a trajectory'),
+    'joint_state_timeout_s': (
+        0.02, 60.0, 's', '/joint_states older than this: hold still (watchdog)'),
+    'ssl_timeout_s': (0.1, 3600.0, 's', 'no /ssl/azimuth for this long: report no_ssl'),
+}
+
+
+@dataclass(frozen=True)
+class HeadControllerConfig:
+    """
+    Configuration of :class:`HeadController`; every field is also a ROS parameter.
+
+    Parameters
+    ----------
+    mode
+        ``track`` (face the talker), ``listen`` (face, then present an ear), ``hold``
+        (move only on goals).
+    listening_offset_deg
+        Where the chosen ear hears best, degrees off the nose (Sec. IV-A: ~45 deg).
+    preferred_ear
+        ``auto`` (the ear needing the smaller turn that stays within the limits), ``left``
+        or ``right``.
+    yaw_min_deg, yaw_max_deg
+        Neck yaw limits; every target is clamped into them.
+    max_velocity_deg_s
+        Neck speed used to compute ``time_from_start``.
+    dead_band_deg
+        Head-relative errors up to this are not corrected; an estimate within it locks.
+    reacquire_deg, reacquire_count
+        A lock breaks after ``reacquire_count`` consecutive estimates whose world azimuth
+        differs from the locked one by more than ``reacquire_deg``.
+    gain
+        Fraction of the error corrected per SSL iteration (1 = turn by the full estimate).
+    max_std_deg
+        Estimates with a larger standard deviation are dropped as ``uncertain``.
+    max_sweep_deg
+        Estimates whose window saw the neck move more than this are dropped as ``moving``.
+    ssl_window_s
+        The SSL node's analysis window; ``header.stamp`` is the end of the window.
+    min_move_duration_s
+        Lower bound of ``time_from_start``.
+    joint_state_timeout_s, ssl_timeout_s
+        Watchdog timeouts.
+
+    """
+
+    mode: str = 'track'
+    listening_offset_deg: float = 50.0
+    preferred_ear: str = 'auto'
+    yaw_min_deg: float = -90.0
+    yaw_max_deg: float = 90.0
+    max_velocity_deg_s: float = 60.0
+    dead_band_deg: float = 5.0
+    reacquire_deg: float = 25.0
+    reacquire_count: int = 2
+    gain: float = 1.0
+    max_std_deg: float = 45.0
+    max_sweep_deg: float = 5.0
+    ssl_window_s: float = 0.5
+    min_move_duration_s: float = 0.1
+    joint_state_timeout_s: float = 0.5
+    ssl_timeout_s: float = 5.0
+
+    def __post_init__(self) -> None:
+        """Validate every field; raise ParameterError naming the value and the bound."""
+        if self.mode not in MODES:
+            raise ParameterError(f'mode must be one of {", ".join(MODES)}, got {self.mode!r}')
+        if self.preferred_ear not in EARS:
+            raise ParameterError(
+                f'preferred_ear must be one of {", ".join(EARS)}, got {self.preferred_ear!r}')
+        for name, (low, high, unit, _) in RANGES.items():
+            value = getattr(self, name)
+            integer = isinstance(low, int)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ParameterError(f'{name} must be a number, got {value!r}')
+            if integer and not isinstance(value, int):
+                raise ParameterError(f'{name} must be an integer, got {value!r}')
+            suffix = f' {unit}' if unit else ''
+            if not math.isfinite(value) or not low <= value <= high:
+                raise ParameterError(
+                    f'{name} must be between {low} and {high}{suffix}, got {value}')
+        if self.yaw_min_deg >= self.yaw_max_deg:
+            raise ParameterError(
+                f'yaw_min_deg must be below yaw_max_deg ({self.yaw_max_deg} deg), '
+                f'got {self.yaw_min_deg}')
+        if self.reacquire_deg <= self.dead_band_deg:
+            raise ParameterError(
+                f'reacquire_deg must be above dead_band_deg ({self.dead_band_deg} deg), '
+                f'got {self.reacquire_deg}')
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        """Return the names of all fields (the ROS parameter names)."""
+        return tuple(f.name for f in fields(cls))
+
+    @property
+    def yaw_min_rad(self) -> float:
+        """Return the lower yaw limit in radians."""
+        return math.radians(self.yaw_min_deg)
+
+    @property
+    def yaw_max_rad(self) -> float:
+        """Return the upper yaw limit in radians."""
+        return math.radians(self.yaw_max_deg)
+
+    def clamp_rad(self, yaw_rad: float) -> float:
+        """Clamp a neck yaw (rad) into ``[yaw_min, yaw_max]``."""
+        return min(max(yaw_rad, self.yaw_min_rad), self.yaw_max_rad)
