@@ -5,7 +5,7 @@ ssl_node:
     model_path: ''             # '' = the shipped default KEMAR model
     window_s: 0.5              # analysis window (s)
     hop_s: 0.25                # hop between windows = one SSL iteration (s)
-    activity_db: 40.0          # activity gate (dB SPL): quieter windows are not published
+    activity_db: 6.0           # activity gate: dB over the noise floor for a window to count
     tracking: false            # temporal smoothing in the localizer
     head_frame: head_link      # frame_id of /ssl/azimuth
     max_gap_s: 1.0             # audio this far behind the clock = a gap: re-anchor, reset

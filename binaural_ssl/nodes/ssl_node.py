@@ -58,7 +58,7 @@ DEFAULTS = {
     'model_path': '',
     'window_s': 0.5,
     'hop_s': 0.25,
-    'activity_db': 40.0,
+    'activity_db': 6.0,
     'tracking': False,
     'head_frame': 'head_link',
     'max_gap_s': 1.0,
@@ -74,11 +74,19 @@ def default_localizer_factory(*, model_path: str, window_s: float, hop_s: float,
     ``model_path`` '' selects the shipped default model. Raises ``ParameterError`` for values
     the core rejects and ``ModelError`` for a missing or corrupt model file.
     """
-    from binaural_ssl.localization import Localizer, LocalizerConfig
+    from binaural_ssl.localization.localizer import Localizer, LocalizerConfig
+    from binaural_ssl.localization.model import load_model
 
-    config = LocalizerConfig(window_s=window_s, hop_s=hop_s, activity_db=activity_db,
-                             tracking=tracking)
-    return Localizer.from_file(model_path or None, config=config)
+    key = model_path or ''
+    if key not in _MODELS:
+        _MODELS[key] = load_model(model_path or None)
+    model = _MODELS[key]
+    config = LocalizerConfig(sample_rate_hz=model.sample_rate_hz, window_s=window_s,
+                             hop_s=hop_s, activity_db=activity_db, tracking=tracking)
+    return Localizer(model, config=config)
+
+
+_MODELS: dict = {}   # model_path -> loaded model, so a parameter change does not reload it
 
 
 class StreamingResampler:
@@ -231,8 +239,8 @@ class SslNode(Node):
             ('hop_s', DEFAULTS['hop_s'], describe(
                 'hop between windows (s): one SSL iteration per hop', low=0.01, high=2.0)),
             ('activity_db', DEFAULTS['activity_db'], describe(
-                'activity gate: windows below this level (dB SPL) are not published',
-                low=0.0, high=120.0)),
+                'activity gate: band-power excess over the noise floor (dB) that makes a '
+                'window hold sound; quieter windows are not published', low=0.0, high=40.0)),
             ('tracking', DEFAULTS['tracking'], describe(
                 'smooth estimates over time in the localizer')),
             ('head_frame', DEFAULTS['head_frame'], describe(

@@ -1,0 +1,202 @@
+"""
+The closed-loop demo: virtual room + mock neck + SSL + head controller (listen) + ASR bridge.
+
+Each node runs as its own process (``binaural_ssl.launch.Launcher``) on a private
+``ROS_DOMAIN_ID`` with discovery limited to this machine; their logs go to
+``<out_dir>/nodes.log``. A talker speaks from several loudspeakers in turn; this process
+watches the topics (:class:`DemoMonitor`), shows a live one-line status, and at the end
+prints a summary per utterance and writes ``summary.txt``, ``summary.json`` and
+``timeline.png`` to ``out_dir``.
+"""
+
+from dataclasses import asdict, dataclass
+import json
+import os
+from pathlib import Path
+import sys
+import threading
+import time
+
+from binaural_ssl.demo.timeline import format_summary, plot_timeline, status_line, summarize
+from binaural_ssl.errors import AuditionError, ParameterError
+
+FULL_SEQUENCE = (6, 2, 10, 4, 8)        # loudspeakers at 0, -60, +60, -30, +30 deg
+QUICK_SEQUENCE = (8, 2, 10)             # +30, -60, +60 deg
+NODES = ('mock_neck_node', 'virtual_room_node', 'ssl_node', 'head_controller_node',
+         'asr_bridge_node')
+
+
+@dataclass(frozen=True)
+class DemoOptions:
+    """What the demo runs; see ``binaural-ssl demo --help``."""
+
+    out_dir: str = 'out/demo'
+    quick: bool = False
+    mode: str = 'listen'
+    speaker_sequence: tuple[int, ...] | None = None
+    utterances_per_speaker: int | None = None
+    seed: int = 0
+    domain_id: int | None = None
+    startup_timeout_s: float = 60.0
+    listening_offset_deg: float = 50.0
+
+    def __post_init__(self) -> None:
+        """Validate the choices."""
+        if self.mode not in ('track', 'listen'):
+            raise ParameterError(f'mode must be track or listen, got {self.mode!r}')
+        if self.domain_id is not None and not 0 <= self.domain_id <= 232:
+            raise ParameterError(f'domain id must be between 0 and 232, got {self.domain_id}')
+        if self.utterances_per_speaker is not None and self.utterances_per_speaker < 1:
+            raise ParameterError('utterances per speaker must be at least 1, got '
+                                 f'{self.utterances_per_speaker}')
+
+    @property
+    def sequence(self) -> tuple[int, ...]:
+        """Return the loudspeaker indices the talker uses, in turn."""
+        if self.speaker_sequence is not None:
+            return tuple(self.speaker_sequence)
+        return QUICK_SEQUENCE if self.quick else FULL_SEQUENCE
+
+    @property
+    def per_speaker(self) -> int:
+        """Return the utterances spoken from each loudspeaker."""
+        if self.utterances_per_speaker is not None:
+            return self.utterances_per_speaker
+        return 1 if self.quick else 2
+
+
+def private_domain_id() -> int:
+    """Return a ROS_DOMAIN_ID in 150..229 derived from the pid (unlikely to collide)."""
+    return 150 + os.getpid() % 80
+
+
+def build_launcher(options: DemoOptions, *, env: dict, log):
+    """Return a Launcher holding the five nodes of the demo."""
+    from binaural_ssl.launch import Launcher
+
+    launcher = Launcher(env=env, out=log)
+    launcher.add_node('mock_neck_node', required=True)
+    launcher.add_node('virtual_room_node', required=True, params={
+        'speaker_sequence': list(options.sequence),
+        'utterances_per_speaker': options.per_speaker,
+        'gap_s': 1.2 if options.quick else 1.5,
+        'start_delay_s': 2.0,
+        'min_subscribers': 2,             # the SSL node and the ASR bridge
+        'seed': options.seed,
+    })
+    launcher.add_node('ssl_node', required=True)
+    launcher.add_node('head_controller_node', required=True, params={
+        'mode': options.mode, 'listening_offset_deg': options.listening_offset_deg})
+    launcher.add_node('asr_bridge_node', required=True)
+    return launcher
+
+
+class _Status:
+    """Print a live status line: rewritten in place on a terminal, every 5 s otherwise."""
+
+    def __init__(self, stream):
+        self.stream = stream
+        self.tty = stream.isatty()
+        self._last = 0.0
+
+    def show(self, text: str) -> None:
+        if self.tty:
+            self.stream.write('\r' + text.ljust(150)[:150])
+            self.stream.flush()
+        elif time.monotonic() - self._last > 5.0:
+            self._last = time.monotonic()
+            print(text, file=self.stream, flush=True)
+
+    def done(self) -> None:
+        if self.tty:
+            self.stream.write('\n')
+            self.stream.flush()
+
+
+def run_demo(options: DemoOptions, *, stream=None) -> int:
+    """Run the demo; return 0 when every utterance was played and summarized."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    from binaural_ssl.demo.monitor import DemoMonitor
+
+    stream = stream or sys.stdout
+    out_dir = Path(options.out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    domain_id = options.domain_id if options.domain_id is not None else private_domain_id()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id),
+               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    env.pop('ROS_LOCALHOST_ONLY', None)
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    n_utterances = len(options.sequence) * options.per_speaker
+    print(f'binaural-ssl demo: {n_utterances} utterances from loudspeakers '
+          f'{list(options.sequence)}, head in {options.mode} mode, ROS_DOMAIN_ID={domain_id}; '
+          f'node logs in {out_dir / "nodes.log"}', file=stream, flush=True)
+
+    log = open(out_dir / 'nodes.log', 'w', buffering=1)
+    launcher = build_launcher(options, env=env, log=log)
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    executor = SingleThreadedExecutor(context=context)
+    t0_s = time.time()
+    monitor = DemoMonitor(t0_s=t0_s, context=context)
+    executor.add_node(monitor)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    status = _Status(stream)
+    failure = None
+    try:
+        launcher.start()
+        failure = _wait_until_done(options, launcher, monitor, status, n_utterances)
+    except KeyboardInterrupt:
+        failure = 'interrupted'
+    finally:
+        status.done()
+        launcher.stop()
+        executor.shutdown(timeout_sec=2.0)
+        spinner.join(timeout=5.0)
+        monitor.destroy_node()
+        rclpy.try_shutdown(context=context)
+        log.close()
+
+    end_s = time.time() - t0_s
+    with monitor.lock:
+        timeline = monitor.timeline
+    summaries = summarize(timeline, end_s=end_s, mode=options.mode,
+                          listening_offset_deg=options.listening_offset_deg)
+    text = format_summary(summaries) if summaries else 'no utterance was played'
+    print(text, file=stream, flush=True)
+    (out_dir / 'summary.txt').write_text(text + '\n')
+    (out_dir / 'summary.json').write_text(json.dumps(
+        {'options': asdict(options), 'utterances': [asdict(s) for s in summaries]}, indent=1))
+    plot_timeline(timeline, summaries, out_dir / 'timeline.png')
+    print(f'plot: {out_dir / "timeline.png"}; summary: {out_dir / "summary.txt"}',
+          file=stream, flush=True)
+    if failure:
+        raise AuditionError(f'the demo stopped early: {failure} (see {out_dir / "nodes.log"})')
+    return 0
+
+
+def _wait_until_done(options, launcher, monitor, status, n_utterances) -> str | None:
+    """Show the status until every utterance was played and heard; return a failure or None."""
+    started = time.monotonic()
+    while True:
+        time.sleep(0.1)
+        dead = [p.name for p in launcher.processes if not p.running]
+        if dead:
+            return f'{", ".join(dead)} exited'
+        with monitor.lock:
+            timeline = monitor.timeline
+            now_s = monitor.now_s()
+            status.show(status_line(timeline, now_s, total_utterances=n_utterances))
+            played = len(timeline.utterances)
+            last_start = timeline.utterances[-1][0] if played else None
+            heard_last = last_start is not None and any(
+                float(r.get('start_s', -1e9)) >= last_start - 0.5 for _, r in timeline.asr)
+        if played == 0 and time.monotonic() - started > options.startup_timeout_s:
+            return f'no utterance started within {options.startup_timeout_s:.0f} s'
+        if played >= n_utterances:
+            since = now_s - last_start
+            if (heard_last and since > 4.0) or since > 20.0:
+                return None

@@ -1,0 +1,87 @@
+"""The demo: its per-utterance summary (pure) and, marked integration, a --quick run."""
+
+import json
+import shutil
+
+from binaural_ssl.demo.timeline import format_summary, plot_timeline, summarize, Timeline
+import pytest
+
+
+def synthetic_timeline():
+    """Return a timeline: talker at +60 then -30, head turning to face then presenting."""
+    timeline = Timeline()
+    timeline.utterances = [(1.0, 'turn left'), (6.0, 'go to the kitchen')]
+    timeline.talker = [(1.0, 60.0), (6.0, -30.0)]
+    for i in range(0, 110):
+        t = i * 0.1
+        if t < 1.5:
+            yaw = 0.0
+        elif t < 2.5:
+            yaw = 60.0 * (t - 1.5)
+        elif t < 6.5:
+            yaw = 60.0
+        elif t < 8.0:
+            yaw = 60.0 - 60.0 * (t - 6.5)
+        else:
+            yaw = -30.0
+        timeline.yaw.append((t, max(yaw, -30.0)))
+    # SSL: head-relative = talker - yaw, one per 0.25 s while speaking.
+    for k in range(12):
+        stamp = 1.5 + 0.25 * k
+        timeline.ssl.append((stamp, 60.0 - timeline.yaw_at(stamp), 4.0))
+    for k in range(12):
+        stamp = 6.5 + 0.25 * k
+        timeline.ssl.append((stamp, -30.0 - timeline.yaw_at(stamp), 4.0))
+    timeline.asr = [(4.0, {'start_s': 1.1, 'end_s': 3.0, 'sentence': 'turn left',
+                           'status': 'accepted'}),
+                    (9.0, {'start_s': 6.1, 'end_s': 8.5, 'sentence': None,
+                           'status': 'rejected', 'reason': 'too far'})]
+    return timeline
+
+
+def test_summary_reports_truth_recognition_azimuth_and_lock(tmp_path):
+    """Each utterance gets its sentence, result, azimuths and iterations until locked."""
+    timeline = synthetic_timeline()
+    summaries = summarize(timeline, end_s=11.0, mode='track')
+    assert [s.true_sentence for s in summaries] == ['turn left', 'go to the kitchen']
+    first, second = summaries
+    assert first.correct and first.recognized == 'turn left'
+    assert second.recognized is None and second.status == 'rejected'
+    assert first.true_azimuth_deg == 60.0 and second.true_azimuth_deg == -30.0
+    assert first.estimated_azimuth_deg == pytest.approx(60.0)
+    assert second.estimated_azimuth_deg == pytest.approx(-30.0)
+    # The head reaches +60 at 2.5 s: estimates stamped 1.5 .. 2.5 s count (5 of them).
+    assert first.lock_time_s == pytest.approx(2.5) and first.iterations_to_lock == 5
+    assert second.lock_time_s == pytest.approx(8.0)
+    text = format_summary(summaries)
+    assert '1/2 sentences recognized correctly' in text
+    plot_timeline(timeline, summaries, tmp_path / 'plot.png')
+    assert (tmp_path / 'plot.png').stat().st_size > 10000
+
+
+def test_controller_status_overrides_the_settling_estimate():
+    """When the controller reports iterations_to_lock, the summary uses it."""
+    timeline = synthetic_timeline()
+    timeline.status = [(2.6, {'state': 'locked', 'locked': True, 'iterations_to_lock': 2})]
+    first = summarize(timeline, end_s=11.0, mode='track')[0]
+    assert first.iterations_to_lock == 2 and first.lock_time_s == pytest.approx(2.6)
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_quick_demo_runs_end_to_end(tmp_path):
+    """``binaural-ssl demo --quick``: three utterances, summary, plot, clean exit."""
+    if shutil.which('ssl_node') is None and not (
+            __import__('pathlib').Path(__import__('sys').executable).parent / 'ssl_node'
+    ).exists():
+        pytest.skip('console scripts are not installed (pip install -e .)')
+    from binaural_ssl.cli import main
+    from ros_test_utils import unique_domain_env
+    domain = int(unique_domain_env()['ROS_DOMAIN_ID'])
+    code = main(['demo', '--quick', '--out', str(tmp_path), '--domain-id', str(domain)])
+    assert code == 0
+    summary = json.loads((tmp_path / 'summary.json').read_text())
+    assert len(summary['utterances']) == 3
+    assert (tmp_path / 'timeline.png').stat().st_size > 10000
+    located = [u for u in summary['utterances'] if u['estimated_azimuth_deg'] is not None]
+    assert len(located) == 3
