@@ -1,0 +1,54 @@
+"""
+``binaural-ssl recognize FILE.wav --domain SENTENCES.txt [--channel ...] [--json]``.
+
+One line per detected utterance; with ``--json`` one JSON object per line (keys start_s,
+end_s, sentence (null when rejected), channel, hypotheses, distance, plus confidence, reason).
+"""
+
+import argparse
+import json
+import sys
+
+from binaural_ssl.errors import AudioFormatError
+
+CHANNELS = ('louder', 'left', 'right', 'mix')
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Declare the options of ``binaural-ssl recognize``."""
+    parser.add_argument('file', metavar='FILE.wav', help='2-channel (left, right) audio file')
+    parser.add_argument('--domain', metavar='SENTENCES.txt', default=None,
+                        help='domain sentences, one per line (default: the package domain)')
+    parser.add_argument('--channel', choices=CHANNELS, default='louder',
+                        help='ear policy: louder (default), left, right, mix (average)')
+    parser.add_argument('--nbest', type=int, default=10, help='N-best hypotheses (default 10)')
+    parser.add_argument('--reject-threshold', type=float, default=None,
+                        help='largest accepted normalised phoneme distance (default '
+                             'DEFAULT_REJECT_THRESHOLD of binaural_ssl.speech.docks)')
+    parser.add_argument('--json', action='store_true', help='one JSON object per line')
+
+
+def run(args: argparse.Namespace) -> int:
+    """Recognize the file and print one line per utterance."""
+    from binaural_ssl.domain import load_domain
+    from binaural_ssl.speech.docks import DEFAULT_REJECT_THRESHOLD
+    from binaural_ssl.speech.pipeline import recognize_file
+
+    domain = load_domain(args.domain)
+    threshold = (DEFAULT_REJECT_THRESHOLD if args.reject_threshold is None
+                 else args.reject_threshold)
+    results = recognize_file(args.file, domain=domain, channel=args.channel,
+                             nbest=args.nbest, reject_threshold=threshold)
+    if not results:
+        raise AudioFormatError(f'{args.file}: no utterance detected (only noise or silence)')
+    for result in results:
+        if args.json:
+            print(json.dumps(result.to_dict()), flush=True)
+        else:
+            said = result.sentence if result.accepted else f'(rejected: {result.reason})'
+            best = result.hypotheses[0].text if result.hypotheses else ''
+            print(f'{result.start_s:7.2f}-{result.end_s:7.2f} s  [{result.channel:5s}]  '
+                  f'{said}  (heard: {best!r}, distance {result.distance}, '
+                  f'confidence {result.confidence:.2f})', flush=True)
+    sys.stdout.flush()
+    return 0

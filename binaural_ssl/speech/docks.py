@@ -1,0 +1,149 @@
+"""
+DOCKS domain-dependent phonetic post-processing (paper Sec. III-C).
+
+Every hypothesis of the recognizer's N-best list and every domain sentence are turned into
+phoneme sequences; the phoneme-level Levenshtein distance between each hypothesis and each
+sentence is computed (rapidfuzz, one character per phone); the domain sentence with the
+smallest distance to any hypothesis wins. Unlike the paper, out-of-domain speech is rejected:
+the winning distance divided by the winner's phoneme count (the normalised distance) must not
+exceed ``reject_threshold`` (calibrated by ``binaural-ssl benchmark asr``, see the README).
+"""
+
+from dataclasses import dataclass
+
+from binaural_ssl.domain import normalize_sentence
+from binaural_ssl.errors import DataFormatError, ParameterError
+from binaural_ssl.speech.phonemes import default_dictionary, PhonemeDictionary
+import numpy as np
+from rapidfuzz.distance import Levenshtein
+from rapidfuzz.process import cdist
+
+# Normalised phoneme distance above which an utterance is rejected as out of domain;
+# calibrated on the synthesized corpus (README, "Rejection threshold").
+DEFAULT_REJECT_THRESHOLD = 0.30
+
+
+@dataclass(frozen=True)
+class DocksConfig:
+    """
+    Matching configuration.
+
+    Parameters
+    ----------
+    reject_threshold
+        Largest accepted normalised distance (winning distance / phonemes of the sentence),
+        0..1; 1.0 accepts everything (the paper's behaviour).
+    nbest
+        How many hypotheses of the list are used (the paper: 10; 1 = DOCKS on the 1-best).
+
+    """
+
+    reject_threshold: float = DEFAULT_REJECT_THRESHOLD
+    nbest: int = 10
+
+    def __post_init__(self) -> None:
+        """Validate the ranges."""
+        if not 0.0 <= self.reject_threshold <= 1.0:
+            raise ParameterError(
+                f'reject_threshold must be between 0 and 1, got {self.reject_threshold}')
+        if not 1 <= self.nbest <= 100:
+            raise ParameterError(f'nbest must be between 1 and 100, got {self.nbest}')
+
+
+@dataclass(frozen=True)
+class Match:
+    """
+    The outcome of matching one N-best list against the domain.
+
+    ``sentence`` is the closest domain sentence (also when rejected; ``accepted`` says whether
+    it is reported), ``distance`` the phoneme Levenshtein distance, ``normalized_distance`` that
+    distance over the sentence's phoneme count, ``hypothesis_index`` which hypothesis was
+    closest, ``confidence`` in 0..1 (see ``DocksMatcher.match``), ``reason`` why it was rejected.
+    """
+
+    sentence: str | None
+    distance: int | None
+    normalized_distance: float | None
+    hypothesis_index: int | None
+    confidence: float
+    accepted: bool
+    reason: str | None
+    runner_up: str | None = None
+
+
+class DocksMatcher:
+    """
+    Match recognizer hypotheses to the closest domain sentence in phoneme space.
+
+    The domain's phoneme strings are computed once here, so matching an N-best list against
+    1000 sentences is one ``rapidfuzz.process.cdist`` call (a few ms).
+
+    Parameters
+    ----------
+    domain
+        The domain sentences (normalised with ``binaural_ssl.domain.normalize_sentence``).
+    config
+        ``DocksConfig``; default rejects above ``DEFAULT_REJECT_THRESHOLD``.
+    dictionary
+        A ``PhonemeDictionary``; default the CMU dictionary of pocketsphinx.
+
+    """
+
+    def __init__(self, domain: list[str], *, config: DocksConfig | None = None,
+                 dictionary: PhonemeDictionary | None = None) -> None:
+        self.config = config if config is not None else DocksConfig()
+        self.dictionary = dictionary if dictionary is not None else default_dictionary()
+        sentences = [normalize_sentence(s) for s in domain]
+        sentences = list(dict.fromkeys(s for s in sentences if s))
+        if not sentences:
+            raise DataFormatError('the domain holds no sentences')
+        self.sentences = sentences
+        self.encoded = [self.dictionary.encode(s) for s in sentences]
+        self._lengths = np.array([max(len(e), 1) for e in self.encoded], dtype=np.float64)
+
+    def encode_hypotheses(self, hypotheses: list[str]) -> list[str]:
+        """Return the phoneme strings of (normalised) hypotheses, empty ones removed."""
+        texts = [normalize_sentence(h) for h in hypotheses[:self.config.nbest]]
+        return [self.dictionary.encode(t) for t in texts if t]
+
+    def distances(self, hypotheses: list[str]) -> np.ndarray:
+        """Return the ``(n_hypotheses, n_sentences)`` int32 phoneme Levenshtein distances."""
+        encoded = self.encode_hypotheses(hypotheses)
+        if not encoded:
+            return np.zeros((0, len(self.sentences)), dtype=np.int32)
+        return cdist(encoded, self.encoded, scorer=Levenshtein.distance, dtype=np.int32,
+                     workers=1)
+
+    def match(self, hypotheses: list[str]) -> Match:
+        """
+        Return the domain sentence closest to any of the hypotheses (paper Sec. III-C).
+
+        The confidence is ``(1 - d_norm) * margin`` clipped to 0..1, where ``d_norm`` is the
+        winner's normalised distance and ``margin = min(1, (d2 - d1) / 2 + 0.5)`` grows with
+        the gap between the best distance ``d1`` and the best distance ``d2`` to any other
+        sentence (0.5 for a tie).
+        """
+        dist = self.distances(hypotheses)
+        if dist.shape[0] == 0:
+            return Match(None, None, None, None, 0.0, False, 'no hypothesis from the recognizer')
+        per_sentence = dist.min(axis=0)
+        best = int(np.argmin(per_sentence))
+        d1 = int(per_sentence[best])
+        hyp_index = int(np.argmin(dist[:, best]))
+        norm = d1 / self._lengths[best]
+        if len(per_sentence) > 1:
+            others = per_sentence.copy()
+            others[best] = np.iinfo(np.int32).max
+            second = int(np.argmin(others))
+            d2 = int(others[second])
+            runner_up = self.sentences[second]
+        else:
+            d2, runner_up = d1 + 2, None
+        margin = min(1.0, (d2 - d1) / 2.0 + 0.5)
+        confidence = float(np.clip((1.0 - norm) * margin, 0.0, 1.0))
+        accepted = norm <= self.config.reject_threshold
+        reason = None if accepted else (
+            f'out of domain: normalised phoneme distance {norm:.2f} > threshold '
+            f'{self.config.reject_threshold:.2f}')
+        return Match(self.sentences[best], d1, float(norm), hyp_index, confidence, accepted,
+                     reason, runner_up)

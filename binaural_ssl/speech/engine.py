@@ -1,0 +1,259 @@
+"""
+Recognizer engines: the domain-independent part of DOCKS (paper Sec. III-C).
+
+An engine turns 16 kHz mono audio into an N-best list of hypotheses with scores. Engines share
+``RecognizerEngine`` (which validates the audio and calls ``_decode``) and are chosen by name
+from ``ENGINES``. Only real engines live here: ``pocketsphinx`` (CMU PocketSphinx 5 with its
+shipped en-US acoustic model, fully offline) in three search modes:
+
+- ``lm``: the general en-US trigram language model (the raw recognizer, "Sp + NG");
+- ``jsgf``: a JSGF grammar of the domain ("Sp + FSG");
+- ``words``: a uniform unigram language model over the domain's words (analog of "Go + WoLi").
+"""
+
+from dataclasses import dataclass
+import math
+from pathlib import Path
+import re
+import tempfile
+import threading
+
+from binaural_ssl.errors import AudioFormatError, ModelError, ParameterError
+import numpy as np
+import numpy.typing as npt
+
+ENGINE_SAMPLE_RATE_HZ = 16000
+
+
+@dataclass(frozen=True)
+class Hypothesis:
+    """One entry of an N-best list: the words and the engine's log score (natural log)."""
+
+    text: str
+    score: float
+
+
+@dataclass(frozen=True)
+class PocketSphinxConfig:
+    """
+    Configuration of the pocketsphinx engine.
+
+    Parameters
+    ----------
+    mode
+        ``lm`` (general language model), ``jsgf`` (grammar) or ``words`` (domain word list).
+    jsgf_path
+        Grammar file for ``mode='jsgf'``; ``None`` builds a grammar of the domain sentences.
+    nbest
+        Hypotheses returned (1..100).
+    maxhmmpf, maxwpf, pl_window
+        pocketsphinx pruning (defaults make decoding ~3x faster than pocketsphinx's own
+        defaults at the same accuracy on our corpus).
+
+    """
+
+    mode: str = 'lm'
+    jsgf_path: str | None = None
+    nbest: int = 10
+    maxhmmpf: int = 3000
+    maxwpf: int = 5
+    pl_window: int = 10
+
+    def __post_init__(self) -> None:
+        """Validate the values."""
+        if self.mode not in ('lm', 'jsgf', 'words'):
+            raise ParameterError(f"mode must be one of 'lm', 'jsgf', 'words', got {self.mode!r}")
+        if not 1 <= self.nbest <= 100:
+            raise ParameterError(f'nbest must be between 1 and 100, got {self.nbest}')
+        if not 100 <= self.maxhmmpf <= 100000:
+            raise ParameterError(f'maxhmmpf must be between 100 and 100000, got {self.maxhmmpf}')
+        if not 1 <= self.maxwpf <= 1000:
+            raise ParameterError(f'maxwpf must be between 1 and 1000, got {self.maxwpf}')
+        if not 0 <= self.pl_window <= 20:
+            raise ParameterError(f'pl_window must be between 0 and 20, got {self.pl_window}')
+
+
+class RecognizerEngine:
+    """
+    Base class of offline recognizers: validate audio, then ``_decode``.
+
+    Subclasses set ``name`` and implement ``_decode(pcm int16 (n,)) -> list[Hypothesis]``.
+    """
+
+    name = 'base'
+    sample_rate_hz = ENGINE_SAMPLE_RATE_HZ
+
+    def decode(self, audio: npt.NDArray) -> list[Hypothesis]:
+        """
+        Return the N-best list (best first) for one utterance.
+
+        ``audio`` is mono ``(n,)`` at ``sample_rate_hz``, float in [-1, 1] or int16.
+        """
+        audio = np.asarray(audio)
+        if audio.ndim != 1:
+            raise AudioFormatError(f'engine input must be mono (n,), got shape {audio.shape}')
+        if audio.size == 0:
+            raise AudioFormatError('engine input is empty')
+        if audio.dtype != np.int16:
+            if not np.issubdtype(audio.dtype, np.floating):
+                raise AudioFormatError(f'engine input must be float or int16, got {audio.dtype}')
+            if not np.all(np.isfinite(audio)):
+                raise AudioFormatError('engine input holds NaN or infinite samples')
+            audio = np.clip(np.round(audio * 32768.0), -32768, 32767).astype(np.int16)
+        return self._decode(audio)
+
+    def _decode(self, pcm: npt.NDArray[np.int16]) -> list[Hypothesis]:
+        raise NotImplementedError
+
+
+def sentences_jsgf(sentences: list[str]) -> str:
+    """Return a JSGF grammar whose public rule is any one of the sentences."""
+    body = '\n    | '.join(sentences)
+    return f'#JSGF V1.0;\ngrammar domain;\npublic <sentence> = {body};\n'
+
+
+def jsgf_words(grammar: str) -> set[str]:
+    """Return the words (terminal tokens) of a JSGF grammar text, lower case."""
+    text = re.sub(r'/\*.*?\*/|//[^\n]*', ' ', grammar, flags=re.S)
+    text = re.sub(r'#JSGF[^;]*;|grammar\s+[^;]*;|import\s+[^;]*;|<[^>]*>|\{[^}]*\}|/[^/]*/',
+                  ' ', text)
+    return {w for w in re.findall(r"[a-z0-9']+", text.lower()) if w != 'public'}
+
+
+def unigram_arpa(words: list[str]) -> str:
+    """Return an ARPA language model with uniform unigrams over ``words`` (plus <s>, </s>)."""
+    vocab = sorted(set(words))
+    logp = -math.log10(len(vocab) + 1)
+    lines = ['\\data\\', f'ngram 1={len(vocab) + 2}', '', '\\1-grams:',
+             f'{logp:.4f} </s>', '-99.0000 <s> 0.0000']
+    lines += [f'{logp:.4f} {w} 0.0000' for w in vocab]
+    lines += ['', '\\end\\', '']
+    return '\n'.join(lines)
+
+
+class PocketSphinxEngine(RecognizerEngine):
+    """
+    CMU PocketSphinx 5 with its shipped en-US model (offline).
+
+    Parameters
+    ----------
+    config
+        ``PocketSphinxConfig``.
+    domain
+        Domain sentences; needed for ``mode='words'`` and for ``mode='jsgf'`` without a
+        grammar file. Domain words missing from the dictionary are added with letter-to-sound
+        phones.
+
+    """
+
+    name = 'pocketsphinx'
+
+    def __init__(self, config: PocketSphinxConfig | None = None, *,
+                 domain: list[str] | None = None) -> None:
+        self.config = config if config is not None else PocketSphinxConfig()
+        try:
+            import pocketsphinx
+        except ImportError as exc:  # pragma: no cover - install requirement
+            raise ModelError(f'pocketsphinx is not installed ({exc})') from None
+        model = Path(pocketsphinx.get_model_path())
+        for needed in ('en-us/en-us', 'en-us/cmudict-en-us.dict', 'en-us/en-us.lm.bin'):
+            if not (model / needed).exists():
+                raise ModelError(f'{model / needed}: pocketsphinx model file missing')
+        cfg = self.config
+        kwargs = {'hmm': str(model / 'en-us/en-us'), 'loglevel': 'FATAL',
+                  'maxhmmpf': cfg.maxhmmpf, 'maxwpf': cfg.maxwpf, 'pl_window': cfg.pl_window,
+                  'samprate': float(ENGINE_SAMPLE_RATE_HZ)}
+        self._lock = threading.Lock()
+        if cfg.mode == 'lm':
+            self._decoder = pocketsphinx.Decoder(
+                dict=str(model / 'en-us/cmudict-en-us.dict'),
+                lm=str(model / 'en-us/en-us.lm.bin'), **kwargs)
+            return
+        if cfg.mode == 'words' or cfg.jsgf_path is None:
+            if not domain:
+                raise ParameterError(f'mode {cfg.mode!r} needs the domain sentences')
+        words = {w for s in (domain or []) for w in s.split()}
+        grammar_text = None
+        if cfg.mode == 'jsgf':
+            if cfg.jsgf_path is not None:
+                path = Path(cfg.jsgf_path)
+                try:
+                    grammar_text = path.read_text(encoding='utf-8')
+                except (OSError, UnicodeDecodeError) as exc:
+                    raise ModelError(f'{path}: cannot read the JSGF grammar ({exc})') from None
+                words |= jsgf_words(grammar_text)
+            else:
+                grammar_text = sentences_jsgf(domain or [])
+        # A dictionary of only the words the search can produce: pocketsphinx builds its
+        # search over the whole dictionary, which costs ~5 s for the 134k-word CMU dict.
+        from binaural_ssl.speech.phonemes import default_dictionary
+
+        phonemes = default_dictionary()
+        lines = []
+        for word in sorted(words):
+            for k, phones in enumerate(phonemes.pronunciations(word)):
+                if phones:
+                    lines.append(f"{word if k == 0 else f'{word}({k + 1})'} {' '.join(phones)}")
+        with tempfile.TemporaryDirectory() as tmp:
+            dict_path = Path(tmp) / 'domain.dict'
+            dict_path.write_text('\n'.join(lines) + '\n', encoding='utf-8')
+            search_path = Path(tmp) / ('domain.gram' if cfg.mode == 'jsgf' else 'words.arpa')
+            search_path.write_text(grammar_text if cfg.mode == 'jsgf'
+                                   else unigram_arpa(sorted(words)), encoding='utf-8')
+            key = 'jsgf' if cfg.mode == 'jsgf' else 'lm'
+            try:
+                self._decoder = pocketsphinx.Decoder(dict=str(dict_path),
+                                                     **{key: str(search_path)}, **kwargs)
+            except (RuntimeError, ValueError) as exc:
+                raise ModelError(f'pocketsphinx cannot build the {cfg.mode} search '
+                                 f'({exc})') from None
+
+    def _decode(self, pcm: npt.NDArray[np.int16]) -> list[Hypothesis]:
+        with self._lock:
+            decoder = self._decoder
+            # pocketsphinx 5.1 carries cepstral mean state across utterances: reset it so that
+            # each utterance is decoded independently of the previous ones.
+            decoder.reinit_feat()
+            decoder.start_utt()
+            decoder.process_raw(pcm.tobytes(), full_utt=True)
+            decoder.end_utt()
+            best = decoder.hyp()
+            out: list[Hypothesis] = []
+            seen: set[str] = set()
+            if self.config.nbest > 1:
+                try:
+                    iterator = decoder.nbest()
+                except (RuntimeError, ValueError):
+                    iterator = None
+                for entry in iterator or ():
+                    if len(out) >= self.config.nbest:
+                        break
+                    if entry is None:  # pocketsphinx 5.1 may yield None entries
+                        continue
+                    text = ' '.join(entry.hypstr.split())
+                    if text and text not in seen:
+                        seen.add(text)
+                        out.append(Hypothesis(text, _ln(entry.score)))
+            best_text = ' '.join(best.hypstr.split()) if best is not None else ''
+            if best_text and best_text not in seen:
+                # The Viterbi best always comes first; it takes the top lattice score.
+                score = out[0].score if out else _ln(best.score)
+                out.insert(0, Hypothesis(best_text, score))
+            elif best_text:
+                out.sort(key=lambda h: h.text != best_text)
+            return out[:self.config.nbest]
+
+
+def _ln(linear_score: float) -> float:
+    # The Python binding returns logmath.exp(score); report the natural log.
+    return math.log(linear_score) if linear_score > 0 else -math.inf
+
+
+ENGINES = {'pocketsphinx': PocketSphinxEngine}
+
+
+def make_engine(name: str = 'pocketsphinx', **kwargs) -> RecognizerEngine:
+    """Return an engine by name (``ENGINES``)."""
+    if name not in ENGINES:
+        raise ParameterError(f'unknown recognizer engine {name!r}; known: {sorted(ENGINES)}')
+    return ENGINES[name](**kwargs)
