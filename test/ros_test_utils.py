@@ -1,0 +1,247 @@
+"""
+Shared helpers for tests that talk DDS: a private domain, waiting, processes, in-process rclpy.
+
+- ``unique_domain_env()``: a copy of the environment with a ``ROS_DOMAIN_ID`` that no other
+  test run on this machine holds (a lock file per id, first choice from the pid) and
+  ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``.
+- ``wait_for(predicate, timeout_s)``: poll until true; never a fixed sleep.
+- ``NodeProcess``: a child process (console script or ``python -m``) on the private domain,
+  stopped with SIGINT (then SIGTERM, SIGKILL + ``fastdds shm clean``), its output collected.
+- ``RosHarness`` and the fixtures ``ros_domain``, ``ros_harness``, ``node_processes``: a private
+  rclpy ``Context`` with an executor spinning in a thread, shut down and joined at teardown.
+
+Import the fixtures into a test module with
+``from ros_test_utils import node_processes, ros_domain, ros_harness  # noqa: F401``.
+"""
+
+import fcntl
+import os
+from pathlib import Path
+import sys
+import tempfile
+import threading
+import time
+
+from binaural_ssl.launch import clean_fastdds_shm, Launcher, node_command
+import pytest
+
+DOMAIN_MIN, DOMAIN_MAX = 1, 101
+_DOMAIN = None
+_DOMAIN_LOCK = None
+
+
+def domain_id() -> int:
+    """Return this test run's ROS_DOMAIN_ID, reserved with a lock file for the process."""
+    global _DOMAIN, _DOMAIN_LOCK
+    if _DOMAIN is not None:
+        return _DOMAIN
+    span = DOMAIN_MAX - DOMAIN_MIN + 1
+    first = os.getpid() % span
+    lock_dir = Path(tempfile.gettempdir())
+    for k in range(span):
+        candidate = DOMAIN_MIN + (first + k) % span
+        fd = os.open(lock_dir / f'binaural_ssl_ros_domain_{candidate}.lock',
+                     os.O_CREAT | os.O_RDWR, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            continue
+        _DOMAIN, _DOMAIN_LOCK = candidate, fd  # the lock lives as long as this process
+        return _DOMAIN
+    raise RuntimeError(f'all ROS domain ids {DOMAIN_MIN}..{DOMAIN_MAX} are in use by tests')
+
+
+def unique_domain_env(base: dict | None = None) -> dict:
+    """Return a copy of ``base`` (default ``os.environ``) on this run's private domain."""
+    env = dict(os.environ if base is None else base)
+    env['ROS_DOMAIN_ID'] = str(domain_id())
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env.pop('ROS_LOCALHOST_ONLY', None)
+    env.pop('ROS_STATIC_PEERS', None)
+    env['PYTHONUNBUFFERED'] = '1'
+    env['RCUTILS_COLORIZED_OUTPUT'] = '0'
+    return env
+
+
+def wait_for(predicate, timeout_s: float, *, poll_s: float = 0.01, what: str = 'condition'):
+    """Poll ``predicate()`` until it returns a truthy value (returned); fail after timeout."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f'timed out after {timeout_s:g} s waiting for {what}')
+        time.sleep(poll_s)
+
+
+class NodeProcess:
+    """
+    A node (or any command) in its own process on the private domain.
+
+    ``NodeProcess('ssl_node', params={...})`` runs the console script (or ``python -m
+    binaural_ssl.nodes.ssl_node``) with ``--ros-args``; ``NodeProcess(cmd=[...])`` runs a
+    command as is. ``stop()`` sends SIGINT, then SIGTERM, then SIGKILL (and cleans Fast DDS
+    shared memory after a kill) and returns the exit code; ``output()`` returns the log.
+    """
+
+    def __init__(self, executable: str | None = None, *, cmd: list[str] | None = None,
+                 name: str | None = None, params_file='default', params=None, remaps=None,
+                 args=(), env: dict | None = None, sigint_timeout_s: float = 10.0,
+                 echo: bool = False):
+        if (executable is None) == (cmd is None):
+            raise ValueError('give either an executable or a cmd')
+        self._launcher = Launcher(env=unique_domain_env(env),
+                                  out=sys.stdout if echo else _NullOut(),
+                                  sigint_timeout_s=sigint_timeout_s, sigterm_timeout_s=5.0)
+        if cmd is not None:
+            self.proc = self._launcher.add_process(name or Path(cmd[0]).name, cmd)
+        else:
+            self.proc = self._launcher.add_node(executable, name=name, params_file=params_file,
+                                                params=params, remaps=remaps, args=args)
+        self._launcher.start()
+
+    @property
+    def returncode(self):
+        """Return the exit code, None while running."""
+        return self.proc.returncode
+
+    def running(self) -> bool:
+        """Return True while the process runs."""
+        return self.proc.running()
+
+    def output(self) -> str:
+        """Return what the process printed so far."""
+        return self.proc.output()
+
+    def wait_for_output(self, text: str, timeout_s: float = 20.0) -> None:
+        """Wait until ``text`` appears in the output (fails early if the process ended)."""
+        def seen():
+            if text in self.output():
+                return True
+            if not self.running():
+                raise AssertionError(f'{self.proc.name} exited ({self.returncode}) before '
+                                     f'printing {text!r}:\n{self.output()}')
+            return False
+        wait_for(seen, timeout_s, what=f'{text!r} from {self.proc.name}')
+
+    def wait(self, timeout_s: float) -> int:
+        """Wait for the process to exit by itself and return its code."""
+        wait_for(lambda: not self.running(), timeout_s, what=f'{self.proc.name} to exit')
+        self._launcher.stop()
+        return self.returncode
+
+    def stop(self) -> int | None:
+        """Stop the process (SIGINT, then SIGTERM, then SIGKILL) and return its exit code."""
+        self._launcher.stop()
+        if self.proc.needed_kill:
+            clean_fastdds_shm()
+        return self.returncode
+
+
+class _NullOut:
+    """A text sink that drops everything (the output is still collected per process)."""
+
+    def write(self, text: str) -> int:
+        """Drop ``text``."""
+        return len(text)
+
+    def flush(self) -> None:
+        """Do nothing."""
+
+
+class RosHarness:
+    """
+    A private rclpy Context on the private domain with an executor spinning in a thread.
+
+    ``create_node(name)`` adds a node to the executor; ``close()`` shuts the executor down,
+    joins the thread, destroys the nodes and the context (no daemon thread left spinning).
+    """
+
+    def __init__(self):
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
+        self._rclpy = rclpy
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id(),
+                   signal_handler_options=SignalHandlerOptions.NO)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.nodes = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True, name='ros-harness')
+        self._thread.start()
+
+    def _spin(self) -> None:
+        """Spin until ``close()``."""
+        while not self._stop.is_set() and self.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.02)
+            except Exception:  # the context was shut down under us
+                if self._stop.is_set() or not self.context.ok():
+                    break
+                raise
+
+    def create_node(self, name: str, **kwargs):
+        """Create a node in the private context and spin it."""
+        from rclpy.node import Node
+        node = Node(name, context=self.context, **kwargs)
+        self.nodes.append(node)
+        self.executor.add_node(node)
+        return node
+
+    def close(self) -> None:
+        """Stop spinning, join the thread, destroy the nodes, shut the context down."""
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        self.executor.shutdown(timeout_sec=1.0)
+        for node in self.nodes:
+            node.destroy_node()
+        self._rclpy.try_shutdown(context=self.context)
+
+
+@pytest.fixture
+def ros_domain(monkeypatch) -> int:
+    """Put this process on the private domain (env vars rmw reads at init); give its id."""
+    for key, value in unique_domain_env().items():
+        if key.startswith('ROS_') or key in ('PYTHONUNBUFFERED', 'RCUTILS_COLORIZED_OUTPUT'):
+            monkeypatch.setenv(key, value)
+    monkeypatch.delenv('ROS_LOCALHOST_ONLY', raising=False)
+    return domain_id()
+
+
+@pytest.fixture
+def ros_harness(ros_domain):
+    """Give a ``RosHarness`` on the private domain, closed after the test."""
+    harness = RosHarness()
+    try:
+        yield harness
+    finally:
+        harness.close()
+
+
+@pytest.fixture
+def node_processes():
+    """Give a factory of ``NodeProcess`` (same arguments); every one is stopped afterwards."""
+    started = []
+
+    def start(*args, **kwargs) -> NodeProcess:
+        proc = NodeProcess(*args, **kwargs)
+        started.append(proc)
+        return proc
+    try:
+        yield start
+    finally:
+        for proc in reversed(started):
+            proc.stop()
+
+
+def python_command(code: str) -> list[str]:
+    """Return ``python -c code`` with this interpreter (for trivial child processes)."""
+    return [sys.executable, '-c', code]
+
+
+__all__ = ['NodeProcess', 'RosHarness', 'domain_id', 'node_command', 'node_processes',
+           'python_command', 'ros_domain', 'ros_harness', 'unique_domain_env', 'wait_for']
