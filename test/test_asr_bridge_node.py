@@ -85,7 +85,7 @@ class FakePipeline:
         self.entered = threading.Event()
         self.calls = []
 
-    def recognize(self, audio, *, start_s, end_s, azimuth_deg=None):
+    def recognize(self, audio, *, start_s, end_s, azimuth_deg=None, noise_floor=None):
         """Return a FakeResult after the gate opens."""
         self.entered.set()
         self.gate.wait(30.0)

@@ -62,9 +62,15 @@ def test_summary_reports_truth_recognition_azimuth_and_lock(tmp_path):
 def test_controller_status_overrides_the_settling_estimate():
     """When the controller reports iterations_to_lock, the summary uses it."""
     timeline = synthetic_timeline()
-    timeline.status = [(2.6, {'state': 'locked', 'locked': True, 'iterations_to_lock': 2})]
-    first = summarize(timeline, end_s=11.0, mode='track')[0]
+    timeline.status = [(0.5, {'state': 'locked', 'locked': True, 'locks': 3,
+                              'iterations_to_lock': 7}),
+                       (1.2, {'state': 'locked', 'locked': True, 'locks': 3,
+                              'iterations_to_lock': 7}),
+                       (2.6, {'state': 'locked', 'locked': True, 'locks': 4,
+                              'iterations_to_lock': 2})]
+    first, second = summarize(timeline, end_s=11.0, mode='track')
     assert first.iterations_to_lock == 2 and first.lock_time_s == pytest.approx(2.6)
+    assert second.lock_time_s == pytest.approx(8.0)    # no new lock reported: settling
 
 
 @pytest.mark.integration

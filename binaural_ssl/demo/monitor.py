@@ -28,7 +28,7 @@ class DemoMonitor(Node):
     """Record the closed loop into ``self.timeline`` (guarded by ``self.lock``)."""
 
     def __init__(self, *, t0_s: float, joint_name: str = 'neck_yaw',
-                 status_topic: str = '/head/status', **kwargs):
+                 status_topic: str = '/head_controller/status', **kwargs):
         super().__init__('demo_monitor', **kwargs)
         self.t0_s = t0_s
         self.joint_name = joint_name

@@ -8,8 +8,9 @@ their window), the controller's status and the ASR results. :func:`summarize` cu
 utterances and reports, for each, the true and recognized sentence, the true and estimated
 world azimuth and the SSL iterations until the head locked.
 
-Iterations until locked. If the head controller reports ``iterations_to_lock`` for an
-acquisition that ended during the utterance, that figure is used (the controller counts only
+Iterations until locked. If the head controller's status (``/head_controller/status``)
+reports a new lock (its ``locks`` count grew) during the utterance, its
+``iterations_to_lock`` is used (the controller counts only
 the estimates it acted on, as the paper's localize -> turn -> localize protocol). Otherwise the
 demo counts the SSL estimates published from the utterance start until the head first settles
 (yaw still for ``settle_s``) with the talker within ``lock_tolerance_deg`` of the nose (track)
@@ -125,9 +126,12 @@ def summarize(timeline: Timeline, *, end_s: float, mode: str = 'listen',
         estimated = circular_median_deg([w for _, w in estimates]) if estimates else None
 
         iterations, lock_s = None, None
+        locks_before = max([int(st.get('locks', 0)) for t, st in timeline.status
+                            if t < start_s] or [0])
         for t, status in timeline.status:
-            if start_s <= t < stop_s and status.get('iterations_to_lock') is not None \
-                    and status.get('locked'):
+            if start_s <= t < stop_s and status.get('locked') and \
+                    int(status.get('locks', 0)) > locks_before and \
+                    status.get('iterations_to_lock') is not None:
                 iterations, lock_s = int(status['iterations_to_lock']), t
                 break
         if iterations is None and talker_deg is not None:

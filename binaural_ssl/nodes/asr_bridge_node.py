@@ -11,7 +11,8 @@ one ``/asr/result`` (std_msgs/String, a JSON object): accepted, rejected (``sent
 
 With ``channel: ssl`` the bridge also listens to ``/ssl/azimuth`` and passes the head-relative
 azimuth of the talker during the utterance (the circular mean of the estimates stamped inside
-it, else the latest recent one) so the pipeline can pick the ear facing the talker.
+it, else the latest one at most ``azimuth_max_age_s`` old) so the pipeline can pick the ear
+facing the talker; with no estimate at all the louder ear is used (``azimuth_deg`` null).
 
 Times in ``/asr/result`` (``start_s``, ``end_s``) are on the node clock (sim time under bag
 replay), from the same audio clock as the SSL node: arrival of the first chunk minus its
@@ -188,8 +189,10 @@ class AsrBridgeNode(Node):
             start_s = anchor_s + float(utterance.start_s)
             end_s = anchor_s + float(utterance.end_s)
             azimuth_deg = self._azimuth_for(start_s, end_s) if self.channel == 'ssl' else None
+            noise_floor = getattr(utterance, 'noise_floor', None)
             try:
-                self._queue.put_nowait((utterance.audio, start_s, end_s, azimuth_deg))
+                self._queue.put_nowait((utterance.audio, start_s, end_s, azimuth_deg,
+                                        noise_floor))
             except queue.Full:
                 self._publish_result({
                     'start_s': start_s, 'end_s': end_s, 'sentence': None, 'channel': None,
@@ -203,15 +206,22 @@ class AsrBridgeNode(Node):
             item = self._queue.get()
             if item is None:
                 return
-            audio, start_s, end_s, azimuth_deg = item
+            audio, start_s, end_s, azimuth_deg, noise_floor = item
+            kwargs = {} if noise_floor is None else {'noise_floor': noise_floor}
+            if self.channel == 'ssl' and azimuth_deg is None:
+                # No SSL estimate for this utterance: azimuth 0 makes the ssl policy fall
+                # back to the louder ear.
+                kwargs['azimuth_deg'] = 0.0
+            else:
+                kwargs['azimuth_deg'] = azimuth_deg
             try:
                 result = self._pipeline.recognize(audio, start_s=start_s, end_s=end_s,
-                                                  azimuth_deg=azimuth_deg).to_dict()
+                                                  **kwargs).to_dict()
             except AuditionError as exc:
                 result = {'start_s': start_s, 'end_s': end_s, 'sentence': None,
                           'channel': None, 'hypotheses': [], 'distance': None,
                           'confidence': 0.0, 'reason': f'error: {exc}'}
-            if azimuth_deg is not None:
+            if self.channel == 'ssl':
                 result.setdefault('azimuth_deg', azimuth_deg)
             try:
                 self._publish_result(result)

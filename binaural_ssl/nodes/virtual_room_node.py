@@ -105,13 +105,12 @@ def build_playlist(sources: list[Source], *, loudspeakers_deg: npt.ArrayLike,
 
 def load_shipped_sources() -> list[Source]:
     """Return the shipped pre-synthesized utterances (no TTS needed)."""
-    from binaural_ssl.sim.tts import shipped_utterances
-    import soundfile
+    from binaural_ssl.sim.tts import load_utterance, shipped_utterances
 
     sources = []
     for utterance in shipped_utterances():
-        mono, rate = soundfile.read(str(utterance.path), dtype='float32', always_2d=True)
-        sources.append(Source(utterance.text, utterance.voice, mono[:, 0].copy(), int(rate)))
+        mono, rate = load_utterance(utterance)
+        sources.append(Source(utterance.text, utterance.voice, mono, int(rate)))
     return sources
 
 
