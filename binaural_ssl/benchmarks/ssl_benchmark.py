@@ -147,45 +147,38 @@ def evaluation_material(n: int, *, exclude_voices: set[str], exclude_sentences: 
     """
     Choose ``n`` (text, voice, mono, rate) utterances held apart from the model's training.
 
-    Shipped utterances come first (no TTS needed); the domain corpus is synthesized otherwise.
+    The simulator's evaluation split (``tts.EVAL_VOICES`` and the held-out sentences of
+    ``tts.sentence_split``) minus anything the model's metadata lists as training material;
+    shipped utterances come first (no TTS needed), the rest is synthesized (cached).
     """
-    from binaural_ssl.domain import load_domain, normalize_sentence
+    from binaural_ssl.domain import load_domain
     from binaural_ssl.sim import tts
 
-    voices = [v for v in tts.VOICES if v not in exclude_voices]
+    voices = [v for v in tts.EVAL_VOICES if v not in exclude_voices]
     if not voices:
-        notes.append('every voice was used in training: evaluation voices overlap training')
-        voices = list(tts.VOICES)
-    chosen = []
-    try:
-        shipped = list(tts.shipped_utterances())
-    except AuditionError:
-        shipped = []
-    for utt in shipped:
-        if utt.voice in voices and normalize_sentence(utt.text) not in exclude_sentences:
-            chosen.append((utt.text, utt.voice, None, utt.path))
-    rng.shuffle(chosen)
-    chosen = chosen[:n]
-    material = []
-    import soundfile
-
-    for text, voice, _, path in chosen:
-        mono, rate = soundfile.read(str(path), dtype='float32')
-        material.append((text, voice, mono if mono.ndim == 1 else mono.mean(1), int(rate)))
-    if len(material) < n:
-        sentences = [s for s in load_domain() if s not in exclude_sentences]
-        if not sentences:
-            raise ParameterError("no domain sentence is held apart from the model's training")
-        order = rng.permutation(len(sentences))
-        for i in range(n - len(material)):
-            text = sentences[int(order[i % len(order)])]
-            voice = voices[i % len(voices)]
-            for item in tts.corpus_audio([text], [voice]):
-                material.append(tuple(item[:4]))
-                break
-    used_voices = sorted({m[1] for m in material})
-    notes.append(f'evaluation voices {", ".join(used_voices)}; '
-                 f'{len(material)} utterances, none of their sentences in the training list')
+        raise ParameterError('every evaluation voice was used in training (model metadata)')
+    _, held_out = tts.sentence_split(load_domain())
+    sentences = [s for s in held_out if s not in exclude_sentences]
+    if not sentences:
+        raise ParameterError("no domain sentence is held apart from the model's training")
+    allowed = set(sentences)
+    shipped = [u for u in tts.shipped_utterances()
+               if u.voice in voices and u.text in allowed]
+    order = rng.permutation(len(shipped))
+    material = [(shipped[i].text, shipped[i].voice) + tuple(tts.load_utterance(shipped[i]))
+                for i in order[:n]]
+    sentence_order = rng.permutation(len(sentences))
+    k = 0
+    while len(material) < n:
+        text = sentences[int(sentence_order[k % len(sentences)])]
+        voice = voices[k % len(voices)]
+        k += 1
+        if any(m[0] == text and m[1] == voice for m in material):
+            continue
+        material.extend(tts.corpus_audio([text], [voice]))
+    used = sorted({m[1] for m in material})
+    notes.append(f'evaluation material: {len(material)} utterance(s) by {", ".join(used)} '
+                 f'(eval voices, held-out sentences; none in the training list of the model)')
     return material
 
 
@@ -268,14 +261,17 @@ def score_rows(rows: list[dict]) -> dict:
 
 # ---------------------------------------------------------------- running
 
-def _render_trials(condition, material, angle_sets, *, head, sample_rate_hz, window_frames,
-                   hop_frames, seed):
+def _render_trials(condition, material, angle_sets, *, per_angle, head, sample_rate_hz,
+                   window_frames, hop_frames, seed):
+    """Yield a Trial per angle and utterance, rotating through the material pool."""
     from binaural_ssl.sim.render import render_source
 
-    for kind, angles in angle_sets:
+    for k_index, (kind, angles) in enumerate(angle_sets):
         for a_index, azimuth in enumerate(angles):
-            for u_index, (text, voice, mono, rate) in enumerate(material):
-                rng = np.random.default_rng([seed, a_index, u_index, len(kind)])
+            for u_index in range(per_angle):
+                text, voice, mono, rate = material[
+                    (a_index * per_angle + u_index + k_index) % len(material)]
+                rng = np.random.default_rng([seed, k_index, a_index, u_index])
                 audio = render_source(
                     mono, source_rate_hz=rate, azimuth_deg=float(azimuth),
                     sample_rate_hz=sample_rate_hz, head=head, room=condition.room(),
@@ -336,12 +332,12 @@ def run_benchmark(*, quick: bool, conditions: list[str], model_path: str | None,
     hop_frames = int(round(localizer.config.hop_s * rate))
     n_utts = utterances or (1 if quick else 3)
     material = evaluation_material(
-        n_utts, exclude_voices=exclude_voices, exclude_sentences=exclude_sentences,
+        4 * n_utts, exclude_voices=exclude_voices, exclude_sentences=exclude_sentences,
         rng=np.random.default_rng(seed), notes=notes)
     angle_sets = [('grid', tuple(PAPER_AZIMUTHS_DEG.tolist())),
                   ('offgrid', OFF_GRID_QUICK_DEG if quick else OFF_GRID_FULL_DEG),
                   ('rear', REAR_QUICK_DEG if quick else REAR_FULL_DEG)]
-    n_trials = len(conditions) * sum(len(a) for _, a in angle_sets) * len(material)
+    n_trials = len(conditions) * sum(len(a) for _, a in angle_sets) * n_utts
     progress = Progress(n_trials, 'benchmark ssl')
     window_rows: list[dict] = []
     summary: list[dict] = []
@@ -351,9 +347,10 @@ def run_benchmark(*, quick: bool, conditions: list[str], model_path: str | None,
             method.cpu_s = method.audio_s = 0.0
             method.windows = 0
         per_method: dict[str, list[dict]] = {m.name: [] for m in methods}
-        for trial in _render_trials(condition, material, angle_sets, head=head,
-                                    sample_rate_hz=rate, window_frames=window_frames,
-                                    hop_frames=hop_frames, seed=seed):
+        trials = _render_trials(condition, material, angle_sets, per_angle=n_utts, head=head,
+                                sample_rate_hz=rate, window_frames=window_frames,
+                                hop_frames=hop_frames, seed=seed)
+        for trial in trials:
             for method in methods:
                 start = time.process_time()
                 estimates = method.run(trial.audio)
@@ -384,7 +381,7 @@ def run_benchmark(*, quick: bool, conditions: list[str], model_path: str | None,
     write_csv(out_dir / 'summary.csv', summary)
     result = {'mode': 'quick' if quick else 'full', 'sample_rate_hz': rate,
               'window_s': localizer.config.window_s, 'hop_s': localizer.config.hop_s,
-              'utterances_per_angle': len(material), 'conditions': conditions,
+              'utterances_per_angle': n_utts, 'material_pool': len(material), 'conditions': conditions,
               'summary': summary, 'notes': notes}
     write_json(out_dir / 'summary.json', result)
     return result

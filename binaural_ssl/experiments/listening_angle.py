@@ -310,10 +310,12 @@ def print_summary(summary: dict) -> None:
             print(f'  {theta:10.0f}  ' + '  '.join(
                 f'{100 * cond["curves"][c]["ser"][i]:8.1f}' for c in CHANNELS))
         ratio = cond['ser_ratio_louder_over_average']
+        ratio_text = (f'ratio {ratio:.2f}' if math.isfinite(ratio)
+                      else 'ratio undefined (the average has 0 % SER there)')
         print(f'  delta_best: theta_lspk = {cond["delta_best_theta_deg"]:.0f} deg '
               f'({cond["delta_best_offset_deg"]:.0f} deg off the nose); louder-ear SER '
               f'{100 * cond["ser_best_louder"]:.1f} % vs average (LRCh) '
-              f'{100 * cond["ser_best_mix"]:.1f} %: ratio {ratio:.2f} '
+              f'{100 * cond["ser_best_mix"]:.1f} %: {ratio_text} '
               f'(paper: delta_best ~45 and ~150 deg, ratio about 0.5)')
         print('  lowest SER by channel: ' + ', '.join(
             f'{c} {100 * v:.1f} %' for c, v in cond['min_ser'].items()))
