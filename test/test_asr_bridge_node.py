@@ -12,6 +12,7 @@ from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
+from ros_test_utils import domain_id
 from std_msgs.msg import Int16MultiArray, String
 from test_ssl_node import Harness, wait_for
 
@@ -223,7 +224,7 @@ def test_unknown_channel_policy_is_refused():
     import rclpy
     from rclpy.context import Context
     context = Context()
-    rclpy.init(context=context, domain_id=100 + os.getpid() % 100)
+    rclpy.init(context=context, domain_id=domain_id())
     try:
         with pytest.raises(AuditionError, match='channel must be one of'):
             make_bridge(type('R', (), {'context': context, 'add': None})(),

@@ -17,6 +17,7 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from ros_test_utils import domain_id
 from rosgraph_msgs.msg import Clock
 import scipy.signal
 from std_msgs.msg import Float32MultiArray, Int16MultiArray
@@ -82,7 +83,7 @@ class Harness:
 
     def __init__(self):
         self.context = Context()
-        rclpy.init(context=self.context, domain_id=100 + os.getpid() % 100)
+        rclpy.init(context=self.context, domain_id=domain_id())
         self.executor = SingleThreadedExecutor(context=self.context)
         self.probe = rclpy.create_node('probe', context=self.context)
         self.executor.add_node(self.probe)
