@@ -113,19 +113,19 @@ class HeadController:
         now_s = stamp_s if now_s is None else now_s
         values = (head_azimuth_rad, yaw_at_window_rad, stamp_s, yaw_sweep_rad, variance_rad2)
         if not all(math.isfinite(v) for v in values) or variance_rad2 < 0.0:
-            return self._drop('invalid')
+            return self.drop('invalid')
         if self.joint_states_stale:
-            return self._drop('joint_states_stale')
+            return self.drop('joint_states_stale')
         if cfg.mode == 'hold':
-            return self._drop('hold')
+            return self.drop('hold')
         if math.sqrt(variance_rad2) > math.radians(cfg.max_std_deg):
-            return self._drop('uncertain')
+            return self.drop('uncertain')
         window_start_s = stamp_s - cfg.ssl_window_s
         if self.last_command_s is not None and \
                 window_start_s < self.last_command_s - STAMP_SLACK_S:
-            return self._drop('superseded')
+            return self.drop('superseded')
         if abs(yaw_sweep_rad) > math.radians(cfg.max_sweep_deg):
-            return self._drop('moving')
+            return self.drop('moving')
         self.last_drop = None
         head_azimuth_rad = float(wrap_rad(head_azimuth_rad))
         world_rad = world_from_head_rad(head_azimuth_rad, yaw_at_window_rad)
@@ -246,7 +246,8 @@ class HeadController:
 
     # -- internals ---------------------------------------------------------------------------
 
-    def _drop(self, reason: str) -> None:
+    def drop(self, reason: str) -> None:
+        """Count an estimate dropped before it reached the controller (e.g. no yaw known)."""
         self.drops[reason] += 1
         self.last_drop = reason
         return None
@@ -293,7 +294,7 @@ class HeadController:
         # Turn by the (gain-scaled) estimate: the paper's robot faces the estimated angle.
         target = cfg.clamp_rad(yaw_rad + cfg.gain * head_azimuth_rad)
         if self.target_rad is not None and abs(target - self.target_rad) <= SAME_TARGET_RAD:
-            return self._drop('at_limit')
+            return self.drop('at_limit')
         return self._command(target, now_s)
 
     def _while_locked(self, world_rad: float, yaw_rad: float, now_s: float) -> float | None:
@@ -305,7 +306,7 @@ class HeadController:
             return None
         self._outliers += 1
         if self._outliers < cfg.reacquire_count:
-            return self._drop('outlier')
+            return self.drop('outlier')
         self._unlock()
         return self._acquire(head_from_world_rad(world_rad, yaw_rad), world_rad, yaw_rad, now_s)
 

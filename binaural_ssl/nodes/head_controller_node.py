@@ -1,0 +1,319 @@
+"""
+The head controller node: ``/ssl/azimuth`` + ``/joint_states`` + ``/head/goal`` -> neck trajectory.
+
+A thin wrapper of :class:`binaural_ssl.control.HeadController` (track / listen / hold, paper
+Sec. IV-B). Each estimate is read with the neck yaw at the end of its audio window (its
+``header.stamp``), interpolated from a short history of ``/joint_states``. Targets go out as a
+one-point ``trajectory_msgs/JointTrajectory`` on ``/head_controller/joint_trajectory`` (the
+ros2_control JointTrajectoryController interface) timed by ``max_velocity_deg_s``.
+
+Every field of ``HeadControllerConfig`` is a runtime parameter, validated by the same
+dataclass when set (``ros2 param set`` or the teleop). The state goes out as a JSON object on
+``/head_controller/status`` (std_msgs/String, latched) on every change and periodically:
+``mode, state, locked, iterations, iterations_to_lock, locks, target_deg, talker_world_deg, ear,
+commands, reason, drops, yaw_deg, joint_state_age_s, ssl_age_s``.
+
+Watchdogs: with no ``/joint_states`` for ``joint_state_timeout_s`` every estimate and goal is
+dropped (the head holds still; the neck finishes its last trajectory) and ``reason`` says so;
+no ``/ssl/azimuth`` for ``ssl_timeout_s`` is reported the same way.
+"""
+
+import json
+import math
+
+from binaural_ssl.control import (
+    goal_direction_rad, HeadController, HeadControllerConfig, with_changes, yaw_from_quaternion,
+    YawHistory)
+from binaural_ssl.control.config import EARS, MODES, RANGES
+from binaural_ssl.errors import AuditionError, ParameterError
+from builtin_interfaces.msg import Duration
+from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
+from rcl_interfaces.msg import (
+    FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult)
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+# Estimates: reliable, small depth (a few per second; each one is an SSL iteration).
+ESTIMATE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
+                          history=HistoryPolicy.KEEP_LAST, depth=10)
+# Joint states: best effort like any sensor stream at 50-100 Hz (the newest sample matters);
+# a reliable publisher (the mock neck's, most drivers') matches it too.
+JOINT_STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT,
+                             history=HistoryPolicy.KEEP_LAST, depth=20)
+# Commands and goals: reliable with a small depth (a lost command leaves the head astray).
+COMMAND_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
+                         history=HistoryPolicy.KEEP_LAST, depth=5)
+# Status: reliable and latched, so a late subscriber (the teleop) sees the state at once.
+STATUS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
+                        history=HistoryPolicy.KEEP_LAST, depth=1,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+NODE_NAME = 'head_controller_node'
+WATCHDOG_PERIOD_S = 0.1
+LOG_THROTTLE_S = 5.0
+
+
+def _descriptor(name: str) -> ParameterDescriptor:
+    """Build the descriptor of a config field from the core's RANGES table."""
+    if name == 'mode':
+        return ParameterDescriptor(description='track | listen | hold',
+                                   additional_constraints=f'one of {", ".join(MODES)}')
+    if name == 'preferred_ear':
+        return ParameterDescriptor(
+            description='ear presented in listen mode: auto (smaller turn within the limits) '
+                        '| left | right', additional_constraints=f'one of {", ".join(EARS)}')
+    low, high, unit, meaning = RANGES[name]
+    description = f'{meaning} ({unit})' if unit else meaning
+    if isinstance(low, int):
+        return ParameterDescriptor(description=description, integer_range=[
+            IntegerRange(from_value=low, to_value=high, step=1)])
+    return ParameterDescriptor(description=description, floating_point_range=[
+        FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)])
+
+
+def _stamp_s(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+class HeadControllerNode(Node):
+    """Turn the head toward the talker, lock, present an ear; obey goals and limits."""
+
+    def __init__(self, **kwargs):
+        super().__init__(NODE_NAME, **kwargs)
+        defaults = HeadControllerConfig()
+        self.declare_parameters('', [
+            (name, getattr(defaults, name), _descriptor(name))
+            for name in HeadControllerConfig.field_names()
+        ] + [
+            ('joint_name', 'neck_yaw', ParameterDescriptor(
+                description='neck yaw joint in /joint_states and the trajectory',
+                read_only=True)),
+            ('status_rate_hz', 2.0, ParameterDescriptor(
+                description='periodic /head_controller/status rate (Hz); also sent on change',
+                read_only=True, floating_point_range=[
+                    FloatingPointRange(from_value=0.1, to_value=50.0, step=0.0)])),
+            ('history_s', 5.0, ParameterDescriptor(
+                description='length of the neck yaw history (s)', read_only=True,
+                floating_point_range=[
+                    FloatingPointRange(from_value=1.0, to_value=60.0, step=0.0)])),
+        ])
+        self.joint_name = self.get_parameter('joint_name').value
+        if not self.joint_name:
+            raise ParameterError('joint_name must not be empty')
+        self.core = HeadController(self._config_from_parameters())
+        self.history = YawHistory(self.get_parameter('history_s').value)
+        self.counts = {'estimates': 0, 'goals': 0, 'trajectories': 0,
+                       'dropped_joint_states': 0, 'dropped_goals': 0}
+        self._start_s = self._now_s()
+        self._last_joint_state_s: float | None = None
+        self._last_ssl_s: float | None = None
+        self._last_reason = None
+
+        self._trajectory_pub = self.create_publisher(
+            JointTrajectory, '/head_controller/joint_trajectory', COMMAND_QOS)
+        self._status_pub = self.create_publisher(String, '/head_controller/status', STATUS_QOS)
+        self._joint_sub = self.create_subscription(
+            JointState, '/joint_states', self._on_joint_state, JOINT_STATE_QOS)
+        self._azimuth_sub = self.create_subscription(
+            PoseWithCovarianceStamped, '/ssl/azimuth', self._on_azimuth, ESTIMATE_QOS)
+        self._goal_sub = self.create_subscription(
+            PoseStamped, '/head/goal', self._on_goal, COMMAND_QOS)
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+        self._watchdog_timer = self.create_timer(WATCHDOG_PERIOD_S, self._on_watchdog)
+        self._status_timer = self.create_timer(
+            1.0 / self.get_parameter('status_rate_hz').value, self._publish_status)
+        cfg = self.core.config
+        self.get_logger().info(
+            f'mode {cfg.mode}, joint {self.joint_name}, limits [{cfg.yaw_min_deg}, '
+            f'{cfg.yaw_max_deg}] deg, {cfg.max_velocity_deg_s} deg/s, dead band '
+            f'{cfg.dead_band_deg} deg, listening offset {cfg.listening_offset_deg} deg')
+
+    # -- parameters --------------------------------------------------------------------------
+
+    def _config_from_parameters(self) -> HeadControllerConfig:
+        values = {name: self.get_parameter(name).value
+                  for name in HeadControllerConfig.field_names()}
+        return HeadControllerConfig(**values)
+
+    def _validate_parameters(self, parameters) -> SetParametersResult:
+        changes = {p.name: p.value for p in parameters
+                   if p.name in HeadControllerConfig.field_names()}
+        try:
+            with_changes(self.core.config, **changes)
+        except ParameterError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, parameters) -> None:
+        if not any(p.name in HeadControllerConfig.field_names() for p in parameters):
+            return
+        old = self.core.config
+        target = self.core.set_config(self._config_from_parameters(), now_s=self._now_s())
+        changed = ', '.join(f'{p.name}={p.value}' for p in parameters)
+        self.get_logger().info(f'parameters set: {changed} (was mode {old.mode})')
+        if target is not None:
+            self._send(target, 'parameter change')
+        self._publish_status()
+
+    # -- callbacks ---------------------------------------------------------------------------
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        now_s = self._now_s()
+        try:
+            yaw_rad = float(msg.position[list(msg.name).index(self.joint_name)])
+        except (ValueError, IndexError):
+            self._drop_joint_state(f'/joint_states without a position for {self.joint_name}')
+            return
+        stamp_s = _stamp_s(msg.header.stamp) or now_s
+        if not math.isfinite(yaw_rad) or not self.history.add(stamp_s, yaw_rad):
+            self._drop_joint_state(f'/joint_states sample rejected (yaw {yaw_rad}, stamp '
+                                   f'{stamp_s:.3f} s not newer than the last)')
+            return
+        self._last_joint_state_s = now_s
+
+    def _on_azimuth(self, msg: PoseWithCovarianceStamped) -> None:
+        now_s = self._now_s()
+        self._last_ssl_s = now_s
+        self.counts['estimates'] += 1
+        self._update_watchdog(now_s)
+        stamp_s = _stamp_s(msg.header.stamp)
+        q = msg.pose.pose.orientation
+        try:
+            azimuth_rad = yaw_from_quaternion(q.x, q.y, q.z, q.w)
+        except ParameterError as exc:
+            self.core.drop('invalid')
+            self._warn(f'/ssl/azimuth dropped: {exc}')
+            return
+        yaw_rad = self.history.at(stamp_s)
+        if yaw_rad is None and not self.core.joint_states_stale:
+            self.core.drop('no_yaw_at_window')
+            self._warn(f'/ssl/azimuth dropped: no neck yaw known at its stamp {stamp_s:.3f} s '
+                       '(estimate older than the yaw history, or clocks differ?)')
+            return
+        sweep = self.history.sweep(stamp_s - self.core.config.ssl_window_s, stamp_s)
+        target = self.core.on_estimate(
+            azimuth_rad, yaw_at_window_rad=yaw_rad or 0.0, stamp_s=stamp_s,
+            yaw_sweep_rad=sweep or 0.0, variance_rad2=float(msg.pose.covariance[35]),
+            now_s=now_s)
+        if target is not None:
+            self._send(target, f'talker at {math.degrees(azimuth_rad):+.1f} deg')
+        self._publish_status()
+
+    def _on_goal(self, msg: PoseStamped) -> None:
+        now_s = self._now_s()
+        self._update_watchdog(now_s)
+        self.counts['goals'] += 1
+        p, q = msg.pose.position, msg.pose.orientation
+        try:
+            direction_rad = goal_direction_rad((p.x, p.y), (q.x, q.y, q.z, q.w))
+        except ParameterError as exc:
+            self.counts['dropped_goals'] += 1
+            self.get_logger().warning(f'/head/goal ignored: {exc}')
+            return
+        if self.core.joint_states_stale:
+            self.counts['dropped_goals'] += 1
+            self.get_logger().warning(
+                f'/head/goal ignored: {self.core.watchdog_reason}')
+            return
+        target = self.core.on_goal(direction_rad, now_s=now_s)
+        self._send(target, f'goal {math.degrees(direction_rad):+.1f} deg')
+        self._publish_status()
+
+    def _on_watchdog(self) -> None:
+        self._update_watchdog(self._now_s())
+        reason = self.core.watchdog_reason
+        kind = None if reason is None else reason.split(':')[0]
+        if kind != self._last_reason:
+            if reason is None:
+                self.get_logger().info('inputs fresh again: resuming')
+            else:
+                self.get_logger().warning(reason)
+            self._last_reason = kind
+            self._publish_status()
+
+    # -- helpers -----------------------------------------------------------------------------
+
+    def _now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _update_watchdog(self, now_s: float) -> None:
+        joint_age = None if self._last_joint_state_s is None else \
+            now_s - self._last_joint_state_s
+        # No estimate yet: silent since start-up (reported once ssl_timeout_s has passed).
+        ssl_age = now_s - (self._start_s if self._last_ssl_s is None else self._last_ssl_s)
+        if self._last_ssl_s is None and ssl_age > self.core.config.ssl_timeout_s:
+            ssl_age = None
+        self.core.update_watchdog(joint_state_age_s=joint_age, ssl_age_s=ssl_age)
+
+    def _send(self, target_rad: float, why: str) -> None:
+        latest = self.history.latest()
+        current_rad = latest[1] if latest is not None else target_rad
+        duration_s = self.core.move_duration_s(target_rad, current_rad)
+        msg = JointTrajectory()
+        msg.joint_names = [self.joint_name]   # header.stamp 0 = start now (ros2_control)
+        seconds = int(duration_s)
+        msg.points = [JointTrajectoryPoint(
+            positions=[float(target_rad)], velocities=[0.0],
+            time_from_start=Duration(sec=seconds, nanosec=int((duration_s - seconds) * 1e9)))]
+        self._trajectory_pub.publish(msg)
+        self.counts['trajectories'] += 1
+        self.get_logger().info(
+            f'{why}: turning to {math.degrees(target_rad):+.1f} deg in {duration_s:.2f} s '
+            f'[{self.core.state}]')
+
+    def status(self) -> dict:
+        """Return the JSON-ready state: the core's plus the yaw and the ages of the inputs."""
+        now_s = self._now_s()
+        latest = self.history.latest()
+        status = self.core.status()
+        status.update({
+            'yaw_deg': None if latest is None else round(math.degrees(latest[1]), 2),
+            'joint_state_age_s': None if self._last_joint_state_s is None else
+            round(now_s - self._last_joint_state_s, 3),
+            'ssl_age_s': None if self._last_ssl_s is None else round(now_s - self._last_ssl_s, 3),
+        })
+        return status
+
+    def _publish_status(self) -> None:
+        self._status_pub.publish(String(data=json.dumps(self.status())))
+
+    def _drop_joint_state(self, text: str) -> None:
+        self.counts['dropped_joint_states'] += 1
+        self._warn(text)
+
+    def _warn(self, text: str) -> None:
+        self.get_logger().warning(text, throttle_duration_sec=LOG_THROTTLE_S)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the head controller (``head_controller_node --ros-args --params-file ...``)."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = HeadControllerNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except AuditionError as exc:
+        print(f'{NODE_NAME}: error: {exc}', flush=True)
+        code = 1
+    except ParameterException as exc:
+        print(f'{NODE_NAME}: error: invalid parameter: {exc}', flush=True)
+        code = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,172 @@
+"""
+A simulated neck yaw joint: ``/head_controller/joint_trajectory`` in, ``/joint_states`` out.
+
+Wraps :class:`binaural_ssl.control.NeckSimulator`: trajectories move the joint with velocity
+and acceleration limits inside the joint limits, after an optional latency; ``/joint_states``
+(with encoder noise, seeded) goes out at ``rate_hz`` stamped with the node clock (sim time
+under a bag player). Of a multi-point trajectory only the last point is followed (reached at
+its ``time_from_start``); ``header.stamp`` is ignored (start on receipt). Setting
+``publish_joint_states`` to false at run time silences the joint states (fault tests of the
+controller's stale watchdog) while the joint keeps moving.
+"""
+
+import math
+
+from binaural_ssl.control import NeckSimulator
+from binaural_ssl.errors import AuditionError, ParameterError
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
+
+# Commands: reliable with a small depth, as the controller publishes them.
+COMMAND_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
+                         history=HistoryPolicy.KEEP_LAST, depth=5)
+# Joint states: reliable (matches best-effort and reliable subscribers), small depth.
+JOINT_STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
+                             history=HistoryPolicy.KEEP_LAST, depth=10)
+
+NODE_NAME = 'mock_neck_node'
+MAX_STEP_S = 0.5   # a longer gap between timer ticks (paused sim time) is not integrated
+LOG_THROTTLE_S = 5.0
+
+
+def _float_range(low: float, high: float) -> list[FloatingPointRange]:
+    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+
+
+class MockNeckNode(Node):
+    """Simulate the neck yaw joint of a robot head."""
+
+    def __init__(self, **kwargs):
+        super().__init__(NODE_NAME, **kwargs)
+        self.declare_parameters('', [
+            ('joint_name', 'neck_yaw', ParameterDescriptor(
+                description='name of the simulated joint', read_only=True)),
+            ('rate_hz', 100.0, ParameterDescriptor(
+                description='/joint_states rate (Hz)', read_only=True,
+                floating_point_range=_float_range(1.0, 1000.0))),
+            ('initial_yaw_deg', 0.0, ParameterDescriptor(
+                description='yaw at start-up (deg)', read_only=True,
+                floating_point_range=_float_range(-180.0, 180.0))),
+            ('yaw_min_deg', -90.0, ParameterDescriptor(
+                description='lower joint limit (deg)', read_only=True,
+                floating_point_range=_float_range(-180.0, 180.0))),
+            ('yaw_max_deg', 90.0, ParameterDescriptor(
+                description='upper joint limit (deg)', read_only=True,
+                floating_point_range=_float_range(-180.0, 180.0))),
+            ('max_velocity_deg_s', 90.0, ParameterDescriptor(
+                description='velocity limit (deg/s)', read_only=True,
+                floating_point_range=_float_range(1.0, 1000.0))),
+            ('max_acceleration_deg_s2', 360.0, ParameterDescriptor(
+                description='acceleration limit (deg/s^2)', read_only=True,
+                floating_point_range=_float_range(1.0, 10000.0))),
+            ('latency_s', 0.0, ParameterDescriptor(
+                description='delay between a trajectory and the start of the motion (s)',
+                read_only=True, floating_point_range=_float_range(0.0, 5.0))),
+            ('encoder_noise_deg', 0.0, ParameterDescriptor(
+                description='standard deviation of the reported yaw noise (deg)',
+                read_only=True, floating_point_range=_float_range(0.0, 10.0))),
+            ('seed', 0, ParameterDescriptor(
+                description='seed of the encoder noise', read_only=True,
+                integer_range=[IntegerRange(from_value=0, to_value=2 ** 31 - 1, step=1)])),
+            ('publish_joint_states', True, ParameterDescriptor(
+                description='false silences /joint_states (fault tests); the joint still '
+                            'moves')),
+        ])
+        value = self.get_parameter
+        self.joint_name = value('joint_name').value
+        if not self.joint_name:
+            raise ParameterError('joint_name must not be empty')
+        low, high = value('yaw_min_deg').value, value('yaw_max_deg').value
+        if low >= high:
+            raise ParameterError(
+                f'yaw_min_deg must be below yaw_max_deg ({high} deg), got {low}')
+        if not low <= value('initial_yaw_deg').value <= high:
+            raise ParameterError(f'initial_yaw_deg must be between {low} and {high} deg, '
+                                 f'got {value("initial_yaw_deg").value}')
+        self.neck = NeckSimulator(
+            max_velocity_rad_s=math.radians(value('max_velocity_deg_s').value),
+            max_acceleration_rad_s2=math.radians(value('max_acceleration_deg_s2').value),
+            yaw_min_rad=math.radians(value('yaw_min_deg').value),
+            yaw_max_rad=math.radians(value('yaw_max_deg').value),
+            initial_yaw_rad=math.radians(value('initial_yaw_deg').value),
+            latency_s=value('latency_s').value,
+            encoder_noise_rad=math.radians(value('encoder_noise_deg').value),
+            seed=value('seed').value)
+        self.counts = {'trajectories': 0, 'dropped_trajectories': 0, 'joint_states': 0}
+        self._last_tick_s: float | None = None
+
+        self._joint_pub = self.create_publisher(JointState, '/joint_states', JOINT_STATE_QOS)
+        self._trajectory_sub = self.create_subscription(
+            JointTrajectory, '/head_controller/joint_trajectory', self._on_trajectory,
+            COMMAND_QOS)
+        self._timer = self.create_timer(1.0 / value('rate_hz').value, self._on_tick)
+        self.get_logger().info(
+            f'{self.joint_name} at {value("initial_yaw_deg").value:+.1f} deg, limits '
+            f'[{value("yaw_min_deg").value}, {value("yaw_max_deg").value}] deg, '
+            f'{value("max_velocity_deg_s").value} deg/s, {value("rate_hz").value} Hz')
+
+    def _on_trajectory(self, msg: JointTrajectory) -> None:
+        try:
+            index = list(msg.joint_names).index(self.joint_name)
+            point = msg.points[-1]
+            target_rad = float(point.positions[index])
+            duration_s = point.time_from_start.sec + point.time_from_start.nanosec * 1e-9
+            target_rad = self.neck.command(target_rad, duration_s)
+        except (ValueError, IndexError, ParameterError) as exc:
+            self.counts['dropped_trajectories'] += 1
+            self.get_logger().warning(
+                f'trajectory dropped (needs joint {self.joint_name!r} and a finite point): '
+                f'{exc or type(exc).__name__}', throttle_duration_sec=LOG_THROTTLE_S)
+            return
+        self.counts['trajectories'] += 1
+        self.get_logger().info(
+            f'moving to {math.degrees(target_rad):+.1f} deg in {duration_s:.2f} s')
+
+    def _on_tick(self) -> None:
+        now = self.get_clock().now()
+        now_s = now.nanoseconds * 1e-9
+        dt_s = 0.0 if self._last_tick_s is None else now_s - self._last_tick_s
+        self._last_tick_s = now_s
+        self.neck.step(min(max(dt_s, 0.0), MAX_STEP_S))
+        if not self.get_parameter('publish_joint_states').value:
+            return
+        msg = JointState()
+        msg.header.stamp = now.to_msg()
+        msg.name = [self.joint_name]
+        msg.position = [self.neck.measured_yaw_rad()]
+        msg.velocity = [self.neck.velocity_rad_s]
+        self._joint_pub.publish(msg)
+        self.counts['joint_states'] += 1
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the mock neck (``mock_neck_node --ros-args --params-file ...``)."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = MockNeckNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except AuditionError as exc:
+        print(f'{NODE_NAME}: error: {exc}', flush=True)
+        code = 1
+    except ParameterException as exc:
+        print(f'{NODE_NAME}: error: invalid parameter: {exc}', flush=True)
+        code = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
