@@ -113,8 +113,36 @@ class _Status:
             self.stream.flush()
 
 
+@dataclass
+class DemoResult:
+    """What a demo run produced: the timeline, its summary and CPU use per node."""
+
+    timeline: object
+    summaries: list
+    cpu: dict            # node name -> {'cpu_s', 'wall_s', 'percent'}
+    failure: str | None
+
+
+def read_cpu_s(pid: int) -> float | None:
+    """Return the user + system CPU time (s) of a process from /proc, None if gone."""
+    try:
+        fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    except (OSError, IndexError):
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
 def run_demo(options: DemoOptions, *, stream=None) -> int:
     """Run the demo; return 0 when every utterance was played and summarized."""
+    result = collect_demo(options, stream=stream)
+    if result.failure:
+        raise AuditionError(f'the demo stopped early: {result.failure} '
+                            f'(see {Path(options.out_dir) / "nodes.log"})')
+    return 0
+
+
+def collect_demo(options: DemoOptions, *, stream=None, show_status: bool = True) -> DemoResult:
+    """Run the demo, print and write its summary and plot; return what was measured."""
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
@@ -144,11 +172,19 @@ def run_demo(options: DemoOptions, *, stream=None) -> int:
     executor.add_node(monitor)
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
-    status = _Status(stream)
+    status = _Status(stream if show_status else open(os.devnull, 'w'))
     failure = None
+    cpu = {}
     try:
         launcher.start()
+        cpu_start = {p.name: (read_cpu_s(p.pid), time.monotonic()) for p in launcher.processes}
         failure = _wait_until_done(options, launcher, monitor, status, n_utterances)
+        for proc in launcher.processes:
+            used, wall = read_cpu_s(proc.pid), time.monotonic()
+            start_cpu, start_wall = cpu_start[proc.name]
+            if used is not None and start_cpu is not None:
+                cpu[proc.name] = {'cpu_s': used - start_cpu, 'wall_s': wall - start_wall,
+                                  'percent': 100.0 * (used - start_cpu) / (wall - start_wall)}
     except KeyboardInterrupt:
         failure = 'interrupted'
     finally:
@@ -169,13 +205,12 @@ def run_demo(options: DemoOptions, *, stream=None) -> int:
     print(text, file=stream, flush=True)
     (out_dir / 'summary.txt').write_text(text + '\n')
     (out_dir / 'summary.json').write_text(json.dumps(
-        {'options': asdict(options), 'utterances': [asdict(s) for s in summaries]}, indent=1))
+        {'options': asdict(options), 'cpu': cpu,
+         'utterances': [asdict(s) for s in summaries]}, indent=1))
     plot_timeline(timeline, summaries, out_dir / 'timeline.png')
     print(f'plot: {out_dir / "timeline.png"}; summary: {out_dir / "summary.txt"}',
           file=stream, flush=True)
-    if failure:
-        raise AuditionError(f'the demo stopped early: {failure} (see {out_dir / "nodes.log"})')
-    return 0
+    return DemoResult(timeline=timeline, summaries=summaries, cpu=cpu, failure=failure)
 
 
 def _wait_until_done(options, launcher, monitor, status, n_utterances) -> str | None:

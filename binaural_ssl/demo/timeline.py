@@ -66,6 +66,8 @@ class UtteranceSummary:
     estimated_azimuth_deg: float | None
     iterations_to_lock: int | None
     lock_time_s: float | None
+    start_offset_deg: float | None = None
+    errors_deg: list = field(default_factory=list)
 
     @property
     def correct(self) -> bool:
@@ -140,13 +142,21 @@ def summarize(timeline: Timeline, *, end_s: float, mode: str = 'listen',
                                    tolerance_deg=lock_tolerance_deg, settle_s=settle_s)
             if lock_s is not None:
                 iterations = sum(1 for stamp, _ in estimates if stamp <= lock_s)
+        yaw_start = timeline.yaw_at(start_s)
+        offset = None if talker_deg is None or yaw_start is None else \
+            float(wrap_deg(talker_deg - yaw_start))
+        # Fig. 10a analog: how far the nose is from the talker at each SSL window.
+        errors = [] if talker_deg is None else [
+            round(abs(float(wrap_deg(talker_deg - timeline.yaw_at(stamp)))), 2)
+            for stamp, _ in estimates]
         status = 'accepted' if result and result.get('sentence') else (
             result.get('status', 'rejected') if result else 'none')
         summaries.append(UtteranceSummary(
             start_s=start_s, end_s=stop_s, true_sentence=text,
             recognized=result.get('sentence') if result else None, status=status,
             true_azimuth_deg=talker_deg, estimated_azimuth_deg=estimated,
-            iterations_to_lock=iterations, lock_time_s=lock_s))
+            iterations_to_lock=iterations, lock_time_s=lock_s, start_offset_deg=offset,
+            errors_deg=errors))
     return summaries
 
 

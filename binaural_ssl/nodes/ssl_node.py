@@ -367,6 +367,25 @@ class SslNode(Node):
         self._marker_pub.publish(marker)
         self.published += 1
 
+    def summary(self) -> str:
+        """Return a one-line account: chunks, windows, estimates, drops, latency."""
+        text = (f'{self.chunks} chunks, {self.windows} windows, {self.published} estimates '
+                f'published, {self.dropped_malformed} malformed messages dropped, '
+                f'{self.clipped_chunks} clipped chunks, {self.gaps} gaps')
+        if self.latencies_s:
+            p50, p99 = np.percentile(np.asarray(self.latencies_s) * 1e3, [50, 99])
+            text += (f'; latency from the last sample of a window to /ssl/azimuth: '
+                     f'p50 {p50:.1f} ms, p99 {p99:.1f} ms (n={len(self.latencies_s)})')
+        return text
+
+    def destroy_node(self) -> None:
+        """Log the summary and destroy the node."""
+        try:
+            self.get_logger().info(self.summary())
+        except Exception:   # noqa: B902 - logging may be gone at interpreter exit
+            pass
+        super().destroy_node()
+
 
 def main(args: list[str] | None = None) -> int:
     """Run the SSL node (``ssl_node --ros-args --params-file config/ssl_node.yaml``)."""

@@ -1,0 +1,227 @@
+"""
+Node benchmark: SSL latency, CPU per node in the closed loop, iterations to lock by offset.
+
+Prints measured figures (a script, not a test):
+
+1. ``latency``: ``ssl_node`` runs as its own process; this process publishes rendered speech
+   (shipped utterances at changing azimuths, fan noise) on ``/audio/stereo`` in real time, in
+   1024-frame chunks, and receives ``/ssl/azimuth``. For each estimate the window's last
+   sample is located from its stamp (window ends are ``window_s + k hop_s`` after the first
+   sample), and the latency is the time from publishing the chunk holding that sample to
+   receiving the estimate (two DDS hops included: an upper bound). The node's own figure
+   (callback entry of that chunk to publish) is read from the summary line it logs at exit.
+2. ``loop``: the closed loop of the demo (virtual room, mock neck, SSL, head controller in
+   ``track`` mode, ASR bridge) with a talker alternating between the front loudspeaker and
+   loudspeakers at +-30, +-60, +-90 deg, so each utterance starts at another offset from the
+   nose. Reports the CPU use of every node process (from /proc) and, per start offset, the
+   SSL iterations the controller needed to lock and the nose-to-talker error at each SSL
+   window (the paper's Fig. 10a).
+"""
+
+import argparse
+import json
+import os
+from pathlib import Path
+import re
+import sys
+import threading
+import time
+
+import numpy as np
+
+CHUNK_FRAMES = 1024
+RATE_HZ = 16000
+# Front (index 6) between lateral loudspeakers: start offsets 0, +30, -30, +60, -60, +90, -90,
+# -30, +30, -60, +60, -90 deg from the previous lock (track mode faces the talker).
+LOCK_SEQUENCE = (6, 8, 6, 10, 6, 12, 6, 4, 6, 2, 6, 0)
+QUICK_LOCK_SEQUENCE = (6, 10, 6, 2)
+
+
+def _render_speech(duration_s: float, *, rng: np.random.Generator) -> np.ndarray:
+    """Return ``(frames, 2)`` float32: shipped utterances at cycling azimuths, with gaps."""
+    from binaural_ssl.sim.render import render_source
+    from binaural_ssl.sim.tts import load_utterance, shipped_utterances
+
+    pieces, total = [], 0
+    utterances = shipped_utterances()
+    azimuths = [-60.0, -30.0, 0.0, 30.0, 60.0]
+    i = 0
+    while total < duration_s * RATE_HZ:
+        mono, rate = load_utterance(utterances[i % len(utterances)])
+        audio = render_source(mono, source_rate_hz=rate, azimuth_deg=azimuths[i % 5],
+                              sample_rate_hz=RATE_HZ, ego_noise_db_spl=45.0, rng=rng)
+        gap = 0.003 * rng.standard_normal((int(0.5 * RATE_HZ), 2)).astype(np.float32)
+        pieces += [audio, gap]
+        total += audio.shape[0] + gap.shape[0]
+        i += 1
+    return np.concatenate(pieces)[:int(duration_s * RATE_HZ)]
+
+
+def measure_latency(duration_s: float, *, domain_id: int, out_dir: Path) -> dict:
+    """Run ssl_node in a process, stream speech to it in real time, return latency figures."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    from binaural_ssl.launch import Launcher
+    from binaural_ssl.nodes.conversions import stereo_to_msg
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+    from std_msgs.msg import Int16MultiArray
+
+    audio = _render_speech(duration_s, rng=np.random.default_rng(1))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    log_path = out_dir / 'latency_ssl_node.log'
+    log = open(log_path, 'w', buffering=1)
+    launcher = Launcher(env=env, out=log)
+    launcher.add_node('ssl_node')
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    node = rclpy.create_node('latency_probe', context=context)
+    received = []
+    node.create_subscription(
+        PoseWithCovarianceStamped, '/ssl/azimuth',
+        lambda msg: received.append((time.time(), msg.header.stamp.sec
+                                     + msg.header.stamp.nanosec * 1e-9)),
+        QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                   depth=50))
+    pub = node.create_publisher(Int16MultiArray, '/audio/stereo', QoSProfile(
+        reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=50))
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    published = []
+    try:
+        launcher.start()
+        deadline = time.monotonic() + 60.0
+        while pub.get_subscription_count() == 0 or not _matched(node, '/ssl/azimuth'):
+            if time.monotonic() > deadline or not launcher.processes[0].running:
+                raise RuntimeError(f'ssl_node did not come up; see {log_path}')
+            time.sleep(0.05)
+        messages = [stereo_to_msg(audio[i:i + CHUNK_FRAMES])
+                    for i in range(0, audio.shape[0] - CHUNK_FRAMES + 1, CHUNK_FRAMES)]
+        start = time.monotonic()
+        for k, msg in enumerate(messages):
+            due = start + (k + 1) * CHUNK_FRAMES / RATE_HZ
+            time.sleep(max(0.0, due - time.monotonic()))
+            published.append(time.time())
+            pub.publish(msg)
+        time.sleep(1.0)
+    finally:
+        launcher.stop()
+        executor.shutdown(timeout_sec=2.0)
+        spinner.join(timeout=5.0)
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        log.close()
+
+    window_s, hop_s = _ssl_window(Path('config/ssl_node.yaml'))
+    anchor = published[0] - CHUNK_FRAMES / RATE_HZ
+    latencies = []
+    for receipt, stamp in received:
+        k = round((stamp - anchor - window_s) / hop_s)
+        end_sample = int(round((window_s + k * hop_s) * RATE_HZ))
+        chunk = (end_sample - 1) // CHUNK_FRAMES
+        if 0 <= chunk < len(published):
+            latencies.append(receipt - published[chunk])
+    text = log_path.read_text()
+    inside = re.search(r'p50 ([\d.]+) ms, p99 ([\d.]+) ms \(n=(\d+)\)', text)
+    result = {'audio_s': len(published) * CHUNK_FRAMES / RATE_HZ, 'estimates': len(received)}
+    if latencies:
+        ms = np.asarray(latencies) * 1e3
+        result.update(end_to_end_p50_ms=float(np.percentile(ms, 50)),
+                      end_to_end_p99_ms=float(np.percentile(ms, 99)))
+    if inside:
+        result.update(in_node_p50_ms=float(inside.group(1)), in_node_p99_ms=float(inside.group(2)))
+    return result
+
+
+def _matched(node, topic: str) -> bool:
+    return node.count_publishers(topic) > 0
+
+
+def _ssl_window(path: Path) -> tuple[float, float]:
+    import yaml
+    try:
+        params = yaml.safe_load(path.read_text())['ssl_node']['ros__parameters']
+        return float(params['window_s']), float(params['hop_s'])
+    except (OSError, KeyError, TypeError):
+        return 0.5, 0.25
+
+
+def measure_loop(*, quick: bool, domain_id: int, out_dir: Path) -> dict:
+    """Run the closed loop in track mode; return CPU per node and iterations by offset."""
+    from binaural_ssl.demo.run import collect_demo, DemoOptions
+
+    options = DemoOptions(out_dir=str(out_dir / 'loop'), mode='track',
+                          speaker_sequence=QUICK_LOCK_SEQUENCE if quick else LOCK_SEQUENCE,
+                          utterances_per_speaker=1, domain_id=domain_id)
+    result = collect_demo(options, stream=open(os.devnull, 'w'), show_status=False)
+    rows = []
+    for s in result.summaries:
+        rows.append({'start_offset_deg': s.start_offset_deg, 'talker_deg': s.true_azimuth_deg,
+                     'iterations_to_lock': s.iterations_to_lock,
+                     'errors_deg': s.errors_deg[:6]})
+    return {'cpu': result.cpu, 'lock': rows, 'failure': result.failure}
+
+
+def _offset_label(offset: float | None) -> str:
+    return '   ?' if offset is None else f'{offset:+4.0f}'
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the node benchmark and print its figures."""
+    parser = argparse.ArgumentParser(prog='binaural-ssl benchmark nodes',
+                                     description=__doc__.split('\n\n')[0].strip())
+    parser.add_argument('--part', choices=('all', 'latency', 'loop'), default='all')
+    parser.add_argument('--duration-s', type=float, default=30.0,
+                        help='audio streamed for the latency part (s)')
+    parser.add_argument('--quick', action='store_true',
+                        help='10 s of latency audio and 4 utterances in the loop')
+    parser.add_argument('--out', default='out/benchmarks/nodes', help='output directory')
+    parser.add_argument('--domain-id', type=int, default=None)
+    args = parser.parse_args(argv)
+    out_dir = Path(args.out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    from binaural_ssl.demo.run import private_domain_id
+    domain_id = args.domain_id if args.domain_id is not None else private_domain_id()
+    report = {}
+    if args.part in ('all', 'latency'):
+        duration = 10.0 if args.quick else args.duration_s
+        latency = measure_latency(duration, domain_id=domain_id, out_dir=out_dir)
+        report['latency'] = latency
+        print(f'ssl_node latency over {latency["audio_s"]:.0f} s of real-time speech '
+              f'({latency["estimates"]} estimates):')
+        if 'end_to_end_p50_ms' in latency:
+            print('  publish of the last chunk of a window -> /ssl/azimuth received: '
+                  f'p50 {latency["end_to_end_p50_ms"]:.1f} ms, '
+                  f'p99 {latency["end_to_end_p99_ms"]:.1f} ms')
+        if 'in_node_p50_ms' in latency:
+            print(f'  inside the node (chunk callback -> publish): '
+                  f'p50 {latency["in_node_p50_ms"]:.1f} ms, '
+                  f'p99 {latency["in_node_p99_ms"]:.1f} ms')
+    if args.part in ('all', 'loop'):
+        loop = measure_loop(quick=args.quick, domain_id=domain_id, out_dir=out_dir)
+        report['loop'] = loop
+        print('CPU per node during the closed loop (% of one core):')
+        for name, cpu in loop['cpu'].items():
+            print(f'  {name:22s} {cpu["percent"]:5.1f} %  ({cpu["cpu_s"]:.1f} s CPU in '
+                  f'{cpu["wall_s"]:.0f} s)')
+        print('SSL iterations to lock by start offset (track mode; nose-to-talker error at '
+              'SSL windows 1..6, deg):')
+        for row in loop['lock']:
+            errors = ' '.join(f'{e:5.1f}' for e in row['errors_deg'])
+            iterations = row['iterations_to_lock']
+            print(f'  offset {_offset_label(row["start_offset_deg"])} deg: '
+                  f'{"-" if iterations is None else iterations} iterations; errors {errors}')
+        if loop['failure']:
+            print(f'  (the loop stopped early: {loop["failure"]})')
+    (out_dir / 'node_benchmark.json').write_text(json.dumps(report, indent=1))
+    print(f'figures written to {out_dir / "node_benchmark.json"}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
