@@ -16,11 +16,13 @@ responses are interpolated linearly and the linearly interpolated delay is put b
 the ITD smooth and avoids the comb filtering of a plain linear cross-fade of two delayed
 responses. The pinna (spectral) cues are kept as measured.
 
-Level reference: every head is scaled so that its power gain, averaged over the measured
-horizontal directions, both ears and the band 100-8000 Hz, is 1 (0 dB). White noise of L dB
-SPL in the free field at the centre of the head (head absent) then gives about L dB SPL at the
-ears averaged over directions, while the direction-dependent gains (head shadow, pinna) stay
-as measured.
+Level reference (``normalize=True``, the default): every head is diffuse-field equalized over
+the horizontal plane (what all directions share, i.e. the ear canal resonance, microphone and
+measurement loudspeaker, is removed by one minimum-phase filter) and scaled so that its power
+gain, averaged over the measured horizontal directions, both ears and the band 100-8000 Hz,
+is 1 (0 dB). A source of L dB SPL in the free field at the centre of the head (head absent),
+speech or noise, then gives about L dB SPL at the ears averaged over directions, while the
+direction-dependent gains (head shadow, pinna) stay as measured.
 """
 
 import abc
@@ -42,6 +44,8 @@ SPEED_OF_SOUND_M_S = 343.0
 NORMALIZATION_BAND_HZ = (100.0, 8000.0)
 """Band over which a head's mean horizontal-plane power gain is set to 1 (level reference)."""
 
+_EQ_LIMIT_DB = 15.0
+_EQ_LOW_HZ = 150.0
 _DELAY_LOWPASS_HZ = 1500.0
 _DELAY_UPSAMPLING = 16
 _HRIR_CACHE_SIZE = 4096
@@ -140,6 +144,45 @@ def _estimate_ear_delays_s(irs: npt.NDArray[np.float64], azimuths_deg: npt.NDArr
     return delays
 
 
+def _diffuse_field_equalize(irs: npt.NDArray[np.float64],
+                            sample_rate_hz: int) -> npt.NDArray[np.float64]:
+    """
+    Remove what all directions share (ear canal, microphone, loudspeaker) from the responses.
+
+    The power spectrum averaged over the horizontal directions and both ears is smoothed in
+    third octaves and inverted (gain limited to +/-``_EQ_LIMIT_DB``, held constant below
+    ``_EQ_LOW_HZ``) as a minimum-phase filter of the responses' length, which is applied to
+    every response. Direction-dependent cues (ITD, ILD, pinna notches) stay.
+    """
+    taps = irs.shape[1]
+    n_fft = int(2 ** np.ceil(np.log2(8 * taps)))
+    freqs = np.fft.rfftfreq(n_fft, 1.0 / sample_rate_hz)
+    power = np.mean(np.abs(np.fft.rfft(irs, n=n_fft, axis=1)) ** 2, axis=(0, 2))
+    smoothed = np.empty_like(power)
+    for i, f in enumerate(freqs):
+        band = (freqs >= f * 2 ** (-1 / 6)) & (freqs <= f * 2 ** (1 / 6)) if f > 0 else \
+            freqs <= freqs[1]
+        smoothed[i] = power[band].mean()
+    low = freqs < _EQ_LOW_HZ
+    smoothed[low] = smoothed[np.argmax(~low)]
+    gain_db = -10.0 * np.log10(smoothed / np.median(smoothed[(freqs > 200) & (freqs < 8000)]))
+    gain_db = np.clip(gain_db, -_EQ_LIMIT_DB, _EQ_LIMIT_DB)
+    # Minimum phase from the magnitude by the real cepstrum (homomorphic method).
+    log_mag = np.concatenate([gain_db, gain_db[-2:0:-1]]) * (np.log(10.0) / 20.0)
+    cepstrum = np.fft.ifft(log_mag).real
+    fold = np.zeros(n_fft)
+    fold[0] = cepstrum[0]
+    fold[1:n_fft // 2] = 2.0 * cepstrum[1:n_fft // 2]
+    fold[n_fft // 2] = cepstrum[n_fft // 2]
+    equalizer = np.fft.ifft(np.exp(np.fft.fft(fold))).real[:taps]
+    equalizer *= np.concatenate([np.ones(taps - taps // 8),
+                                 np.hanning(2 * (taps // 8))[taps // 8:]])
+    out = scipy.signal.fftconvolve(irs, equalizer[None, :, None], axes=1)[:, :taps, :]
+    fade = taps // 16
+    out[:, taps - fade:, :] *= np.hanning(2 * fade)[fade:][None, :, None]
+    return out
+
+
 def _band_power(irs: npt.NDArray[np.float64], sample_rate_hz: int) -> float:
     """Mean power gain of ``(directions, taps, 2)`` responses over directions, ears, band."""
     n_fft = int(2 ** np.ceil(np.log2(max(irs.shape[1], 2 * sample_rate_hz // 50))))
@@ -164,7 +207,8 @@ class InterpolatedHead(HeadModel):
     name : str
         A name for messages.
     normalize : bool
-        Scale to the level reference of the module docstring (default True).
+        Diffuse-field equalize and scale to the level reference of the module docstring
+        (default True); False keeps the responses exactly as measured.
 
     """
 
@@ -205,6 +249,7 @@ class InterpolatedHead(HeadModel):
             irs = np.roll(irs, -start, axis=0)
             wrapped = wrapped[0] + np.mod(wrapped - wrapped[0], 360.0)
         if normalize:
+            irs = _diffuse_field_equalize(irs, self.measured_rate_hz)
             irs = irs / np.sqrt(_band_power(irs, self.measured_rate_hz))
         self.measured_azimuths_deg = wrapped
         self._irs = irs
