@@ -8,8 +8,8 @@ trained on (read from the model file's metadata): the 13 paper angles (azimuth -
 15-degree steps), off-grid frontal angles and rear talkers, in three conditions (Soundman-like,
 iCub-like, hard; see ``binaural_ssl.experiments.common.CONDITIONS``). Every method sees the
 same audio cut into the same windows as the Localizer. Only windows that hold speech (from the
-dry source's energy) are scored; a speech window a method leaves without an estimate counts as
-wrong for accuracy.
+dry source's energy, within ``SPEECH_WINDOW_DB`` of the utterance's loudest window) are
+scored; a speech window a method leaves without an estimate counts as wrong for accuracy.
 
 Printed per condition and method: 15-degree-bin accuracy on the 13 angles (``|error| < 7.5``
 deg) and on all frontal angles, mean absolute error (MAE) over frontal talkers, MAE within 30
@@ -35,14 +35,18 @@ from binaural_ssl.experiments.common import (
 import numpy as np
 import numpy.typing as npt
 
-OFF_GRID_QUICK_DEG = (-52.0, -8.0, 4.0, 23.0, 71.0)
+OFF_GRID_QUICK_DEG = (-67.0, -37.0, -8.0, 4.0, 23.0, 37.0, 52.0)
 OFF_GRID_FULL_DEG = (-83.0, -67.0, -52.0, -37.0, -23.0, -8.0, 4.0, 11.0, 23.0, 37.0, 52.0,
                      67.0, 83.0)
 REAR_QUICK_DEG = (135.0, -150.0)
 REAR_FULL_DEG = (105.0, 120.0, 135.0, 150.0, 165.0, -105.0, -120.0, -135.0, -150.0, -165.0)
 BIN_HALF_WIDTH_DEG = 7.5
-SPEECH_WINDOW_DB = 25.0
-"""A window holds speech when its dry-source energy is within this many dB of the loudest."""
+SPEECH_WINDOW_DB = 10.0
+"""A window holds speech when its dry-source energy is within this many dB of the loudest
+window of the utterance (onsets and tails weaker than that are not scored)."""
+LEAD_S = 1.0
+"""Silence before each utterance: the stream starts with room and fan noise only, as a live
+stream does, so that activity gates can learn the noise floor (those windows are not scored)."""
 CHUNK_FRAMES = 1024
 """The Localizer is fed in chunks of this size, as the node receives /audio/stereo."""
 
@@ -271,6 +275,8 @@ def _render_trials(condition, material, angle_sets, *, per_angle, head, sample_r
             for u_index in range(per_angle):
                 text, voice, mono, rate = material[
                     (a_index * per_angle + u_index + k_index) % len(material)]
+                mono = np.concatenate([np.zeros(int(LEAD_S * rate), np.float32),
+                                       np.asarray(mono, np.float32)])
                 rng = np.random.default_rng([seed, k_index, a_index, u_index])
                 audio = render_source(
                     mono, source_rate_hz=rate, azimuth_deg=float(azimuth),
@@ -419,7 +425,7 @@ def main(argv: list[str] | None = None) -> int:
         description='Biomimetic SSL against GCC-PHAT, SRP-PHAT and NormMUSIC on simulated audio.')
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument('--quick', action='store_true', default=True,
-                      help='13 + 5 off-grid + 2 rear angles, 1 utterance each (default)')
+                      help='13 + 7 off-grid + 2 rear angles, 1 utterance each (default)')
     mode.add_argument('--full', action='store_true',
                       help='13 + 13 off-grid + 10 rear angles, 3 utterances each')
     parser.add_argument('--conditions', nargs='+', default=list(CONDITIONS),
