@@ -231,6 +231,8 @@ class HeadController:
 
         return {
             'mode': self._config.mode,
+            'preferred_ear': self._config.preferred_ear,
+            'listening_offset_deg': self._config.listening_offset_deg,
             'state': self.state,
             'locked': self.locked,
             'iterations': self.iterations,

@@ -154,10 +154,9 @@ class HeadControllerNode(Node):
     def _apply_parameters(self, parameters) -> None:
         if not any(p.name in HeadControllerConfig.field_names() for p in parameters):
             return
-        old = self.core.config
         target = self.core.set_config(self._config_from_parameters(), now_s=self._now_s())
         changed = ', '.join(f'{p.name}={p.value}' for p in parameters)
-        self.get_logger().info(f'parameters set: {changed} (was mode {old.mode})')
+        self.get_logger().info(f'parameters set: {changed}')
         if target is not None:
             self._send(target, 'parameter change')
         self._publish_status()

@@ -1,0 +1,240 @@
+"""Teleop: the key -> command core, the node against a controller, the CLI, the pty UI."""
+
+import contextlib
+import math
+import os
+import pty
+import select
+import subprocess
+import sys
+import threading
+import time
+
+from binaural_ssl.control.teleop_keys import Command, decode_keys, TeleopState
+from binaural_ssl.errors import AuditionError
+from binaural_ssl.nodes.head_controller_node import HeadControllerNode
+from binaural_ssl.nodes.teleop import ControllerUnavailable, TeleopNode
+import pytest
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from test_head_controller_node import Harness, joint_state, wait_for
+
+
+def test_decode_keys():
+    """Arrows, Enter, Backspace, Escape, Ctrl-C and printable characters are named."""
+    data = b'\x1b[Da\x1b[C\x1bOD-3\x7f0\r\x1b\x03q\x01'
+    assert decode_keys(data) == ['left', 'a', 'right', 'left', '-', '3', 'backspace', '0',
+                                 'enter', 'escape', 'ctrl-c', 'q']
+
+
+def test_nudges_are_relative_to_the_current_target():
+    """Left is positive (REP 103); the base is the controller's target, else the yaw."""
+    state = TeleopState(step_deg=15.0)
+    assert state.handle_key('left') == [Command('goal', goal_deg=15.0)]
+    state.yaw_deg = 40.0
+    assert state.handle_key('right') == [Command('goal', goal_deg=25.0)]
+    state.update_status({'target_deg': -30.0, 'mode': 'track'})
+    assert state.handle_key('a') == [Command('goal', goal_deg=-15.0)]
+    assert state.handle_key('c') == [Command('goal', goal_deg=0.0)]
+
+
+def test_typing_an_angle():
+    """Digits start an entry, Backspace edits, Enter sends, Escape cancels, junk is refused."""
+    state = TeleopState()
+    for key in '-35':
+        assert state.handle_key(key) == []
+    assert state.handle_key('backspace') == []
+    assert any('> -3' in line for line in state.render())
+    assert state.handle_key('enter') == [Command('goal', goal_deg=-3.0)]
+    assert state.entry is None
+    state.handle_key('4')
+    state.handle_key('escape')
+    assert state.entry is None and 'cancelled' in state.message
+    for key in '1-':
+        state.handle_key(key)
+    assert state.handle_key('enter') == [] and 'not an angle' in state.message
+
+
+def test_mode_and_ear_cycle_and_quit():
+    """Cycle the mode with m (from the controller's mode), the ear with e; quit with q."""
+    state = TeleopState()
+    assert state.handle_key('m') == [Command('parameters', parameters={'mode': 'track'})]
+    state.update_status({'mode': 'track', 'preferred_ear': 'auto'})
+    assert state.handle_key('m') == [Command('parameters', parameters={'mode': 'listen'})]
+    state.update_status({'mode': 'hold', 'preferred_ear': 'right'})
+    assert state.handle_key('m') == [Command('parameters', parameters={'mode': 'track'})]
+    assert state.handle_key('e') == [Command('parameters', parameters={'preferred_ear': 'auto'})]
+    assert state.handle_key('q') == [Command('quit')]
+    assert state.handle_key('ctrl-c') == [Command('quit')]
+    assert state.handle_key('z') == [] and 'unknown key' in state.message
+
+
+def test_render_shows_the_head_state():
+    """The screen shows mode, lock, yaw, target, talker, ear and the reason."""
+    state = TeleopState()
+    assert 'no status yet' in state.render()[0]
+    state.update_status({'mode': 'listen', 'state': 'listening', 'locked': True,
+                         'iterations_to_lock': 2, 'target_deg': -50.0,
+                         'talker_world_deg': 0.5, 'ear': 'left', 'reason': None})
+    state.yaw_deg = -49.8
+    text = '\n'.join(state.render())
+    for part in ('mode: listen', 'locked: yes', 'iterations to lock: 2', 'yaw: -49.8 deg',
+                 'target: -50.0 deg', 'talker: +0.5 deg', 'ear: left', 'reason: -', 'q  quit'):
+        assert part in text
+
+
+@pytest.fixture
+def ros():
+    """Give a harness (private context, probe, executor) and tear it down."""
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    harness = Harness()
+    yield harness
+    harness.close()
+
+
+@contextlib.contextmanager
+def feeding_joint_states(ros, yaw_deg=0.0):
+    """Publish fresh /joint_states at 50 Hz from the probe while inside the block."""
+    pub = ros.probe.create_publisher(JointState, '/joint_states', 10)
+    stop = threading.Event()
+
+    def feed():
+        while not stop.is_set():
+            pub.publish(joint_state(ros.now_s(), yaw_deg))
+            time.sleep(0.02)
+
+    thread = threading.Thread(target=feed)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
+
+
+def sleep_spin(timeout_s):
+    """Wait while the harness executor spins the teleop node."""
+    time.sleep(timeout_s)
+
+
+@pytest.mark.ros
+def test_node_sends_goals_and_parameters_to_the_controller(ros):
+    """A goal turns the head (clamped at the limit); a mode change takes effect."""
+    controller = ros.add(HeadControllerNode(context=ros.context, parameter_overrides=[
+        Parameter('mode', value='hold')]))
+    teleop = ros.add(TeleopNode(context=ros.context, spin=sleep_spin))
+    with feeding_joint_states(ros):
+        assert wait_for(lambda: not controller.core.joint_states_stale, 5.0)
+        teleop.send_goal(120.0, timeout_s=5.0)
+        assert wait_for(lambda: controller.core.target_rad is not None)
+        assert math.degrees(controller.core.target_rad) == pytest.approx(90.0)
+        teleop.set_parameters_on_controller({'mode': 'listen', 'listening_offset_deg': 45.0})
+        assert controller.core.config.mode == 'listen'
+        assert controller.core.config.listening_offset_deg == 45.0
+        with pytest.raises(AuditionError, match="mode='dance': mode must be one of"):
+            teleop.set_parameters_on_controller({'mode': 'dance'})
+        assert wait_for(lambda: teleop.status.get('mode') == 'listen', 5.0)
+
+
+@pytest.mark.ros
+def test_node_fails_clearly_without_a_controller(ros):
+    """No controller: both forms time out with ControllerUnavailable."""
+    teleop = ros.add(TeleopNode(context=ros.context, controller='nobody', spin=sleep_spin))
+    with pytest.raises(ControllerUnavailable, match='/nobody/set_parameters not available'):
+        teleop.set_parameters_on_controller({'mode': 'hold'}, timeout_s=0.3)
+    with pytest.raises(ControllerUnavailable, match='no subscriber on /head/goal'):
+        teleop.send_goal(10.0, timeout_s=0.3)
+
+
+def private_env():
+    """Return an environment on the harness's private ROS domain, localhost only."""
+    return dict(os.environ, ROS_DOMAIN_ID=str(150 + os.getpid() % 80),
+                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
+
+
+def test_cli_without_controller_exits_non_zero():
+    """`teleop --goal-deg 30` with nobody listening: one error line, exit 1."""
+    proc = subprocess.run(
+        [sys.executable, '-m', 'binaural_ssl.nodes.teleop', '--goal-deg', '30', '--timeout-s',
+         '0.5'], capture_output=True, text=True, timeout=60, env=private_env(),
+        stdin=subprocess.DEVNULL)
+    assert proc.returncode == 1
+    lines = proc.stderr.strip().splitlines()
+    assert lines == ['teleop: error: no subscriber on /head/goal after 0.5 s: is '
+                     'head_controller_node running (same ROS_DOMAIN_ID)?']
+
+
+def test_keyboard_ui_needs_a_terminal():
+    """Without options and without a terminal the teleop says what to do and exits 2."""
+    proc = subprocess.run([sys.executable, '-m', 'binaural_ssl.nodes.teleop'],
+                          capture_output=True, text=True, timeout=60, env=private_env(),
+                          stdin=subprocess.DEVNULL)
+    assert proc.returncode == 2 and 'needs a terminal' in proc.stderr
+
+
+class PtyTeleop:
+    """The interactive teleop as a subprocess on a pseudo-terminal."""
+
+    def __init__(self):
+        self.master, slave = pty.openpty()
+        self.proc = subprocess.Popen(
+            [sys.executable, '-m', 'binaural_ssl.nodes.teleop', '--step-deg', '10'],
+            stdin=slave, stdout=slave, stderr=slave, env=private_env(), close_fds=True)
+        os.close(slave)
+        self.output = b''
+
+    def read_until(self, text: bytes, timeout_s: float = 15.0) -> bool:
+        """Read the screen until ``text`` appears after the last clear."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if text in self.output.rsplit(b'\x1b[2J', 1)[-1]:
+                return True
+            ready, _, _ = select.select([self.master], [], [], 0.05)
+            if ready:
+                try:
+                    self.output += os.read(self.master, 4096)
+                except OSError:
+                    break
+        return text in self.output.rsplit(b'\x1b[2J', 1)[-1]
+
+    def press(self, keys: bytes) -> None:
+        """Send key presses."""
+        os.write(self.master, keys)
+
+    def close(self) -> int:
+        """Wait for the process (kill it if it hangs); return its exit code."""
+        try:
+            return self.proc.wait(timeout=10.0)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            return self.proc.wait()
+        finally:
+            os.close(self.master)
+
+
+@pytest.mark.ros
+def test_keyboard_ui_in_a_pty_drives_the_controller(ros):
+    """Keys in a real terminal: m changes the mode, an angle + Enter moves the head, q quits."""
+    controller = ros.add(HeadControllerNode(context=ros.context))
+    with feeding_joint_states(ros):
+        ui = PtyTeleop()
+        try:
+            assert ui.read_until(b'mode: track'), ui.output.decode(errors='replace')
+            # Discovery of the controller's service across processes takes a moment.
+            assert wait_for(lambda: controller.count_subscribers('/head/goal') >= 1, 10.0)
+            deadline = time.monotonic() + 15.0
+            while controller.core.config.mode != 'listen' and time.monotonic() < deadline:
+                ui.press(b'm')
+                wait_for(lambda: controller.core.config.mode == 'listen', 1.0)
+            assert controller.core.config.mode == 'listen'
+            assert ui.read_until(b'mode: listen')
+            ui.press(b'-25\r')
+            assert wait_for(lambda: controller.core.target_rad is not None, 10.0)
+            assert math.degrees(controller.core.target_rad) == pytest.approx(-25.0)
+            assert ui.read_until(b'target: -25.0 deg')
+            ui.press(b'\x1b[D')   # nudge left from the target: -15
+            assert wait_for(lambda: abs(math.degrees(controller.core.target_rad) + 15.0) < 1e-6)
+            ui.press(b'q')
+        finally:
+            code = ui.close()
+    assert code == 0
