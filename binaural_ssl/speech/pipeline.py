@@ -17,6 +17,7 @@ from binaural_ssl.speech.detector import DetectorConfig, UtteranceDetector
 from binaural_ssl.speech.docks import DEFAULT_REJECT_THRESHOLD, DocksConfig, DocksMatcher
 from binaural_ssl.speech.engine import (ENGINE_SAMPLE_RATE_HZ, Hypothesis, make_engine,
                                         PocketSphinxConfig, RecognizerEngine)
+from binaural_ssl.speech.enhance import DenoiseConfig, spectral_subtraction
 import numpy as np
 import numpy.typing as npt
 
@@ -89,13 +90,17 @@ class SpeechPipeline:
         DOCKS rejection threshold (normalised phoneme distance).
     engine
         A ``RecognizerEngine``; default pocketsphinx with its general en-US language model.
+    denoise
+        Spectral subtraction of the steady ego noise on the chosen ear before decoding
+        (``binaural_ssl.speech.enhance``); ``None`` or ``False`` switches it off.
 
     """
 
     def __init__(self, domain: list[str], *, sample_rate_hz: int = 16000,
                  channel: str = 'louder', nbest: int = 10,
                  reject_threshold: float = DEFAULT_REJECT_THRESHOLD,
-                 engine: RecognizerEngine | None = None) -> None:
+                 engine: RecognizerEngine | None = None,
+                 denoise: DenoiseConfig | bool | None = True) -> None:
         if channel not in POLICIES:
             raise ParameterError(
                 f'channel policy must be one of {", ".join(POLICIES)}, got {channel!r}')
@@ -105,11 +110,23 @@ class SpeechPipeline:
             reject_threshold=reject_threshold, nbest=nbest))
         self.engine = engine if engine is not None else make_engine(
             'pocketsphinx', config=PocketSphinxConfig(mode='lm', nbest=nbest))
+        if denoise is True:
+            denoise = DenoiseConfig()
+        self.denoise: DenoiseConfig | None = denoise or None
 
     @property
     def domain(self) -> list[str]:
         """Return the (normalised) domain sentences."""
         return self.matcher.sentences
+
+    def prepare(self, mono: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
+        """Return the chosen ear ``(n,)`` as the engine hears it (16 kHz, denoised)."""
+        mono = resample(mono, from_rate_hz=self.sample_rate_hz,
+                        to_rate_hz=ENGINE_SAMPLE_RATE_HZ)
+        if self.denoise is not None:
+            mono = spectral_subtraction(mono, sample_rate_hz=ENGINE_SAMPLE_RATE_HZ,
+                                        config=self.denoise)
+        return mono
 
     def recognize(self, utterance_audio: npt.NDArray, *, start_s: float = 0.0,
                   end_s: float | None = None, azimuth_deg: float | None = None,
@@ -126,8 +143,7 @@ class SpeechPipeline:
             end_s = start_s + audio.shape[0] / self.sample_rate_hz
         mono, used = select_channel(audio, self.channel, azimuth_deg=azimuth_deg,
                                     noise_floor=noise_floor, sample_rate_hz=self.sample_rate_hz)
-        mono = resample(mono, from_rate_hz=self.sample_rate_hz,
-                        to_rate_hz=ENGINE_SAMPLE_RATE_HZ)
+        mono = self.prepare(mono)
         hypotheses = self.engine.decode(mono)
         match = self.matcher.match([h.text for h in hypotheses])
         return RecognitionResult(

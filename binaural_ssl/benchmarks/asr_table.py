@@ -1,0 +1,345 @@
+"""
+The paper's Table I on our own material: ``binaural-ssl benchmark asr [--quick|--full]``.
+
+The domain corpus is synthesized with several offline voices (``binaural_ssl.sim.tts``) and
+recognized in two conditions: ``clean`` (the voice's mono signal, headset-like) and
+``binaural`` (rendered with the KEMAR head at a listening angle, plus fan ego noise, cut by the
+utterance detector, reduced to the louder ear and denoised). Rows: pocketsphinx with its
+general language model (the raw recognizer, "Sp + NG"), pocketsphinx with the JSGF grammar of
+the domain ("Sp + FSG"), pocketsphinx with a unigram model of the domain words (analog of
+"Go + WoLi"), DOCKS on the 1-best and DOCKS on the 10-best (analog of "Go + SeLi (DOCKS)").
+Columns: WER and SER in %. DOCKS rows here never reject (as in the paper).
+
+Rejection: the threshold on DOCKS's normalised phoneme distance is calibrated on the train
+voices (smallest threshold with FRR <= 5 % on in-domain utterances) and then measured on the
+eval voices (FRR on in-domain sentences, FAR on ``config/out_of_domain.txt``). Also printed:
+the real-time factor of the whole chain (CPU time on one core / audio duration) and the time to
+match a 10-best list against 1000 domain sentences.
+"""
+
+import argparse
+import json
+import multiprocessing
+from pathlib import Path
+import sys
+import time
+
+from binaural_ssl.domain import CONFIG_DIR, default_domain_path, load_domain
+from binaural_ssl.errors import AuditionError
+import numpy as np
+
+ROWS = ('Sp + NG (raw)', 'Sp + FSG', 'Sp + WoLi (word list)', 'DOCKS 1-best', 'DOCKS 10-best')
+CONDITIONS = ('clean', 'binaural')
+PAD_S = 0.5
+MAX_FRR = 0.05
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog='binaural-ssl benchmark asr', description=__doc__
+                                     .split('\n\n')[0])
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument('--quick', action='store_true',
+                      help='a subset (default): a few minutes on 2 cores')
+    mode.add_argument('--full', action='store_true',
+                      help='all domain sentences and all out-of-domain sentences')
+    parser.add_argument('--sentences', type=int, default=None,
+                        help='in-domain sentences per voice (quick 24, full all)')
+    parser.add_argument('--ood', type=int, default=None,
+                        help='out-of-domain sentences per voice (quick 10, full all)')
+    parser.add_argument('--eval-voices', default=None,
+                        help='comma-separated voices measured (default: tts.EVAL_VOICES)')
+    parser.add_argument('--calib-voices', default=None,
+                        help='comma-separated voices for threshold calibration '
+                             '(default: 2 of tts.TRAIN_VOICES in quick mode, all in full)')
+    parser.add_argument('--azimuth-deg', type=float, default=45.0,
+                        help='head-relative talker azimuth of the binaural condition '
+                             "(default 45, the paper's best listening angle)")
+    parser.add_argument('--speech-db', type=float, default=60.0, help='speech level, dB SPL')
+    parser.add_argument('--noise-db', type=float, default=40.0,
+                        help='fan ego noise level at the ears, dB SPL (default 40)')
+    parser.add_argument('--no-denoise', action='store_true',
+                        help='skip spectral subtraction before decoding')
+    parser.add_argument('--jobs', type=int, default=1, help='worker processes (default 1)')
+    parser.add_argument('--seed', type=int, default=2018)
+    parser.add_argument('--json', metavar='PATH', default=None,
+                        help='also write every per-utterance record to this JSON file')
+    return parser
+
+
+# Worker state (one set of engines per process).
+_STATE: dict = {}
+
+
+def _init_worker(domain: list[str], denoise: bool) -> None:
+    from binaural_ssl.speech.engine import make_engine, PocketSphinxConfig
+    from binaural_ssl.speech.pipeline import SpeechPipeline
+
+    jsgf = CONFIG_DIR / 'domain.jsgf'
+    same_domain = load_domain(default_domain_path()) == domain
+    _STATE['pipeline'] = SpeechPipeline(domain, reject_threshold=1.0, denoise=denoise)
+    _STATE['fsg'] = make_engine('pocketsphinx', config=PocketSphinxConfig(
+        mode='jsgf', nbest=1, jsgf_path=str(jsgf) if same_domain and jsgf.is_file() else None),
+        domain=domain)
+    _STATE['words'] = make_engine('pocketsphinx', config=PocketSphinxConfig(
+        mode='words', nbest=1), domain=domain)
+
+
+def _run_item(item: tuple) -> dict:
+    """Recognize one (text, voice, in_domain, mono, rate, seed) item in both conditions."""
+    from binaural_ssl.audio import resample
+    from binaural_ssl.sim.render import render_source
+    from binaural_ssl.speech.channels import select_channel
+    from binaural_ssl.speech.detector import UtteranceDetector
+
+    text, voice, in_domain, mono, rate, seed, options = item
+    pipeline = _STATE['pipeline']
+    mono16 = resample(np.asarray(mono, np.float32), from_rate_hz=rate, to_rate_hz=16000)
+    mono16 = mono16 / max(float(np.max(np.abs(mono16))), 1e-9) * 0.3
+    pad = np.zeros(int(PAD_S * 16000), np.float32)
+    record = {'text': text, 'voice': voice, 'in_domain': in_domain}
+    for condition in CONDITIONS:
+        t_cpu = time.process_time()
+        if condition == 'clean':
+            signal = np.concatenate([pad, mono16, pad])
+            ear = pipeline.prepare(signal)
+            channel = 'mono'
+            detected = True
+            audio_s = signal.size / 16000
+        else:
+            rng = np.random.default_rng(seed)
+            binaural = render_source(np.concatenate([pad, mono16, pad]), source_rate_hz=16000,
+                                     azimuth_deg=options['azimuth_deg'],
+                                     speech_db_spl=options['speech_db'],
+                                     ego_noise_db_spl=options['noise_db'], rng=rng)
+            audio_s = binaural.shape[0] / 16000
+            t_cpu = time.process_time()
+            detector = UtteranceDetector(sample_rate_hz=16000)
+            utterances = detector.push(binaural) + detector.flush()
+            detected = bool(utterances)
+            if utterances:
+                first, last = utterances[0], utterances[-1]
+                start = int(round(first.start_s * 16000))
+                end = int(round(last.end_s * 16000))
+                segment = binaural[start:end]
+                floor = first.noise_floor
+            else:
+                segment, floor = binaural, None
+            picked, channel = select_channel(segment, 'louder', noise_floor=floor)
+            ear = pipeline.prepare(picked)
+        hypotheses = pipeline.engine.decode(ear) if detected else []
+        texts = [h.text for h in hypotheses]
+        match10 = pipeline.matcher.match(texts)
+        chain_cpu_s = time.process_time() - t_cpu
+        match1 = pipeline.matcher.match(texts[:1])
+        fsg = _STATE['fsg'].decode(ear) if detected else []
+        words = _STATE['words'].decode(ear) if detected else []
+        record[condition] = {
+            'detected': detected, 'channel': channel, 'audio_s': audio_s,
+            'chain_cpu_s': chain_cpu_s,
+            'raw': texts[0] if texts else '',
+            'nbest': texts,
+            'fsg': fsg[0].text if fsg else '',
+            'words': words[0].text if words else '',
+            'docks1': match1.sentence or '',
+            'docks10': match10.sentence or '',
+            'docks10_norm_distance': (1.0 if match10.normalized_distance is None
+                                      else match10.normalized_distance),
+        }
+    return record
+
+
+def _wer(reference: str, hypothesis: str) -> tuple[int, int]:
+    from rapidfuzz.distance import Levenshtein
+
+    ref, hyp = reference.split(), hypothesis.split()
+    return Levenshtein.distance(ref, hyp), len(ref)
+
+
+def _table(records: list[dict], condition: str) -> dict[str, tuple[float, float]]:
+    keys = {'Sp + NG (raw)': 'raw', 'Sp + FSG': 'fsg', 'Sp + WoLi (word list)': 'words',
+            'DOCKS 1-best': 'docks1', 'DOCKS 10-best': 'docks10'}
+    out = {}
+    inside = [r for r in records if r['in_domain']]
+    for row, key in keys.items():
+        errors = words = wrong = 0
+        for r in inside:
+            e, n = _wer(r['text'], r[condition][key])
+            errors, words = errors + e, words + n
+            wrong += r[condition][key] != r['text']
+        out[row] = (100.0 * errors / max(words, 1), 100.0 * wrong / max(len(inside), 1))
+    return out
+
+
+def _rates(records: list[dict], threshold: float) -> tuple[float, float]:
+    """Return (FAR, FRR) in % over both conditions at a threshold."""
+    accepted_ood = rejected_in = n_ood = n_in = 0
+    for r in records:
+        for condition in CONDITIONS:
+            d = r[condition]['docks10_norm_distance']
+            if r['in_domain']:
+                n_in += 1
+                rejected_in += d > threshold
+            else:
+                n_ood += 1
+                accepted_ood += d <= threshold
+    return 100.0 * accepted_ood / max(n_ood, 1), 100.0 * rejected_in / max(n_in, 1)
+
+
+def _calibrate(records: list[dict]) -> float:
+    """Return the smallest threshold with FRR <= 5 % on the in-domain records."""
+    distances = np.sort([r[c]['docks10_norm_distance'] for r in records if r['in_domain']
+                         for c in CONDITIONS])
+    if distances.size == 0:
+        return 1.0
+    allowed = int(np.floor(MAX_FRR * distances.size))
+    return float(distances[distances.size - 1 - allowed])
+
+
+def _match_time_ms(domain: list[str]) -> float:
+    from binaural_ssl.speech.docks import DocksMatcher
+
+    rng = np.random.default_rng(0)
+    words = sorted({w for s in domain for w in s.split()})
+    big = list(domain)
+    while len(big) < 1000:
+        big.append(' '.join(rng.choice(words, size=int(rng.integers(3, 8)))))
+    matcher = DocksMatcher(big[:1000])
+    hyps = [' '.join(rng.choice(words, size=5)) for _ in range(10)]
+    matcher.match(hyps)
+    times = []
+    for _ in range(50):
+        t0 = time.perf_counter()
+        matcher.match(hyps)
+        times.append(time.perf_counter() - t0)
+    return 1000.0 * float(np.median(times))
+
+
+def _items(sentences, voices, in_domain, seed, options):
+    from binaural_ssl.sim.tts import corpus_audio
+
+    items = []
+    for k, (text, voice, mono, rate) in enumerate(corpus_audio(sentences, voices,
+                                                               skip_missing=True)):
+        items.append((text, voice, in_domain, mono, rate, seed + k, options))
+    return items
+
+
+def _run(items, domain, denoise, jobs):
+    if jobs <= 1:
+        _init_worker(domain, denoise)
+        return [_run_item(item) for item in items]
+    with multiprocessing.get_context('fork').Pool(
+            jobs, initializer=_init_worker, initargs=(domain, denoise)) as pool:
+        return pool.map(_run_item, items, chunksize=2)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print the Table I analog; return 0 (1 on a user error)."""
+    args = _parser().parse_args(argv)
+    try:
+        return _main(args)
+    except AuditionError as exc:
+        print(f'benchmark asr: error: {exc}', file=sys.stderr)
+        return 1
+
+
+def _main(args: argparse.Namespace) -> int:
+    from binaural_ssl.domain import parse_domain
+    from binaural_ssl.sim import tts
+    from binaural_ssl.speech.docks import DEFAULT_REJECT_THRESHOLD
+
+    full = bool(args.full)
+    domain = load_domain()
+    ood_all = parse_domain((CONFIG_DIR / 'out_of_domain.txt').read_text(encoding='utf-8'),
+                           source='config/out_of_domain.txt')
+    n_sent = args.sentences or (len(domain) if full else 24)
+    n_ood = args.ood or (len(ood_all) if full else 10)
+    eval_voices = (args.eval_voices.split(',') if args.eval_voices else list(tts.EVAL_VOICES))
+    calib_voices = (args.calib_voices.split(',') if args.calib_voices else
+                    list(tts.TRAIN_VOICES if full else tts.TRAIN_VOICES[1:3]))
+    rng = np.random.default_rng(args.seed)
+    # Evaluation sentences spread over the whole domain; calibration uses other sentences.
+    order = rng.permutation(len(domain))
+    eval_sentences = [domain[i] for i in sorted(order[:n_sent])]
+    calib_pool = [domain[i] for i in sorted(order[n_sent:])] or eval_sentences
+    calib_sentences = calib_pool[:max(8, n_sent // 2)]
+    ood_order = rng.permutation(len(ood_all))
+    ood_eval = [ood_all[i] for i in sorted(ood_order[:n_ood])]
+    ood_calib = [ood_all[i] for i in sorted(ood_order[n_ood:])] or ood_eval
+    options = {'azimuth_deg': args.azimuth_deg, 'speech_db': args.speech_db,
+               'noise_db': args.noise_db}
+    print(f'# binaural-ssl benchmark asr ({"full" if full else "quick"}): '
+          f'{len(eval_sentences)} in-domain + {len(ood_eval)} out-of-domain sentences x '
+          f'{len(eval_voices)} eval voices ({", ".join(eval_voices)}); calibration on '
+          f'{", ".join(calib_voices)}', flush=True)
+    print(f'# binaural: KEMAR free field, azimuth {args.azimuth_deg:g} deg, speech '
+          f'{args.speech_db:g} dB SPL, fan ego noise {args.noise_db:g} dB SPL, louder ear, '
+          f'{"no denoise" if args.no_denoise else "spectral subtraction"}', flush=True)
+    t0 = time.time()
+    calib_items = (_items(calib_sentences, calib_voices, True, 10000, options)
+                   + _items(ood_calib, calib_voices, False, 20000, options))
+    eval_items = (_items(eval_sentences, eval_voices, True, 30000, options)
+                  + _items(ood_eval, eval_voices, False, 40000, options))
+    records_calib = _run(calib_items, domain, not args.no_denoise, args.jobs)
+    records = _run(eval_items, domain, not args.no_denoise, args.jobs)
+    elapsed = time.time() - t0
+
+    n_in = sum(r['in_domain'] for r in records)
+    print(f'\nTABLE I analog: {n_in} in-domain utterances per condition (WER / SER in %)')
+    print(f'| {"System":24s} | {"clean WER":>9s} | {"clean SER":>9s} | {"binaural WER":>12s} '
+          f'| {"binaural SER":>12s} |')
+    print(f'|{"-" * 26}|{"-" * 11}|{"-" * 11}|{"-" * 14}|{"-" * 14}|')
+    tables = {c: _table(records, c) for c in CONDITIONS}
+    for row in ROWS:
+        (cw, cs), (bw, bs) = tables['clean'][row], tables['binaural'][row]
+        print(f'| {row:24s} | {cw:9.2f} | {cs:9.2f} | {bw:12.2f} | {bs:12.2f} |')
+    missed = sum(not r['binaural']['detected'] for r in records)
+    print(f'binaural utterances not detected: {missed} of {len(records)}')
+
+    threshold = _calibrate(records_calib)
+    far_c, frr_c = _rates(records_calib, threshold)
+    far, frr = _rates(records, threshold)
+    far_d, frr_d = _rates(records, DEFAULT_REJECT_THRESHOLD)
+    print('\nRejection (DOCKS 10-best, normalised phoneme distance; both conditions pooled)')
+    print(f'calibrated threshold {threshold:.3f} (train voices: FAR {far_c:.1f} %, '
+          f'FRR {frr_c:.1f} %)')
+    print(f'eval voices at the calibrated threshold: FAR {far:.1f} % '
+          f'({sum(not r["in_domain"] for r in records) * 2} out-of-domain), '
+          f'FRR {frr:.1f} % ({n_in * 2} in-domain)')
+    print(f'eval voices at DEFAULT_REJECT_THRESHOLD {DEFAULT_REJECT_THRESHOLD:.2f}: '
+          f'FAR {far_d:.1f} %, FRR {frr_d:.1f} %')
+    for condition in CONDITIONS:
+        far_k, frr_k = _rates([{**r, **{c: r[condition] for c in CONDITIONS}}
+                               for r in records], DEFAULT_REJECT_THRESHOLD)
+        print(f'  {condition}: FAR {far_k:.1f} %, FRR {frr_k:.1f} % at the default')
+
+    cpu = sum(r['binaural']['chain_cpu_s'] for r in records)
+    dur = sum(r['binaural']['audio_s'] for r in records)
+    cpu_c = sum(r['clean']['chain_cpu_s'] for r in records)
+    dur_c = sum(r['clean']['audio_s'] for r in records)
+    print('\nSpeed')
+    print(f'chain RTF (binaural: detector + ear + denoise + pocketsphinx 10-best + DOCKS), '
+          f'CPU time on one core / audio: {cpu / max(dur, 1e-9):.3f}')
+    print(f'chain RTF (clean: denoise + pocketsphinx 10-best + DOCKS): '
+          f'{cpu_c / max(dur_c, 1e-9):.3f}')
+    print(f'DOCKS match of a 10-best list against 1000 sentences: '
+          f'{_match_time_ms(domain):.2f} ms (median of 50)')
+    per_voice = {}
+    for r in records:
+        if r['in_domain']:
+            v = per_voice.setdefault(r['voice'], [0, 0, 0])
+            v[0] += 1
+            v[1] += r['clean']['docks10'] != r['text']
+            v[2] += r['binaural']['docks10'] != r['text']
+    print('\nDOCKS 10-best SER per eval voice (clean / binaural, %): ' + ', '.join(
+        f'{v}: {100 * c / n:.0f} / {100 * b / n:.0f}' for v, (n, c, b) in per_voice.items()))
+    print(f'wall time {elapsed:.0f} s with {args.jobs} job(s)')
+    if args.json:
+        Path(args.json).write_text(json.dumps({'eval': records, 'calibration': records_calib,
+                                               'threshold': threshold}, indent=1),
+                                   encoding='utf-8')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
