@@ -1,0 +1,106 @@
+"""
+Helpers shared by the node integration tests (no tests here).
+
+``LoopProbe`` records, with receipt times, what the closed loop publishes: head controller
+status, neck yaw, SSL estimates, ground truth and trajectories. ``ssl_params`` selects the SSL
+model (the shipped default; ``BINAURAL_SSL_TEST_MODEL`` may point elsewhere while a model is
+being trained). ``start_loop`` starts mock neck, virtual room, SSL node and head controller as
+separate processes on the private domain.
+"""
+
+import json
+import math
+import os
+import threading
+import time
+
+from geometry_msgs.msg import PoseWithCovarianceStamped
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, String
+from trajectory_msgs.msg import JointTrajectory
+
+RELIABLE = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                      depth=100)
+STATUS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                    depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+BEST_EFFORT = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT,
+                         history=HistoryPolicy.KEEP_LAST, depth=100)
+
+
+def ssl_params(**extra) -> dict:
+    """Return ssl_node parameters: the model under test plus ``extra``."""
+    params = {'model_path': os.environ.get('BINAURAL_SSL_TEST_MODEL', '')}
+    params.update(extra)
+    return params
+
+
+def yaw_deg(orientation) -> float:
+    """Return the yaw (deg) of a quaternion rotating about z."""
+    return math.degrees(2.0 * math.atan2(orientation.z, orientation.w))
+
+
+class LoopProbe:
+    """Record the loop's topics; every list holds ``(time.monotonic(), value)``."""
+
+    def __init__(self, harness):
+        self.node = harness.create_node('loop_probe')
+        self.lock = threading.Lock()
+        self.status, self.yaw, self.ssl, self.talker = [], [], [], []
+        self.utterances, self.trajectories = [], []
+        node = self.node
+        node.create_subscription(String, '/head_controller/status',
+                                 self._add(self.status, lambda m: json.loads(m.data)), STATUS)
+        node.create_subscription(JointState, '/joint_states', self._add(
+            self.yaw, lambda m: math.degrees(m.position[list(m.name).index('neck_yaw')])),
+            BEST_EFFORT)
+        node.create_subscription(PoseWithCovarianceStamped, '/ssl/azimuth', self._add(
+            self.ssl, lambda m: yaw_deg(m.pose.pose.orientation)), RELIABLE)
+        node.create_subscription(Float64, '/scene/source_azimuth', self._add(
+            self.talker, lambda m: math.degrees(m.data)), RELIABLE)
+        node.create_subscription(String, '/scene/utterance',
+                                 self._add(self.utterances, lambda m: m.data), RELIABLE)
+        node.create_subscription(JointTrajectory, '/head_controller/joint_trajectory',
+                                 self._add(self.trajectories,
+                                           lambda m: math.degrees(m.points[0].positions[0])),
+                                 RELIABLE)
+
+    def _add(self, target, convert):
+        def callback(msg):
+            try:
+                value = convert(msg)
+            except (ValueError, IndexError, json.JSONDecodeError):
+                return
+            with self.lock:
+                target.append((time.monotonic(), value))
+        return callback
+
+    def latest(self, name):
+        """Return the newest value recorded in list ``name`` (None if empty)."""
+        with self.lock:
+            values = getattr(self, name)
+            return values[-1][1] if values else None
+
+    def since(self, name, t0):
+        """Return the values of list ``name`` received after ``t0``."""
+        with self.lock:
+            return [v for t, v in getattr(self, name) if t >= t0]
+
+    def yaw_range(self, t0, t1):
+        """Return (min, max) of the neck yaw received in [t0, t1]."""
+        with self.lock:
+            values = [v for t, v in self.yaw if t0 <= t <= t1]
+        return (min(values), max(values)) if values else (None, None)
+
+
+def start_loop(node_processes, *, mode='track', room=None, controller=None, neck=None,
+               ssl=None):
+    """Start mock neck, virtual room, ssl_node and head controller; return them by name."""
+    procs = {}
+    procs['neck'] = node_processes('mock_neck_node', params=dict(neck or {}))
+    procs['room'] = node_processes('virtual_room_node', params=dict(
+        {'min_subscribers': 1, 'start_delay_s': 1.0, 'gap_s': 1.0}, **(room or {})))
+    procs['ssl'] = node_processes('ssl_node', params=ssl_params(**(ssl or {})))
+    procs['controller'] = node_processes('head_controller_node', params=dict(
+        {'mode': mode}, **(controller or {})))
+    return procs
