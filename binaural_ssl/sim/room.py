@@ -170,6 +170,155 @@ def _source_position(room: RoomConfig, azimuth_world_deg: float,
     return tuple(float(v) for v in position)
 
 
+@dataclass(frozen=True)
+class RoomResponse:
+    """
+    A source in a room before the head: the arrivals at the head centre and the diffuse tail.
+
+    Built by ``room_response``; ``early`` and ``tail`` render it through a head for any head
+    yaw, so a renderer can follow a turning head without recomputing the room. All
+    amplitudes already carry the level scaling (module docstring).
+
+    Attributes
+    ----------
+    sample_rate_hz : int
+        Rate of the delays and of the tail.
+    length : int
+        Length of the room response without the head (samples).
+    delays : numpy.ndarray
+        ``(N,)`` arrival times (samples) of the direct sound (index 0) and the reflections.
+    amplitudes : numpy.ndarray
+        ``(N,)`` their pressure amplitudes.
+    world_azimuths_deg : numpy.ndarray
+        ``(N,)`` their horizontal directions in the room frame.
+    tail : numpy.ndarray
+        ``(directions, length)`` the late tail, one decaying noise per direction.
+    tail_world_azimuths_deg : numpy.ndarray
+        ``(directions,)`` the tail's directions in the room frame.
+
+    """
+
+    sample_rate_hz: int
+    length: int
+    delays: npt.NDArray[np.int64]
+    amplitudes: npt.NDArray[np.float64]
+    world_azimuths_deg: npt.NDArray[np.float64]
+    tail: npt.NDArray[np.float64]
+    tail_world_azimuths_deg: npt.NDArray[np.float64]
+
+    @property
+    def early_length(self) -> int:
+        """Return the number of samples up to the last early arrival (plus one)."""
+        return int(self.delays.max()) + 1
+
+    def early(self, head: HeadModel, *, head_yaw_deg: float = 0.0, include_direct: bool = True,
+              direct_azimuth_deg: float | None = None,
+              azimuth_step_deg: float = 1.0) -> npt.NDArray[np.float64]:
+        """
+        Render the direct sound and the early reflections, ``(early_length + taps - 1, 2)``.
+
+        Reflection directions are rounded to ``azimuth_step_deg``; the direct sound uses
+        ``direct_azimuth_deg`` (head-relative) when given, else its exact direction.
+        """
+        rate = self.sample_rate_hz
+        relative = self.world_azimuths_deg - float(head_yaw_deg)
+        rounded = np.round(relative / azimuth_step_deg) * azimuth_step_deg
+        taps = head.hrir(0.0, sample_rate_hz=rate).shape[0]
+        out = np.zeros((self.early_length + taps - 1, 2))
+        if include_direct:
+            azimuth = relative[0] if direct_azimuth_deg is None else direct_azimuth_deg
+            start = int(self.delays[0])
+            out[start:start + taps] += self.amplitudes[0] * head.hrir(float(azimuth),
+                                                                      sample_rate_hz=rate)
+        if self.delays.size > 1:
+            # One HRIR per distinct direction, then one delayed, scaled copy per reflection.
+            directions, which = np.unique(rounded[1:], return_inverse=True)
+            bank = np.stack([head.hrir(float(a), sample_rate_hz=rate) for a in directions])
+            for start, amplitude, k in zip(self.delays[1:], self.amplitudes[1:], which):
+                out[start:start + taps] += amplitude * bank[k]
+        return out
+
+    def tail_binaural(self, head: HeadModel, *, head_yaw_deg: float = 0.0,
+                      azimuth_step_deg: float = 1.0) -> npt.NDArray[np.float64]:
+        """Render the diffuse tail through the head, ``(length + taps - 1, 2)``."""
+        rate = self.sample_rate_hz
+        taps = head.hrir(0.0, sample_rate_hz=rate).shape[0]
+        out = np.zeros((self.length + taps - 1, 2))
+        for noise, world in zip(self.tail, self.tail_world_azimuths_deg):
+            direction = np.round((world - head_yaw_deg) / azimuth_step_deg) * azimuth_step_deg
+            response = head.hrir(float(direction), sample_rate_hz=rate).astype(np.float64)
+            out += scipy.signal.fftconvolve(noise[:, None], response, axes=0)
+        return out
+
+
+def room_response(room: RoomConfig, *, world_azimuth_deg: float, distance_m: float = 1.6,
+                  sample_rate_hz: int, rng: np.random.Generator) -> RoomResponse:
+    """
+    Compute the arrivals of a source at the head centre: image sources and a diffuse tail.
+
+    Parameters
+    ----------
+    room : RoomConfig
+        The room.
+    world_azimuth_deg : float
+        Direction of the source from the head centre in the room frame (deg).
+    distance_m : float
+        Its distance.
+    sample_rate_hz : int
+        Rate of the response.
+    rng : numpy.random.Generator
+        Randomness of the tail.
+
+    Returns
+    -------
+    RoomResponse
+        Scaled so that the omnidirectional energy is 1 (module docstring).
+
+    """
+    rate = validate_sample_rate(sample_rate_hz)
+    distance = validate_distance(distance_m)
+    if not isinstance(room, RoomConfig):
+        raise ParameterError(f'room must be a RoomConfig, got {type(room).__name__}')
+    if not isinstance(rng, np.random.Generator):
+        raise ParameterError(f'rng must be a numpy Generator, got {type(rng).__name__}')
+    world = float(world_azimuth_deg)
+    if not np.isfinite(world):
+        raise ParameterError(f'azimuth must be finite, got {world_azimuth_deg}')
+    source = _source_position(room, world, distance)
+    direct_s = distance / SPEED_OF_SOUND_M_S
+    early_end_s = direct_s + float(room.early_s)
+    images, damping = _image_sources(room, source, early_end_s)
+    head_m = np.asarray(room.head_m)
+    vectors = images - head_m[:, None]
+    distances = np.linalg.norm(vectors, axis=0)
+    order = np.argsort(distances, kind='stable')          # the direct sound first
+    vectors, distances, damping = vectors[:, order], distances[order], damping[order]
+    world_az = np.degrees(np.arctan2(vectors[1], vectors[0]))
+    world_az[0] = world
+    amplitudes = damping / distances                       # omni pressure, 1/r law
+    delays = np.round(distances / SPEED_OF_SOUND_M_S * rate).astype(np.int64)
+    length = int(np.ceil((direct_s + 1.2 * float(room.rt60_s)) * rate))
+    # Energies add (statistical room acoustics): the omni energy is the sum of squares.
+    omni_energy = float(np.sum(amplitudes ** 2))
+
+    # Late tail (3.): continue the image sources' energy with an exponential decay.
+    decay = 3.0 * np.log(10.0) / float(room.rt60_s)            # amplitude: -60 dB in RT60
+    t = np.arange(length) / rate
+    envelope = np.exp(-decay * (t - early_end_s))
+    window = (t >= early_end_s - 0.02) & (t < early_end_s)
+    late_images = (delays / rate >= early_end_s - 0.02) & (delays / rate < early_end_s)
+    image_energy = float(np.sum(amplitudes[late_images] ** 2))
+    tail_gain = np.sqrt(image_energy / np.sum(envelope[window] ** 2)) if image_energy > 0 else 0
+    fade = np.clip((t - early_end_s) / 0.005 + 1.0, 0.0, 1.0)
+    n_dirs = int(room.n_tail_directions)
+    tail_dirs = rng.uniform(-180.0, 180.0, n_dirs)
+    tail = rng.standard_normal((n_dirs, length)) * (tail_gain * envelope * fade / np.sqrt(n_dirs))
+    omni_energy += float(np.sum(tail ** 2))
+    scale = 1.0 / np.sqrt(omni_energy)
+    return RoomResponse(rate, length, delays, amplitudes * scale, world_az, tail * scale,
+                        tail_dirs)
+
+
 def room_ir_parts(head: HeadModel, *, azimuth_deg: float, distance_m: float = 1.6,
                   room: RoomConfig, sample_rate_hz: int, rng: np.random.Generator,
                   head_yaw_deg: float = 0.0, azimuth_step_deg: float = 1.0
@@ -180,69 +329,27 @@ def room_ir_parts(head: HeadModel, *, azimuth_deg: float, distance_m: float = 1.
     Both share one length and the level scaling of ``binaural_room_ir`` (their sum is the
     BRIR). ``direct`` holds only the direct sound (the HRIR at ``azimuth_deg``, delayed);
     ``reverberant`` the reflections and the tail, whose directions are rounded to
-    ``azimuth_step_deg``. ``StreamingRenderer`` renders the parts separately.
+    ``azimuth_step_deg``.
     """
-    rate = validate_sample_rate(sample_rate_hz)
-    distance = validate_distance(distance_m)
-    if not isinstance(room, RoomConfig):
-        raise ParameterError(f'room must be a RoomConfig, got {type(room).__name__}')
-    if not isinstance(rng, np.random.Generator):
-        raise ParameterError(f'rng must be a numpy Generator, got {type(rng).__name__}')
     azimuth = float(azimuth_deg)
     yaw = float(head_yaw_deg)
     if not (np.isfinite(azimuth) and np.isfinite(yaw)):
         raise ParameterError(f'azimuth_deg and head_yaw_deg must be finite, got {azimuth_deg}, '
                              f'{head_yaw_deg}')
-    source = _source_position(room, azimuth + yaw, distance)
-    direct_s = distance / SPEED_OF_SOUND_M_S
-    early_end_s = direct_s + float(room.early_s)
-    images, damping = _image_sources(room, source, early_end_s)
-    head_m = np.asarray(room.head_m)
-    vectors = images - head_m[:, None]
-    distances = np.linalg.norm(vectors, axis=0)
-    world_az = np.degrees(np.arctan2(vectors[1], vectors[0]))
-    relative_az = np.round((world_az - yaw) / azimuth_step_deg) * azimuth_step_deg
-    amplitudes = damping / distances                       # omni pressure, 1/r law
-    delays = np.round(distances / SPEED_OF_SOUND_M_S * rate).astype(int)
-    direct_index = int(np.argmin(distances))
-
-    hrir0 = head.hrir(azimuth, sample_rate_hz=rate)
-    taps = hrir0.shape[0]
-    length = int(np.ceil((direct_s + 1.2 * float(room.rt60_s)) * rate)) + taps
+    response = room_response(room, world_azimuth_deg=azimuth + yaw, distance_m=distance_m,
+                             sample_rate_hz=sample_rate_hz, rng=rng)
+    rate = response.sample_rate_hz
+    taps = head.hrir(azimuth, sample_rate_hz=rate).shape[0]
+    length = response.length + taps - 1
     direct = np.zeros((length, 2))
-    reverberant = np.zeros((length, 2))
-    # Energies add (statistical room acoustics): the omni energy is the sum of squares.
-    omni_energy = float(amplitudes[direct_index] ** 2)
-    direct[delays[direct_index]:delays[direct_index] + taps] += amplitudes[direct_index] * hrir0
-    for i in np.flatnonzero(np.arange(distances.size) != direct_index):
-        start = delays[i]
-        if start + taps > length:
-            continue
-        reverberant[start:start + taps] += amplitudes[i] * head.hrir(
-            float(relative_az[i]), sample_rate_hz=rate)
-        omni_energy += float(amplitudes[i] ** 2)
-
-    # Late tail (3.): continue the image sources' energy with an exponential decay.
-    decay = 3.0 * np.log(10.0) / float(room.rt60_s)            # amplitude: -60 dB in RT60
-    start = int(np.round(early_end_s * rate))
-    t = np.arange(length) / rate
-    envelope = np.exp(-decay * (t - early_end_s))
-    window = (t >= early_end_s - 0.02) & (t < early_end_s)
-    late_images = (delays / rate >= early_end_s - 0.02) & (delays / rate < early_end_s)
-    image_energy = float(np.sum(amplitudes[late_images] ** 2))
-    tail_gain = np.sqrt(image_energy / np.sum(envelope[window] ** 2)) if image_energy > 0 else 0
-    fade = np.clip((t - early_end_s) / 0.005 + 1.0, 0.0, 1.0) * (t >= early_end_s - 0.005)
-    n_dirs = int(room.n_tail_directions)
-    tail_dirs = rng.uniform(-180.0, 180.0, n_dirs)
-    noise = rng.standard_normal((n_dirs, length)) * (tail_gain * envelope * fade / np.sqrt(n_dirs))
-    noise[:, :max(0, start - int(0.005 * rate))] = 0.0
-    omni_energy += float(np.sum(noise ** 2))
-    for k in range(n_dirs):
-        direction = np.round((tail_dirs[k] - yaw) / azimuth_step_deg) * azimuth_step_deg
-        response = head.hrir(float(direction), sample_rate_hz=rate).astype(np.float64)
-        reverberant += scipy.signal.fftconvolve(noise[k][:, None], response, axes=0)[:length]
-    scale = 1.0 / np.sqrt(omni_energy)
-    return (direct * scale).astype(np.float32), (reverberant * scale).astype(np.float32)
+    start = int(response.delays[0])
+    direct[start:start + taps] = response.amplitudes[0] * head.hrir(azimuth, sample_rate_hz=rate)
+    reverberant = response.tail_binaural(head, head_yaw_deg=yaw,
+                                         azimuth_step_deg=azimuth_step_deg)
+    early = response.early(head, head_yaw_deg=yaw, include_direct=False,
+                           azimuth_step_deg=azimuth_step_deg)
+    reverberant[:early.shape[0]] += early
+    return direct.astype(np.float32), reverberant.astype(np.float32)
 
 
 def binaural_room_ir(head: HeadModel, *, azimuth_deg: float, distance_m: float = 1.6,

@@ -1,0 +1,261 @@
+"""
+Block-wise binaural rendering that follows a turning head (the virtual room's engine).
+
+``StreamingRenderer`` plays mono sources fixed in the world (the room frame, i.e. relative to
+the robot base) and renders them block by block relative to the head's *current* yaw, so a
+closed loop (SSL -> head controller -> neck -> audio) hears the consequences of its own
+turns. Each source is filtered by
+
+- an *early* filter: the direct sound (HRIR at the exact head-relative azimuth) plus, in a
+  room, the image-source reflections through the HRIRs of their own directions. It changes
+  with the yaw; when it does, the block is rendered with the old and the new filter and
+  cross-faded (raised cosine over the block), so the output is continuous.
+- in a room, a *late* filter: the diffuse tail (``binaural_ssl.sim.room``), computed once per
+  source and head-fixed (a diffuse field is the same in every direction, so turning the head
+  does not change it statistically).
+
+The head's fan ego noise (a continuous ``FanNoise`` stream) is added on top.
+"""
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+from binaural_ssl.angles import wrap_deg
+from binaural_ssl.audio import resample, validate_sample_rate
+from binaural_ssl.errors import ParameterError
+from binaural_ssl.sim.head import HeadModel, load_head, SPEED_OF_SOUND_M_S
+from binaural_ssl.sim.levels import scale_to_db_spl
+from binaural_ssl.sim.noise import FanNoise
+from binaural_ssl.sim.render import validate_distance, validate_mono, validate_speech_level
+from binaural_ssl.sim.room import room_response, RoomConfig, RoomResponse
+import numpy as np
+import numpy.typing as npt
+import scipy.signal
+
+AzimuthTrajectory = Callable[[float], float]
+"""A world azimuth (deg) as a function of the time since the source started (s)."""
+
+YAW_RESOLUTION_DEG = 0.1
+"""The early filter is rebuilt when the head-relative azimuth moves by more than this."""
+MOVE_RESOLUTION_DEG = 1.0
+"""A moving source's room reflections are recomputed every this many degrees."""
+
+
+@dataclass
+class _Source:
+    """One playing source and its filter state."""
+
+    ident: int
+    signal: npt.NDArray[np.float64]          # resampled, level-set, with the travel delay
+    azimuth: float | AzimuthTrajectory
+    position: int = 0                        # next sample of ``signal`` to feed
+    early_taps: int = 0
+    early: npt.NDArray[np.float64] | None = None
+    early_key: tuple | None = None
+    late: npt.NDArray[np.float64] | None = None
+    response: RoomResponse | None = None
+    response_world_deg: float | None = None
+    history: npt.NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+
+    def world_azimuth_deg(self, t_s: float) -> float:
+        """Return the source's world azimuth at ``t_s`` after its start."""
+        value = self.azimuth(t_s) if callable(self.azimuth) else self.azimuth
+        value = float(value)
+        if not np.isfinite(value):
+            raise ParameterError(f'source {self.ident}: azimuth at {t_s:.3f} s is not finite')
+        return value
+
+    @property
+    def remaining_frames(self) -> int:
+        """Return how many output frames the source still produces (signal + filter tails)."""
+        taps = max(self.early_taps, 0 if self.late is None else self.late.shape[0])
+        return max(0, self.signal.size - self.position + taps - 1)
+
+
+class StreamingRenderer:
+    """
+    Render world-fixed sources block by block for the head's current yaw.
+
+    Parameters
+    ----------
+    head : HeadModel or None
+        The head (None = the KEMAR).
+    sample_rate_hz : int
+        Output rate.
+    room : RoomConfig or None
+        None = free field.
+    ego_noise_db_spl : float or None
+        The fan ego noise level at the ears; None = no ego noise.
+    rng : numpy.random.Generator
+        Randomness (room tail, ego noise).
+    distance_m : float
+        Distance of the sources from the head centre (1.6 m as the paper's loudspeakers).
+
+    """
+
+    def __init__(self, head: HeadModel | None = None, *, sample_rate_hz: int = 16000,
+                 room: RoomConfig | None = None, ego_noise_db_spl: float | None = None,
+                 rng: np.random.Generator, distance_m: float = 1.6) -> None:
+        self.head = load_head('kemar') if head is None else head
+        if not isinstance(self.head, HeadModel):
+            raise ParameterError(f'head must be a HeadModel, got {type(self.head).__name__}')
+        if room is not None and not isinstance(room, RoomConfig):
+            raise ParameterError(f'room must be a RoomConfig or None, got {type(room).__name__}')
+        if not isinstance(rng, np.random.Generator):
+            raise ParameterError(f'rng must be a numpy Generator, got {type(rng).__name__}')
+        self.sample_rate_hz = validate_sample_rate(sample_rate_hz)
+        self.room = room
+        self.distance_m = validate_distance(distance_m)
+        self._rng = rng
+        self._noise = (None if ego_noise_db_spl is None else
+                       FanNoise(sample_rate_hz=self.sample_rate_hz,
+                                level_db_spl=ego_noise_db_spl, rng=rng))
+        self._sources: list[_Source] = []
+        self._next_id = 0
+        self.frames_rendered = 0
+        self._taps = self.head.hrir(0.0, sample_rate_hz=self.sample_rate_hz).shape[0]
+
+    @property
+    def busy(self) -> bool:
+        """Return True while a source still sounds (its signal or its reverberation)."""
+        return any(source.remaining_frames > 0 for source in self._sources)
+
+    @property
+    def time_s(self) -> float:
+        """Return the time rendered so far (s)."""
+        return self.frames_rendered / self.sample_rate_hz
+
+    def play(self, mono: npt.ArrayLike, *, source_rate_hz: int,
+             world_azimuth_deg: float | AzimuthTrajectory, speech_db_spl: float = 60.0) -> int:
+        """
+        Start a source now; return its id (for ``stop``).
+
+        Parameters
+        ----------
+        mono : numpy.ndarray
+            ``(frames,)`` source signal at ``source_rate_hz``.
+        source_rate_hz : int
+            Its rate.
+        world_azimuth_deg : float or callable
+            Its direction in the world (robot base) frame, REP 103 degrees; or a function of
+            the time since the start (s) for a moving talker.
+        speech_db_spl : float
+            Active level at the head position (``binaural_ssl.sim.render``).
+
+        """
+        signal = validate_mono(mono)
+        source_rate = validate_sample_rate(source_rate_hz)
+        level = validate_speech_level(speech_db_spl)
+        signal = resample(signal, from_rate_hz=source_rate, to_rate_hz=self.sample_rate_hz)
+        signal = scale_to_db_spl(signal, level, sample_rate_hz=self.sample_rate_hz)
+        source = _Source(self._next_id, signal.astype(np.float64), world_azimuth_deg)
+        world = source.world_azimuth_deg(0.0)
+        if self.room is None:
+            delay = int(round(self.distance_m / SPEED_OF_SOUND_M_S * self.sample_rate_hz))
+            source.signal = np.concatenate([np.zeros(delay), source.signal])
+            source.early_taps = self._taps
+        else:
+            self._update_response(source, world)
+            source.late = self._late_filter(source.response)
+        self._next_id += 1
+        self._sources.append(source)
+        return source.ident
+
+    def stop(self, ident: int | None = None) -> None:
+        """Stop one source (by id) or all sources at once, without their reverberation."""
+        self._sources = [s for s in self._sources if ident is not None and s.ident != ident]
+
+    def _update_response(self, source: _Source, world_deg: float) -> None:
+        source.response = room_response(self.room, world_azimuth_deg=world_deg,
+                                        distance_m=self.distance_m,
+                                        sample_rate_hz=self.sample_rate_hz, rng=self._rng)
+        source.response_world_deg = world_deg
+        source.early_taps = source.response.early_length + self._taps - 1
+
+    def _late_filter(self, response: RoomResponse) -> npt.NDArray[np.float64]:
+        """Return the head-fixed binaural tail, starting at time 0 of the response."""
+        return response.tail_binaural(self.head, head_yaw_deg=0.0)
+
+    def _early_filter(self, source: _Source, relative_deg: float, yaw_deg: float,
+                      world_deg: float) -> tuple[tuple, npt.NDArray[np.float64]]:
+        key = (round(relative_deg / YAW_RESOLUTION_DEG),)
+        if self.room is None:
+            if source.early is not None and source.early_key == key:
+                return key, source.early
+            return key, np.asarray(self.head.hrir(relative_deg,
+                                                  sample_rate_hz=self.sample_rate_hz),
+                                   dtype=np.float64)
+        if abs(wrap_deg(world_deg - source.response_world_deg)) >= MOVE_RESOLUTION_DEG:
+            self._update_response(source, world_deg)
+        key = key + (source.response_world_deg,)
+        if source.early is not None and source.early_key == key:
+            return key, source.early
+        early = source.response.early(self.head, head_yaw_deg=yaw_deg,
+                                      direct_azimuth_deg=relative_deg)
+        return key, early
+
+    def render(self, n_frames: int, *, head_yaw_deg: float) -> npt.NDArray[np.float32]:
+        """
+        Render the next block for the head's current yaw.
+
+        Parameters
+        ----------
+        n_frames : int
+            Block length (>= 1).
+        head_yaw_deg : float
+            The neck yaw now (REP 103 deg, positive = head turned left).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(n_frames, 2)`` float32, channel 0 = left ear.
+
+        """
+        if int(n_frames) != n_frames or not 1 <= n_frames <= 10 * self.sample_rate_hz:
+            raise ParameterError(f'n_frames must be a whole number between 1 and '
+                                 f'{10 * self.sample_rate_hz}, got {n_frames}')
+        yaw = float(head_yaw_deg)
+        if not np.isfinite(yaw):
+            raise ParameterError(f'head_yaw_deg must be finite, got {head_yaw_deg}')
+        n = int(n_frames)
+        out = np.zeros((n, 2))
+        for source in list(self._sources):
+            out += self._render_source(source, n, yaw)
+            if source.remaining_frames <= 0:
+                self._sources.remove(source)
+        if self._noise is not None:
+            out += self._noise.generate(n)
+        self.frames_rendered += n
+        return out.astype(np.float32)
+
+    def _render_source(self, source: _Source, n: int, yaw: float) -> npt.NDArray[np.float64]:
+        start_s = source.position / self.sample_rate_hz
+        world = source.world_azimuth_deg(max(0.0, start_s + 0.5 * n / self.sample_rate_hz))
+        relative = float(wrap_deg(world - yaw))
+        key, early = self._early_filter(source, relative, yaw, world)
+        block = source.signal[source.position:source.position + n]
+        if block.size < n:
+            block = np.concatenate([block, np.zeros(n - block.size)])
+        source.position += n
+        longest = max(early.shape[0], 0 if source.late is None else source.late.shape[0],
+                      0 if source.early is None else source.early.shape[0])
+        needed = longest - 1
+        if source.history.size < needed:
+            source.history = np.concatenate([np.zeros(needed - source.history.size),
+                                             source.history])
+        feed = np.concatenate([source.history, block])          # (needed + n,)
+        source.history = feed[feed.size - needed:] if needed > 0 else np.zeros(0)
+
+        def filtered(ir: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+            segment = feed[feed.size - n - ir.shape[0] + 1:]
+            return scipy.signal.fftconvolve(segment[:, None], ir, mode='valid', axes=0)
+
+        result = filtered(early)
+        if source.early is not None and source.early_key != key:
+            previous = filtered(source.early)
+            ramp = 0.5 - 0.5 * np.cos(np.pi * (np.arange(n) + 0.5) / n)
+            result = previous + (result - previous) * ramp[:, None]
+        source.early, source.early_key = early, key
+        if source.late is not None:
+            result = result + filtered(source.late)
+        return result
