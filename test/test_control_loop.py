@@ -3,7 +3,7 @@
 import math
 
 from binaural_ssl.control import HeadController, HeadControllerConfig, NeckSimulator
-from binaural_ssl.control.loop import noisy_ssl_model, run_closed_loop
+from binaural_ssl.control.loop import lock_statistics, noisy_ssl_model, run_closed_loop
 import numpy as np
 import pytest
 
@@ -115,3 +115,11 @@ def test_noisy_ssl_model_is_worse_at_the_sides(rng):
     front = [noisy_ssl_model(0.0, rng)[0] for _ in range(500)]
     side = [noisy_ssl_model(math.pi / 2, rng)[0] - math.pi / 2 for _ in range(500)]
     assert np.std(np.degrees(front)) < 1.5 < np.std(np.degrees(side))
+
+
+def test_lock_statistics_by_start_offset():
+    """Fig. 10a protocol: every trial locks, in 1 iteration at 0 deg and <= 3 everywhere."""
+    stats = lock_statistics((0, 45, 90), trials=4, seed=7, duration_s=8.0)
+    assert stats[0.0] == [1, 1, 1, 1]
+    assert all(r is not None and r <= 3 for runs in stats.values() for r in runs)
+    assert np.mean(stats[90.0]) >= np.mean(stats[0.0])

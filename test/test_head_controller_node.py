@@ -23,6 +23,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.time import Time
+from ros_test_utils import domain_id
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
@@ -35,7 +36,7 @@ class Harness:
 
     def __init__(self):
         self.context = Context()
-        rclpy.init(context=self.context, domain_id=150 + os.getpid() % 80)
+        rclpy.init(context=self.context, domain_id=domain_id())
         self.executor = SingleThreadedExecutor(context=self.context)
         self.probe = rclpy.create_node('probe', context=self.context)
         self.executor.add_node(self.probe)
@@ -194,7 +195,7 @@ def set_parameters(ros, **values):
 def test_bad_startup_parameters_raise():
     """Out-of-range or inconsistent overrides fail at start-up with a clear message."""
     context = Context()
-    rclpy.init(context=context, domain_id=150 + os.getpid() % 80)
+    rclpy.init(context=context, domain_id=domain_id())
     try:
         with pytest.raises(ParameterError, match='mode must be one of track, listen, hold'):
             HeadControllerNode(context=context,
@@ -213,7 +214,7 @@ def test_main_exits_non_zero_with_one_line(tmp_path):
     """A bad parameter file gives exit 1 and one clear line, no traceback."""
     params = tmp_path / 'bad.yaml'
     params.write_text('head_controller_node:\n  ros__parameters:\n    preferred_ear: middle\n')
-    env = dict(os.environ, ROS_DOMAIN_ID=str(150 + os.getpid() % 80),
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id()),
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     proc = subprocess.run(
         [sys.executable, '-m', 'binaural_ssl.nodes.head_controller_node', '--ros-args',

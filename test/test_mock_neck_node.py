@@ -9,6 +9,7 @@ from binaural_ssl.nodes.mock_neck_node import MockNeckNode
 from builtin_interfaces.msg import Duration
 import pytest
 from rclpy.parameter import Parameter
+from ros_test_utils import domain_id
 from sensor_msgs.msg import JointState
 from test_head_controller_node import Harness, wait_for
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -99,7 +100,7 @@ def test_publishing_can_be_paused_at_run_time(ros):
 
 def test_bad_initial_yaw_exits_with_one_line():
     """An initial yaw outside the limits is a clear start-up error."""
-    env = dict(os.environ, ROS_DOMAIN_ID=str(150 + os.getpid() % 80),
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id()),
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     proc = subprocess.run(
         [sys.executable, '-m', 'binaural_ssl.nodes.mock_neck_node', '--ros-args', '-p',

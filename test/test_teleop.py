@@ -16,6 +16,7 @@ from binaural_ssl.nodes.head_controller_node import HeadControllerNode
 from binaural_ssl.nodes.teleop import ControllerUnavailable, TeleopNode
 import pytest
 from rclpy.parameter import Parameter
+from ros_test_utils import domain_id
 from sensor_msgs.msg import JointState
 from test_head_controller_node import Harness, joint_state, wait_for
 
@@ -148,7 +149,7 @@ def test_node_fails_clearly_without_a_controller(ros):
 
 def private_env():
     """Return an environment on the harness's private ROS domain, localhost only."""
-    return dict(os.environ, ROS_DOMAIN_ID=str(150 + os.getpid() % 80),
+    return dict(os.environ, ROS_DOMAIN_ID=str(domain_id()),
                 ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
 
 

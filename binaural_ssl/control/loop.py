@@ -14,6 +14,7 @@ import math
 from typing import Callable
 
 from binaural_ssl.angles import wrap_rad
+from binaural_ssl.control.config import HeadControllerConfig
 from binaural_ssl.control.controller import HeadController
 from binaural_ssl.control.history import YawHistory
 from binaural_ssl.control.neck import NeckSimulator
@@ -137,3 +138,46 @@ def _deliver(controller, neck, history, trace, end_s, now_s, window_s, talker_wo
     if target is not None:
         neck.command(target, controller.move_duration_s(target, history.latest()[1]))
         trace.commands.append((now_s, target))
+
+
+def lock_statistics(offsets_deg=(0, 15, 30, 45, 60, 75, 90), *, trials: int = 20,
+                    mode: str = 'track', seed: int = 0, ssl_model: SslModel = noisy_ssl_model,
+                    duration_s: float = 12.0) -> dict[float, list[int | None]]:
+    """
+    Return the SSL iterations to lock per start offset (the paper's Fig. 10a protocol).
+
+    For each offset and trial the talker sits at world 0 and the head starts at ``-offset``
+    (alternating the side per trial); None marks a trial that never locked.
+    """
+    rng = np.random.default_rng(seed)
+    results: dict[float, list[int | None]] = {}
+    for offset in offsets_deg:
+        runs = []
+        for trial in range(trials):
+            start_deg = -offset if trial % 2 == 0 else offset
+            controller = HeadController(HeadControllerConfig(mode=mode))
+            neck = NeckSimulator(max_velocity_rad_s=math.radians(90.0),
+                                 max_acceleration_rad_s2=math.radians(360.0),
+                                 yaw_min_rad=-math.pi / 2, yaw_max_rad=math.pi / 2,
+                                 initial_yaw_rad=math.radians(start_deg), latency_s=0.02,
+                                 encoder_noise_rad=math.radians(0.1), seed=trial)
+            trace = run_closed_loop(controller, neck, talker_world_rad=lambda t: 0.0,
+                                    duration_s=duration_s, rng=rng, ssl_model=ssl_model)
+            runs.append(trace.iterations_to_lock[0] if trace.iterations_to_lock else None)
+        results[float(offset)] = runs
+    return results
+
+
+def main() -> None:
+    """Print iterations to lock by start offset with the simulated SSL model."""
+    stats = lock_statistics()
+    print('start offset (deg) | iterations to lock: mean  max  never locked')
+    for offset, runs in stats.items():
+        locked = [r for r in runs if r is not None]
+        mean = f'{np.mean(locked):.2f}' if locked else '-'
+        print(f'{offset:18.0f} | {mean:>24} {max(locked, default=0):4d} '
+              f'{runs.count(None):13d}')
+
+
+if __name__ == '__main__':
+    main()
