@@ -13,7 +13,7 @@ import argparse
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Declare the demo's options."""
     parser.add_argument('--quick', action='store_true',
-                        help='three utterances from three loudspeakers (about 40 s)')
+                        help='six utterances from three loudspeakers (about a minute)')
     parser.add_argument('--out', default='out/demo', metavar='DIR',
                         help='where the summary, plot and node logs go (default: out/demo)')
     parser.add_argument('--mode', choices=('listen', 'track'), default='listen',
@@ -22,9 +22,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='loudspeaker indices 0..12 (0 = -90 deg, 6 = front, 12 = +90) '
                              'the talker uses in turn')
     parser.add_argument('--per-speaker', type=int, metavar='N',
-                        help='utterances from each loudspeaker (default 2, --quick 1)')
+                        help='utterances from each loudspeaker (default 3, --quick 2)')
     parser.add_argument('--listening-offset-deg', type=float, default=50.0,
                         help='listen mode: talker azimuth relative to the nose (default 50)')
+    parser.add_argument('--model', default='', metavar='PATH',
+                        help='SSL model file (default: the shipped KEMAR model)')
     parser.add_argument('--seed', type=int, default=0, help='seed of sentences and noise')
     parser.add_argument('--domain-id', type=int,
                         help='ROS_DOMAIN_ID to use (default: a private one from the pid)')
@@ -38,5 +40,5 @@ def run(args: argparse.Namespace) -> int:
         out_dir=args.out, quick=args.quick, mode=args.mode,
         speaker_sequence=tuple(args.speakers) if args.speakers else None,
         utterances_per_speaker=args.per_speaker, seed=args.seed, domain_id=args.domain_id,
-        listening_offset_deg=args.listening_offset_deg)
+        listening_offset_deg=args.listening_offset_deg, model_path=args.model)
     return run_demo(options)

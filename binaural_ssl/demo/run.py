@@ -39,6 +39,7 @@ class DemoOptions:
     domain_id: int | None = None
     startup_timeout_s: float = 60.0
     listening_offset_deg: float = 50.0
+    model_path: str = ''
 
     def __post_init__(self) -> None:
         """Validate the choices."""
@@ -62,7 +63,7 @@ class DemoOptions:
         """Return the utterances spoken from each loudspeaker."""
         if self.utterances_per_speaker is not None:
             return self.utterances_per_speaker
-        return 1 if self.quick else 2
+        return 2 if self.quick else 3
 
 
 def private_domain_id() -> int:
@@ -79,12 +80,12 @@ def build_launcher(options: DemoOptions, *, env: dict, log):
     launcher.add_node('virtual_room_node', required=True, params={
         'speaker_sequence': list(options.sequence),
         'utterances_per_speaker': options.per_speaker,
-        'gap_s': 1.2 if options.quick else 1.5,
+        'gap_s': 1.0,
         'start_delay_s': 2.0,
         'min_subscribers': 2,             # the SSL node and the ASR bridge
         'seed': options.seed,
     })
-    launcher.add_node('ssl_node', required=True)
+    launcher.add_node('ssl_node', required=True, params={'model_path': options.model_path})
     launcher.add_node('head_controller_node', required=True, params={
         'mode': options.mode, 'listening_offset_deg': options.listening_offset_deg})
     launcher.add_node('asr_bridge_node', required=True)
@@ -207,6 +208,7 @@ def collect_demo(options: DemoOptions, *, stream=None, show_status: bool = True)
     (out_dir / 'summary.json').write_text(json.dumps(
         {'options': asdict(options), 'cpu': cpu,
          'utterances': [asdict(s) for s in summaries]}, indent=1))
+    (out_dir / 'timeline.json').write_text(json.dumps(asdict(timeline)))
     plot_timeline(timeline, summaries, out_dir / 'timeline.png')
     print(f'plot: {out_dir / "timeline.png"}; summary: {out_dir / "summary.txt"}',
           file=stream, flush=True)

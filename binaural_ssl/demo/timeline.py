@@ -114,10 +114,20 @@ def summarize(timeline: Timeline, *, end_s: float, mode: str = 'listen',
     """Cut the timeline into utterances and summarize each (see the module docstring)."""
     summaries = []
     starts = timeline.utterances
+    bounds = [(start_s, starts[i + 1][0] if i + 1 < len(starts) else end_s)
+              for i, (start_s, _) in enumerate(starts)]
+    owner = {}          # ASR result index -> utterance index (largest time overlap)
+    for k, (_, r) in enumerate(timeline.asr):
+        try:
+            r_start, r_end = float(r['start_s']), float(r['end_s'])
+        except (KeyError, TypeError, ValueError):
+            continue
+        overlaps = [min(r_end, b) - max(r_start, a) for a, b in bounds]
+        if overlaps and max(overlaps) > 0:
+            owner[k] = int(np.argmax(overlaps))
     for i, (start_s, text) in enumerate(starts):
-        stop_s = starts[i + 1][0] if i + 1 < len(starts) else end_s
-        results = [r for _, r in timeline.asr
-                   if start_s - 0.5 <= float(r.get('start_s', -1e9)) < stop_s - 0.5]
+        stop_s = bounds[i][1]
+        results = [r for k, (_, r) in enumerate(timeline.asr) if owner.get(k) == i]
         result = _pick_result(results)
         talker_deg = timeline.talker_at(stop_s - 1e-3)
         estimates = []
@@ -198,9 +208,10 @@ def plot_timeline(timeline: Timeline, summaries: list[UtteranceSummary], path) -
 
     fig, ax = plt.subplots(figsize=(11, 4.5), dpi=110)
     if timeline.talker:
-        t = [s for s, _ in timeline.talker]
-        ax.step(t, [a for _, a in timeline.talker], where='post', color='tab:red', lw=2,
-                label='talker (world)')
+        end_s = max([t for t, _ in timeline.yaw] + [t for t, _ in timeline.talker])
+        t = [s for s, _ in timeline.talker] + [end_s]
+        values = [a for _, a in timeline.talker] + [timeline.talker[-1][1]]
+        ax.step(t, values, where='post', color='tab:red', lw=2, label='talker (world)')
     if timeline.yaw:
         ax.plot([s for s, _ in timeline.yaw], [y for _, y in timeline.yaw], color='tab:blue',
                 lw=1.5, label='head yaw')

@@ -49,7 +49,9 @@ TRUTH_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
 JOINT_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT,
                        history=HistoryPolicy.KEEP_LAST, depth=5)
 
-MAX_CATCH_UP_CHUNKS = 8
+# Behind real time by more than this (a busy machine), the room skips ahead instead of
+# catching up: the subscribers see a gap rather than a long burst of stale audio.
+MAX_LAG_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -186,6 +188,7 @@ class VirtualRoomNode(Node):
         self.head_yaw_rad = 0.0
         self.joint_states = 0
         self.chunks = 0
+        self.skipped_chunks = 0
         self.next_item = 0
         self.current: PlaylistItem | None = None
         self.finished = False
@@ -266,13 +269,14 @@ class VirtualRoomNode(Node):
             self._started_at = time.monotonic()
         elapsed_s = (time.monotonic() - self._started_at) * self.speed
         due = int(elapsed_s * self.sample_rate_hz / self.chunk_frames) + 1 - self.chunks
-        if due > MAX_CATCH_UP_CHUNKS:
+        if due * self.chunk_frames / self.sample_rate_hz > MAX_LAG_S:
             # Far behind (machine busy): skip ahead rather than flood the subscribers.
             self.get_logger().warning(
                 f'virtual room {due} chunks behind real time; skipping ahead',
                 throttle_duration_sec=5.0)
             self._started_at += (due - 1) * self.chunk_frames / self.sample_rate_hz / \
                 self.speed
+            self.skipped_chunks += due - 1
             due = 1
         for _ in range(max(due, 0)):
             self.step()
