@@ -1,0 +1,381 @@
+"""
+The streaming localizer: audio chunks in, one ``Estimate`` per analysis window out.
+
+Pipeline per window (Sec. II): gammatone filterbank (state kept across chunks) -> phase-locked
+spikes -> MSO (ITD) and LSO (ILD) counts -> IC (Eq. 1) -> channel softmax (Eq. 9) -> MLP
+(Eq. 10) -> posterior over the trained angles; then optionally the Bayesian tracking filter,
+and a continuous azimuth by interpolating the posterior around its peak. An activity gate
+(band-energy noise-floor tracker) marks windows of silence or steady ego noise as inactive;
+those carry no azimuth.
+"""
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+import math
+from pathlib import Path
+import time
+
+from binaural_ssl.angles import mirror_front_back_deg, wrap_deg
+from binaural_ssl.audio import read_stereo_wav, resample, validate_stereo
+from binaural_ssl.errors import ModelError, ParameterError
+from binaural_ssl.localization.features import window_features
+from binaural_ssl.localization.gate import ActivityGate
+from binaural_ssl.localization.ic import channel_softmax, ic_posterior, ic_response
+from binaural_ssl.localization.mlp import MLPClassifier
+from binaural_ssl.localization.model import load_model, SSLModel
+from binaural_ssl.localization.tracking import BinTracker
+import numpy as np
+import numpy.typing as npt
+
+
+def _check_range(name: str, value: float, low: float, high: float, unit: str = '') -> None:
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or not (
+            math.isfinite(value) and low <= value <= high):
+        raise ParameterError(f'{name} must be between {low:g} and {high:g}{unit}, got {value}')
+
+
+@dataclass(frozen=True)
+class LocalizerConfig:
+    """
+    Run-time settings of the localizer (the model fixes the rest).
+
+    Attributes
+    ----------
+    sample_rate_hz : int
+        Rate of the incoming audio; must equal the model's.
+    window_s, hop_s : float
+        Analysis window length and hop (one estimate per hop once a window is full).
+    activity_db : float
+        Band-power excess over the noise floor (mean over the quarter of the bands that
+        rise most) that makes a window active.
+    noise_floor_s : float
+        History of the noise-floor tracker.
+    silence_db : float
+        Windows whose loudest band is below this (dB re full scale) are silent.
+    tracking : bool
+        Integrate windows over time with the Bayesian bin filter (off by default).
+    tracking_speed_deg_s : float
+        Largest expected angular speed of the talker (motion model width).
+    tracking_jump_probability : float
+        Probability per hop that the talker jumps anywhere.
+    use_mlp : bool
+        Classify with the MLP (Eq. 10); False uses the IC posterior alone.
+    ambiguity_ratio : float
+        Full-circle models: flag front/back ambiguity when the posterior mass around the
+        mirror direction is at least this fraction of the mass around the estimate.
+    device : str
+        torch device of the MLP ('cpu' or 'cuda').
+
+    """
+
+    sample_rate_hz: int = 16000
+    window_s: float = 0.5
+    hop_s: float = 0.25
+    activity_db: float = 3.5
+    noise_floor_s: float = 4.0
+    silence_db: float = -90.0
+    tracking: bool = False
+    tracking_speed_deg_s: float = 60.0
+    tracking_jump_probability: float = 0.05
+    use_mlp: bool = True
+    ambiguity_ratio: float = 0.5
+    device: str = 'cpu'
+
+    def __post_init__(self) -> None:
+        """Validate every value against its bound."""
+        _check_range('sample_rate_hz', self.sample_rate_hz, 8000, 192000, ' Hz')
+        _check_range('window_s', self.window_s, 0.05, 2.0, ' s')
+        _check_range('hop_s', self.hop_s, 0.01, self.window_s, ' s (window_s)')
+        _check_range('activity_db', self.activity_db, 0.0, 40.0, ' dB')
+        _check_range('noise_floor_s', self.noise_floor_s, self.window_s, 60.0,
+                     ' s (window_s..60)')
+        _check_range('silence_db', self.silence_db, -200.0, 0.0, ' dB')
+        _check_range('tracking_speed_deg_s', self.tracking_speed_deg_s, 0.0, 1000.0,
+                     ' deg/s')
+        _check_range('tracking_jump_probability', self.tracking_jump_probability, 0.0, 1.0)
+        _check_range('ambiguity_ratio', self.ambiguity_ratio, 0.0, 1.0)
+
+
+@dataclass
+class Estimate:
+    """
+    The result of one analysis window.
+
+    Attributes
+    ----------
+    t_end_s : float
+        Time of the end of the window from the start of the stream, s.
+    azimuth_deg : float
+        Head-relative azimuth (REP 103, degrees, continuous); NaN when inactive.
+    confidence : float
+        Largest posterior probability (Eq. 10), 0..1; 0 when inactive.
+    variance_deg2 : float
+        Posterior variance of the azimuth, deg^2 (inf when inactive).
+    posterior : np.ndarray, shape (K,)
+        Probability per bin of ``Localizer.bin_centres_deg`` (sums to 1; uniform when
+        inactive).
+    active : bool
+        The window holds a sound (activity gate).
+    front_back_ambiguous : bool
+        The estimate may be the mirror image (180 - azimuth) of the true direction: always
+        for a frontal-only model away from +-90 deg; for a full-circle model when the posterior
+        holds comparable mass at the mirror direction.
+    compute_s : float
+        Processing time of this window (features, classification, tracking), s.
+    excess_db : float
+        Band-power excess over the noise floor (activity gate), dB.
+
+    """
+
+    t_end_s: float
+    azimuth_deg: float
+    confidence: float
+    variance_deg2: float
+    posterior: npt.NDArray[np.float64]
+    active: bool
+    front_back_ambiguous: bool
+    compute_s: float = 0.0
+    excess_db: float = field(default=float('nan'))
+
+    def to_dict(self) -> dict:
+        """Return the INTERFACES.md JSON keys (``t_s, azimuth_deg, confidence, active``)."""
+        return {'t_s': round(self.t_end_s, 4),
+                'azimuth_deg': (None if not math.isfinite(self.azimuth_deg)
+                                else round(self.azimuth_deg, 2)),
+                'confidence': round(self.confidence, 4),
+                'active': bool(self.active)}
+
+
+def summarize_posterior(posterior: npt.NDArray[np.float64], *,
+                        centres_deg: npt.NDArray[np.float64], full_circle: bool
+                        ) -> tuple[float, float, float]:
+    """
+    Return ``(azimuth_deg, confidence, variance_deg2)`` of a posterior over bins.
+
+    The azimuth is the posterior-weighted mean of the peak bin and its two neighbours (on the
+    circle for a full-circle model), which is continuous between bin centres; the variance is
+    the posterior's second moment about it plus 1 deg^2 (resolution floor).
+    """
+    k = int(np.argmax(posterior))
+    n = posterior.size
+    if full_circle:
+        idx = np.array([(k - 1) % n, k, (k + 1) % n])
+    else:
+        idx = np.arange(max(0, k - 1), min(n, k + 2))
+    offsets = wrap_deg(centres_deg[idx] - centres_deg[k])
+    weights = posterior[idx]
+    azimuth = float(wrap_deg(centres_deg[k] + np.sum(weights * offsets) / np.sum(weights)))
+    diff = centres_deg - azimuth
+    if full_circle:
+        diff = wrap_deg(diff)
+    variance = float(np.sum(posterior * diff ** 2)) + 1.0
+    return azimuth, float(posterior[k]), variance
+
+
+class Localizer:
+    """Streaming binaural sound source localizer (see the module docstring)."""
+
+    def __init__(self, model: SSLModel, *, config: LocalizerConfig | None = None) -> None:
+        """Check the model against the configuration and set up the streaming state."""
+        if config is None:
+            config = LocalizerConfig(sample_rate_hz=model.sample_rate_hz)
+        if config.sample_rate_hz != model.sample_rate_hz:
+            raise ModelError(
+                f'the model is for {model.sample_rate_hz} Hz audio but the localizer is '
+                f'configured for {config.sample_rate_hz} Hz; resample the audio or use a model '
+                f'trained at {config.sample_rate_hz} Hz (binaural-ssl train --sample-rate)')
+        self.model = model
+        self.config = config
+        self.sample_rate_hz = model.sample_rate_hz
+        self.bin_centres_deg = np.asarray(model.angles_deg, dtype=np.float64)
+        self.full_circle = model.full_circle
+        self._spacing = float(np.min(np.diff(self.bin_centres_deg))) \
+            if self.bin_centres_deg.size > 1 else 360.0
+        self._win = int(round(config.window_s * self.sample_rate_hz))
+        self._hop = int(round(config.hop_s * self.sample_rate_hz))
+        self._mlp = MLPClassifier(model.mlp, device=config.device) if config.use_mlp else None
+        self._filterbank = model.spec.make_filterbank()
+        self._gate = ActivityGate(model.spec.n_channels, sample_rate_hz=self.sample_rate_hz,
+                                  activity_db=config.activity_db,
+                                  floor_s=config.noise_floor_s, silence_db=config.silence_db)
+        self._tracker = BinTracker(self.bin_centres_deg, full_circle=self.full_circle,
+                                   speed_deg_s=config.tracking_speed_deg_s, hop_s=config.hop_s,
+                                   jump_probability=config.tracking_jump_probability)
+        self.reset()
+
+    @classmethod
+    def from_file(cls, path: str | Path | None = None, *,
+                  config: LocalizerConfig | None = None) -> 'Localizer':
+        """Load a model file (None = the shipped default KEMAR model) and build a localizer."""
+        return cls(load_model(path), config=config)
+
+    def reset(self) -> None:
+        """Start a new stream: zero filter state, gate history, tracker and clock."""
+        self._filterbank.reset()
+        self._gate.reset()
+        self._tracker.reset()
+        n_ch = self.model.spec.n_channels
+        self._buffer = np.zeros((2, n_ch, 0))
+        self._buffer_start = 0
+        self._total = 0
+        self._next_end = self._win
+        self.timing = {'compute_s': 0.0, 'audio_s': 0.0, 'windows': 0}
+
+    def process(self, chunk: npt.NDArray) -> list[Estimate]:
+        """
+        Feed the next audio chunk; return the estimates of the windows it completes.
+
+        Parameters
+        ----------
+        chunk : np.ndarray, shape (n, 2), float32 in [-1, 1] or int16
+            Left, right ear. Any ``n`` (also 0); the result does not depend on how a signal
+            is cut into chunks.
+
+        Returns
+        -------
+        list of Estimate
+            One per window ending inside this chunk, in time order.
+
+        """
+        audio = validate_stereo(chunk, name='audio chunk', allow_empty=True)
+        started = time.perf_counter()
+        bands = self._filterbank.process(audio)
+        self._gate.push(bands)
+        self._buffer = np.concatenate([self._buffer, bands], axis=2)
+        self._total += audio.shape[0]
+        out = []
+        while self._next_end <= self._total:
+            lo = self._next_end - self._win - self._buffer_start
+            window = self._buffer[:, :, lo:lo + self._win]
+            out.append(self._estimate(window, end_sample=self._next_end, gated=True))
+            self._next_end += self._hop
+        keep_from = self._next_end - self._win - self._buffer_start
+        if keep_from > 0:
+            self._buffer = self._buffer[:, :, keep_from:]
+            self._buffer_start += keep_from
+        self.timing['compute_s'] += time.perf_counter() - started
+        self.timing['audio_s'] += audio.shape[0] / self.sample_rate_hz
+        self.timing['windows'] += len(out)
+        return out
+
+    def flush(self) -> list[Estimate]:
+        """
+        End the stream, then ``reset()``.
+
+        A stream shorter than one window gets one estimate, its window completed with
+        silence; otherwise the audio after the last full window (less than a hop) is dropped,
+        as padding it would analyse an artificial offset.
+        """
+        out = []
+        if 0 < self._total < self._win:
+            out = self.process(np.zeros((self._win - self._total, 2), dtype=np.float32))
+        self.reset()
+        return out
+
+    def _classify(self, s_mso: npt.NDArray[np.float64], s_lso: npt.NDArray[np.float64],
+                  use_mlp: bool) -> npt.NDArray[np.float64]:
+        s_ic = ic_response(s_mso, s_lso, self.model.ic)                        # Eq. (1)
+        if use_mlp:
+            if self._mlp is None:
+                self._mlp = MLPClassifier(self.model.mlp, device=self.config.device)
+            inputs = channel_softmax(s_ic, gain=self.model.softmax_gain)        # Eq. (9)
+            return self._mlp.posterior(inputs[None])[0]                         # Eq. (10)
+        return ic_posterior(s_ic, gain=self.model.ic_gain)
+
+    def _estimate(self, window: npt.NDArray[np.float64], *, end_sample: int, gated: bool,
+                  use_mlp: bool | None = None) -> Estimate:
+        started = time.perf_counter()
+        power = np.mean(window ** 2, axis=(0, 2))
+        if gated:
+            active, excess_db = self._gate.decide(power, end_sample=end_sample)
+        else:
+            loud = 10.0 * math.log10(float(np.max(power)) + 1e-20)
+            active, excess_db = loud >= self.config.silence_db, float('nan')
+        n_bins = self.bin_centres_deg.size
+        if not active:
+            if self.config.tracking and gated:
+                self._tracker.predict()
+            return Estimate(t_end_s=end_sample / self.sample_rate_hz, azimuth_deg=float('nan'),
+                            confidence=0.0, variance_deg2=float('inf'),
+                            posterior=np.full(n_bins, 1.0 / n_bins), active=False,
+                            front_back_ambiguous=False,
+                            compute_s=time.perf_counter() - started, excess_db=excess_db)
+        s_mso, s_lso = window_features(window, spec=self.model.spec,
+                                       centres_hz=self._filterbank.centres_hz)
+        posterior = self._classify(s_mso, s_lso,
+                                   self.config.use_mlp if use_mlp is None else use_mlp)
+        if self.config.tracking and gated:
+            posterior = self._tracker.update(posterior).copy()
+        azimuth, confidence, variance = summarize_posterior(
+            posterior, centres_deg=self.bin_centres_deg, full_circle=self.full_circle)
+        return Estimate(t_end_s=end_sample / self.sample_rate_hz, azimuth_deg=azimuth,
+                        confidence=confidence, variance_deg2=variance, posterior=posterior,
+                        active=True, front_back_ambiguous=self._ambiguous(azimuth, posterior),
+                        compute_s=time.perf_counter() - started, excess_db=excess_db)
+
+    def _ambiguous(self, azimuth: float, posterior: npt.NDArray[np.float64]) -> bool:
+        mirror = float(mirror_front_back_deg(azimuth))
+        separation = abs(float(wrap_deg(azimuth - mirror)))
+        if not self.full_circle:
+            return separation > self._spacing
+        if separation <= 2.0 * self._spacing:
+            return False
+        near = np.abs(wrap_deg(self.bin_centres_deg - azimuth)) <= self._spacing
+        near_mirror = np.abs(wrap_deg(self.bin_centres_deg - mirror)) <= self._spacing
+        return bool(posterior[near_mirror].sum()
+                    >= self.config.ambiguity_ratio * posterior[near].sum())
+
+    def classify_windows(self, windows: Sequence[npt.NDArray], *,
+                         use_mlp: bool | None = None) -> list[Estimate]:
+        """
+        Classify independent clips, each as one window filtered from rest (no gate, no tracking).
+
+        This is the batch interface for benchmarks: each clip (shape (n, 2) at the model's
+        rate) gives one ``Estimate`` whose ``compute_s`` includes the filtering.
+        ``use_mlp`` overrides the configuration (False: IC posterior only).
+        """
+        out = []
+        for clip in windows:
+            audio = validate_stereo(clip, name='window')
+            started = time.perf_counter()
+            bank = self.model.spec.make_filterbank()
+            bands = bank.process(audio)
+            est = self._estimate(bands, end_sample=audio.shape[0], gated=False,
+                                 use_mlp=use_mlp)
+            est.compute_s = time.perf_counter() - started
+            out.append(est)
+        return out
+
+
+def localize_array(audio: npt.NDArray, *, sample_rate_hz: int, model: SSLModel | None = None,
+                   config: LocalizerConfig | None = None) -> list[Estimate]:
+    """Localize a whole ``(frames, 2)`` signal (batch = one chunk + flush)."""
+    model = load_model() if model is None else model
+    if config is None:
+        config = LocalizerConfig(sample_rate_hz=int(sample_rate_hz))
+    localizer = Localizer(model, config=config)
+    if int(sample_rate_hz) != localizer.sample_rate_hz:
+        raise ModelError(f'the audio is at {sample_rate_hz} Hz but the model is for '
+                         f'{localizer.sample_rate_hz} Hz')
+    return localizer.process(audio) + localizer.flush()
+
+
+def localize_file(path: str | Path, *, model_path: str | Path | None = None,
+                  config: LocalizerConfig | None = None,
+                  log: Callable[[str], None] | None = None) -> list[Estimate]:
+    """
+    Localize a stereo audio file, one estimate per window.
+
+    A file at another sample rate than the model is resampled to the model's rate (reported
+    through ``log``); ``config.sample_rate_hz``, if given, must match the model.
+    """
+    model = load_model(model_path)
+    audio, rate = read_stereo_wav(path)
+    if rate != model.sample_rate_hz:
+        if log is not None:
+            log(f'{path}: resampling {rate} Hz -> {model.sample_rate_hz} Hz (the model rate)')
+        audio = resample(audio, from_rate_hz=rate, to_rate_hz=model.sample_rate_hz)
+    if config is None:
+        config = LocalizerConfig(sample_rate_hz=model.sample_rate_hz)
+    return localize_array(audio, sample_rate_hz=model.sample_rate_hz, model=model,
+                          config=config)

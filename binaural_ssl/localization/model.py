@@ -1,0 +1,160 @@
+"""
+A trained SSL model: IC weights, MLP weights and the metadata to use them, as .npz + .json.
+
+A model is two files side by side: ``NAME.json`` (metadata: sample rate, angles, filterbank,
+thresholds, training recipe, seed) and ``NAME.npz`` (arrays only, read with
+``allow_pickle=False``). Loading parses JSON and numbers; it never executes code from the file.
+"""
+
+from dataclasses import dataclass, field
+import json
+from pathlib import Path
+
+from binaural_ssl.errors import ModelError
+from binaural_ssl.localization.features import FeatureSpec
+from binaural_ssl.localization.ic import ICConfig, ICWeights
+from binaural_ssl.localization.mlp import MLPWeights
+import numpy as np
+import numpy.typing as npt
+
+FORMAT = 'binaural_ssl.ssl_model'
+FORMAT_VERSION = 1
+MODELS_DIR = Path(__file__).resolve().parents[1] / 'data' / 'models'
+DEFAULT_MODEL_NAME = 'kemar_16k'
+
+
+def default_model_path() -> Path:
+    """Return the path of the shipped default KEMAR 16 kHz model (its .json file)."""
+    return MODELS_DIR / f'{DEFAULT_MODEL_NAME}.json'
+
+
+@dataclass(frozen=True)
+class SSLModel:
+    """
+    Everything the localizer needs from training.
+
+    Attributes
+    ----------
+    spec : FeatureSpec
+        Front end (sample rate, filterbank, neurons).
+    angles_deg : np.ndarray, shape (K,)
+        Head-relative azimuths (REP 103 degrees) of the trained angles, ascending.
+    full_circle : bool
+        True when the angles cover 360 degrees (front and rear are told apart).
+    window_s : float
+        Window length of the training windows (the Poisson rates refer to it).
+    ic_config : ICConfig
+        Pruning thresholds used for the weights.
+    ic : ICWeights
+        Weights of Eqs. (6)-(8), shape (I, J, K) each.
+    softmax_gain : float
+        Gain inside the Eq. (9) softmax.
+    ic_gain : float
+        Gain of the IC-only posterior (no MLP), fitted on the training set.
+    mlp : MLPWeights
+        The Eq. (10) classifier.
+    metadata : dict
+        Recipe, seed, head, training figures (free-form JSON).
+
+    """
+
+    spec: FeatureSpec
+    angles_deg: npt.NDArray[np.float64]
+    full_circle: bool
+    window_s: float
+    ic_config: ICConfig
+    ic: ICWeights
+    softmax_gain: float
+    ic_gain: float
+    mlp: MLPWeights
+    metadata: dict = field(default_factory=dict)
+
+    @property
+    def sample_rate_hz(self) -> int:
+        """Return the sample rate the model was trained for."""
+        return self.spec.sample_rate_hz
+
+    def save(self, path: str | Path) -> tuple[Path, Path]:
+        """Write ``path`` (.json, or a stem) and its .npz sibling; return both paths."""
+        json_path, npz_path = _paths(path)
+        json_path.parent.mkdir(parents=True, exist_ok=True)
+        arrays = {'angles_deg': np.asarray(self.angles_deg, dtype=np.float64),
+                  'e_mso': self.ic.e_mso.astype(np.float32),
+                  'e_lso': self.ic.e_lso.astype(np.float32),
+                  'i_lso': self.ic.i_lso.astype(np.float32)}
+        arrays.update(self.mlp.arrays())
+        np.savez_compressed(npz_path, **arrays)
+        meta = {'format': FORMAT, 'format_version': FORMAT_VERSION,
+                'arrays': npz_path.name,
+                'sample_rate_hz': self.spec.sample_rate_hz,
+                'feature_spec': self.spec.to_dict(),
+                'angles_deg': [float(a) for a in self.angles_deg],
+                'full_circle': bool(self.full_circle),
+                'window_s': float(self.window_s),
+                'ic_config': self.ic_config.to_dict(),
+                'softmax_gain': float(self.softmax_gain),
+                'ic_gain': float(self.ic_gain),
+                'metadata': self.metadata}
+        json_path.write_text(json.dumps(meta, indent=1) + '\n', encoding='utf-8')
+        return json_path, npz_path
+
+
+def _paths(path: str | Path) -> tuple[Path, Path]:
+    path = Path(path)
+    if path.suffix in ('.json', '.npz'):
+        path = path.with_suffix('')
+    return path.with_suffix('.json'), path.with_suffix('.npz')
+
+
+def load_model(path: str | Path | None = None) -> SSLModel:
+    """
+    Load a model from its .json (or .npz, or stem) path; None loads the shipped default.
+
+    Raises ``ModelError`` with one clear line for a missing, corrupt or foreign file.
+    """
+    json_path, npz_path = _paths(default_model_path() if path is None else path)
+    if not json_path.is_file():
+        raise ModelError(f'{json_path}: no such model file')
+    try:
+        meta = json.loads(json_path.read_text(encoding='utf-8'))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ModelError(f'{json_path}: not a model file ({exc})') from None
+    if not isinstance(meta, dict) or meta.get('format') != FORMAT:
+        raise ModelError(f'{json_path}: not a binaural_ssl SSL model (format {FORMAT!r})')
+    if meta.get('format_version') != FORMAT_VERSION:
+        raise ModelError(f'{json_path}: model format version {meta.get("format_version")} '
+                         f'is not supported (expected {FORMAT_VERSION})')
+    npz_path = json_path.parent / str(meta.get('arrays', npz_path.name))
+    if not npz_path.is_file():
+        raise ModelError(f'{npz_path}: the model arrays file is missing')
+    try:
+        with np.load(npz_path, allow_pickle=False) as data:
+            arrays = {name: data[name] for name in data.files}
+        spec = FeatureSpec.from_dict(meta['feature_spec'])
+        ic_config = ICConfig(**meta['ic_config'])
+        mlp = MLPWeights(**{name: arrays[f'mlp_{name}'].astype(np.float32) for name in
+                            ('input_mean', 'input_std', 'w1', 'b1', 'w2', 'b2')})
+        model = SSLModel(
+            spec=spec, angles_deg=arrays['angles_deg'].astype(np.float64),
+            full_circle=bool(meta['full_circle']), window_s=float(meta['window_s']),
+            ic_config=ic_config,
+            ic=ICWeights(e_mso=arrays['e_mso'].astype(np.float64),
+                         e_lso=arrays['e_lso'].astype(np.float64),
+                         i_lso=arrays['i_lso'].astype(np.float64)),
+            softmax_gain=float(meta['softmax_gain']), ic_gain=float(meta['ic_gain']),
+            mlp=mlp, metadata=dict(meta.get('metadata', {})))
+    except (KeyError, TypeError, ValueError, OSError) as exc:
+        raise ModelError(f'{json_path}: corrupt or incomplete model ({exc})') from None
+    _check_shapes(model, json_path)
+    return model
+
+
+def _check_shapes(model: SSLModel, where: Path) -> None:
+    n_ch, n_j, n_k = model.spec.n_channels, model.spec.n_neurons, model.angles_deg.size
+    for name in ('e_mso', 'e_lso', 'i_lso'):
+        shape = getattr(model.ic, name).shape
+        if shape != (n_ch, n_j, n_k):
+            raise ModelError(f'{where}: {name} has shape {shape}, expected {(n_ch, n_j, n_k)}')
+    if model.mlp.w1.shape[1] != n_ch * n_k or model.mlp.w2.shape[0] != n_k:
+        raise ModelError(f'{where}: MLP shapes {model.mlp.w1.shape}/{model.mlp.w2.shape} do '
+                         f'not match {n_ch} channels x {n_k} angles')

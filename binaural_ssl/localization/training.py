@@ -1,0 +1,547 @@
+"""
+Training: build spike-count data sets (simulated or recorded) and fit the IC weights and MLP.
+
+Two sources of training data:
+
+- ``simulated_dataset``: the simulator (``binaural_ssl.sim``) renders white-noise bursts (as
+  Fig. 6) and TTS speech at the trained angles and at random off-grid angles, in several
+  conditions (free field, rooms, fan ego noise). Voices and sentences come from the
+  simulator's training split (``tts.TRAIN_VOICES`` and ``tts.sentence_split``); the held-out
+  voices and sentences are left for evaluation, and the model metadata lists what was used.
+- ``manifest_dataset``: a folder of a lab's own stereo recordings plus a manifest (CSV with
+  columns ``file, azimuth_deg``, or a JSON list of such objects): how a lab calibrates the
+  package to its robot head, as the paper trained on iCub recordings.
+
+``fit_model`` then fits Eqs. (2)-(8) on the windows at the trained angles and the MLP on all
+windows (off-grid windows with targets split between the two neighbouring angles, which makes
+the posterior interpolation of the localizer meaningful between bins).
+"""
+
+from collections.abc import Callable
+import csv
+from dataclasses import asdict, dataclass, field
+import json
+import math
+from pathlib import Path
+import time
+
+from binaural_ssl.audio import read_stereo_wav, resample
+from binaural_ssl.errors import DataFormatError, ParameterError
+from binaural_ssl.localization.features import clip_features, FeatureSpec
+from binaural_ssl.localization.ic import (
+    channel_softmax, fit_ic, ic_posterior, ic_response, ICConfig)
+from binaural_ssl.localization.mlp import MLPClassifier, train_mlp
+from binaural_ssl.localization.model import SSLModel
+import numpy as np
+import numpy.typing as npt
+
+Progress = Callable[[str], None]
+
+
+def _quiet(_: str) -> None:
+    pass
+
+
+def default_conditions() -> tuple[dict, ...]:
+    """Return the training conditions of the default recipe (room, ego noise, levels)."""
+    return (
+        {'name': 'anechoic', 'rt60_s': None, 'ego_noise_db_spl': None, 'speech_db_spl': 60.0},
+        {'name': 'room', 'rt60_s': 0.3, 'ego_noise_db_spl': None, 'speech_db_spl': 60.0},
+        {'name': 'fan', 'rt60_s': 0.4, 'ego_noise_db_spl': 60.0, 'speech_db_spl': 75.0},
+        {'name': 'noisy', 'rt60_s': 0.5, 'ego_noise_db_spl': 60.0, 'speech_db_spl': 66.0},
+    )
+
+
+@dataclass(frozen=True)
+class TrainingRecipe:
+    """
+    How the default simulated training set is built (stored in the model metadata).
+
+    Attributes
+    ----------
+    sample_rate_hz : int
+        Rate of the model.
+    head : str
+        Simulator head name or path (``'kemar'``).
+    full_circle : bool
+        Train angles over 360 deg (else the paper's frontal -90..90 deg).
+    angle_step_deg : float
+        Spacing of the trained angles (15 deg in the paper).
+    window_s, hop_s : float
+        Analysis windows cut from each rendered clip.
+    bursts_per_angle : int
+        White-noise bursts per angle and condition (Fig. 6).
+    burst_s : float
+        Length of a burst.
+    utterances_per_angle : int
+        Speech utterances per angle and condition.
+    off_grid_per_condition : int
+        Extra sources at random off-grid azimuths per condition (soft targets).
+    conditions : tuple of dict
+        Each with ``name, rt60_s, ego_noise_db_spl, speech_db_spl``.
+    epochs : int
+        MLP training epochs.
+    seed : int
+        Seed of every random choice (rendering, initialization, batch order).
+
+    """
+
+    sample_rate_hz: int = 16000
+    head: str = 'kemar'
+    full_circle: bool = False
+    angle_step_deg: float = 15.0
+    window_s: float = 0.5
+    hop_s: float = 0.25
+    bursts_per_angle: int = 2
+    burst_s: float = 1.0
+    utterances_per_angle: int = 3
+    off_grid_per_condition: int = 40
+    conditions: tuple = field(default_factory=default_conditions)
+    epochs: int = 80
+    seed: int = 2018
+
+    def __post_init__(self) -> None:
+        """Validate the values."""
+        if not 8000 <= self.sample_rate_hz <= 192000:
+            raise ParameterError(
+                f'sample_rate_hz must be between 8000 and 192000 Hz, got {self.sample_rate_hz}')
+        if not 1.0 <= self.angle_step_deg <= 90.0 or 180.0 % self.angle_step_deg:
+            raise ParameterError('angle_step_deg must divide 180 and be between 1 and 90 deg, '
+                                 f'got {self.angle_step_deg}')
+        for name in ('bursts_per_angle', 'utterances_per_angle', 'off_grid_per_condition'):
+            if not 0 <= getattr(self, name) <= 1000:
+                raise ParameterError(f'{name} must be between 0 and 1000, got '
+                                     f'{getattr(self, name)}')
+        if self.bursts_per_angle + self.utterances_per_angle == 0:
+            raise ParameterError('need at least one burst or utterance per angle')
+        if not 1 <= self.epochs <= 10000:
+            raise ParameterError(f'epochs must be between 1 and 10000, got {self.epochs}')
+        if not self.conditions:
+            raise ParameterError('need at least one training condition')
+
+    def angles_deg(self) -> npt.NDArray[np.float64]:
+        """Return the trained azimuths (deg), ascending."""
+        step = self.angle_step_deg
+        if self.full_circle:
+            return np.arange(-180.0, 180.0 - step / 2, step)
+        return np.arange(-90.0, 90.0 + step / 2, step)
+
+    def to_dict(self) -> dict:
+        """Return a JSON-ready description."""
+        data = asdict(self)
+        data['conditions'] = [dict(c) for c in self.conditions]
+        return data
+
+
+@dataclass
+class Dataset:
+    """
+    Spike counts of training windows with their targets.
+
+    Attributes
+    ----------
+    s_mso, s_lso : np.ndarray, shape (N, I, J)
+        Spike counts.
+    targets : np.ndarray, shape (N, K)
+        Target distribution over the angles.
+    on_grid : np.ndarray, shape (N,), bool
+        Windows whose source sits on a trained angle (used for the IC fit).
+    angles_deg : np.ndarray, shape (K,)
+        Trained azimuths.
+    spec : FeatureSpec
+        Front end used.
+    window_s : float
+        Window length.
+    info : dict
+        What went in (voices, sentences, counts), for the model metadata.
+
+    """
+
+    s_mso: npt.NDArray[np.float64]
+    s_lso: npt.NDArray[np.float64]
+    targets: npt.NDArray[np.float64]
+    on_grid: npt.NDArray[np.bool_]
+    angles_deg: npt.NDArray[np.float64]
+    spec: FeatureSpec
+    window_s: float
+    full_circle: bool
+    info: dict = field(default_factory=dict)
+
+
+def soft_target(azimuth_deg: float, angles_deg: npt.NDArray[np.float64], *,
+                full_circle: bool) -> npt.NDArray[np.float64]:
+    """
+    Return the target over the angles for a source at ``azimuth_deg``, shape (K,).
+
+    On a trained angle it is one-hot; between two neighbours it is split linearly between
+    them (so the posterior's centroid recovers the azimuth).
+    """
+    angles = np.asarray(angles_deg, dtype=np.float64)
+    n = angles.size
+    target = np.zeros(n)
+    if full_circle:
+        step = 360.0 / n
+        pos = ((azimuth_deg - angles[0]) % 360.0) / step
+        lo = int(math.floor(pos)) % n
+        frac = pos - math.floor(pos)
+        target[lo] += 1.0 - frac
+        target[(lo + 1) % n] += frac
+        return target
+    pos = float(np.interp(azimuth_deg, angles, np.arange(n)))
+    lo = min(int(math.floor(pos)), n - 1)
+    frac = pos - lo
+    target[lo] += 1.0 - frac
+    if frac > 0:
+        target[lo + 1] += frac
+    return target
+
+
+def _loud_windows(energy: npt.NDArray[np.float64], *, keep_db: float = 10.0
+                  ) -> npt.NDArray[np.bool_]:
+    total = energy.sum(axis=1)
+    return total >= total.max() * 10.0 ** (-keep_db / 10.0)
+
+
+def _speech_material(recipe: TrainingRecipe, progress: Progress, n_needed: int
+                     ) -> tuple[list[tuple[str, str, np.ndarray, int]], dict]:
+    """Return up to ``n_needed`` training utterances (text, voice, mono, rate) and their info."""
+    if n_needed == 0:
+        return [], {'train_voices': [], 'train_sentences': []}
+    from binaural_ssl.domain import load_domain
+    from binaural_ssl.sim import tts
+
+    train_voices, eval_voices = list(tts.TRAIN_VOICES), list(tts.EVAL_VOICES)
+    train_sentences, _ = tts.sentence_split(load_domain())
+    rng = np.random.default_rng(recipe.seed + 1)
+    order = rng.permutation(len(train_sentences))
+    pairs_text = [train_sentences[i] for i in order[:n_needed]]
+    pairs_voice = [train_voices[i % len(train_voices)] for i in range(len(pairs_text))]
+    material = []
+    for text, voice in zip(pairs_text, pairs_voice):
+        for item in tts.corpus_audio([text], [voice], skip_missing=True):
+            material.append(item)
+    progress(f'speech material: {len(material)} utterances, voices {train_voices}')
+    info = {'train_voices': train_voices, 'eval_voices': eval_voices,
+            'train_sentences': sorted({m[0] for m in material})}
+    return material, info
+
+
+def simulated_dataset(recipe: TrainingRecipe, *, progress: Progress = _quiet) -> Dataset:
+    """
+    Render the training set of ``recipe`` with the simulator and extract spike counts.
+
+    Each condition renders, at every trained angle, ``bursts_per_angle`` white-noise bursts
+    and ``utterances_per_angle`` utterances, plus ``off_grid_per_condition`` sources at random
+    azimuths. Windows more than 10 dB below the loudest window of their clip (pauses) are
+    left out.
+    """
+    from binaural_ssl.sim.head import load_head
+    from binaural_ssl.sim.render import render_source, white_noise_burst
+
+    head = load_head(recipe.head)
+    rate = recipe.sample_rate_hz
+    spec = FeatureSpec(sample_rate_hz=rate,
+                       max_itd_s=float(head.max_itd_s()),
+                       interaural_distance_m=float(head.interaural_distance_m))
+    angles = recipe.angles_deg()
+    rng = np.random.default_rng(recipe.seed)
+    n_per_cond = angles.size * recipe.utterances_per_angle + recipe.off_grid_per_condition
+    speech, info = _speech_material(recipe, progress, n_per_cond if
+                                    recipe.utterances_per_angle else 0)
+    mso, lso, targets, on_grid = [], [], [], []
+    started = time.monotonic()
+    for c_index, cond in enumerate(recipe.conditions):
+        room = None
+        if cond.get('rt60_s'):
+            from binaural_ssl.sim.room import RoomConfig
+
+            room = RoomConfig(rt60_s=float(cond['rt60_s']))
+        jobs = []
+        for azimuth in angles:
+            jobs += [('burst', float(azimuth), True)] * recipe.bursts_per_angle
+            jobs += [('speech', float(azimuth), True)] * recipe.utterances_per_angle
+        lo, hi = (-180.0, 180.0) if recipe.full_circle else (-90.0, 90.0)
+        for _ in range(recipe.off_grid_per_condition):
+            kind = 'speech' if speech and rng.random() < 0.6 else 'burst'
+            jobs.append((kind, float(rng.uniform(lo, hi)), False))
+        if not speech:
+            jobs = [('burst', az, grid) for _, az, grid in jobs]
+        speech_order = rng.permutation(max(1, len(speech)))
+        for j_index, (kind, azimuth, grid) in enumerate(jobs):
+            if kind == 'speech':
+                _, _, mono, src_rate = speech[speech_order[j_index % len(speech)]]
+            else:
+                mono, src_rate = white_noise_burst(recipe.burst_s, sample_rate_hz=rate,
+                                                   rng=rng), rate
+            level = float(cond.get('speech_db_spl', 60.0)) + float(rng.uniform(-3.0, 3.0))
+            audio = render_source(mono, source_rate_hz=int(src_rate), azimuth_deg=azimuth,
+                                  sample_rate_hz=rate, head=head, room=room,
+                                  speech_db_spl=level,
+                                  ego_noise_db_spl=cond.get('ego_noise_db_spl'), rng=rng)
+            a, b, energy = clip_features(audio, spec=spec, window_s=recipe.window_s,
+                                         hop_s=recipe.hop_s)
+            keep = _loud_windows(energy)
+            mso.append(a[keep])
+            lso.append(b[keep])
+            target = soft_target(azimuth, angles, full_circle=recipe.full_circle)
+            targets.append(np.repeat(target[None], int(keep.sum()), axis=0))
+            on_grid.append(np.full(int(keep.sum()), grid))
+            if j_index % 50 == 49 or j_index == len(jobs) - 1:
+                n_windows = sum(len(m) for m in mso)
+                progress(f'condition {c_index + 1}/{len(recipe.conditions)} '
+                         f'{cond.get("name", "")}: rendered {j_index + 1}/{len(jobs)} sources, '
+                         f'{n_windows} windows, {time.monotonic() - started:.0f} s')
+    info.update({'n_windows': int(sum(len(m) for m in mso)), 'head': recipe.head})
+    return Dataset(s_mso=np.concatenate(mso), s_lso=np.concatenate(lso),
+                   targets=np.concatenate(targets), on_grid=np.concatenate(on_grid),
+                   angles_deg=angles, spec=spec, window_s=recipe.window_s,
+                   full_circle=recipe.full_circle, info=info)
+
+
+def read_manifest(path: str | Path) -> list[tuple[Path, float]]:
+    """
+    Read a recordings manifest: CSV (header with ``file`` and ``azimuth_deg``) or JSON.
+
+    The JSON form is a list of ``{"file": ..., "azimuth_deg": ...}`` objects. File paths are
+    relative to the manifest's folder. Raises ``DataFormatError`` with one line.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DataFormatError(f'{path}: no such manifest')
+    try:
+        if path.suffix.lower() == '.json':
+            rows = json.loads(path.read_text(encoding='utf-8'))
+            if not isinstance(rows, list):
+                raise DataFormatError(f'{path}: the JSON manifest must be a list of objects')
+        else:
+            with path.open(newline='', encoding='utf-8') as handle:
+                rows = list(csv.DictReader(handle))
+    except (UnicodeDecodeError, json.JSONDecodeError, csv.Error) as exc:
+        raise DataFormatError(f'{path}: unreadable manifest ({exc})') from None
+    out = []
+    for n, row in enumerate(rows, start=1):
+        if not isinstance(row, dict) or 'file' not in row or 'azimuth_deg' not in row:
+            raise DataFormatError(f'{path}: entry {n} needs "file" and "azimuth_deg"')
+        try:
+            azimuth = float(row['azimuth_deg'])
+        except (TypeError, ValueError):
+            raise DataFormatError(
+                f'{path}: entry {n}: azimuth_deg {row["azimuth_deg"]!r} is not a number'
+            ) from None
+        if not math.isfinite(azimuth) or not -180.0 <= azimuth <= 180.0:
+            raise DataFormatError(f'{path}: entry {n}: azimuth_deg must be in -180..180, '
+                                  f'got {azimuth}')
+        file = path.parent / str(row['file'])
+        if not file.is_file():
+            raise DataFormatError(f'{path}: entry {n}: {file} does not exist')
+        out.append((file, azimuth))
+    if not out:
+        raise DataFormatError(f'{path}: the manifest lists no recordings')
+    return out
+
+
+def manifest_dataset(manifest: str | Path, *, sample_rate_hz: int = 16000,
+                     interaural_distance_m: float = 0.18, window_s: float = 0.5,
+                     hop_s: float = 0.25, progress: Progress = _quiet) -> Dataset:
+    """
+    Build a data set from recordings at known azimuths.
+
+    The manifest's distinct azimuths are the trained angles; files at another rate are
+    resampled to ``sample_rate_hz``.
+    """
+    entries = read_manifest(manifest)
+    angles = np.unique(np.array([az for _, az in entries]))
+    if angles.size < 2:
+        raise DataFormatError(f'{manifest}: need recordings at two or more azimuths, '
+                              f'got {angles.tolist()}')
+    full_circle = bool(angles.min() < -90.0 or angles.max() > 90.0)
+    spec = FeatureSpec(sample_rate_hz=sample_rate_hz, interaural_distance_m=interaural_distance_m)
+    mso, lso, targets = [], [], []
+    for n, (file, azimuth) in enumerate(entries, start=1):
+        audio, rate = read_stereo_wav(file)
+        if rate != sample_rate_hz:
+            audio = resample(audio, from_rate_hz=rate, to_rate_hz=sample_rate_hz)
+        a, b, energy = clip_features(audio, spec=spec, window_s=window_s, hop_s=hop_s)
+        keep = _loud_windows(energy)
+        mso.append(a[keep])
+        lso.append(b[keep])
+        k = int(np.argmin(np.abs(angles - azimuth)))
+        target = np.zeros(angles.size)
+        target[k] = 1.0
+        targets.append(np.repeat(target[None], int(keep.sum()), axis=0))
+        progress(f'recording {n}/{len(entries)}: {file.name} at {azimuth:g} deg, '
+                 f'{int(keep.sum())} windows')
+    targets_all = np.concatenate(targets)
+    return Dataset(s_mso=np.concatenate(mso), s_lso=np.concatenate(lso), targets=targets_all,
+                   on_grid=np.ones(len(targets_all), dtype=bool), angles_deg=angles,
+                   spec=spec, window_s=window_s, full_circle=full_circle,
+                   info={'manifest': str(manifest), 'n_files': len(entries),
+                         'n_windows': int(len(targets_all))})
+
+
+def _fit_ic_gain(s_ic: npt.NDArray[np.float64], labels: npt.NDArray[np.intp]) -> float:
+    """Return the gain of the IC-only posterior maximizing the training log-likelihood."""
+    best, best_ll = 1.0, -np.inf
+    for gain in np.geomspace(0.1, 300.0, 60):
+        post = ic_posterior(s_ic, gain=gain)
+        ll = float(np.mean(np.log(post[np.arange(len(labels)), labels] + 1e-12)))
+        if ll > best_ll:
+            best, best_ll = float(gain), ll
+    return best
+
+
+def fit_model(data: Dataset, *, ic_config: ICConfig | None = None, softmax_gain: float = 1.0,
+              epochs: int = 80, seed: int = 2018, device: str = 'cpu',
+              metadata: dict | None = None, progress: Progress = _quiet) -> SSLModel:
+    """
+    Fit the IC weights (Eqs. 2-8) and the MLP (Eqs. 9-10) and return the model.
+
+    Parameters
+    ----------
+    data : Dataset
+        Training windows.
+    ic_config : ICConfig, optional
+        Pruning thresholds (defaults of ``ICConfig``).
+    softmax_gain : float
+        Gain inside Eq. (9).
+    epochs, seed, device : optional
+        MLP training.
+    metadata : dict, optional
+        Extra metadata for the model file (recipe ...).
+    progress : callable
+        Receives progress lines.
+
+    """
+    ic_config = ICConfig() if ic_config is None else ic_config
+    n_angles = data.angles_deg.size
+    grid = data.on_grid & (data.targets.max(axis=1) > 0.999)
+    labels = np.argmax(data.targets, axis=1)
+    centres = data.spec.filterbank.centres_hz()
+    n_slots = int(round(data.window_s * data.spec.sample_rate_hz))
+    progress(f'IC: fitting Eqs. (2)-(8) on {int(grid.sum())} windows at {n_angles} angles')
+    weights = fit_ic(data.s_mso[grid], data.s_lso[grid], labels[grid], n_angles=n_angles,
+                     n_slots=n_slots, centres_hz=centres, config=ic_config)
+    s_ic = ic_response(data.s_mso, data.s_lso, weights)
+    ic_gain = _fit_ic_gain(s_ic[grid], labels[grid])
+    ic_acc = float(np.mean(np.argmax(s_ic[grid].sum(axis=1), axis=1) == labels[grid]))
+    progress(f'IC only: training bin accuracy {100 * ic_acc:.1f} % (gain {ic_gain:.3g})')
+    inputs = channel_softmax(s_ic, gain=softmax_gain)
+    mlp = train_mlp(inputs, data.targets, seed=seed, epochs=epochs, device=device,
+                    progress=progress)
+    post = MLPClassifier(mlp).posterior(inputs)
+    mlp_acc = float(np.mean(np.argmax(post[grid], axis=1) == labels[grid]))
+    progress(f'MLP: training bin accuracy {100 * mlp_acc:.1f} % on the trained angles')
+    meta = dict(metadata or {})
+    meta.update(data.info)
+    meta['training_figures'] = {'ic_train_accuracy': ic_acc, 'mlp_train_accuracy': mlp_acc,
+                                'n_windows': int(len(data.targets)),
+                                'n_on_grid_windows': int(grid.sum())}
+    return SSLModel(spec=data.spec, angles_deg=np.asarray(data.angles_deg, dtype=np.float64),
+                    full_circle=data.full_circle, window_s=data.window_s, ic_config=ic_config,
+                    ic=weights, softmax_gain=float(softmax_gain), ic_gain=ic_gain, mlp=mlp,
+                    metadata=meta)
+
+
+def evaluation_conditions() -> tuple[dict, ...]:
+    """Return the issue's three evaluation conditions (Soundman-like, iCub-like, hard)."""
+    return (
+        {'name': 'soundman', 'rt60_s': 0.25, 'ego_noise_db_spl': None, 'speech_db_spl': 60.0},
+        {'name': 'icub', 'rt60_s': 0.4, 'ego_noise_db_spl': 60.0, 'speech_db_spl': 80.0},
+        {'name': 'hard', 'rt60_s': 0.5, 'ego_noise_db_spl': 60.0, 'speech_db_spl': 65.0},
+    )
+
+
+def quick_evaluation(model: SSLModel, *, conditions: tuple = (), utterances_per_angle: int = 2,
+                     angles_deg: npt.ArrayLike | None = None, seed: int = 7,
+                     config=None, lead_s: float = 1.0,
+                     speech_window_db: float = 10.0, progress: Progress = _quiet) -> dict:
+    """
+    Measure a model on held-out speech (evaluation voices and sentences) rendered by the sim.
+
+    For each condition (default: ``evaluation_conditions``) and angle (default: the model's)
+    it renders ``utterances_per_angle`` utterances after ``lead_s`` of silence (so the stream
+    starts with room and fan noise, as a live one does), streams them through a ``Localizer``
+    in 1024-frame chunks and scores the windows whose dry-source energy is within
+    ``speech_window_db`` of the utterance's loudest window: bin accuracy (the estimate's
+    nearest trained angle is the true one; inactive windows count as misses), mean absolute
+    error over the windows with an estimate, and the CPU real-time factor.
+    """
+    from binaural_ssl.angles import angular_difference_deg
+    from binaural_ssl.domain import load_domain
+    from binaural_ssl.localization.localizer import Localizer, LocalizerConfig
+    from binaural_ssl.sim import tts
+    from binaural_ssl.sim.render import render_source
+
+    conditions = conditions or evaluation_conditions()
+    angles = model.angles_deg if angles_deg is None else np.asarray(angles_deg, dtype=float)
+    _, eval_sentences = tts.sentence_split(load_domain())
+    rng = np.random.default_rng(seed)
+    n_needed = angles.size * utterances_per_angle
+    order = rng.permutation(len(eval_sentences))
+    material = []
+    for i in range(len(order)):
+        voice = tts.EVAL_VOICES[i % len(tts.EVAL_VOICES)]
+        material.extend(tts.corpus_audio([eval_sentences[order[i]]], [voice],
+                                         skip_missing=True))
+        if len(material) >= n_needed:
+            break
+    if not material:
+        raise ParameterError('no evaluation speech could be loaded or synthesized')
+    config = config or LocalizerConfig(sample_rate_hz=model.sample_rate_hz)
+    localizer = Localizer(model, config=config)
+    rate = model.sample_rate_hz
+    win = int(round(config.window_s * rate))
+    results = {}
+    for cond in conditions:
+        room = None
+        if cond.get('rt60_s'):
+            from binaural_ssl.sim.room import RoomConfig
+
+            room = RoomConfig(rt60_s=float(cond['rt60_s']))
+        errors, hits = [], []
+        compute_s = audio_s = 0.0
+        for a_index, azimuth in enumerate(angles):
+            for u in range(utterances_per_angle):
+                _, _, mono, src_rate = material[(a_index * utterances_per_angle + u)
+                                                % len(material)]
+                dry = np.concatenate([np.zeros(int(lead_s * src_rate), np.float32),
+                                      np.asarray(mono, np.float32)])
+                audio = render_source(dry, source_rate_hz=int(src_rate),
+                                      azimuth_deg=float(azimuth), sample_rate_hz=rate,
+                                      room=room,
+                                      speech_db_spl=float(cond.get('speech_db_spl', 60.0)),
+                                      ego_noise_db_spl=cond.get('ego_noise_db_spl'), rng=rng)
+                localizer.reset()
+                started = time.process_time()
+                estimates = []
+                for start in range(0, audio.shape[0], 1024):
+                    estimates += localizer.process(audio[start:start + 1024])
+                estimates += localizer.flush()
+                compute_s += time.process_time() - started
+                audio_s += audio.shape[0] / rate
+                dry_out = resample(dry[:, None], from_rate_hz=int(src_rate),
+                                   to_rate_hz=rate)[:, 0].astype(np.float64)
+                for est in estimates:
+                    end = int(round(est.t_end_s * rate))
+                    energy = float(np.sum(dry_out[max(0, end - win):end] ** 2))
+                    est.excess_db = energy        # reused below as the dry energy
+                peak = max((e.excess_db for e in estimates), default=0.0)
+                for est in estimates:
+                    if peak <= 0 or est.excess_db < peak * 10 ** (-speech_window_db / 10):
+                        continue
+                    if not est.active:
+                        hits.append(False)
+                        continue
+                    errors.append(abs(float(angular_difference_deg(est.azimuth_deg, azimuth))))
+                    nearest = model.angles_deg[int(np.argmin(np.abs(
+                        angular_difference_deg(model.angles_deg, est.azimuth_deg))))]
+                    hits.append(abs(float(angular_difference_deg(nearest, azimuth))) < 1e-6)
+        figures = {'bin_accuracy': float(np.mean(hits)) if hits else float('nan'),
+                   'mae_deg': float(np.mean(errors)) if errors else float('nan'),
+                   'speech_windows': len(hits), 'active_speech_windows': len(errors),
+                   'rtf': compute_s / audio_s if audio_s else float('nan')}
+        progress(f"{cond.get('name', '?')}: bin accuracy {100 * figures['bin_accuracy']:.1f} %, "
+                 f"MAE {figures['mae_deg']:.2f} deg, {len(errors)}/{len(hits)} speech windows "
+                 f"active, RTF {figures['rtf']:.3f}")
+        results[cond.get('name', str(len(results)))] = figures
+    return results

@@ -1,0 +1,78 @@
+"""Tests of ``binaural-ssl localize`` and ``binaural-ssl train`` (bad input, JSON lines)."""
+
+import json
+
+from binaural_ssl.audio import write_wav
+from binaural_ssl.cli import main
+from binaural_ssl.localization import load_model
+import numpy as np
+import soundfile
+
+
+def _talker(rng, n=16000, delay=3):
+    x = rng.standard_normal(n + 8) * 0.05
+    audio = np.stack([x[4:4 + n], x[4 - delay:4 - delay + n]], axis=1)
+    return np.concatenate([np.zeros((4000, 2)), audio]).astype(np.float32)
+
+
+def test_localize_json_lines(tmp_path, rng, capsys):
+    """--json prints one object per window with exactly the INTERFACES.md keys."""
+    path = tmp_path / 'a.wav'
+    write_wav(path, _talker(rng), 16000)
+    assert main(['localize', str(path), '--json']) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 4
+    for line in lines:
+        obj = json.loads(line)
+        assert set(obj) == {'t_s', 'azimuth_deg', 'confidence', 'active'}
+        assert isinstance(obj['active'], bool)
+        assert obj['azimuth_deg'] is None or -90 <= obj['azimuth_deg'] <= 90
+    assert any(json.loads(line)['active'] for line in lines)
+
+
+def test_other_rate_is_resampled_with_a_note(tmp_path, rng, capsys):
+    """A 48 kHz file is resampled to the model's 16 kHz, saying so on stderr."""
+    path = tmp_path / 'b.wav'
+    audio = np.repeat(_talker(rng), 3, axis=0)
+    write_wav(path, audio, 48000)
+    assert main(['localize', str(path)]) == 0
+    captured = capsys.readouterr()
+    assert 'resampling 48000 Hz -> 16000 Hz' in captured.err
+    assert 't=' in captured.out
+
+
+def test_bad_files_give_one_line_errors(tmp_path, capsys):
+    """Mono, empty, NaN and missing files, and a missing model: exit 1, one stderr line."""
+    mono = tmp_path / 'mono.wav'
+    soundfile.write(str(mono), np.zeros(1600, np.int16), 16000)
+    empty = tmp_path / 'empty.wav'
+    soundfile.write(str(empty), np.zeros((0, 2), np.int16), 16000)
+    nan = tmp_path / 'nan.wav'
+    soundfile.write(str(nan), np.full((1600, 2), np.nan, np.float32), 16000, subtype='FLOAT')
+    cases = [([str(mono)], '2 channels'), ([str(empty)], 'no audio'), ([str(nan)], 'NaN'),
+             ([str(tmp_path / 'none.wav')], 'no such file'),
+             ([str(mono), '--model', str(tmp_path / 'x.json')], 'no such model file')]
+    for args, message in cases:
+        assert main(['localize'] + args) == 1
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and message in err[0], (args, err)
+
+
+def test_train_from_a_manifest(tmp_path, rng, capsys):
+    """A lab's recordings plus a CSV manifest train a model at the manifest's angles."""
+    rows = ['file,azimuth_deg']
+    for k, (azimuth, delay) in enumerate([(-30, -4), (30, 4), (-30, -4), (30, 4)]):
+        name = f'rec{k}.wav'
+        write_wav(tmp_path / name, _talker(rng, delay=delay), 16000)
+        rows.append(f'{name},{azimuth}')
+    (tmp_path / 'manifest.csv').write_text('\n'.join(rows) + '\n')
+    out = tmp_path / 'lab.json'
+    assert main(['train', '--manifest', str(tmp_path / 'manifest.csv'), '--epochs', '3',
+                 '--out', str(out)]) == 0
+    model = load_model(out)
+    assert model.angles_deg.tolist() == [-30.0, 30.0]
+    assert model.metadata['source'] == 'recordings'
+    assert 'wrote' in capsys.readouterr().err
+    (tmp_path / 'bad.csv').write_text('file,angle\nrec0.wav,3\n')
+    assert main(['train', '--manifest', str(tmp_path / 'bad.csv'), '--out', str(out)]) == 1
+    assert 'azimuth_deg' in capsys.readouterr().err

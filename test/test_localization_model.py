@@ -1,0 +1,97 @@
+"""Tests of the model files and of the shipped default model on rendered speech."""
+
+import json
+
+from binaural_ssl.audio import write_wav
+from binaural_ssl.errors import ModelError
+from binaural_ssl.localization import default_model_path, load_model, localize_file
+from binaural_ssl.localization.tracking import BinTracker
+import numpy as np
+import pytest
+
+
+@pytest.fixture(scope='module')
+def model():
+    """Load the shipped default model once."""
+    return load_model()
+
+
+def test_shipped_model_is_small_and_described(model):
+    """The default model: KEMAR, 16 kHz, the 13 paper angles, < 3 MB, no pickle."""
+    json_path = default_model_path()
+    npz_path = json_path.with_suffix('.npz')
+    assert json_path.stat().st_size + npz_path.stat().st_size < 3e6
+    meta = json.loads(json_path.read_text())
+    assert meta['sample_rate_hz'] == 16000
+    assert meta['feature_spec']['filterbank'] == {'n_channels': 20, 'low_hz': 200.0,
+                                                  'high_hz': 4000.0}
+    np.testing.assert_allclose(model.angles_deg, np.arange(-90, 91, 15))
+    assert 'seed' in meta['metadata']
+    with np.load(npz_path, allow_pickle=False) as data:
+        assert all(data[name].dtype != object for name in data.files)
+
+
+@pytest.mark.parametrize('azimuth', [-60.0, 0.0, 45.0])
+def test_shipped_model_localizes_rendered_speech(tmp_path, rng, azimuth):
+    """Held-out speech rendered at a known angle is localized within 10 degrees."""
+    from binaural_ssl.sim import tts
+    from binaural_ssl.sim.render import render_source
+
+    utterances = [u for u in tts.shipped_utterances() if u.voice in tts.EVAL_VOICES]
+    mono, rate = tts.load_utterance(utterances[int(azimuth) % len(utterances)])
+    mono = np.concatenate([np.zeros(rate // 2, np.float32), mono])
+    audio = render_source(mono, source_rate_hz=rate, azimuth_deg=azimuth, speech_db_spl=60.0,
+                          rng=rng)
+    path = tmp_path / 'talker.wav'
+    write_wav(path, audio, 16000)
+    estimates = [e for e in localize_file(path) if e.active]
+    assert len(estimates) >= 2
+    assert np.median([e.azimuth_deg for e in estimates]) == pytest.approx(azimuth, abs=10.0)
+
+
+def test_save_load_round_trip(model, tmp_path):
+    """Saving and loading keeps every array and the metadata."""
+    json_path, npz_path = model.save(tmp_path / 'copy.json')
+    again = load_model(json_path)
+    np.testing.assert_array_equal(again.ic.e_mso, model.ic.e_mso.astype(np.float32))
+    np.testing.assert_array_equal(again.mlp.w1, model.mlp.w1)
+    assert again.spec == model.spec and again.metadata == model.metadata
+    assert load_model(npz_path).angles_deg.tolist() == model.angles_deg.tolist()
+
+
+def test_bad_model_files_give_model_error(model, tmp_path):
+    """Missing, corrupt, foreign and pickled model files raise ModelError."""
+    with pytest.raises(ModelError, match='no such model file'):
+        load_model(tmp_path / 'absent.json')
+    (tmp_path / 'junk.json').write_text('{not json')
+    with pytest.raises(ModelError, match='not a model file'):
+        load_model(tmp_path / 'junk.json')
+    (tmp_path / 'other.json').write_text('{"format": "something else"}')
+    with pytest.raises(ModelError, match='not a binaural_ssl SSL model'):
+        load_model(tmp_path / 'other.json')
+    json_path, npz_path = model.save(tmp_path / 'evil.json')
+    np.savez(npz_path, angles_deg=np.array([object()], dtype=object))
+    with pytest.raises(ModelError, match='corrupt'):
+        load_model(json_path)
+    npz_path.unlink()
+    with pytest.raises(ModelError, match='arrays file is missing'):
+        load_model(json_path)
+
+
+def test_tracker_follows_a_jump_and_smooths_noise():
+    """The bin filter keeps a steady source and moves to a new one within a few windows."""
+    centres = np.arange(-90.0, 91.0, 15.0)
+    tracker = BinTracker(centres, full_circle=False, speed_deg_s=30.0, hop_s=0.25,
+                         jump_probability=0.05)
+    at = np.full(13, 0.02)
+    at[5] = 1.0
+    for _ in range(5):
+        belief = tracker.update(at / at.sum())
+    assert np.argmax(belief) == 5
+    noisy = np.full(13, 1 / 13)
+    assert np.argmax(tracker.update(noisy)) == 5
+    moved = np.full(13, 0.02)
+    moved[10] = 1.0
+    for _ in range(4):
+        belief = tracker.update(moved / moved.sum())
+    assert np.argmax(belief) == 10
