@@ -197,10 +197,17 @@ class HeadControllerNode(Node):
                        '(estimate older than the yaw history, or clocks differ?)')
             return
         sweep = self.history.sweep(stamp_s - self.core.config.ssl_window_s, stamp_s)
+        locks, was_locked = self.core.locks, self.core.locked
         target = self.core.on_estimate(
             azimuth_rad, yaw_at_window_rad=yaw_rad or 0.0, stamp_s=stamp_s,
             yaw_sweep_rad=sweep or 0.0, variance_rad2=float(msg.pose.covariance[35]),
             now_s=now_s)
+        if self.core.locks > locks:
+            self.get_logger().info(
+                f'locked on the talker at {math.degrees(self.core.talker_world_rad):+.1f} deg '
+                f'(world) after {self.core.iterations_to_lock} SSL iteration(s)')
+        elif was_locked and not self.core.locked:
+            self.get_logger().info('talker moved: re-acquiring')
         if target is not None:
             self._send(target, f'talker at {math.degrees(azimuth_rad):+.1f} deg')
         self._publish_status()
