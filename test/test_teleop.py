@@ -165,6 +165,15 @@ def test_cli_without_controller_exits_non_zero():
                      'head_controller_node running (same ROS_DOMAIN_ID)?']
 
 
+def test_cli_rejects_a_non_finite_goal():
+    """`teleop --goal-deg nan` is refused before anything is sent."""
+    proc = subprocess.run(
+        [sys.executable, '-m', 'binaural_ssl.nodes.teleop', '--goal-deg', 'nan'],
+        capture_output=True, text=True, timeout=60, env=private_env(), stdin=subprocess.DEVNULL)
+    assert proc.returncode == 1
+    assert proc.stderr.strip() == 'teleop: error: --goal-deg must be a finite angle, got nan'
+
+
 def test_keyboard_ui_needs_a_terminal():
     """Without options and without a terminal the teleop says what to do and exits 2."""
     proc = subprocess.run([sys.executable, '-m', 'binaural_ssl.nodes.teleop'],

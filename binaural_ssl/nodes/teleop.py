@@ -203,6 +203,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def run_once(node: TeleopNode, args: argparse.Namespace) -> None:
     """Apply the one-shot options: parameters first, then the goal."""
+    if args.goal_deg is not None and not math.isfinite(args.goal_deg):
+        raise AuditionError(f'--goal-deg must be a finite angle, got {args.goal_deg}')
     values = {}
     if args.mode is not None:
         values['mode'] = args.mode
