@@ -123,3 +123,28 @@ def test_lock_statistics_by_start_offset():
     assert stats[0.0] == [1, 1, 1, 1]
     assert all(r is not None and r <= 3 for runs in stats.values() for r in runs)
     assert np.mean(stats[90.0]) >= np.mean(stats[0.0])
+
+
+def lateral_bias_model(head_azimuth_rad, rng):
+    """Return an SSL that reads lateral talkers 30 deg too far to the front (beyond 40 deg)."""
+    estimate, variance = noisy_ssl_model(head_azimuth_rad, rng)
+    if abs(head_azimuth_rad) > math.radians(40.0):
+        estimate -= math.copysign(math.radians(30.0), head_azimuth_rad)
+    return estimate, variance
+
+
+def test_listen_is_stable_with_a_biased_ssl_at_the_ear_and_still_reacquires(rng):
+    """A 30-deg bias at the ear is not a moving talker; a real move (at 15 s) still is."""
+    controller = HeadController(HeadControllerConfig(mode='listen', preferred_ear='left'))
+    neck = make_neck(0.0)
+
+    def talker(t_s):
+        return math.radians(-20.0) if t_s < 15.0 else math.radians(40.0)
+
+    trace = run_closed_loop(controller, neck, talker_world_rad=talker, duration_s=28.0,
+                            rng=rng, ssl_model=lateral_bias_model)
+    first_phase = [t for t in trace.lock_times_s if t < 15.0]
+    assert len(first_phase) == 1, 'the biased reading at the ear must not break the lock'
+    assert len(trace.lock_times_s) == 2 and controller.state == 'listening'
+    assert math.degrees(controller.talker_world_rad) == pytest.approx(40.0, abs=6.0)
+    assert 40.0 - math.degrees(neck.yaw_rad) == pytest.approx(50.0, abs=6.0)

@@ -79,6 +79,7 @@ class HeadController:
         self.watchdog_reason: str | None = None
         self._outliers = 0
         self._acquisition_start_rad = 0.0
+        self._ear_reference_rad: float | None = None
 
     @property
     def config(self) -> HeadControllerConfig:
@@ -255,6 +256,7 @@ class HeadController:
         return None
 
     def _unlock(self) -> None:
+        self._ear_reference_rad = None
         self.locked = False
         self.iterations = 0
         self.ear = None
@@ -300,11 +302,26 @@ class HeadController:
         return self._command(target, now_s)
 
     def _while_locked(self, world_rad: float, yaw_rad: float, now_s: float) -> float | None:
-        """Stay put unless the talker's world azimuth moved for reacquire_count estimates."""
+        """
+        Stay put unless the talker's world azimuth moved for reacquire_count estimates.
+
+        Facing the talker (track) the locked azimuth is the reference. At the ear (listen) the
+        SSL hears the talker off to the side, where it is less accurate and may be biased, so
+        the first estimate there (within twice reacquire_deg of the locked azimuth) becomes
+        the reference of the later ones: a bias at the ear does not look like a moving talker.
+        """
         cfg = self._config
-        moved = abs(head_from_world_rad(world_rad, self.talker_world_rad))
-        if moved <= math.radians(cfg.reacquire_deg):
+        tolerance = math.radians(cfg.reacquire_deg)
+        reference = self.talker_world_rad
+        first_at_ear = self.state == 'listening' and self._ear_reference_rad is None
+        if first_at_ear:
+            tolerance *= 2.0
+        elif self.state == 'listening':
+            reference = self._ear_reference_rad
+        if abs(head_from_world_rad(world_rad, reference)) <= tolerance:
             self._outliers = 0
+            if first_at_ear:
+                self._ear_reference_rad = world_rad
             return None
         self._outliers += 1
         if self._outliers < cfg.reacquire_count:
@@ -332,6 +349,7 @@ class HeadController:
         else:
             self.ear = cfg.preferred_ear
         self.state = 'listening'
+        self._ear_reference_rad = None
         return cfg.clamp_rad(candidates[self.ear])
 
 
