@@ -108,7 +108,8 @@ class FanNoise:
         impulse = np.zeros(8 * self.sample_rate_hz // 10)
         impulse[0] = 1.0
         filter_power = float(np.sum(scipy.signal.sosfilt(self._sos, impulse) ** 2))
-        self._zi = np.zeros((3,) + scipy.signal.sosfilt_zi(self._sos).shape)
+        sections = self._sos.shape[0]
+        self._zi = np.zeros((sections, 3, 2))        # (sections, streams, 2) for axis=1
         harmonics = np.arange(1, config.n_harmonics + 1)
         self._harmonics = harmonics[harmonics * config.blade_pass_hz * (1 + 3 * _WANDER)
                                     < nyquist]
@@ -135,9 +136,7 @@ class FanNoise:
         if n == 0:
             return out.astype(np.float32)
         white = self._rng.standard_normal((3, n))
-        shaped = np.empty_like(white)
-        for k in range(3):
-            shaped[k], self._zi[k] = scipy.signal.sosfilt(self._sos, white[k], zi=self._zi[k])
+        shaped, self._zi = scipy.signal.sosfilt(self._sos, white, axis=1, zi=self._zi)
         rho = self.config.coherence
         common = np.sqrt(rho) * shaped[0]
         out[:, 0] = self._noise_gain * (common + np.sqrt(1.0 - rho) * shaped[1])

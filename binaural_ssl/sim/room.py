@@ -10,9 +10,9 @@ A binaural room impulse response (BRIR) is built in three parts:
    (horizontal) direction as seen from the head, delayed and attenuated (1/r and wall
    reflection coefficients);
 3. a late tail: exponentially decaying noise (60 dB in ``rt60_s``) arriving from
-   ``n_tail_directions`` random horizontal directions through their HRIRs (so the tail is
-   diffuse, with a head-shaped interaural coherence), its level continuing the energy of the
-   image sources at the joint.
+   ``n_tail_directions`` random horizontal directions (one in each equal sector) through
+   their HRIRs (so the tail is diffuse, with a head-shaped interaural coherence), its level
+   continuing the energy of the image sources at the joint.
 
 The wall absorption is chosen with Eyring's formula, ``alpha = 1 - exp(-0.161 V / (S T60))``,
 which the image-source decay of a shoebox follows more closely than Sabine's, so the early part
@@ -311,7 +311,8 @@ def room_response(room: RoomConfig, *, world_azimuth_deg: float, distance_m: flo
     tail_gain = np.sqrt(image_energy / np.sum(envelope[window] ** 2)) if image_energy > 0 else 0
     fade = np.clip((t - early_end_s) / 0.005 + 1.0, 0.0, 1.0)
     n_dirs = int(room.n_tail_directions)
-    tail_dirs = rng.uniform(-180.0, 180.0, n_dirs)
+    # Stratified directions (one per sector of 360/n deg), so the tail has no side bias.
+    tail_dirs = (np.arange(n_dirs) + rng.uniform(0.0, 1.0, n_dirs)) * (360.0 / n_dirs) - 180.0
     tail = rng.standard_normal((n_dirs, length)) * (tail_gain * envelope * fade / np.sqrt(n_dirs))
     omni_energy += float(np.sum(tail ** 2))
     scale = 1.0 / np.sqrt(omni_energy)

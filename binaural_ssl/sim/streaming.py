@@ -12,7 +12,7 @@ turns. Each source is filtered by
   cross-faded (raised cosine over the block), so the output is continuous.
 - in a room, a *late* filter: the diffuse tail (``binaural_ssl.sim.room``), computed once per
   source and head-fixed (a diffuse field is the same in every direction, so turning the head
-  does not change it statistically).
+  does not change it statistically); the whole source is filtered by it once, at ``play``.
 
 The head's fan ego noise (a continuous ``FanNoise`` stream) is added on top.
 """
@@ -53,6 +53,7 @@ class _Source:
     early: npt.NDArray[np.float64] | None = None
     early_key: tuple | None = None
     late: npt.NDArray[np.float64] | None = None
+    late_out: npt.NDArray[np.float64] | None = None   # the whole signal through ``late``
     response: RoomResponse | None = None
     response_world_deg: float | None = None
     history: npt.NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
@@ -157,6 +158,9 @@ class StreamingRenderer:
         else:
             self._update_response(source, world)
             source.late = self._late_filter(source.response)
+            # The tail filter never changes: filter the whole signal once, now.
+            source.late_out = scipy.signal.fftconvolve(source.signal[:, None], source.late,
+                                                       axes=0)
         self._next_id += 1
         self._sources.append(source)
         return source.ident
@@ -233,12 +237,12 @@ class StreamingRenderer:
         world = source.world_azimuth_deg(max(0.0, start_s + 0.5 * n / self.sample_rate_hz))
         relative = float(wrap_deg(world - yaw))
         key, early = self._early_filter(source, relative, yaw, world)
-        block = source.signal[source.position:source.position + n]
+        begin = source.position
+        block = source.signal[begin:begin + n]
         if block.size < n:
             block = np.concatenate([block, np.zeros(n - block.size)])
         source.position += n
-        longest = max(early.shape[0], 0 if source.late is None else source.late.shape[0],
-                      0 if source.early is None else source.early.shape[0])
+        longest = max(early.shape[0], 0 if source.early is None else source.early.shape[0])
         needed = longest - 1
         if source.history.size < needed:
             source.history = np.concatenate([np.zeros(needed - source.history.size),
@@ -256,6 +260,7 @@ class StreamingRenderer:
             ramp = 0.5 - 0.5 * np.cos(np.pi * (np.arange(n) + 0.5) / n)
             result = previous + (result - previous) * ramp[:, None]
         source.early, source.early_key = early, key
-        if source.late is not None:
-            result = result + filtered(source.late)
+        if source.late_out is not None:
+            late = source.late_out[begin:begin + n]
+            result[:late.shape[0]] += late
         return result
