@@ -25,7 +25,8 @@ Azimuths are *world* azimuths (REP 103 degrees relative to the robot base, i.e. 
 (Sec. III-B). An utterance starts at ``start_s`` or ``pause_s`` (default 1.0 s) after the
 previous one ends (the first at 0.5 s); with ``to_azimuth_deg`` the talker moves linearly
 during it. ``text`` + ``voice`` take a shipped utterance or synthesize it (TTS cache); ``wav``
-(relative to the YAML file) plays a recording, with ``text`` as its ground truth.
+(relative to the YAML file) plays a recording (mixed to mono), with ``text`` (optional) as
+its ground truth.
 """
 
 from dataclasses import dataclass, field
@@ -291,9 +292,11 @@ def _utterance(item: Any, where: str, base: Path | None) -> SceneUtterance:
         raise DataFormatError(f'{where}: unknown key(s) {", ".join(map(str, unknown))}; '
                               f'allowed: {", ".join(sorted(_UTTERANCE_KEYS))}')
     text = item.get('text')
-    if not isinstance(text, str) or not normalize_sentence(text):
-        raise DataFormatError(f'{where}.text must be a sentence, got {text!r}')
     wav = item.get('wav')
+    if wav is not None and text is None:
+        text = ''        # a recording without a transcript
+    elif not isinstance(text, str) or not normalize_sentence(text):
+        raise DataFormatError(f'{where}.text must be a sentence, got {text!r}')
     voice = item.get('voice')
     if wav is not None:
         wav = Path(str(wav))
