@@ -40,6 +40,7 @@ setup(
         'slab',
         'pyroomacoustics',
         'rosbags',
+        'h5py',  # SOFA head-related impulse responses (binaural_ssl.sim.head)
     ],
     extras_require={
         'test': [
