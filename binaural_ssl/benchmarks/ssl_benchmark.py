@@ -29,7 +29,7 @@ import time
 
 from binaural_ssl.angles import angular_difference_deg, mirror_front_back_deg, PAPER_AZIMUTHS_DEG
 from binaural_ssl.audio import resample
-from binaural_ssl.errors import AuditionError, ModelError, ParameterError
+from binaural_ssl.errors import ModelError, ParameterError
 from binaural_ssl.experiments.common import (
     CONDITIONS, model_training_material, OUT_DIR, Progress, write_csv, write_json)
 import numpy as np
@@ -387,7 +387,8 @@ def run_benchmark(*, quick: bool, conditions: list[str], model_path: str | None,
     write_csv(out_dir / 'summary.csv', summary)
     result = {'mode': 'quick' if quick else 'full', 'sample_rate_hz': rate,
               'window_s': localizer.config.window_s, 'hop_s': localizer.config.hop_s,
-              'utterances_per_angle': n_utts, 'material_pool': len(material), 'conditions': conditions,
+              'utterances_per_angle': n_utts, 'material_pool': len(material),
+              'conditions': conditions,
               'summary': summary, 'notes': notes}
     write_json(out_dir / 'summary.json', result)
     return result

@@ -28,6 +28,7 @@ import argparse
 from dataclasses import dataclass
 import math
 from pathlib import Path
+import warnings
 
 from binaural_ssl.angles import angular_difference_deg, theta_to_azimuth_deg
 from binaural_ssl.errors import ParameterError
@@ -61,9 +62,9 @@ def make_plan(*, quick: bool, smoke: bool = False, conditions=None, sentences=No
     all_necks = tuple(float(x) for x in range(45, 136, 15))
     all_speakers = tuple(float(x) for x in range(0, 181, 15))
     if smoke:
-        base = Plan(('soundman',), (90.0,), (30.0, 90.0, 150.0), 1, 1, True)
+        base = Plan(('soundman',), (90.0,), (30.0, 90.0, 150.0), 2, 1, True)
     elif quick:
-        base = Plan(('icub', 'soundman'), (45.0, 90.0, 135.0), all_speakers, 2, 1, True)
+        base = Plan(('icub', 'soundman'), all_necks, all_speakers, 2, 1, True)
     else:
         base = Plan(('icub', 'soundman'), all_necks, all_speakers, 8, 4, False)
     plan = Plan(tuple(conditions or base.conditions), base.necks_deg, base.speakers_deg,
@@ -79,26 +80,37 @@ def make_plan(*, quick: bool, smoke: bool = False, conditions=None, sentences=No
     return plan
 
 
-def compound_sounds(plan: Plan, *, sample_rate_hz: int):
+def compound_sounds(plan: Plan, *, sample_rate_hz: int, shipped_only: bool = False):
     """
     Return ``plan.compounds`` compound sounds ``(mono float32, [(start_s, end_s, text)])``.
 
-    The domain's longest sentences, each with another voice, are appended with short pauses;
-    each next compound moves the last two sentences to the front (Sec. IV-B).
+    The longest of the domain's held-out sentences (``tts.sentence_split``), each by another
+    evaluation voice (``tts.EVAL_VOICES``, not heard in the SSL model's training), are
+    appended with short pauses; each next compound moves the last two sentences to the front
+    (Sec. IV-B). ``shipped_only`` takes the longest shipped evaluation utterances instead (no
+    TTS needed).
     """
     from binaural_ssl.audio import resample
     from binaural_ssl.domain import load_domain
     from binaural_ssl.sim import tts
 
-    domain = sorted(load_domain(), key=lambda s: (-len(s), s))[:plan.sentences]
-    voices = list(tts.VOICES)
-    clips = []
-    for k, sentence in enumerate(domain):
-        for text, _voice, mono, rate in tts.corpus_audio([sentence], [voices[k % len(voices)]]):
-            mono = np.asarray(mono, np.float32)
-            clips.append((text, resample(mono[:, None], from_rate_hz=int(rate),
-                                         to_rate_hz=sample_rate_hz)[:, 0]))
-            break
+    if shipped_only:
+        shipped = sorted((u for u in tts.shipped_utterances() if u.split == 'eval'),
+                         key=lambda u: (-len(u.text), u.text, u.voice))
+        items = [(u.text,) + tuple(tts.load_utterance(u)) for u in shipped[:plan.sentences]]
+    else:
+        _, held_out = tts.sentence_split(load_domain())
+        longest = sorted(held_out, key=lambda s: (-len(s), s))[:plan.sentences]
+        voices = list(tts.EVAL_VOICES)
+        items = []
+        for k, sentence in enumerate(longest):
+            for text, _voice, mono, rate in tts.corpus_audio([sentence],
+                                                             [voices[k % len(voices)]]):
+                items.append((text, mono, rate))
+    if not items:
+        raise ParameterError('no utterance available for the compound sounds')
+    clips = [(text, resample(np.asarray(mono, np.float32)[:, None], from_rate_hz=int(rate),
+                             to_rate_hz=sample_rate_hz)[:, 0]) for text, mono, rate in items]
     pause = np.zeros(int(PAUSE_S * sample_rate_hz), np.float32)
     out = []
     for c in range(plan.compounds):
@@ -136,17 +148,25 @@ class ClosedLoop:
         self.head = head
         self.seed = seed
 
-    def trial(self, mono, *, theta_neck_deg: float, theta_lspk_deg: float,
+    def trial(self, mono, *, segments, theta_neck_deg: float, theta_lspk_deg: float,
               trial_index: int) -> tuple[list[dict], dict]:
-        """Run one trial; return its per-iteration rows and its per-trial summary."""
+        """
+        Run one trial; return a row per SSL estimate and the trial's summary.
+
+        Every active estimate gets a row; ``used`` says whether the controller acted on it
+        (estimates made while the neck turned, superseded by a newer command, or rejected as
+        outliers are dropped, with the reason in ``drop``). SSL iterations count the used
+        estimates. The error of an estimate is measured against the talker's head-relative
+        azimuth averaged over the estimate's window (the neck may move within it).
+        """
         from binaural_ssl.control import HeadController, HeadControllerConfig
         from binaural_ssl.control.history import YawHistory
         from binaural_ssl.control.neck import NeckSimulator
         from binaural_ssl.sim.streaming import StreamingRenderer
 
         rate = self.localizer.sample_rate_hz
-        config = HeadControllerConfig(mode='track',
-                                      ssl_window_s=float(self.localizer.config.window_s))
+        window_s = float(self.localizer.config.window_s)
+        config = HeadControllerConfig(mode='track', ssl_window_s=window_s)
         controller = HeadController(config)
         neck = NeckSimulator(
             max_velocity_rad_s=math.radians(config.max_velocity_deg_s),
@@ -165,14 +185,12 @@ class ClosedLoop:
         rows: list[dict] = []
         t = 0.0
         history.add(0.0, neck.yaw_rad)
-        n_blocks = int(math.ceil(mono.size / BLOCK_FRAMES)) + 2
-        window_s = float(self.localizer.config.window_s)
-        for _ in range(n_blocks):
-            yaw_deg = math.degrees(neck.yaw_rad)
-            block = renderer.render(BLOCK_FRAMES, head_yaw_deg=yaw_deg)
-            dt = BLOCK_FRAMES / rate
+        iterations = 0
+        dt = BLOCK_FRAMES / rate
+        steps = max(1, int(round(dt / JOINT_STATE_DT_S)))
+        for _block in range(int(math.ceil(mono.size / BLOCK_FRAMES)) + 2):
+            block = renderer.render(BLOCK_FRAMES, head_yaw_deg=math.degrees(neck.yaw_rad))
             # The neck moves while the block plays; sample it as /joint_states would.
-            steps = max(1, int(round(dt / JOINT_STATE_DT_S)))
             for j in range(steps):
                 neck.step(dt / steps)
                 history.add(t + dt * (j + 1) / steps, neck.yaw_rad)
@@ -185,46 +203,69 @@ class ClosedLoop:
                 sweep = history.sweep(end_s - window_s, end_s)
                 if yaw_at is None or sweep is None:
                     continue
-                true_rel = float(angular_difference_deg(talker_world_deg, math.degrees(yaw_at)))
-                error = abs(float(angular_difference_deg(est.azimuth_deg, true_rel)))
-                variance = float(getattr(est, 'variance_deg2', 0.0) or 0.0)
+                true_rel = _window_mean_relative_deg(history, talker_world_deg,
+                                                     end_s - window_s, end_s)
+                variance_deg2 = float(getattr(est, 'variance_deg2', 0.0) or 0.0)
                 target = controller.on_estimate(
                     math.radians(est.azimuth_deg), yaw_at_window_rad=yaw_at, stamp_s=end_s,
-                    yaw_sweep_rad=sweep, variance_rad2=math.radians(1.0) ** 2 * variance,
+                    yaw_sweep_rad=sweep, variance_rad2=math.radians(1.0) ** 2 * variance_deg2,
                     now_s=t)
+                used = controller.last_drop is None
                 if target is not None:
                     neck.command(target, controller.move_duration_s(target, neck.yaw_rad))
+                iterations += int(used)
                 rows.append({
-                    'iteration': len(rows) + 1, 't_end_s': end_s,
+                    'iteration': iterations if used else None, 'used': used,
+                    'drop': controller.last_drop or '', 't_end_s': end_s,
+                    'speech': _speech_fraction(segments, end_s - window_s, end_s) >= 0.5,
                     'true_head_azimuth_deg': true_rel, 'estimate_deg': float(est.azimuth_deg),
-                    'ssl_error_deg': error, 'delta_diff_deg': abs(true_rel),
-                    'neck_yaw_deg': math.degrees(yaw_at),
+                    'ssl_error_deg': abs(float(angular_difference_deg(est.azimuth_deg,
+                                                                      true_rel))),
+                    'delta_diff_deg': abs(true_rel), 'neck_yaw_deg': math.degrees(yaw_at),
                     'target_deg': math.degrees(target) if target is not None else None,
-                    'controller_state': controller.state,
-                    'drop': controller.last_drop or ''})
+                    'controller_state': controller.state})
+        used_rows = [r for r in rows if r['used']]
         converged = None
-        for k in range(len(rows)):
-            if all(r['delta_diff_deg'] <= CONVERGED_DEG for r in rows[k:]):
-                converged = k  # iterations before the head faced the talker for good
+        for k in range(len(used_rows)):
+            if all(r['delta_diff_deg'] <= CONVERGED_DEG for r in used_rows[k:]):
+                converged = k  # SSL iterations before the head faced the talker for good
                 break
         final_facing = abs(float(angular_difference_deg(talker_world_deg,
                                                         math.degrees(neck.yaw_rad))))
-        summary = {'iterations': len(rows), 'iterations_to_converge': converged,
+        summary = {'estimates': len(rows), 'iterations': len(used_rows),
+                   'iterations_to_converge': converged,
                    'iterations_to_lock': controller.iterations_to_lock,
                    'final_facing_error_deg': final_facing,
-                   'mean_ssl_error_deg': (float(np.mean([r['ssl_error_deg'] for r in rows]))
-                                          if rows else float('nan'))}
+                   'mean_ssl_error_deg': (float(np.mean([r['ssl_error_deg'] for r in used_rows]))
+                                          if used_rows else float('nan'))}
         return rows, summary
 
 
-def simulate(plan: Plan, *, seed: int, model_path: str | None) -> tuple[list[dict], list[dict]]:
-    """Run every trial of ``plan``; return (iteration rows, trial rows)."""
+def _window_mean_relative_deg(history, talker_world_deg: float, start_s: float,
+                              end_s: float) -> float:
+    """Return the talker's head-relative azimuth averaged (circularly) over a window."""
+    times = np.linspace(max(start_s, 0.0), end_s, 11)
+    yaws = [history.at(float(x)) for x in times]
+    rel = np.radians([talker_world_deg - math.degrees(y) for y in yaws if y is not None])
+    return math.degrees(float(np.angle(np.mean(np.exp(1j * rel)))))
+
+
+def _speech_fraction(segments, start_s: float, end_s: float) -> float:
+    """Return the fraction of ``[start_s, end_s]`` covered by utterance segments."""
+    covered = sum(max(0.0, min(end_s, b) - max(start_s, a)) for a, b, _ in segments)
+    return covered / max(end_s - start_s, 1e-9)
+
+
+def simulate(plan: Plan, *, seed: int, model_path: str | None,
+             shipped_only: bool = False) -> tuple[list[dict], list[dict], list[float]]:
+    """Run every trial of ``plan``; return (estimate rows, trial rows, compound lengths s)."""
     from binaural_ssl.localization import Localizer
     from binaural_ssl.sim.head import load_head
 
     localizer = Localizer.from_file(model_path)
     head = load_head('kemar')
-    compounds = compound_sounds(plan, sample_rate_hz=localizer.sample_rate_hz)
+    compounds = compound_sounds(plan, sample_rate_hz=localizer.sample_rate_hz,
+                                shipped_only=shipped_only)
     total = (len(plan.conditions) * len(compounds) * len(plan.necks_deg)
              * len(plan.speakers_deg))
     progress = Progress(total, 'dynamic-ssl')
@@ -232,11 +273,11 @@ def simulate(plan: Plan, *, seed: int, model_path: str | None) -> tuple[list[dic
     index = 0
     for cname in plan.conditions:
         loop = ClosedLoop(CONDITIONS[cname], localizer, head, seed=seed)
-        for c_index, (mono, _segments) in enumerate(compounds):
+        for c_index, (mono, segments) in enumerate(compounds):
             for neck in plan.necks_deg:
                 for speaker in plan.speakers_deg:
                     index += 1
-                    rows, summary = loop.trial(mono, theta_neck_deg=neck,
+                    rows, summary = loop.trial(mono, segments=segments, theta_neck_deg=neck,
                                                theta_lspk_deg=speaker, trial_index=index)
                     common = {'condition': cname, 'compound': c_index, 'trial': index,
                               'theta_neck_deg': neck, 'theta_lspk_deg': speaker,
@@ -245,7 +286,8 @@ def simulate(plan: Plan, *, seed: int, model_path: str | None) -> tuple[list[dic
                     trial_rows.append({**common, **summary})
                     progress.step(f'{cname} neck={neck:.0f} lspk={speaker:.0f} '
                                   f'conv={summary["iterations_to_converge"]}')
-    return iteration_rows, trial_rows
+    lengths = [mono.size / localizer.sample_rate_hz for mono, _ in compounds]
+    return iteration_rows, trial_rows, lengths
 
 
 def summarize(iteration_rows: list[dict], trial_rows: list[dict], *,
@@ -260,7 +302,7 @@ def summarize(iteration_rows: list[dict], trial_rows: list[dict], *,
     """
     out = {'conditions': {}}
     for cname in dict.fromkeys(r['condition'] for r in trial_rows):
-        its = [r for r in iteration_rows if r['condition'] == cname]
+        its = [r for r in iteration_rows if r['condition'] == cname and r.get('used', True)]
         trials = [r for r in trial_rows if r['condition'] == cname]
         starts = sorted({float(r['delta_start_deg']) for r in trials})
         by_start = {}
@@ -273,7 +315,8 @@ def summarize(iteration_rows: list[dict], trial_rows: list[dict], *,
             by_start[f'{start:g}'] = curve
         paper_starts = [k for k in by_start if float(k) <= 90.0]
         stack = np.array([by_start[k] for k in paper_starts]) if paper_starts else np.zeros((0,))
-        with np.errstate(all='ignore'):
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore', RuntimeWarning)  # iterations no trial reached
             mean_curve = np.nanmean(stack, axis=0).tolist() if stack.size else []
             std_curve = np.nanstd(stack, axis=0).tolist() if stack.size else []
         conv = [r['iterations_to_converge'] for r in trials]
@@ -381,7 +424,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the experiment's options."""
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument('--quick', action='store_true',
-                      help='theta_neck 45/90/135 x 13 loudspeakers, 1 compound of 2 sentences '
+                      help='theta_neck 45..135 x 13 loudspeakers, 1 compound of 2 sentences '
                            'per head (default)')
     mode.add_argument('--full', action='store_true',
                       help='theta_neck 45..135 x 13 loudspeakers x 4 compounds of 8 sentences')
@@ -411,11 +454,15 @@ def run(args: argparse.Namespace) -> int:
           f'HeadController -> NeckSimulator): {len(plan.conditions)} head(s), theta_neck '
           f'{", ".join(f"{n:.0f}" for n in plan.necks_deg)}, {len(plan.speakers_deg)} '
           f'loudspeakers, {plan.compounds} compound(s) of {plan.sentences} sentence(s)')
-    iteration_rows, trial_rows = simulate(plan, seed=args.seed, model_path=args.model)
+    iteration_rows, trial_rows, compound_s = simulate(
+        plan, seed=args.seed, model_path=args.model, shipped_only=bool(args.smoke))
+    print(f'compound sound(s): {", ".join(f"{d:.1f}" for d in compound_s)} s '
+          f'(paper: 12 of 106 s)')
     out_dir = Path(args.out)
     summary = summarize(iteration_rows, trial_rows)
     summary['mode'] = mode
     summary['paper'] = PAPER
+    summary['compound_lengths_s'] = compound_s
     write_csv(out_dir / 'iterations.csv', iteration_rows)
     write_csv(out_dir / 'trials.csv', trial_rows)
     write_json(out_dir / 'summary.json', summary)
