@@ -30,6 +30,7 @@
   <exec_depend>python3-rosbags-pip</exec_depend>
   <exec_depend>python3-slab-pip</exec_depend>
   <exec_depend>python3-pyroomacoustics-pip</exec_depend>
+  <exec_depend>python3-h5py</exec_depend>
   <exec_depend>libportaudio2</exec_depend>
   <exec_depend>flite</exec_depend>
   <exec_depend>festival</exec_depend>
