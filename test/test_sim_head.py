@@ -163,3 +163,32 @@ def test_bad_head_inputs(tmp_path):
         load_head('kemar').hrir(0.0, sample_rate_hz=100)
     with pytest.raises(ParameterError, match="must be 'kemar'"):
         load_head('no_such_head.txt')
+
+
+def test_measured_head_from_sofa(tmp_path, kemar):
+    """A SOFA file (SimpleFreeFieldHRIR layout) loads its horizontal plane as a head."""
+    h5py = pytest.importorskip('h5py')
+    azimuths = np.arange(0.0, 360.0, 15.0)
+    horizontal = np.stack([kemar._irs[int(a // 5)] for a in azimuths])       # (M, N, 2)
+    above = horizontal[:, ::-1, :]                     # a different plane, must be ignored
+    irs = np.concatenate([horizontal, above]).transpose(0, 2, 1)             # (2M, 2, N)
+    positions = np.concatenate([
+        np.stack([azimuths, np.zeros_like(azimuths), np.full_like(azimuths, 1.4)], axis=1),
+        np.stack([azimuths, np.full_like(azimuths, 30.0), np.full_like(azimuths, 1.4)], 1)])
+    path = tmp_path / 'robot.sofa'
+    with h5py.File(str(path), 'w') as sofa:
+        sofa.attrs['SOFAConventions'] = b'SimpleFreeFieldHRIR'
+        sofa['Data.IR'] = irs
+        sofa['Data.SamplingRate'] = np.array([44100.0])
+        sofa['SourcePosition'] = positions
+        sofa['SourcePosition'].attrs['Type'] = b'spherical'
+    head = load_head(str(path))
+    assert isinstance(head, MeasuredHead) and head.full_circle
+    np.testing.assert_allclose(head.measured_azimuths_deg, azimuths)
+    assert head.itd_s(90.0) == pytest.approx(kemar.itd_s(90.0), abs=2e-5)
+    assert head.itd_s(-90.0) == pytest.approx(kemar.itd_s(-90.0), abs=2e-5)
+    (tmp_path / 'broken.sofa').write_bytes(b'not hdf5')
+    with pytest.raises(DataFormatError, match='not a readable SOFA'):
+        MeasuredHead.from_sofa(tmp_path / 'broken.sofa')
+    with pytest.raises(DataFormatError, match='no such SOFA file'):
+        MeasuredHead.from_sofa(tmp_path / 'missing.sofa')
