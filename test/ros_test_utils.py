@@ -11,7 +11,7 @@ Shared helpers for tests that talk DDS: a private domain, waiting, processes, in
   rclpy ``Context`` with an executor spinning in a thread, shut down and joined at teardown.
 
 Import the fixtures into a test module with
-``from ros_test_utils import node_processes, ros_domain, ros_harness  # noqa: F401``.
+``ros_harness = ros_test_utils.ros_harness`` (and ``ros_domain``, which it uses).
 """
 
 import fcntl
@@ -238,10 +238,18 @@ def node_processes():
             proc.stop()
 
 
+def cli_command(*args: str) -> list[str]:
+    """Return the ``binaural-ssl`` command (console script, else ``python -m``) plus args."""
+    script = Path(sys.executable).parent / 'binaural-ssl'
+    base = [str(script)] if script.is_file() else [sys.executable, '-m', 'binaural_ssl.cli']
+    return base + [str(a) for a in args]
+
+
 def python_command(code: str) -> list[str]:
     """Return ``python -c code`` with this interpreter (for trivial child processes)."""
     return [sys.executable, '-c', code]
 
 
-__all__ = ['NodeProcess', 'RosHarness', 'domain_id', 'node_command', 'node_processes',
-           'python_command', 'ros_domain', 'ros_harness', 'unique_domain_env', 'wait_for']
+__all__ = ['NodeProcess', 'RosHarness', 'cli_command', 'domain_id', 'node_command',
+           'node_processes', 'python_command', 'ros_domain', 'ros_harness', 'unique_domain_env',
+           'wait_for']

@@ -37,8 +37,9 @@ class TinyScene:
     def __init__(self, rng, *, seconds=2.5):
         self.sample_rate_hz = RATE_HZ
         self.audio = (0.1 * rng.standard_normal((int(seconds * RATE_HZ), 2))).astype(np.float32)
-        self.segments = [Segment(0.25, 1.0, 30.0, 'turn to me'),
-                         Segment(1.5, 2.2, -200.0, 'look at the door')]
+        self.segments = [s for s in (Segment(0.25, 1.0, 30.0, 'turn to me'),
+                                     Segment(1.5, 2.2, -200.0, 'look at the door'))
+                         if s.start_s < seconds]
 
     def head_yaw_deg(self, t_s):
         """Return the head yaw (deg) at ``t_s``."""

@@ -144,6 +144,17 @@ def _check_scene(scene) -> tuple[np.ndarray, int, list]:
     return pcm, rate, sorted(segments, key=lambda s: s.start_s)
 
 
+def _cdr(typestore, msg, msgtype: str) -> bytes:
+    """
+    Serialize ``msg`` to CDR, zero-padded to a multiple of 4 bytes.
+
+    Fast DDS pads every serialized payload on the wire to 4 bytes, so ``ros2 bag record``
+    stores padded payloads; padding here too makes a replay arrive byte for byte as stored.
+    """
+    data = bytes(typestore.serialize_cdr(msg, msgtype))
+    return data + bytes(-len(data) % 4)
+
+
 def _audio_events(pcm, rate, cfg, t0_ns, typestore) -> Iterator[tuple[int, int, bytes]]:
     """Yield ``(stamp_ns, order, cdr)`` per chunk, stamped at the chunk's end."""
     msg_cls = typestore.types['std_msgs/msg/Int16MultiArray']
@@ -159,7 +170,7 @@ def _audio_events(pcm, rate, cfg, t0_ns, typestore) -> Iterator[tuple[int, int, 
                               data_offset=0),
             data=chunk.reshape(-1))
         stamp = t0_ns + round((start + frames) * NS_PER_S / rate)
-        yield stamp, 3, bytes(typestore.serialize_cdr(msg, 'std_msgs/msg/Int16MultiArray'))
+        yield stamp, 3, _cdr(typestore, msg, 'std_msgs/msg/Int16MultiArray')
 
 
 def _joint_events(scene, duration_s, cfg, t0_ns, typestore):
@@ -183,7 +194,7 @@ def _joint_events(scene, duration_s, cfg, t0_ns, typestore):
                               frame_id=''),
             name=[cfg.joint_name], position=np.array([yaw_rad]),
             velocity=np.array([velocity]), effort=np.array([], dtype=np.float64))
-        yield stamp, 0, bytes(typestore.serialize_cdr(msg, 'sensor_msgs/msg/JointState'))
+        yield stamp, 0, _cdr(typestore, msg, 'sensor_msgs/msg/JointState')
 
 
 def _segment_events(segments, t0_ns, typestore):
@@ -193,10 +204,8 @@ def _segment_events(segments, t0_ns, typestore):
     for seg in segments:
         stamp = t0_ns + round(seg.start_s * NS_PER_S)
         azimuth_rad = float(wrap_rad(math.radians(seg.world_azimuth_deg)))
-        yield stamp, 1, bytes(typestore.serialize_cdr(f64(data=azimuth_rad),
-                                                      'std_msgs/msg/Float64'))
-        yield stamp, 2, bytes(typestore.serialize_cdr(string(data=str(seg.text)),
-                                                      'std_msgs/msg/String'))
+        yield stamp, 1, _cdr(typestore, f64(data=azimuth_rad), 'std_msgs/msg/Float64')
+        yield stamp, 2, _cdr(typestore, string(data=str(seg.text)), 'std_msgs/msg/String')
 
 
 def record_scene(scene: Any, out_path: str | Path, *, storage: str = 'mcap',

@@ -28,6 +28,7 @@ import numpy as np
 from rcl_interfaces.msg import (
     FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult)
 import rclpy
+from rclpy.duration import Duration
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -42,6 +43,9 @@ CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
 # subscribers match) with at least this depth, so a briefly slow subscriber loses nothing.
 MIN_RELIABLE_DEPTH = 100
 POLL_S = 0.01
+# At the end, wait this long for reliable subscribers to acknowledge the last messages, so
+# that exiting does not destroy data still in flight.
+ACK_TIMEOUT_S = 5.0
 
 
 @dataclass
@@ -347,7 +351,20 @@ class BagPlayer(Node):
                 break
         stats.wall_s = time.monotonic() - t_start
         stats.lateness_ms = tuple(lateness)
+        self.flush()
         return stats
+
+    def flush(self, timeout_s: float = ACK_TIMEOUT_S) -> bool:
+        """Wait until reliable subscribers acknowledged everything (before the process ends)."""
+        acked = True
+        for topic, pub in list(self._pubs.items()) + [(CLOCK_TOPIC, self._clock_pub)]:
+            if pub is not None and self.context.ok():
+                ok = pub.wait_for_all_acked(Duration(nanoseconds=int(timeout_s * 1e9)))
+                if not ok:
+                    self.get_logger().warning(
+                        f'{topic}: not every subscriber acknowledged within {timeout_s:g} s')
+                acked &= ok
+        return acked
 
 
 def run(*, ros_args: list[str] | None = None, parameter_overrides: list | None = None) -> int:
