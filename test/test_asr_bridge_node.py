@@ -5,6 +5,7 @@ import json
 import math
 import os
 import threading
+import time
 
 from binaural_ssl.nodes.asr_bridge_node import AsrBridgeNode, circular_mean_deg
 from binaural_ssl.nodes.conversions import stereo_to_msg
@@ -121,11 +122,12 @@ def make_bridge(ros, *, overrides=()):
         pipelines.append(FakePipeline(**kwargs))
         return pipelines[-1]
 
+    overrides = dict((('worker', 'thread'),) + tuple(overrides))
     node = AsrBridgeNode(detector_factory=detector_factory, pipeline_factory=pipeline_factory,
                          context=ros.context,
-                         parameter_overrides=[Parameter(n, value=v) for n, v in overrides])
+                         parameter_overrides=[Parameter(n, value=v) for n, v in overrides.items()])
     ros.add(node)
-    return node, detectors, pipelines[0]
+    return node, detectors, pipelines[0] if pipelines else None
 
 
 def speak(pub, amplitude, *, chunks=8, chunk=1024):
@@ -231,6 +233,48 @@ def test_unknown_channel_policy_is_refused():
                         overrides=[('channel', 'nose')])
     finally:
         rclpy.try_shutdown(context=context)
+
+
+class SlowPipeline:
+    """Take 1 s of CPU per utterance in pure Python, then accept it."""
+
+    def __init__(self, *, domain, sample_rate_hz, channel, nbest):
+        self.domain = domain
+
+    def recognize(self, audio, *, start_s, end_s, azimuth_deg=None, noise_floor=None):
+        """Spin in pure Python, then return an accepted result."""
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline:
+            pass
+        return FakeResult({'start_s': start_s, 'end_s': end_s, 'sentence': self.domain[0],
+                           'channel': 'left', 'hypotheses': [], 'distance': 0.0,
+                           'confidence': 1.0, 'reason': None})
+
+
+def slow_pipeline_factory(**kwargs):
+    """Build a SlowPipeline (module level: the recognizer process imports it)."""
+    return SlowPipeline(**kwargs)
+
+
+def test_recognizer_process_never_starves_the_audio_callback(ros):
+    """Recognition in the child process: results come back; chunks flow while it decodes."""
+    detectors = []
+
+    def detector_factory(**kwargs):
+        detectors.append(FakeDetector(**kwargs))
+        return detectors[-1]
+
+    ros.add(AsrBridgeNode(detector_factory=detector_factory,
+                          pipeline_factory=slow_pipeline_factory, context=ros.context,
+                          parameter_overrides=[Parameter('worker', value='process')]))
+    results = ros.collect(String, '/asr/result')
+    pub = publisher(ros, Int16MultiArray, '/audio/stereo')
+    for _ in range(3):
+        speak(pub, 0.5)
+    assert wait_for(lambda: detectors[-1].chunks == 30, timeout_s=5.0)
+    assert len(results) < 3                  # decoding is still going on meanwhile
+    assert wait_for(lambda: len(results) == 3, timeout_s=20.0)
+    assert all(json.loads(m.data)['status'] == 'accepted' for m in results)
 
 
 def test_circular_mean_wraps():

@@ -13,7 +13,7 @@ import argparse
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Declare the demo's options."""
     parser.add_argument('--quick', action='store_true',
-                        help='six utterances from three loudspeakers (about a minute)')
+                        help='nine utterances from three loudspeakers (under a minute)')
     parser.add_argument('--out', default='out/demo', metavar='DIR',
                         help='where the summary, plot and node logs go (default: out/demo)')
     parser.add_argument('--mode', choices=('listen', 'track'), default='listen',
@@ -22,7 +22,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='loudspeaker indices 0..12 (0 = -90 deg, 6 = front, 12 = +90) '
                              'the talker uses in turn')
     parser.add_argument('--per-speaker', type=int, metavar='N',
-                        help='utterances from each loudspeaker (default 3, --quick 2)')
+                        help='utterances from each loudspeaker (default 4, --quick 3)')
     parser.add_argument('--listening-offset-deg', type=float, default=50.0,
                         help='listen mode: talker azimuth relative to the nose (default 50)')
     parser.add_argument('--model', default='', metavar='PATH',

@@ -63,7 +63,7 @@ class DemoOptions:
         """Return the utterances spoken from each loudspeaker."""
         if self.utterances_per_speaker is not None:
             return self.utterances_per_speaker
-        return 2 if self.quick else 3
+        return 3 if self.quick else 4
 
 
 def private_domain_id() -> int:
@@ -80,7 +80,7 @@ def build_launcher(options: DemoOptions, *, env: dict, log):
     launcher.add_node('virtual_room_node', required=True, params={
         'speaker_sequence': list(options.sequence),
         'utterances_per_speaker': options.per_speaker,
-        'gap_s': 1.0,
+        'gap_s': 0.6,
         'start_delay_s': 2.0,
         'min_subscribers': 2,             # the SSL node and the ASR bridge
         'seed': options.seed,
@@ -88,7 +88,8 @@ def build_launcher(options: DemoOptions, *, env: dict, log):
     launcher.add_node('ssl_node', required=True, params={'model_path': options.model_path})
     launcher.add_node('head_controller_node', required=True, params={
         'mode': options.mode, 'listening_offset_deg': options.listening_offset_deg})
-    launcher.add_node('asr_bridge_node', required=True)
+    # A deep queue: on a busy machine decoding lags, and the demo wants every sentence.
+    launcher.add_node('asr_bridge_node', required=True, params={'queue_size': 30})
     return launcher
 
 
@@ -229,11 +230,14 @@ def _wait_until_done(options, launcher, monitor, status, n_utterances) -> str | 
             status.show(status_line(timeline, now_s, total_utterances=n_utterances))
             played = len(timeline.utterances)
             last_start = timeline.utterances[-1][0] if played else None
-            heard_last = last_start is not None and any(
-                float(r.get('start_s', -1e9)) >= last_start - 0.5 for _, r in timeline.asr)
+            results = len(timeline.asr)
+            last_result = timeline.asr[-1][0] if results else 0.0
         if played == 0 and time.monotonic() - started > options.startup_timeout_s:
             return f'no utterance started within {options.startup_timeout_s:.0f} s'
         if played >= n_utterances:
             since = now_s - last_start
-            if (heard_last and since > 4.0) or since > 20.0:
+            # Done when every utterance has its result; or, if the detector merged some,
+            # when no result came for a while; recognition lags on a busy machine.
+            if (results >= n_utterances and since > 3.0) or since > 90.0 or \
+                    (since > 8.0 and now_s - last_result > 20.0):
                 return None

@@ -3,11 +3,12 @@ The ASR bridge: ``/audio/stereo`` -> utterance detector -> speech pipeline -> ``
 
 The DDS callback only converts the message and pushes it into the streaming
 ``binaural_ssl.speech.UtteranceDetector`` (cheap), so audio is never dropped while a sentence is
-being decoded. Each detected utterance goes into a bounded queue served by one worker thread
-running ``binaural_ssl.speech.SpeechPipeline.recognize``. Every detected utterance yields exactly
-one ``/asr/result`` (std_msgs/String, a JSON object): accepted, rejected (``sentence`` null,
-``reason`` says why) or dropped because the queue was full (``reason`` starts with
-``dropped``). Accepted sentences also go out on ``/asr/sentence``.
+being decoded. Each detected utterance goes into a bounded queue served by a recognizer
+*process* running ``binaural_ssl.speech.SpeechPipeline.recognize`` (a thread would not do: the
+decoder holds the GIL for seconds and audio chunks would be lost meanwhile). Every detected
+utterance yields exactly one ``/asr/result`` (std_msgs/String, a JSON object): accepted,
+rejected (``sentence`` null, ``reason`` says why) or dropped because the queue was full
+(``reason`` starts with ``dropped``). Accepted sentences also go out on ``/asr/sentence``.
 
 With ``channel: ssl`` the bridge also listens to ``/ssl/azimuth`` and passes the head-relative
 azimuth of the talker during the utterance (the circular mean of the estimates stamped inside
@@ -22,7 +23,10 @@ duration, plus samples counted.
 from collections import deque
 import json
 import math
+import multiprocessing
+import os
 import queue
+import signal
 import threading
 from typing import Callable
 
@@ -76,6 +80,156 @@ def circular_mean_deg(azimuths_deg) -> float:
     return float(np.degrees(math.atan2(np.sin(radians).mean(), np.cos(radians).mean())))
 
 
+def dropped_result(start_s: float, end_s: float, reason: str) -> dict:
+    """Return the ``/asr/result`` of an utterance that was not recognized (dropped, error)."""
+    return {'start_s': start_s, 'end_s': end_s, 'sentence': None, 'channel': None,
+            'hypotheses': [], 'distance': None, 'confidence': 0.0, 'reason': reason}
+
+
+def recognize_item(pipeline, item: tuple, *, channel: str) -> dict:
+    """Recognize one queued utterance ``(audio, start_s, end_s, azimuth_deg, noise_floor)``."""
+    audio, start_s, end_s, azimuth_deg, noise_floor = item
+    kwargs = {} if noise_floor is None else {'noise_floor': noise_floor}
+    # With no SSL estimate for the utterance, azimuth 0 makes the ssl policy use the
+    # louder ear.
+    kwargs['azimuth_deg'] = 0.0 if channel == 'ssl' and azimuth_deg is None else azimuth_deg
+    try:
+        result = pipeline.recognize(audio, start_s=start_s, end_s=end_s, **kwargs).to_dict()
+    except AuditionError as exc:
+        result = dropped_result(start_s, end_s, f'error: {exc}')
+    if channel == 'ssl':
+        result.setdefault('azimuth_deg', azimuth_deg)
+    return result
+
+
+class ThreadRecognizer:
+    """Recognize queued utterances on a thread of this process (fakes in tests, light work)."""
+
+    def __init__(self, pipeline, *, maxsize: int, channel: str, on_result: Callable):
+        self._pipeline = pipeline
+        self._channel = channel
+        self._on_result = on_result
+        self._queue: queue.Queue = queue.Queue(maxsize=maxsize)
+        self._thread = threading.Thread(target=self._work, name='asr_worker', daemon=True)
+        self._thread.start()
+
+    def submit(self, item: tuple) -> bool:
+        """Queue an utterance; False when the queue is full."""
+        try:
+            self._queue.put_nowait(item)
+        except queue.Full:
+            return False
+        return True
+
+    def _work(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            self._on_result(recognize_item(self._pipeline, item, channel=self._channel))
+
+    def close(self, timeout_s: float = 30.0) -> None:
+        """Finish the queued utterances and stop."""
+        self._queue.put(None)
+        self._thread.join(timeout=timeout_s)
+
+
+def _recognizer_main(requests, results, factory, factory_kwargs: dict, channel: str) -> None:
+    """Body of the recognizer process: build the pipeline, then serve requests."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)   # the parent shuts us down in order
+    parent = os.getppid()
+    try:
+        pipeline = factory(**factory_kwargs)
+    except Exception as exc:   # noqa: B902 - reported to the parent as one line
+        results.put(('error', f'{type(exc).__name__}: {exc}'))
+        return
+    results.put(('ready', None))
+    while True:
+        try:
+            item = requests.get(timeout=1.0)
+        except queue.Empty:
+            if os.getppid() != parent:   # the node died without telling us
+                return
+            continue
+        if item is None:
+            results.put(('done', None))
+            return
+        results.put(('result', recognize_item(pipeline, item, channel=channel)))
+
+
+class ProcessRecognizer:
+    """
+    Recognize queued utterances in a child process (the default).
+
+    The decoder holds Python's GIL for seconds per utterance; in a thread it would starve the
+    DDS callback and audio chunks would be lost. In its own process it cannot.
+    """
+
+    def __init__(self, factory: Callable, factory_kwargs: dict, *, maxsize: int, channel: str,
+                 on_result: Callable, on_error: Callable, startup_timeout_s: float = 120.0):
+        context = multiprocessing.get_context('spawn')
+        self._requests = context.Queue(maxsize=maxsize)
+        self._results = context.Queue()
+        self._on_result = on_result
+        self._on_error = on_error
+        self._process = context.Process(
+            target=_recognizer_main, name='asr_recognizer', daemon=True,
+            args=(self._requests, self._results, factory, factory_kwargs, channel))
+        self._process.start()
+        try:
+            kind, payload = self._results.get(timeout=startup_timeout_s)
+        except queue.Empty:
+            self._process.terminate()
+            raise AuditionError(
+                f'the recognizer did not start within {startup_timeout_s:.0f} s') from None
+        if kind != 'ready':
+            self._process.join(timeout=5.0)
+            raise AuditionError(f'the recognizer failed to start: {payload}')
+        self._reader = threading.Thread(target=self._read, name='asr_results', daemon=True)
+        self._reader.start()
+
+    def submit(self, item: tuple) -> bool:
+        """Queue an utterance; False when the queue is full or the recognizer is gone."""
+        if not self._process.is_alive():
+            return False
+        try:
+            self._requests.put_nowait(item)
+        except queue.Full:
+            return False
+        return True
+
+    @property
+    def alive(self) -> bool:
+        """Return True while the recognizer process runs."""
+        return self._process.is_alive()
+
+    def _read(self) -> None:
+        while True:
+            try:
+                kind, payload = self._results.get(timeout=0.5)
+            except queue.Empty:
+                if not self._process.is_alive():
+                    self._on_error(f'the recognizer process exited '
+                                   f'(code {self._process.exitcode})')
+                    return
+                continue
+            if kind == 'done':
+                return
+            self._on_result(payload)
+
+    def close(self, timeout_s: float = 30.0) -> None:
+        """Finish the queued utterances, stop the process."""
+        try:
+            self._requests.put(None, timeout=5.0)
+        except (queue.Full, ValueError, OSError):
+            pass
+        self._process.join(timeout=timeout_s)
+        if self._process.is_alive():
+            self._process.terminate()
+            self._process.join(timeout=5.0)
+        self._reader.join(timeout=5.0)
+
+
 class AsrBridgeNode(Node):
     """Detect utterances in ``/audio/stereo``; recognize them off the callback thread."""
 
@@ -99,6 +253,9 @@ class AsrBridgeNode(Node):
                 description='utterances waiting for recognition before new ones are dropped',
                 read_only=True,
                 integer_range=[IntegerRange(from_value=1, to_value=100, step=1)])),
+            ('worker', 'process', ParameterDescriptor(
+                description='where recognition runs: process (default: never starves the '
+                            'audio callback) | thread', read_only=True)),
             ('azimuth_max_age_s', 3.0, ParameterDescriptor(
                 description='ssl channel: ignore /ssl/azimuth older than this before the '
                             'utterance end (s)')),
@@ -114,15 +271,27 @@ class AsrBridgeNode(Node):
         pipeline_factory = pipeline_factory or default_pipeline_factory
         self._detector_factory = detector_factory
         self._detector = detector_factory(sample_rate_hz=ASR_RATE_HZ)
-        self._pipeline = pipeline_factory(domain=domain, sample_rate_hz=ASR_RATE_HZ,
-                                          channel=self.channel, nbest=value('nbest').value)
+        pipeline_kwargs = {'domain': domain, 'sample_rate_hz': ASR_RATE_HZ,
+                           'channel': self.channel, 'nbest': value('nbest').value}
+        worker = value('worker').value
+        self._lock = threading.Lock()
+        if worker == 'process':
+            self._recognizer = ProcessRecognizer(
+                pipeline_factory, pipeline_kwargs, maxsize=value('queue_size').value,
+                channel=self.channel, on_result=self._publish_safely,
+                on_error=lambda text: self.get_logger().error(text))
+        elif worker == 'thread':
+            self._recognizer = ThreadRecognizer(
+                pipeline_factory(**pipeline_kwargs), maxsize=value('queue_size').value,
+                channel=self.channel, on_result=self._publish_safely)
+        else:
+            raise AuditionError(f'worker must be process or thread, got {worker!r}')
+        self._queue_size = value('queue_size').value
         self._resampler = None if self.sample_rate_hz == ASR_RATE_HZ else StreamingResampler(
             from_rate_hz=self.sample_rate_hz, to_rate_hz=ASR_RATE_HZ)
         self._audio_clock = AudioClock(sample_rate_hz=self.sample_rate_hz, max_gap_s=1.0)
         self._previous_anchor_s = 0.0
         self._azimuths: deque[tuple[float, float]] = deque(maxlen=200)   # (stamp_s, deg)
-        self._queue: queue.Queue = queue.Queue(maxsize=value('queue_size').value)
-        self._lock = threading.Lock()
         self.counts = {'chunks': 0, 'dropped_malformed': 0, 'utterances': 0,
                        'accepted': 0, 'rejected': 0, 'dropped': 0}
 
@@ -133,11 +302,9 @@ class AsrBridgeNode(Node):
         if self.channel == 'ssl':
             self._azimuth_sub = self.create_subscription(
                 PoseWithCovarianceStamped, '/ssl/azimuth', self._on_azimuth, ESTIMATE_QOS)
-        self._worker = threading.Thread(target=self._work, name='asr_worker', daemon=True)
-        self._worker.start()
         self.get_logger().info(
             f'recognizing {len(domain)} domain sentences from /audio/stereo at '
-            f'{self.sample_rate_hz} Hz, channel {self.channel}')
+            f'{self.sample_rate_hz} Hz, channel {self.channel}, in a {worker}')
 
     # -- callbacks (DDS thread: cheap only) -------------------------------------------------
     def _on_azimuth(self, msg: PoseWithCovarianceStamped) -> None:
@@ -190,43 +357,17 @@ class AsrBridgeNode(Node):
             end_s = anchor_s + float(utterance.end_s)
             azimuth_deg = self._azimuth_for(start_s, end_s) if self.channel == 'ssl' else None
             noise_floor = getattr(utterance, 'noise_floor', None)
-            try:
-                self._queue.put_nowait((utterance.audio, start_s, end_s, azimuth_deg,
-                                        noise_floor))
-            except queue.Full:
-                self._publish_result({
-                    'start_s': start_s, 'end_s': end_s, 'sentence': None, 'channel': None,
-                    'hypotheses': [], 'distance': None, 'confidence': 0.0,
-                    'reason': f'dropped: recognition queue full ({self._queue.maxsize} '
-                              'utterances waiting)'})
+            item = (utterance.audio, start_s, end_s, azimuth_deg, noise_floor)
+            if not self._recognizer.submit(item):
+                self._publish_result(dropped_result(
+                    start_s, end_s, f'dropped: recognition queue full ({self._queue_size} '
+                                    'utterances waiting) or recognizer not running'))
 
-    # -- worker thread ----------------------------------------------------------------------
-    def _work(self) -> None:
-        while True:
-            item = self._queue.get()
-            if item is None:
-                return
-            audio, start_s, end_s, azimuth_deg, noise_floor = item
-            kwargs = {} if noise_floor is None else {'noise_floor': noise_floor}
-            if self.channel == 'ssl' and azimuth_deg is None:
-                # No SSL estimate for this utterance: azimuth 0 makes the ssl policy fall
-                # back to the louder ear.
-                kwargs['azimuth_deg'] = 0.0
-            else:
-                kwargs['azimuth_deg'] = azimuth_deg
-            try:
-                result = self._pipeline.recognize(audio, start_s=start_s, end_s=end_s,
-                                                  **kwargs).to_dict()
-            except AuditionError as exc:
-                result = {'start_s': start_s, 'end_s': end_s, 'sentence': None,
-                          'channel': None, 'hypotheses': [], 'distance': None,
-                          'confidence': 0.0, 'reason': f'error: {exc}'}
-            if self.channel == 'ssl':
-                result.setdefault('azimuth_deg', azimuth_deg)
-            try:
-                self._publish_result(result)
-            except Exception as exc:   # noqa: B902 - the context may be shutting down
-                self.get_logger().warning(f'could not publish a result: {exc}')
+    def _publish_safely(self, result: dict) -> None:
+        try:
+            self._publish_result(result)
+        except Exception as exc:   # noqa: B902 - the context may be shutting down
+            self.get_logger().warning(f'could not publish a result: {exc}')
 
     def _publish_result(self, result: dict) -> None:
         status = result_status(result)
@@ -241,9 +382,12 @@ class AsrBridgeNode(Node):
             self.get_logger().info(f'{status}: {result.get("reason")}')
 
     def destroy_node(self) -> None:
-        """Stop the worker (after the queued utterances) and destroy the node."""
-        self._queue.put(None)
-        self._worker.join(timeout=30.0)
+        """Stop the worker (after the queued utterances), log the counters, destroy the node."""
+        self._recognizer.close()
+        try:
+            self.get_logger().info(', '.join(f'{v} {k}' for k, v in self.counts.items()))
+        except Exception:   # noqa: B902 - logging may be gone at interpreter exit
+            pass
         super().destroy_node()
 
 

@@ -318,6 +318,16 @@ class VirtualRoomNode(Node):
             f'at {item.world_azimuth_deg:+.0f} deg (head-relative {relative:+.0f}): '
             f'"{item.source.text}"')
 
+    def destroy_node(self) -> None:
+        """Log what was played and destroy the node."""
+        try:
+            self.get_logger().info(
+                f'{self.chunks} chunks published, {self.skipped_chunks} skipped (behind real '
+                f'time), {self.next_item}/{len(self.playlist)} utterances started')
+        except Exception:   # noqa: B902 - logging may be gone at interpreter exit
+            pass
+        super().destroy_node()
+
 
 def main(args: list[str] | None = None) -> int:
     """Run the virtual room (``virtual_room_node --ros-args --params-file ...``)."""
