@@ -6,10 +6,11 @@ the robot base) and renders them block by block relative to the head's *current*
 closed loop (SSL -> head controller -> neck -> audio) hears the consequences of its own
 turns. Each source is filtered by
 
-- an *early* filter: the direct sound (HRIR at the exact head-relative azimuth) plus, in a
-  room, the image-source reflections through the HRIRs of their own directions. It changes
-  with the yaw; when it does, the block is rendered with the old and the new filter and
-  cross-faded (raised cosine over the block), so the output is continuous.
+- a *direct* filter: the HRIR at the exact head-relative azimuth (rebuilt every 0.1 deg);
+- in a room, a *reflections* filter: the image-source reflections through the HRIRs of their
+  own directions, following the yaw in 2-degree steps.
+  When a filter changes, the block is rendered with the old and the new one and cross-faded
+  (raised cosine over the block), so the output is continuous.
 - in a room, a *late* filter: the diffuse tail (``binaural_ssl.sim.room``), computed once per
   source and head-fixed (a diffuse field is the same in every direction, so turning the head
   does not change it statistically); the whole source is filtered by it once, at ``play``.
@@ -36,7 +37,9 @@ AzimuthTrajectory = Callable[[float], float]
 """A world azimuth (deg) as a function of the time since the source started (s)."""
 
 YAW_RESOLUTION_DEG = 0.1
-"""The early filter is rebuilt when the head-relative azimuth moves by more than this."""
+"""The direct-sound filter is rebuilt when the head-relative azimuth moves by this much."""
+REFLECTION_YAW_STEP_DEG = 2.0
+"""The early reflections follow the head yaw in steps of this size (cross-faded)."""
 MOVE_RESOLUTION_DEG = 1.0
 """A moving source's room reflections are recomputed every this many degrees."""
 
@@ -50,8 +53,7 @@ class _Source:
     azimuth: float | AzimuthTrajectory
     position: int = 0                        # next sample of ``signal`` to feed
     early_taps: int = 0
-    early: npt.NDArray[np.float64] | None = None
-    early_key: tuple | None = None
+    filters: dict = field(default_factory=dict)   # name -> (key, ir (taps, 2))
     late: npt.NDArray[np.float64] | None = None
     late_out: npt.NDArray[np.float64] | None = None   # the whole signal through ``late``
     response: RoomResponse | None = None
@@ -180,23 +182,31 @@ class StreamingRenderer:
         """Return the head-fixed binaural tail, starting at time 0 of the response."""
         return response.tail_binaural(self.head, head_yaw_deg=0.0)
 
-    def _early_filter(self, source: _Source, relative_deg: float, yaw_deg: float,
-                      world_deg: float) -> tuple[tuple, npt.NDArray[np.float64]]:
-        key = (round(relative_deg / YAW_RESOLUTION_DEG),)
-        if self.room is None:
-            if source.early is not None and source.early_key == key:
-                return key, source.early
-            return key, np.asarray(self.head.hrir(relative_deg,
-                                                  sample_rate_hz=self.sample_rate_hz),
-                                   dtype=np.float64)
+    def _direct_filter(self, source: _Source, relative_deg: float) -> tuple:
+        """Return ``(key, ir)`` of the direct sound at the exact head-relative azimuth."""
+        key = round(relative_deg / YAW_RESOLUTION_DEG)
+        old = source.filters.get('direct')
+        if old is not None and old[0] == key:
+            return old
+        hrir = np.asarray(self.head.hrir(relative_deg, sample_rate_hz=self.sample_rate_hz),
+                          dtype=np.float64)
+        if source.response is None:
+            return key, hrir                  # free field: the delay is in the signal
+        delay = int(source.response.delays[0])
+        ir = np.zeros((delay + hrir.shape[0], 2))
+        ir[delay:] = source.response.amplitudes[0] * hrir
+        return key, ir
+
+    def _reflection_filter(self, source: _Source, world_deg: float, yaw_deg: float) -> tuple:
+        """Return ``(key, ir)`` of the early reflections for the yaw (rounded to a step)."""
         if abs(wrap_deg(world_deg - source.response_world_deg)) >= MOVE_RESOLUTION_DEG:
             self._update_response(source, world_deg)
-        key = key + (source.response_world_deg,)
-        if source.early is not None and source.early_key == key:
-            return key, source.early
-        early = source.response.early(self.head, head_yaw_deg=yaw_deg,
-                                      direct_azimuth_deg=relative_deg)
-        return key, early
+        yaw = round(yaw_deg / REFLECTION_YAW_STEP_DEG) * REFLECTION_YAW_STEP_DEG
+        key = (yaw, source.response_world_deg)
+        old = source.filters.get('reflections')
+        if old is not None and old[0] == key:
+            return old
+        return key, source.response.early(self.head, head_yaw_deg=yaw, include_direct=False)
 
     def render(self, n_frames: int, *, head_yaw_deg: float) -> npt.NDArray[np.float32]:
         """
@@ -236,14 +246,16 @@ class StreamingRenderer:
         start_s = source.position / self.sample_rate_hz
         world = source.world_azimuth_deg(max(0.0, start_s + 0.5 * n / self.sample_rate_hz))
         relative = float(wrap_deg(world - yaw))
-        key, early = self._early_filter(source, relative, yaw, world)
+        wanted = {}
+        if source.response is not None:
+            wanted['reflections'] = self._reflection_filter(source, world, yaw)
+        wanted['direct'] = self._direct_filter(source, relative)
         begin = source.position
         block = source.signal[begin:begin + n]
         if block.size < n:
             block = np.concatenate([block, np.zeros(n - block.size)])
         source.position += n
-        longest = max(early.shape[0], 0 if source.early is None else source.early.shape[0])
-        needed = longest - 1
+        needed = max(ir.shape[0] for _, ir in (*wanted.values(), *source.filters.values())) - 1
         if source.history.size < needed:
             source.history = np.concatenate([np.zeros(needed - source.history.size),
                                              source.history])
@@ -254,12 +266,18 @@ class StreamingRenderer:
             segment = feed[feed.size - n - ir.shape[0] + 1:]
             return scipy.signal.fftconvolve(segment[:, None], ir, mode='valid', axes=0)
 
-        result = filtered(early)
-        if source.early is not None and source.early_key != key:
-            previous = filtered(source.early)
-            ramp = 0.5 - 0.5 * np.cos(np.pi * (np.arange(n) + 0.5) / n)
-            result = previous + (result - previous) * ramp[:, None]
-        source.early, source.early_key = early, key
+        result = np.zeros((n, 2))
+        ramp = None
+        for name, (key, ir) in wanted.items():
+            out = filtered(ir)
+            old = source.filters.get(name)
+            if old is not None and old[0] != key:
+                previous = filtered(old[1])
+                if ramp is None:
+                    ramp = (0.5 - 0.5 * np.cos(np.pi * (np.arange(n) + 0.5) / n))[:, None]
+                out = previous + (out - previous) * ramp
+            result += out
+        source.filters = wanted
         if source.late_out is not None:
             late = source.late_out[begin:begin + n]
             result[:late.shape[0]] += late
