@@ -361,6 +361,7 @@ def _resample_axis1(irs: npt.NDArray[np.float64], from_rate_hz: int,
 
 _KEMAR_LOCK = threading.Lock()
 _KEMAR_DATA: tuple | None = None
+_KEMAR_STATE: dict | None = None
 
 
 def _kemar_horizontal() -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], int]:
@@ -390,8 +391,17 @@ class KemarHead(InterpolatedHead):
     """
 
     def __init__(self) -> None:
+        global _KEMAR_STATE
+        with _KEMAR_LOCK:
+            state = _KEMAR_STATE
+        if state is not None:
+            # Equalisation and delay estimation are done once per process; caches are shared.
+            self.__dict__.update(state)
+            return
         irs, azimuths, rate = _kemar_horizontal()
         super().__init__(irs, azimuths, sample_rate_hz=rate, name='kemar')
+        with _KEMAR_LOCK:
+            _KEMAR_STATE = dict(self.__dict__)
 
 
 _NUMBER_RE = re.compile(r'[-+]?\d+(?:[._p]\d+)?')
