@@ -150,6 +150,45 @@ def test_timestamps_and_ground_truth(bag, scene):
     ]
 
 
+@dataclass
+class MovingSegment(Segment):
+    """A segment whose talker moves linearly (as binaural_ssl.sim.scene.Segment)."""
+
+    end_world_azimuth_deg: float = 0.0
+
+    def world_azimuth_at(self, t_s):
+        """Return the azimuth (deg) at ``t_s``, linear from start to end."""
+        f = min(max((t_s - self.start_s) / (self.end_s - self.start_s), 0.0), 1.0)
+        return self.world_azimuth_deg + f * (self.end_world_azimuth_deg - self.world_azimuth_deg)
+
+
+def test_moving_talker_truth_every_100_ms(scene, tmp_path):
+    """A moving talker's azimuth is recorded every 0.1 s while it speaks."""
+    scene.segments = [MovingSegment(0.5, 1.0, 40.0, 'come here', end_world_azimuth_deg=-10.0)]
+    path = record_scene(scene, tmp_path / 'moving', start_time_ns=T0_NS)
+    truth = [(s, m.data) for _, s, m in read_bag(path, topics=['/scene/source_azimuth'])]
+    assert [s - T0_NS for s, _ in truth] == [500_000_000 + k * 100_000_000 for k in range(6)]
+    assert [v for _, v in truth] == pytest.approx(
+        [math.radians(40.0 - 10.0 * k) for k in range(6)])
+
+
+def test_record_cli_renders_a_scene_yaml(capsys, repo_root, tmp_path):
+    """Record the shipped turning-head scene with the real simulator (sqlite3 storage)."""
+    pytest.importorskip('binaural_ssl.sim.scene')
+    scene_file = repo_root / 'config' / 'scenes' / 'turning_head.yaml'
+    scene = yaml.safe_load(scene_file.read_text())
+    code, out, err = _cli(capsys, 'bag', 'record', str(scene_file), '-o',
+                          str(tmp_path / 'th'), '--storage', 'sqlite3')
+    assert code == 0, err
+    info = bag_info(tmp_path / 'th')
+    counts = {t['name']: t['count'] for t in info['topics']}
+    assert info['storage'] == 'sqlite3' and info['version'] == 9
+    assert counts['/scene/utterance'] == len(scene['utterances'])
+    assert counts['/joint_states'] == int(info['duration_s'] * 50 + 1e-6) + 1
+    assert counts['/audio/stereo'] >= info['duration_s'] * RATE_HZ / 1024
+    assert 'Storage id:        sqlite3' in out
+
+
 def test_bag_info_summarises(bag):
     """bag_info gives duration, counts, types, storage; format_info names every topic."""
     info = bag_info(bag)

@@ -178,3 +178,51 @@ def test_launches_the_bag_player_node_with_its_params_file(tmp_path):
     text = out.getvalue()
     assert '--params-file' in text and str(REPO / 'config' / 'bag_player.yaml') in text
     assert '[bag_player] [INFO]' in text and 'played 36 messages' in text
+
+
+def _script(name, *argv):
+    """Run a launch script; return (exit code, stdout, stderr)."""
+    proc = subprocess.run([sys.executable, str(REPO / 'launch_scripts' / name), *argv],
+                          capture_output=True, text=True, timeout=120)
+    return proc.returncode, proc.stdout, proc.stderr
+
+
+@pytest.mark.parametrize('script,argv,nodes', [
+    ('robot.py', [], ['ssl_node', 'head_controller_node', 'asr_bridge_node']),
+    ('virtual_room.py', [], ['mock_neck_node', 'virtual_room_node', 'ssl_node',
+                             'head_controller_node', 'asr_bridge_node']),
+    ('replay.py', ['--bag', 'BAG'], ['ssl_node', 'head_controller_node', 'asr_bridge_node',
+                                     'mock_neck_node', 'bag_player']),
+])
+def test_launch_scripts_build_their_node_sets(tmp_path, script, argv, nodes):
+    """Each launch script starts its nodes, each with its params file and the overrides."""
+    bag = record_scene(TinyScene(np.random.default_rng(3), seconds=0.5), tmp_path / 'b',
+                       start_time_ns=T0_NS)
+    argv = [str(bag) if a == 'BAG' else a for a in argv]
+    code, out, err = _script(script, '--dry-run', '--param', 'ssl_node:window_s:=0.4',
+                             '--remap', '/audio/stereo:=/robot/audio', *argv)
+    assert code == 0, err
+    lines = out.splitlines()
+    assert [line.split(':')[0] for line in lines] == nodes
+    for line in lines:
+        name = line.split(':')[0]
+        assert f'--params-file {REPO / "config" / name}.yaml' in line
+        assert '-r /audio/stereo:=/robot/audio' in line
+    assert '-p window_s:=0.4' in lines[nodes.index('ssl_node')]
+    if script == 'replay.py':
+        assert all('use_sim_time:=true' in line for line in lines[:4])
+        assert f'bag:={bag}' in lines[-1] and 'wait_for_subscribers:=2' in lines[-1]
+        assert '-r /joint_states:=/mock_neck/joint_states' in lines[3]
+
+
+@pytest.mark.parametrize('script,argv,message', [
+    ('robot.py', ['--param', 'ssl_node=3'], '--param must look like NODE:NAME:=VALUE'),
+    ('robot.py', ['--param', 'virtual_room_node:seed:=1'], 'not in this set'),
+    ('virtual_room.py', ['--remap', '/a'], '--remap must look like FROM:=TO'),
+    ('replay.py', ['--bag', '/no/such/bag'], 'no bag at /no/such/bag'),
+    ('replay.py', ['--bag', '.', '--rate', '0'], '--rate must be between'),
+])
+def test_launch_scripts_reject_bad_options(script, argv, message):
+    """Bad options: one line on stderr, exit 1, nothing started."""
+    code, out, err = _script(script, *argv)
+    assert code == 1 and err.count('\n') == 1 and message in err, err

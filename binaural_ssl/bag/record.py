@@ -197,15 +197,34 @@ def _joint_events(scene, duration_s, cfg, t0_ns, typestore):
         yield stamp, 0, _cdr(typestore, msg, 'sensor_msgs/msg/JointState')
 
 
+MOVING_TRUTH_PERIOD_S = 0.1
+
+
 def _segment_events(segments, t0_ns, typestore):
-    """Yield ground truth at each utterance start: azimuth (order 1) and sentence (order 2)."""
+    """
+    Yield ground truth: azimuth (order 1) and sentence (order 2) at each utterance start.
+
+    A moving talker (``end_world_azimuth_deg`` differs) also gets its azimuth every
+    ``MOVING_TRUTH_PERIOD_S`` while it speaks (``Segment.world_azimuth_at``).
+    """
     f64 = typestore.types['std_msgs/msg/Float64']
     string = typestore.types['std_msgs/msg/String']
+    events = []
     for seg in segments:
         stamp = t0_ns + round(seg.start_s * NS_PER_S)
-        azimuth_rad = float(wrap_rad(math.radians(seg.world_azimuth_deg)))
-        yield stamp, 1, _cdr(typestore, f64(data=azimuth_rad), 'std_msgs/msg/Float64')
-        yield stamp, 2, _cdr(typestore, string(data=str(seg.text)), 'std_msgs/msg/String')
+        events.append((stamp, 2, _cdr(typestore, string(data=str(seg.text)),
+                                      'std_msgs/msg/String')))
+        times = [seg.start_s]
+        end_deg = getattr(seg, 'end_world_azimuth_deg', seg.world_azimuth_deg)
+        if hasattr(seg, 'world_azimuth_at') and end_deg != seg.world_azimuth_deg:
+            n = int(math.floor((seg.end_s - seg.start_s) / MOVING_TRUTH_PERIOD_S + 1e-9))
+            times += [seg.start_s + k * MOVING_TRUTH_PERIOD_S for k in range(1, n + 1)]
+        for t_s in times:
+            deg = seg.world_azimuth_at(t_s) if len(times) > 1 else seg.world_azimuth_deg
+            azimuth_rad = float(wrap_rad(math.radians(deg)))
+            events.append((t0_ns + round(t_s * NS_PER_S), 1,
+                           _cdr(typestore, f64(data=azimuth_rad), 'std_msgs/msg/Float64')))
+    yield from sorted(events, key=lambda e: (e[0], e[1]))
 
 
 def record_scene(scene: Any, out_path: str | Path, *, storage: str = 'mcap',

@@ -1,0 +1,58 @@
+#!/usr/bin/env python3
+"""
+Launch the replay set: the robot's nodes, the mock neck and the bag player, on sim time.
+
+The bag player publishes the bag's topics and ``/clock``; every node runs with
+``use_sim_time``. With ``--neck bag`` (default) the nodes see the recorded ``/joint_states``
+(the yaw the audio was rendered for) and the mock neck, still taking the head controller's
+commands, publishes its own on ``/mock_neck/joint_states``; with ``--neck mock`` the bag's
+``/joint_states`` are left out and the mock neck's are used (the audio then does not follow
+the head). The player starts once ssl_node and asr_bridge_node subscribe to the audio.
+
+Example: ``python launch_scripts/replay.py --bag out/bags/turning_head --rate 1``
+"""
+
+import sys
+
+from binaural_ssl.bag import AUDIO_TOPIC, bag_info, JOINT_STATES_TOPIC, open_bag
+from binaural_ssl.errors import ParameterError
+from binaural_ssl.launch.sets import common_parser, main_guard, NodeSet, ROBOT_NODES
+
+
+def build(argv=None) -> int:
+    """Parse the options, add nodes + mock neck + player, run them; return the exit code."""
+    parser = common_parser(__doc__.strip().splitlines()[0])
+    parser.add_argument('--bag', required=True, help='bag directory to replay')
+    parser.add_argument('--rate', type=float, default=1.0, help='playback speed (1.0)')
+    parser.add_argument('--loop', action='store_true', help='replay the bag forever')
+    parser.add_argument('--neck', choices=('bag', 'mock'), default='bag',
+                        help="whose /joint_states the nodes see (default: the bag's)")
+    parser.add_argument('--exit-with-bag', action='store_true',
+                        help='stop every node when the bag has been played')
+    args = parser.parse_args(argv)
+    if not 0.01 <= args.rate <= 100.0:
+        raise ParameterError(f'--rate must be between 0.01 and 100, got {args.rate:g}')
+    with open_bag(args.bag) as reader:
+        topics = sorted({c.topic for c in reader.connections})
+    if AUDIO_TOPIC not in topics:
+        raise ParameterError(f'bag {args.bag} has no {AUDIO_TOPIC} to replay')
+    # A bag recorded by `binaural-ssl bag record` says its audio rate.
+    rate_hz = bag_info(args.bag, verify=False)['custom_data'].get('binaural_ssl.sample_rate_hz')
+    nodes = NodeSet(args)
+    sim_time = {'use_sim_time': True}
+    audio_rate = {'sample_rate_hz': int(rate_hz)} if rate_hz else {}
+    for name in ROBOT_NODES:
+        nodes.add(name, params={**sim_time, **(audio_rate if name != 'head_controller_node'
+                                               else {})}, required=True)
+    neck_remap = {JOINT_STATES_TOPIC: '/mock_neck/joint_states'} if args.neck == 'bag' else {}
+    nodes.add('mock_neck_node', params=sim_time, remaps=neck_remap, required=True)
+    played = topics if args.neck == 'bag' else [t for t in topics if t != JOINT_STATES_TOPIC]
+    nodes.add('bag_player', module='binaural_ssl.nodes.bag_player',
+              required=args.exit_with_bag and not args.loop, params={
+                  'bag': str(args.bag), 'rate': args.rate, 'loop': args.loop,
+                  'topics': played, 'wait_for_subscribers': 2, 'wait_topics': [AUDIO_TOPIC]})
+    return nodes.run()
+
+
+if __name__ == '__main__':
+    sys.exit(main_guard(build))

@@ -1,0 +1,31 @@
+#!/usr/bin/env python3
+"""
+Launch the real-robot set: ssl_node, head_controller_node, asr_bridge_node.
+
+Each node runs as its own process with ``--ros-args --params-file config/<node>.yaml``; the
+robot's audio driver publishes ``/audio/stereo`` and its neck driver ``/joint_states`` and
+takes ``/head_controller/joint_trajectory``. Ctrl-C stops all nodes cleanly.
+
+Example: ``python launch_scripts/robot.py --param head_controller_node:mode:=listen``
+"""
+
+import sys
+
+from binaural_ssl.launch.sets import common_parser, main_guard, NodeSet, ROBOT_NODES
+
+
+def build(argv=None) -> int:
+    """Parse the options, add the three nodes, run them; return the exit code."""
+    parser = common_parser(__doc__.strip().splitlines()[0])
+    parser.add_argument('--use-sim-time', action='store_true',
+                        help='all nodes follow /clock (e.g. a bag player elsewhere)')
+    args = parser.parse_args(argv)
+    nodes = NodeSet(args)
+    extra = {'use_sim_time': True} if args.use_sim_time else {}
+    for name in ROBOT_NODES:
+        nodes.add(name, params=extra, required=True)
+    return nodes.run()
+
+
+if __name__ == '__main__':
+    sys.exit(main_guard(build))
