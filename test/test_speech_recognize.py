@@ -1,0 +1,168 @@
+"""Recognition with pocketsphinx on shipped utterances, the CLI and its bad-input errors."""
+
+import json
+
+from binaural_ssl.audio import resample, write_wav
+from binaural_ssl.cli import main as cli_main
+from binaural_ssl.domain import load_domain
+from binaural_ssl.errors import AudioFormatError, ModelError, ParameterError
+from binaural_ssl.sim.render import render_source
+from binaural_ssl.sim.tts import load_utterance, shipped_utterances
+from binaural_ssl.speech.engine import (make_engine, PocketSphinxConfig, PocketSphinxEngine,
+                                        sentences_jsgf, unigram_arpa)
+from binaural_ssl.speech.pipeline import recognize_file, SpeechPipeline
+import numpy as np
+import pytest
+
+SR = 16000
+# Shipped utterances by voices pocketsphinx's en-US model understands well (the diphone and
+# espeak voices are much harder; see the README's Table I per voice).
+CHOSEN = (('flite_slt', 'pick up the green cup'), ('flite_awb', 'show me the red box'),
+          ('flite_rms', 'bring me the yellow cup'))
+
+
+@pytest.fixture(scope='module')
+def pipeline():
+    """Give one shared speech chain for the module (the decoder loads in ~0.5 s)."""
+    return SpeechPipeline(load_domain())
+
+
+@pytest.fixture(scope='module')
+def utterances():
+    """Give the three CHOSEN shipped utterances."""
+    shipped = {(u.voice, u.text): u for u in shipped_utterances()}
+    missing = [key for key in CHOSEN if key not in shipped]
+    assert not missing, f'shipped utterances missing: {missing}'
+    return [shipped[key] for key in CHOSEN]
+
+
+def _padded(mono, rate):
+    mono = resample(mono, from_rate_hz=rate, to_rate_hz=SR)
+    pad = np.zeros(int(0.4 * SR), np.float32)
+    return np.concatenate([pad, mono, pad])
+
+
+def test_shipped_utterances_are_recognized_clean(pipeline, utterances, rng):
+    """Headset-like (both channels the same, faint noise) utterances map to their sentence."""
+    for utterance in utterances:
+        mono = _padded(*load_utterance(utterance))
+        audio = np.stack([mono, mono], axis=1) + 1e-3 * rng.standard_normal((mono.size, 2))
+        result = pipeline.recognize(audio, start_s=1.0)
+        assert result.sentence == utterance.text, (utterance.voice, result.to_dict())
+        assert result.confidence > 0.2 and result.start_s == 1.0
+        assert 1 <= len(result.hypotheses) <= 10
+        assert result.end_s == pytest.approx(1.0 + audio.shape[0] / SR)
+
+
+def test_shipped_utterances_are_recognized_binaurally(pipeline, utterances, rng):
+    """KEMAR renderings at 45 deg (left) under fan noise: left ear, >= 2 of 3 right."""
+    correct = 0
+    for utterance in utterances:
+        mono = _padded(*load_utterance(utterance))
+        audio = render_source(mono, source_rate_hz=SR, azimuth_deg=45.0, speech_db_spl=65.0,
+                              ego_noise_db_spl=30.0, rng=rng)
+        result = pipeline.recognize(audio)
+        assert result.channel == 'left'  # the talker is on the left
+        correct += result.sentence == utterance.text
+    assert correct >= 2
+
+
+def test_reversed_speech_is_rejected(pipeline, utterances):
+    """Time-reversed speech (speech-like, no domain sentence) is rejected, not forced."""
+    mono, rate = load_utterance(utterances[0])
+    reversed_speech = _padded(mono[::-1].copy(), rate)
+    result = pipeline.recognize(np.stack([reversed_speech, reversed_speech], axis=1))
+    assert result.sentence is None, result.to_dict()
+    assert 'out of domain' in result.reason
+    assert result.candidate is not None and result.to_dict()['sentence'] is None
+
+
+def test_cli_json_on_a_file_with_two_utterances(tmp_path, utterances, capsys):
+    """`binaural-ssl recognize --json` prints one object per utterance with the keys."""
+    pieces = []
+    for utterance in utterances[:2]:
+        mono, rate = load_utterance(utterance)
+        pieces.append(_padded(mono, rate))
+        pieces.append(np.zeros(SR, np.float32))
+    mono = 0.5 * np.concatenate(pieces)
+    rng = np.random.default_rng(1)
+    stereo = np.stack([mono, 0.5 * mono], axis=1) + 0.001 * rng.standard_normal(
+        (mono.size, 2))
+    path = tmp_path / 'two.wav'
+    write_wav(path, resample(stereo, from_rate_hz=SR, to_rate_hz=22050), 22050)
+    assert cli_main(['recognize', str(path), '--json']) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == min(2, len(utterances))
+    rows = [json.loads(line) for line in lines]
+    for row, utterance in zip(rows, utterances):
+        assert {'start_s', 'end_s', 'sentence', 'channel', 'hypotheses',
+                'distance'} <= set(row)
+        assert row['sentence'] == utterance.text and row['channel'] == 'left'
+    assert rows[0]['end_s'] <= rows[-1]['start_s']
+
+
+def _cli_error(args, capsys):
+    code = cli_main(args)
+    err = capsys.readouterr().err.strip()
+    assert code == 1
+    assert len(err.splitlines()) == 1 and 'Traceback' not in err
+    return err
+
+
+def test_cli_bad_inputs_give_one_line_errors(tmp_path, capsys, rng):
+    """Mono file, silence, noise only, empty and non-UTF-8 domains: exit 1, one line."""
+    mono_path = tmp_path / 'mono.wav'
+    write_wav(mono_path, 0.1 * rng.standard_normal(SR), SR)
+    assert 'expected 2 channels' in _cli_error(['recognize', str(mono_path)], capsys)
+    silent = tmp_path / 'silent.wav'
+    write_wav(silent, np.zeros((SR, 2)), SR)
+    assert 'only silence' in _cli_error(['recognize', str(silent)], capsys)
+    noise = tmp_path / 'noise.wav'
+    write_wav(noise, 0.01 * rng.standard_normal((2 * SR, 2)), SR)
+    assert 'no utterance detected' in _cli_error(['recognize', str(noise)], capsys)
+    stereo = tmp_path / 'stereo.wav'
+    write_wav(stereo, 0.01 * rng.standard_normal((SR, 2)), SR)
+    empty = tmp_path / 'empty.txt'
+    empty.write_text('# comment only\n\n', encoding='utf-8')
+    assert 'no sentences' in _cli_error(['recognize', str(stereo), '--domain', str(empty)],
+                                        capsys)
+    latin = tmp_path / 'latin.txt'
+    latin.write_bytes('caf\xe9 au lait\n'.encode('latin-1'))
+    assert 'not UTF-8' in _cli_error(['recognize', str(stereo), '--domain', str(latin)],
+                                     capsys)
+    assert 'no such file' in _cli_error(['recognize', str(tmp_path / 'missing.wav')], capsys)
+
+
+def test_recognize_file_errors(tmp_path):
+    """The library entry point raises the package's errors."""
+    silent = tmp_path / 'silent.wav'
+    write_wav(silent, np.zeros((SR, 2)), SR)
+    with pytest.raises(AudioFormatError, match='only silence'):
+        recognize_file(silent, domain=['turn left'])
+    with pytest.raises(ParameterError, match='channel policy must be one of'):
+        SpeechPipeline(['turn left'], channel='nose')
+
+
+def test_engine_modes_and_inputs(tmp_path):
+    """Grammar and word-list searches build from the domain; bad audio and grammars fail."""
+    domain = ['turn left', 'turn right', 'hello zorbly']  # zorbly: not in the dictionary
+    fsg = make_engine('pocketsphinx', config=PocketSphinxConfig(mode='jsgf', nbest=1),
+                      domain=domain)
+    assert isinstance(fsg, PocketSphinxEngine)
+    rng = np.random.default_rng(3)
+    heard = fsg.decode((0.01 * rng.standard_normal(SR)).astype(np.float32))
+    assert all(h.text in domain for h in heard)  # the grammar only allows domain sentences
+    with pytest.raises(AudioFormatError, match='mono'):
+        fsg.decode(np.zeros((10, 2), np.float32))
+    with pytest.raises(AudioFormatError, match='NaN'):
+        fsg.decode(np.full(100, np.nan, np.float32))
+    with pytest.raises(ParameterError, match='needs the domain'):
+        PocketSphinxEngine(PocketSphinxConfig(mode='words'))
+    with pytest.raises(ModelError, match='cannot read the JSGF'):
+        PocketSphinxEngine(PocketSphinxConfig(mode='jsgf', jsgf_path=str(tmp_path / 'x')),
+                           domain=domain)
+    with pytest.raises(ParameterError, match='unknown recognizer engine'):
+        make_engine('google')
+    assert 'public <sentence> = turn left' in sentences_jsgf(domain)
+    arpa = unigram_arpa(['turn', 'left'])
+    assert 'ngram 1=4' in arpa and ' left ' in arpa
