@@ -22,7 +22,7 @@ import tempfile
 import threading
 import time
 
-from binaural_ssl.launch import clean_fastdds_shm, Launcher, node_command
+from binaural_ssl.launch import clean_fastdds_shm, cli_command, Launcher, node_command
 import pytest
 
 DOMAIN_MIN, DOMAIN_MAX = 1, 101
@@ -236,13 +236,6 @@ def node_processes():
     finally:
         for proc in reversed(started):
             proc.stop()
-
-
-def cli_command(*args: str) -> list[str]:
-    """Return the ``binaural-ssl`` command (console script, else ``python -m``) plus args."""
-    script = Path(sys.executable).parent / 'binaural-ssl'
-    base = [str(script)] if script.is_file() else [sys.executable, '-m', 'binaural_ssl.cli']
-    return base + [str(a) for a in args]
 
 
 def python_command(code: str) -> list[str]:

@@ -7,7 +7,8 @@ and escalates to SIGTERM and SIGKILL after timeouts. ``launch_scripts/`` use it.
 """
 
 from binaural_ssl.launch.launcher import (
-    clean_fastdds_shm, config_dir, Launcher, ManagedProcess, node_command, ros_value)
+    clean_fastdds_shm, cli_command, config_dir, Launcher, ManagedProcess, node_command,
+    ros_value)
 
-__all__ = ['Launcher', 'ManagedProcess', 'clean_fastdds_shm', 'config_dir', 'node_command',
-           'ros_value']
+__all__ = ['Launcher', 'ManagedProcess', 'clean_fastdds_shm', 'cli_command', 'config_dir',
+           'node_command', 'ros_value']

@@ -62,6 +62,17 @@ def node_command(executable: str, *, module: str | None = None) -> list[str]:
     return [sys.executable, '-m', module or f'binaural_ssl.nodes.{executable}']
 
 
+def cli_command(*args: str) -> list[str]:
+    """Return the ``binaural-ssl`` command (console script, else this interpreter) plus args."""
+    script = Path(sys.executable).parent / 'binaural-ssl'
+    if script.is_file() and os.access(script, os.X_OK):
+        base = [str(script)]
+    else:
+        base = [sys.executable, '-c', 'import sys; from binaural_ssl.cli import main; '
+                'sys.exit(main())']
+    return base + [str(a) for a in args]
+
+
 def ros_value(value) -> str:
     """Return ``value`` as the YAML text of a ``-p name:=value`` argument."""
     if isinstance(value, (list, tuple)):
