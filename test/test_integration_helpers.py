@@ -24,6 +24,15 @@ RELIABLE = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPol
                       depth=100)
 STATUS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                     depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# The onset window of an utterance (mostly fan noise, a little speech) gives erratic
+# estimates with a standard deviation of 13-16 deg against 1-6 deg for windows full of speech;
+# the controller's default (45 deg) lets them steer the head.
+MAX_STD_DEG = 10.0
+# The loop is tested in the free field with the fan's ego noise: in the 0.3 s room, with the
+# head turned toward a side wall (yaw 90 deg), the shipped model's estimates of a talker
+# straight ahead scatter by 10-25 deg (measured offline with the same renderer), which is the
+# SSL model's accuracy, not the loop's; the demo and the node benchmark run in the room.
+RT60_S = 0.0
 BEST_EFFORT = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT,
                          history=HistoryPolicy.KEEP_LAST, depth=100)
 
@@ -99,8 +108,9 @@ def start_loop(node_processes, *, mode='track', room=None, controller=None, neck
     procs = {}
     procs['neck'] = node_processes('mock_neck_node', params=dict(neck or {}))
     procs['room'] = node_processes('virtual_room_node', params=dict(
-        {'min_subscribers': 1, 'start_delay_s': 1.0, 'gap_s': 1.0}, **(room or {})))
+        {'min_subscribers': 1, 'start_delay_s': 1.0, 'gap_s': 1.0, 'rt60_s': RT60_S},
+        **(room or {})))
     procs['ssl'] = node_processes('ssl_node', params=ssl_params(**(ssl or {})))
     procs['controller'] = node_processes('head_controller_node', params=dict(
-        {'mode': mode}, **(controller or {})))
+        {'mode': mode, 'max_std_deg': MAX_STD_DEG}, **(controller or {})))
     return procs
