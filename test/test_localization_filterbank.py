@@ -60,3 +60,17 @@ def test_bad_designs_are_rejected():
         FilterbankConfig(low_hz=4000.0, high_hz=200.0)
     with pytest.raises(ParameterError, match='n_channels'):
         FilterbankConfig(n_channels=0)
+
+
+def test_fast_kernel_matches_public_sosfilt(rng):
+    """The compiled-kernel path gives the same output and state as scipy.signal.sosfilt."""
+    audio = rng.standard_normal((3000, 2))
+    fast = GammatoneFilterbank(FilterbankConfig(), sample_rate_hz=16000)
+    slow = GammatoneFilterbank(FilterbankConfig(), sample_rate_hz=16000)
+    slow.use_kernel = False
+    for a, b in [(0, 1000), (1000, 3000)]:
+        np.testing.assert_allclose(fast.process(audio[a:b]), slow.process(audio[a:b]),
+                                   rtol=0, atol=1e-12)
+    reference = np.stack([scipy.signal.sosfilt(fast.sos[3], audio[:, e]) for e in (0, 1)])
+    fast.reset()
+    np.testing.assert_allclose(fast.process(audio)[:, 3, :], reference, atol=1e-12)

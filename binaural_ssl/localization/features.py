@@ -36,6 +36,12 @@ class FeatureSpec:
     max_itd_s : float or None
         Largest ITD of the head (e.g. measured on its HRIRs); None derives it from the
         interaural distance (Woodworth's spherical head).
+    spike_weighting : str
+        ``'count'``: every coincidence counts 1 (the paper). ``'energy'``: each counts with
+        the product of its two peak amplitudes, normalized to a mean of 1 per channel and
+        window (so totals stay spike counts). Loud parts of a window (the talker) then
+        outweigh its quiet parts (reverberant tails, noise between words), as firing rates
+        grow with level.
 
     """
 
@@ -44,6 +50,7 @@ class FeatureSpec:
     filterbank: FilterbankConfig = field(default_factory=FilterbankConfig)
     lso_range_db: float = DEFAULT_LSO_RANGE_DB
     max_itd_s: float | None = None
+    spike_weighting: str = 'energy'
 
     def __post_init__(self) -> None:
         """Validate the values against each other."""
@@ -58,6 +65,9 @@ class FeatureSpec:
             raise ParameterError(
                 f'lso_range_db must be between 3 and 60 dB, got {self.lso_range_db}')
         n_delay_neurons(self.interaural_distance_m, sample_rate_hz=self.sample_rate_hz)
+        if self.spike_weighting not in ('count', 'energy'):
+            raise ParameterError(
+                f"spike_weighting must be 'count' or 'energy', got {self.spike_weighting!r}")
         if self.max_itd_s is not None and not 1e-4 <= self.max_itd_s <= 3e-3:
             raise ParameterError(
                 f'max_itd_s must be between 0.0001 and 0.003 s, got {self.max_itd_s}')
@@ -82,6 +92,7 @@ class FeatureSpec:
     def from_dict(cls, data: dict) -> 'FeatureSpec':
         """Build from ``to_dict`` output."""
         data = dict(data)
+        data.setdefault('spike_weighting', 'count')   # files written before the option
         data['filterbank'] = FilterbankConfig(**data.get('filterbank', {}))
         return cls(**data)
 
@@ -116,12 +127,21 @@ def window_features(bands: npt.NDArray[np.float64], *, spec: FeatureSpec,
     right = phase_locked_spikes(bands[1])
     pairs = pair_spikes(left, right, n_samples=n_samples)
     n_neurons = spec.n_neurons
-    s_mso = mso_counts(pairs, centres_hz=centres_hz, n_neurons=n_neurons,
-                       sample_rate_hz=spec.sample_rate_hz)
     valid = mso_valid_pairs(pairs, centres_hz=centres_hz, n_neurons=n_neurons,
                             sample_rate_hz=spec.sample_rate_hz)
+    weights = None
+    if spec.spike_weighting == 'energy':
+        energy = pairs.amplitude_left * pairs.amplitude_right
+        n_per = np.bincount(pairs.channel[valid], minlength=spec.n_channels)
+        sum_per = np.bincount(pairs.channel[valid], weights=energy[valid],
+                              minlength=spec.n_channels)
+        mean_per = np.where(n_per > 0, sum_per / np.maximum(n_per, 1), 1.0)
+        mean_per = np.where(mean_per > 0, mean_per, 1.0)
+        weights = energy / mean_per[pairs.channel]
+    s_mso = mso_counts(pairs, centres_hz=centres_hz, n_neurons=n_neurons,
+                       sample_rate_hz=spec.sample_rate_hz, weights=weights)
     s_lso = lso_counts(pairs, valid=valid, n_channels=spec.n_channels, n_neurons=n_neurons,
-                       range_db=spec.lso_range_db)
+                       range_db=spec.lso_range_db, weights=weights)
     return s_mso, s_lso
 
 
@@ -165,5 +185,5 @@ def clip_features(audio: npt.NDArray, *, spec: FeatureSpec, window_s: float, hop
         a, b = window_features(seg, spec=spec, centres_hz=bank.centres_hz)
         mso.append(a)
         lso.append(b)
-        energy.append(np.mean(seg ** 2, axis=(0, 2)))
+        energy.append(np.mean(np.square(seg, dtype=np.float64), axis=(0, 2)))
     return np.stack(mso), np.stack(lso), np.stack(energy)

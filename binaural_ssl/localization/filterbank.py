@@ -17,6 +17,12 @@ import numpy as np
 import numpy.typing as npt
 import scipy.signal
 
+try:  # The compiled kernel behind scipy.signal.sosfilt, without its per-call checks (which
+    # cost more than the filtering itself for 20 channels x 1024-frame chunks).
+    from scipy.signal._sosfilt import _sosfilt as _sosfilt_kernel
+except ImportError:  # pragma: no cover - other scipy layouts fall back to the public call
+    _sosfilt_kernel = None
+
 # Glasberg & Moore (1990) ERB scale constants.
 _EAR_Q = 9.26449
 _MIN_BW_HZ = 24.7
@@ -132,8 +138,10 @@ class GammatoneFilterbank:
     """
     Streaming binaural gammatone filterbank.
 
-    ``process`` takes ``(frames, 2)`` chunks and returns ``(2, I, frames)`` float64 band
-    signals (ear, channel, time), continuing the filter state (``zi``) from the previous chunk.
+    ``process`` takes ``(frames, 2)`` chunks and returns ``(2, I, frames)`` float32 band
+    signals (ear, channel, time), continuing the filter state (``zi``, float64) from the
+    previous chunk. The filters run in float64; only their output is stored as float32, which
+    halves the memory traffic of the spike stages.
     """
 
     def __init__(self, config: FilterbankConfig, *, sample_rate_hz: float) -> None:
@@ -142,7 +150,9 @@ class GammatoneFilterbank:
         self.sample_rate_hz = float(sample_rate_hz)
         self.centres_hz = config.centres_hz()
         self.sos = gammatone_sos(self.centres_hz, sample_rate_hz=sample_rate_hz)
-        self._zi = np.zeros((self.n_channels, self.sos.shape[1], 2, 2))
+        # State per channel: (ears, sections, 2), the layout of the compiled kernel.
+        self._zi = np.zeros((self.n_channels, 2, self.sos.shape[1], 2))
+        self.use_kernel = _sosfilt_kernel is not None
 
     @property
     def n_channels(self) -> int:
@@ -153,7 +163,7 @@ class GammatoneFilterbank:
         """Forget the filter state (as if silence preceded the next chunk)."""
         self._zi[...] = 0.0
 
-    def process(self, chunk: npt.NDArray[np.floating]) -> npt.NDArray[np.float64]:
+    def process(self, chunk: npt.NDArray[np.floating]) -> npt.NDArray[np.float32]:
         """
         Filter one chunk of both ears through every channel.
 
@@ -164,16 +174,23 @@ class GammatoneFilterbank:
 
         Returns
         -------
-        np.ndarray, shape (2, I, frames)
+        np.ndarray, shape (2, I, frames), float32
             Band signals per ear and channel.
 
         """
         x = np.ascontiguousarray(np.asarray(chunk, dtype=np.float64).T)  # (2, frames)
-        out = np.empty((2, self.n_channels, x.shape[1]))
+        out = np.empty((2, self.n_channels, x.shape[1]), dtype=np.float32)
         if x.shape[1] == 0:
             return out
         for i in range(self.n_channels):
-            # One call per channel filters both ears; zi has shape (sections, 2 ears, 2).
-            out[:, i, :], self._zi[i] = scipy.signal.sosfilt(
-                self.sos[i], x, axis=-1, zi=self._zi[i])
+            # One call per channel filters both ears, continuing the state zi.
+            if self.use_kernel:
+                y = x.copy()
+                zi = self._zi[i]
+                _sosfilt_kernel(self.sos[i], y, zi)   # in place on y and zi
+                out[:, i, :] = y
+            else:
+                out[:, i, :], zi = scipy.signal.sosfilt(
+                    self.sos[i], x, axis=-1, zi=np.moveaxis(self._zi[i], 0, 1))
+                self._zi[i] = np.moveaxis(zi, 1, 0)
         return out

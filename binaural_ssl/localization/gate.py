@@ -43,7 +43,8 @@ class ActivityGate:
 
     def push(self, bands: npt.NDArray[np.float64]) -> None:
         """Add band signals of shape (2, I, n) (the next samples of the stream)."""
-        power = (bands[0] ** 2 + bands[1] ** 2) * 0.5                      # (I, n)
+        power = (np.square(bands[0], dtype=np.float64)
+                 + np.square(bands[1], dtype=np.float64)) * 0.5              # (I, n)
         n = power.shape[1]
         pos = 0
         need = self.frame_len - self._partial_n

@@ -215,7 +215,8 @@ class Localizer:
         self._gate.reset()
         self._tracker.reset()
         n_ch = self.model.spec.n_channels
-        self._buffer = np.zeros((2, n_ch, 0))
+        self._buffer = np.zeros((2, n_ch, 0), dtype=np.float32)
+        self._pending: list[npt.NDArray[np.float32]] = []
         self._buffer_start = 0
         self._total = 0
         self._next_end = self._win
@@ -241,18 +242,21 @@ class Localizer:
         started = time.perf_counter()
         bands = self._filterbank.process(audio)
         self._gate.push(bands)
-        self._buffer = np.concatenate([self._buffer, bands], axis=2)
+        self._pending.append(bands)
         self._total += audio.shape[0]
         out = []
-        while self._next_end <= self._total:
-            lo = self._next_end - self._win - self._buffer_start
-            window = self._buffer[:, :, lo:lo + self._win]
-            out.append(self._estimate(window, end_sample=self._next_end, gated=True))
-            self._next_end += self._hop
-        keep_from = self._next_end - self._win - self._buffer_start
-        if keep_from > 0:
-            self._buffer = self._buffer[:, :, keep_from:]
-            self._buffer_start += keep_from
+        if self._next_end <= self._total:
+            self._buffer = np.concatenate([self._buffer] + self._pending, axis=2)
+            self._pending = []
+            while self._next_end <= self._total:
+                lo = self._next_end - self._win - self._buffer_start
+                window = self._buffer[:, :, lo:lo + self._win]
+                out.append(self._estimate(window, end_sample=self._next_end, gated=True))
+                self._next_end += self._hop
+            keep_from = self._next_end - self._win - self._buffer_start
+            if keep_from > 0:
+                self._buffer = self._buffer[:, :, keep_from:]
+                self._buffer_start += keep_from
         self.timing['compute_s'] += time.perf_counter() - started
         self.timing['audio_s'] += audio.shape[0] / self.sample_rate_hz
         self.timing['windows'] += len(out)
@@ -285,7 +289,7 @@ class Localizer:
     def _estimate(self, window: npt.NDArray[np.float64], *, end_sample: int, gated: bool,
                   use_mlp: bool | None = None) -> Estimate:
         started = time.perf_counter()
-        power = np.mean(window ** 2, axis=(0, 2))
+        power = np.mean(np.square(window, dtype=np.float64), axis=(0, 2))
         if gated:
             active, excess_db = self._gate.decide(power, end_sample=end_sample)
         else:

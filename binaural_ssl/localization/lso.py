@@ -30,8 +30,8 @@ def lso_neuron(log_ratio: npt.NDArray[np.float64], *, n_neurons: int,
 
 
 def lso_counts(pairs: SpikePairs, *, valid: npt.NDArray[np.bool_], n_channels: int,
-               n_neurons: int, range_db: float = DEFAULT_LSO_RANGE_DB
-               ) -> npt.NDArray[np.float64]:
+               n_neurons: int, range_db: float = DEFAULT_LSO_RANGE_DB,
+               weights: npt.NDArray[np.float64] | None = None) -> npt.NDArray[np.float64]:
     """
     Count the firings of each LSO neuron in one window: ``S^LSO``.
 
@@ -45,6 +45,8 @@ def lso_counts(pairs: SpikePairs, *, valid: npt.NDArray[np.bool_], n_channels: i
         ``I`` and ``J`` (``l_J = m_J``).
     range_db : float
         Level difference mapped to the outer neurons.
+    weights : np.ndarray, shape (P,), optional
+        Weight of each pair's spike (default 1: plain counts).
 
     Returns
     -------
@@ -54,5 +56,6 @@ def lso_counts(pairs: SpikePairs, *, valid: npt.NDArray[np.bool_], n_channels: i
     """
     neuron = lso_neuron(log_level_ratio(pairs)[valid], n_neurons=n_neurons, range_db=range_db)
     flat = pairs.channel[valid] * n_neurons + neuron
-    counts = np.bincount(flat, minlength=n_channels * n_neurons)
+    counts = np.bincount(flat, weights=None if weights is None else weights[valid],
+                         minlength=n_channels * n_neurons)
     return counts.reshape(n_channels, n_neurons).astype(np.float64)

@@ -98,9 +98,21 @@ def train_mlp(inputs: npt.NDArray[np.floating], targets: npt.NDArray[np.floating
 
     x = np.asarray(inputs, dtype=np.float32).reshape(len(inputs), -1)
     y = np.asarray(targets, dtype=np.float32)
+    dev = resolve_device(device)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)   # a tiny net: more threads only contend on a shared machine
+    try:
+        return _train(torch, x, y, dev, seed=seed, epochs=epochs, batch_size=batch_size,
+                      learning_rate=learning_rate, weight_decay=weight_decay,
+                      progress=progress)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _train(torch, x, y, dev, *, seed, epochs, batch_size, learning_rate, weight_decay,
+           progress) -> MLPWeights:
     mean = x.mean(axis=0)
     std = x.std(axis=0) + 1e-6
-    dev = resolve_device(device)
     gen = torch.Generator().manual_seed(int(seed))
     torch.manual_seed(int(seed))
     net = _build(x.shape[1], max(1, x.shape[1] // 2), y.shape[1]).to(dev)

@@ -44,7 +44,8 @@ def delay_of_neuron_s(n_neurons: int, *, sample_rate_hz: float) -> npt.NDArray[n
 
 
 def mso_counts(pairs: SpikePairs, *, centres_hz: npt.NDArray[np.float64], n_neurons: int,
-               sample_rate_hz: float) -> npt.NDArray[np.float64]:
+               sample_rate_hz: float, weights: npt.NDArray[np.float64] | None = None
+               ) -> npt.NDArray[np.float64]:
     """
     Count the coincidences of each MSO neuron in one window: ``S^MSO``.
 
@@ -58,6 +59,8 @@ def mso_counts(pairs: SpikePairs, *, centres_hz: npt.NDArray[np.float64], n_neur
         ``J``, odd.
     sample_rate_hz : float
         Sample rate of the band signals.
+    weights : np.ndarray, shape (P,), optional
+        Weight of each pair's spike (default 1: plain counts).
 
     Returns
     -------
@@ -71,7 +74,8 @@ def mso_counts(pairs: SpikePairs, *, centres_hz: npt.NDArray[np.float64], n_neur
     keep = mso_valid_pairs(pairs, centres_hz=centres_hz, n_neurons=n_neurons,
                            sample_rate_hz=sample_rate_hz)
     flat = pairs.channel[keep] * n_neurons + neuron[keep]
-    counts = np.bincount(flat, minlength=n_channels * n_neurons)
+    counts = np.bincount(flat, weights=None if weights is None else weights[keep],
+                         minlength=n_channels * n_neurons)
     return counts.reshape(n_channels, n_neurons).astype(np.float64)
 
 

@@ -46,9 +46,12 @@ def default_conditions() -> tuple[dict, ...]:
     """Return the training conditions of the default recipe (room, ego noise, levels)."""
     return (
         {'name': 'anechoic', 'rt60_s': None, 'ego_noise_db_spl': None, 'speech_db_spl': 60.0},
-        {'name': 'room', 'rt60_s': 0.3, 'ego_noise_db_spl': None, 'speech_db_spl': 60.0},
-        {'name': 'fan', 'rt60_s': 0.4, 'ego_noise_db_spl': 60.0, 'speech_db_spl': 75.0},
-        {'name': 'noisy', 'rt60_s': 0.5, 'ego_noise_db_spl': 60.0, 'speech_db_spl': 66.0},
+        {'name': 'room025', 'rt60_s': 0.25, 'ego_noise_db_spl': None, 'speech_db_spl': 60.0},
+        {'name': 'room04', 'rt60_s': 0.4, 'ego_noise_db_spl': None, 'speech_db_spl': 60.0},
+        {'name': 'fan_room04', 'rt60_s': 0.4, 'ego_noise_db_spl': 60.0, 'speech_db_spl': 80.0},
+        {'name': 'fan_room05', 'rt60_s': 0.5, 'ego_noise_db_spl': 60.0, 'speech_db_spl': 72.0},
+        {'name': 'fan_room03_snr6', 'rt60_s': 0.3, 'ego_noise_db_spl': 60.0,
+         'speech_db_spl': 66.0},
     )
 
 
@@ -94,8 +97,8 @@ class TrainingRecipe:
     hop_s: float = 0.25
     bursts_per_angle: int = 2
     burst_s: float = 1.0
-    utterances_per_angle: int = 3
-    off_grid_per_condition: int = 40
+    utterances_per_angle: int = 8
+    off_grid_per_condition: int = 60
     conditions: tuple = field(default_factory=default_conditions)
     epochs: int = 80
     seed: int = 2018
@@ -250,31 +253,39 @@ def simulated_dataset(recipe: TrainingRecipe, *, progress: Progress = _quiet) ->
                                     recipe.utterances_per_angle else 0)
     mso, lso, targets, on_grid = [], [], [], []
     started = time.monotonic()
+    n_speech = 0
+
+    def next_speech() -> tuple[npt.NDArray, int]:
+        nonlocal n_speech
+        _, _, mono, src_rate = speech[n_speech % len(speech)]
+        n_speech += 1
+        return resample(np.asarray(mono, np.float32)[:, None], from_rate_hz=int(src_rate),
+                        to_rate_hz=rate)[:, 0], rate
+
+    gap = np.zeros(int(0.3 * rate), np.float32)
     for c_index, cond in enumerate(recipe.conditions):
         room = None
         if cond.get('rt60_s'):
             from binaural_ssl.sim.room import RoomConfig
 
             room = RoomConfig(rt60_s=float(cond['rt60_s']))
-        jobs = []
-        for azimuth in angles:
-            jobs += [('burst', float(azimuth), True)] * recipe.bursts_per_angle
-            jobs += [('speech', float(azimuth), True)] * recipe.utterances_per_angle
+        # One render per trained angle (one room IR for all its sources), then the off-grid
+        # sources one by one. Sources are set to the same RMS and separated by short gaps.
+        jobs = [(float(az), True, recipe.bursts_per_angle,
+                 recipe.utterances_per_angle if speech else 0) for az in angles]
         lo, hi = (-180.0, 180.0) if recipe.full_circle else (-90.0, 90.0)
         for _ in range(recipe.off_grid_per_condition):
-            kind = 'speech' if speech and rng.random() < 0.6 else 'burst'
-            jobs.append((kind, float(rng.uniform(lo, hi)), False))
-        if not speech:
-            jobs = [('burst', az, grid) for _, az, grid in jobs]
-        speech_order = rng.permutation(max(1, len(speech)))
-        for j_index, (kind, azimuth, grid) in enumerate(jobs):
-            if kind == 'speech':
-                _, _, mono, src_rate = speech[speech_order[j_index % len(speech)]]
-            else:
-                mono, src_rate = white_noise_burst(recipe.burst_s, sample_rate_hz=rate,
-                                                   rng=rng), rate
+            is_speech = bool(speech) and rng.random() < 0.6
+            jobs.append((float(rng.uniform(lo, hi)), False, 0 if is_speech else 1,
+                         1 if is_speech else 0))
+        for j_index, (azimuth, grid, n_bursts, n_utts) in enumerate(jobs):
+            pieces = [white_noise_burst(recipe.burst_s, sample_rate_hz=rate, rng=rng)
+                      for _ in range(n_bursts)]
+            pieces += [next_speech()[0] for _ in range(n_utts)]
+            pieces = [p / max(float(np.sqrt(np.mean(p ** 2))), 1e-9) for p in pieces]
+            mono = np.concatenate([x for p in pieces for x in (p, gap)]).astype(np.float32)
             level = float(cond.get('speech_db_spl', 60.0)) + float(rng.uniform(-3.0, 3.0))
-            audio = render_source(mono, source_rate_hz=int(src_rate), azimuth_deg=azimuth,
+            audio = render_source(mono, source_rate_hz=rate, azimuth_deg=azimuth,
                                   sample_rate_hz=rate, head=head, room=room,
                                   speech_db_spl=level,
                                   ego_noise_db_spl=cond.get('ego_noise_db_spl'), rng=rng)
@@ -286,11 +297,11 @@ def simulated_dataset(recipe: TrainingRecipe, *, progress: Progress = _quiet) ->
             target = soft_target(azimuth, angles, full_circle=recipe.full_circle)
             targets.append(np.repeat(target[None], int(keep.sum()), axis=0))
             on_grid.append(np.full(int(keep.sum()), grid))
-            if j_index % 50 == 49 or j_index == len(jobs) - 1:
+            if j_index % 20 == 19 or j_index == len(jobs) - 1:
                 n_windows = sum(len(m) for m in mso)
                 progress(f'condition {c_index + 1}/{len(recipe.conditions)} '
-                         f'{cond.get("name", "")}: rendered {j_index + 1}/{len(jobs)} sources, '
-                         f'{n_windows} windows, {time.monotonic() - started:.0f} s')
+                         f'{cond.get("name", "")}: rendered {j_index + 1}/{len(jobs)} '
+                         f'sources, {n_windows} windows, {time.monotonic() - started:.0f} s')
     info.update({'n_windows': int(sum(len(m) for m in mso)), 'head': recipe.head})
     return Dataset(s_mso=np.concatenate(mso), s_lso=np.concatenate(lso),
                    targets=np.concatenate(targets), on_grid=np.concatenate(on_grid),
