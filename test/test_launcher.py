@@ -226,3 +226,19 @@ def test_launch_scripts_reject_bad_options(script, argv, message):
     """Bad options: one line on stderr, exit 1, nothing started."""
     code, out, err = _script(script, *argv)
     assert code == 1 and err.count('\n') == 1 and message in err, err
+
+
+@pytest.mark.ros
+@pytest.mark.integration
+def test_looping_bag_player_stops_on_sigint(tmp_path):
+    """A looping player stops on the forwarded SIGINT alone (no SIGTERM), exit 0, with stats."""
+    bag = record_scene(TinyScene(np.random.default_rng(4), seconds=0.5), tmp_path / 'b',
+                       start_time_ns=T0_NS)
+    out = io.StringIO()
+    launcher = Launcher(env=unique_domain_env(), out=out, sigint_timeout_s=20.0)
+    launcher.add_node('bag_player', params={'bag': str(bag), 'loop': True, 'rate': 4.0})
+    launcher.start()
+    wait_for(lambda: 'playing ' in out.getvalue(), 30.0, what='the player to start')
+    assert launcher.stop() == {'bag_player': 0}
+    text = out.getvalue()
+    assert 'SIGTERM' not in text and '[bag_player] [INFO]' in text and 'played ' in text

@@ -319,10 +319,21 @@ class BagPlayer(Node):
         return paused_ns
 
     def play(self) -> PlayStats:
-        """Play the bag (``loop`` times forever); return the statistics."""
+        """Play the bag (forever with ``loop``) until done or Ctrl-C; return the statistics."""
         stats = PlayStats()
         lateness = []
         t_start = time.monotonic()
+        try:
+            self._play(stats, lateness)
+        except KeyboardInterrupt:
+            pass
+        stats.wall_s = time.monotonic() - t_start
+        stats.lateness_ms = tuple(lateness)
+        self.flush()
+        return stats
+
+    def _play(self, stats: PlayStats, lateness: list) -> None:
+        """Run the playback loop, appending to ``stats`` and ``lateness`` (ms)."""
         while self.context.ok():
             bag0 = wall0 = None
             for topic, msgtype, stamp, data in read_raw(self.bag, topics=self._pubs):
@@ -349,10 +360,6 @@ class BagPlayer(Node):
             stats.loops += 1
             if not self.loop:
                 break
-        stats.wall_s = time.monotonic() - t_start
-        stats.lateness_ms = tuple(lateness)
-        self.flush()
-        return stats
 
     def flush(self, timeout_s: float = ACK_TIMEOUT_S) -> bool:
         """Wait until reliable subscribers acknowledged everything (before the process ends)."""
