@@ -29,7 +29,7 @@ import time
 
 from binaural_ssl.angles import angular_difference_deg, mirror_front_back_deg, PAPER_AZIMUTHS_DEG
 from binaural_ssl.audio import resample
-from binaural_ssl.errors import ModelError, ParameterError
+from binaural_ssl.errors import AuditionError, ModelError, ParameterError
 from binaural_ssl.experiments.common import (
     CONDITIONS, model_training_material, OUT_DIR, Progress, write_csv, write_json)
 import numpy as np
@@ -328,10 +328,13 @@ def run_benchmark(*, quick: bool, conditions: list[str], model_path: str | None,
     if not exclude_voices and not exclude_sentences:
         notes.append('the model metadata lists no training voices or sentences: '
                      'held-out material could not be checked')
-    head_name = 'kemar'
-    if isinstance(meta, dict):
-        head_name = str(meta.get('head', head_name)) or head_name
-    head = load_head(head_name if head_name in ('kemar',) else 'kemar')
+    head_name = str(meta.get('head') or 'kemar') if isinstance(meta, dict) else 'kemar'
+    try:
+        head = load_head(head_name)
+    except AuditionError as exc:
+        notes.append(f'the model was trained on head {head_name!r}, which cannot be loaded '
+                     f'here ({exc}); rendering with KEMAR instead')
+        head = load_head('kemar')
     methods += _baseline_methods(head, localizer, baselines)
     rate = localizer.sample_rate_hz
     window_frames = int(round(localizer.config.window_s * rate))

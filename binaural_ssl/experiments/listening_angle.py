@@ -9,10 +9,11 @@ pipeline (pocketsphinx N-best + DOCKS) from the left ear (LCh), the right ear (R
 average (LRCh, the paper's downmix) and the louder ear (the package's default policy).
 
 Measured per angle and channel: the sentence error rate (SER: utterances not recognized as
-the sentence spoken, rejections included, over all utterances) and the mean phoneme
-Levenshtein distance between the recognizer's N-best hypotheses (closest one) and the
-ground-truth sentence (Fig. 9's continuous measure; 0 only for a perfect transcript).
-Reported: delta_best (the loudspeaker angle, and the head-relative offset, where the louder
+the sentence spoken over all utterances; DOCKS always answers the closest domain sentence as
+in the paper unless ``--reject-threshold`` is below 1, then rejections count as errors)
+and the mean phoneme Levenshtein distance between the recognizer's N-best hypotheses
+(closest one) and the ground-truth sentence (Fig. 9's continuous measure; 0 only for a
+perfect transcript). Reported: delta_best (the loudspeaker angle, and the head-relative offset, where the louder
 ear's SER is lowest), the SER ratio louder / average at that angle (the paper: about half),
 and the listening offset to put in ``config/head_controller_node.yaml``.
 
@@ -37,7 +38,7 @@ import numpy as np
 CHANNELS = ('left', 'right', 'mix', 'louder')
 CHANNEL_LABELS = {'left': 'LCh (left ear)', 'right': 'RCh (right ear)',
                   'mix': 'LRCh (average)', 'louder': 'louder ear'}
-PAD_S = 0.3
+PAD_S = 0.5
 """Silence before and after each utterance (the noise floor of the louder-ear policy)."""
 PAPER = {'delta_best_deg': (45.0, 150.0), 'ser_ratio_louder_over_average': 0.5}
 
@@ -59,7 +60,7 @@ def make_plan(*, quick: bool, smoke: bool = False, conditions=None, sentences=No
     if smoke:
         base = Plan(('soundman',), (30.0, 90.0, 150.0), 1, 1, True)
     elif quick:
-        base = Plan(('soundman', 'icub'), tuple(PAPER_THETAS_DEG.tolist()), 3, 1, True)
+        base = Plan(('soundman', 'icub'), tuple(PAPER_THETAS_DEG.tolist()), 2, 2, True)
     else:
         base = Plan(('soundman', 'icub'), tuple(PAPER_THETAS_DEG.tolist()), 25, 3, False)
     plan = Plan(tuple(conditions or base.conditions), base.thetas_deg,
@@ -79,14 +80,15 @@ def make_plan(*, quick: bool, smoke: bool = False, conditions=None, sentences=No
 class Recognizer:
     """The speech pipeline once per channel policy, sharing one recognizer engine."""
 
-    def __init__(self, domain: list[str]) -> None:
+    def __init__(self, domain: list[str], *, reject_threshold: float = 1.0) -> None:
         from binaural_ssl.speech.pipeline import SpeechPipeline
 
-        self.left = SpeechPipeline(domain, channel='left')
+        self.left = SpeechPipeline(domain, channel='left', reject_threshold=reject_threshold)
         self.pipelines = {'left': self.left}
         for channel in ('right', 'mix'):
-            self.pipelines[channel] = SpeechPipeline(domain, channel=channel,
-                                                     engine=self.left.engine)
+            self.pipelines[channel] = SpeechPipeline(
+                domain, channel=channel, engine=self.left.engine,
+                reject_threshold=reject_threshold)
         self.matcher = self.left.matcher
         self.index = {s: i for i, s in enumerate(self.matcher.sentences)}
 
@@ -130,22 +132,23 @@ def _material(plan: Plan, seed: int):
     domain = load_domain()
     rng = np.random.default_rng(seed)
     order = rng.permutation(len(domain))[:plan.sentences]
-    voices = list(tts.VOICES)
+    # Every voice in turn, in a seeded order: each repetition hears other voices.
+    voices = [tts.VOICES[i] for i in rng.permutation(len(tts.VOICES))]
     for rep in range(plan.repetitions):
         for k, index in enumerate(order):
-            voice = voices[(rep + k) % len(voices)]
+            voice = voices[(rep * len(order) + k) % len(voices)]
             sentence = domain[int(index)]
             for text, used_voice, mono, rate in tts.corpus_audio([sentence], [voice]):
                 yield rep, used_voice, normalize_sentence(text), mono, rate
                 break
 
 
-def simulate(plan: Plan, *, seed: int) -> list[dict]:
+def simulate(plan: Plan, *, seed: int, reject_threshold: float = 1.0) -> list[dict]:
     """Render and recognize every trial of ``plan``; return the per-trial rows."""
     from binaural_ssl.sim.head import load_head
     from binaural_ssl.sim.render import render_source
 
-    recognizer = Recognizer(load_domain())
+    recognizer = Recognizer(load_domain(), reject_threshold=reject_threshold)
     head = load_head('kemar')
     material = list(_material(plan, seed))
     progress = Progress(len(plan.conditions) * len(material) * len(plan.thetas_deg),
@@ -170,12 +173,12 @@ def simulate(plan: Plan, *, seed: int) -> list[dict]:
     return rows
 
 
-def from_recordings(folder: Path) -> list[dict]:
+def from_recordings(folder: Path, *, reject_threshold: float = 1.0) -> list[dict]:
     """Recognize a lab's recordings (see the module docstring for the manifest)."""
     from binaural_ssl.audio import read_stereo_wav
 
     entries = read_manifest(folder, ('sentence',))
-    recognizer = Recognizer(load_domain())
+    recognizer = Recognizer(load_domain(), reject_threshold=reject_threshold)
     progress = Progress(len(entries), 'listening-angle (recordings)')
     rows = []
     for number, entry in enumerate(entries, start=2):
@@ -330,7 +333,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the experiment's options."""
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument('--quick', action='store_true',
-                      help='13 angles x 3 sentences x 1 repetition per head (default)')
+                      help='13 angles x 2 sentences x 2 repetitions per head (default)')
     mode.add_argument('--full', action='store_true',
                       help='13 angles x 25 sentences x 3 repetitions per head')
     mode.add_argument('--smoke', action='store_true', help=argparse.SUPPRESS)
@@ -343,6 +346,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--recordings', type=Path, default=None,
                         help='a folder of recordings of a real head with manifest.csv '
                              '(file, theta_deg, sentence[, condition, repetition])')
+    parser.add_argument('--reject-threshold', type=float, default=1.0,
+                        help='DOCKS rejection threshold (normalised phoneme distance); the '
+                             "default 1.0 never rejects, as the paper's DOCKS")
     parser.add_argument('--seed', type=int, default=2018)
     parser.add_argument('--out', type=Path, default=OUT_DIR / 'experiments' / 'listening-angle')
 
@@ -351,7 +357,7 @@ def run(args: argparse.Namespace) -> int:
     """Run the experiment and write trials.csv, summary.json and the figure."""
     out_dir = Path(args.out)
     if args.recordings is not None:
-        rows = from_recordings(args.recordings)
+        rows = from_recordings(args.recordings, reject_threshold=args.reject_threshold)
         mode = 'recordings'
     else:
         plan = make_plan(quick=not args.full, smoke=args.smoke, conditions=args.conditions,
@@ -360,7 +366,7 @@ def run(args: argparse.Namespace) -> int:
         print(f'listening-angle ({mode} mode): {len(plan.conditions)} head(s), '
               f'{len(plan.thetas_deg)} angles, {plan.sentences} sentence(s) x '
               f'{plan.repetitions} repetition(s), channels {", ".join(CHANNELS)}')
-        rows = simulate(plan, seed=args.seed)
+        rows = simulate(plan, seed=args.seed, reject_threshold=args.reject_threshold)
     summary = summarize(rows)
     summary['mode'] = mode
     summary['paper'] = PAPER
