@@ -13,9 +13,9 @@ the sentence spoken over all utterances; DOCKS always answers the closest domain
 in the paper unless ``--reject-threshold`` is below 1, then rejections count as errors)
 and the mean phoneme Levenshtein distance between the recognizer's N-best hypotheses
 (closest one) and the ground-truth sentence (Fig. 9's continuous measure; 0 only for a
-perfect transcript). Reported: delta_best (the loudspeaker angle, and the head-relative offset, where the louder
-ear's SER is lowest), the SER ratio louder / average at that angle (the paper: about half),
-and the listening offset to put in ``config/head_controller_node.yaml``.
+perfect transcript). Reported: delta_best (the loudspeaker angle, and the head-relative
+offset, where the louder ear's SER is lowest), the SER ratio louder / average at that angle
+(the paper: about half), and the listening offset to put in ``config/head_controller_node.yaml``.
 
 ``--recordings DIR`` runs the same analysis on a lab's recordings of its own head: a folder
 of stereo wavs and a ``manifest.csv`` with columns ``file``, ``theta_deg`` (loudspeaker angle,
