@@ -61,6 +61,7 @@ setup(
             f'{name}=binaural_ssl.nodes.{name}:main' for name in NODES
         ] + [
             'teleop=binaural_ssl.nodes.teleop:main',
+            'bag_player=binaural_ssl.nodes.bag_player:main',
             'binaural-ssl=binaural_ssl.cli:main',
         ],
     },
