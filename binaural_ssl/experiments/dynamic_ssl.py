@@ -373,8 +373,10 @@ def plot(summary: dict, path: Path) -> Path:
             ax.plot(np.arange(1, len(curves[key]) + 1), curves[key], ':', marker='.',
                     color=cmap(i / max(len(keys) - 1, 1)), label=f'delta_start = {key} deg')
         if len(iterations):
-            ax.errorbar(iterations, cond['mean_curve_deg'], yerr=cond['std_curve_deg'],
-                        fmt='-', color='black', capsize=3, label='mean +- std')
+            mean = np.asarray(cond['mean_curve_deg'])
+            std = np.asarray(cond['std_curve_deg'])
+            ax.errorbar(iterations, mean, yerr=[np.minimum(std, mean), std], fmt='-',
+                        color='black', capsize=3, label='mean +- std over delta_start')
         ax.set_xlabel('SSL iteration')
         ax.set_ylabel('localization error (deg)')
         ax.set_title(f'{fig_no}(a) analog: {label}\n{cond["trials"]} trials', fontsize=9)
@@ -383,13 +385,17 @@ def plot(summary: dict, path: Path) -> Path:
         ax = axes[row][1]
         acc = cond['accumulated_by_delta_diff']
         centres = [float(k) for k in acc]
-        ax.bar(centres, [acc[k]['mean'] for k in acc], width=10.0,
-               yerr=[acc[k]['std'] for k in acc], capsize=3, color='tab:blue',
-               label='mean +- std over all iterations')
+        means = np.array([acc[k]['mean'] for k in acc])
+        stds = np.array([acc[k]['std'] for k in acc])
+        ax.bar(centres, means, width=10.0, yerr=[np.minimum(stds, means), stds], capsize=3,
+               color='tab:blue', label='mean +- std over all iterations')
+        for x, m, k in zip(centres, means, acc):
+            ax.annotate(f'n={acc[k]["n"]}', (x, m), textcoords='offset points', xytext=(0, 2),
+                        ha='center', fontsize=6)
         ax.set_xlabel('angular difference delta_diff = |talker - nose| (deg)')
         ax.set_ylabel('localization error (deg)')
         ax.set_xticks(np.arange(0, 181, 15))
-        ax.set_title(f'{fig_no}(b) analog: accumulated error, {label}', fontsize=9)
+        ax.set_title(f'{fig_no}(b) analog: accumulated error\n{label}', fontsize=9)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     fig.tight_layout()
