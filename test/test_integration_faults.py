@@ -1,0 +1,162 @@
+"""
+Teleop, mode changes and faults, every node its own process on a private domain.
+
+- teleop: ``teleop --goal-deg 30`` turns the head to 30 deg; a goal of 150 deg is clamped at
+  the 90 deg limit; ``teleop --mode track`` makes a held head follow SSL estimates.
+- faults: in the virtual room (talker alternating between +30 and -30 deg), malformed audio
+  messages, a stopped SSL node and stale joint states kill no node; while SSL or the joint
+  states are missing the head holds still although the talker moves; when they come back the
+  loop resumes and re-acquires the talker.
+"""
+
+import math
+import time
+
+from binaural_ssl.nodes.conversions import stereo_to_msg
+from geometry_msgs.msg import PoseWithCovarianceStamped
+import numpy as np
+import pytest
+import ros_test_utils
+from std_msgs.msg import Int16MultiArray
+from test_integration_helpers import LoopProbe, RELIABLE, ssl_params, start_loop
+
+pytestmark = [pytest.mark.ros, pytest.mark.integration]
+ros_domain = ros_test_utils.ros_domain
+ros_harness = ros_test_utils.ros_harness
+node_processes = ros_test_utils.node_processes
+wait_for = ros_test_utils.wait_for
+
+
+def teleop(node_processes, *args):
+    """Run the one-shot teleop with ``args``; assert it succeeds."""
+    proc = node_processes(cmd=[*ros_test_utils.node_command('teleop'), *args,
+                               '--timeout-s', '20'])
+    assert proc.wait(60.0) == 0, proc.output()
+
+
+def yaw_settles_at(probe, target_deg, timeout_s=15.0, tolerance_deg=2.0):
+    """Wait until the neck yaw is within ``tolerance_deg`` of ``target_deg``."""
+    wait_for(lambda: probe.latest('yaw') is not None
+             and abs(probe.latest('yaw') - target_deg) <= tolerance_deg, timeout_s,
+             what=f'yaw {target_deg} deg (now {probe.latest("yaw")})')
+
+
+def test_teleop_goals_are_clamped_and_mode_changes_take_effect(ros_harness, node_processes):
+    """Goal 30 deg reached; 150 deg clamped to 90; hold ignores SSL until mode track."""
+    probe = LoopProbe(ros_harness)
+    node_processes('mock_neck_node')
+    node_processes('head_controller_node', params={'mode': 'hold'})
+    wait_for(lambda: probe.latest('status') is not None and probe.latest('yaw') is not None,
+             30.0, what='controller status and joint states')
+    teleop(node_processes, '--goal-deg', '30')
+    yaw_settles_at(probe, 30.0)
+    teleop(node_processes, '--goal-deg', '150')
+    yaw_settles_at(probe, 90.0)
+    time.sleep(0.2)
+    assert max(v for _, v in probe.yaw) <= 90.5          # never beyond the joint limit
+
+    # hold: an SSL estimate 20 deg to the right does not move the head.
+    publisher = probe.node.create_publisher(PoseWithCovarianceStamped, '/ssl/azimuth',
+                                            RELIABLE)
+    wait_for(lambda: publisher.get_subscription_count() > 0, 10.0, what='controller')
+
+    def estimate(azimuth_deg):
+        pose = PoseWithCovarianceStamped()
+        pose.header.stamp = probe.node.get_clock().now().to_msg()
+        pose.header.frame_id = 'head_link'
+        pose.pose.pose.orientation.z = math.sin(math.radians(azimuth_deg) / 2)
+        pose.pose.pose.orientation.w = math.cos(math.radians(azimuth_deg) / 2)
+        pose.pose.covariance[35] = math.radians(2.0) ** 2
+        publisher.publish(pose)
+
+    time.sleep(0.6)      # the next window starts after the last command (not superseded)
+    before = len(probe.trajectories)
+    for _ in range(3):
+        estimate(-20.0)
+        time.sleep(0.3)
+    wait_for(lambda: probe.latest('status')['drops'].get('hold', 0) >= 3, 10.0,
+             what='estimates dropped in hold')
+    assert len(probe.trajectories) == before
+    assert abs(probe.latest('yaw') - 90.0) < 1.0
+
+    teleop(node_processes, '--mode', 'track')
+    wait_for(lambda: probe.latest('status')['mode'] == 'track', 10.0, what='mode track')
+    estimate(-20.0)
+    yaw_settles_at(probe, 70.0)
+
+
+def test_faults_hold_the_head_and_the_loop_resumes(ros_harness, node_processes):
+    """Malformed audio, a stopped SSL node, stale joint states: hold still, then resume."""
+    probe = LoopProbe(ros_harness)
+    procs = start_loop(node_processes, mode='track', room={
+        'speaker_sequence': [8, 4], 'utterances_per_speaker': 3, 'gap_s': 0.3, 'loop': True,
+        'seed': 9}, controller={'ssl_timeout_s': 1.5})
+    wait_for(lambda: (probe.latest('status') or {}).get('locked'), 60.0, what='a first lock')
+
+    # 1. Malformed audio among the good chunks: dropped, counted, nothing dies.
+    audio_pub = probe.node.create_publisher(Int16MultiArray, '/audio/stereo', RELIABLE)
+    wait_for(lambda: audio_pub.get_subscription_count() > 0, 10.0, what='ssl_node')
+    for _ in range(20):
+        bad = stereo_to_msg(np.zeros((256, 2), np.int16))
+        bad.layout.dim[1].size = 3
+        audio_pub.publish(bad)
+        audio_pub.publish(Int16MultiArray())
+    procs['ssl'].wait_for_output('dropped /audio/stereo message', 10.0)
+    n = len(probe.ssl)
+    wait_for(lambda: len(probe.ssl) >= n + 4, 20.0, what='estimates after malformed audio')
+
+    # 2. SSL node stopped: the controller reports it and holds still as the talker moves.
+    procs['ssl'].stop()
+    wait_for(lambda: str((probe.latest('status') or {}).get('reason')).startswith('no_ssl'),
+             10.0, what='no_ssl reported')
+    t0 = time.monotonic()
+    wait_for(lambda: talker_moved_since(probe, t0, 1.0), 30.0, what='the talker moving')
+    assert probe.since('trajectories', t0) == []
+    low, high = probe.yaw_range(t0, time.monotonic())
+    assert high - low < 1.0
+    assert all(p.running() for name, p in procs.items() if name != 'ssl')
+
+    # ... and resumes when it is back: estimates again, the talker re-acquired.
+    restarted = node_processes('ssl_node', params=ssl_params())
+    t1 = time.monotonic()
+    wait_for(lambda: len(probe.since('ssl', t1)) >= 3, 60.0, what='estimates again')
+    wait_for(lambda: probe.since('trajectories', t1), 30.0, what='the head moving again')
+
+    # 3. Stale joint states: the controller says so and sends nothing while SSL goes on.
+    set_parameter(probe.node, '/mock_neck_node', 'publish_joint_states', False)
+    wait_for(lambda: 'joint' in str((probe.latest('status') or {}).get('reason')), 10.0,
+             what='stale joint states reported')
+    t2, estimates = time.monotonic(), len(probe.ssl)
+    wait_for(lambda: len(probe.ssl) >= estimates + 6, 20.0, what='estimates while stale')
+    assert probe.since('trajectories', t2) == []
+    set_parameter(probe.node, '/mock_neck_node', 'publish_joint_states', True)
+    t3 = time.monotonic()
+    wait_for(lambda: (probe.latest('status') or {}).get('reason') is None
+             or 'joint' not in str(probe.latest('status').get('reason')), 10.0,
+             what='joint states fresh again')
+    wait_for(lambda: probe.since('trajectories', t3), 30.0, what='the head moving again')
+    assert restarted.running()
+    assert all(p.running() for name, p in procs.items() if name != 'ssl')
+
+
+def talker_moved_since(probe, t0, after_s):
+    """Return True once the talker changed loudspeaker after ``t0`` and ``after_s`` passed."""
+    values = probe.since('talker', t0)
+    with probe.lock:
+        times = [t for t, _ in probe.talker if t >= t0]
+    for i in range(1, len(values)):
+        if abs(values[i] - values[i - 1]) > 1.0:
+            return time.monotonic() - times[i] >= after_s
+    return False
+
+
+def set_parameter(node, target, name, value):
+    """Set one parameter of node ``target`` through its parameter service."""
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+    client = node.create_client(SetParameters, f'{target}/set_parameters')
+    assert client.wait_for_service(timeout_sec=20.0), f'{target} parameter service missing'
+    future = client.call_async(SetParameters.Request(
+        parameters=[Parameter(name, value=value).to_parameter_msg()]))
+    wait_for(future.done, 10.0, what='set_parameters reply')
+    assert future.result().results[0].successful, future.result()
