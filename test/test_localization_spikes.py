@@ -40,3 +40,22 @@ def test_pairs_stay_within_their_channel():
     assert pairs.channel.size == 0
     pairs = pair_spikes(phase_locked_spikes(left), phase_locked_spikes(left), n_samples=2000)
     np.testing.assert_allclose(pairs.itd_samples, 0.0)
+
+
+def test_spike_stream_windows_equal_direct_detection(rng):
+    """Spikes detected chunk by chunk and cut into windows equal detection on each window."""
+    from binaural_ssl.localization.spikes import SpikeStream
+
+    bands = rng.standard_normal((3, 5000)).astype(np.float32)
+    stream = SpikeStream()
+    for a, b in [(0, 1), (1, 2), (2, 700), (700, 701), (701, 5000)]:
+        stream.push(bands[:, a:b])
+    for start, end in [(0, 2000), (1000, 3000), (2999, 5000), (10, 13)]:
+        got = stream.window(start, end)
+        want = phase_locked_spikes(bands[:, start:end])
+        np.testing.assert_array_equal(got.channel, want.channel)
+        np.testing.assert_array_equal(got.time, want.time)
+        np.testing.assert_array_equal(got.amplitude, want.amplitude)
+    stream.discard_before(3000)
+    np.testing.assert_array_equal(stream.window(3000, 5000).time,
+                                  phase_locked_spikes(bands[:, 3000:5000]).time)

@@ -13,7 +13,7 @@ from binaural_ssl.errors import ParameterError
 from binaural_ssl.localization.filterbank import FilterbankConfig, GammatoneFilterbank
 from binaural_ssl.localization.lso import DEFAULT_LSO_RANGE_DB, lso_counts
 from binaural_ssl.localization.mso import mso_counts, mso_valid_pairs, n_delay_neurons
-from binaural_ssl.localization.spikes import pair_spikes, phase_locked_spikes
+from binaural_ssl.localization.spikes import pair_spikes, phase_locked_spikes, Spikes
 import numpy as np
 import numpy.typing as npt
 
@@ -101,7 +101,7 @@ class FeatureSpec:
         return GammatoneFilterbank(self.filterbank, sample_rate_hz=self.sample_rate_hz)
 
 
-def window_features(bands: npt.NDArray[np.float64], *, spec: FeatureSpec,
+def window_features(bands: npt.NDArray[np.floating], *, spec: FeatureSpec,
                     centres_hz: npt.NDArray[np.float64]
                     ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """
@@ -122,9 +122,14 @@ def window_features(bands: npt.NDArray[np.float64], *, spec: FeatureSpec,
         Spike counts ``S^MSO`` and ``S^LSO``.
 
     """
-    n_samples = bands.shape[-1]
-    left = phase_locked_spikes(bands[0])
-    right = phase_locked_spikes(bands[1])
+    return spike_features(phase_locked_spikes(bands[0]), phase_locked_spikes(bands[1]),
+                          n_samples=bands.shape[-1], spec=spec, centres_hz=centres_hz)
+
+
+def spike_features(left: Spikes, right: Spikes, *, n_samples: int, spec: FeatureSpec,
+                   centres_hz: npt.NDArray[np.float64]
+                   ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Return ``S^MSO, S^LSO`` (each (I, J)) from the two ears' spikes of one window."""
     pairs = pair_spikes(left, right, n_samples=n_samples)
     n_neurons = spec.n_neurons
     valid = mso_valid_pairs(pairs, centres_hz=centres_hz, n_neurons=n_neurons,

@@ -41,8 +41,8 @@ class ActivityGate:
         self._partial_n = 0
         self._samples = 0
 
-    def push(self, bands: npt.NDArray[np.float64]) -> None:
-        """Add band signals of shape (2, I, n) (the next samples of the stream)."""
+    def push(self, bands: npt.NDArray[np.floating]) -> npt.NDArray[np.float64]:
+        """Add band signals of shape (2, I, n); return their power (I, n), ears averaged."""
         power = (np.square(bands[0], dtype=np.float64)
                  + np.square(bands[1], dtype=np.float64)) * 0.5              # (I, n)
         n = power.shape[1]
@@ -66,6 +66,7 @@ class ActivityGate:
         self._partial += power[:, pos:].sum(axis=1)
         self._partial_n += n - pos
         self._samples += n - pos
+        return power
 
     def decide(self, window_power: npt.NDArray[np.float64], *, end_sample: int
                ) -> tuple[bool, float]:

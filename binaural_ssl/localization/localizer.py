@@ -18,11 +18,12 @@ import time
 from binaural_ssl.angles import mirror_front_back_deg, wrap_deg
 from binaural_ssl.audio import read_stereo_wav, resample, validate_stereo
 from binaural_ssl.errors import ModelError, ParameterError
-from binaural_ssl.localization.features import window_features
+from binaural_ssl.localization.features import spike_features, window_features
 from binaural_ssl.localization.gate import ActivityGate
 from binaural_ssl.localization.ic import channel_softmax, ic_posterior, ic_response
 from binaural_ssl.localization.mlp import MLPClassifier
 from binaural_ssl.localization.model import load_model, SSLModel
+from binaural_ssl.localization.spikes import SpikeStream
 from binaural_ssl.localization.tracking import BinTracker
 import numpy as np
 import numpy.typing as npt
@@ -198,6 +199,7 @@ class Localizer:
         self._gate = ActivityGate(model.spec.n_channels, sample_rate_hz=self.sample_rate_hz,
                                   activity_db=config.activity_db,
                                   floor_s=config.noise_floor_s, silence_db=config.silence_db)
+        self._spikes = (SpikeStream(), SpikeStream())
         self._tracker = BinTracker(self.bin_centres_deg, full_circle=self.full_circle,
                                    speed_deg_s=config.tracking_speed_deg_s, hop_s=config.hop_s,
                                    jump_probability=config.tracking_jump_probability)
@@ -215,9 +217,11 @@ class Localizer:
         self._gate.reset()
         self._tracker.reset()
         n_ch = self.model.spec.n_channels
-        self._buffer = np.zeros((2, n_ch, 0), dtype=np.float32)
-        self._pending: list[npt.NDArray[np.float32]] = []
-        self._buffer_start = 0
+        self._power = np.zeros((n_ch, 0))
+        self._pending: list[npt.NDArray[np.float64]] = []
+        self._power_start = 0
+        for stream in self._spikes:
+            stream.reset()
         self._total = 0
         self._next_end = self._win
         self.timing = {'compute_s': 0.0, 'audio_s': 0.0, 'windows': 0}
@@ -241,22 +245,26 @@ class Localizer:
         audio = validate_stereo(chunk, name='audio chunk', allow_empty=True)
         started = time.perf_counter()
         bands = self._filterbank.process(audio)
-        self._gate.push(bands)
-        self._pending.append(bands)
+        self._pending.append(self._gate.push(bands))
+        self._spikes[0].push(bands[0])
+        self._spikes[1].push(bands[1])
         self._total += audio.shape[0]
         out = []
         if self._next_end <= self._total:
-            self._buffer = np.concatenate([self._buffer] + self._pending, axis=2)
+            self._power = np.concatenate([self._power] + self._pending, axis=1)
             self._pending = []
             while self._next_end <= self._total:
-                lo = self._next_end - self._win - self._buffer_start
-                window = self._buffer[:, :, lo:lo + self._win]
-                out.append(self._estimate(window, end_sample=self._next_end, gated=True))
+                start = self._next_end - self._win
+                lo = start - self._power_start
+                power = np.mean(self._power[:, lo:lo + self._win], axis=1)
+                out.append(self._estimate_stream(start, power))
                 self._next_end += self._hop
-            keep_from = self._next_end - self._win - self._buffer_start
+            keep_from = self._next_end - self._win - self._power_start
             if keep_from > 0:
-                self._buffer = self._buffer[:, :, keep_from:]
-                self._buffer_start += keep_from
+                self._power = self._power[:, keep_from:]
+                self._power_start += keep_from
+            for stream in self._spikes:
+                stream.discard_before(self._next_end - self._win)
         self.timing['compute_s'] += time.perf_counter() - started
         self.timing['audio_s'] += audio.shape[0] / self.sample_rate_hz
         self.timing['windows'] += len(out)
@@ -286,10 +294,18 @@ class Localizer:
             return self._mlp.posterior(inputs[None])[0]                         # Eq. (10)
         return ic_posterior(s_ic, gain=self.model.ic_gain)
 
-    def _estimate(self, window: npt.NDArray[np.float64], *, end_sample: int, gated: bool,
-                  use_mlp: bool | None = None) -> Estimate:
+    def _estimate_stream(self, start: int, power: npt.NDArray[np.float64]) -> Estimate:
+        """Estimate the window ``start..start+win`` of the stream (gated, tracked)."""
+        def features():
+            return spike_features(self._spikes[0].window(start, start + self._win),
+                                  self._spikes[1].window(start, start + self._win),
+                                  n_samples=self._win, spec=self.model.spec,
+                                  centres_hz=self._filterbank.centres_hz)
+        return self._estimate(features, power, end_sample=start + self._win, gated=True)
+
+    def _estimate(self, features, power: npt.NDArray[np.float64], *, end_sample: int,
+                  gated: bool, use_mlp: bool | None = None) -> Estimate:
         started = time.perf_counter()
-        power = np.mean(np.square(window, dtype=np.float64), axis=(0, 2))
         if gated:
             active, excess_db = self._gate.decide(power, end_sample=end_sample)
         else:
@@ -304,8 +320,7 @@ class Localizer:
                             posterior=np.full(n_bins, 1.0 / n_bins), active=False,
                             front_back_ambiguous=False,
                             compute_s=time.perf_counter() - started, excess_db=excess_db)
-        s_mso, s_lso = window_features(window, spec=self.model.spec,
-                                       centres_hz=self._filterbank.centres_hz)
+        s_mso, s_lso = features()
         posterior = self._classify(s_mso, s_lso,
                                    self.config.use_mlp if use_mlp is None else use_mlp)
         if self.config.tracking and gated:
@@ -344,8 +359,11 @@ class Localizer:
             started = time.perf_counter()
             bank = self.model.spec.make_filterbank()
             bands = bank.process(audio)
-            est = self._estimate(bands, end_sample=audio.shape[0], gated=False,
-                                 use_mlp=use_mlp)
+            power = np.mean(np.square(bands, dtype=np.float64), axis=(0, 2))
+            est = self._estimate(
+                lambda: window_features(bands, spec=self.model.spec,
+                                        centres_hz=bank.centres_hz),
+                power, end_sample=audio.shape[0], gated=False, use_mlp=use_mlp)
             est.compute_s = time.perf_counter() - started
             out.append(est)
         return out
