@@ -47,7 +47,7 @@ def build(argv=None) -> int:
     neck_remap = {JOINT_STATES_TOPIC: '/mock_neck/joint_states'} if args.neck == 'bag' else {}
     nodes.add('mock_neck_node', params=sim_time, remaps=neck_remap, required=True)
     played = topics if args.neck == 'bag' else [t for t in topics if t != JOINT_STATES_TOPIC]
-    nodes.add('bag_player', module='binaural_ssl.nodes.bag_player',
+    nodes.add('bag_player',
               required=args.exit_with_bag and not args.loop, params={
                   'bag': str(args.bag), 'rate': args.rate, 'loop': args.loop,
                   'topics': played, 'wait_for_subscribers': 2, 'wait_topics': [AUDIO_TOPIC]})
