@@ -76,7 +76,7 @@ def test_controller_status_overrides_the_settling_estimate():
 @pytest.mark.integration
 @pytest.mark.slow
 def test_quick_demo_runs_end_to_end(tmp_path):
-    """``binaural-ssl demo --quick``: three utterances, summary, plot, clean exit."""
+    """``binaural-ssl demo --quick`` (4 utterances): summary, plot, CPU, clean exit."""
     if shutil.which('ssl_node') is None and not (
             __import__('pathlib').Path(__import__('sys').executable).parent / 'ssl_node'
     ).exists():
@@ -84,10 +84,14 @@ def test_quick_demo_runs_end_to_end(tmp_path):
     from binaural_ssl.cli import main
     from ros_test_utils import unique_domain_env
     domain = int(unique_domain_env()['ROS_DOMAIN_ID'])
-    code = main(['demo', '--quick', '--out', str(tmp_path), '--domain-id', str(domain)])
+    code = main(['demo', '--quick', '--speakers', '8', '2', '--per-speaker', '2',
+                 '--out', str(tmp_path), '--domain-id', str(domain)])
     assert code == 0
     summary = json.loads((tmp_path / 'summary.json').read_text())
-    assert len(summary['utterances']) == 3
+    utterances = summary['utterances']
+    assert [round(u['true_azimuth_deg']) for u in utterances] == [30, 30, -60, -60]
     assert (tmp_path / 'timeline.png').stat().st_size > 10000
-    located = [u for u in summary['utterances'] if u['estimated_azimuth_deg'] is not None]
-    assert len(located) == 3
+    assert all(u['estimated_azimuth_deg'] is not None for u in utterances)
+    assert all(u['status'] != 'none' for u in utterances), utterances   # every one heard
+    assert set(summary['cpu']) == {'mock_neck_node', 'virtual_room_node', 'ssl_node',
+                                   'head_controller_node', 'asr_bridge_node'}

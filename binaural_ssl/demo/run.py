@@ -86,8 +86,11 @@ def build_launcher(options: DemoOptions, *, env: dict, log):
         'seed': options.seed,
     })
     launcher.add_node('ssl_node', required=True, params={'model_path': options.model_path})
+    # max_std_deg 10: the onset window of each utterance (mostly fan noise) gives erratic
+    # estimates with a standard deviation of 13-16 deg; they must not steer the head.
     launcher.add_node('head_controller_node', required=True, params={
-        'mode': options.mode, 'listening_offset_deg': options.listening_offset_deg})
+        'mode': options.mode, 'listening_offset_deg': options.listening_offset_deg,
+        'max_std_deg': 10.0})
     # A deep queue: on a busy machine decoding lags, and the demo wants every sentence.
     launcher.add_node('asr_bridge_node', required=True, params={'queue_size': 30})
     return launcher
