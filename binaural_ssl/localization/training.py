@@ -475,14 +475,19 @@ def quick_evaluation(model: SSLModel, *, conditions: tuple = (), utterances_per_
     in 1024-frame chunks and scores the windows whose dry-source energy is within
     ``speech_window_db`` of the utterance's loudest window: bin accuracy (the estimate's
     nearest trained angle is the true one; inactive windows count as misses), mean absolute
-    error over the windows with an estimate, and the CPU real-time factor.
+    error over the windows with an estimate, the CPU real-time factor and, for talkers behind
+    the head (full-circle models), the fraction of windows placed nearer the front mirror
+    image than the truth (``rear_fb_confusion``) and the fraction flagged ambiguous.
     """
-    from binaural_ssl.angles import angular_difference_deg
+    from binaural_ssl.angles import angular_difference_deg, mirror_front_back_deg
     from binaural_ssl.domain import load_domain
     from binaural_ssl.localization.localizer import Localizer, LocalizerConfig
     from binaural_ssl.sim import tts
     from binaural_ssl.sim.render import render_source
 
+    import torch
+
+    torch.set_num_threads(1)   # the real-time factor is measured on one core
     conditions = conditions or evaluation_conditions()
     angles = model.angles_deg if angles_deg is None else np.asarray(angles_deg, dtype=float)
     _, eval_sentences = tts.sentence_split(load_domain())
@@ -509,7 +514,7 @@ def quick_evaluation(model: SSLModel, *, conditions: tuple = (), utterances_per_
             from binaural_ssl.sim.room import RoomConfig
 
             room = RoomConfig(rt60_s=float(cond['rt60_s']))
-        errors, hits = [], []
+        errors, hits, rear_confused, rear_flagged = [], [], [], []
         compute_s = audio_s = 0.0
         for a_index, azimuth in enumerate(angles):
             for u in range(utterances_per_angle):
@@ -544,12 +549,21 @@ def quick_evaluation(model: SSLModel, *, conditions: tuple = (), utterances_per_
                         hits.append(False)
                         continue
                     errors.append(abs(float(angular_difference_deg(est.azimuth_deg, azimuth))))
+                    if abs(float(azimuth)) > 90.0:
+                        mirror = float(mirror_front_back_deg(azimuth))
+                        rear_confused.append(
+                            abs(float(angular_difference_deg(est.azimuth_deg, mirror)))
+                            < errors[-1])
+                        rear_flagged.append(bool(est.front_back_ambiguous))
                     nearest = model.angles_deg[int(np.argmin(np.abs(
                         angular_difference_deg(model.angles_deg, est.azimuth_deg))))]
                     hits.append(abs(float(angular_difference_deg(nearest, azimuth))) < 1e-6)
         figures = {'bin_accuracy': float(np.mean(hits)) if hits else float('nan'),
                    'mae_deg': float(np.mean(errors)) if errors else float('nan'),
                    'speech_windows': len(hits), 'active_speech_windows': len(errors),
+                   'rear_fb_confusion': (float(np.mean(rear_confused)) if rear_confused
+                                         else None),
+                   'rear_fb_flagged': float(np.mean(rear_flagged)) if rear_flagged else None,
                    'rtf': compute_s / audio_s if audio_s else float('nan')}
         progress(f"{cond.get('name', '?')}: bin accuracy {100 * figures['bin_accuracy']:.1f} %, "
                  f"MAE {figures['mae_deg']:.2f} deg, {len(errors)}/{len(hits)} speech windows "
