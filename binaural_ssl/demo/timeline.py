@@ -206,7 +206,7 @@ def plot_timeline(timeline: Timeline, summaries: list[UtteranceSummary], path) -
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(11, 4.5), dpi=110)
+    fig, ax = plt.subplots(figsize=(11, 5.5), dpi=110)
     if timeline.talker:
         end_s = max([t for t, _ in timeline.yaw] + [t for t, _ in timeline.talker])
         t = [s for s, _ in timeline.talker] + [end_s]
@@ -222,16 +222,18 @@ def plot_timeline(timeline: Timeline, summaries: list[UtteranceSummary], path) -
                 label='SSL estimate (world)')
     for s in summaries:
         ax.axvline(s.start_s, color='0.8', lw=0.8, zorder=0)
-        label = (s.recognized or '(not recognized)')
-        label = label if len(label) < 28 else label[:26] + '..'
-        ax.text(s.start_s, 96, label, fontsize=6, rotation=0, va='bottom',
-                color='tab:green' if s.correct else 'tab:gray')
+        label = (s.recognized or f'({s.status})')
+        label = label if len(label) < 30 else label[:28] + '..'
+        ax.text(s.start_s + 0.1, 97, label, fontsize=6, rotation=90, va='bottom',
+                color='tab:green' if s.correct else ('tab:red' if s.recognized else 'tab:gray'))
         if s.lock_time_s is not None:
             ax.plot([s.lock_time_s], [timeline.yaw_at(s.lock_time_s)], 'kv', ms=5)
-    ax.set_ylim(-100, 110)
+    ax.set_ylim(-100, 190)
+    ax.set_yticks(range(-90, 91, 30))
     ax.set_xlabel('time (s)')
     ax.set_ylabel('azimuth (deg, +left)')
-    ax.set_title('binaural-ssl demo: talker, head yaw and SSL (v = locked)')
+    ax.set_title('binaural-ssl demo: talker, head yaw and SSL (v = locked); top: what was '
+                 'heard (green right, red wrong)', fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(loc='lower right', fontsize=8)
     fig.tight_layout()
