@@ -241,6 +241,19 @@ def test_looping_bag_player_stops_on_sigint(tmp_path):
     launcher.add_node('bag_player', params={'bag': str(bag), 'loop': True, 'rate': 4.0})
     launcher.start()
     wait_for(lambda: 'playing ' in out.getvalue(), 30.0, what='the player to start')
-    assert launcher.stop() == {'bag_player': 0}
+    codes = launcher.stop()
     text = out.getvalue()
+    assert codes == {'bag_player': 0}, text
     assert 'SIGTERM' not in text and '[bag_player] [INFO]' in text
+
+
+def test_running_works_as_attribute_and_call():
+    """``proc.running`` and ``proc.running()`` agree, before and after the child ends."""
+    launcher = Launcher(out=io.StringIO())
+    proc = launcher.add_process('quick', python_command('print("ready", flush=True)'))
+    assert not proc.running and not proc.running()
+    launcher.start()
+    launcher.wait(timeout_s=30.0)
+    launcher.stop()
+    assert proc.returncode == 0
+    assert not proc.running and proc.running() is False

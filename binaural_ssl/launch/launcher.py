@@ -89,6 +89,14 @@ def _set_parent_death_signal() -> None:
         _PRCTL(PR_SET_PDEATHSIG, int(signal.SIGTERM))
 
 
+class RunningFlag(int):
+    """A truth value that can also be called (``flag()`` returns it as bool)."""
+
+    def __call__(self) -> bool:
+        """Return the flag as bool."""
+        return bool(self)
+
+
 @dataclass
 class ManagedProcess:
     """One child process: its name, command, environment and collected output."""
@@ -113,9 +121,14 @@ class ManagedProcess:
         """Return the exit code (negative: killed by that signal), None while running."""
         return None if self.popen is None else self.popen.poll()
 
-    def running(self) -> bool:
-        """Return True while the child runs."""
-        return self.popen is not None and self.popen.poll() is None
+    @property
+    def running(self) -> 'RunningFlag':
+        """
+        Tell if the child runs; works as a bare attribute and when called.
+
+        Both idioms are in use, and a bound method would always be true as a bare attribute.
+        """
+        return RunningFlag(self.popen is not None and self.popen.poll() is None)
 
     def output(self) -> str:
         """Return everything the child printed so far (stdout and stderr, unprefixed)."""

@@ -325,11 +325,16 @@ class BagPlayer(Node):
         t_start = time.monotonic()
         try:
             self._play(stats, lateness)
+            self.flush()
         except KeyboardInterrupt:
             pass
+        except Exception:
+            # Ctrl-C shuts the context down asynchronously (rclpy's signal handler), so a
+            # publish already under way can fail: that is a stop, not an error.
+            if self.context.ok():
+                raise
         stats.wall_s = time.monotonic() - t_start
         stats.lateness_ms = tuple(lateness)
-        self.flush()
         return stats
 
     def _play(self, stats: PlayStats, lateness: list) -> None:
