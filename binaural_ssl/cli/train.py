@@ -8,6 +8,7 @@ written as NAME.json + NAME.npz.
 """
 
 import argparse
+import json
 import sys
 import time
 
@@ -29,6 +30,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--quick', action='store_true',
                         help='a small recipe (a few minutes): for trying things out')
     parser.add_argument('--device', default='cpu', help="'cpu' (default) or 'cuda'")
+    parser.add_argument('--evaluate-model', default=None, metavar='MODEL',
+                        help='only evaluate an existing model on held-out speech and print '
+                             'the figures as JSON (no training)')
+    parser.add_argument('--eval-utterances', type=int, default=2,
+                        help='held-out utterances per angle and condition for evaluation')
+    parser.add_argument('--eval-angles', default=None,
+                        help='comma-separated azimuths (deg) to evaluate at; default: the '
+                             "model's trained angles")
     parser.add_argument('--evaluate', action='store_true',
                         help='afterwards, measure the model on held-out speech (eval voices '
                              'and sentences) at its angles and store the figures')
@@ -42,11 +51,26 @@ def run(args: argparse.Namespace) -> int:
     """Train and write the model."""
     from dataclasses import replace
 
+    from binaural_ssl.errors import ParameterError
+    from binaural_ssl.localization import load_model
     from binaural_ssl.localization.mlp import resolve_device
     from binaural_ssl.localization.training import (
         fit_model, manifest_dataset, quick_evaluation, simulated_dataset, TrainingRecipe)
 
     resolve_device(args.device)
+    angles = None
+    if args.eval_angles:
+        try:
+            angles = [float(a) for a in args.eval_angles.split(',')]
+        except ValueError:
+            raise ParameterError(f'--eval-angles must be comma-separated numbers, got '
+                                 f'{args.eval_angles!r}') from None
+    if args.evaluate_model:
+        figures = quick_evaluation(load_model(args.evaluate_model),
+                                   utterances_per_angle=args.eval_utterances,
+                                   angles_deg=angles, progress=_progress)
+        print(json.dumps(figures, indent=1))
+        return 0
     started = time.monotonic()
     recipe = TrainingRecipe(sample_rate_hz=args.sample_rate, head=args.head,
                             full_circle=args.full_circle, seed=args.seed)
@@ -70,7 +94,9 @@ def run(args: argparse.Namespace) -> int:
     elapsed = time.monotonic() - started
     model.metadata['training_time_s'] = round(elapsed, 1)
     if args.evaluate:
-        model.metadata['evaluation'] = quick_evaluation(model, progress=_progress)
+        model.metadata['evaluation'] = quick_evaluation(
+            model, utterances_per_angle=args.eval_utterances, angles_deg=angles,
+            progress=_progress)
     json_path, npz_path = model.save(args.out)
     _progress(f'wrote {json_path} and {npz_path.name} (trained in {elapsed:.0f} s)')
     return 0

@@ -514,7 +514,7 @@ def quick_evaluation(model: SSLModel, *, conditions: tuple = (), utterances_per_
             from binaural_ssl.sim.room import RoomConfig
 
             room = RoomConfig(rt60_s=float(cond['rt60_s']))
-        errors, hits, rear_confused, rear_flagged = [], [], [], []
+        errors, hits, rear_confused, rear_flagged, truths = [], [], [], [], []
         compute_s = audio_s = 0.0
         for a_index, azimuth in enumerate(angles):
             for u in range(utterances_per_angle):
@@ -549,6 +549,7 @@ def quick_evaluation(model: SSLModel, *, conditions: tuple = (), utterances_per_
                         hits.append(False)
                         continue
                     errors.append(abs(float(angular_difference_deg(est.azimuth_deg, azimuth))))
+                    truths.append(float(azimuth))
                     if abs(float(azimuth)) > 90.0:
                         mirror = float(mirror_front_back_deg(azimuth))
                         rear_confused.append(
@@ -558,15 +559,18 @@ def quick_evaluation(model: SSLModel, *, conditions: tuple = (), utterances_per_
                     nearest = model.angles_deg[int(np.argmin(np.abs(
                         angular_difference_deg(model.angles_deg, est.azimuth_deg))))]
                     hits.append(abs(float(angular_difference_deg(nearest, azimuth))) < 1e-6)
+        near = [e for e, t in zip(errors, truths) if abs(t) <= 40.0]
         figures = {'bin_accuracy': float(np.mean(hits)) if hits else float('nan'),
                    'mae_deg': float(np.mean(errors)) if errors else float('nan'),
+                   'mae_40_deg': float(np.mean(near)) if near else float('nan'),
                    'speech_windows': len(hits), 'active_speech_windows': len(errors),
                    'rear_fb_confusion': (float(np.mean(rear_confused)) if rear_confused
                                          else None),
                    'rear_fb_flagged': float(np.mean(rear_flagged)) if rear_flagged else None,
                    'rtf': compute_s / audio_s if audio_s else float('nan')}
         progress(f"{cond.get('name', '?')}: bin accuracy {100 * figures['bin_accuracy']:.1f} %, "
-                 f"MAE {figures['mae_deg']:.2f} deg, {len(errors)}/{len(hits)} speech windows "
+                 f"MAE {figures['mae_deg']:.2f} deg (within 40 deg of the nose "
+                 f"{figures['mae_40_deg']:.2f}), {len(errors)}/{len(hits)} speech windows "
                  f"active, RTF {figures['rtf']:.3f}")
         results[cond.get('name', str(len(results)))] = figures
     return results
