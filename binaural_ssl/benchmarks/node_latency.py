@@ -12,10 +12,10 @@ Prints measured figures (a script, not a test):
    (callback entry of that chunk to publish) is read from the summary line it logs at exit.
 2. ``loop``: the closed loop of the demo (virtual room, mock neck, SSL, head controller in
    ``track`` mode, ASR bridge) with a talker alternating between the front loudspeaker and
-   loudspeakers at +-30, +-60, +-90 deg, so each utterance starts at another offset from the
-   nose. Reports the CPU use of every node process (from /proc) and, per start offset, the
-   SSL iterations the controller needed to lock and the nose-to-talker error at each SSL
-   window (the paper's Fig. 10a).
+   loudspeakers at +-30, +-60, +-90 deg (three sentences from each), so each acquisition
+   starts at another offset from the nose. Reports the CPU use of every node process (from
+   /proc) and, per start offset, the SSL iterations the controller needed to lock and the
+   nose-to-talker error at each published SSL window (the paper's Fig. 10a).
 """
 
 import argparse
@@ -32,9 +32,9 @@ import numpy as np
 CHUNK_FRAMES = 1024
 RATE_HZ = 16000
 # Front (index 6) between lateral loudspeakers: start offsets 0, +30, -30, +60, -60, +90, -90,
-# -30, +30, -60, +60, -90 deg from the previous lock (track mode faces the talker).
-LOCK_SEQUENCE = (6, 8, 6, 10, 6, 12, 6, 4, 6, 2, 6, 0)
-QUICK_LOCK_SEQUENCE = (6, 10, 6, 2)
+# +30, -30, +60, -60, +90, -90 deg (track mode faces the talker before it moves).
+LOCK_SEQUENCE = (6, 8, 6, 10, 6, 12, 6, 4, 6, 2, 6, 0, 6)
+QUICK_LOCK_SEQUENCE = (6, 10, 6)
 
 
 def _render_speech(duration_s: float, *, rng: np.random.Generator) -> np.ndarray:
@@ -97,7 +97,7 @@ def measure_latency(duration_s: float, *, domain_id: int, out_dir: Path) -> dict
         launcher.start()
         deadline = time.monotonic() + 60.0
         while pub.get_subscription_count() == 0 or not _matched(node, '/ssl/azimuth'):
-            if time.monotonic() > deadline or not launcher.processes[0].running:
+            if time.monotonic() > deadline or not launcher.processes[0].running():
                 raise RuntimeError(f'ssl_node did not come up; see {log_path}')
             time.sleep(0.05)
         messages = [stereo_to_msg(audio[i:i + CHUNK_FRAMES])
@@ -151,20 +151,53 @@ def _ssl_window(path: Path) -> tuple[float, float]:
         return 0.5, 0.25
 
 
-def measure_loop(*, quick: bool, domain_id: int, out_dir: Path) -> dict:
+def lock_by_offset(timeline) -> list[dict]:
+    """
+    Return, per loudspeaker turn of the talker, the start offset and the lock figures.
+
+    A turn is a run of utterances with the same talker azimuth. ``iterations_to_lock`` is the
+    controller's count (estimates it acted on) for the first new lock in the turn;
+    ``errors_deg`` is the nose-to-talker angle at each published SSL window of the turn
+    (also the windows the controller skipped while the neck was turning).
+    """
+    from binaural_ssl.angles import wrap_deg
+
+    turns = []
+    for t, _ in timeline.utterances:
+        talker = timeline.talker_at(t + 0.2)
+        if talker is None:
+            continue
+        if not turns or abs(turns[-1]['talker_deg'] - talker) > 1e-6:
+            turns.append({'start_s': t, 'talker_deg': talker})
+    end_s = max([t for t, _ in timeline.yaw] or [0.0])
+    rows = []
+    for i, turn in enumerate(turns):
+        start, stop = turn['start_s'], turns[i + 1]['start_s'] if i + 1 < len(turns) else end_s
+        yaw0 = timeline.yaw_at(start)
+        before = max([int(s.get('locks', 0)) for t, s in timeline.status if t < start] or [0])
+        lock = next((s for t, s in timeline.status
+                     if start <= t < stop and s.get('locked') and int(s.get('locks', 0)) > before),
+                    None)
+        errors = [round(abs(float(wrap_deg(turn['talker_deg'] - timeline.yaw_at(stamp)))), 1)
+                  for stamp, _, _ in timeline.ssl if start <= stamp < stop]
+        rows.append({'start_offset_deg': None if yaw0 is None else
+                     round(float(wrap_deg(turn['talker_deg'] - yaw0)), 1),
+                     'talker_deg': turn['talker_deg'],
+                     'iterations_to_lock': lock.get('iterations_to_lock') if lock else None,
+                     'errors_deg': errors[:8]})
+    return rows
+
+
+def measure_loop(*, quick: bool, domain_id: int, out_dir: Path, rt60_s: float | None) -> dict:
     """Run the closed loop in track mode; return CPU per node and iterations by offset."""
     from binaural_ssl.demo.run import collect_demo, DemoOptions
 
     options = DemoOptions(out_dir=str(out_dir / 'loop'), mode='track',
                           speaker_sequence=QUICK_LOCK_SEQUENCE if quick else LOCK_SEQUENCE,
-                          utterances_per_speaker=1, domain_id=domain_id)
+                          utterances_per_speaker=3, domain_id=domain_id, rt60_s=rt60_s)
     result = collect_demo(options, stream=open(os.devnull, 'w'), show_status=False)
-    rows = []
-    for s in result.summaries:
-        rows.append({'start_offset_deg': s.start_offset_deg, 'talker_deg': s.true_azimuth_deg,
-                     'iterations_to_lock': s.iterations_to_lock,
-                     'errors_deg': s.errors_deg[:6]})
-    return {'cpu': result.cpu, 'lock': rows, 'failure': result.failure}
+    return {'cpu': result.cpu, 'lock': lock_by_offset(result.timeline),
+            'failure': result.failure}
 
 
 def _offset_label(offset: float | None) -> str:
@@ -182,6 +215,9 @@ def main(argv: list[str] | None = None) -> int:
                         help='10 s of latency audio and 4 utterances in the loop')
     parser.add_argument('--out', default='out/benchmarks/nodes', help='output directory')
     parser.add_argument('--domain-id', type=int, default=None)
+    parser.add_argument('--rt60-s', type=float, default=None,
+                        help='reverberation of the virtual room in the loop part (default: '
+                             'config/virtual_room_node.yaml, 0.3 s; 0 = free field)')
     args = parser.parse_args(argv)
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -203,14 +239,15 @@ def main(argv: list[str] | None = None) -> int:
                   f'p50 {latency["in_node_p50_ms"]:.1f} ms, '
                   f'p99 {latency["in_node_p99_ms"]:.1f} ms')
     if args.part in ('all', 'loop'):
-        loop = measure_loop(quick=args.quick, domain_id=domain_id, out_dir=out_dir)
+        loop = measure_loop(quick=args.quick, domain_id=domain_id, out_dir=out_dir,
+                            rt60_s=args.rt60_s)
         report['loop'] = loop
         print('CPU per node during the closed loop (% of one core):')
         for name, cpu in loop['cpu'].items():
             print(f'  {name:22s} {cpu["percent"]:5.1f} %  ({cpu["cpu_s"]:.1f} s CPU in '
                   f'{cpu["wall_s"]:.0f} s)')
-        print('SSL iterations to lock by start offset (track mode; nose-to-talker error at '
-              'SSL windows 1..6, deg):')
+        print('SSL iterations to lock by start offset (track mode, counted by the controller; '
+              'nose-to-talker error at the published SSL windows 1..8, deg):')
         for row in loop['lock']:
             errors = ' '.join(f'{e:5.1f}' for e in row['errors_deg'])
             iterations = row['iterations_to_lock']

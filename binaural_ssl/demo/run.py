@@ -40,6 +40,8 @@ class DemoOptions:
     startup_timeout_s: float = 60.0
     listening_offset_deg: float = 50.0
     model_path: str = ''
+    rt60_s: float | None = None       # None: the virtual room's configured reverberation
+    controller_params: tuple = ()     # extra (name, value) parameters of the head controller
 
     def __post_init__(self) -> None:
         """Validate the choices."""
@@ -84,13 +86,14 @@ def build_launcher(options: DemoOptions, *, env: dict, log):
         'start_delay_s': 2.0,
         'min_subscribers': 2,             # the SSL node and the ASR bridge
         'seed': options.seed,
+        **({} if options.rt60_s is None else {'rt60_s': float(options.rt60_s)}),
     })
     launcher.add_node('ssl_node', required=True, params={'model_path': options.model_path})
     # max_std_deg 10: the onset window of each utterance (mostly fan noise) gives erratic
     # estimates with a standard deviation of 13-16 deg; they must not steer the head.
     launcher.add_node('head_controller_node', required=True, params={
         'mode': options.mode, 'listening_offset_deg': options.listening_offset_deg,
-        'max_std_deg': 10.0})
+        'max_std_deg': 10.0, **dict(options.controller_params)})
     # A deep queue: on a busy machine decoding lags, and the demo wants every sentence.
     launcher.add_node('asr_bridge_node', required=True, params={'queue_size': 30})
     return launcher
@@ -224,7 +227,7 @@ def _wait_until_done(options, launcher, monitor, status, n_utterances) -> str | 
     started = time.monotonic()
     while True:
         time.sleep(0.1)
-        dead = [p.name for p in launcher.processes if not p.running]
+        dead = [p.name for p in launcher.processes if not p.running()]
         if dead:
             return f'{", ".join(dead)} exited'
         with monitor.lock:

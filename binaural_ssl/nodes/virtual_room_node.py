@@ -311,6 +311,8 @@ class VirtualRoomNode(Node):
         self._silence_frames = int(round(self.gap_s * self.sample_rate_hz))
         self._silence_frames += int(math.ceil(
             item.source.mono.size / item.source.rate_hz * self.sample_rate_hz))
+        # Truth first: whoever reads /scene/utterance already knows where the talker is.
+        self._azimuth_pub.publish(Float64(data=math.radians(item.world_azimuth_deg)))
         self._utterance_pub.publish(String(data=item.source.text))
         relative = wrap_deg(item.world_azimuth_deg - math.degrees(self.head_yaw_rad))
         self.get_logger().info(
