@@ -77,6 +77,15 @@ def test_reversed_speech_is_rejected(pipeline, utterances):
     assert result.candidate is not None and result.to_dict()['sentence'] is None
 
 
+def test_verification_gap_separates_domain_from_reversed_speech(pipeline, utterances):
+    """The grammar fits a domain sentence far better than reversed speech."""
+    mono = _padded(*load_utterance(utterances[0]))
+    inside = pipeline.verifier.verify(mono)
+    outside = pipeline.verifier.verify(mono[::-1].copy())
+    assert inside.grammar_sentence == utterances[0].text
+    assert inside.gap > outside.gap + 2.0
+
+
 def test_cli_json_on_a_file_with_two_utterances(tmp_path, utterances, capsys):
     """`binaural-ssl recognize --json` prints one object per utterance with the keys."""
     pieces = []

@@ -10,8 +10,9 @@ the domain ("Sp + FSG"), pocketsphinx with a unigram model of the domain words (
 "Go + WoLi"), DOCKS on the 1-best and DOCKS on the 10-best (analog of "Go + SeLi (DOCKS)").
 Columns: WER and SER in %. DOCKS rows here never reject (as in the paper).
 
-Rejection: the threshold on DOCKS's normalised phoneme distance is calibrated on the train
-voices (smallest threshold with FRR <= 5 % on in-domain utterances) and then measured on the
+Rejection: the thresholds (DOCKS's normalised phoneme distance, alone and together with the
+grammar-verification gap of ``binaural_ssl.speech.verify``) are calibrated on the train voices
+(lowest FAR with FRR <= 5 % on correctly matched in-domain utterances) and then measured on the
 eval voices (FRR on in-domain sentences, FAR on ``config/out_of_domain.txt``). Also printed:
 the real-time factor of the whole chain (CPU time on one core / audio duration) and the time to
 match a 10-best list against 1000 domain sentences.
@@ -19,6 +20,7 @@ match a 10-best list against 1000 domain sentences.
 
 import argparse
 import json
+import math
 import multiprocessing
 from pathlib import Path
 import sys
@@ -76,7 +78,11 @@ def _init_worker(domain: list[str], denoise: bool) -> None:
 
     jsgf = CONFIG_DIR / 'domain.jsgf'
     same_domain = load_domain(default_domain_path()) == domain
-    _STATE['pipeline'] = SpeechPipeline(domain, reject_threshold=1.0, denoise=denoise)
+    _STATE['pipeline'] = SpeechPipeline(domain, reject_threshold=1.0, denoise=denoise,
+                                        min_gap=None)
+    from binaural_ssl.speech.verify import GrammarVerifier
+
+    _STATE['verifier'] = GrammarVerifier(domain)
     _STATE['fsg'] = make_engine('pocketsphinx', config=PocketSphinxConfig(
         mode='jsgf', nbest=1, jsgf_path=str(jsgf) if same_domain and jsgf.is_file() else None),
         domain=domain)
@@ -129,6 +135,7 @@ def _run_item(item: tuple) -> dict:
         hypotheses = pipeline.engine.decode(ear) if detected else []
         texts = [h.text for h in hypotheses]
         match10 = pipeline.matcher.match(texts)
+        gap = _STATE['verifier'].verify(ear).gap if detected else -np.inf
         chain_cpu_s = time.process_time() - t_cpu
         match1 = pipeline.matcher.match(texts[:1])
         fsg = _STATE['fsg'].decode(ear) if detected else []
@@ -144,6 +151,7 @@ def _run_item(item: tuple) -> dict:
             'docks10': match10.sentence or '',
             'docks10_norm_distance': (1.0 if match10.normalized_distance is None
                                       else match10.normalized_distance),
+            'gap': float(gap) if np.isfinite(gap) else -1e6,
         }
     return record
 
@@ -170,29 +178,45 @@ def _table(records: list[dict], condition: str) -> dict[str, tuple[float, float]
     return out
 
 
-def _rates(records: list[dict], threshold: float) -> tuple[float, float]:
-    """Return (FAR, FRR) in % over both conditions at a threshold."""
-    accepted_ood = rejected_in = n_ood = n_in = 0
+def _decisions(records: list[dict], max_distance: float, min_gap: float | None):
+    """Yield (in_domain, correct, accepted) per record and condition."""
     for r in records:
         for condition in CONDITIONS:
-            d = r[condition]['docks10_norm_distance']
-            if r['in_domain']:
-                n_in += 1
-                rejected_in += d > threshold
-            else:
-                n_ood += 1
-                accepted_ood += d <= threshold
-    return 100.0 * accepted_ood / max(n_ood, 1), 100.0 * rejected_in / max(n_in, 1)
+            c = r[condition]
+            accepted = c['docks10_norm_distance'] <= max_distance and (
+                min_gap is None or c['gap'] >= min_gap)
+            yield r['in_domain'], c['docks10'] == r['text'], accepted
 
 
-def _calibrate(records: list[dict]) -> float:
-    """Return the smallest threshold with FRR <= 5 % on the in-domain records."""
-    distances = np.sort([r[c]['docks10_norm_distance'] for r in records if r['in_domain']
-                         for c in CONDITIONS])
-    if distances.size == 0:
-        return 1.0
-    allowed = int(np.floor(MAX_FRR * distances.size))
-    return float(distances[distances.size - 1 - allowed])
+def _rates(records: list[dict], max_distance: float,
+           min_gap: float | None = None) -> tuple[float, float, float]:
+    """Return (FAR, FRR over all in-domain, FRR over correctly matched in-domain) in %."""
+    rows = list(_decisions(records, max_distance, min_gap))
+    ood = [a for i, _, a in rows if not i]
+    ind = [a for i, _, a in rows if i]
+    ind_ok = [a for i, ok, a in rows if i and ok]
+    return (100.0 * sum(ood) / max(len(ood), 1),
+            100.0 * (len(ind) - sum(ind)) / max(len(ind), 1),
+            100.0 * (len(ind_ok) - sum(ind_ok)) / max(len(ind_ok), 1))
+
+
+def _calibrate(records: list[dict], *, use_gap: bool) -> tuple[float, float | None]:
+    """
+    Return the thresholds with the lowest FAR at FRR <= 5 % on the calibration records.
+
+    FRR counts in-domain utterances that DOCKS matched correctly (rejecting a wrong match is
+    a correct decision). ``use_gap`` adds the verification gap to the phoneme distance.
+    """
+    dist = sorted({round(r[c]['docks10_norm_distance'], 4) for r in records for c in CONDITIONS})
+    gaps = (sorted({round(r[c]['gap'], 3) for r in records for c in CONDITIONS})
+            if use_gap else [None])
+    best = (math.inf, 1.0, None)
+    for d in dist + [1.0]:
+        for g in gaps:
+            far, _, frr_ok = _rates(records, d, g)
+            if frr_ok <= 100.0 * MAX_FRR and far < best[0]:
+                best = (far, d, g)
+    return best[1], best[2]
 
 
 def _match_time_ms(domain: list[str]) -> float:
@@ -247,6 +271,7 @@ def _main(args: argparse.Namespace) -> int:
     from binaural_ssl.domain import parse_domain
     from binaural_ssl.sim import tts
     from binaural_ssl.speech.docks import DEFAULT_REJECT_THRESHOLD
+    from binaural_ssl.speech.verify import DEFAULT_MIN_GAP
 
     full = bool(args.full)
     domain = load_domain()
@@ -285,6 +310,7 @@ def _main(args: argparse.Namespace) -> int:
     elapsed = time.time() - t0
 
     n_in = sum(r['in_domain'] for r in records)
+    n_ood = len(records) - n_in
     print(f'\nTABLE I analog: {n_in} in-domain utterances per condition (WER / SER in %)')
     print(f'| {"System":24s} | {"clean WER":>9s} | {"clean SER":>9s} | {"binaural WER":>12s} '
           f'| {"binaural SER":>12s} |')
@@ -296,22 +322,27 @@ def _main(args: argparse.Namespace) -> int:
     missed = sum(not r['binaural']['detected'] for r in records)
     print(f'binaural utterances not detected: {missed} of {len(records)}')
 
-    threshold = _calibrate(records_calib)
-    far_c, frr_c = _rates(records_calib, threshold)
-    far, frr = _rates(records, threshold)
-    far_d, frr_d = _rates(records, DEFAULT_REJECT_THRESHOLD)
-    print('\nRejection (DOCKS 10-best, normalised phoneme distance; both conditions pooled)')
-    print(f'calibrated threshold {threshold:.3f} (train voices: FAR {far_c:.1f} %, '
-          f'FRR {frr_c:.1f} %)')
-    print(f'eval voices at the calibrated threshold: FAR {far:.1f} % '
-          f'({sum(not r["in_domain"] for r in records) * 2} out-of-domain), '
-          f'FRR {frr:.1f} % ({n_in * 2} in-domain)')
-    print(f'eval voices at DEFAULT_REJECT_THRESHOLD {DEFAULT_REJECT_THRESHOLD:.2f}: '
-          f'FAR {far_d:.1f} %, FRR {frr_d:.1f} %')
-    for condition in CONDITIONS:
-        far_k, frr_k = _rates([{**r, **{c: r[condition] for c in CONDITIONS}}
-                               for r in records], DEFAULT_REJECT_THRESHOLD)
-        print(f'  {condition}: FAR {far_k:.1f} %, FRR {frr_k:.1f} % at the default')
+    print('\nRejection (DOCKS 10-best; both conditions pooled; FRR(ok) counts only in-domain '
+          'utterances DOCKS matched correctly)')
+    for label, use_gap in (('phoneme distance only', False),
+                           ('distance + verification gap', True)):
+        max_d, min_g = _calibrate(records_calib, use_gap=use_gap)
+        far_c, _, frr_c = _rates(records_calib, max_d, min_g)
+        far, frr, frr_ok = _rates(records, max_d, min_g)
+        gap_text = '' if min_g is None else f', min gap {min_g:.2f}'
+        print(f'{label}: calibrated max distance {max_d:.3f}{gap_text} '
+              f'(train voices: FAR {far_c:.1f} %, FRR(ok) {frr_c:.1f} %)')
+        print(f'  eval voices: FAR {far:.1f} % of {n_ood * 2} out-of-domain, FRR {frr:.1f} % '
+              f'of {n_in * 2} in-domain, FRR(ok) {frr_ok:.1f} %')
+        for condition in CONDITIONS:
+            single = [{**r, **{c: r[condition] for c in CONDITIONS}} for r in records]
+            far_k, frr_k, frr_ok_k = _rates(single, max_d, min_g)
+            print(f'    {condition}: FAR {far_k:.1f} %, FRR {frr_k:.1f} %, '
+                  f'FRR(ok) {frr_ok_k:.1f} %')
+    far_d, frr_d, frr_ok_d = _rates(records, DEFAULT_REJECT_THRESHOLD, DEFAULT_MIN_GAP)
+    print(f'package defaults (max distance {DEFAULT_REJECT_THRESHOLD:.2f}, min gap '
+          f'{DEFAULT_MIN_GAP:.2f}) on eval voices: FAR {far_d:.1f} %, FRR {frr_d:.1f} %, '
+          f'FRR(ok) {frr_ok_d:.1f} %')
 
     cpu = sum(r['binaural']['chain_cpu_s'] for r in records)
     dur = sum(r['binaural']['audio_s'] for r in records)
@@ -335,9 +366,8 @@ def _main(args: argparse.Namespace) -> int:
         f'{v}: {100 * c / n:.0f} / {100 * b / n:.0f}' for v, (n, c, b) in per_voice.items()))
     print(f'wall time {elapsed:.0f} s with {args.jobs} job(s)')
     if args.json:
-        Path(args.json).write_text(json.dumps({'eval': records, 'calibration': records_calib,
-                                               'threshold': threshold}, indent=1),
-                                   encoding='utf-8')
+        Path(args.json).write_text(json.dumps({'eval': records, 'calibration': records_calib},
+                                              indent=1), encoding='utf-8')
     return 0
 
 

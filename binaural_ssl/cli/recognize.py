@@ -25,6 +25,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--reject-threshold', type=float, default=None,
                         help='largest accepted normalised phoneme distance (default '
                              'DEFAULT_REJECT_THRESHOLD of binaural_ssl.speech.docks)')
+    parser.add_argument('--min-gap', type=float, default=None,
+                        help='smallest accepted grammar-verification gap per frame (default '
+                             'DEFAULT_MIN_GAP of binaural_ssl.speech.verify)')
+    parser.add_argument('--no-verify', action='store_true',
+                        help='reject by the phoneme distance only (no verification decode)')
     parser.add_argument('--json', action='store_true', help='one JSON object per line')
 
 
@@ -37,8 +42,12 @@ def run(args: argparse.Namespace) -> int:
     domain = load_domain(args.domain)
     threshold = (DEFAULT_REJECT_THRESHOLD if args.reject_threshold is None
                  else args.reject_threshold)
+    from binaural_ssl.speech.verify import DEFAULT_MIN_GAP
+
+    min_gap = None if args.no_verify else (
+        DEFAULT_MIN_GAP if args.min_gap is None else args.min_gap)
     results = recognize_file(args.file, domain=domain, channel=args.channel,
-                             nbest=args.nbest, reject_threshold=threshold)
+                             nbest=args.nbest, reject_threshold=threshold, min_gap=min_gap)
     if not results:
         raise AudioFormatError(f'{args.file}: no utterance detected (only noise or silence)')
     for result in results:

@@ -6,6 +6,7 @@ detector over a stereo file and recognizes every utterance it finds.
 """
 
 from dataclasses import dataclass, field
+import math
 from pathlib import Path
 import time
 
@@ -18,6 +19,7 @@ from binaural_ssl.speech.docks import DEFAULT_REJECT_THRESHOLD, DocksConfig, Doc
 from binaural_ssl.speech.engine import (ENGINE_SAMPLE_RATE_HZ, Hypothesis, make_engine,
                                         PocketSphinxConfig, RecognizerEngine)
 from binaural_ssl.speech.enhance import DenoiseConfig, spectral_subtraction
+from binaural_ssl.speech.verify import DEFAULT_MIN_GAP, GrammarVerifier
 import numpy as np
 import numpy.typing as npt
 
@@ -32,7 +34,8 @@ class RecognitionResult:
 
     ``sentence`` is the matched domain sentence or ``None`` when rejected; ``candidate`` is
     the closest sentence even when rejected; ``distance`` the phoneme Levenshtein distance;
-    ``confidence`` 0..1; ``reason`` why it was rejected; ``decode_s`` the processing time.
+    ``confidence`` 0..1; ``reason`` why it was rejected; ``gap`` the verification score gap
+    (``binaural_ssl.speech.verify``, None when not computed); ``decode_s`` the processing time.
     """
 
     start_s: float
@@ -45,6 +48,7 @@ class RecognitionResult:
     confidence: float = 0.0
     reason: str | None = None
     candidate: str | None = None
+    gap: float | None = None
     decode_s: float = 0.0
 
     @property
@@ -68,6 +72,8 @@ class RecognitionResult:
             'confidence': round(float(self.confidence), 4),
             'accepted': self.accepted,
             'candidate': self.candidate,
+            'verification_gap': (None if self.gap is None or not math.isfinite(self.gap)
+                                 else round(self.gap, 3)),
             'reason': self.reason,
         }
 
@@ -93,6 +99,10 @@ class SpeechPipeline:
     denoise
         Spectral subtraction of the steady ego noise on the chosen ear before decoding
         (``binaural_ssl.speech.enhance``); ``None`` or ``False`` switches it off.
+    min_gap
+        Utterance verification (``binaural_ssl.speech.verify``): reject when the per-frame
+        score gap between the domain grammar and a free phone loop is below this; ``None``
+        switches verification off (rejection then uses the phoneme distance only).
 
     """
 
@@ -100,7 +110,8 @@ class SpeechPipeline:
                  channel: str = 'louder', nbest: int = 10,
                  reject_threshold: float = DEFAULT_REJECT_THRESHOLD,
                  engine: RecognizerEngine | None = None,
-                 denoise: DenoiseConfig | bool | None = True) -> None:
+                 denoise: DenoiseConfig | bool | None = True,
+                 min_gap: float | None = DEFAULT_MIN_GAP) -> None:
         if channel not in POLICIES:
             raise ParameterError(
                 f'channel policy must be one of {", ".join(POLICIES)}, got {channel!r}')
@@ -113,6 +124,11 @@ class SpeechPipeline:
         if denoise is True:
             denoise = DenoiseConfig()
         self.denoise: DenoiseConfig | None = denoise or None
+        if min_gap is not None and not math.isfinite(min_gap):
+            raise ParameterError(f'min_gap must be a finite number or None, got {min_gap}')
+        self.min_gap = min_gap
+        self.verifier = (GrammarVerifier(self.matcher.sentences) if min_gap is not None
+                         else None)
 
     @property
     def domain(self) -> list[str]:
@@ -146,12 +162,19 @@ class SpeechPipeline:
         mono = self.prepare(mono)
         hypotheses = self.engine.decode(mono)
         match = self.matcher.match([h.text for h in hypotheses])
+        accepted, reason, gap = match.accepted, match.reason, None
+        if accepted and self.verifier is not None:
+            gap = self.verifier.verify(mono).gap
+            if gap < self.min_gap:
+                accepted = False
+                reason = (f'out of domain: grammar score gap {gap:.1f} per frame < '
+                          f'{self.min_gap:.1f}')
         return RecognitionResult(
             start_s=float(start_s), end_s=float(end_s),
-            sentence=match.sentence if match.accepted else None, channel=used,
+            sentence=match.sentence if accepted else None, channel=used,
             hypotheses=hypotheses, distance=match.distance,
             normalized_distance=match.normalized_distance, confidence=match.confidence,
-            reason=match.reason, candidate=match.sentence,
+            reason=reason, candidate=match.sentence, gap=gap,
             decode_s=time.perf_counter() - t0)
 
 
@@ -172,8 +195,8 @@ def recognize_audio(audio: npt.NDArray, *, sample_rate_hz: int, pipeline: Speech
 
 def recognize_file(path: str | Path, *, domain: list[str] | None = None,
                    channel: str = 'louder', nbest: int = 10,
-                   reject_threshold: float = DEFAULT_REJECT_THRESHOLD
-                   ) -> list[RecognitionResult]:
+                   reject_threshold: float = DEFAULT_REJECT_THRESHOLD,
+                   min_gap: float | None = DEFAULT_MIN_GAP) -> list[RecognitionResult]:
     """
     Recognize every utterance of a 2-channel audio file (any common rate).
 
@@ -188,5 +211,5 @@ def recognize_file(path: str | Path, *, domain: list[str] | None = None,
         rate = ENGINE_SAMPLE_RATE_HZ
     pipeline = SpeechPipeline(domain if domain is not None else load_domain(),
                               sample_rate_hz=rate, channel=channel, nbest=nbest,
-                              reject_threshold=reject_threshold)
+                              reject_threshold=reject_threshold, min_gap=min_gap)
     return recognize_audio(audio, sample_rate_hz=rate, pipeline=pipeline)
