@@ -6,6 +6,7 @@ from binaural_ssl.audio import write_wav
 from binaural_ssl.cli import main
 from binaural_ssl.localization import load_model
 import numpy as np
+import pytest
 import soundfile
 
 
@@ -76,3 +77,14 @@ def test_train_from_a_manifest(tmp_path, rng, capsys):
     (tmp_path / 'bad.csv').write_text('file,angle\nrec0.wav,3\n')
     assert main(['train', '--manifest', str(tmp_path / 'bad.csv'), '--out', str(out)]) == 1
     assert 'azimuth_deg' in capsys.readouterr().err
+
+
+def test_cuda_without_a_gpu_is_a_clear_error(tmp_path, capsys):
+    """--device cuda on a machine without CUDA fails at once with one line."""
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip('this machine has CUDA')
+    assert main(['train', '--device', 'cuda', '--quick', '--out', str(tmp_path / 'm.json')]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and 'CUDA is not available' in err[0]

@@ -473,8 +473,9 @@ def quick_evaluation(model: SSLModel, *, conditions: tuple = (), utterances_per_
     it renders ``utterances_per_angle`` utterances after ``lead_s`` of silence (so the stream
     starts with room and fan noise, as a live one does), streams them through a ``Localizer``
     in 1024-frame chunks and scores the windows whose dry-source energy is within
-    ``speech_window_db`` of the utterance's loudest window: bin accuracy (the estimate's
-    nearest trained angle is the true one; inactive windows count as misses), mean absolute
+    ``speech_window_db`` of the utterance's loudest window: bin accuracy (the estimate lies
+    within half a bin spacing of the truth, i.e. in the truth's 15-degree bin; inactive
+    windows count as misses), mean absolute
     error over the windows with an estimate, the CPU real-time factor and, for talkers behind
     the head (full-circle models), the fraction of windows placed nearer the front mirror
     image than the truth (``rear_fb_confusion``) and the fraction flagged ambiguous.
@@ -507,6 +508,7 @@ def quick_evaluation(model: SSLModel, *, conditions: tuple = (), utterances_per_
     localizer = Localizer(model, config=config)
     rate = model.sample_rate_hz
     win = int(round(config.window_s * rate))
+    half_bin = 0.5 * float(np.min(np.diff(model.angles_deg)))
     results = {}
     for cond in conditions:
         room = None
@@ -556,9 +558,7 @@ def quick_evaluation(model: SSLModel, *, conditions: tuple = (), utterances_per_
                             abs(float(angular_difference_deg(est.azimuth_deg, mirror)))
                             < errors[-1])
                         rear_flagged.append(bool(est.front_back_ambiguous))
-                    nearest = model.angles_deg[int(np.argmin(np.abs(
-                        angular_difference_deg(model.angles_deg, est.azimuth_deg))))]
-                    hits.append(abs(float(angular_difference_deg(nearest, azimuth))) < 1e-6)
+                    hits.append(errors[-1] < half_bin)
         near = [e for e, t in zip(errors, truths) if abs(t) <= 40.0]
         figures = {'bin_accuracy': float(np.mean(hits)) if hits else float('nan'),
                    'mae_deg': float(np.mean(errors)) if errors else float('nan'),
