@@ -7,9 +7,10 @@ held apart from what the SSL model was trained on.
 """
 
 import csv
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import json
 from pathlib import Path
+import re
 import sys
 import time
 
@@ -78,6 +79,23 @@ CONDITIONS = {
     'hard': Condition('hard', 'hard (SNR 5 dB, RT60 0.5 s)', 0.5, 65.0, 60.0),
 }
 """The evaluation conditions by name."""
+
+
+def condition_in_room(name: str, rt60_s: float | None = None) -> Condition:
+    """
+    Return the named condition, in a room of ``rt60_s`` seconds when given.
+
+    The paper's experiments ran both heads in the same VR lab (RT60 0.25-0.5 s), so the
+    experiments put both heads in one room by default while the SSL benchmark keeps the
+    conditions of ``CONDITIONS`` as they are.
+    """
+    if name not in CONDITIONS:
+        raise ParameterError(f'unknown condition {name!r}; choose from {", ".join(CONDITIONS)}')
+    base = CONDITIONS[name]
+    if rt60_s is None or rt60_s == base.rt60_s:
+        return base
+    label = re.sub(r'RT60 [0-9.]+ s', f'RT60 {rt60_s:g} s', base.label)
+    return replace(base, rt60_s=float(rt60_s), label=label)
 
 
 class Progress:

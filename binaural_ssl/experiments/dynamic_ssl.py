@@ -32,7 +32,8 @@ import warnings
 
 from binaural_ssl.angles import angular_difference_deg, theta_to_azimuth_deg
 from binaural_ssl.errors import ParameterError
-from binaural_ssl.experiments.common import CONDITIONS, OUT_DIR, Progress, write_csv, write_json
+from binaural_ssl.experiments.common import (
+    condition_in_room, CONDITIONS, OUT_DIR, Progress, write_csv, write_json)
 import numpy as np
 
 BLOCK_FRAMES = 1024
@@ -256,8 +257,8 @@ def _speech_fraction(segments, start_s: float, end_s: float) -> float:
     return covered / max(end_s - start_s, 1e-9)
 
 
-def simulate(plan: Plan, *, seed: int, model_path: str | None,
-             shipped_only: bool = False) -> tuple[list[dict], list[dict], list[float]]:
+def simulate(plan: Plan, *, seed: int, model_path: str | None, shipped_only: bool = False,
+             rt60_s: float | None = None) -> tuple[list[dict], list[dict], list[float]]:
     """Run every trial of ``plan``; return (estimate rows, trial rows, compound lengths s)."""
     from binaural_ssl.localization import Localizer
     from binaural_ssl.sim.head import load_head
@@ -272,7 +273,7 @@ def simulate(plan: Plan, *, seed: int, model_path: str | None,
     iteration_rows, trial_rows = [], []
     index = 0
     for cname in plan.conditions:
-        loop = ClosedLoop(CONDITIONS[cname], localizer, head, seed=seed)
+        loop = ClosedLoop(condition_in_room(cname, rt60_s), localizer, head, seed=seed)
         for c_index, (mono, segments) in enumerate(compounds):
             for neck in plan.necks_deg:
                 for speaker in plan.speakers_deg:
@@ -363,7 +364,7 @@ def plot(summary: dict, path: Path) -> Path:
     cmap = plt.get_cmap('viridis')
     for row, cname in enumerate(names):
         cond = summary['conditions'][cname]
-        label = CONDITIONS[cname].label if cname in CONDITIONS else cname
+        label = summary.get('labels', {}).get(cname, cname)
         fig_no = 'Fig. 10' if cname == 'icub' else ('Fig. 11' if cname == 'soundman' else 'Fig.')
         ax = axes[row][0]
         curves = cond['delta_start_curves']
@@ -408,7 +409,7 @@ def plot(summary: dict, path: Path) -> Path:
 def print_summary(summary: dict) -> None:
     """Print the convergence figures per condition."""
     for cname, cond in summary['conditions'].items():
-        label = CONDITIONS[cname].label if cname in CONDITIONS else cname
+        label = summary.get('labels', {}).get(cname, cname)
         print(f'\n{label}: {cond["trials"]} trials')
         print(f'  iterations to converge (face within {CONVERGED_DEG} deg for good): median '
               f'{cond["iterations_to_converge_median"]:.1f}, 90th percentile '
@@ -443,6 +444,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='compound sounds (rotations by two sentences; paper: 12)')
     parser.add_argument('--model', default=None, help='SSL model file (default: shipped)')
     parser.add_argument('--recordings', type=Path, default=None, help=argparse.SUPPRESS)
+    parser.add_argument('--rt60', type=float, default=0.25,
+                        help="RT60 (s) of the one room both heads are in, as the paper's VR lab "
+                             '(default 0.25; 0 = anechoic)')
     parser.add_argument('--seed', type=int, default=2018)
     parser.add_argument('--out', type=Path, default=OUT_DIR / 'experiments' / 'dynamic-ssl')
 
@@ -461,11 +465,14 @@ def run(args: argparse.Namespace) -> int:
           f'{", ".join(f"{n:.0f}" for n in plan.necks_deg)}, {len(plan.speakers_deg)} '
           f'loudspeakers, {plan.compounds} compound(s) of {plan.sentences} sentence(s)')
     iteration_rows, trial_rows, compound_s = simulate(
-        plan, seed=args.seed, model_path=args.model, shipped_only=bool(args.smoke))
+        plan, seed=args.seed, model_path=args.model, shipped_only=bool(args.smoke),
+        rt60_s=args.rt60)
     print(f'compound sound(s): {", ".join(f"{d:.1f}" for d in compound_s)} s '
           f'(paper: 12 of 106 s)')
     out_dir = Path(args.out)
     summary = summarize(iteration_rows, trial_rows)
+    summary['labels'] = {name: condition_in_room(name, args.rt60).label
+                         for name in summary['conditions']}
     summary['mode'] = mode
     summary['paper'] = PAPER
     summary['compound_lengths_s'] = compound_s

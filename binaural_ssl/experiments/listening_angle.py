@@ -32,7 +32,7 @@ from binaural_ssl.angles import azimuth_to_theta_deg, PAPER_THETAS_DEG, theta_to
 from binaural_ssl.domain import load_domain, normalize_sentence
 from binaural_ssl.errors import DataFormatError, ParameterError
 from binaural_ssl.experiments.common import (
-    CONDITIONS, OUT_DIR, Progress, read_manifest, write_csv, write_json)
+    condition_in_room, CONDITIONS, OUT_DIR, Progress, read_manifest, write_csv, write_json)
 import numpy as np
 
 CHANNELS = ('left', 'right', 'mix', 'louder')
@@ -143,7 +143,8 @@ def _material(plan: Plan, seed: int):
                 break
 
 
-def simulate(plan: Plan, *, seed: int, reject_threshold: float = 1.0) -> list[dict]:
+def simulate(plan: Plan, *, seed: int, reject_threshold: float = 1.0,
+             rt60_s: float | None = None) -> list[dict]:
     """Render and recognize every trial of ``plan``; return the per-trial rows."""
     from binaural_ssl.sim.head import load_head
     from binaural_ssl.sim.render import render_source
@@ -155,7 +156,7 @@ def simulate(plan: Plan, *, seed: int, reject_threshold: float = 1.0) -> list[di
                         'listening-angle')
     rows = []
     for c_index, cname in enumerate(plan.conditions):
-        condition = CONDITIONS[cname]
+        condition = condition_in_room(cname, rt60_s)
         for m_index, (rep, voice, sentence, mono, rate) in enumerate(material):
             pad = np.zeros(int(PAD_S * rate), dtype=np.float32)
             padded = np.concatenate([pad, np.asarray(mono, np.float32), pad])
@@ -276,7 +277,7 @@ def plot(summary: dict, path: Path) -> Path:
     for col, cname in enumerate(names):
         cond = summary['conditions'][cname]
         thetas = cond['thetas_deg']
-        label = CONDITIONS[cname].label if cname in CONDITIONS else cname
+        label = summary.get('labels', {}).get(cname, cname)
         for row, (key, ylabel) in enumerate((('ser', 'sentence error rate (%)'),
                                              ('distance', 'phoneme Levenshtein distance'))):
             ax = axes[row][col]
@@ -305,7 +306,7 @@ def plot(summary: dict, path: Path) -> Path:
 def print_summary(summary: dict) -> None:
     """Print delta_best, the SER ratio and the listening offset per condition."""
     for cname, cond in summary['conditions'].items():
-        print(f'\n{CONDITIONS[cname].label if cname in CONDITIONS else cname}: '
+        print(f'\n{summary.get("labels", {}).get(cname, cname)}: '
               f'{cond["repetitions"]} repetition(s), {cond["utterances_per_angle"]} '
               'utterance(s) per angle')
         print('  theta_lspk  ' + '  '.join(f'{c:>8s}' for c in CHANNELS) + '   (SER %)')
@@ -349,6 +350,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--reject-threshold', type=float, default=1.0,
                         help='DOCKS rejection threshold (normalised phoneme distance); the '
                              "default 1.0 never rejects, as the paper's DOCKS")
+    parser.add_argument('--rt60', type=float, default=0.25,
+                        help="RT60 (s) of the one room both heads are in, as the paper's VR lab "
+                             '(default 0.25; 0 = anechoic)')
     parser.add_argument('--seed', type=int, default=2018)
     parser.add_argument('--out', type=Path, default=OUT_DIR / 'experiments' / 'listening-angle')
 
@@ -366,8 +370,11 @@ def run(args: argparse.Namespace) -> int:
         print(f'listening-angle ({mode} mode): {len(plan.conditions)} head(s), '
               f'{len(plan.thetas_deg)} angles, {plan.sentences} sentence(s) x '
               f'{plan.repetitions} repetition(s), channels {", ".join(CHANNELS)}')
-        rows = simulate(plan, seed=args.seed, reject_threshold=args.reject_threshold)
+        rows = simulate(plan, seed=args.seed, reject_threshold=args.reject_threshold,
+                        rt60_s=args.rt60)
     summary = summarize(rows)
+    summary['labels'] = {name: (condition_in_room(name, args.rt60).label if name in CONDITIONS
+                                else name) for name in summary['conditions']}
     summary['mode'] = mode
     summary['paper'] = PAPER
     write_csv(out_dir / 'trials.csv', rows)
