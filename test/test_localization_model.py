@@ -4,7 +4,8 @@ import json
 
 from binaural_ssl.audio import write_wav
 from binaural_ssl.errors import ModelError
-from binaural_ssl.localization import default_model_path, load_model, localize_file
+from binaural_ssl.localization import (
+    default_model_path, full_circle_model_path, load_model, localize_file, Localizer)
 from binaural_ssl.localization.tracking import BinTracker
 import numpy as np
 import pytest
@@ -95,3 +96,22 @@ def test_tracker_follows_a_jump_and_smooths_noise():
     for _ in range(4):
         belief = tracker.update(moved / moved.sum())
     assert np.argmax(belief) == 10
+
+
+@pytest.mark.parametrize('azimuth', [150.0, -120.0, 30.0])
+def test_full_circle_model_reports_rear_talkers_as_rear(rng, azimuth):
+    """The shipped full-circle model puts a talker behind the head behind it, not mirrored."""
+    from binaural_ssl.angles import angular_difference_deg
+    from binaural_ssl.sim import tts
+    from binaural_ssl.sim.render import render_source
+
+    utterances = [u for u in tts.shipped_utterances() if u.voice in tts.EVAL_VOICES]
+    mono, rate = tts.load_utterance(utterances[1])
+    mono = np.concatenate([np.zeros(rate // 2, np.float32), mono])
+    audio = render_source(mono, source_rate_hz=rate, azimuth_deg=azimuth, speech_db_spl=60.0,
+                          rng=rng)
+    localizer = Localizer.from_file(full_circle_model_path())
+    assert localizer.full_circle and localizer.bin_centres_deg.size == 24
+    estimates = [e for e in localizer.process(audio) + localizer.flush() if e.active]
+    errors = [abs(angular_difference_deg(e.azimuth_deg, azimuth)) for e in estimates]
+    assert len(errors) >= 2 and np.median(errors) < 15.0

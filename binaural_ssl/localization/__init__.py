@@ -7,7 +7,9 @@ Gammatone filterbank -> phase-locked spikes -> MSO (ITD) / LSO (ILD) -> Bayesian
 
 from binaural_ssl.localization.localizer import (
     Estimate, localize_array, localize_file, Localizer, LocalizerConfig, summarize_posterior)
-from binaural_ssl.localization.model import default_model_path, load_model, SSLModel
+from binaural_ssl.localization.model import (
+    default_model_path, full_circle_model_path, load_model, SSLModel)
 
 __all__ = ['Estimate', 'Localizer', 'LocalizerConfig', 'SSLModel', 'default_model_path',
-           'load_model', 'localize_array', 'localize_file', 'summarize_posterior']
+           'full_circle_model_path', 'load_model', 'localize_array', 'localize_file',
+           'summarize_posterior']

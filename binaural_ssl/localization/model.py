@@ -21,11 +21,17 @@ FORMAT = 'binaural_ssl.ssl_model'
 FORMAT_VERSION = 1
 MODELS_DIR = Path(__file__).resolve().parents[1] / 'data' / 'models'
 DEFAULT_MODEL_NAME = 'kemar_16k'
+FULL_CIRCLE_MODEL_NAME = 'kemar_16k_full'
 
 
 def default_model_path() -> Path:
     """Return the path of the shipped default KEMAR 16 kHz model (its .json file)."""
     return MODELS_DIR / f'{DEFAULT_MODEL_NAME}.json'
+
+
+def full_circle_model_path() -> Path:
+    """Return the path of the shipped full-circle (24 bins over 360 deg) KEMAR 16 kHz model."""
+    return MODELS_DIR / f'{FULL_CIRCLE_MODEL_NAME}.json'
 
 
 @dataclass(frozen=True)
