@@ -38,6 +38,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--eval-angles', default=None,
                         help='comma-separated azimuths (deg) to evaluate at; default: the '
                              "model's trained angles")
+    parser.add_argument('--eval-tracking', action='store_true',
+                        help='evaluate with the Bayesian tracking filter on')
     parser.add_argument('--evaluate', action='store_true',
                         help='afterwards, measure the model on held-out speech (eval voices '
                              'and sentences) at its angles and store the figures')
@@ -52,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from binaural_ssl.errors import ParameterError
-    from binaural_ssl.localization import load_model
+    from binaural_ssl.localization import load_model, LocalizerConfig
     from binaural_ssl.localization.mlp import resolve_device
     from binaural_ssl.localization.training import (
         fit_model, manifest_dataset, quick_evaluation, simulated_dataset, TrainingRecipe)
@@ -66,9 +68,11 @@ def run(args: argparse.Namespace) -> int:
             raise ParameterError(f'--eval-angles must be comma-separated numbers, got '
                                  f'{args.eval_angles!r}') from None
     if args.evaluate_model:
-        figures = quick_evaluation(load_model(args.evaluate_model),
-                                   utterances_per_angle=args.eval_utterances,
-                                   angles_deg=angles, progress=_progress)
+        model = load_model(args.evaluate_model)
+        config = LocalizerConfig(sample_rate_hz=model.sample_rate_hz,
+                                 tracking=args.eval_tracking)
+        figures = quick_evaluation(model, utterances_per_angle=args.eval_utterances,
+                                   angles_deg=angles, config=config, progress=_progress)
         print(json.dumps(figures, indent=1))
         return 0
     started = time.monotonic()

@@ -517,6 +517,7 @@ def quick_evaluation(model: SSLModel, *, conditions: tuple = (), utterances_per_
 
             room = RoomConfig(rt60_s=float(cond['rt60_s']))
         errors, hits, rear_confused, rear_flagged, truths = [], [], [], [], []
+        per_angle: dict[float, list[bool]] = {}
         compute_s = audio_s = 0.0
         for a_index, azimuth in enumerate(angles):
             for u in range(utterances_per_angle):
@@ -544,6 +545,7 @@ def quick_evaluation(model: SSLModel, *, conditions: tuple = (), utterances_per_
                     energy = float(np.sum(dry_out[max(0, end - win):end] ** 2))
                     est.excess_db = energy        # reused below as the dry energy
                 peak = max((e.excess_db for e in estimates), default=0.0)
+                n_before = len(hits)
                 for est in estimates:
                     if peak <= 0 or est.excess_db < peak * 10 ** (-speech_window_db / 10):
                         continue
@@ -559,6 +561,7 @@ def quick_evaluation(model: SSLModel, *, conditions: tuple = (), utterances_per_
                             < errors[-1])
                         rear_flagged.append(bool(est.front_back_ambiguous))
                     hits.append(errors[-1] < half_bin)
+                per_angle.setdefault(float(azimuth), []).extend(hits[n_before:])
         near = [e for e, t in zip(errors, truths) if abs(t) <= 40.0]
         figures = {'bin_accuracy': float(np.mean(hits)) if hits else float('nan'),
                    'mae_deg': float(np.mean(errors)) if errors else float('nan'),
@@ -567,7 +570,9 @@ def quick_evaluation(model: SSLModel, *, conditions: tuple = (), utterances_per_
                    'rear_fb_confusion': (float(np.mean(rear_confused)) if rear_confused
                                          else None),
                    'rear_fb_flagged': float(np.mean(rear_flagged)) if rear_flagged else None,
-                   'rtf': compute_s / audio_s if audio_s else float('nan')}
+                   'rtf': compute_s / audio_s if audio_s else float('nan'),
+                   'per_angle_accuracy': {f'{az:g}': float(np.mean(h)) if h else None
+                                          for az, h in per_angle.items()}}
         progress(f"{cond.get('name', '?')}: bin accuracy {100 * figures['bin_accuracy']:.1f} %, "
                  f"MAE {figures['mae_deg']:.2f} deg (within 40 deg of the nose "
                  f"{figures['mae_40_deg']:.2f}), {len(errors)}/{len(hits)} speech windows "
