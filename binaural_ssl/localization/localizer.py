@@ -371,7 +371,7 @@ class Localizer:
 
 def localize_array(audio: npt.NDArray, *, sample_rate_hz: int, model: SSLModel | None = None,
                    config: LocalizerConfig | None = None) -> list[Estimate]:
-    """Localize a whole ``(frames, 2)`` signal (batch = one chunk + flush)."""
+    """Localize a whole ``(frames, 2)`` signal (streamed in 1 s blocks, then flushed)."""
     model = load_model() if model is None else model
     if config is None:
         config = LocalizerConfig(sample_rate_hz=int(sample_rate_hz))
@@ -379,7 +379,12 @@ def localize_array(audio: npt.NDArray, *, sample_rate_hz: int, model: SSLModel |
     if int(sample_rate_hz) != localizer.sample_rate_hz:
         raise ModelError(f'the audio is at {sample_rate_hz} Hz but the model is for '
                          f'{localizer.sample_rate_hz} Hz')
-    return localizer.process(audio) + localizer.flush()
+    audio = validate_stereo(audio)
+    block = localizer.sample_rate_hz     # 1 s blocks keep memory flat for long files
+    out = []
+    for start in range(0, audio.shape[0], block):
+        out += localizer.process(audio[start:start + block])
+    return out + localizer.flush()
 
 
 def localize_file(path: str | Path, *, model_path: str | Path | None = None,
