@@ -39,10 +39,12 @@ from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 import rclpy
+from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Int16MultiArray, String
 
 # Results: reliable with a deeper queue (one message per utterance; none may be lost).
@@ -401,11 +403,16 @@ def _json_default(value):
 
 def main(args: list[str] | None = None) -> int:
     """Run the ASR bridge (``asr_bridge_node --ros-args --params-file ...``)."""
-    rclpy.init(args=args)
+    # Ctrl-C arrives as KeyboardInterrupt (not as an immediate context shutdown), so the
+    # utterances still being recognized are published before the context goes away.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     code = 0
     try:
         node = AsrBridgeNode()
+        # Wake the executor now and then (on the steady clock: sim time may stand still), as
+        # Python raises KeyboardInterrupt only between waits.
+        node.create_timer(0.2, lambda: None, clock=Clock(clock_type=ClockType.STEADY_TIME))
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
