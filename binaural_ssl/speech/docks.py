@@ -19,8 +19,9 @@ from rapidfuzz.distance import Levenshtein
 from rapidfuzz.process import cdist
 
 # Normalised phoneme distance above which an utterance is rejected as out of domain;
-# calibrated on the synthesized corpus (README, "Rejection threshold").
-DEFAULT_REJECT_THRESHOLD = 0.30
+# calibrated with the verification gap by `binaural-ssl benchmark asr --quick` on the train
+# voices (lowest FAR at FRR <= 5 % of correct matches); README, "Rejection".
+DEFAULT_REJECT_THRESHOLD = 0.54
 
 
 @dataclass(frozen=True)

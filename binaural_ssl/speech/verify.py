@@ -19,8 +19,9 @@ from binaural_ssl.speech.engine import PocketSphinxConfig, PocketSphinxEngine
 import numpy as np
 import numpy.typing as npt
 
-# Smallest accepted per-frame gap; calibrated on the train voices (README, "Rejection").
-DEFAULT_MIN_GAP = 3.0
+# Smallest accepted per-frame gap; calibrated jointly with DEFAULT_REJECT_THRESHOLD by
+# `binaural-ssl benchmark asr --quick` on the train voices (README, "Rejection").
+DEFAULT_MIN_GAP = 7.35
 _LOG_BASE = math.log(1.0001)
 
 
