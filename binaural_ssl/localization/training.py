@@ -97,8 +97,8 @@ class TrainingRecipe:
     hop_s: float = 0.25
     bursts_per_angle: int = 2
     burst_s: float = 1.0
-    utterances_per_angle: int = 8
-    off_grid_per_condition: int = 60
+    utterances_per_angle: int = 12
+    off_grid_per_condition: int = 120
     conditions: tuple = field(default_factory=default_conditions)
     epochs: int = 80
     seed: int = 2018
@@ -217,8 +217,11 @@ def _speech_material(recipe: TrainingRecipe, progress: Progress, n_needed: int
     train_sentences, _ = tts.sentence_split(load_domain())
     rng = np.random.default_rng(recipe.seed + 1)
     order = rng.permutation(len(train_sentences))
-    pairs_text = [train_sentences[i] for i in order[:n_needed]]
-    pairs_voice = [train_voices[i % len(train_voices)] for i in range(len(pairs_text))]
+    # Sentence i of the shuffled list, voice i (mod voices); on later passes over the
+    # sentences the voices shift, so every (sentence, voice) pair is new.
+    n_sent, n_voice = len(train_sentences), len(train_voices)
+    pairs_text = [train_sentences[order[i % n_sent]] for i in range(n_needed)]
+    pairs_voice = [train_voices[(i + i // n_sent) % n_voice] for i in range(n_needed)]
     material = []
     for text, voice in zip(pairs_text, pairs_voice):
         for item in tts.corpus_audio([text], [voice], skip_missing=True):
