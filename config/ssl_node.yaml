@@ -8,4 +8,5 @@ ssl_node:
     activity_db: 6.0           # activity gate: dB over the noise floor for a window to count
     tracking: false            # temporal smoothing in the localizer
     head_frame: head_link      # frame_id of /ssl/azimuth
+    min_confidence: 0.0        # windows less confident than this are not published (0 = all)
     max_gap_s: 1.0             # audio this far behind the clock = a gap: re-anchor, reset

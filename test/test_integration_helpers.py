@@ -24,10 +24,11 @@ RELIABLE = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPol
                       depth=100)
 STATUS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                     depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-# The onset window of an utterance (mostly fan noise, a little speech) gives erratic
-# estimates with a standard deviation of 13-16 deg against 1-6 deg for windows full of speech;
-# the controller's default (45 deg) lets them steer the head.
-MAX_STD_DEG = 10.0
+# The onset and tail windows of an utterance (mostly fan noise, a little speech) give erratic
+# estimates (e.g. -60 or +85 deg for a talker in front) with confidence 0.5-0.8, against
+# 0.9-1.0 for windows full of speech; the first one would steer the head astray.
+MIN_CONFIDENCE = 0.8
+MAX_STD_DEG = 45.0
 # The loop is tested in the free field with the fan's ego noise: in the 0.3 s room, with the
 # head turned toward a side wall (yaw 90 deg), the shipped model's estimates of a talker
 # straight ahead scatter by 10-25 deg (measured offline with the same renderer), which is the
@@ -39,7 +40,8 @@ BEST_EFFORT = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT,
 
 def ssl_params(**extra) -> dict:
     """Return ssl_node parameters: the model under test plus ``extra``."""
-    params = {'model_path': os.environ.get('BINAURAL_SSL_TEST_MODEL', '')}
+    params = {'model_path': os.environ.get('BINAURAL_SSL_TEST_MODEL', ''),
+              'min_confidence': MIN_CONFIDENCE}
     params.update(extra)
     return params
 

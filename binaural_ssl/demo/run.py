@@ -88,12 +88,13 @@ def build_launcher(options: DemoOptions, *, env: dict, log):
         'seed': options.seed,
         **({} if options.rt60_s is None else {'rt60_s': float(options.rt60_s)}),
     })
-    launcher.add_node('ssl_node', required=True, params={'model_path': options.model_path})
-    # max_std_deg 10: the onset window of each utterance (mostly fan noise) gives erratic
-    # estimates with a standard deviation of 13-16 deg; they must not steer the head.
+    # min_confidence 0.8: the onset and tail windows of each utterance (mostly fan noise)
+    # give erratic estimates with confidence 0.5-0.8; they must not steer the head.
+    launcher.add_node('ssl_node', required=True, params={'model_path': options.model_path,
+                                                         'min_confidence': 0.8})
     launcher.add_node('head_controller_node', required=True, params={
         'mode': options.mode, 'listening_offset_deg': options.listening_offset_deg,
-        'max_std_deg': 10.0, **dict(options.controller_params)})
+        **dict(options.controller_params)})
     # A deep queue: on a busy machine decoding lags, and the demo wants every sentence.
     launcher.add_node('asr_bridge_node', required=True, params={'queue_size': 30})
     return launcher

@@ -129,7 +129,8 @@ def summarize(timeline: Timeline, *, end_s: float, mode: str = 'listen',
         stop_s = bounds[i][1]
         results = [r for k, (_, r) in enumerate(timeline.asr) if owner.get(k) == i]
         result = _pick_result(results)
-        talker_deg = timeline.talker_at(stop_s - 1e-3)
+        # The room announces the azimuth with the sentence (just before it, same instant).
+        talker_deg = timeline.talker_at(min(start_s + 0.2, stop_s - 1e-3))
         estimates = []
         for stamp, head_deg, _ in timeline.ssl:
             yaw = timeline.yaw_at(stamp)

@@ -62,6 +62,7 @@ DEFAULTS = {
     'tracking': False,
     'head_frame': 'head_link',
     'max_gap_s': 1.0,
+    'min_confidence': 0.0,
 }
 LocalizerFactory = Callable[..., object]
 
@@ -198,6 +199,7 @@ class SslNode(Node):
         self.chunks = 0
         self.published = 0
         self.windows = 0
+        self.unconfident = 0
         self.latencies_s: deque[float] = deque(maxlen=10000)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -245,6 +247,9 @@ class SslNode(Node):
                 'smooth estimates over time in the localizer')),
             ('head_frame', DEFAULTS['head_frame'], describe(
                 'frame_id of /ssl/azimuth and the marker', read_only=True)),
+            ('min_confidence', DEFAULTS['min_confidence'], describe(
+                'windows whose confidence (0..1) is below this are not published (0 = all '
+                'windows that hold sound)', low=0.0, high=1.0)),
             ('max_gap_s', DEFAULTS['max_gap_s'], describe(
                 'audio this far behind the clock counts as a gap: re-anchor and reset (s)',
                 low=0.1, high=60.0)),
@@ -324,9 +329,12 @@ class SslNode(Node):
         except AudioFormatError as exc:
             self._drop(str(exc))
             return
+        min_confidence = self.get_parameter('min_confidence').value
         for estimate in estimates:
             self.windows += 1
-            if estimate.active:
+            if estimate.active and estimate.confidence < min_confidence:
+                self.unconfident += 1
+            elif estimate.active:
                 self._publish(estimate)
                 self.latencies_s.append(time.perf_counter() - arrival)
 
@@ -370,7 +378,8 @@ class SslNode(Node):
     def summary(self) -> str:
         """Return a one-line account: chunks, windows, estimates, drops, latency."""
         text = (f'{self.chunks} chunks, {self.windows} windows, {self.published} estimates '
-                f'published, {self.dropped_malformed} malformed messages dropped, '
+                f'published, {self.unconfident} below min_confidence, '
+                f'{self.dropped_malformed} malformed messages dropped, '
                 f'{self.clipped_chunks} clipped chunks, {self.gaps} gaps')
         if self.latencies_s:
             p50, p99 = np.percentile(np.asarray(self.latencies_s) * 1e3, [50, 99])
