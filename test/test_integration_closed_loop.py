@@ -8,8 +8,9 @@ mock_neck_node -> /joint_states -> virtual_room_node (renders for the new yaw).
   so the head starts each acquisition at another offset (0, +30, -30, +60, -60, +90, -90
   deg); it must lock within 3 SSL iterations and stay locked until the talker moves (the
   paper's Sec. IV-B, Fig. 10a). Three sentences (about 5 s) per loudspeaker.
-- listen: the head locks, then presents the left ear at the listening offset; when the talker
-  changes loudspeaker it re-acquires and presents the ear again.
+- listen: the head locks on a talker at +60 deg, then presents the left ear at the listening
+  offset (yaw +10); when the talker moves to -30 deg it re-acquires and presents the ear
+  again (yaw -80).
 """
 
 import math
@@ -57,11 +58,6 @@ def first_new_lock(probe, start, end):
     return None, None
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    'measured 04:40 UTC with the default model shipped in a83ea54 (free field, fan noise): '
-    'onset/tail windows of utterances still give confident outliers (-30, -60, +85 deg for a '
-    'talker in front), so some acquisitions need 4 iterations or re-lock; it passed with the '
-    'model of 03:50 UTC. Remove the mark when the SSL core rejects those windows.'))
 def test_track_locks_within_three_iterations_from_every_offset(ros_harness, node_processes):
     """From start offsets 0, +-30, +-60, +-90 deg: lock in <= 3 iterations, stay locked."""
     per_speaker = 3
@@ -118,16 +114,17 @@ def probe_yaw_at(probe, t):
 
 
 @pytest.mark.xfail(strict=False, reason=(
-    'passed 04:08 UTC with the SSL model of then; with the default model shipped in a83ea54 '
-    'the acquisition of the second talker (+15 deg, head presenting its ear to +60 deg) did '
-    'not lock within its 5 s in a run at 04:48 UTC (see the track test for the cause).'))
+    'open: passed at 04:08 UTC; with the SSL model shipped in 88291ff the first lock and the '
+    'ear presentation work, but after the talker moves to -30 deg and the head turns to '
+    '-35 deg no further /ssl/azimuth arrives in 3 runs (04:45-04:50 UTC), so the second lock '
+    'never comes; not yet diagnosed (ssl_node min_confidence 0.8 is a suspect).'))
 def test_listen_presents_the_left_ear_and_reacquires(ros_harness, node_processes):
     """Listen mode, left ear: talker at +50 deg off the nose; re-acquired when it moves."""
     per_speaker = 3
     offset_deg = 50.0
     probe = LoopProbe(ros_harness)
     procs = start_loop(node_processes, mode='listen', room={
-        'speaker_sequence': [10, 7], 'utterances_per_speaker': per_speaker, 'gap_s': 0.4,
+        'speaker_sequence': [10, 4], 'utterances_per_speaker': per_speaker, 'gap_s': 0.4,
         'seed': 5}, controller={'preferred_ear': 'left', 'listening_offset_deg': offset_deg})
     wait_for(lambda: len(probe.utterances) == 2 * per_speaker, 120.0, what='the playlist')
     last = probe.utterances[-1][0]
@@ -136,7 +133,10 @@ def test_listen_presents_the_left_ear_and_reacquires(ros_harness, node_processes
 
     for start, end, talker in segments(probe, per_speaker):
         t_lock, status = first_new_lock(probe, start, end)
-        assert status is not None, f'no lock on the talker at {talker} deg'
+        trace = sorted({(round(t - start, 1), s['state'], s['iterations'], str(s['target_deg']),
+                         str(s['reason'])) for t, s in probe.status if start <= t < end})
+        ssl = [(round(t - start, 2), round(v)) for t, v in probe.ssl if start <= t < end]
+        assert status is not None, f'no lock on the talker at {talker} deg: {trace} {ssl}'
         settled = [s for t, s in probe.status if t_lock <= t < end]
         assert settled[-1]['state'] == 'listening' and settled[-1]['ear'] == 'left', settled[-1]
         yaw = probe_yaw_at(probe, end - 0.2)
