@@ -113,11 +113,6 @@ def probe_yaw_at(probe, t):
     return value
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    'open: passed at 04:08 UTC; with the SSL model shipped in 88291ff the first lock and the '
-    'ear presentation work, but after the talker moves to -30 deg and the head turns to '
-    '-35 deg no further /ssl/azimuth arrives in 3 runs (04:45-04:50 UTC), so the second lock '
-    'never comes; not yet diagnosed (ssl_node min_confidence 0.8 is a suspect).'))
 def test_listen_presents_the_left_ear_and_reacquires(ros_harness, node_processes):
     """Listen mode, left ear: talker at +50 deg off the nose; re-acquired when it moves."""
     per_speaker = 3

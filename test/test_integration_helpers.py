@@ -25,9 +25,10 @@ RELIABLE = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPol
 STATUS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                     depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # The onset and tail windows of an utterance (mostly fan noise, a little speech) give erratic
-# estimates (e.g. -60 or +85 deg for a talker in front) with confidence 0.5-0.8, against
-# 0.9-1.0 for windows full of speech; the first one would steer the head astray.
-MIN_CONFIDENCE = 0.8
+# estimates (e.g. -60 or +85 deg for a talker in front), many with confidence below 0.6; the
+# first one would steer the head astray. 0.8 also silenced good windows of a talker nearly
+# in front of a head presenting its ear (listen test); 0.6 passes both loop tests.
+MIN_CONFIDENCE = 0.6
 MAX_STD_DEG = 45.0
 # The loop is tested in the free field with the fan's ego noise: in the 0.3 s room, with the
 # head turned toward a side wall (yaw 90 deg), the shipped model's estimates of a talker

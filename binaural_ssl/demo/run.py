@@ -88,10 +88,10 @@ def build_launcher(options: DemoOptions, *, env: dict, log):
         'seed': options.seed,
         **({} if options.rt60_s is None else {'rt60_s': float(options.rt60_s)}),
     })
-    # min_confidence 0.8: the onset and tail windows of each utterance (mostly fan noise)
-    # give erratic estimates with confidence 0.5-0.8; they must not steer the head.
+    # min_confidence 0.6: the onset and tail windows of each utterance (mostly fan noise)
+    # give erratic estimates, many with a confidence below 0.6; they must not steer the head.
     launcher.add_node('ssl_node', required=True, params={'model_path': options.model_path,
-                                                         'min_confidence': 0.8})
+                                                         'min_confidence': 0.6})
     launcher.add_node('head_controller_node', required=True, params={
         'mode': options.mode, 'listening_offset_deg': options.listening_offset_deg,
         **dict(options.controller_params)})
