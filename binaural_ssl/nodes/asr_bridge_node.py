@@ -34,14 +34,12 @@ from binaural_ssl.audio import to_float32, validate_sample_rate
 from binaural_ssl.domain import load_domain
 from binaural_ssl.errors import AudioFormatError, AuditionError
 from binaural_ssl.nodes.conversions import msg_to_stereo
+from binaural_ssl.nodes.node_main import spin_node
 from binaural_ssl.nodes.ssl_node import AUDIO_QOS, AudioClock, ESTIMATE_QOS, StreamingResampler
 from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
-import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -404,29 +402,15 @@ def _json_default(value):
 def main(args: list[str] | None = None) -> int:
     """Run the ASR bridge (``asr_bridge_node --ros-args --params-file ...``)."""
     # Ctrl-C arrives as KeyboardInterrupt (not as an immediate context shutdown), so the
-    # utterances still being recognized are published before the context goes away.
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
-    code = 0
-    try:
-        node = AsrBridgeNode()
-        # Wake the executor now and then (on the steady clock: sim time may stand still), as
-        # Python raises KeyboardInterrupt only between waits.
+    # utterances still being recognized are published before the context goes away. The
+    # executor is woken now and then (on the steady clock: sim time may stand still), as
+    # Python raises KeyboardInterrupt only between waits.
+    def add_wake_up_timer(node: Node) -> None:
         node.create_timer(0.2, lambda: None, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except AuditionError as exc:
-        print(f'asr_bridge_node: error: {exc}', flush=True)
-        code = 1
-    except ParameterException as exc:
-        print(f'asr_bridge_node: error: invalid parameter: {exc}', flush=True)
-        code = 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+
+    return spin_node(AsrBridgeNode, name='asr_bridge_node', args=args,
+                     before_spin=add_wake_up_timer,
+                     signal_handler_options=SignalHandlerOptions.NO)
 
 
 if __name__ == '__main__':

@@ -25,14 +25,12 @@ from binaural_ssl.control import (
     goal_direction_rad, HeadController, HeadControllerConfig, with_changes, yaw_from_quaternion,
     YawHistory)
 from binaural_ssl.control.config import EARS, MODES, RANGES
-from binaural_ssl.errors import AuditionError, ParameterError
+from binaural_ssl.errors import ParameterError
+from binaural_ssl.nodes.node_main import spin_node
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 from rcl_interfaces.msg import (
     FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult)
-import rclpy
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -300,25 +298,7 @@ class HeadControllerNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Run the head controller (``head_controller_node --ros-args --params-file ...``)."""
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = HeadControllerNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except AuditionError as exc:
-        print(f'{NODE_NAME}: error: {exc}', flush=True)
-        code = 1
-    except ParameterException as exc:
-        print(f'{NODE_NAME}: error: invalid parameter: {exc}', flush=True)
-        code = 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return spin_node(HeadControllerNode, name=NODE_NAME, args=args)
 
 
 if __name__ == '__main__':

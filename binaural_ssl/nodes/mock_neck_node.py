@@ -13,11 +13,9 @@ controller's stale watchdog) while the joint keeps moving.
 import math
 
 from binaural_ssl.control import NeckSimulator
-from binaural_ssl.errors import AuditionError, ParameterError
+from binaural_ssl.errors import ParameterError
+from binaural_ssl.nodes.node_main import spin_node
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-import rclpy
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -147,25 +145,7 @@ class MockNeckNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Run the mock neck (``mock_neck_node --ros-args --params-file ...``)."""
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = MockNeckNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except AuditionError as exc:
-        print(f'{NODE_NAME}: error: {exc}', flush=True)
-        code = 1
-    except ParameterException as exc:
-        print(f'{NODE_NAME}: error: invalid parameter: {exc}', flush=True)
-        code = 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return spin_node(MockNeckNode, name=NODE_NAME, args=args)
 
 
 if __name__ == '__main__':

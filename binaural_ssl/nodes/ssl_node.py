@@ -30,14 +30,12 @@ from typing import Callable
 from binaural_ssl.audio import resample, to_float32, validate_sample_rate
 from binaural_ssl.errors import AudioFormatError, AuditionError
 from binaural_ssl.nodes.conversions import msg_to_stereo, vector_to_msg
+from binaural_ssl.nodes.node_main import spin_node
 from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
 import numpy.typing as npt
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
-import rclpy
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
@@ -398,25 +396,7 @@ class SslNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Run the SSL node (``ssl_node --ros-args --params-file config/ssl_node.yaml``)."""
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = SslNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except AuditionError as exc:
-        print(f'ssl_node: error: {exc}', flush=True)
-        code = 1
-    except ParameterException as exc:
-        print(f'ssl_node: error: invalid parameter: {exc}', flush=True)
-        code = 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return spin_node(SslNode, name='ssl_node', args=args)
 
 
 if __name__ == '__main__':

@@ -25,14 +25,12 @@ from typing import Callable
 
 from binaural_ssl.angles import PAPER_AZIMUTHS_DEG, wrap_deg
 from binaural_ssl.audio import validate_sample_rate
-from binaural_ssl.errors import AuditionError, ParameterError
+from binaural_ssl.errors import ParameterError
 from binaural_ssl.nodes.conversions import stereo_to_msg
+from binaural_ssl.nodes.node_main import spin_node
 import numpy as np
 import numpy.typing as npt
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-import rclpy
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -333,25 +331,7 @@ class VirtualRoomNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Run the virtual room (``virtual_room_node --ros-args --params-file ...``)."""
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = VirtualRoomNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except AuditionError as exc:
-        print(f'virtual_room_node: error: {exc}', flush=True)
-        code = 1
-    except ParameterException as exc:
-        print(f'virtual_room_node: error: invalid parameter: {exc}', flush=True)
-        code = 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return spin_node(VirtualRoomNode, name='virtual_room_node', args=args)
 
 
 if __name__ == '__main__':
