@@ -163,6 +163,17 @@ def _csv_value(value):
     return '' if value is None else value
 
 
+def save_figure(fig, path: Path) -> Path:
+    """Lay out, write (PNG, 110 dpi) and close a matplotlib figure; return its path."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def write_json(path: Path, data) -> Path:
     """Write ``data`` as indented JSON."""
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -33,7 +33,7 @@ import warnings
 from binaural_ssl.angles import angular_difference_deg, theta_to_azimuth_deg
 from binaural_ssl.errors import ParameterError
 from binaural_ssl.experiments.common import (
-    condition_in_room, CONDITIONS, OUT_DIR, Progress, write_csv, write_json)
+    condition_in_room, CONDITIONS, OUT_DIR, Progress, save_figure, write_csv, write_json)
 import numpy as np
 
 BLOCK_FRAMES = 1024
@@ -399,11 +399,7 @@ def plot(summary: dict, path: Path) -> Path:
         ax.set_title(f'{fig_no}(b) analog: accumulated error\n{label}', fontsize=9)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def print_summary(summary: dict) -> None:

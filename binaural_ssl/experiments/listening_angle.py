@@ -32,7 +32,8 @@ from binaural_ssl.angles import azimuth_to_theta_deg, PAPER_THETAS_DEG, theta_to
 from binaural_ssl.domain import load_domain, normalize_sentence
 from binaural_ssl.errors import DataFormatError, ParameterError
 from binaural_ssl.experiments.common import (
-    condition_in_room, CONDITIONS, OUT_DIR, Progress, read_manifest, write_csv, write_json)
+    condition_in_room, CONDITIONS, OUT_DIR, Progress, read_manifest, save_figure, write_csv,
+    write_json)
 import numpy as np
 
 CHANNELS = ('left', 'right', 'mix', 'louder')
@@ -296,11 +297,7 @@ def plot(summary: dict, path: Path) -> Path:
             ax.set_title(f'{fig_name}: {label}\n{cond["repetitions"]} repetition(s), '
                          f'{cond["utterances_per_angle"]} utterance(s) per angle', fontsize=9)
             ax.legend(fontsize=8)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def print_summary(summary: dict) -> None:
