@@ -7,11 +7,16 @@ Shared helpers for tests that talk DDS: a private domain, waiting, processes, in
 - ``wait_for(predicate, timeout_s)``: poll until true; never a fixed sleep.
 - ``NodeProcess``: a child process (console script or ``python -m``) on the private domain,
   stopped with SIGINT (then SIGTERM, SIGKILL + ``fastdds shm clean``), its output collected.
-- ``RosHarness`` and the fixtures ``ros_domain``, ``ros_harness``, ``node_processes``: a private
-  rclpy ``Context`` with an executor spinning in a thread, shut down and joined at teardown.
+- ``wait_until(predicate, timeout_s)``: poll until true; a falsy value on timeout, no raise
+  (for ``assert wait_until(...)`` and for waits that may run out).
+- ``RosHarness`` and the fixtures ``ros_domain``, ``ros_harness``, ``ros``, ``node_processes``: a
+  private rclpy ``Context`` with an executor spinning in a thread, shut down and joined at
+  teardown. In-process node tests ``add()`` the nodes under test and use its ``probe`` node
+  (``collect()``, ``now_s()``).
 
 Import the fixtures into a test module with
-``ros_harness = ros_test_utils.ros_harness`` (and ``ros_domain``, which it uses).
+``ros_harness = ros_test_utils.ros_harness`` or ``ros = ros_test_utils.ros`` (and
+``ros_domain``, which both use).
 """
 
 import fcntl
@@ -74,6 +79,17 @@ def wait_for(predicate, timeout_s: float, *, poll_s: float = 0.01, what: str = '
         if time.monotonic() > deadline:
             raise AssertionError(f'timed out after {timeout_s:g} s waiting for {what}')
         time.sleep(poll_s)
+
+
+def wait_until(predicate, timeout_s: float = 10.0, *, poll_s: float = 0.005):
+    """Poll ``predicate()`` until it returns a truthy value (returned); else its last value."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(poll_s)
+    return predicate()
 
 
 class NodeProcess:
@@ -155,9 +171,13 @@ class RosHarness:
     """
     A private rclpy Context on the private domain with an executor spinning in a thread.
 
-    ``create_node(name)`` adds a node to the executor; ``close()`` shuts the executor down,
-    joins the thread, destroys the nodes and the context (no daemon thread left spinning).
+    ``create_node(name)`` adds a node to the executor; ``add(node)`` spins a node built
+    elsewhere (``context=harness.context``); ``probe`` is a node of its own (made on first
+    use) that ``collect()`` subscribes with; ``close()`` shuts the executor down, joins the
+    thread, destroys the nodes and the context (no daemon thread left spinning).
     """
+
+    wait_until = staticmethod(wait_until)
 
     def __init__(self):
         import rclpy
@@ -170,6 +190,7 @@ class RosHarness:
                    signal_handler_options=SignalHandlerOptions.NO)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.nodes = []
+        self._probe = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, daemon=True, name='ros-harness')
         self._thread.start()
@@ -187,10 +208,30 @@ class RosHarness:
     def create_node(self, name: str, **kwargs):
         """Create a node in the private context and spin it."""
         from rclpy.node import Node
-        node = Node(name, context=self.context, **kwargs)
+        return self.add(Node(name, context=self.context, **kwargs))
+
+    def add(self, node):
+        """Spin ``node`` (made in ``self.context``) too, destroy it at close; return it."""
         self.nodes.append(node)
         self.executor.add_node(node)
         return node
+
+    @property
+    def probe(self):
+        """Return the test's own node ``probe`` (publishers, clients, subscriptions)."""
+        if self._probe is None:
+            self._probe = self.create_node('probe')
+        return self._probe
+
+    def collect(self, msg_type, topic: str, qos=10) -> list:
+        """Subscribe the probe to ``topic``; return the list the messages are appended to."""
+        received = []
+        self.probe.create_subscription(msg_type, topic, received.append, qos)
+        return received
+
+    def now_s(self) -> float:
+        """Return the probe's clock in seconds."""
+        return self.probe.get_clock().now().nanoseconds * 1e-9
 
     def close(self) -> None:
         """Stop spinning, join the thread, destroy the nodes, shut the context down."""
@@ -212,14 +253,25 @@ def ros_domain(monkeypatch) -> int:
     return domain_id()
 
 
-@pytest.fixture
-def ros_harness(ros_domain):
-    """Give a ``RosHarness`` on the private domain, closed after the test."""
+def _closing_harness():
+    """Yield a ``RosHarness`` and close it (the body of the harness fixtures)."""
     harness = RosHarness()
     try:
         yield harness
     finally:
         harness.close()
+
+
+@pytest.fixture
+def ros_harness(ros_domain):
+    """Give a ``RosHarness`` on the private domain, closed after the test."""
+    yield from _closing_harness()
+
+
+@pytest.fixture
+def ros(ros_domain):
+    """Give the ``RosHarness`` of an in-process node test (``add``, ``probe``, ``collect``)."""
+    yield from _closing_harness()
 
 
 @pytest.fixture
@@ -244,5 +296,5 @@ def python_command(code: str) -> list[str]:
 
 
 __all__ = ['NodeProcess', 'RosHarness', 'cli_command', 'domain_id', 'node_command',
-           'node_processes', 'python_command', 'ros_domain', 'ros_harness', 'unique_domain_env',
-           'wait_for']
+           'node_processes', 'python_command', 'ros', 'ros_domain', 'ros_harness',
+           'unique_domain_env', 'wait_for', 'wait_until']

@@ -3,7 +3,6 @@
 from dataclasses import dataclass
 import json
 import math
-import os
 import threading
 import time
 
@@ -13,12 +12,16 @@ from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
-from ros_test_utils import domain_id
+import ros_test_utils
+from ros_test_utils import domain_id, wait_until
 from std_msgs.msg import Int16MultiArray, String
-from test_ssl_node import Harness, wait_for
 
 pytestmark = pytest.mark.ros
 RATE = 16000
+
+# The shared fixtures (assigned, so that flake8 does not see unused imports).
+ros_domain = ros_test_utils.ros_domain
+ros = ros_test_utils.ros
 
 
 @dataclass
@@ -101,15 +104,6 @@ class FakePipeline:
             'reason': None if loud else 'distance above threshold'})
 
 
-@pytest.fixture
-def ros():
-    """Give a harness and tear it down."""
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    harness = Harness()
-    yield harness
-    harness.close()
-
-
 def make_bridge(ros, *, overrides=()):
     """Start the bridge with fakes; return (node, detectors, pipeline)."""
     detectors, pipelines = [], []
@@ -144,7 +138,7 @@ def speak(pub, amplitude, *, chunks=8, chunk=1024):
 def publisher(ros, msg_type, topic):
     """Return a probe publisher once the bridge has subscribed."""
     pub = ros.probe.create_publisher(msg_type, topic, 50)
-    assert wait_for(lambda: pub.get_subscription_count() > 0)
+    assert wait_until(lambda: pub.get_subscription_count() > 0)
     return pub
 
 
@@ -156,13 +150,13 @@ def test_every_utterance_gets_a_result_and_accepted_ones_a_sentence(ros):
     pub = publisher(ros, Int16MultiArray, '/audio/stereo')
     speak(pub, 0.5)
     speak(pub, 0.05)
-    assert wait_for(lambda: len(results) == 2)
+    assert wait_until(lambda: len(results) == 2)
     first, second = (json.loads(m.data) for m in results)
     assert first['status'] == 'accepted' and first['sentence'] == pipeline.domain[0]
     assert second['status'] == 'rejected' and second['sentence'] is None and second['reason']
     assert first['end_s'] - first['start_s'] == pytest.approx(8 * 1024 / RATE)
     assert second['start_s'] - first['start_s'] == pytest.approx(10 * 1024 / RATE)
-    assert wait_for(lambda: len(sentences) == 1)
+    assert wait_until(lambda: len(sentences) == 1)
     assert sentences[0].data == pipeline.domain[0]
     assert node.counts['accepted'] == 1 and node.counts['rejected'] == 1
 
@@ -178,12 +172,12 @@ def test_decoding_never_blocks_audio_and_a_full_queue_reports_drops(ros):
     for _ in range(3):
         speak(pub, 0.5)
     # 4 x 10 chunks arrive although the worker is stuck on the first utterance.
-    assert wait_for(lambda: detectors[-1].chunks == 40)
-    assert wait_for(lambda: len(results) == 2)       # 1 decoding, 1 queued, 2 dropped
+    assert wait_until(lambda: detectors[-1].chunks == 40)
+    assert wait_until(lambda: len(results) == 2)       # 1 decoding, 1 queued, 2 dropped
     dropped = [json.loads(m.data) for m in results]
     assert all(r['status'] == 'dropped' and 'queue full' in r['reason'] for r in dropped)
     pipeline.gate.set()
-    assert wait_for(lambda: len(results) == 4)
+    assert wait_until(lambda: len(results) == 4)
     statuses = sorted(json.loads(m.data)['status'] for m in results)
     assert statuses == ['accepted', 'accepted', 'dropped', 'dropped']
     assert node.counts['utterances'] == 4
@@ -200,9 +194,9 @@ def test_ssl_policy_passes_the_talker_azimuth(ros):
     pose.pose.pose.orientation.z = math.sin(math.radians(-40) / 2)
     pose.pose.pose.orientation.w = math.cos(math.radians(-40) / 2)
     azimuth_pub.publish(pose)
-    assert wait_for(lambda: len(node._azimuths) == 1)
+    assert wait_until(lambda: len(node._azimuths) == 1)
     speak(pub, 0.5)
-    assert wait_for(lambda: len(results) == 1)
+    assert wait_until(lambda: len(results) == 1)
     assert pipeline.calls == [pytest.approx(-40.0)]
     assert json.loads(results[0].data)['azimuth_deg'] == pytest.approx(-40.0)
 
@@ -215,9 +209,9 @@ def test_malformed_audio_is_counted_and_dropped(ros):
     msg.layout.dim[1].size = 3
     pub.publish(msg)
     pub.publish(Int16MultiArray())
-    assert wait_for(lambda: node.counts['dropped_malformed'] == 2)
+    assert wait_until(lambda: node.counts['dropped_malformed'] == 2)
     pub.publish(stereo_to_msg(np.zeros((64, 2), np.int16)))
-    assert wait_for(lambda: detectors[-1].chunks == 1)
+    assert wait_until(lambda: detectors[-1].chunks == 1)
 
 
 def test_unknown_channel_policy_is_refused():
@@ -271,9 +265,9 @@ def test_recognizer_process_never_starves_the_audio_callback(ros):
     pub = publisher(ros, Int16MultiArray, '/audio/stereo')
     for _ in range(3):
         speak(pub, 0.5)
-    assert wait_for(lambda: detectors[-1].chunks == 30, timeout_s=5.0)
+    assert wait_until(lambda: detectors[-1].chunks == 30, timeout_s=5.0)
     assert len(results) < 3                  # decoding is still going on meanwhile
-    assert wait_for(lambda: len(results) == 3, timeout_s=20.0)
+    assert wait_until(lambda: len(results) == 3, timeout_s=20.0)
     assert all(json.loads(m.data)['status'] == 'accepted' for m in results)
 
 

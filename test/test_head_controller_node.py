@@ -20,78 +20,19 @@ from rcl_interfaces.srv import SetParameters
 import rclpy
 from rclpy.context import Context
 from rclpy.exceptions import ParameterException
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.time import Time
-from ros_test_utils import domain_id
+import ros_test_utils
+from ros_test_utils import domain_id, wait_until
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
 pytestmark = pytest.mark.ros
 
-
-class Harness:
-    """A private context, the nodes under test, a probe node and a spinning executor."""
-
-    def __init__(self):
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=domain_id())
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.probe = rclpy.create_node('probe', context=self.context)
-        self.executor.add_node(self.probe)
-        self.nodes = []
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-
-    def _spin(self):
-        try:
-            self.executor.spin()
-        except Exception:   # noqa: B902 - shutdown races end the spin
-            pass
-
-    def add(self, node):
-        """Spin ``node`` too; return it."""
-        self.nodes.append(node)
-        self.executor.add_node(node)
-        return node
-
-    def collect(self, msg_type, topic, qos=10):
-        """Subscribe the probe to ``topic``; return the list that fills up."""
-        received = []
-        self.probe.create_subscription(msg_type, topic, received.append, qos)
-        return received
-
-    def now_s(self):
-        """Return the probe's clock in seconds."""
-        return self.probe.get_clock().now().nanoseconds * 1e-9
-
-    def close(self):
-        """Stop spinning and tear everything down."""
-        self.executor.shutdown(timeout_sec=2.0)
-        self.thread.join(timeout=5.0)
-        for node in self.nodes + [self.probe]:
-            node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-
-
-def wait_for(predicate, timeout_s=10.0):
-    """Poll ``predicate`` until true; False on timeout."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.005)
-    return bool(predicate())
-
-
-@pytest.fixture
-def ros():
-    """Give a harness and tear it down."""
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    harness = Harness()
-    yield harness
-    harness.close()
+# The shared fixtures (assigned, so that flake8 does not see unused imports).
+ros_domain = ros_test_utils.ros_domain
+ros = ros_test_utils.ros
 
 
 def stamp(t_s):
@@ -146,9 +87,9 @@ class Probe:
         qos = rclpy.qos.QoSProfile(depth=1,
                                    durability=rclpy.qos.DurabilityPolicy.TRANSIENT_LOCAL)
         self.statuses = ros.collect(String, '/head_controller/status', qos)
-        assert wait_for(lambda: all(pub.get_subscription_count() > 0 for pub in
-                                    (self.joints, self.azimuth, self.goal)))
-        assert wait_for(lambda: self.node.count_subscribers(
+        assert wait_until(lambda: all(pub.get_subscription_count() > 0 for pub in
+                                      (self.joints, self.azimuth, self.goal)))
+        assert wait_until(lambda: self.node.count_subscribers(
             '/head_controller/joint_trajectory') > 0)
 
     def hold_yaw(self, yaw_deg, *, from_s, to_s, step_s=0.02):
@@ -157,8 +98,8 @@ class Probe:
         while t <= to_s + 1e-9:
             self.joints.publish(joint_state(t, yaw_deg))
             t += step_s
-        assert wait_for(lambda: self.node.history.latest() is not None
-                        and self.node.history.latest()[0] >= to_s - 1e-6)
+        assert wait_until(lambda: self.node.history.latest() is not None
+                          and self.node.history.latest()[0] >= to_s - 1e-6)
 
     def last_target_deg(self):
         """Return the position of the latest trajectory (deg)."""
@@ -188,7 +129,7 @@ def set_parameters(ros, **values):
             pv = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value)
         request.parameters.append(ParameterMsg(name=name, value=pv))
     future = client.call_async(request)
-    assert wait_for(future.done, 5.0)
+    assert wait_until(future.done, 5.0)
     return future.result().results
 
 
@@ -231,14 +172,14 @@ def test_estimate_is_read_with_the_yaw_at_its_window(ros):
     probe.hold_yaw(0.0, from_s=t0 - 2.0, to_s=t0 - 1.0)
     probe.hold_yaw(30.0, from_s=t0 - 0.98, to_s=t0)
     probe.azimuth.publish(estimate(t0 - 1.2, 20.0))
-    assert wait_for(lambda: probe.trajectories)
+    assert wait_until(lambda: probe.trajectories)
     trajectory = probe.trajectories[-1]
     assert trajectory.joint_names == ['neck_yaw']
     assert probe.last_target_deg() == pytest.approx(20.0, abs=1e-6)
     duration = trajectory.points[0].time_from_start
     # From the latest yaw (30 deg) to 20 deg at 60 deg/s: 1/6 s.
     assert duration.sec + duration.nanosec * 1e-9 == pytest.approx(10.0 / 60.0, abs=1e-3)
-    assert wait_for(lambda: probe.status().get('state') == 'acquiring')
+    assert wait_until(lambda: probe.status().get('state') == 'acquiring')
 
 
 def test_estimate_without_a_known_yaw_is_dropped(ros):
@@ -247,7 +188,7 @@ def test_estimate_without_a_known_yaw_is_dropped(ros):
     t0 = ros.now_s()
     probe.hold_yaw(0.0, from_s=t0 - 0.5, to_s=t0)
     probe.azimuth.publish(estimate(t0 - 30.0, 20.0))
-    assert wait_for(lambda: node.core.drops['no_yaw_at_window'] == 1)
+    assert wait_until(lambda: node.core.drops['no_yaw_at_window'] == 1)
     assert not probe.trajectories
 
 
@@ -257,12 +198,12 @@ def test_goal_is_clamped_and_timed(ros):
     t0 = ros.now_s()
     probe.hold_yaw(0.0, from_s=t0 - 0.2, to_s=t0)
     probe.goal.publish(goal(yaw_deg=120.0))
-    assert wait_for(lambda: probe.trajectories)
+    assert wait_until(lambda: probe.trajectories)
     assert probe.last_target_deg() == pytest.approx(90.0)
     duration = probe.trajectories[-1].points[0].time_from_start
     assert duration.sec + duration.nanosec * 1e-9 == pytest.approx(1.5, abs=1e-3)
     probe.goal.publish(goal(xy=(1.0, -1.0)))
-    assert wait_for(lambda: len(probe.trajectories) == 2)
+    assert wait_until(lambda: len(probe.trajectories) == 2)
     assert probe.last_target_deg() == pytest.approx(-45.0)
 
 
@@ -277,7 +218,7 @@ def test_runtime_parameters_are_validated_by_the_core(ros):
     results = set_parameters(ros, yaw_min_deg=95.0)
     assert not results[0].successful and 'yaw_min_deg must be below' in results[0].reason
     assert node.core.config.mode == 'listen' and node.core.config.yaw_min_deg == -90.0
-    assert wait_for(lambda: probe.status().get('mode') == 'listen')
+    assert wait_until(lambda: probe.status().get('mode') == 'listen')
 
 
 def test_mode_change_while_locked_presents_the_ear(ros):
@@ -286,12 +227,12 @@ def test_mode_change_while_locked_presents_the_ear(ros):
     t0 = ros.now_s()
     probe.hold_yaw(10.0, from_s=t0 - 1.0, to_s=t0)
     probe.azimuth.publish(estimate(t0 - 0.1, 1.0))
-    assert wait_for(lambda: node.core.locked)
+    assert wait_until(lambda: node.core.locked)
     set_parameters(ros, mode='listen', preferred_ear='right', listening_offset_deg=50.0)
     # The service sets one parameter after the other: mode (auto ear) first, then the ear.
-    assert wait_for(lambda: probe.trajectories
-                    and abs(probe.last_target_deg() - (11.0 + 50.0)) < 1e-6)
-    assert wait_for(lambda: probe.status().get('ear') == 'right')
+    assert wait_until(lambda: probe.trajectories
+                      and abs(probe.last_target_deg() - (11.0 + 50.0)) < 1e-6)
+    assert wait_until(lambda: probe.status().get('ear') == 'right')
 
 
 def test_stale_joint_states_hold_still_then_resume(ros):
@@ -299,18 +240,18 @@ def test_stale_joint_states_hold_still_then_resume(ros):
     node, probe = start(ros, joint_state_timeout_s=0.2)
     t0 = ros.now_s()
     probe.hold_yaw(0.0, from_s=t0 - 0.5, to_s=t0)
-    assert wait_for(lambda: (probe.status().get('reason') or '').startswith('joint_states_stale'),
-                    5.0)
+    assert wait_until(lambda: (probe.status().get('reason') or '')
+                      .startswith('joint_states_stale'), 5.0)
     probe.azimuth.publish(estimate(t0, 30.0))
     probe.goal.publish(goal(yaw_deg=30.0))
-    assert wait_for(lambda: node.core.drops['joint_states_stale'] == 1
-                    and node.counts['dropped_goals'] == 1)
+    assert wait_until(lambda: node.core.drops['joint_states_stale'] == 1
+                      and node.counts['dropped_goals'] == 1)
     assert not probe.trajectories
     # Resume: fresh joint states, a new estimate turns the head.
     t1 = ros.now_s()
     probe.hold_yaw(0.0, from_s=t1 - 0.1, to_s=t1)
     probe.azimuth.publish(estimate(t1, 30.0))
-    assert wait_for(lambda: probe.trajectories)
+    assert wait_until(lambda: probe.trajectories)
     assert probe.last_target_deg() == pytest.approx(30.0)
 
 
@@ -327,8 +268,8 @@ def test_no_ssl_is_reported(ros):
     feeder = threading.Thread(target=feed)
     feeder.start()
     try:
-        assert wait_for(lambda: (probe.status().get('reason') or '')
-                        .startswith('no_ssl: /ssl/azimuth never received'), 5.0)
+        assert wait_until(lambda: (probe.status().get('reason') or '')
+                          .startswith('no_ssl: /ssl/azimuth never received'), 5.0)
     finally:
         stop.set()
         feeder.join()
@@ -353,9 +294,9 @@ def test_closed_loop_with_the_mock_neck_locks(ros):
     feeder = threading.Thread(target=fake_ssl)
     feeder.start()
     try:
-        assert wait_for(lambda: node.core.state == 'listening', 15.0)
+        assert wait_until(lambda: node.core.state == 'listening', 15.0)
         assert node.core.iterations_to_lock <= 3
-        assert wait_for(lambda: not neck.neck.moving and abs(
+        assert wait_until(lambda: not neck.neck.moving and abs(
             math.degrees(neck.neck.yaw_rad) - math.degrees(node.core.target_rad)) < 0.5, 5.0)
         talker_rel_deg = 40.0 - math.degrees(neck.neck.yaw_rad)
         # Came from the left of the talker (yaw -30 < 40): the left ear, talker at +50 deg.

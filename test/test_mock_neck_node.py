@@ -9,21 +9,16 @@ from binaural_ssl.nodes.mock_neck_node import MockNeckNode
 from builtin_interfaces.msg import Duration
 import pytest
 from rclpy.parameter import Parameter
-from ros_test_utils import domain_id
+import ros_test_utils
+from ros_test_utils import domain_id, wait_until
 from sensor_msgs.msg import JointState
-from test_head_controller_node import Harness, wait_for
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 pytestmark = pytest.mark.ros
 
-
-@pytest.fixture
-def ros():
-    """Give a harness (private context, probe, executor) and tear it down."""
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    harness = Harness()
-    yield harness
-    harness.close()
+# The shared fixtures (assigned, so that flake8 does not see unused imports).
+ros_domain = ros_test_utils.ros_domain
+ros = ros_test_utils.ros
 
 
 def trajectory(target_deg, duration_s, joint='neck_yaw'):
@@ -43,7 +38,7 @@ def start(ros, **overrides):
     node = ros.add(MockNeckNode(context=ros.context, parameter_overrides=params))
     states = ros.collect(JointState, '/joint_states')
     pub = ros.probe.create_publisher(JointTrajectory, '/head_controller/joint_trajectory', 5)
-    assert wait_for(lambda: pub.get_subscription_count() > 0)
+    assert wait_until(lambda: pub.get_subscription_count() > 0)
     return node, pub, states
 
 
@@ -55,7 +50,7 @@ def yaw_deg(states):
 def test_publishes_initial_yaw_with_noise_at_the_rate(ros):
     """Joint states carry the joint name, the initial yaw (+ noise) and come at ~rate_hz."""
     node, _, states = start(ros, initial_yaw_deg=-60.0, encoder_noise_deg=0.5, rate_hz=50.0)
-    assert wait_for(lambda: len(states) >= 20)
+    assert wait_until(lambda: len(states) >= 20)
     assert states[-1].name == ['neck_yaw']
     yaws = [math.degrees(s.position[0]) for s in states]
     assert all(abs(y + 60.0) < 3.0 for y in yaws) and len(set(yaws)) > 1
@@ -69,7 +64,7 @@ def test_follows_trajectories_within_limits(ros):
     node, pub, states = start(ros, max_velocity_deg_s=360.0, max_acceleration_deg_s2=3600.0,
                               yaw_max_deg=45.0)
     pub.publish(trajectory(80.0, 0.1))
-    assert wait_for(lambda: states and abs(yaw_deg(states) - 45.0) < 1e-6, 5.0)
+    assert wait_until(lambda: states and abs(yaw_deg(states) - 45.0) < 1e-6, 5.0)
     assert node.counts['trajectories'] == 1
     assert max(abs(s.velocity[0]) for s in states) <= math.radians(360.0) + 1e-9
 
@@ -80,22 +75,22 @@ def test_malformed_trajectories_are_dropped(ros):
     pub.publish(trajectory(10.0, 1.0, joint='elbow'))
     pub.publish(JointTrajectory(joint_names=['neck_yaw']))
     pub.publish(trajectory(float('nan'), 1.0))
-    assert wait_for(lambda: node.counts['dropped_trajectories'] == 3)
+    assert wait_until(lambda: node.counts['dropped_trajectories'] == 3)
     pub.publish(trajectory(5.0, 0.1))
-    assert wait_for(lambda: node.counts['trajectories'] == 1)
+    assert wait_until(lambda: node.counts['trajectories'] == 1)
 
 
 def test_publishing_can_be_paused_at_run_time(ros):
     """publish_joint_states false silences /joint_states, true resumes them."""
     node, _, states = start(ros)
-    assert wait_for(lambda: len(states) > 5)
+    assert wait_until(lambda: len(states) > 5)
     node.set_parameters([Parameter('publish_joint_states', value=False)])
     count = node.counts['joint_states']
     before = node.neck.time_s
-    assert wait_for(lambda: node.neck.time_s > before + 0.2)
+    assert wait_until(lambda: node.neck.time_s > before + 0.2)
     assert node.counts['joint_states'] == count
     node.set_parameters([Parameter('publish_joint_states', value=True)])
-    assert wait_for(lambda: node.counts['joint_states'] > count)
+    assert wait_until(lambda: node.counts['joint_states'] > count)
 
 
 def test_bad_initial_yaw_exits_with_one_line():

@@ -2,9 +2,6 @@
 
 from dataclasses import dataclass
 import math
-import os
-import threading
-import time
 
 from binaural_ssl.errors import ParameterError
 from binaural_ssl.nodes.conversions import stereo_to_msg
@@ -14,16 +11,19 @@ from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
 import pytest
 import rclpy
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
-from ros_test_utils import domain_id
+import ros_test_utils
+from ros_test_utils import wait_until
 from rosgraph_msgs.msg import Clock
 import scipy.signal
 from std_msgs.msg import Float32MultiArray, Int16MultiArray
 
 pytestmark = pytest.mark.ros
 BINS_DEG = np.arange(-90.0, 91.0, 15.0)
+
+# The shared fixtures (assigned, so that flake8 does not see unused imports).
+ros_domain = ros_test_utils.ros_domain
+ros = ros_test_utils.ros
 
 
 @dataclass
@@ -78,65 +78,6 @@ class FakeLocalizer:
         return out
 
 
-class Harness:
-    """A private context, the node under test, a probe node and a spinning executor."""
-
-    def __init__(self):
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=domain_id())
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.probe = rclpy.create_node('probe', context=self.context)
-        self.executor.add_node(self.probe)
-        self.nodes = []
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-
-    def _spin(self):
-        try:
-            self.executor.spin()
-        except Exception:   # noqa: B902 - shutdown races end the spin
-            pass
-
-    def add(self, node):
-        """Spin ``node`` too; return it."""
-        self.nodes.append(node)
-        self.executor.add_node(node)
-        return node
-
-    def collect(self, msg_type, topic):
-        """Subscribe the probe to ``topic``; return the list that fills up."""
-        received = []
-        self.probe.create_subscription(msg_type, topic, received.append, 10)
-        return received
-
-    def close(self):
-        """Stop spinning and tear everything down."""
-        self.executor.shutdown(timeout_sec=2.0)
-        self.thread.join(timeout=5.0)
-        for node in self.nodes + [self.probe]:
-            node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-
-
-def wait_for(predicate, timeout_s=10.0):
-    """Poll ``predicate`` until true; False on timeout."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.01)
-    return predicate()
-
-
-@pytest.fixture
-def ros():
-    """Give a harness and tear it down."""
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    harness = Harness()
-    yield harness
-    harness.close()
-
-
 def make_node(ros, *, overrides=(), azimuth_deg=30.0, model_rate_hz=16000):
     """Start an SslNode with a FakeLocalizer; return (node, list of fakes built)."""
     built = []
@@ -156,7 +97,7 @@ def make_node(ros, *, overrides=(), azimuth_deg=30.0, model_rate_hz=16000):
 def audio_publisher(ros):
     """Return a publisher of /audio/stereo on the probe, once the node has subscribed."""
     pub = ros.probe.create_publisher(Int16MultiArray, '/audio/stereo', 50)
-    assert wait_for(lambda: pub.get_subscription_count() > 0)
+    assert wait_until(lambda: pub.get_subscription_count() > 0)
     return pub
 
 
@@ -203,16 +144,16 @@ def test_publishes_pose_posterior_and_stamp_from_the_audio_clock(ros):
     """Sim time 100 s: windows are stamped anchor + t_end, orientation = yaw about z."""
     node, built = make_node(ros, overrides=[('use_sim_time', True)], azimuth_deg=30.0)
     clock_pub = ros.probe.create_publisher(Clock, '/clock', 10)
-    assert wait_for(lambda: clock_pub.get_subscription_count() > 0)
+    assert wait_until(lambda: clock_pub.get_subscription_count() > 0)
     clock_pub.publish(Clock(clock=rclpy.time.Time(seconds=100).to_msg()))
-    assert wait_for(lambda: node.get_clock().now().nanoseconds == 100 * 10 ** 9)
+    assert wait_until(lambda: node.get_clock().now().nanoseconds == 100 * 10 ** 9)
     poses = ros.collect(PoseWithCovarianceStamped, '/ssl/azimuth')
     posteriors = ros.collect(Float32MultiArray, '/ssl/posterior')
     pub = audio_publisher(ros)
     audio = tone(16000)                          # 1 s: windows end at 0.5, 0.75, 1.0 s
     for start in range(0, 16000, 1000):
         pub.publish(stereo_to_msg(audio[start:start + 1000]))
-    assert wait_for(lambda: len(poses) == 3 and len(posteriors) == 3)
+    assert wait_until(lambda: len(poses) == 3 and len(posteriors) == 3)
     stamps = [p.header.stamp.sec + p.header.stamp.nanosec * 1e-9 for p in poses]
     anchor = 100.0 - 1000 / 16000                # first chunk arrived at 100 s, lasted 62.5 ms
     np.testing.assert_allclose(stamps, [anchor + 0.5, anchor + 0.75, anchor + 1.0], atol=1e-6)
@@ -230,10 +171,10 @@ def test_publishes_pose_posterior_and_stamp_from_the_audio_clock(ros):
     # A jump of the clock (a gap in the audio) re-anchors and resets the localizer.
     resets = built[-1].resets
     clock_pub.publish(Clock(clock=rclpy.time.Time(seconds=200).to_msg()))
-    assert wait_for(lambda: node.get_clock().now().nanoseconds == 200 * 10 ** 9)
+    assert wait_until(lambda: node.get_clock().now().nanoseconds == 200 * 10 ** 9)
     for start in range(0, 16000, 1000):
         pub.publish(stereo_to_msg(audio[start:start + 1000]))
-    assert wait_for(lambda: len(poses) == 6)
+    assert wait_until(lambda: len(poses) == 6)
     assert node.gaps == 1 and built[-1].resets == resets + 1
     second = poses[3].header.stamp.sec + poses[3].header.stamp.nanosec * 1e-9
     assert second == pytest.approx(200.0 - 1000 / 16000 + 0.5, abs=1e-6)
@@ -246,7 +187,7 @@ def test_silence_is_not_published(ros):
     pub = audio_publisher(ros)
     for _ in range(16):
         pub.publish(stereo_to_msg(np.zeros((1024, 2), np.int16)))
-    assert wait_for(lambda: node.windows >= 3)
+    assert wait_until(lambda: node.windows >= 3)
     assert node.published == 0 and poses == []
 
 
@@ -269,11 +210,11 @@ def test_malformed_messages_are_counted_and_dropped(ros):
     bad.append(stereo_to_msg(np.zeros((0, 2), np.int16)))
     for msg in bad:
         pub.publish(msg)
-    assert wait_for(lambda: node.dropped_malformed == len(bad))
+    assert wait_until(lambda: node.dropped_malformed == len(bad))
     audio = tone(16000)
     for start in range(0, 16000, 1024):
         pub.publish(stereo_to_msg(audio[start:start + 1024]))
-    assert wait_for(lambda: len(poses) == 3)
+    assert wait_until(lambda: len(poses) == 3)
     assert node.dropped_malformed == len(bad)
 
 
@@ -285,8 +226,8 @@ def test_other_topic_rate_is_resampled_to_the_model_rate(ros):
     audio = tone(52800, rate=48000)             # 1.1 s: windows end at 0.5, 0.75, 1.0 s
     for start in range(0, 52800, 3000):
         pub.publish(stereo_to_msg(audio[start:start + 3000]))
-    assert wait_for(lambda: len(poses) == 3)
-    assert wait_for(lambda: 17600 - 20 < built[-1].frames_seen <= 17600)
+    assert wait_until(lambda: len(poses) == 3)
+    assert wait_until(lambda: 17600 - 20 < built[-1].frames_seen <= 17600)
 
 
 def test_parameters_are_validated_by_the_core(ros):

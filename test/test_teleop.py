@@ -16,9 +16,14 @@ from binaural_ssl.nodes.head_controller_node import HeadControllerNode
 from binaural_ssl.nodes.teleop import ControllerUnavailable, TeleopNode
 import pytest
 from rclpy.parameter import Parameter
-from ros_test_utils import domain_id
+import ros_test_utils
+from ros_test_utils import domain_id, wait_until
 from sensor_msgs.msg import JointState
-from test_head_controller_node import Harness, joint_state, wait_for
+from test_head_controller_node import joint_state
+
+# The shared fixtures (assigned, so that flake8 does not see unused imports).
+ros_domain = ros_test_utils.ros_domain
+ros = ros_test_utils.ros
 
 
 def test_decode_keys():
@@ -84,15 +89,6 @@ def test_render_shows_the_head_state():
         assert part in text
 
 
-@pytest.fixture
-def ros():
-    """Give a harness (private context, probe, executor) and tear it down."""
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    harness = Harness()
-    yield harness
-    harness.close()
-
-
 @contextlib.contextmanager
 def feeding_joint_states(ros, yaw_deg=0.0):
     """Publish fresh /joint_states at 50 Hz from the probe while inside the block."""
@@ -125,16 +121,16 @@ def test_node_sends_goals_and_parameters_to_the_controller(ros):
         Parameter('mode', value='hold')]))
     teleop = ros.add(TeleopNode(context=ros.context, spin=sleep_spin))
     with feeding_joint_states(ros):
-        assert wait_for(lambda: not controller.core.joint_states_stale, 5.0)
+        assert wait_until(lambda: not controller.core.joint_states_stale, 5.0)
         teleop.send_goal(120.0, timeout_s=5.0)
-        assert wait_for(lambda: controller.core.target_rad is not None)
+        assert wait_until(lambda: controller.core.target_rad is not None)
         assert math.degrees(controller.core.target_rad) == pytest.approx(90.0)
         teleop.set_parameters_on_controller({'mode': 'listen', 'listening_offset_deg': 45.0})
         assert controller.core.config.mode == 'listen'
         assert controller.core.config.listening_offset_deg == 45.0
         with pytest.raises(AuditionError, match="mode='dance': mode must be one of"):
             teleop.set_parameters_on_controller({'mode': 'dance'})
-        assert wait_for(lambda: teleop.status.get('mode') == 'listen', 5.0)
+        assert wait_until(lambda: teleop.status.get('mode') == 'listen', 5.0)
 
 
 @pytest.mark.ros
@@ -231,19 +227,19 @@ def test_keyboard_ui_in_a_pty_drives_the_controller(ros):
         try:
             assert ui.read_until(b'mode: track'), ui.output.decode(errors='replace')
             # Discovery of the controller's service across processes takes a moment.
-            assert wait_for(lambda: controller.count_subscribers('/head/goal') >= 1, 10.0)
+            assert wait_until(lambda: controller.count_subscribers('/head/goal') >= 1, 10.0)
             deadline = time.monotonic() + 15.0
             while controller.core.config.mode != 'listen' and time.monotonic() < deadline:
                 ui.press(b'm')
-                wait_for(lambda: controller.core.config.mode == 'listen', 1.0)
+                wait_until(lambda: controller.core.config.mode == 'listen', 1.0)
             assert controller.core.config.mode == 'listen'
             assert ui.read_until(b'mode: listen')
             ui.press(b'-25\r')
-            assert wait_for(lambda: controller.core.target_rad is not None, 10.0)
+            assert wait_until(lambda: controller.core.target_rad is not None, 10.0)
             assert math.degrees(controller.core.target_rad) == pytest.approx(-25.0)
             assert ui.read_until(b'target: -25.0 deg')
             ui.press(b'\x1b[D')   # nudge left from the target: -15
-            assert wait_for(lambda: abs(math.degrees(controller.core.target_rad) + 15.0) < 1e-6)
+            assert wait_until(lambda: abs(math.degrees(controller.core.target_rad) + 15.0) < 1e-6)
             ui.press(b'q')
         finally:
             code = ui.close()

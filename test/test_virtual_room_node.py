@@ -1,7 +1,6 @@
 """virtual_room_node in-process: playlist, chunks, ground truth, head yaw (fake renderer)."""
 
 import math
-import os
 
 from binaural_ssl.errors import ParameterError
 from binaural_ssl.nodes.conversions import msg_to_stereo
@@ -9,11 +8,16 @@ from binaural_ssl.nodes.virtual_room_node import build_playlist, Source, Virtual
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
+import ros_test_utils
+from ros_test_utils import wait_until
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Int16MultiArray, String
-from test_ssl_node import Harness, wait_for
 
 pytestmark = pytest.mark.ros
+
+# The shared fixtures (assigned, so that flake8 does not see unused imports).
+ros_domain = ros_test_utils.ros_domain
+ros = ros_test_utils.ros
 SOURCES = [Source(f'sentence {i}', 'kal', np.full(1600, 0.1, np.float32), 16000)
            for i in range(5)]
 
@@ -49,15 +53,6 @@ class FakeRenderer:
         return out
 
 
-@pytest.fixture
-def ros():
-    """Give a harness and tear it down."""
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    harness = Harness()
-    yield harness
-    harness.close()
-
-
 def test_playlist_follows_the_speaker_sequence_and_is_seeded():
     """Two sentences per loudspeaker in sequence, sentences cycle, same seed same order."""
     speakers = [-90.0, 0.0, 90.0]
@@ -91,16 +86,16 @@ def test_node_publishes_chunks_truth_and_follows_the_head_yaw(ros):
         renderer_factory=factory, source_loader=lambda sentences, voices: SOURCES,
         context=ros.context, parameter_overrides=[Parameter(n, value=v) for n, v in overrides]))
     joint_pub = ros.probe.create_publisher(JointState, '/joint_states', 10)
-    assert wait_for(lambda: joint_pub.get_subscription_count() > 0)
+    assert wait_until(lambda: joint_pub.get_subscription_count() > 0)
     joint_pub.publish(JointState(name=['neck_yaw'], position=[math.radians(-30.0)]))
-    assert wait_for(lambda: node.joint_states == 1)
+    assert wait_until(lambda: node.joint_states == 1)
     audio = ros.collect(Int16MultiArray, '/audio/stereo')
     truth = ros.collect(Float64, '/scene/source_azimuth')
     utterances = ros.collect(String, '/scene/utterance')
-    assert wait_for(lambda: node.finished and len(utterances) == 2, timeout_s=20.0)
+    assert wait_until(lambda: node.finished and len(utterances) == 2, timeout_s=20.0)
     assert renderers[0].played == [-30.0, 30.0]               # PAPER_AZIMUTHS_DEG[4], [8]
     assert [u.data for u in utterances] == [i.source.text for i in node.playlist]
-    assert wait_for(lambda: len(truth) >= 2)
+    assert wait_until(lambda: len(truth) >= 2)
     assert {round(math.degrees(t.data)) for t in truth} == {-30, 30}
     frames = [msg_to_stereo(m) for m in audio]
     assert all(f.shape == (512, 2) for f in frames)
