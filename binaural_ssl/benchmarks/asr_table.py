@@ -30,10 +30,12 @@ from binaural_ssl.domain import CONFIG_DIR, default_domain_path, load_domain
 from binaural_ssl.errors import AuditionError
 import numpy as np
 
-ROWS = ('Sp + NG (raw)', 'Sp + FSG', 'Sp + WoLi (word list)', 'DOCKS 1-best', 'DOCKS 10-best')
+ROWS = ('Sp + NG (raw)', 'Sp + FSG', 'Sp + WoLi (word list)', 'DOCKS 1-best', 'DOCKS 10-best',
+        'DOCKS 10-best + Sp-FSG')
 CONDITIONS = ('clean', 'binaural')
 PAD_S = 0.5
 MAX_FRR = 0.05
+ROOM_DEFAULTS = {'azimuth_deg': 50.0, 'rt60_s': 0.3, 'speech_db': 60.0, 'noise_db': 45.0}
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -53,12 +55,20 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument('--calib-voices', default=None,
                         help='comma-separated voices for threshold calibration '
                              '(default: 2 of tts.TRAIN_VOICES in quick mode, all in full)')
-    parser.add_argument('--azimuth-deg', type=float, default=45.0,
+    parser.add_argument('--condition', choices=('free', 'room'), default='free',
+                        help='free: Table I in the free field (default); room: the '
+                             "closed-loop demo's condition (KEMAR in a room, shipped "
+                             'utterances, pure DOCKS vs. the grammar-hypothesis mode)')
+    parser.add_argument('--azimuth-deg', type=float, default=None,
                         help='head-relative talker azimuth of the binaural condition '
-                             "(default 45, the paper's best listening angle)")
+                             "(default 45, the paper's best listening angle; room 50)")
     parser.add_argument('--speech-db', type=float, default=60.0, help='speech level, dB SPL')
-    parser.add_argument('--noise-db', type=float, default=40.0,
-                        help='fan ego noise level at the ears, dB SPL (default 40)')
+    parser.add_argument('--noise-db', type=float, default=None,
+                        help='fan ego noise level at the ears, dB SPL (default 40; room 45)')
+    parser.add_argument('--rt60', type=float, default=ROOM_DEFAULTS['rt60_s'],
+                        help='room reverberation time of --condition room, s (default 0.3)')
+    parser.add_argument('--repeats', type=int, default=2,
+                        help='renderings per utterance in --condition room (default 2)')
     parser.add_argument('--no-denoise', action='store_true',
                         help='skip spectral subtraction before decoding')
     parser.add_argument('--jobs', type=int, default=1, help='worker processes (default 1)')
@@ -135,7 +145,13 @@ def _run_item(item: tuple) -> dict:
         hypotheses = pipeline.engine.decode(ear) if detected else []
         texts = [h.text for h in hypotheses]
         match10 = pipeline.matcher.match(texts)
-        gap = _STATE['verifier'].verify(ear).gap if detected else -np.inf
+        verification = _STATE['verifier'].verify(ear) if detected else None
+        gap = verification.gap if detected else -np.inf
+        # "DOCKS + Sp-FSG": the grammar decode's sentence as one more hypothesis (pipeline's
+        # grammar_hypothesis mode), rejection on the N-best's distance to it and the gap.
+        combined = pipeline.decide(texts, grammar_sentence=(verification.grammar_sentence
+                                                            if verification else None),
+                                   grammar_hypothesis=True, reject_threshold=1.0, min_gap=None)
         chain_cpu_s = time.process_time() - t_cpu
         match1 = pipeline.matcher.match(texts[:1])
         fsg = _STATE['fsg'].decode(ear) if detected else []
@@ -151,7 +167,12 @@ def _run_item(item: tuple) -> dict:
             'docks10': match10.sentence or '',
             'docks10_norm_distance': (1.0 if match10.normalized_distance is None
                                       else match10.normalized_distance),
+            'docks_fsg': combined.candidate or '',
+            'docks_fsg_norm_distance': (1.0 if combined.normalized_distance is None
+                                        else combined.normalized_distance),
             'gap': float(gap) if np.isfinite(gap) else -1e6,
+            'grammar_complete': bool(verification) and _is_domain_sentence(
+                pipeline, verification.grammar_sentence),
         }
     return record
 
@@ -165,7 +186,8 @@ def _wer(reference: str, hypothesis: str) -> tuple[int, int]:
 
 def _table(records: list[dict], condition: str) -> dict[str, tuple[float, float]]:
     keys = {'Sp + NG (raw)': 'raw', 'Sp + FSG': 'fsg', 'Sp + WoLi (word list)': 'words',
-            'DOCKS 1-best': 'docks1', 'DOCKS 10-best': 'docks10'}
+            'DOCKS 1-best': 'docks1', 'DOCKS 10-best': 'docks10',
+            'DOCKS 10-best + Sp-FSG': 'docks_fsg'}
     out = {}
     inside = [r for r in records if r['in_domain']]
     for row, key in keys.items():
@@ -178,20 +200,22 @@ def _table(records: list[dict], condition: str) -> dict[str, tuple[float, float]
     return out
 
 
-def _decisions(records: list[dict], max_distance: float, min_gap: float | None):
-    """Yield (in_domain, correct, accepted) per record and condition."""
+def _decisions(records: list[dict], max_distance: float, min_gap: float | None,
+               key: str = 'docks10'):
+    """Yield (in_domain, correct, accepted) per record and condition (``key``: the system)."""
     for r in records:
         for condition in CONDITIONS:
             c = r[condition]
-            accepted = c['docks10_norm_distance'] <= max_distance and (
-                min_gap is None or c['gap'] >= min_gap)
-            yield r['in_domain'], c['docks10'] == r['text'], accepted
+            # The verification also fails on a partial grammar sentence (pipeline.decide).
+            accepted = c[f'{key}_norm_distance'] <= max_distance and (
+                min_gap is None or (c['gap'] >= min_gap and c['grammar_complete']))
+            yield r['in_domain'], c[key] == r['text'], accepted
 
 
 def _rates(records: list[dict], max_distance: float,
-           min_gap: float | None = None) -> tuple[float, float, float]:
+           min_gap: float | None = None, key: str = 'docks10') -> tuple[float, float, float]:
     """Return (FAR, FRR over all in-domain, FRR over correctly matched in-domain) in %."""
-    rows = list(_decisions(records, max_distance, min_gap))
+    rows = list(_decisions(records, max_distance, min_gap, key))
     ood = [a for i, _, a in rows if not i]
     ind = [a for i, _, a in rows if i]
     ind_ok = [a for i, ok, a in rows if i and ok]
@@ -200,20 +224,22 @@ def _rates(records: list[dict], max_distance: float,
             100.0 * (len(ind_ok) - sum(ind_ok)) / max(len(ind_ok), 1))
 
 
-def _calibrate(records: list[dict], *, use_gap: bool) -> tuple[float, float | None]:
+def _calibrate(records: list[dict], *, use_gap: bool,
+               key: str = 'docks10') -> tuple[float, float | None]:
     """
     Return the thresholds with the lowest FAR at FRR <= 5 % on the calibration records.
 
     FRR counts in-domain utterances that DOCKS matched correctly (rejecting a wrong match is
     a correct decision). ``use_gap`` adds the verification gap to the phoneme distance.
     """
-    dist = sorted({round(r[c]['docks10_norm_distance'], 4) for r in records for c in CONDITIONS})
+    dist = sorted({round(r[c][f'{key}_norm_distance'], 4) for r in records
+                   for c in CONDITIONS})
     gaps = (sorted({round(r[c]['gap'], 3) for r in records for c in CONDITIONS})
             if use_gap else [None])
     best = (math.inf, 1.0, None)
     for d in dist + [1.0]:
         for g in gaps:
-            far, _, frr_ok = _rates(records, d, g)
+            far, _, frr_ok = _rates(records, d, g, key)
             if frr_ok <= 100.0 * MAX_FRR and far < best[0]:
                 best = (far, d, g)
     return best[1], best[2]
@@ -273,6 +299,12 @@ def _main(args: argparse.Namespace) -> int:
     from binaural_ssl.speech.docks import DEFAULT_REJECT_THRESHOLD
     from binaural_ssl.speech.verify import DEFAULT_MIN_GAP
 
+    if args.condition == 'room':
+        return room_main(args)
+    if args.azimuth_deg is None:
+        args.azimuth_deg = 45.0
+    if args.noise_db is None:
+        args.noise_db = 40.0
     full = bool(args.full)
     domain = load_domain()
     ood_all = parse_domain((CONFIG_DIR / 'out_of_domain.txt').read_text(encoding='utf-8'),
@@ -322,27 +354,36 @@ def _main(args: argparse.Namespace) -> int:
     missed = sum(not r['binaural']['detected'] for r in records)
     print(f'binaural utterances not detected: {missed} of {len(records)}')
 
-    print('\nRejection (DOCKS 10-best; both conditions pooled; FRR(ok) counts only in-domain '
-          'utterances DOCKS matched correctly)')
-    for label, use_gap in (('phoneme distance only', False),
-                           ('distance + verification gap', True)):
-        max_d, min_g = _calibrate(records_calib, use_gap=use_gap)
-        far_c, _, frr_c = _rates(records_calib, max_d, min_g)
-        far, frr, frr_ok = _rates(records, max_d, min_g)
-        gap_text = '' if min_g is None else f', min gap {min_g:.2f}'
-        print(f'{label}: calibrated max distance {max_d:.3f}{gap_text} '
-              f'(train voices: FAR {far_c:.1f} %, FRR(ok) {frr_c:.1f} %)')
-        print(f'  eval voices: FAR {far:.1f} % of {n_ood * 2} out-of-domain, FRR {frr:.1f} % '
-              f'of {n_in * 2} in-domain, FRR(ok) {frr_ok:.1f} %')
+    from binaural_ssl.speech.pipeline import GRAMMAR_MIN_GAP, GRAMMAR_REJECT_THRESHOLD
+
+    for system, key, default_d, default_g in (
+            ('DOCKS 10-best', 'docks10', DEFAULT_REJECT_THRESHOLD, DEFAULT_MIN_GAP),
+            ('DOCKS 10-best + Sp-FSG', 'docks_fsg', GRAMMAR_REJECT_THRESHOLD, GRAMMAR_MIN_GAP)):
+        print(f'\nRejection ({system}; both conditions pooled; FRR(ok) counts only in-domain '
+              'utterances matched correctly)')
+        for label, use_gap in (('phoneme distance only', False),
+                               ('distance + verification gap', True)):
+            max_d, min_g = _calibrate(records_calib, use_gap=use_gap, key=key)
+            far_c, _, frr_c = _rates(records_calib, max_d, min_g, key)
+            far, frr, frr_ok = _rates(records, max_d, min_g, key)
+            gap_text = '' if min_g is None else f', min gap {min_g:.2f}'
+            print(f'{label}: calibrated max distance {max_d:.3f}{gap_text} '
+                  f'(train voices: FAR {far_c:.1f} %, FRR(ok) {frr_c:.1f} %)')
+            print(f'  eval voices: FAR {far:.1f} % of {n_ood * 2} out-of-domain, FRR '
+                  f'{frr:.1f} % of {n_in * 2} in-domain, FRR(ok) {frr_ok:.1f} %')
+            for condition in CONDITIONS:
+                single = [{**r, **{c: r[condition] for c in CONDITIONS}} for r in records]
+                far_k, frr_k, frr_ok_k = _rates(single, max_d, min_g, key)
+                print(f'    {condition}: FAR {far_k:.1f} %, FRR {frr_k:.1f} %, '
+                      f'FRR(ok) {frr_ok_k:.1f} %')
+        far_d, frr_d, frr_ok_d = _rates(records, default_d, default_g, key)
+        print(f'package defaults (max distance {default_d:.2f}, min gap {default_g:.2f}) on '
+              f'eval voices: FAR {far_d:.1f} %, FRR {frr_d:.1f} %, FRR(ok) {frr_ok_d:.1f} %')
         for condition in CONDITIONS:
             single = [{**r, **{c: r[condition] for c in CONDITIONS}} for r in records]
-            far_k, frr_k, frr_ok_k = _rates(single, max_d, min_g)
+            far_k, frr_k, frr_ok_k = _rates(single, default_d, default_g, key)
             print(f'    {condition}: FAR {far_k:.1f} %, FRR {frr_k:.1f} %, '
                   f'FRR(ok) {frr_ok_k:.1f} %')
-    far_d, frr_d, frr_ok_d = _rates(records, DEFAULT_REJECT_THRESHOLD, DEFAULT_MIN_GAP)
-    print(f'package defaults (max distance {DEFAULT_REJECT_THRESHOLD:.2f}, min gap '
-          f'{DEFAULT_MIN_GAP:.2f}) on eval voices: FAR {far_d:.1f} %, FRR {frr_d:.1f} %, '
-          f'FRR(ok) {frr_ok_d:.1f} %')
 
     cpu = sum(r['binaural']['chain_cpu_s'] for r in records)
     dur = sum(r['binaural']['audio_s'] for r in records)
@@ -368,6 +409,248 @@ def _main(args: argparse.Namespace) -> int:
     if args.json:
         Path(args.json).write_text(json.dumps({'eval': records, 'calibration': records_calib},
                                               indent=1), encoding='utf-8')
+    return 0
+
+
+# --- The closed-loop demo's condition, in-process (``--condition room``) ---------------------
+
+def room_material(*, split: str = 'eval', n_ood: int | None = 8, ood_voice: str = 'flite_rms',
+                  ood_offset: int = 0) -> list[tuple[str, str, bool, np.ndarray, int]]:
+    """
+    Return ``(text, voice, in_domain, mono, rate)`` items of the room condition.
+
+    In-domain: the shipped utterances of ``split`` (``tts.shipped_utterances``); out of
+    domain: ``n_ood`` (None: all) sentences of ``config/out_of_domain.txt`` from ``ood_offset``
+    on, synthesized with ``ood_voice`` (cached under .cache/tts).
+    """
+    from binaural_ssl.domain import parse_domain
+    from binaural_ssl.sim import tts
+
+    items = []
+    for utterance in tts.shipped_utterances():
+        if utterance.split == split:
+            mono, rate = tts.load_utterance(utterance)
+            items.append((utterance.text, utterance.voice, True, mono, rate))
+    ood = parse_domain((CONFIG_DIR / 'out_of_domain.txt').read_text(encoding='utf-8'),
+                       source='config/out_of_domain.txt')
+    for text in ood[ood_offset:None if n_ood is None else ood_offset + n_ood]:
+        mono, rate = tts.synthesize(text, voice=ood_voice)
+        items.append((text, ood_voice, False, mono, rate))
+    return items
+
+
+def room_records(items, *, pipeline, seed: int = 2018, repeats: int = 1,
+                 azimuth_deg: float = ROOM_DEFAULTS['azimuth_deg'],
+                 rt60_s: float = ROOM_DEFAULTS['rt60_s'],
+                 speech_db: float = ROOM_DEFAULTS['speech_db'],
+                 noise_db: float = ROOM_DEFAULTS['noise_db']) -> list[dict]:
+    """
+    Render every item in the room and recognize it with ``pipeline`` (a ``SpeechPipeline``).
+
+    Each item is rendered ``repeats`` times (other room tail and fan noise per seed) with the
+    KEMAR head at ``azimuth_deg`` in a ``RoomConfig(rt60_s)`` room, cut by the utterance
+    detector (first to last detected utterance) and recognized. Returns one dict per
+    rendering: text, voice, in_domain, detected and the ``RecognitionResult.to_dict()``.
+    """
+    from binaural_ssl.audio import resample
+    from binaural_ssl.sim.render import render_source
+    from binaural_ssl.sim.room import RoomConfig
+    from binaural_ssl.speech.detector import UtteranceDetector
+
+    room = RoomConfig(rt60_s=rt60_s)
+    pad = np.zeros(int(PAD_S * 16000), np.float32)
+    records = []
+    for k, (text, voice, in_domain, mono, rate) in enumerate(items):
+        mono16 = resample(np.asarray(mono, np.float32), from_rate_hz=rate, to_rate_hz=16000)
+        for rep in range(repeats):
+            rng = np.random.default_rng(seed + 1000 * rep + k)
+            binaural = render_source(np.concatenate([pad, mono16, pad]), source_rate_hz=16000,
+                                     azimuth_deg=azimuth_deg, room=room,
+                                     speech_db_spl=speech_db, ego_noise_db_spl=noise_db,
+                                     rng=rng)
+            detector = UtteranceDetector(sample_rate_hz=16000)
+            utterances = detector.push(binaural) + detector.flush()
+            record = {'text': text, 'voice': voice, 'in_domain': in_domain, 'repeat': rep,
+                      'detected': bool(utterances), 'result': None}
+            if utterances:
+                start = int(round(utterances[0].start_s * 16000))
+                end = int(round(utterances[-1].end_s * 16000))
+                result = pipeline.recognize(binaural[start:end],
+                                            start_s=utterances[0].start_s,
+                                            end_s=utterances[-1].end_s,
+                                            noise_floor=utterances[0].noise_floor)
+                record['result'] = result.to_dict()
+            records.append(record)
+    return records
+
+
+def room_summary(records: list[dict]) -> dict[str, float]:
+    """
+    Return the room figures in % of the renderings.
+
+    ``ser``: in-domain utterances not recognized as their sentence (rejections count as
+    errors); ``accept``: in-domain accepted; ``correct``: in-domain accepted and right;
+    ``wrong_accept``: in-domain accepted but wrong; ``candidate_ser``: closest sentence wrong
+    (no rejection); ``far``: out-of-domain accepted.
+    """
+    ind = [r for r in records if r['in_domain']]
+    ood = [r for r in records if not r['in_domain']]
+
+    def said(r):
+        return r['result']['sentence'] if r['result'] else None
+
+    def candidate(r):
+        return r['result']['candidate'] if r['result'] else None
+
+    n_in, n_ood = max(len(ind), 1), max(len(ood), 1)
+    correct = sum(said(r) == r['text'] for r in ind)
+    accepted = sum(said(r) is not None for r in ind)
+    return {'n_in': len(ind), 'n_ood': len(ood),
+            'ser': 100.0 * (len(ind) - correct) / n_in,
+            'accept': 100.0 * accepted / n_in,
+            'correct': 100.0 * correct / n_in,
+            'wrong_accept': 100.0 * (accepted - correct) / n_in,
+            'candidate_ser': 100.0 * sum(candidate(r) != r['text'] for r in ind) / n_in,
+            'far': 100.0 * sum(said(r) is not None for r in ood) / n_ood}
+
+
+def print_room_summary(label: str, summary: dict[str, float]) -> None:
+    """Print one line of room figures."""
+    print(f'{label}: SER {summary["ser"]:.1f} % of {summary["n_in"]} in-domain '
+          f'(accepted {summary["accept"]:.1f} %, accepted right {summary["correct"]:.1f} %, '
+          f'accepted wrong {summary["wrong_accept"]:.1f} %, closest-sentence SER '
+          f'{summary["candidate_ser"]:.1f} %); FAR {summary["far"]:.1f} % of '
+          f'{summary["n_ood"]} out-of-domain', flush=True)
+
+
+def room_decisions(records: list[dict], *, pipeline, **overrides) -> list[dict]:
+    """
+    Return ``records`` re-decided by ``pipeline.decide(**overrides)`` from their decodes.
+
+    The records must come from a pipeline that ran the grammar decode (``grammar_hypothesis``
+    on), so that every rendering has its N-best, grammar sentence and gap.
+    """
+    out = []
+    for r in records:
+        res = r['result']
+        if res is None:
+            out.append(r)
+            continue
+        gap = res['verification_gap']
+        decision = pipeline.decide(res['hypotheses'], grammar_sentence=res['grammar_sentence'],
+                                   gap=-1e6 if gap is None else gap, **overrides)
+        out.append({**r, 'result': {**res, 'candidate': decision.candidate,
+                                    'sentence': decision.candidate if decision.accepted
+                                    else None}})
+    return out
+
+
+def _is_domain_sentence(pipeline, sentence: str | None) -> bool:
+    from binaural_ssl.errors import DataFormatError
+
+    try:
+        pipeline.matcher.index(sentence or '')
+    except DataFormatError:
+        return False
+    return True
+
+
+def room_calibrate(records: list[dict], *, pipeline, grammar_hypothesis: bool,
+                   max_frr: float = 100.0 * MAX_FRR) -> tuple[float, float]:
+    """
+    Return ``(max distance, min gap)`` with the lowest FAR at FRR(ok) <= ``max_frr`` %.
+
+    FRR(ok) counts renderings whose chosen sentence is right but rejected (rejecting a wrong
+    choice is correct). Ties in FAR go to the loosest thresholds (fewest right rejected).
+    """
+    evidence = []
+    for r in records:
+        if r['result'] is None:
+            continue
+        res = r['result']
+        gap = res['verification_gap']
+        probe = pipeline.decide(res['hypotheses'], grammar_sentence=res['grammar_sentence'],
+                                gap=gap, grammar_hypothesis=grammar_hypothesis,
+                                reject_threshold=1.0, min_gap=None)
+        # A partial grammar sentence fails the verification at any gap (SpeechPipeline.decide).
+        complete = _is_domain_sentence(pipeline, res['grammar_sentence'])
+        evidence.append((r['in_domain'], probe.candidate == r['text'],
+                         1.0 if probe.normalized_distance is None
+                         else probe.normalized_distance,
+                         -1e6 if gap is None or not complete else gap))
+    n_ok = max(sum(1 for i, ok, _, _ in evidence if i and ok), 1)
+    n_ood = max(sum(1 for i, _, _, _ in evidence if not i), 1)
+    dists = sorted({round(d, 4) for _, _, d, _ in evidence} | {1.0})
+    gaps = sorted({round(g, 3) for _, _, _, g in evidence})
+    best = (math.inf, 0, 1.0, gaps[0] if gaps else 0.0)
+    for d in dists:
+        for g in gaps:
+            frr = 100.0 * sum(1 for i, ok, dd, gg in evidence
+                              if i and ok and not (dd <= d and gg >= g)) / n_ok
+            if frr > max_frr:
+                continue
+            far = 100.0 * sum(1 for i, _, dd, gg in evidence
+                              if not i and dd <= d and gg >= g) / n_ood
+            key = (far, frr)
+            if key < best[:2]:
+                best = (far, frr, d, g)
+    return best[2], best[3]
+
+
+def room_main(args: argparse.Namespace) -> int:
+    """Measure the closed-loop demo's condition (``--condition room``); return 0."""
+    from binaural_ssl.speech.pipeline import SpeechPipeline
+
+    options = {'azimuth_deg': args.azimuth_deg if args.azimuth_deg is not None
+               else ROOM_DEFAULTS['azimuth_deg'],
+               'rt60_s': args.rt60, 'speech_db': args.speech_db,
+               'noise_db': args.noise_db if args.noise_db is not None
+               else ROOM_DEFAULTS['noise_db']}
+    n_ood = args.ood or 8
+    print(f'# binaural-ssl benchmark asr --condition room: KEMAR in a room RT60 '
+          f'{options["rt60_s"]:g} s, azimuth {options["azimuth_deg"]:g} deg, speech '
+          f'{options["speech_db"]:g} dB SPL, fan {options["noise_db"]:g} dB SPL, '
+          f'{args.repeats} rendering(s) per utterance; eval: shipped eval utterances + '
+          f'the first {n_ood} out-of-domain sentences (flite_rms); calibration: shipped train '
+          f'utterances + the other out-of-domain sentences (flite_awb)', flush=True)
+    t0 = time.time()
+    # One decode pass with every piece of evidence; the decision rules are applied after.
+    pipeline = SpeechPipeline(load_domain(), denoise=not args.no_denoise,
+                              grammar_hypothesis=True, reject_threshold=1.0, min_gap=None)
+    evaluation = room_records(room_material(split='eval', n_ood=n_ood), pipeline=pipeline,
+                              seed=args.seed, repeats=args.repeats, **options)
+    calibration = room_records(room_material(split='train', n_ood=None, ood_offset=n_ood,
+                                             ood_voice='flite_awb'),
+                               pipeline=pipeline, seed=args.seed + 500, repeats=args.repeats,
+                               **options)
+    from binaural_ssl.speech.docks import DEFAULT_REJECT_THRESHOLD
+    from binaural_ssl.speech.pipeline import GRAMMAR_MIN_GAP, GRAMMAR_REJECT_THRESHOLD
+    from binaural_ssl.speech.verify import DEFAULT_MIN_GAP
+
+    for label, combine, default_d, default_g in (
+            ('pure DOCKS (general-LM 10-best)', False, DEFAULT_REJECT_THRESHOLD,
+             DEFAULT_MIN_GAP),
+            ('DOCKS + Sp-HMM + FSG (grammar sentence as hypothesis)', True,
+             GRAMMAR_REJECT_THRESHOLD, GRAMMAR_MIN_GAP)):
+        print(f'\n{label}')
+        for what, records in (('eval', evaluation), ('train', calibration)):
+            print_room_summary(f'  {what}, no rejection', room_summary(room_decisions(
+                records, pipeline=pipeline, grammar_hypothesis=combine, reject_threshold=1.0,
+                min_gap=None)))
+            print_room_summary(f'  {what}, package defaults (distance {default_d:.2f}, gap '
+                               f'{default_g:.2f})', room_summary(room_decisions(
+                                   records, pipeline=pipeline, grammar_hypothesis=combine,
+                                   reject_threshold=default_d, min_gap=default_g)))
+        max_d, min_g = room_calibrate(calibration, pipeline=pipeline,
+                                      grammar_hypothesis=combine)
+        print_room_summary(f'  eval, calibrated on train (distance {max_d:.3f}, gap '
+                           f'{min_g:.2f})', room_summary(room_decisions(
+                               evaluation, pipeline=pipeline, grammar_hypothesis=combine,
+                               reject_threshold=max_d, min_gap=min_g)))
+    if args.json:
+        Path(args.json).write_text(json.dumps({'eval': evaluation, 'calibration': calibration},
+                                              indent=1), encoding='utf-8')
+    print(f'wall time {time.time() - t0:.0f} s')
     return 0
 
 

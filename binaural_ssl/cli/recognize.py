@@ -23,31 +23,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='ear policy: louder (default), left, right, mix (average)')
     parser.add_argument('--nbest', type=int, default=10, help='N-best hypotheses (default 10)')
     parser.add_argument('--reject-threshold', type=float, default=None,
-                        help='largest accepted normalised phoneme distance (default '
-                             'DEFAULT_REJECT_THRESHOLD of binaural_ssl.speech.docks)')
+                        help='largest accepted normalised phoneme distance (default: '
+                             'the calibrated one of the decision mode)')
     parser.add_argument('--min-gap', type=float, default=None,
-                        help='smallest accepted grammar-verification gap per frame (default '
-                             'DEFAULT_MIN_GAP of binaural_ssl.speech.verify)')
+                        help='smallest accepted grammar-verification gap per frame (default: '
+                             'the calibrated one of the decision mode)')
     parser.add_argument('--no-verify', action='store_true',
-                        help='reject by the phoneme distance only (no verification decode)')
+                        help='reject by the phoneme distance only (no gap test)')
+    parser.add_argument('--pure-docks', action='store_true',
+                        help="the paper's pure DOCKS: the general-LM N-best only, without the "
+                             "grammar decode's sentence as a hypothesis")
     parser.add_argument('--json', action='store_true', help='one JSON object per line')
 
 
 def run(args: argparse.Namespace) -> int:
     """Recognize the file and print one line per utterance."""
     from binaural_ssl.domain import load_domain
-    from binaural_ssl.speech.docks import DEFAULT_REJECT_THRESHOLD
-    from binaural_ssl.speech.pipeline import recognize_file
+    from binaural_ssl.speech.pipeline import DEFAULT, recognize_file
 
     domain = load_domain(args.domain)
-    threshold = (DEFAULT_REJECT_THRESHOLD if args.reject_threshold is None
-                 else args.reject_threshold)
-    from binaural_ssl.speech.verify import DEFAULT_MIN_GAP
-
-    min_gap = None if args.no_verify else (
-        DEFAULT_MIN_GAP if args.min_gap is None else args.min_gap)
+    min_gap = None if args.no_verify else (DEFAULT if args.min_gap is None else args.min_gap)
     results = recognize_file(args.file, domain=domain, channel=args.channel,
-                             nbest=args.nbest, reject_threshold=threshold, min_gap=min_gap)
+                             nbest=args.nbest, reject_threshold=args.reject_threshold,
+                             min_gap=min_gap, grammar_hypothesis=not args.pure_docks)
     if not results:
         raise AudioFormatError(f'{args.file}: no utterance detected (only noise or silence)')
     for result in results:

@@ -101,6 +101,7 @@ class DocksMatcher:
         self.sentences = sentences
         self.encoded = [self.dictionary.encode(s) for s in sentences]
         self._lengths = np.array([max(len(e), 1) for e in self.encoded], dtype=np.float64)
+        self._index: dict[str, int] | None = None
 
     def encode_hypotheses(self, hypotheses: list[str]) -> list[str]:
         """Return the phoneme strings of (normalised) hypotheses, empty ones removed."""
@@ -114,6 +115,29 @@ class DocksMatcher:
             return np.zeros((0, len(self.sentences)), dtype=np.int32)
         return cdist(encoded, self.encoded, scorer=Levenshtein.distance, dtype=np.int32,
                      workers=1)
+
+    def distance_to(self, hypotheses: list[str], sentence: str) -> tuple[int | None, float]:
+        """
+        Return the phoneme distance of the closest hypothesis to a domain ``sentence``.
+
+        Returns ``(distance, normalised distance)``; ``(None, 1.0)`` without hypotheses.
+        Raises ``DataFormatError`` when ``sentence`` is not a domain sentence.
+        """
+        index = self.index(sentence)
+        dist = self.distances(hypotheses)
+        if dist.shape[0] == 0:
+            return None, 1.0
+        d = int(dist[:, index].min())
+        return d, float(d / self._lengths[index])
+
+    def index(self, sentence: str) -> int:
+        """Return the position of a domain sentence (normalised first)."""
+        if self._index is None:
+            self._index = {s: i for i, s in enumerate(self.sentences)}
+        try:
+            return self._index[normalize_sentence(sentence)]
+        except KeyError:
+            raise DataFormatError(f'{sentence!r} is not a domain sentence') from None
 
     def match(self, hypotheses: list[str]) -> Match:
         """

@@ -3,6 +3,18 @@ The speech chain: utterance audio -> ear selection -> recognizer N-best -> DOCKS
 
 ``SpeechPipeline`` recognizes one detected utterance; ``recognize_file`` runs the utterance
 detector over a stereo file and recognizes every utterance it finds.
+
+Two decision modes (``grammar_hypothesis``):
+
+- ``True`` (default), the paper's Table I row "Go + Sp-HMM + FSG": the sentence of the
+  grammar-constrained decode (which ``GrammarVerifier`` runs anyway for its score gap) joins
+  the general-LM N-best as one more DOCKS hypothesis. Being a domain sentence it is at phoneme
+  distance 0, so DOCKS returns it; the domain-independent N-best then serves as evidence for
+  rejection: the phoneme distance of its closest hypothesis to that sentence must not exceed
+  ``reject_threshold`` and the grammar's score gap must reach ``min_gap``.
+- ``False``, the paper's pure DOCKS ("Go + SeLi"): the domain sentence closest in phoneme
+  space to any hypothesis of the general-LM N-best, rejected above ``reject_threshold`` or
+  (when verification is on) below ``min_gap``.
 """
 
 from dataclasses import dataclass, field
@@ -12,7 +24,7 @@ import time
 
 from binaural_ssl.audio import read_stereo_wav, resample, validate_sample_rate, validate_stereo
 from binaural_ssl.domain import load_domain
-from binaural_ssl.errors import AudioFormatError, ParameterError
+from binaural_ssl.errors import AudioFormatError, DataFormatError, ParameterError
 from binaural_ssl.speech.channels import POLICIES, select_channel
 from binaural_ssl.speech.detector import DetectorConfig, UtteranceDetector
 from binaural_ssl.speech.docks import DEFAULT_REJECT_THRESHOLD, DocksConfig, DocksMatcher
@@ -26,6 +38,33 @@ import numpy.typing as npt
 # Peak level below which a whole file counts as digital silence (about -90 dBFS).
 SILENCE_PEAK = 3e-5
 
+# Rejection defaults of the grammar-hypothesis mode: the general-LM N-best's normalised
+# phoneme distance to the grammar sentence, and the verification gap; calibrated on the
+# train voices of `binaural-ssl benchmark asr --condition room` (README, "Rejection").
+GRAMMAR_REJECT_THRESHOLD = 0.54
+GRAMMAR_MIN_GAP = 7.35
+# ``min_gap`` value meaning "the calibrated default of the decision mode".
+DEFAULT = 'default'
+
+
+@dataclass(frozen=True)
+class Decision:
+    """
+    The sentence chosen for an utterance and whether it is accepted (``SpeechPipeline.decide``).
+
+    ``candidate`` is the chosen domain sentence (also when rejected), ``distance`` and
+    ``normalized_distance`` the general-LM N-best's phoneme distance to it, ``docks_sentence``
+    the pure-DOCKS choice from the N-best alone, ``reason`` why it was rejected.
+    """
+
+    candidate: str | None
+    accepted: bool
+    distance: int | None
+    normalized_distance: float | None
+    confidence: float
+    reason: str | None
+    docks_sentence: str | None
+
 
 @dataclass
 class RecognitionResult:
@@ -35,7 +74,9 @@ class RecognitionResult:
     ``sentence`` is the matched domain sentence or ``None`` when rejected; ``candidate`` is
     the closest sentence even when rejected; ``distance`` the phoneme Levenshtein distance;
     ``confidence`` 0..1; ``reason`` why it was rejected; ``gap`` the verification score gap
-    (``binaural_ssl.speech.verify``, None when not computed); ``decode_s`` the processing time.
+    (``binaural_ssl.speech.verify``, None when not computed); ``grammar_sentence`` the sentence
+    of the grammar-constrained decode (None when not run); ``docks_sentence`` the pure-DOCKS
+    choice from the general-LM N-best; ``decode_s`` the processing time.
     """
 
     start_s: float
@@ -49,6 +90,8 @@ class RecognitionResult:
     reason: str | None = None
     candidate: str | None = None
     gap: float | None = None
+    grammar_sentence: str | None = None
+    docks_sentence: str | None = None
     decode_s: float = 0.0
 
     @property
@@ -75,6 +118,8 @@ class RecognitionResult:
             'verification_gap': (None if self.gap is None or not math.isfinite(self.gap)
                                  else round(self.gap, 3)),
             'reason': self.reason,
+            'grammar_sentence': self.grammar_sentence,
+            'docks_candidate': self.docks_sentence,
         }
 
 
@@ -93,7 +138,9 @@ class SpeechPipeline:
     nbest
         Hypotheses used by DOCKS (the paper: 10).
     reject_threshold
-        DOCKS rejection threshold (normalised phoneme distance).
+        Largest accepted normalised phoneme distance (of the N-best to the chosen sentence);
+        ``None`` = the mode's calibrated default (``GRAMMAR_REJECT_THRESHOLD`` or
+        ``binaural_ssl.speech.docks.DEFAULT_REJECT_THRESHOLD``).
     engine
         A ``RecognizerEngine``; default pocketsphinx with its general en-US language model.
     denoise
@@ -102,21 +149,36 @@ class SpeechPipeline:
     min_gap
         Utterance verification (``binaural_ssl.speech.verify``): reject when the per-frame
         score gap between the domain grammar and a free phone loop is below this; ``None``
-        switches verification off (rejection then uses the phoneme distance only).
+        switches the gap test off (with ``grammar_hypothesis=False`` the verification decode
+        is then skipped); ``'default'`` = the mode's calibrated default (``GRAMMAR_MIN_GAP``
+        or ``binaural_ssl.speech.verify.DEFAULT_MIN_GAP``).
+    grammar_hypothesis
+        Add the grammar decode's sentence to the DOCKS hypotheses ("Go + Sp-HMM + FSG" of
+        the paper's Table I, the default); ``False`` = pure DOCKS on the general-LM N-best.
 
     """
 
     def __init__(self, domain: list[str], *, sample_rate_hz: int = 16000,
                  channel: str = 'louder', nbest: int = 10,
-                 reject_threshold: float = DEFAULT_REJECT_THRESHOLD,
+                 reject_threshold: float | None = None,
                  engine: RecognizerEngine | None = None,
                  denoise: DenoiseConfig | bool | None = True,
-                 min_gap: float | None = DEFAULT_MIN_GAP) -> None:
+                 min_gap: float | str | None = DEFAULT,
+                 grammar_hypothesis: bool = True) -> None:
         if channel not in POLICIES:
             raise ParameterError(
                 f'channel policy must be one of {", ".join(POLICIES)}, got {channel!r}')
         self.sample_rate_hz = validate_sample_rate(sample_rate_hz)
         self.channel = channel
+        self.grammar_hypothesis = bool(grammar_hypothesis)
+        if reject_threshold is None:
+            reject_threshold = (GRAMMAR_REJECT_THRESHOLD if self.grammar_hypothesis
+                                else DEFAULT_REJECT_THRESHOLD)
+        if isinstance(min_gap, str):
+            if min_gap != DEFAULT:
+                raise ParameterError(f"min_gap must be a number, None or 'default', got "
+                                     f'{min_gap!r}')
+            min_gap = GRAMMAR_MIN_GAP if self.grammar_hypothesis else DEFAULT_MIN_GAP
         self.matcher = DocksMatcher(domain, config=DocksConfig(
             reject_threshold=reject_threshold, nbest=nbest))
         self.engine = engine if engine is not None else make_engine(
@@ -127,8 +189,13 @@ class SpeechPipeline:
         if min_gap is not None and not math.isfinite(min_gap):
             raise ParameterError(f'min_gap must be a finite number or None, got {min_gap}')
         self.min_gap = min_gap
-        self.verifier = (GrammarVerifier(self.matcher.sentences) if min_gap is not None
-                         else None)
+        self.verifier = (GrammarVerifier(self.matcher.sentences)
+                         if min_gap is not None or self.grammar_hypothesis else None)
+
+    @property
+    def reject_threshold(self) -> float:
+        """Return the largest accepted normalised phoneme distance."""
+        return self.matcher.config.reject_threshold
 
     @property
     def domain(self) -> list[str]:
@@ -161,21 +228,73 @@ class SpeechPipeline:
                                     noise_floor=noise_floor, sample_rate_hz=self.sample_rate_hz)
         mono = self.prepare(mono)
         hypotheses = self.engine.decode(mono)
-        match = self.matcher.match([h.text for h in hypotheses])
-        accepted, reason, gap = match.accepted, match.reason, None
-        if accepted and self.verifier is not None:
-            gap = self.verifier.verify(mono).gap
-            if gap < self.min_gap:
-                accepted = False
-                reason = (f'out of domain: grammar score gap {gap:.1f} per frame < '
-                          f'{self.min_gap:.1f}')
+        texts = [h.text for h in hypotheses]
+        grammar_sentence, gap = None, None
+        # Pure DOCKS verifies only a match the phoneme distance accepts (saves two decodes).
+        if self.verifier is not None and (self.grammar_hypothesis or (
+                self.matcher.match(texts).accepted and self.min_gap is not None)):
+            verification = self.verifier.verify(mono)
+            grammar_sentence, gap = verification.grammar_sentence, verification.gap
+        decision = self.decide(texts, grammar_sentence=grammar_sentence, gap=gap)
         return RecognitionResult(
             start_s=float(start_s), end_s=float(end_s),
-            sentence=match.sentence if accepted else None, channel=used,
-            hypotheses=hypotheses, distance=match.distance,
-            normalized_distance=match.normalized_distance, confidence=match.confidence,
-            reason=reason, candidate=match.sentence, gap=gap,
+            sentence=decision.candidate if decision.accepted else None, channel=used,
+            hypotheses=hypotheses, distance=decision.distance,
+            normalized_distance=decision.normalized_distance, confidence=decision.confidence,
+            reason=decision.reason, candidate=decision.candidate, gap=gap,
+            grammar_sentence=grammar_sentence, docks_sentence=decision.docks_sentence,
             decode_s=time.perf_counter() - t0)
+
+    def decide(self, hypotheses: list[str], *, grammar_sentence: str | None = None,
+               gap: float | None = None, grammar_hypothesis: bool | None = None,
+               reject_threshold: float | None = None,
+               min_gap: float | str | None = DEFAULT) -> Decision:
+        """
+        Return the decision for an N-best list of texts plus the grammar decode's outcome.
+
+        The keyword overrides (``None`` / ``'default'`` = this pipeline's settings) let the
+        benchmark sweep the thresholds over decodes it already has. With ``min_gap`` set, the
+        verification also fails when ``grammar_sentence`` is not a whole domain sentence (the
+        grammar search stopped in a partial path: out of domain); a gap test with ``gap=None``
+        (verification not run) passes. ``grammar_sentence=None`` means the decode did not run.
+        """
+        combine = self.grammar_hypothesis if grammar_hypothesis is None else grammar_hypothesis
+        threshold = self.reject_threshold if reject_threshold is None else reject_threshold
+        if isinstance(min_gap, str):
+            min_gap = self.min_gap
+        match = self.matcher.match(hypotheses)
+        candidate, distance, norm = match.sentence, match.distance, match.normalized_distance
+        confidence = match.confidence
+        complete = True
+        if grammar_sentence is not None:
+            try:
+                self.matcher.index(grammar_sentence)
+            except DataFormatError:
+                # The grammar search ended in a partial sentence ("where is the"): no domain
+                # sentence fits the audio; DOCKS on the N-best only, and verification fails.
+                complete = False
+            if combine and complete:
+                # The grammar sentence is a DOCKS hypothesis at distance 0; the N-best's
+                # distance to it is the evidence for rejection.
+                candidate = self.matcher.sentences[self.matcher.index(grammar_sentence)]
+                distance, norm = self.matcher.distance_to(hypotheses, candidate)
+                agree = 1.0 if candidate == match.sentence else 0.5
+                confidence = float(np.clip((1.0 - norm) * agree, 0.0, 1.0))
+        elif combine and min_gap is not None:
+            complete = False  # the grammar decode did not run or gave nothing
+        if candidate is None:
+            return Decision(None, False, None, None, 0.0, match.reason, None)
+        reason = None
+        if norm is None or norm > threshold:
+            reason = (f'out of domain: normalised phoneme distance '
+                      f'{1.0 if norm is None else norm:.2f} > threshold {threshold:.2f}')
+        elif min_gap is not None and not complete:
+            reason = (f'out of domain: the grammar decode ended in a partial sentence '
+                      f'{grammar_sentence or ""!r}')
+        elif min_gap is not None and gap is not None and gap < min_gap:
+            reason = f'out of domain: grammar score gap {gap:.1f} per frame < {min_gap:.1f}'
+        return Decision(candidate, reason is None, distance, norm, confidence, reason,
+                        match.sentence)
 
 
 def recognize_audio(audio: npt.NDArray, *, sample_rate_hz: int, pipeline: SpeechPipeline,
@@ -195,12 +314,14 @@ def recognize_audio(audio: npt.NDArray, *, sample_rate_hz: int, pipeline: Speech
 
 def recognize_file(path: str | Path, *, domain: list[str] | None = None,
                    channel: str = 'louder', nbest: int = 10,
-                   reject_threshold: float = DEFAULT_REJECT_THRESHOLD,
-                   min_gap: float | None = DEFAULT_MIN_GAP) -> list[RecognitionResult]:
+                   reject_threshold: float | None = None,
+                   min_gap: float | str | None = DEFAULT,
+                   grammar_hypothesis: bool = True) -> list[RecognitionResult]:
     """
     Recognize every utterance of a 2-channel audio file (any common rate).
 
-    ``domain`` defaults to the package domain. Raises ``AudioFormatError`` for a file that is
+    ``domain`` defaults to the package domain; the other options are ``SpeechPipeline``'s.
+    Raises ``AudioFormatError`` for a file that is
     not stereo or holds only digital silence; returns ``[]`` when no utterance is detected.
     """
     audio, rate = read_stereo_wav(path)
@@ -211,5 +332,6 @@ def recognize_file(path: str | Path, *, domain: list[str] | None = None,
         rate = ENGINE_SAMPLE_RATE_HZ
     pipeline = SpeechPipeline(domain if domain is not None else load_domain(),
                               sample_rate_hz=rate, channel=channel, nbest=nbest,
-                              reject_threshold=reject_threshold, min_gap=min_gap)
+                              reject_threshold=reject_threshold, min_gap=min_gap,
+                              grammar_hypothesis=grammar_hypothesis)
     return recognize_audio(audio, sample_rate_hz=rate, pipeline=pipeline)

@@ -1,0 +1,142 @@
+"""The decision rules of SpeechPipeline (grammar hypothesis vs. pure DOCKS) and the room tools."""
+
+from binaural_ssl.benchmarks.asr_table import room_calibrate, room_decisions, room_summary
+from binaural_ssl.errors import DataFormatError, ParameterError
+from binaural_ssl.speech.docks import DEFAULT_REJECT_THRESHOLD, DocksMatcher
+from binaural_ssl.speech.engine import Hypothesis, RecognizerEngine
+from binaural_ssl.speech.pipeline import (GRAMMAR_MIN_GAP, GRAMMAR_REJECT_THRESHOLD,
+                                          SpeechPipeline)
+from binaural_ssl.speech.verify import DEFAULT_MIN_GAP
+import numpy as np
+import pytest
+
+DOMAIN = ['pick up the red cup', 'pick up the red ball', 'turn left', 'turn right',
+          'what is on the chair', 'the cup is on the chair']
+
+
+class FixedEngine(RecognizerEngine):
+    """An engine returning a fixed N-best list (the decision logic is tested, not decoding)."""
+
+    name = 'fixed'
+
+    def __init__(self, texts):
+        self.texts = texts
+
+    def _decode(self, pcm):
+        return [Hypothesis(t, -1.0) for t in self.texts]
+
+
+class FixedVerifier:
+    """A verifier returning a fixed grammar sentence and gap."""
+
+    def __init__(self, sentence, gap):
+        self.sentence, self.gap = sentence, gap
+
+    def verify(self, mono):
+        """Return the fixed verification."""
+        from binaural_ssl.speech.verify import Verification
+
+        return Verification(self.sentence, self.gap)
+
+
+@pytest.fixture(scope='module')
+def pipeline():
+    """Give a grammar-hypothesis pipeline on the small domain (no real decoding used)."""
+    return SpeechPipeline(DOMAIN, engine=FixedEngine(['pick up the bread cup']))
+
+
+def test_mode_defaults_and_validation():
+    """Each mode gets its calibrated thresholds; a bad min_gap word is a ParameterError."""
+    engine = FixedEngine([])
+    pure = SpeechPipeline(DOMAIN, engine=engine, grammar_hypothesis=False)
+    assert pure.reject_threshold == DEFAULT_REJECT_THRESHOLD and pure.min_gap == DEFAULT_MIN_GAP
+    combined = SpeechPipeline(DOMAIN, engine=engine)
+    assert combined.grammar_hypothesis and combined.verifier is not None
+    assert combined.reject_threshold == GRAMMAR_REJECT_THRESHOLD
+    assert combined.min_gap == GRAMMAR_MIN_GAP
+    off = SpeechPipeline(DOMAIN, engine=engine, grammar_hypothesis=False, min_gap=None)
+    assert off.verifier is None
+    with pytest.raises(ParameterError, match="min_gap must be a number, None or 'default'"):
+        SpeechPipeline(DOMAIN, engine=engine, min_gap='auto')
+
+
+def test_grammar_sentence_wins_and_the_nbest_decides_rejection(pipeline):
+    """The grammar sentence is chosen; its distance to the N-best is the rejection test."""
+    nbest = ['what is on the chair']
+    decision = pipeline.decide(nbest, grammar_sentence='the cup is on the chair', gap=20.0,
+                               reject_threshold=1.0)
+    assert decision.candidate == 'the cup is on the chair' and decision.accepted
+    assert decision.docks_sentence == 'what is on the chair'  # pure DOCKS would say this
+    assert decision.distance > 0 and 0.0 < decision.normalized_distance < 1.0
+    strict = pipeline.decide(nbest, grammar_sentence='the cup is on the chair', gap=20.0,
+                             reject_threshold=0.05)
+    assert not strict.accepted and 'phoneme distance' in strict.reason
+    low_gap = pipeline.decide(nbest, grammar_sentence='the cup is on the chair', gap=-3.0,
+                              reject_threshold=1.0, min_gap=0.0)
+    assert not low_gap.accepted and 'score gap' in low_gap.reason
+    pure = pipeline.decide(nbest, grammar_sentence='the cup is on the chair', gap=20.0,
+                           grammar_hypothesis=False, reject_threshold=1.0)
+    assert pure.candidate == 'what is on the chair' and pure.distance == 0
+
+
+def test_partial_grammar_sentence_fails_verification(pipeline):
+    """A grammar search ending mid-sentence is out of domain; without the gap test, DOCKS."""
+    decision = pipeline.decide(['turn left'], grammar_sentence='what is on', gap=30.0,
+                               reject_threshold=1.0, min_gap=0.0)
+    assert not decision.accepted and 'partial sentence' in decision.reason
+    assert decision.candidate == 'turn left'
+    unverified = pipeline.decide(['turn left'], grammar_sentence='what is on', gap=30.0,
+                                 reject_threshold=1.0, min_gap=None)
+    assert unverified.accepted and unverified.candidate == 'turn left'
+    empty = pipeline.decide([], grammar_sentence='', gap=None, reject_threshold=1.0)
+    assert not empty.accepted and empty.candidate is None
+
+
+def test_recognize_reports_grammar_and_docks_sentences(rng):
+    """recognize() puts the grammar sentence first and keeps the general-LM N-best."""
+    speech = SpeechPipeline(DOMAIN, engine=FixedEngine(['cup is on the chair']))
+    speech.verifier = FixedVerifier('the cup is on the chair', 12.0)
+    audio = 0.1 * rng.standard_normal((8000, 2)).astype(np.float32)
+    row = speech.recognize(audio).to_dict()
+    assert row['sentence'] == 'the cup is on the chair' and row['accepted']
+    assert row['grammar_sentence'] == 'the cup is on the chair'
+    assert row['hypotheses'] == ['cup is on the chair'] and row['verification_gap'] == 12.0
+    speech.verifier = FixedVerifier('the cup is on the chair', GRAMMAR_MIN_GAP - 0.5)
+    assert speech.recognize(audio).sentence is None
+
+
+def test_matcher_distance_to_and_index():
+    """distance_to measures the closest hypothesis; unknown sentences raise DataFormatError."""
+    matcher = DocksMatcher(DOMAIN)
+    assert matcher.distance_to(['turn left', 'turn right'], 'Turn right.') == (0, 0.0)
+    assert matcher.distance_to([], 'turn left') == (None, 1.0)
+    with pytest.raises(DataFormatError, match='not a domain sentence'):
+        matcher.index('fly away')
+
+
+def _record(text, in_domain, hyps, grammar, gap):
+    return {'text': text, 'voice': 'v', 'in_domain': in_domain, 'detected': True,
+            'result': {'hypotheses': hyps, 'grammar_sentence': grammar,
+                       'verification_gap': gap, 'sentence': None, 'candidate': None}}
+
+
+def test_room_decisions_summary_and_calibration(pipeline):
+    """Re-deciding stored decodes gives SER/FAR; calibration keeps FRR(ok) <= 5 %."""
+    records = [_record('turn left', True, ['turn left'], 'turn left', 10.0),
+               _record('turn right', True, ['turn bright'], 'turn right', 2.0),
+               _record('what is on the chair', True, ['what is'], 'the cup is on the chair',
+                       9.0),
+               _record('turn the light on', False, ['turn the lift'], 'turn left', 1.0),
+               _record('what is in the fridge', False, ['what is on the chair'], 'what is on',
+                       15.0),
+               {'text': 'turn left', 'voice': 'v', 'in_domain': True, 'detected': False,
+                'result': None}]
+    summary = room_summary(room_decisions(records, pipeline=pipeline, reject_threshold=1.0,
+                                          min_gap=None))
+    assert summary['n_in'] == 4 and summary['n_ood'] == 2
+    assert summary['ser'] == pytest.approx(50.0) and summary['far'] == pytest.approx(100.0)
+    max_d, min_g = room_calibrate(records, pipeline=pipeline, grammar_hypothesis=True)
+    tuned = room_summary(room_decisions(records, pipeline=pipeline, reject_threshold=max_d,
+                                        min_gap=min_g))
+    assert tuned['correct'] == pytest.approx(50.0)  # both right choices still accepted
+    assert tuned['far'] == pytest.approx(0.0)  # partial grammar + low gap rejected
