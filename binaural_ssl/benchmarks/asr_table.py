@@ -27,7 +27,7 @@ import sys
 import time
 
 from binaural_ssl.domain import CONFIG_DIR, default_domain_path, load_domain
-from binaural_ssl.errors import AuditionError
+from binaural_ssl.errors import AuditionError, DataFormatError
 import numpy as np
 
 ROWS = ('Sp + NG (raw)', 'Sp + FSG', 'Sp + WoLi (word list)', 'DOCKS 1-best', 'DOCKS 10-best',
@@ -69,6 +69,9 @@ def _parser() -> argparse.ArgumentParser:
                         help='room reverberation time of --condition room, s (default 0.3)')
     parser.add_argument('--repeats', type=int, default=2,
                         help='renderings per utterance in --condition room (default 2)')
+    parser.add_argument('--pool-free', metavar='FREE.json', default=None,
+                        help='--condition room: also calibrate on the calibration records of '
+                             'a free-field run (its --json file), as the package defaults are')
     parser.add_argument('--no-denoise', action='store_true',
                         help='skip spectral subtraction before decoding')
     parser.add_argument('--jobs', type=int, default=1, help='worker processes (default 1)')
@@ -597,6 +600,27 @@ def room_calibrate(records: list[dict], *, pipeline, grammar_hypothesis: bool,
     return best[2], best[3]
 
 
+def free_as_room_records(records: list[dict]) -> list[dict]:
+    """
+    Return the free-field benchmark records (both conditions) in the room-record format.
+
+    The grammar sentence is the record's ``docks_fsg`` when the grammar decode was complete
+    and ``''`` (partial) otherwise, which ``SpeechPipeline.decide`` treats the same way.
+    """
+    out = []
+    for r in records:
+        for condition in CONDITIONS:
+            c = r[condition]
+            result = None
+            if c['detected']:
+                result = {'hypotheses': c['nbest'],
+                          'grammar_sentence': c['docks_fsg'] if c['grammar_complete'] else '',
+                          'verification_gap': c['gap'], 'sentence': None, 'candidate': None}
+            out.append({'text': r['text'], 'voice': r['voice'], 'in_domain': r['in_domain'],
+                        'detected': c['detected'], 'result': result})
+    return out
+
+
 def room_main(args: argparse.Namespace) -> int:
     """Measure the closed-loop demo's condition (``--condition room``); return 0."""
     from binaural_ssl.speech.pipeline import SpeechPipeline
@@ -627,6 +651,14 @@ def room_main(args: argparse.Namespace) -> int:
     from binaural_ssl.speech.pipeline import GRAMMAR_MIN_GAP, GRAMMAR_REJECT_THRESHOLD
     from binaural_ssl.speech.verify import DEFAULT_MIN_GAP
 
+    pooled = list(calibration)
+    if args.pool_free:
+        try:
+            free = json.loads(Path(args.pool_free).read_text(encoding='utf-8'))
+            pooled += free_as_room_records(free['calibration'])
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise DataFormatError(f'{args.pool_free}: not a benchmark asr --json file '
+                                  f'({exc})') from None
     for label, combine, default_d, default_g in (
             ('pure DOCKS (general-LM 10-best)', False, DEFAULT_REJECT_THRESHOLD,
              DEFAULT_MIN_GAP),
@@ -641,12 +673,14 @@ def room_main(args: argparse.Namespace) -> int:
                                f'{default_g:.2f})', room_summary(room_decisions(
                                    records, pipeline=pipeline, grammar_hypothesis=combine,
                                    reject_threshold=default_d, min_gap=default_g)))
-        max_d, min_g = room_calibrate(calibration, pipeline=pipeline,
-                                      grammar_hypothesis=combine)
-        print_room_summary(f'  eval, calibrated on train (distance {max_d:.3f}, gap '
-                           f'{min_g:.2f})', room_summary(room_decisions(
-                               evaluation, pipeline=pipeline, grammar_hypothesis=combine,
-                               reject_threshold=max_d, min_gap=min_g)))
+        for what, train in (('room train', calibration), ('room + free-field train', pooled)):
+            if what != 'room train' and not args.pool_free:
+                continue
+            max_d, min_g = room_calibrate(train, pipeline=pipeline, grammar_hypothesis=combine)
+            print_room_summary(f'  eval, calibrated on {what} (distance {max_d:.3f}, gap '
+                               f'{min_g:.2f})', room_summary(room_decisions(
+                                   evaluation, pipeline=pipeline, grammar_hypothesis=combine,
+                                   reject_threshold=max_d, min_gap=min_g)))
     if args.json:
         Path(args.json).write_text(json.dumps({'eval': evaluation, 'calibration': calibration},
                                               indent=1), encoding='utf-8')

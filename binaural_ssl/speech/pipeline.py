@@ -39,10 +39,14 @@ import numpy.typing as npt
 SILENCE_PEAK = 3e-5
 
 # Rejection defaults of the grammar-hypothesis mode: the general-LM N-best's normalised
-# phoneme distance to the grammar sentence, and the verification gap; calibrated on the
-# train voices of `binaural-ssl benchmark asr --condition room` (README, "Rejection").
-GRAMMAR_REJECT_THRESHOLD = 0.54
-GRAMMAR_MIN_GAP = 7.35
+# phoneme distance to the grammar sentence, and the verification gap. Calibrated (lowest FAR
+# at FRR <= 5 % of correct choices) on the train voices of the room and the free field,
+# pooled: `binaural-ssl benchmark asr --condition room --pool-free FREE.json` printed 0.833 /
+# -0.92, rounded outward here (README, "Rejection"). In reverberation the general LM's
+# N-best is far from any sentence and the gap is small even for right choices, so both are
+# much looser than pure DOCKS's; a partial grammar path rejects on its own.
+GRAMMAR_REJECT_THRESHOLD = 0.84
+GRAMMAR_MIN_GAP = -0.95
 # ``min_gap`` value meaning "the calibrated default of the decision mode".
 DEFAULT = 'default'
 
