@@ -1,5 +1,7 @@
 """The decision rules of SpeechPipeline (grammar hypothesis vs. pure DOCKS) and the room tools."""
 
+import json
+
 from binaural_ssl.benchmarks.asr_table import room_calibrate, room_decisions, room_summary
 from binaural_ssl.errors import DataFormatError, ParameterError
 from binaural_ssl.speech.docks import DEFAULT_REJECT_THRESHOLD, DocksMatcher
@@ -140,3 +142,24 @@ def test_room_decisions_summary_and_calibration(pipeline):
                                         min_gap=min_g))
     assert tuned['correct'] == pytest.approx(50.0)  # both right choices still accepted
     assert tuned['far'] == pytest.approx(0.0)  # partial grammar + low gap rejected
+
+
+def test_cli_pure_docks_switch(tmp_path, capsys):
+    """`recognize --pure-docks` reports the N-best's own DOCKS choice as the candidate."""
+    from binaural_ssl.audio import write_wav
+    from binaural_ssl.cli import main as cli_main
+    from binaural_ssl.sim.tts import load_utterance, shipped_utterances
+
+    shipped = {(u.voice, u.text): u for u in shipped_utterances()}
+    mono, rate = load_utterance(shipped[('flite_slt', 'pick up the green cup')])
+    pad = np.zeros(rate // 2, np.float32)
+    mono = 0.5 * np.concatenate([pad, mono, pad])
+    path = tmp_path / 'one.wav'
+    write_wav(path, np.stack([mono, 0.8 * mono], axis=1), rate)
+    rows = {}
+    for flag in ([], ['--pure-docks']):
+        assert cli_main(['recognize', str(path), '--json'] + flag) == 0
+        rows[bool(flag)] = json.loads(capsys.readouterr().out.strip().splitlines()[0])
+    assert rows[True]['candidate'] == rows[True]['docks_candidate']
+    assert rows[False]['grammar_sentence'] == 'pick up the green cup'
+    assert rows[False]['sentence'] == 'pick up the green cup'

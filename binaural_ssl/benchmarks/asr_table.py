@@ -7,8 +7,16 @@ recognized in two conditions: ``clean`` (the voice's mono signal, headset-like) 
 utterance detector, reduced to the louder ear and denoised). Rows: pocketsphinx with its
 general language model (the raw recognizer, "Sp + NG"), pocketsphinx with the JSGF grammar of
 the domain ("Sp + FSG"), pocketsphinx with a unigram model of the domain words (analog of
-"Go + WoLi"), DOCKS on the 1-best and DOCKS on the 10-best (analog of "Go + SeLi (DOCKS)").
-Columns: WER and SER in %. DOCKS rows here never reject (as in the paper).
+"Go + WoLi"), DOCKS on the 1-best, DOCKS on the 10-best (analog of "Go + SeLi (DOCKS)") and
+DOCKS on the 10-best plus the grammar decode's sentence (analog of "Go + Sp-HMM + FSG", the
+pipeline's default). Columns: WER and SER in %. These rows never reject (as in the paper).
+
+``--condition room`` measures the closed-loop demo's condition in-process instead: the shipped
+eval utterances and a few out-of-domain sentences rendered with the KEMAR head at 50 deg in a
+room (RT60 0.3 s, speech 60 dB SPL, fan 45 dB SPL), cut by the utterance detector and
+recognized by ``SpeechPipeline``; it prints SER, accept rate and FAR for pure DOCKS and for the
+grammar-hypothesis mode, at the package defaults and calibrated on the shipped train
+utterances (``--pool-free FREE.json`` adds a free-field run's calibration records).
 
 Rejection: the thresholds (DOCKS's normalised phoneme distance, alone and together with the
 grammar-verification gap of ``binaural_ssl.speech.verify``) are calibrated on the train voices

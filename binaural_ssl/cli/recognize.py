@@ -1,5 +1,5 @@
 """
-``binaural-ssl recognize FILE.wav --domain SENTENCES.txt [--channel ...] [--json]``.
+``binaural-ssl recognize FILE.wav [--domain SENTENCES.txt] [--channel ...] [--pure-docks]``.
 
 One line per detected utterance; with ``--json`` one JSON object per line (keys start_s,
 end_s, sentence (null when rejected), channel, hypotheses, distance, plus confidence, reason).
