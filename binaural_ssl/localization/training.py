@@ -82,6 +82,23 @@ class TrainingRecipe:
         Extra sources at random off-grid azimuths per condition (soft targets).
     conditions : tuple of dict
         Each with ``name, rt60_s, ego_noise_db_spl, speech_db_spl``.
+    room_poses_per_angle : int
+        In a room, the sources of one trained angle are split into this many renders, each
+        with its own head pose (1..20).
+    room_yaw_range_deg : float
+        In a room, each render turns the head (and the source with it, so the head-relative
+        azimuth stays the target) to a random yaw uniform in +-this (0..180 deg; 0 = the
+        head always faces the room's x axis): the model must not learn one orientation's
+        reflection pattern.
+    room_position_jitter_m : float
+        In a room, each render moves the head centre by up to +-this along x and y from the
+        room's default position (0..3 m), clipped so the source stays 0.2 m from the walls.
+    room_default_pose_fraction : float
+        Probability (0..1) that a posed room render keeps the default pose instead (yaw 0,
+        the room's default head position).
+    room_keep_default_pose : bool
+        With random poses, render each room condition twice: once entirely at the default
+        pose (the data of a recipe without poses), once with the random poses.
     epochs : int
         MLP training epochs.
     seed : int
@@ -100,6 +117,11 @@ class TrainingRecipe:
     utterances_per_angle: int = 12
     off_grid_per_condition: int = 120
     conditions: tuple = field(default_factory=default_conditions)
+    room_poses_per_angle: int = 4
+    room_yaw_range_deg: float = 90.0
+    room_position_jitter_m: float = 0.5
+    room_default_pose_fraction: float = 0.0
+    room_keep_default_pose: bool = True
     epochs: int = 80
     seed: int = 2018
 
@@ -121,6 +143,24 @@ class TrainingRecipe:
             raise ParameterError(f'epochs must be between 1 and 10000, got {self.epochs}')
         if not self.conditions:
             raise ParameterError('need at least one training condition')
+        if not 1 <= self.room_poses_per_angle <= 20:
+            raise ParameterError(f'room_poses_per_angle must be between 1 and 20, got '
+                                 f'{self.room_poses_per_angle}')
+        if not 0.0 <= self.room_yaw_range_deg <= 180.0:
+            raise ParameterError(f'room_yaw_range_deg must be between 0 and 180 deg, got '
+                                 f'{self.room_yaw_range_deg}')
+        if not 0.0 <= self.room_default_pose_fraction <= 1.0:
+            raise ParameterError(f'room_default_pose_fraction must be between 0 and 1, got '
+                                 f'{self.room_default_pose_fraction}')
+        if not 0.0 <= self.room_position_jitter_m <= 3.0:
+            raise ParameterError(f'room_position_jitter_m must be between 0 and 3 m, got '
+                                 f'{self.room_position_jitter_m}')
+
+    @property
+    def randomizes_room_pose(self) -> bool:
+        """Return whether room renders draw a head yaw and position."""
+        return (self.room_default_pose_fraction < 1.0
+                and (self.room_yaw_range_deg > 0.0 or self.room_position_jitter_m > 0.0))
 
     def angles_deg(self) -> npt.NDArray[np.float64]:
         """Return the trained azimuths (deg), ascending."""
@@ -232,14 +272,76 @@ def _speech_material(recipe: TrainingRecipe, progress: Progress, n_needed: int
     return material, info
 
 
+def _room_pose(room, recipe: TrainingRecipe, *, distance_m: float,
+               rng: np.random.Generator):
+    """
+    Return ``(room with a random head position, head yaw deg)`` for one room render.
+
+    With probability ``room_default_pose_fraction`` the room and yaw 0 are returned as they
+    are (the default pose).
+    """
+    from dataclasses import replace
+
+    fraction = recipe.room_default_pose_fraction
+    if fraction > 0.0 and rng.random() < fraction:
+        return room, 0.0
+    yaw = float(rng.uniform(-recipe.room_yaw_range_deg, recipe.room_yaw_range_deg))
+    jitter = recipe.room_position_jitter_m
+    if jitter <= 0.0:
+        return room, yaw
+    centre = np.asarray(room.head_m, dtype=np.float64)
+    size = np.asarray(room.size_m, dtype=np.float64)
+    margin = distance_m + 0.2                 # the source may lie in any direction
+    position = centre.copy()
+    for axis in (0, 1):
+        lo = max(centre[axis] - jitter, margin)
+        hi = min(centre[axis] + jitter, size[axis] - margin)
+        position[axis] = float(rng.uniform(lo, hi)) if hi > lo else centre[axis]
+    return replace(room, head_position_m=tuple(float(v) for v in position)), yaw
+
+
+def _render_posed(mono: npt.NDArray[np.float32], *, azimuth_deg: float, head, room,
+                  head_yaw_deg: float, sample_rate_hz: int, speech_db_spl: float,
+                  ego_noise_db_spl: float | None, distance_m: float,
+                  rng: np.random.Generator) -> npt.NDArray[np.float32]:
+    """
+    Render as ``sim.render.render_source`` does, with the head turned in the room.
+
+    The source stays at head-relative ``azimuth_deg``; ``head_yaw_deg`` turns head and
+    source together, so only the room's reflections change direction. Returns (frames, 2).
+    """
+    import scipy.signal
+
+    from binaural_ssl.sim.levels import scale_to_db_spl
+    from binaural_ssl.sim.noise import fan_noise
+    from binaural_ssl.sim.room import binaural_room_ir
+
+    signal = scale_to_db_spl(np.asarray(mono, np.float64), speech_db_spl,
+                             sample_rate_hz=sample_rate_hz).astype(np.float64)
+    ir = binaural_room_ir(head, azimuth_deg=azimuth_deg, distance_m=distance_m, room=room,
+                          sample_rate_hz=sample_rate_hz, rng=rng, head_yaw_deg=head_yaw_deg)
+    out = scipy.signal.fftconvolve(signal[:, None], ir.astype(np.float64), axes=0)
+    if ego_noise_db_spl is not None:
+        out += fan_noise(out.shape[0], sample_rate_hz=sample_rate_hz,
+                         level_db_spl=ego_noise_db_spl, rng=rng)
+    return out.astype(np.float32)
+
+
 def simulated_dataset(recipe: TrainingRecipe, *, progress: Progress = _quiet) -> Dataset:
     """
     Render the training set of ``recipe`` with the simulator and extract spike counts.
 
     Each condition renders, at every trained angle, ``bursts_per_angle`` white-noise bursts
     and ``utterances_per_angle`` utterances, plus ``off_grid_per_condition`` sources at random
-    azimuths. Windows more than 10 dB below the loudest window of their clip (pauses) are
-    left out.
+    azimuths. A room condition is rendered at the room's default pose (head yaw 0, default
+    head position) and, with random poses (``room_yaw_range_deg``,
+    ``room_position_jitter_m``), again (with ``room_keep_default_pose``; else only posed)
+    with each trained angle's sources split into ``room_poses_per_angle`` renders where
+    every render (also each off-grid source) gets its
+    own random head yaw and position (``_room_pose``, from a generator of its own seeded
+    ``seed + 2``): head and source turn together, so the head-relative azimuth stays the
+    target and only the reflections change direction. Windows more than 10 dB below the
+    loudest window of their clip (pauses) are left out.
     """
     from binaural_ssl.sim.head import load_head
     from binaural_ssl.sim.render import render_source, white_noise_burst
@@ -251,6 +353,8 @@ def simulated_dataset(recipe: TrainingRecipe, *, progress: Progress = _quiet) ->
                        interaural_distance_m=float(head.interaural_distance_m))
     angles = recipe.angles_deg()
     rng = np.random.default_rng(recipe.seed)
+    pose_rng = np.random.default_rng(recipe.seed + 2)
+    distance_m = 1.6
     n_per_cond = angles.size * recipe.utterances_per_angle + recipe.off_grid_per_condition
     speech, info = _speech_material(recipe, progress, n_per_cond if
                                     recipe.utterances_per_angle else 0)
@@ -272,26 +376,48 @@ def simulated_dataset(recipe: TrainingRecipe, *, progress: Progress = _quiet) ->
             from binaural_ssl.sim.room import RoomConfig
 
             room = RoomConfig(rt60_s=float(cond['rt60_s']))
-        # One render per trained angle (one room IR for all its sources), then the off-grid
-        # sources one by one. Sources are set to the same RMS and separated by short gaps.
-        jobs = [(float(az), True, recipe.bursts_per_angle,
-                 recipe.utterances_per_angle if speech else 0) for az in angles]
+        # Per trained angle one render (one room IR for all its sources; in a room with
+        # random poses one per pose), then the off-grid sources one by one. Sources are set
+        # to the same RMS and separated by short gaps. A room with random poses and
+        # ``room_keep_default_pose`` is rendered twice: at the default pose, then posed.
+        n_utts_angle = recipe.utterances_per_angle if speech else 0
+        passes = [False]
+        if room is not None and recipe.randomizes_room_pose:
+            passes = [False, True] if recipe.room_keep_default_pose else [True]
+        jobs = []
         lo, hi = (-180.0, 180.0) if recipe.full_circle else (-90.0, 90.0)
-        for _ in range(recipe.off_grid_per_condition):
-            is_speech = bool(speech) and rng.random() < 0.6
-            jobs.append((float(rng.uniform(lo, hi)), False, 0 if is_speech else 1,
-                         1 if is_speech else 0))
-        for j_index, (azimuth, grid, n_bursts, n_utts) in enumerate(jobs):
+        for posed in passes:
+            n_parts = recipe.room_poses_per_angle if posed else 1
+            for az in angles:
+                # Split bursts and utterances as evenly as possible over the poses (in order).
+                kinds = ['b'] * recipe.bursts_per_angle + ['u'] * n_utts_angle
+                n_split = max(1, min(n_parts, len(kinds)))
+                for part in np.array_split(np.array(kinds, dtype=object), n_split):
+                    jobs.append((float(az), True, int(np.sum(part == 'b')),
+                                 int(np.sum(part == 'u')), posed))
+            for _ in range(recipe.off_grid_per_condition):
+                is_speech = bool(speech) and rng.random() < 0.6
+                jobs.append((float(rng.uniform(lo, hi)), False, 0 if is_speech else 1,
+                             1 if is_speech else 0, posed))
+        for j_index, (azimuth, grid, n_bursts, n_utts, posed) in enumerate(jobs):
             pieces = [white_noise_burst(recipe.burst_s, sample_rate_hz=rate, rng=rng)
                       for _ in range(n_bursts)]
             pieces += [next_speech()[0] for _ in range(n_utts)]
             pieces = [p / max(float(np.sqrt(np.mean(p ** 2))), 1e-9) for p in pieces]
             mono = np.concatenate([x for p in pieces for x in (p, gap)]).astype(np.float32)
             level = float(cond.get('speech_db_spl', 60.0)) + float(rng.uniform(-3.0, 3.0))
-            audio = render_source(mono, source_rate_hz=rate, azimuth_deg=azimuth,
-                                  sample_rate_hz=rate, head=head, room=room,
-                                  speech_db_spl=level,
-                                  ego_noise_db_spl=cond.get('ego_noise_db_spl'), rng=rng)
+            if posed:
+                posed_room, yaw = _room_pose(room, recipe, distance_m=distance_m, rng=pose_rng)
+                audio = _render_posed(mono, azimuth_deg=azimuth, head=head, room=posed_room,
+                                      head_yaw_deg=yaw, sample_rate_hz=rate,
+                                      speech_db_spl=level,
+                                      ego_noise_db_spl=cond.get('ego_noise_db_spl'),
+                                      distance_m=distance_m, rng=rng)
+            else:
+                audio = render_source(mono, source_rate_hz=rate, azimuth_deg=azimuth,
+                                      sample_rate_hz=rate, head=head, room=room,
+                                      distance_m=distance_m, speech_db_spl=level,
+                                      ego_noise_db_spl=cond.get('ego_noise_db_spl'), rng=rng)
             a, b, energy = clip_features(audio, spec=spec, window_s=recipe.window_s,
                                          hop_s=recipe.hop_s)
             keep = _loud_windows(energy)
