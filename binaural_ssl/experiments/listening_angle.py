@@ -84,12 +84,15 @@ class Recognizer:
     def __init__(self, domain: list[str], *, reject_threshold: float = 1.0) -> None:
         from binaural_ssl.speech.pipeline import SpeechPipeline
 
-        self.left = SpeechPipeline(domain, channel='left', reject_threshold=reject_threshold)
+        # The paper's DOCKS: the general-LM N-best only, the closest sentence wins (no grammar
+        # hypothesis, no verification decode), so the SER by angle measures what the ear hears.
+        options = {'reject_threshold': reject_threshold, 'grammar_hypothesis': False,
+                   'min_gap': None}
+        self.left = SpeechPipeline(domain, channel='left', **options)
         self.pipelines = {'left': self.left}
         for channel in ('right', 'mix'):
             self.pipelines[channel] = SpeechPipeline(
-                domain, channel=channel, engine=self.left.engine,
-                reject_threshold=reject_threshold)
+                domain, channel=channel, engine=self.left.engine, **options)
         self.matcher = self.left.matcher
         self.index = {s: i for i, s in enumerate(self.matcher.sentences)}
 
