@@ -83,12 +83,13 @@ def resample(audio: npt.NDArray, *, from_rate_hz: int, to_rate_hz: int) -> npt.N
     return out.astype(np.float32)
 
 
-def read_stereo_wav(path: str | Path) -> tuple[npt.NDArray[np.float32], int]:
+def read_two_channel_file(path: str | Path, *,
+                          dtype: str = 'float32') -> tuple[npt.NDArray, int]:
     """
-    Read a 2-channel audio file (wav/flac/ogg) as ``(float32 (frames, 2), rate_hz)``.
+    Read a 2-channel audio file (wav/flac/ogg) as ``(array (frames, 2), rate_hz)``.
 
-    Raises ``AudioFormatError`` with one clear line for a missing, unreadable, mono,
-    multi-channel, empty or non-finite file.
+    Raises ``AudioFormatError`` with one clear line for a missing or unreadable file or a
+    channel count other than 2. The rate and the samples are not checked here.
     """
     import soundfile
 
@@ -96,12 +97,23 @@ def read_stereo_wav(path: str | Path) -> tuple[npt.NDArray[np.float32], int]:
     if not path.is_file():
         raise AudioFormatError(f'{path}: no such file')
     try:
-        data, rate = soundfile.read(str(path), dtype='float32', always_2d=True)
+        data, rate = soundfile.read(str(path), dtype=dtype, always_2d=True)
     except (RuntimeError, soundfile.LibsndfileError) as exc:
         raise AudioFormatError(f'{path}: not a readable audio file ({exc})') from None
     if data.shape[1] != 2:
         raise AudioFormatError(
             f'{path}: expected 2 channels (left, right ear), got {data.shape[1]}')
+    return data, int(rate)
+
+
+def read_stereo_wav(path: str | Path) -> tuple[npt.NDArray[np.float32], int]:
+    """
+    Read a 2-channel audio file (wav/flac/ogg) as ``(float32 (frames, 2), rate_hz)``.
+
+    Raises ``AudioFormatError`` with one clear line for a missing, unreadable, mono,
+    multi-channel, empty or non-finite file.
+    """
+    data, rate = read_two_channel_file(path)
     if data.shape[0] == 0:
         raise AudioFormatError(f'{path}: the file holds no audio (0 frames)')
     return validate_stereo(data, name=str(path)), validate_sample_rate(rate)

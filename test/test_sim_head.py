@@ -1,11 +1,11 @@
 """Tests of the head models: KEMAR cues, interpolation, measured heads, bad inputs."""
 
 from binaural_ssl.errors import AudioFormatError, DataFormatError, ParameterError
+from binaural_ssl.sim import benchmark
 from binaural_ssl.sim.head import InterpolatedHead, KemarHead, load_head, MeasuredHead
 from binaural_ssl.sim.render import render_source, white_noise_burst
 import numpy as np
 import pytest
-import scipy.signal
 import soundfile
 
 RATE = 16000
@@ -13,15 +13,8 @@ RATE = 16000
 
 def interaural_cues(audio, sample_rate_hz):
     """Return (ITD in s, positive = left ear leads; ILD in dB, positive = left louder)."""
-    sos = scipy.signal.butter(4, 1500.0, fs=sample_rate_hz, output='sos')
-    left = scipy.signal.sosfilt(sos, audio[:, 0].astype(np.float64))
-    right = scipy.signal.sosfilt(sos, audio[:, 1].astype(np.float64))
-    corr = scipy.signal.correlate(right, left, mode='full', method='fft')
-    i = int(np.argmax(corr))
-    y0, y1, y2 = corr[i - 1], corr[i], corr[i + 1]
-    lag = i - (left.size - 1) + 0.5 * (y0 - y2) / (y0 - 2.0 * y1 + y2)
-    ild = 10.0 * np.log10(np.sum(audio[:, 0] ** 2.0) / np.sum(audio[:, 1] ** 2.0))
-    return lag / sample_rate_hz, ild
+    itd_ms, ild_db = benchmark.interaural_cues(audio, sample_rate_hz)
+    return itd_ms / 1000.0, ild_db
 
 
 @pytest.fixture(scope='module')

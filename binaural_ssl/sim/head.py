@@ -32,7 +32,7 @@ import re
 import threading
 
 from binaural_ssl.angles import wrap_deg
-from binaural_ssl.audio import resample, validate_sample_rate
+from binaural_ssl.audio import read_two_channel_file, resample, validate_sample_rate
 from binaural_ssl.errors import AudioFormatError, DataFormatError, ParameterError
 import numpy as np
 import numpy.typing as npt
@@ -432,8 +432,6 @@ class MeasuredHead(InterpolatedHead):
         clockwise, +90 = left ear), e.g. ``az+090.wav``, ``azimuth_-30.wav`` or ``15.wav``.
         Channel 0 is the left ear. All files need the same rate and length.
         """
-        import soundfile
-
         folder = Path(path)
         if not folder.is_dir():
             raise DataFormatError(f'{folder}: no such folder of impulse responses')
@@ -447,13 +445,7 @@ class MeasuredHead(InterpolatedHead):
             if azimuth is None:
                 raise DataFormatError(
                     f'{file}: the file name must hold exactly one number, the azimuth in deg')
-            try:
-                data, rate = soundfile.read(str(file), dtype='float64', always_2d=True)
-            except (RuntimeError, soundfile.LibsndfileError) as exc:
-                raise AudioFormatError(f'{file}: not a readable audio file ({exc})') from None
-            if data.shape[1] != 2:
-                raise AudioFormatError(
-                    f'{file}: expected 2 channels (left, right ear), got {data.shape[1]}')
+            data, rate = read_two_channel_file(file, dtype='float64')
             irs.append(data)
             azimuths.append(azimuth)
             rates.add(int(rate))
