@@ -223,6 +223,14 @@ def _decisions(records: list[dict], max_distance: float, min_gap: float | None,
             yield r['in_domain'], c[key] == r['text'], accepted
 
 
+def _print_rates_by_condition(records, max_distance, min_gap, key) -> None:
+    """Print FAR / FRR / FRR(ok) of each condition alone (clean, binaural) at one setting."""
+    for condition in CONDITIONS:
+        single = [{**r, **{c: r[condition] for c in CONDITIONS}} for r in records]
+        far, frr, frr_ok = _rates(single, max_distance, min_gap, key)
+        print(f'    {condition}: FAR {far:.1f} %, FRR {frr:.1f} %, FRR(ok) {frr_ok:.1f} %')
+
+
 def _rates(records: list[dict], max_distance: float,
            min_gap: float | None = None, key: str = 'docks10') -> tuple[float, float, float]:
     """Return (FAR, FRR over all in-domain, FRR over correctly matched in-domain) in %."""
@@ -382,19 +390,11 @@ def _main(args: argparse.Namespace) -> int:
                   f'(train voices: FAR {far_c:.1f} %, FRR(ok) {frr_c:.1f} %)')
             print(f'  eval voices: FAR {far:.1f} % of {n_ood * 2} out-of-domain, FRR '
                   f'{frr:.1f} % of {n_in * 2} in-domain, FRR(ok) {frr_ok:.1f} %')
-            for condition in CONDITIONS:
-                single = [{**r, **{c: r[condition] for c in CONDITIONS}} for r in records]
-                far_k, frr_k, frr_ok_k = _rates(single, max_d, min_g, key)
-                print(f'    {condition}: FAR {far_k:.1f} %, FRR {frr_k:.1f} %, '
-                      f'FRR(ok) {frr_ok_k:.1f} %')
+            _print_rates_by_condition(records, max_d, min_g, key)
         far_d, frr_d, frr_ok_d = _rates(records, default_d, default_g, key)
         print(f'package defaults (max distance {default_d:.2f}, min gap {default_g:.2f}) on '
               f'eval voices: FAR {far_d:.1f} %, FRR {frr_d:.1f} %, FRR(ok) {frr_ok_d:.1f} %')
-        for condition in CONDITIONS:
-            single = [{**r, **{c: r[condition] for c in CONDITIONS}} for r in records]
-            far_k, frr_k, frr_ok_k = _rates(single, default_d, default_g, key)
-            print(f'    {condition}: FAR {far_k:.1f} %, FRR {frr_k:.1f} %, '
-                  f'FRR(ok) {frr_ok_k:.1f} %')
+        _print_rates_by_condition(records, default_d, default_g, key)
 
     cpu = sum(r['binaural']['chain_cpu_s'] for r in records)
     dur = sum(r['binaural']['audio_s'] for r in records)
