@@ -88,3 +88,44 @@ def test_cuda_without_a_gpu_is_a_clear_error(tmp_path, capsys):
     assert main(['train', '--device', 'cuda', '--quick', '--out', str(tmp_path / 'm.json')]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and 'CUDA is not available' in err[0]
+
+
+def _train_args(argv):
+    import argparse
+
+    from binaural_ssl.cli import train
+
+    parser = argparse.ArgumentParser()
+    train.add_arguments(parser)
+    return parser.parse_args(argv)
+
+
+def test_train_pose_flags_reach_the_recipe():
+    """The --room-* options set the recipe's pose fields; absent ones keep the defaults."""
+    from binaural_ssl.cli.train import _recipe
+    from binaural_ssl.localization.training import TrainingRecipe
+
+    recipe = _recipe(_train_args(['--full-circle', '--room-yaw-range-deg', '180',
+                                  '--room-position-jitter-m', '0.8',
+                                  '--room-poses-per-angle', '6',
+                                  '--room-default-pose-fraction', '0.25',
+                                  '--no-room-keep-default-pose']))
+    assert recipe.full_circle
+    assert (recipe.room_yaw_range_deg, recipe.room_position_jitter_m) == (180.0, 0.8)
+    assert (recipe.room_poses_per_angle, recipe.room_default_pose_fraction) == (6, 0.25)
+    assert recipe.room_keep_default_pose is False
+    assert _recipe(_train_args([])) == TrainingRecipe()
+    assert _recipe(_train_args(['--room-keep-default-pose'])) == TrainingRecipe()
+
+
+@pytest.mark.parametrize('flag, value', [('--room-yaw-range-deg', '200'),
+                                         ('--room-position-jitter-m', '-1'),
+                                         ('--room-poses-per-angle', '0'),
+                                         ('--room-default-pose-fraction', '1.5')])
+def test_train_bad_pose_flag_is_a_one_line_error(tmp_path, capsys, flag, value):
+    """An out-of-range --room-* value fails before any rendering with one line naming it."""
+    out = tmp_path / 'm.json'
+    assert main(['train', flag, value, '--out', str(out)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and flag in err[0] and 'between' in err[0], err
+    assert not out.exists()

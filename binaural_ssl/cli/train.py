@@ -27,6 +27,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='train angles over 360 deg (tells front from back)')
     parser.add_argument('--seed', type=int, default=2018, help='seed of every random choice')
     parser.add_argument('--epochs', type=int, default=None, help='MLP epochs')
+    poses = parser.add_argument_group(
+        'head poses in training rooms',
+        'each room condition is also rendered with the head turned and moved in the room '
+        '(defaults: the shipped recipe)')
+    poses.add_argument('--room-poses-per-angle', type=int, default=None, metavar='N',
+                       help='renders (poses) per trained angle in a room, 1..20 (default 4)')
+    poses.add_argument('--room-yaw-range-deg', type=float, default=None, metavar='DEG',
+                       help='random head yaw uniform in +-DEG, 0..180 (default 90; 0: none)')
+    poses.add_argument('--room-position-jitter-m', type=float, default=None, metavar='M',
+                       help='random head position within +-M of the default, 0..3 '
+                            '(default 0.5)')
+    poses.add_argument('--room-default-pose-fraction', type=float, default=None,
+                       metavar='P', help='probability 0..1 that a posed render keeps the '
+                                         'default pose (default 0)')
+    poses.add_argument('--room-keep-default-pose', action=argparse.BooleanOptionalAction,
+                       default=None, help='also render each room entirely at the default '
+                                          'pose (default: yes)')
     parser.add_argument('--quick', action='store_true',
                         help='a small recipe (a few minutes): for trying things out')
     parser.add_argument('--device', default='cpu', help="'cpu' (default) or 'cuda'")
@@ -45,19 +62,52 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              'and sentences) at its angles and store the figures')
 
 
+POSE_FLAGS = ('room_poses_per_angle', 'room_yaw_range_deg', 'room_position_jitter_m',
+              'room_default_pose_fraction', 'room_keep_default_pose')
+"""``TrainingRecipe`` fields set by the ``--room-*`` options of the same name."""
+
+
+def _pose_settings(args: argparse.Namespace) -> dict:
+    """Return the recipe fields given on the command line (None: not given)."""
+    return {name: getattr(args, name) for name in POSE_FLAGS if getattr(args, name) is not None}
+
+
+def _recipe(args: argparse.Namespace):
+    """Build the training recipe from the options; a bad value names its option."""
+    from dataclasses import replace
+
+    from binaural_ssl.errors import ParameterError
+    from binaural_ssl.localization.training import TrainingRecipe
+
+    settings = _pose_settings(args)
+    if args.epochs is not None:
+        settings['epochs'] = args.epochs
+    try:
+        recipe = TrainingRecipe(sample_rate_hz=args.sample_rate, head=args.head,
+                                full_circle=args.full_circle, seed=args.seed)
+        if args.quick:
+            recipe = replace(recipe, bursts_per_angle=1, utterances_per_angle=1,
+                             off_grid_per_condition=10, epochs=40)
+        return replace(recipe, **settings)
+    except ParameterError as exc:
+        text = str(exc)
+        for name in POSE_FLAGS + ('epochs',):
+            if text.startswith(name + ' '):
+                text = '--' + name.replace('_', '-') + text[len(name):]
+        raise ParameterError(text) from None
+
+
 def _progress(text: str) -> None:
     print(f'[train] {text}', file=sys.stderr, flush=True)
 
 
 def run(args: argparse.Namespace) -> int:
     """Train and write the model."""
-    from dataclasses import replace
-
     from binaural_ssl.errors import ParameterError
     from binaural_ssl.localization import load_model, LocalizerConfig
     from binaural_ssl.localization.mlp import resolve_device
     from binaural_ssl.localization.training import (
-        fit_model, manifest_dataset, quick_evaluation, simulated_dataset, TrainingRecipe)
+        fit_model, manifest_dataset, quick_evaluation, simulated_dataset)
 
     resolve_device(args.device)
     angles = None
@@ -75,14 +125,11 @@ def run(args: argparse.Namespace) -> int:
                                    angles_deg=angles, config=config, progress=_progress)
         print(json.dumps(figures, indent=1))
         return 0
+    recipe = _recipe(args)
+    if args.manifest and _pose_settings(args):
+        raise ParameterError('--room-* options shape the simulated training set; they do not '
+                             'apply to --manifest recordings')
     started = time.monotonic()
-    recipe = TrainingRecipe(sample_rate_hz=args.sample_rate, head=args.head,
-                            full_circle=args.full_circle, seed=args.seed)
-    if args.quick:
-        recipe = replace(recipe, bursts_per_angle=1, utterances_per_angle=1,
-                         off_grid_per_condition=10, epochs=40)
-    if args.epochs is not None:
-        recipe = replace(recipe, epochs=args.epochs)
     if args.manifest:
         data = manifest_dataset(args.manifest, sample_rate_hz=args.sample_rate,
                                 interaural_distance_m=args.interaural_distance_m,
