@@ -13,10 +13,12 @@ scored; a speech window a method leaves without an estimate counts as wrong for 
 
 Printed per condition and method: 15-degree-bin accuracy on the 13 angles (``|error| < 7.5``
 deg) and on all frontal angles, mean absolute error (MAE) over frontal talkers, MAE within 30
-and within 40 deg of the nose, the front/back confusion rate on rear talkers (the estimate
-lands in the front half-plane; "flagged" = the method said it could not tell), coverage, and
-compute cost: real-time factor (CPU seconds of this process per second of audio, with torch
-on one thread, i.e. on one core) and milliseconds per window. Results go to
+and within 40 deg of the nose, MAE of the off-grid talkers within 40 deg of the nose (the
+sub-bin resolution target; the quick set has 5 such angles, the full set 7), the front/back
+confusion rate on rear talkers (the estimate lands in the front half-plane; "flagged" = the
+method said it could not tell), coverage, and compute cost: real-time factor (CPU seconds of
+this process per second of audio, with torch on one thread, i.e. on one core) and
+milliseconds per window. Results go to
 ``out/benchmarks/ssl/<mode>/`` (windows.csv, summary.csv, summary.json).
 """
 
@@ -108,13 +110,16 @@ def _baseline_runner(baseline):
 
 
 def _localizer_variants(model_path, notes: list[str]):
-    """Build the Localizer with and without the MLP, with and without tracking."""
+    """Build the Localizer with and without the MLP (and regression head) and tracking."""
     from binaural_ssl.localization import Localizer, LocalizerConfig
 
     names = {f.name for f in fields(LocalizerConfig)}
     base = Localizer.from_file(model_path)
     config = base.config
     variants = [('bio (MLP)', {'tracking': False}), ('bio (MLP) + tracking', {'tracking': True})]
+    if 'use_regression' in names and getattr(base.model, 'regression', None) is not None:
+        variants.insert(1, ('bio (MLP, no regression head)',
+                            {'tracking': False, 'use_regression': False}))
     mlp_key = next((k for k in ('use_mlp', 'mlp') if k in names), None)
     if mlp_key is not None:
         variants += [('bio (no MLP)', {'tracking': False, mlp_key: False}),
@@ -217,9 +222,10 @@ def score_rows(rows: list[dict]) -> dict:
     -------
     dict
         ``acc_grid`` and ``acc_front`` (fraction of speech windows within the truth's
-        15-degree bin, misses wrong), ``mae_front``, ``mae_30``, ``mae_40`` (deg, over
-        windows with an estimate), ``fb_confusion`` and ``fb_flagged`` (fraction of rear
-        windows with an estimate), ``coverage`` and the window counts.
+        15-degree bin, misses wrong), ``mae_front``, ``mae_30``, ``mae_40``,
+        ``mae_40_offgrid`` (deg, over windows with an estimate; the last over off-grid
+        talkers only, ``n_40_offgrid`` of them), ``fb_confusion`` and ``fb_flagged``
+        (fraction of rear windows with an estimate), ``coverage`` and the window counts.
 
     """
     def pick(predicate):
@@ -239,6 +245,7 @@ def score_rows(rows: list[dict]) -> dict:
         return float(np.mean(errors)) if errors else float('nan')
 
     front = pick(lambda r: r['kind'] in ('grid', 'offgrid'))
+    off40 = pick(lambda r: r['kind'] == 'offgrid' and abs(r['truth_deg']) <= 40.0)
     rear = pick(lambda r: r['kind'] == 'rear' and math.isfinite(r['estimate_deg']))
     rear_all = pick(lambda r: r['kind'] == 'rear')
     return {
@@ -247,6 +254,8 @@ def score_rows(rows: list[dict]) -> dict:
         'mae_front': mae(front),
         'mae_30': mae([r for r in front if abs(r['truth_deg']) <= 30.0]),
         'mae_40': mae([r for r in front if abs(r['truth_deg']) <= 40.0]),
+        'mae_40_offgrid': mae(off40),
+        'n_40_offgrid': sum(math.isfinite(r['estimate_deg']) for r in off40),
         'fb_confusion': (float(np.mean([abs(r['estimate_deg']) < 90.0 for r in rear]))
                          if rear else float('nan')),
         'fb_flagged': (float(np.mean([bool(r['flagged']) for r in rear]))
@@ -409,14 +418,16 @@ def format_table(result: dict) -> str:
     for cname in result['conditions']:
         lines += ['', f'### {CONDITIONS[cname].label}', '',
                   '| method | acc 13 angles % | acc all front % | MAE deg | MAE <=30 deg | '
-                  'MAE <=40 deg | F/B confusion % (flagged %) | coverage % | RTF | ms/window |',
-                  '|---|---|---|---|---|---|---|---|---|---|']
+                  'MAE <=40 deg | MAE off-grid <=40 deg (windows) | F/B confusion % (flagged %) | '
+                  'coverage % | RTF | ms/window |',
+                  '|---|---|---|---|---|---|---|---|---|---|---|']
         for s in result['summary']:
             if s['condition'] != cname:
                 continue
             lines.append(
                 f"| {s['method']} | {pct(s['acc_grid'])} | {pct(s['acc_front'])} | "
                 f"{deg(s['mae_front'])} | {deg(s['mae_30'])} | {deg(s['mae_40'])} | "
+                f"{deg(s['mae_40_offgrid'])} ({s['n_40_offgrid']}) | "
                 f"{pct(s['fb_confusion'])} ({pct(s['fb_flagged'])}) | {pct(s['coverage'])} | "
                 f"{s['rtf']:.4f} | {s['ms_per_window']:.2f} |")
     return '\n'.join(lines)

@@ -141,6 +141,9 @@ def run(args: argparse.Namespace) -> int:
         meta = {'source': 'simulator', 'recipe': recipe.to_dict(), 'seed': args.seed}
     _progress(f'data set: {len(data.targets)} windows in {time.monotonic() - started:.0f} s')
     model = fit_model(data, epochs=recipe.epochs, seed=args.seed, device=args.device,
+                      mlp_weight_decay=recipe.mlp_weight_decay,
+                      regression_span_deg=recipe.regression_span_deg,
+                      regression_epochs=recipe.regression_epochs,
                       metadata=meta, progress=_progress)
     elapsed = time.monotonic() - started
     model.metadata['training_time_s'] = round(elapsed, 1)

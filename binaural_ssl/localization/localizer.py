@@ -4,7 +4,10 @@ The streaming localizer: audio chunks in, one ``Estimate`` per analysis window o
 Pipeline per window (Sec. II): gammatone filterbank (state kept across chunks) -> phase-locked
 spikes -> MSO (ITD) and LSO (ILD) counts -> IC (Eq. 1) -> channel softmax (Eq. 9) -> MLP
 (Eq. 10) -> posterior over the trained angles; then optionally the Bayesian tracking filter,
-and a continuous azimuth by interpolating the posterior around its peak. An activity gate
+and a continuous azimuth: from the model's regression head (the paper's future work,
+"1-degree resolution by regression") where the posterior puts the talker within
+``SSLModel.regression_within_deg`` of the nose with confidence, and the head agrees with it to
+within half a bin spacing, else by interpolating the posterior around its peak. An activity gate
 (band-energy noise-floor tracker) marks windows of silence or steady ego noise as inactive;
 those carry no azimuth.
 """
@@ -21,7 +24,7 @@ from binaural_ssl.errors import ModelError, ParameterError
 from binaural_ssl.localization.features import spike_features, window_features
 from binaural_ssl.localization.gate import ActivityGate
 from binaural_ssl.localization.ic import channel_softmax, ic_posterior, ic_response
-from binaural_ssl.localization.mlp import MLPClassifier
+from binaural_ssl.localization.mlp import MLPClassifier, regression_features, Regressor
 from binaural_ssl.localization.model import load_model, SSLModel
 from binaural_ssl.localization.spikes import SpikeStream
 from binaural_ssl.localization.tracking import BinTracker
@@ -60,7 +63,14 @@ class LocalizerConfig:
     tracking_jump_probability : float
         Probability per hop that the talker jumps anywhere.
     use_mlp : bool
-        Classify with the MLP (Eq. 10); False uses the IC posterior alone.
+        Classify with the MLP (Eq. 10); False uses the IC posterior alone (and no
+        regression head).
+    use_regression : bool
+        Take the continuous azimuth of frontal windows from the model's regression head
+        when it has one (with the MLP only); False always interpolates the posterior.
+    regression_min_confidence : float
+        The regression head is used only for windows whose own posterior peak (Eq. 10) is at
+        least this (0..1): on a flat posterior the head is unreliable too.
     ambiguity_ratio : float
         Full-circle models: flag front/back ambiguity when the posterior mass around the
         mirror direction is at least this fraction of the mass around the estimate.
@@ -79,6 +89,8 @@ class LocalizerConfig:
     tracking_speed_deg_s: float = 60.0
     tracking_jump_probability: float = 0.05
     use_mlp: bool = True
+    use_regression: bool = True
+    regression_min_confidence: float = 0.7
     ambiguity_ratio: float = 0.5
     device: str = 'cpu'
 
@@ -95,6 +107,7 @@ class LocalizerConfig:
                      ' deg/s')
         _check_range('tracking_jump_probability', self.tracking_jump_probability, 0.0, 1.0)
         _check_range('ambiguity_ratio', self.ambiguity_ratio, 0.0, 1.0)
+        _check_range('regression_min_confidence', self.regression_min_confidence, 0.0, 1.0)
 
 
 @dataclass
@@ -195,6 +208,8 @@ class Localizer:
         self._win = int(round(config.window_s * self.sample_rate_hz))
         self._hop = int(round(config.hop_s * self.sample_rate_hz))
         self._mlp = MLPClassifier(model.mlp, device=config.device) if config.use_mlp else None
+        self._regressor = (Regressor(model.regression, device=config.device)
+                           if config.use_regression and model.regression is not None else None)
         self._filterbank = model.spec.make_filterbank()
         self._gate = ActivityGate(model.spec.n_channels, sample_rate_hz=self.sample_rate_hz,
                                   activity_db=config.activity_db,
@@ -285,14 +300,39 @@ class Localizer:
         return out
 
     def _classify(self, s_mso: npt.NDArray[np.float64], s_lso: npt.NDArray[np.float64],
-                  use_mlp: bool) -> npt.NDArray[np.float64]:
+                  use_mlp: bool) -> tuple[npt.NDArray[np.float64], npt.NDArray | None]:
+        """Return the posterior over the bins and the Eq. (9) inputs (None without MLP)."""
         s_ic = ic_response(s_mso, s_lso, self.model.ic)                        # Eq. (1)
         if use_mlp:
             if self._mlp is None:
                 self._mlp = MLPClassifier(self.model.mlp, device=self.config.device)
             inputs = channel_softmax(s_ic, gain=self.model.softmax_gain)        # Eq. (9)
-            return self._mlp.posterior(inputs[None])[0]                         # Eq. (10)
-        return ic_posterior(s_ic, gain=self.model.ic_gain)
+            return self._mlp.posterior(inputs[None])[0], inputs                 # Eq. (10)
+        return ic_posterior(s_ic, gain=self.model.ic_gain), None
+
+    def _refine(self, azimuth: float, inputs: npt.NDArray | None,
+                posterior: npt.NDArray[np.float64]) -> float:
+        """
+        Return the regression head's azimuth for a frontal window, else ``azimuth``.
+
+        ``azimuth`` comes from the (tracked) posterior; the head, reading the window's Eq. (9)
+        input and its own ``posterior`` (before tracking), is used where that lies within
+        ``regression_within_deg`` of the nose, the window's posterior peak reaches
+        ``regression_min_confidence`` and the head's answer lies within half a bin spacing
+        of ``azimuth`` (a head far from the posterior's peak is extrapolating). These gates
+        cost no bin accuracy on held-out speech, where a gate of one bin spacing without the
+        confidence test lost 0.4 (iCub-like) to 4.6 (hard) points.
+        """
+        if self._regressor is None or inputs is None:
+            return azimuth
+        if (abs(azimuth) > self.model.regression_within_deg
+                or float(np.max(posterior)) < self.config.regression_min_confidence):
+            return azimuth
+        regressed = float(self._regressor.azimuth_deg(
+            regression_features(inputs[None], posterior[None]))[0])
+        if abs(regressed - azimuth) > 0.5 * self._spacing:
+            return azimuth
+        return regressed
 
     def _estimate_stream(self, start: int, power: npt.NDArray[np.float64]) -> Estimate:
         """Estimate the window ``start..start+win`` of the stream (gated, tracked)."""
@@ -321,12 +361,14 @@ class Localizer:
                             front_back_ambiguous=False,
                             compute_s=time.perf_counter() - started, excess_db=excess_db)
         s_mso, s_lso = features()
-        posterior = self._classify(s_mso, s_lso,
-                                   self.config.use_mlp if use_mlp is None else use_mlp)
+        window_posterior, inputs = self._classify(
+            s_mso, s_lso, self.config.use_mlp if use_mlp is None else use_mlp)
+        posterior = window_posterior
         if self.config.tracking and gated:
-            posterior = self._tracker.update(posterior).copy()
+            posterior = self._tracker.update(window_posterior).copy()
         azimuth, confidence, variance = summarize_posterior(
             posterior, centres_deg=self.bin_centres_deg, full_circle=self.full_circle)
+        azimuth = self._refine(azimuth, inputs, window_posterior)
         return Estimate(t_end_s=end_sample / self.sample_rate_hz, azimuth_deg=azimuth,
                         confidence=confidence, variance_deg2=variance, posterior=posterior,
                         active=True, front_back_ambiguous=self._ambiguous(azimuth, posterior),

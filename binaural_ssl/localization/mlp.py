@@ -6,6 +6,13 @@ training mean and standard deviation; one hidden layer of ``I * K // 2`` tanh un
 outputs whose softmax is the posterior over the trained angles (Eq. 10 takes its maximum as
 the decision). Trained with torch (cross-entropy on one-hot or soft targets, Adam); the weights
 are plain arrays, so a model file holds no code.
+
+Beyond the paper (its future work, "1-degree resolution by regression"): a regression head,
+a small net of the same kind with one output, reads the Eq. (9) input and the Eq. (10)
+posterior (``regression_features``) and is trained on the continuous azimuth of frontal
+training windows (the simulator renders any angle). It gives a sub-bin azimuth where the
+posterior says the talker is frontal; the localizer falls back to interpolating the posterior
+elsewhere.
 """
 
 from collections.abc import Callable
@@ -43,6 +50,63 @@ class MLPWeights:
         """Return the arrays by name (for the model file)."""
         return {f'mlp_{name}': getattr(self, name)
                 for name in ('input_mean', 'input_std', 'w1', 'b1', 'w2', 'b2')}
+
+
+@dataclass(frozen=True)
+class RegressionWeights:
+    """
+    Parameters of the trained regression head (one tanh hidden layer, one linear output).
+
+    Attributes
+    ----------
+    input_mean, input_std : np.ndarray, shape (D,)
+        Standardization of ``regression_features`` (``D = I * K + K``).
+    w1, b1, w2, b2 : np.ndarray
+        Layers, shapes (H, D), (H,), (1, H), (1,); the output times ``scale_deg`` is the
+        azimuth (deg).
+    scale_deg : float
+        Output scale (deg).
+    span_deg : float
+        The head was trained on windows with ``|azimuth| <= span_deg``.
+
+    """
+
+    input_mean: npt.NDArray[np.float32]
+    input_std: npt.NDArray[np.float32]
+    w1: npt.NDArray[np.float32]
+    b1: npt.NDArray[np.float32]
+    w2: npt.NDArray[np.float32]
+    b2: npt.NDArray[np.float32]
+    scale_deg: float
+    span_deg: float
+
+    ARRAYS = ('input_mean', 'input_std', 'w1', 'b1', 'w2', 'b2')
+
+    def arrays(self) -> dict[str, npt.NDArray[np.float32]]:
+        """Return the arrays by name (for the model file)."""
+        return {f'reg_{name}': getattr(self, name) for name in self.ARRAYS}
+
+
+def regression_features(inputs: npt.NDArray[np.floating],
+                        posterior: npt.NDArray[np.floating]) -> npt.NDArray[np.float32]:
+    """
+    Return the regression head's input: the flattened Eq. (9) input and the Eq. (10) posterior.
+
+    Parameters
+    ----------
+    inputs : np.ndarray, shape (N, I, K)
+        Channel softmax of ``S^IC``.
+    posterior : np.ndarray, shape (N, K)
+        The MLP's posterior of the same windows.
+
+    Returns
+    -------
+    np.ndarray, shape (N, I * K + K)
+
+    """
+    inputs = np.asarray(inputs, dtype=np.float32)
+    return np.concatenate([inputs.reshape(len(inputs), -1),
+                           np.asarray(posterior, dtype=np.float32)], axis=1)
 
 
 def resolve_device(device: str):
@@ -94,61 +158,111 @@ def train_mlp(inputs: npt.NDArray[np.floating], targets: npt.NDArray[np.floating
     MLPWeights
 
     """
-    import torch
+    def loss(torch, logits, y):
+        return torch.sum(-y * torch.log_softmax(logits, dim=1), dim=1).mean()
+
+    def report(torch, out, y):
+        return f'train accuracy {100 * float((out.argmax(1) == y.argmax(1)).float().mean()):.1f} %'
 
     x = np.asarray(inputs, dtype=np.float32).reshape(len(inputs), -1)
-    y = np.asarray(targets, dtype=np.float32)
+    mean, std, arrays = _fit(x, np.asarray(targets, dtype=np.float32), loss, report,
+                             n_hidden=max(1, x.shape[1] // 2), seed=seed, epochs=epochs,
+                             batch_size=batch_size, learning_rate=learning_rate,
+                             weight_decay=weight_decay, device=device, progress=progress,
+                             what='mlp')
+    return MLPWeights(mean, std, *arrays)
+
+
+def train_regressor(features: npt.NDArray[np.floating], azimuths_deg: npt.NDArray[np.floating],
+                    *, seed: int, span_deg: float, n_hidden: int = 64, epochs: int = 40,
+                    batch_size: int = 128, learning_rate: float = 2e-3,
+                    weight_decay: float = 1e-2, device: str = 'cpu',
+                    progress: Callable[[str], None] | None = None) -> RegressionWeights:
+    """
+    Train the regression head on windows with a known continuous azimuth.
+
+    Parameters
+    ----------
+    features : np.ndarray, shape (N, D)
+        ``regression_features`` per training window (all with ``|azimuth| <= span_deg``).
+    azimuths_deg : np.ndarray, shape (N,)
+        True head-relative azimuth of each window (deg).
+    seed : int
+        Seed of initialization and batch order.
+    span_deg : float
+        Azimuth range the windows were chosen from (stored with the head; sets the scale).
+    n_hidden, epochs, batch_size, learning_rate, weight_decay, device, progress : optional
+        As ``train_mlp``; the loss is the Huber loss (1 deg) of the azimuth in degrees.
+
+    Returns
+    -------
+    RegressionWeights
+
+    """
+    scale = float(span_deg)
+
+    def loss(torch, out, y):
+        return torch.nn.functional.smooth_l1_loss(out * scale, y * scale, beta=1.0)
+
+    def report(torch, out, y):
+        return f'train MAE {float((out - y).abs().mean()) * scale:.2f} deg'
+
+    x = np.asarray(features, dtype=np.float32)
+    y = (np.asarray(azimuths_deg, dtype=np.float32) / scale).reshape(-1, 1)
+    mean, std, arrays = _fit(x, y, loss, report, n_hidden=n_hidden, seed=seed, epochs=epochs,
+                             batch_size=batch_size, learning_rate=learning_rate,
+                             weight_decay=weight_decay, device=device, progress=progress,
+                             what='regression head')
+    return RegressionWeights(mean, std, *arrays, scale_deg=scale, span_deg=float(span_deg))
+
+
+def _fit(x, y, loss, report, *, n_hidden, seed, epochs, batch_size, learning_rate,
+         weight_decay, device, progress, what):
+    """Train a one-hidden-layer tanh net with Adam; return (mean, std, [w1, b1, w2, b2])."""
+    import torch
+
     dev = resolve_device(device)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)   # a tiny net: more threads only contend on a shared machine
     try:
-        return _train(torch, x, y, dev, seed=seed, epochs=epochs, batch_size=batch_size,
-                      learning_rate=learning_rate, weight_decay=weight_decay,
-                      progress=progress)
+        mean = x.mean(axis=0)
+        std = x.std(axis=0) + 1e-6
+        gen = torch.Generator().manual_seed(int(seed))
+        torch.manual_seed(int(seed))
+        net = _build(x.shape[1], n_hidden, y.shape[1]).to(dev)
+        xt = torch.from_numpy((x - mean) / std).to(dev)
+        yt = torch.from_numpy(y).to(dev)
+        opt = torch.optim.Adam(net.parameters(), lr=learning_rate, weight_decay=weight_decay)
+        sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, epochs))
+        n = xt.shape[0]
+        for epoch in range(epochs):
+            order = torch.randperm(n, generator=gen).to(dev)
+            total = 0.0
+            for start in range(0, n, batch_size):
+                idx = order[start:start + batch_size]
+                value = loss(torch, net(xt[idx]), yt[idx])
+                opt.zero_grad()
+                value.backward()
+                opt.step()
+                total += float(value.detach()) * len(idx)
+            sched.step()
+            if progress is not None and (epoch % 10 == 0 or epoch == epochs - 1):
+                with torch.no_grad():
+                    text = report(torch, net(xt), yt)
+                progress(f'{what} epoch {epoch + 1}/{epochs}: loss {total / n:.4f}, {text}')
     finally:
         torch.set_num_threads(threads)
-
-
-def _train(torch, x, y, dev, *, seed, epochs, batch_size, learning_rate, weight_decay,
-           progress) -> MLPWeights:
-    mean = x.mean(axis=0)
-    std = x.std(axis=0) + 1e-6
-    gen = torch.Generator().manual_seed(int(seed))
-    torch.manual_seed(int(seed))
-    net = _build(x.shape[1], max(1, x.shape[1] // 2), y.shape[1]).to(dev)
-    xt = torch.from_numpy((x - mean) / std).to(dev)
-    yt = torch.from_numpy(y).to(dev)
-    opt = torch.optim.Adam(net.parameters(), lr=learning_rate, weight_decay=weight_decay)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, epochs))
-    n = xt.shape[0]
-    for epoch in range(epochs):
-        order = torch.randperm(n, generator=gen).to(dev)
-        total = 0.0
-        for start in range(0, n, batch_size):
-            idx = order[start:start + batch_size]
-            logits = net(xt[idx])
-            loss = torch.sum(-yt[idx] * torch.log_softmax(logits, dim=1), dim=1).mean()
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            total += float(loss.detach()) * len(idx)
-        sched.step()
-        if progress is not None and (epoch % 10 == 0 or epoch == epochs - 1):
-            with torch.no_grad():
-                acc = float((net(xt).argmax(1) == yt.argmax(1)).float().mean())
-            progress(f'mlp epoch {epoch + 1}/{epochs}: loss {total / n:.4f}, '
-                     f'train accuracy {100 * acc:.1f} %')
     layers = [m for m in net if isinstance(m, torch.nn.Linear)]
-    as_np = [p.detach().cpu().numpy().astype(np.float32)
-             for lin in layers for p in (lin.weight, lin.bias)]
-    return MLPWeights(input_mean=mean.astype(np.float32), input_std=std.astype(np.float32),
-                      w1=as_np[0], b1=as_np[1], w2=as_np[2], b2=as_np[3])
+    arrays = [p.detach().cpu().numpy().astype(np.float32)
+              for lin in layers for p in (lin.weight, lin.bias)]
+    return mean.astype(np.float32), std.astype(np.float32), arrays
 
 
 class MLPClassifier:
-    """Inference with trained ``MLPWeights`` in torch (CPU by default)."""
+    """Inference with trained ``MLPWeights`` (or ``RegressionWeights``) in torch."""
 
-    def __init__(self, weights: MLPWeights, *, device: str = 'cpu') -> None:
+    def __init__(self, weights: MLPWeights | RegressionWeights, *,
+                 device: str = 'cpu') -> None:
         """Build the torch module from the arrays."""
         import torch
 
@@ -180,7 +294,38 @@ class MLPClassifier:
 
         """
         torch = self._torch
-        x = (np.asarray(inputs, dtype=np.float32).reshape(len(inputs), -1) - self.mean) / self.std
         with torch.no_grad():
-            out = torch.softmax(self.net(torch.from_numpy(x).to(self.device)), dim=1)
+            out = torch.softmax(self._forward(inputs), dim=1)
         return out.cpu().numpy().astype(np.float64)
+
+    def _forward(self, inputs: npt.NDArray[np.floating]):
+        x = (np.asarray(inputs, dtype=np.float32).reshape(len(inputs), -1) - self.mean) / self.std
+        return self.net(self._torch.from_numpy(x).to(self.device))
+
+
+class Regressor(MLPClassifier):
+    """Inference with trained ``RegressionWeights``: the continuous azimuth of each window."""
+
+    def __init__(self, weights: RegressionWeights, *, device: str = 'cpu') -> None:
+        """Build the torch module from the arrays."""
+        super().__init__(weights, device=device)
+        self.scale_deg = float(weights.scale_deg)
+        self.span_deg = float(weights.span_deg)
+
+    def azimuth_deg(self, features: npt.NDArray[np.floating]) -> npt.NDArray[np.float64]:
+        """
+        Return the regressed azimuth (deg) per window.
+
+        Parameters
+        ----------
+        features : np.ndarray, shape (N, D)
+            ``regression_features`` of the windows.
+
+        Returns
+        -------
+        np.ndarray, shape (N,)
+
+        """
+        with self._torch.no_grad():
+            out = self._forward(features)[:, 0]
+        return out.cpu().numpy().astype(np.float64) * self.scale_deg

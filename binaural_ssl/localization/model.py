@@ -13,7 +13,7 @@ from pathlib import Path
 from binaural_ssl.errors import ModelError
 from binaural_ssl.localization.features import FeatureSpec
 from binaural_ssl.localization.ic import ICConfig, ICWeights
-from binaural_ssl.localization.mlp import MLPWeights
+from binaural_ssl.localization.mlp import MLPWeights, RegressionWeights
 import numpy as np
 import numpy.typing as npt
 
@@ -59,6 +59,11 @@ class SSLModel:
         Gain of the IC-only posterior (no MLP), fitted on the training set.
     mlp : MLPWeights
         The Eq. (10) classifier.
+    regression : RegressionWeights or None
+        The sub-bin regression head (None in models trained without one, e.g. older files).
+    regression_within_deg : float
+        The localizer uses the regression head when the posterior's azimuth is within this
+        many degrees of the nose.
     metadata : dict
         Recipe, seed, head, training figures (free-form JSON).
 
@@ -74,6 +79,8 @@ class SSLModel:
     ic_gain: float
     mlp: MLPWeights
     metadata: dict = field(default_factory=dict)
+    regression: RegressionWeights | None = None
+    regression_within_deg: float = 45.0
 
     @property
     def sample_rate_hz(self) -> int:
@@ -89,6 +96,8 @@ class SSLModel:
                   'e_lso': self.ic.e_lso.astype(np.float32),
                   'i_lso': self.ic.i_lso.astype(np.float32)}
         arrays.update(self.mlp.arrays())
+        if self.regression is not None:
+            arrays.update(self.regression.arrays())
         np.savez_compressed(npz_path, **arrays)
         meta = {'format': FORMAT, 'format_version': FORMAT_VERSION,
                 'arrays': npz_path.name,
@@ -101,6 +110,10 @@ class SSLModel:
                 'softmax_gain': float(self.softmax_gain),
                 'ic_gain': float(self.ic_gain),
                 'metadata': self.metadata}
+        if self.regression is not None:
+            meta['regression'] = {'scale_deg': float(self.regression.scale_deg),
+                                  'span_deg': float(self.regression.span_deg),
+                                  'within_deg': float(self.regression_within_deg)}
         json_path.write_text(json.dumps(meta, indent=1) + '\n', encoding='utf-8')
         return json_path, npz_path
 
@@ -140,6 +153,14 @@ def load_model(path: str | Path | None = None) -> SSLModel:
         ic_config = ICConfig(**meta['ic_config'])
         mlp = MLPWeights(**{name: arrays[f'mlp_{name}'].astype(np.float32) for name in
                             ('input_mean', 'input_std', 'w1', 'b1', 'w2', 'b2')})
+        regression, within = None, 45.0
+        if 'regression' in meta:      # absent from models without the head (older files)
+            head = meta['regression']
+            regression = RegressionWeights(
+                **{name: arrays[f'reg_{name}'].astype(np.float32)
+                   for name in RegressionWeights.ARRAYS},
+                scale_deg=float(head['scale_deg']), span_deg=float(head['span_deg']))
+            within = float(head['within_deg'])
         model = SSLModel(
             spec=spec, angles_deg=arrays['angles_deg'].astype(np.float64),
             full_circle=bool(meta['full_circle']), window_s=float(meta['window_s']),
@@ -148,7 +169,8 @@ def load_model(path: str | Path | None = None) -> SSLModel:
                          e_lso=arrays['e_lso'].astype(np.float64),
                          i_lso=arrays['i_lso'].astype(np.float64)),
             softmax_gain=float(meta['softmax_gain']), ic_gain=float(meta['ic_gain']),
-            mlp=mlp, metadata=dict(meta.get('metadata', {})))
+            mlp=mlp, metadata=dict(meta.get('metadata', {})), regression=regression,
+            regression_within_deg=within)
     except (KeyError, TypeError, ValueError, OSError) as exc:
         raise ModelError(f'{json_path}: corrupt or incomplete model ({exc})') from None
     _check_shapes(model, json_path)
@@ -163,4 +185,9 @@ def _check_shapes(model: SSLModel, where: Path) -> None:
             raise ModelError(f'{where}: {name} has shape {shape}, expected {(n_ch, n_j, n_k)}')
     if model.mlp.w1.shape[1] != n_ch * n_k or model.mlp.w2.shape[0] != n_k:
         raise ModelError(f'{where}: MLP shapes {model.mlp.w1.shape}/{model.mlp.w2.shape} do '
+                         f'not match {n_ch} channels x {n_k} angles')
+    reg = model.regression
+    if reg is not None and (reg.w1.shape[1] != n_ch * n_k + n_k or reg.w2.shape[0] != 1
+                            or reg.input_mean.shape != (n_ch * n_k + n_k,)):
+        raise ModelError(f'{where}: regression head shapes {reg.w1.shape}/{reg.w2.shape} do '
                          f'not match {n_ch} channels x {n_k} angles')

@@ -14,7 +14,9 @@ Two sources of training data:
 
 ``fit_model`` then fits Eqs. (2)-(8) on the windows at the trained angles and the MLP on all
 windows (off-grid windows with targets split between the two neighbouring angles, which makes
-the posterior interpolation of the localizer meaningful between bins).
+the posterior interpolation of the localizer meaningful between bins), and, where the data
+hold off-grid sources, the regression head on the continuous azimuth of the windows within
+``regression_span_deg`` of the nose (sub-bin resolution; the paper's future work).
 """
 
 from collections.abc import Callable
@@ -30,7 +32,8 @@ from binaural_ssl.errors import DataFormatError, ParameterError
 from binaural_ssl.localization.features import clip_features, FeatureSpec
 from binaural_ssl.localization.ic import (
     channel_softmax, fit_ic, ic_posterior, ic_response, ICConfig)
-from binaural_ssl.localization.mlp import MLPClassifier, train_mlp
+from binaural_ssl.localization.mlp import (
+    MLPClassifier, regression_features, Regressor, train_mlp, train_regressor)
 from binaural_ssl.localization.model import SSLModel
 import numpy as np
 import numpy.typing as npt
@@ -101,6 +104,16 @@ class TrainingRecipe:
         pose (the data of a recipe without poses), once with the random poses.
     epochs : int
         MLP training epochs.
+    mlp_weight_decay : float
+        Adam weight decay of the MLP (0..0.1). 3e-3 instead of 1e-4 lifted held-out iCub-like
+        bin accuracy by about 2 points: the rendered windows of one source are correlated and
+        a weakly regularized MLP learned them by heart.
+    regression_span_deg : float
+        Train the sub-bin regression head on the windows with ``|azimuth|`` up to this
+        (10..90 deg; 0 = no head). It spans more than the localizer's
+        ``regression_within_deg`` (45 deg) so that the head is not biased at the edges.
+    regression_epochs : int
+        Training epochs of the regression head.
     seed : int
         Seed of every random choice (rendering, initialization, batch order).
 
@@ -123,6 +136,9 @@ class TrainingRecipe:
     room_default_pose_fraction: float = 0.0
     room_keep_default_pose: bool = True
     epochs: int = 80
+    mlp_weight_decay: float = 3e-3
+    regression_span_deg: float = 60.0
+    regression_epochs: int = 40
     seed: int = 2018
 
     def __post_init__(self) -> None:
@@ -141,6 +157,15 @@ class TrainingRecipe:
             raise ParameterError('need at least one burst or utterance per angle')
         if not 1 <= self.epochs <= 10000:
             raise ParameterError(f'epochs must be between 1 and 10000, got {self.epochs}')
+        if not 0.0 <= self.mlp_weight_decay <= 0.1:
+            raise ParameterError(f'mlp_weight_decay must be between 0 and 0.1, got '
+                                 f'{self.mlp_weight_decay}')
+        if not (self.regression_span_deg == 0.0 or 10.0 <= self.regression_span_deg <= 90.0):
+            raise ParameterError(f'regression_span_deg must be 0 or between 10 and 90 deg, '
+                                 f'got {self.regression_span_deg}')
+        if not 1 <= self.regression_epochs <= 10000:
+            raise ParameterError(f'regression_epochs must be between 1 and 10000, got '
+                                 f'{self.regression_epochs}')
         if not self.conditions:
             raise ParameterError('need at least one training condition')
         if not 1 <= self.room_poses_per_angle <= 20:
@@ -197,6 +222,8 @@ class Dataset:
         Window length.
     info : dict
         What went in (voices, sentences, counts), for the model metadata.
+    azimuths_deg : np.ndarray, shape (N,), optional
+        True azimuth of each window's source (deg): the regression head's target.
 
     """
 
@@ -209,6 +236,7 @@ class Dataset:
     window_s: float
     full_circle: bool
     info: dict = field(default_factory=dict)
+    azimuths_deg: npt.NDArray[np.float64] | None = None
 
 
 def soft_target(azimuth_deg: float, angles_deg: npt.NDArray[np.float64], *,
@@ -358,7 +386,7 @@ def simulated_dataset(recipe: TrainingRecipe, *, progress: Progress = _quiet) ->
     n_per_cond = angles.size * recipe.utterances_per_angle + recipe.off_grid_per_condition
     speech, info = _speech_material(recipe, progress, n_per_cond if
                                     recipe.utterances_per_angle else 0)
-    mso, lso, targets, on_grid = [], [], [], []
+    mso, lso, targets, on_grid, azimuths = [], [], [], [], []
     started = time.monotonic()
     n_speech = 0
 
@@ -426,6 +454,7 @@ def simulated_dataset(recipe: TrainingRecipe, *, progress: Progress = _quiet) ->
             target = soft_target(azimuth, angles, full_circle=recipe.full_circle)
             targets.append(np.repeat(target[None], int(keep.sum()), axis=0))
             on_grid.append(np.full(int(keep.sum()), grid))
+            azimuths.append(np.full(int(keep.sum()), azimuth))
             if j_index % 20 == 19 or j_index == len(jobs) - 1:
                 n_windows = sum(len(m) for m in mso)
                 progress(f'condition {c_index + 1}/{len(recipe.conditions)} '
@@ -435,7 +464,8 @@ def simulated_dataset(recipe: TrainingRecipe, *, progress: Progress = _quiet) ->
     return Dataset(s_mso=np.concatenate(mso), s_lso=np.concatenate(lso),
                    targets=np.concatenate(targets), on_grid=np.concatenate(on_grid),
                    angles_deg=angles, spec=spec, window_s=recipe.window_s,
-                   full_circle=recipe.full_circle, info=info)
+                   full_circle=recipe.full_circle, info=info,
+                   azimuths_deg=np.concatenate(azimuths))
 
 
 def read_manifest(path: str | Path) -> list[tuple[Path, float]]:
@@ -496,7 +526,7 @@ def manifest_dataset(manifest: str | Path, *, sample_rate_hz: int = 16000,
                               f'got {angles.tolist()}')
     full_circle = bool(angles.min() < -90.0 or angles.max() > 90.0)
     spec = FeatureSpec(sample_rate_hz=sample_rate_hz, interaural_distance_m=interaural_distance_m)
-    mso, lso, targets = [], [], []
+    mso, lso, targets, azimuths = [], [], [], []
     for n, (file, azimuth) in enumerate(entries, start=1):
         audio, rate = read_stereo_wav(file)
         if rate != sample_rate_hz:
@@ -509,6 +539,7 @@ def manifest_dataset(manifest: str | Path, *, sample_rate_hz: int = 16000,
         target = np.zeros(angles.size)
         target[k] = 1.0
         targets.append(np.repeat(target[None], int(keep.sum()), axis=0))
+        azimuths.append(np.full(int(keep.sum()), azimuth))
         progress(f'recording {n}/{len(entries)}: {file.name} at {azimuth:g} deg, '
                  f'{int(keep.sum())} windows')
     targets_all = np.concatenate(targets)
@@ -516,7 +547,8 @@ def manifest_dataset(manifest: str | Path, *, sample_rate_hz: int = 16000,
                    on_grid=np.ones(len(targets_all), dtype=bool), angles_deg=angles,
                    spec=spec, window_s=window_s, full_circle=full_circle,
                    info={'manifest': str(manifest), 'n_files': len(entries),
-                         'n_windows': int(len(targets_all))})
+                         'n_windows': int(len(targets_all))},
+                   azimuths_deg=np.concatenate(azimuths))
 
 
 def _fit_ic_gain(s_ic: npt.NDArray[np.float64], labels: npt.NDArray[np.intp]) -> float:
@@ -532,9 +564,11 @@ def _fit_ic_gain(s_ic: npt.NDArray[np.float64], labels: npt.NDArray[np.intp]) ->
 
 def fit_model(data: Dataset, *, ic_config: ICConfig | None = None, softmax_gain: float = 1.0,
               epochs: int = 80, seed: int = 2018, device: str = 'cpu',
+              mlp_weight_decay: float = 3e-3, regression_span_deg: float = 60.0,
+              regression_epochs: int = 40,
               metadata: dict | None = None, progress: Progress = _quiet) -> SSLModel:
     """
-    Fit the IC weights (Eqs. 2-8) and the MLP (Eqs. 9-10) and return the model.
+    Fit the IC weights (Eqs. 2-8), the MLP (Eqs. 9-10) and the regression head; return the model.
 
     Parameters
     ----------
@@ -544,8 +578,12 @@ def fit_model(data: Dataset, *, ic_config: ICConfig | None = None, softmax_gain:
         Pruning thresholds (defaults of ``ICConfig``).
     softmax_gain : float
         Gain inside Eq. (9).
-    epochs, seed, device : optional
+    epochs, seed, device, mlp_weight_decay : optional
         MLP training.
+    regression_span_deg, regression_epochs : optional
+        The regression head (see ``TrainingRecipe``); it is trained only when the data hold
+        windows of off-grid sources within the span (``regression_data``), else the model
+        has none and the localizer interpolates the posterior.
     metadata : dict, optional
         Extra metadata for the model file (recipe ...).
     progress : callable
@@ -567,19 +605,50 @@ def fit_model(data: Dataset, *, ic_config: ICConfig | None = None, softmax_gain:
     progress(f'IC only: training bin accuracy {100 * ic_acc:.1f} % (gain {ic_gain:.3g})')
     inputs = channel_softmax(s_ic, gain=softmax_gain)
     mlp = train_mlp(inputs, data.targets, seed=seed, epochs=epochs, device=device,
-                    progress=progress)
+                    weight_decay=mlp_weight_decay, progress=progress)
     post = MLPClassifier(mlp).posterior(inputs)
     mlp_acc = float(np.mean(np.argmax(post[grid], axis=1) == labels[grid]))
     progress(f'MLP: training bin accuracy {100 * mlp_acc:.1f} % on the trained angles')
+    regression, reg_figures = None, {}
+    chosen = regression_data(data, span_deg=regression_span_deg)
+    if chosen is not None:
+        progress(f'regression head: {int(chosen.sum())} windows within '
+                 f'{regression_span_deg:g} deg of the nose')
+        features = regression_features(inputs[chosen], post[chosen])
+        regression = train_regressor(features, data.azimuths_deg[chosen], seed=seed,
+                                     span_deg=regression_span_deg, epochs=regression_epochs,
+                                     device=device, progress=progress)
+        fitted = Regressor(regression).azimuth_deg(features)
+        reg_figures = {'regression_train_mae_deg': float(np.mean(
+            np.abs(fitted - data.azimuths_deg[chosen]))),
+            'n_regression_windows': int(chosen.sum())}
     meta = dict(metadata or {})
     meta.update(data.info)
     meta['training_figures'] = {'ic_train_accuracy': ic_acc, 'mlp_train_accuracy': mlp_acc,
                                 'n_windows': int(len(data.targets)),
-                                'n_on_grid_windows': int(grid.sum())}
+                                'n_on_grid_windows': int(grid.sum()), **reg_figures}
     return SSLModel(spec=data.spec, angles_deg=np.asarray(data.angles_deg, dtype=np.float64),
                     full_circle=data.full_circle, window_s=data.window_s, ic_config=ic_config,
                     ic=weights, softmax_gain=float(softmax_gain), ic_gain=ic_gain, mlp=mlp,
-                    metadata=meta)
+                    metadata=meta, regression=regression)
+
+
+def regression_data(data: Dataset, *, span_deg: float,
+                    min_off_grid_fraction: float = 0.2) -> npt.NDArray[np.bool_] | None:
+    """
+    Return the mask of the windows to train the regression head on, or None for no head.
+
+    The windows whose source lies within ``span_deg`` of the nose; None when ``span_deg`` is
+    0, the data carry no azimuths, or fewer than ``min_off_grid_fraction`` of those windows
+    come from off-grid sources (on the trained angles alone a regression learns the grid,
+    not the azimuth in between: e.g. a lab's recordings at its trained angles).
+    """
+    if span_deg <= 0.0 or data.azimuths_deg is None:
+        return None
+    within = np.abs(data.azimuths_deg) <= span_deg
+    if not within.any() or np.mean(~data.on_grid[within]) < min_off_grid_fraction:
+        return None
+    return within
 
 
 def evaluation_conditions() -> tuple[dict, ...]:
