@@ -56,8 +56,11 @@ def test_mode_defaults_and_validation():
     assert combined.grammar_hypothesis and combined.verifier is not None
     assert combined.reject_threshold == GRAMMAR_REJECT_THRESHOLD
     assert combined.min_gap == GRAMMAR_MIN_GAP
-    off = SpeechPipeline(DOMAIN, engine=engine, grammar_hypothesis=False, min_gap=None)
-    assert off.verifier is None
+    paper = SpeechPipeline(DOMAIN, engine=engine, grammar_hypothesis=False, min_gap=None,
+                           phone_hypothesis=False)
+    assert paper.verifier is None  # the paper's DOCKS needs no verification decode
+    phones = SpeechPipeline(DOMAIN, engine=engine, grammar_hypothesis=False, min_gap=None)
+    assert phones.verifier is not None  # the phone loop's phones come from it
     with pytest.raises(ParameterError, match="min_gap must be a number, None or 'default'"):
         SpeechPipeline(DOMAIN, engine=engine, min_gap='auto')
 
@@ -105,6 +108,34 @@ def test_recognize_reports_grammar_and_docks_sentences(rng):
     assert row['hypotheses'] == ['cup is on the chair'] and row['verification_gap'] == 12.0
     speech.verifier = FixedVerifier('the cup is on the chair', GRAMMAR_MIN_GAP - 0.5)
     assert speech.recognize(audio).sentence is None
+
+
+def test_phone_loop_witness_breaks_an_nbest_tie():
+    """With phones, the sentence both witnesses are close to wins; distance stays the N-best's."""
+    matcher = DocksMatcher(['turn left', 'turn right'])
+    nbest = ['turn light']  # one phone from 'turn right' (R/L), two from 'turn left'
+    assert matcher.match(nbest).sentence == 'turn right'
+    left_phones = ['T', 'ER', 'N', 'L', 'EH', 'F', 'T']  # the phone loop heard "left"
+    witnessed = matcher.match(nbest, left_phones + ['SIL'])
+    assert witnessed.sentence == 'turn left'
+    assert witnessed.distance == matcher.distance_to(nbest, 'turn left')[0]
+    assert matcher.match(nbest, []).sentence == 'turn right'  # no phones: the paper's rule
+    assert matcher.match([], left_phones).sentence is None  # phones alone are not enough
+
+
+def test_segment_gaps_find_the_badly_fitting_word():
+    """Each segment's gap is its per-frame score minus the phone loop's over its frames."""
+    from binaural_ssl.speech.verify import MIN_WORD_FRAMES, segment_gaps
+
+    phones = [('SIL', 0, 9, -10.0), ('K', 10, 19, -20.0), ('AH', 20, 39, -40.0)]
+    words = [('<sil>', 0, 9, -10.0), ('cup', 10, 29, -30.0), ('box', 30, 39, -60.0)]
+    # cup: -30 against the loop's -20 - 20 over 20 frames; box: -60 against -20 over 10 frames.
+    gaps = segment_gaps(words, phones, 40)
+    assert [g for g, _ in gaps] == pytest.approx([0.0, 0.5, -4.0])
+    assert [n for _, n in gaps] == [10, 20, 10]
+    short = [('a', 30, 30 + MIN_WORD_FRAMES - 2, -500.0)] + words[:2]
+    assert len(segment_gaps(short, phones, 40)) == 2  # too short to count
+    assert segment_gaps(words, [], 40) == ()
 
 
 def test_matcher_distance_to_and_index():

@@ -117,6 +117,26 @@ def test_cli_json_on_a_file_with_two_utterances(tmp_path, utterances, capsys):
     assert rows[0]['end_s'] <= rows[-1]['start_s']
 
 
+def test_cli_ssl_channel_follows_the_localized_talker(tmp_path, utterances, capsys, rng):
+    """`--channel ssl` localizes the utterance and takes the ear facing the talker."""
+    mono = _padded(*load_utterance(utterances[1]))
+    for azimuth, ear in ((-50.0, 'right'), (50.0, 'left')):
+        stereo = render_source(mono, source_rate_hz=SR, azimuth_deg=azimuth,
+                               speech_db_spl=65.0, ego_noise_db_spl=30.0, rng=rng)
+        path = tmp_path / f'talker_{azimuth:+.0f}.wav'
+        write_wav(path, stereo, SR)
+        assert cli_main(['recognize', str(path), '--channel', 'ssl', '--json']) == 0
+        row = json.loads(capsys.readouterr().out.strip().splitlines()[0])
+        assert row['channel'] == ear, row
+        # A given azimuth overrides the localization.
+        assert cli_main(['recognize', str(path), '--channel', 'ssl', '--azimuth-deg',
+                         str(-azimuth), '--json']) == 0
+        row = json.loads(capsys.readouterr().out.strip().splitlines()[0])
+        assert row['channel'] == ('left' if ear == 'right' else 'right'), row
+    assert '--channel ssl' in _cli_error(['recognize', str(path), '--azimuth-deg', '10'],
+                                         capsys)
+
+
 def _cli_error(args, capsys):
     code = cli_main(args)
     err = capsys.readouterr().err.strip()

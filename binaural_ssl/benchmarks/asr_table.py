@@ -7,9 +7,11 @@ recognized in two conditions: ``clean`` (the voice's mono signal, headset-like) 
 utterance detector, reduced to the louder ear and denoised). Rows: pocketsphinx with its
 general language model (the raw recognizer, "Sp + NG"), pocketsphinx with the JSGF grammar of
 the domain ("Sp + FSG"), pocketsphinx with a unigram model of the domain words (analog of
-"Go + WoLi"), DOCKS on the 1-best, DOCKS on the 10-best (analog of "Go + SeLi (DOCKS)") and
-DOCKS on the 10-best plus the grammar decode's sentence (analog of "Go + Sp-HMM + FSG", the
-pipeline's default). Columns: WER and SER in %. These rows never reject (as in the paper).
+"Go + WoLi"), DOCKS on the 1-best, DOCKS on the 10-best (analog of "Go + SeLi (DOCKS)"),
+DOCKS on the 10-best with the phone loop's phones as a second witness (our pure DOCKS,
+``DocksMatcher.match``) and DOCKS on the 10-best plus the grammar decode's sentence (analog
+of "Go + Sp-HMM + FSG", the pipeline's default). Columns: WER and SER in %. These rows never
+reject (as in the paper).
 
 ``--condition room`` measures the closed-loop demo's condition in-process instead: the shipped
 eval utterances and a few out-of-domain sentences rendered with the KEMAR head at 50 deg in a
@@ -39,7 +41,7 @@ from binaural_ssl.errors import AuditionError, DataFormatError
 import numpy as np
 
 ROWS = ('Sp + NG (raw)', 'Sp + FSG', 'Sp + WoLi (word list)', 'DOCKS 1-best', 'DOCKS 10-best',
-        'DOCKS 10-best + Sp-FSG')
+        'DOCKS 10-best + phones', 'DOCKS 10-best + Sp-FSG')
 CONDITIONS = ('clean', 'binaural')
 PAD_S = 0.5
 MAX_FRR = 0.05
@@ -158,6 +160,8 @@ def _run_item(item: tuple) -> dict:
         match10 = pipeline.matcher.match(texts)
         verification = _STATE['verifier'].verify(ear) if detected else None
         gap = verification.gap if detected else -np.inf
+        phones = verification.phones if detected else ()
+        match10p = pipeline.matcher.match(texts, phones)
         # "DOCKS + Sp-FSG": the grammar decode's sentence as one more hypothesis (pipeline's
         # grammar_hypothesis mode), rejection on the N-best's distance to it and the gap.
         combined = pipeline.decide(texts, grammar_sentence=(verification.grammar_sentence
@@ -178,10 +182,15 @@ def _run_item(item: tuple) -> dict:
             'docks10': match10.sentence or '',
             'docks10_norm_distance': (1.0 if match10.normalized_distance is None
                                       else match10.normalized_distance),
+            'docks10p': match10p.sentence or '',
+            'docks10p_norm_distance': (1.0 if match10p.normalized_distance is None
+                                       else match10p.normalized_distance),
             'docks_fsg': combined.candidate or '',
             'docks_fsg_norm_distance': (1.0 if combined.normalized_distance is None
                                         else combined.normalized_distance),
             'gap': float(gap) if np.isfinite(gap) else -1e6,
+            'phones': list(phones),
+            'segment_gaps': list(verification.segment_gaps) if detected else [],
             'grammar_complete': bool(verification) and _is_domain_sentence(
                 pipeline, verification.grammar_sentence),
         }
@@ -198,6 +207,7 @@ def _wer(reference: str, hypothesis: str) -> tuple[int, int]:
 def _table(records: list[dict], condition: str) -> dict[str, tuple[float, float]]:
     keys = {'Sp + NG (raw)': 'raw', 'Sp + FSG': 'fsg', 'Sp + WoLi (word list)': 'words',
             'DOCKS 1-best': 'docks1', 'DOCKS 10-best': 'docks10',
+            'DOCKS 10-best + phones': 'docks10p',
             'DOCKS 10-best + Sp-FSG': 'docks_fsg'}
     out = {}
     inside = [r for r in records if r['in_domain']]
@@ -217,9 +227,10 @@ def _decisions(records: list[dict], max_distance: float, min_gap: float | None,
     for r in records:
         for condition in CONDITIONS:
             c = r[condition]
-            # The verification also fails on a partial grammar sentence (pipeline.decide).
+            # With the grammar hypothesis a partial grammar sentence fails (pipeline.decide).
+            complete = c['grammar_complete'] or key != 'docks_fsg'
             accepted = c[f'{key}_norm_distance'] <= max_distance and (
-                min_gap is None or (c['gap'] >= min_gap and c['grammar_complete']))
+                min_gap is None or (c['gap'] >= min_gap and complete))
             yield r['in_domain'], c[key] == r['text'], accepted
 
 
@@ -376,7 +387,7 @@ def _main(args: argparse.Namespace) -> int:
     from binaural_ssl.speech.pipeline import GRAMMAR_MIN_GAP, GRAMMAR_REJECT_THRESHOLD
 
     for system, key, default_d, default_g in (
-            ('DOCKS 10-best', 'docks10', DEFAULT_REJECT_THRESHOLD, DEFAULT_MIN_GAP),
+            ('DOCKS 10-best + phones', 'docks10p', DEFAULT_REJECT_THRESHOLD, DEFAULT_MIN_GAP),
             ('DOCKS 10-best + Sp-FSG', 'docks_fsg', GRAMMAR_REJECT_THRESHOLD, GRAMMAR_MIN_GAP)):
         print(f'\nRejection ({system}; both conditions pooled; FRR(ok) counts only in-domain '
               'utterances matched correctly)')
@@ -407,15 +418,17 @@ def _main(args: argparse.Namespace) -> int:
           f'{cpu_c / max(dur_c, 1e-9):.3f}')
     print(f'DOCKS match of a 10-best list against 1000 sentences: '
           f'{_match_time_ms(domain):.2f} ms (median of 50)')
-    per_voice = {}
-    for r in records:
-        if r['in_domain']:
-            v = per_voice.setdefault(r['voice'], [0, 0, 0])
-            v[0] += 1
-            v[1] += r['clean']['docks10'] != r['text']
-            v[2] += r['binaural']['docks10'] != r['text']
-    print('\nDOCKS 10-best SER per eval voice (clean / binaural, %): ' + ', '.join(
-        f'{v}: {100 * c / n:.0f} / {100 * b / n:.0f}' for v, (n, c, b) in per_voice.items()))
+    for row, key in (('DOCKS 10-best', 'docks10'), ('DOCKS 10-best + phones', 'docks10p'),
+                     ('Sp + FSG', 'fsg')):
+        per_voice = {}
+        for r in records:
+            if r['in_domain']:
+                v = per_voice.setdefault(r['voice'], [0, 0, 0])
+                v[0] += 1
+                v[1] += r['clean'][key] != r['text']
+                v[2] += r['binaural'][key] != r['text']
+        print(f'\n{row} SER per eval voice (clean / binaural, %): ' + ', '.join(
+            f'{v}: {100 * c / n:.0f} / {100 * b / n:.0f}' for v, (n, c, b) in per_voice.items()))
     print(f'wall time {elapsed:.0f} s with {args.jobs} job(s)')
     if args.json:
         Path(args.json).write_text(json.dumps({'eval': records, 'calibration': records_calib},
@@ -549,7 +562,8 @@ def room_decisions(records: list[dict], *, pipeline, **overrides) -> list[dict]:
             continue
         gap = res['verification_gap']
         decision = pipeline.decide(res['hypotheses'], grammar_sentence=res['grammar_sentence'],
-                                   gap=-1e6 if gap is None else gap, **overrides)
+                                   gap=-1e6 if gap is None else gap,
+                                   phones=res.get('phones', '').split(), **overrides)
         out.append({**r, 'result': {**res, 'candidate': decision.candidate,
                                     'sentence': decision.candidate if decision.accepted
                                     else None}})
@@ -582,9 +596,12 @@ def room_calibrate(records: list[dict], *, pipeline, grammar_hypothesis: bool,
         gap = res['verification_gap']
         probe = pipeline.decide(res['hypotheses'], grammar_sentence=res['grammar_sentence'],
                                 gap=gap, grammar_hypothesis=grammar_hypothesis,
-                                reject_threshold=1.0, min_gap=None)
-        # A partial grammar sentence fails the verification at any gap (SpeechPipeline.decide).
-        complete = _is_domain_sentence(pipeline, res['grammar_sentence'])
+                                reject_threshold=1.0, min_gap=None,
+                                phones=res.get('phones', '').split())
+        # With the grammar hypothesis a partial grammar sentence fails the verification at any
+        # gap (SpeechPipeline.decide).
+        complete = (not grammar_hypothesis
+                    or _is_domain_sentence(pipeline, res['grammar_sentence']))
         evidence.append((r['in_domain'], probe.candidate == r['text'],
                          1.0 if probe.normalized_distance is None
                          else probe.normalized_distance,
@@ -621,7 +638,7 @@ def free_as_room_records(records: list[dict]) -> list[dict]:
             c = r[condition]
             result = None
             if c['detected']:
-                result = {'hypotheses': c['nbest'],
+                result = {'hypotheses': c['nbest'], 'phones': ' '.join(c['phones']),
                           'grammar_sentence': c['docks_fsg'] if c['grammar_complete'] else '',
                           'verification_gap': c['gap'], 'sentence': None, 'candidate': None}
             out.append({'text': r['text'], 'voice': r['voice'], 'in_domain': r['in_domain'],
@@ -668,7 +685,7 @@ def room_main(args: argparse.Namespace) -> int:
             raise DataFormatError(f'{args.pool_free}: not a benchmark asr --json file '
                                   f'({exc})') from None
     for label, combine, default_d, default_g in (
-            ('pure DOCKS (general-LM 10-best)', False, DEFAULT_REJECT_THRESHOLD,
+            ('pure DOCKS (general-LM 10-best + phone loop)', False, DEFAULT_REJECT_THRESHOLD,
              DEFAULT_MIN_GAP),
             ('DOCKS + Sp-HMM + FSG (grammar sentence as hypothesis)', True,
              GRAMMAR_REJECT_THRESHOLD, GRAMMAR_MIN_GAP)):

@@ -1,6 +1,9 @@
 """
 ``binaural-ssl recognize FILE.wav [--domain SENTENCES.txt] [--channel ...] [--pure-docks]``.
 
+``--channel ssl`` picks the ear facing the talker: at ``--azimuth-deg`` when given, else at
+each utterance's azimuth from the SSL core (``--model``, default the shipped model).
+
 One line per detected utterance; with ``--json`` one JSON object per line (keys start_s,
 end_s, sentence (null when rejected), channel, hypotheses, distance, plus confidence, reason).
 """
@@ -9,9 +12,9 @@ import argparse
 import json
 import sys
 
-from binaural_ssl.errors import AudioFormatError
+from binaural_ssl.errors import AudioFormatError, ParameterError
 
-CHANNELS = ('louder', 'left', 'right', 'mix')
+CHANNELS = ('louder', 'left', 'right', 'mix', 'ssl')
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -20,7 +23,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--domain', metavar='SENTENCES.txt', default=None,
                         help='domain sentences, one per line (default: the package domain)')
     parser.add_argument('--channel', choices=CHANNELS, default='louder',
-                        help='ear policy: louder (default), left, right, mix (average)')
+                        help='ear policy: louder (default), left, right, mix (average), '
+                             'ssl (the ear on the side of the talker)')
+    parser.add_argument('--azimuth-deg', type=float, default=None,
+                        help='--channel ssl: head-relative talker azimuth, deg (REP 103, '
+                             '>0 = left); default: localize each utterance')
+    parser.add_argument('--model', metavar='PATH', default=None,
+                        help='--channel ssl: SSL model file (default: the shipped model)')
     parser.add_argument('--nbest', type=int, default=10, help='N-best hypotheses (default 10)')
     parser.add_argument('--reject-threshold', type=float, default=None,
                         help='largest accepted normalised phoneme distance (default: '
@@ -31,8 +40,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--no-verify', action='store_true',
                         help='reject by the phoneme distance only (no gap test)')
     parser.add_argument('--pure-docks', action='store_true',
-                        help="the paper's pure DOCKS: the general-LM N-best only, without the "
-                             "grammar decode's sentence as a hypothesis")
+                        help='pure DOCKS: domain-independent hypotheses only (the general-LM '
+                             "N-best and the phone loop), without the grammar decode's sentence")
+    parser.add_argument('--no-phones', action='store_true',
+                        help="DOCKS without the phone loop's phones as a second witness (with "
+                             "--pure-docks: the paper's DOCKS exactly)")
     parser.add_argument('--json', action='store_true', help='one JSON object per line')
 
 
@@ -41,11 +53,15 @@ def run(args: argparse.Namespace) -> int:
     from binaural_ssl.domain import load_domain
     from binaural_ssl.speech.pipeline import DEFAULT, recognize_file
 
+    if args.channel != 'ssl' and (args.azimuth_deg is not None or args.model is not None):
+        raise ParameterError('--azimuth-deg and --model need --channel ssl')
     domain = load_domain(args.domain)
     min_gap = None if args.no_verify else (DEFAULT if args.min_gap is None else args.min_gap)
     results = recognize_file(args.file, domain=domain, channel=args.channel,
                              nbest=args.nbest, reject_threshold=args.reject_threshold,
-                             min_gap=min_gap, grammar_hypothesis=not args.pure_docks)
+                             min_gap=min_gap, grammar_hypothesis=not args.pure_docks,
+                             phone_hypothesis=not args.no_phones,
+                             azimuth_deg=args.azimuth_deg, ssl_model_path=args.model)
     if not results:
         raise AudioFormatError(f'{args.file}: no utterance detected (only noise or silence)')
     for result in results:

@@ -85,9 +85,10 @@ class Recognizer:
         from binaural_ssl.speech.pipeline import SpeechPipeline
 
         # The paper's DOCKS: the general-LM N-best only, the closest sentence wins (no grammar
-        # hypothesis, no verification decode), so the SER by angle measures what the ear hears.
+        # or phone hypothesis, no verification decode), so the SER by angle measures what the
+        # ear hears.
         options = {'reject_threshold': reject_threshold, 'grammar_hypothesis': False,
-                   'min_gap': None}
+                   'phone_hypothesis': False, 'min_gap': None}
         self.left = SpeechPipeline(domain, channel='left', **options)
         self.pipelines = {'left': self.left}
         for channel in ('right', 'mix'):

@@ -4,24 +4,34 @@ DOCKS domain-dependent phonetic post-processing (paper Sec. III-C).
 Every hypothesis of the recognizer's N-best list and every domain sentence are turned into
 phoneme sequences; the phoneme-level Levenshtein distance between each hypothesis and each
 sentence is computed (rapidfuzz, one character per phone); the domain sentence with the
-smallest distance to any hypothesis wins. Unlike the paper, out-of-domain speech is rejected:
+smallest distance to any hypothesis wins.
+
+An extension (``match(..., phones=...)``): a phone recognizer's output (pocketsphinx's phone
+loop, as domain-independent as the N-best) is a second witness. The winner then minimises
+``d_nbest / n + d_phones / n`` (``n`` the sentence's phoneme count): the normalised distance
+of its closest N-best hypothesis plus that of the phone string. When the general language
+model's words are wrong (an unfamiliar voice), the phones often still carry the sentence.
+
+Unlike the paper, out-of-domain speech is rejected:
 the winning distance divided by the winner's phoneme count (the normalised distance) must not
 exceed ``reject_threshold`` (calibrated by ``binaural-ssl benchmark asr``, see the README).
 """
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from binaural_ssl.domain import normalize_sentence
 from binaural_ssl.errors import DataFormatError, ParameterError
-from binaural_ssl.speech.phonemes import default_dictionary, PhonemeDictionary
+from binaural_ssl.speech.phonemes import default_dictionary, encode_phones, PhonemeDictionary
 import numpy as np
 from rapidfuzz.distance import Levenshtein
 from rapidfuzz.process import cdist
 
-# Normalised phoneme distance above which an utterance is rejected as out of domain;
-# calibrated with the verification gap by `binaural-ssl benchmark asr --quick` on the train
-# voices (lowest FAR at FRR <= 5 % of correct matches); README, "Rejection".
-DEFAULT_REJECT_THRESHOLD = 0.54
+# Normalised phoneme distance above which an utterance is rejected as out of domain (pure
+# DOCKS with the phone loop's phones); calibrated with the verification gap by `binaural-ssl
+# benchmark asr` on the train voices (lowest FAR at FRR <= 5 % of correct matches); README,
+# "Rejection".
+DEFAULT_REJECT_THRESHOLD = 0.615
 
 
 @dataclass(frozen=True)
@@ -139,32 +149,45 @@ class DocksMatcher:
         except KeyError:
             raise DataFormatError(f'{sentence!r} is not a domain sentence') from None
 
-    def match(self, hypotheses: list[str]) -> Match:
+    def phone_distances(self, phones: Sequence[str]) -> np.ndarray:
+        """Return the ``(n_sentences,)`` Levenshtein distances of an ARPAbet phone sequence."""
+        encoded = encode_phones(phones)
+        return cdist([encoded], self.encoded, scorer=Levenshtein.distance, dtype=np.int32,
+                     workers=1)[0]
+
+    def match(self, hypotheses: list[str], phones: Sequence[str] | None = None) -> Match:
         """
         Return the domain sentence closest to any of the hypotheses (paper Sec. III-C).
 
+        Without ``phones`` the smallest phoneme distance wins (the paper); with ``phones``
+        (a phone recognizer's ARPAbet output) the smallest ``d_nbest / n + d_phones / n``
+        (module docstring). ``distance`` and ``normalized_distance`` are always the N-best's.
         The confidence is ``(1 - d_norm) * margin`` clipped to 0..1, where ``d_norm`` is the
         winner's normalised distance and ``margin = min(1, (d2 - d1) / 2 + 0.5)`` grows with
-        the gap between the best distance ``d1`` and the best distance ``d2`` to any other
-        sentence (0.5 for a tie).
+        the gap, in phonemes of the winner, between its score ``d1`` and the best score
+        ``d2`` of any other sentence (0.5 for a tie).
         """
         dist = self.distances(hypotheses)
         if dist.shape[0] == 0:
             return Match(None, None, None, None, 0.0, False, 'no hypothesis from the recognizer')
         per_sentence = dist.min(axis=0)
-        best = int(np.argmin(per_sentence))
+        if phones:
+            score = (per_sentence + self.phone_distances(phones)) / self._lengths
+        else:
+            score = per_sentence.astype(np.float64)
+        best = int(np.argmin(score))
         d1 = int(per_sentence[best])
         hyp_index = int(np.argmin(dist[:, best]))
         norm = d1 / self._lengths[best]
-        if len(per_sentence) > 1:
-            others = per_sentence.copy()
-            others[best] = np.iinfo(np.int32).max
+        if len(score) > 1:
+            others = score.copy()
+            others[best] = np.inf
             second = int(np.argmin(others))
-            d2 = int(others[second])
+            gap = float(others[second] - score[best]) * (self._lengths[best] if phones else 1.0)
             runner_up = self.sentences[second]
         else:
-            d2, runner_up = d1 + 2, None
-        margin = min(1.0, (d2 - d1) / 2.0 + 0.5)
+            gap, runner_up = 2.0, None
+        margin = min(1.0, gap / 2.0 + 0.5)
         confidence = float(np.clip((1.0 - norm) * margin, 0.0, 1.0))
         accepted = norm <= self.config.reject_threshold
         reason = None if accepted else (

@@ -46,6 +46,11 @@ _LONG_VOWEL = {'a': ('EY',), 'e': ('IY',), 'i': ('AY',), 'o': ('OW',), 'u': ('UW
 _MAX_RULE = max(len(k) for k in _LTS_RULES)
 
 
+def encode_phones(phones) -> str:
+    """Return ARPAbet phones as one character per phone; others (SIL, fillers) are skipped."""
+    return ''.join(PHONE_TO_CHAR[p] for p in phones if p in PHONE_TO_CHAR)
+
+
 def letter_to_sound(word: str) -> tuple[str, ...]:
     """
     Return ARPAbet phones for any word by rules (the fallback for out-of-dictionary words).
@@ -171,7 +176,7 @@ class PhonemeDictionary:
 
     def encode(self, sentence: str) -> str:
         """Return a sentence as a string with one character per phone (for rapidfuzz)."""
-        return ''.join(PHONE_TO_CHAR[p] for p in self.sentence_phones(sentence))
+        return encode_phones(self.sentence_phones(sentence))
 
 
 _DEFAULT: PhonemeDictionary | None = None

@@ -12,11 +12,14 @@ Two decision modes (``grammar_hypothesis``):
   distance 0, so DOCKS returns it; the domain-independent N-best then serves as evidence for
   rejection: the phoneme distance of its closest hypothesis to that sentence must not exceed
   ``reject_threshold`` and the grammar's score gap must reach ``min_gap``.
-- ``False``, the paper's pure DOCKS ("Go + SeLi"): the domain sentence closest in phoneme
-  space to any hypothesis of the general-LM N-best, rejected above ``reject_threshold`` or
-  (when verification is on) below ``min_gap``.
+- ``False``, pure DOCKS ("Go + SeLi"): the domain sentence closest in phoneme space to the
+  domain-independent hypotheses, rejected above ``reject_threshold`` or (when verification is
+  on) below ``min_gap``. With ``phone_hypothesis`` (default) the phone loop's phones join the
+  general-LM N-best as a second witness (``DocksMatcher.match``); without it this is the
+  paper's DOCKS exactly.
 """
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 import math
 from pathlib import Path
@@ -39,14 +42,13 @@ import numpy.typing as npt
 SILENCE_PEAK = 3e-5
 
 # Rejection defaults of the grammar-hypothesis mode: the general-LM N-best's normalised
-# phoneme distance to the grammar sentence, and the verification gap. Calibrated (lowest FAR
-# at FRR <= 5 % of correct choices) on the train voices of the room and the free field,
-# pooled: `binaural-ssl benchmark asr --condition room --pool-free FREE.json` printed 0.833 /
-# -0.92, rounded outward here (README, "Rejection"). In reverberation the general LM's
-# N-best is far from any sentence and the gap is small even for right choices, so both are
-# much looser than pure DOCKS's; a partial grammar path rejects on its own.
-GRAMMAR_REJECT_THRESHOLD = 0.84
-GRAMMAR_MIN_GAP = -0.95
+# phoneme distance to the grammar sentence, and the verification gap (worst word, nat per
+# frame). Calibrated (lowest FAR at FRR <= 5 % of correct choices) on the five train voices in
+# the free field: `binaural-ssl benchmark asr --sentences 16 --ood 8 --calib-voices <all five>`
+# printed 0.923 / -6.06 (README, "Rejection"). Reverberation lowers the gap of right choices
+# too: in the demo's room (RT60 0.3 s) calibration gives -7.1, at a higher FAR.
+GRAMMAR_REJECT_THRESHOLD = 0.923
+GRAMMAR_MIN_GAP = -6.06
 # ``min_gap`` value meaning "the calibrated default of the decision mode".
 DEFAULT = 'default'
 
@@ -79,8 +81,10 @@ class RecognitionResult:
     the closest sentence even when rejected; ``distance`` the phoneme Levenshtein distance;
     ``confidence`` 0..1; ``reason`` why it was rejected; ``gap`` the verification score gap
     (``binaural_ssl.speech.verify``, None when not computed); ``grammar_sentence`` the sentence
-    of the grammar-constrained decode (None when not run); ``docks_sentence`` the pure-DOCKS
-    choice from the general-LM N-best; ``decode_s`` the processing time.
+    of the grammar-constrained decode (None when not run); ``phones`` the phone loop's phones
+    (empty when not run); ``segment_gaps`` the ``(gap, frames)`` of each grammar segment
+    (``binaural_ssl.speech.verify``); ``docks_sentence`` the pure-DOCKS choice; ``decode_s``
+    the processing time.
     """
 
     start_s: float
@@ -95,6 +99,8 @@ class RecognitionResult:
     candidate: str | None = None
     gap: float | None = None
     grammar_sentence: str | None = None
+    phones: tuple[str, ...] = ()
+    segment_gaps: tuple[tuple[float, int], ...] = ()
     docks_sentence: str | None = None
     decode_s: float = 0.0
 
@@ -123,6 +129,8 @@ class RecognitionResult:
                                  else round(self.gap, 3)),
             'reason': self.reason,
             'grammar_sentence': self.grammar_sentence,
+            'phones': ' '.join(self.phones),
+            'segment_gaps': [[round(g, 3), n] for g, n in self.segment_gaps],
             'docks_candidate': self.docks_sentence,
         }
 
@@ -159,6 +167,10 @@ class SpeechPipeline:
     grammar_hypothesis
         Add the grammar decode's sentence to the DOCKS hypotheses ("Go + Sp-HMM + FSG" of
         the paper's Table I, the default); ``False`` = pure DOCKS on the general-LM N-best.
+    phone_hypothesis
+        Let DOCKS also match the phone loop's phones (``binaural_ssl.speech.verify``); the
+        verification decode then always runs. ``False`` with ``grammar_hypothesis=False``
+        is the paper's DOCKS.
 
     """
 
@@ -168,13 +180,14 @@ class SpeechPipeline:
                  engine: RecognizerEngine | None = None,
                  denoise: DenoiseConfig | bool | None = True,
                  min_gap: float | str | None = DEFAULT,
-                 grammar_hypothesis: bool = True) -> None:
+                 grammar_hypothesis: bool = True, phone_hypothesis: bool = True) -> None:
         if channel not in POLICIES:
             raise ParameterError(
                 f'channel policy must be one of {", ".join(POLICIES)}, got {channel!r}')
         self.sample_rate_hz = validate_sample_rate(sample_rate_hz)
         self.channel = channel
         self.grammar_hypothesis = bool(grammar_hypothesis)
+        self.phone_hypothesis = bool(phone_hypothesis)
         if reject_threshold is None:
             reject_threshold = (GRAMMAR_REJECT_THRESHOLD if self.grammar_hypothesis
                                 else DEFAULT_REJECT_THRESHOLD)
@@ -194,7 +207,8 @@ class SpeechPipeline:
             raise ParameterError(f'min_gap must be a finite number or None, got {min_gap}')
         self.min_gap = min_gap
         self.verifier = (GrammarVerifier(self.matcher.sentences)
-                         if min_gap is not None or self.grammar_hypothesis else None)
+                         if min_gap is not None or self.grammar_hypothesis
+                         or self.phone_hypothesis else None)
 
     @property
     def reject_threshold(self) -> float:
@@ -233,40 +247,47 @@ class SpeechPipeline:
         mono = self.prepare(mono)
         hypotheses = self.engine.decode(mono)
         texts = [h.text for h in hypotheses]
-        grammar_sentence, gap = None, None
-        # Pure DOCKS verifies only a match the phoneme distance accepts (saves two decodes).
-        if self.verifier is not None and (self.grammar_hypothesis or (
+        grammar_sentence, gap, phones, segment_gaps = None, None, (), ()
+        # The paper's DOCKS verifies only a match the phoneme distance accepts (saves two
+        # decodes); the other modes need the verification decode's output anyway.
+        if self.verifier is not None and (self.grammar_hypothesis or self.phone_hypothesis or (
                 self.matcher.match(texts).accepted and self.min_gap is not None)):
             verification = self.verifier.verify(mono)
             grammar_sentence, gap = verification.grammar_sentence, verification.gap
-        decision = self.decide(texts, grammar_sentence=grammar_sentence, gap=gap)
+            phones, segment_gaps = verification.phones, verification.segment_gaps
+        decision = self.decide(texts, grammar_sentence=grammar_sentence, gap=gap,
+                               phones=phones if self.phone_hypothesis else None)
         return RecognitionResult(
             start_s=float(start_s), end_s=float(end_s),
             sentence=decision.candidate if decision.accepted else None, channel=used,
             hypotheses=hypotheses, distance=decision.distance,
             normalized_distance=decision.normalized_distance, confidence=decision.confidence,
             reason=decision.reason, candidate=decision.candidate, gap=gap,
-            grammar_sentence=grammar_sentence, docks_sentence=decision.docks_sentence,
+            grammar_sentence=grammar_sentence, phones=phones, segment_gaps=segment_gaps,
+            docks_sentence=decision.docks_sentence,
             decode_s=time.perf_counter() - t0)
 
     def decide(self, hypotheses: list[str], *, grammar_sentence: str | None = None,
                gap: float | None = None, grammar_hypothesis: bool | None = None,
                reject_threshold: float | None = None,
-               min_gap: float | str | None = DEFAULT) -> Decision:
+               min_gap: float | str | None = DEFAULT,
+               phones: Sequence[str] | None = None) -> Decision:
         """
         Return the decision for an N-best list of texts plus the grammar decode's outcome.
 
         The keyword overrides (``None`` / ``'default'`` = this pipeline's settings) let the
         benchmark sweep the thresholds over decodes it already has. With ``min_gap`` set, the
-        verification also fails when ``grammar_sentence`` is not a whole domain sentence (the
-        grammar search stopped in a partial path: out of domain); a gap test with ``gap=None``
+        grammar-hypothesis mode also rejects when ``grammar_sentence`` is not a whole domain
+        sentence (the grammar search stopped in a partial path: out of domain; pure DOCKS
+        tests the gap only, as its own choice may still be right); a gap test with ``gap=None``
         (verification not run) passes. ``grammar_sentence=None`` means the decode did not run.
+        ``phones`` (the phone loop's) join the N-best as DOCKS evidence (``DocksMatcher.match``).
         """
         combine = self.grammar_hypothesis if grammar_hypothesis is None else grammar_hypothesis
         threshold = self.reject_threshold if reject_threshold is None else reject_threshold
         if isinstance(min_gap, str):
             min_gap = self.min_gap
-        match = self.matcher.match(hypotheses)
+        match = self.matcher.match(hypotheses, phones)
         candidate, distance, norm = match.sentence, match.distance, match.normalized_distance
         confidence = match.confidence
         complete = True
@@ -292,39 +313,80 @@ class SpeechPipeline:
         if norm is None or norm > threshold:
             reason = (f'out of domain: normalised phoneme distance '
                       f'{1.0 if norm is None else norm:.2f} > threshold {threshold:.2f}')
-        elif min_gap is not None and not complete:
+        elif combine and min_gap is not None and not complete:
             reason = (f'out of domain: the grammar decode ended in a partial sentence '
                       f'{grammar_sentence or ""!r}')
         elif min_gap is not None and gap is not None and gap < min_gap:
-            reason = f'out of domain: grammar score gap {gap:.1f} per frame < {min_gap:.1f}'
+            reason = (f'out of domain: grammar score gap {gap:.1f} < {min_gap:.1f} nat per frame '
+                      f'(worst word against the phone loop)')
         return Decision(candidate, reason is None, distance, norm, confidence, reason,
                         match.sentence)
 
 
+def utterance_azimuth(audio: npt.NDArray, *, sample_rate_hz: int,
+                      model_path: str | Path | None = None) -> float | None:
+    """
+    Return the talker's head-relative azimuth over one utterance, by the SSL core.
+
+    The median azimuth of the active windows of ``binaural_ssl.localization`` (the default
+    model unless ``model_path``); ``None`` when no window is active (the ``ssl`` policy then
+    falls back to ``louder``).
+    """
+    from binaural_ssl.localization.localizer import localize_array
+    from binaural_ssl.localization.model import load_model
+
+    estimates = localize_array(audio, sample_rate_hz=sample_rate_hz,
+                               model=load_model(model_path))
+    azimuths = [e.azimuth_deg for e in estimates if e.active and math.isfinite(e.azimuth_deg)]
+    return float(np.median(azimuths)) if azimuths else None
+
+
 def recognize_audio(audio: npt.NDArray, *, sample_rate_hz: int, pipeline: SpeechPipeline,
-                    detector_config: DetectorConfig | None = None) -> list[RecognitionResult]:
-    """Detect the utterances of a whole ``(n, 2)`` signal and recognize each."""
+                    detector_config: DetectorConfig | None = None,
+                    azimuth_deg: float | None = None,
+                    ssl_model_path: str | Path | None = None) -> list[RecognitionResult]:
+    """
+    Detect the utterances of a whole ``(n, 2)`` signal and recognize each.
+
+    With the ``ssl`` channel policy the ear follows ``azimuth_deg`` (head-relative, REP 103)
+    or, when it is ``None``, each utterance's own azimuth from the SSL core
+    (``utterance_azimuth``); an utterance without an SSL estimate uses ``louder``.
+    """
     audio = validate_stereo(audio)
     if float(np.max(np.abs(audio))) < SILENCE_PEAK:
         raise AudioFormatError('the audio holds only silence (peak below -90 dBFS)')
     if pipeline.sample_rate_hz != sample_rate_hz:
         raise ParameterError(f'pipeline expects {pipeline.sample_rate_hz} Hz audio, '
                              f'got {sample_rate_hz} Hz')
+    if azimuth_deg is not None and not math.isfinite(azimuth_deg):
+        raise ParameterError(f'azimuth_deg must be finite, got {azimuth_deg}')
     detector = UtteranceDetector(sample_rate_hz=sample_rate_hz, config=detector_config)
     utterances = detector.push(audio) + detector.flush()
-    return [pipeline.recognize(u.audio, start_s=u.start_s, end_s=u.end_s,
-                               noise_floor=u.noise_floor) for u in utterances]
+    results = []
+    for u in utterances:
+        azimuth = azimuth_deg
+        if pipeline.channel == 'ssl' and azimuth is None:
+            azimuth = utterance_azimuth(u.audio, sample_rate_hz=sample_rate_hz,
+                                        model_path=ssl_model_path)
+            # No estimate: azimuth 0 (the median plane) makes the ssl policy use louder.
+            azimuth = 0.0 if azimuth is None else azimuth
+        results.append(pipeline.recognize(u.audio, start_s=u.start_s, end_s=u.end_s,
+                                          azimuth_deg=azimuth, noise_floor=u.noise_floor))
+    return results
 
 
 def recognize_file(path: str | Path, *, domain: list[str] | None = None,
                    channel: str = 'louder', nbest: int = 10,
                    reject_threshold: float | None = None,
                    min_gap: float | str | None = DEFAULT,
-                   grammar_hypothesis: bool = True) -> list[RecognitionResult]:
+                   grammar_hypothesis: bool = True, phone_hypothesis: bool = True,
+                   azimuth_deg: float | None = None,
+                   ssl_model_path: str | Path | None = None) -> list[RecognitionResult]:
     """
     Recognize every utterance of a 2-channel audio file (any common rate).
 
-    ``domain`` defaults to the package domain; the other options are ``SpeechPipeline``'s.
+    ``domain`` defaults to the package domain; ``azimuth_deg`` and ``ssl_model_path`` are
+    ``recognize_audio``'s (``channel='ssl'``), the other options ``SpeechPipeline``'s.
     Raises ``AudioFormatError`` for a file that is
     not stereo or holds only digital silence; returns ``[]`` when no utterance is detected.
     """
@@ -337,5 +399,7 @@ def recognize_file(path: str | Path, *, domain: list[str] | None = None,
     pipeline = SpeechPipeline(domain if domain is not None else load_domain(),
                               sample_rate_hz=rate, channel=channel, nbest=nbest,
                               reject_threshold=reject_threshold, min_gap=min_gap,
-                              grammar_hypothesis=grammar_hypothesis)
-    return recognize_audio(audio, sample_rate_hz=rate, pipeline=pipeline)
+                              grammar_hypothesis=grammar_hypothesis,
+                              phone_hypothesis=phone_hypothesis)
+    return recognize_audio(audio, sample_rate_hz=rate, pipeline=pipeline,
+                           azimuth_deg=azimuth_deg, ssl_model_path=ssl_model_path)

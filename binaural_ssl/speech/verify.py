@@ -2,11 +2,18 @@
 Utterance verification for rejecting out-of-domain speech (an addition to the paper's DOCKS).
 
 The utterance is decoded twice more: once constrained by the domain grammar (JSGF) and once
-with pocketsphinx's unconstrained phone loop (``allphone``). For a domain sentence the grammar
-path fits the audio almost as well as the free phone loop; for other speech the grammar forces
-a poor path. The per-frame score gap ``(grammar - phone loop) / frames`` (pocketsphinx log
-units, base 1.0001) is therefore high in domain and low outside it; ``SpeechPipeline`` rejects
-an utterance whose gap is below ``min_gap`` (calibrated in ``binaural-ssl benchmark asr``).
+with pocketsphinx's unconstrained phone loop (``allphone``). For a domain sentence every word
+of the grammar path fits the audio almost as well as the free phone loop does over the same
+frames; out-of-domain speech forces at least one poor word (or a silence/filler segment over
+speech). The gap of the worst-fitting segment, ``(grammar word acoustic score - phone loop
+acoustic score over its frames) / frames`` in natural log units per 10 ms frame, is therefore
+high in domain and low outside it; ``SpeechPipeline`` rejects an utterance whose gap is below
+``min_gap`` (calibrated in ``binaural-ssl benchmark asr``). A gap over the whole utterance, as
+a first version had, dilutes one wrong word ("what is in the fridge" decoded as "what is on
+the floor") and accepted many more out-of-domain sentences (README, "Rejection").
+
+The phone loop's phones are returned too: a domain-independent hypothesis in phoneme space
+that DOCKS uses beside the N-best (``binaural_ssl.speech.docks``).
 """
 
 from dataclasses import dataclass
@@ -16,21 +23,31 @@ import threading
 
 from binaural_ssl.errors import ModelError
 from binaural_ssl.speech.engine import PocketSphinxConfig, PocketSphinxEngine
+from binaural_ssl.speech.phonemes import PHONE_TO_CHAR
 import numpy as np
 import numpy.typing as npt
 
-# Smallest accepted per-frame gap; calibrated jointly with DEFAULT_REJECT_THRESHOLD by
-# `binaural-ssl benchmark asr --quick` on the train voices (README, "Rejection").
-DEFAULT_MIN_GAP = 7.35
-_LOG_BASE = math.log(1.0001)
+# Smallest accepted worst-segment gap (nat per frame); calibrated jointly with
+# DEFAULT_REJECT_THRESHOLD by `binaural-ssl benchmark asr` on the train voices (README,
+# "Rejection").
+DEFAULT_MIN_GAP = -6.72
+# Segments shorter than this many 10 ms frames are too short to score on their own.
+MIN_WORD_FRAMES = 5
 
 
 @dataclass(frozen=True)
 class Verification:
-    """The grammar-constrained sentence and the per-frame score gap (see module docstring)."""
+    """
+    The grammar decode's sentence, its worst-segment gap and the phone loop's phones.
+
+    ``gap`` is in nat per frame (module docstring; -inf when nothing could be scored);
+    ``phones`` are ARPAbet phones without silences and fillers.
+    """
 
     grammar_sentence: str
     gap: float
+    phones: tuple[str, ...] = ()
+    segment_gaps: tuple[tuple[float, int], ...] = ()
 
 
 class GrammarVerifier:
@@ -62,16 +79,21 @@ class GrammarVerifier:
         self._lock = threading.Lock()
 
     @staticmethod
-    def _path_score(decoder, pcm: npt.NDArray[np.int16]) -> tuple[float, int, str]:
+    def _segments(decoder, pcm: npt.NDArray[np.int16]) -> tuple[int, str, list]:
+        """Decode; return (frames, text, [(label, first frame, last frame, ln ascore)])."""
         decoder.reinit_feat()
         decoder.start_utt()
         decoder.process_raw(pcm.tobytes(), full_utt=True)
         decoder.end_utt()
         hyp = decoder.hyp()
         frames = max(int(decoder.n_frames()), 1)
-        if hyp is None or hyp.score <= 0.0:
-            return -math.inf, frames, ''
-        return math.log(hyp.score) / _LOG_BASE, frames, ' '.join(hyp.hypstr.split())
+        if hyp is None:
+            return frames, '', []
+        # The binding returns scores as logmath.exp(score); a zero is an underflow.
+        segments = [(seg.word, int(seg.start_frame), int(seg.end_frame),
+                     math.log(seg.ascore) if seg.ascore > 0.0 else -math.inf)
+                    for seg in decoder.seg()]
+        return frames, ' '.join(hyp.hypstr.split()), segments
 
     def verify(self, mono: npt.NDArray) -> Verification:
         """Return the verification of a 16 kHz mono ``(n,)`` utterance (float or int16)."""
@@ -79,8 +101,34 @@ class GrammarVerifier:
         if mono.dtype != np.int16:
             mono = np.clip(np.round(mono * 32768.0), -32768, 32767).astype(np.int16)
         with self._lock:
-            grammar, frames, sentence = self._path_score(self._grammar._decoder, mono)
-            phones, _, _ = self._path_score(self._phones, mono)
-        if not math.isfinite(grammar) or not math.isfinite(phones):
-            return Verification(sentence, -math.inf)
-        return Verification(sentence, (grammar - phones) / frames)
+            frames, sentence, words = self._segments(self._grammar._decoder, mono)
+            _, _, phone_segments = self._segments(self._phones, mono)
+        phones = tuple(p for p, _, _, _ in phone_segments if p in PHONE_TO_CHAR)
+        gaps = segment_gaps(words, phone_segments, frames)
+        return Verification(sentence, min((g for g, _ in gaps), default=-math.inf), phones, gaps)
+
+
+def segment_gaps(words: list, phone_segments: list,
+                 frames: int) -> tuple[tuple[float, int], ...]:
+    """
+    Return ``(gap, frames)`` of every grammar segment; empty without phone-loop segments.
+
+    A segment's gap is its acoustic score minus the phone loop's over the same frames, per
+    frame (nat).
+
+    ``words`` and ``phone_segments`` are ``(label, first_frame, last_frame, ln ascore)``; each
+    phone's score is spread evenly over its frames, so any span of frames has a phone-loop
+    score. Silences and fillers count as words: the grammar search can cover speech that no
+    domain word fits with them. Segments shorter than ``MIN_WORD_FRAMES`` are skipped.
+    """
+    loop = np.zeros(frames + 1)
+    for _, first, last, score in phone_segments:
+        last = min(last, frames)
+        if last >= first:
+            loop[first:last + 1] += score / (last - first + 1)
+    if not phone_segments:
+        return ()
+    return tuple((float((score - loop[first:last + 1].sum()) / (last - first + 1)),
+                  last - first + 1)
+                 for _, first, last, score in words
+                 if last - first + 1 >= MIN_WORD_FRAMES and last <= frames)
