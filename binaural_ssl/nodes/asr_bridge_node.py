@@ -60,11 +60,20 @@ def default_detector_factory(*, sample_rate_hz: int):
 
 
 def default_pipeline_factory(*, domain: list[str], sample_rate_hz: int, channel: str,
-                             nbest: int):
-    """Build the real ``SpeechPipeline`` (pocketsphinx + DOCKS matching)."""
-    from binaural_ssl.speech import SpeechPipeline
+                             nbest: int, reject_threshold: float = math.nan,
+                             min_gap: float = math.nan):
+    """
+    Build the real ``SpeechPipeline`` (pocketsphinx + DOCKS matching).
 
-    return SpeechPipeline(domain, sample_rate_hz=sample_rate_hz, channel=channel, nbest=nbest)
+    A NaN ``reject_threshold`` or ``min_gap`` means the pipeline's calibrated default.
+    """
+    from binaural_ssl.speech import SpeechPipeline
+    from binaural_ssl.speech.pipeline import DEFAULT
+
+    return SpeechPipeline(domain, sample_rate_hz=sample_rate_hz, channel=channel, nbest=nbest,
+                          reject_threshold=None if math.isnan(reject_threshold)
+                          else reject_threshold,
+                          min_gap=DEFAULT if math.isnan(min_gap) else min_gap)
 
 
 def result_status(result: dict) -> str:
@@ -256,6 +265,12 @@ class AsrBridgeNode(Node):
             ('worker', 'process', ParameterDescriptor(
                 description='where recognition runs: process (default: never starves the '
                             'audio callback) | thread', read_only=True)),
+            ('reject_threshold', math.nan, ParameterDescriptor(
+                description='largest accepted normalised phoneme distance, 0..1; NaN = the '
+                            'calibrated default', read_only=True)),
+            ('min_gap', math.nan, ParameterDescriptor(
+                description='smallest accepted verification gap (worst word vs. phone loop, '
+                            'nat per frame); NaN = the calibrated default', read_only=True)),
             ('azimuth_max_age_s', 3.0, ParameterDescriptor(
                 description='ssl channel: ignore /ssl/azimuth older than this before the '
                             'utterance end (s)')),
@@ -272,7 +287,9 @@ class AsrBridgeNode(Node):
         self._detector_factory = detector_factory
         self._detector = detector_factory(sample_rate_hz=ASR_RATE_HZ)
         pipeline_kwargs = {'domain': domain, 'sample_rate_hz': ASR_RATE_HZ,
-                           'channel': self.channel, 'nbest': value('nbest').value}
+                           'channel': self.channel, 'nbest': value('nbest').value,
+                           'reject_threshold': value('reject_threshold').value,
+                           'min_gap': value('min_gap').value}
         worker = value('worker').value
         self._lock = threading.Lock()
         if worker == 'process':
