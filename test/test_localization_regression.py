@@ -121,3 +121,29 @@ def test_benchmark_scores_off_grid_mae_within_40_deg():
     s = score_rows(rows)
     assert s['mae_40_offgrid'] == pytest.approx(2.0)
     assert s['n_40_offgrid'] == 2
+
+
+def test_shipped_model_resolves_off_grid_talkers_below_the_bin_width():
+    """Held-out speech between the 15-degree bins, Soundman-like room: about 1 deg with the head."""
+    from binaural_ssl.sim import tts
+    from binaural_ssl.sim.render import render_source
+    from binaural_ssl.sim.room import RoomConfig
+
+    utterances = [u for u in tts.shipped_utterances() if u.voice in tts.EVAL_VOICES]
+    model = load_model()
+    assert model.regression is not None
+    errors = {True: [], False: []}
+    for k, azimuth in enumerate((-33.0, -23.0, 8.0, 19.0)):
+        mono, rate = tts.load_utterance(utterances[k % len(utterances)])
+        mono = np.concatenate([np.zeros(rate // 2, np.float32), mono])
+        audio = render_source(mono, source_rate_hz=rate, azimuth_deg=azimuth,
+                              room=RoomConfig(rt60_s=0.25), speech_db_spl=60.0,
+                              rng=np.random.default_rng(k))
+        for use in errors:
+            localizer = Localizer(model, config=LocalizerConfig(use_regression=use))
+            errors[use] += [abs(e.azimuth_deg - azimuth)
+                            for e in localizer.process(audio) + localizer.flush() if e.active]
+    assert len(errors[True]) >= 20
+    # Measured: 1.1 deg with the head, 1.7 deg interpolating the posterior.
+    assert np.mean(errors[True]) < 2.0
+    assert np.mean(errors[True]) < np.mean(errors[False])

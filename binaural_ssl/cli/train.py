@@ -87,7 +87,8 @@ def _recipe(args: argparse.Namespace):
                                 full_circle=args.full_circle, seed=args.seed)
         if args.quick:
             recipe = replace(recipe, bursts_per_angle=1, utterances_per_angle=1,
-                             off_grid_per_condition=10, epochs=40)
+                             off_grid_per_condition=10,
+                             off_grid_frontal_per_condition=10, epochs=40)
         return replace(recipe, **settings)
     except ParameterError as exc:
         text = str(exc)

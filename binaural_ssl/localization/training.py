@@ -83,6 +83,10 @@ class TrainingRecipe:
         Speech utterances per angle and condition.
     off_grid_per_condition : int
         Extra sources at random off-grid azimuths per condition (soft targets).
+    off_grid_frontal_per_condition : int
+        Further off-grid sources per condition within the regression head's span of the
+        nose (``regression_span_deg``, or 60 deg without a head): the head's continuous
+        targets, and soft targets for the MLP where the paper reports its finest resolution.
     conditions : tuple of dict
         Each with ``name, rt60_s, ego_noise_db_spl, speech_db_spl``.
     room_poses_per_angle : int
@@ -129,6 +133,7 @@ class TrainingRecipe:
     burst_s: float = 1.0
     utterances_per_angle: int = 12
     off_grid_per_condition: int = 120
+    off_grid_frontal_per_condition: int = 120
     conditions: tuple = field(default_factory=default_conditions)
     room_poses_per_angle: int = 4
     room_yaw_range_deg: float = 90.0
@@ -149,7 +154,8 @@ class TrainingRecipe:
         if not 1.0 <= self.angle_step_deg <= 90.0 or 180.0 % self.angle_step_deg:
             raise ParameterError('angle_step_deg must divide 180 and be between 1 and 90 deg, '
                                  f'got {self.angle_step_deg}')
-        for name in ('bursts_per_angle', 'utterances_per_angle', 'off_grid_per_condition'):
+        for name in ('bursts_per_angle', 'utterances_per_angle', 'off_grid_per_condition',
+                     'off_grid_frontal_per_condition'):
             if not 0 <= getattr(self, name) <= 1000:
                 raise ParameterError(f'{name} must be between 0 and 1000, got '
                                      f'{getattr(self, name)}')
@@ -361,8 +367,8 @@ def simulated_dataset(recipe: TrainingRecipe, *, progress: Progress = _quiet) ->
 
     Each condition renders, at every trained angle, ``bursts_per_angle`` white-noise bursts
     and ``utterances_per_angle`` utterances, plus ``off_grid_per_condition`` sources at random
-    azimuths. A room condition is rendered at the room's default pose (head yaw 0, default
-    head position) and, with random poses (``room_yaw_range_deg``,
+    azimuths and ``off_grid_frontal_per_condition`` at random azimuths near the nose. A room
+    condition is rendered at the room's default pose (head yaw 0, default head position) and, with random poses (``room_yaw_range_deg``,
     ``room_position_jitter_m``), again (with ``room_keep_default_pose``; else only posed)
     with each trained angle's sources split into ``room_poses_per_angle`` renders where
     every render (also each off-grid source) gets its
@@ -383,7 +389,9 @@ def simulated_dataset(recipe: TrainingRecipe, *, progress: Progress = _quiet) ->
     rng = np.random.default_rng(recipe.seed)
     pose_rng = np.random.default_rng(recipe.seed + 2)
     distance_m = 1.6
-    n_per_cond = angles.size * recipe.utterances_per_angle + recipe.off_grid_per_condition
+    n_per_cond = (angles.size * recipe.utterances_per_angle + recipe.off_grid_per_condition
+                  + recipe.off_grid_frontal_per_condition)
+    frontal_deg = recipe.regression_span_deg or 60.0
     speech, info = _speech_material(recipe, progress, n_per_cond if
                                     recipe.utterances_per_angle else 0)
     mso, lso, targets, on_grid, azimuths = [], [], [], [], []
@@ -423,9 +431,11 @@ def simulated_dataset(recipe: TrainingRecipe, *, progress: Progress = _quiet) ->
                 for part in np.array_split(np.array(kinds, dtype=object), n_split):
                     jobs.append((float(az), True, int(np.sum(part == 'b')),
                                  int(np.sum(part == 'u')), posed))
-            for _ in range(recipe.off_grid_per_condition):
+            spans = ([(lo, hi)] * recipe.off_grid_per_condition
+                     + [(-frontal_deg, frontal_deg)] * recipe.off_grid_frontal_per_condition)
+            for span_lo, span_hi in spans:
                 is_speech = bool(speech) and rng.random() < 0.6
-                jobs.append((float(rng.uniform(lo, hi)), False, 0 if is_speech else 1,
+                jobs.append((float(rng.uniform(span_lo, span_hi)), False, 0 if is_speech else 1,
                              1 if is_speech else 0, posed))
         for j_index, (azimuth, grid, n_bursts, n_utts, posed) in enumerate(jobs):
             pieces = [white_noise_burst(recipe.burst_s, sample_rate_hz=rate, rng=rng)
