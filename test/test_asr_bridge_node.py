@@ -206,8 +206,7 @@ def test_rejection_thresholds_reach_the_pipeline(ros):
     """reject_threshold / min_gap default to NaN (the calibrated ones) and pass through."""
     _, _, pipeline = make_bridge(ros)
     assert all(math.isnan(v) for v in pipeline.thresholds)
-    _, _, pipeline = make_bridge(ros, overrides=[('reject_threshold', 0.8),
-                                                    ('min_gap', -7.1)])
+    _, _, pipeline = make_bridge(ros, overrides=[('reject_threshold', 0.8), ('min_gap', -7.1)])
     assert pipeline.thresholds == (0.8, -7.1)
 
 
