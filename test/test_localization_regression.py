@@ -124,7 +124,7 @@ def test_benchmark_scores_off_grid_mae_within_40_deg():
 
 
 def test_shipped_model_resolves_off_grid_talkers_below_the_bin_width():
-    """Held-out speech between the 15-degree bins, Soundman-like room: about 1 deg with the head."""
+    """Held-out speech between the 15-degree bins, Soundman-like room: ~1 deg with the head."""
     from binaural_ssl.sim import tts
     from binaural_ssl.sim.render import render_source
     from binaural_ssl.sim.room import RoomConfig

@@ -368,10 +368,10 @@ def simulated_dataset(recipe: TrainingRecipe, *, progress: Progress = _quiet) ->
     Each condition renders, at every trained angle, ``bursts_per_angle`` white-noise bursts
     and ``utterances_per_angle`` utterances, plus ``off_grid_per_condition`` sources at random
     azimuths and ``off_grid_frontal_per_condition`` at random azimuths near the nose. A room
-    condition is rendered at the room's default pose (head yaw 0, default head position) and, with random poses (``room_yaw_range_deg``,
-    ``room_position_jitter_m``), again (with ``room_keep_default_pose``; else only posed)
-    with each trained angle's sources split into ``room_poses_per_angle`` renders where
-    every render (also each off-grid source) gets its
+    condition is rendered at the room's default pose (head yaw 0, default head position) and,
+    with random poses (``room_yaw_range_deg``, ``room_position_jitter_m``), again (with
+    ``room_keep_default_pose``; else only posed) with each trained angle's sources split into
+    ``room_poses_per_angle`` renders where every render (also each off-grid source) gets its
     own random head yaw and position (``_room_pose``, from a generator of its own seeded
     ``seed + 2``): head and source turn together, so the head-relative azimuth stays the
     target and only the reflections change direction. Windows more than 10 dB below the
