@@ -83,6 +83,17 @@ def test_reversed_speech_is_rejected(pipeline, utterances):
     assert result.candidate is not None and result.to_dict()['sentence'] is None
 
 
+def test_out_of_domain_sentences_are_rejected(pipeline, tmp_path):
+    """Real out-of-domain speech (flite) is rejected: one reuses the domain's phrasing."""
+    from binaural_ssl.sim.tts import synthesize
+
+    for text in ('what is in the fridge', 'set an alarm for seven'):
+        mono = _padded(*synthesize(text, voice='flite_rms', cache_dir=tmp_path))
+        result = pipeline.recognize(np.stack([mono, mono], axis=1))
+        assert result.sentence is None, result.to_dict()
+        assert 'out of domain' in result.reason
+
+
 def test_verification_gap_separates_domain_from_reversed_speech(pipeline, utterances):
     """The grammar fits a domain sentence far better than reversed speech."""
     mono = _padded(*load_utterance(utterances[0]))
