@@ -29,9 +29,9 @@ from rapidfuzz.process import cdist
 
 # Normalised phoneme distance above which an utterance is rejected as out of domain (pure
 # DOCKS with the phone loop's phones); calibrated with the verification gap by `binaural-ssl
-# benchmark asr` on the train voices (lowest FAR at FRR <= 5 % of correct matches); README,
-# "Rejection".
-DEFAULT_REJECT_THRESHOLD = 0.615
+# benchmark asr --sentences 48 --ood 16` on the five train voices (lowest FAR at FRR <= 5 % of
+# correct matches); README, "Rejection".
+DEFAULT_REJECT_THRESHOLD = 0.50
 
 
 @dataclass(frozen=True)

@@ -44,10 +44,10 @@ SILENCE_PEAK = 3e-5
 # Rejection defaults of the grammar-hypothesis mode: the general-LM N-best's normalised
 # phoneme distance to the grammar sentence, and the verification gap (worst word, nat per
 # frame). Calibrated (lowest FAR at FRR <= 5 % of correct choices) on the five train voices in
-# the free field: `binaural-ssl benchmark asr --sentences 16 --ood 8 --calib-voices <all five>`
-# printed 0.923 / -6.06 (README, "Rejection"). Reverberation lowers the gap of right choices
-# too: in the demo's room (RT60 0.3 s) calibration gives -7.1, at a higher FAR.
-GRAMMAR_REJECT_THRESHOLD = 0.923
+# the free field: `binaural-ssl benchmark asr --sentences 48 --ood 16 --calib-voices <all five
+# train voices>` printed 0.800 / -6.06 (README, "Rejection"). Reverberation lowers the gap of
+# right choices too: in the demo's room (RT60 0.3 s) calibration gives about -7.1.
+GRAMMAR_REJECT_THRESHOLD = 0.80
 GRAMMAR_MIN_GAP = -6.06
 # ``min_gap`` value meaning "the calibrated default of the decision mode".
 DEFAULT = 'default'

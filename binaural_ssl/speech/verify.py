@@ -30,7 +30,7 @@ import numpy.typing as npt
 # Smallest accepted worst-segment gap (nat per frame); calibrated jointly with
 # DEFAULT_REJECT_THRESHOLD by `binaural-ssl benchmark asr` on the train voices (README,
 # "Rejection").
-DEFAULT_MIN_GAP = -6.72
+DEFAULT_MIN_GAP = -6.06
 # Segments shorter than this many 10 ms frames are too short to score on their own.
 MIN_WORD_FRAMES = 5
 
