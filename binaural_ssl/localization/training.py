@@ -131,7 +131,7 @@ class TrainingRecipe:
     hop_s: float = 0.25
     bursts_per_angle: int = 2
     burst_s: float = 1.0
-    utterances_per_angle: int = 12
+    utterances_per_angle: int = 18
     off_grid_per_condition: int = 120
     off_grid_frontal_per_condition: int = 120
     conditions: tuple = field(default_factory=default_conditions)
