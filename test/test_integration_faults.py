@@ -96,12 +96,19 @@ def test_faults_hold_the_head_and_the_loop_resumes(ros_harness, node_processes):
     # 1. Malformed audio among the good chunks: dropped, counted, nothing dies.
     audio_pub = probe.node.create_publisher(Int16MultiArray, '/audio/stereo', RELIABLE)
     wait_for(lambda: audio_pub.get_subscription_count() > 0, 10.0, what='ssl_node')
-    for _ in range(20):
-        bad = stereo_to_msg(np.zeros((256, 2), np.int16))
-        bad.layout.dim[1].size = 3
-        audio_pub.publish(bad)
-        audio_pub.publish(Int16MultiArray())
-    procs['ssl'].wait_for_output('dropped /audio/stereo message', 10.0)
+    bad = stereo_to_msg(np.zeros((256, 2), np.int16))
+    bad.layout.dim[1].size = 3
+
+    def malformed_audio_dropped():
+        # The audio subscription is best effort with a bounded queue: on a loaded machine a
+        # burst can be overwritten by the room's audio before the node reads it, so repeat.
+        for _ in range(20):
+            audio_pub.publish(bad)
+            audio_pub.publish(Int16MultiArray())
+        return 'dropped /audio/stereo message' in procs['ssl'].output()
+
+    wait_for(malformed_audio_dropped, 30.0, poll_s=0.2, what='malformed audio dropped')
+    assert procs['ssl'].running()
     n = len(probe.ssl)
     wait_for(lambda: len(probe.ssl) >= n + 4, 20.0, what='estimates after malformed audio')
 
