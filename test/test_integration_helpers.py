@@ -24,6 +24,8 @@ RELIABLE = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPol
                       depth=100)
 STATUS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                     depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# The room's ground truth is transient local: a probe matched late still gets every sentence.
+TRUTH = STATUS
 # The onset and tail windows of an utterance (mostly fan noise, a little speech) give erratic
 # estimates (e.g. -60 or +85 deg for a talker in front), many with confidence below 0.6; the
 # first one would steer the head astray. 0.8 also silenced good windows of a talker nearly
@@ -69,9 +71,9 @@ class LoopProbe:
         node.create_subscription(PoseWithCovarianceStamped, '/ssl/azimuth', self._add(
             self.ssl, lambda m: yaw_deg(m.pose.pose.orientation)), RELIABLE)
         node.create_subscription(Float64, '/scene/source_azimuth', self._add(
-            self.talker, lambda m: math.degrees(m.data)), RELIABLE)
+            self.talker, lambda m: math.degrees(m.data)), TRUTH)
         node.create_subscription(String, '/scene/utterance',
-                                 self._add(self.utterances, lambda m: m.data), RELIABLE)
+                                 self._add(self.utterances, lambda m: m.data), TRUTH)
         node.create_subscription(JointTrajectory, '/head_controller/joint_trajectory',
                                  self._add(self.trajectories,
                                            lambda m: math.degrees(m.points[0].positions[0])),

@@ -32,7 +32,7 @@ import numpy as np
 import numpy.typing as npt
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Int16MultiArray, String
 
@@ -40,9 +40,11 @@ from std_msgs.msg import Float64, Int16MultiArray, String
 # reliable ones (a bag recorder) can listen; a slow reader does not stall the timer.
 AUDIO_OUT_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
                            history=HistoryPolicy.KEEP_LAST, depth=50)
-# Ground truth: reliable, a few per utterance.
+# Ground truth: reliable, a few per utterance; transient local, so that an evaluator whose
+# discovery finishes after the first sentence started (0.1-2.5 s) still gets its truth.
 TRUTH_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
-                       history=HistoryPolicy.KEEP_LAST, depth=20)
+                       history=HistoryPolicy.KEEP_LAST, depth=20,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # Joint states: only the newest matters.
 JOINT_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT,
                        history=HistoryPolicy.KEEP_LAST, depth=5)
