@@ -23,6 +23,20 @@ import numpy as np
 import numpy.typing as npt
 
 
+# The arrays of a one-hidden-layer net, as stored in the model file (prefixed by the net).
+NET_ARRAYS = ('input_mean', 'input_std', 'w1', 'b1', 'w2', 'b2')
+
+
+def net_arrays(weights, prefix: str) -> dict[str, npt.NDArray[np.float32]]:
+    """Return the ``NET_ARRAYS`` of ``MLPWeights`` or ``RegressionWeights`` as ``prefix_name``."""
+    return {f'{prefix}_{name}': getattr(weights, name) for name in NET_ARRAYS}
+
+
+def net_fields(arrays: dict, prefix: str) -> dict[str, npt.NDArray[np.float32]]:
+    """Return the ``NET_ARRAYS`` stored as ``prefix_name`` in ``arrays``, as float32 fields."""
+    return {name: arrays[f'{prefix}_{name}'].astype(np.float32) for name in NET_ARRAYS}
+
+
 @dataclass(frozen=True)
 class MLPWeights:
     """
@@ -48,8 +62,7 @@ class MLPWeights:
 
     def arrays(self) -> dict[str, npt.NDArray[np.float32]]:
         """Return the arrays by name (for the model file)."""
-        return {f'mlp_{name}': getattr(self, name)
-                for name in ('input_mean', 'input_std', 'w1', 'b1', 'w2', 'b2')}
+        return net_arrays(self, 'mlp')
 
 
 @dataclass(frozen=True)
@@ -80,11 +93,9 @@ class RegressionWeights:
     scale_deg: float
     span_deg: float
 
-    ARRAYS = ('input_mean', 'input_std', 'w1', 'b1', 'w2', 'b2')
-
     def arrays(self) -> dict[str, npt.NDArray[np.float32]]:
         """Return the arrays by name (for the model file)."""
-        return {f'reg_{name}': getattr(self, name) for name in self.ARRAYS}
+        return net_arrays(self, 'reg')
 
 
 def regression_features(inputs: npt.NDArray[np.floating],
