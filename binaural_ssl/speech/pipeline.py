@@ -324,19 +324,17 @@ class SpeechPipeline:
 
 
 def utterance_azimuth(audio: npt.NDArray, *, sample_rate_hz: int,
-                      model_path: str | Path | None = None) -> float | None:
+                      model) -> float | None:
     """
     Return the talker's head-relative azimuth over one utterance, by the SSL core.
 
-    The median azimuth of the active windows of ``binaural_ssl.localization`` (the default
-    model unless ``model_path``); ``None`` when no window is active (the ``ssl`` policy then
-    falls back to ``louder``).
+    The median azimuth of the active windows of ``binaural_ssl.localization`` with ``model``
+    (an ``SSLModel``); ``None`` when no window is active (the ``ssl`` policy then falls back
+    to ``louder``).
     """
     from binaural_ssl.localization.localizer import localize_array
-    from binaural_ssl.localization.model import load_model
 
-    estimates = localize_array(audio, sample_rate_hz=sample_rate_hz,
-                               model=load_model(model_path))
+    estimates = localize_array(audio, sample_rate_hz=sample_rate_hz, model=model)
     azimuths = [e.azimuth_deg for e in estimates if e.active and math.isfinite(e.azimuth_deg)]
     return float(np.median(azimuths)) if azimuths else None
 
@@ -362,12 +360,17 @@ def recognize_audio(audio: npt.NDArray, *, sample_rate_hz: int, pipeline: Speech
         raise ParameterError(f'azimuth_deg must be finite, got {azimuth_deg}')
     detector = UtteranceDetector(sample_rate_hz=sample_rate_hz, config=detector_config)
     utterances = detector.push(audio) + detector.flush()
+    ssl_model = None
+    if pipeline.channel == 'ssl' and azimuth_deg is None and utterances:
+        from binaural_ssl.localization.model import load_model
+
+        ssl_model = load_model(ssl_model_path)  # once for all utterances
     results = []
     for u in utterances:
         azimuth = azimuth_deg
-        if pipeline.channel == 'ssl' and azimuth is None:
+        if ssl_model is not None:
             azimuth = utterance_azimuth(u.audio, sample_rate_hz=sample_rate_hz,
-                                        model_path=ssl_model_path)
+                                        model=ssl_model)
             # No estimate: azimuth 0 (the median plane) makes the ssl policy use louder.
             azimuth = 0.0 if azimuth is None else azimuth
         results.append(pipeline.recognize(u.audio, start_s=u.start_s, end_s=u.end_s,

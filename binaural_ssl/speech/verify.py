@@ -121,13 +121,13 @@ def segment_gaps(words: list, phone_segments: list,
     score. Silences and fillers count as words: the grammar search can cover speech that no
     domain word fits with them. Segments shorter than ``MIN_WORD_FRAMES`` are skipped.
     """
+    if not phone_segments:
+        return ()
     loop = np.zeros(frames + 1)
     for _, first, last, score in phone_segments:
         last = min(last, frames)
         if last >= first:
             loop[first:last + 1] += score / (last - first + 1)
-    if not phone_segments:
-        return ()
     return tuple((float((score - loop[first:last + 1].sum()) / (last - first + 1)),
                   last - first + 1)
                  for _, first, last, score in words
