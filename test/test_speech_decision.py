@@ -1,13 +1,15 @@
-"""The decision rules of SpeechPipeline (grammar hypothesis vs. pure DOCKS) and the room tools."""
+"""SpeechPipeline's decision rules (grammar hypothesis, pure DOCKS), the benchmark's sweep."""
 
 import json
 
-from binaural_ssl.benchmarks.asr_table import room_calibrate, room_decisions, room_summary
+from binaural_ssl.benchmarks.asr_table import (_evidence, _rates, calibrate,
+                                               free_as_room_records, room_calibrate,
+                                               room_decisions, room_summary)
 from binaural_ssl.errors import DataFormatError, ParameterError
 from binaural_ssl.speech.docks import DEFAULT_REJECT_THRESHOLD, DocksMatcher
 from binaural_ssl.speech.engine import Hypothesis, RecognizerEngine
-from binaural_ssl.speech.pipeline import (GRAMMAR_MIN_GAP, GRAMMAR_REJECT_THRESHOLD,
-                                          SpeechPipeline)
+from binaural_ssl.speech.pipeline import (channel_azimuth, GRAMMAR_MIN_GAP, grammar_path_fails,
+                                          GRAMMAR_REJECT_THRESHOLD, SpeechPipeline)
 from binaural_ssl.speech.verify import DEFAULT_MIN_GAP
 import numpy as np
 import pytest
@@ -97,6 +99,37 @@ def test_partial_grammar_sentence_fails_verification(pipeline):
     assert not empty.accepted and empty.candidate is None
 
 
+def test_one_rule_for_a_grammar_path_that_is_no_domain_sentence(pipeline):
+    """Only the grammar-hypothesis mode fails a partial path; a decode not run fails too."""
+    assert grammar_path_fails(True, False)
+    assert not grammar_path_fails(True, True) and not grammar_path_fails(False, False)
+    assert pipeline.is_domain_sentence('Turn left.') and not pipeline.is_domain_sentence(None)
+    assert not pipeline.is_domain_sentence('what is on')
+    not_run = pipeline.decide(['turn left'], grammar_sentence=None, gap=None,
+                              reject_threshold=1.0, min_gap=0.0)
+    assert not not_run.accepted and 'partial sentence' in not_run.reason
+    pure = pipeline.decide(['turn left'], grammar_sentence='what is on', gap=30.0,
+                           grammar_hypothesis=False, reject_threshold=1.0, min_gap=0.0)
+    assert pure.accepted and pure.candidate == 'turn left'
+
+
+def test_ssl_policy_without_an_estimate_uses_the_louder_ear(rng):
+    """channel_azimuth gives the ssl policy the median plane; recognize still needs one."""
+    assert channel_azimuth('ssl', None) == 0.0 and channel_azimuth('ssl', -30.0) == -30.0
+    assert channel_azimuth('louder', None) is None
+    speech = SpeechPipeline(DOMAIN, engine=FixedEngine(['turn left']), channel='ssl')
+    speech.verifier = FixedVerifier('turn left', 12.0)
+    noise = rng.standard_normal((8000, 2)).astype(np.float32)
+    for gains, ear in (((0.2, 0.05), 'left'), ((0.05, 0.2), 'right')):
+        audio = noise * np.array(gains, np.float32)
+        assert speech.recognize(audio, azimuth_deg=channel_azimuth('ssl', None)).channel == ear
+        # An estimate on the other side overrides the levels.
+        other = 30.0 if ear == 'right' else -30.0
+        assert speech.recognize(audio, azimuth_deg=other).channel != ear
+    with pytest.raises(ParameterError, match="'ssl' needs a finite azimuth_deg"):
+        speech.recognize(noise, azimuth_deg=None)
+
+
 def test_recognize_reports_grammar_and_docks_sentences(rng):
     """recognize() puts the grammar sentence first and keeps the general-LM N-best."""
     speech = SpeechPipeline(DOMAIN, engine=FixedEngine(['cup is on the chair']))
@@ -173,6 +206,67 @@ def test_room_decisions_summary_and_calibration(pipeline):
                                         min_gap=min_g))
     assert tuned['correct'] == pytest.approx(50.0)  # both right choices still accepted
     assert tuned['far'] == pytest.approx(0.0)  # partial grammar + low gap rejected
+
+
+def test_calibrate_takes_the_lowest_far_then_the_lowest_frr():
+    """Among settings with FAR 0, the one rejecting no right choice wins (not the first)."""
+    evidence = [(True, True, 0.1, 5.0), (True, True, 0.2, 5.0), (True, True, 0.4, 5.0),
+                (True, False, 0.9, -3.0),   # a wrong choice: rejecting it costs nothing
+                (False, False, 0.3, 1.0)]
+    # Distance 0.2 alone reaches FAR 0 too, but rejects a right choice (FRR(ok) 33 %).
+    assert calibrate(evidence, max_frr=40.0) == (0.4, 5.0)
+    # Without the gap test only the distance can reject: 0.2 (one right choice of three lost).
+    assert calibrate(evidence, use_gap=False, max_frr=40.0) == (0.2, None)
+    # FRR(ok) 0 required: the out-of-domain one can only go by its gap.
+    assert calibrate(evidence, max_frr=0.0) == (0.4, 5.0)
+    assert calibrate(evidence, use_gap=False, max_frr=0.0) == (0.4, None)
+    # Nothing meets the limit: the loosest setting of the grid.
+    assert calibrate(evidence, max_frr=-1.0) == (1.0, -3.0)
+
+
+def test_calibrate_never_accepts_a_failed_verification_with_the_gap_test():
+    """Evidence with gap -1e6 (partial grammar path) is rejected by any gap above it."""
+    evidence = [(True, True, 0.2, 2.0), (True, True, 0.3, 1.5), (False, False, 0.1, -1e6)]
+    max_d, min_g = calibrate(evidence, max_frr=0.0)
+    assert min_g > -1e6 and max_d >= 0.3
+
+
+def _free_record(pipeline, text, in_domain, nbest, grammar, gap):
+    """Return a free-field benchmark record with the same decodes in both conditions."""
+    complete = pipeline.is_domain_sentence(grammar)
+    decision = pipeline.decide(nbest, grammar_sentence=grammar, grammar_hypothesis=True,
+                               reject_threshold=1.0, min_gap=None)
+    condition = {'detected': True, 'nbest': nbest, 'phones': [], 'gap': gap,
+                 'grammar_complete': complete, 'docks_fsg': decision.candidate,
+                 'docks_fsg_norm_distance': decision.normalized_distance}
+    return {'text': text, 'voice': 'v', 'in_domain': in_domain,
+            'clean': condition, 'binaural': dict(condition)}
+
+
+def test_free_and_room_sweeps_are_one_rule():
+    """The free-field sweep and the room sweep give one answer on the same decodes."""
+    pipeline = SpeechPipeline(DOMAIN, engine=FixedEngine([]))
+    records = [_free_record(pipeline, 'turn left', True, ['turn left'], 'turn left', -1.0),
+               _free_record(pipeline, 'turn right', True, ['turn bright'], 'turn right', -2.0),
+               _free_record(pipeline, 'the cup is on the chair', True, ['cup is on a chair'],
+                            'the cup is on the chair', -3.0),
+               _free_record(pipeline, 'turn the light on', False, ['turn the lift'],
+                            'turn left', -2.5),
+               _free_record(pipeline, 'what is in the fridge', False, ['what is on the chair'],
+                            'what is on', 5.0),   # a partial grammar path, high gap
+               _free_record(pipeline, 'pick up the pen', False, ['pick up the pen'],
+                            'pick up the red cup', -8.0)]
+    free = calibrate(_evidence(records, 'docks_fsg'))
+    room = room_calibrate(free_as_room_records(records), pipeline=pipeline,
+                          grammar_hypothesis=True)
+    assert free == room
+    # The partial path is at distance 0 from its DOCKS choice: only the gap test rejects it,
+    # at the lowest gap above -1e6.
+    assert free == (pytest.approx(0.2143), -8.0)
+    assert _rates(records, *free, key='docks_fsg') == (0.0, 0.0, 0.0)
+    # The partial grammar path fails at any gap, its high gap notwithstanding.
+    assert _rates(records[4:5], 1.0, -1e5, key='docks_fsg')[0] == 0.0
+    assert _rates(records[4:5], 1.0, None, key='docks_fsg')[0] == 100.0
 
 
 def test_cli_pure_docks_switch(tmp_path, capsys):

@@ -191,8 +191,8 @@ def _run_item(item: tuple) -> dict:
             'gap': float(gap) if np.isfinite(gap) else -1e6,
             'phones': list(phones),
             'segment_gaps': list(verification.segment_gaps) if detected else [],
-            'grammar_complete': bool(verification) and _is_domain_sentence(
-                pipeline, verification.grammar_sentence),
+            'grammar_complete': bool(verification) and pipeline.is_domain_sentence(
+                verification.grammar_sentence),
         }
     return record
 
@@ -221,17 +221,19 @@ def _table(records: list[dict], condition: str) -> dict[str, tuple[float, float]
     return out
 
 
-def _decisions(records: list[dict], max_distance: float, min_gap: float | None,
-               key: str = 'docks10'):
-    """Yield (in_domain, correct, accepted) per record and condition (``key``: the system)."""
-    for r in records:
-        for condition in CONDITIONS:
-            c = r[condition]
-            # With the grammar hypothesis a partial grammar sentence fails (pipeline.decide).
-            complete = c['grammar_complete'] or key != 'docks_fsg'
-            accepted = c[f'{key}_norm_distance'] <= max_distance and (
-                min_gap is None or (c['gap'] >= min_gap and complete))
-            yield r['in_domain'], c[key] == r['text'], accepted
+def _evidence(records: list[dict], key: str = 'docks10') -> list[tuple]:
+    """
+    Return ``calibrate``'s evidence of every record and condition (``key``: the system).
+
+    The gap is -1e6 where verification fails at any gap (``grammar_path_fails``: a partial
+    grammar path in the grammar-hypothesis system ``docks_fsg``).
+    """
+    from binaural_ssl.speech.pipeline import grammar_path_fails
+
+    return [(r['in_domain'], r[c][key] == r['text'], r[c][f'{key}_norm_distance'],
+             -1e6 if grammar_path_fails(key == 'docks_fsg', r[c]['grammar_complete'])
+             else r[c]['gap'])
+            for r in records for c in CONDITIONS]
 
 
 def _print_rates_by_condition(records, max_distance, min_gap, key) -> None:
@@ -245,7 +247,8 @@ def _print_rates_by_condition(records, max_distance, min_gap, key) -> None:
 def _rates(records: list[dict], max_distance: float,
            min_gap: float | None = None, key: str = 'docks10') -> tuple[float, float, float]:
     """Return (FAR, FRR over all in-domain, FRR over correctly matched in-domain) in %."""
-    rows = list(_decisions(records, max_distance, min_gap, key))
+    rows = [(i, ok, d <= max_distance and (min_gap is None or g >= min_gap))
+            for i, ok, d, g in _evidence(records, key)]
     ood = [a for i, _, a in rows if not i]
     ind = [a for i, _, a in rows if i]
     ind_ok = [a for i, ok, a in rows if i and ok]
@@ -254,25 +257,42 @@ def _rates(records: list[dict], max_distance: float,
             100.0 * (len(ind_ok) - sum(ind_ok)) / max(len(ind_ok), 1))
 
 
-def _calibrate(records: list[dict], *, use_gap: bool,
-               key: str = 'docks10') -> tuple[float, float | None]:
+def calibrate(evidence: list[tuple], *, use_gap: bool = True,
+              max_frr: float = 100.0 * MAX_FRR) -> tuple[float, float | None]:
     """
-    Return the thresholds with the lowest FAR at FRR <= 5 % on the calibration records.
+    Return ``(max distance, min gap)`` with the lowest FAR at FRR(ok) <= ``max_frr`` %.
 
-    FRR counts in-domain utterances that DOCKS matched correctly (rejecting a wrong match is
-    a correct decision). ``use_gap`` adds the verification gap to the phoneme distance.
+    ``evidence`` holds one ``(in_domain, correct, distance, gap)`` per rendering: whether the
+    chosen sentence is the one said, its normalised phoneme distance and the verification gap
+    (-1e6 where verification fails at any gap). A rendering is accepted when distance <= max
+    distance and gap >= min gap. FRR(ok) counts the correctly chosen in-domain renderings that
+    are rejected (rejecting a wrong choice is a correct decision), FAR the out-of-domain ones
+    accepted. The grid: every distance of the evidence (4 decimals) and 1.0, by every gap
+    (3 decimals); without ``use_gap`` no gap test (min gap None). Ties in FAR go to the lowest
+    FRR(ok), then to the smallest distance and the smallest gap. When no setting meets
+    ``max_frr``, the loosest of the grid is returned.
     """
-    dist = sorted({round(r[c][f'{key}_norm_distance'], 4) for r in records
-                   for c in CONDITIONS})
-    gaps = (sorted({round(r[c]['gap'], 3) for r in records for c in CONDITIONS})
-            if use_gap else [None])
-    best = (math.inf, 1.0, None)
-    for d in dist + [1.0]:
-        for g in gaps:
-            far, _, frr_ok = _rates(records, d, g, key)
-            if frr_ok <= 100.0 * MAX_FRR and far < best[0]:
-                best = (far, d, g)
-    return best[1], best[2]
+    inside = np.array([e[0] for e in evidence], dtype=bool)
+    ok = inside & np.array([e[1] for e in evidence], dtype=bool)
+    dist = np.array([e[2] for e in evidence], dtype=np.float64)
+    gap = np.array([e[3] for e in evidence], dtype=np.float64)
+    n_ok = int(ok.sum())
+    dists = np.union1d(np.round(dist, 4), [1.0])
+    gaps = np.unique(np.round(gap, 3)) if use_gap and gap.size else np.array([-np.inf])
+    best = (math.inf, math.inf, float(dists[-1]), float(gaps[0]))
+    for d in dists:
+        near = dist <= d
+        # Renderings accepted at each min gap: those near enough with gap >= it.
+        ok_gaps, ood_gaps = np.sort(gap[near & ok]), np.sort(gap[near & ~inside])
+        rejected_ok = n_ok - (ok_gaps.size - np.searchsorted(ok_gaps, gaps, side='left'))
+        accepted_ood = ood_gaps.size - np.searchsorted(ood_gaps, gaps, side='left')
+        valid = np.flatnonzero(100.0 * rejected_ok / max(n_ok, 1) <= max_frr)
+        if valid.size == 0:
+            continue
+        k = valid[np.lexsort((valid, rejected_ok[valid], accepted_ood[valid]))[0]]
+        if (accepted_ood[k], rejected_ok[k]) < best[:2]:
+            best = (int(accepted_ood[k]), int(rejected_ok[k]), float(d), float(gaps[k]))
+    return best[2], (best[3] if use_gap else None)
 
 
 def _match_time_ms(domain: list[str]) -> float:
@@ -393,7 +413,7 @@ def _main(args: argparse.Namespace) -> int:
               'utterances matched correctly)')
         for label, use_gap in (('phoneme distance only', False),
                                ('distance + verification gap', True)):
-            max_d, min_g = _calibrate(records_calib, use_gap=use_gap, key=key)
+            max_d, min_g = calibrate(_evidence(records_calib, key), use_gap=use_gap)
             far_c, _, frr_c = _rates(records_calib, max_d, min_g, key)
             far, frr, frr_ok = _rates(records, max_d, min_g, key)
             gap_text = '' if min_g is None else f', min gap {min_g:.2f}'
@@ -570,24 +590,16 @@ def room_decisions(records: list[dict], *, pipeline, **overrides) -> list[dict]:
     return out
 
 
-def _is_domain_sentence(pipeline, sentence: str | None) -> bool:
-    from binaural_ssl.errors import DataFormatError
-
-    try:
-        pipeline.matcher.index(sentence or '')
-    except DataFormatError:
-        return False
-    return True
-
-
 def room_calibrate(records: list[dict], *, pipeline, grammar_hypothesis: bool,
                    max_frr: float = 100.0 * MAX_FRR) -> tuple[float, float]:
     """
-    Return ``(max distance, min gap)`` with the lowest FAR at FRR(ok) <= ``max_frr`` %.
+    Return ``(max distance, min gap)`` of ``calibrate`` on room records (``room_records``).
 
-    FRR(ok) counts renderings whose chosen sentence is right but rejected (rejecting a wrong
-    choice is correct). Ties in FAR go to the loosest thresholds (fewest right rejected).
+    Each detected rendering is re-decided by ``pipeline.decide`` without rejection; its chosen
+    sentence, that sentence's distance and the verification gap are the evidence.
     """
+    from binaural_ssl.speech.pipeline import grammar_path_fails
+
     evidence = []
     for r in records:
         if r['result'] is None:
@@ -598,31 +610,13 @@ def room_calibrate(records: list[dict], *, pipeline, grammar_hypothesis: bool,
                                 gap=gap, grammar_hypothesis=grammar_hypothesis,
                                 reject_threshold=1.0, min_gap=None,
                                 phones=res.get('phones', '').split())
-        # With the grammar hypothesis a partial grammar sentence fails the verification at any
-        # gap (SpeechPipeline.decide).
-        complete = (not grammar_hypothesis
-                    or _is_domain_sentence(pipeline, res['grammar_sentence']))
+        fails = grammar_path_fails(grammar_hypothesis,
+                                   pipeline.is_domain_sentence(res['grammar_sentence']))
         evidence.append((r['in_domain'], probe.candidate == r['text'],
                          1.0 if probe.normalized_distance is None
                          else probe.normalized_distance,
-                         -1e6 if gap is None or not complete else gap))
-    n_ok = max(sum(1 for i, ok, _, _ in evidence if i and ok), 1)
-    n_ood = max(sum(1 for i, _, _, _ in evidence if not i), 1)
-    dists = sorted({round(d, 4) for _, _, d, _ in evidence} | {1.0})
-    gaps = sorted({round(g, 3) for _, _, _, g in evidence})
-    best = (math.inf, 0, 1.0, gaps[0] if gaps else 0.0)
-    for d in dists:
-        for g in gaps:
-            frr = 100.0 * sum(1 for i, ok, dd, gg in evidence
-                              if i and ok and not (dd <= d and gg >= g)) / n_ok
-            if frr > max_frr:
-                continue
-            far = 100.0 * sum(1 for i, _, dd, gg in evidence
-                              if not i and dd <= d and gg >= g) / n_ood
-            key = (far, frr)
-            if key < best[:2]:
-                best = (far, frr, d, g)
-    return best[2], best[3]
+                         -1e6 if gap is None or fails else gap))
+    return calibrate(evidence, max_frr=max_frr)
 
 
 def free_as_room_records(records: list[dict]) -> list[dict]:

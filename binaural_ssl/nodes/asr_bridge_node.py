@@ -36,6 +36,7 @@ from binaural_ssl.errors import AudioFormatError, AuditionError
 from binaural_ssl.nodes.conversions import msg_to_stereo
 from binaural_ssl.nodes.node_main import spin_node
 from binaural_ssl.nodes.ssl_node import AUDIO_QOS, AudioClock, ESTIMATE_QOS, StreamingResampler
+from binaural_ssl.speech.pipeline import channel_azimuth
 from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
@@ -99,9 +100,7 @@ def recognize_item(pipeline, item: tuple, *, channel: str) -> dict:
     """Recognize one queued utterance ``(audio, start_s, end_s, azimuth_deg, noise_floor)``."""
     audio, start_s, end_s, azimuth_deg, noise_floor = item
     kwargs = {} if noise_floor is None else {'noise_floor': noise_floor}
-    # With no SSL estimate for the utterance, azimuth 0 makes the ssl policy use the
-    # louder ear.
-    kwargs['azimuth_deg'] = 0.0 if channel == 'ssl' and azimuth_deg is None else azimuth_deg
+    kwargs['azimuth_deg'] = channel_azimuth(channel, azimuth_deg)  # none: the louder ear
     try:
         result = pipeline.recognize(audio, start_s=start_s, end_s=end_s, **kwargs).to_dict()
     except AuditionError as exc:

@@ -135,6 +135,30 @@ class RecognitionResult:
         }
 
 
+def grammar_path_fails(grammar_hypothesis: bool, grammar_complete: bool) -> bool:
+    """
+    Return True when utterance verification fails whatever the gap.
+
+    In the grammar-hypothesis mode a grammar decode that is not a whole domain sentence
+    (``grammar_complete`` False: the search ended in a partial path such as "where is the",
+    gave nothing or did not run) means that no domain sentence fits the audio: out of domain.
+    Pure DOCKS tests the gap only, as its own choice from the N-best may still be right.
+    ``SpeechPipeline.decide`` and the benchmark's threshold sweeps apply this one rule.
+    """
+    return bool(grammar_hypothesis) and not grammar_complete
+
+
+def channel_azimuth(channel: str, azimuth_deg: float | None) -> float | None:
+    """
+    Return the azimuth to hand ``SpeechPipeline.recognize`` for an utterance.
+
+    With the ``ssl`` policy an utterance without an SSL estimate (``None``) gets azimuth 0,
+    the median plane, where ``select_channel`` uses the louder ear; otherwise ``azimuth_deg``
+    as given (``select_channel`` still refuses a non-finite one).
+    """
+    return 0.0 if channel == 'ssl' and azimuth_deg is None else azimuth_deg
+
+
 class SpeechPipeline:
     """
     Recognize domain sentences in binaural utterances (ear selection + recognizer + DOCKS).
@@ -267,6 +291,14 @@ class SpeechPipeline:
             docks_sentence=decision.docks_sentence,
             decode_s=time.perf_counter() - t0)
 
+    def is_domain_sentence(self, sentence: str | None) -> bool:
+        """Return True when ``sentence`` is a whole domain sentence (normalised first)."""
+        try:
+            self.matcher.index(sentence or '')
+        except DataFormatError:
+            return False
+        return True
+
     def decide(self, hypotheses: list[str], *, grammar_sentence: str | None = None,
                gap: float | None = None, grammar_hypothesis: bool | None = None,
                reject_threshold: float | None = None,
@@ -278,8 +310,7 @@ class SpeechPipeline:
         The keyword overrides (``None`` / ``'default'`` = this pipeline's settings) let the
         benchmark sweep the thresholds over decodes it already has. With ``min_gap`` set, the
         grammar-hypothesis mode also rejects when ``grammar_sentence`` is not a whole domain
-        sentence (the grammar search stopped in a partial path: out of domain; pure DOCKS
-        tests the gap only, as its own choice may still be right); a gap test with ``gap=None``
+        sentence (``grammar_path_fails``); a gap test with ``gap=None``
         (verification not run) passes. ``grammar_sentence=None`` means the decode did not run.
         ``phones`` (the phone loop's) join the N-best as DOCKS evidence (``DocksMatcher.match``).
         """
@@ -290,30 +321,21 @@ class SpeechPipeline:
         match = self.matcher.match(hypotheses, phones)
         candidate, distance, norm = match.sentence, match.distance, match.normalized_distance
         confidence = match.confidence
-        complete = True
-        if grammar_sentence is not None:
-            try:
-                self.matcher.index(grammar_sentence)
-            except DataFormatError:
-                # The grammar search ended in a partial sentence ("where is the"): no domain
-                # sentence fits the audio; DOCKS on the N-best only, and verification fails.
-                complete = False
-            if combine and complete:
-                # The grammar sentence is a DOCKS hypothesis at distance 0; the N-best's
-                # distance to it is the evidence for rejection.
-                candidate = self.matcher.sentences[self.matcher.index(grammar_sentence)]
-                distance, norm = self.matcher.distance_to(hypotheses, candidate)
-                agree = 1.0 if candidate == match.sentence else 0.5
-                confidence = float(np.clip((1.0 - norm) * agree, 0.0, 1.0))
-        elif combine and min_gap is not None:
-            complete = False  # the grammar decode did not run or gave nothing
+        complete = self.is_domain_sentence(grammar_sentence)
+        if combine and complete:
+            # The grammar sentence is a DOCKS hypothesis at distance 0; the N-best's distance
+            # to it is the evidence for rejection.
+            candidate = self.matcher.sentences[self.matcher.index(grammar_sentence)]
+            distance, norm = self.matcher.distance_to(hypotheses, candidate)
+            agree = 1.0 if candidate == match.sentence else 0.5
+            confidence = float(np.clip((1.0 - norm) * agree, 0.0, 1.0))
         if candidate is None:
             return Decision(None, False, None, None, 0.0, match.reason, None)
         reason = None
         if norm is None or norm > threshold:
             reason = (f'out of domain: normalised phoneme distance '
                       f'{1.0 if norm is None else norm:.2f} > threshold {threshold:.2f}')
-        elif combine and min_gap is not None and not complete:
+        elif min_gap is not None and grammar_path_fails(combine, complete):
             reason = (f'out of domain: the grammar decode ended in a partial sentence '
                       f'{grammar_sentence or ""!r}')
         elif min_gap is not None and gap is not None and gap < min_gap:
@@ -371,10 +393,10 @@ def recognize_audio(audio: npt.NDArray, *, sample_rate_hz: int, pipeline: Speech
         if ssl_model is not None:
             azimuth = utterance_azimuth(u.audio, sample_rate_hz=sample_rate_hz,
                                         model=ssl_model)
-            # No estimate: azimuth 0 (the median plane) makes the ssl policy use louder.
-            azimuth = 0.0 if azimuth is None else azimuth
         results.append(pipeline.recognize(u.audio, start_s=u.start_s, end_s=u.end_s,
-                                          azimuth_deg=azimuth, noise_floor=u.noise_floor))
+                                          azimuth_deg=channel_azimuth(pipeline.channel,
+                                                                      azimuth),
+                                          noise_floor=u.noise_floor))
     return results
 
 
