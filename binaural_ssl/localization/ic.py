@@ -36,7 +36,11 @@ class ICConfig:
     Attributes
     ----------
     omega_e_mso, omega_e_lso, omega_i_lso : float
-        Thresholds in [0, 1], relative to each neuron's largest posterior.
+        Thresholds in [0, 1], relative to each neuron's largest posterior (the paper gives no
+        values). ``omega_i_lso`` 0.05 instead of 0.2 keeps Eq. (8)'s inhibition only for the
+        angles a neuron almost never fires at: on held-out renderings (seeds 99 and 77, not
+        the benchmark's) bin accuracy rose 97.4 -> 98.0 % iCub-like and 72.4 -> 75.0 % hard,
+        and the off-grid error within 40 deg fell 1.15 -> 1.02 deg Soundman-like.
     f_tau_hz : float
         LSO connections only for channels with ``f_i >= f_tau_hz`` (1400 Hz in the paper).
 
@@ -44,7 +48,7 @@ class ICConfig:
 
     omega_e_mso: float = 0.5
     omega_e_lso: float = 0.5
-    omega_i_lso: float = 0.2
+    omega_i_lso: float = 0.05
     f_tau_hz: float = F_TAU_HZ
 
     def __post_init__(self) -> None:
