@@ -3,14 +3,16 @@
 import json
 
 from binaural_ssl.benchmarks.asr_table import (_evidence, _rates, calibrate,
-                                               free_as_room_records, room_calibrate,
-                                               room_decisions, room_summary)
+                                               free_as_room_records, record_gap,
+                                               room_calibrate, room_decisions, room_summary)
 from binaural_ssl.errors import DataFormatError, ParameterError
 from binaural_ssl.speech.docks import DEFAULT_REJECT_THRESHOLD, DocksMatcher
 from binaural_ssl.speech.engine import Hypothesis, RecognizerEngine
-from binaural_ssl.speech.pipeline import (channel_azimuth, GRAMMAR_MIN_GAP, grammar_path_fails,
-                                          GRAMMAR_REJECT_THRESHOLD, SpeechPipeline)
-from binaural_ssl.speech.verify import DEFAULT_MIN_GAP
+from binaural_ssl.speech.pipeline import (channel_azimuth, default_thresholds, GRAMMAR_GAP_RULE,
+                                          GRAMMAR_MIN_GAP, grammar_path_fails,
+                                          GRAMMAR_REJECT_THRESHOLD, PER_FRAME_MIN_GAP,
+                                          PER_FRAME_REJECT_THRESHOLD, SpeechPipeline)
+from binaural_ssl.speech.verify import DEFAULT_MIN_GAP, worst_gap
 import numpy as np
 import pytest
 
@@ -31,16 +33,17 @@ class FixedEngine(RecognizerEngine):
 
 
 class FixedVerifier:
-    """A verifier returning a fixed grammar sentence and gap."""
+    """A verifier returning a fixed grammar sentence and ``(gap, frames)`` segments."""
 
-    def __init__(self, sentence, gap):
-        self.sentence, self.gap = sentence, gap
+    def __init__(self, sentence, segments):
+        self.sentence, self.segments = sentence, tuple(segments)
 
     def verify(self, mono):
         """Return the fixed verification."""
         from binaural_ssl.speech.verify import Verification
 
-        return Verification(self.sentence, self.gap)
+        return Verification(self.sentence, worst_gap(self.segments, 'per_frame'), (),
+                            self.segments)
 
 
 @pytest.fixture(scope='module')
@@ -50,14 +53,30 @@ def pipeline():
 
 
 def test_mode_defaults_and_validation():
-    """Each mode gets its calibrated thresholds; a bad min_gap word is a ParameterError."""
+    """Each mode and gap rule gets its calibrated thresholds; bad words are ParameterErrors."""
     engine = FixedEngine([])
     pure = SpeechPipeline(DOMAIN, engine=engine, grammar_hypothesis=False)
     assert pure.reject_threshold == DEFAULT_REJECT_THRESHOLD and pure.min_gap == DEFAULT_MIN_GAP
+    assert pure.gap_rule == 'per_frame'
     combined = SpeechPipeline(DOMAIN, engine=engine)
     assert combined.grammar_hypothesis and combined.verifier is not None
+    assert combined.gap_rule == GRAMMAR_GAP_RULE == 'sqrt_frames'
     assert combined.reject_threshold == GRAMMAR_REJECT_THRESHOLD
     assert combined.min_gap == GRAMMAR_MIN_GAP
+    earlier = SpeechPipeline(DOMAIN, engine=engine, gap_rule='per_frame')
+    assert (earlier.reject_threshold, earlier.min_gap) == (PER_FRAME_REJECT_THRESHOLD,
+                                                           PER_FRAME_MIN_GAP) == (0.80, -6.06)
+    mixed = SpeechPipeline(DOMAIN, engine=engine, gap_rule='per_frame', min_gap=-7.1)
+    assert (mixed.reject_threshold, mixed.min_gap) == (PER_FRAME_REJECT_THRESHOLD, -7.1)
+    assert default_thresholds(True, 'sqrt_frames') == (GRAMMAR_REJECT_THRESHOLD,
+                                                       GRAMMAR_MIN_GAP)
+    with pytest.raises(ParameterError, match='pure DOCKS has no calibrated min_gap'):
+        SpeechPipeline(DOMAIN, engine=engine, grammar_hypothesis=False, gap_rule='sqrt_frames')
+    explicit = SpeechPipeline(DOMAIN, engine=engine, grammar_hypothesis=False,
+                              gap_rule='sqrt_frames', min_gap=-30.0)
+    assert explicit.min_gap == -30.0 and explicit.reject_threshold == DEFAULT_REJECT_THRESHOLD
+    with pytest.raises(ParameterError, match='gap_rule must be one of per_frame, sqrt_frames'):
+        SpeechPipeline(DOMAIN, engine=engine, gap_rule='frames')
     paper = SpeechPipeline(DOMAIN, engine=engine, grammar_hypothesis=False, min_gap=None,
                            phone_hypothesis=False)
     assert paper.verifier is None  # the paper's DOCKS needs no verification decode
@@ -118,7 +137,7 @@ def test_ssl_policy_without_an_estimate_uses_the_louder_ear(rng):
     assert channel_azimuth('ssl', None) == 0.0 and channel_azimuth('ssl', -30.0) == -30.0
     assert channel_azimuth('louder', None) is None
     speech = SpeechPipeline(DOMAIN, engine=FixedEngine(['turn left']), channel='ssl')
-    speech.verifier = FixedVerifier('turn left', 12.0)
+    speech.verifier = FixedVerifier('turn left', [(2.4, 25)])
     noise = rng.standard_normal((8000, 2)).astype(np.float32)
     for gains, ear in (((0.2, 0.05), 'left'), ((0.05, 0.2), 'right')):
         audio = noise * np.array(gains, np.float32)
@@ -133,14 +152,45 @@ def test_ssl_policy_without_an_estimate_uses_the_louder_ear(rng):
 def test_recognize_reports_grammar_and_docks_sentences(rng):
     """recognize() puts the grammar sentence first and keeps the general-LM N-best."""
     speech = SpeechPipeline(DOMAIN, engine=FixedEngine(['cup is on the chair']))
-    speech.verifier = FixedVerifier('the cup is on the chair', 12.0)
+    speech.verifier = FixedVerifier('the cup is on the chair', [(2.4, 25)])
     audio = 0.1 * rng.standard_normal((8000, 2)).astype(np.float32)
     row = speech.recognize(audio).to_dict()
     assert row['sentence'] == 'the cup is on the chair' and row['accepted']
     assert row['grammar_sentence'] == 'the cup is on the chair'
+    # The default rule scores 2.4 nat/frame over 25 frames as 2.4 * 5.
     assert row['hypotheses'] == ['cup is on the chair'] and row['verification_gap'] == 12.0
-    speech.verifier = FixedVerifier('the cup is on the chair', GRAMMAR_MIN_GAP - 0.5)
+    assert row['segment_gaps'] == [[2.4, 25]]
+    speech.verifier = FixedVerifier('the cup is on the chair', [((GRAMMAR_MIN_GAP - 0.5) / 5, 25)])
     assert speech.recognize(audio).sentence is None
+
+
+def test_sqrt_frames_rule_weighs_a_long_bad_word_over_a_short_one(rng):
+    """
+    The default rule rejects a long, moderately bad word and spares a short, very bad one.
+
+    Per frame, a 5-frame word at -8 nat/frame is the worst and rejects (-8 < -6.06) while a
+    60-frame word at -4 passes; by gap x sqrt(frames) the short one scores -8 * sqrt(5) =
+    -17.9 (above -27.70, accepted) and the long one -4 * sqrt(60) = -31.0 (rejected).
+    """
+    short_bad, long_bad = [(-8.0, 5), (-1.0, 60)], [(-4.0, 60), (-1.0, 30)]
+    assert worst_gap(short_bad, 'per_frame') == -8.0
+    assert worst_gap(short_bad, 'sqrt_frames') == pytest.approx(-8.0 * 5 ** 0.5)
+    assert worst_gap(long_bad, 'sqrt_frames') == pytest.approx(-4.0 * 60 ** 0.5)
+    assert worst_gap([], 'sqrt_frames') == -np.inf
+    with pytest.raises(ParameterError, match='gap rule must be one of'):
+        worst_gap(short_bad, 'frames')
+    audio = 0.1 * rng.standard_normal((8000, 2)).astype(np.float32)
+    accepted = {}
+    for rule in ('sqrt_frames', 'per_frame'):
+        speech = SpeechPipeline(DOMAIN, engine=FixedEngine(['turn left']), gap_rule=rule)
+        for name, segments in (('short', short_bad), ('long', long_bad)):
+            speech.verifier = FixedVerifier('turn left', segments)
+            result = speech.recognize(audio)
+            accepted[rule, name] = result.accepted
+            assert result.gap == pytest.approx(worst_gap(segments, rule))
+            assert result.accepted or f'{rule} rule' in result.reason
+    assert accepted == {('sqrt_frames', 'short'): True, ('sqrt_frames', 'long'): False,
+                        ('per_frame', 'short'): False, ('per_frame', 'long'): True}
 
 
 def test_phone_loop_witness_breaks_an_nbest_tie():
@@ -181,9 +231,11 @@ def test_matcher_distance_to_and_index():
 
 
 def _record(text, in_domain, hyps, grammar, gap):
+    # One 1-frame segment: both gap rules score it as ``gap``.
     return {'text': text, 'voice': 'v', 'in_domain': in_domain, 'detected': True,
             'result': {'hypotheses': hyps, 'grammar_sentence': grammar,
-                       'verification_gap': gap, 'sentence': None, 'candidate': None}}
+                       'verification_gap': gap, 'segment_gaps': [[gap, 1]], 'sentence': None,
+                       'candidate': None}}
 
 
 def test_room_decisions_summary_and_calibration(pipeline):
@@ -237,6 +289,7 @@ def _free_record(pipeline, text, in_domain, nbest, grammar, gap):
     decision = pipeline.decide(nbest, grammar_sentence=grammar, grammar_hypothesis=True,
                                reject_threshold=1.0, min_gap=None)
     condition = {'detected': True, 'nbest': nbest, 'phones': [], 'gap': gap,
+                 'segment_gaps': [[gap, 1]],
                  'grammar_complete': complete, 'docks_fsg': decision.candidate,
                  'docks_fsg_norm_distance': decision.normalized_distance}
     return {'text': text, 'voice': 'v', 'in_domain': in_domain,
@@ -267,6 +320,20 @@ def test_free_and_room_sweeps_are_one_rule():
     # The partial grammar path fails at any gap, its high gap notwithstanding.
     assert _rates(records[4:5], 1.0, -1e5, key='docks_fsg')[0] == 0.0
     assert _rates(records[4:5], 1.0, None, key='docks_fsg')[0] == 100.0
+
+
+def test_benchmark_scores_each_system_by_its_gap_rule():
+    """docks_fsg evidence uses gap x sqrt(frames), pure DOCKS the per-frame gap, from segments."""
+    condition = {'docks10p': 'turn left', 'docks10p_norm_distance': 0.1,
+                 'docks_fsg': 'turn left', 'docks_fsg_norm_distance': 0.1,
+                 'gap': -4.0, 'segment_gaps': [[-4.0, 16], [-1.0, 40]], 'grammar_complete': True}
+    records = [{'text': 'turn left', 'in_domain': True, 'clean': condition,
+                'binaural': dict(condition)}]
+    assert _evidence(records, 'docks_fsg')[0][3] == pytest.approx(-16.0)
+    assert _evidence(records, 'docks10p')[0][3] == pytest.approx(-4.0)
+    assert _evidence(records, 'docks_fsg', 'per_frame')[0][3] == pytest.approx(-4.0)
+    assert record_gap([[-np.inf, 20], [1.0, 9]], 'sqrt_frames') == -1e6
+    assert record_gap([], 'per_frame') == -1e6
 
 
 def test_cli_pure_docks_switch(tmp_path, capsys):

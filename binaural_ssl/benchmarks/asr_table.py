@@ -221,18 +221,36 @@ def _table(records: list[dict], condition: str) -> dict[str, tuple[float, float]
     return out
 
 
-def _evidence(records: list[dict], key: str = 'docks10') -> list[tuple]:
+def record_gap(segment_gaps, rule: str) -> float:
+    """
+    Return a record's worst-word verification score under ``rule``, -1e6 where not finite.
+
+    From the stored ``(gap, frames)`` segments (``binaural_ssl.speech.verify.worst_gap``), so
+    that records of either rule's pipeline are re-scored by any rule; -1e6 (verification
+    failed: nothing scored) is what ``calibrate`` expects.
+    """
+    from binaural_ssl.speech.verify import worst_gap
+
+    score = worst_gap(segment_gaps or (), rule)
+    return score if math.isfinite(score) else -1e6
+
+
+def _evidence(records: list[dict], key: str = 'docks10',
+              gap_rule: str | None = None) -> list[tuple]:
     """
     Return ``calibrate``'s evidence of every record and condition (``key``: the system).
 
-    The gap is -1e6 where verification fails at any gap (``grammar_path_fails``: a partial
-    grammar path in the grammar-hypothesis system ``docks_fsg``).
+    The gap is the worst word's score under ``gap_rule`` (``None``: the system's default,
+    ``default_gap_rule``), -1e6 where verification fails at any gap (``grammar_path_fails``: a
+    partial grammar path in the grammar-hypothesis system ``docks_fsg``).
     """
-    from binaural_ssl.speech.pipeline import grammar_path_fails
+    from binaural_ssl.speech.pipeline import default_gap_rule, grammar_path_fails
 
+    combine = key == 'docks_fsg'
+    rule = default_gap_rule(combine) if gap_rule is None else gap_rule
     return [(r['in_domain'], r[c][key] == r['text'], r[c][f'{key}_norm_distance'],
-             -1e6 if grammar_path_fails(key == 'docks_fsg', r[c]['grammar_complete'])
-             else r[c]['gap'])
+             -1e6 if grammar_path_fails(combine, r[c]['grammar_complete'])
+             else record_gap(r[c]['segment_gaps'], rule))
             for r in records for c in CONDITIONS]
 
 
@@ -245,10 +263,11 @@ def _print_rates_by_condition(records, max_distance, min_gap, key) -> None:
 
 
 def _rates(records: list[dict], max_distance: float,
-           min_gap: float | None = None, key: str = 'docks10') -> tuple[float, float, float]:
+           min_gap: float | None = None, key: str = 'docks10',
+           gap_rule: str | None = None) -> tuple[float, float, float]:
     """Return (FAR, FRR over all in-domain, FRR over correctly matched in-domain) in %."""
     rows = [(i, ok, d <= max_distance and (min_gap is None or g >= min_gap))
-            for i, ok, d, g in _evidence(records, key)]
+            for i, ok, d, g in _evidence(records, key, gap_rule)]
     ood = [a for i, _, a in rows if not i]
     ind = [a for i, _, a in rows if i]
     ind_ok = [a for i, ok, a in rows if i and ok]
@@ -404,7 +423,8 @@ def _main(args: argparse.Namespace) -> int:
     missed = sum(not r['binaural']['detected'] for r in records)
     print(f'binaural utterances not detected: {missed} of {len(records)}')
 
-    from binaural_ssl.speech.pipeline import GRAMMAR_MIN_GAP, GRAMMAR_REJECT_THRESHOLD
+    from binaural_ssl.speech.pipeline import (GRAMMAR_MIN_GAP, GRAMMAR_REJECT_THRESHOLD,
+                                              PER_FRAME_MIN_GAP, PER_FRAME_REJECT_THRESHOLD)
 
     for system, key, default_d, default_g in (
             ('DOCKS 10-best + phones', 'docks10p', DEFAULT_REJECT_THRESHOLD, DEFAULT_MIN_GAP),
@@ -426,6 +446,12 @@ def _main(args: argparse.Namespace) -> int:
         print(f'package defaults (max distance {default_d:.2f}, min gap {default_g:.2f}) on '
               f'eval voices: FAR {far_d:.1f} %, FRR {frr_d:.1f} %, FRR(ok) {frr_ok_d:.1f} %')
         _print_rates_by_condition(records, default_d, default_g, key)
+        if key == 'docks_fsg':
+            far_d, frr_d, frr_ok_d = _rates(records, PER_FRAME_REJECT_THRESHOLD,
+                                            PER_FRAME_MIN_GAP, key, 'per_frame')
+            print(f"earlier rule (gap_rule='per_frame', max distance "
+                  f'{PER_FRAME_REJECT_THRESHOLD:.2f}, min gap {PER_FRAME_MIN_GAP:.2f}) on eval '
+                  f'voices: FAR {far_d:.1f} %, FRR {frr_d:.1f} %, FRR(ok) {frr_ok_d:.1f} %')
 
     cpu = sum(r['binaural']['chain_cpu_s'] for r in records)
     dur = sum(r['binaural']['audio_s'] for r in records)
@@ -572,17 +598,20 @@ def room_decisions(records: list[dict], *, pipeline, **overrides) -> list[dict]:
     Return ``records`` re-decided by ``pipeline.decide(**overrides)`` from their decodes.
 
     The records must come from a pipeline that ran the grammar decode (``grammar_hypothesis``
-    on), so that every rendering has its N-best, grammar sentence and gap.
+    on), so that every rendering has its N-best, grammar sentence and segment gaps; the gap is
+    scored by the rule of the decision's mode (``default_gap_rule``).
     """
+    from binaural_ssl.speech.pipeline import default_gap_rule
+
+    rule = default_gap_rule(overrides.get('grammar_hypothesis', pipeline.grammar_hypothesis))
     out = []
     for r in records:
         res = r['result']
         if res is None:
             out.append(r)
             continue
-        gap = res['verification_gap']
         decision = pipeline.decide(res['hypotheses'], grammar_sentence=res['grammar_sentence'],
-                                   gap=-1e6 if gap is None else gap,
+                                   gap=record_gap(res['segment_gaps'], rule),
                                    phones=res.get('phones', '').split(), **overrides)
         out.append({**r, 'result': {**res, 'candidate': decision.candidate,
                                     'sentence': decision.candidate if decision.accepted
@@ -596,16 +625,18 @@ def room_calibrate(records: list[dict], *, pipeline, grammar_hypothesis: bool,
     Return ``(max distance, min gap)`` of ``calibrate`` on room records (``room_records``).
 
     Each detected rendering is re-decided by ``pipeline.decide`` without rejection; its chosen
-    sentence, that sentence's distance and the verification gap are the evidence.
+    sentence, that sentence's distance and the verification gap (scored by the mode's rule,
+    ``default_gap_rule``) are the evidence.
     """
-    from binaural_ssl.speech.pipeline import grammar_path_fails
+    from binaural_ssl.speech.pipeline import default_gap_rule, grammar_path_fails
 
+    rule = default_gap_rule(grammar_hypothesis)
     evidence = []
     for r in records:
         if r['result'] is None:
             continue
         res = r['result']
-        gap = res['verification_gap']
+        gap = record_gap(res['segment_gaps'], rule)
         probe = pipeline.decide(res['hypotheses'], grammar_sentence=res['grammar_sentence'],
                                 gap=gap, grammar_hypothesis=grammar_hypothesis,
                                 reject_threshold=1.0, min_gap=None,
@@ -615,7 +646,7 @@ def room_calibrate(records: list[dict], *, pipeline, grammar_hypothesis: bool,
         evidence.append((r['in_domain'], probe.candidate == r['text'],
                          1.0 if probe.normalized_distance is None
                          else probe.normalized_distance,
-                         -1e6 if gap is None or fails else gap))
+                         -1e6 if fails else gap))
     return calibrate(evidence, max_frr=max_frr)
 
 
@@ -634,7 +665,8 @@ def free_as_room_records(records: list[dict]) -> list[dict]:
             if c['detected']:
                 result = {'hypotheses': c['nbest'], 'phones': ' '.join(c['phones']),
                           'grammar_sentence': c['docks_fsg'] if c['grammar_complete'] else '',
-                          'verification_gap': c['gap'], 'sentence': None, 'candidate': None}
+                          'verification_gap': c['gap'], 'segment_gaps': c['segment_gaps'],
+                          'sentence': None, 'candidate': None}
             out.append({'text': r['text'], 'voice': r['voice'], 'in_domain': r['in_domain'],
                         'detected': c['detected'], 'result': result})
     return out
@@ -657,9 +689,12 @@ def room_main(args: argparse.Namespace) -> int:
           f'the first {n_ood} out-of-domain sentences (flite_rms); calibration: shipped train '
           f'utterances + the other out-of-domain sentences (flite_awb)', flush=True)
     t0 = time.time()
-    # One decode pass with every piece of evidence; the decision rules are applied after.
+    # One decode pass with every piece of evidence; the decision rules are applied after
+    # (gaps re-scored from segment_gaps by each mode's rule; the stored verification_gap stays
+    # per frame, as in earlier --json files).
     pipeline = SpeechPipeline(load_domain(), denoise=not args.no_denoise,
-                              grammar_hypothesis=True, reject_threshold=1.0, min_gap=None)
+                              grammar_hypothesis=True, reject_threshold=1.0, min_gap=None,
+                              gap_rule='per_frame')
     evaluation = room_records(room_material(split='eval', n_ood=n_ood), pipeline=pipeline,
                               seed=args.seed, repeats=args.repeats, **options)
     calibration = room_records(room_material(split='train', n_ood=None, ood_offset=n_ood,

@@ -11,12 +11,13 @@ Two decision modes (``grammar_hypothesis``):
   the general-LM N-best as one more DOCKS hypothesis. Being a domain sentence it is at phoneme
   distance 0, so DOCKS returns it; the domain-independent N-best then serves as evidence for
   rejection: the phoneme distance of its closest hypothesis to that sentence must not exceed
-  ``reject_threshold`` and the grammar's score gap must reach ``min_gap``.
+  ``reject_threshold`` and the grammar's worst word must score at least ``min_gap`` (by
+  default gap x sqrt(frames), ``gap_rule='sqrt_frames'``; ``binaural_ssl.speech.verify``).
 - ``False``, pure DOCKS ("Go + SeLi"): the domain sentence closest in phoneme space to the
   domain-independent hypotheses, rejected above ``reject_threshold`` or (when verification is
-  on) below ``min_gap``. With ``phone_hypothesis`` (default) the phone loop's phones join the
-  general-LM N-best as a second witness (``DocksMatcher.match``); without it this is the
-  paper's DOCKS exactly.
+  on) below ``min_gap`` (the worst word's gap per frame, ``gap_rule='per_frame'``). With
+  ``phone_hypothesis`` (default) the phone loop's phones join the general-LM N-best as a
+  second witness (``DocksMatcher.match``); without it this is the paper's DOCKS exactly.
 """
 
 from collections.abc import Sequence
@@ -34,7 +35,7 @@ from binaural_ssl.speech.docks import DEFAULT_REJECT_THRESHOLD, DocksConfig, Doc
 from binaural_ssl.speech.engine import (ENGINE_SAMPLE_RATE_HZ, Hypothesis, make_engine,
                                         PocketSphinxConfig, RecognizerEngine)
 from binaural_ssl.speech.enhance import DenoiseConfig, spectral_subtraction
-from binaural_ssl.speech.verify import DEFAULT_MIN_GAP, GrammarVerifier
+from binaural_ssl.speech.verify import DEFAULT_MIN_GAP, GAP_RULES, GrammarVerifier, worst_gap
 import numpy as np
 import numpy.typing as npt
 
@@ -42,15 +43,41 @@ import numpy.typing as npt
 SILENCE_PEAK = 3e-5
 
 # Rejection defaults of the grammar-hypothesis mode: the general-LM N-best's normalised
-# phoneme distance to the grammar sentence, and the verification gap (worst word, nat per
-# frame). Calibrated (lowest FAR at FRR <= 5 % of correct choices) on the five train voices in
-# the free field: `binaural-ssl benchmark asr --sentences 48 --ood 16 --calib-voices <all five
-# train voices>` printed 0.800 / -6.06 (README, "Rejection"). Reverberation lowers the gap of
-# right choices too: in the demo's room (RT60 0.3 s) calibration gives about -7.1.
-GRAMMAR_REJECT_THRESHOLD = 0.80
-GRAMMAR_MIN_GAP = -6.06
-# ``min_gap`` value meaning "the calibrated default of the decision mode".
+# phoneme distance to the grammar sentence, and the worst word's verification score, gap x
+# sqrt(frames) (GRAMMAR_GAP_RULE, nat per sqrt(frame)). Calibrated (lowest FAR at FRR <= 5 % of
+# correct choices) on the five train voices in the free field of `binaural-ssl benchmark asr
+# --full` (185 in-domain + 30 out-of-domain sentences): 0.8462 / -27.70, shipped as 0.85 /
+# -27.70 (no train distance lies between 0.8462 and 0.85; README, "Rejection"). Reverberation
+# lowers the score of right choices too: calibrated on the demo room's train renderings (RT60
+# 0.3 s, `benchmark asr --condition room --json`) it gives about 0.83 / -32.9.
+GRAMMAR_GAP_RULE = 'sqrt_frames'
+GRAMMAR_REJECT_THRESHOLD = 0.85
+GRAMMAR_MIN_GAP = -27.70
+# The earlier rule of the grammar-hypothesis mode (gap_rule='per_frame': worst word's gap in
+# nat per frame) and its defaults, from `benchmark asr --sentences 48 --ood 16 --calib-voices
+# <all five train voices>` (0.800 / -6.06).
+PER_FRAME_REJECT_THRESHOLD = 0.80
+PER_FRAME_MIN_GAP = -6.06
+# ``min_gap`` / ``gap_rule`` value meaning "the calibrated default of the decision mode".
 DEFAULT = 'default'
+
+
+def default_gap_rule(grammar_hypothesis: bool) -> str:
+    """Return the verification rule of a decision mode (``GAP_RULES``)."""
+    return GRAMMAR_GAP_RULE if grammar_hypothesis else 'per_frame'
+
+
+def default_thresholds(grammar_hypothesis: bool, gap_rule: str) -> tuple[float, float | None]:
+    """
+    Return the calibrated ``(reject_threshold, min_gap)`` of a decision mode and gap rule.
+
+    Pure DOCKS has a calibrated ``min_gap`` for the ``'per_frame'`` rule only (``None`` else).
+    """
+    if grammar_hypothesis:
+        if gap_rule == GRAMMAR_GAP_RULE:
+            return GRAMMAR_REJECT_THRESHOLD, GRAMMAR_MIN_GAP
+        return PER_FRAME_REJECT_THRESHOLD, PER_FRAME_MIN_GAP
+    return DEFAULT_REJECT_THRESHOLD, DEFAULT_MIN_GAP if gap_rule == 'per_frame' else None
 
 
 @dataclass(frozen=True)
@@ -79,10 +106,11 @@ class RecognitionResult:
 
     ``sentence`` is the matched domain sentence or ``None`` when rejected; ``candidate`` is
     the closest sentence even when rejected; ``distance`` the phoneme Levenshtein distance;
-    ``confidence`` 0..1; ``reason`` why it was rejected; ``gap`` the verification score gap
-    (``binaural_ssl.speech.verify``, None when not computed); ``grammar_sentence`` the sentence
-    of the grammar-constrained decode (None when not run); ``phones`` the phone loop's phones
-    (empty when not run); ``segment_gaps`` the ``(gap, frames)`` of each grammar segment
+    ``confidence`` 0..1; ``reason`` why it was rejected; ``gap`` the worst word's verification
+    score under the pipeline's ``gap_rule`` (``binaural_ssl.speech.verify.worst_gap``, None
+    when not computed); ``grammar_sentence`` the sentence of the grammar-constrained decode
+    (None when not run); ``phones`` the phone loop's phones (empty when not run);
+    ``segment_gaps`` the ``(gap, frames)`` of each grammar segment
     (``binaural_ssl.speech.verify``); ``docks_sentence`` the pure-DOCKS choice; ``decode_s``
     the processing time.
     """
@@ -175,19 +203,24 @@ class SpeechPipeline:
         Hypotheses used by DOCKS (the paper: 10).
     reject_threshold
         Largest accepted normalised phoneme distance (of the N-best to the chosen sentence);
-        ``None`` = the mode's calibrated default (``GRAMMAR_REJECT_THRESHOLD`` or
-        ``binaural_ssl.speech.docks.DEFAULT_REJECT_THRESHOLD``).
+        ``None`` = the calibrated default of the mode and ``gap_rule``
+        (``default_thresholds``).
     engine
         A ``RecognizerEngine``; default pocketsphinx with its general en-US language model.
     denoise
         Spectral subtraction of the steady ego noise on the chosen ear before decoding
         (``binaural_ssl.speech.enhance``); ``None`` or ``False`` switches it off.
     min_gap
-        Utterance verification (``binaural_ssl.speech.verify``): reject when the per-frame
-        score gap between the domain grammar and a free phone loop is below this; ``None``
+        Utterance verification (``binaural_ssl.speech.verify``): reject when the worst word's
+        score (grammar against a free phone loop, by ``gap_rule``) is below this; ``None``
         switches the gap test off (with ``grammar_hypothesis=False`` the verification decode
-        is then skipped); ``'default'`` = the mode's calibrated default (``GRAMMAR_MIN_GAP``
-        or ``binaural_ssl.speech.verify.DEFAULT_MIN_GAP``).
+        is then skipped); ``'default'`` = the calibrated default of the mode and ``gap_rule``
+        (``default_thresholds``).
+    gap_rule
+        How a word is scored (``binaural_ssl.speech.verify.GAP_RULES``): ``'sqrt_frames'``
+        (gap x sqrt(frames), the grammar mode's default) or ``'per_frame'`` (the gap per
+        frame: pure DOCKS's default, and the grammar mode's earlier rule with its own
+        defaults 0.80 / -6.06); ``'default'`` = ``default_gap_rule`` of the mode.
     grammar_hypothesis
         Add the grammar decode's sentence to the DOCKS hypotheses ("Go + Sp-HMM + FSG" of
         the paper's Table I, the default); ``False`` = pure DOCKS on the general-LM N-best.
@@ -204,7 +237,8 @@ class SpeechPipeline:
                  engine: RecognizerEngine | None = None,
                  denoise: DenoiseConfig | bool | None = True,
                  min_gap: float | str | None = DEFAULT,
-                 grammar_hypothesis: bool = True, phone_hypothesis: bool = True) -> None:
+                 grammar_hypothesis: bool = True, phone_hypothesis: bool = True,
+                 gap_rule: str = DEFAULT) -> None:
         if channel not in POLICIES:
             raise ParameterError(
                 f'channel policy must be one of {", ".join(POLICIES)}, got {channel!r}')
@@ -212,14 +246,23 @@ class SpeechPipeline:
         self.channel = channel
         self.grammar_hypothesis = bool(grammar_hypothesis)
         self.phone_hypothesis = bool(phone_hypothesis)
+        if gap_rule == DEFAULT:
+            gap_rule = default_gap_rule(self.grammar_hypothesis)
+        if gap_rule not in GAP_RULES:
+            raise ParameterError(f"gap_rule must be one of {', '.join(GAP_RULES)} or "
+                                 f"'default', got {gap_rule!r}")
+        self.gap_rule = gap_rule
+        if isinstance(min_gap, str) and min_gap != DEFAULT:
+            raise ParameterError(f"min_gap must be a number, None or 'default', got "
+                                 f'{min_gap!r}')
+        default_d, default_g = default_thresholds(self.grammar_hypothesis, gap_rule)
         if reject_threshold is None:
-            reject_threshold = (GRAMMAR_REJECT_THRESHOLD if self.grammar_hypothesis
-                                else DEFAULT_REJECT_THRESHOLD)
-        if isinstance(min_gap, str):
-            if min_gap != DEFAULT:
-                raise ParameterError(f"min_gap must be a number, None or 'default', got "
-                                     f'{min_gap!r}')
-            min_gap = GRAMMAR_MIN_GAP if self.grammar_hypothesis else DEFAULT_MIN_GAP
+            reject_threshold = default_d
+        if min_gap == DEFAULT:
+            if default_g is None:
+                raise ParameterError(f'pure DOCKS has no calibrated min_gap for gap_rule '
+                                     f'{gap_rule!r}; give min_gap')
+            min_gap = default_g
         self.matcher = DocksMatcher(domain, config=DocksConfig(
             reject_threshold=reject_threshold, nbest=nbest))
         self.engine = engine if engine is not None else make_engine(
@@ -277,8 +320,9 @@ class SpeechPipeline:
         if self.verifier is not None and (self.grammar_hypothesis or self.phone_hypothesis or (
                 self.matcher.match(texts).accepted and self.min_gap is not None)):
             verification = self.verifier.verify(mono)
-            grammar_sentence, gap = verification.grammar_sentence, verification.gap
+            grammar_sentence = verification.grammar_sentence
             phones, segment_gaps = verification.phones, verification.segment_gaps
+            gap = worst_gap(segment_gaps, self.gap_rule)
         decision = self.decide(texts, grammar_sentence=grammar_sentence, gap=gap,
                                phones=phones if self.phone_hypothesis else None)
         return RecognitionResult(
@@ -313,6 +357,8 @@ class SpeechPipeline:
         sentence (``grammar_path_fails``); a gap test with ``gap=None``
         (verification not run) passes. ``grammar_sentence=None`` means the decode did not run.
         ``phones`` (the phone loop's) join the N-best as DOCKS evidence (``DocksMatcher.match``).
+        ``gap`` is the worst word's score under the rule ``min_gap`` belongs to
+        (``gap_rule``; ``binaural_ssl.speech.verify.worst_gap``).
         """
         combine = self.grammar_hypothesis if grammar_hypothesis is None else grammar_hypothesis
         threshold = self.reject_threshold if reject_threshold is None else reject_threshold
@@ -339,8 +385,8 @@ class SpeechPipeline:
             reason = (f'out of domain: the grammar decode ended in a partial sentence '
                       f'{grammar_sentence or ""!r}')
         elif min_gap is not None and gap is not None and gap < min_gap:
-            reason = (f'out of domain: grammar score gap {gap:.1f} < {min_gap:.1f} nat per frame '
-                      f'(worst word against the phone loop)')
+            reason = (f'out of domain: grammar score gap {gap:.1f} < {min_gap:.1f} '
+                      f'({self.gap_rule} rule, worst word against the phone loop)')
         return Decision(candidate, reason is None, distance, norm, confidence, reason,
                         match.sentence)
 
@@ -405,7 +451,7 @@ def recognize_file(path: str | Path, *, domain: list[str] | None = None,
                    reject_threshold: float | None = None,
                    min_gap: float | str | None = DEFAULT,
                    grammar_hypothesis: bool = True, phone_hypothesis: bool = True,
-                   azimuth_deg: float | None = None,
+                   gap_rule: str = DEFAULT, azimuth_deg: float | None = None,
                    ssl_model_path: str | Path | None = None) -> list[RecognitionResult]:
     """
     Recognize every utterance of a 2-channel audio file (any common rate).
@@ -425,6 +471,6 @@ def recognize_file(path: str | Path, *, domain: list[str] | None = None,
                               sample_rate_hz=rate, channel=channel, nbest=nbest,
                               reject_threshold=reject_threshold, min_gap=min_gap,
                               grammar_hypothesis=grammar_hypothesis,
-                              phone_hypothesis=phone_hypothesis)
+                              phone_hypothesis=phone_hypothesis, gap_rule=gap_rule)
     return recognize_audio(audio, sample_rate_hz=rate, pipeline=pipeline,
                            azimuth_deg=azimuth_deg, ssl_model_path=ssl_model_path)

@@ -5,12 +5,20 @@ The utterance is decoded twice more: once constrained by the domain grammar (JSG
 with pocketsphinx's unconstrained phone loop (``allphone``). For a domain sentence every word
 of the grammar path fits the audio almost as well as the free phone loop does over the same
 frames; out-of-domain speech forces at least one poor word (or a silence/filler segment over
-speech). The gap of the worst-fitting segment, ``(grammar word acoustic score - phone loop
-acoustic score over its frames) / frames`` in natural log units per 10 ms frame, is therefore
-high in domain and low outside it; ``SpeechPipeline`` rejects an utterance whose gap is below
+speech). Each segment's gap, ``(grammar word acoustic score - phone loop acoustic score over
+its frames) / frames`` in natural log units per 10 ms frame, is therefore high in domain and
+low outside it; ``SpeechPipeline`` rejects an utterance whose worst segment scores below
 ``min_gap`` (calibrated in ``binaural-ssl benchmark asr``). A gap over the whole utterance, as
 a first version had, dilutes one wrong word ("what is in the fridge" decoded as "what is on
 the floor") and accepted many more out-of-domain sentences (README, "Rejection").
+
+Two rules score a segment (``worst_gap``): ``'per_frame'``, its gap, and ``'sqrt_frames'``,
+its gap times the square root of its frames, i.e. its total deficit over ``n`` frames divided
+by ``sqrt(n)``. Were the per-frame differences independent with one spread, the total's spread
+would grow as ``sqrt(n)``: the score is the deficit in units of its own noise, so a short word
+with a very low gap (little evidence) weighs less and a long word that fits badly throughout
+more. On the full benchmark's train voices it gave the lower false-accept rate at the same
+false-reject limit, and on each held-out train voice (README, "Rejection").
 
 The phone loop's phones are returned too: a domain-independent hypothesis in phoneme space
 that DOCKS uses beside the N-best (``binaural_ssl.speech.docks``).
@@ -21,16 +29,18 @@ import math
 from pathlib import Path
 import threading
 
-from binaural_ssl.errors import ModelError
+from binaural_ssl.errors import ModelError, ParameterError
 from binaural_ssl.speech.engine import PocketSphinxConfig, PocketSphinxEngine
 from binaural_ssl.speech.phonemes import PHONE_TO_CHAR
 import numpy as np
 import numpy.typing as npt
 
-# Smallest accepted worst-segment gap (nat per frame); calibrated jointly with
-# DEFAULT_REJECT_THRESHOLD by `binaural-ssl benchmark asr` on the train voices (README,
-# "Rejection").
+# Smallest accepted worst-segment gap of pure DOCKS (the 'per_frame' rule, nat per frame);
+# calibrated jointly with DEFAULT_REJECT_THRESHOLD by `binaural-ssl benchmark asr` on the train
+# voices (README, "Rejection").
 DEFAULT_MIN_GAP = -6.06
+# Segment scores of ``worst_gap`` (module docstring).
+GAP_RULES = ('per_frame', 'sqrt_frames')
 # Segments shorter than this many 10 ms frames are too short to score on their own.
 MIN_WORD_FRAMES = 5
 
@@ -40,8 +50,10 @@ class Verification:
     """
     The grammar decode's sentence, its worst-segment gap and the phone loop's phones.
 
-    ``gap`` is in nat per frame (module docstring; -inf when nothing could be scored);
-    ``phones`` are ARPAbet phones without silences and fillers.
+    ``gap`` is the worst segment's gap in nat per frame (the ``'per_frame'`` rule of
+    ``worst_gap``; -inf when nothing could be scored); ``segment_gaps`` the ``(gap, frames)``
+    of each segment, from which ``worst_gap`` scores any rule; ``phones`` are ARPAbet phones
+    without silences and fillers.
     """
 
     grammar_sentence: str
@@ -105,7 +117,20 @@ class GrammarVerifier:
             _, _, phone_segments = self._segments(self._phones, mono)
         phones = tuple(p for p, _, _, _ in phone_segments if p in PHONE_TO_CHAR)
         gaps = segment_gaps(words, phone_segments, frames)
-        return Verification(sentence, min((g for g, _ in gaps), default=-math.inf), phones, gaps)
+        return Verification(sentence, worst_gap(gaps, 'per_frame'), phones, gaps)
+
+
+def worst_gap(segment_gaps, rule: str) -> float:
+    """
+    Return the lowest segment score of ``(gap, frames)`` pairs under ``rule`` (``GAP_RULES``).
+
+    ``'per_frame'``: the gap (nat per frame); ``'sqrt_frames'``: gap * sqrt(frames), the
+    segment's total deficit over its noise spread (module docstring). -inf without segments.
+    """
+    if rule not in GAP_RULES:
+        raise ParameterError(f'gap rule must be one of {", ".join(GAP_RULES)}, got {rule!r}')
+    power = 0.0 if rule == 'per_frame' else 0.5
+    return min((float(g) * float(n) ** power for g, n in segment_gaps), default=-math.inf)
 
 
 def segment_gaps(words: list, phone_segments: list,
