@@ -18,7 +18,8 @@ by ``sqrt(n)``. Were the per-frame differences independent with one spread, the 
 would grow as ``sqrt(n)``: the score is the deficit in units of its own noise, so a short word
 with a very low gap (little evidence) weighs less and a long word that fits badly throughout
 more. On the full benchmark's train voices it gave the lower false-accept rate at the same
-false-reject limit, and on each held-out train voice (README, "Rejection").
+false-reject limit, also pooled over held-out train voices (each left out of the calibration
+in turn; README, "Rejection").
 
 The phone loop's phones are returned too: a domain-independent hypothesis in phoneme space
 that DOCKS uses beside the N-best (``binaural_ssl.speech.docks``).
