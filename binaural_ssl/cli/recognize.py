@@ -35,8 +35,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='largest accepted normalised phoneme distance (default: '
                              'the calibrated one of the decision mode)')
     parser.add_argument('--min-gap', type=float, default=None,
-                        help='smallest accepted grammar-verification gap per frame (default: '
-                             'the calibrated one of the decision mode)')
+                        help="smallest accepted verification score of the grammar path's worst "
+                             'word (default mode: gap x sqrt(frames); --pure-docks: gap per '
+                             'frame; default: the calibrated one of the decision mode)')
     parser.add_argument('--no-verify', action='store_true',
                         help='reject by the phoneme distance only (no gap test)')
     parser.add_argument('--pure-docks', action='store_true',

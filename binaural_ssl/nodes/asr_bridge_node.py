@@ -268,8 +268,9 @@ class AsrBridgeNode(Node):
                 description='largest accepted normalised phoneme distance, 0..1; NaN = the '
                             'calibrated default', read_only=True)),
             ('min_gap', math.nan, ParameterDescriptor(
-                description='smallest accepted verification gap (worst word vs. phone loop, '
-                            'nat per frame); NaN = the calibrated default', read_only=True)),
+                description='smallest accepted verification score of the worst word against '
+                            'the phone loop (default mode: gap x sqrt(frames); pure DOCKS: nat '
+                            'per frame); NaN = the calibrated default', read_only=True)),
             ('azimuth_max_age_s', 3.0, ParameterDescriptor(
                 description='ssl channel: ignore /ssl/azimuth older than this before the '
                             'utterance end (s)')),
