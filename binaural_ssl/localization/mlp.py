@@ -16,29 +16,50 @@ elsewhere.
 """
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
+from typing import ClassVar, Self
 
 from binaural_ssl.errors import ParameterError
 import numpy as np
 import numpy.typing as npt
 
 
+@dataclass(frozen=True)
+class NetWeights:
+    """
+    The arrays of a one-hidden-layer tanh net (``NET_ARRAYS``), shared by its two kinds.
+
+    ``input_mean, input_std`` standardize the input, ``w1, b1`` the hidden layer, ``w2, b2``
+    the output layer; ``MLPWeights`` and ``RegressionWeights`` give the shapes. In the model
+    file each array is stored as ``PREFIX_name``.
+    """
+
+    input_mean: npt.NDArray[np.float32]
+    input_std: npt.NDArray[np.float32]
+    w1: npt.NDArray[np.float32]
+    b1: npt.NDArray[np.float32]
+    w2: npt.NDArray[np.float32]
+    b2: npt.NDArray[np.float32]
+
+    PREFIX: ClassVar[str] = ''
+
+    def arrays(self) -> dict[str, npt.NDArray[np.float32]]:
+        """Return the ``NET_ARRAYS`` by stored name, ``PREFIX_name`` (for the model file)."""
+        return {f'{self.PREFIX}_{name}': getattr(self, name) for name in NET_ARRAYS}
+
+    @classmethod
+    def from_arrays(cls, arrays: dict, **extra) -> Self:
+        """Return the net whose ``NET_ARRAYS`` are stored as ``PREFIX_name`` in ``arrays``."""
+        return cls(**{name: arrays[f'{cls.PREFIX}_{name}'].astype(np.float32)
+                      for name in NET_ARRAYS}, **extra)
+
+
 # The arrays of a one-hidden-layer net, as stored in the model file (prefixed by the net).
-NET_ARRAYS = ('input_mean', 'input_std', 'w1', 'b1', 'w2', 'b2')
-
-
-def net_arrays(weights, prefix: str) -> dict[str, npt.NDArray[np.float32]]:
-    """Return the ``NET_ARRAYS`` of ``MLPWeights`` or ``RegressionWeights`` as ``prefix_name``."""
-    return {f'{prefix}_{name}': getattr(weights, name) for name in NET_ARRAYS}
-
-
-def net_fields(arrays: dict, prefix: str) -> dict[str, npt.NDArray[np.float32]]:
-    """Return the ``NET_ARRAYS`` stored as ``prefix_name`` in ``arrays``, as float32 fields."""
-    return {name: arrays[f'{prefix}_{name}'].astype(np.float32) for name in NET_ARRAYS}
+NET_ARRAYS = tuple(f.name for f in fields(NetWeights))
 
 
 @dataclass(frozen=True)
-class MLPWeights:
+class MLPWeights(NetWeights):
     """
     Parameters of the trained MLP, as numpy arrays.
 
@@ -53,20 +74,11 @@ class MLPWeights:
 
     """
 
-    input_mean: npt.NDArray[np.float32]
-    input_std: npt.NDArray[np.float32]
-    w1: npt.NDArray[np.float32]
-    b1: npt.NDArray[np.float32]
-    w2: npt.NDArray[np.float32]
-    b2: npt.NDArray[np.float32]
-
-    def arrays(self) -> dict[str, npt.NDArray[np.float32]]:
-        """Return the arrays by name (for the model file)."""
-        return net_arrays(self, 'mlp')
+    PREFIX: ClassVar[str] = 'mlp'
 
 
 @dataclass(frozen=True)
-class RegressionWeights:
+class RegressionWeights(NetWeights):
     """
     Parameters of the trained regression head (one tanh hidden layer, one linear output).
 
@@ -84,18 +96,10 @@ class RegressionWeights:
 
     """
 
-    input_mean: npt.NDArray[np.float32]
-    input_std: npt.NDArray[np.float32]
-    w1: npt.NDArray[np.float32]
-    b1: npt.NDArray[np.float32]
-    w2: npt.NDArray[np.float32]
-    b2: npt.NDArray[np.float32]
     scale_deg: float
     span_deg: float
 
-    def arrays(self) -> dict[str, npt.NDArray[np.float32]]:
-        """Return the arrays by name (for the model file)."""
-        return net_arrays(self, 'reg')
+    PREFIX: ClassVar[str] = 'reg'
 
 
 def regression_features(inputs: npt.NDArray[np.floating],
@@ -272,7 +276,7 @@ def _fit(x, y, loss, report, *, n_hidden, seed, epochs, batch_size, learning_rat
 class MLPClassifier:
     """Inference with trained ``MLPWeights`` (or ``RegressionWeights``) in torch."""
 
-    def __init__(self, weights: MLPWeights | RegressionWeights, *,
+    def __init__(self, weights: NetWeights, *,
                  device: str = 'cpu') -> None:
         """Build the torch module from the arrays."""
         import torch

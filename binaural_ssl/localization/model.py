@@ -13,7 +13,7 @@ from pathlib import Path
 from binaural_ssl.errors import ModelError
 from binaural_ssl.localization.features import FeatureSpec
 from binaural_ssl.localization.ic import ICConfig, ICWeights
-from binaural_ssl.localization.mlp import MLPWeights, net_fields, RegressionWeights
+from binaural_ssl.localization.mlp import MLPWeights, RegressionWeights
 import numpy as np
 import numpy.typing as npt
 
@@ -151,13 +151,12 @@ def load_model(path: str | Path | None = None) -> SSLModel:
             arrays = {name: data[name] for name in data.files}
         spec = FeatureSpec.from_dict(meta['feature_spec'])
         ic_config = ICConfig(**meta['ic_config'])
-        mlp = MLPWeights(**net_fields(arrays, 'mlp'))
+        mlp = MLPWeights.from_arrays(arrays)
         regression, within = None, 45.0
         if 'regression' in meta:      # absent from models without the head (older files)
             head = meta['regression']
-            regression = RegressionWeights(
-                **net_fields(arrays, 'reg'),
-                scale_deg=float(head['scale_deg']), span_deg=float(head['span_deg']))
+            regression = RegressionWeights.from_arrays(
+                arrays, scale_deg=float(head['scale_deg']), span_deg=float(head['span_deg']))
             within = float(head['within_deg'])
         model = SSLModel(
             spec=spec, angles_deg=arrays['angles_deg'].astype(np.float64),
