@@ -221,28 +221,31 @@ def _table(records: list[dict], condition: str) -> dict[str, tuple[float, float]
     return out
 
 
-def record_gap(segment_gaps, rule: str) -> float:
+def record_gap(segment_gaps, rule) -> float:
     """
     Return a record's worst-word verification score under ``rule``, -1e6 where not finite.
 
-    From the stored ``(gap, frames)`` segments (``binaural_ssl.speech.verify.worst_gap``), so
-    that records of either rule's pipeline are re-scored by any rule; -1e6 (verification
-    failed: nothing scored) is what ``calibrate`` expects.
+    From the stored ``(gap, frames)`` segments, so that records of either rule's pipeline are
+    re-scored by any rule: ``rule`` is a name of ``binaural_ssl.speech.verify.GAP_RULES``
+    (``worst_gap``) or a function of the segments (the rules compared by
+    ``binaural_ssl.benchmarks.rejection_rules``); -1e6 (verification failed: nothing scored)
+    is what ``calibrate`` expects.
     """
     from binaural_ssl.speech.verify import worst_gap
 
-    score = worst_gap(segment_gaps or (), rule)
+    segments = segment_gaps or ()
+    score = rule(segments) if callable(rule) else worst_gap(segments, rule)
     return score if math.isfinite(score) else -1e6
 
 
-def _evidence(records: list[dict], key: str = 'docks10',
-              gap_rule: str | None = None) -> list[tuple]:
+def _evidence(records: list[dict], key: str = 'docks10', gap_rule=None) -> list[tuple]:
     """
     Return ``calibrate``'s evidence of every record and condition (``key``: the system).
 
-    The gap is the worst word's score under ``gap_rule`` (``None``: the system's default,
-    ``default_gap_rule``), -1e6 where verification fails at any gap (``grammar_path_fails``: a
-    partial grammar path in the grammar-hypothesis system ``docks_fsg``).
+    The gap is the worst word's score under ``gap_rule`` (``record_gap``; ``None``: the
+    system's default, ``default_gap_rule``), -1e6 where verification fails at any gap
+    (``grammar_path_fails``: a partial grammar path in the grammar-hypothesis system
+    ``docks_fsg``).
     """
     from binaural_ssl.speech.pipeline import default_gap_rule, grammar_path_fails
 
@@ -252,6 +255,17 @@ def _evidence(records: list[dict], key: str = 'docks10',
              -1e6 if grammar_path_fails(combine, r[c]['grammar_complete'])
              else record_gap(r[c]['segment_gaps'], rule))
             for r in records for c in CONDITIONS]
+
+
+def acceptance(evidence: list[tuple], max_distance: float,
+               min_gap: float | None) -> list[tuple[bool, bool, bool]]:
+    """
+    Return ``(in_domain, correct, accepted)`` per rendering of ``calibrate``'s evidence.
+
+    Accepted: distance <= ``max_distance`` and gap >= ``min_gap`` (``None``: no gap test).
+    """
+    return [(i, ok, d <= max_distance and (min_gap is None or g >= min_gap))
+            for i, ok, d, g in evidence]
 
 
 def _print_rates_by_condition(records, max_distance, min_gap, key) -> None:
@@ -266,8 +280,7 @@ def _rates(records: list[dict], max_distance: float,
            min_gap: float | None = None, key: str = 'docks10',
            gap_rule: str | None = None) -> tuple[float, float, float]:
     """Return (FAR, FRR over all in-domain, FRR over correctly matched in-domain) in %."""
-    rows = [(i, ok, d <= max_distance and (min_gap is None or g >= min_gap))
-            for i, ok, d, g in _evidence(records, key, gap_rule)]
+    rows = acceptance(_evidence(records, key, gap_rule), max_distance, min_gap)
     ood = [a for i, _, a in rows if not i]
     ind = [a for i, _, a in rows if i]
     ind_ok = [a for i, ok, a in rows if i and ok]

@@ -23,27 +23,13 @@ import math
 from pathlib import Path
 import sys
 
-from binaural_ssl.benchmarks.asr_table import _evidence, calibrate, CONDITIONS
+from binaural_ssl.benchmarks.asr_table import _evidence, acceptance, calibrate, CONDITIONS
 from binaural_ssl.errors import AuditionError, DataFormatError
-from binaural_ssl.speech.pipeline import grammar_path_fails
-from binaural_ssl.speech.verify import worst_gap
+from binaural_ssl.speech.verify import worst_gap, worst_scaled_gap
 
 KEY = 'docks_fsg'
-# A rendering whose verification failed (nothing scored or a partial grammar path): the score
-# ``calibrate`` expects for "rejected at any threshold".
-NOT_SCORED = -1e6
 RECORD_KEYS = ('text', 'voice', 'in_domain')
 RENDERING_KEYS = (KEY, f'{KEY}_norm_distance', 'grammar_complete', 'segment_gaps')
-
-
-def frames_power_gap(segment_gaps, power: float) -> float:
-    """
-    Return the lowest gap * frames ** ``power`` of ``(gap, frames)`` segments (-inf if none).
-
-    ``worst_gap`` scores powers 0 (``'per_frame'``) and 0.5 (``'sqrt_frames'``); this one any
-    other power of the study.
-    """
-    return min((float(g) * float(n) ** power for g, n in segment_gaps), default=-math.inf)
 
 
 def second_worst_gap(segment_gaps) -> float:
@@ -55,8 +41,8 @@ def second_worst_gap(segment_gaps) -> float:
 RULES = {
     'worst word, gap per frame (earlier rule)': lambda s: worst_gap(s, 'per_frame'),
     'worst word, gap x sqrt(frames) (default)': lambda s: worst_gap(s, 'sqrt_frames'),
-    'worst word, gap x frames^0.75': lambda s: frames_power_gap(s, 0.75),
-    'worst word, gap x frames': lambda s: frames_power_gap(s, 1.0),
+    'worst word, gap x frames^0.75': lambda s: worst_scaled_gap(s, 0.75),
+    'worst word, gap x frames': lambda s: worst_scaled_gap(s, 1.0),
     'second-worst word, gap per frame': second_worst_gap,
 }
 
@@ -97,39 +83,33 @@ def rule_evidence(records: list[dict], score) -> list[tuple]:
     """
     Return ``calibrate``'s evidence of the ``docks_fsg`` renderings with the gap by ``score``.
 
-    In-domain flag, correctness and distance come from ``asr_table._evidence``; ``score`` maps
-    a rendering's ``(gap, frames)`` segments to its verification score, NOT_SCORED where it is
-    not finite or the grammar path is partial (``grammar_path_fails``).
+    ``score`` maps a rendering's ``(gap, frames)`` segments to its verification score
+    (``asr_table._evidence``: -1e6 where it is not finite or the grammar path is partial).
     """
-    renderings = [r[c] for r in records for c in CONDITIONS]
-    out = []
-    for (inside, ok, distance, _), x in zip(_evidence(records, KEY), renderings):
-        value = score(x['segment_gaps'] or ())
-        failed = grammar_path_fails(True, x['grammar_complete']) or not math.isfinite(value)
-        out.append((inside, ok, distance, NOT_SCORED if failed else value))
-    return out
+    return _evidence(records, KEY, score)
 
 
 def counts(evidence: list[tuple], max_distance: float, min_score: float) -> Counts:
-    """Count false accepts and rejected correct matches at one setting (as ``calibrate``)."""
-    out = Counts()
-    for inside, ok, distance, value in evidence:
-        accepted = distance <= max_distance and value >= min_score
-        out += Counts(int(not inside and accepted), int(not inside),
-                      int(inside and ok and not accepted), int(inside and ok))
-    return out
+    """Count false accepts and rejected correct matches at one setting (``acceptance``)."""
+    rows = acceptance(evidence, max_distance, min_score)
+    return Counts(sum(1 for i, _, a in rows if not i and a), sum(1 for i, _, _ in rows if not i),
+                  sum(1 for i, ok, a in rows if i and ok and not a),
+                  sum(1 for i, ok, _ in rows if i and ok))
 
 
 def evaluate_rule(train: list[dict], evaluation: list[dict], score) -> RuleResult:
     """Calibrate ``score``'s thresholds on ``train``; count on train, held-out voices, eval."""
-    max_distance, min_score = calibrate(rule_evidence(train, score))
+    # Evidence is per rendering, so each voice's is built once and the folds join them.
+    by_voice = {voice: rule_evidence([r for r in train if r['voice'] == voice], score)
+                for voice in sorted({r['voice'] for r in train})}
+    train_evidence = [e for evidence in by_voice.values() for e in evidence]
+    max_distance, min_score = calibrate(train_evidence)
     held_out = Counts()
-    for voice in sorted({r['voice'] for r in train}):
-        fold = calibrate(rule_evidence([r for r in train if r['voice'] != voice], score))
-        held_out += counts(rule_evidence([r for r in train if r['voice'] == voice], score),
-                           *fold)
+    for voice, evidence in by_voice.items():
+        fold = calibrate([e for other, ev in by_voice.items() if other != voice for e in ev])
+        held_out += counts(evidence, *fold)
     return RuleResult(max_distance, min_score,
-                      counts(rule_evidence(train, score), max_distance, min_score), held_out,
+                      counts(train_evidence, max_distance, min_score), held_out,
                       counts(rule_evidence(evaluation, score), max_distance, min_score))
 
 

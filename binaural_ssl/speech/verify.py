@@ -130,7 +130,11 @@ def worst_gap(segment_gaps, rule: str) -> float:
     """
     if rule not in GAP_RULES:
         raise ParameterError(f'gap rule must be one of {", ".join(GAP_RULES)}, got {rule!r}')
-    power = 0.0 if rule == 'per_frame' else 0.5
+    return worst_scaled_gap(segment_gaps, 0.0 if rule == 'per_frame' else 0.5)
+
+
+def worst_scaled_gap(segment_gaps, power: float) -> float:
+    """Return the lowest ``gap * frames ** power`` of ``(gap, frames)`` pairs (-inf if none)."""
     return min((float(g) * float(n) ** power for g, n in segment_gaps), default=-math.inf)
 
 
