@@ -18,7 +18,8 @@ import numpy as np
 import pytest
 import ros_test_utils
 from std_msgs.msg import Int16MultiArray
-from test_integration_helpers import LoopProbe, RELIABLE, ssl_params, start_loop
+from test_integration_helpers import (explained, LoopProbe, RELIABLE, ssl_params,
+                                      start_loop)
 
 pytestmark = [pytest.mark.ros, pytest.mark.integration]
 ros_domain = ros_test_utils.ros_domain
@@ -91,59 +92,62 @@ def test_faults_hold_the_head_and_the_loop_resumes(ros_harness, node_processes):
     procs = start_loop(node_processes, mode='track', room={
         'speaker_sequence': [8, 4], 'utterances_per_speaker': 3, 'gap_s': 0.3, 'loop': True,
         'seed': 9}, controller={'ssl_timeout_s': 1.5})
-    wait_for(lambda: (probe.latest('status') or {}).get('locked'), 60.0, what='a first lock')
+    with explained(probe, procs):
+        wait_for(lambda: (probe.latest('status') or {}).get('locked'), 60.0, what='a first lock')
 
-    # 1. Malformed audio among the good chunks: dropped, counted, nothing dies.
-    audio_pub = probe.node.create_publisher(Int16MultiArray, '/audio/stereo', RELIABLE)
-    wait_for(lambda: audio_pub.get_subscription_count() > 0, 10.0, what='ssl_node')
-    bad = stereo_to_msg(np.zeros((256, 2), np.int16))
-    bad.layout.dim[1].size = 3
+        # 1. Malformed audio among the good chunks: dropped, counted, nothing dies.
+        audio_pub = probe.node.create_publisher(Int16MultiArray, '/audio/stereo', RELIABLE)
+        wait_for(lambda: audio_pub.get_subscription_count() > 0, 10.0, what='ssl_node')
+        bad = stereo_to_msg(np.zeros((256, 2), np.int16))
+        bad.layout.dim[1].size = 3
 
-    def malformed_audio_dropped():
-        # The audio subscription is best effort with a bounded queue: on a loaded machine a
-        # burst can be overwritten by the room's audio before the node reads it, so repeat.
-        for _ in range(20):
-            audio_pub.publish(bad)
-            audio_pub.publish(Int16MultiArray())
-        return 'dropped /audio/stereo message' in procs['ssl'].output()
+        def malformed_audio_dropped():
+            # The audio subscription is best effort with a bounded queue: on a loaded machine a
+            # burst can be overwritten by the room's audio before the node reads it, so repeat.
+            for _ in range(20):
+                audio_pub.publish(bad)
+                audio_pub.publish(Int16MultiArray())
+            return 'dropped /audio/stereo message' in procs['ssl'].output()
 
-    wait_for(malformed_audio_dropped, 30.0, poll_s=0.2, what='malformed audio dropped')
-    assert procs['ssl'].running()
-    n = len(probe.ssl)
-    wait_for(lambda: len(probe.ssl) >= n + 4, 20.0, what='estimates after malformed audio')
+        wait_for(malformed_audio_dropped, 30.0, poll_s=0.2, what='malformed audio dropped')
+        assert procs['ssl'].running()
+        n = len(probe.ssl)
+        wait_for(lambda: len(probe.ssl) >= n + 4, 20.0, what='estimates after malformed audio')
 
-    # 2. SSL node stopped: the controller reports it and holds still as the talker moves.
-    procs['ssl'].stop()
-    wait_for(lambda: str((probe.latest('status') or {}).get('reason')).startswith('no_ssl'),
-             10.0, what='no_ssl reported')
-    t0 = time.monotonic()
-    wait_for(lambda: talker_moved_since(probe, t0, 1.0), 30.0, what='the talker moving')
-    assert probe.since('trajectories', t0) == []
-    low, high = probe.yaw_range(t0, time.monotonic())
-    assert high - low < 1.0
-    assert all(p.running() for name, p in procs.items() if name != 'ssl')
+        # 2. SSL node stopped: the controller reports it and holds still as the talker moves.
+        procs['ssl'].stop()
+        wait_for(lambda: str((probe.latest('status') or {}).get('reason')).startswith('no_ssl'),
+                 10.0, what='no_ssl reported')
+        t0 = time.monotonic()
+        wait_for(lambda: talker_moved_since(probe, t0, 1.0), 30.0, what='the talker moving')
+        assert probe.since('trajectories', t0) == []
+        low, high = probe.yaw_range(t0, time.monotonic())
+        assert high - low < 1.0
+        assert all(p.running() for name, p in procs.items() if name != 'ssl')
 
-    # ... and resumes when it is back: estimates again, the talker re-acquired.
-    restarted = node_processes('ssl_node', params=ssl_params())
-    t1 = time.monotonic()
-    wait_for(lambda: len(probe.since('ssl', t1)) >= 3, 60.0, what='estimates again')
-    wait_for(lambda: probe.since('trajectories', t1), 30.0, what='the head moving again')
+        # ... and resumes when it is back: estimates again, the talker re-acquired.
+        # The talker may be back where the head is locked by then: the head moves at the next
+        # change of loudspeaker (each holds the talker for about 8 s), hence the 60 s waits.
+        restarted = procs['ssl (restarted)'] = node_processes('ssl_node', params=ssl_params())
+        t1 = time.monotonic()
+        wait_for(lambda: len(probe.since('ssl', t1)) >= 3, 60.0, what='estimates again')
+        wait_for(lambda: probe.since('trajectories', t1), 60.0, what='the head moving again')
 
-    # 3. Stale joint states: the controller says so and sends nothing while SSL goes on.
-    set_parameter(probe.node, '/mock_neck_node', 'publish_joint_states', False)
-    wait_for(lambda: 'joint' in str((probe.latest('status') or {}).get('reason')), 10.0,
-             what='stale joint states reported')
-    t2, estimates = time.monotonic(), len(probe.ssl)
-    wait_for(lambda: len(probe.ssl) >= estimates + 6, 20.0, what='estimates while stale')
-    assert probe.since('trajectories', t2) == []
-    set_parameter(probe.node, '/mock_neck_node', 'publish_joint_states', True)
-    t3 = time.monotonic()
-    wait_for(lambda: (probe.latest('status') or {}).get('reason') is None
-             or 'joint' not in str(probe.latest('status').get('reason')), 10.0,
-             what='joint states fresh again')
-    wait_for(lambda: probe.since('trajectories', t3), 30.0, what='the head moving again')
-    assert restarted.running()
-    assert all(p.running() for name, p in procs.items() if name != 'ssl')
+        # 3. Stale joint states: the controller says so and sends nothing while SSL goes on.
+        set_parameter(probe.node, '/mock_neck_node', 'publish_joint_states', False)
+        wait_for(lambda: 'joint' in str((probe.latest('status') or {}).get('reason')), 10.0,
+                 what='stale joint states reported')
+        t2, estimates = time.monotonic(), len(probe.ssl)
+        wait_for(lambda: len(probe.ssl) >= estimates + 6, 20.0, what='estimates while stale')
+        assert probe.since('trajectories', t2) == []
+        set_parameter(probe.node, '/mock_neck_node', 'publish_joint_states', True)
+        t3 = time.monotonic()
+        wait_for(lambda: (probe.latest('status') or {}).get('reason') is None
+                 or 'joint' not in str(probe.latest('status').get('reason')), 10.0,
+                 what='joint states fresh again')
+        wait_for(lambda: probe.since('trajectories', t3), 60.0, what='the head moving again')
+        assert restarted.running()
+        assert all(p.running() for name, p in procs.items() if name != 'ssl')
 
 
 def talker_moved_since(probe, t0, after_s):

@@ -8,6 +8,7 @@ being trained). ``start_loop`` starts mock neck, virtual room, SSL node and head
 separate processes on the private domain.
 """
 
+import contextlib
 import json
 import math
 import os
@@ -100,11 +101,47 @@ class LoopProbe:
         with self.lock:
             return [v for t, v in getattr(self, name) if t >= t0]
 
+    def report(self, t0, processes: dict | None = None, *, lines: int = 15) -> str:
+        """
+        Describe the loop since ``t0`` for a failure message.
+
+        The talker changes, SSL estimates, trajectories and yaw range since ``t0``, the latest
+        controller status and the last ``lines`` lines each process printed.
+        """
+        def stamped(name):
+            with self.lock:
+                return [(round(t - t0, 1), round(v, 1) if isinstance(v, float) else v)
+                        for t, v in getattr(self, name) if t >= t0]
+
+        talker = stamped('talker')
+        changes = [talker[i] for i in range(len(talker))
+                   if i == 0 or abs(talker[i][1] - talker[i - 1][1]) > 1.0]
+        out = [f'since t0 (s after t0, deg): talker {changes}',
+               f'ssl estimates {stamped("ssl")[-30:]}',
+               f'trajectories {stamped("trajectories")}',
+               f'yaw range {self.yaw_range(t0, time.monotonic())}',
+               f'latest status {self.latest("status")}']
+        for name, proc in (processes or {}).items():
+            tail = proc.output().splitlines()[-lines:]
+            out.append(f'--- {name} (last {len(tail)} lines) ---')
+            out.extend(tail)
+        return '\n'.join(out)
+
     def yaw_range(self, t0, t1):
         """Return (min, max) of the neck yaw received in [t0, t1]."""
         with self.lock:
             values = [v for t, v in self.yaw if t0 <= t <= t1]
         return (min(values), max(values)) if values else (None, None)
+
+
+@contextlib.contextmanager
+def explained(probe: LoopProbe, processes: dict):
+    """Append ``probe.report`` (since entering) to any AssertionError raised inside."""
+    t0 = time.monotonic()
+    try:
+        yield
+    except AssertionError as exc:
+        raise AssertionError(f'{exc}\n{probe.report(t0, processes)}') from exc
 
 
 def start_loop(node_processes, *, mode='track', room=None, controller=None, neck=None,
