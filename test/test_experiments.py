@@ -33,6 +33,17 @@ def test_score_rows_matches_a_hand_computation():
     assert s['coverage'] == pytest.approx(5 / 6)
 
 
+def test_score_rows_gives_the_signed_error_of_each_off_grid_angle_within_40_deg():
+    """Per off-grid angle: the mean of estimate - truth over windows with an estimate."""
+    rows = [_row('offgrid', 23.0, 27.0), _row('offgrid', 23.0, 25.0),
+            _row('offgrid', 23.0, float('nan')), _row('offgrid', -8.0, -9.0),
+            _row('offgrid', 52.0, 40.0), _row('grid', 15.0, 20.0)]
+    bias = score_rows(rows)['offgrid_bias_40']
+    assert list(bias) == [-8.0, 23.0]            # 52 deg is beyond 40, 15 deg is on the grid
+    assert bias[23.0] == pytest.approx(3.0)
+    assert bias[-8.0] == pytest.approx(-1.0)
+
+
 def test_score_rows_wraps_errors_across_180():
     """An estimate of -179 for a talker at 179 is 2 deg off, not 358."""
     s = score_rows([_row('offgrid', 179.0, -179.0)])

@@ -33,7 +33,7 @@ from binaural_ssl.angles import angular_difference_deg, mirror_front_back_deg, P
 from binaural_ssl.audio import resample
 from binaural_ssl.errors import AuditionError, ModelError, ParameterError
 from binaural_ssl.experiments.common import (
-    CONDITIONS, model_training_material, OUT_DIR, Progress, write_csv, write_json)
+    ABLATIONS, CONDITIONS, model_training_material, OUT_DIR, Progress, write_csv, write_json)
 import numpy as np
 import numpy.typing as npt
 
@@ -51,6 +51,8 @@ LEAD_S = 1.0
 stream does, so that activity gates can learn the noise floor (those windows are not scored)."""
 CHUNK_FRAMES = 1024
 """The Localizer is fed in chunks of this size, as the node receives /audio/stereo."""
+BENCHMARK_CONDITIONS = {**CONDITIONS, **ABLATIONS}
+"""What ``--conditions`` may name: the three conditions (the default) and the ablations."""
 
 
 @dataclass
@@ -224,7 +226,9 @@ def score_rows(rows: list[dict]) -> dict:
         ``acc_grid`` and ``acc_front`` (fraction of speech windows within the truth's
         15-degree bin, misses wrong), ``mae_front``, ``mae_30``, ``mae_40``,
         ``mae_40_offgrid`` (deg, over windows with an estimate; the last over off-grid
-        talkers only, ``n_40_offgrid`` of them), ``fb_confusion`` and ``fb_flagged``
+        talkers only, ``n_40_offgrid`` of them), ``offgrid_bias_40`` (the mean signed error
+        of each off-grid angle within 40 deg, ``{angle: deg}``: a bias that every utterance at
+        that angle shares is the room's, not the window's), ``fb_confusion`` and ``fb_flagged``
         (fraction of rear windows with an estimate), ``coverage`` and the window counts.
 
     """
@@ -244,6 +248,11 @@ def score_rows(rows: list[dict]) -> dict:
                   for r in subset if math.isfinite(r['estimate_deg'])]
         return float(np.mean(errors)) if errors else float('nan')
 
+    def bias(subset):
+        errors = [angular_difference_deg(r['estimate_deg'], r['truth_deg'])
+                  for r in subset if math.isfinite(r['estimate_deg'])]
+        return float(np.mean(errors)) if errors else float('nan')
+
     front = pick(lambda r: r['kind'] in ('grid', 'offgrid'))
     off40 = pick(lambda r: r['kind'] == 'offgrid' and abs(r['truth_deg']) <= 40.0)
     rear = pick(lambda r: r['kind'] == 'rear' and math.isfinite(r['estimate_deg']))
@@ -256,6 +265,8 @@ def score_rows(rows: list[dict]) -> dict:
         'mae_40': mae([r for r in front if abs(r['truth_deg']) <= 40.0]),
         'mae_40_offgrid': mae(off40),
         'n_40_offgrid': sum(math.isfinite(r['estimate_deg']) for r in off40),
+        'offgrid_bias_40': {angle: bias([r for r in off40 if r['truth_deg'] == angle])
+                            for angle in sorted({r['truth_deg'] for r in off40})},
         'fb_confusion': (float(np.mean([abs(r['estimate_deg']) < 90.0 for r in rear]))
                          if rear else float('nan')),
         'fb_flagged': (float(np.mean([bool(r['flagged']) for r in rear]))
@@ -311,7 +322,7 @@ def run_benchmark(*, quick: bool, conditions: list[str], model_path: str | None,
     quick : bool
         Few angles and utterances (a few minutes) instead of the full set.
     conditions : list of str
-        Keys of ``CONDITIONS``.
+        Keys of ``BENCHMARK_CONDITIONS``.
     model_path : str or None
         SSL model file (None = the shipped default).
     baselines : list of str
@@ -360,7 +371,7 @@ def run_benchmark(*, quick: bool, conditions: list[str], model_path: str | None,
     window_rows: list[dict] = []
     summary: list[dict] = []
     for cname in conditions:
-        condition = CONDITIONS[cname]
+        condition = BENCHMARK_CONDITIONS[cname]
         for method in methods:
             method.cpu_s = method.audio_s = 0.0
             method.windows = 0
@@ -416,7 +427,7 @@ def format_table(result: dict) -> str:
 
     lines = []
     for cname in result['conditions']:
-        lines += ['', f'### {CONDITIONS[cname].label}', '',
+        lines += ['', f'### {BENCHMARK_CONDITIONS[cname].label}', '',
                   '| method | acc 13 angles % | acc all front % | MAE deg | MAE <=30 deg | '
                   'MAE <=40 deg | MAE off-grid <=40 deg (windows) | F/B confusion % (flagged %) | '
                   'coverage % | RTF | ms/window |',
@@ -430,6 +441,10 @@ def format_table(result: dict) -> str:
                 f"{deg(s['mae_40_offgrid'])} ({s['n_40_offgrid']}) | "
                 f"{pct(s['fb_confusion'])} ({pct(s['fb_flagged'])}) | {pct(s['coverage'])} | "
                 f"{s['rtf']:.4f} | {s['ms_per_window']:.2f} |")
+        lines += ['', 'Mean signed error (deg) of each off-grid angle within 40 deg:']
+        lines += [f"- {s['method']}: " + ', '.join(
+            f'{angle:+.0f}: {deg(b)}' for angle, b in s['offgrid_bias_40'].items())
+            for s in result['summary'] if s['condition'] == cname and s['offgrid_bias_40']]
     return '\n'.join(lines)
 
 
@@ -444,7 +459,9 @@ def main(argv: list[str] | None = None) -> int:
     mode.add_argument('--full', action='store_true',
                       help='13 + 13 off-grid + 10 rear angles, 3 utterances each')
     parser.add_argument('--conditions', nargs='+', default=list(CONDITIONS),
-                        choices=list(CONDITIONS), help='acoustic conditions (default: all)')
+                        choices=list(BENCHMARK_CONDITIONS),
+                        help=f'acoustic conditions (default: {" ".join(CONDITIONS)}; '
+                        f'{" and ".join(ABLATIONS)} take iCub-like apart)')
     parser.add_argument('--model', default=None, help='SSL model file (default: shipped)')
     parser.add_argument('--baselines', nargs='*', default=['gcc_phat', 'srp_phat', 'normmusic'],
                         choices=['gcc_phat', 'srp_phat', 'normmusic'])

@@ -80,6 +80,16 @@ CONDITIONS = {
 }
 """The evaluation conditions by name."""
 
+ABLATIONS = {
+    # The iCub-like condition with one of its two impairments removed (SSL benchmark only):
+    # which of them, or their sum, makes its off-grid error.
+    'icub-room': Condition('icub-room', 'iCub-like room without the fan (speech 80 dB SPL, '
+                           'RT60 0.4 s)', 0.4, 80.0, None),
+    'icub-fan': Condition('icub-fan', 'iCub-like fan without the room (fan 60 dB SPL, '
+                          'speech 80 dB SPL, anechoic)', 0.0, 80.0, 60.0),
+}
+"""Conditions that take ``CONDITIONS['icub']`` apart, by name (not run by default)."""
+
 
 def condition_in_room(name: str, rt60_s: float | None = None) -> Condition:
     """
