@@ -2,8 +2,8 @@
 
 import json
 
-from binaural_ssl.benchmarks.asr_table import (_evidence, _rates, calibrate,
-                                               free_as_room_records, record_gap,
+from binaural_ssl.benchmarks.asr_table import (calibrate, free_as_room_records, record_gap,
+                                               rejection_rates, rendering_evidence,
                                                room_calibrate, room_decisions, room_summary)
 from binaural_ssl.errors import DataFormatError, ParameterError
 from binaural_ssl.speech.docks import DEFAULT_REJECT_THRESHOLD, DocksMatcher
@@ -309,17 +309,17 @@ def test_free_and_room_sweeps_are_one_rule():
                             'what is on', 5.0),   # a partial grammar path, high gap
                _free_record(pipeline, 'pick up the pen', False, ['pick up the pen'],
                             'pick up the red cup', -8.0)]
-    free = calibrate(_evidence(records, 'docks_fsg'))
+    free = calibrate(rendering_evidence(records, 'docks_fsg'))
     room = room_calibrate(free_as_room_records(records), pipeline=pipeline,
                           grammar_hypothesis=True)
     assert free == room
     # The partial path is at distance 0 from its DOCKS choice: only the gap test rejects it,
     # at the lowest gap above -1e6.
     assert free == (pytest.approx(0.2143), -8.0)
-    assert _rates(records, *free, key='docks_fsg') == (0.0, 0.0, 0.0)
+    assert rejection_rates(records, *free, key='docks_fsg') == (0.0, 0.0, 0.0)
     # The partial grammar path fails at any gap, its high gap notwithstanding.
-    assert _rates(records[4:5], 1.0, -1e5, key='docks_fsg')[0] == 0.0
-    assert _rates(records[4:5], 1.0, None, key='docks_fsg')[0] == 100.0
+    assert rejection_rates(records[4:5], 1.0, -1e5, key='docks_fsg')[0] == 0.0
+    assert rejection_rates(records[4:5], 1.0, None, key='docks_fsg')[0] == 100.0
 
 
 def test_benchmark_scores_each_system_by_its_gap_rule():
@@ -329,9 +329,9 @@ def test_benchmark_scores_each_system_by_its_gap_rule():
                  'gap': -4.0, 'segment_gaps': [[-4.0, 16], [-1.0, 40]], 'grammar_complete': True}
     records = [{'text': 'turn left', 'in_domain': True, 'clean': condition,
                 'binaural': dict(condition)}]
-    assert _evidence(records, 'docks_fsg')[0][3] == pytest.approx(-16.0)
-    assert _evidence(records, 'docks10p')[0][3] == pytest.approx(-4.0)
-    assert _evidence(records, 'docks_fsg', 'per_frame')[0][3] == pytest.approx(-4.0)
+    assert rendering_evidence(records, 'docks_fsg')[0][3] == pytest.approx(-16.0)
+    assert rendering_evidence(records, 'docks10p')[0][3] == pytest.approx(-4.0)
+    assert rendering_evidence(records, 'docks_fsg', 'per_frame')[0][3] == pytest.approx(-4.0)
     assert record_gap([[-np.inf, 20], [1.0, 9]], 'sqrt_frames') == -1e6
     assert record_gap([], 'per_frame') == -1e6
 

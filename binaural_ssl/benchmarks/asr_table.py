@@ -238,7 +238,8 @@ def record_gap(segment_gaps, rule) -> float:
     return score if math.isfinite(score) else -1e6
 
 
-def _evidence(records: list[dict], key: str = 'docks10', gap_rule=None) -> list[tuple]:
+def rendering_evidence(records: list[dict], key: str = 'docks10',
+                       gap_rule=None) -> list[tuple]:
     """
     Return ``calibrate``'s evidence of every record and condition (``key``: the system).
 
@@ -272,15 +273,15 @@ def _print_rates_by_condition(records, max_distance, min_gap, key) -> None:
     """Print FAR / FRR / FRR(ok) of each condition alone (clean, binaural) at one setting."""
     for condition in CONDITIONS:
         single = [{**r, **{c: r[condition] for c in CONDITIONS}} for r in records]
-        far, frr, frr_ok = _rates(single, max_distance, min_gap, key)
+        far, frr, frr_ok = rejection_rates(single, max_distance, min_gap, key)
         print(f'    {condition}: FAR {far:.1f} %, FRR {frr:.1f} %, FRR(ok) {frr_ok:.1f} %')
 
 
-def _rates(records: list[dict], max_distance: float,
-           min_gap: float | None = None, key: str = 'docks10',
-           gap_rule: str | None = None) -> tuple[float, float, float]:
+def rejection_rates(records: list[dict], max_distance: float,
+                    min_gap: float | None = None, key: str = 'docks10',
+                    gap_rule: str | None = None) -> tuple[float, float, float]:
     """Return (FAR, FRR over all in-domain, FRR over correctly matched in-domain) in %."""
-    rows = acceptance(_evidence(records, key, gap_rule), max_distance, min_gap)
+    rows = acceptance(rendering_evidence(records, key, gap_rule), max_distance, min_gap)
     ood = [a for i, _, a in rows if not i]
     ind = [a for i, _, a in rows if i]
     ind_ok = [a for i, ok, a in rows if i and ok]
@@ -446,22 +447,22 @@ def _main(args: argparse.Namespace) -> int:
               'utterances matched correctly)')
         for label, use_gap in (('phoneme distance only', False),
                                ('distance + verification gap', True)):
-            max_d, min_g = calibrate(_evidence(records_calib, key), use_gap=use_gap)
-            far_c, _, frr_c = _rates(records_calib, max_d, min_g, key)
-            far, frr, frr_ok = _rates(records, max_d, min_g, key)
+            max_d, min_g = calibrate(rendering_evidence(records_calib, key), use_gap=use_gap)
+            far_c, _, frr_c = rejection_rates(records_calib, max_d, min_g, key)
+            far, frr, frr_ok = rejection_rates(records, max_d, min_g, key)
             gap_text = '' if min_g is None else f', min gap {min_g:.2f}'
             print(f'{label}: calibrated max distance {max_d:.3f}{gap_text} '
                   f'(train voices: FAR {far_c:.1f} %, FRR(ok) {frr_c:.1f} %)')
             print(f'  eval voices: FAR {far:.1f} % of {n_ood * 2} out-of-domain, FRR '
                   f'{frr:.1f} % of {n_in * 2} in-domain, FRR(ok) {frr_ok:.1f} %')
             _print_rates_by_condition(records, max_d, min_g, key)
-        far_d, frr_d, frr_ok_d = _rates(records, default_d, default_g, key)
+        far_d, frr_d, frr_ok_d = rejection_rates(records, default_d, default_g, key)
         print(f'package defaults (max distance {default_d:.2f}, min gap {default_g:.2f}) on '
               f'eval voices: FAR {far_d:.1f} %, FRR {frr_d:.1f} %, FRR(ok) {frr_ok_d:.1f} %')
         _print_rates_by_condition(records, default_d, default_g, key)
         if key == 'docks_fsg':
-            far_d, frr_d, frr_ok_d = _rates(records, PER_FRAME_REJECT_THRESHOLD,
-                                            PER_FRAME_MIN_GAP, key, 'per_frame')
+            far_d, frr_d, frr_ok_d = rejection_rates(records, PER_FRAME_REJECT_THRESHOLD,
+                                                     PER_FRAME_MIN_GAP, key, 'per_frame')
             print(f"earlier rule (gap_rule='per_frame', max distance "
                   f'{PER_FRAME_REJECT_THRESHOLD:.2f}, min gap {PER_FRAME_MIN_GAP:.2f}) on eval '
                   f'voices: FAR {far_d:.1f} %, FRR {frr_d:.1f} %, FRR(ok) {frr_ok_d:.1f} %')

@@ -23,7 +23,8 @@ import math
 from pathlib import Path
 import sys
 
-from binaural_ssl.benchmarks.asr_table import _evidence, acceptance, calibrate, CONDITIONS
+from binaural_ssl.benchmarks.asr_table import (
+    acceptance, calibrate, CONDITIONS, rendering_evidence)
 from binaural_ssl.errors import AuditionError, DataFormatError
 from binaural_ssl.speech.verify import worst_gap, worst_scaled_gap
 
@@ -84,9 +85,10 @@ def rule_evidence(records: list[dict], score) -> list[tuple]:
     Return ``calibrate``'s evidence of the ``docks_fsg`` renderings with the gap by ``score``.
 
     ``score`` maps a rendering's ``(gap, frames)`` segments to its verification score
-    (``asr_table._evidence``: -1e6 where it is not finite or the grammar path is partial).
+    (``asr_table.rendering_evidence``: -1e6 where it is not finite or the grammar path is
+    partial).
     """
-    return _evidence(records, KEY, score)
+    return rendering_evidence(records, KEY, score)
 
 
 def counts(evidence: list[tuple], max_distance: float, min_score: float) -> Counts:
