@@ -156,7 +156,10 @@ def test_every_utterance_gets_a_result_and_accepted_ones_a_sentence(ros):
     assert first['status'] == 'accepted' and first['sentence'] == pipeline.domain[0]
     assert second['status'] == 'rejected' and second['sentence'] is None and second['reason']
     assert first['end_s'] - first['start_s'] == pytest.approx(8 * 1024 / RATE)
-    assert second['start_s'] - first['start_s'] == pytest.approx(10 * 1024 / RATE)
+    # The chunks came in one burst: the audio clock dates no sample after its arrival (it moves
+    # its anchor back), so the second utterance starts after the first, at most 10 chunks later.
+    assert first['start_s'] < second['start_s'] <= first['start_s'] + 10 * 1024 / RATE + 1e-6
+    assert second['end_s'] <= ros.now_s() + 1e-6
     assert wait_until(lambda: len(sentences) == 1)
     assert sentences[0].data == pipeline.domain[0]
     assert node.counts['accepted'] == 1 and node.counts['rejected'] == 1

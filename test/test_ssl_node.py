@@ -135,28 +135,50 @@ def test_audio_clock_reanchors_on_gaps_and_backward_jumps():
     assert clock.push(5.0, 1024)                 # a bag restarted: time went backwards
 
 
+def test_audio_clock_never_stamps_audio_after_it_arrived():
+    """Queued chunks read at once pull the anchor back: a window never ends after now."""
+    clock = AudioClock(sample_rate_hz=16000, max_gap_s=1.0)
+    clock.push(10.0, 1024)                       # delivered 0.5 s late, as it turns out:
+    for _ in range(8):                           # 8 more chunks queued behind it
+        clock.push(10.001, 1024)
+        assert clock.anchor_s + clock.frames / 16000 <= 10.001 + 1e-9
+    assert clock.anchor_s == pytest.approx(10.001 - 9 * 1024 / 16000)
+    assert clock.pulled_back_s == pytest.approx(10.0 - 1024 / 16000 - clock.anchor_s)
+    anchor = clock.anchor_s
+    assert not clock.push(10.2, 1024)            # then real time again: the anchor stays
+    assert clock.anchor_s == anchor
+    clock = AudioClock(sample_rate_hz=16000, max_gap_s=1.0)
+    clock.push(0.01, 1024)                       # sim time just started: never below 0
+    assert clock.anchor_s == 0.0
+
+
 def test_posterior_label_round_trip():
     """Bin centres survive the label encoding."""
     np.testing.assert_allclose(parse_posterior_label(posterior_label(BINS_DEG)), BINS_DEG)
 
 
 def test_publishes_pose_posterior_and_stamp_from_the_audio_clock(ros):
-    """Sim time 100 s: windows are stamped anchor + t_end, orientation = yaw about z."""
+    """Sim time from 100 s: windows are stamped anchor + t_end, orientation = yaw about z."""
     node, built = make_node(ros, overrides=[('use_sim_time', True)], azimuth_deg=30.0)
     clock_pub = ros.probe.create_publisher(Clock, '/clock', 10)
     assert wait_until(lambda: clock_pub.get_subscription_count() > 0)
-    clock_pub.publish(Clock(clock=rclpy.time.Time(seconds=100).to_msg()))
-    assert wait_until(lambda: node.get_clock().now().nanoseconds == 100 * 10 ** 9)
     poses = ros.collect(PoseWithCovarianceStamped, '/ssl/azimuth')
     posteriors = ros.collect(Float32MultiArray, '/ssl/posterior')
     pub = audio_publisher(ros)
+    assert wait_until(lambda: pub.get_subscription_count() > 0)
     audio = tone(16000)                          # 1 s: windows end at 0.5, 0.75, 1.0 s
-    for start in range(0, 16000, 1000):
+    for k, start in enumerate(range(0, 16000, 1000)):
+        # Each 62.5 ms chunk arrives as it ends: the sim clock at 100 s + its end.
+        now_ns = 100 * 10 ** 9 + (k + 1) * 62_500_000
+        clock_pub.publish(Clock(clock=rclpy.time.Time(nanoseconds=now_ns).to_msg()))
+        assert wait_until(lambda: node.get_clock().now().nanoseconds == now_ns)
         pub.publish(stereo_to_msg(audio[start:start + 1000]))
+        assert wait_until(lambda: node.chunks == k + 1)
     assert wait_until(lambda: len(poses) == 3 and len(posteriors) == 3)
     stamps = [p.header.stamp.sec + p.header.stamp.nanosec * 1e-9 for p in poses]
-    anchor = 100.0 - 1000 / 16000                # first chunk arrived at 100 s, lasted 62.5 ms
+    anchor = 100.0                               # the first chunk's start
     np.testing.assert_allclose(stamps, [anchor + 0.5, anchor + 0.75, anchor + 1.0], atol=1e-6)
+    assert node._audio_clock.pulled_back_s == 0.0
     pose = poses[0]
     assert pose.header.frame_id == 'head_link'
     q = pose.pose.pose.orientation
@@ -168,7 +190,8 @@ def test_publishes_pose_posterior_and_stamp_from_the_audio_clock(ros):
                                BINS_DEG)
     assert BINS_DEG[int(np.argmax(posterior))] == 30.0
 
-    # A jump of the clock (a gap in the audio) re-anchors and resets the localizer.
+    # A jump of the clock (a gap in the audio) re-anchors and resets the localizer; the
+    # second second of audio then arrives at once, at 200 s: no window is stamped after it.
     resets = built[-1].resets
     clock_pub.publish(Clock(clock=rclpy.time.Time(seconds=200).to_msg()))
     assert wait_until(lambda: node.get_clock().now().nanoseconds == 200 * 10 ** 9)
@@ -177,7 +200,8 @@ def test_publishes_pose_posterior_and_stamp_from_the_audio_clock(ros):
     assert wait_until(lambda: len(poses) == 6)
     assert node.gaps == 1 and built[-1].resets == resets + 1
     second = poses[3].header.stamp.sec + poses[3].header.stamp.nanosec * 1e-9
-    assert second == pytest.approx(200.0 - 1000 / 16000 + 0.5, abs=1e-6)
+    assert second == pytest.approx(200.0, abs=1e-6)
+    assert node._audio_clock.pulled_back_s == pytest.approx(1.0 - 1000 / 16000, abs=1e-6)
 
 
 def test_silence_is_not_published(ros):

@@ -17,7 +17,8 @@ facing the talker; with no estimate at all the louder ear is used (``azimuth_deg
 
 Times in ``/asr/result`` (``start_s``, ``end_s``) are on the node clock (sim time under bag
 replay), from the same audio clock as the SSL node: arrival of the first chunk minus its
-duration, plus samples counted.
+duration, plus samples counted, moved back where chunks arrive in a burst so that no time lies
+after its arrival.
 """
 
 from collections import deque

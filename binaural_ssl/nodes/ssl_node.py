@@ -14,9 +14,13 @@ model's) and, for every analysis window that holds sound, publishes
 Time stamps. ``Int16MultiArray`` has no header, so the node keeps an *audio clock*: at the first
 chunk it anchors ``t0 = now - chunk_duration`` (now = the node clock, i.e. sim time under bag
 replay with ``use_sim_time``), then counts samples; a window ending ``t_end_s`` seconds into the
-stream is stamped ``t0 + t_end_s``. When the audio falls behind the clock by more than
-``max_gap_s`` (the stream stopped) or the clock jumps backwards (a bag restarted), the clock is
-re-anchored and the localizer reset, so no window spans a gap.
+stream is stamped ``t0 + t_end_s``. Audio cannot end after it arrived: when chunks queued
+while the node was busy (a node started on a running stream reads up to the queue's depth at
+once) would end after ``now``, ``t0`` moves back so that they do not, and stamps never run
+ahead of the clock (the controller could not read the neck yaw at such a stamp). When the
+audio falls behind the clock by more than ``max_gap_s`` (the stream stopped) or the clock jumps
+backwards (a bag restarted), the clock is re-anchored and the localizer reset, so no window
+spans a gap.
 
 Malformed messages (wrong layout, wrong channel count, empty) are logged (throttled), counted in
 ``dropped_malformed`` and dropped; the node keeps running.
@@ -138,7 +142,10 @@ class AudioClock:
     Time of the audio stream: an anchor from the node clock plus samples counted.
 
     ``push(now_s, frames)`` returns True when the clock was (re-)anchored, i.e. the stream
-    (re)started, fell behind ``now`` by more than ``max_gap_s`` or the clock went backwards.
+    (re)started, fell behind ``now`` by more than ``max_gap_s`` or the clock went backwards. A
+    chunk that would end after ``now`` (it was queued: the anchor came from a late delivery)
+    moves the anchor back instead, so the anchor follows the earliest delivery seen;
+    ``pulled_back_s`` sums those moves.
     """
 
     def __init__(self, *, sample_rate_hz: int, max_gap_s: float):
@@ -146,6 +153,7 @@ class AudioClock:
         self.max_gap_s = max_gap_s
         self.anchor_s: float | None = None
         self.frames = 0
+        self.pulled_back_s = 0.0
         self._last_now_s = -math.inf
 
     def push(self, now_s: float, frames: int) -> bool:
@@ -162,6 +170,11 @@ class AudioClock:
             self.anchor_s = max(0.0, now_s - duration_s)
             self.frames = 0
         self.frames += frames
+        # Stamps are never negative (a clock at 0 before sim time arrives), hence min().
+        ahead_s = min(self.anchor_s + self.frames / self.sample_rate_hz - now_s, self.anchor_s)
+        if ahead_s > 0.0:
+            self.anchor_s -= ahead_s
+            self.pulled_back_s += ahead_s
         self._last_now_s = now_s
         return anchored
 
@@ -378,7 +391,8 @@ class SslNode(Node):
         text = (f'{self.chunks} chunks, {self.windows} windows, {self.published} estimates '
                 f'published, {self.unconfident} below min_confidence, '
                 f'{self.dropped_malformed} malformed messages dropped, '
-                f'{self.clipped_chunks} clipped chunks, {self.gaps} gaps')
+                f'{self.clipped_chunks} clipped chunks, {self.gaps} gaps, audio clock moved '
+                f'back {self._audio_clock.pulled_back_s:.2f} s for chunks read in a burst')
         if self.latencies_s:
             p50, p99 = np.percentile(np.asarray(self.latencies_s) * 1e3, [50, 99])
             text += (f'; latency from the last sample of a window to /ssl/azimuth: '
