@@ -10,6 +10,7 @@ Teleop, mode changes and faults, every node its own process on a private domain.
 """
 
 import math
+import signal
 import time
 
 from binaural_ssl.nodes.conversions import stereo_to_msg
@@ -129,9 +130,17 @@ def test_faults_hold_the_head_and_the_loop_resumes(ros_harness, node_processes):
         # The talker may be back where the head is locked by then: the head moves at the next
         # change of loudspeaker (each holds the talker for about 8 s), hence the 60 s waits.
         restarted = procs['ssl (restarted)'] = node_processes('ssl_node', params=ssl_params())
+        restarted.wait_for_output('listening on /audio/stereo', 60.0)
+        # A stalled node (SIGSTOP: a loaded machine) meets the audio queued meanwhile in one
+        # burst; its windows must still be stamped no later than they arrived, else the
+        # controller finds no neck yaw at their stamps and drops them all (no_yaw_at_window).
+        restarted.proc.signal(signal.SIGSTOP)
+        time.sleep(1.5)
+        restarted.proc.signal(signal.SIGCONT)
         t1 = time.monotonic()
         wait_for(lambda: len(probe.since('ssl', t1)) >= 3, 60.0, what='estimates again')
         wait_for(lambda: probe.since('trajectories', t1), 60.0, what='the head moving again')
+        assert 'no_yaw_at_window' not in probe.latest('status')['drops']
 
         # 3. Stale joint states: the controller says so and sends nothing while SSL goes on.
         set_parameter(probe.node, '/mock_neck_node', 'publish_joint_states', False)
