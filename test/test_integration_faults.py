@@ -161,13 +161,8 @@ def test_faults_hold_the_head_and_the_loop_resumes(ros_harness, node_processes):
 
 def talker_moved_since(probe, t0, after_s):
     """Return True once the talker changed loudspeaker after ``t0`` and ``after_s`` passed."""
-    values = probe.since('talker', t0)
-    with probe.lock:
-        times = [t for t, _ in probe.talker if t >= t0]
-    for i in range(1, len(values)):
-        if abs(values[i] - values[i - 1]) > 1.0:
-            return time.monotonic() - times[i] >= after_s
-    return False
+    changes = probe.talker_changes(t0)[1:]
+    return bool(changes) and time.monotonic() - changes[0][0] >= after_s
 
 
 def set_parameter(node, target, name, value):

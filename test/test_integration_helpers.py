@@ -113,9 +113,7 @@ class LoopProbe:
                 return [(round(t - t0, 1), round(v, 1) if isinstance(v, float) else v)
                         for t, v in getattr(self, name) if t >= t0]
 
-        talker = stamped('talker')
-        changes = [talker[i] for i in range(len(talker))
-                   if i == 0 or abs(talker[i][1] - talker[i - 1][1]) > 1.0]
+        changes = [(round(t - t0, 1), round(v, 1)) for t, v in self.talker_changes(t0)]
         out = [f'since t0 (s after t0, deg): talker {changes}',
                f'ssl estimates {stamped("ssl")[-30:]}',
                f'trajectories {stamped("trajectories")}',
@@ -126,6 +124,13 @@ class LoopProbe:
             out.append(f'--- {name} (last {len(tail)} lines) ---')
             out.extend(tail)
         return '\n'.join(out)
+
+    def talker_changes(self, t0) -> list[tuple[float, float]]:
+        """Return ``(time, deg)`` of the first talker azimuth after ``t0`` and of each change."""
+        with self.lock:
+            talker = [(t, v) for t, v in self.talker if t >= t0]
+        return [talker[i] for i in range(len(talker))
+                if i == 0 or abs(talker[i][1] - talker[i - 1][1]) > 1.0]
 
     def yaw_range(self, t0, t1):
         """Return (min, max) of the neck yaw received in [t0, t1]."""

@@ -243,15 +243,17 @@ def score_rows(rows: list[dict]) -> dict:
                 < BIN_HALF_WIDTH_DEG for r in subset]
         return float(np.mean(hits))
 
+    def errors(subset):
+        return np.array([angular_difference_deg(r['estimate_deg'], r['truth_deg'])
+                         for r in subset if math.isfinite(r['estimate_deg'])])
+
     def mae(subset):
-        errors = [abs(angular_difference_deg(r['estimate_deg'], r['truth_deg']))
-                  for r in subset if math.isfinite(r['estimate_deg'])]
-        return float(np.mean(errors)) if errors else float('nan')
+        e = errors(subset)
+        return float(np.mean(np.abs(e))) if e.size else float('nan')
 
     def bias(subset):
-        errors = [angular_difference_deg(r['estimate_deg'], r['truth_deg'])
-                  for r in subset if math.isfinite(r['estimate_deg'])]
-        return float(np.mean(errors)) if errors else float('nan')
+        e = errors(subset)
+        return float(np.mean(e)) if e.size else float('nan')
 
     front = pick(lambda r: r['kind'] in ('grid', 'offgrid'))
     off40 = pick(lambda r: r['kind'] == 'offgrid' and abs(r['truth_deg']) <= 40.0)

@@ -156,22 +156,22 @@ class AudioClock:
         self.pulled_back_s = 0.0
         self._last_now_s = -math.inf
 
+    @property
+    def end_s(self) -> float:
+        """Return the time of the last sample counted (the anchor must be set)."""
+        return self.anchor_s + self.frames / self.sample_rate_hz
+
     def push(self, now_s: float, frames: int) -> bool:
         """Account for a chunk of ``frames`` arriving at ``now_s``; True if re-anchored."""
         duration_s = frames / self.sample_rate_hz
-        anchored = False
-        if self.anchor_s is None:
-            anchored = True
-        else:
-            expected_end_s = self.anchor_s + (self.frames + frames) / self.sample_rate_hz
-            if now_s - expected_end_s > self.max_gap_s or now_s < self._last_now_s - 1e-9:
-                anchored = True
+        anchored = self.anchor_s is None or now_s - (self.end_s + duration_s) > self.max_gap_s \
+            or now_s < self._last_now_s - 1e-9
         if anchored:
             self.anchor_s = max(0.0, now_s - duration_s)
             self.frames = 0
         self.frames += frames
         # Stamps are never negative (a clock at 0 before sim time arrives), hence min().
-        ahead_s = min(self.anchor_s + self.frames / self.sample_rate_hz - now_s, self.anchor_s)
+        ahead_s = min(self.end_s - now_s, self.anchor_s)
         if ahead_s > 0.0:
             self.anchor_s -= ahead_s
             self.pulled_back_s += ahead_s
@@ -277,9 +277,12 @@ class SslNode(Node):
         model_rate = int(self._localizer.sample_rate_hz)
         self._resampler = None if model_rate == self.sample_rate_hz else StreamingResampler(
             from_rate_hz=self.sample_rate_hz, to_rate_hz=model_rate)
+        previous = getattr(self, '_audio_clock', None)
         self._audio_clock = AudioClock(
             sample_rate_hz=self.sample_rate_hz,
             max_gap_s=float(self.get_parameter('max_gap_s').value))
+        if previous is not None:    # the summary counts over the node's life, as gaps does
+            self._audio_clock.pulled_back_s = previous.pulled_back_s
         self._label = posterior_label(self._localizer.bin_centres_deg)
 
     def _on_set_parameters(self, params) -> SetParametersResult:
