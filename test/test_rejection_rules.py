@@ -83,3 +83,26 @@ def test_bad_files_exit_1_with_one_line(tmp_path, capsys):
         assert rejection_rules.main([str(path)]) == 1
         err = capsys.readouterr().err
         assert err.startswith('rejection_rules: error: ') and err.count('\n') == 1
+
+
+def _with_margins(records, margins):
+    """Return copies of records whose renderings carry the given N-best margins."""
+    return [{**r, **{c: {**r[c], 'nbest_margin': m} for c in ('clean', 'binaural')}}
+            for r, m in zip(records, margins)]
+
+
+def test_margin_row_rejects_what_the_gap_accepts(tmp_path, capsys):
+    # TRAIN's out-of-domain -1 (a's 4th record) is accepted by every gap rule; a margin below
+    # all the in-domain ones removes it. Both eval out-of-domain ones have low margins.
+    train = _with_margins(TRAIN, [2.0, 1.5, 0.0, -4.0, 1.0, 0.5, 0.0, 0.0])
+    evaluation = _with_margins(EVAL, [1.0, 2.0, -5.0, -6.0])
+    result = evaluate_rule(train, evaluation, rejection_rules.MARGIN_RULE[1], with_margin=True)
+    assert result.min_margin is not None and -4.0 < result.min_margin <= 1.0
+    assert result.train.false_accepts == 0 and result.train.rejected_ok == 0
+    assert result.evaluation.false_accepts == 0
+    path = tmp_path / 'records.json'
+    path.write_text(json.dumps({'eval': evaluation, 'calibration': train}), encoding='utf-8')
+    assert rejection_rules.main([str(path)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 3 + len(RULES)
+    assert lines[-1].startswith('| worst word, gap x sqrt(frames) + N-best margin (default) |')

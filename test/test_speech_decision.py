@@ -2,17 +2,19 @@
 
 import json
 
-from binaural_ssl.benchmarks.asr_table import (calibrate, free_as_room_records, record_gap,
+from binaural_ssl.benchmarks.asr_table import (calibrate, calibrate_with_margin,
+                                               free_as_room_records, margin_gated, record_gap,
                                                rejection_rates, rendering_evidence,
                                                room_calibrate, room_decisions, room_summary)
 from binaural_ssl.errors import DataFormatError, ParameterError
 from binaural_ssl.speech.docks import DEFAULT_REJECT_THRESHOLD, DocksMatcher
-from binaural_ssl.speech.engine import Hypothesis, RecognizerEngine
+from binaural_ssl.speech.engine import Hypothesis, PathScore, RecognizerEngine
 from binaural_ssl.speech.pipeline import (channel_azimuth, default_thresholds, GRAMMAR_GAP_RULE,
-                                          GRAMMAR_MIN_GAP, grammar_path_fails,
+                                          GRAMMAR_MIN_GAP, GRAMMAR_MIN_MARGIN,
+                                          grammar_path_fails,
                                           GRAMMAR_REJECT_THRESHOLD, PER_FRAME_MIN_GAP,
                                           PER_FRAME_REJECT_THRESHOLD, SpeechPipeline)
-from binaural_ssl.speech.verify import DEFAULT_MIN_GAP, worst_gap
+from binaural_ssl.speech.verify import DEFAULT_MIN_GAP, nbest_margin, worst_gap
 import numpy as np
 import pytest
 
@@ -42,8 +44,11 @@ class FixedVerifier:
         """Return the fixed verification."""
         from binaural_ssl.speech.verify import Verification
 
+        # The grammar path: the segments' scores (gap x frames), as if the phone loop scored 0.
+        path = PathScore(self.sentence, sum(g * n for g, n in self.segments),
+                         sum(n for _, n in self.segments))
         return Verification(self.sentence, worst_gap(self.segments, 'per_frame'), (),
-                            self.segments)
+                            self.segments, path)
 
 
 @pytest.fixture(scope='module')
@@ -355,3 +360,75 @@ def test_cli_pure_docks_switch(tmp_path, capsys):
     assert rows[True]['candidate'] == rows[True]['docks_candidate']
     assert rows[False]['grammar_sentence'] == 'pick up the green cup'
     assert rows[False]['sentence'] == 'pick up the green cup'
+
+
+class ScoringEngine(FixedEngine):
+    """A fixed N-best whose ``best_path`` records what it was asked and returns a fixed score."""
+
+    def __init__(self, texts, score):
+        super().__init__(texts)
+        self.score, self.asked = score, []
+
+    def best_path(self, audio, sentences):
+        """Return the first sentence with the fixed score over 100 frames."""
+        self.asked.append(list(sentences))
+        return PathScore(sentences[0], self.score, 100) if sentences else None
+
+
+def test_nbest_margin_formula():
+    """(grammar path score - alternative's) / sqrt(frames); +inf with nothing to compete."""
+    grammar = PathScore('turn left', -100.0, 100)
+    assert nbest_margin(grammar, PathScore('turn loft', -50.0, 100)) == pytest.approx(-5.0)
+    assert nbest_margin(grammar, None) == np.inf
+    assert nbest_margin(None, PathScore('turn loft', -50.0, 100)) == -np.inf
+
+
+def test_margin_defaults_validation_and_decision():
+    """The grammar mode tests the calibrated margin; pure DOCKS has none; bad values refused."""
+    engine = FixedEngine([])
+    assert SpeechPipeline(DOMAIN, engine=engine).min_margin == GRAMMAR_MIN_MARGIN
+    assert SpeechPipeline(DOMAIN, engine=engine, grammar_hypothesis=False).min_margin is None
+    assert SpeechPipeline(DOMAIN, engine=engine, gap_rule='per_frame').min_margin is None
+    for bad in ('auto', float('nan'), float('inf')):
+        with pytest.raises(ParameterError, match='min_margin'):
+            SpeechPipeline(DOMAIN, engine=engine, min_margin=bad)
+    speech = SpeechPipeline(DOMAIN, engine=engine, min_margin=-10.0)
+    common = {'grammar_sentence': 'turn left', 'gap': 0.0, 'reject_threshold': 1.0,
+              'min_gap': -50.0}
+    lost = speech.decide(['turn loft'], margin=-12.0, **common)
+    assert not lost.accepted and 'N-best margin -12.0 < -10.0' in lost.reason
+    assert speech.decide(['turn loft'], margin=-8.0, **common).accepted
+    assert speech.decide(['turn loft'], margin=None, **common).accepted
+    assert speech.decide(['turn loft'], margin=-12.0, min_margin=None, **common).accepted
+
+
+def test_recognize_weighs_only_readings_outside_the_domain():
+    """The N-best's domain sentences never compete; the margin decides the rejection."""
+    engine = ScoringEngine(['turn left', 'turn loft', 'burn left'], score=-10.0)
+    speech = SpeechPipeline(DOMAIN, engine=engine, min_gap=-50.0, min_margin=-0.5)
+    speech.verifier = FixedVerifier('turn left', [(-0.1, 40)])
+    audio = np.zeros((16000, 2), np.float32)
+    audio[:, 0] = audio[:, 1] = 0.1 * np.sin(np.arange(16000) * 0.3)
+    result = speech.recognize(audio)
+    assert engine.asked == [['turn loft', 'burn left']]
+    # The fixed verifier's grammar path scores -4 over 40 frames; the alternative -10.
+    assert result.margin == pytest.approx((-4.0 + 10.0) / np.sqrt(40))
+    assert result.accepted and result.alternative == 'turn loft'
+    engine.score = 0.0
+    result = speech.recognize(audio)
+    assert not result.accepted and 'N-best margin' in result.reason
+    assert result.to_dict()['nbest_margin'] == pytest.approx(-4.0 / np.sqrt(40), abs=1e-3)
+
+
+def test_calibrate_with_margin_finds_the_margin_only_it_separates():
+    """An out-of-domain rendering with a domain-like distance and gap goes by its margin."""
+    evidence = [(True, True, 0.1, 5.0), (True, True, 0.2, 4.0), (True, True, 0.3, 3.0),
+                (False, False, 0.2, 4.5)]
+    margins = np.array([1.0, 0.5, 2.0, -3.0])
+    max_d, min_g, min_m = calibrate_with_margin(evidence, margins, max_frr=0.0)
+    assert -3.0 < min_m <= 0.5
+    rows = margin_gated(evidence, margins, min_m)
+    assert [g > -1e6 for *_, g in rows] == [True, True, True, False]
+    assert max_d >= 0.3 and min_g <= 3.0
+    # Margins that cannot help leave the two-threshold calibration (no margin test).
+    assert calibrate_with_margin(evidence[:3], margins[:3], max_frr=0.0)[2] is None

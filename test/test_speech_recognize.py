@@ -213,3 +213,36 @@ def test_engine_modes_and_inputs(tmp_path):
     assert 'public <sentence> = turn left' in sentences_jsgf(domain)
     arpa = unigram_arpa(['turn', 'left'])
     assert 'ngram 1=4' in arpa and ' left ' in arpa
+
+
+def test_best_path_scores_given_sentences_and_restores_the_search(pipeline, utterances):
+    """The engine finds the said sentence among given ones; its own N-best is unchanged after."""
+    mono = pipeline.prepare(_padded(*load_utterance(utterances[0])))
+    engine = pipeline.engine
+    before = [h.text for h in engine.decode(mono)]
+    said = utterances[0].text
+    path = engine.best_path(mono, ['turn around please', said, 'what a lovely day'])
+    assert path is not None and path.text == said
+    assert np.isfinite(path.score) and path.score < 0.0 and path.frames > 100
+    # Only near misses: the best of them fits worse than the said one.
+    assert said == 'pick up the green cup'
+    wrong = engine.best_path(mono, ['pick up the green cap', 'kick up the queen cup'])
+    assert wrong is not None and wrong.score < path.score
+    assert engine.best_path(mono, ['zzqxv blorft']) is None  # not in the dictionary
+    assert engine.best_path(mono, []) is None
+    assert [h.text for h in engine.decode(mono)] == before
+
+
+def test_nbest_margin_of_a_domain_sentence_and_a_near_miss(pipeline, utterances, tmp_path):
+    """A domain sentence beats its N-best misreadings; "stop the music" loses to its own."""
+    from binaural_ssl.sim.tts import synthesize
+
+    results = {}
+    for name, audio in (('domain', _padded(*load_utterance(utterances[0]))),
+                        ('near miss', _padded(*synthesize('stop the music', voice='flite_rms',
+                                                          cache_dir=tmp_path)))):
+        results[name] = pipeline.recognize(np.stack([audio, audio], axis=1))
+    inside, outside = results['domain'], results['near miss']
+    assert inside.accepted and inside.margin >= pipeline.min_margin, inside.to_dict()
+    assert outside.margin is not None and outside.margin < inside.margin, outside.to_dict()
+    assert outside.alternative and outside.to_dict()['nbest_alternative'] == outside.alternative

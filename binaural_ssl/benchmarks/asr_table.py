@@ -167,6 +167,8 @@ def _run_item(item: tuple) -> dict:
         combined = pipeline.decide(texts, grammar_sentence=(verification.grammar_sentence
                                                             if verification else None),
                                    grammar_hypothesis=True, reject_threshold=1.0, min_gap=None)
+        alternative, margin = pipeline.nbest_alternative(
+            ear, texts, verification.grammar_path if verification else None)
         chain_cpu_s = time.process_time() - t_cpu
         match1 = pipeline.matcher.match(texts[:1])
         fsg = _STATE['fsg'].decode(ear) if detected else []
@@ -193,8 +195,15 @@ def _run_item(item: tuple) -> dict:
             'segment_gaps': list(verification.segment_gaps) if detected else [],
             'grammar_complete': bool(verification) and pipeline.is_domain_sentence(
                 verification.grammar_sentence),
+            'nbest_margin': finite_or_flag(margin),
+            'nbest_alternative': alternative.text if alternative else None,
         }
     return record
+
+
+def finite_or_flag(value: float) -> float:
+    """Return ``value``, or +-1e6 for an infinite one (JSON has no infinity)."""
+    return value if math.isfinite(value) else math.copysign(1e6, value)
 
 
 def _wer(reference: str, hypothesis: str) -> tuple[int, int]:
@@ -258,6 +267,56 @@ def rendering_evidence(records: list[dict], key: str = 'docks10',
             for r in records for c in CONDITIONS]
 
 
+def rendering_margins(records: list[dict]) -> np.ndarray:
+    """
+    Return the N-best margin of every record and condition, in ``rendering_evidence``'s order.
+
+    ``binaural_ssl.speech.verify.nbest_margin`` of the grammar path; 1e6 (nothing competes)
+    for records written before the margin existed.
+    """
+    return np.array([r[c].get('nbest_margin', 1e6) for r in records for c in CONDITIONS],
+                    dtype=np.float64)
+
+
+def margin_gated(evidence: list[tuple], margins: np.ndarray,
+                 min_margin: float | None) -> list[tuple]:
+    """Return ``evidence`` with the gap of every rendering whose margin < ``min_margin`` failed."""
+    if min_margin is None:
+        return evidence
+    return [(i, ok, d, g if m >= min_margin else -1e6)
+            for (i, ok, d, g), m in zip(evidence, margins)]
+
+
+def calibrate_with_margin(evidence: list[tuple], margins: np.ndarray, *,
+                          max_frr: float = 100.0 * MAX_FRR) -> tuple[float, float, float | None]:
+    """
+    Return ``(max distance, min gap, min margin)`` with the lowest FAR at FRR(ok) <= max_frr.
+
+    ``calibrate`` on the evidence gated by each candidate margin (``margin_gated``: a rendering
+    below it fails as a failed verification does): every margin of the out-of-domain renderings
+    just above (3 decimals) and None (no margin test). Ties in FAR go to the lowest FRR(ok),
+    then to the lowest margin.
+    """
+    ood = np.array([not e[0] for e in evidence], dtype=bool)
+    candidates = [None] + sorted({math.nextafter(round(float(m), 3), math.inf)
+                                  for m in margins[ood] if abs(m) < 1e6})
+    best = None
+    for min_margin in candidates:
+        gated = margin_gated(evidence, margins, min_margin)
+        max_d, min_g = calibrate(gated, max_frr=max_frr)
+        rows = acceptance(gated, max_d, min_g)
+        far = sum(a for i, _, a in rows if not i)
+        rejected_ok = sum(not a for i, ok, a in rows if i and ok)
+        n_ok = max(sum(1 for i, ok, _ in rows if i and ok), 1)
+        if 100.0 * rejected_ok / n_ok > max_frr:
+            continue
+        if best is None or (far, rejected_ok) < best[0]:
+            best = ((far, rejected_ok), max_d, min_g, min_margin)
+    if best is None:
+        return (*calibrate(evidence, max_frr=max_frr), None)
+    return best[1], best[2], best[3]
+
+
 def acceptance(evidence: list[tuple], max_distance: float,
                min_gap: float | None) -> list[tuple[bool, bool, bool]]:
     """
@@ -269,19 +328,27 @@ def acceptance(evidence: list[tuple], max_distance: float,
             for i, ok, d, g in evidence]
 
 
-def _print_rates_by_condition(records, max_distance, min_gap, key) -> None:
+def _print_rates_by_condition(records, max_distance, min_gap, key, min_margin=None) -> None:
     """Print FAR / FRR / FRR(ok) of each condition alone (clean, binaural) at one setting."""
     for condition in CONDITIONS:
         single = [{**r, **{c: r[condition] for c in CONDITIONS}} for r in records]
-        far, frr, frr_ok = rejection_rates(single, max_distance, min_gap, key)
+        far, frr, frr_ok = rejection_rates(single, max_distance, min_gap, key,
+                                           min_margin=min_margin)
         print(f'    {condition}: FAR {far:.1f} %, FRR {frr:.1f} %, FRR(ok) {frr_ok:.1f} %')
 
 
 def rejection_rates(records: list[dict], max_distance: float,
                     min_gap: float | None = None, key: str = 'docks10',
-                    gap_rule: str | None = None) -> tuple[float, float, float]:
-    """Return (FAR, FRR over all in-domain, FRR over correctly matched in-domain) in %."""
-    rows = acceptance(rendering_evidence(records, key, gap_rule), max_distance, min_gap)
+                    gap_rule: str | None = None,
+                    min_margin: float | None = None) -> tuple[float, float, float]:
+    """
+    Return (FAR, FRR over all in-domain, FRR over correctly matched in-domain) in %.
+
+    ``min_margin``: also reject below this N-best margin (``margin_gated``; needs a gap test).
+    """
+    evidence = margin_gated(rendering_evidence(records, key, gap_rule),
+                            rendering_margins(records), min_margin)
+    rows = acceptance(evidence, max_distance, min_gap)
     ood = [a for i, _, a in rows if not i]
     ind = [a for i, _, a in rows if i]
     ind_ok = [a for i, ok, a in rows if i and ok]
@@ -437,29 +504,40 @@ def _main(args: argparse.Namespace) -> int:
     missed = sum(not r['binaural']['detected'] for r in records)
     print(f'binaural utterances not detected: {missed} of {len(records)}')
 
-    from binaural_ssl.speech.pipeline import (GRAMMAR_MIN_GAP, GRAMMAR_REJECT_THRESHOLD,
-                                              PER_FRAME_MIN_GAP, PER_FRAME_REJECT_THRESHOLD)
+    from binaural_ssl.speech.pipeline import (GRAMMAR_MIN_GAP, GRAMMAR_MIN_MARGIN,
+                                              GRAMMAR_REJECT_THRESHOLD, PER_FRAME_MIN_GAP,
+                                              PER_FRAME_REJECT_THRESHOLD)
 
-    for system, key, default_d, default_g in (
-            ('DOCKS 10-best + phones', 'docks10p', DEFAULT_REJECT_THRESHOLD, DEFAULT_MIN_GAP),
-            ('DOCKS 10-best + Sp-FSG', 'docks_fsg', GRAMMAR_REJECT_THRESHOLD, GRAMMAR_MIN_GAP)):
+    for system, key, default_d, default_g, default_m in (
+            ('DOCKS 10-best + phones', 'docks10p', DEFAULT_REJECT_THRESHOLD, DEFAULT_MIN_GAP,
+             None),
+            ('DOCKS 10-best + Sp-FSG', 'docks_fsg', GRAMMAR_REJECT_THRESHOLD, GRAMMAR_MIN_GAP,
+             GRAMMAR_MIN_MARGIN)):
         print(f'\nRejection ({system}; both conditions pooled; FRR(ok) counts only in-domain '
               'utterances matched correctly)')
-        for label, use_gap in (('phoneme distance only', False),
-                               ('distance + verification gap', True)):
-            max_d, min_g = calibrate(rendering_evidence(records_calib, key), use_gap=use_gap)
-            far_c, _, frr_c = rejection_rates(records_calib, max_d, min_g, key)
-            far, frr, frr_ok = rejection_rates(records, max_d, min_g, key)
+        evidence = rendering_evidence(records_calib, key)
+        settings = [('phoneme distance only', (*calibrate(evidence, use_gap=False), None)),
+                    ('distance + verification gap', (*calibrate(evidence), None))]
+        if key == 'docks_fsg':
+            settings.append(('distance + gap + N-best margin', calibrate_with_margin(
+                evidence, rendering_margins(records_calib))))
+        for label, (max_d, min_g, min_m) in settings:
+            far_c, _, frr_c = rejection_rates(records_calib, max_d, min_g, key, min_margin=min_m)
+            far, frr, frr_ok = rejection_rates(records, max_d, min_g, key, min_margin=min_m)
             gap_text = '' if min_g is None else f', min gap {min_g:.2f}'
-            print(f'{label}: calibrated max distance {max_d:.3f}{gap_text} '
+            margin_text = '' if min_m is None else f', min margin {min_m:.2f}'
+            print(f'{label}: calibrated max distance {max_d:.4f}{gap_text}{margin_text} '
                   f'(train voices: FAR {far_c:.1f} %, FRR(ok) {frr_c:.1f} %)')
             print(f'  eval voices: FAR {far:.1f} % of {n_ood * 2} out-of-domain, FRR '
                   f'{frr:.1f} % of {n_in * 2} in-domain, FRR(ok) {frr_ok:.1f} %')
-            _print_rates_by_condition(records, max_d, min_g, key)
-        far_d, frr_d, frr_ok_d = rejection_rates(records, default_d, default_g, key)
-        print(f'package defaults (max distance {default_d:.2f}, min gap {default_g:.2f}) on '
-              f'eval voices: FAR {far_d:.1f} %, FRR {frr_d:.1f} %, FRR(ok) {frr_ok_d:.1f} %')
-        _print_rates_by_condition(records, default_d, default_g, key)
+            _print_rates_by_condition(records, max_d, min_g, key, min_m)
+        far_d, frr_d, frr_ok_d = rejection_rates(records, default_d, default_g, key,
+                                                 min_margin=default_m)
+        margin_text = '' if default_m is None else f', min margin {default_m:.2f}'
+        print(f'package defaults (max distance {default_d:.4f}, min gap {default_g:.2f}'
+              f'{margin_text}) on eval voices: FAR {far_d:.1f} %, FRR {frr_d:.1f} %, FRR(ok) '
+              f'{frr_ok_d:.1f} %')
+        _print_rates_by_condition(records, default_d, default_g, key, default_m)
         if key == 'docks_fsg':
             far_d, frr_d, frr_ok_d = rejection_rates(records, PER_FRAME_REJECT_THRESHOLD,
                                                      PER_FRAME_MIN_GAP, key, 'per_frame')
@@ -612,8 +690,8 @@ def room_decisions(records: list[dict], *, pipeline, **overrides) -> list[dict]:
     Return ``records`` re-decided by ``pipeline.decide(**overrides)`` from their decodes.
 
     The records must come from a pipeline that ran the grammar decode (``grammar_hypothesis``
-    on), so that every rendering has its N-best, grammar sentence and segment gaps; the gap is
-    scored by the rule of the decision's mode (``default_gap_rule``).
+    on), so that every rendering has its N-best, grammar sentence, segment gaps and N-best
+    margin; the gap is scored by the rule of the decision's mode (``default_gap_rule``).
     """
     from binaural_ssl.speech.pipeline import default_gap_rule
 
@@ -626,7 +704,8 @@ def room_decisions(records: list[dict], *, pipeline, **overrides) -> list[dict]:
             continue
         decision = pipeline.decide(res['hypotheses'], grammar_sentence=res['grammar_sentence'],
                                    gap=record_gap(res['segment_gaps'], rule),
-                                   phones=res.get('phones', '').split(), **overrides)
+                                   phones=res.get('phones', '').split(),
+                                   margin=res.get('nbest_margin'), **overrides)
         out.append({**r, 'result': {**res, 'candidate': decision.candidate,
                                     'sentence': decision.candidate if decision.accepted
                                     else None}})
@@ -716,7 +795,8 @@ def room_main(args: argparse.Namespace) -> int:
                                pipeline=pipeline, seed=args.seed + 500, repeats=args.repeats,
                                **options)
     from binaural_ssl.speech.docks import DEFAULT_REJECT_THRESHOLD
-    from binaural_ssl.speech.pipeline import GRAMMAR_MIN_GAP, GRAMMAR_REJECT_THRESHOLD
+    from binaural_ssl.speech.pipeline import (GRAMMAR_MIN_GAP, GRAMMAR_MIN_MARGIN,
+                                              GRAMMAR_REJECT_THRESHOLD)
     from binaural_ssl.speech.verify import DEFAULT_MIN_GAP
 
     pooled = list(calibration)
@@ -727,20 +807,23 @@ def room_main(args: argparse.Namespace) -> int:
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise DataFormatError(f'{args.pool_free}: not a benchmark asr --json file '
                                   f'({exc})') from None
-    for label, combine, default_d, default_g in (
+    # The room calibration fits distance and gap only (``room_calibrate``): no margin test.
+    for label, combine, default_d, default_g, default_m in (
             ('pure DOCKS (general-LM 10-best + phone loop)', False, DEFAULT_REJECT_THRESHOLD,
-             DEFAULT_MIN_GAP),
+             DEFAULT_MIN_GAP, None),
             ('DOCKS + Sp-HMM + FSG (grammar sentence as hypothesis)', True,
-             GRAMMAR_REJECT_THRESHOLD, GRAMMAR_MIN_GAP)):
+             GRAMMAR_REJECT_THRESHOLD, GRAMMAR_MIN_GAP, GRAMMAR_MIN_MARGIN)):
         print(f'\n{label}')
         for what, records in (('eval', evaluation), ('train', calibration)):
             print_room_summary(f'  {what}, no rejection', room_summary(room_decisions(
                 records, pipeline=pipeline, grammar_hypothesis=combine, reject_threshold=1.0,
-                min_gap=None)))
+                min_gap=None, min_margin=None)))
+            margin_text = '' if default_m is None else f', margin {default_m:.2f}'
             print_room_summary(f'  {what}, package defaults (distance {default_d:.2f}, gap '
-                               f'{default_g:.2f})', room_summary(room_decisions(
+                               f'{default_g:.2f}{margin_text})', room_summary(room_decisions(
                                    records, pipeline=pipeline, grammar_hypothesis=combine,
-                                   reject_threshold=default_d, min_gap=default_g)))
+                                   reject_threshold=default_d, min_gap=default_g,
+                                   min_margin=default_m)))
         for what, train in (('room train', calibration), ('room + free-field train', pooled)):
             if what != 'room train' and not args.pool_free:
                 continue
@@ -748,7 +831,7 @@ def room_main(args: argparse.Namespace) -> int:
             print_room_summary(f'  eval, calibrated on {what} (distance {max_d:.3f}, gap '
                                f'{min_g:.2f})', room_summary(room_decisions(
                                    evaluation, pipeline=pipeline, grammar_hypothesis=combine,
-                                   reject_threshold=max_d, min_gap=min_g)))
+                                   reject_threshold=max_d, min_gap=min_g, min_margin=None)))
     if args.json:
         Path(args.json).write_text(json.dumps({'eval': evaluation, 'calibration': calibration},
                                               indent=1), encoding='utf-8')

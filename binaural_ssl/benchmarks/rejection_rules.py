@@ -12,8 +12,10 @@ one left out) and on the eval voices' records (``eval``). This is how the packag
 (gap x sqrt(frames)) was chosen (README, "Rejection").
 
 Rules: the worst word's gap x frames ** p for p = 0 (the gap per frame, the earlier rule),
-0.5 (``'sqrt_frames'``, the default), 0.75 and 1 (its total deficit in nat), and the
-second-worst word's gap per frame.
+0.5 (``'sqrt_frames'``), 0.75 and 1 (its total deficit in nat), and the second-worst word's
+gap per frame; when the records hold N-best margins (``nbest_margin``, written since the
+margin exists), also the package's rule: gap x sqrt(frames) plus the N-best margin test
+(``asr_table.calibrate_with_margin``).
 """
 
 import argparse
@@ -24,9 +26,11 @@ from pathlib import Path
 import sys
 
 from binaural_ssl.benchmarks.asr_table import (
-    acceptance, calibrate, CONDITIONS, rendering_evidence)
+    acceptance, calibrate, calibrate_with_margin, CONDITIONS, margin_gated, rendering_evidence,
+    rendering_margins)
 from binaural_ssl.errors import AuditionError, DataFormatError
 from binaural_ssl.speech.verify import worst_gap, worst_scaled_gap
+import numpy as np
 
 KEY = 'docks_fsg'
 RECORD_KEYS = ('text', 'voice', 'in_domain')
@@ -41,11 +45,14 @@ def second_worst_gap(segment_gaps) -> float:
 
 RULES = {
     'worst word, gap per frame (earlier rule)': lambda s: worst_gap(s, 'per_frame'),
-    'worst word, gap x sqrt(frames) (default)': lambda s: worst_gap(s, 'sqrt_frames'),
+    'worst word, gap x sqrt(frames)': lambda s: worst_gap(s, 'sqrt_frames'),
     'worst word, gap x frames^0.75': lambda s: worst_scaled_gap(s, 0.75),
     'worst word, gap x frames': lambda s: worst_scaled_gap(s, 1.0),
     'second-worst word, gap per frame': second_worst_gap,
 }
+# The package's rule: the worst word's gap x sqrt(frames) and the N-best margin test.
+MARGIN_RULE = ('worst word, gap x sqrt(frames) + N-best margin',
+               RULES['worst word, gap x sqrt(frames)'])
 
 
 @dataclass(frozen=True)
@@ -78,41 +85,57 @@ class RuleResult:
     train: Counts
     held_out: Counts
     evaluation: Counts
+    min_margin: float | None = None
 
 
-def rule_evidence(records: list[dict], score) -> list[tuple]:
+def rule_evidence(records: list[dict], score) -> tuple[list[tuple], list[float]]:
     """
-    Return ``calibrate``'s evidence of the ``docks_fsg`` renderings with the gap by ``score``.
+    Return ``calibrate``'s evidence of the ``docks_fsg`` renderings and their N-best margins.
 
     ``score`` maps a rendering's ``(gap, frames)`` segments to its verification score
     (``asr_table.rendering_evidence``: -1e6 where it is not finite or the grammar path is
-    partial).
+    partial); the margins are ``asr_table.rendering_margins``.
     """
-    return rendering_evidence(records, KEY, score)
+    return rendering_evidence(records, KEY, score), list(rendering_margins(records))
 
 
-def counts(evidence: list[tuple], max_distance: float, min_score: float) -> Counts:
+def fitted(evidence: list[tuple], margins: list[float],
+           with_margin: bool) -> tuple[float, float, float | None]:
+    """Return the calibrated (max distance, min score, min margin or None) of the evidence."""
+    if with_margin:
+        return calibrate_with_margin(evidence, np.asarray(margins))
+    return (*calibrate(evidence), None)
+
+
+def counts(evidence: list[tuple], margins: list[float], max_distance: float, min_score: float,
+           min_margin: float | None = None) -> Counts:
     """Count false accepts and rejected correct matches at one setting (``acceptance``)."""
-    rows = acceptance(evidence, max_distance, min_score)
+    rows = acceptance(margin_gated(evidence, margins, min_margin), max_distance, min_score)
     return Counts(sum(1 for i, _, a in rows if not i and a), sum(1 for i, _, _ in rows if not i),
                   sum(1 for i, ok, a in rows if i and ok and not a),
                   sum(1 for i, ok, _ in rows if i and ok))
 
 
-def evaluate_rule(train: list[dict], evaluation: list[dict], score) -> RuleResult:
+def evaluate_rule(train: list[dict], evaluation: list[dict], score,
+                  with_margin: bool = False) -> RuleResult:
     """Calibrate ``score``'s thresholds on ``train``; count on train, held-out voices, eval."""
     # Evidence is per rendering, so each voice's is built once and the folds join them.
     by_voice = {voice: rule_evidence([r for r in train if r['voice'] == voice], score)
                 for voice in sorted({r['voice'] for r in train})}
-    train_evidence = [e for evidence in by_voice.values() for e in evidence]
-    max_distance, min_score = calibrate(train_evidence)
+
+    def pooled(voices):
+        return ([e for v in voices for e in by_voice[v][0]],
+                [m for v in voices for m in by_voice[v][1]])
+
+    train_evidence = pooled(by_voice)
+    thresholds = fitted(*train_evidence, with_margin)
     held_out = Counts()
-    for voice, evidence in by_voice.items():
-        fold = calibrate([e for other, ev in by_voice.items() if other != voice for e in ev])
-        held_out += counts(evidence, *fold)
-    return RuleResult(max_distance, min_score,
-                      counts(train_evidence, max_distance, min_score), held_out,
-                      counts(rule_evidence(evaluation, score), max_distance, min_score))
+    for voice in by_voice:
+        fold = fitted(*pooled([v for v in by_voice if v != voice]), with_margin)
+        held_out += counts(*by_voice[voice], *fold)
+    return RuleResult(thresholds[0], thresholds[1], counts(*train_evidence, *thresholds),
+                      held_out, counts(*rule_evidence(evaluation, score), *thresholds),
+                      thresholds[2])
 
 
 def load_records(path: str) -> tuple[list[dict], list[dict]]:
@@ -146,12 +169,16 @@ def load_records(path: str) -> tuple[list[dict], list[dict]]:
 
 def table(train: list[dict], evaluation: list[dict]) -> list[str]:
     """Return the markdown table's lines, one row a rule of ``RULES``."""
-    lines = ['| rule | thresholds (distance / score) | train FAR / FRR(ok) % | '
+    lines = ['| rule | thresholds (distance / score [/ margin]) | train FAR / FRR(ok) % | '
              'held-out train voice FAR / FRR(ok) % | eval FAR / FRR(ok) % |',
              '|---|---|---|---|---|']
-    for name, score in RULES.items():
-        r = evaluate_rule(train, evaluation, score)
-        lines.append(f'| {name} | {r.max_distance:.3f} / {r.min_score:.2f} | '
+    rows = [(name, score, False) for name, score in RULES.items()]
+    if any('nbest_margin' in r[c] for r in train for c in CONDITIONS):
+        rows.append((f'{MARGIN_RULE[0]} (default)', MARGIN_RULE[1], True))
+    for name, score, with_margin in rows:
+        r = evaluate_rule(train, evaluation, score, with_margin)
+        margin = '' if r.min_margin is None else f' / {r.min_margin:.2f}'
+        lines.append(f'| {name} | {r.max_distance:.3f} / {r.min_score:.2f}{margin} | '
                      f'{r.train.text()} | {r.held_out.text()} | {r.evaluation.text()} |')
     return lines
 

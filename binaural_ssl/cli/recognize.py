@@ -38,8 +38,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="smallest accepted verification score of the grammar path's worst "
                              'word (default mode: gap x sqrt(frames); --pure-docks: gap per '
                              'frame; default: the calibrated one of the decision mode)')
+    parser.add_argument('--min-margin', type=float, default=None,
+                        help="smallest accepted N-best margin: the grammar path's acoustic "
+                             'score minus that of the best general-LM reading outside the '
+                             'domain, per sqrt(frame) (default: the calibrated one; none with '
+                             '--pure-docks)')
     parser.add_argument('--no-verify', action='store_true',
-                        help='reject by the phoneme distance only (no gap test)')
+                        help='reject by the phoneme distance only (no gap or margin test)')
     parser.add_argument('--pure-docks', action='store_true',
                         help='pure DOCKS: domain-independent hypotheses only (the general-LM '
                              "N-best and the phone loop), without the grammar decode's sentence")
@@ -58,11 +63,14 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError('--azimuth-deg and --model need --channel ssl')
     domain = load_domain(args.domain)
     min_gap = None if args.no_verify else (DEFAULT if args.min_gap is None else args.min_gap)
+    min_margin = None if args.no_verify else (DEFAULT if args.min_margin is None
+                                              else args.min_margin)
     results = recognize_file(args.file, domain=domain, channel=args.channel,
                              nbest=args.nbest, reject_threshold=args.reject_threshold,
                              min_gap=min_gap, grammar_hypothesis=not args.pure_docks,
                              phone_hypothesis=not args.no_phones,
-                             azimuth_deg=args.azimuth_deg, ssl_model_path=args.model)
+                             azimuth_deg=args.azimuth_deg, ssl_model_path=args.model,
+                             min_margin=min_margin)
     if not results:
         raise AudioFormatError(f'{args.file}: no utterance detected (only noise or silence)')
     for result in results:

@@ -9,6 +9,10 @@ shipped en-US acoustic model, fully offline) in three search modes:
 - ``lm``: the general en-US trigram language model (the raw recognizer, "Sp + NG");
 - ``jsgf``: a JSGF grammar of the domain ("Sp + FSG");
 - ``words``: a uniform unigram language model over the domain's words (analog of "Go + WoLi").
+
+``PocketSphinxEngine.best_path`` also scores given word sequences against an utterance (the
+best of them by a grammar decode, with its acoustic score): utterance verification weighs the
+domain grammar's path against the engine's own N-best with it (``binaural_ssl.speech.verify``).
 """
 
 from dataclasses import dataclass
@@ -73,6 +77,57 @@ class PocketSphinxConfig:
             raise ParameterError(f'pl_window must be between 0 and 20, got {self.pl_window}')
 
 
+@dataclass(frozen=True)
+class PathScore:
+    """
+    The best of some word sequences for an utterance (``PocketSphinxEngine.best_path``).
+
+    ``text`` is that sequence, ``score`` the acoustic score of its path (natural log, summed
+    over its words, silences and fillers), ``frames`` the utterance's 10 ms frames.
+    """
+
+    text: str
+    score: float
+    frames: int
+
+
+def run_utterance(decoder, pcm: npt.NDArray[np.int16]) -> None:
+    """Decode one whole utterance with a pocketsphinx decoder's active search."""
+    # pocketsphinx 5.1 carries cepstral mean state across utterances: reset it so that each
+    # utterance is decoded independently of the previous ones.
+    decoder.reinit_feat()
+    decoder.start_utt()
+    decoder.process_raw(pcm.tobytes(), full_utt=True)
+    decoder.end_utt()
+
+
+def decode_segments(decoder, pcm: npt.NDArray[np.int16]) -> tuple[int, str, list]:
+    """
+    Decode one utterance (``run_utterance``) and return its best path's segments.
+
+    Returns ``(frames, text, [(label, first frame, last frame, ln acoustic score)])``; text and
+    segments are empty when the search found no path.
+    """
+    run_utterance(decoder, pcm)
+    hyp = decoder.hyp()
+    frames = max(int(decoder.n_frames()), 1)
+    if hyp is None:
+        return frames, '', []
+    # The binding returns scores as logmath.exp(score); a zero is an underflow.
+    segments = [(seg.word, int(seg.start_frame), int(seg.end_frame),
+                 math.log(seg.ascore) if seg.ascore > 0.0 else -math.inf)
+                for seg in decoder.seg()]
+    return frames, ' '.join(hyp.hypstr.split()), segments
+
+
+def to_pcm16(audio: npt.NDArray) -> npt.NDArray[np.int16]:
+    """Return mono float audio in [-1, 1] (or int16) as int16 samples."""
+    audio = np.asarray(audio)
+    if audio.dtype == np.int16:
+        return audio
+    return np.clip(np.round(audio * 32768.0), -32768, 32767).astype(np.int16)
+
+
 class RecognizerEngine:
     """
     Base class of offline recognizers: validate audio, then ``_decode``.
@@ -99,8 +154,11 @@ class RecognizerEngine:
                 raise AudioFormatError(f'engine input must be float or int16, got {audio.dtype}')
             if not np.all(np.isfinite(audio)):
                 raise AudioFormatError('engine input holds NaN or infinite samples')
-            audio = np.clip(np.round(audio * 32768.0), -32768, 32767).astype(np.int16)
-        return self._decode(audio)
+        return self._decode(to_pcm16(audio))
+
+    def best_path(self, audio: npt.NDArray, sentences: list[str]) -> PathScore | None:
+        """Return the best of ``sentences`` for an utterance with its score; None: cannot."""
+        return None
 
     def _decode(self, pcm: npt.NDArray[np.int16]) -> list[Hypothesis]:
         raise NotImplementedError
@@ -147,6 +205,8 @@ class PocketSphinxEngine(RecognizerEngine):
     """
 
     name = 'pocketsphinx'
+    # Name of the search ``best_path`` adds to the decoder (replaced on every call).
+    _ALTERNATIVES = 'alternatives'
 
     def __init__(self, config: PocketSphinxConfig | None = None, *,
                  domain: list[str] | None = None) -> None:
@@ -211,12 +271,7 @@ class PocketSphinxEngine(RecognizerEngine):
     def _decode(self, pcm: npt.NDArray[np.int16]) -> list[Hypothesis]:
         with self._lock:
             decoder = self._decoder
-            # pocketsphinx 5.1 carries cepstral mean state across utterances: reset it so that
-            # each utterance is decoded independently of the previous ones.
-            decoder.reinit_feat()
-            decoder.start_utt()
-            decoder.process_raw(pcm.tobytes(), full_utt=True)
-            decoder.end_utt()
+            run_utterance(decoder, pcm)
             best = decoder.hyp()
             out: list[Hypothesis] = []
             seen: set[str] = set()
@@ -242,6 +297,38 @@ class PocketSphinxEngine(RecognizerEngine):
             elif best_text:
                 out.sort(key=lambda h: h.text != best_text)
             return out[:self.config.nbest]
+
+    def best_path(self, audio: npt.NDArray, sentences: list[str]) -> PathScore | None:
+        """
+        Return the best of ``sentences`` for a mono 16 kHz utterance, with its acoustic score.
+
+        A grammar of exactly these word sequences is decoded with this engine's dictionary
+        (the whole CMU dictionary in ``mode='lm'``, so any N-best of it can be scored), then
+        the engine's own search is restored. ``None`` without sentences, when a word is not
+        in the dictionary or when no path is found.
+        """
+        from binaural_ssl.domain import normalize_sentence
+
+        sentences = list(dict.fromkeys(t for t in (normalize_sentence(s) for s in sentences) if t))
+        if not sentences:
+            return None
+        pcm = to_pcm16(audio)
+        with self._lock:
+            decoder = self._decoder
+            own = decoder.current_search()
+            try:
+                decoder.add_jsgf_string(self._ALTERNATIVES, sentences_jsgf(sentences))
+                decoder.activate_search(self._ALTERNATIVES)
+            except (RuntimeError, ValueError, KeyError):
+                decoder.activate_search(own)
+                return None
+            try:
+                frames, text, segments = decode_segments(decoder, pcm)
+            finally:
+                decoder.activate_search(own)
+        if not text:
+            return None
+        return PathScore(text, float(sum(score for *_, score in segments)), frames)
 
 
 def _ln(linear_score: float) -> float:

@@ -11,8 +11,10 @@ Two decision modes (``grammar_hypothesis``):
   the general-LM N-best as one more DOCKS hypothesis. Being a domain sentence it is at phoneme
   distance 0, so DOCKS returns it; the domain-independent N-best then serves as evidence for
   rejection: the phoneme distance of its closest hypothesis to that sentence must not exceed
-  ``reject_threshold`` and the grammar's worst word must score at least ``min_gap`` (by
-  default gap x sqrt(frames), ``gap_rule='sqrt_frames'``; ``binaural_ssl.speech.verify``).
+  ``reject_threshold``, the grammar's worst word must score at least ``min_gap`` (by
+  default gap x sqrt(frames), ``gap_rule='sqrt_frames'``) and the grammar's path must not fit
+  the audio worse than the N-best's best reading outside the domain by more than
+  ``min_margin`` allows (``nbest_margin``; both in ``binaural_ssl.speech.verify``).
 - ``False``, pure DOCKS ("Go + SeLi"): the domain sentence closest in phoneme space to the
   domain-independent hypotheses, rejected above ``reject_threshold`` or (when verification is
   on) below ``min_gap`` (the worst word's gap per frame, ``gap_rule='per_frame'``). With
@@ -33,9 +35,10 @@ from binaural_ssl.speech.channels import POLICIES, select_channel
 from binaural_ssl.speech.detector import DetectorConfig, UtteranceDetector
 from binaural_ssl.speech.docks import DEFAULT_REJECT_THRESHOLD, DocksConfig, DocksMatcher
 from binaural_ssl.speech.engine import (ENGINE_SAMPLE_RATE_HZ, Hypothesis, make_engine,
-                                        PocketSphinxConfig, RecognizerEngine)
+                                        PathScore, PocketSphinxConfig, RecognizerEngine)
 from binaural_ssl.speech.enhance import DenoiseConfig, spectral_subtraction
-from binaural_ssl.speech.verify import DEFAULT_MIN_GAP, GAP_RULES, GrammarVerifier, worst_gap
+from binaural_ssl.speech.verify import (DEFAULT_MIN_GAP, GAP_RULES, GrammarVerifier, nbest_margin,
+                                        worst_gap)
 import numpy as np
 import numpy.typing as npt
 
@@ -53,6 +56,9 @@ SILENCE_PEAK = 3e-5
 GRAMMAR_GAP_RULE = 'sqrt_frames'
 GRAMMAR_REJECT_THRESHOLD = 0.85
 GRAMMAR_MIN_GAP = -27.70
+# Smallest accepted N-best margin (``binaural_ssl.speech.verify.nbest_margin``, nat per
+# sqrt(frame)) of the grammar-hypothesis mode; calibrated jointly with the two above.
+GRAMMAR_MIN_MARGIN = -14.32
 # The earlier rule of the grammar-hypothesis mode (gap_rule='per_frame': worst word's gap in
 # nat per frame) and its defaults, from `benchmark asr --sentences 48 --ood 16 --calib-voices
 # <all five train voices>` (0.800 / -6.06).
@@ -65,6 +71,11 @@ DEFAULT = 'default'
 def default_gap_rule(grammar_hypothesis: bool) -> str:
     """Return the verification rule of a decision mode (``GAP_RULES``)."""
     return GRAMMAR_GAP_RULE if grammar_hypothesis else 'per_frame'
+
+
+def default_min_margin(grammar_hypothesis: bool, gap_rule: str) -> float | None:
+    """Return the calibrated ``min_margin`` of a decision mode and gap rule (None: none)."""
+    return GRAMMAR_MIN_MARGIN if grammar_hypothesis and gap_rule == GRAMMAR_GAP_RULE else None
 
 
 def default_thresholds(grammar_hypothesis: bool, gap_rule: str) -> tuple[float, float | None]:
@@ -112,7 +123,9 @@ class RecognitionResult:
     (None when not run); ``phones`` the phone loop's phones (empty when not run);
     ``segment_gaps`` the ``(gap, frames)`` of each grammar segment
     (``binaural_ssl.speech.verify``); ``docks_sentence`` the pure-DOCKS choice; ``decode_s``
-    the processing time.
+    the processing time; ``margin`` the grammar path's score against ``alternative``, the best
+    general-LM reading outside the domain (``binaural_ssl.speech.verify.nbest_margin``; None
+    when not computed, +inf when no reading competes).
     """
 
     start_s: float
@@ -131,6 +144,8 @@ class RecognitionResult:
     segment_gaps: tuple[tuple[float, int], ...] = ()
     docks_sentence: str | None = None
     decode_s: float = 0.0
+    margin: float | None = None
+    alternative: str | None = None
 
     @property
     def accepted(self) -> bool:
@@ -160,6 +175,10 @@ class RecognitionResult:
             'phones': ' '.join(self.phones),
             'segment_gaps': [[round(g, 3), n] for g, n in self.segment_gaps],
             'docks_candidate': self.docks_sentence,
+            'nbest_margin': (None if self.margin is None or math.isnan(self.margin)
+                             else round(self.margin, 3) if math.isfinite(self.margin)
+                             else (1e6 if self.margin > 0 else -1e6)),
+            'nbest_alternative': self.alternative,
         }
 
 
@@ -228,6 +247,12 @@ class SpeechPipeline:
         Let DOCKS also match the phone loop's phones (``binaural_ssl.speech.verify``); the
         verification decode then always runs. ``False`` with ``grammar_hypothesis=False``
         is the paper's DOCKS.
+    min_margin
+        Reject when the grammar decode's path fits the audio worse than the best general-LM
+        reading outside the domain by more than this allows (``nbest_margin`` of
+        ``binaural_ssl.speech.verify``; the margin is computed whenever the grammar decode
+        runs); ``None`` switches the test off; ``'default'`` = ``default_min_margin`` of the
+        mode and ``gap_rule`` (pure DOCKS has none).
 
     """
 
@@ -238,7 +263,7 @@ class SpeechPipeline:
                  denoise: DenoiseConfig | bool | None = True,
                  min_gap: float | str | None = DEFAULT,
                  grammar_hypothesis: bool = True, phone_hypothesis: bool = True,
-                 gap_rule: str = DEFAULT) -> None:
+                 gap_rule: str = DEFAULT, min_margin: float | str | None = DEFAULT) -> None:
         if channel not in POLICIES:
             raise ParameterError(
                 f'channel policy must be one of {", ".join(POLICIES)}, got {channel!r}')
@@ -273,6 +298,13 @@ class SpeechPipeline:
         if min_gap is not None and not math.isfinite(min_gap):
             raise ParameterError(f'min_gap must be a finite number or None, got {min_gap}')
         self.min_gap = min_gap
+        if min_margin == DEFAULT:
+            min_margin = default_min_margin(self.grammar_hypothesis, gap_rule)
+        if min_margin is not None and (isinstance(min_margin, str)
+                                       or not math.isfinite(min_margin)):
+            raise ParameterError(f"min_margin must be a finite number, None or 'default', got "
+                                 f'{min_margin!r}')
+        self.min_margin = min_margin
         self.verifier = (GrammarVerifier(self.matcher.sentences)
                          if min_gap is not None or self.grammar_hypothesis
                          or self.phone_hypothesis else None)
@@ -315,6 +347,7 @@ class SpeechPipeline:
         hypotheses = self.engine.decode(mono)
         texts = [h.text for h in hypotheses]
         grammar_sentence, gap, phones, segment_gaps = None, None, (), ()
+        margin, alternative = None, None
         # The paper's DOCKS verifies only a match the phoneme distance accepts (saves two
         # decodes); the other modes need the verification decode's output anyway.
         if self.verifier is not None and (self.grammar_hypothesis or self.phone_hypothesis or (
@@ -323,8 +356,11 @@ class SpeechPipeline:
             grammar_sentence = verification.grammar_sentence
             phones, segment_gaps = verification.phones, verification.segment_gaps
             gap = worst_gap(segment_gaps, self.gap_rule)
+            path, margin = self.nbest_alternative(mono, texts, verification.grammar_path)
+            alternative = path.text if path is not None else None
         decision = self.decide(texts, grammar_sentence=grammar_sentence, gap=gap,
-                               phones=phones if self.phone_hypothesis else None)
+                               phones=phones if self.phone_hypothesis else None,
+                               margin=margin)
         return RecognitionResult(
             start_s=float(start_s), end_s=float(end_s),
             sentence=decision.candidate if decision.accepted else None, channel=used,
@@ -333,7 +369,22 @@ class SpeechPipeline:
             reason=decision.reason, candidate=decision.candidate, gap=gap,
             grammar_sentence=grammar_sentence, phones=phones, segment_gaps=segment_gaps,
             docks_sentence=decision.docks_sentence,
-            decode_s=time.perf_counter() - t0)
+            decode_s=time.perf_counter() - t0, margin=margin, alternative=alternative)
+
+    def nbest_alternative(self, mono: npt.NDArray, hypotheses: list[str],
+                          grammar_path: PathScore | None) -> tuple[PathScore | None, float]:
+        """
+        Return the best N-best reading outside the domain and the grammar path's margin to it.
+
+        ``mono`` is the prepared ear (``prepare``), ``hypotheses`` the engine's N-best texts,
+        ``grammar_path`` the verification's (``binaural_ssl.speech.verify.nbest_margin``; the
+        margin is +inf when no reading competes or there is no grammar path to weigh).
+        """
+        alternatives = [h for h in hypotheses if not self.is_domain_sentence(h)]
+        if grammar_path is None or not alternatives:
+            return None, math.inf
+        path = self.engine.best_path(mono, alternatives)
+        return path, nbest_margin(grammar_path, path)
 
     def is_domain_sentence(self, sentence: str | None) -> bool:
         """Return True when ``sentence`` is a whole domain sentence (normalised first)."""
@@ -347,7 +398,8 @@ class SpeechPipeline:
                gap: float | None = None, grammar_hypothesis: bool | None = None,
                reject_threshold: float | None = None,
                min_gap: float | str | None = DEFAULT,
-               phones: Sequence[str] | None = None) -> Decision:
+               phones: Sequence[str] | None = None, margin: float | None = None,
+               min_margin: float | str | None = DEFAULT) -> Decision:
         """
         Return the decision for an N-best list of texts plus the grammar decode's outcome.
 
@@ -358,12 +410,15 @@ class SpeechPipeline:
         (verification not run) passes. ``grammar_sentence=None`` means the decode did not run.
         ``phones`` (the phone loop's) join the N-best as DOCKS evidence (``DocksMatcher.match``).
         ``gap`` is the worst word's score under the rule ``min_gap`` belongs to
-        (``gap_rule``; ``binaural_ssl.speech.verify.worst_gap``).
+        (``gap_rule``; ``binaural_ssl.speech.verify.worst_gap``); ``margin`` the N-best margin
+        (``nbest_alternative``), tested against ``min_margin`` (``margin=None``: passes).
         """
         combine = self.grammar_hypothesis if grammar_hypothesis is None else grammar_hypothesis
         threshold = self.reject_threshold if reject_threshold is None else reject_threshold
         if isinstance(min_gap, str):
             min_gap = self.min_gap
+        if isinstance(min_margin, str):
+            min_margin = self.min_margin
         match = self.matcher.match(hypotheses, phones)
         candidate, distance, norm = match.sentence, match.distance, match.normalized_distance
         confidence = match.confidence
@@ -387,6 +442,9 @@ class SpeechPipeline:
         elif min_gap is not None and gap is not None and gap < min_gap:
             reason = (f'out of domain: grammar score gap {gap:.1f} < {min_gap:.1f} '
                       f'({self.gap_rule} rule, worst word against the phone loop)')
+        elif min_margin is not None and margin is not None and margin < min_margin:
+            reason = (f'out of domain: a general-LM reading outside the domain fits the audio '
+                      f'better (N-best margin {margin:.1f} < {min_margin:.1f})')
         return Decision(candidate, reason is None, distance, norm, confidence, reason,
                         match.sentence)
 
@@ -452,7 +510,8 @@ def recognize_file(path: str | Path, *, domain: list[str] | None = None,
                    min_gap: float | str | None = DEFAULT,
                    grammar_hypothesis: bool = True, phone_hypothesis: bool = True,
                    gap_rule: str = DEFAULT, azimuth_deg: float | None = None,
-                   ssl_model_path: str | Path | None = None) -> list[RecognitionResult]:
+                   ssl_model_path: str | Path | None = None,
+                   min_margin: float | str | None = DEFAULT) -> list[RecognitionResult]:
     """
     Recognize every utterance of a 2-channel audio file (any common rate).
 
@@ -471,6 +530,7 @@ def recognize_file(path: str | Path, *, domain: list[str] | None = None,
                               sample_rate_hz=rate, channel=channel, nbest=nbest,
                               reject_threshold=reject_threshold, min_gap=min_gap,
                               grammar_hypothesis=grammar_hypothesis,
-                              phone_hypothesis=phone_hypothesis, gap_rule=gap_rule)
+                              phone_hypothesis=phone_hypothesis, gap_rule=gap_rule,
+                              min_margin=min_margin)
     return recognize_audio(audio, sample_rate_hz=rate, pipeline=pipeline,
                            azimuth_deg=azimuth_deg, ssl_model_path=ssl_model_path)

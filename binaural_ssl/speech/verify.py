@@ -21,6 +21,16 @@ more. On the full benchmark's train voices it gave the lower false-accept rate a
 false-reject limit, also pooled over held-out train voices (each left out of the calibration
 in turn; README, "Rejection").
 
+A third test weighs the grammar's whole path against the recognizer's own N-best
+(``nbest_margin``): the general-LM hypotheses that are not domain sentences are decoded as a
+grammar of their own (``PocketSphinxEngine.best_path``), and the margin is the grammar path's
+acoustic score minus that best alternative's, over ``sqrt(frames)`` (the ``'sqrt_frames'``
+scaling). A near-miss such as "stop the music", forced onto "stop moving", loses to its own
+N-best reading "stop to music", while for a domain sentence the N-best's misreadings
+("ticket to read cup") fit the audio no better than the grammar's path does. The phone loop
+is no such competitor: it fits any speech better than words do. On the full benchmark the
+margin lowers the false-accept rate at every false-reject rate (README, "Rejection").
+
 The phone loop's phones are returned too: a domain-independent hypothesis in phoneme space
 that DOCKS uses beside the N-best (``binaural_ssl.speech.docks``).
 """
@@ -31,7 +41,8 @@ from pathlib import Path
 import threading
 
 from binaural_ssl.errors import ModelError, ParameterError
-from binaural_ssl.speech.engine import PocketSphinxConfig, PocketSphinxEngine
+from binaural_ssl.speech.engine import (decode_segments, PathScore, PocketSphinxConfig,
+                                        PocketSphinxEngine, to_pcm16)
 from binaural_ssl.speech.phonemes import PHONE_TO_CHAR
 import numpy as np
 import numpy.typing as npt
@@ -54,13 +65,15 @@ class Verification:
     ``gap`` is the worst segment's gap in nat per frame (the ``'per_frame'`` rule of
     ``worst_gap``; -inf when nothing could be scored); ``segment_gaps`` the ``(gap, frames)``
     of each segment, from which ``worst_gap`` scores any rule; ``phones`` are ARPAbet phones
-    without silences and fillers.
+    without silences and fillers; ``grammar_path`` the grammar decode's whole path
+    (``nbest_margin``; None when the grammar found no path).
     """
 
     grammar_sentence: str
     gap: float
     phones: tuple[str, ...] = ()
     segment_gaps: tuple[tuple[float, int], ...] = ()
+    grammar_path: PathScore | None = None
 
 
 class GrammarVerifier:
@@ -91,34 +104,31 @@ class GrammarVerifier:
                                             maxhmmpf=3000)
         self._lock = threading.Lock()
 
-    @staticmethod
-    def _segments(decoder, pcm: npt.NDArray[np.int16]) -> tuple[int, str, list]:
-        """Decode; return (frames, text, [(label, first frame, last frame, ln ascore)])."""
-        decoder.reinit_feat()
-        decoder.start_utt()
-        decoder.process_raw(pcm.tobytes(), full_utt=True)
-        decoder.end_utt()
-        hyp = decoder.hyp()
-        frames = max(int(decoder.n_frames()), 1)
-        if hyp is None:
-            return frames, '', []
-        # The binding returns scores as logmath.exp(score); a zero is an underflow.
-        segments = [(seg.word, int(seg.start_frame), int(seg.end_frame),
-                     math.log(seg.ascore) if seg.ascore > 0.0 else -math.inf)
-                    for seg in decoder.seg()]
-        return frames, ' '.join(hyp.hypstr.split()), segments
-
     def verify(self, mono: npt.NDArray) -> Verification:
         """Return the verification of a 16 kHz mono ``(n,)`` utterance (float or int16)."""
-        mono = np.asarray(mono)
-        if mono.dtype != np.int16:
-            mono = np.clip(np.round(mono * 32768.0), -32768, 32767).astype(np.int16)
+        pcm = to_pcm16(mono)
         with self._lock:
-            frames, sentence, words = self._segments(self._grammar._decoder, mono)
-            _, _, phone_segments = self._segments(self._phones, mono)
+            frames, sentence, words = decode_segments(self._grammar._decoder, pcm)
+            _, _, phone_segments = decode_segments(self._phones, pcm)
         phones = tuple(p for p, _, _, _ in phone_segments if p in PHONE_TO_CHAR)
         gaps = segment_gaps(words, phone_segments, frames)
-        return Verification(sentence, worst_gap(gaps, 'per_frame'), phones, gaps)
+        path = PathScore(sentence, float(sum(score for *_, score in words)), frames)
+        return Verification(sentence, worst_gap(gaps, 'per_frame'), phones, gaps,
+                            path if sentence else None)
+
+
+def nbest_margin(grammar_path: PathScore | None, alternative: PathScore | None) -> float:
+    """
+    Return the grammar path's acoustic score minus the best N-best alternative's, per sqrt frame.
+
+    In nat per sqrt(10 ms frame) (module docstring); +inf without an alternative (no N-best
+    reading outside the domain: nothing competes), -inf without a grammar path.
+    """
+    if alternative is None or not math.isfinite(alternative.score):
+        return math.inf
+    if grammar_path is None or not math.isfinite(grammar_path.score):
+        return -math.inf
+    return (grammar_path.score - alternative.score) / math.sqrt(max(grammar_path.frames, 1))
 
 
 def worst_gap(segment_gaps, rule: str) -> float:
