@@ -82,10 +82,11 @@ class FakeResult:
 class FakePipeline:
     """'Recognize' by amplitude; ``gate`` (an Event) blocks decoding until set."""
 
-    def __init__(self, *, domain, sample_rate_hz, channel, nbest, reject_threshold, min_gap):
+    def __init__(self, *, domain, sample_rate_hz, channel, nbest, reject_threshold, min_gap,
+                 min_margin):
         self.domain = domain
         self.channel = channel
-        self.thresholds = (reject_threshold, min_gap)
+        self.thresholds = (reject_threshold, min_gap, min_margin)
         self.gate = threading.Event()
         self.gate.set()
         self.entered = threading.Event()
@@ -206,11 +207,12 @@ def test_ssl_policy_passes_the_talker_azimuth(ros):
 
 
 def test_rejection_thresholds_reach_the_pipeline(ros):
-    """reject_threshold / min_gap default to NaN (the calibrated ones) and pass through."""
+    """The rejection thresholds default to NaN (the calibrated ones) and pass through."""
     _, _, pipeline = make_bridge(ros)
-    assert all(math.isnan(v) for v in pipeline.thresholds)
-    _, _, pipeline = make_bridge(ros, overrides=[('reject_threshold', 0.8), ('min_gap', -7.1)])
-    assert pipeline.thresholds == (0.8, -7.1)
+    assert len(pipeline.thresholds) == 3 and all(math.isnan(v) for v in pipeline.thresholds)
+    _, _, pipeline = make_bridge(ros, overrides=[('reject_threshold', 0.8), ('min_gap', -7.1),
+                                                 ('min_margin', -12.5)])
+    assert pipeline.thresholds == (0.8, -7.1, -12.5)
 
 
 def test_malformed_audio_is_counted_and_dropped(ros):
@@ -244,7 +246,8 @@ def test_unknown_channel_policy_is_refused():
 class SlowPipeline:
     """Take 1 s of CPU per utterance in pure Python, then accept it."""
 
-    def __init__(self, *, domain, sample_rate_hz, channel, nbest, reject_threshold, min_gap):
+    def __init__(self, *, domain, sample_rate_hz, channel, nbest, reject_threshold, min_gap,
+                 min_margin):
         self.domain = domain
 
     def recognize(self, audio, *, start_s, end_s, azimuth_deg=None, noise_floor=None):

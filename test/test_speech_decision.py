@@ -175,7 +175,7 @@ def test_sqrt_frames_rule_weighs_a_long_bad_word_over_a_short_one(rng):
 
     Per frame, a 5-frame word at -8 nat/frame is the worst and rejects (-8 < -6.06) while a
     60-frame word at -4 passes; by gap x sqrt(frames) the short one scores -8 * sqrt(5) =
-    -17.9 (above -27.70, accepted) and the long one -4 * sqrt(60) = -31.0 (rejected).
+    -17.9 (above -29.23, accepted) and the long one -4 * sqrt(60) = -31.0 (rejected).
     """
     short_bad, long_bad = [(-8.0, 5), (-1.0, 60)], [(-4.0, 60), (-1.0, 30)]
     assert worst_gap(short_bad, 'per_frame') == -8.0

@@ -63,11 +63,12 @@ def default_detector_factory(*, sample_rate_hz: int):
 
 def default_pipeline_factory(*, domain: list[str], sample_rate_hz: int, channel: str,
                              nbest: int, reject_threshold: float = math.nan,
-                             min_gap: float = math.nan):
+                             min_gap: float = math.nan, min_margin: float = math.nan):
     """
     Build the real ``SpeechPipeline`` (pocketsphinx + DOCKS matching).
 
-    A NaN ``reject_threshold`` or ``min_gap`` means the pipeline's calibrated default.
+    A NaN ``reject_threshold``, ``min_gap`` or ``min_margin`` means the pipeline's calibrated
+    default.
     """
     from binaural_ssl.speech import SpeechPipeline
     from binaural_ssl.speech.pipeline import DEFAULT
@@ -75,7 +76,8 @@ def default_pipeline_factory(*, domain: list[str], sample_rate_hz: int, channel:
     return SpeechPipeline(domain, sample_rate_hz=sample_rate_hz, channel=channel, nbest=nbest,
                           reject_threshold=None if math.isnan(reject_threshold)
                           else reject_threshold,
-                          min_gap=DEFAULT if math.isnan(min_gap) else min_gap)
+                          min_gap=DEFAULT if math.isnan(min_gap) else min_gap,
+                          min_margin=DEFAULT if math.isnan(min_margin) else min_margin)
 
 
 def result_status(result: dict) -> str:
@@ -272,6 +274,11 @@ class AsrBridgeNode(Node):
                 description='smallest accepted verification score of the worst word against '
                             'the phone loop (default mode: gap x sqrt(frames); pure DOCKS: nat '
                             'per frame); NaN = the calibrated default', read_only=True)),
+            ('min_margin', math.nan, ParameterDescriptor(
+                description="smallest accepted N-best margin: the grammar path's acoustic "
+                            'score minus that of the best general-LM reading outside the '
+                            'domain, per sqrt(frame); NaN = the calibrated default',
+                read_only=True)),
             ('azimuth_max_age_s', 3.0, ParameterDescriptor(
                 description='ssl channel: ignore /ssl/azimuth older than this before the '
                             'utterance end (s)')),
@@ -290,7 +297,8 @@ class AsrBridgeNode(Node):
         pipeline_kwargs = {'domain': domain, 'sample_rate_hz': ASR_RATE_HZ,
                            'channel': self.channel, 'nbest': value('nbest').value,
                            'reject_threshold': value('reject_threshold').value,
-                           'min_gap': value('min_gap').value}
+                           'min_gap': value('min_gap').value,
+                           'min_margin': value('min_margin').value}
         worker = value('worker').value
         self._lock = threading.Lock()
         if worker == 'process':

@@ -46,19 +46,20 @@ import numpy.typing as npt
 SILENCE_PEAK = 3e-5
 
 # Rejection defaults of the grammar-hypothesis mode: the general-LM N-best's normalised
-# phoneme distance to the grammar sentence, and the worst word's verification score, gap x
-# sqrt(frames) (GRAMMAR_GAP_RULE, nat per sqrt(frame)). Calibrated (lowest FAR at FRR <= 5 % of
-# correct choices) on the five train voices in the free field of `binaural-ssl benchmark asr
-# --full` (185 in-domain + 30 out-of-domain sentences): 0.8462 / -27.70, shipped as 0.85 /
-# -27.70 (no train distance lies between 0.8462 and 0.85; README, "Rejection"). Reverberation
-# lowers the score of right choices too: calibrated on the demo room's train renderings (RT60
-# 0.3 s, `benchmark asr --condition room --json`) it gives about 0.83 / -32.9.
+# phoneme distance to the grammar sentence, the worst word's verification score, gap x
+# sqrt(frames) (GRAMMAR_GAP_RULE, nat per sqrt(frame)), and the N-best margin (the grammar
+# path against the best general-LM reading outside the domain, nat per sqrt(frame);
+# ``binaural_ssl.speech.verify``). Calibrated jointly (lowest FAR at FRR <= 5 % of correct
+# choices) on the five train voices in the free field of `binaural-ssl benchmark asr --full`
+# (185 in-domain + 30 out-of-domain sentences): 0.8125 / -29.228 / -14.285, shipped as 0.8125
+# / -29.23 / -14.28 (the same train rates; README, "Rejection"). Without the margin the same
+# calibration gave 0.8462 / -27.70. Reverberation lowers the score of right choices too:
+# calibrated on the demo room's train renderings (RT60 0.3 s, `benchmark asr --condition room
+# --json`, distance and gap only) it gives about 0.83 / -32.9.
 GRAMMAR_GAP_RULE = 'sqrt_frames'
-GRAMMAR_REJECT_THRESHOLD = 0.85
-GRAMMAR_MIN_GAP = -27.70
-# Smallest accepted N-best margin (``binaural_ssl.speech.verify.nbest_margin``, nat per
-# sqrt(frame)) of the grammar-hypothesis mode; calibrated jointly with the two above.
-GRAMMAR_MIN_MARGIN = -14.32
+GRAMMAR_REJECT_THRESHOLD = 0.8125
+GRAMMAR_MIN_GAP = -29.23
+GRAMMAR_MIN_MARGIN = -14.28
 # The earlier rule of the grammar-hypothesis mode (gap_rule='per_frame': worst word's gap in
 # nat per frame) and its defaults, from `benchmark asr --sentences 48 --ood 16 --calib-voices
 # <all five train voices>` (0.800 / -6.06).
