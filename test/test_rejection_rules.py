@@ -69,7 +69,9 @@ def test_main_prints_table(tmp_path, capsys):
     path.write_text(json.dumps({'eval': EVAL, 'calibration': TRAIN}), encoding='utf-8')
     assert rejection_rules.main([str(path)]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert len(lines) == 2 + len(RULES)
+    # The table, a blank line, the bound's header and its one line (no margins stored).
+    assert len(lines) == 2 + len(RULES) + 3 and lines[2 + len(RULES)] == ''
+    assert lines[-1].startswith('  gap x sqrt(frames): ')
     row = '| worst word, gap x frames | 0.300 / -5.00 | 25.0 / 0.0 | 50.0 / 33.3 | 50.0 / 50.0 |'
     assert row in lines
 
@@ -104,5 +106,20 @@ def test_margin_row_rejects_what_the_gap_accepts(tmp_path, capsys):
     path.write_text(json.dumps({'eval': evaluation, 'calibration': train}), encoding='utf-8')
     assert rejection_rules.main([str(path)]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert len(lines) == 3 + len(RULES)
-    assert lines[-1].startswith('| worst word, gap x sqrt(frames) + N-best margin (default) |')
+    assert len(lines) == 3 + len(RULES) + 4
+    assert lines[2 + len(RULES)].startswith('| worst word, gap x sqrt(frames) + N-best margin '
+                                            '(default) |')
+    assert lines[-1].startswith('  gap x sqrt(frames) + N-best margin: ')
+
+
+def test_lowest_far_by_hand():
+    # Two in-domain (gaps 1, 3) and two out-of-domain (gaps 2, 4) at one distance: at FRR 0
+    # the lowest gap must stay (both out-of-domain accepted); rejecting one in-domain (FRR
+    # 50 %) lets a min score of 3 drop the out-of-domain 2 (FAR 50 %). Margins separate the
+    # out-of-domain 4 as well.
+    evidence = [(True, True, 0.1, 1.0), (True, True, 0.1, 3.0), (False, False, 0.1, 2.0),
+                (False, False, 0.1, 4.0)]
+    margins = [1.0, 1.0, 2.0, -1.0]
+    assert rejection_rules.lowest_far(evidence, margins, (0.0, 50.0)) == [100.0, 50.0]
+    assert rejection_rules.lowest_far(evidence, margins, (0.0, 50.0),
+                                      with_margin=True) == [50.0, 0.0]

@@ -15,7 +15,9 @@ Rules: the worst word's gap x frames ** p for p = 0 (the gap per frame, the earl
 0.5 (``'sqrt_frames'``), 0.75 and 1 (its total deficit in nat), and the second-worst word's
 gap per frame; when the records hold N-best margins (``nbest_margin``, written since the
 margin exists), also the package's rule: gap x sqrt(frames) plus the N-best margin test
-(``asr_table.calibrate_with_margin``).
+(``asr_table.calibrate_with_margin``). Below the table: the lowest FAR the eval decodes allow at
+a few false-reject limits, thresholds fitted to them (``lowest_far``), with and without the
+margin test.
 """
 
 import argparse
@@ -167,6 +169,59 @@ def load_records(path: str) -> tuple[list[dict], list[dict]]:
     return data['calibration'], data['eval']
 
 
+# False-reject limits (% of all in-domain renderings) of ``lowest_far``.
+FRR_LIMITS = (4.0, 5.0, 6.0, 7.0, 8.0)
+
+
+def lowest_far(evidence: list[tuple], margins, limits=FRR_LIMITS,
+               with_margin: bool = False) -> list[float]:
+    """
+    Return the lowest FAR (%) at FRR <= each limit (% of all in-domain) over all thresholds.
+
+    Every max distance of the evidence, every min margin just above an out-of-domain margin
+    (``with_margin``) and every min score are tried: a bound of what the rule can separate on
+    this evidence (thresholds fitted to it), not a calibrated result. 100 where no setting
+    meets a limit.
+    """
+    inside = np.array([e[0] for e in evidence], dtype=bool)
+    dist = np.array([e[2] for e in evidence], dtype=np.float64)
+    gap = np.array([e[3] for e in evidence], dtype=np.float64)
+    margins = np.asarray(margins, dtype=np.float64)
+    n_in, n_ood = max(int(inside.sum()), 1), max(int((~inside).sum()), 1)
+    candidates = [-np.inf]
+    if with_margin:
+        candidates += sorted({math.nextafter(float(m), math.inf) for m in margins[~inside]
+                              if abs(m) < 1e6})
+    best = np.full(len(limits), 100.0)
+    gaps = np.unique(gap)
+    for min_margin in candidates:
+        for max_d in np.unique(dist):
+            near = (dist <= max_d) & (margins >= min_margin)
+            in_gaps, ood_gaps = np.sort(gap[near & inside]), np.sort(gap[near & ~inside])
+            frr = 100.0 * (n_in - (in_gaps.size - np.searchsorted(in_gaps, gaps))) / n_in
+            far = 100.0 * (ood_gaps.size - np.searchsorted(ood_gaps, gaps)) / n_ood
+            for k, limit in enumerate(limits):
+                ok = frr <= limit
+                if ok.any():
+                    best[k] = min(best[k], float(far[ok].min()))
+    return [float(b) for b in best]
+
+
+def frontier_lines(evaluation: list[dict]) -> list[str]:
+    """Return the ``lowest_far`` lines of the eval records, without and with the margin."""
+    evidence, margins = rule_evidence(evaluation, MARGIN_RULE[1])
+    limits = ' / '.join(f'{limit:g}' for limit in FRR_LIMITS)
+    lines = [f'Eval voices, thresholds fitted to them (a bound, not a result): lowest FAR % at '
+             f'FRR <= {limits} % of all in-domain']
+    variants = [('gap x sqrt(frames)', False)]
+    if any(abs(m) < 1e6 for m in margins):
+        variants.append(('gap x sqrt(frames) + N-best margin', True))
+    for name, with_margin in variants:
+        far = lowest_far(evidence, margins, with_margin=with_margin)
+        lines.append(f'  {name}: ' + ' / '.join(f'{f:.1f}' for f in far))
+    return lines
+
+
 def table(train: list[dict], evaluation: list[dict]) -> list[str]:
     """Return the markdown table's lines, one row a rule of ``RULES``."""
     lines = ['| rule | thresholds (distance / score [/ margin]) | train FAR / FRR(ok) % | '
@@ -196,7 +251,7 @@ def main(argv: list[str] | None = None) -> int:
     except AuditionError as exc:
         print(f'rejection_rules: error: {exc}', file=sys.stderr)
         return 1
-    print('\n'.join(table(train, evaluation)))
+    print('\n'.join(table(train, evaluation) + [''] + frontier_lines(evaluation)))
     return 0
 
 

@@ -25,11 +25,12 @@ A third test weighs the grammar's whole path against the recognizer's own N-best
 (``nbest_margin``): the general-LM hypotheses that are not domain sentences are decoded as a
 grammar of their own (``PocketSphinxEngine.best_path``), and the margin is the grammar path's
 acoustic score minus that best alternative's, over ``sqrt(frames)`` (the ``'sqrt_frames'``
-scaling). A near-miss such as "stop the music", forced onto "stop moving", loses to its own
-N-best reading "stop to music", while for a domain sentence the N-best's misreadings
-("ticket to read cup") fit the audio no better than the grammar's path does. The phone loop
-is no such competitor: it fits any speech better than words do. On the full benchmark the
-margin lowers the false-accept rate at every false-reject rate (README, "Rejection").
+scaling). A near miss such as "stop the music" (flite_rms, clean), forced onto "stop moving",
+loses to its own N-best reading "stop to music", while for a domain sentence the N-best's
+misreadings ("ticket to read cup") fit the audio no better than the grammar's path does. The
+phone loop is no such competitor: it fits any speech better than words do. On the full
+benchmark the margin lowers the false-accept rate at every false-reject rate (README,
+"Rejection").
 
 The phone loop's phones are returned too: a domain-independent hypothesis in phoneme space
 that DOCKS uses beside the N-best (``binaural_ssl.speech.docks``).
