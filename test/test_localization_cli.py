@@ -109,11 +109,12 @@ def test_train_pose_flags_reach_the_recipe():
                                   '--room-position-jitter-m', '0.8',
                                   '--room-poses-per-angle', '6',
                                   '--room-default-pose-fraction', '0.25',
+                                  '--room-size-jitter', '0.2',
                                   '--no-room-keep-default-pose']))
     assert recipe.full_circle
     assert (recipe.room_yaw_range_deg, recipe.room_position_jitter_m) == (180.0, 0.8)
     assert (recipe.room_poses_per_angle, recipe.room_default_pose_fraction) == (6, 0.25)
-    assert recipe.room_keep_default_pose is False
+    assert recipe.room_keep_default_pose is False and recipe.room_size_jitter == 0.2
     assert _recipe(_train_args([])) == TrainingRecipe()
     assert _recipe(_train_args(['--room-keep-default-pose'])) == TrainingRecipe()
 

@@ -42,10 +42,29 @@ def test_room_poses_are_seeded_and_keep_the_source_in_the_room():
     assert same == room and yaw == 0.0
 
 
+def test_room_size_jitter_draws_other_boxes_and_moves_the_head_with_them():
+    """Posed renders scale length and width within +-jitter; the head moves with the box."""
+    recipe = TrainingRecipe(room_yaw_range_deg=0.0, room_position_jitter_m=0.0,
+                            room_size_jitter=0.3)
+    assert recipe.randomizes_room_pose
+    room = RoomConfig(rt60_s=0.4)
+    rng = np.random.default_rng(7)
+    rooms = [_room_pose(room, recipe, distance_m=1.6, rng=rng)[0] for _ in range(100)]
+    sizes = np.array([r.size_m for r in rooms])
+    ratio = sizes[:, :2] / np.array(room.size_m[:2])
+    # Never narrower than 2 x (1.6 m + 0.5 m): the shrunk width (5 m x 0.7) is raised to it.
+    assert np.all(sizes[:, :2] >= 4.2 - 1e-9) and np.all(ratio <= 1.3 + 1e-9)
+    assert np.all((ratio >= 0.7 - 1e-9) | (sizes[:, :2] == 4.2)) and np.ptp(ratio[:, 0]) > 0.3
+    assert np.all(sizes[:, 2] == room.size_m[2])
+    assert all(r.head_m == RoomConfig(rt60_s=0.4, size_m=r.size_m).head_m for r in rooms)
+    assert all(r.rt60_s == room.rt60_s for r in rooms)
+
+
 @pytest.mark.parametrize('field, value', [('room_poses_per_angle', 0),
                                           ('room_yaw_range_deg', 181.0),
                                           ('room_position_jitter_m', -0.1),
-                                          ('room_default_pose_fraction', 1.5)])
+                                          ('room_default_pose_fraction', 1.5),
+                                          ('room_size_jitter', 0.6)])
 def test_bad_pose_settings_are_rejected(field, value):
     """Out-of-range pose settings raise ParameterError naming the field."""
     with pytest.raises(ParameterError, match=field):

@@ -463,7 +463,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--conditions', nargs='+', default=list(CONDITIONS),
                         choices=list(BENCHMARK_CONDITIONS),
                         help=f'acoustic conditions (default: {" ".join(CONDITIONS)}; '
-                        f'{" and ".join(ABLATIONS)} take iCub-like apart)')
+                        'icub-room and icub-fan take iCub-like apart; *-room-b and '
+                        'icub-room-c are rooms the model was not trained in)')
     parser.add_argument('--model', default=None, help='SSL model file (default: shipped)')
     parser.add_argument('--baselines', nargs='*', default=['gcc_phat', 'srp_phat', 'normmusic'],
                         choices=['gcc_phat', 'srp_phat', 'normmusic'])

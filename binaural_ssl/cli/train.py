@@ -41,6 +41,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     poses.add_argument('--room-default-pose-fraction', type=float, default=None,
                        metavar='P', help='probability 0..1 that a posed render keeps the '
                                          'default pose (default 0)')
+    poses.add_argument('--room-size-jitter', type=float, default=None, metavar='F',
+                       help='posed renders also scale the room length and width by 1 +- F, '
+                            '0..0.5 (default 0: the default box only)')
     poses.add_argument('--room-keep-default-pose', action=argparse.BooleanOptionalAction,
                        default=None, help='also render each room entirely at the default '
                                           'pose (default: yes)')
@@ -63,7 +66,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 POSE_FLAGS = ('room_poses_per_angle', 'room_yaw_range_deg', 'room_position_jitter_m',
-              'room_default_pose_fraction', 'room_keep_default_pose')
+              'room_default_pose_fraction', 'room_size_jitter', 'room_keep_default_pose')
 """``TrainingRecipe`` fields set by the ``--room-*`` options of the same name."""
 
 

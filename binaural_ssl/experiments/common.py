@@ -37,6 +37,10 @@ class Condition:
         Speech level at the head (dB SPL).
     ego_noise_db_spl : float or None
         Fan ego noise level at the ears (dB SPL), None for a silent head.
+    room_size_m, head_position_m : tuple of float or None
+        The room's box and the head's centre (``RoomConfig``); None = the simulator's default
+        room, whose box the default training recipe renders too (with random head poses, and
+        once at this very pose).
 
     """
 
@@ -45,6 +49,8 @@ class Condition:
     rt60_s: float
     speech_db_spl: float
     ego_noise_db_spl: float | None
+    room_size_m: tuple[float, float, float] | None = None
+    head_position_m: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
         """Check the room and the levels are physically sensible."""
@@ -65,7 +71,11 @@ class Condition:
         """Return the simulator's ``RoomConfig`` (None for an anechoic condition)."""
         from binaural_ssl.sim.room import RoomConfig
 
-        return RoomConfig(rt60_s=self.rt60_s) if self.rt60_s > 0.0 else None
+        if self.rt60_s <= 0.0:
+            return None
+        geometry = {} if self.room_size_m is None else {'size_m': self.room_size_m,
+                                                        'head_position_m': self.head_position_m}
+        return RoomConfig(rt60_s=self.rt60_s, **geometry)
 
 
 CONDITIONS = {
@@ -87,8 +97,18 @@ ABLATIONS = {
                            'RT60 0.4 s)', 0.4, 80.0, None),
     'icub-fan': Condition('icub-fan', 'iCub-like fan without the room (fan 60 dB SPL, '
                           'speech 80 dB SPL, anechoic)', 0.0, 80.0, 60.0),
+    # The same conditions in rooms of other boxes than the default one, which the training
+    # recipe renders (even at the evaluation's pose): how the figures carry over to a room the
+    # model has never heard.
+    'soundman-room-b': Condition('soundman-room-b', 'Soundman-like in another room (7 x 4.5 x '
+                                 '3.2 m, RT60 0.25 s)', 0.25, 60.0, None, (7.0, 4.5, 3.2)),
+    'icub-room-b': Condition('icub-room-b', 'iCub-like in another room (7 x 4.5 x 3.2 m, '
+                             'RT60 0.4 s)', 0.4, 80.0, 60.0, (7.0, 4.5, 3.2)),
+    'icub-room-c': Condition('icub-room-c', 'iCub-like in another room (5 x 6 x 2.8 m, head at '
+                             '2.1, 2.4, 1.2 m, RT60 0.4 s)', 0.4, 80.0, 60.0, (5.0, 6.0, 2.8),
+                             (2.1, 2.4, 1.2)),
 }
-"""Conditions that take ``CONDITIONS['icub']`` apart, by name (not run by default)."""
+"""Conditions beyond ``CONDITIONS`` by name (SSL benchmark only, not run by default)."""
 
 
 def condition_in_room(name: str, rt60_s: float | None = None) -> Condition:

@@ -103,6 +103,10 @@ class TrainingRecipe:
     room_default_pose_fraction : float
         Probability (0..1) that a posed room render keeps the default pose instead (yaw 0,
         the room's default head position).
+    room_size_jitter : float
+        In a room, each posed render also scales the room's length and width by a factor
+        uniform in 1 +- this (0..0.5; 0 = the default box only; never narrower than twice the
+        source distance plus 1 m), so that the model hears other rooms than one box.
     room_keep_default_pose : bool
         With random poses, render each room condition twice: once entirely at the default
         pose (the data of a recipe without poses), once with the random poses.
@@ -139,6 +143,7 @@ class TrainingRecipe:
     room_yaw_range_deg: float = 90.0
     room_position_jitter_m: float = 0.5
     room_default_pose_fraction: float = 0.0
+    room_size_jitter: float = 0.0
     room_keep_default_pose: bool = True
     epochs: int = 80
     mlp_weight_decay: float = 3e-3
@@ -183,6 +188,9 @@ class TrainingRecipe:
         if not 0.0 <= self.room_default_pose_fraction <= 1.0:
             raise ParameterError(f'room_default_pose_fraction must be between 0 and 1, got '
                                  f'{self.room_default_pose_fraction}')
+        if not 0.0 <= self.room_size_jitter <= 0.5:
+            raise ParameterError(f'room_size_jitter must be between 0 and 0.5, got '
+                                 f'{self.room_size_jitter}')
         if not 0.0 <= self.room_position_jitter_m <= 3.0:
             raise ParameterError(f'room_position_jitter_m must be between 0 and 3 m, got '
                                  f'{self.room_position_jitter_m}')
@@ -191,7 +199,8 @@ class TrainingRecipe:
     def randomizes_room_pose(self) -> bool:
         """Return whether room renders draw a head yaw and position."""
         return (self.room_default_pose_fraction < 1.0
-                and (self.room_yaw_range_deg > 0.0 or self.room_position_jitter_m > 0.0))
+                and (self.room_yaw_range_deg > 0.0 or self.room_position_jitter_m > 0.0
+                     or self.room_size_jitter > 0.0))
 
     def angles_deg(self) -> npt.NDArray[np.float64]:
         """Return the trained azimuths (deg), ascending."""
@@ -320,6 +329,15 @@ def _room_pose(room, recipe: TrainingRecipe, *, distance_m: float,
     if fraction > 0.0 and rng.random() < fraction:
         return room, 0.0
     yaw = float(rng.uniform(-recipe.room_yaw_range_deg, recipe.room_yaw_range_deg))
+    if recipe.room_size_jitter > 0.0:
+        scale = rng.uniform(1.0 - recipe.room_size_jitter, 1.0 + recipe.room_size_jitter, 2)
+        x, y, z = room.size_m
+        # Wide enough for a source in any direction; the default head position follows the
+        # new box (RoomConfig.head_m).
+        smallest = 2.0 * (distance_m + 0.5)
+        room = replace(room, size_m=(max(smallest, float(x * scale[0])),
+                                     max(smallest, float(y * scale[1])), z),
+                       head_position_m=None)
     jitter = recipe.room_position_jitter_m
     if jitter <= 0.0:
         return room, yaw
