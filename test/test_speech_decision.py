@@ -432,3 +432,15 @@ def test_calibrate_with_margin_finds_the_margin_only_it_separates():
     assert max_d >= 0.3 and min_g <= 3.0
     # Margins that cannot help leave the two-threshold calibration (no margin test).
     assert calibrate_with_margin(evidence[:3], margins[:3], max_frr=0.0)[2] is None
+
+
+def test_infinite_margins_are_flagged_in_json():
+    """+-inf margins become +-1e6 in the result's JSON (no infinity in JSON), others rounded."""
+    from binaural_ssl.speech.pipeline import finite_or_flag, RecognitionResult
+
+    assert finite_or_flag(np.inf) == 1e6 and finite_or_flag(-np.inf) == -1e6
+    assert finite_or_flag(-3.5) == -3.5
+    for margin, shown in ((np.inf, 1e6), (-np.inf, -1e6), (-2.34567, -2.346), (None, None)):
+        result = RecognitionResult(start_s=0.0, end_s=1.0, sentence=None, channel='left',
+                                   margin=margin)
+        assert json.loads(json.dumps(result.to_dict()))['nbest_margin'] == shown

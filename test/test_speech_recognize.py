@@ -230,6 +230,8 @@ def test_best_path_scores_given_sentences_and_restores_the_search(pipeline, utte
     assert wrong is not None and wrong.score < path.score
     assert engine.best_path(mono, ['zzqxv blorft']) is None  # not in the dictionary
     assert engine.best_path(mono, []) is None
+    with pytest.raises(AudioFormatError, match='NaN'):
+        engine.best_path(np.full(1600, np.nan, np.float32), [said])
     assert [h.text for h in engine.decode(mono)] == before
 
 

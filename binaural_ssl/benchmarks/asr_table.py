@@ -119,6 +119,7 @@ def _run_item(item: tuple) -> dict:
     from binaural_ssl.sim.render import render_source
     from binaural_ssl.speech.channels import select_channel
     from binaural_ssl.speech.detector import UtteranceDetector
+    from binaural_ssl.speech.pipeline import finite_or_flag
 
     text, voice, in_domain, mono, rate, seed, options = item
     pipeline = _STATE['pipeline']
@@ -199,11 +200,6 @@ def _run_item(item: tuple) -> dict:
             'nbest_alternative': alternative.text if alternative else None,
         }
     return record
-
-
-def finite_or_flag(value: float) -> float:
-    """Return ``value``, or +-1e6 for an infinite one (JSON has no infinity)."""
-    return value if math.isfinite(value) else math.copysign(1e6, value)
 
 
 def _wer(reference: str, hypothesis: str) -> tuple[int, int]:

@@ -120,6 +120,25 @@ def decode_segments(decoder, pcm: npt.NDArray[np.int16]) -> tuple[int, str, list
     return frames, ' '.join(hyp.hypstr.split()), segments
 
 
+def engine_pcm(audio: npt.NDArray) -> npt.NDArray[np.int16]:
+    """
+    Return an engine's input as int16 samples, or raise ``AudioFormatError`` on bad input.
+
+    ``audio`` must be mono ``(n,)``, non-empty, float in [-1, 1] (finite) or int16.
+    """
+    audio = np.asarray(audio)
+    if audio.ndim != 1:
+        raise AudioFormatError(f'engine input must be mono (n,), got shape {audio.shape}')
+    if audio.size == 0:
+        raise AudioFormatError('engine input is empty')
+    if audio.dtype != np.int16:
+        if not np.issubdtype(audio.dtype, np.floating):
+            raise AudioFormatError(f'engine input must be float or int16, got {audio.dtype}')
+        if not np.all(np.isfinite(audio)):
+            raise AudioFormatError('engine input holds NaN or infinite samples')
+    return to_pcm16(audio)
+
+
 def to_pcm16(audio: npt.NDArray) -> npt.NDArray[np.int16]:
     """Return mono float audio in [-1, 1] (or int16) as int16 samples."""
     audio = np.asarray(audio)
@@ -144,17 +163,7 @@ class RecognizerEngine:
 
         ``audio`` is mono ``(n,)`` at ``sample_rate_hz``, float in [-1, 1] or int16.
         """
-        audio = np.asarray(audio)
-        if audio.ndim != 1:
-            raise AudioFormatError(f'engine input must be mono (n,), got shape {audio.shape}')
-        if audio.size == 0:
-            raise AudioFormatError('engine input is empty')
-        if audio.dtype != np.int16:
-            if not np.issubdtype(audio.dtype, np.floating):
-                raise AudioFormatError(f'engine input must be float or int16, got {audio.dtype}')
-            if not np.all(np.isfinite(audio)):
-                raise AudioFormatError('engine input holds NaN or infinite samples')
-        return self._decode(to_pcm16(audio))
+        return self._decode(engine_pcm(audio))
 
     def best_path(self, audio: npt.NDArray, sentences: list[str]) -> PathScore | None:
         """Return the best of ``sentences`` for an utterance with its score; None: cannot."""
@@ -309,10 +318,10 @@ class PocketSphinxEngine(RecognizerEngine):
         """
         from binaural_ssl.domain import normalize_sentence
 
+        pcm = engine_pcm(audio)
         sentences = list(dict.fromkeys(t for t in (normalize_sentence(s) for s in sentences) if t))
         if not sentences:
             return None
-        pcm = to_pcm16(audio)
         with self._lock:
             decoder = self._decoder
             own = decoder.current_search()

@@ -177,10 +177,14 @@ class RecognitionResult:
             'segment_gaps': [[round(g, 3), n] for g, n in self.segment_gaps],
             'docks_candidate': self.docks_sentence,
             'nbest_margin': (None if self.margin is None or math.isnan(self.margin)
-                             else round(self.margin, 3) if math.isfinite(self.margin)
-                             else (1e6 if self.margin > 0 else -1e6)),
+                             else round(finite_or_flag(self.margin), 3)),
             'nbest_alternative': self.alternative,
         }
+
+
+def finite_or_flag(value: float) -> float:
+    """Return ``value``, or +-1e6 for an infinite one (JSON has no infinity)."""
+    return value if math.isfinite(value) else math.copysign(1e6, value)
 
 
 def grammar_path_fails(grammar_hypothesis: bool, grammar_complete: bool) -> bool:
