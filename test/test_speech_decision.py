@@ -418,6 +418,12 @@ def test_recognize_weighs_only_readings_outside_the_domain():
     result = speech.recognize(audio)
     assert not result.accepted and 'N-best margin' in result.reason
     assert result.to_dict()['nbest_margin'] == pytest.approx(-4.0 / np.sqrt(40), abs=1e-3)
+    # Without a margin test the alternatives are not decoded at all.
+    untested = SpeechPipeline(DOMAIN, engine=engine, min_gap=-50.0, min_margin=None)
+    untested.verifier = FixedVerifier('turn left', [(-0.1, 40)])
+    engine.asked.clear()
+    result = untested.recognize(audio)
+    assert engine.asked == [] and result.margin is None and result.accepted
 
 
 def test_calibrate_with_margin_finds_the_margin_only_it_separates():

@@ -283,28 +283,46 @@ def margin_gated(evidence: list[tuple], margins: np.ndarray,
             for (i, ok, d, g), m in zip(evidence, margins)]
 
 
+def margin_candidates(evidence: list[tuple], margins: np.ndarray,
+                      decimals: int | None = 3) -> list[float]:
+    """
+    Return the min margins that each reject one more out-of-domain rendering, ascending.
+
+    Every margin of the out-of-domain renderings (rounded to ``decimals``; None: as they are),
+    moved just above itself; flagged margins (+-1e6: nothing competed) are left out.
+    """
+    ood = np.array([not e[0] for e in evidence], dtype=bool)
+    return sorted({math.nextafter(float(m) if decimals is None else round(float(m), decimals),
+                                  math.inf)
+                   for m in np.asarray(margins)[ood] if abs(m) < 1e6})
+
+
+def error_counts(rows: list[tuple[bool, bool, bool]]) -> tuple[int, int, int, int]:
+    """
+    Return the counts of ``acceptance`` rows that the error rates are made of.
+
+    ``(out-of-domain accepted, out-of-domain, correct in-domain rejected, correct in-domain)``.
+    """
+    return (sum(1 for i, _, a in rows if not i and a), sum(1 for i, _, _ in rows if not i),
+            sum(1 for i, ok, a in rows if i and ok and not a),
+            sum(1 for i, ok, _ in rows if i and ok))
+
+
 def calibrate_with_margin(evidence: list[tuple], margins: np.ndarray, *,
                           max_frr: float = 100.0 * MAX_FRR) -> tuple[float, float, float | None]:
     """
     Return ``(max distance, min gap, min margin)`` with the lowest FAR at FRR(ok) <= max_frr.
 
     ``calibrate`` on the evidence gated by each candidate margin (``margin_gated``: a rendering
-    below it fails as a failed verification does): every margin of the out-of-domain renderings
-    just above (3 decimals) and None (no margin test). Ties in FAR go to the lowest FRR(ok),
-    then to the lowest margin.
+    below it fails as a failed verification does): ``margin_candidates`` (3 decimals) and None
+    (no margin test). Ties in FAR go to the lowest FRR(ok), then to the lowest margin.
     """
-    ood = np.array([not e[0] for e in evidence], dtype=bool)
-    candidates = [None] + sorted({math.nextafter(round(float(m), 3), math.inf)
-                                  for m in margins[ood] if abs(m) < 1e6})
     best = None
-    for min_margin in candidates:
+    for min_margin in [None] + margin_candidates(evidence, margins):
         gated = margin_gated(evidence, margins, min_margin)
         max_d, min_g = calibrate(gated, max_frr=max_frr)
-        rows = acceptance(gated, max_d, min_g)
-        far = sum(a for i, _, a in rows if not i)
-        rejected_ok = sum(not a for i, ok, a in rows if i and ok)
-        n_ok = max(sum(1 for i, ok, _ in rows if i and ok), 1)
-        if 100.0 * rejected_ok / n_ok > max_frr:
+        far, _, rejected_ok, n_ok = error_counts(acceptance(gated, max_d, min_g))
+        if 100.0 * rejected_ok / max(n_ok, 1) > max_frr:
             continue
         if best is None or (far, rejected_ok) < best[0]:
             best = ((far, rejected_ok), max_d, min_g, min_margin)
@@ -781,9 +799,12 @@ def room_main(args: argparse.Namespace) -> int:
     # One decode pass with every piece of evidence; the decision rules are applied after
     # (gaps re-scored from segment_gaps by each mode's rule; the stored verification_gap stays
     # per frame, as in earlier --json files).
+    # The margin is computed where a pipeline tests it; the decisions below choose their own.
+    from binaural_ssl.speech.pipeline import GRAMMAR_MIN_MARGIN
+
     pipeline = SpeechPipeline(load_domain(), denoise=not args.no_denoise,
                               grammar_hypothesis=True, reject_threshold=1.0, min_gap=None,
-                              gap_rule='per_frame')
+                              gap_rule='per_frame', min_margin=GRAMMAR_MIN_MARGIN)
     evaluation = room_records(room_material(split='eval', n_ood=n_ood), pipeline=pipeline,
                               seed=args.seed, repeats=args.repeats, **options)
     calibration = room_records(room_material(split='train', n_ood=None, ood_offset=n_ood,
@@ -791,8 +812,7 @@ def room_main(args: argparse.Namespace) -> int:
                                pipeline=pipeline, seed=args.seed + 500, repeats=args.repeats,
                                **options)
     from binaural_ssl.speech.docks import DEFAULT_REJECT_THRESHOLD
-    from binaural_ssl.speech.pipeline import (GRAMMAR_MIN_GAP, GRAMMAR_MIN_MARGIN,
-                                              GRAMMAR_REJECT_THRESHOLD)
+    from binaural_ssl.speech.pipeline import GRAMMAR_MIN_GAP, GRAMMAR_REJECT_THRESHOLD
     from binaural_ssl.speech.verify import DEFAULT_MIN_GAP
 
     pooled = list(calibration)

@@ -28,8 +28,8 @@ from pathlib import Path
 import sys
 
 from binaural_ssl.benchmarks.asr_table import (
-    acceptance, calibrate, calibrate_with_margin, CONDITIONS, margin_gated, rendering_evidence,
-    rendering_margins)
+    acceptance, calibrate, calibrate_with_margin, CONDITIONS, error_counts, margin_candidates,
+    margin_gated, rendering_evidence, rendering_margins)
 from binaural_ssl.errors import AuditionError, DataFormatError
 from binaural_ssl.speech.verify import worst_gap, worst_scaled_gap
 import numpy as np
@@ -112,10 +112,8 @@ def fitted(evidence: list[tuple], margins: list[float],
 def counts(evidence: list[tuple], margins: list[float], max_distance: float, min_score: float,
            min_margin: float | None = None) -> Counts:
     """Count false accepts and rejected correct matches at one setting (``acceptance``)."""
-    rows = acceptance(margin_gated(evidence, margins, min_margin), max_distance, min_score)
-    return Counts(sum(1 for i, _, a in rows if not i and a), sum(1 for i, _, _ in rows if not i),
-                  sum(1 for i, ok, a in rows if i and ok and not a),
-                  sum(1 for i, ok, _ in rows if i and ok))
+    return Counts(*error_counts(acceptance(margin_gated(evidence, margins, min_margin),
+                                           max_distance, min_score)))
 
 
 def evaluate_rule(train: list[dict], evaluation: list[dict], score,
@@ -190,8 +188,7 @@ def lowest_far(evidence: list[tuple], margins, limits=FRR_LIMITS,
     n_in, n_ood = max(int(inside.sum()), 1), max(int((~inside).sum()), 1)
     candidates = [-np.inf]
     if with_margin:
-        candidates += sorted({math.nextafter(float(m), math.inf) for m in margins[~inside]
-                              if abs(m) < 1e6})
+        candidates += margin_candidates(evidence, margins, decimals=None)
     best = np.full(len(limits), 100.0)
     gaps = np.unique(gap)
     for min_margin in candidates:

@@ -33,7 +33,8 @@ from binaural_ssl.angles import angular_difference_deg, mirror_front_back_deg, P
 from binaural_ssl.audio import resample
 from binaural_ssl.errors import AuditionError, ModelError, ParameterError
 from binaural_ssl.experiments.common import (
-    ABLATIONS, CONDITIONS, model_training_material, OUT_DIR, Progress, write_csv, write_json)
+    CONDITIONS, EXTRA_CONDITIONS, model_training_material, OUT_DIR, Progress, write_csv,
+    write_json)
 import numpy as np
 import numpy.typing as npt
 
@@ -51,8 +52,9 @@ LEAD_S = 1.0
 stream does, so that activity gates can learn the noise floor (those windows are not scored)."""
 CHUNK_FRAMES = 1024
 """The Localizer is fed in chunks of this size, as the node receives /audio/stereo."""
-BENCHMARK_CONDITIONS = {**CONDITIONS, **ABLATIONS}
-"""What ``--conditions`` may name: the three conditions (the default) and the ablations."""
+BENCHMARK_CONDITIONS = {**CONDITIONS, **EXTRA_CONDITIONS}
+"""What ``--conditions`` may name: the three conditions (the default), the ablations and the
+unseen rooms."""
 
 
 @dataclass

@@ -90,7 +90,7 @@ CONDITIONS = {
 }
 """The evaluation conditions by name."""
 
-ABLATIONS = {
+EXTRA_CONDITIONS = {
     # The iCub-like condition with one of its two impairments removed (SSL benchmark only):
     # which of them, or their sum, makes its off-grid error.
     'icub-room': Condition('icub-room', 'iCub-like room without the fan (speech 80 dB SPL, '

@@ -255,9 +255,9 @@ class SpeechPipeline:
     min_margin
         Reject when the grammar decode's path fits the audio worse than the best general-LM
         reading outside the domain by more than this allows (``nbest_margin`` of
-        ``binaural_ssl.speech.verify``; the margin is computed whenever the grammar decode
-        runs); ``None`` switches the test off; ``'default'`` = ``default_min_margin`` of the
-        mode and ``gap_rule`` (pure DOCKS has none).
+        ``binaural_ssl.speech.verify``; it costs one more small decode, run only when this is
+        set and the grammar decode runs); ``None`` switches the test off; ``'default'`` =
+        ``default_min_margin`` of the mode and ``gap_rule`` (pure DOCKS has none).
 
     """
 
@@ -361,8 +361,9 @@ class SpeechPipeline:
             grammar_sentence = verification.grammar_sentence
             phones, segment_gaps = verification.phones, verification.segment_gaps
             gap = worst_gap(segment_gaps, self.gap_rule)
-            path, margin = self.nbest_alternative(mono, texts, verification.grammar_path)
-            alternative = path.text if path is not None else None
+            if self.min_margin is not None:
+                path, margin = self.nbest_alternative(mono, texts, verification.grammar_path)
+                alternative = path.text if path is not None else None
         decision = self.decide(texts, grammar_sentence=grammar_sentence, gap=gap,
                                phones=phones if self.phone_hypothesis else None,
                                margin=margin)
