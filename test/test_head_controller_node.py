@@ -91,15 +91,30 @@ class Probe:
                                       (self.joints, self.azimuth, self.goal)))
         assert wait_until(lambda: self.node.count_subscribers(
             '/head_controller/joint_trajectory') > 0)
+        # Discovery is not symmetric: the node's readers must have matched the probe's writers
+        # too, or the first (best-effort) joint states are lost.
+        assert wait_until(lambda: all(sub.get_publisher_count() > 0 for sub in
+                                      self.node.subscriptions))
 
     def hold_yaw(self, yaw_deg, *, from_s, to_s, step_s=0.02):
-        """Publish a constant yaw from ``from_s`` to ``to_s`` and wait until it arrived."""
+        """
+        Publish a constant yaw from ``from_s`` to ``to_s`` and wait until it arrived.
+
+        /joint_states is best effort: the last sample is sent again until the node has it.
+        """
         t = from_s
         while t <= to_s + 1e-9:
             self.joints.publish(joint_state(t, yaw_deg))
             t += step_s
-        assert wait_until(lambda: self.node.history.latest() is not None
-                          and self.node.history.latest()[0] >= to_s - 1e-6)
+
+        def arrived():
+            latest = self.node.history.latest()
+            return latest is not None and latest[0] >= to_s - 1e-6
+        for _ in range(10):
+            if wait_until(arrived, 1.0):
+                return
+            self.joints.publish(joint_state(to_s, yaw_deg))
+        assert arrived()
 
     def last_target_deg(self):
         """Return the position of the latest trajectory (deg)."""

@@ -115,7 +115,9 @@ def probe_yaw_at(probe, t):
 
 def test_listen_presents_the_left_ear_and_reacquires(ros_harness, node_processes):
     """Listen mode, left ear: talker at +50 deg off the nose; re-acquired when it moves."""
-    per_speaker = 3
+    # Four sentences (about 7 s) per loudspeaker: acquiring, then presenting the ear, takes
+    # two moves, each followed by a fresh window; a busy machine may delay both by seconds.
+    per_speaker = 4
     offset_deg = 50.0
     probe = LoopProbe(ros_harness)
     procs = start_loop(node_processes, mode='listen', room={

@@ -149,15 +149,23 @@ def explained(probe: LoopProbe, processes: dict):
         raise AssertionError(f'{exc}\n{probe.report(t0, processes)}') from exc
 
 
+# What each loop node prints once it is up: the room starts playing only after all three, so
+# that on a busy machine the first talker is not heard while the others still import torch.
+READY_LINES = {'neck': ' deg/s, ', 'ssl': 'listening on /audio/stereo',
+               'controller': 'listening offset'}
+
+
 def start_loop(node_processes, *, mode='track', room=None, controller=None, neck=None,
                ssl=None):
-    """Start mock neck, virtual room, ssl_node and head controller; return them by name."""
+    """Start mock neck, ssl_node and head controller, then the virtual room; return them."""
     procs = {}
     procs['neck'] = node_processes('mock_neck_node', params=dict(neck or {}))
-    procs['room'] = node_processes('virtual_room_node', params=dict(
-        {'min_subscribers': 1, 'start_delay_s': 1.0, 'gap_s': 1.0, 'rt60_s': RT60_S},
-        **(room or {})))
     procs['ssl'] = node_processes('ssl_node', params=ssl_params(**(ssl or {})))
     procs['controller'] = node_processes('head_controller_node', params=dict(
         {'mode': mode, 'max_std_deg': MAX_STD_DEG}, **(controller or {})))
+    for name, line in READY_LINES.items():
+        procs[name].wait_for_output(line, 60.0)
+    procs['room'] = node_processes('virtual_room_node', params=dict(
+        {'min_subscribers': 1, 'start_delay_s': 1.0, 'gap_s': 1.0, 'rt60_s': RT60_S},
+        **(room or {})))
     return procs
