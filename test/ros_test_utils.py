@@ -12,7 +12,7 @@ Shared helpers for tests that talk DDS: a private domain, waiting, processes, in
 - ``RosHarness`` and the fixtures ``ros_domain``, ``ros_harness``, ``ros``, ``node_processes``: a
   private rclpy ``Context`` with an executor spinning in a thread, shut down and joined at
   teardown. In-process node tests ``add()`` the nodes under test and use its ``probe`` node
-  (``collect()``, ``now_s()``).
+  (``collect()``, ``publisher()``, ``now_s()``).
 
 Import the fixtures into a test module with
 ``ros_harness = ros_test_utils.ros_harness`` or ``ros = ros_test_utils.ros`` (and
@@ -228,6 +228,21 @@ class RosHarness:
         received = []
         self.probe.create_subscription(msg_type, topic, received.append, qos)
         return received
+
+    def publisher(self, msg_type, topic: str, qos=10):
+        """
+        Return a probe publisher of ``topic`` once both ends of every match are up.
+
+        Discovery is not symmetric: the probe's writer may see a node's reader before that
+        reader has matched the writer, and best-effort samples sent in between are lost.
+        """
+        pub = self.probe.create_publisher(msg_type, topic, qos)
+        readers = [sub for node in self.nodes if node is not self.probe
+                   for sub in node.subscriptions if sub.topic_name == pub.topic_name]
+        assert wait_until(lambda: pub.get_subscription_count() > 0
+                          and all(sub.get_publisher_count() > 0 for sub in readers)), \
+            f'no subscriber matched the probe on {topic}'
+        return pub
 
     def now_s(self) -> float:
         """Return the probe's clock in seconds."""

@@ -139,9 +139,7 @@ def speak(pub, amplitude, *, chunks=8, chunk=1024):
 
 def publisher(ros, msg_type, topic):
     """Return a probe publisher once the bridge has subscribed."""
-    pub = ros.probe.create_publisher(msg_type, topic, 50)
-    assert wait_until(lambda: pub.get_subscription_count() > 0)
-    return pub
+    return ros.publisher(msg_type, topic, 50)
 
 
 def test_every_utterance_gets_a_result_and_accepted_ones_a_sentence(ros):

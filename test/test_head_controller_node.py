@@ -79,22 +79,15 @@ class Probe:
     def __init__(self, ros, node):
         self.ros = ros
         self.node = node
-        p = ros.probe
-        self.joints = p.create_publisher(JointState, '/joint_states', 10)
-        self.azimuth = p.create_publisher(PoseWithCovarianceStamped, '/ssl/azimuth', 10)
-        self.goal = p.create_publisher(PoseStamped, '/head/goal', 10)
+        self.joints = ros.publisher(JointState, '/joint_states')
+        self.azimuth = ros.publisher(PoseWithCovarianceStamped, '/ssl/azimuth')
+        self.goal = ros.publisher(PoseStamped, '/head/goal')
         self.trajectories = ros.collect(JointTrajectory, '/head_controller/joint_trajectory')
         qos = rclpy.qos.QoSProfile(depth=1,
                                    durability=rclpy.qos.DurabilityPolicy.TRANSIENT_LOCAL)
         self.statuses = ros.collect(String, '/head_controller/status', qos)
-        assert wait_until(lambda: all(pub.get_subscription_count() > 0 for pub in
-                                      (self.joints, self.azimuth, self.goal)))
         assert wait_until(lambda: self.node.count_subscribers(
             '/head_controller/joint_trajectory') > 0)
-        # Discovery is not symmetric: the node's readers must have matched the probe's writers
-        # too, or the first (best-effort) joint states are lost.
-        assert wait_until(lambda: all(sub.get_publisher_count() > 0 for sub in
-                                      self.node.subscriptions))
 
     def hold_yaw(self, yaw_deg, *, from_s, to_s, step_s=0.02):
         """

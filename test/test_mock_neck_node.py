@@ -37,8 +37,7 @@ def start(ros, **overrides):
     params = [Parameter(k, value=v) for k, v in overrides.items()]
     node = ros.add(MockNeckNode(context=ros.context, parameter_overrides=params))
     states = ros.collect(JointState, '/joint_states')
-    pub = ros.probe.create_publisher(JointTrajectory, '/head_controller/joint_trajectory', 5)
-    assert wait_until(lambda: pub.get_subscription_count() > 0)
+    pub = ros.publisher(JointTrajectory, '/head_controller/joint_trajectory', 5)
     return node, pub, states
 
 

@@ -96,9 +96,7 @@ def make_node(ros, *, overrides=(), azimuth_deg=30.0, model_rate_hz=16000):
 
 def audio_publisher(ros):
     """Return a publisher of /audio/stereo on the probe, once the node has subscribed."""
-    pub = ros.probe.create_publisher(Int16MultiArray, '/audio/stereo', 50)
-    assert wait_until(lambda: pub.get_subscription_count() > 0)
-    return pub
+    return ros.publisher(Int16MultiArray, '/audio/stereo', 50)
 
 
 def tone(frames, *, rate=16000, amplitude=0.3):
@@ -160,12 +158,10 @@ def test_posterior_label_round_trip():
 def test_publishes_pose_posterior_and_stamp_from_the_audio_clock(ros):
     """Sim time from 100 s: windows are stamped anchor + t_end, orientation = yaw about z."""
     node, built = make_node(ros, overrides=[('use_sim_time', True)], azimuth_deg=30.0)
-    clock_pub = ros.probe.create_publisher(Clock, '/clock', 10)
-    assert wait_until(lambda: clock_pub.get_subscription_count() > 0)
+    clock_pub = ros.publisher(Clock, '/clock')
     poses = ros.collect(PoseWithCovarianceStamped, '/ssl/azimuth')
     posteriors = ros.collect(Float32MultiArray, '/ssl/posterior')
     pub = audio_publisher(ros)
-    assert wait_until(lambda: pub.get_subscription_count() > 0)
     audio = tone(16000)                          # 1 s: windows end at 0.5, 0.75, 1.0 s
     for k, start in enumerate(range(0, 16000, 1000)):
         # Each 62.5 ms chunk arrives as it ends: the sim clock at 100 s + its end.

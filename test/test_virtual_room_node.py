@@ -85,8 +85,7 @@ def test_node_publishes_chunks_truth_and_follows_the_head_yaw(ros):
     node = ros.add(VirtualRoomNode(
         renderer_factory=factory, source_loader=lambda sentences, voices: SOURCES,
         context=ros.context, parameter_overrides=[Parameter(n, value=v) for n, v in overrides]))
-    joint_pub = ros.probe.create_publisher(JointState, '/joint_states', 10)
-    assert wait_until(lambda: joint_pub.get_subscription_count() > 0)
+    joint_pub = ros.publisher(JointState, '/joint_states')
     joint_pub.publish(JointState(name=['neck_yaw'], position=[math.radians(-30.0)]))
     assert wait_until(lambda: node.joint_states == 1)
     audio = ros.collect(Int16MultiArray, '/audio/stereo')
