@@ -18,7 +18,7 @@ import time
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64, String
+from std_msgs.msg import Float64, Int16MultiArray, String
 from trajectory_msgs.msg import JointTrajectory
 
 RELIABLE = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
@@ -75,10 +75,19 @@ class LoopProbe:
             self.talker, lambda m: math.degrees(m.data)), TRUTH)
         node.create_subscription(String, '/scene/utterance',
                                  self._add(self.utterances, lambda m: m.data), TRUTH)
+        # The room starts once this reader and the SSL node's have matched (start_loop): the
+        # probe has discovered the room before the first sentence, so the receipt time of
+        # /scene/utterance is when the sentence started, not when a late match delivered it.
+        self.audio_chunks = 0
+        node.create_subscription(Int16MultiArray, '/audio/stereo', self._count_chunk,
+                                 BEST_EFFORT)
         node.create_subscription(JointTrajectory, '/head_controller/joint_trajectory',
                                  self._add(self.trajectories,
                                            lambda m: math.degrees(m.points[0].positions[0])),
                                  RELIABLE)
+
+    def _count_chunk(self, _msg):
+        self.audio_chunks += 1
 
     def _add(self, target, convert):
         def callback(msg):
@@ -157,7 +166,11 @@ READY_LINES = {'neck': ' deg/s, ', 'ssl': 'listening on /audio/stereo',
 
 def start_loop(node_processes, *, mode='track', room=None, controller=None, neck=None,
                ssl=None):
-    """Start mock neck, ssl_node and head controller, then the virtual room; return them."""
+    """
+    Start mock neck, ssl_node and head controller, then the virtual room; return them.
+
+    The room plays once the SSL node and a ``LoopProbe`` (create it first) listen to it.
+    """
     procs = {}
     procs['neck'] = node_processes('mock_neck_node', params=dict(neck or {}))
     procs['ssl'] = node_processes('ssl_node', params=ssl_params(**(ssl or {})))
@@ -166,6 +179,6 @@ def start_loop(node_processes, *, mode='track', room=None, controller=None, neck
     for name, line in READY_LINES.items():
         procs[name].wait_for_output(line, 60.0)
     procs['room'] = node_processes('virtual_room_node', params=dict(
-        {'min_subscribers': 1, 'start_delay_s': 1.0, 'gap_s': 1.0, 'rt60_s': RT60_S},
+        {'min_subscribers': 2, 'start_delay_s': 1.0, 'gap_s': 1.0, 'rt60_s': RT60_S},
         **(room or {})))
     return procs
