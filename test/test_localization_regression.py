@@ -4,7 +4,7 @@ from dataclasses import replace
 import json
 
 from binaural_ssl.benchmarks.ssl_benchmark import score_rows
-from binaural_ssl.errors import ModelError
+from binaural_ssl.errors import ModelError, ParameterError
 from binaural_ssl.localization import load_model, Localizer, LocalizerConfig
 from binaural_ssl.localization.features import FeatureSpec
 from binaural_ssl.localization.mlp import (
@@ -37,6 +37,24 @@ def test_regressor_learns_a_continuous_azimuth():
     error = np.abs(Regressor(weights).azimuth_deg(test_features) - test)
     assert np.mean(error) < 2.0          # a 15-degree grid, resolved to under 2 degrees
     assert weights.span_deg == 60.0 and weights.w1.shape == (64, 13)
+
+
+def test_averaged_heads_are_one_wider_head():
+    """Three heads from seeds 5, 6, 7 stored as one: its answer is the mean of theirs."""
+    rng = np.random.default_rng(4)
+    azimuth = rng.uniform(-60.0, 60.0, 400)
+    features = np.stack([np.sin(np.radians(azimuth)), np.cos(np.radians(azimuth)),
+                         rng.standard_normal(400)], axis=1).astype(np.float32)
+    merged = train_regressor(features, azimuth, seed=5, span_deg=60.0, epochs=3, n_hidden=8,
+                             n_heads=3)
+    singles = [train_regressor(features, azimuth, seed=seed, span_deg=60.0, epochs=3,
+                               n_hidden=8) for seed in (5, 6, 7)]
+    assert merged.w1.shape == (24, 3) and merged.w2.shape == (1, 24) and merged.b2.shape == (1,)
+    mean = np.mean([Regressor(w).azimuth_deg(features) for w in singles], axis=0)
+    np.testing.assert_allclose(Regressor(merged).azimuth_deg(features), mean, atol=1e-3)
+    assert np.ptp([Regressor(w).azimuth_deg(features[:1])[0] for w in singles]) > 1e-3
+    with pytest.raises(ParameterError, match='n_heads must be between 1 and 20'):
+        train_regressor(features, azimuth, seed=5, span_deg=60.0, n_heads=0)
 
 
 def test_regression_features_join_the_input_and_the_posterior():

@@ -148,6 +148,7 @@ def run(args: argparse.Namespace) -> int:
                       mlp_weight_decay=recipe.mlp_weight_decay,
                       regression_span_deg=recipe.regression_span_deg,
                       regression_epochs=recipe.regression_epochs,
+                      regression_heads=recipe.regression_heads,
                       metadata=meta, progress=_progress)
     elapsed = time.monotonic() - started
     model.metadata['training_time_s'] = round(elapsed, 1)

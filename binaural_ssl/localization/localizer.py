@@ -70,7 +70,10 @@ class LocalizerConfig:
         when it has one (with the MLP only); False always interpolates the posterior.
     regression_min_confidence : float
         The regression head is used only for windows whose own posterior peak (Eq. 10) is at
-        least this (0..1): on a flat posterior the head is unreliable too.
+        least this (0..1): on a flat posterior the head is unreliable too. 0.6, not 0.7: a
+        talker between two bins splits the posterior, and at 0.7 the head served only a
+        third of the off-grid windows within 40 deg (iCub-like off-grid error 2.55 -> 2.31
+        deg with the same head, Soundman-like 1.51 -> 1.27, one grid window of 228 lost).
     ambiguity_ratio : float
         Full-circle models: flag front/back ambiguity when the posterior mass around the
         mirror direction is at least this fraction of the mass around the estimate.
@@ -90,7 +93,7 @@ class LocalizerConfig:
     tracking_jump_probability: float = 0.05
     use_mlp: bool = True
     use_regression: bool = True
-    regression_min_confidence: float = 0.7
+    regression_min_confidence: float = 0.6
     ambiguity_ratio: float = 0.5
     device: str = 'cpu'
 

@@ -191,10 +191,15 @@ def train_mlp(inputs: npt.NDArray[np.floating], targets: npt.NDArray[np.floating
 def train_regressor(features: npt.NDArray[np.floating], azimuths_deg: npt.NDArray[np.floating],
                     *, seed: int, span_deg: float, n_hidden: int = 64, epochs: int = 40,
                     batch_size: int = 128, learning_rate: float = 2e-3,
-                    weight_decay: float = 1e-2, device: str = 'cpu',
+                    weight_decay: float = 1e-2, n_heads: int = 1, device: str = 'cpu',
                     progress: Callable[[str], None] | None = None) -> RegressionWeights:
     """
     Train the regression head on windows with a known continuous azimuth.
+
+    With ``n_heads > 1`` that many heads are trained from seeds ``seed, seed + 1, ...`` and
+    averaged. All share the input standardization, so their mean is itself one net of the
+    same kind, with ``n_heads * n_hidden`` hidden units and output weights divided by
+    ``n_heads``: the model file and the localizer see one head.
 
     Parameters
     ----------
@@ -208,6 +213,8 @@ def train_regressor(features: npt.NDArray[np.floating], azimuths_deg: npt.NDArra
         Azimuth range the windows were chosen from (stored with the head; sets the scale).
     n_hidden, epochs, batch_size, learning_rate, weight_decay, device, progress : optional
         As ``train_mlp``; the loss is the Huber loss (1 deg) of the azimuth in degrees.
+    n_heads : int
+        Heads averaged (1..20).
 
     Returns
     -------
@@ -222,13 +229,23 @@ def train_regressor(features: npt.NDArray[np.floating], azimuths_deg: npt.NDArra
     def report(torch, out, y):
         return f'train MAE {float((out - y).abs().mean()) * scale:.2f} deg'
 
+    if not 1 <= n_heads <= 20:
+        raise ParameterError(f'n_heads must be between 1 and 20, got {n_heads}')
     x = np.asarray(features, dtype=np.float32)
     y = (np.asarray(azimuths_deg, dtype=np.float32) / scale).reshape(-1, 1)
-    mean, std, arrays = _fit(x, y, loss, report, n_hidden=n_hidden, seed=seed, epochs=epochs,
-                             batch_size=batch_size, learning_rate=learning_rate,
-                             weight_decay=weight_decay, device=device, progress=progress,
-                             what='regression head')
-    return RegressionWeights(mean, std, *arrays, scale_deg=scale, span_deg=float(span_deg))
+    heads = []
+    for k in range(n_heads):
+        mean, std, arrays = _fit(
+            x, y, loss, report, n_hidden=n_hidden, seed=seed + k, epochs=epochs,
+            batch_size=batch_size, learning_rate=learning_rate, weight_decay=weight_decay,
+            device=device, progress=progress,
+            what='regression head' + (f' {k + 1}/{n_heads}' if n_heads > 1 else ''))
+        heads.append(arrays)
+    w1, b1, w2, b2 = (np.concatenate([h[i] for h in heads], axis=-1 if i == 2 else 0)
+                      for i in range(4))
+    return RegressionWeights(mean, std, w1, b1, w2 / n_heads,
+                             (b2.reshape(n_heads, -1).mean(axis=0)).astype(np.float32),
+                             scale_deg=scale, span_deg=float(span_deg))
 
 
 def _fit(x, y, loss, report, *, n_hidden, seed, epochs, batch_size, learning_rate,

@@ -122,6 +122,12 @@ class TrainingRecipe:
         ``regression_within_deg`` (45 deg) so that the head is not biased at the edges.
     regression_epochs : int
         Training epochs of the regression head.
+    regression_heads : int
+        Regression heads trained from consecutive seeds and averaged (1..20; stored as one
+        wider head). Five instead of one, with ``LocalizerConfig.regression_min_confidence``
+        0.6, lowered the iCub-like off-grid error within 40 deg from 2.55 to 2.2 deg on the
+        benchmark's full set and from 2.33 to 2.26 deg on a second rendering (seed 7):
+        single heads from different seeds scatter by about 0.1 deg there.
     seed : int
         Seed of every random choice (rendering, initialization, batch order).
 
@@ -149,6 +155,7 @@ class TrainingRecipe:
     mlp_weight_decay: float = 3e-3
     regression_span_deg: float = 60.0
     regression_epochs: int = 40
+    regression_heads: int = 5
     seed: int = 2018
 
     def __post_init__(self) -> None:
@@ -174,6 +181,9 @@ class TrainingRecipe:
         if not (self.regression_span_deg == 0.0 or 10.0 <= self.regression_span_deg <= 90.0):
             raise ParameterError(f'regression_span_deg must be 0 or between 10 and 90 deg, '
                                  f'got {self.regression_span_deg}')
+        if not 1 <= self.regression_heads <= 20:
+            raise ParameterError(f'regression_heads must be between 1 and 20, got '
+                                 f'{self.regression_heads}')
         if not 1 <= self.regression_epochs <= 10000:
             raise ParameterError(f'regression_epochs must be between 1 and 10000, got '
                                  f'{self.regression_epochs}')
@@ -593,7 +603,7 @@ def _fit_ic_gain(s_ic: npt.NDArray[np.float64], labels: npt.NDArray[np.intp]) ->
 def fit_model(data: Dataset, *, ic_config: ICConfig | None = None, softmax_gain: float = 1.0,
               epochs: int = 80, seed: int = 2018, device: str = 'cpu',
               mlp_weight_decay: float = 3e-3, regression_span_deg: float = 60.0,
-              regression_epochs: int = 40,
+              regression_epochs: int = 40, regression_heads: int = 1,
               metadata: dict | None = None, progress: Progress = _quiet) -> SSLModel:
     """
     Fit the IC weights (Eqs. 2-8), the MLP (Eqs. 9-10) and the regression head; return the model.
@@ -608,7 +618,7 @@ def fit_model(data: Dataset, *, ic_config: ICConfig | None = None, softmax_gain:
         Gain inside Eq. (9).
     epochs, seed, device, mlp_weight_decay : optional
         MLP training.
-    regression_span_deg, regression_epochs : optional
+    regression_span_deg, regression_epochs, regression_heads : optional
         The regression head (see ``TrainingRecipe``); it is trained only when the data hold
         windows of off-grid sources within the span (``regression_data``), else the model
         has none and the localizer interpolates the posterior.
@@ -645,7 +655,8 @@ def fit_model(data: Dataset, *, ic_config: ICConfig | None = None, softmax_gain:
         features = regression_features(inputs[chosen], post[chosen])
         regression = train_regressor(features, data.azimuths_deg[chosen], seed=seed,
                                      span_deg=regression_span_deg, epochs=regression_epochs,
-                                     device=device, progress=progress)
+                                     n_heads=regression_heads, device=device,
+                                     progress=progress)
         fitted = Regressor(regression).azimuth_deg(features)
         reg_figures = {'regression_train_mae_deg': float(np.mean(
             np.abs(fitted - data.azimuths_deg[chosen]))),
