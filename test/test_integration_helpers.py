@@ -4,8 +4,8 @@ Helpers shared by the node integration tests (no tests here).
 ``LoopProbe`` records, with receipt times, what the closed loop publishes: head controller
 status, neck yaw, SSL estimates, ground truth and trajectories. ``ssl_params`` selects the SSL
 model (the shipped default; ``BINAURAL_SSL_TEST_MODEL`` may point elsewhere while a model is
-being trained). ``start_loop`` starts mock neck, virtual room, SSL node and head controller as
-separate processes on the private domain.
+being trained). ``start_loop`` starts mock neck, SSL node and head controller, then (once they
+are up) the virtual room, as separate processes on the private domain.
 """
 
 import contextlib
