@@ -21,6 +21,7 @@ from pathlib import Path
 import re
 import tempfile
 import threading
+from typing import Self
 
 from binaural_ssl.errors import AudioFormatError, ModelError, ParameterError
 import numpy as np
@@ -89,6 +90,13 @@ class PathScore:
     text: str
     score: float
     frames: int
+
+    @classmethod
+    def of_decode(cls, frames: int, text: str, segments: list) -> Self | None:
+        """Return the path of ``decode_segments``' output; None when it found no path."""
+        if not text:
+            return None
+        return cls(text, float(sum(score for *_, score in segments)), frames)
 
 
 def run_utterance(decoder, pcm: npt.NDArray[np.int16]) -> None:
@@ -332,12 +340,10 @@ class PocketSphinxEngine(RecognizerEngine):
                 decoder.activate_search(own)
                 return None
             try:
-                frames, text, segments = decode_segments(decoder, pcm)
+                decoded = decode_segments(decoder, pcm)
             finally:
                 decoder.activate_search(own)
-        if not text:
-            return None
-        return PathScore(text, float(sum(score for *_, score in segments)), frames)
+        return PathScore.of_decode(*decoded)
 
 
 def _ln(linear_score: float) -> float:

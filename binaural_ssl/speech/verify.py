@@ -113,9 +113,8 @@ class GrammarVerifier:
             _, _, phone_segments = decode_segments(self._phones, pcm)
         phones = tuple(p for p, _, _, _ in phone_segments if p in PHONE_TO_CHAR)
         gaps = segment_gaps(words, phone_segments, frames)
-        path = PathScore(sentence, float(sum(score for *_, score in words)), frames)
         return Verification(sentence, worst_gap(gaps, 'per_frame'), phones, gaps,
-                            path if sentence else None)
+                            PathScore.of_decode(frames, sentence, words))
 
 
 def nbest_margin(grammar_path: PathScore | None, alternative: PathScore | None) -> float:
