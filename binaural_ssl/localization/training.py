@@ -603,7 +603,7 @@ def _fit_ic_gain(s_ic: npt.NDArray[np.float64], labels: npt.NDArray[np.intp]) ->
 def fit_model(data: Dataset, *, ic_config: ICConfig | None = None, softmax_gain: float = 1.0,
               epochs: int = 80, seed: int = 2018, device: str = 'cpu',
               mlp_weight_decay: float = 3e-3, regression_span_deg: float = 60.0,
-              regression_epochs: int = 40, regression_heads: int = 1,
+              regression_epochs: int = 40, regression_heads: int = 5,
               metadata: dict | None = None, progress: Progress = _quiet) -> SSLModel:
     """
     Fit the IC weights (Eqs. 2-8), the MLP (Eqs. 9-10) and the regression head; return the model.
