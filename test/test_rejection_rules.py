@@ -69,9 +69,10 @@ def test_main_prints_table(tmp_path, capsys):
     path.write_text(json.dumps({'eval': EVAL, 'calibration': TRAIN}), encoding='utf-8')
     assert rejection_rules.main([str(path)]) == 0
     lines = capsys.readouterr().out.splitlines()
-    # The table, a blank line, the bound's header and its one line (no margins stored).
-    assert len(lines) == 2 + len(RULES) + 3 and lines[2 + len(RULES)] == ''
-    assert lines[-1].startswith('  gap x sqrt(frames): ')
+    # The table, a blank line, the bound's header and one line per score (no margins stored).
+    assert len(lines) == 2 + len(RULES) + 4 and lines[2 + len(RULES)] == ''
+    assert lines[-2].startswith('  worst word, gap x sqrt(frames): ')
+    assert lines[-1].startswith('  worst word against the others: ')
     row = '| worst word, gap x frames | 0.300 / -5.00 | 25.0 / 0.0 | 50.0 / 33.3 | 50.0 / 50.0 |'
     assert row in lines
 
@@ -98,7 +99,8 @@ def test_margin_row_rejects_what_the_gap_accepts(tmp_path, capsys):
     # all the in-domain ones removes it. Both eval out-of-domain ones have low margins.
     train = _with_margins(TRAIN, [2.0, 1.5, 0.0, -4.0, 1.0, 0.5, 0.0, 0.0])
     evaluation = _with_margins(EVAL, [1.0, 2.0, -5.0, -6.0])
-    result = evaluate_rule(train, evaluation, rejection_rules.MARGIN_RULE[1], with_margin=True)
+    default_rule = rejection_rules.MARGIN_RULES[-1][1]
+    result = evaluate_rule(train, evaluation, default_rule, with_margin=True)
     assert result.min_margin is not None and -4.0 < result.min_margin <= 1.0
     assert result.train.false_accepts == 0 and result.train.rejected_ok == 0
     assert result.evaluation.false_accepts == 0
@@ -106,10 +108,13 @@ def test_margin_row_rejects_what_the_gap_accepts(tmp_path, capsys):
     path.write_text(json.dumps({'eval': evaluation, 'calibration': train}), encoding='utf-8')
     assert rejection_rules.main([str(path)]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert len(lines) == 3 + len(RULES) + 4
+    # Two margin rows; the bound of each margin rule without and with its margin.
+    assert len(lines) == 2 + len(RULES) + 2 + 2 + 4
     assert lines[2 + len(RULES)].startswith('| worst word, gap x sqrt(frames) + N-best margin '
+                                            '(previous default) |')
+    assert lines[3 + len(RULES)].startswith('| worst word against the others + N-best margin '
                                             '(default) |')
-    assert lines[-1].startswith('  gap x sqrt(frames) + N-best margin: ')
+    assert lines[-1].startswith('  worst word against the others + N-best margin (default): ')
 
 
 def test_lowest_far_by_hand():

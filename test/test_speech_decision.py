@@ -65,7 +65,7 @@ def test_mode_defaults_and_validation():
     assert pure.gap_rule == 'per_frame'
     combined = SpeechPipeline(DOMAIN, engine=engine)
     assert combined.grammar_hypothesis and combined.verifier is not None
-    assert combined.gap_rule == GRAMMAR_GAP_RULE == 'sqrt_frames'
+    assert combined.gap_rule == GRAMMAR_GAP_RULE == 'relative'
     assert combined.reject_threshold == GRAMMAR_REJECT_THRESHOLD
     assert combined.min_gap == GRAMMAR_MIN_GAP
     earlier = SpeechPipeline(DOMAIN, engine=engine, gap_rule='per_frame')
@@ -73,14 +73,17 @@ def test_mode_defaults_and_validation():
                                                            PER_FRAME_MIN_GAP) == (0.80, -6.06)
     mixed = SpeechPipeline(DOMAIN, engine=engine, gap_rule='per_frame', min_gap=-7.1)
     assert (mixed.reject_threshold, mixed.min_gap) == (PER_FRAME_REJECT_THRESHOLD, -7.1)
-    assert default_thresholds(True, 'sqrt_frames') == (GRAMMAR_REJECT_THRESHOLD,
-                                                       GRAMMAR_MIN_GAP)
+    assert default_thresholds(True, 'relative') == (GRAMMAR_REJECT_THRESHOLD, GRAMMAR_MIN_GAP)
+    previous = SpeechPipeline(DOMAIN, engine=engine, gap_rule='sqrt_frames')
+    assert (previous.reject_threshold, previous.min_gap, previous.min_margin) == (
+        0.8125, -29.23, -14.28)
     with pytest.raises(ParameterError, match='pure DOCKS has no calibrated min_gap'):
         SpeechPipeline(DOMAIN, engine=engine, grammar_hypothesis=False, gap_rule='sqrt_frames')
     explicit = SpeechPipeline(DOMAIN, engine=engine, grammar_hypothesis=False,
                               gap_rule='sqrt_frames', min_gap=-30.0)
     assert explicit.min_gap == -30.0 and explicit.reject_threshold == DEFAULT_REJECT_THRESHOLD
-    with pytest.raises(ParameterError, match='gap_rule must be one of per_frame, sqrt_frames'):
+    with pytest.raises(ParameterError,
+                       match='gap_rule must be one of per_frame, sqrt_frames, relative'):
         SpeechPipeline(DOMAIN, engine=engine, gap_rule='frames')
     paper = SpeechPipeline(DOMAIN, engine=engine, grammar_hypothesis=False, min_gap=None,
                            phone_hypothesis=False)
@@ -196,6 +199,37 @@ def test_sqrt_frames_rule_weighs_a_long_bad_word_over_a_short_one(rng):
             assert result.accepted or f'{rule} rule' in result.reason
     assert accepted == {('sqrt_frames', 'short'): True, ('sqrt_frames', 'long'): False,
                         ('per_frame', 'short'): False, ('per_frame', 'long'): True}
+
+
+def test_relative_rule_measures_a_word_against_the_rest_of_its_utterance(rng):
+    """
+    The default rule spares a voice that fits poorly throughout and rejects one odd word.
+
+    ``poor``: every word about -5 nat/frame below the phone loop (a voice the acoustic model
+    fits badly); by gap x sqrt(frames) its worst word scores -5.5 * sqrt(40) = -34.8 (below
+    -29.23, rejected), against the median of the others (-4.5) only -1.0 * sqrt(40) = -6.3
+    (above -16.07, accepted). ``odd``: three words fit, one is 3.5 below the others' median
+    -0.5: -3.5 * sqrt(30) = -19.2 (rejected), while by gap x sqrt(frames) -4 * sqrt(30) = -21.9
+    passes.
+    """
+    poor = [(-5.0, 30), (-5.5, 40), (-4.5, 30), (-0.2, 20)]
+    odd = [(-0.5, 30), (-0.8, 40), (-4.0, 30), (-0.2, 20)]
+    assert worst_gap(poor, 'relative') == pytest.approx(-1.0 * 40 ** 0.5)
+    assert worst_gap(odd, 'relative') == pytest.approx(-3.5 * 30 ** 0.5)
+    assert worst_gap([(-2.0, 25)], 'relative') == pytest.approx(-10.0)  # alone: against 0
+    assert worst_gap([], 'relative') == -np.inf
+    assert worst_gap([(-np.inf, 20), (-1.0, 9)], 'relative') == -np.inf
+    audio = 0.1 * rng.standard_normal((8000, 2)).astype(np.float32)
+    accepted = {}
+    for rule in ('relative', 'sqrt_frames'):
+        speech = SpeechPipeline(DOMAIN, engine=FixedEngine(['turn left']), gap_rule=rule)
+        for name, segments in (('poor', poor), ('odd', odd)):
+            speech.verifier = FixedVerifier('turn left', segments)
+            result = speech.recognize(audio)
+            accepted[rule, name] = result.accepted
+            assert result.accepted or f'{rule} rule' in result.reason
+    assert accepted == {('relative', 'poor'): True, ('relative', 'odd'): False,
+                        ('sqrt_frames', 'poor'): False, ('sqrt_frames', 'odd'): True}
 
 
 def test_phone_loop_witness_breaks_an_nbest_tie():
@@ -328,13 +362,15 @@ def test_free_and_room_sweeps_are_one_rule():
 
 
 def test_benchmark_scores_each_system_by_its_gap_rule():
-    """docks_fsg evidence uses gap x sqrt(frames), pure DOCKS the per-frame gap, from segments."""
+    """docks_fsg evidence uses the relative rule, pure DOCKS the per-frame gap, from segments."""
     condition = {'docks10p': 'turn left', 'docks10p_norm_distance': 0.1,
                  'docks_fsg': 'turn left', 'docks_fsg_norm_distance': 0.1,
                  'gap': -4.0, 'segment_gaps': [[-4.0, 16], [-1.0, 40]], 'grammar_complete': True}
     records = [{'text': 'turn left', 'in_domain': True, 'clean': condition,
                 'binaural': dict(condition)}]
-    assert rendering_evidence(records, 'docks_fsg')[0][3] == pytest.approx(-16.0)
+    # (-4 - -1) * sqrt(16): the worst word against the other one.
+    assert rendering_evidence(records, 'docks_fsg')[0][3] == pytest.approx(-12.0)
+    assert rendering_evidence(records, 'docks_fsg', 'sqrt_frames')[0][3] == pytest.approx(-16.0)
     assert rendering_evidence(records, 'docks10p')[0][3] == pytest.approx(-4.0)
     assert rendering_evidence(records, 'docks_fsg', 'per_frame')[0][3] == pytest.approx(-4.0)
     assert record_gap([[-np.inf, 20], [1.0, 9]], 'sqrt_frames') == -1e6

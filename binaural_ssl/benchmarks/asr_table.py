@@ -518,9 +518,9 @@ def _main(args: argparse.Namespace) -> int:
     missed = sum(not r['binaural']['detected'] for r in records)
     print(f'binaural utterances not detected: {missed} of {len(records)}')
 
-    from binaural_ssl.speech.pipeline import (GRAMMAR_MIN_GAP, GRAMMAR_MIN_MARGIN,
-                                              GRAMMAR_REJECT_THRESHOLD, PER_FRAME_MIN_GAP,
-                                              PER_FRAME_REJECT_THRESHOLD)
+    from binaural_ssl.speech.pipeline import (GRAMMAR_DEFAULTS, GRAMMAR_GAP_RULE,
+                                              GRAMMAR_MIN_GAP, GRAMMAR_MIN_MARGIN,
+                                              GRAMMAR_REJECT_THRESHOLD)
 
     for system, key, default_d, default_g, default_m in (
             ('DOCKS 10-best + phones', 'docks10p', DEFAULT_REJECT_THRESHOLD, DEFAULT_MIN_GAP,
@@ -552,12 +552,15 @@ def _main(args: argparse.Namespace) -> int:
               f'{margin_text}) on eval voices: FAR {far_d:.1f} %, FRR {frr_d:.1f} %, FRR(ok) '
               f'{frr_ok_d:.1f} %')
         _print_rates_by_condition(records, default_d, default_g, key, default_m)
-        if key == 'docks_fsg':
-            far_d, frr_d, frr_ok_d = rejection_rates(records, PER_FRAME_REJECT_THRESHOLD,
-                                                     PER_FRAME_MIN_GAP, key, 'per_frame')
-            print(f"earlier rule (gap_rule='per_frame', max distance "
-                  f'{PER_FRAME_REJECT_THRESHOLD:.2f}, min gap {PER_FRAME_MIN_GAP:.2f}) on eval '
-                  f'voices: FAR {far_d:.1f} %, FRR {frr_d:.1f} %, FRR(ok) {frr_ok_d:.1f} %')
+        earlier = [r for r in GRAMMAR_DEFAULTS if r != GRAMMAR_GAP_RULE]
+        for rule in earlier if key == 'docks_fsg' else []:
+            max_d, min_g, min_m = GRAMMAR_DEFAULTS[rule]
+            far_d, frr_d, frr_ok_d = rejection_rates(records, max_d, min_g, key, rule,
+                                                     min_margin=min_m)
+            margin_text = '' if min_m is None else f', min margin {min_m:.2f}'
+            print(f'earlier rule (gap_rule={rule!r}, max distance {max_d:.4f}, min gap '
+                  f'{min_g:.2f}{margin_text}) on eval voices: FAR {far_d:.1f} %, FRR '
+                  f'{frr_d:.1f} %, FRR(ok) {frr_ok_d:.1f} %')
 
     cpu = sum(r['binaural']['chain_cpu_s'] for r in records)
     dur = sum(r['binaural']['audio_s'] for r in records)

@@ -12,12 +12,13 @@ one left out) and on the eval voices' records (``eval``). This is how the packag
 (gap x sqrt(frames)) was chosen (README, "Rejection").
 
 Rules: the worst word's gap x frames ** p for p = 0 (the gap per frame, the earlier rule),
-0.5 (``'sqrt_frames'``), 0.75 and 1 (its total deficit in nat), and the second-worst word's
-gap per frame; when the records hold N-best margins (``nbest_margin``, written since the
-margin exists), also the package's rule: gap x sqrt(frames) plus the N-best margin test
-(``asr_table.calibrate_with_margin``). Below the table: the lowest FAR the eval decodes allow at
-a few false-reject limits, thresholds fitted to them (``lowest_far``), with and without the
-margin test.
+0.5 (``'sqrt_frames'``), 0.75 and 1 (its total deficit in nat), the second-worst word's gap
+per frame, and the worst word's gap minus the median gap of the other segments, x
+sqrt(frames) (``'relative'``); when the records hold N-best margins (``nbest_margin``, written
+since the margin exists), also the last two with the N-best margin test
+(``asr_table.calibrate_with_margin``): the previous default and the package's rule. Below the
+table: the lowest FAR the eval decodes allow at a few false-reject limits, thresholds fitted to
+them (``lowest_far``), of these two scores with and without the margin test.
 """
 
 import argparse
@@ -51,10 +52,14 @@ RULES = {
     'worst word, gap x frames^0.75': lambda s: worst_scaled_gap(s, 0.75),
     'worst word, gap x frames': lambda s: worst_scaled_gap(s, 1.0),
     'second-worst word, gap per frame': second_worst_gap,
+    'worst word against the others, (gap - their median) x sqrt(frames)':
+        lambda s: worst_gap(s, 'relative'),
 }
-# The package's rule: the worst word's gap x sqrt(frames) and the N-best margin test.
-MARGIN_RULE = ('worst word, gap x sqrt(frames) + N-best margin',
-               RULES['worst word, gap x sqrt(frames)'])
+# The rules with the N-best margin test: the previous default, then the package's rule.
+MARGIN_RULES = (('worst word, gap x sqrt(frames) + N-best margin (previous default)',
+                 RULES['worst word, gap x sqrt(frames)']),
+                ('worst word against the others + N-best margin (default)',
+                 RULES['worst word against the others, (gap - their median) x sqrt(frames)']))
 
 
 @dataclass(frozen=True)
@@ -205,17 +210,18 @@ def lowest_far(evidence: list[tuple], margins, limits=FRR_LIMITS,
 
 
 def frontier_lines(evaluation: list[dict]) -> list[str]:
-    """Return the ``lowest_far`` lines of the eval records, without and with the margin."""
-    evidence, margins = rule_evidence(evaluation, MARGIN_RULE[1])
+    """Return the ``lowest_far`` lines of the eval records: ``MARGIN_RULES``, +- the margin."""
     limits = ' / '.join(f'{limit:g}' for limit in FRR_LIMITS)
     lines = [f'Eval voices, thresholds fitted to them (a bound, not a result): lowest FAR % at '
              f'FRR <= {limits} % of all in-domain']
-    variants = [('gap x sqrt(frames)', False)]
-    if any(abs(m) < 1e6 for m in margins):
-        variants.append(('gap x sqrt(frames) + N-best margin', True))
-    for name, with_margin in variants:
-        far = lowest_far(evidence, margins, with_margin=with_margin)
-        lines.append(f'  {name}: ' + ' / '.join(f'{f:.1f}' for f in far))
+    for name, score in MARGIN_RULES:
+        evidence, margins = rule_evidence(evaluation, score)
+        variants = [(name.split(' + ')[0], False)]
+        if any(abs(m) < 1e6 for m in margins):
+            variants.append((name, True))
+        for label, with_margin in variants:
+            far = lowest_far(evidence, margins, with_margin=with_margin)
+            lines.append(f'  {label}: ' + ' / '.join(f'{f:.1f}' for f in far))
     return lines
 
 
@@ -226,7 +232,7 @@ def table(train: list[dict], evaluation: list[dict]) -> list[str]:
              '|---|---|---|---|---|']
     rows = [(name, score, False) for name, score in RULES.items()]
     if any('nbest_margin' in r[c] for r in train for c in CONDITIONS):
-        rows.append((f'{MARGIN_RULE[0]} (default)', MARGIN_RULE[1], True))
+        rows += [(name, score, True) for name, score in MARGIN_RULES]
     for name, score, with_margin in rows:
         r = evaluate_rule(train, evaluation, score, with_margin)
         margin = '' if r.min_margin is None else f' / {r.min_margin:.2f}'

@@ -12,8 +12,8 @@ Two decision modes (``grammar_hypothesis``):
   distance 0, so DOCKS returns it; the domain-independent N-best then serves as evidence for
   rejection: the phoneme distance of its closest hypothesis to that sentence must not exceed
   ``reject_threshold``, the grammar's worst word must score at least ``min_gap`` (by
-  default gap x sqrt(frames), ``gap_rule='sqrt_frames'``) and the grammar's path must not fit
-  the audio worse than the N-best's best reading outside the domain by more than
+  default against the utterance's other words, ``gap_rule='relative'``) and the grammar's path
+  must not fit the audio worse than the N-best's best reading outside the domain by more than
   ``min_margin`` allows (``nbest_margin``; both in ``binaural_ssl.speech.verify``).
 - ``False``, pure DOCKS ("Go + SeLi"): the domain sentence closest in phoneme space to the
   domain-independent hypotheses, rejected above ``reject_threshold`` or (when verification is
@@ -46,25 +46,35 @@ import numpy.typing as npt
 SILENCE_PEAK = 3e-5
 
 # Rejection defaults of the grammar-hypothesis mode: the general-LM N-best's normalised
-# phoneme distance to the grammar sentence, the worst word's verification score, gap x
-# sqrt(frames) (GRAMMAR_GAP_RULE, nat per sqrt(frame)), and the N-best margin (the grammar
-# path against the best general-LM reading outside the domain, nat per sqrt(frame);
+# phoneme distance to the grammar sentence, the worst word's verification score by
+# GRAMMAR_GAP_RULE ('relative': the word's gap minus the median gap of the utterance's other
+# segments, x sqrt(frames), nat per sqrt(frame)), and the N-best margin (the grammar path
+# against the best general-LM reading outside the domain, nat per sqrt(frame);
 # ``binaural_ssl.speech.verify``). Calibrated jointly (lowest FAR at FRR <= 5 % of correct
 # choices) on the five train voices in the free field of `binaural-ssl benchmark asr --full`
-# (185 in-domain + 30 out-of-domain sentences): 0.8125 / -29.228 / -14.285, shipped as 0.8125
-# / -29.23 / -14.28 (the same train rates; README, "Rejection"). Without the margin the same
-# calibration gave 0.8462 / -27.70. Reverberation lowers the score of right choices too:
-# calibrated on the demo room's train renderings (RT60 0.3 s, `benchmark asr --condition room
-# --json`, distance and gap only) it gives about 0.83 / -32.9.
-GRAMMAR_GAP_RULE = 'sqrt_frames'
+# (185 in-domain + 30 out-of-domain sentences): 0.8125 / -16.07 / -17.168, shipped as 0.8125 /
+# -16.07 / -17.16 (the same train rates; README, "Rejection").
+GRAMMAR_GAP_RULE = 'relative'
 GRAMMAR_REJECT_THRESHOLD = 0.8125
-GRAMMAR_MIN_GAP = -29.23
-GRAMMAR_MIN_MARGIN = -14.28
-# The earlier rule of the grammar-hypothesis mode (gap_rule='per_frame': worst word's gap in
-# nat per frame) and its defaults, from `benchmark asr --sentences 48 --ood 16 --calib-voices
-# <all five train voices>` (0.800 / -6.06).
+GRAMMAR_MIN_GAP = -16.07
+GRAMMAR_MIN_MARGIN = -17.16
+# The earlier rules of the grammar-hypothesis mode, with their calibrated defaults: the worst
+# word's gap x sqrt(frames) and the margin (the same calibration, 0.8125 / -29.228 / -14.285;
+# reverberation lowers the score of right choices too: calibrated on the demo room's train
+# renderings, RT60 0.3 s, distance and gap only, it gave about 0.83 / -32.9), and the worst
+# word's gap in nat per frame (`benchmark asr --sentences 48 --ood 16 --calib-voices <all five
+# train voices>`: 0.800 / -6.06, no margin).
+SQRT_FRAMES_REJECT_THRESHOLD = 0.8125
+SQRT_FRAMES_MIN_GAP = -29.23
+SQRT_FRAMES_MIN_MARGIN = -14.28
 PER_FRAME_REJECT_THRESHOLD = 0.80
 PER_FRAME_MIN_GAP = -6.06
+# (reject_threshold, min_gap, min_margin) of the grammar-hypothesis mode per gap rule.
+GRAMMAR_DEFAULTS = {
+    GRAMMAR_GAP_RULE: (GRAMMAR_REJECT_THRESHOLD, GRAMMAR_MIN_GAP, GRAMMAR_MIN_MARGIN),
+    'sqrt_frames': (SQRT_FRAMES_REJECT_THRESHOLD, SQRT_FRAMES_MIN_GAP, SQRT_FRAMES_MIN_MARGIN),
+    'per_frame': (PER_FRAME_REJECT_THRESHOLD, PER_FRAME_MIN_GAP, None),
+}
 # ``min_gap`` / ``gap_rule`` value meaning "the calibrated default of the decision mode".
 DEFAULT = 'default'
 
@@ -76,7 +86,7 @@ def default_gap_rule(grammar_hypothesis: bool) -> str:
 
 def default_min_margin(grammar_hypothesis: bool, gap_rule: str) -> float | None:
     """Return the calibrated ``min_margin`` of a decision mode and gap rule (None: none)."""
-    return GRAMMAR_MIN_MARGIN if grammar_hypothesis and gap_rule == GRAMMAR_GAP_RULE else None
+    return GRAMMAR_DEFAULTS[gap_rule][2] if grammar_hypothesis else None
 
 
 def default_thresholds(grammar_hypothesis: bool, gap_rule: str) -> tuple[float, float | None]:
@@ -86,9 +96,7 @@ def default_thresholds(grammar_hypothesis: bool, gap_rule: str) -> tuple[float, 
     Pure DOCKS has a calibrated ``min_gap`` for the ``'per_frame'`` rule only (``None`` else).
     """
     if grammar_hypothesis:
-        if gap_rule == GRAMMAR_GAP_RULE:
-            return GRAMMAR_REJECT_THRESHOLD, GRAMMAR_MIN_GAP
-        return PER_FRAME_REJECT_THRESHOLD, PER_FRAME_MIN_GAP
+        return GRAMMAR_DEFAULTS[gap_rule][:2]
     return DEFAULT_REJECT_THRESHOLD, DEFAULT_MIN_GAP if gap_rule == 'per_frame' else None
 
 
@@ -241,10 +249,11 @@ class SpeechPipeline:
         is then skipped); ``'default'`` = the calibrated default of the mode and ``gap_rule``
         (``default_thresholds``).
     gap_rule
-        How a word is scored (``binaural_ssl.speech.verify.GAP_RULES``): ``'sqrt_frames'``
-        (gap x sqrt(frames), the grammar mode's default) or ``'per_frame'`` (the gap per
-        frame: pure DOCKS's default, and the grammar mode's earlier rule with its own
-        defaults 0.80 / -6.06); ``'default'`` = ``default_gap_rule`` of the mode.
+        How a word is scored (``binaural_ssl.speech.verify.GAP_RULES``): ``'relative'``
+        (its gap minus the median gap of the other segments, x sqrt(frames): the grammar
+        mode's default), ``'sqrt_frames'`` (gap x sqrt(frames)) or ``'per_frame'`` (the gap
+        per frame: pure DOCKS's default); the grammar mode's earlier rules have their own
+        defaults (``GRAMMAR_DEFAULTS``); ``'default'`` = ``default_gap_rule`` of the mode.
     grammar_hypothesis
         Add the grammar decode's sentence to the DOCKS hypotheses ("Go + Sp-HMM + FSG" of
         the paper's Table I, the default); ``False`` = pure DOCKS on the general-LM N-best.

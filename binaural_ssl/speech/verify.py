@@ -12,7 +12,7 @@ low outside it; ``SpeechPipeline`` rejects an utterance whose worst segment scor
 a first version had, dilutes one wrong word ("what is in the fridge" decoded as "what is on
 the floor") and accepted many more out-of-domain sentences (README, "Rejection").
 
-Two rules score a segment (``worst_gap``): ``'per_frame'``, its gap, and ``'sqrt_frames'``,
+Rules score a segment (``worst_gap``): ``'per_frame'``, its gap, and ``'sqrt_frames'``,
 its gap times the square root of its frames, i.e. its total deficit over ``n`` frames divided
 by ``sqrt(n)``. Were the per-frame differences independent with one spread, the total's spread
 would grow as ``sqrt(n)``: the score is the deficit in units of its own noise, so a short word
@@ -21,7 +21,15 @@ more. On the full benchmark's train voices it gave the lower false-accept rate a
 false-reject limit, also pooled over held-out train voices (each left out of the calibration
 in turn; README, "Rejection").
 
-A third test weighs the grammar's whole path against the recognizer's own N-best
+The rule ``'relative'`` (the grammar mode's default) measures each segment against the rest
+of its own utterance: ``(gap - median gap of the other segments) * sqrt(frames)``. A voice that
+the acoustic model fits poorly throughout (espeak's formant voices) lowers every word's gap
+alike, so by the absolute rules a right sentence fails as out-of-domain speech does; relative to
+its neighbours only the word that does not belong stands out. On the full benchmark it lowered
+the false-accept rate on the train voices, pooled over held-out train voices and on the eval
+voices, and the false-reject rate on the eval voices (README, "Rejection").
+
+A further test weighs the grammar's whole path against the recognizer's own N-best
 (``nbest_margin``): the general-LM hypotheses that are not domain sentences are decoded as a
 grammar of their own (``PocketSphinxEngine.best_path``), and the margin is the grammar path's
 acoustic score minus that best alternative's, over ``sqrt(frames)`` (the ``'sqrt_frames'``
@@ -53,7 +61,7 @@ import numpy.typing as npt
 # voices (README, "Rejection").
 DEFAULT_MIN_GAP = -6.06
 # Segment scores of ``worst_gap`` (module docstring).
-GAP_RULES = ('per_frame', 'sqrt_frames')
+GAP_RULES = ('per_frame', 'sqrt_frames', 'relative')
 # Segments shorter than this many 10 ms frames are too short to score on their own.
 MIN_WORD_FRAMES = 5
 
@@ -136,16 +144,36 @@ def worst_gap(segment_gaps, rule: str) -> float:
     Return the lowest segment score of ``(gap, frames)`` pairs under ``rule`` (``GAP_RULES``).
 
     ``'per_frame'``: the gap (nat per frame); ``'sqrt_frames'``: gap * sqrt(frames), the
-    segment's total deficit over its noise spread (module docstring). -inf without segments.
+    segment's total deficit over its noise spread; ``'relative'``: the same of the gap minus
+    the median gap of the other segments (``worst_relative_gap``; module docstring). -inf
+    without segments.
     """
     if rule not in GAP_RULES:
         raise ParameterError(f'gap rule must be one of {", ".join(GAP_RULES)}, got {rule!r}')
+    if rule == 'relative':
+        return worst_relative_gap(segment_gaps)
     return worst_scaled_gap(segment_gaps, 0.0 if rule == 'per_frame' else 0.5)
 
 
 def worst_scaled_gap(segment_gaps, power: float) -> float:
     """Return the lowest ``gap * frames ** power`` of ``(gap, frames)`` pairs (-inf if none)."""
     return min((float(g) * float(n) ** power for g, n in segment_gaps), default=-math.inf)
+
+
+def worst_relative_gap(segment_gaps) -> float:
+    """
+    Return the lowest ``(gap - median gap of the other segments) * sqrt(frames)`` of the pairs.
+
+    A segment without others is measured against 0 (the phone loop). -inf without segments or
+    when a gap is not finite (a segment's score underflowed: nothing to compare).
+    """
+    gaps = np.array([float(g) for g, _ in segment_gaps], dtype=np.float64)
+    if gaps.size == 0 or not np.all(np.isfinite(gaps)):
+        return -math.inf
+    frames = np.array([float(n) for _, n in segment_gaps], dtype=np.float64)
+    others = [np.delete(gaps, k) for k in range(gaps.size)]
+    baseline = np.array([float(np.median(o)) if o.size else 0.0 for o in others])
+    return float(np.min((gaps - baseline) * np.sqrt(frames)))
 
 
 def segment_gaps(words: list, phone_segments: list,
