@@ -36,8 +36,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              'the calibrated one of the decision mode)')
     parser.add_argument('--min-gap', type=float, default=None,
                         help="smallest accepted verification score of the grammar path's worst "
-                             'word (default mode: gap x sqrt(frames); --pure-docks: gap per '
-                             'frame; default: the calibrated one of the decision mode)')
+                             "word (default mode: its gap minus the median of the utterance's "
+                             'other words, x sqrt(frames); --pure-docks: gap per frame; '
+                             'default: the calibrated one of the decision mode)')
     parser.add_argument('--min-margin', type=float, default=None,
                         help="smallest accepted N-best margin: the grammar path's acoustic "
                              'score minus that of the best general-LM reading outside the '

@@ -272,8 +272,9 @@ class AsrBridgeNode(Node):
                             'calibrated default', read_only=True)),
             ('min_gap', math.nan, ParameterDescriptor(
                 description='smallest accepted verification score of the worst word against '
-                            'the phone loop (default mode: gap x sqrt(frames); pure DOCKS: nat '
-                            'per frame); NaN = the calibrated default', read_only=True)),
+                            'the phone loop (default mode: its gap minus the median of the '
+                            "utterance's other words, x sqrt(frames); pure DOCKS: nat per "
+                            'frame); NaN = the calibrated default', read_only=True)),
             ('min_margin', math.nan, ParameterDescriptor(
                 description="smallest accepted N-best margin: the grammar path's acoustic "
                             'score minus that of the best general-LM reading outside the '
