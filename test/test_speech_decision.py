@@ -172,6 +172,26 @@ def test_recognize_reports_grammar_and_docks_sentences(rng):
     assert speech.recognize(audio).sentence is None
 
 
+def accepted_by_rule(rules, cases, rng) -> dict:
+    """
+    Recognize one utterance per case of ``(gap, frames)`` segments under each gap rule.
+
+    Returns ``{(rule, case): accepted}``; checks that the result's gap is the rule's score and
+    that a rejection names the rule.
+    """
+    audio = 0.1 * rng.standard_normal((8000, 2)).astype(np.float32)
+    accepted = {}
+    for rule in rules:
+        speech = SpeechPipeline(DOMAIN, engine=FixedEngine(['turn left']), gap_rule=rule)
+        for name, segments in cases.items():
+            speech.verifier = FixedVerifier('turn left', segments)
+            result = speech.recognize(audio)
+            accepted[rule, name] = result.accepted
+            assert result.gap == pytest.approx(worst_gap(segments, rule))
+            assert result.accepted or f'{rule} rule' in result.reason
+    return accepted
+
+
 def test_sqrt_frames_rule_weighs_a_long_bad_word_over_a_short_one(rng):
     """
     The default rule rejects a long, moderately bad word and spares a short, very bad one.
@@ -187,16 +207,8 @@ def test_sqrt_frames_rule_weighs_a_long_bad_word_over_a_short_one(rng):
     assert worst_gap([], 'sqrt_frames') == -np.inf
     with pytest.raises(ParameterError, match='gap rule must be one of'):
         worst_gap(short_bad, 'frames')
-    audio = 0.1 * rng.standard_normal((8000, 2)).astype(np.float32)
-    accepted = {}
-    for rule in ('sqrt_frames', 'per_frame'):
-        speech = SpeechPipeline(DOMAIN, engine=FixedEngine(['turn left']), gap_rule=rule)
-        for name, segments in (('short', short_bad), ('long', long_bad)):
-            speech.verifier = FixedVerifier('turn left', segments)
-            result = speech.recognize(audio)
-            accepted[rule, name] = result.accepted
-            assert result.gap == pytest.approx(worst_gap(segments, rule))
-            assert result.accepted or f'{rule} rule' in result.reason
+    accepted = accepted_by_rule(('sqrt_frames', 'per_frame'),
+                                {'short': short_bad, 'long': long_bad}, rng)
     assert accepted == {('sqrt_frames', 'short'): True, ('sqrt_frames', 'long'): False,
                         ('per_frame', 'short'): False, ('per_frame', 'long'): True}
 
@@ -219,15 +231,7 @@ def test_relative_rule_measures_a_word_against_the_rest_of_its_utterance(rng):
     assert worst_gap([(-2.0, 25)], 'relative') == pytest.approx(-10.0)  # alone: against 0
     assert worst_gap([], 'relative') == -np.inf
     assert worst_gap([(-np.inf, 20), (-1.0, 9)], 'relative') == -np.inf
-    audio = 0.1 * rng.standard_normal((8000, 2)).astype(np.float32)
-    accepted = {}
-    for rule in ('relative', 'sqrt_frames'):
-        speech = SpeechPipeline(DOMAIN, engine=FixedEngine(['turn left']), gap_rule=rule)
-        for name, segments in (('poor', poor), ('odd', odd)):
-            speech.verifier = FixedVerifier('turn left', segments)
-            result = speech.recognize(audio)
-            accepted[rule, name] = result.accepted
-            assert result.accepted or f'{rule} rule' in result.reason
+    accepted = accepted_by_rule(('relative', 'sqrt_frames'), {'poor': poor, 'odd': odd}, rng)
     assert accepted == {('relative', 'poor'): True, ('relative', 'odd'): False,
                         ('sqrt_frames', 'poor'): False, ('sqrt_frames', 'odd'): True}
 
