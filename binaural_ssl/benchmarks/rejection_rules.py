@@ -8,8 +8,9 @@ again) and prints one markdown table: for each verification score of the worst w
 pipeline's default), the thresholds calibrated on the train voices' records (``calibration``:
 lowest FAR at FRR(ok) <= 5 %, ``asr_table.calibrate``), the rates on those records, pooled
 over leave-one-train-voice-out folds (calibrated on the other train voices, measured on the
-one left out) and on the eval voices' records (``eval``). This is how the package's rule
-(gap x sqrt(frames)) was chosen (README, "Rejection").
+one left out) and on the eval voices' records (``eval``). This is how the package's rules
+were chosen: gap x sqrt(frames), then the worst word against the others (README,
+"Rejection").
 
 Rules: the worst word's gap x frames ** p for p = 0 (the gap per frame, the earlier rule),
 0.5 (``'sqrt_frames'``), 0.75 and 1 (its total deficit in nat), the second-worst word's gap
