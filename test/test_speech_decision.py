@@ -271,6 +271,28 @@ def test_matcher_distance_to_and_index():
     assert matcher.distance_to([], 'turn left') == (None, 1.0)
     with pytest.raises(DataFormatError, match='not a domain sentence'):
         matcher.index('fly away')
+    # The phone witness counts when it is closer: "turn light" is 1 phoneme from "turn right",
+    # 2 from "turn left"; the phones are "turn left" exactly.
+    left_phones = ['T', 'ER', 'N', 'L', 'EH', 'F', 'T']
+    assert matcher.distance_to(['turn light'], 'turn left')[0] == 2
+    assert matcher.distance_to(['turn light'], 'turn left', left_phones) == (0, 0.0)
+    assert matcher.distance_to(['turn light'], 'turn right', left_phones)[0] == 1
+    assert matcher.distance_to([], 'turn left', left_phones) == (None, 1.0)
+
+
+def test_grammar_mode_accepts_on_the_phone_witness():
+    """
+    A garbled N-best with phones that read the grammar's sentence passes the distance test.
+
+    The N-best "soon enough" (espeak's "turn left") is far from "turn left" in phonemes; the
+    phone loop heard it: accepted, and rejected by distance without the phones.
+    """
+    speech = SpeechPipeline(DOMAIN, engine=FixedEngine(['soon enough']))
+    far = speech.decide(['soon enough'], grammar_sentence='turn left', gap=0.0, margin=0.0)
+    assert not far.accepted and 'phoneme distance' in far.reason
+    heard = speech.decide(['soon enough'], grammar_sentence='turn left', gap=0.0, margin=0.0,
+                          phones=['T', 'ER', 'N', 'L', 'EH', 'F', 'T'])
+    assert heard.accepted and heard.candidate == 'turn left' and heard.distance == 0
 
 
 def _record(text, in_domain, hyps, grammar, gap):

@@ -164,10 +164,12 @@ def _run_item(item: tuple) -> dict:
         phones = verification.phones if detected else ()
         match10p = pipeline.matcher.match(texts, phones)
         # "DOCKS + Sp-FSG": the grammar decode's sentence as one more hypothesis (pipeline's
-        # grammar_hypothesis mode), rejection on the N-best's distance to it and the gap.
+        # grammar_hypothesis mode with its phone witness), rejection on the distance of the
+        # N-best or the phones to it, the gap and the margin.
         combined = pipeline.decide(texts, grammar_sentence=(verification.grammar_sentence
                                                             if verification else None),
-                                   grammar_hypothesis=True, reject_threshold=1.0, min_gap=None)
+                                   grammar_hypothesis=True, reject_threshold=1.0, min_gap=None,
+                                   phones=phones)
         alternative, margin = pipeline.nbest_alternative(
             ear, texts, verification.grammar_path if verification else None)
         chain_cpu_s = time.process_time() - t_cpu

@@ -126,11 +126,15 @@ class DocksMatcher:
         return cdist(encoded, self.encoded, scorer=Levenshtein.distance, dtype=np.int32,
                      workers=1)
 
-    def distance_to(self, hypotheses: list[str], sentence: str) -> tuple[int | None, float]:
+    def distance_to(self, hypotheses: list[str], sentence: str,
+                    phones: Sequence[str] | None = None) -> tuple[int | None, float]:
         """
         Return the phoneme distance of the closest hypothesis to a domain ``sentence``.
 
-        Returns ``(distance, normalised distance)``; ``(None, 1.0)`` without hypotheses.
+        With ``phones`` (a phone recognizer's ARPAbet output, the second witness of ``match``)
+        the closer of the two witnesses counts: the smaller of the closest hypothesis's
+        distance and the phones' distance. Returns ``(distance, normalised distance)``;
+        ``(None, 1.0)`` without hypotheses (phones alone are not enough, as in ``match``).
         Raises ``DataFormatError`` when ``sentence`` is not a domain sentence.
         """
         index = self.index(sentence)
@@ -138,6 +142,8 @@ class DocksMatcher:
         if dist.shape[0] == 0:
             return None, 1.0
         d = int(dist[:, index].min())
+        if phones:
+            d = min(d, int(self.phone_distances(phones)[index]))
         return d, float(d / self._lengths[index])
 
     def index(self, sentence: str) -> int:

@@ -10,7 +10,8 @@ Two decision modes (``grammar_hypothesis``):
   grammar-constrained decode (which ``GrammarVerifier`` runs anyway for its score gap) joins
   the general-LM N-best as one more DOCKS hypothesis. Being a domain sentence it is at phoneme
   distance 0, so DOCKS returns it; the domain-independent N-best then serves as evidence for
-  rejection: the phoneme distance of its closest hypothesis to that sentence must not exceed
+  rejection: the phoneme distance of its closest hypothesis to that sentence (or of the phone
+  loop's phones, when closer and ``phone_hypothesis`` is on) must not exceed
   ``reject_threshold``, the grammar's worst word must score at least ``min_gap`` (by
   default against the utterance's other words, ``gap_rule='relative'``) and the grammar's path
   must not fit the audio worse than the N-best's best reading outside the domain by more than
@@ -423,7 +424,9 @@ class SpeechPipeline:
         grammar-hypothesis mode also rejects when ``grammar_sentence`` is not a whole domain
         sentence (``grammar_path_fails``); a gap test with ``gap=None``
         (verification not run) passes. ``grammar_sentence=None`` means the decode did not run.
-        ``phones`` (the phone loop's) join the N-best as DOCKS evidence (``DocksMatcher.match``).
+        ``phones`` (the phone loop's) join the N-best as DOCKS evidence (``DocksMatcher.match``)
+        and, in the grammar-hypothesis mode, as the second witness of the distance test
+        (``DocksMatcher.distance_to``).
         ``gap`` is the worst word's score under the rule ``min_gap`` belongs to
         (``gap_rule``; ``binaural_ssl.speech.verify.worst_gap``); ``margin`` the N-best margin
         (``nbest_alternative``), tested against ``min_margin`` (``margin=None``: passes).
@@ -442,7 +445,7 @@ class SpeechPipeline:
             # The grammar sentence is a DOCKS hypothesis at distance 0; the N-best's distance
             # to it is the evidence for rejection.
             candidate = self.matcher.sentences[self.matcher.index(grammar_sentence)]
-            distance, norm = self.matcher.distance_to(hypotheses, candidate)
+            distance, norm = self.matcher.distance_to(hypotheses, candidate, phones)
             agree = 1.0 if candidate == match.sentence else 0.5
             confidence = float(np.clip((1.0 - norm) * agree, 0.0, 1.0))
         if candidate is None:
