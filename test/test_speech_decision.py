@@ -220,7 +220,7 @@ def test_relative_rule_measures_a_word_against_the_rest_of_its_utterance(rng):
     ``poor``: every word about -5 nat/frame below the phone loop (a voice the acoustic model
     fits badly); by gap x sqrt(frames) its worst word scores -5.5 * sqrt(40) = -34.8 (below
     -29.23, rejected), against the median of the others (-4.5) only -1.0 * sqrt(40) = -6.3
-    (above -16.07, accepted). ``odd``: three words fit, one is 3.5 below the others' median
+    (above -16.36, accepted). ``odd``: three words fit, one is 3.5 below the others' median
     -0.5: -3.5 * sqrt(30) = -19.2 (rejected), while by gap x sqrt(frames) -4 * sqrt(30) = -21.9
     passes.
     """

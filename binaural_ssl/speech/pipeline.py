@@ -46,25 +46,27 @@ import numpy.typing as npt
 # Peak level below which a whole file counts as digital silence (about -90 dBFS).
 SILENCE_PEAK = 3e-5
 
-# Rejection defaults of the grammar-hypothesis mode: the general-LM N-best's normalised
-# phoneme distance to the grammar sentence, the worst word's verification score by
-# GRAMMAR_GAP_RULE ('relative': the word's gap minus the median gap of the utterance's other
-# segments, x sqrt(frames), nat per sqrt(frame)), and the N-best margin (the grammar path
-# against the best general-LM reading outside the domain, nat per sqrt(frame);
-# ``binaural_ssl.speech.verify``). Calibrated jointly (lowest FAR at FRR <= 5 % of correct
-# choices) on the five train voices in the free field of `binaural-ssl benchmark asr --full`
-# (185 in-domain + 30 out-of-domain sentences): 0.8125 / -16.07 / -17.168, shipped as 0.8125 /
-# -16.07 / -17.16 (the same train rates; README, "Rejection").
+# Rejection defaults of the grammar-hypothesis mode: the normalised phoneme distance to the
+# grammar sentence of the closer of its domain-independent witnesses (the general-LM N-best,
+# the phone loop's phones), the worst word's verification score by GRAMMAR_GAP_RULE
+# ('relative': the word's gap minus the median gap of the utterance's other segments, x
+# sqrt(frames), nat per sqrt(frame)), and the N-best margin (the grammar path against the best
+# general-LM reading outside the domain, nat per sqrt(frame); ``binaural_ssl.speech.verify``).
+# Calibrated jointly (lowest FAR at FRR <= 5 % of correct choices) on the five train voices in
+# the free field of `binaural-ssl benchmark asr --full` (185 in-domain + 30 out-of-domain
+# sentences): 0.8125 / -16.367 / -17.168, shipped as 0.8125 / -16.36 / -17.16 (the same train
+# rates; README, "Rejection").
 GRAMMAR_GAP_RULE = 'relative'
 GRAMMAR_REJECT_THRESHOLD = 0.8125
-GRAMMAR_MIN_GAP = -16.07
+GRAMMAR_MIN_GAP = -16.36
 GRAMMAR_MIN_MARGIN = -17.16
-# The earlier rules of the grammar-hypothesis mode, with their calibrated defaults: the worst
-# word's gap x sqrt(frames) and the margin (the same calibration, 0.8125 / -29.228 / -14.285;
-# reverberation lowers the score of right choices too: calibrated on the demo room's train
-# renderings, RT60 0.3 s, distance and gap only, it gave about 0.83 / -32.9), and the worst
-# word's gap in nat per frame (`benchmark asr --sentences 48 --ood 16 --calib-voices <all five
-# train voices>`: 0.800 / -6.06, no margin).
+# The earlier rules of the grammar-hypothesis mode, with their calibrated defaults (on the
+# N-best's distance alone): the worst word's gap x sqrt(frames) and the margin (the same
+# calibration, 0.8125 / -29.228 / -14.285; reverberation lowers the score of right choices
+# too: calibrated on the demo room's train renderings, RT60 0.3 s, distance and gap only, it
+# gave about 0.83 / -32.9), and the worst word's gap in nat per frame (`benchmark asr
+# --sentences 48 --ood 16 --calib-voices <all five train voices>`: 0.800 / -6.06, no margin).
+# With the phone witness they would calibrate differently (README, "Rejection").
 SQRT_FRAMES_REJECT_THRESHOLD = 0.8125
 SQRT_FRAMES_MIN_GAP = -29.23
 SQRT_FRAMES_MIN_MARGIN = -14.28
