@@ -109,8 +109,10 @@ class Decision:
     The sentence chosen for an utterance and whether it is accepted (``SpeechPipeline.decide``).
 
     ``candidate`` is the chosen domain sentence (also when rejected), ``distance`` and
-    ``normalized_distance`` the general-LM N-best's phoneme distance to it, ``docks_sentence``
-    the pure-DOCKS choice from the N-best alone, ``reason`` why it was rejected.
+    ``normalized_distance`` the general-LM N-best's phoneme distance to it (in the
+    grammar-hypothesis mode with phones, that of the phone loop's phones when closer:
+    ``DocksMatcher.distance_to``), ``docks_sentence`` the pure-DOCKS choice from the N-best
+    alone, ``reason`` why it was rejected.
     """
 
     candidate: str | None
@@ -128,7 +130,8 @@ class RecognitionResult:
     The outcome for one utterance (``to_dict`` gives the /asr/result JSON object).
 
     ``sentence`` is the matched domain sentence or ``None`` when rejected; ``candidate`` is
-    the closest sentence even when rejected; ``distance`` the phoneme Levenshtein distance;
+    the closest sentence even when rejected; ``distance`` the phoneme Levenshtein distance
+    (``Decision``);
     ``confidence`` 0..1; ``reason`` why it was rejected; ``gap`` the worst word's verification
     score under the pipeline's ``gap_rule`` (``binaural_ssl.speech.verify.worst_gap``, None
     when not computed); ``grammar_sentence`` the sentence of the grammar-constrained decode
