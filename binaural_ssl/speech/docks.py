@@ -138,12 +138,14 @@ class DocksMatcher:
         Raises ``DataFormatError`` when ``sentence`` is not a domain sentence.
         """
         index = self.index(sentence)
-        dist = self.distances(hypotheses)
-        if dist.shape[0] == 0:
+        encoded = self.encode_hypotheses(hypotheses)
+        if not encoded:
             return None, 1.0
-        d = int(dist[:, index].min())
+        # Only this sentence's column is needed, not the whole domain's (``distances``).
+        target = self.encoded[index]
+        d = min(Levenshtein.distance(e, target) for e in encoded)
         if phones:
-            d = min(d, int(self.phone_distances(phones)[index]))
+            d = min(d, Levenshtein.distance(encode_phones(phones), target))
         return d, float(d / self._lengths[index])
 
     def index(self, sentence: str) -> int:
