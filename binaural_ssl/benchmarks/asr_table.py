@@ -10,8 +10,11 @@ the domain ("Sp + FSG"), pocketsphinx with a unigram model of the domain words (
 "Go + WoLi"), DOCKS on the 1-best, DOCKS on the 10-best (analog of "Go + SeLi (DOCKS)"),
 DOCKS on the 10-best with the phone loop's phones as a second witness (our pure DOCKS,
 ``DocksMatcher.match``) and DOCKS on the 10-best plus the grammar decode's sentence (analog
-of "Go + Sp-HMM + FSG", the pipeline's default). Columns: WER and SER in %. These rows never
-reject (as in the paper).
+of "Go + Sp-HMM + FSG", the pipeline's default). Then the same for Whisper tiny.en
+(``binaural_ssl.speech.whisper_engine``), a strong general recognizer as Google's was in the
+paper: its raw 1-best ("Wh", the analog of "Go") and DOCKS on its 1-best and 10-best (the
+analog of "Go + SeLi (DOCKS)" itself). Columns: WER and SER in %. These rows never reject (as
+in the paper).
 
 ``--condition room`` measures the closed-loop demo's condition in-process instead: the shipped
 eval utterances and a few out-of-domain sentences rendered with the KEMAR head at 50 deg in a
@@ -40,8 +43,15 @@ from binaural_ssl.domain import CONFIG_DIR, default_domain_path, load_domain
 from binaural_ssl.errors import AuditionError, DataFormatError
 import numpy as np
 
-ROWS = ('Sp + NG (raw)', 'Sp + FSG', 'Sp + WoLi (word list)', 'DOCKS 1-best', 'DOCKS 10-best',
-        'DOCKS 10-best + phones', 'DOCKS 10-best + Sp-FSG')
+# Table I rows and their record keys.
+TABLE_ROWS = {'Sp + NG (raw)': 'raw', 'Sp + FSG': 'fsg', 'Sp + WoLi (word list)': 'words',
+              'DOCKS 1-best': 'docks1', 'DOCKS 10-best': 'docks10',
+              'DOCKS 10-best + phones': 'docks10p', 'DOCKS 10-best + Sp-FSG': 'docks_fsg',
+              'Wh (raw)': 'wh_raw', 'Wh + DOCKS 1-best': 'wh_docks1',
+              'Wh + DOCKS 10-best': 'wh_docks10', 'Wh + DOCKS 10-best + phones': 'wh_docks10p',
+              'Wh + DOCKS 10-best + Sp-FSG': 'wh_docks_fsg'}
+# Systems of the grammar-hypothesis mode (the grammar decode's sentence joins the N-best).
+GRAMMAR_KEYS = ('docks_fsg', 'wh_docks_fsg')
 CONDITIONS = ('clean', 'binaural')
 PAD_S = 0.5
 MAX_FRR = 0.05
@@ -111,6 +121,7 @@ def _init_worker(domain: list[str], denoise: bool) -> None:
         domain=domain)
     _STATE['words'] = make_engine('pocketsphinx', config=PocketSphinxConfig(
         mode='words', nbest=1), domain=domain)
+    _STATE['whisper'] = make_engine('whisper')
 
 
 def _run_item(item: tuple) -> dict:
@@ -156,10 +167,13 @@ def _run_item(item: tuple) -> dict:
                 segment, floor = binaural, None
             picked, channel = select_channel(segment, 'louder', noise_floor=floor)
             ear = pipeline.prepare(picked)
+        front_cpu_s = time.process_time() - t_cpu
         hypotheses = pipeline.engine.decode(ear) if detected else []
         texts = [h.text for h in hypotheses]
         match10 = pipeline.matcher.match(texts)
+        t_verify = time.process_time()
         verification = _STATE['verifier'].verify(ear) if detected else None
+        verify_cpu_s = time.process_time() - t_verify
         gap = verification.gap if detected else -np.inf
         phones = verification.phones if detected else ()
         match10p = pipeline.matcher.match(texts, phones)
@@ -173,6 +187,15 @@ def _run_item(item: tuple) -> dict:
         alternative, margin = pipeline.nbest_alternative(
             ear, texts, verification.grammar_path if verification else None)
         chain_cpu_s = time.process_time() - t_cpu
+        # Whisper's chain: the same front end, Whisper's 10-best and DOCKS ("Go + SeLi").
+        t_cpu = time.process_time()
+        whisper = [h.text for h in _STATE['whisper'].decode(ear)] if detected else []
+        wh_match10 = pipeline.matcher.match(whisper)
+        wh_chain_cpu_s = front_cpu_s + time.process_time() - t_cpu
+        wh_match10p = pipeline.matcher.match(whisper, phones)
+        wh_combined = pipeline.decide(whisper, grammar_sentence=(
+            verification.grammar_sentence if verification else None), grammar_hypothesis=True,
+            reject_threshold=1.0, min_gap=None, phones=phones)
         match1 = pipeline.matcher.match(texts[:1])
         fsg = _STATE['fsg'].decode(ear) if detected else []
         words = _STATE['words'].decode(ear) if detected else []
@@ -200,7 +223,18 @@ def _run_item(item: tuple) -> dict:
                 verification.grammar_sentence),
             'nbest_margin': finite_or_flag(margin),
             'nbest_alternative': alternative.text if alternative else None,
+            'verify_cpu_s': verify_cpu_s,
+            'wh_chain_cpu_s': wh_chain_cpu_s,
+            'wh_raw': whisper[0] if whisper else '',
+            'wh_nbest': whisper,
+            'wh_docks1': pipeline.matcher.match(whisper[:1]).sentence or '',
         }
+        for key, sentence, norm in (
+                ('wh_docks10', wh_match10.sentence, wh_match10.normalized_distance),
+                ('wh_docks10p', wh_match10p.sentence, wh_match10p.normalized_distance),
+                ('wh_docks_fsg', wh_combined.candidate, wh_combined.normalized_distance)):
+            record[condition][key] = sentence or ''
+            record[condition][f'{key}_norm_distance'] = 1.0 if norm is None else norm
     return record
 
 
@@ -212,13 +246,9 @@ def _wer(reference: str, hypothesis: str) -> tuple[int, int]:
 
 
 def _table(records: list[dict], condition: str) -> dict[str, tuple[float, float]]:
-    keys = {'Sp + NG (raw)': 'raw', 'Sp + FSG': 'fsg', 'Sp + WoLi (word list)': 'words',
-            'DOCKS 1-best': 'docks1', 'DOCKS 10-best': 'docks10',
-            'DOCKS 10-best + phones': 'docks10p',
-            'DOCKS 10-best + Sp-FSG': 'docks_fsg'}
     out = {}
     inside = [r for r in records if r['in_domain']]
-    for row, key in keys.items():
+    for row, key in TABLE_ROWS.items():
         errors = words = wrong = 0
         for r in inside:
             e, n = _wer(r['text'], r[condition][key])
@@ -252,12 +282,12 @@ def rendering_evidence(records: list[dict], key: str = 'docks10',
 
     The gap is the worst word's score under ``gap_rule`` (``record_gap``; ``None``: the
     system's default, ``default_gap_rule``), -1e6 where verification fails at any gap
-    (``grammar_path_fails``: a partial grammar path in the grammar-hypothesis system
-    ``docks_fsg``).
+    (``grammar_path_fails``: a partial grammar path in the grammar-hypothesis systems,
+    ``GRAMMAR_KEYS``).
     """
     from binaural_ssl.speech.pipeline import default_gap_rule, grammar_path_fails
 
-    combine = key == 'docks_fsg'
+    combine = key in GRAMMAR_KEYS
     rule = default_gap_rule(combine) if gap_rule is None else gap_rule
     return [(r['in_domain'], r[c][key] == r['text'], r[c][f'{key}_norm_distance'],
              -1e6 if grammar_path_fails(combine, r[c]['grammar_complete'])
@@ -510,13 +540,13 @@ def _main(args: argparse.Namespace) -> int:
     n_in = sum(r['in_domain'] for r in records)
     n_ood = len(records) - n_in
     print(f'\nTABLE I analog: {n_in} in-domain utterances per condition (WER / SER in %)')
-    print(f'| {"System":24s} | {"clean WER":>9s} | {"clean SER":>9s} | {"binaural WER":>12s} '
+    print(f'| {"System":27s} | {"clean WER":>9s} | {"clean SER":>9s} | {"binaural WER":>12s} '
           f'| {"binaural SER":>12s} |')
-    print(f'|{"-" * 26}|{"-" * 11}|{"-" * 11}|{"-" * 14}|{"-" * 14}|')
+    print(f'|{"-" * 29}|{"-" * 11}|{"-" * 11}|{"-" * 14}|{"-" * 14}|')
     tables = {c: _table(records, c) for c in CONDITIONS}
-    for row in ROWS:
+    for row in TABLE_ROWS:
         (cw, cs), (bw, bs) = tables['clean'][row], tables['binaural'][row]
-        print(f'| {row:24s} | {cw:9.2f} | {cs:9.2f} | {bw:12.2f} | {bs:12.2f} |')
+        print(f'| {row:27s} | {cw:9.2f} | {cs:9.2f} | {bw:12.2f} | {bs:12.2f} |')
     missed = sum(not r['binaural']['detected'] for r in records)
     print(f'binaural utterances not detected: {missed} of {len(records)}')
 
@@ -528,7 +558,10 @@ def _main(args: argparse.Namespace) -> int:
             ('DOCKS 10-best + phones', 'docks10p', DEFAULT_REJECT_THRESHOLD, DEFAULT_MIN_GAP,
              None),
             ('DOCKS 10-best + Sp-FSG', 'docks_fsg', GRAMMAR_REJECT_THRESHOLD, GRAMMAR_MIN_GAP,
-             GRAMMAR_MIN_MARGIN)):
+             GRAMMAR_MIN_MARGIN),
+            ('Wh + DOCKS 10-best', 'wh_docks10', None, None, None),
+            ('Wh + DOCKS 10-best + phones', 'wh_docks10p', None, None, None),
+            ('Wh + DOCKS 10-best + Sp-FSG', 'wh_docks_fsg', None, None, None)):
         print(f'\nRejection ({system}; both conditions pooled; FRR(ok) counts only in-domain '
               'utterances matched correctly)')
         evidence = rendering_evidence(records_calib, key)
@@ -547,6 +580,8 @@ def _main(args: argparse.Namespace) -> int:
             print(f'  eval voices: FAR {far:.1f} % of {n_ood * 2} out-of-domain, FRR '
                   f'{frr:.1f} % of {n_in * 2} in-domain, FRR(ok) {frr_ok:.1f} %')
             _print_rates_by_condition(records, max_d, min_g, key, min_m)
+        if default_d is None:
+            continue
         far_d, frr_d, frr_ok_d = rejection_rates(records, default_d, default_g, key,
                                                  min_margin=default_m)
         margin_text = '' if default_m is None else f', min margin {default_m:.2f}'
@@ -573,10 +608,13 @@ def _main(args: argparse.Namespace) -> int:
           f'CPU time on one core / audio: {cpu / max(dur, 1e-9):.3f}')
     print(f'chain RTF (clean: denoise + pocketsphinx 10-best + DOCKS): '
           f'{cpu_c / max(dur_c, 1e-9):.3f}')
+    wh_cpu = sum(r[c]['wh_chain_cpu_s'] for r in records for c in CONDITIONS)
+    print(f'chain RTF with Whisper tiny.en (both conditions: front end + Whisper 10-best + '
+          f'DOCKS): {wh_cpu / max(dur + dur_c, 1e-9):.3f}')
     print(f'DOCKS match of a 10-best list against 1000 sentences: '
           f'{_match_time_ms(domain):.2f} ms (median of 50)')
     for row, key in (('DOCKS 10-best', 'docks10'), ('DOCKS 10-best + phones', 'docks10p'),
-                     ('Sp + FSG', 'fsg')):
+                     ('Sp + FSG', 'fsg'), ('Wh + DOCKS 10-best', 'wh_docks10')):
         per_voice = {}
         for r in records:
             if r['in_domain']:

@@ -4,7 +4,8 @@ Recognizer engines: the domain-independent part of DOCKS (paper Sec. III-C).
 An engine turns 16 kHz mono audio into an N-best list of hypotheses with scores. Engines share
 ``RecognizerEngine`` (which validates the audio and calls ``_decode``) and are chosen by name
 from ``ENGINES``. Only real engines live here: ``pocketsphinx`` (CMU PocketSphinx 5 with its
-shipped en-US acoustic model, fully offline) in three search modes:
+shipped en-US acoustic model, fully offline) in three search modes, and ``whisper`` (OpenAI
+Whisper tiny.en, ``binaural_ssl.speech.whisper_engine``). pocketsphinx's modes:
 
 - ``lm``: the general en-US trigram language model (the raw recognizer, "Sp + NG");
 - ``jsgf``: a JSGF grammar of the domain ("Sp + FSG");
@@ -351,7 +352,15 @@ def _ln(linear_score: float) -> float:
     return math.log(linear_score) if linear_score > 0 else -math.inf
 
 
-ENGINES = {'pocketsphinx': PocketSphinxEngine}
+def whisper_engine(**kwargs) -> RecognizerEngine:
+    """Return a ``binaural_ssl.speech.whisper_engine.WhisperEngine`` (imported on demand)."""
+    from binaural_ssl.speech.whisper_engine import WhisperEngine
+
+    return WhisperEngine(**kwargs)
+
+
+# Engine name -> class or factory taking the engine's keyword arguments (config=, domain=).
+ENGINES = {'pocketsphinx': PocketSphinxEngine, 'whisper': whisper_engine}
 
 
 def make_engine(name: str = 'pocketsphinx', **kwargs) -> RecognizerEngine:
