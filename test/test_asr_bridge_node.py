@@ -83,9 +83,10 @@ class FakePipeline:
     """'Recognize' by amplitude; ``gate`` (an Event) blocks decoding until set."""
 
     def __init__(self, *, domain, sample_rate_hz, channel, nbest, reject_threshold, min_gap,
-                 min_margin):
+                 min_margin, engine):
         self.domain = domain
         self.channel = channel
+        self.engine = engine
         self.thresholds = (reject_threshold, min_gap, min_margin)
         self.gate = threading.Event()
         self.gate.set()
@@ -213,6 +214,12 @@ def test_rejection_thresholds_reach_the_pipeline(ros):
     assert pipeline.thresholds == (0.8, -7.1, -12.5)
 
 
+def test_the_engine_parameter_reaches_the_pipeline(ros):
+    """The recognizer is pocketsphinx by default; 'whisper' passes through."""
+    assert make_bridge(ros)[2].engine == 'pocketsphinx'
+    assert make_bridge(ros, overrides=[('engine', 'whisper')])[2].engine == 'whisper'
+
+
 def test_malformed_audio_is_counted_and_dropped(ros):
     """A message with a wrong layout is dropped and counted; the next audio is used."""
     node, detectors, _ = make_bridge(ros)
@@ -226,17 +233,19 @@ def test_malformed_audio_is_counted_and_dropped(ros):
     assert wait_until(lambda: detectors[-1].chunks == 1)
 
 
-def test_unknown_channel_policy_is_refused():
-    """An unknown ear policy is a start-up error naming the choices."""
+@pytest.mark.parametrize('override, message', [(('channel', 'nose'), 'channel must be one of'),
+                                               (('engine', 'google'), 'engine must be one of')])
+def test_unknown_channel_policy_or_engine_is_refused(override, message):
+    """An unknown ear policy or recognizer is a start-up error naming the choices."""
     from binaural_ssl.errors import AuditionError
     import rclpy
     from rclpy.context import Context
     context = Context()
     rclpy.init(context=context, domain_id=domain_id())
     try:
-        with pytest.raises(AuditionError, match='channel must be one of'):
+        with pytest.raises(AuditionError, match=message):
             make_bridge(type('R', (), {'context': context, 'add': None})(),
-                        overrides=[('channel', 'nose')])
+                        overrides=[override])
     finally:
         rclpy.try_shutdown(context=context)
 
@@ -245,7 +254,7 @@ class SlowPipeline:
     """Take 1 s of CPU per utterance in pure Python, then accept it."""
 
     def __init__(self, *, domain, sample_rate_hz, channel, nbest, reject_threshold, min_gap,
-                 min_margin):
+                 min_margin, engine):
         self.domain = domain
 
     def recognize(self, audio, *, start_s, end_s, azimuth_deg=None, noise_floor=None):

@@ -9,11 +9,12 @@ from binaural_ssl.benchmarks.asr_table import (calibrate, calibrate_with_margin,
 from binaural_ssl.errors import DataFormatError, ParameterError
 from binaural_ssl.speech.docks import DEFAULT_REJECT_THRESHOLD, DocksMatcher
 from binaural_ssl.speech.engine import Hypothesis, PathScore, RecognizerEngine
-from binaural_ssl.speech.pipeline import (channel_azimuth, default_thresholds, GRAMMAR_GAP_RULE,
+from binaural_ssl.speech.pipeline import (calibrated_defaults, channel_azimuth, GRAMMAR_GAP_RULE,
                                           GRAMMAR_MIN_GAP, GRAMMAR_MIN_MARGIN,
                                           grammar_path_fails,
                                           GRAMMAR_REJECT_THRESHOLD, PER_FRAME_MIN_GAP,
-                                          PER_FRAME_REJECT_THRESHOLD, SpeechPipeline)
+                                          PER_FRAME_REJECT_THRESHOLD, SpeechPipeline,
+                                          WHISPER_REJECT_THRESHOLD)
 from binaural_ssl.speech.verify import DEFAULT_MIN_GAP, nbest_margin, worst_gap
 import numpy as np
 import pytest
@@ -26,6 +27,7 @@ class FixedEngine(RecognizerEngine):
     """An engine returning a fixed N-best list (the decision logic is tested, not decoding)."""
 
     name = 'fixed'
+    scores_paths = True  # stands in for pocketsphinx (calibrated with the N-best margin)
 
     def __init__(self, texts):
         self.texts = texts
@@ -73,7 +75,9 @@ def test_mode_defaults_and_validation():
                                                            PER_FRAME_MIN_GAP) == (0.80, -6.06)
     mixed = SpeechPipeline(DOMAIN, engine=engine, gap_rule='per_frame', min_gap=-7.1)
     assert (mixed.reject_threshold, mixed.min_gap) == (PER_FRAME_REJECT_THRESHOLD, -7.1)
-    assert default_thresholds(True, 'relative') == (GRAMMAR_REJECT_THRESHOLD, GRAMMAR_MIN_GAP)
+    assert calibrated_defaults(True, 'relative') == (GRAMMAR_REJECT_THRESHOLD, GRAMMAR_MIN_GAP,
+                                                     GRAMMAR_MIN_MARGIN)
+    assert calibrated_defaults(False, 'relative') is None
     previous = SpeechPipeline(DOMAIN, engine=engine, gap_rule='sqrt_frames')
     assert (previous.reject_threshold, previous.min_gap, previous.min_margin) == (
         0.8125, -29.23, -14.28)
@@ -435,6 +439,26 @@ class ScoringEngine(FixedEngine):
         """Return the first sentence with the fixed score over 100 frames."""
         self.asked.append(list(sentences))
         return PathScore(sentences[0], self.score, 100) if sentences else None
+
+
+class FixedWhisper(FixedEngine):
+    """A fixed N-best under Whisper's name, which scores no word sequences."""
+
+    name = 'whisper'
+    scores_paths = False
+
+
+def test_whisper_defaults_are_its_own_distance_alone():
+    """Whisper's calibration: distance 0.2308, no gap or margin test, in either mode."""
+    for grammar_hypothesis in (True, False):
+        pipeline = SpeechPipeline(DOMAIN, engine=FixedWhisper([]),
+                                  grammar_hypothesis=grammar_hypothesis)
+        assert pipeline.reject_threshold == WHISPER_REJECT_THRESHOLD == 0.2308
+        assert pipeline.min_gap is None and pipeline.min_margin is None
+    gated = SpeechPipeline(DOMAIN, engine=FixedWhisper([]), min_gap=-10.0)
+    assert gated.min_gap == -10.0
+    with pytest.raises(ParameterError, match='min_margin needs an engine that scores word'):
+        SpeechPipeline(DOMAIN, engine=FixedWhisper([]), min_margin=-10.0)
 
 
 def test_nbest_margin_formula():

@@ -1,11 +1,16 @@
-"""The Whisper tiny.en engine: its front end, its N-best on shipped utterances, bad input."""
+"""The Whisper tiny.en engine: front end, N-best, bad input, the speech chain and CLI with it."""
 
-from binaural_ssl.audio import resample
+import json
+
+from binaural_ssl.audio import resample, write_wav
+from binaural_ssl.cli import main as cli_main
 from binaural_ssl.domain import load_domain
 from binaural_ssl.errors import AudioFormatError, ModelError, ParameterError
+from binaural_ssl.sim.render import render_source
 from binaural_ssl.sim.tts import load_utterance, shipped_utterances
 from binaural_ssl.speech.docks import DocksMatcher
 from binaural_ssl.speech.engine import make_engine
+from binaural_ssl.speech.pipeline import SpeechPipeline, WHISPER_REJECT_THRESHOLD
 from binaural_ssl.speech.whisper_engine import (clean_text, log_mel_spectrogram,
                                                 MAX_UTTERANCE_S, mel_filterbank, WhisperConfig,
                                                 WhisperEngine)
@@ -96,3 +101,53 @@ def test_window_grows_with_a_long_utterance():
     assert config.window_frames(3.0) == 1500
     assert config.window_frames(20.2) == 2100
     assert config.window_frames(29.9) == 3000
+
+
+def _padded(mono, rate):
+    mono = resample(mono, from_rate_hz=rate, to_rate_hz=SR)
+    pad = np.zeros(int(0.4 * SR), np.float32)
+    return np.concatenate([pad, mono, pad])
+
+
+@pytest.fixture(scope='module')
+def pipeline():
+    """Give the speech chain with Whisper and its calibrated defaults (pure DOCKS + phones)."""
+    return SpeechPipeline(load_domain(), engine='whisper', grammar_hypothesis=False)
+
+
+def test_binaural_domain_sentences_are_accepted_and_others_rejected(pipeline, rng, tmp_path):
+    """KEMAR at 45 deg under fan noise: right and accepted; real out-of-domain speech rejected."""
+    from binaural_ssl.sim.tts import synthesize
+
+    shipped = {(u.voice, u.text): u for u in shipped_utterances()}
+    for key in (('flite_rms', 'bring me the yellow cup'), ('flite_slt', 'pick up the green cup')):
+        mono = _padded(*load_utterance(shipped[key]))
+        audio = render_source(mono, source_rate_hz=SR, azimuth_deg=45.0, speech_db_spl=65.0,
+                              ego_noise_db_spl=30.0, rng=rng)
+        result = pipeline.recognize(audio)
+        assert result.channel == 'left' and result.sentence == key[1], result.to_dict()
+        assert result.normalized_distance <= WHISPER_REJECT_THRESHOLD
+    for text in ('what is in the fridge', 'set an alarm for seven'):
+        mono = _padded(*synthesize(text, voice='flite_rms', cache_dir=tmp_path))
+        result = pipeline.recognize(np.stack([mono, mono], axis=1))
+        assert result.sentence is None and 'out of domain' in result.reason, result.to_dict()
+        # Whisper heard the words: its best hypothesis is the sentence said, not a domain one.
+        assert result.hypotheses[0].text == text
+
+
+def test_cli_engine_option(tmp_path, capsys):
+    """`recognize --engine whisper --pure-docks --json` gives Whisper's hypotheses."""
+    mono = _padded(*load_utterance(next(u for u in shipped_utterances()
+                                        if u.voice == 'flite_rms')))
+    rng = np.random.default_rng(3)
+    stereo = np.stack([mono, 0.5 * mono], axis=1) + 1e-3 * rng.standard_normal((mono.size, 2))
+    path = tmp_path / 'one.wav'
+    write_wav(path, stereo, SR)
+    assert cli_main(['recognize', str(path), '--engine', 'whisper', '--pure-docks',
+                     '--json']) == 0
+    row = json.loads(capsys.readouterr().out.strip().splitlines()[0])
+    assert row['sentence'] == 'pick up the red cup' and row['reason'] is None
+    assert row['hypotheses'][0] == 'pick up the red cup'
+    with pytest.raises(SystemExit):
+        cli_main(['recognize', str(path), '--engine', 'google'])
+    assert "invalid choice: 'google'" in capsys.readouterr().err

@@ -1,5 +1,5 @@
 """
-``binaural-ssl recognize FILE.wav [--domain SENTENCES.txt] [--channel ...] [--pure-docks]``.
+``binaural-ssl recognize FILE.wav [--domain SENTENCES.txt] [--channel ...] [--engine ...]``.
 
 ``--channel ssl`` picks the ear facing the talker: at ``--azimuth-deg`` when given, else at
 each utterance's azimuth from the SSL core (``--model``, default the shipped model).
@@ -19,6 +19,8 @@ CHANNELS = ('louder', 'left', 'right', 'mix', 'ssl')
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Declare the options of ``binaural-ssl recognize``."""
+    from binaural_ssl.speech.engine import ENGINES
+
     parser.add_argument('file', metavar='FILE.wav', help='2-channel (left, right) audio file')
     parser.add_argument('--domain', metavar='SENTENCES.txt', default=None,
                         help='domain sentences, one per line (default: the package domain)')
@@ -30,6 +32,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              '>0 = left); default: localize each utterance')
     parser.add_argument('--model', metavar='PATH', default=None,
                         help='--channel ssl: SSL model file (default: the shipped model)')
+    parser.add_argument('--engine', choices=sorted(ENGINES), default='pocketsphinx',
+                        help='domain-independent recognizer: pocketsphinx (its general en-US '
+                             'LM, default) or whisper (Whisper tiny.en); the rejection '
+                             'defaults are calibrated for each')
     parser.add_argument('--nbest', type=int, default=10, help='N-best hypotheses (default 10)')
     parser.add_argument('--reject-threshold', type=float, default=None,
                         help='largest accepted normalised phoneme distance (default: '
@@ -71,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
                              min_gap=min_gap, grammar_hypothesis=not args.pure_docks,
                              phone_hypothesis=not args.no_phones,
                              azimuth_deg=args.azimuth_deg, ssl_model_path=args.model,
-                             min_margin=min_margin)
+                             min_margin=min_margin, engine=args.engine)
     if not results:
         raise AudioFormatError(f'{args.file}: no utterance detected (only noise or silence)')
     for result in results:

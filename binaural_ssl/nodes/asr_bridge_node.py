@@ -37,6 +37,7 @@ from binaural_ssl.errors import AudioFormatError, AuditionError
 from binaural_ssl.nodes.conversions import msg_to_stereo
 from binaural_ssl.nodes.node_main import spin_node
 from binaural_ssl.nodes.ssl_node import AUDIO_QOS, AudioClock, ESTIMATE_QOS, StreamingResampler
+from binaural_ssl.speech.engine import ENGINES
 from binaural_ssl.speech.pipeline import channel_azimuth
 from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
@@ -63,9 +64,10 @@ def default_detector_factory(*, sample_rate_hz: int):
 
 def default_pipeline_factory(*, domain: list[str], sample_rate_hz: int, channel: str,
                              nbest: int, reject_threshold: float = math.nan,
-                             min_gap: float = math.nan, min_margin: float = math.nan):
+                             min_gap: float = math.nan, min_margin: float = math.nan,
+                             engine: str = 'pocketsphinx'):
     """
-    Build the real ``SpeechPipeline`` (pocketsphinx + DOCKS matching).
+    Build the real ``SpeechPipeline`` (recognizer ``engine`` + DOCKS matching).
 
     A NaN ``reject_threshold``, ``min_gap`` or ``min_margin`` means the pipeline's calibrated
     default.
@@ -77,7 +79,8 @@ def default_pipeline_factory(*, domain: list[str], sample_rate_hz: int, channel:
                           reject_threshold=None if math.isnan(reject_threshold)
                           else reject_threshold,
                           min_gap=DEFAULT if math.isnan(min_gap) else min_gap,
-                          min_margin=DEFAULT if math.isnan(min_margin) else min_margin)
+                          min_margin=DEFAULT if math.isnan(min_margin) else min_margin,
+                          engine=engine)
 
 
 def result_status(result: dict) -> str:
@@ -257,6 +260,9 @@ class AsrBridgeNode(Node):
                 read_only=True)),
             ('channel', 'louder', ParameterDescriptor(
                 description='ear selection: louder | left | right | mix | ssl', read_only=True)),
+            ('engine', 'pocketsphinx', ParameterDescriptor(
+                description='domain-independent recognizer: pocketsphinx (general en-US LM) '
+                            '| whisper (Whisper tiny.en)', read_only=True)),
             ('nbest', 10, ParameterDescriptor(
                 description='N-best hypotheses kept from the recognizer', read_only=True,
                 integer_range=[IntegerRange(from_value=1, to_value=100, step=1)])),
@@ -290,6 +296,10 @@ class AsrBridgeNode(Node):
         if self.channel not in CHANNELS:
             raise AuditionError(
                 f'channel must be one of {", ".join(CHANNELS)}, got {self.channel!r}')
+        engine = value('engine').value
+        if engine not in ENGINES:
+            raise AuditionError(f'engine must be one of {", ".join(sorted(ENGINES))}, got '
+                                f'{engine!r}')
         domain = load_domain(value('domain_path').value or None)
         detector_factory = detector_factory or default_detector_factory
         pipeline_factory = pipeline_factory or default_pipeline_factory
@@ -299,7 +309,7 @@ class AsrBridgeNode(Node):
                            'channel': self.channel, 'nbest': value('nbest').value,
                            'reject_threshold': value('reject_threshold').value,
                            'min_gap': value('min_gap').value,
-                           'min_margin': value('min_margin').value}
+                           'min_margin': value('min_margin').value, 'engine': engine}
         worker = value('worker').value
         self._lock = threading.Lock()
         if worker == 'process':

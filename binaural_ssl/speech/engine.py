@@ -165,6 +165,8 @@ class RecognizerEngine:
 
     name = 'base'
     sample_rate_hz = ENGINE_SAMPLE_RATE_HZ
+    # Whether ``best_path`` scores word sequences (the N-best margin of verification needs it).
+    scores_paths = False
 
     def decode(self, audio: npt.NDArray) -> list[Hypothesis]:
         """
@@ -223,6 +225,7 @@ class PocketSphinxEngine(RecognizerEngine):
     """
 
     name = 'pocketsphinx'
+    scores_paths = True
     # Name of the search ``best_path`` adds to the decoder (replaced on every call).
     _ALTERNATIVES = 'alternatives'
 
@@ -368,3 +371,21 @@ def make_engine(name: str = 'pocketsphinx', **kwargs) -> RecognizerEngine:
     if name not in ENGINES:
         raise ParameterError(f'unknown recognizer engine {name!r}; known: {sorted(ENGINES)}')
     return ENGINES[name](**kwargs)
+
+
+def general_engine(name: str = 'pocketsphinx', *, nbest: int = 10) -> RecognizerEngine:
+    """
+    Return engine ``name`` as DOCKS's domain-independent recognizer, with an ``nbest`` list.
+
+    pocketsphinx with its general en-US language model, or Whisper tiny.en (at most 64
+    hypotheses: its beam, at least 10 wide).
+    """
+    if name not in ENGINES:
+        raise ParameterError(f'unknown recognizer engine {name!r}; known: {sorted(ENGINES)}')
+    if name == 'whisper':
+        from binaural_ssl.speech.whisper_engine import WhisperConfig
+
+        if not 1 <= nbest <= 64:
+            raise ParameterError(f'the whisper engine gives 1 to 64 hypotheses, got nbest={nbest}')
+        return make_engine(name, config=WhisperConfig(nbest=nbest, beam_size=max(nbest, 10)))
+    return make_engine(name, config=PocketSphinxConfig(mode='lm', nbest=nbest))

@@ -35,8 +35,8 @@ from binaural_ssl.errors import AudioFormatError, DataFormatError, ParameterErro
 from binaural_ssl.speech.channels import POLICIES, select_channel
 from binaural_ssl.speech.detector import DetectorConfig, UtteranceDetector
 from binaural_ssl.speech.docks import DEFAULT_REJECT_THRESHOLD, DocksConfig, DocksMatcher
-from binaural_ssl.speech.engine import (ENGINE_SAMPLE_RATE_HZ, Hypothesis, make_engine,
-                                        PathScore, PocketSphinxConfig, RecognizerEngine)
+from binaural_ssl.speech.engine import (ENGINE_SAMPLE_RATE_HZ, general_engine, Hypothesis,
+                                        PathScore, RecognizerEngine)
 from binaural_ssl.speech.enhance import DenoiseConfig, spectral_subtraction
 from binaural_ssl.speech.verify import (DEFAULT_MIN_GAP, GAP_RULES, GrammarVerifier, nbest_margin,
                                         worst_gap)
@@ -72,6 +72,12 @@ SQRT_FRAMES_MIN_GAP = -29.23
 SQRT_FRAMES_MIN_MARGIN = -14.28
 PER_FRAME_REJECT_THRESHOLD = 0.80
 PER_FRAME_MIN_GAP = -6.06
+# Rejection default with Whisper tiny.en as the recognizer (``engine='whisper'``), either mode:
+# the normalised phoneme distance alone. Calibrated as above (train voices, `benchmark asr
+# --full`; "Wh + DOCKS 10-best" with and without phones and "+ Sp-FSG" all gave 0.2308, 3/13):
+# no out-of-domain sentence of the train voices came closer, and the gap test lowered FAR no
+# further (README, "Whisper").
+WHISPER_REJECT_THRESHOLD = 0.2308
 # (reject_threshold, min_gap, min_margin) of the grammar-hypothesis mode per gap rule.
 GRAMMAR_DEFAULTS = {
     GRAMMAR_GAP_RULE: (GRAMMAR_REJECT_THRESHOLD, GRAMMAR_MIN_GAP, GRAMMAR_MIN_MARGIN),
@@ -87,20 +93,21 @@ def default_gap_rule(grammar_hypothesis: bool) -> str:
     return GRAMMAR_GAP_RULE if grammar_hypothesis else 'per_frame'
 
 
-def default_min_margin(grammar_hypothesis: bool, gap_rule: str) -> float | None:
-    """Return the calibrated ``min_margin`` of a decision mode and gap rule (None: none)."""
-    return GRAMMAR_DEFAULTS[gap_rule][2] if grammar_hypothesis else None
-
-
-def default_thresholds(grammar_hypothesis: bool, gap_rule: str) -> tuple[float, float | None]:
+def calibrated_defaults(grammar_hypothesis: bool, gap_rule: str, *,
+                        engine: str = 'pocketsphinx'
+                        ) -> tuple[float, float | None, float | None] | None:
     """
-    Return the calibrated ``(reject_threshold, min_gap)`` of a decision mode and gap rule.
+    Return the calibrated ``(reject_threshold, min_gap, min_margin)`` of an engine and mode.
 
-    Pure DOCKS has a calibrated ``min_gap`` for the ``'per_frame'`` rule only (``None`` else).
+    ``None`` in a place: that test is calibrated off. ``None`` instead of the tuple: the gap
+    rule has no calibration (pure DOCKS with pocketsphinx has one for ``'per_frame'`` only).
+    Engines other than ``'whisper'`` have pocketsphinx's.
     """
+    if engine == 'whisper':
+        return WHISPER_REJECT_THRESHOLD, None, None
     if grammar_hypothesis:
-        return GRAMMAR_DEFAULTS[gap_rule][:2]
-    return DEFAULT_REJECT_THRESHOLD, DEFAULT_MIN_GAP if gap_rule == 'per_frame' else None
+        return GRAMMAR_DEFAULTS[gap_rule]
+    return (DEFAULT_REJECT_THRESHOLD, DEFAULT_MIN_GAP, None) if gap_rule == 'per_frame' else None
 
 
 @dataclass(frozen=True)
@@ -242,9 +249,12 @@ class SpeechPipeline:
     reject_threshold
         Largest accepted normalised phoneme distance (of the N-best to the chosen sentence);
         ``None`` = the calibrated default of the mode and ``gap_rule``
-        (``default_thresholds``).
+        (``calibrated_defaults``).
     engine
-        A ``RecognizerEngine``; default pocketsphinx with its general en-US language model.
+        The domain-independent recognizer: a ``RecognizerEngine`` or a name of
+        ``binaural_ssl.speech.engine.ENGINES`` (``general_engine``): ``'pocketsphinx'`` (its
+        general en-US language model, the default) or ``'whisper'`` (Whisper tiny.en). The
+        calibrated rejection defaults are the engine's (``calibrated_defaults``).
     denoise
         Spectral subtraction of the steady ego noise on the chosen ear before decoding
         (``binaural_ssl.speech.enhance``); ``None`` or ``False`` switches it off.
@@ -253,7 +263,7 @@ class SpeechPipeline:
         score (grammar against a free phone loop, by ``gap_rule``) is below this; ``None``
         switches the gap test off (with ``grammar_hypothesis=False`` the verification decode
         is then skipped); ``'default'`` = the calibrated default of the mode and ``gap_rule``
-        (``default_thresholds``).
+        (``calibrated_defaults``).
     gap_rule
         How a word is scored (``binaural_ssl.speech.verify.GAP_RULES``): ``'relative'``
         (its gap minus the median gap of the other segments, x sqrt(frames): the grammar
@@ -272,14 +282,14 @@ class SpeechPipeline:
         reading outside the domain by more than this allows (``nbest_margin`` of
         ``binaural_ssl.speech.verify``; it costs one more small decode, run only when this is
         set and the grammar decode runs); ``None`` switches the test off; ``'default'`` =
-        ``default_min_margin`` of the mode and ``gap_rule`` (pure DOCKS has none).
+        ``calibrated_defaults`` of the engine, mode and ``gap_rule`` (pure DOCKS has none).
 
     """
 
     def __init__(self, domain: list[str], *, sample_rate_hz: int = 16000,
                  channel: str = 'louder', nbest: int = 10,
                  reject_threshold: float | None = None,
-                 engine: RecognizerEngine | None = None,
+                 engine: RecognizerEngine | str | None = None,
                  denoise: DenoiseConfig | bool | None = True,
                  min_gap: float | str | None = DEFAULT,
                  grammar_hypothesis: bool = True, phone_hypothesis: bool = True,
@@ -291,6 +301,9 @@ class SpeechPipeline:
         self.channel = channel
         self.grammar_hypothesis = bool(grammar_hypothesis)
         self.phone_hypothesis = bool(phone_hypothesis)
+        if engine is None or isinstance(engine, str):
+            engine = general_engine(engine or 'pocketsphinx', nbest=nbest)
+        self.engine = engine
         if gap_rule == DEFAULT:
             gap_rule = default_gap_rule(self.grammar_hypothesis)
         if gap_rule not in GAP_RULES:
@@ -300,18 +313,17 @@ class SpeechPipeline:
         if isinstance(min_gap, str) and min_gap != DEFAULT:
             raise ParameterError(f"min_gap must be a number, None or 'default', got "
                                  f'{min_gap!r}')
-        default_d, default_g = default_thresholds(self.grammar_hypothesis, gap_rule)
+        calibrated = calibrated_defaults(self.grammar_hypothesis, gap_rule,
+                                         engine=self.engine.name)
         if reject_threshold is None:
-            reject_threshold = default_d
+            reject_threshold = calibrated[0] if calibrated else DEFAULT_REJECT_THRESHOLD
         if min_gap == DEFAULT:
-            if default_g is None:
+            if calibrated is None:
                 raise ParameterError(f'pure DOCKS has no calibrated min_gap for gap_rule '
                                      f'{gap_rule!r}; give min_gap')
-            min_gap = default_g
+            min_gap = calibrated[1]
         self.matcher = DocksMatcher(domain, config=DocksConfig(
             reject_threshold=reject_threshold, nbest=nbest))
-        self.engine = engine if engine is not None else make_engine(
-            'pocketsphinx', config=PocketSphinxConfig(mode='lm', nbest=nbest))
         if denoise is True:
             denoise = DenoiseConfig()
         self.denoise: DenoiseConfig | None = denoise or None
@@ -319,11 +331,14 @@ class SpeechPipeline:
             raise ParameterError(f'min_gap must be a finite number or None, got {min_gap}')
         self.min_gap = min_gap
         if min_margin == DEFAULT:
-            min_margin = default_min_margin(self.grammar_hypothesis, gap_rule)
+            min_margin = calibrated[2] if calibrated else None
         if min_margin is not None and (isinstance(min_margin, str)
                                        or not math.isfinite(min_margin)):
             raise ParameterError(f"min_margin must be a finite number, None or 'default', got "
                                  f'{min_margin!r}')
+        if min_margin is not None and not self.engine.scores_paths:
+            raise ParameterError(f'min_margin needs an engine that scores word sequences '
+                                 f'(pocketsphinx); {self.engine.name} does not: give None')
         self.min_margin = min_margin
         self.verifier = (GrammarVerifier(self.matcher.sentences)
                          if min_gap is not None or self.grammar_hypothesis
@@ -534,7 +549,8 @@ def recognize_file(path: str | Path, *, domain: list[str] | None = None,
                    grammar_hypothesis: bool = True, phone_hypothesis: bool = True,
                    gap_rule: str = DEFAULT, azimuth_deg: float | None = None,
                    ssl_model_path: str | Path | None = None,
-                   min_margin: float | str | None = DEFAULT) -> list[RecognitionResult]:
+                   min_margin: float | str | None = DEFAULT,
+                   engine: str = 'pocketsphinx') -> list[RecognitionResult]:
     """
     Recognize every utterance of a 2-channel audio file (any common rate).
 
@@ -554,6 +570,6 @@ def recognize_file(path: str | Path, *, domain: list[str] | None = None,
                               reject_threshold=reject_threshold, min_gap=min_gap,
                               grammar_hypothesis=grammar_hypothesis,
                               phone_hypothesis=phone_hypothesis, gap_rule=gap_rule,
-                              min_margin=min_margin)
+                              min_margin=min_margin, engine=engine)
     return recognize_audio(audio, sample_rate_hz=rate, pipeline=pipeline,
                            azimuth_deg=azimuth_deg, ssl_model_path=ssl_model_path)
