@@ -92,6 +92,9 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument('--pool-free', metavar='FREE.json', default=None,
                         help='--condition room: also calibrate on the calibration records of '
                              'a free-field run (its --json file), as the package defaults are')
+    parser.add_argument('--engine', choices=('pocketsphinx', 'whisper'), default='pocketsphinx',
+                        help='--condition room: the recognizer of the N-best (the free field '
+                             'measures both)')
     parser.add_argument('--no-denoise', action='store_true',
                         help='skip spectral subtraction before decoding')
     parser.add_argument('--jobs', type=int, default=1, help='worker processes (default 1)')
@@ -800,20 +803,22 @@ def room_calibrate(records: list[dict], *, pipeline, grammar_hypothesis: bool,
     return calibrate(evidence, max_frr=max_frr)
 
 
-def free_as_room_records(records: list[dict]) -> list[dict]:
+def free_as_room_records(records: list[dict], *, engine: str = 'pocketsphinx') -> list[dict]:
     """
     Return the free-field benchmark records (both conditions) in the room-record format.
 
-    The grammar sentence is the record's ``docks_fsg`` when the grammar decode was complete
-    and ``''`` (partial) otherwise, which ``SpeechPipeline.decide`` treats the same way.
+    The hypotheses are ``engine``'s N-best (``'whisper'``: the record's ``wh_nbest``). The
+    grammar sentence is the record's ``docks_fsg`` when the grammar decode was complete and
+    ``''`` (partial) otherwise, which ``SpeechPipeline.decide`` treats the same way.
     """
+    nbest_key = 'wh_nbest' if engine == 'whisper' else 'nbest'
     out = []
     for r in records:
         for condition in CONDITIONS:
             c = r[condition]
             result = None
             if c['detected']:
-                result = {'hypotheses': c['nbest'], 'phones': ' '.join(c['phones']),
+                result = {'hypotheses': c[nbest_key], 'phones': ' '.join(c['phones']),
                           'grammar_sentence': c['docks_fsg'] if c['grammar_complete'] else '',
                           'verification_gap': c['gap'], 'segment_gaps': c['segment_gaps'],
                           'sentence': None, 'candidate': None}
@@ -843,43 +848,42 @@ def room_main(args: argparse.Namespace) -> int:
     # (gaps re-scored from segment_gaps by each mode's rule; the stored verification_gap stays
     # per frame, as in earlier --json files).
     # The margin is computed where a pipeline tests it; the decisions below choose their own.
-    from binaural_ssl.speech.pipeline import GRAMMAR_MIN_MARGIN
+    from binaural_ssl.speech.pipeline import (calibrated_defaults, default_gap_rule,
+                                              GRAMMAR_MIN_MARGIN)
 
     pipeline = SpeechPipeline(load_domain(), denoise=not args.no_denoise,
                               grammar_hypothesis=True, reject_threshold=1.0, min_gap=None,
-                              gap_rule='per_frame', min_margin=GRAMMAR_MIN_MARGIN)
+                              gap_rule='per_frame', engine=args.engine,
+                              min_margin=GRAMMAR_MIN_MARGIN if args.engine == 'pocketsphinx'
+                              else None)
     evaluation = room_records(room_material(split='eval', n_ood=n_ood), pipeline=pipeline,
                               seed=args.seed, repeats=args.repeats, **options)
     calibration = room_records(room_material(split='train', n_ood=None, ood_offset=n_ood,
                                              ood_voice='flite_awb'),
                                pipeline=pipeline, seed=args.seed + 500, repeats=args.repeats,
                                **options)
-    from binaural_ssl.speech.docks import DEFAULT_REJECT_THRESHOLD
-    from binaural_ssl.speech.pipeline import GRAMMAR_MIN_GAP, GRAMMAR_REJECT_THRESHOLD
-    from binaural_ssl.speech.verify import DEFAULT_MIN_GAP
-
     pooled = list(calibration)
     if args.pool_free:
         try:
             free = json.loads(Path(args.pool_free).read_text(encoding='utf-8'))
-            pooled += free_as_room_records(free['calibration'])
+            pooled += free_as_room_records(free['calibration'], engine=args.engine)
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise DataFormatError(f'{args.pool_free}: not a benchmark asr --json file '
                                   f'({exc})') from None
     # The room calibration fits distance and gap only (``room_calibrate``): no margin test.
-    for label, combine, default_d, default_g, default_m in (
-            ('pure DOCKS (general-LM 10-best + phone loop)', False, DEFAULT_REJECT_THRESHOLD,
-             DEFAULT_MIN_GAP, None),
-            ('DOCKS + Sp-HMM + FSG (grammar sentence as hypothesis)', True,
-             GRAMMAR_REJECT_THRESHOLD, GRAMMAR_MIN_GAP, GRAMMAR_MIN_MARGIN)):
-        print(f'\n{label}')
+    for label, combine in (('pure DOCKS (10-best + phone loop)', False),
+                           ('DOCKS + Sp-HMM + FSG (grammar sentence as hypothesis)', True)):
+        default_d, default_g, default_m = calibrated_defaults(
+            combine, default_gap_rule(combine), engine=args.engine)
+        print(f'\n{label}, {args.engine}')
         for what, records in (('eval', evaluation), ('train', calibration)):
             print_room_summary(f'  {what}, no rejection', room_summary(room_decisions(
                 records, pipeline=pipeline, grammar_hypothesis=combine, reject_threshold=1.0,
                 min_gap=None, min_margin=None)))
+            gap_text = '' if default_g is None else f', gap {default_g:.2f}'
             margin_text = '' if default_m is None else f', margin {default_m:.2f}'
-            print_room_summary(f'  {what}, package defaults (distance {default_d:.2f}, gap '
-                               f'{default_g:.2f}{margin_text})', room_summary(room_decisions(
+            print_room_summary(f'  {what}, package defaults (distance {default_d:.4f}'
+                               f'{gap_text}{margin_text})', room_summary(room_decisions(
                                    records, pipeline=pipeline, grammar_hypothesis=combine,
                                    reject_threshold=default_d, min_gap=default_g,
                                    min_margin=default_m)))

@@ -27,6 +27,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='listen mode: talker azimuth relative to the nose (default 50)')
     parser.add_argument('--model', default='', metavar='PATH',
                         help='SSL model file (default: the shipped KEMAR model)')
+    parser.add_argument('--engine', choices=('pocketsphinx', 'whisper'), default='pocketsphinx',
+                        help='recognizer of the ASR bridge (default pocketsphinx)')
     parser.add_argument('--seed', type=int, default=0, help='seed of sentences and noise')
     parser.add_argument('--domain-id', type=int,
                         help='ROS_DOMAIN_ID to use (default: a private one from the pid)')
@@ -40,5 +42,6 @@ def run(args: argparse.Namespace) -> int:
         out_dir=args.out, quick=args.quick, mode=args.mode,
         speaker_sequence=tuple(args.speakers) if args.speakers else None,
         utterances_per_speaker=args.per_speaker, seed=args.seed, domain_id=args.domain_id,
-        listening_offset_deg=args.listening_offset_deg, model_path=args.model)
+        listening_offset_deg=args.listening_offset_deg, model_path=args.model,
+        engine=args.engine)
     return run_demo(options)

@@ -42,6 +42,7 @@ class DemoOptions:
     model_path: str = ''
     rt60_s: float | None = None       # None: the virtual room's configured reverberation
     controller_params: tuple = ()     # extra (name, value) parameters of the head controller
+    engine: str = 'pocketsphinx'      # the ASR bridge's recognizer (speech.engine.ENGINES)
 
     def __post_init__(self) -> None:
         """Validate the choices."""
@@ -96,7 +97,8 @@ def build_launcher(options: DemoOptions, *, env: dict, log):
         'mode': options.mode, 'listening_offset_deg': options.listening_offset_deg,
         **dict(options.controller_params)})
     # A deep queue: on a busy machine decoding lags, and the demo wants every sentence.
-    launcher.add_node('asr_bridge_node', required=True, params={'queue_size': 30})
+    launcher.add_node('asr_bridge_node', required=True, params={'queue_size': 30,
+                                                               'engine': options.engine})
     return launcher
 
 
@@ -168,7 +170,8 @@ def collect_demo(options: DemoOptions, *, stream=None, show_status: bool = True)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     n_utterances = len(options.sequence) * options.per_speaker
     print(f'binaural-ssl demo: {n_utterances} utterances from loudspeakers '
-          f'{list(options.sequence)}, head in {options.mode} mode, ROS_DOMAIN_ID={domain_id}; '
+          f'{list(options.sequence)}, head in {options.mode} mode, recognizer '
+          f'{options.engine}, ROS_DOMAIN_ID={domain_id}; '
           f'node logs in {out_dir / "nodes.log"}', file=stream, flush=True)
 
     log = open(out_dir / 'nodes.log', 'w', buffering=1)
