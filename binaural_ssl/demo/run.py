@@ -97,8 +97,8 @@ def build_launcher(options: DemoOptions, *, env: dict, log):
         'mode': options.mode, 'listening_offset_deg': options.listening_offset_deg,
         **dict(options.controller_params)})
     # A deep queue: on a busy machine decoding lags, and the demo wants every sentence.
-    launcher.add_node('asr_bridge_node', required=True, params={'queue_size': 30,
-                                                               'engine': options.engine})
+    launcher.add_node('asr_bridge_node', required=True,
+                      params={'queue_size': 30, 'engine': options.engine})
     return launcher
 
 
