@@ -4,7 +4,7 @@ asr_bridge_node:
     sample_rate_hz: 16000      # rate of /audio/stereo; resampled to 16 kHz for the recognizer
     domain_path: ''            # '' = config/domain_sentences.txt (the 185-sentence domain)
     channel: louder            # ear selection: louder | left | right | mix | ssl
-    engine: pocketsphinx       # domain-independent recognizer: pocketsphinx | whisper
+    engine: whisper            # domain-independent recognizer: whisper | pocketsphinx
     nbest: 10                  # N-best hypotheses passed to the DOCKS matcher
     queue_size: 4              # utterances waiting for recognition; beyond: 'dropped' results
     azimuth_max_age_s: 3.0     # ssl channel: newest /ssl/azimuth must be at most this old (s)

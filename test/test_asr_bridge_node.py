@@ -215,9 +215,9 @@ def test_rejection_thresholds_reach_the_pipeline(ros):
 
 
 def test_the_engine_parameter_reaches_the_pipeline(ros):
-    """The recognizer is pocketsphinx by default; 'whisper' passes through."""
-    assert make_bridge(ros)[2].engine == 'pocketsphinx'
-    assert make_bridge(ros, overrides=[('engine', 'whisper')])[2].engine == 'whisper'
+    """The recognizer is Whisper by default; 'pocketsphinx' passes through."""
+    assert make_bridge(ros)[2].engine == 'whisper'
+    assert make_bridge(ros, overrides=[('engine', 'pocketsphinx')])[2].engine == 'pocketsphinx'
 
 
 def test_malformed_audio_is_counted_and_dropped(ros):

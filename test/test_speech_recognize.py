@@ -23,8 +23,8 @@ CHOSEN = (('flite_slt', 'pick up the green cup'), ('flite_awb', 'show me the red
 
 @pytest.fixture(scope='module')
 def pipeline():
-    """Give one shared speech chain for the module (the decoder loads in ~0.5 s)."""
-    return SpeechPipeline(load_domain())
+    """Give one shared pocketsphinx speech chain for the module (loads in ~0.5 s)."""
+    return SpeechPipeline(load_domain(), engine='pocketsphinx')
 
 
 @pytest.fixture(scope='module')

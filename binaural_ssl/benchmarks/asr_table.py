@@ -41,6 +41,7 @@ import time
 
 from binaural_ssl.domain import CONFIG_DIR, default_domain_path, load_domain
 from binaural_ssl.errors import AuditionError, DataFormatError
+from binaural_ssl.speech.engine import DEFAULT_ENGINE, ENGINES
 import numpy as np
 
 # Table I rows and their record keys.
@@ -92,7 +93,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument('--pool-free', metavar='FREE.json', default=None,
                         help='--condition room: also calibrate on the calibration records of '
                              'a free-field run (its --json file), as the package defaults are')
-    parser.add_argument('--engine', choices=('pocketsphinx', 'whisper'), default='pocketsphinx',
+    parser.add_argument('--engine', choices=sorted(ENGINES), default=DEFAULT_ENGINE,
                         help='--condition room: the recognizer of the N-best (the free field '
                              'measures both)')
     parser.add_argument('--no-denoise', action='store_true',
@@ -611,9 +612,12 @@ def _main(args: argparse.Namespace) -> int:
           f'CPU time on one core / audio: {cpu / max(dur, 1e-9):.3f}')
     print(f'chain RTF (clean: denoise + pocketsphinx 10-best + DOCKS): '
           f'{cpu_c / max(dur_c, 1e-9):.3f}')
-    wh_cpu = sum(r[c]['wh_chain_cpu_s'] for r in records for c in CONDITIONS)
-    print(f'chain RTF with Whisper tiny.en (both conditions: front end + Whisper 10-best + '
-          f'DOCKS): {wh_cpu / max(dur + dur_c, 1e-9):.3f}')
+    for condition, seconds in (('binaural', dur), ('clean', dur_c)):
+        whisper = sum(r[condition]['wh_chain_cpu_s'] for r in records)
+        loop = sum(r[condition]['verify_cpu_s'] for r in records)
+        print(f'chain RTF with Whisper tiny.en ({condition}: front end + Whisper 10-best + '
+              f'DOCKS): {whisper / max(seconds, 1e-9):.3f}; with the phone loop and grammar '
+              f'decode (the default chain): {(whisper + loop) / max(seconds, 1e-9):.3f}')
     print(f'DOCKS match of a 10-best list against 1000 sentences: '
           f'{_match_time_ms(domain):.2f} ms (median of 50)')
     for row, key in (('DOCKS 10-best', 'docks10'), ('DOCKS 10-best + phones', 'docks10p'),

@@ -12,6 +12,8 @@ import argparse
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Declare the demo's options."""
+    from binaural_ssl.speech.engine import DEFAULT_ENGINE, ENGINES
+
     parser.add_argument('--quick', action='store_true',
                         help='nine utterances from three loudspeakers (under a minute)')
     parser.add_argument('--out', default='out/demo', metavar='DIR',
@@ -27,8 +29,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='listen mode: talker azimuth relative to the nose (default 50)')
     parser.add_argument('--model', default='', metavar='PATH',
                         help='SSL model file (default: the shipped KEMAR model)')
-    parser.add_argument('--engine', choices=('pocketsphinx', 'whisper'), default='pocketsphinx',
-                        help='recognizer of the ASR bridge (default pocketsphinx)')
+    parser.add_argument('--engine', choices=sorted(ENGINES), default=DEFAULT_ENGINE,
+                        help=f'recognizer of the ASR bridge (default {DEFAULT_ENGINE})')
     parser.add_argument('--seed', type=int, default=0, help='seed of sentences and noise')
     parser.add_argument('--domain-id', type=int,
                         help='ROS_DOMAIN_ID to use (default: a private one from the pid)')

@@ -19,7 +19,7 @@ CHANNELS = ('louder', 'left', 'right', 'mix', 'ssl')
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Declare the options of ``binaural-ssl recognize``."""
-    from binaural_ssl.speech.engine import ENGINES
+    from binaural_ssl.speech.engine import DEFAULT_ENGINE, ENGINES
 
     parser.add_argument('file', metavar='FILE.wav', help='2-channel (left, right) audio file')
     parser.add_argument('--domain', metavar='SENTENCES.txt', default=None,
@@ -32,10 +32,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              '>0 = left); default: localize each utterance')
     parser.add_argument('--model', metavar='PATH', default=None,
                         help='--channel ssl: SSL model file (default: the shipped model)')
-    parser.add_argument('--engine', choices=sorted(ENGINES), default='pocketsphinx',
-                        help='domain-independent recognizer: pocketsphinx (its general en-US '
-                             'LM, default) or whisper (Whisper tiny.en); the rejection '
-                             'defaults are calibrated for each')
+    parser.add_argument('--engine', choices=sorted(ENGINES), default=DEFAULT_ENGINE,
+                        help='domain-independent recognizer: whisper (Whisper tiny.en, '
+                             'default; pure DOCKS) or pocketsphinx (its general en-US LM; '
+                             'the grammar sentence joins its N-best); the decision mode and '
+                             'the rejection defaults are calibrated for each')
     parser.add_argument('--nbest', type=int, default=10, help='N-best hypotheses (default 10)')
     parser.add_argument('--reject-threshold', type=float, default=None,
                         help='largest accepted normalised phoneme distance (default: '
@@ -52,9 +53,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              '--pure-docks)')
     parser.add_argument('--no-verify', action='store_true',
                         help='reject by the phoneme distance only (no gap or margin test)')
-    parser.add_argument('--pure-docks', action='store_true',
-                        help='pure DOCKS: domain-independent hypotheses only (the general-LM '
-                             "N-best and the phone loop), without the grammar decode's sentence")
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument('--pure-docks', action='store_true',
+                      help="pure DOCKS: domain-independent hypotheses only (the engine's "
+                           "N-best and the phone loop), without the grammar decode's sentence "
+                           "(whisper's default)")
+    mode.add_argument('--grammar-hypothesis', action='store_true',
+                      help="the grammar decode's sentence joins the N-best as a DOCKS "
+                           "hypothesis (pocketsphinx's default)")
     parser.add_argument('--no-phones', action='store_true',
                         help="DOCKS without the phone loop's phones as a second witness (with "
                              "--pure-docks: the paper's DOCKS exactly)")
@@ -74,7 +80,9 @@ def run(args: argparse.Namespace) -> int:
                                               else args.min_margin)
     results = recognize_file(args.file, domain=domain, channel=args.channel,
                              nbest=args.nbest, reject_threshold=args.reject_threshold,
-                             min_gap=min_gap, grammar_hypothesis=not args.pure_docks,
+                             min_gap=min_gap, grammar_hypothesis=(
+                                 False if args.pure_docks else True if args.grammar_hypothesis
+                                 else None),
                              phone_hypothesis=not args.no_phones,
                              azimuth_deg=args.azimuth_deg, ssl_model_path=args.model,
                              min_margin=min_margin, engine=args.engine)

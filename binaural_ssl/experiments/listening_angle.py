@@ -84,12 +84,12 @@ class Recognizer:
     def __init__(self, domain: list[str], *, reject_threshold: float = 1.0) -> None:
         from binaural_ssl.speech.pipeline import SpeechPipeline
 
-        # The paper's DOCKS: the general-LM N-best only, the closest sentence wins (no grammar
-        # or phone hypothesis, no verification decode), so the SER by angle measures what the
-        # ear hears.
+        # The paper's DOCKS on the paper's kind of recognizer (pocketsphinx's general-LM
+        # N-best) only, the closest sentence wins (no grammar or phone hypothesis, no
+        # verification decode), so the SER by angle measures what the ear hears.
         options = {'reject_threshold': reject_threshold, 'grammar_hypothesis': False,
                    'phone_hypothesis': False, 'min_gap': None}
-        self.left = SpeechPipeline(domain, channel='left', **options)
+        self.left = SpeechPipeline(domain, channel='left', engine='pocketsphinx', **options)
         self.pipelines = {'left': self.left}
         for channel in ('right', 'mix'):
             self.pipelines[channel] = SpeechPipeline(

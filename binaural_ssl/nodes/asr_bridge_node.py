@@ -37,7 +37,7 @@ from binaural_ssl.errors import AudioFormatError, AuditionError
 from binaural_ssl.nodes.conversions import msg_to_stereo
 from binaural_ssl.nodes.node_main import spin_node
 from binaural_ssl.nodes.ssl_node import AUDIO_QOS, AudioClock, ESTIMATE_QOS, StreamingResampler
-from binaural_ssl.speech.engine import ENGINES
+from binaural_ssl.speech.engine import DEFAULT_ENGINE, ENGINES
 from binaural_ssl.speech.pipeline import channel_azimuth
 from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
@@ -65,7 +65,7 @@ def default_detector_factory(*, sample_rate_hz: int):
 def default_pipeline_factory(*, domain: list[str], sample_rate_hz: int, channel: str,
                              nbest: int, reject_threshold: float = math.nan,
                              min_gap: float = math.nan, min_margin: float = math.nan,
-                             engine: str = 'pocketsphinx'):
+                             engine: str = DEFAULT_ENGINE):
     """
     Build the real ``SpeechPipeline`` (recognizer ``engine`` + DOCKS matching).
 
@@ -260,9 +260,10 @@ class AsrBridgeNode(Node):
                 read_only=True)),
             ('channel', 'louder', ParameterDescriptor(
                 description='ear selection: louder | left | right | mix | ssl', read_only=True)),
-            ('engine', 'pocketsphinx', ParameterDescriptor(
-                description='domain-independent recognizer: pocketsphinx (general en-US LM) '
-                            '| whisper (Whisper tiny.en)', read_only=True)),
+            ('engine', DEFAULT_ENGINE, ParameterDescriptor(
+                description='domain-independent recognizer: whisper (Whisper tiny.en, pure '
+                            'DOCKS) | pocketsphinx (general en-US LM + grammar hypothesis); '
+                            'NaN thresholds take its calibrated defaults', read_only=True)),
             ('nbest', 10, ParameterDescriptor(
                 description='N-best hypotheses kept from the recognizer', read_only=True,
                 integer_range=[IntegerRange(from_value=1, to_value=100, step=1)])),

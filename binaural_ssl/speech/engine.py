@@ -29,6 +29,10 @@ import numpy as np
 import numpy.typing as npt
 
 ENGINE_SAMPLE_RATE_HZ = 16000
+# The package's domain-independent recognizer: Whisper tiny.en. With it DOCKS picks the right
+# sentence as often as pocketsphinx with the grammar hypothesis does, and out-of-domain speech
+# keeps its own words, far from every domain sentence (README, "Whisper").
+DEFAULT_ENGINE = 'whisper'
 
 
 @dataclass(frozen=True)
@@ -373,7 +377,7 @@ def make_engine(name: str = 'pocketsphinx', **kwargs) -> RecognizerEngine:
     return ENGINES[name](**kwargs)
 
 
-def general_engine(name: str = 'pocketsphinx', *, nbest: int = 10) -> RecognizerEngine:
+def general_engine(name: str = DEFAULT_ENGINE, *, nbest: int = 10) -> RecognizerEngine:
     """
     Return engine ``name`` as DOCKS's domain-independent recognizer, with an ``nbest`` list.
 

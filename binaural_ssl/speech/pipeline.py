@@ -4,23 +4,29 @@ The speech chain: utterance audio -> ear selection -> recognizer N-best -> DOCKS
 ``SpeechPipeline`` recognizes one detected utterance; ``recognize_file`` runs the utterance
 detector over a stereo file and recognizes every utterance it finds.
 
-Two decision modes (``grammar_hypothesis``):
+The domain-independent recognizer (``engine``) is Whisper tiny.en by default, or pocketsphinx
+with its general language model. Two decision modes (``grammar_hypothesis``; each engine has
+its calibrated default, ``default_grammar_hypothesis``):
 
-- ``True`` (default), the paper's Table I row "Go + Sp-HMM + FSG": the sentence of the
-  grammar-constrained decode (which ``GrammarVerifier`` runs anyway for its score gap) joins
-  the general-LM N-best as one more DOCKS hypothesis. Being a domain sentence it is at phoneme
-  distance 0, so DOCKS returns it; the domain-independent N-best then serves as evidence for
-  rejection: the phoneme distance of its closest hypothesis to that sentence (or of the phone
-  loop's phones, when closer and ``phone_hypothesis`` is on) must not exceed
+- ``True`` (pocketsphinx's default), the paper's Table I row "Go + Sp-HMM + FSG": the
+  sentence of the grammar-constrained decode (which ``GrammarVerifier`` runs anyway for its
+  score gap) joins the N-best as one more DOCKS hypothesis. Being a domain sentence it is at
+  phoneme distance 0, so DOCKS returns it; the domain-independent N-best then serves as
+  evidence for rejection: the phoneme distance of its closest hypothesis to that sentence (or
+  of the phone loop's phones, when closer and ``phone_hypothesis`` is on) must not exceed
   ``reject_threshold``, the grammar's worst word must score at least ``min_gap`` (by
   default against the utterance's other words, ``gap_rule='relative'``) and the grammar's path
   must not fit the audio worse than the N-best's best reading outside the domain by more than
   ``min_margin`` allows (``nbest_margin``; both in ``binaural_ssl.speech.verify``).
-- ``False``, pure DOCKS ("Go + SeLi"): the domain sentence closest in phoneme space to the
-  domain-independent hypotheses, rejected above ``reject_threshold`` or (when verification is
-  on) below ``min_gap`` (the worst word's gap per frame, ``gap_rule='per_frame'``). With
-  ``phone_hypothesis`` (default) the phone loop's phones join the general-LM N-best as a
-  second witness (``DocksMatcher.match``); without it this is the paper's DOCKS exactly.
+- ``False`` (Whisper's default), pure DOCKS ("Go + SeLi"): the domain sentence closest in
+  phoneme space to the domain-independent hypotheses, rejected above ``reject_threshold`` or
+  (when verification is on) below ``min_gap`` (the worst word's gap per frame,
+  ``gap_rule='per_frame'``). With ``phone_hypothesis`` (default) the phone loop's phones join
+  the N-best as a second witness (``DocksMatcher.match``); without it this is the paper's
+  DOCKS exactly.
+
+Whisper's calibrated rejection is the phoneme distance alone (``WHISPER_REJECT_THRESHOLD``);
+pocketsphinx's adds the gap and the N-best margin (``GRAMMAR_DEFAULTS``).
 """
 
 from collections.abc import Sequence
@@ -35,8 +41,8 @@ from binaural_ssl.errors import AudioFormatError, DataFormatError, ParameterErro
 from binaural_ssl.speech.channels import POLICIES, select_channel
 from binaural_ssl.speech.detector import DetectorConfig, UtteranceDetector
 from binaural_ssl.speech.docks import DEFAULT_REJECT_THRESHOLD, DocksConfig, DocksMatcher
-from binaural_ssl.speech.engine import (ENGINE_SAMPLE_RATE_HZ, general_engine, Hypothesis,
-                                        PathScore, RecognizerEngine)
+from binaural_ssl.speech.engine import (DEFAULT_ENGINE, ENGINE_SAMPLE_RATE_HZ, general_engine,
+                                        Hypothesis, PathScore, RecognizerEngine)
 from binaural_ssl.speech.enhance import DenoiseConfig, spectral_subtraction
 from binaural_ssl.speech.verify import (DEFAULT_MIN_GAP, GAP_RULES, GrammarVerifier, nbest_margin,
                                         worst_gap)
@@ -86,6 +92,16 @@ GRAMMAR_DEFAULTS = {
 }
 # ``min_gap`` / ``gap_rule`` value meaning "the calibrated default of the decision mode".
 DEFAULT = 'default'
+
+
+def default_grammar_hypothesis(engine: str) -> bool:
+    """
+    Return an engine's default decision mode (``SpeechPipeline``'s ``grammar_hypothesis``).
+
+    pocketsphinx: the grammar sentence joins the N-best (its general LM alone rarely carries
+    the sentence); Whisper: pure DOCKS, whose N-best carries it (README, "Whisper").
+    """
+    return engine != 'whisper'
 
 
 def default_gap_rule(grammar_hypothesis: bool) -> str:
@@ -252,9 +268,10 @@ class SpeechPipeline:
         (``calibrated_defaults``).
     engine
         The domain-independent recognizer: a ``RecognizerEngine`` or a name of
-        ``binaural_ssl.speech.engine.ENGINES`` (``general_engine``): ``'pocketsphinx'`` (its
-        general en-US language model, the default) or ``'whisper'`` (Whisper tiny.en). The
-        calibrated rejection defaults are the engine's (``calibrated_defaults``).
+        ``binaural_ssl.speech.engine.ENGINES`` (``general_engine``): ``'whisper'`` (Whisper
+        tiny.en, ``DEFAULT_ENGINE``) or ``'pocketsphinx'`` (its general en-US language
+        model). The decision mode and the calibrated rejection defaults are the engine's
+        (``default_grammar_hypothesis``, ``calibrated_defaults``).
     denoise
         Spectral subtraction of the steady ego noise on the chosen ear before decoding
         (``binaural_ssl.speech.enhance``); ``None`` or ``False`` switches it off.
@@ -272,7 +289,8 @@ class SpeechPipeline:
         defaults (``GRAMMAR_DEFAULTS``); ``'default'`` = ``default_gap_rule`` of the mode.
     grammar_hypothesis
         Add the grammar decode's sentence to the DOCKS hypotheses ("Go + Sp-HMM + FSG" of
-        the paper's Table I, the default); ``False`` = pure DOCKS on the general-LM N-best.
+        the paper's Table I); ``False`` = pure DOCKS on the engine's N-best; ``None`` = the
+        engine's default (``default_grammar_hypothesis``: pocketsphinx True, Whisper False).
     phone_hypothesis
         Let DOCKS also match the phone loop's phones (``binaural_ssl.speech.verify``); the
         verification decode then always runs. ``False`` with ``grammar_hypothesis=False``
@@ -292,18 +310,20 @@ class SpeechPipeline:
                  engine: RecognizerEngine | str | None = None,
                  denoise: DenoiseConfig | bool | None = True,
                  min_gap: float | str | None = DEFAULT,
-                 grammar_hypothesis: bool = True, phone_hypothesis: bool = True,
+                 grammar_hypothesis: bool | None = None, phone_hypothesis: bool = True,
                  gap_rule: str = DEFAULT, min_margin: float | str | None = DEFAULT) -> None:
         if channel not in POLICIES:
             raise ParameterError(
                 f'channel policy must be one of {", ".join(POLICIES)}, got {channel!r}')
         self.sample_rate_hz = validate_sample_rate(sample_rate_hz)
         self.channel = channel
+        if engine is None or isinstance(engine, str):
+            engine = general_engine(engine or DEFAULT_ENGINE, nbest=nbest)
+        self.engine = engine
+        if grammar_hypothesis is None:
+            grammar_hypothesis = default_grammar_hypothesis(engine.name)
         self.grammar_hypothesis = bool(grammar_hypothesis)
         self.phone_hypothesis = bool(phone_hypothesis)
-        if engine is None or isinstance(engine, str):
-            engine = general_engine(engine or 'pocketsphinx', nbest=nbest)
-        self.engine = engine
         if gap_rule == DEFAULT:
             gap_rule = default_gap_rule(self.grammar_hypothesis)
         if gap_rule not in GAP_RULES:
@@ -546,11 +566,11 @@ def recognize_file(path: str | Path, *, domain: list[str] | None = None,
                    channel: str = 'louder', nbest: int = 10,
                    reject_threshold: float | None = None,
                    min_gap: float | str | None = DEFAULT,
-                   grammar_hypothesis: bool = True, phone_hypothesis: bool = True,
+                   grammar_hypothesis: bool | None = None, phone_hypothesis: bool = True,
                    gap_rule: str = DEFAULT, azimuth_deg: float | None = None,
                    ssl_model_path: str | Path | None = None,
                    min_margin: float | str | None = DEFAULT,
-                   engine: str = 'pocketsphinx') -> list[RecognitionResult]:
+                   engine: str = DEFAULT_ENGINE) -> list[RecognitionResult]:
     """
     Recognize every utterance of a 2-channel audio file (any common rate).
 
