@@ -10,11 +10,11 @@ the domain ("Sp + FSG"), pocketsphinx with a unigram model of the domain words (
 "Go + WoLi"), DOCKS on the 1-best, DOCKS on the 10-best (analog of "Go + SeLi (DOCKS)"),
 DOCKS on the 10-best with the phone loop's phones as a second witness (our pure DOCKS,
 ``DocksMatcher.match``) and DOCKS on the 10-best plus the grammar decode's sentence (analog
-of "Go + Sp-HMM + FSG", the pipeline's default). Then the same for Whisper tiny.en
+of "Go + Sp-HMM + FSG", pocketsphinx's default mode). Then the same for Whisper tiny.en
 (``binaural_ssl.speech.whisper_engine``), a strong general recognizer as Google's was in the
-paper: its raw 1-best ("Wh", the analog of "Go") and DOCKS on its 1-best and 10-best (the
-analog of "Go + SeLi (DOCKS)" itself). Columns: WER and SER in %. These rows never reject (as
-in the paper).
+paper: its raw 1-best ("Wh", the analog of "Go"), DOCKS on its 1-best and 10-best (the analog
+of "Go + SeLi (DOCKS)" itself), with the phone loop (the package default) and with the grammar
+sentence. Columns: WER and SER in %. These rows never reject (as in the paper).
 
 ``--condition room`` measures the closed-loop demo's condition in-process instead: the shipped
 eval utterances and a few out-of-domain sentences rendered with the KEMAR head at 50 deg in a
@@ -496,8 +496,6 @@ def main(argv: list[str] | None = None) -> int:
 def _main(args: argparse.Namespace) -> int:
     from binaural_ssl.domain import parse_domain
     from binaural_ssl.sim import tts
-    from binaural_ssl.speech.docks import DEFAULT_REJECT_THRESHOLD
-    from binaural_ssl.speech.verify import DEFAULT_MIN_GAP
 
     if args.condition == 'room':
         return room_main(args)
@@ -554,18 +552,18 @@ def _main(args: argparse.Namespace) -> int:
     missed = sum(not r['binaural']['detected'] for r in records)
     print(f'binaural utterances not detected: {missed} of {len(records)}')
 
-    from binaural_ssl.speech.pipeline import (GRAMMAR_DEFAULTS, GRAMMAR_GAP_RULE,
-                                              GRAMMAR_MIN_GAP, GRAMMAR_MIN_MARGIN,
-                                              GRAMMAR_REJECT_THRESHOLD)
+    from binaural_ssl.speech.pipeline import (calibrated_defaults, default_gap_rule,
+                                              GRAMMAR_DEFAULTS, GRAMMAR_GAP_RULE)
 
-    for system, key, default_d, default_g, default_m in (
-            ('DOCKS 10-best + phones', 'docks10p', DEFAULT_REJECT_THRESHOLD, DEFAULT_MIN_GAP,
-             None),
-            ('DOCKS 10-best + Sp-FSG', 'docks_fsg', GRAMMAR_REJECT_THRESHOLD, GRAMMAR_MIN_GAP,
-             GRAMMAR_MIN_MARGIN),
-            ('Wh + DOCKS 10-best', 'wh_docks10', None, None, None),
-            ('Wh + DOCKS 10-best + phones', 'wh_docks10p', None, None, None),
-            ('Wh + DOCKS 10-best + Sp-FSG', 'wh_docks_fsg', None, None, None)):
+    for system, key, engine in (('DOCKS 10-best + phones', 'docks10p', 'pocketsphinx'),
+                                ('DOCKS 10-best + Sp-FSG', 'docks_fsg', 'pocketsphinx'),
+                                ('Wh + DOCKS 10-best', 'wh_docks10', 'whisper'),
+                                ('Wh + DOCKS 10-best + phones (the package default)',
+                                 'wh_docks10p', 'whisper'),
+                                ('Wh + DOCKS 10-best + Sp-FSG', 'wh_docks_fsg', 'whisper')):
+        combine = key in GRAMMAR_KEYS
+        default_d, default_g, default_m = calibrated_defaults(combine, default_gap_rule(combine),
+                                                              engine=engine)
         print(f'\nRejection ({system}; both conditions pooled; FRR(ok) counts only in-domain '
               'utterances matched correctly)')
         evidence = rendering_evidence(records_calib, key)
@@ -577,19 +575,19 @@ def _main(args: argparse.Namespace) -> int:
         for label, (max_d, min_g, min_m) in settings:
             far_c, _, frr_c = rejection_rates(records_calib, max_d, min_g, key, min_margin=min_m)
             far, frr, frr_ok = rejection_rates(records, max_d, min_g, key, min_margin=min_m)
-            gap_text = '' if min_g is None else f', min gap {min_g:.2f}'
+            gap_text = ('' if min_g is None else ', min gap none (every gap passes)'
+                        if min_g <= -1e6 else f', min gap {min_g:.2f}')
             margin_text = '' if min_m is None else f', min margin {min_m:.2f}'
             print(f'{label}: calibrated max distance {max_d:.4f}{gap_text}{margin_text} '
                   f'(train voices: FAR {far_c:.1f} %, FRR(ok) {frr_c:.1f} %)')
             print(f'  eval voices: FAR {far:.1f} % of {n_ood * 2} out-of-domain, FRR '
                   f'{frr:.1f} % of {n_in * 2} in-domain, FRR(ok) {frr_ok:.1f} %')
             _print_rates_by_condition(records, max_d, min_g, key, min_m)
-        if default_d is None:
-            continue
         far_d, frr_d, frr_ok_d = rejection_rates(records, default_d, default_g, key,
                                                  min_margin=default_m)
+        gap_text = '' if default_g is None else f', min gap {default_g:.2f}'
         margin_text = '' if default_m is None else f', min margin {default_m:.2f}'
-        print(f'package defaults (max distance {default_d:.4f}, min gap {default_g:.2f}'
+        print(f'package defaults of {engine} (max distance {default_d:.4f}{gap_text}'
               f'{margin_text}) on eval voices: FAR {far_d:.1f} %, FRR {frr_d:.1f} %, FRR(ok) '
               f'{frr_ok_d:.1f} %')
         _print_rates_by_condition(records, default_d, default_g, key, default_m)
@@ -621,7 +619,8 @@ def _main(args: argparse.Namespace) -> int:
     print(f'DOCKS match of a 10-best list against 1000 sentences: '
           f'{_match_time_ms(domain):.2f} ms (median of 50)')
     for row, key in (('DOCKS 10-best', 'docks10'), ('DOCKS 10-best + phones', 'docks10p'),
-                     ('Sp + FSG', 'fsg'), ('Wh + DOCKS 10-best', 'wh_docks10')):
+                     ('Sp + FSG', 'fsg'), ('Wh + DOCKS 10-best', 'wh_docks10'),
+                     ('Wh + DOCKS 10-best + phones', 'wh_docks10p')):
         per_voice = {}
         for r in records:
             if r['in_domain']:
