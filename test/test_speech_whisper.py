@@ -151,3 +151,13 @@ def test_cli_engine_option(tmp_path, capsys):
     with pytest.raises(SystemExit):
         cli_main(['recognize', str(path), '--engine', 'google'])
     assert "invalid choice: 'google'" in capsys.readouterr().err
+
+
+def test_benchmark_workers_decode_with_both_recognizers():
+    """benchmark asr: the Sp rows' chain is pocketsphinx's whatever the package default."""
+    from binaural_ssl.benchmarks import asr_table
+
+    asr_table._init_worker(load_domain(), True)
+    assert asr_table._STATE['pipeline'].engine.name == 'pocketsphinx'
+    assert asr_table._STATE['pipeline'].grammar_hypothesis
+    assert asr_table._STATE['whisper'].name == 'whisper'

@@ -115,8 +115,11 @@ def _init_worker(domain: list[str], denoise: bool) -> None:
 
     jsgf = CONFIG_DIR / 'domain.jsgf'
     same_domain = load_domain(default_domain_path()) == domain
+    # The pocketsphinx rows' chain (its general-LM N-best, the grammar mode's evidence); the
+    # Whisper rows decode the same prepared ear with _STATE['whisper'].
     _STATE['pipeline'] = SpeechPipeline(domain, reject_threshold=1.0, denoise=denoise,
-                                        min_gap=None)
+                                        min_gap=None, engine='pocketsphinx',
+                                        grammar_hypothesis=True)
     from binaural_ssl.speech.verify import GrammarVerifier
 
     _STATE['verifier'] = GrammarVerifier(domain)
