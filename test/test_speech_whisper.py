@@ -154,7 +154,7 @@ def test_cli_engine_option(tmp_path, capsys):
 
 
 def test_benchmark_workers_decode_with_both_recognizers():
-    """benchmark asr: the Sp rows' chain is pocketsphinx's whatever the package default."""
+    """The benchmark: the Sp rows' chain is pocketsphinx's whatever the package default."""
     from binaural_ssl.benchmarks import asr_table
 
     asr_table._init_worker(load_domain(), True)
