@@ -11,8 +11,8 @@ is downloaded at run time.
 The front end is Whisper's: a log-mel spectrogram (80 Slaney mel bands, 25 ms Hann window,
 10 ms hop) of the utterance padded with silence to the encoder's window (15 s by default, the
 model's 30 s at most: ``WhisperConfig.window_s``), clipped to 8 decades below its peak and
-scaled as ``(log10 + 4) / 4``. The N-best list comes from
-CTranslate2's beam search (``num_hypotheses``); each text is normalised as domain sentences are
+scaled as ``(log10 + 4) / 4``. The N-best list comes from CTranslate2's beam search
+(``num_hypotheses``); each text is normalised as domain sentences are
 (``binaural_ssl.domain.normalize_sentence``) after bracketed non-speech tags ("[music]") are
 removed, and duplicates after normalisation are dropped. Scores are the beam's log
 probabilities per token (natural log, length-normalised).
