@@ -382,10 +382,8 @@ def general_engine(name: str = DEFAULT_ENGINE, *, nbest: int = 10) -> Recognizer
     Return engine ``name`` as DOCKS's domain-independent recognizer, with an ``nbest`` list.
 
     pocketsphinx with its general en-US language model, or Whisper tiny.en (at most 64
-    hypotheses: its beam, at least 10 wide).
+    hypotheses: its beam, at least 10 wide). An unknown name is ``make_engine``'s error.
     """
-    if name not in ENGINES:
-        raise ParameterError(f'unknown recognizer engine {name!r}; known: {sorted(ENGINES)}')
     if name == 'whisper':
         from binaural_ssl.speech.whisper_engine import WhisperConfig
 
