@@ -2,10 +2,12 @@
 
 import json
 
-from binaural_ssl.benchmarks.asr_table import (calibrate, calibrate_with_margin,
+from binaural_ssl.benchmarks.asr_table import (calibrate, calibrate_to_targets,
+                                               calibrate_with_margin, evidence_rates,
                                                free_as_room_records, margin_gated, record_gap,
                                                rejection_rates, rendering_evidence,
-                                               room_calibrate, room_decisions, room_summary)
+                                               room_calibrate, room_decisions, room_summary,
+                                               whisper_margin_evidence)
 from binaural_ssl.errors import DataFormatError, ParameterError
 from binaural_ssl.speech.docks import DEFAULT_REJECT_THRESHOLD, DocksMatcher
 from binaural_ssl.speech.engine import Hypothesis, PathScore, RecognizerEngine
@@ -14,7 +16,8 @@ from binaural_ssl.speech.pipeline import (calibrated_defaults, channel_azimuth, 
                                           grammar_path_fails,
                                           GRAMMAR_REJECT_THRESHOLD, PER_FRAME_MIN_GAP,
                                           PER_FRAME_REJECT_THRESHOLD, SpeechPipeline,
-                                          WHISPER_REJECT_THRESHOLD)
+                                          WHISPER_GRAMMAR_REJECT_THRESHOLD,
+                                          WHISPER_MIN_MARGIN, WHISPER_REJECT_THRESHOLD)
 from binaural_ssl.speech.verify import DEFAULT_MIN_GAP, nbest_margin, worst_gap
 import numpy as np
 import pytest
@@ -442,23 +445,96 @@ class ScoringEngine(FixedEngine):
 
 
 class FixedWhisper(FixedEngine):
-    """A fixed N-best under Whisper's name, which scores no word sequences."""
+    """A fixed N-best under Whisper's name, with fixed ``reading_score``s (None: unknown)."""
 
     name = 'whisper'
     scores_paths = False
+    scores_readings = True
+
+    def __init__(self, texts, scores=None):
+        super().__init__(texts)
+        self.scores, self.asked = dict(scores or {}), []
+
+    def reading_score(self, audio, text):
+        """Return the fixed score of ``text``; record that it was asked."""
+        self.asked.append(text)
+        return self.scores.get(text)
 
 
-def test_whisper_defaults_are_its_own_distance_alone():
-    """Whisper's calibration: distance 0.2308, no gap or margin test, in either mode."""
-    for grammar_hypothesis in (True, False):
-        pipeline = SpeechPipeline(DOMAIN, engine=FixedWhisper([]),
-                                  grammar_hypothesis=grammar_hypothesis)
-        assert pipeline.reject_threshold == WHISPER_REJECT_THRESHOLD == 0.2308
-        assert pipeline.min_gap is None and pipeline.min_margin is None
+class PlainEngine(FixedEngine):
+    """A fixed N-best from an engine that scores no word sequence at all."""
+
+    name = 'plain'
+    scores_paths = False
+
+
+def test_whisper_defaults_are_its_own_calibration():
+    """Whisper: pure DOCKS tests distance and its N-best margin; the grammar mode distance only."""
+    pure = SpeechPipeline(DOMAIN, engine=FixedWhisper([]), grammar_hypothesis=False)
+    assert pure.reject_threshold == WHISPER_REJECT_THRESHOLD
+    assert pure.min_gap is None and pure.min_margin == WHISPER_MIN_MARGIN
+    grammar = SpeechPipeline(DOMAIN, engine=FixedWhisper([]), grammar_hypothesis=True)
+    assert grammar.reject_threshold == WHISPER_GRAMMAR_REJECT_THRESHOLD
+    assert grammar.min_gap is None and grammar.min_margin is None
     gated = SpeechPipeline(DOMAIN, engine=FixedWhisper([]), min_gap=-10.0)
     assert gated.min_gap == -10.0
     with pytest.raises(ParameterError, match='min_margin needs an engine that scores word'):
-        SpeechPipeline(DOMAIN, engine=FixedWhisper([]), min_margin=-10.0)
+        SpeechPipeline(DOMAIN, engine=PlainEngine([]), min_margin=-10.0)
+
+
+def _tone():
+    audio = np.zeros((16000, 2), np.float32)
+    audio[:, 0] = audio[:, 1] = 0.1 * np.sin(np.arange(16000) * 0.3)
+    return audio
+
+
+def test_whisper_margin_weighs_the_chosen_sentence_against_the_first_reading_outside():
+    """Margin = score(chosen) - score(first N-best reading outside the domain), nat per token."""
+    engine = FixedWhisper(['turn left', 'turn loft', 'burn left'],
+                          {'turn left': -0.5, 'turn loft': -0.3, 'burn left': -0.1})
+    speech = SpeechPipeline(DOMAIN, engine=engine, grammar_hypothesis=False,
+                            phone_hypothesis=False, min_gap=None, reject_threshold=0.5,
+                            min_margin=-1.0)
+    result = speech.recognize(_tone())
+    # 'turn left' is a domain sentence: it never competes; 'burn left' is not asked.
+    assert sorted(engine.asked) == ['turn left', 'turn loft']
+    assert result.accepted and result.sentence == 'turn left'
+    assert result.margin == pytest.approx(-0.2) and result.alternative == 'turn loft'
+    engine.scores['turn left'] = -3.0
+    result = speech.recognize(_tone())
+    assert not result.accepted and 'N-best margin -2.7 < -1.0' in result.reason
+    # A sentence rejected by its distance is not scored; nothing outside: nothing competes.
+    engine.texts, engine.asked = ['the cat sat on the mat'], []
+    assert not speech.recognize(_tone()).accepted and engine.asked == []
+    engine.texts = ['turn left']
+    result = speech.recognize(_tone())
+    assert result.accepted and result.margin == np.inf and engine.asked == []
+    # A sentence the engine cannot score loses to a reading it can.
+    engine.texts, engine.scores = ['turn loft'], {'turn loft': -0.3}
+    assert speech.reading_margin(np.zeros(1600, np.float32), 'turn left',
+                                 engine.texts) == ('turn loft', -np.inf)
+
+
+def test_calibration_centred_in_the_targets_spends_the_frr_budget_less():
+    """Lowest FAR takes a threshold at the out-of-domain edge; the centred one leaves room."""
+    evidence = ([(True, True, 0.1, 0.0)] * 18 + [(True, True, 0.3, 0.0), (True, True, 0.35, 0.0)]
+                + [(False, False, 0.32, 0.0)] + [(False, False, 0.8, 0.0)] * 19)
+    assert calibrate(evidence, use_gap=False) == (0.3, None)
+    max_d, min_g = calibrate_to_targets(evidence)
+    assert max_d == 0.35 and min_g == 0.0
+    assert evidence_rates(evidence, max_d, min_g) == (5.0, 0.0, 0.0)
+    assert evidence_rates(evidence, 0.3, None) == (0.0, 5.0, 5.0)
+    # A margin test separates what the distance cannot.
+    evidence[20] = (False, False, 0.32, -5.0)
+    assert calibrate_to_targets(evidence) == (0.35, 0.0)
+    assert evidence_rates(evidence, 0.35, 0.0)[:2] == (0.0, 0.0)
+    record = {'text': 'turn left', 'in_domain': True,
+              'clean': {'wh_docks10p': 'turn left', 'wh_docks10p_norm_distance': 0.1,
+                        'wh_margin': -0.2},
+              'binaural': {'wh_docks10p': 'turn right', 'wh_docks10p_norm_distance': 0.4,
+                           'wh_margin': -1e6}}
+    assert whisper_margin_evidence([record]) == [(True, True, 0.1, -0.2),
+                                                 (True, False, 0.4, -1e6)]
 
 
 def test_nbest_margin_formula():
@@ -493,8 +569,7 @@ def test_recognize_weighs_only_readings_outside_the_domain():
     engine = ScoringEngine(['turn left', 'turn loft', 'burn left'], score=-10.0)
     speech = SpeechPipeline(DOMAIN, engine=engine, min_gap=-50.0, min_margin=-0.5)
     speech.verifier = FixedVerifier('turn left', [(-0.1, 40)])
-    audio = np.zeros((16000, 2), np.float32)
-    audio[:, 0] = audio[:, 1] = 0.1 * np.sin(np.arange(16000) * 0.3)
+    audio = _tone()
     result = speech.recognize(audio)
     assert engine.asked == [['turn loft', 'burn left']]
     # The fixed verifier's grammar path scores -4 over 40 frames; the alternative -10.

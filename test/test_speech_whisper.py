@@ -95,6 +95,20 @@ def test_bad_input_and_configuration(engine, tmp_path):
         WhisperConfig(window_s=40.0)
 
 
+def test_reading_score_prefers_the_sentence_said(engine):
+    """Forced on an utterance, its own sentence fits far better than another; the N-best holds."""
+    utterance = next(u for u in shipped_utterances() if u.voice == 'flite_rms')
+    mono = _padded(*load_utterance(utterance))
+    before = engine.decode(mono)
+    own = engine.reading_score(mono, utterance.text)
+    other = engine.reading_score(mono, 'the box is under the chair')
+    assert own > -1.0 and other < own - 2.0, (own, other)
+    assert engine.reading_score(mono, '[Music]') is None
+    assert engine.decode(mono) == before
+    with pytest.raises(AudioFormatError):
+        engine.reading_score(np.full(1600, np.nan, np.float32), utterance.text)
+
+
 def test_window_grows_with_a_long_utterance():
     """15 s by default; a longer utterance gets the next second above it (+0.5 s), <= 30 s."""
     config = WhisperConfig()
@@ -127,6 +141,7 @@ def test_binaural_domain_sentences_are_accepted_and_others_rejected(pipeline, rn
         result = pipeline.recognize(audio)
         assert result.channel == 'left' and result.sentence == key[1], result.to_dict()
         assert result.normalized_distance <= WHISPER_REJECT_THRESHOLD
+        assert result.margin >= pipeline.min_margin, result.to_dict()
     for text in ('what is in the fridge', 'set an alarm for seven'):
         mono = _padded(*synthesize(text, voice='flite_rms', cache_dir=tmp_path))
         result = pipeline.recognize(np.stack([mono, mono], axis=1))

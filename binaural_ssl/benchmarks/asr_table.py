@@ -129,6 +129,11 @@ def _init_worker(domain: list[str], denoise: bool) -> None:
     _STATE['words'] = make_engine('pocketsphinx', config=PocketSphinxConfig(
         mode='words', nbest=1), domain=domain)
     _STATE['whisper'] = make_engine('whisper')
+    # Whisper's N-best margin of the default system (its own engine, no tests of its own).
+    _STATE['wh_pipeline'] = SpeechPipeline(domain, reject_threshold=1.0, denoise=denoise,
+                                           min_gap=None, engine=_STATE['whisper'],
+                                           grammar_hypothesis=False, phone_hypothesis=False,
+                                           min_margin=None)
 
 
 def _run_item(item: tuple) -> dict:
@@ -200,6 +205,10 @@ def _run_item(item: tuple) -> dict:
         wh_match10 = pipeline.matcher.match(whisper)
         wh_chain_cpu_s = front_cpu_s + time.process_time() - t_cpu
         wh_match10p = pipeline.matcher.match(whisper, phones)
+        t_margin = time.process_time()
+        _, wh_margin = (_STATE['wh_pipeline'].reading_margin(ear, wh_match10p.sentence, whisper)
+                        if wh_match10p.sentence else (None, -math.inf))
+        wh_margin_cpu_s = time.process_time() - t_margin
         wh_combined = pipeline.decide(whisper, grammar_sentence=(
             verification.grammar_sentence if verification else None), grammar_hypothesis=True,
             reject_threshold=1.0, min_gap=None, phones=phones)
@@ -232,6 +241,8 @@ def _run_item(item: tuple) -> dict:
             'nbest_alternative': alternative.text if alternative else None,
             'verify_cpu_s': verify_cpu_s,
             'wh_chain_cpu_s': wh_chain_cpu_s,
+            'wh_margin': finite_or_flag(wh_margin),
+            'wh_margin_cpu_s': wh_margin_cpu_s,
             'wh_raw': whisper[0] if whisper else '',
             'wh_nbest': whisper,
             'wh_docks1': pipeline.matcher.match(whisper[:1]).sentence or '',
@@ -381,6 +392,30 @@ def acceptance(evidence: list[tuple], max_distance: float,
             for i, ok, d, g in evidence]
 
 
+def _print_whisper_margin_rejection(records_calib: list[dict], records: list[dict],
+                                    defaults: tuple[float, float | None]) -> None:
+    """Print the default system's rejection with Whisper's N-best margin (two calibrations)."""
+    n_in = sum(r['in_domain'] for r in records) * len(CONDITIONS)
+    n_ood = len(records) * len(CONDITIONS) - n_in
+    evidence_calib = whisper_margin_evidence(records_calib)
+    for label, (max_d, min_m) in (
+            ('distance + Whisper N-best margin, lowest FAR', calibrate(evidence_calib)),
+            ('distance + Whisper N-best margin, centred in the targets',
+             calibrate_to_targets(evidence_calib)),
+            ('package defaults of whisper', defaults)):
+        far_c, frr_c, _ = evidence_rates(evidence_calib, max_d, min_m)
+        far, frr, frr_ok = evidence_rates(whisper_margin_evidence(records), max_d, min_m)
+        margin_text = 'no margin test' if min_m is None else f'min margin {min_m:.3f}'
+        print(f'{label}: max distance {max_d:.4f}, {margin_text} (train voices: FAR '
+              f'{far_c:.1f} %, FRR {frr_c:.1f} %)')
+        print(f'  eval voices: FAR {far:.1f} % of {n_ood} out-of-domain, FRR {frr:.1f} % of '
+              f'{n_in} in-domain, FRR(ok) {frr_ok:.1f} %')
+        for condition in CONDITIONS:
+            single = [{**r, **{c: r[condition] for c in CONDITIONS}} for r in records]
+            far, frr, frr_ok = evidence_rates(whisper_margin_evidence(single), max_d, min_m)
+            print(f'    {condition}: FAR {far:.1f} %, FRR {frr:.1f} %, FRR(ok) {frr_ok:.1f} %')
+
+
 def _print_rates_by_condition(records, max_distance, min_gap, key, min_margin=None) -> None:
     """Print FAR / FRR / FRR(ok) of each condition alone (clean, binaural) at one setting."""
     for condition in CONDITIONS:
@@ -401,6 +436,12 @@ def rejection_rates(records: list[dict], max_distance: float,
     """
     evidence = margin_gated(rendering_evidence(records, key, gap_rule),
                             rendering_margins(records), min_margin)
+    return evidence_rates(evidence, max_distance, min_gap)
+
+
+def evidence_rates(evidence: list[tuple], max_distance: float,
+                   min_gap: float | None) -> tuple[float, float, float]:
+    """Return (FAR, FRR, FRR(ok)) in % of ``calibrate``'s evidence at one setting."""
     rows = acceptance(evidence, max_distance, min_gap)
     ood = [a for i, _, a in rows if not i]
     ind = [a for i, _, a in rows if i]
@@ -446,6 +487,47 @@ def calibrate(evidence: list[tuple], *, use_gap: bool = True,
         if (accepted_ood[k], rejected_ok[k]) < best[:2]:
             best = (int(accepted_ood[k]), int(rejected_ok[k]), float(d), float(gaps[k]))
     return best[2], (best[3] if use_gap else None)
+
+
+def whisper_margin_evidence(records: list[dict], key: str = 'wh_docks10p') -> list[tuple]:
+    """
+    Return ``calibrate``'s evidence of a Whisper system with its N-best margin as the gap.
+
+    The margin (``SpeechPipeline.reading_margin``, stored as ``wh_margin``) is tested as the
+    gap is: accepted at >= the minimum; -1e6 where nothing was decoded.
+    """
+    return [(r['in_domain'], r[c][key] == r['text'], r[c][f'{key}_norm_distance'],
+             r[c]['wh_margin']) for r in records for c in CONDITIONS]
+
+
+def calibrate_to_targets(evidence: list[tuple], *, max_far: float = 10.0,
+                         max_frr: float = 100.0 * MAX_FRR) -> tuple[float, float]:
+    """
+    Return ``(max distance, min gap)`` centred in the targets FAR <= max_far, FRR <= max_frr.
+
+    The setting of the smallest ``max(FAR / max_far, FRR / max_frr)``, FRR over every
+    in-domain rendering (a rejected wrong choice counts too), on ``calibrate``'s grid; ties go
+    to the smallest FAR + FRR, then to the smallest distance and gap. ``calibrate`` instead
+    drives FAR as low as FRR(ok) allows, which puts the threshold at the edge of the train
+    voices' out-of-domain renderings.
+    """
+    inside = np.array([e[0] for e in evidence], dtype=bool)
+    dist = np.array([e[2] for e in evidence], dtype=np.float64)
+    gap = np.array([e[3] for e in evidence], dtype=np.float64)
+    n_in, n_ood = max(int(inside.sum()), 1), max(int((~inside).sum()), 1)
+    gaps = np.unique(np.round(gap, 3))
+    best = None
+    for d in np.union1d(np.round(dist, 4), [1.0]):
+        near = dist <= d
+        in_gaps, ood_gaps = np.sort(gap[near & inside]), np.sort(gap[near & ~inside])
+        far = 100.0 * (ood_gaps.size - np.searchsorted(ood_gaps, gaps, side='left')) / n_ood
+        frr = 100.0 - 100.0 * (in_gaps.size - np.searchsorted(in_gaps, gaps,
+                                                              side='left')) / n_in
+        score = np.maximum(far / max_far, frr / max_frr)
+        k = np.lexsort((far + frr, score))[0]
+        if best is None or (score[k], far[k] + frr[k]) < best[0]:
+            best = ((score[k], far[k] + frr[k]), float(d), float(gaps[k]))
+    return best[1], best[2]
 
 
 def _match_time_ms(domain: list[str]) -> float:
@@ -561,8 +643,7 @@ def _main(args: argparse.Namespace) -> int:
     for system, key, engine in (('DOCKS 10-best + phones', 'docks10p', 'pocketsphinx'),
                                 ('DOCKS 10-best + Sp-FSG', 'docks_fsg', 'pocketsphinx'),
                                 ('Wh + DOCKS 10-best', 'wh_docks10', 'whisper'),
-                                ('Wh + DOCKS 10-best + phones (the package default)',
-                                 'wh_docks10p', 'whisper'),
+                                ('Wh + DOCKS 10-best + phones', 'wh_docks10p', 'whisper'),
                                 ('Wh + DOCKS 10-best + Sp-FSG', 'wh_docks_fsg', 'whisper')):
         combine = key in GRAMMAR_KEYS
         default_d, default_g, default_m = calibrated_defaults(combine, default_gap_rule(combine),
@@ -586,6 +667,9 @@ def _main(args: argparse.Namespace) -> int:
             print(f'  eval voices: FAR {far:.1f} % of {n_ood * 2} out-of-domain, FRR '
                   f'{frr:.1f} % of {n_in * 2} in-domain, FRR(ok) {frr_ok:.1f} %')
             _print_rates_by_condition(records, max_d, min_g, key, min_m)
+        if key == 'wh_docks10p':
+            _print_whisper_margin_rejection(records_calib, records, (default_d, default_m))
+            continue
         far_d, frr_d, frr_ok_d = rejection_rates(records, default_d, default_g, key,
                                                  min_margin=default_m)
         gap_text = '' if default_g is None else f', min gap {default_g:.2f}'
@@ -615,10 +699,12 @@ def _main(args: argparse.Namespace) -> int:
           f'{cpu_c / max(dur_c, 1e-9):.3f}')
     for condition, seconds in (('binaural', dur), ('clean', dur_c)):
         whisper = sum(r[condition]['wh_chain_cpu_s'] for r in records)
-        loop = sum(r[condition]['verify_cpu_s'] for r in records)
+        loop = sum(r[condition]['verify_cpu_s'] + r[condition]['wh_margin_cpu_s']
+                   for r in records)
         print(f'chain RTF with Whisper tiny.en ({condition}: front end + Whisper 10-best + '
               f'DOCKS): {whisper / max(seconds, 1e-9):.3f}; with the phone loop and grammar '
-              f'decode (the default chain): {(whisper + loop) / max(seconds, 1e-9):.3f}')
+              f'decode and the N-best margin (the default chain): '
+              f'{(whisper + loop) / max(seconds, 1e-9):.3f}')
     print(f'DOCKS match of a 10-best list against 1000 sentences: '
           f'{_match_time_ms(domain):.2f} ms (median of 50)')
     for row, key in (('DOCKS 10-best', 'docks10'), ('DOCKS 10-best + phones', 'docks10p'),
@@ -755,9 +841,10 @@ def room_decisions(records: list[dict], *, pipeline, **overrides) -> list[dict]:
     """
     Return ``records`` re-decided by ``pipeline.decide(**overrides)`` from their decodes.
 
-    The records must come from a pipeline that ran the grammar decode (``grammar_hypothesis``
-    on), so that every rendering has its N-best, grammar sentence, segment gaps and N-best
-    margin; the gap is scored by the rule of the decision's mode (``default_gap_rule``).
+    The records must come from a pipeline that ran the grammar decode (the phone loop or the
+    grammar hypothesis on) and the margin test, so that every rendering has its N-best,
+    grammar sentence, segment gaps and N-best margin; the gap is scored by the rule of the
+    decision's mode (``default_gap_rule``).
     """
     from binaural_ssl.speech.pipeline import default_gap_rule
 
@@ -853,15 +940,19 @@ def room_main(args: argparse.Namespace) -> int:
     # One decode pass with every piece of evidence; the decision rules are applied after
     # (gaps re-scored from segment_gaps by each mode's rule; the stored verification_gap stays
     # per frame, as in earlier --json files).
-    # The margin is computed where a pipeline tests it; the decisions below choose their own.
+    # The margin is computed where a pipeline tests it, for the engine's default mode (the
+    # one whose defaults test it: pocketsphinx's grammar path, Whisper's pure-DOCKS sentence);
+    # the decisions below choose their own tests. The phone loop runs the grammar decode in
+    # either mode, so every record has the grammar sentence.
     from binaural_ssl.speech.pipeline import (calibrated_defaults, default_gap_rule,
-                                              GRAMMAR_MIN_MARGIN)
+                                              default_grammar_hypothesis)
 
+    mode = default_grammar_hypothesis(args.engine)
     pipeline = SpeechPipeline(load_domain(), denoise=not args.no_denoise,
-                              grammar_hypothesis=True, reject_threshold=1.0, min_gap=None,
+                              grammar_hypothesis=mode, reject_threshold=1.0, min_gap=None,
                               gap_rule='per_frame', engine=args.engine,
-                              min_margin=GRAMMAR_MIN_MARGIN if args.engine == 'pocketsphinx'
-                              else None)
+                              min_margin=calibrated_defaults(mode, default_gap_rule(mode),
+                                                             engine=args.engine)[2])
     evaluation = room_records(room_material(split='eval', n_ood=n_ood), pipeline=pipeline,
                               seed=args.seed, repeats=args.repeats, **options)
     calibration = room_records(room_material(split='train', n_ood=None, ood_offset=n_ood,

@@ -47,10 +47,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              'other words, x sqrt(frames); --pure-docks: gap per frame; '
                              'default: the calibrated one of the decision mode)')
     parser.add_argument('--min-margin', type=float, default=None,
-                        help="smallest accepted N-best margin: the grammar path's acoustic "
-                             'score minus that of the best general-LM reading outside the '
-                             'domain, per sqrt(frame) (default: the calibrated one; none with '
-                             '--pure-docks)')
+                        help='smallest accepted N-best margin: the chosen sentence\'s fit '
+                             'to the audio minus that of the best reading outside the domain '
+                             "(pocketsphinx: the grammar path's acoustic score per sqrt(frame); "
+                             'whisper: its log probability per token) (default: the calibrated '
+                             'one; none for pocketsphinx with --pure-docks and for whisper '
+                             'with --grammar-hypothesis)')
     parser.add_argument('--no-verify', action='store_true',
                         help='reject by the phoneme distance only (no gap or margin test)')
     mode = parser.add_mutually_exclusive_group()

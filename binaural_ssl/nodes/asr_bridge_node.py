@@ -283,9 +283,11 @@ class AsrBridgeNode(Node):
                             "utterance's other words, x sqrt(frames); pure DOCKS: nat per "
                             'frame); NaN = the calibrated default', read_only=True)),
             ('min_margin', math.nan, ParameterDescriptor(
-                description="smallest accepted N-best margin: the grammar path's acoustic "
-                            'score minus that of the best general-LM reading outside the '
-                            'domain, per sqrt(frame); NaN = the calibrated default',
+                description="smallest accepted N-best margin: the chosen sentence's fit "
+                            'to the audio minus that of the best reading outside the domain '
+                            "(pocketsphinx: the grammar path's acoustic score per sqrt(frame); "
+                            'whisper: its log probability per token); NaN = the calibrated '
+                            'default',
                 read_only=True)),
             ('azimuth_max_age_s', 3.0, ParameterDescriptor(
                 description='ssl channel: ignore /ssl/azimuth older than this before the '

@@ -169,8 +169,10 @@ class RecognizerEngine:
 
     name = 'base'
     sample_rate_hz = ENGINE_SAMPLE_RATE_HZ
-    # Whether ``best_path`` scores word sequences (the N-best margin of verification needs it).
+    # Whether ``best_path`` scores word sequences (pocketsphinx's N-best margin needs it).
     scores_paths = False
+    # Whether ``reading_score`` scores a given text (Whisper's N-best margin needs it).
+    scores_readings = False
 
     def decode(self, audio: npt.NDArray) -> list[Hypothesis]:
         """
@@ -182,6 +184,10 @@ class RecognizerEngine:
 
     def best_path(self, audio: npt.NDArray, sentences: list[str]) -> PathScore | None:
         """Return the best of ``sentences`` for an utterance with its score; None: cannot."""
+        return None
+
+    def reading_score(self, audio: npt.NDArray, text: str) -> float | None:
+        """Return how well ``text`` fits an utterance (log score per token); None: cannot."""
         return None
 
     def _decode(self, pcm: npt.NDArray[np.int16]) -> list[Hypothesis]:

@@ -21,12 +21,15 @@ its calibrated default, ``default_grammar_hypothesis``):
 - ``False`` (Whisper's default), pure DOCKS ("Go + SeLi"): the domain sentence closest in
   phoneme space to the domain-independent hypotheses, rejected above ``reject_threshold`` or
   (when verification is on) below ``min_gap`` (the worst word's gap per frame,
-  ``gap_rule='per_frame'``). With ``phone_hypothesis`` (default) the phone loop's phones join
-  the N-best as a second witness (``DocksMatcher.match``); without it this is the paper's
-  DOCKS exactly.
+  ``gap_rule='per_frame'``) or, with an engine that scores a given text (Whisper), when the
+  sentence fits the audio worse than the engine's first N-best reading outside the domain by
+  more than ``min_margin`` allows (``reading_margin``). With ``phone_hypothesis`` (default)
+  the phone loop's phones join the N-best as a second witness (``DocksMatcher.match``);
+  without it this is the paper's DOCKS exactly.
 
-Whisper's calibrated rejection is the phoneme distance alone (``WHISPER_REJECT_THRESHOLD``);
-pocketsphinx's adds the gap and the N-best margin (``GRAMMAR_DEFAULTS``).
+Whisper's calibrated rejection (pure DOCKS) is the phoneme distance and that N-best margin
+(``WHISPER_REJECT_THRESHOLD``, ``WHISPER_MIN_MARGIN``), in the grammar mode the distance alone;
+pocketsphinx's adds the gap and its N-best margin (``GRAMMAR_DEFAULTS``).
 """
 
 from collections.abc import Sequence
@@ -78,12 +81,18 @@ SQRT_FRAMES_MIN_GAP = -29.23
 SQRT_FRAMES_MIN_MARGIN = -14.28
 PER_FRAME_REJECT_THRESHOLD = 0.80
 PER_FRAME_MIN_GAP = -6.06
-# Rejection default with Whisper tiny.en as the recognizer (``engine='whisper'``), either mode:
-# the normalised phoneme distance alone. Calibrated as above (train voices, `benchmark asr
-# --full`; "Wh + DOCKS 10-best" with and without phones and "+ Sp-FSG" all gave 0.2308, 3/13):
-# no out-of-domain sentence of the train voices came closer, and the gap test lowered FAR no
-# further (README, "Whisper").
-WHISPER_REJECT_THRESHOLD = 0.2308
+# Rejection defaults with Whisper tiny.en as the recognizer (``engine='whisper'``). Pure DOCKS
+# (its default mode): the normalised phoneme distance and Whisper's N-best margin (the chosen
+# sentence's log probability per token against that of Whisper's first reading outside the
+# domain, ``SpeechPipeline.reading_margin``), calibrated as above (lowest FAR at FRR(ok) <= 5 %,
+# train voices of `benchmark asr --full`, "Wh + DOCKS 10-best + phones"): 0.3636 / -1.926.
+# The distance alone calibrated to 0.2308 (no train out-of-domain sentence came closer), which
+# rejected 5.9 % of the eval voices' in-domain renderings; the margin lets in-domain speech that
+# Whisper misheard by a few phonemes through (README, "Whisper"). The grammar mode keeps the
+# distance alone (0.2308 in that calibration; its gap test lowered FAR no further).
+WHISPER_REJECT_THRESHOLD = 0.3636
+WHISPER_MIN_MARGIN = -1.926
+WHISPER_GRAMMAR_REJECT_THRESHOLD = 0.2308
 # (reject_threshold, min_gap, min_margin) of the grammar-hypothesis mode per gap rule.
 GRAMMAR_DEFAULTS = {
     GRAMMAR_GAP_RULE: (GRAMMAR_REJECT_THRESHOLD, GRAMMAR_MIN_GAP, GRAMMAR_MIN_MARGIN),
@@ -120,7 +129,8 @@ def calibrated_defaults(grammar_hypothesis: bool, gap_rule: str, *,
     Engines other than ``'whisper'`` have pocketsphinx's.
     """
     if engine == 'whisper':
-        return WHISPER_REJECT_THRESHOLD, None, None
+        return ((WHISPER_GRAMMAR_REJECT_THRESHOLD, None, None) if grammar_hypothesis
+                else (WHISPER_REJECT_THRESHOLD, None, WHISPER_MIN_MARGIN))
     if grammar_hypothesis:
         return GRAMMAR_DEFAULTS[gap_rule]
     return (DEFAULT_REJECT_THRESHOLD, DEFAULT_MIN_GAP, None) if gap_rule == 'per_frame' else None
@@ -161,9 +171,10 @@ class RecognitionResult:
     (None when not run); ``phones`` the phone loop's phones (empty when not run);
     ``segment_gaps`` the ``(gap, frames)`` of each grammar segment
     (``binaural_ssl.speech.verify``); ``docks_sentence`` the pure-DOCKS choice; ``decode_s``
-    the processing time; ``margin`` the grammar path's score against ``alternative``, the best
-    general-LM reading outside the domain (``binaural_ssl.speech.verify.nbest_margin``; None
-    when not computed, +inf when no reading competes).
+    the processing time; ``margin`` the chosen sentence's fit against ``alternative``, the
+    recognizer's best reading outside the domain (pocketsphinx:
+    ``binaural_ssl.speech.verify.nbest_margin`` of the grammar path; Whisper:
+    ``SpeechPipeline.reading_margin``; None when not computed, +inf when no reading competes).
     """
 
     start_s: float
@@ -296,11 +307,15 @@ class SpeechPipeline:
         verification decode then always runs. ``False`` with ``grammar_hypothesis=False``
         is the paper's DOCKS.
     min_margin
-        Reject when the grammar decode's path fits the audio worse than the best general-LM
-        reading outside the domain by more than this allows (``nbest_margin`` of
-        ``binaural_ssl.speech.verify``; it costs one more small decode, run only when this is
-        set and the grammar decode runs); ``None`` switches the test off; ``'default'`` =
-        ``calibrated_defaults`` of the engine, mode and ``gap_rule`` (pure DOCKS has none).
+        Reject when the chosen sentence fits the audio worse than the recognizer's best
+        reading outside the domain by more than this allows. pocketsphinx: the grammar
+        decode's path against the best general-LM reading (``nbest_margin`` of
+        ``binaural_ssl.speech.verify``, one more small decode, run when the grammar decode
+        runs); Whisper: the sentence's log probability per token against that of its first
+        N-best reading outside the domain (``reading_margin``, two forced decodes, run only
+        for a sentence nothing else rejects). ``None`` switches the test off; ``'default'`` =
+        ``calibrated_defaults`` of the engine, mode and ``gap_rule`` (none for pocketsphinx's
+        pure DOCKS and Whisper's grammar mode).
 
     """
 
@@ -356,9 +371,11 @@ class SpeechPipeline:
                                        or not math.isfinite(min_margin)):
             raise ParameterError(f"min_margin must be a finite number, None or 'default', got "
                                  f'{min_margin!r}')
-        if min_margin is not None and not self.engine.scores_paths:
+        if min_margin is not None and not (self.engine.scores_paths
+                                           or self.engine.scores_readings):
             raise ParameterError(f'min_margin needs an engine that scores word sequences '
-                                 f'(pocketsphinx); {self.engine.name} does not: give None')
+                                 f'(pocketsphinx, whisper); {self.engine.name} does not: give '
+                                 f'None')
         self.min_margin = min_margin
         self.verifier = (GrammarVerifier(self.matcher.sentences)
                          if min_gap is not None or self.grammar_hypothesis
@@ -411,12 +428,18 @@ class SpeechPipeline:
             grammar_sentence = verification.grammar_sentence
             phones, segment_gaps = verification.phones, verification.segment_gaps
             gap = worst_gap(segment_gaps, self.gap_rule)
-            if self.min_margin is not None:
+            if self.min_margin is not None and self.engine.scores_paths:
                 path, margin = self.nbest_alternative(mono, texts, verification.grammar_path)
                 alternative = path.text if path is not None else None
-        decision = self.decide(texts, grammar_sentence=grammar_sentence, gap=gap,
-                               phones=phones if self.phone_hypothesis else None,
-                               margin=margin)
+        evidence = {'grammar_sentence': grammar_sentence, 'gap': gap,
+                    'phones': phones if self.phone_hypothesis else None}
+        decision = self.decide(texts, margin=margin, **evidence)
+        if (self.min_margin is not None and self.engine.scores_readings
+                and decision.accepted):
+            # Whisper's margin needs the sentence chosen: scored only when nothing else
+            # rejects it (two forced decodes).
+            alternative, margin = self.reading_margin(mono, decision.candidate, texts)
+            decision = self.decide(texts, margin=margin, **evidence)
         return RecognitionResult(
             start_s=float(start_s), end_s=float(end_s),
             sentence=decision.candidate if decision.accepted else None, channel=used,
@@ -441,6 +464,24 @@ class SpeechPipeline:
             return None, math.inf
         path = self.engine.best_path(mono, alternatives)
         return path, nbest_margin(grammar_path, path)
+
+    def reading_margin(self, mono: npt.NDArray, sentence: str,
+                       hypotheses: list[str]) -> tuple[str | None, float]:
+        """
+        Return the engine's first N-best reading outside the domain and ``sentence``'s margin.
+
+        For engines that score a given text (``scores_readings``: Whisper): the mean log
+        probability per token of ``sentence`` forced on the prepared ear ``mono`` minus that
+        of the reading (``reading_score``, nat per token). +inf when no reading lies outside
+        the domain (nothing competes), -inf when ``sentence`` cannot be scored.
+        """
+        alternative = next((h for h in hypotheses if not self.is_domain_sentence(h)), None)
+        other = (self.engine.reading_score(mono, alternative) if alternative is not None
+                 else None)
+        if other is None:
+            return None, math.inf
+        own = self.engine.reading_score(mono, sentence)
+        return alternative, (-math.inf if own is None else own - other)
 
     def is_domain_sentence(self, sentence: str | None) -> bool:
         """Return True when ``sentence`` is a whole domain sentence (normalised first)."""
@@ -501,8 +542,8 @@ class SpeechPipeline:
             reason = (f'out of domain: grammar score gap {gap:.1f} < {min_gap:.1f} '
                       f'({self.gap_rule} rule, worst word against the phone loop)')
         elif min_margin is not None and margin is not None and margin < min_margin:
-            reason = (f'out of domain: a general-LM reading outside the domain fits the audio '
-                      f'better (N-best margin {margin:.1f} < {min_margin:.1f})')
+            reason = (f'out of domain: a reading of the recognizer outside the domain fits '
+                      f'the audio better (N-best margin {margin:.1f} < {min_margin:.1f})')
         return Decision(candidate, reason is None, distance, norm, confidence, reason,
                         match.sentence)
 

@@ -16,6 +16,14 @@ scaled as ``(log10 + 4) / 4``. The N-best list comes from CTranslate2's beam sea
 (``binaural_ssl.domain.normalize_sentence``) after bracketed non-speech tags ("[music]") are
 removed, and duplicates after normalisation are dropped. Scores are the beam's log
 probabilities per token (natural log, length-normalised).
+
+``reading_score`` forces a given text through the decoder instead (teacher forcing, the
+token probabilities of CTranslate2's ``align``) and returns its mean log probability per
+token, on the encoder output of the same utterance's decode (kept for the last utterance). The
+text is written as Whisper writes a sentence (capital first letter, full stop), so that a
+domain sentence and an N-best reading are scored alike: their difference is the N-best
+margin of ``binaural_ssl.speech.pipeline`` (does the domain sentence fit the audio about as
+well as Whisper's own reading of it?).
 """
 
 from dataclasses import dataclass
@@ -26,7 +34,8 @@ import threading
 
 from binaural_ssl.domain import normalize_sentence
 from binaural_ssl.errors import AudioFormatError, ModelError, ParameterError
-from binaural_ssl.speech.engine import ENGINE_SAMPLE_RATE_HZ, Hypothesis, RecognizerEngine
+from binaural_ssl.speech.engine import (engine_pcm, ENGINE_SAMPLE_RATE_HZ, Hypothesis,
+                                        RecognizerEngine)
 import numpy as np
 import numpy.typing as npt
 
@@ -193,6 +202,7 @@ class WhisperEngine(RecognizerEngine):
     """
 
     name = 'whisper'
+    scores_readings = True
 
     def __init__(self, config: WhisperConfig | None = None, *,
                  domain: list[str] | None = None) -> None:
@@ -222,20 +232,51 @@ class WhisperEngine(RecognizerEngine):
         self._prompt = prompt
         self._storage_view = ctranslate2.StorageView
         self._lock = threading.Lock()
+        # The last utterance's samples and encoder output (reading_score reuses them).
+        self._encoded: tuple[npt.NDArray[np.int16], object] | None = None
 
-    def _decode(self, pcm: npt.NDArray[np.int16]) -> list[Hypothesis]:
-        cfg = self.config
-        audio = pcm.astype(np.float32) / 32768.0
-        duration_s = audio.size / ENGINE_SAMPLE_RATE_HZ
+    def _encode(self, pcm: npt.NDArray[np.int16]):
+        """Return the encoder output of an utterance (call with the lock held)."""
+        if self._encoded is not None and np.array_equal(self._encoded[0], pcm):
+            return self._encoded[1]
+        duration_s = pcm.size / ENGINE_SAMPLE_RATE_HZ
         if duration_s > MAX_UTTERANCE_S:
             raise AudioFormatError(f'Whisper decodes utterances of up to {MAX_UTTERANCE_S:g} s '
                                    f'(its window), got {duration_s:.1f} s')
-        features = self._storage_view.from_array(
-            log_mel_spectrogram(audio, frames=cfg.window_frames(duration_s))[None])
+        features = self._storage_view.from_array(log_mel_spectrogram(
+            pcm.astype(np.float32) / 32768.0, frames=self.config.window_frames(duration_s))[None])
+        encoded = self._model.encode(features)
+        self._encoded = (pcm.copy(), encoded)
+        return encoded
+
+    def reading_score(self, audio: npt.NDArray, text: str) -> float | None:
+        """
+        Return the mean log probability per token (nat) of ``text`` forced on an utterance.
+
+        ``audio`` as ``decode`` takes it; ``text`` is normalised and written as a sentence
+        (module docstring). ``None`` when the text is empty after normalisation.
+        """
+        words = clean_text(text)
+        if not words:
+            return None
+        pcm = engine_pcm(audio)
+        tokens = self._tokenizer.encode(f' {words[0].upper()}{words[1:]}.',
+                                        add_special_tokens=False).ids
+        with self._lock:
+            encoded = self._encode(pcm)
+            frames = min(WINDOW_FRAMES, max(1, pcm.size // HOP))
+            probs = self._model.align(encoded, self._prompt[:1], [tokens], [frames])[0]
+        logp = np.log(np.maximum(np.asarray(probs.text_token_probs, np.float64), 1e-30))
+        return float(np.mean(logp))
+
+    def _decode(self, pcm: npt.NDArray[np.int16]) -> list[Hypothesis]:
+        cfg = self.config
+        duration_s = pcm.size / ENGINE_SAMPLE_RATE_HZ
         with self._lock:
             result = self._model.generate(
-                features, [self._prompt], beam_size=cfg.beam_size, num_hypotheses=cfg.nbest,
-                return_scores=True, max_length=max_tokens(duration_s))[0]
+                self._encode(pcm), [self._prompt], beam_size=cfg.beam_size,
+                num_hypotheses=cfg.nbest, return_scores=True,
+                max_length=max_tokens(duration_s))[0]
         out: list[Hypothesis] = []
         seen: set[str] = set()
         for ids, score in zip(result.sequences_ids, result.scores):
