@@ -47,7 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              'other words, x sqrt(frames); --pure-docks: gap per frame; '
                              'default: the calibrated one of the decision mode)')
     parser.add_argument('--min-margin', type=float, default=None,
-                        help='smallest accepted N-best margin: the chosen sentence\'s fit '
+                        help="smallest accepted N-best margin: the chosen sentence's fit "
                              'to the audio minus that of the best reading outside the domain '
                              "(pocketsphinx: the grammar path's acoustic score per sqrt(frame); "
                              'whisper: its log probability per token) (default: the calibrated '
