@@ -38,6 +38,7 @@ from binaural_ssl.speech.engine import (engine_pcm, ENGINE_SAMPLE_RATE_HZ, Hypot
                                         RecognizerEngine)
 import numpy as np
 import numpy.typing as npt
+import scipy.sparse
 
 # Whisper's front end (openai/whisper ``audio.py``): 16 kHz, n_fft 400, hop 160, 80 mel bands,
 # a 30 s window of 3000 frames.
@@ -140,7 +141,10 @@ def mel_filterbank(*, sample_rate_hz: int = ENGINE_SAMPLE_RATE_HZ, n_fft: int = 
     return weights.astype(np.float32)
 
 
-_MEL = mel_filterbank()
+# Sparse (each band spans a few FFT bins): the product then runs without BLAS, whose idle
+# worker threads would spin on the other core beside the decoder (about 0.1 s CPU per
+# utterance, README "Speed").
+_MEL = scipy.sparse.csr_matrix(mel_filterbank())
 
 
 def log_mel_spectrogram(audio: npt.NDArray[np.float32], *,
