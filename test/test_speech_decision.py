@@ -502,7 +502,7 @@ def test_whisper_margin_weighs_the_chosen_sentence_against_the_first_reading_out
     assert result.margin == pytest.approx(-0.2) and result.alternative == 'turn loft'
     engine.scores['turn left'] = -3.0
     result = speech.recognize(_tone())
-    assert not result.accepted and 'N-best margin -2.7 < -1.0' in result.reason
+    assert not result.accepted and 'N-best margin -2.70 < -1.00' in result.reason
     # A sentence rejected by its distance is not scored; nothing outside: nothing competes.
     engine.texts, engine.asked = ['the cat sat on the mat'], []
     assert not speech.recognize(_tone()).accepted and engine.asked == []
@@ -558,7 +558,7 @@ def test_margin_defaults_validation_and_decision():
     common = {'grammar_sentence': 'turn left', 'gap': 0.0, 'reject_threshold': 1.0,
               'min_gap': -50.0}
     lost = speech.decide(['turn loft'], margin=-12.0, **common)
-    assert not lost.accepted and 'N-best margin -12.0 < -10.0' in lost.reason
+    assert not lost.accepted and 'N-best margin -12.00 < -10.00' in lost.reason
     assert speech.decide(['turn loft'], margin=-8.0, **common).accepted
     assert speech.decide(['turn loft'], margin=None, **common).accepted
     assert speech.decide(['turn loft'], margin=-12.0, min_margin=None, **common).accepted

@@ -104,6 +104,7 @@ def test_reading_score_prefers_the_sentence_said(engine):
     other = engine.reading_score(mono, 'the box is under the chair')
     assert own > -1.0 and other < own - 2.0, (own, other)
     assert engine.reading_score(mono, '[Music]') is None
+    assert engine.reading_score(mono, 'turn left ' * 300) is None
     assert engine.decode(mono) == before
     with pytest.raises(AudioFormatError):
         engine.reading_score(np.full(1600, np.nan, np.float32), utterance.text)

@@ -670,6 +670,11 @@ def _main(args: argparse.Namespace) -> int:
         if key == 'wh_docks10p':
             _print_whisper_margin_rejection(records_calib, records, (default_d, default_m))
             continue
+        if engine == 'whisper' and default_m is not None:
+            # Whisper's margin is recorded for the default system's sentence only.
+            print(f'package defaults of {engine}: not measured for this system (its N-best '
+                  'margin is recorded for "Wh + DOCKS 10-best + phones" only)')
+            continue
         far_d, frr_d, frr_ok_d = rejection_rates(records, default_d, default_g, key,
                                                  min_margin=default_m)
         gap_text = '' if default_g is None else f', min gap {default_g:.2f}'

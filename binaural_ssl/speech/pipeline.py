@@ -85,13 +85,13 @@ PER_FRAME_MIN_GAP = -6.06
 # (its default mode): the normalised phoneme distance and Whisper's N-best margin (the chosen
 # sentence's log probability per token against that of Whisper's first reading outside the
 # domain, ``SpeechPipeline.reading_margin``), calibrated as above (lowest FAR at FRR(ok) <= 5 %,
-# train voices of `benchmark asr --full`, "Wh + DOCKS 10-best + phones"): 0.3636 / -1.926.
-# The distance alone calibrated to 0.2308 (no train out-of-domain sentence came closer), which
-# rejected 5.9 % of the eval voices' in-domain renderings; the margin lets in-domain speech that
-# Whisper misheard by a few phonemes through (README, "Whisper"). The grammar mode keeps the
-# distance alone (0.2308 in that calibration; its gap test lowered FAR no further).
+# train voices of `benchmark asr --full`, "Wh + DOCKS 10-best + phones"): 0.3636 / -1.886.
+# The distance alone calibrated to 0.2308 (no train out-of-domain sentence came closer),
+# which rejected about 6 % of the eval voices' in-domain renderings; the margin lets in-domain
+# speech that Whisper misheard by a few phonemes through (README, "Whisper"). The grammar mode
+# keeps the distance alone (0.2308 in that calibration; its gap test lowered FAR no further).
 WHISPER_REJECT_THRESHOLD = 0.3636
-WHISPER_MIN_MARGIN = -1.926
+WHISPER_MIN_MARGIN = -1.886
 WHISPER_GRAMMAR_REJECT_THRESHOLD = 0.2308
 # (reject_threshold, min_gap, min_margin) of the grammar-hypothesis mode per gap rule.
 GRAMMAR_DEFAULTS = {
@@ -543,7 +543,7 @@ class SpeechPipeline:
                       f'({self.gap_rule} rule, worst word against the phone loop)')
         elif min_margin is not None and margin is not None and margin < min_margin:
             reason = (f'out of domain: a reading of the recognizer outside the domain fits '
-                      f'the audio better (N-best margin {margin:.1f} < {min_margin:.1f})')
+                      f'the audio better (N-best margin {margin:.2f} < {min_margin:.2f})')
         return Decision(candidate, reason is None, distance, norm, confidence, reason,
                         match.sentence)
 

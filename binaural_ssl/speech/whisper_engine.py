@@ -258,7 +258,8 @@ class WhisperEngine(RecognizerEngine):
         Return the mean log probability per token (nat) of ``text`` forced on an utterance.
 
         ``audio`` as ``decode`` takes it; ``text`` is normalised and written as a sentence
-        (module docstring). ``None`` when the text is empty after normalisation.
+        (module docstring). ``None`` when the text is empty after normalisation or longer
+        than Whisper's context (``MAX_TEXT_TOKENS``).
         """
         words = clean_text(text)
         if not words:
@@ -266,6 +267,8 @@ class WhisperEngine(RecognizerEngine):
         pcm = engine_pcm(audio)
         tokens = self._tokenizer.encode(f' {words[0].upper()}{words[1:]}.',
                                         add_special_tokens=False).ids
+        if len(tokens) + len(self._prompt) > MAX_TEXT_TOKENS:
+            return None
         with self._lock:
             encoded = self._encode(pcm)
             frames = min(WINDOW_FRAMES, max(1, pcm.size // HOP))
