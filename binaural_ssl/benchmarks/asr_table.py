@@ -395,33 +395,42 @@ def acceptance(evidence: list[tuple], max_distance: float,
 def _print_whisper_margin_rejection(records_calib: list[dict], records: list[dict],
                                     defaults: tuple[float, float | None]) -> None:
     """Print the default system's rejection with Whisper's N-best margin (two calibrations)."""
-    n_in = sum(r['in_domain'] for r in records) * len(CONDITIONS)
-    n_ood = len(records) * len(CONDITIONS) - n_in
     evidence_calib = whisper_margin_evidence(records_calib)
     for label, (max_d, min_m) in (
             ('distance + Whisper N-best margin, lowest FAR', calibrate(evidence_calib)),
             ('distance + Whisper N-best margin, centred in the targets',
              calibrate_to_targets(evidence_calib)),
             ('package defaults of whisper', defaults)):
-        far_c, frr_c, _ = evidence_rates(evidence_calib, max_d, min_m)
-        far, frr, frr_ok = evidence_rates(whisper_margin_evidence(records), max_d, min_m)
         margin_text = 'no margin test' if min_m is None else f'min margin {min_m:.3f}'
-        print(f'{label}: max distance {max_d:.4f}, {margin_text} (train voices: FAR '
-              f'{far_c:.1f} %, FRR {frr_c:.1f} %)')
-        print(f'  eval voices: FAR {far:.1f} % of {n_ood} out-of-domain, FRR {frr:.1f} % of '
-              f'{n_in} in-domain, FRR(ok) {frr_ok:.1f} %')
-        for condition in CONDITIONS:
-            single = [{**r, **{c: r[condition] for c in CONDITIONS}} for r in records]
-            far, frr, frr_ok = evidence_rates(whisper_margin_evidence(single), max_d, min_m)
-            print(f'    {condition}: FAR {far:.1f} %, FRR {frr:.1f} %, FRR(ok) {frr_ok:.1f} %')
+        _print_setting(f'{label}: max distance {max_d:.4f}, {margin_text}',
+                       lambda rs: evidence_rates(whisper_margin_evidence(rs), max_d, min_m),
+                       records_calib, records, train_frr_ok=False)
 
 
-def _print_rates_by_condition(records, max_distance, min_gap, key, min_margin=None) -> None:
-    """Print FAR / FRR / FRR(ok) of each condition alone (clean, binaural) at one setting."""
+def _print_setting(head: str, rates, records_calib: list[dict], records: list[dict], *,
+                   train_frr_ok: bool = True) -> None:
+    """
+    Print one rejection setting: ``head``, its rates on the train and eval voices, per condition.
+
+    ``rates(records)`` gives ``(FAR, FRR, FRR(ok))`` in %; the train line shows FRR(ok)
+    (``train_frr_ok``) or FRR.
+    """
+    far_c, frr_c, frr_ok_c = rates(records_calib)
+    far, frr, frr_ok = rates(records)
+    n_in = sum(r['in_domain'] for r in records) * len(CONDITIONS)
+    n_ood = len(records) * len(CONDITIONS) - n_in
+    train = f'FRR(ok) {frr_ok_c:.1f}' if train_frr_ok else f'FRR {frr_c:.1f}'
+    print(f'{head} (train voices: FAR {far_c:.1f} %, {train} %)')
+    print(f'  eval voices: FAR {far:.1f} % of {n_ood} out-of-domain, FRR {frr:.1f} % of '
+          f'{n_in} in-domain, FRR(ok) {frr_ok:.1f} %')
+    _print_rates_by_condition(records, rates)
+
+
+def _print_rates_by_condition(records: list[dict], rates) -> None:
+    """Print FAR / FRR / FRR(ok) of each condition alone (clean, binaural): ``rates(records)``."""
     for condition in CONDITIONS:
         single = [{**r, **{c: r[condition] for c in CONDITIONS}} for r in records]
-        far, frr, frr_ok = rejection_rates(single, max_distance, min_gap, key,
-                                           min_margin=min_margin)
+        far, frr, frr_ok = rates(single)
         print(f'    {condition}: FAR {far:.1f} %, FRR {frr:.1f} %, FRR(ok) {frr_ok:.1f} %')
 
 
@@ -451,6 +460,29 @@ def evidence_rates(evidence: list[tuple], max_distance: float,
             100.0 * (len(ind_ok) - sum(ind_ok)) / max(len(ind_ok), 1))
 
 
+def acceptance_grid(evidence: list[tuple], *, use_gap: bool = True):
+    """
+    Yield the renderings ``calibrate``'s grid accepts, one max distance at a time, ascending.
+
+    The grid: every distance of ``evidence`` (4 decimals) and 1.0, by every gap (3 decimals;
+    without ``use_gap`` or evidence, one gap of -inf: no gap test). Yields ``(max distance,
+    min gaps, accepted in-domain, accepted correct in-domain, accepted out-of-domain)``, the
+    counts one per min gap: renderings at most that far with a gap at least that high.
+    """
+    inside = np.array([e[0] for e in evidence], dtype=bool)
+    ok = inside & np.array([e[1] for e in evidence], dtype=bool)
+    dist = np.array([e[2] for e in evidence], dtype=np.float64)
+    gap = np.array([e[3] for e in evidence], dtype=np.float64)
+    gaps = np.unique(np.round(gap, 3)) if use_gap and gap.size else np.array([-np.inf])
+    for d in np.union1d(np.round(dist, 4), [1.0]):
+        near = dist <= d
+        counts = []
+        for group in (inside, ok, ~inside):
+            sorted_gaps = np.sort(gap[near & group])
+            counts.append(sorted_gaps.size - np.searchsorted(sorted_gaps, gaps, side='left'))
+        yield (float(d), gaps, *counts)
+
+
 def calibrate(evidence: list[tuple], *, use_gap: bool = True,
               max_frr: float = 100.0 * MAX_FRR) -> tuple[float, float | None]:
     """
@@ -466,27 +498,19 @@ def calibrate(evidence: list[tuple], *, use_gap: bool = True,
     FRR(ok), then to the smallest distance and the smallest gap. When no setting meets
     ``max_frr``, the loosest of the grid is returned.
     """
-    inside = np.array([e[0] for e in evidence], dtype=bool)
-    ok = inside & np.array([e[1] for e in evidence], dtype=bool)
-    dist = np.array([e[2] for e in evidence], dtype=np.float64)
-    gap = np.array([e[3] for e in evidence], dtype=np.float64)
-    n_ok = int(ok.sum())
-    dists = np.union1d(np.round(dist, 4), [1.0])
-    gaps = np.unique(np.round(gap, 3)) if use_gap and gap.size else np.array([-np.inf])
-    best = (math.inf, math.inf, float(dists[-1]), float(gaps[0]))
-    for d in dists:
-        near = dist <= d
-        # Renderings accepted at each min gap: those near enough with gap >= it.
-        ok_gaps, ood_gaps = np.sort(gap[near & ok]), np.sort(gap[near & ~inside])
-        rejected_ok = n_ok - (ok_gaps.size - np.searchsorted(ok_gaps, gaps, side='left'))
-        accepted_ood = ood_gaps.size - np.searchsorted(ood_gaps, gaps, side='left')
+    n_ok = sum(1 for i, correct, _, _ in evidence if i and correct)
+    best = loosest = None
+    for d, gaps, _, accepted_ok, accepted_ood in acceptance_grid(evidence, use_gap=use_gap):
+        loosest = (d, float(gaps[0]))
+        rejected_ok = n_ok - accepted_ok
         valid = np.flatnonzero(100.0 * rejected_ok / max(n_ok, 1) <= max_frr)
         if valid.size == 0:
             continue
         k = valid[np.lexsort((valid, rejected_ok[valid], accepted_ood[valid]))[0]]
-        if (accepted_ood[k], rejected_ok[k]) < best[:2]:
-            best = (int(accepted_ood[k]), int(rejected_ok[k]), float(d), float(gaps[k]))
-    return best[2], (best[3] if use_gap else None)
+        if best is None or (accepted_ood[k], rejected_ok[k]) < best[:2]:
+            best = (int(accepted_ood[k]), int(rejected_ok[k]), d, float(gaps[k]))
+    max_d, min_g = best[2:] if best is not None else loosest
+    return max_d, (min_g if use_gap else None)
 
 
 def whisper_margin_evidence(records: list[dict], key: str = 'wh_docks10p') -> list[tuple]:
@@ -511,22 +535,16 @@ def calibrate_to_targets(evidence: list[tuple], *, max_far: float = 10.0,
     drives FAR as low as FRR(ok) allows, which puts the threshold at the edge of the train
     voices' out-of-domain renderings.
     """
-    inside = np.array([e[0] for e in evidence], dtype=bool)
-    dist = np.array([e[2] for e in evidence], dtype=np.float64)
-    gap = np.array([e[3] for e in evidence], dtype=np.float64)
-    n_in, n_ood = max(int(inside.sum()), 1), max(int((~inside).sum()), 1)
-    gaps = np.unique(np.round(gap, 3))
+    n_in = max(sum(1 for e in evidence if e[0]), 1)
+    n_ood = max(len(evidence) - sum(1 for e in evidence if e[0]), 1)
     best = None
-    for d in np.union1d(np.round(dist, 4), [1.0]):
-        near = dist <= d
-        in_gaps, ood_gaps = np.sort(gap[near & inside]), np.sort(gap[near & ~inside])
-        far = 100.0 * (ood_gaps.size - np.searchsorted(ood_gaps, gaps, side='left')) / n_ood
-        frr = 100.0 - 100.0 * (in_gaps.size - np.searchsorted(in_gaps, gaps,
-                                                              side='left')) / n_in
+    for d, gaps, accepted_in, _, accepted_ood in acceptance_grid(evidence):
+        far = 100.0 * accepted_ood / n_ood
+        frr = 100.0 - 100.0 * accepted_in / n_in
         score = np.maximum(far / max_far, frr / max_frr)
         k = np.lexsort((far + frr, score))[0]
         if best is None or (score[k], far[k] + frr[k]) < best[0]:
-            best = ((score[k], far[k] + frr[k]), float(d), float(gaps[k]))
+            best = ((score[k], far[k] + frr[k]), d, float(gaps[k]))
     return best[1], best[2]
 
 
@@ -657,16 +675,13 @@ def _main(args: argparse.Namespace) -> int:
             settings.append(('distance + gap + N-best margin', calibrate_with_margin(
                 evidence, rendering_margins(records_calib))))
         for label, (max_d, min_g, min_m) in settings:
-            far_c, _, frr_c = rejection_rates(records_calib, max_d, min_g, key, min_margin=min_m)
-            far, frr, frr_ok = rejection_rates(records, max_d, min_g, key, min_margin=min_m)
             gap_text = ('' if min_g is None else ', min gap none (every gap passes)'
                         if min_g <= -1e6 else f', min gap {min_g:.2f}')
             margin_text = '' if min_m is None else f', min margin {min_m:.2f}'
-            print(f'{label}: calibrated max distance {max_d:.4f}{gap_text}{margin_text} '
-                  f'(train voices: FAR {far_c:.1f} %, FRR(ok) {frr_c:.1f} %)')
-            print(f'  eval voices: FAR {far:.1f} % of {n_ood * 2} out-of-domain, FRR '
-                  f'{frr:.1f} % of {n_in * 2} in-domain, FRR(ok) {frr_ok:.1f} %')
-            _print_rates_by_condition(records, max_d, min_g, key, min_m)
+            _print_setting(f'{label}: calibrated max distance {max_d:.4f}{gap_text}'
+                           f'{margin_text}', lambda rs: rejection_rates(
+                               rs, max_d, min_g, key, min_margin=min_m),
+                           records_calib, records)
         if key == 'wh_docks10p':
             _print_whisper_margin_rejection(records_calib, records, (default_d, default_m))
             continue
@@ -682,7 +697,8 @@ def _main(args: argparse.Namespace) -> int:
         print(f'package defaults of {engine} (max distance {default_d:.4f}{gap_text}'
               f'{margin_text}) on eval voices: FAR {far_d:.1f} %, FRR {frr_d:.1f} %, FRR(ok) '
               f'{frr_ok_d:.1f} %')
-        _print_rates_by_condition(records, default_d, default_g, key, default_m)
+        _print_rates_by_condition(records, lambda single: rejection_rates(
+            single, default_d, default_g, key, min_margin=default_m))
         earlier = [r for r in GRAMMAR_DEFAULTS if r != GRAMMAR_GAP_RULE]
         for rule in earlier if key == 'docks_fsg' else []:
             max_d, min_g, min_m = GRAMMAR_DEFAULTS[rule]
