@@ -24,3 +24,7 @@ class ModelError(AuditionError):
 
 class DataFormatError(AuditionError, ValueError):
     """A file given by the user (domain, scene, bag, manifest) cannot be read."""
+
+
+class DependencyError(AuditionError):
+    """An installed Python package is outside the version range binaural_ssl is tested with."""

@@ -11,6 +11,7 @@ import argparse
 import importlib
 import sys
 
+from binaural_ssl.dependencies import check_installed
 from binaural_ssl.errors import AuditionError
 
 # name -> (module, one-line help)
@@ -55,6 +56,11 @@ def main(argv: list[str] | None = None) -> int:
         return 0 if argv else EXIT_USAGE
     name, rest = argv[0], argv[1:]
     module_name, help_text = COMMANDS[name]
+    try:
+        check_installed()       # a package outside its tested range: one line, nothing loaded
+    except AuditionError as exc:
+        print(f'binaural-ssl {name}: error: {exc}', file=sys.stderr)
+        return EXIT_ERROR
     module = importlib.import_module(f'binaural_ssl.cli.{module_name}')
     parser = argparse.ArgumentParser(prog=f'binaural-ssl {name}', description=help_text)
     module.add_arguments(parser)

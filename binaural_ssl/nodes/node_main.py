@@ -1,6 +1,7 @@
 """
 The one ``main()`` body every node shares (the Jazzy pattern of ros2/demos).
 
+The installed packages' versions are checked first (``binaural_ssl.dependencies``); then
 ``rclpy.init``; build the node; spin until Ctrl-C or an external shutdown; destroy the node
 and ``try_shutdown``. A bad configuration (an ``AuditionError`` from the core's validators, or
 a ``ParameterException`` from rclpy) ends the process with one line and exit code 1.
@@ -8,6 +9,7 @@ a ``ParameterException`` from rclpy) ends the process with one line and exit cod
 
 from typing import Callable
 
+from binaural_ssl.dependencies import check_installed
 from binaural_ssl.errors import AuditionError
 import rclpy
 from rclpy.exceptions import ParameterException
@@ -34,6 +36,11 @@ def spin_node(make_node: Callable[[], Node], *, name: str, args: list[str] | Non
         Passed to ``rclpy.init`` (e.g. ``signal_handler_options``).
 
     """
+    try:
+        check_installed()       # before rclpy and any model: a package outside its range
+    except AuditionError as exc:
+        print(f'{name}: error: {exc}', flush=True)
+        return 1
     rclpy.init(args=args, **init_kwargs)
     node = None
     code = 0
