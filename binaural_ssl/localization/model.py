@@ -14,6 +14,7 @@ from binaural_ssl.errors import ModelError
 from binaural_ssl.localization.features import FeatureSpec
 from binaural_ssl.localization.ic import ICConfig, ICWeights
 from binaural_ssl.localization.mlp import MLPWeights, RegressionWeights
+from binaural_ssl.model_files import verify_shipped_ssl_model
 import numpy as np
 import numpy.typing as npt
 
@@ -146,6 +147,7 @@ def load_model(path: str | Path | None = None) -> SSLModel:
     npz_path = json_path.parent / str(meta.get('arrays', npz_path.name))
     if not npz_path.is_file():
         raise ModelError(f'{npz_path}: the model arrays file is missing')
+    verify_shipped_ssl_model(json_path, npz_path)
     try:
         with np.load(npz_path, allow_pickle=False) as data:
             arrays = {name: data[name] for name in data.files}

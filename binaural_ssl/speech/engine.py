@@ -25,6 +25,7 @@ import threading
 from typing import Self
 
 from binaural_ssl.errors import AudioFormatError, ModelError, ParameterError
+from binaural_ssl.model_files import pocketsphinx_model_dir
 import numpy as np
 import numpy.typing as npt
 
@@ -242,14 +243,9 @@ class PocketSphinxEngine(RecognizerEngine):
     def __init__(self, config: PocketSphinxConfig | None = None, *,
                  domain: list[str] | None = None) -> None:
         self.config = config if config is not None else PocketSphinxConfig()
-        try:
-            import pocketsphinx
-        except ImportError as exc:  # pragma: no cover - install requirement
-            raise ModelError(f'pocketsphinx is not installed ({exc})') from None
-        model = Path(pocketsphinx.get_model_path())
-        for needed in ('en-us/en-us', 'en-us/cmudict-en-us.dict', 'en-us/en-us.lm.bin'):
-            if not (model / needed).exists():
-                raise ModelError(f'{model / needed}: pocketsphinx model file missing')
+        import pocketsphinx
+
+        model = pocketsphinx_model_dir()
         cfg = self.config
         kwargs = {'hmm': str(model / 'en-us/en-us'), 'loglevel': 'FATAL',
                   'maxhmmpf': cfg.maxhmmpf, 'maxwpf': cfg.maxwpf, 'pl_window': cfg.pl_window,

@@ -13,6 +13,7 @@ import re
 import threading
 
 from binaural_ssl.errors import ModelError
+from binaural_ssl.model_files import pocketsphinx_model_dir
 
 # The 39 ARPAbet phones of the CMU dictionary, each mapped to one character (PHONE_CHARS).
 PHONES = ('AA', 'AE', 'AH', 'AO', 'AW', 'AY', 'B', 'CH', 'D', 'DH', 'EH', 'ER', 'EY', 'F', 'G',
@@ -104,11 +105,7 @@ def letter_to_sound(word: str) -> tuple[str, ...]:
 
 def default_dictionary_path() -> Path:
     """Return the CMU dictionary shipped with pocketsphinx."""
-    try:
-        import pocketsphinx
-    except ImportError as exc:  # pragma: no cover - pocketsphinx is an install requirement
-        raise ModelError(f'pocketsphinx is not installed ({exc})') from None
-    return Path(pocketsphinx.get_model_path('en-us/cmudict-en-us.dict'))
+    return pocketsphinx_model_dir() / 'en-us' / 'cmudict-en-us.dict'
 
 
 class PhonemeDictionary:

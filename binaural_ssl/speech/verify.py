@@ -46,10 +46,10 @@ that DOCKS uses beside the N-best (``binaural_ssl.speech.docks``).
 
 from dataclasses import dataclass
 import math
-from pathlib import Path
 import threading
 
-from binaural_ssl.errors import ModelError, ParameterError
+from binaural_ssl.errors import ParameterError
+from binaural_ssl.model_files import pocketsphinx_model_dir
 from binaural_ssl.speech.engine import (decode_segments, PathScore, PocketSphinxConfig,
                                         PocketSphinxEngine, to_pcm16)
 from binaural_ssl.speech.phonemes import PHONE_TO_CHAR
@@ -101,10 +101,8 @@ class GrammarVerifier:
     def __init__(self, domain: list[str], *, jsgf_path: str | None = None) -> None:
         import pocketsphinx
 
-        model = Path(pocketsphinx.get_model_path())
+        model = pocketsphinx_model_dir()
         phone_lm = model / 'en-us/en-us-phone.lm.bin'
-        if not phone_lm.is_file():
-            raise ModelError(f'{phone_lm}: pocketsphinx phone language model missing')
         self._grammar = PocketSphinxEngine(
             PocketSphinxConfig(mode='jsgf', nbest=1, jsgf_path=jsgf_path), domain=domain)
         self._phones = pocketsphinx.Decoder(hmm=str(model / 'en-us/en-us'),
