@@ -49,6 +49,15 @@ def test_setup_py_reads_the_same_ranges():
         f'{name}{spec}' for name, spec in dependencies.REQUIRED.items()]
 
 
+def test_package_xml_lists_every_runtime_dependency():
+    import xml.etree.ElementTree as ElementTree
+
+    root = ElementTree.parse(ROOT / 'package.xml').getroot()
+    keys = {e.text for e in root if e.tag in ('depend', 'exec_depend', 'buildtool_depend')}
+    assert set(dependencies.ROSDEP_KEYS) == set(dependencies.REQUIRED)
+    assert set(dependencies.ROSDEP_KEYS.values()) <= keys
+
+
 def test_the_cli_refuses_before_loading_anything(monkeypatch, capsys, tmp_path):
     installed = dependencies.installed_version('numpy')
     monkeypatch.setitem(dependencies.REQUIRED, 'numpy', f'>={installed},<{installed}')
