@@ -291,11 +291,25 @@ def _fit(x, y, loss, report, *, n_hidden, seed, epochs, batch_size, learning_rat
 
 
 class MLPClassifier:
-    """Inference with trained ``MLPWeights`` (or ``RegressionWeights``) in torch."""
+    """
+    Inference with trained ``MLPWeights`` (or ``RegressionWeights``).
+
+    On the CPU the net (one tanh layer of a few thousand weights) is computed with numpy, in
+    float32 as torch does: as fast, and a node that localizes does not import torch (about
+    2 s of its start-up). Other devices use the torch module.
+    """
 
     def __init__(self, weights: NetWeights, *,
                  device: str = 'cpu') -> None:
-        """Build the torch module from the arrays."""
+        """Keep the arrays; for a device other than the CPU, build the torch module."""
+        self.mean = weights.input_mean
+        self.std = weights.input_std
+        self._arrays = tuple(np.asarray(a, dtype=np.float32)
+                             for a in (weights.w1, weights.b1, weights.w2, weights.b2))
+        self._torch = None
+        if device == 'cpu':
+            self.device = device
+            return
         import torch
 
         self._torch = torch
@@ -308,8 +322,6 @@ class MLPClassifier:
             self.net[2].weight.copy_(torch.from_numpy(weights.w2))
             self.net[2].bias.copy_(torch.from_numpy(weights.b2))
         self.net = self.net.to(self.device).eval()
-        self.mean = weights.input_mean
-        self.std = weights.input_std
 
     def posterior(self, inputs: npt.NDArray[np.floating]) -> npt.NDArray[np.float64]:
         """
@@ -326,12 +338,20 @@ class MLPClassifier:
 
         """
         torch = self._torch
+        if torch is None:
+            logits = self._forward(inputs)
+            exp = np.exp(logits - logits.max(axis=1, keepdims=True))
+            return (exp / exp.sum(axis=1, keepdims=True)).astype(np.float64)
         with torch.no_grad():
             out = torch.softmax(self._forward(inputs), dim=1)
         return out.cpu().numpy().astype(np.float64)
 
     def _forward(self, inputs: npt.NDArray[np.floating]):
         x = (np.asarray(inputs, dtype=np.float32).reshape(len(inputs), -1) - self.mean) / self.std
+        if self._torch is None:
+            w1, b1, w2, b2 = self._arrays
+            hidden = np.tanh(x.astype(np.float32) @ w1.T + b1)
+            return hidden @ w2.T + b2
         return self.net(self._torch.from_numpy(x).to(self.device))
 
 
@@ -358,6 +378,8 @@ class Regressor(MLPClassifier):
         np.ndarray, shape (N,)
 
         """
+        if self._torch is None:
+            return self._forward(features)[:, 0].astype(np.float64) * self.scale_deg
         with self._torch.no_grad():
             out = self._forward(features)[:, 0]
         return out.cpu().numpy().astype(np.float64) * self.scale_deg
