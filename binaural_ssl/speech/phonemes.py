@@ -21,6 +21,9 @@ PHONES = ('AA', 'AE', 'AH', 'AO', 'AW', 'AY', 'B', 'CH', 'D', 'DH', 'EH', 'ER', 
           'TH', 'UH', 'UW', 'V', 'W', 'Y', 'Z', 'ZH')
 PHONE_CHARS = 'abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLM'
 PHONE_TO_CHAR = dict(zip(PHONES, PHONE_CHARS))
+_PHONE_SET = frozenset(PHONE_TO_CHAR)
+# Stress marks of the CMU dictionary (AH0, EY1) are digits; the phones are compared without.
+_STRIP_DIGITS = str.maketrans('', '', '0123456789')
 
 _DIGITS = ('zero', 'one', 'two', 'three', 'four', 'five', 'six', 'seven', 'eight', 'nine')
 _VOWELS = set('aeiouy')
@@ -126,13 +129,15 @@ class PhonemeDictionary:
             raise ModelError(f'{self.path}: pronunciation dictionary not found')
         self._words: dict[str, tuple[str, ...]] = {}
         self._alternates: dict[str, list[tuple[str, ...]]] = {}
+        # One translate and one set test per line, not a regex per phone: the dictionary has
+        # ~135k lines and every recognizer start reads it.
         with open(self.path, encoding='utf-8', errors='replace') as handle:
             for line in handle:
-                parts = line.split()
+                parts = line.split(None, 1)
                 if len(parts) < 2:
                     continue
-                phones = tuple(re.sub(r'\d', '', p).upper() for p in parts[1:])
-                if not all(p in PHONE_TO_CHAR for p in phones):
+                phones = tuple(parts[1].translate(_STRIP_DIGITS).upper().split())
+                if not phones or not _PHONE_SET.issuperset(phones):
                     continue
                 word = parts[0].lower()
                 if '(' in word:
