@@ -11,7 +11,6 @@ from pathlib import Path
 from binaural_ssl.errors import AudioFormatError, ParameterError
 import numpy as np
 import numpy.typing as npt
-import scipy.signal
 
 LEFT, RIGHT = 0, 1
 MIN_SAMPLE_RATE_HZ = 8000
@@ -77,6 +76,10 @@ def resample(audio: npt.NDArray, *, from_rate_hz: int, to_rate_hz: int) -> npt.N
     """Polyphase resampling along axis 0 (anti-aliased), float32 out."""
     if from_rate_hz == to_rate_hz:
         return np.asarray(audio, dtype=np.float32)
+    # Imported here: scipy.signal takes about a second to import, and most importers of this
+    # module (every node) never resample.
+    import scipy.signal
+
     divisor = gcd(int(from_rate_hz), int(to_rate_hz))
     out = scipy.signal.resample_poly(audio, int(to_rate_hz) // divisor,
                                      int(from_rate_hz) // divisor, axis=0)

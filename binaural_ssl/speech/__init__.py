@@ -6,23 +6,41 @@ steady ego noise, ``select_channel`` picks the ear, a ``RecognizerEngine`` (pock
 gives an N-best list and ``DocksMatcher`` maps it to the closest domain sentence in phoneme
 space or rejects it as out of domain. ``SpeechPipeline`` chains them; by default it adds the
 sentence of the grammar-constrained decode as one more DOCKS hypothesis (``pipeline``).
+
+The names below are imported on first use (PEP 562): ``from binaural_ssl.speech.engine import
+DEFAULT_ENGINE`` (the demo's and the nodes' command lines) then does not pay for scipy.signal
+and the rest of the pipeline, about a second of start-up.
 """
 
-from binaural_ssl.speech.channels import POLICIES, select_channel
-from binaural_ssl.speech.detector import (detect_utterances, DetectorConfig, Utterance,
-                                          UtteranceDetector)
-from binaural_ssl.speech.docks import (DEFAULT_REJECT_THRESHOLD, DocksConfig, DocksMatcher,
-                                       Match)
-from binaural_ssl.speech.engine import (ENGINES, Hypothesis, make_engine, PocketSphinxConfig,
-                                        PocketSphinxEngine, RecognizerEngine)
-from binaural_ssl.speech.pipeline import (Decision, GRAMMAR_MIN_GAP, GRAMMAR_REJECT_THRESHOLD,
-                                          RecognitionResult, recognize_audio, recognize_file,
-                                          SpeechPipeline)
+import importlib
 
-__all__ = [
-    'DEFAULT_REJECT_THRESHOLD', 'Decision', 'DetectorConfig', 'DocksConfig', 'DocksMatcher',
-    'ENGINES', 'GRAMMAR_MIN_GAP', 'GRAMMAR_REJECT_THRESHOLD', 'Hypothesis', 'Match', 'POLICIES',
-    'PocketSphinxConfig', 'PocketSphinxEngine', 'RecognitionResult', 'RecognizerEngine',
-    'SpeechPipeline', 'Utterance', 'UtteranceDetector', 'detect_utterances', 'make_engine',
-    'recognize_audio', 'recognize_file', 'select_channel',
-]
+_MODULE_OF = {
+    'POLICIES': 'channels', 'select_channel': 'channels',
+    'detect_utterances': 'detector', 'DetectorConfig': 'detector', 'Utterance': 'detector',
+    'UtteranceDetector': 'detector',
+    'DEFAULT_REJECT_THRESHOLD': 'docks', 'DocksConfig': 'docks', 'DocksMatcher': 'docks',
+    'Match': 'docks',
+    'ENGINES': 'engine', 'Hypothesis': 'engine', 'make_engine': 'engine',
+    'PocketSphinxConfig': 'engine', 'PocketSphinxEngine': 'engine',
+    'RecognizerEngine': 'engine',
+    'Decision': 'pipeline', 'GRAMMAR_MIN_GAP': 'pipeline', 'GRAMMAR_REJECT_THRESHOLD': 'pipeline',
+    'RecognitionResult': 'pipeline', 'recognize_audio': 'pipeline', 'recognize_file': 'pipeline',
+    'SpeechPipeline': 'pipeline',
+}
+
+__all__ = sorted(_MODULE_OF)
+
+
+def __getattr__(name: str):
+    """Import the submodule that defines ``name`` and return it (PEP 562)."""
+    module = _MODULE_OF.get(name)
+    if module is None:
+        raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
+    value = getattr(importlib.import_module(f'{__name__}.{module}'), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    """List the package's names, the lazily imported ones included."""
+    return sorted(set(globals()) | set(__all__))
