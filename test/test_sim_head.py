@@ -185,3 +185,19 @@ def test_measured_head_from_sofa(tmp_path, kemar):
         MeasuredHead.from_sofa(tmp_path / 'broken.sofa')
     with pytest.raises(DataFormatError, match='no such SOFA file'):
         MeasuredHead.from_sofa(tmp_path / 'missing.sofa')
+
+
+def test_the_kemar_table_is_cached_bit_for_bit(monkeypatch, tmp_path):
+    """The KEMAR is read from slab once; later processes load the same arrays from the cache."""
+    from binaural_ssl.sim import head
+
+    monkeypatch.setenv('BINAURAL_SSL_CACHE_DIR', str(tmp_path))
+    monkeypatch.setattr(head, '_KEMAR_DATA', None)
+    first = head._kemar_horizontal()
+    assert head.kemar_cache_path().parent == tmp_path / 'hrtf'
+    assert head.kemar_cache_path().is_file()
+    monkeypatch.setattr(head, '_KEMAR_DATA', None)
+    monkeypatch.setattr(head, '_kemar_from_slab', lambda: pytest.fail('slab read again'))
+    second = head._kemar_horizontal()
+    assert np.array_equal(first[0], second[0]) and np.array_equal(first[1], second[1])
+    assert first[2] == second[2] == 44100

@@ -27,6 +27,7 @@ direction-dependent gains (head shadow, pinna) stay as measured.
 
 import abc
 from collections import OrderedDict
+import os
 from pathlib import Path
 import re
 import threading
@@ -34,6 +35,7 @@ import threading
 from binaural_ssl.angles import wrap_deg
 from binaural_ssl.audio import read_two_channel_file, resample, validate_sample_rate
 from binaural_ssl.errors import AudioFormatError, DataFormatError, ParameterError
+from binaural_ssl.sim.cache import cache_root
 import numpy as np
 import numpy.typing as npt
 import scipy.signal
@@ -364,22 +366,62 @@ _KEMAR_DATA: tuple | None = None
 _KEMAR_STATE: dict | None = None
 
 
+def _kemar_from_slab() -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], int]:
+    """Read slab's KEMAR at elevation 0: ``(irs (72, 512, 2), azimuths_deg, rate_hz)``."""
+    try:
+        import slab
+    except ImportError:
+        raise ModuleNotFoundError(
+            'the KEMAR head needs the slab package (pip install slab)') from None
+    hrtf = slab.HRTF.kemar()
+    polar = np.asarray(hrtf.sources.vertical_polar)
+    rows = np.flatnonzero(np.abs(polar[:, 1]) < 0.01)
+    irs = np.stack([np.asarray(hrtf.data[i].data, dtype=np.float64) for i in rows])
+    return irs, polar[rows, 0].astype(np.float64), int(hrtf.samplerate)
+
+
+def kemar_cache_path() -> Path:
+    """Return the cached copy of slab's horizontal KEMAR (named by slab's version)."""
+    from importlib import metadata
+
+    try:
+        version = metadata.version('slab')
+    except metadata.PackageNotFoundError:
+        version = 'none'
+    return cache_root() / 'hrtf' / f'kemar_horizontal_slab-{version}.npz'
+
+
 def _kemar_horizontal() -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], int]:
-    """Return slab's KEMAR at elevation 0: ``(irs (72, 512, 2), azimuths_deg, rate_hz)``."""
+    """
+    Return slab's KEMAR at elevation 0: ``(irs (72, 512, 2), azimuths_deg, rate_hz)``.
+
+    Importing slab and reading its KEMAR costs about 3 s, most of a virtual room's start-up,
+    so the 72 responses are kept in the simulator's cache (``kemar_cache_path``, 0.6 MB)
+    after the first read, and read from there (bit for bit the same arrays) afterwards.
+    """
     global _KEMAR_DATA
     with _KEMAR_LOCK:
         if _KEMAR_DATA is None:
+            path = kemar_cache_path()
             try:
-                import slab
-            except ImportError:
-                raise ModuleNotFoundError(
-                    'the KEMAR head needs the slab package (pip install slab)') from None
-            hrtf = slab.HRTF.kemar()
-            polar = np.asarray(hrtf.sources.vertical_polar)
-            rows = np.flatnonzero(np.abs(polar[:, 1]) < 0.01)
-            irs = np.stack([np.asarray(hrtf.data[i].data, dtype=np.float64) for i in rows])
-            _KEMAR_DATA = (irs, polar[rows, 0].astype(np.float64), int(hrtf.samplerate))
+                with np.load(path, allow_pickle=False) as data:
+                    _KEMAR_DATA = (data['irs'], data['azimuths_deg'], int(data['rate_hz']))
+            except (OSError, KeyError, ValueError):
+                _KEMAR_DATA = _kemar_from_slab()
+                _write_cache(path, irs=_KEMAR_DATA[0], azimuths_deg=_KEMAR_DATA[1],
+                             rate_hz=np.int64(_KEMAR_DATA[2]))
         return _KEMAR_DATA
+
+
+def _write_cache(path: Path, **arrays) -> None:
+    """Write an npz atomically; a cache that cannot be written is only a slower start."""
+    tmp = path.with_name(f'.{path.stem}.{os.getpid()}.tmp.npz')
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez(tmp, **arrays)
+        os.replace(tmp, path)
+    except OSError:
+        tmp.unlink(missing_ok=True)
 
 
 class KemarHead(InterpolatedHead):

@@ -26,6 +26,7 @@ from typing import Iterable, Iterator
 
 from binaural_ssl.domain import normalize_sentence
 from binaural_ssl.errors import AudioFormatError, DataFormatError, ModelError, ParameterError
+from binaural_ssl.sim.cache import cache_root
 import numpy as np
 import numpy.typing as npt
 
@@ -129,13 +130,7 @@ def sentence_split(sentences: Iterable[str]) -> tuple[list[str], list[str]]:
 
 def default_cache_dir() -> Path:
     """Return the TTS cache folder (see the module docstring)."""
-    override = os.environ.get('BINAURAL_SSL_CACHE_DIR')
-    if override:
-        return Path(override) / 'tts'
-    source_root = Path(__file__).resolve().parents[2]
-    if (source_root / 'setup.py').is_file() and os.access(source_root, os.W_OK):
-        return source_root / '.cache' / 'tts'
-    return Path.home() / '.cache' / 'binaural_ssl' / 'tts'
+    return cache_root() / 'tts'
 
 
 def validate_voice(voice: str) -> Voice:
