@@ -115,3 +115,20 @@ def test_full_circle_model_reports_rear_talkers_as_rear(rng, azimuth):
     estimates = [e for e in localizer.process(audio) + localizer.flush() if e.active]
     errors = [abs(angular_difference_deg(e.azimuth_deg, azimuth)) for e in estimates]
     assert len(errors) >= 2 and np.median(errors) < 15.0
+
+
+def test_the_numpy_mlp_matches_torch():
+    """The CPU path computes the MLP in numpy; torch on the same weights agrees."""
+    import torch
+
+    from binaural_ssl.localization.mlp import MLPClassifier
+
+    weights = load_model().mlp
+    inputs = np.random.default_rng(3).random((64, weights.w1.shape[1]))
+    x = torch.from_numpy(((inputs - weights.input_mean) / weights.input_std).astype(np.float32))
+    hidden = torch.tanh(x @ torch.from_numpy(weights.w1).T + torch.from_numpy(weights.b1))
+    logits = hidden @ torch.from_numpy(weights.w2).T + torch.from_numpy(weights.b2)
+    expected = torch.softmax(logits, dim=1).numpy()
+    got = MLPClassifier(weights).posterior(inputs)
+    assert np.allclose(got, expected, atol=1e-5)
+    assert np.array_equal(got.argmax(axis=1), expected.argmax(axis=1))
