@@ -6,6 +6,7 @@ import math
 import threading
 import time
 
+from binaural_ssl.errors import AuditionError, ModelError
 from binaural_ssl.nodes.asr_bridge_node import AsrBridgeNode, circular_mean_deg
 from binaural_ssl.nodes.conversions import stereo_to_msg
 from geometry_msgs.msg import PoseWithCovarianceStamped
@@ -291,6 +292,45 @@ def test_recognizer_process_never_starves_the_audio_callback(ros):
     assert len(results) < 3                  # decoding is still going on meanwhile
     assert wait_until(lambda: len(results) == 3, timeout_s=20.0)
     assert all(json.loads(m.data)['status'] == 'accepted' for m in results)
+
+
+def late_pipeline_factory(**kwargs):
+    """Build a SlowPipeline after 2 s, as a real recognizer loads its models."""
+    time.sleep(2.0)
+    return SlowPipeline(**kwargs)
+
+
+def failing_pipeline_factory(**kwargs):
+    """Fail as a recognizer whose model file is missing."""
+    raise ModelError('/models/model.bin: model file missing')
+
+
+def test_utterances_heard_while_the_recognizer_loads_wait_for_it(ros):
+    """The bridge listens at once; what it hears before the pipeline is built is not lost."""
+    node = ros.add(AsrBridgeNode(detector_factory=FakeDetector,
+                                 pipeline_factory=late_pipeline_factory, context=ros.context,
+                                 parameter_overrides=[Parameter('worker', value='process')]))
+    results = ros.collect(String, '/asr/result')
+    pub = publisher(ros, Int16MultiArray, '/audio/stereo')
+    speak(pub, 0.5)
+    speak(pub, 0.5)
+    assert not node._recognizer.ready       # both utterances were heard before it was built
+    assert wait_until(lambda: len(results) == 2, timeout_s=30.0)
+    assert [json.loads(m.data)['status'] for m in results] == ['accepted', 'accepted']
+
+
+def test_a_recognizer_that_cannot_start_ends_the_node_in_one_line(ros):
+    """A pipeline that cannot be built: the node's watch raises one AuditionError line."""
+    node = AsrBridgeNode(detector_factory=FakeDetector, pipeline_factory=failing_pipeline_factory,
+                         context=ros.context,
+                         parameter_overrides=[Parameter('worker', value='process')])
+    try:
+        assert wait_until(lambda: node._recognizer.startup_error is not None, timeout_s=30.0)
+        with pytest.raises(AuditionError, match=r'^the recognizer failed to start: ModelError: '
+                                                r'/models/model.bin: model file missing$'):
+            node._check_recognizer()
+    finally:
+        node.destroy_node()
 
 
 def test_circular_mean_wraps():

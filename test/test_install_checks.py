@@ -14,8 +14,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.mark.parametrize('version, spec, inside', [
     ('0.23.3', '>=0.15,<2', True), ('1.0.0', '>=0.15,<1', False),
-    ('2.13.0+cpu', '>=2.2,<3', True), ('1.0.0rc1', '<1', False), ('0.14.1', '>=0.15', False), ('5.1.1', '==5.1.1', True),
-    ('6', '>=5,<6', False), ('2.4', '!=2.4.0', False)])
+    ('2.13.0+cpu', '>=2.2,<3', True), ('1.0.0rc1', '<1', False), ('0.14.1', '>=0.15', False),
+    ('5.1.1', '==5.1.1', True), ('6', '>=5,<6', False), ('2.4', '!=2.4.0', False)])
 def test_satisfies(version, spec, inside):
     assert dependencies.satisfies(version, spec) is inside
 
@@ -65,7 +65,7 @@ def test_the_cli_refuses_before_loading_anything(monkeypatch, capsys, tmp_path):
     err = capsys.readouterr().err.strip()
     assert code == 1
     assert err == (f'binaural-ssl localize: error: numpy {installed} is installed, but '
-                   f"binaural_ssl is tested with numpy>={installed},<{installed}: pip install "
+                   f'binaural_ssl is tested with numpy>={installed},<{installed}: pip install '
                    f"'numpy>={installed},<{installed}' (or use the lock file: bash .ci/setup)")
 
 

@@ -16,6 +16,14 @@ Prints measured figures (a script, not a test):
    starts at another offset from the nose. Reports the CPU use of every node process (from
    /proc) and, per start offset, the SSL iterations the controller needed to lock and the
    nose-to-talker error at each published SSL window (the paper's Fig. 10a).
+3. ``startup``: the demo's node set (``binaural_ssl.demo.run.build_launcher``, ``--quick``),
+   launched ``--repeats`` times until the virtual room starts its first utterance and every
+   node is ready. Per node:
+   process start, imports done, model loaded (``setup`` for nodes without a model) and ready
+   (inputs matched; the room: its subscribers are there), from the ready line each node logs
+   (``binaural_ssl.nodes.startup``), and the first utterance's start; seconds after the
+   command's start. Later runs are placed with their launch at the first run's launch time,
+   so the runs compare; with several runs, the median and the range (min-max) of each figure.
 """
 
 import argparse
@@ -35,6 +43,9 @@ RATE_HZ = 16000
 # +30, -30, +60, -60, +90, -90 deg (track mode faces the talker before it moves).
 LOCK_SEQUENCE = (6, 8, 6, 10, 6, 12, 6, 4, 6, 2, 6, 0, 6)
 QUICK_LOCK_SEQUENCE = (6, 10, 6)
+STARTUP_PHASES = ('start', 'imports', 'model', 'ready')
+STAMP_RE = re.compile(r'\[(\d+\.\d+)\] \[')
+FIRST_UTTERANCE_RE = re.compile(r'utterance 1/\d+ from loudspeaker')
 
 
 def _render_speech(duration_s: float, *, rng: np.random.Generator) -> np.ndarray:
@@ -200,6 +211,130 @@ def measure_loop(*, quick: bool, domain_id: int, out_dir: Path, rt60_s: float | 
             'failure': result.failure}
 
 
+def _log_stamp_s(line: str) -> float | None:
+    """Return the wall-clock stamp of a ROS log line (s since the epoch), or None."""
+    found = STAMP_RE.search(line)
+    return float(found.group(1)) if found else None
+
+
+def node_startup(lines, start_s: float | None) -> dict:
+    """
+    Return one node's start-up as wall-clock times: ``start``, ``imports``, ``model``, ``ready``.
+
+    ``start_s`` is the process start (``/proc``); the phase ends come from the node's ready line
+    (cumulated from its own process start); missing phases are left out.
+    """
+    from binaural_ssl.nodes.startup import parse_ready_line
+
+    for line in lines:
+        ends = parse_ready_line(line)
+        stamp = _log_stamp_s(line)
+        if ends is None or stamp is None:
+            continue
+        origin = start_s if start_s is not None else stamp - ends['peers']
+        times = {'start': origin, 'imports': origin + ends['imports'],
+                 'ready': origin + ends['peers']}
+        loaded = ends.get('model', ends.get('setup'))
+        if loaded is not None:
+            times['model'] = origin + loaded
+        return times
+    return {} if start_s is None else {'start': start_s}
+
+
+def _is_ready(lines) -> bool:
+    from binaural_ssl.nodes.startup import parse_ready_line
+
+    return any(parse_ready_line(line) is not None for line in list(lines))
+
+
+def _first_utterance_s(lines) -> float | None:
+    return next((_log_stamp_s(line) for line in lines if FIRST_UTTERANCE_RE.search(line)), None)
+
+
+def measure_startup_once(*, domain_id: int, log_path: Path, timeout_s: float = 90.0) -> dict:
+    """
+    Launch the demo's node set until the first utterance starts; return wall-clock times.
+
+    ``{'launch': t, 'nodes': {name: {phase: t}}, 'first_utterance': t or None}``.
+    """
+    from binaural_ssl.demo.run import build_launcher, DemoOptions
+    from binaural_ssl.nodes.startup import process_start_time_s
+
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    env.pop('ROS_LOCALHOST_ONLY', None)
+    with open(log_path, 'w', buffering=1) as log:
+        launcher = build_launcher(DemoOptions(quick=True, domain_id=domain_id), env=env, log=log)
+        room = next(p for p in launcher.processes if p.name == 'virtual_room_node')
+        launch_s = time.time()
+        try:
+            launcher.start()
+            starts = {p.name: process_start_time_s(p.pid) for p in launcher.processes}
+            deadline = time.monotonic() + timeout_s
+            # Polls the logs, not ROS topics: the figures must not wait on this process. The
+            # ASR bridge listens before its recognizer is built, so it may be ready later.
+            while (_first_utterance_s(list(room.lines)) is None
+                   or not all(_is_ready(p.lines) for p in launcher.processes)):
+                if time.monotonic() > deadline or not all(p.running() for p in launcher.processes):
+                    break
+                time.sleep(0.05)
+        finally:
+            launcher.stop()
+    return {'launch': launch_s,
+            'nodes': {p.name: node_startup(list(p.lines), starts.get(p.name))
+                      for p in launcher.processes},
+            'first_utterance': _first_utterance_s(list(room.lines))}
+
+
+def measure_startup(*, repeats: int, domain_id: int, out_dir: Path,
+                    command_start_s: float) -> list[dict]:
+    """
+    Run :func:`measure_startup_once` ``repeats`` times; return times after the command's start.
+
+    Run k's times are shifted so that its launch lies at the first run's launch time.
+    """
+    runs = []
+    offset_s = None
+    for k in range(repeats):
+        run = measure_startup_once(domain_id=domain_id,
+                                   log_path=out_dir / f'startup_{k + 1}.log')
+        if offset_s is None:
+            offset_s = run['launch'] - command_start_s
+        zero = run['launch'] - offset_s
+
+        def rel(t):
+            return None if t is None else round(t - zero, 3)
+        runs.append({'launch': rel(run['launch']),
+                     'first_utterance': rel(run['first_utterance']),
+                     'nodes': {name: {phase: rel(t) for phase, t in times.items()}
+                               for name, times in run['nodes'].items()}})
+    return runs
+
+
+def _figure(values: list) -> str:
+    """Return ``median [min-max]`` of the known values (one value alone, '-' for none)."""
+    known = [v for v in values if v is not None]
+    if not known:
+        return '-'
+    if len(values) == 1:
+        return f'{known[0]:.2f}'
+    text = f'{np.median(known):.2f} [{min(known):.2f}-{max(known):.2f}]'
+    return text if len(known) == len(values) else f'{text} ({len(known)}/{len(values)})'
+
+
+def print_startup(runs: list[dict]) -> None:
+    """Print the start-up timeline (median and range over the runs)."""
+    label = 'median [min-max] of ' if len(runs) > 1 else ''
+    print(f"start-up of the demo's nodes, s after the command's start ({label}{len(runs)} "
+          f'run{"s" if len(runs) > 1 else ""}; launch at {runs[0]["launch"]:.2f} s):')
+    columns = ('process start', 'imports done', 'model loaded', 'ready')
+    print(f'  {"node":22s} ' + ' '.join(f'{column:>20s}' for column in columns))
+    for name in runs[0]['nodes']:
+        cells = [_figure([run['nodes'].get(name, {}).get(phase) for run in runs])
+                 for phase in STARTUP_PHASES]
+        print(f'  {name:22s} ' + ' '.join(f'{cell:>20s}' for cell in cells))
+    print(f'  first utterance starts: {_figure([run["first_utterance"] for run in runs])} s')
+
+
 def _offset_label(offset: float | None) -> str:
     return '   ?' if offset is None else f'{offset:+4.0f}'
 
@@ -208,7 +343,11 @@ def main(argv: list[str] | None = None) -> int:
     """Run the node benchmark and print its figures."""
     parser = argparse.ArgumentParser(prog='binaural-ssl benchmark nodes',
                                      description=__doc__.split('\n\n')[0].strip())
-    parser.add_argument('--part', choices=('all', 'latency', 'loop'), default='all')
+    parser.add_argument('--part', choices=('all', 'latency', 'loop', 'startup'), default='all')
+    parser.add_argument('--startup', dest='part', action='store_const', const='startup',
+                        help='only the start-up timeline (same as --part startup)')
+    parser.add_argument('--repeats', type=int, default=3,
+                        help='launches of the node set for the start-up timeline (default 3)')
     parser.add_argument('--duration-s', type=float, default=30.0,
                         help='audio streamed for the latency part (s)')
     parser.add_argument('--quick', action='store_true',
@@ -219,6 +358,10 @@ def main(argv: list[str] | None = None) -> int:
                         help='reverberation of the virtual room in the loop part (default: '
                              'config/virtual_room_node.yaml, 0.3 s; 0 = free field)')
     args = parser.parse_args(argv)
+    if args.repeats < 1:
+        parser.error(f'--repeats must be at least 1, got {args.repeats}')
+    from binaural_ssl.nodes.startup import process_start_time_s
+    command_start_s = process_start_time_s() or time.time()
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
     from binaural_ssl.demo.run import private_domain_id
@@ -238,6 +381,10 @@ def main(argv: list[str] | None = None) -> int:
             print(f'  inside the node (chunk callback -> publish): '
                   f'p50 {latency["in_node_p50_ms"]:.1f} ms, '
                   f'p99 {latency["in_node_p99_ms"]:.1f} ms')
+    if args.part in ('all', 'startup'):
+        report['startup'] = measure_startup(repeats=args.repeats, domain_id=domain_id,
+                                            out_dir=out_dir, command_start_s=command_start_s)
+        print_startup(report['startup'])
     if args.part in ('all', 'loop'):
         loop = measure_loop(quick=args.quick, domain_id=domain_id, out_dir=out_dir,
                             rt60_s=args.rt60_s)

@@ -14,7 +14,7 @@ from binaural_ssl.errors import AuditionError
 BENCHMARKS = {
     'ssl': ('ssl_benchmark', 'biomimetic SSL against GCC-PHAT, SRP-PHAT and NormMUSIC'),
     'asr': ('asr_table', "the paper's Table I on our material (WER, SER, rejection, RTF)"),
-    'nodes': ('node_latency', 'latency and CPU of the ROS 2 nodes'),
+    'nodes': ('node_latency', 'latency, CPU and start-up timeline of the ROS 2 nodes'),
 }
 
 

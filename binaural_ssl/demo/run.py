@@ -6,7 +6,13 @@ Each node runs as its own process (``binaural_ssl.launch.Launcher``) on a privat
 ``<out_dir>/nodes.log``. A talker speaks from several loudspeakers in turn; this process
 watches the topics (:class:`DemoMonitor`), shows a live one-line status, and at the end
 prints a summary per utterance and writes ``summary.txt``, ``summary.json`` and
-``timeline.png`` to ``out_dir``.
+``timeline.png`` to ``out_dir``. Times are seconds since the ``binaural-ssl demo`` command
+started (:func:`run_demo`).
+
+Start-up: the nodes are launched first, and this process sets up rclpy and its monitor while
+they load. The room starts the talker once ``/audio/stereo`` has its two subscribers: the SSL
+node subscribes after its model loaded; the ASR bridge listens at once and queues what it
+hears until its recognizer is built. The first sentence follows a short lead-in of fan noise.
 """
 
 from dataclasses import asdict, dataclass
@@ -17,7 +23,8 @@ import sys
 import threading
 import time
 
-from binaural_ssl.demo.timeline import format_summary, plot_timeline, status_line, summarize
+from binaural_ssl.demo.timeline import (format_summary, plot_timeline, status_line, summarize,
+                                        Timeline)
 from binaural_ssl.errors import AuditionError, ParameterError
 from binaural_ssl.speech.engine import DEFAULT_ENGINE
 
@@ -85,8 +92,11 @@ def build_launcher(options: DemoOptions, *, env: dict, log):
         'speaker_sequence': list(options.sequence),
         'utterances_per_speaker': options.per_speaker,
         'gap_s': 0.6,
-        'start_delay_s': 2.0,
-        'min_subscribers': 2,             # the SSL node and the ASR bridge
+        # Fan noise before the first sentence: the detector's and the SSL gate's noise floors
+        # settle on it, and chunks a just-matched subscriber misses are noise, not speech.
+        'start_delay_s': 1.0,
+        # The SSL node (subscribes once its model is loaded) and the ASR bridge.
+        'min_subscribers': 2,
         'seed': options.seed,
         **({} if options.rt60_s is None else {'rt60_s': float(options.rt60_s)}),
     })
@@ -145,22 +155,51 @@ def read_cpu_s(pid: int) -> float | None:
 
 
 def run_demo(options: DemoOptions, *, stream=None) -> int:
-    """Run the demo; return 0 when every utterance was played and summarized."""
-    result = collect_demo(options, stream=stream)
+    """Run the demo (times from this process's start); return 0 when all was summarized."""
+    from binaural_ssl.nodes.startup import process_start_time_s
+
+    result = collect_demo(options, stream=stream, t0_s=process_start_time_s())
     if result.failure:
         raise AuditionError(f'the demo stopped early: {result.failure} '
                             f'(see {Path(options.out_dir) / "nodes.log"})')
     return 0
 
 
-def collect_demo(options: DemoOptions, *, stream=None, show_status: bool = True) -> DemoResult:
-    """Run the demo, print and write its summary and plot; return what was measured."""
+def _start_monitor(domain_id: int, t0_s: float):
+    """Start the demo's monitor node on its own context and thread; return all three."""
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
 
     from binaural_ssl.demo.monitor import DemoMonitor
 
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    executor = SingleThreadedExecutor(context=context)
+    monitor = DemoMonitor(t0_s=t0_s, context=context)
+    executor.add_node(monitor)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    return monitor, executor, spinner
+
+
+def _stop_monitor(monitor, executor, spinner) -> None:
+    import rclpy
+
+    executor.shutdown(timeout_sec=2.0)
+    spinner.join(timeout=5.0)
+    monitor.destroy_node()
+    rclpy.try_shutdown(context=monitor.context)
+
+
+def collect_demo(options: DemoOptions, *, stream=None, show_status: bool = True,
+                 t0_s: float | None = None) -> DemoResult:
+    """
+    Run the demo, print and write its summary and plot; return what was measured.
+
+    Times in the timeline are seconds since ``t0_s`` (wall clock; default: now).
+    """
+    t0_s = time.time() if t0_s is None else t0_s
     stream = stream or sys.stdout
     out_dir = Path(options.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -177,21 +216,15 @@ def collect_demo(options: DemoOptions, *, stream=None, show_status: bool = True)
 
     log = open(out_dir / 'nodes.log', 'w', buffering=1)
     launcher = build_launcher(options, env=env, log=log)
-    context = Context()
-    rclpy.init(context=context, domain_id=domain_id)
-    executor = SingleThreadedExecutor(context=context)
-    t0_s = time.time()
-    monitor = DemoMonitor(t0_s=t0_s, context=context)
-    executor.add_node(monitor)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
-    spinner.start()
     status = _Status(stream if show_status else open(os.devnull, 'w'))
     failure = None
     cpu = {}
+    running = None
     try:
         launcher.start()
         cpu_start = {p.name: (read_cpu_s(p.pid), time.monotonic()) for p in launcher.processes}
-        failure = _wait_until_done(options, launcher, monitor, status, n_utterances)
+        running = _start_monitor(domain_id, t0_s)
+        failure = _wait_until_done(options, launcher, running[0], status, n_utterances)
         for proc in launcher.processes:
             used, wall = read_cpu_s(proc.pid), time.monotonic()
             start_cpu, start_wall = cpu_start[proc.name]
@@ -203,15 +236,15 @@ def collect_demo(options: DemoOptions, *, stream=None, show_status: bool = True)
     finally:
         status.done()
         launcher.stop()
-        executor.shutdown(timeout_sec=2.0)
-        spinner.join(timeout=5.0)
-        monitor.destroy_node()
-        rclpy.try_shutdown(context=context)
+        if running is not None:
+            _stop_monitor(*running)
         log.close()
 
     end_s = time.time() - t0_s
-    with monitor.lock:
-        timeline = monitor.timeline
+    timeline = Timeline()
+    if running is not None:
+        with running[0].lock:
+            timeline = running[0].timeline
     summaries = summarize(timeline, end_s=end_s, mode=options.mode,
                           listening_offset_deg=options.listening_offset_deg)
     text = format_summary(summaries) if summaries else 'no utterance was played'

@@ -29,6 +29,7 @@ import os
 import queue
 import signal
 import threading
+import time
 from typing import Callable
 
 from binaural_ssl.audio import to_float32, validate_sample_rate
@@ -37,8 +38,8 @@ from binaural_ssl.errors import AudioFormatError, AuditionError
 from binaural_ssl.nodes.conversions import msg_to_stereo
 from binaural_ssl.nodes.node_main import spin_node
 from binaural_ssl.nodes.ssl_node import AUDIO_QOS, AudioClock, ESTIMATE_QOS, StreamingResampler
+from binaural_ssl.nodes.startup import log_when_matched, StartupTimer
 from binaural_ssl.speech.engine import DEFAULT_ENGINE, ENGINES
-from binaural_ssl.speech.pipeline import channel_azimuth
 from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
@@ -53,6 +54,9 @@ RESULT_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
                         history=HistoryPolicy.KEEP_LAST, depth=50)
 ASR_RATE_HZ = 16000
 CHANNELS = ('louder', 'left', 'right', 'mix', 'ssl')
+# Utterances in flight to the recognizer process at most (queue_size's upper bound, plus the one
+# being decoded); the node's own queue_size is enforced by counting.
+MAX_IN_FLIGHT = 101
 
 
 def default_detector_factory(*, sample_rate_hz: int):
@@ -104,6 +108,8 @@ def dropped_result(start_s: float, end_s: float, reason: str) -> dict:
 
 def recognize_item(pipeline, item: tuple, *, channel: str) -> dict:
     """Recognize one queued utterance ``(audio, start_s, end_s, azimuth_deg, noise_floor)``."""
+    from binaural_ssl.speech.pipeline import channel_azimuth
+
     audio, start_s, end_s, azimuth_deg, noise_floor = item
     kwargs = {} if noise_floor is None else {'noise_floor': noise_floor}
     kwargs['azimuth_deg'] = channel_azimuth(channel, azimuth_deg)  # none: the louder ear
@@ -127,6 +133,9 @@ class ThreadRecognizer:
         self._thread = threading.Thread(target=self._work, name='asr_worker', daemon=True)
         self._thread.start()
 
+    ready = True            # the pipeline was built in the caller's thread
+    startup_error = None
+
     def submit(self, item: tuple) -> bool:
         """Queue an utterance; False when the queue is full."""
         try:
@@ -148,10 +157,35 @@ class ThreadRecognizer:
         self._thread.join(timeout=timeout_s)
 
 
-def _recognizer_main(requests, results, factory, factory_kwargs: dict, channel: str) -> None:
-    """Body of the recognizer process: build the pipeline, then serve requests."""
+def _next_request(requests, parent: int):
+    """Return the next request; None when told to stop or when the parent is gone."""
+    while True:
+        try:
+            return requests.get(timeout=1.0)
+        except queue.Empty:
+            if os.getppid() != parent:   # the node died without telling us
+                return None
+
+
+def _recognizer_main(requests, results) -> None:
+    """
+    Body of the recognizer process: import, receive the pipeline's recipe, build it, serve.
+
+    The process starts before the node knows its parameters (``prestart_recognizer``), so the
+    speech modules are imported while the node starts; the first request is
+    ``(factory, factory_kwargs, channel)``, then utterances follow, ``None`` ends.
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # the parent shuts us down in order
     parent = os.getppid()
+    try:
+        import binaural_ssl.speech.pipeline  # noqa: F401 - the slow imports, ahead of the recipe
+    except Exception as exc:   # noqa: B902 - reported to the parent as one line
+        results.put(('error', f'{type(exc).__name__}: {exc}'))
+        return
+    recipe = _next_request(requests, parent)
+    if recipe is None:
+        return
+    factory, factory_kwargs, channel = recipe
     try:
         pipeline = factory(**factory_kwargs)
     except Exception as exc:   # noqa: B902 - reported to the parent as one line
@@ -159,16 +193,51 @@ def _recognizer_main(requests, results, factory, factory_kwargs: dict, channel: 
         return
     results.put(('ready', None))
     while True:
-        try:
-            item = requests.get(timeout=1.0)
-        except queue.Empty:
-            if os.getppid() != parent:   # the node died without telling us
-                return
-            continue
+        item = _next_request(requests, parent)
         if item is None:
             results.put(('done', None))
             return
         results.put(('result', recognize_item(pipeline, item, channel=channel)))
+
+
+class RecognizerProcess:
+    """A started recognizer process and its two queues, not yet told what to build."""
+
+    def __init__(self) -> None:
+        context = multiprocessing.get_context('spawn')
+        self.requests = context.Queue(maxsize=MAX_IN_FLIGHT)
+        self.results = context.Queue()
+        self.process = context.Process(target=_recognizer_main, name='asr_recognizer',
+                                       daemon=True, args=(self.requests, self.results))
+        self.process.start()
+
+    def discard(self) -> None:
+        """Stop the process unused."""
+        try:
+            self.requests.put(None, timeout=1.0)
+        except (queue.Full, ValueError, OSError):
+            pass
+        self.process.join(timeout=5.0)
+        if self.process.is_alive():
+            self.process.terminate()
+
+
+_PRESTARTED: list[RecognizerProcess] = []
+
+
+def prestart_recognizer() -> None:
+    """
+    Start the recognizer process now, for the next node with ``worker: process`` to adopt.
+
+    Its imports (and later the model) then load while this process initializes rclpy, builds
+    the node and finds its peers, instead of after them.
+    """
+    if not _PRESTARTED:
+        _PRESTARTED.append(RecognizerProcess())
+
+
+def _take_prestarted() -> RecognizerProcess | None:
+    return _PRESTARTED.pop() if _PRESTARTED else None
 
 
 class ProcessRecognizer:
@@ -180,36 +249,81 @@ class ProcessRecognizer:
     """
 
     def __init__(self, factory: Callable, factory_kwargs: dict, *, maxsize: int, channel: str,
-                 on_result: Callable, on_error: Callable, startup_timeout_s: float = 120.0):
-        context = multiprocessing.get_context('spawn')
-        self._requests = context.Queue(maxsize=maxsize)
-        self._results = context.Queue()
+                 on_result: Callable, on_error: Callable, startup_timeout_s: float = 120.0,
+                 worker: RecognizerProcess | None = None,
+                 on_ready: Callable[[], None] | None = None):
+        worker = worker or RecognizerProcess()
+        self._requests = worker.requests
+        self._results = worker.results
+        self._process = worker.process
         self._on_result = on_result
         self._on_error = on_error
-        self._process = context.Process(
-            target=_recognizer_main, name='asr_recognizer', daemon=True,
-            args=(self._requests, self._results, factory, factory_kwargs, channel))
-        self._process.start()
-        try:
-            kind, payload = self._results.get(timeout=startup_timeout_s)
-        except queue.Empty:
-            self._process.terminate()
-            raise AuditionError(
-                f'the recognizer did not start within {startup_timeout_s:.0f} s') from None
-        if kind != 'ready':
-            self._process.join(timeout=5.0)
-            raise AuditionError(f'the recognizer failed to start: {payload}')
+        self._on_ready = on_ready
+        # Waiting utterances plus the one being decoded, as a queue of ``maxsize`` would hold.
+        self._max_in_flight = min(maxsize + 1, MAX_IN_FLIGHT)
+        self._in_flight = 0
+        self._count_lock = threading.Lock()
+        self._startup_timeout_s = startup_timeout_s
+        self._ready = threading.Event()
+        # Set when the pipeline could not be built; the node ends with it (one line).
+        self.startup_error: str | None = None
+        self._requests.put((factory, factory_kwargs, channel))
+        # Utterances may be submitted at once: they wait in the queue while the pipeline builds.
         self._reader = threading.Thread(target=self._read, name='asr_results', daemon=True)
         self._reader.start()
+
+    @property
+    def ready(self) -> bool:
+        """Return True once the pipeline is built."""
+        return self._ready.is_set()
+
+    def wait_ready(self, timeout_s: float | None = None) -> None:
+        """Block until the pipeline is built; raise ``AuditionError`` if it could not be."""
+        deadline = time.monotonic() + (self._startup_timeout_s + 10.0 if timeout_s is None
+                                       else timeout_s)
+        while not self._ready.wait(0.05):
+            if self.startup_error is not None:
+                raise AuditionError(self.startup_error)
+            if time.monotonic() > deadline:
+                raise AuditionError('the recognizer is not ready yet')
+
+    def _await_ready(self) -> bool:
+        """In the reader thread: wait for the pipeline; record why it failed, if it did."""
+        deadline = time.monotonic() + self._startup_timeout_s
+        while True:
+            try:
+                kind, payload = self._results.get(timeout=0.5)
+                break
+            except queue.Empty:
+                if not self._process.is_alive():
+                    kind, payload = 'error', f'it exited (code {self._process.exitcode})'
+                    break
+                if time.monotonic() > deadline:
+                    self._process.terminate()
+                    self.startup_error = (f'the recognizer did not start within '
+                                          f'{self._startup_timeout_s:.0f} s')
+                    return False
+        if kind != 'ready':
+            self._process.join(timeout=5.0)
+            self.startup_error = f'the recognizer failed to start: {payload}'
+            return False
+        self._ready.set()
+        if self._on_ready is not None:
+            self._on_ready()
+        return True
 
     def submit(self, item: tuple) -> bool:
         """Queue an utterance; False when the queue is full or the recognizer is gone."""
         if not self._process.is_alive():
             return False
-        try:
-            self._requests.put_nowait(item)
-        except queue.Full:
-            return False
+        with self._count_lock:
+            if self._in_flight >= self._max_in_flight:
+                return False
+            try:
+                self._requests.put_nowait(item)
+            except queue.Full:
+                return False
+            self._in_flight += 1
         return True
 
     @property
@@ -218,6 +332,8 @@ class ProcessRecognizer:
         return self._process.is_alive()
 
     def _read(self) -> None:
+        if not self._await_ready():
+            return
         while True:
             try:
                 kind, payload = self._results.get(timeout=0.5)
@@ -229,6 +345,8 @@ class ProcessRecognizer:
                 continue
             if kind == 'done':
                 return
+            with self._count_lock:
+                self._in_flight -= 1
             self._on_result(payload)
 
     def close(self, timeout_s: float = 30.0) -> None:
@@ -249,6 +367,7 @@ class AsrBridgeNode(Node):
 
     def __init__(self, *, detector_factory: Callable | None = None,
                  pipeline_factory: Callable | None = None, **kwargs):
+        self._startup = StartupTimer()
         super().__init__('asr_bridge_node', **kwargs)
         self.declare_parameters('', [
             ('sample_rate_hz', 16000, ParameterDescriptor(
@@ -304,10 +423,19 @@ class AsrBridgeNode(Node):
             raise AuditionError(f'engine must be one of {", ".join(sorted(ENGINES))}, got '
                                 f'{engine!r}')
         domain = load_domain(value('domain_path').value or None)
+        # Topics first, so that discovery runs while the detector and the recognizer load. No
+        # callback runs before the constructor returns (spinning starts after it); audio sent
+        # meanwhile waits in the subscription's history (AUDIO_QOS: 50 chunks, ~3 s).
+        self._sentence_pub = self.create_publisher(String, '/asr/sentence', RESULT_QOS)
+        self._result_pub = self.create_publisher(String, '/asr/result', RESULT_QOS)
+        self._audio_sub = self.create_subscription(
+            Int16MultiArray, '/audio/stereo', self._on_audio, AUDIO_QOS)
+        if self.channel == 'ssl':
+            self._azimuth_sub = self.create_subscription(
+                PoseWithCovarianceStamped, '/ssl/azimuth', self._on_azimuth, ESTIMATE_QOS)
         detector_factory = detector_factory or default_detector_factory
         pipeline_factory = pipeline_factory or default_pipeline_factory
         self._detector_factory = detector_factory
-        self._detector = detector_factory(sample_rate_hz=ASR_RATE_HZ)
         pipeline_kwargs = {'domain': domain, 'sample_rate_hz': ASR_RATE_HZ,
                            'channel': self.channel, 'nbest': value('nbest').value,
                            'reject_threshold': value('reject_threshold').value,
@@ -315,17 +443,26 @@ class AsrBridgeNode(Node):
                            'min_margin': value('min_margin').value, 'engine': engine}
         worker = value('worker').value
         self._lock = threading.Lock()
+        prestarted = _take_prestarted()
         if worker == 'process':
             self._recognizer = ProcessRecognizer(
                 pipeline_factory, pipeline_kwargs, maxsize=value('queue_size').value,
                 channel=self.channel, on_result=self._publish_safely,
-                on_error=lambda text: self.get_logger().error(text))
+                on_error=lambda text: self.get_logger().error(text), worker=prestarted,
+                on_ready=lambda: self._startup.mark('model'))
         elif worker == 'thread':
+            if prestarted is not None:
+                prestarted.discard()
             self._recognizer = ThreadRecognizer(
                 pipeline_factory(**pipeline_kwargs), maxsize=value('queue_size').value,
                 channel=self.channel, on_result=self._publish_safely)
         else:
             raise AuditionError(f'worker must be process or thread, got {worker!r}')
+        # The detector is built, and /audio/stereo heard, while the recognizer process still
+        # builds the pipeline: utterances wait in its queue, so the talker need not wait.
+        self._detector = detector_factory(sample_rate_hz=ASR_RATE_HZ)
+        if worker == 'thread':
+            self._startup.mark('model')
         self._queue_size = value('queue_size').value
         self._resampler = None if self.sample_rate_hz == ASR_RATE_HZ else StreamingResampler(
             from_rate_hz=self.sample_rate_hz, to_rate_hz=ASR_RATE_HZ)
@@ -335,16 +472,20 @@ class AsrBridgeNode(Node):
         self.counts = {'chunks': 0, 'dropped_malformed': 0, 'utterances': 0,
                        'accepted': 0, 'rejected': 0, 'dropped': 0}
 
-        self._sentence_pub = self.create_publisher(String, '/asr/sentence', RESULT_QOS)
-        self._result_pub = self.create_publisher(String, '/asr/result', RESULT_QOS)
-        self._audio_sub = self.create_subscription(
-            Int16MultiArray, '/audio/stereo', self._on_audio, AUDIO_QOS)
-        if self.channel == 'ssl':
-            self._azimuth_sub = self.create_subscription(
-                PoseWithCovarianceStamped, '/ssl/azimuth', self._on_azimuth, ESTIMATE_QOS)
         self.get_logger().info(
             f'recognizing {len(domain)} domain sentences from /audio/stereo at '
             f'{self.sample_rate_hz} Hz, channel {self.channel}, in a {worker}')
+        log_when_matched(self, self._startup, lambda: self._recognizer.ready
+                         and self._audio_sub.get_publisher_count() > 0)
+        # Ends the node (one line, exit 1) if the pipeline cannot be built; on the steady clock,
+        # as sim time may stand still. It also wakes the executor, as Python raises
+        # KeyboardInterrupt only between waits.
+        self._watch = self.create_timer(0.2, self._check_recognizer,
+                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _check_recognizer(self) -> None:
+        if self._recognizer.startup_error is not None:
+            raise AuditionError(self._recognizer.startup_error)
 
     # -- callbacks (DDS thread: cheap only) -------------------------------------------------
     def _on_azimuth(self, msg: PoseWithCovarianceStamped) -> None:
@@ -442,14 +583,10 @@ def _json_default(value):
 def main(args: list[str] | None = None) -> int:
     """Run the ASR bridge (``asr_bridge_node --ros-args --params-file ...``)."""
     # Ctrl-C arrives as KeyboardInterrupt (not as an immediate context shutdown), so the
-    # utterances still being recognized are published before the context goes away. The
-    # executor is woken now and then (on the steady clock: sim time may stand still), as
-    # Python raises KeyboardInterrupt only between waits.
-    def add_wake_up_timer(node: Node) -> None:
-        node.create_timer(0.2, lambda: None, clock=Clock(clock_type=ClockType.STEADY_TIME))
-
+    # utterances still being recognized are published before the context goes away (the
+    # node's watch timer wakes the executor for it).
+    prestart_recognizer()
     return spin_node(AsrBridgeNode, name='asr_bridge_node', args=args,
-                     before_spin=add_wake_up_timer,
                      signal_handler_options=SignalHandlerOptions.NO)
 
 

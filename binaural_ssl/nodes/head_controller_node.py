@@ -27,6 +27,7 @@ from binaural_ssl.control import (
 from binaural_ssl.control.config import EARS, MODES, RANGES
 from binaural_ssl.errors import ParameterError
 from binaural_ssl.nodes.node_main import spin_node
+from binaural_ssl.nodes.startup import log_when_matched, StartupTimer
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 from rcl_interfaces.msg import (
@@ -83,6 +84,7 @@ class HeadControllerNode(Node):
     """Turn the head toward the talker, lock, present an ear; obey goals and limits."""
 
     def __init__(self, **kwargs):
+        self._startup = StartupTimer()
         super().__init__(NODE_NAME, **kwargs)
         defaults = HeadControllerConfig()
         self.declare_parameters('', [
@@ -132,6 +134,9 @@ class HeadControllerNode(Node):
             f'mode {cfg.mode}, joint {self.joint_name}, limits [{cfg.yaw_min_deg}, '
             f'{cfg.yaw_max_deg}] deg, {cfg.max_velocity_deg_s} deg/s, dead band '
             f'{cfg.dead_band_deg} deg, listening offset {cfg.listening_offset_deg} deg')
+        self._startup.mark('setup')
+        log_when_matched(self, self._startup, lambda: all(
+            sub.get_publisher_count() > 0 for sub in (self._joint_sub, self._azimuth_sub)))
 
     # -- parameters --------------------------------------------------------------------------
 

@@ -15,6 +15,7 @@ import math
 from binaural_ssl.control import NeckSimulator
 from binaural_ssl.errors import ParameterError
 from binaural_ssl.nodes.node_main import spin_node
+from binaural_ssl.nodes.startup import log_when_matched, StartupTimer
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -41,6 +42,7 @@ class MockNeckNode(Node):
     """Simulate the neck yaw joint of a robot head."""
 
     def __init__(self, **kwargs):
+        self._startup = StartupTimer()
         super().__init__(NODE_NAME, **kwargs)
         self.declare_parameters('', [
             ('joint_name', 'neck_yaw', ParameterDescriptor(
@@ -108,6 +110,9 @@ class MockNeckNode(Node):
             f'{self.joint_name} at {value("initial_yaw_deg").value:+.1f} deg, limits '
             f'[{value("yaw_min_deg").value}, {value("yaw_max_deg").value}] deg, '
             f'{value("max_velocity_deg_s").value} deg/s, {value("rate_hz").value} Hz')
+        self._startup.mark('setup')
+        log_when_matched(self, self._startup,
+                         lambda: self._trajectory_sub.get_publisher_count() > 0)
 
     def _on_trajectory(self, msg: JointTrajectory) -> None:
         try:

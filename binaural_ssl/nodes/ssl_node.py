@@ -35,6 +35,7 @@ from binaural_ssl.audio import resample, to_float32, validate_sample_rate
 from binaural_ssl.errors import AudioFormatError, AuditionError
 from binaural_ssl.nodes.conversions import msg_to_stereo, vector_to_msg
 from binaural_ssl.nodes.node_main import spin_node
+from binaural_ssl.nodes.startup import log_when_matched, StartupTimer
 from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
 import numpy.typing as npt
@@ -196,6 +197,7 @@ class SslNode(Node):
     """Stream ``/audio/stereo`` through the localizer; publish azimuth, posterior, marker."""
 
     def __init__(self, *, localizer_factory: LocalizerFactory | None = None, **kwargs):
+        self._startup = StartupTimer()
         super().__init__('ssl_node', **kwargs)
         self._factory = localizer_factory or default_localizer_factory
         self._declare_parameters()
@@ -203,6 +205,7 @@ class SslNode(Node):
             self.get_parameter('sample_rate_hz').value)
         self.head_frame = self.get_parameter('head_frame').value
         self._localizer = self._build_localizer({})
+        self._startup.mark('model')
         self._make_stream_state()
         self.dropped_malformed = 0
         self.clipped_chunks = 0
@@ -227,6 +230,7 @@ class SslNode(Node):
                if self._resampler is not None else '')
             + f'; window {self.get_parameter("window_s").value} s, '
             f'hop {self.get_parameter("hop_s").value} s')
+        log_when_matched(self, self._startup, lambda: self._audio_sub.get_publisher_count() > 0)
 
     # -- parameters ------------------------------------------------------------------------
     def _declare_parameters(self) -> None:

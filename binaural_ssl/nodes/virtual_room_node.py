@@ -28,6 +28,7 @@ from binaural_ssl.audio import validate_sample_rate
 from binaural_ssl.errors import ParameterError
 from binaural_ssl.nodes.conversions import stereo_to_msg
 from binaural_ssl.nodes.node_main import spin_node
+from binaural_ssl.nodes.startup import StartupTimer
 import numpy as np
 import numpy.typing as npt
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -148,8 +149,14 @@ class VirtualRoomNode(Node):
     def __init__(self, *, renderer_factory: Callable | None = None,
                  source_loader: Callable[[list[str], list[str]], list[Source]] | None = None,
                  **kwargs):
+        self._startup = StartupTimer()
         super().__init__('virtual_room_node', **kwargs)
         self._declare_parameters()
+        # Publishers first: DDS discovery then runs while the sources and the head load (the
+        # timer that publishes starts only with spinning, after the constructor).
+        self._audio_pub = self.create_publisher(Int16MultiArray, '/audio/stereo', AUDIO_OUT_QOS)
+        self._azimuth_pub = self.create_publisher(Float64, '/scene/source_azimuth', TRUTH_QOS)
+        self._utterance_pub = self.create_publisher(String, '/scene/utterance', TRUTH_QOS)
         value = lambda name: self.get_parameter(name).value   # noqa: E731
         self.sample_rate_hz = validate_sample_rate(value('sample_rate_hz'))
         self.chunk_frames = int(value('chunk_frames'))
@@ -184,6 +191,7 @@ class VirtualRoomNode(Node):
             sample_rate_hz=self.sample_rate_hz, rt60_s=float(value('rt60_s')),
             ego_noise_db_spl=ego if ego > 0 else None, head=value('head'),
             rng=np.random.default_rng(seed + 1))
+        self._startup.mark('model')
 
         self.head_yaw_rad = 0.0
         self.joint_states = 0
@@ -195,9 +203,6 @@ class VirtualRoomNode(Node):
         self._silence_frames = int(round(self.start_delay_s * self.sample_rate_hz))
         self._started_at: float | None = None
 
-        self._audio_pub = self.create_publisher(Int16MultiArray, '/audio/stereo', AUDIO_OUT_QOS)
-        self._azimuth_pub = self.create_publisher(Float64, '/scene/source_azimuth', TRUTH_QOS)
-        self._utterance_pub = self.create_publisher(String, '/scene/utterance', TRUTH_QOS)
         self._joint_sub = self.create_subscription(
             JointState, '/joint_states', self._on_joint_states, JOINT_QOS)
         period_s = self.chunk_frames / self.sample_rate_hz / self.speed
@@ -267,6 +272,7 @@ class VirtualRoomNode(Node):
             if self._audio_pub.get_subscription_count() < self.min_subscribers:
                 return
             self._started_at = time.monotonic()
+            self.get_logger().info(self._startup.ready_line())
         elapsed_s = (time.monotonic() - self._started_at) * self.speed
         due = int(elapsed_s * self.sample_rate_hz / self.chunk_frames) + 1 - self.chunks
         if due * self.chunk_frames / self.sample_rate_hz > MAX_LAG_S:

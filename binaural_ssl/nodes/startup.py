@@ -1,0 +1,101 @@
+"""
+Start-up timeline of a node process: process start, imports done, model loaded, ready.
+
+Each node keeps a :class:`StartupTimer` and logs one INFO line when it is ready, e.g.
+``ready in 3.21 s (imports 1.10 s, model 1.80 s, peers 0.31 s)``. The phases follow each
+other: ``imports`` runs from the process start (read from ``/proc``, so the interpreter's own
+start-up counts) to the node's constructor, ``model`` (or ``setup`` for nodes without one) to
+the end of loading, ``peers`` to the moment the node's inputs are matched by a publisher (the
+virtual room: its audio has the subscribers it waits for). ``binaural-ssl benchmark nodes
+--startup`` reads these lines (:func:`parse_ready_line`) to print the timeline of a launch.
+"""
+
+import os
+from pathlib import Path
+import re
+import time
+from typing import Callable
+
+READY_RE = re.compile(r'ready in (?P<total>[\d.]+) s \((?P<phases>[^)]*)\)')
+PHASE_RE = re.compile(r'(?P<name>[a-z]+) (?P<seconds>[\d.]+) s')
+MATCH_POLL_S = 0.02
+
+
+def process_start_time_s(pid: int | str = 'self') -> float | None:
+    """
+    Return when a process started, in seconds since the epoch (None if unknown).
+
+    Linux gives the start in clock ticks since boot (``/proc/<pid>/stat`` field 22); the boot
+    clock converts it to wall time, to 1/CLK_TCK (10 ms).
+    """
+    try:
+        fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+        ticks = int(fields[19])
+        since_start_s = time.clock_gettime(time.CLOCK_BOOTTIME) - ticks / os.sysconf('SC_CLK_TCK')
+    except (OSError, IndexError, ValueError, AttributeError):
+        return None
+    return time.time() - since_start_s
+
+
+class StartupTimer:
+    """
+    Record the phases of a node's start-up and format its ready line.
+
+    Create it first thing in the node's constructor: the ``imports`` phase ends there.
+    """
+
+    def __init__(self) -> None:
+        now = time.time()
+        start = process_start_time_s()
+        self.start_s = start if start is not None and start <= now else now
+        self.phases: list[tuple[str, float]] = [('imports', now)]
+        self.ready = False
+
+    def mark(self, phase: str) -> None:
+        """End ``phase`` now (the next phase starts here); a phase is only marked once."""
+        if all(name != phase for name, _ in self.phases):
+            self.phases.append((phase, time.time()))
+
+    def ready_line(self) -> str:
+        """End the ``peers`` phase, flag the node ready and return its one-line summary."""
+        self.mark('peers')
+        self.ready = True
+        durations, previous = [], self.start_s
+        for name, end_s in self.phases:
+            durations.append(f'{name} {max(end_s - previous, 0.0):.2f} s')
+            previous = end_s
+        return f'ready in {previous - self.start_s:.2f} s ({", ".join(durations)})'
+
+
+def log_when_matched(node, timer: StartupTimer, matched: Callable[[], bool]) -> None:
+    """
+    Log ``timer``'s ready line once ``matched()`` holds (e.g. every input has a publisher).
+
+    A steady-clock timer checks the counts (sim time may not run yet) and is destroyed as soon
+    as the line is logged; until then it costs one cheap count query per tick.
+    """
+    from rclpy.clock import Clock, ClockType
+
+    def check() -> None:
+        if timer.ready or not matched():
+            return
+        node.get_logger().info(timer.ready_line())
+        node.destroy_timer(poll)
+
+    poll = node.create_timer(MATCH_POLL_S, check, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+
+def parse_ready_line(line: str) -> dict | None:
+    """
+    Return the phases of a ready line as seconds after the process start, or None.
+
+    ``{'imports': 1.1, 'model': 2.9, 'peers': 3.21}``: the end of each phase, cumulated.
+    """
+    found = READY_RE.search(line)
+    if found is None:
+        return None
+    ends, total = {}, 0.0
+    for phase in PHASE_RE.finditer(found.group('phases')):
+        total += float(phase.group('seconds'))
+        ends[phase.group('name')] = total
+    return ends
