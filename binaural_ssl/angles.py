@@ -1,5 +1,5 @@
 """
-Angle conventions, kept in one place (INTERFACES.md, REP 103).
+Angle conventions, kept in one place (docs/interfaces.md, REP 103).
 
 Azimuth 0 is straight ahead of the nose, positive toward the robot's left (counter-clockwise
 seen from above). The paper's loudspeaker angle theta runs 0..180 deg with 90 in front and

@@ -2,7 +2,7 @@
 Audio validation, wav reading and resampling shared by every entry point.
 
 Arrays are ``(frames, 2)`` with channel 0 = left ear and channel 1 = right ear
-(INTERFACES.md); samples are float32 in [-1, 1] unless a function says otherwise.
+(docs/interfaces.md); samples are float32 in [-1, 1] unless a function says otherwise.
 """
 
 from math import gcd

@@ -1,5 +1,5 @@
 """
-Domain sentence files (INTERFACES.md): UTF-8 text, one sentence per line.
+Domain sentence files (docs/interfaces.md): UTF-8 text, one sentence per line.
 
 Blank lines and lines starting with ``#`` are ignored. Sentences are normalised to lower case
 with single spaces, so that the recognizer's output and the domain compare as words.

@@ -1,4 +1,4 @@
-# head_controller_node: track / listen / hold (INTERFACES.md). Every parameter except
+# head_controller_node: track / listen / hold (docs/interfaces.md). Every parameter except
 # joint_name, status_rate_hz and history_s can be changed at run time
 # (ros2 param set /head_controller_node mode listen, or teleop --mode listen).
 head_controller_node:

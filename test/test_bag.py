@@ -104,7 +104,7 @@ def test_mcap_channels_carry_qos_and_type_hash(scene, tmp_path):
 
 
 def test_audio_round_trip_is_bit_identical(bag, scene):
-    """Concatenated /audio/stereo equals the scene's int16 audio; layout as INTERFACES.md."""
+    """Concatenated /audio/stereo equals the scene's int16 audio; layout as docs/interfaces.md."""
     chunks = []
     for topic, stamp, msg in read_bag(bag, topics=['/audio/stereo']):
         frames, channels = msg.layout.dim

@@ -1,4 +1,4 @@
-"""Domain sentence files as INTERFACES.md defines them."""
+"""Domain sentence files as docs/interfaces.md defines them."""
 
 from binaural_ssl.domain import default_domain_path, load_domain, normalize_sentence
 from binaural_ssl.errors import DataFormatError

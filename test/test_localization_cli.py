@@ -17,7 +17,7 @@ def _talker(rng, n=16000, delay=3):
 
 
 def test_localize_json_lines(tmp_path, rng, capsys):
-    """--json prints one object per window with exactly the INTERFACES.md keys."""
+    """--json prints one object per window with exactly the docs/interfaces.md keys."""
     path = tmp_path / 'a.wav'
     write_wav(path, _talker(rng), 16000)
     assert main(['localize', str(path), '--json']) == 0

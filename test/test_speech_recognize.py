@@ -16,7 +16,7 @@ import pytest
 
 SR = 16000
 # Shipped utterances by voices pocketsphinx's en-US model understands well (the diphone and
-# espeak voices are much harder; see the README's Table I per voice).
+# espeak voices are much harder; see docs/results.md, Table I per voice).
 CHOSEN = (('flite_slt', 'pick up the green cup'), ('flite_awb', 'show me the red box'),
           ('flite_rms', 'bring me the yellow cup'))
 
@@ -50,7 +50,7 @@ def test_shipped_utterances_are_recognized_clean(pipeline, utterances, rng):
         audio = np.stack([mono, mono], axis=1) + 1e-3 * rng.standard_normal((mono.size, 2))
         result = pipeline.recognize(audio, start_s=1.0)
         # DOCKS's closest sentence is right; the default verification threshold (calibrated
-        # for FAR, README "Rejection") may still reject a correct match.
+        # for FAR, docs/results.md) may still reject a correct match.
         assert result.candidate == utterance.text, (utterance.voice, result.to_dict())
         assert result.sentence in (utterance.text, None)
         accepted += result.sentence == utterance.text

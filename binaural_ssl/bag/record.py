@@ -163,7 +163,7 @@ def _audio_events(pcm, rate, cfg, t0_ns, typestore) -> Iterator[tuple[int, int, 
     for start in range(0, pcm.shape[0], cfg.chunk_frames):
         chunk = np.ascontiguousarray(pcm[start:start + cfg.chunk_frames])
         frames = chunk.shape[0]
-        # Same layout as binaural_ssl.nodes.conversions.stereo_to_msg (INTERFACES.md).
+        # Same layout as binaural_ssl.nodes.conversions.stereo_to_msg (docs/interfaces.md).
         msg = msg_cls(
             layout=layout_cls(dim=[dim_cls(label='frames', size=frames, stride=2 * frames),
                                    dim_cls(label='channels', size=2, stride=2)],

@@ -9,8 +9,7 @@ pipeline's default), the thresholds calibrated on the train voices' records (``c
 lowest FAR at FRR(ok) <= 5 %, ``asr_table.calibrate``), the rates on those records, pooled
 over leave-one-train-voice-out folds (calibrated on the other train voices, measured on the
 one left out) and on the eval voices' records (``eval``). This is how the package's rules
-were chosen: gap x sqrt(frames), then the worst word against the others (README,
-"Rejection").
+were chosen: gap x sqrt(frames), then the worst word against the others (docs/results.md).
 
 Rules: the worst word's gap x frames ** p for p = 0 (the gap per frame, the earlier rule),
 0.5 (``'sqrt_frames'``), 0.75 and 1 (its total deficit in nat), the second-worst word's gap

@@ -12,7 +12,7 @@ import math
 from binaural_ssl.errors import ParameterError
 
 MODES = ('track', 'listen', 'hold')
-"""Controller modes (INTERFACES.md, "Head controller behaviour")."""
+"""Controller modes (docs/interfaces.md, "Head controller behaviour")."""
 
 EARS = ('auto', 'left', 'right')
 """Values of ``preferred_ear``."""

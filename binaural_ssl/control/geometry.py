@@ -35,7 +35,7 @@ def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> float:
 def goal_direction_rad(position_xy: tuple[float, float],
                        orientation_xyzw: tuple[float, float, float, float]) -> float:
     """
-    Return the world azimuth of a ``/head/goal`` pose (INTERFACES.md).
+    Return the world azimuth of a ``/head/goal`` pose (docs/interfaces.md).
 
     The bearing of the position when it is non-zero, else the orientation's yaw. Raise
     ParameterError when neither defines a direction.

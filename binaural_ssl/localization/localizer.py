@@ -156,7 +156,7 @@ class Estimate:
     excess_db: float = field(default=float('nan'))
 
     def to_dict(self) -> dict:
-        """Return the INTERFACES.md JSON keys (``t_s, azimuth_deg, confidence, active``)."""
+        """Return the docs/interfaces.md JSON keys (``t_s, azimuth_deg, confidence, active``)."""
         return {'t_s': round(self.t_end_s, 4),
                 'azimuth_deg': (None if not math.isfinite(self.azimuth_deg)
                                 else round(self.azimuth_deg, 2)),

@@ -3,7 +3,7 @@ Message <-> numpy conversion, in this one module and nowhere else.
 
 ``/audio/stereo`` is a ``std_msgs/Int16MultiArray`` of interleaved L,R frames with
 ``layout.dim[0] = {'frames', N, 2N}`` and ``layout.dim[1] = {'channels', 2, 2}``
-(INTERFACES.md). Reading uses ``np.frombuffer``; writing fills ``msg.data`` from an
+(docs/interfaces.md). Reading uses ``np.frombuffer``; writing fills ``msg.data`` from an
 ``array.array('h')``, which is ~100x cheaper than assigning an ndarray.
 """
 
@@ -40,7 +40,7 @@ def msg_to_stereo(msg: Int16MultiArray) -> npt.NDArray[np.int16]:
     Return the ``(frames, 2)`` int16 frames of an ``/audio/stereo`` message.
 
     Raises ``AudioFormatError`` (one line, for a throttled log and a drop counter) when the
-    layout does not match INTERFACES.md or the data length disagrees with it.
+    layout does not match docs/interfaces.md or the data length disagrees with it.
     """
     dims = msg.layout.dim
     if len(dims) != 2:

@@ -1,7 +1,7 @@
 """
 The SSL node: ``/audio/stereo`` -> streaming localizer -> ``/ssl/azimuth``.
 
-Subscribes to the interleaved stereo audio of INTERFACES.md, feeds it to the streaming
+Subscribes to the interleaved stereo audio of docs/interfaces.md, feeds it to the streaming
 ``binaural_ssl.localization.Localizer`` (resampled first when the topic's rate differs from the
 model's) and, for every analysis window that holds sound, publishes
 

@@ -2,7 +2,7 @@
 Head models: measured head-related impulse responses (HRIRs) of the horizontal plane.
 
 A head turns a source direction into a pair of impulse responses ``(taps, 2)`` (channel 0 =
-left ear, channel 1 = right ear, INTERFACES.md). Azimuths are REP 103 degrees relative to the
+left ear, channel 1 = right ear, docs/interfaces.md). Azimuths are REP 103 degrees relative to the
 nose: 0 ahead, +90 at the left ear, +/-180 behind.
 
 ``KemarHead`` is the MIT KEMAR (Gardner and Martin, 1994, normal pinna) that the ``slab``

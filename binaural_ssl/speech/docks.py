@@ -14,7 +14,7 @@ model's words are wrong (an unfamiliar voice), the phones often still carry the 
 
 Unlike the paper, out-of-domain speech is rejected:
 the winning distance divided by the winner's phoneme count (the normalised distance) must not
-exceed ``reject_threshold`` (calibrated by ``binaural-ssl benchmark asr``, see the README).
+exceed ``reject_threshold`` (calibrated by ``binaural-ssl benchmark asr``, see docs/results.md).
 """
 
 from collections.abc import Sequence
@@ -30,7 +30,7 @@ from rapidfuzz.process import cdist
 # Normalised phoneme distance above which an utterance is rejected as out of domain (pure
 # DOCKS with the phone loop's phones); calibrated with the verification gap by `binaural-ssl
 # benchmark asr --sentences 48 --ood 16` on the five train voices (lowest FAR at FRR <= 5 % of
-# correct matches); README, "Rejection".
+# correct matches); docs/results.md.
 DEFAULT_REJECT_THRESHOLD = 0.50
 
 

@@ -32,7 +32,7 @@ import numpy.typing as npt
 ENGINE_SAMPLE_RATE_HZ = 16000
 # The package's domain-independent recognizer: Whisper tiny.en. With it DOCKS picks the right
 # sentence as often as pocketsphinx with the grammar hypothesis does, and out-of-domain speech
-# keeps its own words, far from every domain sentence (README, "Whisper").
+# keeps its own words, far from every domain sentence (docs/results.md).
 DEFAULT_ENGINE = 'whisper'
 
 

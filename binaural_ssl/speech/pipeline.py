@@ -64,7 +64,7 @@ SILENCE_PEAK = 3e-5
 # Calibrated jointly (lowest FAR at FRR <= 5 % of correct choices) on the five train voices in
 # the free field of `binaural-ssl benchmark asr --full` (185 in-domain + 30 out-of-domain
 # sentences): 0.8125 / -16.367 / -17.168, shipped as 0.8125 / -16.36 / -17.16 (the same train
-# rates; README, "Rejection").
+# rates; docs/results.md).
 GRAMMAR_GAP_RULE = 'relative'
 GRAMMAR_REJECT_THRESHOLD = 0.8125
 GRAMMAR_MIN_GAP = -16.36
@@ -75,7 +75,7 @@ GRAMMAR_MIN_MARGIN = -17.16
 # too: calibrated on the demo room's train renderings, RT60 0.3 s, distance and gap only, it
 # gave about 0.83 / -32.9), and the worst word's gap in nat per frame (`benchmark asr
 # --sentences 48 --ood 16 --calib-voices <all five train voices>`: 0.800 / -6.06, no margin).
-# With the phone witness they would calibrate differently (README, "Rejection").
+# With the phone witness they would calibrate differently (docs/results.md).
 SQRT_FRAMES_REJECT_THRESHOLD = 0.8125
 SQRT_FRAMES_MIN_GAP = -29.23
 SQRT_FRAMES_MIN_MARGIN = -14.28
@@ -88,7 +88,7 @@ PER_FRAME_MIN_GAP = -6.06
 # train voices of `benchmark asr --full`, "Wh + DOCKS 10-best + phones"): 0.3636 / -1.886.
 # The distance alone calibrated to 0.2308 (no train out-of-domain sentence came closer),
 # which rejected about 6 % of the eval voices' in-domain renderings; the margin lets in-domain
-# speech that Whisper misheard by a few phonemes through (README, "Whisper"). The grammar mode
+# speech that Whisper misheard by a few phonemes through (docs/results.md). The grammar mode
 # keeps the distance alone (0.2308 in that calibration; its gap test lowered FAR no further).
 WHISPER_REJECT_THRESHOLD = 0.3636
 WHISPER_MIN_MARGIN = -1.886
@@ -108,7 +108,7 @@ def default_grammar_hypothesis(engine: str) -> bool:
     Return an engine's default decision mode (``SpeechPipeline``'s ``grammar_hypothesis``).
 
     pocketsphinx: the grammar sentence joins the N-best (its general LM alone rarely carries
-    the sentence); Whisper: pure DOCKS, whose N-best carries it (README, "Whisper").
+    the sentence); Whisper: pure DOCKS, whose N-best carries it (docs/results.md).
     """
     return engine != 'whisper'
 
@@ -202,7 +202,7 @@ class RecognitionResult:
         return self.sentence is not None
 
     def to_dict(self) -> dict:
-        """Return a JSON-ready dict (keys of INTERFACES.md plus extras)."""
+        """Return a JSON-ready dict (keys of docs/interfaces.md plus extras)."""
         return {
             'start_s': round(float(self.start_s), 3),
             'end_s': round(float(self.end_s), 3),

@@ -10,7 +10,7 @@ its frames) / frames`` in natural log units per 10 ms frame, is therefore high i
 low outside it; ``SpeechPipeline`` rejects an utterance whose worst segment scores below
 ``min_gap`` (calibrated in ``binaural-ssl benchmark asr``). A gap over the whole utterance, as
 a first version had, dilutes one wrong word ("what is in the fridge" decoded as "what is on
-the floor") and accepted many more out-of-domain sentences (README, "Rejection").
+the floor") and accepted many more out-of-domain sentences (docs/results.md).
 
 Rules score a segment (``worst_gap``): ``'per_frame'``, its gap, and ``'sqrt_frames'``,
 its gap times the square root of its frames, i.e. its total deficit over ``n`` frames divided
@@ -19,7 +19,7 @@ would grow as ``sqrt(n)``: the score is the deficit in units of its own noise, s
 with a very low gap (little evidence) weighs less and a long word that fits badly throughout
 more. On the full benchmark's train voices it gave the lower false-accept rate at the same
 false-reject limit, also pooled over held-out train voices (each left out of the calibration
-in turn; README, "Rejection").
+in turn; docs/results.md).
 
 The rule ``'relative'`` (the grammar mode's default) measures each segment against the rest
 of its own utterance: ``(gap - median gap of the other segments) * sqrt(frames)``. A voice that
@@ -27,7 +27,7 @@ the acoustic model fits poorly throughout (espeak's formant voices) lowers every
 alike, so by the absolute rules a right sentence fails as out-of-domain speech does; relative to
 its neighbours only the word that does not belong stands out. On the full benchmark it lowered
 the false-accept rate on the train voices, pooled over held-out train voices and on the eval
-voices, and the false-reject rate on the eval voices (README, "Rejection").
+voices, and the false-reject rate on the eval voices (docs/results.md).
 
 A further test weighs the grammar's whole path against the recognizer's own N-best
 (``nbest_margin``): the general-LM hypotheses that are not domain sentences are decoded as a
@@ -37,8 +37,7 @@ scaling). A near miss such as "stop the music" (flite_rms, clean), forced onto "
 loses to its own N-best reading "stop to music", while for a domain sentence the N-best's
 misreadings ("ticket to read cup") fit the audio no better than the grammar's path does. The
 phone loop is no such competitor: it fits any speech better than words do. On the full
-benchmark the margin lowers the false-accept rate at every false-reject rate (README,
-"Rejection").
+benchmark the margin lowers the false-accept rate at every false-reject rate (docs/results.md).
 
 The phone loop's phones are returned too: a domain-independent hypothesis in phoneme space
 that DOCKS uses beside the N-best (``binaural_ssl.speech.docks``).
@@ -58,7 +57,7 @@ import numpy.typing as npt
 
 # Smallest accepted worst-segment gap of pure DOCKS (the 'per_frame' rule, nat per frame);
 # calibrated jointly with DEFAULT_REJECT_THRESHOLD by `binaural-ssl benchmark asr` on the train
-# voices (README, "Rejection").
+# voices (docs/results.md).
 DEFAULT_MIN_GAP = -6.06
 # Segment scores of ``worst_gap`` (module docstring).
 GAP_RULES = ('per_frame', 'sqrt_frames', 'relative')
