@@ -37,21 +37,19 @@ from binaural_ssl.domain import load_domain
 from binaural_ssl.errors import AudioFormatError, AuditionError
 from binaural_ssl.nodes.conversions import msg_to_stereo
 from binaural_ssl.nodes.node_main import spin_node
-from binaural_ssl.nodes.ssl_node import AUDIO_QOS, AudioClock, ESTIMATE_QOS, StreamingResampler
+from binaural_ssl.nodes.ssl_node import AudioClock, StreamingResampler
 from binaural_ssl.nodes.startup import log_when_matched, StartupTimer
+from binaural_ssl.nodes.topics import (ASR_RESULT, ASR_SENTENCE, AUDIO, AUDIO_QOS, ESTIMATE_QOS,
+                                       RESULT_QOS, SSL_AZIMUTH)
 from binaural_ssl.speech.engine import DEFAULT_ENGINE, ENGINES
 from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Int16MultiArray, String
 
-# Results: reliable with a deeper queue (one message per utterance; none may be lost).
-RESULT_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
-                        history=HistoryPolicy.KEEP_LAST, depth=50)
 ASR_RATE_HZ = 16000
 CHANNELS = ('louder', 'left', 'right', 'mix', 'ssl')
 # Utterances in flight to the recognizer process at most (queue_size's upper bound, plus the one
@@ -426,13 +424,13 @@ class AsrBridgeNode(Node):
         # Topics first, so that discovery runs while the detector and the recognizer load. No
         # callback runs before the constructor returns (spinning starts after it); audio sent
         # meanwhile waits in the subscription's history (AUDIO_QOS: 50 chunks, ~3 s).
-        self._sentence_pub = self.create_publisher(String, '/asr/sentence', RESULT_QOS)
-        self._result_pub = self.create_publisher(String, '/asr/result', RESULT_QOS)
+        self._sentence_pub = self.create_publisher(String, ASR_SENTENCE, RESULT_QOS)
+        self._result_pub = self.create_publisher(String, ASR_RESULT, RESULT_QOS)
         self._audio_sub = self.create_subscription(
-            Int16MultiArray, '/audio/stereo', self._on_audio, AUDIO_QOS)
+            Int16MultiArray, AUDIO, self._on_audio, AUDIO_QOS)
         if self.channel == 'ssl':
             self._azimuth_sub = self.create_subscription(
-                PoseWithCovarianceStamped, '/ssl/azimuth', self._on_azimuth, ESTIMATE_QOS)
+                PoseWithCovarianceStamped, SSL_AZIMUTH, self._on_azimuth, ESTIMATE_QOS)
         detector_factory = detector_factory or default_detector_factory
         pipeline_factory = pipeline_factory or default_pipeline_factory
         self._detector_factory = detector_factory

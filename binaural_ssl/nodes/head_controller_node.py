@@ -28,30 +28,18 @@ from binaural_ssl.control.config import EARS, MODES, RANGES
 from binaural_ssl.errors import ParameterError
 from binaural_ssl.nodes.node_main import spin_node
 from binaural_ssl.nodes.startup import log_when_matched, StartupTimer
+from binaural_ssl.nodes.topics import (COMMAND_QOS, ESTIMATE_QOS, HEAD_GOAL, HEAD_STATUS,
+                                       JOINT_STATE_QOS, JOINT_STATES, JOINT_TRAJECTORY,
+                                       SSL_AZIMUTH, STATUS_QOS)
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 from rcl_interfaces.msg import (
     FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult)
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-# Estimates: reliable, small depth (a few per second; each one is an SSL iteration).
-ESTIMATE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
-                          history=HistoryPolicy.KEEP_LAST, depth=10)
-# Joint states: best effort like any sensor stream at 50-100 Hz (the newest sample matters);
-# a reliable publisher (the mock neck's, most drivers') matches it too.
-JOINT_STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT,
-                             history=HistoryPolicy.KEEP_LAST, depth=20)
-# Commands and goals: reliable with a small depth (a lost command leaves the head astray).
-COMMAND_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
-                         history=HistoryPolicy.KEEP_LAST, depth=5)
-# Status: reliable and latched, so a late subscriber (the teleop) sees the state at once.
-STATUS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
-                        history=HistoryPolicy.KEEP_LAST, depth=1,
-                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 NODE_NAME = 'head_controller_node'
 WATCHDOG_PERIOD_S = 0.1
@@ -116,14 +104,14 @@ class HeadControllerNode(Node):
         self._last_reason = None
 
         self._trajectory_pub = self.create_publisher(
-            JointTrajectory, '/head_controller/joint_trajectory', COMMAND_QOS)
-        self._status_pub = self.create_publisher(String, '/head_controller/status', STATUS_QOS)
+            JointTrajectory, JOINT_TRAJECTORY, COMMAND_QOS)
+        self._status_pub = self.create_publisher(String, HEAD_STATUS, STATUS_QOS)
         self._joint_sub = self.create_subscription(
-            JointState, '/joint_states', self._on_joint_state, JOINT_STATE_QOS)
+            JointState, JOINT_STATES, self._on_joint_state, JOINT_STATE_QOS)
         self._azimuth_sub = self.create_subscription(
-            PoseWithCovarianceStamped, '/ssl/azimuth', self._on_azimuth, ESTIMATE_QOS)
+            PoseWithCovarianceStamped, SSL_AZIMUTH, self._on_azimuth, ESTIMATE_QOS)
         self._goal_sub = self.create_subscription(
-            PoseStamped, '/head/goal', self._on_goal, COMMAND_QOS)
+            PoseStamped, HEAD_GOAL, self._on_goal, COMMAND_QOS)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self._watchdog_timer = self.create_timer(WATCHDOG_PERIOD_S, self._on_watchdog)

@@ -16,18 +16,13 @@ from binaural_ssl.control import NeckSimulator
 from binaural_ssl.errors import ParameterError
 from binaural_ssl.nodes.node_main import spin_node
 from binaural_ssl.nodes.startup import log_when_matched, StartupTimer
+from binaural_ssl.nodes.topics import (COMMAND_QOS, JOINT_STATE_OUT_QOS, JOINT_STATES,
+                                       JOINT_TRAJECTORY)
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-# Commands: reliable with a small depth, as the controller publishes them.
-COMMAND_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
-                         history=HistoryPolicy.KEEP_LAST, depth=5)
-# Joint states: reliable (matches best-effort and reliable subscribers), small depth.
-JOINT_STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
-                             history=HistoryPolicy.KEEP_LAST, depth=10)
 
 NODE_NAME = 'mock_neck_node'
 MAX_STEP_S = 0.5   # a longer gap between timer ticks (paused sim time) is not integrated
@@ -101,9 +96,9 @@ class MockNeckNode(Node):
         self.counts = {'trajectories': 0, 'dropped_trajectories': 0, 'joint_states': 0}
         self._last_tick_s: float | None = None
 
-        self._joint_pub = self.create_publisher(JointState, '/joint_states', JOINT_STATE_QOS)
+        self._joint_pub = self.create_publisher(JointState, JOINT_STATES, JOINT_STATE_OUT_QOS)
         self._trajectory_sub = self.create_subscription(
-            JointTrajectory, '/head_controller/joint_trajectory', self._on_trajectory,
+            JointTrajectory, JOINT_TRAJECTORY, self._on_trajectory,
             COMMAND_QOS)
         self._timer = self.create_timer(1.0 / value('rate_hz').value, self._on_tick)
         self.get_logger().info(

@@ -36,24 +36,18 @@ from binaural_ssl.errors import AudioFormatError, AuditionError
 from binaural_ssl.nodes.conversions import msg_to_stereo, vector_to_msg
 from binaural_ssl.nodes.node_main import spin_node
 from binaural_ssl.nodes.startup import log_when_matched, StartupTimer
+from binaural_ssl.nodes.topics import (AUDIO, AUDIO_QOS, ESTIMATE_QOS, SSL_AZIMUTH, SSL_MARKER,
+                                       SSL_POSTERIOR)
 from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
 import numpy.typing as npt
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 from std_msgs.msg import Float32MultiArray, Int16MultiArray
 from visualization_msgs.msg import Marker
 
-# Audio: best effort as qos_profile_sensor_data (a late chunk is worth nothing), but a deeper
-# queue than its 5 so that a busy core does not drop chunks while a window is analysed.
-AUDIO_QOS = QoSProfile(reliability=qos_profile_sensor_data.reliability,
-                       history=HistoryPolicy.KEEP_LAST, depth=50)
-# Estimates: reliable, small depth (few per second; the controller must not miss one).
-ESTIMATE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
-                          history=HistoryPolicy.KEEP_LAST, depth=10)
 
 CLIP_LEVEL = 32767
 DEFAULTS = {
@@ -218,12 +212,12 @@ class SslNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self._azimuth_pub = self.create_publisher(
-            PoseWithCovarianceStamped, '/ssl/azimuth', ESTIMATE_QOS)
+            PoseWithCovarianceStamped, SSL_AZIMUTH, ESTIMATE_QOS)
         self._posterior_pub = self.create_publisher(
-            Float32MultiArray, '/ssl/posterior', ESTIMATE_QOS)
-        self._marker_pub = self.create_publisher(Marker, '/ssl/marker', ESTIMATE_QOS)
+            Float32MultiArray, SSL_POSTERIOR, ESTIMATE_QOS)
+        self._marker_pub = self.create_publisher(Marker, SSL_MARKER, ESTIMATE_QOS)
         self._audio_sub = self.create_subscription(
-            Int16MultiArray, '/audio/stereo', self._on_audio, AUDIO_QOS)
+            Int16MultiArray, AUDIO, self._on_audio, AUDIO_QOS)
         self.get_logger().info(
             f'listening on /audio/stereo at {self.sample_rate_hz} Hz'
             + (f' (resampled to {self._localizer.sample_rate_hz} Hz)'

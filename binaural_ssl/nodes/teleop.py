@@ -26,6 +26,8 @@ from binaural_ssl.control.config import EARS, MODES
 from binaural_ssl.control.geometry import quaternion_from_yaw
 from binaural_ssl.control.teleop_keys import decode_keys, TeleopState
 from binaural_ssl.errors import AuditionError
+from binaural_ssl.nodes.topics import (COMMAND_QOS, HEAD_GOAL, HEAD_STATUS, JOINT_STATE_QOS,
+                                       JOINT_STATES, STATUS_QOS)
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
@@ -34,21 +36,10 @@ import rclpy
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-# Goals: reliable with a small depth, as the controller subscribes to them.
-GOAL_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
-                      history=HistoryPolicy.KEEP_LAST, depth=5)
-# Status: latched by the controller; transient local here to get the latest one at once.
-STATUS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
-                        history=HistoryPolicy.KEEP_LAST, depth=1,
-                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
-# Joint states: best effort matches every publisher; only the newest sample is shown.
-JOINT_STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT,
-                             history=HistoryPolicy.KEEP_LAST, depth=5)
 
 EXIT_ERROR = 1
 EXIT_USAGE = 2
@@ -85,13 +76,13 @@ class TeleopNode(Node):
         self.status: dict = {}
         self.yaw_deg: float | None = None
         self._spin = spin or (lambda timeout_s: rclpy.spin_once(self, timeout_sec=timeout_s))
-        self._goal_pub = self.create_publisher(PoseStamped, '/head/goal', GOAL_QOS)
+        self._goal_pub = self.create_publisher(PoseStamped, HEAD_GOAL, COMMAND_QOS)
         self._client = self.create_client(
             SetParameters, f'/{self.controller}/set_parameters')
         self._status_sub = self.create_subscription(
-            String, '/head_controller/status', self._on_status, STATUS_QOS)
+            String, HEAD_STATUS, self._on_status, STATUS_QOS)
         self._joint_sub = self.create_subscription(
-            JointState, '/joint_states', self._on_joint_state, JOINT_STATE_QOS)
+            JointState, JOINT_STATES, self._on_joint_state, JOINT_STATE_QOS)
 
     def _on_status(self, msg: String) -> None:
         try:

@@ -29,26 +29,15 @@ from binaural_ssl.errors import ParameterError
 from binaural_ssl.nodes.conversions import stereo_to_msg
 from binaural_ssl.nodes.node_main import spin_node
 from binaural_ssl.nodes.startup import StartupTimer
+from binaural_ssl.nodes.topics import (AUDIO, AUDIO_OUT_QOS, JOINT_STATE_QOS, JOINT_STATES,
+                                       SCENE_AZIMUTH, SCENE_UTTERANCE, TRUTH_QOS)
 import numpy as np
 import numpy.typing as npt
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Int16MultiArray, String
 
-# Audio out: reliable with room for ~3 s, so both best-effort (sensor data) subscribers and
-# reliable ones (a bag recorder) can listen; a slow reader does not stall the timer.
-AUDIO_OUT_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
-                           history=HistoryPolicy.KEEP_LAST, depth=50)
-# Ground truth: reliable, a few per utterance; transient local, so that an evaluator whose
-# discovery finishes after the first sentence started (0.1-2.5 s) still gets its truth.
-TRUTH_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
-                       history=HistoryPolicy.KEEP_LAST, depth=20,
-                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
-# Joint states: only the newest matters.
-JOINT_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT,
-                       history=HistoryPolicy.KEEP_LAST, depth=5)
 
 # Behind real time by more than this (a busy machine), the room skips ahead instead of
 # catching up: the subscribers see a gap rather than a long burst of stale audio.
@@ -154,9 +143,9 @@ class VirtualRoomNode(Node):
         self._declare_parameters()
         # Publishers first: DDS discovery then runs while the sources and the head load (the
         # timer that publishes starts only with spinning, after the constructor).
-        self._audio_pub = self.create_publisher(Int16MultiArray, '/audio/stereo', AUDIO_OUT_QOS)
-        self._azimuth_pub = self.create_publisher(Float64, '/scene/source_azimuth', TRUTH_QOS)
-        self._utterance_pub = self.create_publisher(String, '/scene/utterance', TRUTH_QOS)
+        self._audio_pub = self.create_publisher(Int16MultiArray, AUDIO, AUDIO_OUT_QOS)
+        self._azimuth_pub = self.create_publisher(Float64, SCENE_AZIMUTH, TRUTH_QOS)
+        self._utterance_pub = self.create_publisher(String, SCENE_UTTERANCE, TRUTH_QOS)
         value = lambda name: self.get_parameter(name).value   # noqa: E731
         self.sample_rate_hz = validate_sample_rate(value('sample_rate_hz'))
         self.chunk_frames = int(value('chunk_frames'))
@@ -204,7 +193,7 @@ class VirtualRoomNode(Node):
         self._started_at: float | None = None
 
         self._joint_sub = self.create_subscription(
-            JointState, '/joint_states', self._on_joint_states, JOINT_QOS)
+            JointState, JOINT_STATES, self._on_joint_states, JOINT_STATE_QOS)
         period_s = self.chunk_frames / self.sample_rate_hz / self.speed
         self._timer = self.create_timer(period_s / 2.0, self._on_timer)
         self.get_logger().info(
