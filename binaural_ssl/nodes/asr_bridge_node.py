@@ -275,16 +275,6 @@ class ProcessRecognizer:
         """Return True once the pipeline is built."""
         return self._ready.is_set()
 
-    def wait_ready(self, timeout_s: float | None = None) -> None:
-        """Block until the pipeline is built; raise ``AuditionError`` if it could not be."""
-        deadline = time.monotonic() + (self._startup_timeout_s + 10.0 if timeout_s is None
-                                       else timeout_s)
-        while not self._ready.wait(0.05):
-            if self.startup_error is not None:
-                raise AuditionError(self.startup_error)
-            if time.monotonic() > deadline:
-                raise AuditionError('the recognizer is not ready yet')
-
     def _await_ready(self) -> bool:
         """In the reader thread: wait for the pipeline; record why it failed, if it did."""
         deadline = time.monotonic() + self._startup_timeout_s
