@@ -3,10 +3,10 @@
 from dataclasses import dataclass
 import math
 
+from binaural_ssl.audio_stream import AudioClock, StreamingResampler
 from binaural_ssl.errors import ParameterError
 from binaural_ssl.nodes.conversions import stereo_to_msg
-from binaural_ssl.nodes.ssl_node import (AudioClock, parse_posterior_label, posterior_label,
-                                         SslNode, StreamingResampler)
+from binaural_ssl.nodes.ssl_node import parse_posterior_label, posterior_label, SslNode
 from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
 import pytest

@@ -33,11 +33,11 @@ import time
 from typing import Callable
 
 from binaural_ssl.audio import to_float32, validate_sample_rate
+from binaural_ssl.audio_stream import AudioClock, StreamingResampler
 from binaural_ssl.domain import load_domain
 from binaural_ssl.errors import AudioFormatError, AuditionError
 from binaural_ssl.nodes.conversions import msg_to_stereo
 from binaural_ssl.nodes.node_main import spin_node
-from binaural_ssl.nodes.ssl_node import AudioClock, StreamingResampler
 from binaural_ssl.nodes.startup import log_when_matched, StartupTimer
 from binaural_ssl.nodes.topics import (ASR_RESULT, ASR_SENTENCE, AUDIO, AUDIO_QOS, ESTIMATE_QOS,
                                        RESULT_QOS, SSL_AZIMUTH)

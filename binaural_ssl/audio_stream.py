@@ -1,0 +1,101 @@
+"""
+A stereo stream's clock and its resampler, chunk by chunk (no ROS).
+
+Shared by the SSL node and the ASR bridge. ``AudioClock`` turns "a chunk of N frames arrived
+now" into stream time (an anchor plus the samples counted), so that estimates and utterances
+carry the time of their audio, not of their delivery. ``StreamingResampler`` resamples a
+stream chunk by chunk exactly as a batch ``resample_poly`` of the whole stream would.
+"""
+
+import math
+
+from binaural_ssl.audio import resample
+import numpy as np
+import numpy.typing as npt
+
+
+class StreamingResampler:
+    """
+    Resample a ``(frames, 2)`` stream chunk by chunk, matching batch ``resample_poly``.
+
+    The polyphase filter of ``scipy.signal.resample_poly`` reaches ``10 * max(up, down) / up``
+    input samples either side, so the resampler keeps that much context and emits each output
+    sample once its support has arrived (a delay of a few input samples). Output sample ``n``
+    is at input time ``n * from_rate / to_rate`` exactly, so sample counting stays aligned.
+    """
+
+    def __init__(self, *, from_rate_hz: int, to_rate_hz: int):
+        self.from_rate_hz = int(from_rate_hz)
+        self.to_rate_hz = int(to_rate_hz)
+        divisor = math.gcd(self.from_rate_hz, self.to_rate_hz)
+        self._up = self.to_rate_hz // divisor
+        self._down = self.from_rate_hz // divisor
+        self._context = int(math.ceil(10 * max(self._up, self._down) / self._up)) + 2
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the stream (next chunk starts at time 0)."""
+        self._buffer = np.zeros((0, 2), np.float32)
+        self._start = 0          # global input index of _buffer[0], a multiple of _down
+        self._next_out = 0       # global output index to emit next
+
+    def process(self, chunk: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
+        """Push ``(n, 2)`` float32 input; return the ``(m, 2)`` output now complete."""
+        if self._up == self._down:
+            return chunk
+        self._buffer = np.concatenate([self._buffer, chunk.astype(np.float32)])
+        end = self._start + self._buffer.shape[0]
+        last_out = ((end - 1 - self._context) * self._up) // self._down
+        if last_out < self._next_out:
+            return np.zeros((0, 2), np.float32)
+        out = resample(self._buffer, from_rate_hz=self._down, to_rate_hz=self._up)
+        offset = self._start * self._up // self._down
+        result = out[self._next_out - offset:last_out + 1 - offset]
+        self._next_out = last_out + 1
+        keep_from = self._next_out * self._down // self._up - self._context - 1
+        keep_from = max(self._start, (keep_from // self._down) * self._down)
+        self._buffer = self._buffer[keep_from - self._start:]
+        self._start = keep_from
+        return result
+
+
+class AudioClock:
+    """
+    Time of the audio stream: an anchor from the node clock plus samples counted.
+
+    ``push(now_s, frames)`` returns True when the clock was (re-)anchored, i.e. the stream
+    (re)started, fell behind ``now`` by more than ``max_gap_s`` or the clock went backwards. A
+    chunk that would end after ``now`` (it was queued: the anchor came from a late delivery)
+    moves the anchor back instead, so the anchor follows the earliest delivery seen;
+    ``pulled_back_s`` sums those moves.
+    """
+
+    def __init__(self, *, sample_rate_hz: int, max_gap_s: float):
+        self.sample_rate_hz = sample_rate_hz
+        self.max_gap_s = max_gap_s
+        self.anchor_s: float | None = None
+        self.frames = 0
+        self.pulled_back_s = 0.0
+        self._last_now_s = -math.inf
+
+    @property
+    def end_s(self) -> float:
+        """Return the time of the last sample counted (the anchor must be set)."""
+        return self.anchor_s + self.frames / self.sample_rate_hz
+
+    def push(self, now_s: float, frames: int) -> bool:
+        """Account for a chunk of ``frames`` arriving at ``now_s``; True if re-anchored."""
+        duration_s = frames / self.sample_rate_hz
+        anchored = self.anchor_s is None or now_s - (self.end_s + duration_s) > self.max_gap_s \
+            or now_s < self._last_now_s - 1e-9
+        if anchored:
+            self.anchor_s = max(0.0, now_s - duration_s)
+            self.frames = 0
+        self.frames += frames
+        # Stamps are never negative (a clock at 0 before sim time arrives), hence min().
+        ahead_s = min(self.end_s - now_s, self.anchor_s)
+        if ahead_s > 0.0:
+            self.anchor_s -= ahead_s
+            self.pulled_back_s += ahead_s
+        self._last_now_s = now_s
+        return anchored
