@@ -46,6 +46,10 @@ SPEED_OF_SOUND_M_S = 343.0
 NORMALIZATION_BAND_HZ = (100.0, 8000.0)
 """Band over which a head's mean horizontal-plane power gain is set to 1 (level reference)."""
 
+MIN_DISTANCE_M = 0.3
+MAX_DISTANCE_M = 20.0
+"""Source distances (m) the simulator renders: from near the head to a large room."""
+
 _EQ_LIMIT_DB = 15.0
 _EQ_LOW_HZ = 150.0
 _DELAY_LOWPASS_HZ = 1500.0
@@ -91,6 +95,15 @@ class HeadModel(abc.ABC):
     def max_itd_s(self) -> float:
         """Return the largest interaural time difference of the head (s)."""
         return self.interaural_distance_m / SPEED_OF_SOUND_M_S
+
+
+def validate_distance(distance_m: float) -> float:
+    """Return the source distance, or raise ``ParameterError`` naming the bounds."""
+    value = float(distance_m)
+    if not MIN_DISTANCE_M <= value <= MAX_DISTANCE_M:
+        raise ParameterError(f'distance_m must be between {MIN_DISTANCE_M} and '
+                             f'{MAX_DISTANCE_M} m, got {distance_m}')
+    return value
 
 
 def _validate_azimuth(azimuth_deg: float) -> float:

@@ -9,22 +9,15 @@ room the direct plus reverberant sound an omnidirectional microphone there would
 ``ego_noise_db_spl`` the fan's level at the ears.
 """
 
-from typing import TYPE_CHECKING
-
 from binaural_ssl.audio import resample, validate_sample_rate
 from binaural_ssl.errors import AudioFormatError, ParameterError
-from binaural_ssl.sim.head import HeadModel, load_head, SPEED_OF_SOUND_M_S
+from binaural_ssl.sim.head import HeadModel, load_head, SPEED_OF_SOUND_M_S, validate_distance
 from binaural_ssl.sim.levels import scale_to_db_spl
 from binaural_ssl.sim.noise import fan_noise
+from binaural_ssl.sim.room import binaural_room_ir, RoomConfig
 import numpy as np
 import numpy.typing as npt
 import scipy.signal
-
-if TYPE_CHECKING:  # pragma: no cover
-    from binaural_ssl.sim.room import RoomConfig
-
-MIN_DISTANCE_M = 0.3
-MAX_DISTANCE_M = 20.0
 
 
 def validate_mono(mono: npt.ArrayLike, *, name: str = 'source') -> npt.NDArray[np.float64]:
@@ -47,15 +40,6 @@ def validate_mono(mono: npt.ArrayLike, *, name: str = 'source') -> npt.NDArray[n
     if not np.any(mono):
         raise AudioFormatError(f'{name} is silent (all zeros)')
     return mono
-
-
-def validate_distance(distance_m: float) -> float:
-    """Return the source distance, or raise ``ParameterError`` naming the bounds."""
-    value = float(distance_m)
-    if not MIN_DISTANCE_M <= value <= MAX_DISTANCE_M:
-        raise ParameterError(f'distance_m must be between {MIN_DISTANCE_M} and '
-                             f'{MAX_DISTANCE_M} m, got {distance_m}')
-    return value
 
 
 def validate_speech_level(speech_db_spl: float) -> float:
@@ -83,7 +67,7 @@ def free_field_ir(head: HeadModel, *, azimuth_deg: float, distance_m: float,
 
 def render_source(mono: npt.ArrayLike, *, source_rate_hz: int, azimuth_deg: float,
                   sample_rate_hz: int = 16000, head: HeadModel | None = None,
-                  room: 'RoomConfig | None' = None, distance_m: float = 1.6,
+                  room: RoomConfig | None = None, distance_m: float = 1.6,
                   speech_db_spl: float = 60.0, ego_noise_db_spl: float | None = None,
                   rng: np.random.Generator) -> npt.NDArray[np.float32]:
     """
@@ -132,8 +116,6 @@ def render_source(mono: npt.ArrayLike, *, source_rate_hz: int, azimuth_deg: floa
         ir = free_field_ir(head, azimuth_deg=azimuth_deg, distance_m=distance_m,
                            sample_rate_hz=rate)
     else:
-        from binaural_ssl.sim.room import binaural_room_ir
-
         ir = binaural_room_ir(head, azimuth_deg=azimuth_deg, distance_m=distance_m,
                               room=room, sample_rate_hz=rate, rng=rng)
     out = scipy.signal.fftconvolve(signal[:, None], ir.astype(np.float64), axes=0)

@@ -33,8 +33,7 @@ from functools import lru_cache
 
 from binaural_ssl.audio import validate_sample_rate
 from binaural_ssl.errors import AudioFormatError, ParameterError
-from binaural_ssl.sim.head import HeadModel, SPEED_OF_SOUND_M_S
-from binaural_ssl.sim.render import validate_distance
+from binaural_ssl.sim.head import HeadModel, SPEED_OF_SOUND_M_S, validate_distance
 import numpy as np
 import numpy.typing as npt
 import scipy.signal

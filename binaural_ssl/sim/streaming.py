@@ -24,10 +24,10 @@ from typing import Callable
 from binaural_ssl.angles import wrap_deg
 from binaural_ssl.audio import resample, validate_sample_rate
 from binaural_ssl.errors import ParameterError
-from binaural_ssl.sim.head import HeadModel, load_head, SPEED_OF_SOUND_M_S
+from binaural_ssl.sim.head import HeadModel, load_head, SPEED_OF_SOUND_M_S, validate_distance
 from binaural_ssl.sim.levels import scale_to_db_spl
 from binaural_ssl.sim.noise import FanNoise
-from binaural_ssl.sim.render import validate_distance, validate_mono, validate_speech_level
+from binaural_ssl.sim.render import validate_mono, validate_speech_level
 from binaural_ssl.sim.room import room_response, RoomConfig, RoomResponse
 import numpy as np
 import numpy.typing as npt
