@@ -409,7 +409,9 @@ def run(*, ros_args: list[str] | None = None, parameter_overrides: list | None =
     finally:
         if executor is not None:
             executor.shutdown(timeout_sec=1.0)
-        if spinner is not None:
+        # A Ctrl-C during spinner.start() can leave it unflagged as started: join only a
+        # thread that runs (a daemon, it cannot outlive the process).
+        if spinner is not None and spinner.is_alive():
             spinner.join(timeout=2.0)
         if node is not None:
             node.destroy_node()
