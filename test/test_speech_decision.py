@@ -10,7 +10,7 @@ from binaural_ssl.benchmarks.asr_table import (calibrate, calibrate_to_targets,
                                                whisper_margin_evidence)
 from binaural_ssl.errors import DataFormatError, ParameterError
 from binaural_ssl.speech.docks import DEFAULT_REJECT_THRESHOLD, DocksMatcher
-from binaural_ssl.speech.engine import Hypothesis, PathScore, RecognizerEngine
+from binaural_ssl.speech.engines import Hypothesis, PathScore, RecognizerEngine
 from binaural_ssl.speech.pipeline import (calibrated_defaults, channel_azimuth, GRAMMAR_GAP_RULE,
                                           GRAMMAR_MIN_GAP, GRAMMAR_MIN_MARGIN,
                                           grammar_path_fails,

@@ -8,8 +8,9 @@ from binaural_ssl.domain import load_domain
 from binaural_ssl.errors import AudioFormatError, ModelError, ParameterError
 from binaural_ssl.sim.render import render_source
 from binaural_ssl.sim.tts import load_utterance, shipped_utterances
-from binaural_ssl.speech.engine import (make_engine, PocketSphinxConfig, PocketSphinxEngine,
-                                        sentences_jsgf, unigram_arpa)
+from binaural_ssl.speech.engines import make_engine
+from binaural_ssl.speech.engines.pocketsphinx import (PocketSphinxConfig, PocketSphinxEngine,
+                                                      sentences_jsgf, unigram_arpa)
 from binaural_ssl.speech.pipeline import recognize_file, SpeechPipeline
 import numpy as np
 import pytest

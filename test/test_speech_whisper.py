@@ -9,11 +9,11 @@ from binaural_ssl.errors import AudioFormatError, ModelError, ParameterError
 from binaural_ssl.sim.render import render_source
 from binaural_ssl.sim.tts import load_utterance, shipped_utterances
 from binaural_ssl.speech.docks import DocksMatcher
-from binaural_ssl.speech.engine import make_engine
+from binaural_ssl.speech.engines import make_engine
+from binaural_ssl.speech.engines.whisper import (clean_text, log_mel_spectrogram,
+                                                 MAX_UTTERANCE_S, mel_filterbank, WhisperConfig,
+                                                 WhisperEngine)
 from binaural_ssl.speech.pipeline import SpeechPipeline, WHISPER_REJECT_THRESHOLD
-from binaural_ssl.speech.whisper_engine import (clean_text, log_mel_spectrogram,
-                                                MAX_UTTERANCE_S, mel_filterbank, WhisperConfig,
-                                                WhisperEngine)
 import numpy as np
 import pytest
 

@@ -11,7 +11,7 @@ the domain ("Sp + FSG"), pocketsphinx with a unigram model of the domain words (
 DOCKS on the 10-best with the phone loop's phones as a second witness (our pure DOCKS,
 ``DocksMatcher.match``) and DOCKS on the 10-best plus the grammar decode's sentence (analog
 of "Go + Sp-HMM + FSG", pocketsphinx's default mode). Then the same for Whisper tiny.en
-(``binaural_ssl.speech.whisper_engine``), a strong general recognizer as Google's was in the
+(``binaural_ssl.speech.engines.whisper``), a strong general recognizer as Google's was in the
 paper: its raw 1-best ("Wh", the analog of "Go"), DOCKS on its 1-best and 10-best (the analog
 of "Go + SeLi (DOCKS)" itself), with the phone loop (the package default) and with the grammar
 sentence. Columns: WER and SER in %. These rows never reject (as in the paper).
@@ -41,7 +41,7 @@ import time
 
 from binaural_ssl.domain import CONFIG_DIR, default_domain_path, load_domain
 from binaural_ssl.errors import AuditionError, DataFormatError
-from binaural_ssl.speech.engine import DEFAULT_ENGINE, ENGINES
+from binaural_ssl.speech.engines import DEFAULT_ENGINE, ENGINES
 import numpy as np
 
 # Table I rows and their record keys.
@@ -110,7 +110,8 @@ _STATE: dict = {}
 
 
 def _init_worker(domain: list[str], denoise: bool) -> None:
-    from binaural_ssl.speech.engine import make_engine, PocketSphinxConfig
+    from binaural_ssl.speech.engines import make_engine
+    from binaural_ssl.speech.engines.pocketsphinx import PocketSphinxConfig
     from binaural_ssl.speech.pipeline import SpeechPipeline
 
     jsgf = CONFIG_DIR / 'domain.jsgf'

@@ -12,7 +12,7 @@ import argparse
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Declare the demo's options."""
-    from binaural_ssl.speech.engine import DEFAULT_ENGINE, ENGINES
+    from binaural_ssl.speech.engines import DEFAULT_ENGINE, ENGINES
 
     parser.add_argument('--quick', action='store_true',
                         help='nine utterances from three loudspeakers (under a minute)')

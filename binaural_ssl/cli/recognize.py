@@ -19,7 +19,7 @@ CHANNELS = ('louder', 'left', 'right', 'mix', 'ssl')
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Declare the options of ``binaural-ssl recognize``."""
-    from binaural_ssl.speech.engine import DEFAULT_ENGINE, ENGINES
+    from binaural_ssl.speech.engines import DEFAULT_ENGINE, ENGINES
 
     parser.add_argument('file', metavar='FILE.wav', help='2-channel (left, right) audio file')
     parser.add_argument('--domain', metavar='SENTENCES.txt', default=None,

@@ -26,7 +26,7 @@ import time
 from binaural_ssl.demo.timeline import (format_summary, plot_timeline, status_line, summarize,
                                         Timeline)
 from binaural_ssl.errors import AuditionError, ParameterError
-from binaural_ssl.speech.engine import DEFAULT_ENGINE
+from binaural_ssl.speech.engines import DEFAULT_ENGINE
 
 FULL_SEQUENCE = (6, 2, 10, 4, 8)        # loudspeakers at 0, -60, +60, -30, +30 deg
 QUICK_SEQUENCE = (8, 2, 10)             # +30, -60, +60 deg
@@ -50,7 +50,7 @@ class DemoOptions:
     model_path: str = ''
     rt60_s: float | None = None       # None: the virtual room's configured reverberation
     controller_params: tuple = ()     # extra (name, value) parameters of the head controller
-    engine: str = DEFAULT_ENGINE      # the ASR bridge's recognizer (speech.engine.ENGINES)
+    engine: str = DEFAULT_ENGINE      # the ASR bridge's recognizer (speech.engines.ENGINES)
 
     def __post_init__(self) -> None:
         """Validate the choices."""

@@ -41,7 +41,7 @@ from binaural_ssl.nodes.node_main import spin_node
 from binaural_ssl.nodes.startup import log_when_matched, StartupTimer
 from binaural_ssl.nodes.topics import (ASR_RESULT, ASR_SENTENCE, AUDIO, AUDIO_QOS, ESTIMATE_QOS,
                                        RESULT_QOS, SSL_AZIMUTH)
-from binaural_ssl.speech.engine import DEFAULT_ENGINE, ENGINES
+from binaural_ssl.speech.engines import DEFAULT_ENGINE, ENGINES
 from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor

@@ -2,12 +2,13 @@
 Ear-selected, domain-constrained speech recognition (the paper's DOCKS, Sec. III-C).
 
 Pure core, no rclpy: ``UtteranceDetector`` cuts the binaural stream into utterances under
-steady ego noise, ``select_channel`` picks the ear, a ``RecognizerEngine`` (pocketsphinx)
-gives an N-best list and ``DocksMatcher`` maps it to the closest domain sentence in phoneme
-space or rejects it as out of domain. ``SpeechPipeline`` chains them; by default it adds the
-sentence of the grammar-constrained decode as one more DOCKS hypothesis (``pipeline``).
+steady ego noise, ``select_channel`` picks the ear, a ``RecognizerEngine`` (``engines``:
+Whisper or pocketsphinx) gives an N-best list and ``DocksMatcher`` maps it to the closest
+domain sentence in phoneme space or rejects it as out of domain. ``SpeechPipeline`` chains
+them; by default it adds the sentence of the grammar-constrained decode as one more DOCKS
+hypothesis (``pipeline``).
 
-The names below are imported on first use (PEP 562): ``from binaural_ssl.speech.engine import
+The names below are imported on first use (PEP 562): ``from binaural_ssl.speech.engines import
 DEFAULT_ENGINE`` (the demo's and the nodes' command lines) then does not pay for scipy.signal
 and the rest of the pipeline, about a second of start-up.
 """
@@ -20,9 +21,9 @@ _MODULE_OF = {
     'UtteranceDetector': 'detector',
     'DEFAULT_REJECT_THRESHOLD': 'docks', 'DocksConfig': 'docks', 'DocksMatcher': 'docks',
     'Match': 'docks',
-    'ENGINES': 'engine', 'Hypothesis': 'engine', 'make_engine': 'engine',
-    'PocketSphinxConfig': 'engine', 'PocketSphinxEngine': 'engine',
-    'RecognizerEngine': 'engine',
+    'ENGINES': 'engines', 'Hypothesis': 'engines', 'make_engine': 'engines',
+    'PocketSphinxConfig': 'engines.pocketsphinx', 'PocketSphinxEngine': 'engines.pocketsphinx',
+    'RecognizerEngine': 'engines',
     'Decision': 'pipeline', 'GRAMMAR_MIN_GAP': 'pipeline', 'GRAMMAR_REJECT_THRESHOLD': 'pipeline',
     'RecognitionResult': 'pipeline', 'recognize_audio': 'pipeline', 'recognize_file': 'pipeline',
     'SpeechPipeline': 'pipeline',

@@ -44,8 +44,8 @@ from binaural_ssl.errors import AudioFormatError, DataFormatError, ParameterErro
 from binaural_ssl.speech.channels import POLICIES, select_channel
 from binaural_ssl.speech.detector import DetectorConfig, UtteranceDetector
 from binaural_ssl.speech.docks import DEFAULT_REJECT_THRESHOLD, DocksConfig, DocksMatcher
-from binaural_ssl.speech.engine import (DEFAULT_ENGINE, ENGINE_SAMPLE_RATE_HZ, general_engine,
-                                        Hypothesis, PathScore, RecognizerEngine)
+from binaural_ssl.speech.engines import (DEFAULT_ENGINE, ENGINE_SAMPLE_RATE_HZ, general_engine,
+                                         Hypothesis, PathScore, RecognizerEngine)
 from binaural_ssl.speech.enhance import DenoiseConfig, spectral_subtraction
 from binaural_ssl.speech.verify import (DEFAULT_MIN_GAP, GAP_RULES, GrammarVerifier, nbest_margin,
                                         worst_gap)
@@ -279,7 +279,7 @@ class SpeechPipeline:
         (``calibrated_defaults``).
     engine
         The domain-independent recognizer: a ``RecognizerEngine`` or a name of
-        ``binaural_ssl.speech.engine.ENGINES`` (``general_engine``): ``'whisper'`` (Whisper
+        ``binaural_ssl.speech.engines.ENGINES`` (``general_engine``): ``'whisper'`` (Whisper
         tiny.en, ``DEFAULT_ENGINE``) or ``'pocketsphinx'`` (its general en-US language
         model). The decision mode and the calibrated rejection defaults are the engine's
         (``default_grammar_hypothesis``, ``calibrated_defaults``).

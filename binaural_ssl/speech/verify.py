@@ -49,8 +49,9 @@ import threading
 
 from binaural_ssl.errors import ParameterError
 from binaural_ssl.model_files import pocketsphinx_model_dir
-from binaural_ssl.speech.engine import (decode_segments, PathScore, PocketSphinxConfig,
-                                        PocketSphinxEngine, to_pcm16)
+from binaural_ssl.speech.engines import PathScore, to_pcm16
+from binaural_ssl.speech.engines.pocketsphinx import (decode_segments, PocketSphinxConfig,
+                                                      PocketSphinxEngine)
 from binaural_ssl.speech.phonemes import PHONE_TO_CHAR
 import numpy as np
 import numpy.typing as npt

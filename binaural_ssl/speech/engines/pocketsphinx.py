@@ -1,11 +1,7 @@
 """
-Recognizer engines: the domain-independent part of DOCKS (paper Sec. III-C).
+CMU PocketSphinx 5 with its shipped en-US acoustic model, fully offline.
 
-An engine turns 16 kHz mono audio into an N-best list of hypotheses with scores. Engines share
-``RecognizerEngine`` (which validates the audio and calls ``_decode``) and are chosen by name
-from ``ENGINES``. Only real engines live here: ``pocketsphinx`` (CMU PocketSphinx 5 with its
-shipped en-US acoustic model, fully offline) in three search modes, and ``whisper`` (OpenAI
-Whisper tiny.en, ``binaural_ssl.speech.whisper_engine``). pocketsphinx's modes:
+Three search modes:
 
 - ``lm``: the general en-US trigram language model (the raw recognizer, "Sp + NG");
 - ``jsgf``: a JSGF grammar of the domain ("Sp + FSG");
@@ -22,26 +18,13 @@ from pathlib import Path
 import re
 import tempfile
 import threading
-from typing import Self
 
-from binaural_ssl.errors import AudioFormatError, ModelError, ParameterError
+from binaural_ssl.errors import ModelError, ParameterError
 from binaural_ssl.model_files import pocketsphinx_model_dir
+from binaural_ssl.speech.engines.base import (engine_pcm, ENGINE_SAMPLE_RATE_HZ, Hypothesis,
+                                              PathScore, RecognizerEngine)
 import numpy as np
 import numpy.typing as npt
-
-ENGINE_SAMPLE_RATE_HZ = 16000
-# The package's domain-independent recognizer: Whisper tiny.en. With it DOCKS picks the right
-# sentence as often as pocketsphinx with the grammar hypothesis does, and out-of-domain speech
-# keeps its own words, far from every domain sentence (docs/results.md).
-DEFAULT_ENGINE = 'whisper'
-
-
-@dataclass(frozen=True)
-class Hypothesis:
-    """One entry of an N-best list: the words and the engine's log score (natural log)."""
-
-    text: str
-    score: float
 
 
 @dataclass(frozen=True)
@@ -84,27 +67,6 @@ class PocketSphinxConfig:
             raise ParameterError(f'pl_window must be between 0 and 20, got {self.pl_window}')
 
 
-@dataclass(frozen=True)
-class PathScore:
-    """
-    The best of some word sequences for an utterance (``PocketSphinxEngine.best_path``).
-
-    ``text`` is that sequence, ``score`` the acoustic score of its path (natural log, summed
-    over its words, silences and fillers), ``frames`` the utterance's 10 ms frames.
-    """
-
-    text: str
-    score: float
-    frames: int
-
-    @classmethod
-    def of_decode(cls, frames: int, text: str, segments: list) -> Self | None:
-        """Return the path of ``decode_segments``' output; None when it found no path."""
-        if not text:
-            return None
-        return cls(text, float(sum(score for *_, score in segments)), frames)
-
-
 def run_utterance(decoder, pcm: npt.NDArray[np.int16]) -> None:
     """Decode one whole utterance with a pocketsphinx decoder's active search."""
     # pocketsphinx 5.1 carries cepstral mean state across utterances: reset it so that each
@@ -132,67 +94,6 @@ def decode_segments(decoder, pcm: npt.NDArray[np.int16]) -> tuple[int, str, list
                  math.log(seg.ascore) if seg.ascore > 0.0 else -math.inf)
                 for seg in decoder.seg()]
     return frames, ' '.join(hyp.hypstr.split()), segments
-
-
-def engine_pcm(audio: npt.NDArray) -> npt.NDArray[np.int16]:
-    """
-    Return an engine's input as int16 samples, or raise ``AudioFormatError`` on bad input.
-
-    ``audio`` must be mono ``(n,)``, non-empty, float in [-1, 1] (finite) or int16.
-    """
-    audio = np.asarray(audio)
-    if audio.ndim != 1:
-        raise AudioFormatError(f'engine input must be mono (n,), got shape {audio.shape}')
-    if audio.size == 0:
-        raise AudioFormatError('engine input is empty')
-    if audio.dtype != np.int16:
-        if not np.issubdtype(audio.dtype, np.floating):
-            raise AudioFormatError(f'engine input must be float or int16, got {audio.dtype}')
-        if not np.all(np.isfinite(audio)):
-            raise AudioFormatError('engine input holds NaN or infinite samples')
-    return to_pcm16(audio)
-
-
-def to_pcm16(audio: npt.NDArray) -> npt.NDArray[np.int16]:
-    """Return mono float audio in [-1, 1] (or int16) as int16 samples."""
-    audio = np.asarray(audio)
-    if audio.dtype == np.int16:
-        return audio
-    return np.clip(np.round(audio * 32768.0), -32768, 32767).astype(np.int16)
-
-
-class RecognizerEngine:
-    """
-    Base class of offline recognizers: validate audio, then ``_decode``.
-
-    Subclasses set ``name`` and implement ``_decode(pcm int16 (n,)) -> list[Hypothesis]``.
-    """
-
-    name = 'base'
-    sample_rate_hz = ENGINE_SAMPLE_RATE_HZ
-    # Whether ``best_path`` scores word sequences (pocketsphinx's N-best margin needs it).
-    scores_paths = False
-    # Whether ``reading_score`` scores a given text (Whisper's N-best margin needs it).
-    scores_readings = False
-
-    def decode(self, audio: npt.NDArray) -> list[Hypothesis]:
-        """
-        Return the N-best list (best first) for one utterance.
-
-        ``audio`` is mono ``(n,)`` at ``sample_rate_hz``, float in [-1, 1] or int16.
-        """
-        return self._decode(engine_pcm(audio))
-
-    def best_path(self, audio: npt.NDArray, sentences: list[str]) -> PathScore | None:
-        """Return the best of ``sentences`` for an utterance with its score; None: cannot."""
-        return None
-
-    def reading_score(self, audio: npt.NDArray, text: str) -> float | None:
-        """Return how well ``text`` fits an utterance (log score per token); None: cannot."""
-        return None
-
-    def _decode(self, pcm: npt.NDArray[np.int16]) -> list[Hypothesis]:
-        raise NotImplementedError
 
 
 def sentences_jsgf(sentences: list[str]) -> str:
@@ -295,6 +196,11 @@ class PocketSphinxEngine(RecognizerEngine):
                 raise ModelError(f'pocketsphinx cannot build the {cfg.mode} search '
                                  f'({exc})') from None
 
+    @classmethod
+    def general(cls, *, nbest: int) -> 'PocketSphinxEngine':
+        """Return the domain-independent recognizer: the general en-US LM, ``nbest`` kept."""
+        return cls(PocketSphinxConfig(mode='lm', nbest=nbest))
+
     def _decode(self, pcm: npt.NDArray[np.int16]) -> list[Hypothesis]:
         with self._lock:
             decoder = self._decoder
@@ -359,37 +265,3 @@ class PocketSphinxEngine(RecognizerEngine):
 def _ln(linear_score: float) -> float:
     # The Python binding returns logmath.exp(score); report the natural log.
     return math.log(linear_score) if linear_score > 0 else -math.inf
-
-
-def whisper_engine(**kwargs) -> RecognizerEngine:
-    """Return a ``binaural_ssl.speech.whisper_engine.WhisperEngine`` (imported on demand)."""
-    from binaural_ssl.speech.whisper_engine import WhisperEngine
-
-    return WhisperEngine(**kwargs)
-
-
-# Engine name -> class or factory taking the engine's keyword arguments (config=, domain=).
-ENGINES = {'pocketsphinx': PocketSphinxEngine, 'whisper': whisper_engine}
-
-
-def make_engine(name: str = 'pocketsphinx', **kwargs) -> RecognizerEngine:
-    """Return an engine by name (``ENGINES``)."""
-    if name not in ENGINES:
-        raise ParameterError(f'unknown recognizer engine {name!r}; known: {sorted(ENGINES)}')
-    return ENGINES[name](**kwargs)
-
-
-def general_engine(name: str = DEFAULT_ENGINE, *, nbest: int = 10) -> RecognizerEngine:
-    """
-    Return engine ``name`` as DOCKS's domain-independent recognizer, with an ``nbest`` list.
-
-    pocketsphinx with its general en-US language model, or Whisper tiny.en (at most 64
-    hypotheses: its beam, at least 10 wide). An unknown name is ``make_engine``'s error.
-    """
-    if name == 'whisper':
-        from binaural_ssl.speech.whisper_engine import WhisperConfig
-
-        if not 1 <= nbest <= 64:
-            raise ParameterError(f'the whisper engine gives 1 to 64 hypotheses, got nbest={nbest}')
-        return make_engine(name, config=WhisperConfig(nbest=nbest, beam_size=max(nbest, 10)))
-    return make_engine(name, config=PocketSphinxConfig(mode='lm', nbest=nbest))

@@ -36,8 +36,8 @@ import threading
 from binaural_ssl.domain import normalize_sentence
 from binaural_ssl.errors import AudioFormatError, ModelError, ParameterError
 from binaural_ssl.model_files import whisper_model_dir
-from binaural_ssl.speech.engine import (engine_pcm, ENGINE_SAMPLE_RATE_HZ, Hypothesis,
-                                        RecognizerEngine)
+from binaural_ssl.speech.engines.base import (engine_pcm, ENGINE_SAMPLE_RATE_HZ, Hypothesis,
+                                              RecognizerEngine)
 import numpy as np
 import numpy.typing as npt
 import scipy.sparse
@@ -248,6 +248,13 @@ class WhisperEngine(RecognizerEngine):
         self._lock = threading.Lock()
         # The last utterance's samples and encoder output (reading_score reuses them).
         self._encoded: tuple[npt.NDArray[np.int16], object] | None = None
+
+    @classmethod
+    def general(cls, *, nbest: int) -> 'WhisperEngine':
+        """Return the domain-independent recognizer with ``nbest`` hypotheses (1..64)."""
+        if not 1 <= nbest <= 64:
+            raise ParameterError(f'the whisper engine gives 1 to 64 hypotheses, got nbest={nbest}')
+        return cls(WhisperConfig(nbest=nbest, beam_size=max(nbest, 10)))
 
     def _encode(self, pcm: npt.NDArray[np.int16]):
         """Return the encoder output of an utterance (call with the lock held)."""
