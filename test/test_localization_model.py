@@ -132,3 +132,26 @@ def test_the_numpy_mlp_matches_torch():
     got = MLPClassifier(weights).posterior(inputs)
     assert np.allclose(got, expected, atol=1e-5)
     assert np.array_equal(got.argmax(axis=1), expected.argmax(axis=1))
+
+
+def test_crafted_model_files_are_refused_before_allocation(model, tmp_path):
+    """A huge declared shape, NaN numbers, arrays elsewhere, or mismatched angles: one line."""
+    import zipfile
+
+    json_path, npz_path = model.save(tmp_path / 'm.json')
+    meta = json.loads(json_path.read_text())
+    with zipfile.ZipFile(npz_path, 'a') as archive:     # an unused member declaring 8 TB
+        header = np.lib.format.header_data_from_array_1_0(np.zeros(1))
+        header['shape'] = (1 << 40,)
+        with archive.open('huge.npy', 'w') as stream:
+            np.lib.format.write_array_header_1_0(stream, header)
+    with pytest.raises(ModelError, match=r'huge\.npy makes them larger than 256 MiB'):
+        load_model(json_path)
+    model.save(json_path)
+    for key, value, message in [('softmax_gain', float('nan'), 'softmax_gain must be a positive'),
+                                ('arrays', '../m.npz', "'arrays' must name a file beside"),
+                                ('angles_deg', meta['angles_deg'][:5],
+                                 r'the 5 angles of the \.json do not match the 13')]:
+        json_path.write_text(json.dumps(dict(meta, **{key: value})))
+        with pytest.raises(ModelError, match=message):
+            load_model(json_path)

@@ -8,7 +8,9 @@ thresholds, training recipe, seed) and ``NAME.npz`` (arrays only, read with
 
 from dataclasses import dataclass, field
 import json
+import math
 from pathlib import Path
+import zipfile
 
 from binaural_ssl.errors import ModelError
 from binaural_ssl.localization.features import FeatureSpec
@@ -23,6 +25,8 @@ FORMAT_VERSION = 1
 MODELS_DIR = Path(__file__).resolve().parents[1] / 'data' / 'models'
 DEFAULT_MODEL_NAME = 'kemar_16k'
 FULL_CIRCLE_MODEL_NAME = 'kemar_16k_full'
+# Largest total of a model's arrays (the shipped ones hold a few MB).
+MAX_ARRAY_BYTES = 256 << 20
 
 
 def default_model_path() -> Path:
@@ -144,13 +148,16 @@ def load_model(path: str | Path | None = None) -> SSLModel:
     if meta.get('format_version') != FORMAT_VERSION:
         raise ModelError(f'{json_path}: model format version {meta.get("format_version")} '
                          f'is not supported (expected {FORMAT_VERSION})')
-    npz_path = json_path.parent / str(meta.get('arrays', npz_path.name))
+    arrays_name = str(meta.get('arrays', npz_path.name))
+    if Path(arrays_name).name != arrays_name or arrays_name in ('.', '..'):
+        raise ModelError(f"{json_path}: 'arrays' must name a file beside the model, got "
+                         f'{arrays_name!r}')
+    npz_path = json_path.parent / arrays_name
     if not npz_path.is_file():
         raise ModelError(f'{npz_path}: the model arrays file is missing')
     verify_shipped_ssl_model(json_path, npz_path)
+    arrays = read_arrays(npz_path)
     try:
-        with np.load(npz_path, allow_pickle=False) as data:
-            arrays = {name: data[name] for name in data.files}
         spec = FeatureSpec.from_dict(meta['feature_spec'])
         ic_config = ICConfig(**meta['ic_config'])
         mlp = MLPWeights.from_arrays(arrays)
@@ -173,7 +180,63 @@ def load_model(path: str | Path | None = None) -> SSLModel:
     except (KeyError, TypeError, ValueError, OSError) as exc:
         raise ModelError(f'{json_path}: corrupt or incomplete model ({exc})') from None
     _check_shapes(model, json_path)
+    _check_values(model, meta, json_path)
     return model
+
+
+def read_arrays(npz_path: Path, *, max_bytes: int = MAX_ARRAY_BYTES) -> dict[str, np.ndarray]:
+    """
+    Read every array of a model's .npz, checked before anything is allocated.
+
+    Each member must be a ``.npy`` of a plain numeric dtype (no objects, no pickles) whose
+    declared size, and the sum of them, stay under ``max_bytes``; a member that inflates
+    beyond what its header declares is refused by the zip reader. One ``ModelError`` line.
+    """
+    try:
+        with zipfile.ZipFile(npz_path) as archive:
+            members = [m for m in archive.infolist() if not m.is_dir()]
+            total = 0
+            for member in members:
+                with archive.open(member) as stream:
+                    version = np.lib.format.read_magic(stream)
+                    read_header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                                   else np.lib.format.read_array_header_2_0)
+                    shape, _, dtype = read_header(stream)
+                if dtype.hasobject or dtype.kind not in 'biuf':
+                    raise ModelError(f'{npz_path}: corrupt model arrays: {member.filename} holds '
+                                     f'{dtype} values, not numbers')
+                size = int(np.prod(shape, dtype=np.float64)) * dtype.itemsize
+                total += max(size, member.file_size)
+                if total > max_bytes:
+                    raise ModelError(f'{npz_path}: corrupt model arrays: {member.filename} makes '
+                                     f'them larger than {max_bytes >> 20} MiB')
+        with np.load(npz_path, allow_pickle=False) as data:
+            return {name: data[name] for name in data.files}
+    except ModelError:
+        raise
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+        raise ModelError(f'{npz_path}: corrupt model arrays ({exc})') from None
+
+
+def _check_values(model: SSLModel, meta: dict, where: Path) -> None:
+    """Refuse NaN or infinite numbers, and angles that disagree between the two files."""
+    scalars = {'softmax_gain': model.softmax_gain, 'ic_gain': model.ic_gain,
+               'window_s': model.window_s}
+    for name, value in scalars.items():
+        if not math.isfinite(value) or value <= 0.0:
+            raise ModelError(f'{where}: {name} must be a positive finite number, got {value}')
+    arrays = {'angles_deg': model.angles_deg, 'e_mso': model.ic.e_mso, 'e_lso': model.ic.e_lso,
+              'i_lso': model.ic.i_lso, **model.mlp.arrays()}
+    if model.regression is not None:
+        arrays.update(model.regression.arrays())
+    for name, values in arrays.items():
+        if not np.all(np.isfinite(values)):
+            raise ModelError(f'{where}: the array {name} holds NaN or infinite values')
+    declared = meta.get('angles_deg')
+    if declared is not None and (np.shape(declared) != model.angles_deg.shape or not np.allclose(
+            np.asarray(declared, dtype=np.float64), model.angles_deg)):
+        raise ModelError(f'{where}: the {np.size(declared)} angles of the .json do not match '
+                         f'the {model.angles_deg.size} of its arrays')
 
 
 def _check_shapes(model: SSLModel, where: Path) -> None:
