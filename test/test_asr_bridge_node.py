@@ -180,7 +180,8 @@ def test_decoding_never_blocks_audio_and_a_full_queue_reports_drops(ros):
     assert wait_until(lambda: detectors[-1].chunks == 40)
     assert wait_until(lambda: len(results) == 2)       # 1 decoding, 1 queued, 2 dropped
     dropped = [json.loads(m.data) for m in results]
-    assert all(r['status'] == 'dropped' and 'queue full' in r['reason'] for r in dropped)
+    assert all(r['status'] == 'dropped' and r['reason'] ==
+               'dropped: recognition queue full (1 utterances waiting)' for r in dropped)
     pipeline.gate.set()
     assert wait_until(lambda: len(results) == 4)
     statuses = sorted(json.loads(m.data)['status'] for m in results)
@@ -329,6 +330,9 @@ def test_a_recognizer_that_cannot_start_ends_the_node_in_one_line(ros):
         with pytest.raises(AuditionError, match=r'^the recognizer failed to start: ModelError: '
                                                 r'/models/model.bin: model file missing$'):
             node._check_recognizer()
+        assert wait_until(lambda: not node._recognizer.alive, timeout_s=10.0)
+        assert node._recognizer.submit((np.zeros(160), 0.0, 0.01, None, None)) == \
+            'the recognizer process is not running'
     finally:
         node.destroy_node()
 

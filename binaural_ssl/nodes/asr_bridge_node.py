@@ -52,6 +52,9 @@ from std_msgs.msg import Int16MultiArray, String
 
 ASR_RATE_HZ = 16000
 CHANNELS = ('louder', 'left', 'right', 'mix', 'ssl')
+# Why an utterance was not queued for recognition (the reason of its 'dropped' result).
+QUEUE_FULL = 'recognition queue full ({queue_size} utterances waiting)'
+NOT_RUNNING = 'the recognizer process is not running'
 # Utterances in flight to the recognizer process at most (queue_size's upper bound, plus the one
 # being decoded); the node's own queue_size is enforced by counting.
 MAX_IN_FLIGHT = 101
@@ -134,13 +137,13 @@ class ThreadRecognizer:
     ready = True            # the pipeline was built in the caller's thread
     startup_error = None
 
-    def submit(self, item: tuple) -> bool:
-        """Queue an utterance; False when the queue is full."""
+    def submit(self, item: tuple) -> str | None:
+        """Queue an utterance; return None, or why it was not queued."""
         try:
             self._queue.put_nowait(item)
         except queue.Full:
-            return False
-        return True
+            return QUEUE_FULL
+        return None
 
     def _work(self) -> None:
         while True:
@@ -300,19 +303,19 @@ class ProcessRecognizer:
             self._on_ready()
         return True
 
-    def submit(self, item: tuple) -> bool:
-        """Queue an utterance; False when the queue is full or the recognizer is gone."""
+    def submit(self, item: tuple) -> str | None:
+        """Queue an utterance; return None, or why it was not queued (full, or gone)."""
         if not self._process.is_alive():
-            return False
+            return NOT_RUNNING
         with self._count_lock:
             if self._in_flight >= self._max_in_flight:
-                return False
+                return QUEUE_FULL
             try:
                 self._requests.put_nowait(item)
             except queue.Full:
-                return False
+                return QUEUE_FULL
             self._in_flight += 1
-        return True
+        return None
 
     @property
     def alive(self) -> bool:
@@ -527,10 +530,10 @@ class AsrBridgeNode(Node):
             azimuth_deg = self._azimuth_for(start_s, end_s) if self.channel == 'ssl' else None
             noise_floor = getattr(utterance, 'noise_floor', None)
             item = (utterance.audio, start_s, end_s, azimuth_deg, noise_floor)
-            if not self._recognizer.submit(item):
+            refused = self._recognizer.submit(item)
+            if refused is not None:
                 self._publish_result(dropped_result(
-                    start_s, end_s, f'dropped: recognition queue full ({self._queue_size} '
-                                    'utterances waiting) or recognizer not running'))
+                    start_s, end_s, f'dropped: {refused.format(queue_size=self._queue_size)}'))
 
     def _publish_safely(self, result: dict) -> None:
         try:
@@ -548,7 +551,9 @@ class AsrBridgeNode(Node):
             self._sentence_pub.publish(String(data=result['sentence']))
             self.get_logger().info(f'heard: "{result["sentence"]}"')
         else:
-            self.get_logger().info(f'{status}: {result.get("reason")}')
+            reason = str(result.get('reason'))
+            # A drop's reason already starts with 'dropped:'.
+            self.get_logger().info(reason if reason.startswith(status) else f'{status}: {reason}')
 
     def destroy_node(self) -> None:
         """Stop the worker (after the queued utterances), log the counters, destroy the node."""
