@@ -163,9 +163,9 @@ class MovingSegment(Segment):
 
 
 def test_moving_talker_truth_every_100_ms(scene, tmp_path):
-    """A moving talker's azimuth is recorded every 0.1 s while it speaks."""
+    """A moving talker's azimuth is recorded every 0.1 s while it speaks (into a new folder)."""
     scene.segments = [MovingSegment(0.5, 1.0, 40.0, 'come here', end_world_azimuth_deg=-10.0)]
-    path = record_scene(scene, tmp_path / 'moving', start_time_ns=T0_NS)
+    path = record_scene(scene, tmp_path / 'out' / 'bags' / 'moving', start_time_ns=T0_NS)
     truth = [(s, m.data) for _, s, m in read_bag(path, topics=['/scene/source_azimuth'])]
     assert [s - T0_NS for s, _ in truth] == [500_000_000 + k * 100_000_000 for k in range(6)]
     assert [v for _, v in truth] == pytest.approx(

@@ -264,8 +264,11 @@ def record_scene(scene: Any, out_path: str | Path, *, storage: str = 'mcap',
     out_path = Path(out_path)
     if out_path.exists():
         raise ParameterError(f'{out_path} exists already; not overwriting a bag')
-    if not out_path.parent.is_dir():
-        raise ParameterError(f'directory {out_path.parent} of the bag does not exist')
+    try:    # as `mkdir -p`: `-o out/bags/run1` works on a fresh checkout
+        out_path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ParameterError(f'cannot create the directory {out_path.parent} of the bag '
+                             f'({exc.strerror})') from None
     rendered = _rendered(scene)
     pcm, rate, segments = _check_scene(rendered)
     duration_s = pcm.shape[0] / rate
