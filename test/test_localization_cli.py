@@ -130,3 +130,24 @@ def test_train_bad_pose_flag_is_a_one_line_error(tmp_path, capsys, flag, value):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and flag in err[0] and 'between' in err[0], err
     assert not out.exists()
+
+
+def test_a_closed_pipe_ends_quietly(tmp_path, rng):
+    """``localize --json | head -1``: no BrokenPipe traceback when the reader has gone."""
+    import os
+    import subprocess
+    import sys
+
+    path = tmp_path / 'a.wav'
+    write_wav(path, _talker(rng), 16000)
+    read_end, write_end = os.pipe()
+    os.close(read_end)                      # the reader is gone before the first line
+    try:
+        result = subprocess.run(
+            [sys.executable, '-c', 'import sys; from binaural_ssl.cli import main; '
+             f'sys.exit(main(["localize", {str(path)!r}, "--json"]))'],
+            stdout=write_end, stderr=subprocess.PIPE, text=True, timeout=120)
+    finally:
+        os.close(write_end)
+    assert result.returncode == 1
+    assert result.stderr == '', result.stderr

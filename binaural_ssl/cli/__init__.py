@@ -9,6 +9,7 @@ missing file) is printed as one line on stderr with a non-zero exit, never a tra
 
 import argparse
 import importlib
+import os
 import sys
 
 from binaural_ssl.dependencies import check_installed
@@ -76,6 +77,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f'binaural-ssl {name}: interrupted', file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # The reader went away (`binaural-ssl localize x.wav --json | head`): stop quietly.
+        # Python's recipe: point stdout at devnull so its flush at exit cannot fail again.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_ERROR
 
 
 if __name__ == '__main__':
