@@ -28,6 +28,10 @@ def normalize_sentence(text: str) -> str:
 
 def parse_domain(text: str, *, source: str = 'domain') -> list[str]:
     """Parse domain text into normalised, de-duplicated sentences (order kept)."""
+    if text.lstrip('\ufeff \t\r\n').startswith('#JSGF'):
+        raise DataFormatError(f'{source}: a JSGF grammar, not a list of sentences: give the '
+                              'sentences it accepts, one per line (config/domain_sentences.txt '
+                              'is config/domain.jsgf expanded)')
     sentences: list[str] = []
     seen: set[str] = set()
     for line in text.splitlines():

@@ -37,3 +37,10 @@ def test_missing_domain_file(tmp_path):
 
 def test_normalize_keeps_apostrophes():
     assert normalize_sentence("  What's ON the TABLE? ") == "what's on the table"
+
+
+def test_a_jsgf_grammar_is_refused_in_one_line(repo_root, tmp_path):
+    """config/domain.jsgf given as a domain file is refused, not read as sentences."""
+    with pytest.raises(DataFormatError, match=r'domain\.jsgf: a JSGF grammar, not a list of '
+                                              'sentences'):
+        load_domain(repo_root / 'config' / 'domain.jsgf')
