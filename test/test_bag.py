@@ -256,6 +256,23 @@ def bad_bags(tmp_path, scene):
     bags['garbage'] = garbage
     bags['missing'] = tmp_path / 'does_not_exist'
     bags['foreign'] = _foreign_bag(tmp_path / 'foreign')
+    fifo = tmp_path / 'fifo.mcap'
+    os.mkfifo(fifo)
+    bags['fifo'] = fifo
+    fifo_inside = tmp_path / 'fifo_inside'
+    fifo_inside.mkdir()
+    shutil.copy(good / 'metadata.yaml', fifo_inside / 'metadata.yaml')
+    os.mkfifo(fifo_inside / 'good.mcap')
+    bags['fifo_inside'] = fifo_inside
+    laughs = tmp_path / 'laughs'
+    shutil.copytree(good, laughs)
+    bomb = 'a0: &a0 [lol, lol, lol, lol, lol, lol, lol, lol, lol]\n' + ''.join(
+        f'a{k}: &a{k} [' + ', '.join([f'*a{k - 1}'] * 9) + ']\n' for k in range(1, 10))
+    meta = (laughs / 'metadata.yaml').read_text()
+    (laughs / 'metadata.yaml').write_text(meta.replace(
+        'rosbag2_bagfile_information:', 'rosbag2_bagfile_information:\n  custom_data:\n' +
+        ''.join(f'    {line}\n' for line in bomb.splitlines()) + '  _x: 0', 1))
+    bags['laughs'] = laughs
     return bags
 
 
@@ -282,6 +299,8 @@ def _cli(capsys, *argv):
     ('random', 'is not a rosbag2'),
     ('garbage', 'damaged, truncated or not a rosbag2'),
     ('missing', 'no bag at'),
+    ('fifo', 'is not a regular file (a FIFO or a device?)'),
+    ('fifo_inside', 'is not a regular file (a FIFO or a device?)'),
 ])
 @pytest.mark.parametrize('command', ['info', 'play'])
 def test_bad_bags_give_one_line_errors(capsys, bad_bags, which, message, command):
@@ -290,6 +309,16 @@ def test_bad_bags_give_one_line_errors(capsys, bad_bags, which, message, command
     assert code == 1
     assert err.count('\n') == 1 and message in err, err
     assert 'Traceback' not in err
+
+
+@pytest.mark.timeout(60)
+def test_a_billion_laughs_in_the_metadata_is_one_line(capsys, bad_bags):
+    """YAML aliases in metadata.yaml (rosbag2 writes none) are refused, not expanded."""
+    for argv in (['bag', 'info', str(bad_bags['laughs'])],
+                 ['bag', 'info', '--json', str(bad_bags['laughs'])]):
+        code, out, err = _cli(capsys, *argv)
+        assert code == 1 and err.count('\n') == 1, err
+        assert 'YAML aliases (*name) are not allowed' in err
 
 
 def test_foreign_types_info_works_play_refuses(capsys, bad_bags):

@@ -34,10 +34,17 @@ def _check_path(path: Path) -> None:
             raise DataFormatError(
                 f'{path} is not a rosbag2: no metadata.yaml in it (an interrupted recording '
                 f'can be repaired with `ros2 bag reindex`)')
+        for storage in path.iterdir():
+            if storage.suffix in STORAGE_SUFFIXES and not storage.is_file():
+                raise DataFormatError(f'{storage} is not a regular file (a FIFO or a device?): '
+                                      'not a rosbag2 storage file')
     elif path.suffix not in STORAGE_SUFFIXES:
         raise DataFormatError(
             f'{path} is not a rosbag2: expected a bag directory with metadata.yaml, or a '
             f'.mcap/.db3 storage file')
+    elif not path.is_file():     # reading a FIFO named *.mcap would block forever
+        raise DataFormatError(f'{path} is not a regular file (a FIFO or a device?): not a '
+                              'rosbag2 storage file')
 
 
 @contextmanager
@@ -121,13 +128,28 @@ def read_bag(path: str | Path, *, topics: Iterable[str] | None = None
             yield conn.topic, stamp, typestore.deserialize_cdr(data, conn.msgtype)
 
 
+class _NoAliasLoader(yaml.SafeLoader):
+    """
+    ``yaml.safe_load`` without aliases.
+
+    rosbag2 never writes them, and a billion laughs in ``custom_data`` would expand to
+    gigabytes when printed.
+    """
+
+    def compose_node(self, parent, index):
+        """Refuse an alias (``*name``) before it is resolved."""
+        if self.check_event(yaml.AliasEvent):
+            raise yaml.YAMLError('YAML aliases (*name) are not allowed in rosbag2 metadata')
+        return super().compose_node(parent, index)
+
+
 def _metadata_yaml(path: Path) -> dict:
     """Return the ``rosbag2_bagfile_information`` mapping of a bag directory ({} if none)."""
     meta_path = path / 'metadata.yaml' if path.is_dir() else None
     if meta_path is None:
         return {}
     try:
-        info = yaml.safe_load(meta_path.read_text(encoding='utf-8'))
+        info = yaml.load(meta_path.read_text(encoding='utf-8'), Loader=_NoAliasLoader)
         return dict(info['rosbag2_bagfile_information'])
     except (yaml.YAMLError, KeyError, TypeError, ValueError, UnicodeDecodeError) as exc:
         raise DataFormatError(f'{meta_path} is not rosbag2 metadata: {_one_line(exc)}') from None
