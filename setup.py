@@ -23,13 +23,14 @@ def requirements(table: str) -> list[str]:
     raise RuntimeError(f'{PACKAGE}/dependencies.py has no table {table}')
 
 
-NODES = [
-    'ssl_node',
-    'head_controller_node',
-    'asr_bridge_node',
-    'mock_neck_node',
-    'virtual_room_node',
-]
+# Console script -> module: the robot's nodes, then the lab's virtual room.
+NODES = {
+    'ssl_node': 'binaural_ssl.nodes.ssl_node',
+    'head_controller_node': 'binaural_ssl.nodes.head_controller_node',
+    'asr_bridge_node': 'binaural_ssl.nodes.asr_bridge_node',
+    'mock_neck_node': 'binaural_ssl.nodes.mock_neck_node',
+    'virtual_room_node': 'binaural_ssl.lab.virtual_room_node',
+}
 
 setup(
     name=PACKAGE,
@@ -45,7 +46,9 @@ setup(
     ],
     python_requires='>=3.10',
     install_requires=requirements('REQUIRED'),
-    extras_require={'test': requirements('TEST')},
+    # The lab (simulator, training on simulated scenes, benchmarks, experiments, demo):
+    # pip install '.[lab]'. .ci/setup installs both extras.
+    extras_require={'lab': requirements('LAB'), 'test': requirements('TEST')},
     zip_safe=False,
     maintainer='binaural_ssl maintainers',
     maintainer_email='binaural-ssl@example.org',
@@ -54,7 +57,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            f'{name}=binaural_ssl.nodes.{name}:main' for name in NODES
+            f'{name}={module}:main' for name, module in NODES.items()
         ] + [
             'teleop=binaural_ssl.nodes.teleop:main',
             'bag_player=binaural_ssl.nodes.bag_player:main',

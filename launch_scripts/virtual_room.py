@@ -19,7 +19,7 @@ def build(argv=None) -> int:
     args = parser.parse_args(argv)
     nodes = NodeSet(args)
     nodes.add('mock_neck_node', required=True)
-    nodes.add('virtual_room_node', required=True)
+    nodes.add('virtual_room_node', module='binaural_ssl.lab.virtual_room_node', required=True)
     for name in ROBOT_NODES:
         nodes.add(name, required=True)
     return nodes.run()

@@ -9,9 +9,10 @@ import shutil
 import sys
 
 from binaural_ssl.audio import to_int16
-from binaural_ssl.bag import bag_info, format_info, read_bag, read_raw, record_scene
+from binaural_ssl.bag import bag_info, format_info, read_bag, read_raw
 from binaural_ssl.cli import main as cli_main
 from binaural_ssl.errors import AudioFormatError, DataFormatError, ParameterError
+from binaural_ssl.lab.bag_record import record_scene
 import numpy as np
 import pytest
 import yaml
@@ -22,7 +23,7 @@ T0_NS = 1_700_000_000_000_000_000
 
 @dataclass
 class Segment:
-    """One utterance of the tiny test scene (the fields of binaural_ssl.sim.scene.Segment)."""
+    """One utterance of the tiny test scene (the fields of binaural_ssl.lab.sim.scene.Segment)."""
 
     start_s: float
     end_s: float
@@ -152,7 +153,7 @@ def test_timestamps_and_ground_truth(bag, scene):
 
 @dataclass
 class MovingSegment(Segment):
-    """A segment whose talker moves linearly (as binaural_ssl.sim.scene.Segment)."""
+    """A segment whose talker moves linearly (as binaural_ssl.lab.sim.scene.Segment)."""
 
     end_world_azimuth_deg: float = 0.0
 
@@ -174,7 +175,7 @@ def test_moving_talker_truth_every_100_ms(scene, tmp_path):
 
 def test_record_cli_renders_a_scene_yaml(capsys, repo_root, tmp_path):
     """Record the shipped turning-head scene with the real simulator (sqlite3 storage)."""
-    pytest.importorskip('binaural_ssl.sim.scene')
+    pytest.importorskip('binaural_ssl.lab.sim.scene')
     scene_file = repo_root / 'config' / 'scenes' / 'turning_head.yaml'
     scene = yaml.safe_load(scene_file.read_text())
     code, out, err = _cli(capsys, 'bag', 'record', str(scene_file), '-o',

@@ -11,7 +11,8 @@ too, so no message can be sent before both ends are connected (no sleeps).
 
 import time
 
-from binaural_ssl.bag import read_raw, record_scene
+from binaural_ssl.bag import read_raw
+from binaural_ssl.lab.bag_record import record_scene
 import numpy as np
 import pytest
 import ros_test_utils

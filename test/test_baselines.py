@@ -1,10 +1,10 @@
 """Tests of the classical SSL baselines (GCC-PHAT with a measured ITD map, SRP-PHAT, MUSIC)."""
 
-from binaural_ssl.baselines import (
+from binaural_ssl.errors import AudioFormatError, DataFormatError, ParameterError
+from binaural_ssl.lab.baselines import (
     BaselineConfig, gcc_phat, GccPhat, ItdMap, make_baseline, measure_itd_map, NormMusic,
     SrpPhat)
-from binaural_ssl.baselines.base import SPEED_OF_SOUND_M_S
-from binaural_ssl.errors import AudioFormatError, DataFormatError, ParameterError
+from binaural_ssl.lab.baselines.base import SPEED_OF_SOUND_M_S
 import numpy as np
 import pytest
 
@@ -144,7 +144,7 @@ def test_itd_map_round_trip_and_corrupt_file(tmp_path):
 
 def test_gcc_phat_on_the_kemar_head(rng):
     """On the measured KEMAR HRTF, GCC-PHAT with its own map localizes noise within 5 deg."""
-    head_module = pytest.importorskip('binaural_ssl.sim.head')
+    head_module = pytest.importorskip('binaural_ssl.lab.sim.head')
     head = head_module.load_head('kemar')
     baseline = GccPhat(head=head, config=BaselineConfig(), rng=rng)
     for azimuth in (-45.0, 0.0, 20.0, 60.0):

@@ -3,11 +3,11 @@
 import csv
 import math
 
-from binaural_ssl.benchmarks.ssl_benchmark import score_rows, speech_windows
 from binaural_ssl.cli import main
 from binaural_ssl.errors import DataFormatError, ParameterError
-from binaural_ssl.experiments import dynamic_ssl, listening_angle
-from binaural_ssl.experiments.common import model_training_material, read_manifest
+from binaural_ssl.lab.benchmarks.ssl_benchmark import score_rows, speech_windows
+from binaural_ssl.lab.experiments import dynamic_ssl, listening_angle
+from binaural_ssl.lab.experiments.common import model_training_material, read_manifest
 import numpy as np
 import pytest
 
@@ -155,7 +155,7 @@ def test_command_line_errors_are_one_line(tmp_path, capsys):
 
 def test_experiments_smoke(tmp_path, capsys):
     """Both experiments run end to end in smoke mode and write CSV, JSON and a PNG figure."""
-    pytest.importorskip('binaural_ssl.sim.streaming')
+    pytest.importorskip('binaural_ssl.lab.sim.streaming')
     pytest.importorskip('binaural_ssl.speech.pipeline')
     localization = pytest.importorskip('binaural_ssl.localization')
     if not hasattr(localization, 'Localizer'):

@@ -44,9 +44,10 @@ def test_the_installed_set_is_inside_the_ranges():
 def test_setup_py_reads_the_same_ranges():
     source = (ROOT / 'setup.py').read_text()
     namespace = {'__file__': str(ROOT / 'setup.py')}
-    exec(source.split('\nNODES = [')[0], namespace)
-    assert namespace['requirements']('REQUIRED') == [
-        f'{name}{spec}' for name, spec in dependencies.REQUIRED.items()]
+    exec(source.split('\nNODES = ')[0], namespace)
+    for table in ('REQUIRED', 'LAB', 'TEST'):
+        assert namespace['requirements'](table) == [
+            f'{name}{spec}' for name, spec in getattr(dependencies, table).items()]
 
 
 def test_package_xml_lists_every_runtime_dependency():
@@ -54,7 +55,7 @@ def test_package_xml_lists_every_runtime_dependency():
 
     root = ElementTree.parse(ROOT / 'package.xml').getroot()
     keys = {e.text for e in root if e.tag in ('depend', 'exec_depend', 'buildtool_depend')}
-    assert set(dependencies.ROSDEP_KEYS) == set(dependencies.REQUIRED)
+    assert set(dependencies.ROSDEP_KEYS) == set(dependencies.REQUIRED) | set(dependencies.LAB)
     assert set(dependencies.ROSDEP_KEYS.values()) <= keys
 
 

@@ -13,8 +13,8 @@ utterance with the right sentences.
 from dataclasses import dataclass
 import json
 
-from binaural_ssl.bag import record_scene
 from binaural_ssl.domain import load_domain
+from binaural_ssl.lab.bag_record import record_scene
 import numpy as np
 import pytest
 import ros_test_utils
@@ -49,9 +49,9 @@ class SpeechScene:
     """Three shipped utterances at AZIMUTHS_DEG with fan noise, head still at 0 deg."""
 
     def __init__(self, rng):
-        from binaural_ssl.sim.noise import fan_noise
-        from binaural_ssl.sim.render import render_source
-        from binaural_ssl.sim.tts import load_utterance, shipped_utterances
+        from binaural_ssl.lab.sim.noise import fan_noise
+        from binaural_ssl.lab.sim.render import render_source
+        from binaural_ssl.lab.sim.tts import load_utterance, shipped_utterances
 
         domain = set(load_domain())
         utterances = [u for u in shipped_utterances() if u.text in domain][:len(AZIMUTHS_DEG)]

@@ -3,7 +3,7 @@
 import json
 import shutil
 
-from binaural_ssl.demo.timeline import format_summary, plot_timeline, summarize, Timeline
+from binaural_ssl.lab.demo.timeline import format_summary, plot_timeline, summarize, Timeline
 import pytest
 
 

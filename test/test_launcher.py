@@ -6,8 +6,8 @@ import signal
 import subprocess
 import sys
 
-from binaural_ssl.bag import record_scene
 from binaural_ssl.errors import ParameterError
+from binaural_ssl.lab.bag_record import record_scene
 from binaural_ssl.launch import config_dir, Launcher, node_command, ros_value
 import numpy as np
 import pytest

@@ -93,7 +93,7 @@ def test_cuda_without_a_gpu_is_a_clear_error(tmp_path, capsys):
 def _train_args(argv):
     import argparse
 
-    from binaural_ssl.cli import train
+    from binaural_ssl.lab.cli import train
 
     parser = argparse.ArgumentParser()
     train.add_arguments(parser)
@@ -102,7 +102,7 @@ def _train_args(argv):
 
 def test_train_pose_flags_reach_the_recipe():
     """The --room-* options set the recipe's pose fields; absent ones keep the defaults."""
-    from binaural_ssl.cli.train import _recipe
+    from binaural_ssl.lab.cli.train import _recipe
     from binaural_ssl.localization.training import TrainingRecipe
 
     recipe = _recipe(_train_args(['--full-circle', '--room-yaw-range-deg', '180',

@@ -35,8 +35,8 @@ def test_shipped_model_is_small_and_described(model):
 @pytest.mark.parametrize('azimuth', [-60.0, 0.0, 45.0])
 def test_shipped_model_localizes_rendered_speech(tmp_path, rng, azimuth):
     """Held-out speech rendered at a known angle is localized within 10 degrees."""
-    from binaural_ssl.sim import tts
-    from binaural_ssl.sim.render import render_source
+    from binaural_ssl.lab.sim import tts
+    from binaural_ssl.lab.sim.render import render_source
 
     utterances = [u for u in tts.shipped_utterances() if u.voice in tts.EVAL_VOICES]
     mono, rate = tts.load_utterance(utterances[int(azimuth) % len(utterances)])
@@ -102,8 +102,8 @@ def test_tracker_follows_a_jump_and_smooths_noise():
 def test_full_circle_model_reports_rear_talkers_as_rear(rng, azimuth):
     """The shipped full-circle model puts a talker behind the head behind it, not mirrored."""
     from binaural_ssl.angles import angular_difference_deg
-    from binaural_ssl.sim import tts
-    from binaural_ssl.sim.render import render_source
+    from binaural_ssl.lab.sim import tts
+    from binaural_ssl.lab.sim.render import render_source
 
     utterances = [u for u in tts.shipped_utterances() if u.voice in tts.EVAL_VOICES]
     mono, rate = tts.load_utterance(utterances[1])

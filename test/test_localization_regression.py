@@ -3,8 +3,8 @@
 from dataclasses import replace
 import json
 
-from binaural_ssl.benchmarks.ssl_benchmark import score_rows
 from binaural_ssl.errors import ModelError, ParameterError
+from binaural_ssl.lab.benchmarks.ssl_benchmark import score_rows
 from binaural_ssl.localization import load_model, Localizer, LocalizerConfig
 from binaural_ssl.localization.features import FeatureSpec
 from binaural_ssl.localization.mlp import (
@@ -143,9 +143,9 @@ def test_benchmark_scores_off_grid_mae_within_40_deg():
 
 def test_shipped_model_resolves_off_grid_talkers_below_the_bin_width():
     """Held-out speech between the 15-degree bins, Soundman-like room: ~1 deg with the head."""
-    from binaural_ssl.sim import tts
-    from binaural_ssl.sim.render import render_source
-    from binaural_ssl.sim.room import RoomConfig
+    from binaural_ssl.lab.sim import tts
+    from binaural_ssl.lab.sim.render import render_source
+    from binaural_ssl.lab.sim.room import RoomConfig
 
     utterances = [u for u in tts.shipped_utterances() if u.voice in tts.EVAL_VOICES]
     model = load_model()

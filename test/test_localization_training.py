@@ -4,11 +4,12 @@ from dataclasses import replace
 
 from binaural_ssl.audio import resample
 from binaural_ssl.errors import ParameterError
+from binaural_ssl.lab.sim.head import load_head
+from binaural_ssl.lab.sim.render import render_source
+from binaural_ssl.lab.sim.room import RoomConfig
+from binaural_ssl.lab.training import _render_posed, _room_pose
 from binaural_ssl.localization import Localizer
-from binaural_ssl.localization.training import _render_posed, _room_pose, TrainingRecipe
-from binaural_ssl.sim.head import load_head
-from binaural_ssl.sim.render import render_source
-from binaural_ssl.sim.room import RoomConfig
+from binaural_ssl.localization.training import TrainingRecipe
 import numpy as np
 import pytest
 
@@ -87,7 +88,7 @@ def test_posed_render_at_the_default_pose_equals_render_source():
 
 def test_shipped_model_with_the_head_turned_in_a_room():
     """A talker straight ahead of a head turned in a room (+-15, +-30 deg) is placed ahead."""
-    from binaural_ssl.sim import tts
+    from binaural_ssl.lab.sim import tts
 
     utterances = [u for u in tts.shipped_utterances() if u.voice in tts.EVAL_VOICES]
     head = load_head('kemar')

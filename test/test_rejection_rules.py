@@ -2,8 +2,8 @@
 
 import json
 
-from binaural_ssl.benchmarks import rejection_rules
-from binaural_ssl.benchmarks.rejection_rules import Counts, evaluate_rule, RULES
+from binaural_ssl.lab.benchmarks import rejection_rules
+from binaural_ssl.lab.benchmarks.rejection_rules import Counts, evaluate_rule, RULES
 
 
 def _record(voice, in_domain, ok, distance, segments, complete=True):

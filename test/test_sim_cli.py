@@ -3,7 +3,7 @@
 import json
 
 from binaural_ssl.cli import main
-from binaural_ssl.sim import tts
+from binaural_ssl.lab.sim import tts
 import numpy as np
 import pytest
 import soundfile

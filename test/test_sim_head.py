@@ -1,9 +1,9 @@
 """Tests of the head models: KEMAR cues, interpolation, measured heads, bad inputs."""
 
 from binaural_ssl.errors import AudioFormatError, DataFormatError, ParameterError
-from binaural_ssl.sim import benchmark
-from binaural_ssl.sim.head import InterpolatedHead, KemarHead, load_head, MeasuredHead
-from binaural_ssl.sim.render import render_source, white_noise_burst
+from binaural_ssl.lab.sim import benchmark
+from binaural_ssl.lab.sim.head import InterpolatedHead, KemarHead, load_head, MeasuredHead
+from binaural_ssl.lab.sim.render import render_source, white_noise_burst
 import numpy as np
 import pytest
 import soundfile
@@ -189,7 +189,7 @@ def test_measured_head_from_sofa(tmp_path, kemar):
 
 def test_the_kemar_table_is_cached_bit_for_bit(monkeypatch, tmp_path):
     """The KEMAR is read from slab once; later processes load the same arrays from the cache."""
-    from binaural_ssl.sim import head
+    from binaural_ssl.lab.sim import head
 
     monkeypatch.setenv('BINAURAL_SSL_CACHE_DIR', str(tmp_path))
     monkeypatch.setattr(head, '_KEMAR_DATA', None)

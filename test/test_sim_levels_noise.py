@@ -1,9 +1,9 @@
 """Tests of the dB SPL reference and of the fan ego noise (level, tones, coherence)."""
 
 from binaural_ssl.errors import AudioFormatError, ParameterError
-from binaural_ssl.sim.levels import (active_rms, db_spl_to_rms, level_db_spl, rms_to_db_spl,
-                                     scale_to_db_spl, SPL_REFERENCE_DB)
-from binaural_ssl.sim.noise import fan_noise, FanConfig, FanNoise
+from binaural_ssl.lab.sim.levels import (active_rms, db_spl_to_rms, level_db_spl, rms_to_db_spl,
+                                         scale_to_db_spl, SPL_REFERENCE_DB)
+from binaural_ssl.lab.sim.noise import fan_noise, FanConfig, FanNoise
 import numpy as np
 import pytest
 import scipy.signal

@@ -1,12 +1,12 @@
 """Tests of the room: RT60 tolerance, reflections from their own directions, SPL calibration."""
 
 from binaural_ssl.errors import AudioFormatError, ParameterError
-from binaural_ssl.sim.head import load_head
-from binaural_ssl.sim.levels import active_rms, level_db_spl, rms_to_db_spl
-from binaural_ssl.sim.render import render_source
-from binaural_ssl.sim.room import (binaural_room_ir, measure_rt60_s, room_ir_parts,
-                                   RoomConfig)
-from binaural_ssl.sim.tts import load_utterance, shipped_utterances
+from binaural_ssl.lab.sim.head import load_head
+from binaural_ssl.lab.sim.levels import active_rms, level_db_spl, rms_to_db_spl
+from binaural_ssl.lab.sim.render import render_source
+from binaural_ssl.lab.sim.room import (binaural_room_ir, measure_rt60_s, room_ir_parts,
+                                       RoomConfig)
+from binaural_ssl.lab.sim.tts import load_utterance, shipped_utterances
 import numpy as np
 import pytest
 

@@ -1,8 +1,8 @@
 """Tests of YAML scenes: timing, loudspeakers, head-relative rendering, ground truth, errors."""
 
 from binaural_ssl.errors import DataFormatError, ParameterError
-from binaural_ssl.sim.scene import load_scene, render_scene
-from binaural_ssl.sim.tts import shipped_utterances
+from binaural_ssl.lab.sim.scene import load_scene, render_scene
+from binaural_ssl.lab.sim.tts import shipped_utterances
 import numpy as np
 import pytest
 import scipy.signal

@@ -1,11 +1,11 @@
 """Tests of the block-wise renderer: equal to one-shot rendering, head-relative, smooth."""
 
 from binaural_ssl.errors import AudioFormatError, ParameterError
-from binaural_ssl.sim.levels import level_db_spl
-from binaural_ssl.sim.render import render_source, white_noise_burst
-from binaural_ssl.sim.room import RoomConfig
-from binaural_ssl.sim.streaming import StreamingRenderer
-from binaural_ssl.sim.tts import load_utterance, shipped_utterances
+from binaural_ssl.lab.sim.levels import level_db_spl
+from binaural_ssl.lab.sim.render import render_source, white_noise_burst
+from binaural_ssl.lab.sim.room import RoomConfig
+from binaural_ssl.lab.sim.streaming import StreamingRenderer
+from binaural_ssl.lab.sim.tts import load_utterance, shipped_utterances
 import numpy as np
 import pytest
 

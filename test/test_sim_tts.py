@@ -2,7 +2,7 @@
 
 from binaural_ssl.domain import load_domain
 from binaural_ssl.errors import DataFormatError, ParameterError
-from binaural_ssl.sim import tts
+from binaural_ssl.lab.sim import tts
 import numpy as np
 import pytest
 import soundfile

@@ -1,7 +1,7 @@
 """Speech core without decoding: phonemes, DOCKS matching, channel policies, detection."""
 
 from binaural_ssl.errors import AudioFormatError, DataFormatError, ParameterError
-from binaural_ssl.sim.noise import fan_noise
+from binaural_ssl.lab.sim.noise import fan_noise
 from binaural_ssl.speech.channels import select_channel, speech_energy
 from binaural_ssl.speech.detector import detect_utterances, DetectorConfig, UtteranceDetector
 from binaural_ssl.speech.docks import DocksConfig, DocksMatcher

@@ -2,13 +2,13 @@
 
 import json
 
-from binaural_ssl.benchmarks.asr_table import (calibrate, calibrate_to_targets,
-                                               calibrate_with_margin, evidence_rates,
-                                               free_as_room_records, margin_gated, record_gap,
-                                               rejection_rates, rendering_evidence,
-                                               room_calibrate, room_decisions, room_summary,
-                                               whisper_margin_evidence)
 from binaural_ssl.errors import DataFormatError, ParameterError
+from binaural_ssl.lab.benchmarks.asr_table import (calibrate, calibrate_to_targets,
+                                                   calibrate_with_margin, evidence_rates,
+                                                   free_as_room_records, margin_gated, record_gap,
+                                                   rejection_rates, rendering_evidence,
+                                                   room_calibrate, room_decisions, room_summary,
+                                                   whisper_margin_evidence)
 from binaural_ssl.speech.docks import DEFAULT_REJECT_THRESHOLD, DocksMatcher
 from binaural_ssl.speech.engines import Hypothesis, PathScore, RecognizerEngine
 from binaural_ssl.speech.pipeline import (calibrated_defaults, channel_azimuth, GRAMMAR_GAP_RULE,
@@ -414,7 +414,7 @@ def test_cli_pure_docks_switch(tmp_path, capsys):
     """`recognize --pure-docks` reports the N-best's own DOCKS choice as the candidate."""
     from binaural_ssl.audio import write_wav
     from binaural_ssl.cli import main as cli_main
-    from binaural_ssl.sim.tts import load_utterance, shipped_utterances
+    from binaural_ssl.lab.sim.tts import load_utterance, shipped_utterances
 
     shipped = {(u.voice, u.text): u for u in shipped_utterances()}
     mono, rate = load_utterance(shipped[('flite_slt', 'pick up the green cup')])

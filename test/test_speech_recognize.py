@@ -6,8 +6,8 @@ from binaural_ssl.audio import resample, write_wav
 from binaural_ssl.cli import main as cli_main
 from binaural_ssl.domain import load_domain
 from binaural_ssl.errors import AudioFormatError, ModelError, ParameterError
-from binaural_ssl.sim.render import render_source
-from binaural_ssl.sim.tts import load_utterance, shipped_utterances
+from binaural_ssl.lab.sim.render import render_source
+from binaural_ssl.lab.sim.tts import load_utterance, shipped_utterances
 from binaural_ssl.speech.engines import make_engine
 from binaural_ssl.speech.engines.pocketsphinx import (PocketSphinxConfig, PocketSphinxEngine,
                                                       sentences_jsgf, unigram_arpa)
@@ -86,7 +86,7 @@ def test_reversed_speech_is_rejected(pipeline, utterances):
 
 def test_out_of_domain_sentences_are_rejected(pipeline, tmp_path):
     """Real out-of-domain speech (flite) is rejected: one reuses the domain's phrasing."""
-    from binaural_ssl.sim.tts import synthesize
+    from binaural_ssl.lab.sim.tts import synthesize
 
     for text in ('what is in the fridge', 'set an alarm for seven'):
         mono = _padded(*synthesize(text, voice='flite_rms', cache_dir=tmp_path))
@@ -238,7 +238,7 @@ def test_best_path_scores_given_sentences_and_restores_the_search(pipeline, utte
 
 def test_nbest_margin_of_a_domain_sentence_and_a_near_miss(pipeline, utterances, tmp_path):
     """A domain sentence beats its N-best misreadings; "stop the music" loses to its own."""
-    from binaural_ssl.sim.tts import synthesize
+    from binaural_ssl.lab.sim.tts import synthesize
 
     results = {}
     for name, audio in (('domain', _padded(*load_utterance(utterances[0]))),

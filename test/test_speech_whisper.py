@@ -6,8 +6,8 @@ from binaural_ssl.audio import resample, write_wav
 from binaural_ssl.cli import main as cli_main
 from binaural_ssl.domain import load_domain
 from binaural_ssl.errors import AudioFormatError, ModelError, ParameterError
-from binaural_ssl.sim.render import render_source
-from binaural_ssl.sim.tts import load_utterance, shipped_utterances
+from binaural_ssl.lab.sim.render import render_source
+from binaural_ssl.lab.sim.tts import load_utterance, shipped_utterances
 from binaural_ssl.speech.docks import DocksMatcher
 from binaural_ssl.speech.engines import make_engine
 from binaural_ssl.speech.engines.whisper import (clean_text, log_mel_spectrogram,
@@ -132,7 +132,7 @@ def pipeline():
 
 def test_binaural_domain_sentences_are_accepted_and_others_rejected(pipeline, rng, tmp_path):
     """KEMAR at 45 deg under fan noise: right and accepted; real out-of-domain speech rejected."""
-    from binaural_ssl.sim.tts import synthesize
+    from binaural_ssl.lab.sim.tts import synthesize
 
     shipped = {(u.voice, u.text): u for u in shipped_utterances()}
     for key in (('flite_rms', 'bring me the yellow cup'), ('flite_slt', 'pick up the green cup')):
@@ -171,7 +171,7 @@ def test_cli_engine_option(tmp_path, capsys):
 
 def test_benchmark_workers_decode_with_both_recognizers():
     """The benchmark: the Sp rows' chain is pocketsphinx's whatever the package default."""
-    from binaural_ssl.benchmarks import asr_table
+    from binaural_ssl.lab.benchmarks import asr_table
 
     asr_table._init_worker(load_domain(), True)
     assert asr_table._STATE['pipeline'].engine.name == 'pocketsphinx'

@@ -3,8 +3,8 @@
 import math
 
 from binaural_ssl.errors import ParameterError
+from binaural_ssl.lab.virtual_room_node import build_playlist, Source, VirtualRoomNode
 from binaural_ssl.nodes.conversions import msg_to_stereo
-from binaural_ssl.nodes.virtual_room_node import build_playlist, Source, VirtualRoomNode
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter

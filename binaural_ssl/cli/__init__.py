@@ -1,10 +1,14 @@
 """
 The ``binaural-ssl`` command: offline tools (simulate, train, localize, recognize, bag, ...).
 
-Each sub-command lives in its own module ``binaural_ssl.cli.<module>`` exposing
-``add_arguments(parser)`` and ``run(args) -> int``. Only the module of the chosen command is
-imported, so ``binaural-ssl bag info`` does not pay for torch. Any ``AuditionError`` (and a
-missing file) is printed as one line on stderr with a non-zero exit, never a traceback.
+Each sub-command lives in its own module exposing ``add_arguments(parser)`` and
+``run(args) -> int``: the runtime's in ``binaural_ssl.cli`` (localize, recognize, bag), the
+lab's in ``binaural_ssl.lab.cli`` (simulate, synthesize, train, experiment, benchmark, demo,
+bag record). ``COMMANDS`` names each module by its path and only the chosen one is imported
+(``command_module``), so ``binaural-ssl bag info`` does not pay for torch and the runtime never
+imports the lab: a lab command whose packages are missing says which, in one line. Any
+``AuditionError`` (and a missing file) is printed as one line on stderr with a non-zero exit,
+never a traceback.
 """
 
 import argparse
@@ -15,21 +19,50 @@ import sys
 from binaural_ssl.dependencies import check_installed
 from binaural_ssl.errors import AuditionError
 
+LAB = 'binaural_ssl.lab.cli.'
 # name -> (module, one-line help)
 COMMANDS = {
-    'simulate': ('simulate', 'render binaural audio with ground truth (one utterance or a scene)'),
-    'synthesize': ('synthesize', 'synthesize the domain corpus with offline TTS voices (cached)'),
-    'train': ('train', 'train an SSL model (IC weights + MLP) on simulated or recorded data'),
-    'localize': ('localize', 'localize the talker in a stereo wav, one line per window'),
-    'recognize': ('recognize', 'recognize domain sentences in a stereo wav'),
-    'bag': ('bag', 'rosbag2 tools: record a scene, play, info'),
-    'experiment': ('experiment', "run the paper's experiments (listening angle, dynamic SSL)"),
-    'benchmark': ('benchmark', 'print speed and accuracy figures (ssl, asr, nodes)'),
-    'demo': ('demo', 'closed loop in the virtual room: turn, listen, recognize'),
+    'simulate': (LAB + 'simulate',
+                 'render binaural audio with ground truth (one utterance or a scene)'),
+    'synthesize': (LAB + 'synthesize',
+                   'synthesize the domain corpus with offline TTS voices (cached)'),
+    'train': (LAB + 'train',
+              'train an SSL model (IC weights + MLP) on simulated or recorded data'),
+    'localize': ('binaural_ssl.cli.localize',
+                 'localize the talker in a stereo wav, one line per window'),
+    'recognize': ('binaural_ssl.cli.recognize', 'recognize domain sentences in a stereo wav'),
+    'bag': ('binaural_ssl.cli.bag', 'rosbag2 tools: record a scene, play, info'),
+    'experiment': (LAB + 'experiment',
+                   "run the paper's experiments (listening angle, dynamic SSL)"),
+    'benchmark': (LAB + 'benchmark', 'print speed and accuracy figures (ssl, asr, nodes)'),
+    'demo': (LAB + 'demo', 'closed loop in the virtual room: turn, listen, recognize'),
 }
+# Sub-commands of runtime commands that are the lab's.
+BAG_RECORD = LAB + 'bag_record'
 
 EXIT_USAGE = 2
 EXIT_ERROR = 1
+
+
+def command_module(name: str):
+    """
+    Import a command's module by its path; a missing package is one ``AuditionError`` line.
+
+    A lab command without the lab's packages (``pip install 'binaural_ssl[lab]'``) ends here.
+    """
+    try:
+        return importlib.import_module(name)
+    except ModuleNotFoundError as exc:
+        raise missing_package(exc, lab=name.startswith(LAB)) from None
+
+
+def missing_package(exc: ModuleNotFoundError, *, lab: bool) -> AuditionError:
+    """Return the one-line error for a package a command needs; re-raise our own modules'."""
+    if exc.name is None or exc.name.split('.')[0] == 'binaural_ssl':
+        raise exc
+    extra = " (the lab's: pip install 'binaural_ssl[lab]')" if lab else ''
+    return AuditionError(f'this command needs the Python package {exc.name!r}, which is not '
+                         f'installed{extra}')
 
 
 def _top_parser() -> argparse.ArgumentParser:
@@ -59,15 +92,18 @@ def main(argv: list[str] | None = None) -> int:
     module_name, help_text = COMMANDS[name]
     try:
         check_installed()       # a package outside its tested range: one line, nothing loaded
+        module = command_module(module_name)
     except AuditionError as exc:
         print(f'binaural-ssl {name}: error: {exc}', file=sys.stderr)
         return EXIT_ERROR
-    module = importlib.import_module(f'binaural_ssl.cli.{module_name}')
     parser = argparse.ArgumentParser(prog=f'binaural-ssl {name}', description=help_text)
     module.add_arguments(parser)
     args = parser.parse_args(rest)
     try:
-        return int(module.run(args) or 0)
+        try:
+            return int(module.run(args) or 0)
+        except ModuleNotFoundError as exc:     # a package a lab command imports when it runs
+            raise missing_package(exc, lab=module_name.startswith(LAB)) from None
     except AuditionError as exc:
         print(f'binaural-ssl {name}: error: {exc}', file=sys.stderr)
         return EXIT_ERROR

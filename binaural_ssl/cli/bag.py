@@ -9,9 +9,8 @@
 
 import argparse
 import json
-from pathlib import Path
 
-from binaural_ssl.errors import DataFormatError, ParameterError
+from binaural_ssl.errors import ParameterError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -53,28 +52,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     info.add_argument('--json', action='store_true', help='print the summary as JSON')
     info.add_argument('--no-verify', action='store_true',
                       help='trust the metadata; do not read every message')
-
-
-def _record(args) -> int:
-    """Render the scene and write the bag."""
-    from binaural_ssl.bag import bag_info, format_info, record_scene, RecordConfig
-    scene_path = Path(args.scene)
-    if not scene_path.is_file():
-        raise DataFormatError(f'scene file {scene_path} does not exist')
-    RecordConfig(storage=args.storage, chunk_frames=args.chunk_frames,
-                 joint_state_rate_hz=args.joint_state_rate_hz)
-    if Path(args.output).exists():
-        raise ParameterError(f'{args.output} exists already; not overwriting a bag')
-    try:
-        import binaural_ssl.sim.scene  # noqa: F401
-    except ImportError:
-        raise DataFormatError(
-            'the scene simulator (binaural_ssl.sim.scene) is not available') from None
-    out = record_scene(scene_path, args.output, storage=args.storage,
-                       chunk_frames=args.chunk_frames,
-                       joint_state_rate_hz=args.joint_state_rate_hz)
-    print(format_info(bag_info(out)))
-    return 0
 
 
 def _play(args) -> int:
@@ -121,4 +98,8 @@ def _info(args) -> int:
 
 def run(args) -> int:
     """Dispatch to the chosen ``bag`` sub-command."""
-    return {'record': _record, 'play': _play, 'info': _info}[args.bag_command](args)
+    if args.bag_command == 'record':    # renders with the simulator: the lab's
+        from binaural_ssl.cli import BAG_RECORD, command_module
+
+        return command_module(BAG_RECORD).record(args)
+    return {'play': _play, 'info': _info}[args.bag_command](args)

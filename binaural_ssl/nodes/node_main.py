@@ -57,6 +57,12 @@ def spin_node(make_node: Callable[[], Node], *, name: str, args: list[str] | Non
     except ParameterException as exc:
         print(f'{name}: error: invalid parameter: {exc}', flush=True)
         code = 1
+    except ModuleNotFoundError as exc:     # e.g. the virtual room without the lab extra
+        if exc.name is None or exc.name.split('.')[0] == 'binaural_ssl':
+            raise
+        print(f'{name}: error: {exc} (the lab extra has it: pip install '
+              "'binaural_ssl[lab]')", flush=True)
+        code = 1
     finally:
         if node is not None:
             node.destroy_node()

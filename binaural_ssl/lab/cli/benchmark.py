@@ -1,0 +1,46 @@
+"""
+``binaural-ssl benchmark ssl|asr|nodes [args]``: print speed and accuracy figures.
+
+Each benchmark is a module ``binaural_ssl.lab.benchmarks.<module>`` with ``main(argv) -> int``;
+the arguments after the benchmark's name are passed to it unchanged (``binaural-ssl benchmark
+ssl --help`` lists them).
+"""
+
+import argparse
+import importlib
+
+from binaural_ssl.errors import AuditionError
+
+BENCHMARKS = {
+    'ssl': ('ssl_benchmark', 'biomimetic SSL against GCC-PHAT, SRP-PHAT and NormMUSIC'),
+    'asr': ('asr_table', "the paper's Table I on our material (WER, SER, rejection, RTF)"),
+    'nodes': ('node_latency', 'latency, CPU and start-up timeline of the ROS 2 nodes'),
+}
+
+
+class BenchmarkUnavailable(AuditionError):
+    """The module of a benchmark is not installed in this tree."""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the benchmark's name and pass everything after it through."""
+    parser.add_argument('benchmark', choices=list(BENCHMARKS),
+                        help='; '.join(f'{k}: {v[1]}' for k, v in BENCHMARKS.items()))
+    parser.add_argument('args', nargs=argparse.REMAINDER,
+                        help="the benchmark's own arguments (see binaural-ssl benchmark NAME -h)")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Import the chosen benchmark module and run its ``main``."""
+    module_name = BENCHMARKS[args.benchmark][0]
+    qualified = f'binaural_ssl.lab.benchmarks.{module_name}'
+    try:
+        module = importlib.import_module(qualified)
+    except ModuleNotFoundError as exc:
+        if exc.name == qualified:
+            raise BenchmarkUnavailable(
+                f'the {args.benchmark!r} benchmark ({qualified}) is not part of this '
+                'installation') from None
+        raise BenchmarkUnavailable(
+            f'the {args.benchmark!r} benchmark needs {exc.name}, which is missing') from None
+    return int(module.main(list(args.args)) or 0)
