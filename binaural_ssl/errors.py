@@ -28,3 +28,16 @@ class DataFormatError(AuditionError, ValueError):
 
 class DependencyError(AuditionError):
     """An installed Python package is outside the version range binaural_ssl is tested with."""
+
+
+def missing_package(exc: ModuleNotFoundError, *, lab: bool) -> AuditionError:
+    """
+    Return the one-line error for a third-party package that is not installed.
+
+    ``lab``: the package comes with the lab extra (the message says how to get it). A missing
+    module of binaural_ssl itself is a bug, not a user's error: ``exc`` is raised again.
+    """
+    if exc.name is None or exc.name.split('.')[0] == 'binaural_ssl':
+        raise exc
+    extra = " (the lab's: pip install 'binaural_ssl[lab]')" if lab else ''
+    return AuditionError(f'the Python package {exc.name!r} is not installed{extra}: {exc}')

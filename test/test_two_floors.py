@@ -10,6 +10,13 @@ LAB = 'binaural_ssl.lab'
 # The one runtime module that names lab modules: the CLI's command registry, which imports a
 # lab command's module by its path only when the user runs that command.
 REGISTRY = 'binaural_ssl.cli'
+# Run first in a child interpreter: the lab's packages then cannot be imported.
+HIDE_LAB = ('import sys\n'
+            'class Hide:\n'
+            '    def find_spec(self, name, path=None, target=None):\n'
+            "        if name.split('.')[0] in ('slab', 'pyroomacoustics', 'h5py', 'matplotlib'):\n"
+            "            raise ModuleNotFoundError(f'No module named {name!r}', name=name)\n"
+            'sys.meta_path.insert(0, Hide())\n')
 
 
 def module_name(path: Path) -> str:
@@ -70,15 +77,40 @@ def test_runtime_modules_import_without_the_labs_packages(module):
     import subprocess
     import sys
 
-    code = ('import sys\n'
-            'class Hide:\n'
-            '    def find_spec(self, name, path=None, target=None):\n'
-            "        if name.split('.')[0] in ('slab', 'pyroomacoustics', 'h5py', 'matplotlib'):\n"
-            "            raise ModuleNotFoundError(f'hidden: {name}', name=name)\n"
-            'sys.meta_path.insert(0, Hide())\n'
+    code = (HIDE_LAB +
             f'import {module}\n'
             "assert not any(m.startswith('binaural_ssl.lab') for m in sys.modules), "
             "sorted(m for m in sys.modules if m.startswith('binaural_ssl.lab'))\n")
     result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                             timeout=120)
     assert result.returncode == 0, result.stderr
+
+
+def test_a_lab_command_without_the_lab_packages_is_one_line(tmp_path):
+    """binaural-ssl demo with the lab's packages missing: one line, before any node starts."""
+    import subprocess
+    import sys
+
+    code = HIDE_LAB + ('from binaural_ssl.cli import main\n'
+                       f"sys.exit(main(['demo', '--quick', '--out', {str(tmp_path)!r}]))\n")
+    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 1
+    assert result.stderr == ("binaural-ssl demo: error: the Python package 'slab' is not "
+                             "installed (the lab's: pip install 'binaural_ssl[lab]'): No module "
+                             "named 'slab'\n")
+    assert not (tmp_path / 'nodes.log').exists()
+
+
+@pytest.mark.ros
+def test_a_node_missing_a_package_ends_in_one_line(capsys):
+    """A node whose construction needs a missing package (the room without slab): one line."""
+    from binaural_ssl.nodes.node_main import spin_node
+
+    def make_node():
+        raise ModuleNotFoundError('the KEMAR head needs the slab package', name='slab')
+
+    assert spin_node(make_node, name='virtual_room_node', args=[]) == 1
+    assert capsys.readouterr().out == (
+        "virtual_room_node: error: the Python package 'slab' is not installed (the lab's: pip "
+        "install 'binaural_ssl[lab]'): the KEMAR head needs the slab package\n")

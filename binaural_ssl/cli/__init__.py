@@ -17,7 +17,7 @@ import os
 import sys
 
 from binaural_ssl.dependencies import check_installed
-from binaural_ssl.errors import AuditionError
+from binaural_ssl.errors import AuditionError, missing_package
 
 LAB = 'binaural_ssl.lab.cli.'
 # name -> (module, one-line help)
@@ -54,15 +54,6 @@ def command_module(name: str):
         return importlib.import_module(name)
     except ModuleNotFoundError as exc:
         raise missing_package(exc, lab=name.startswith(LAB)) from None
-
-
-def missing_package(exc: ModuleNotFoundError, *, lab: bool) -> AuditionError:
-    """Return the one-line error for a package a command needs; re-raise our own modules'."""
-    if exc.name is None or exc.name.split('.')[0] == 'binaural_ssl':
-        raise exc
-    extra = " (the lab's: pip install 'binaural_ssl[lab]')" if lab else ''
-    return AuditionError(f'this command needs the Python package {exc.name!r}, which is not '
-                         f'installed{extra}')
 
 
 def _top_parser() -> argparse.ArgumentParser:

@@ -10,7 +10,7 @@ a ``ParameterException`` from rclpy) ends the process with one line and exit cod
 from typing import Callable
 
 from binaural_ssl.dependencies import check_installed
-from binaural_ssl.errors import AuditionError
+from binaural_ssl.errors import AuditionError, missing_package
 import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
@@ -58,10 +58,7 @@ def spin_node(make_node: Callable[[], Node], *, name: str, args: list[str] | Non
         print(f'{name}: error: invalid parameter: {exc}', flush=True)
         code = 1
     except ModuleNotFoundError as exc:     # e.g. the virtual room without the lab extra
-        if exc.name is None or exc.name.split('.')[0] == 'binaural_ssl':
-            raise
-        print(f'{name}: error: {exc} (the lab extra has it: pip install '
-              "'binaural_ssl[lab]')", flush=True)
+        print(f'{name}: error: {missing_package(exc, lab=True)}', flush=True)
         code = 1
     finally:
         if node is not None:
