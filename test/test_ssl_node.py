@@ -262,6 +262,21 @@ def test_parameters_are_validated_by_the_core(ros):
     assert not result.successful
 
 
+def test_a_refused_atomic_request_changes_nothing(ros):
+    """max_gap_s with an invalid window in one request: refused whole, the clock unchanged."""
+    node, built = make_node(ros)
+    gap_s = node._audio_clock.max_gap_s
+    result = node.set_parameters_atomically([Parameter('max_gap_s', value=gap_s + 1.0),
+                                             Parameter('window_s', value=1.5)])
+    assert not result.successful and 'window_s must be between' in result.reason
+    assert node._audio_clock.max_gap_s == gap_s
+    assert node.get_parameter('max_gap_s').value == gap_s
+    result = node.set_parameters_atomically([Parameter('max_gap_s', value=gap_s + 1.0),
+                                             Parameter('hop_s', value=0.1)])
+    assert result.successful and built[-1].hop == 1600
+    assert node._audio_clock.max_gap_s == gap_s + 1.0
+
+
 def test_out_of_range_override_fails_at_start_up(ros):
     """A window beyond the descriptor's range stops the node at construction."""
     with pytest.raises(rclpy.exceptions.InvalidParameterValueException):

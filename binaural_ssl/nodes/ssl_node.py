@@ -198,18 +198,20 @@ class SslNode(Node):
         self._label = posterior_label(self._localizer.bin_centres_deg)
 
     def _on_set_parameters(self, params) -> SetParametersResult:
+        # All or nothing: everything is validated (the localizer built) before anything is
+        # applied, so a refused request leaves the node as it was.
         changes = {p.name: p.value for p in params}
-        if 'max_gap_s' in changes:
+        localizer = None
+        if set(changes) & {'window_s', 'hop_s', 'activity_db', 'tracking'}:
+            try:
+                localizer = self._build_localizer(changes)
+            except AuditionError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+            self._localizer = localizer
+            self._make_stream_state()
+            self.get_logger().info(f'localizer rebuilt with {changes}')
+        if 'max_gap_s' in changes:    # after the stream state, which reads the old value
             self._audio_clock.max_gap_s = float(changes['max_gap_s'])
-        if not set(changes) & {'window_s', 'hop_s', 'activity_db', 'tracking'}:
-            return SetParametersResult(successful=True)
-        try:
-            localizer = self._build_localizer(changes)
-        except AuditionError as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        self._localizer = localizer
-        self._make_stream_state()
-        self.get_logger().info(f'localizer rebuilt with {changes}')
         return SetParametersResult(successful=True)
 
     # -- audio -----------------------------------------------------------------------------
