@@ -215,6 +215,18 @@ def test_goal_is_clamped_and_timed(ros):
     assert probe.last_target_deg() == pytest.approx(-45.0)
 
 
+def test_rvizs_goal_pose_is_a_head_goal(ros):
+    """The 2D Goal Pose tool of RViz publishes /goal_pose: the head turns toward it too."""
+    node, probe = start(ros, mode='hold')
+    t0 = ros.now_s()
+    probe.hold_yaw(0.0, from_s=t0 - 0.2, to_s=t0)
+    rviz = ros.publisher(PoseStamped, '/goal_pose')
+    assert wait_until(lambda: rviz.get_subscription_count() > 0)
+    rviz.publish(goal(xy=(1.0, 1.0)))
+    assert wait_until(lambda: probe.trajectories)
+    assert probe.last_target_deg() == pytest.approx(45.0)
+
+
 def test_runtime_parameters_are_validated_by_the_core(ros):
     """Set parameters through the service: good ones apply, bad ones fail with the reason."""
     node, probe = start(ros)

@@ -30,7 +30,7 @@ from binaural_ssl.nodes.node_main import spin_node
 from binaural_ssl.nodes.startup import log_when_matched, StartupTimer
 from binaural_ssl.nodes.topics import (COMMAND_QOS, ESTIMATE_QOS, HEAD_GOAL, HEAD_STATUS,
                                        JOINT_STATE_QOS, JOINT_STATES, JOINT_TRAJECTORY,
-                                       SSL_AZIMUTH, STATUS_QOS)
+                                       RVIZ_GOAL, SSL_AZIMUTH, STATUS_QOS)
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 from rcl_interfaces.msg import (
@@ -112,6 +112,8 @@ class HeadControllerNode(Node):
             PoseWithCovarianceStamped, SSL_AZIMUTH, self._on_azimuth, ESTIMATE_QOS)
         self._goal_sub = self.create_subscription(
             PoseStamped, HEAD_GOAL, self._on_goal, COMMAND_QOS)
+        self._rviz_goal_sub = self.create_subscription(
+            PoseStamped, RVIZ_GOAL, self._on_goal, COMMAND_QOS)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self._watchdog_timer = self.create_timer(WATCHDOG_PERIOD_S, self._on_watchdog)

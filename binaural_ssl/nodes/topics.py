@@ -21,6 +21,8 @@ JOINT_STATES = 'joint_states'
 JOINT_TRAJECTORY = 'head_controller/joint_trajectory'
 HEAD_STATUS = 'head_controller/status'
 HEAD_GOAL = 'head/goal'
+# RViz's "2D Goal Pose" tool publishes here; the head controller takes it as a head goal.
+RVIZ_GOAL = 'goal_pose'
 ASR_SENTENCE = 'asr/sentence'
 ASR_RESULT = 'asr/result'
 SCENE_AZIMUTH = 'scene/source_azimuth'
