@@ -170,6 +170,16 @@ def test_cli_rejects_a_non_finite_goal():
     assert proc.stderr.strip() == 'teleop: error: --goal-deg must be a finite angle, got nan'
 
 
+def test_cli_rejects_a_goal_beyond_half_a_turn():
+    """`teleop --goal-deg 999` is refused, not wrapped silently to -81 deg."""
+    proc = subprocess.run(
+        [sys.executable, '-m', 'binaural_ssl.nodes.teleop', '--goal-deg', '999'],
+        capture_output=True, text=True, timeout=60, env=private_env(), stdin=subprocess.DEVNULL)
+    assert proc.returncode == 1
+    assert proc.stderr.strip() == ('teleop: error: --goal-deg must be between -180 and 180 deg, '
+                                   'got 999')
+
+
 def test_keyboard_ui_needs_a_terminal():
     """Without options and without a terminal the teleop says what to do and exits 2."""
     proc = subprocess.run([sys.executable, '-m', 'binaural_ssl.nodes.teleop'],

@@ -196,6 +196,9 @@ def run_once(node: TeleopNode, args: argparse.Namespace) -> None:
     """Apply the one-shot options: parameters first, then the goal."""
     if args.goal_deg is not None and not math.isfinite(args.goal_deg):
         raise AuditionError(f'--goal-deg must be a finite angle, got {args.goal_deg}')
+    if args.goal_deg is not None and not -180.0 <= args.goal_deg <= 180.0:
+        # A quaternion keeps only the angle modulo 360: 999 deg would silently become -81.
+        raise AuditionError(f'--goal-deg must be between -180 and 180 deg, got {args.goal_deg:g}')
     values = {}
     if args.mode is not None:
         values['mode'] = args.mode
