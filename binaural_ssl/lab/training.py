@@ -11,16 +11,27 @@ for evaluation (``quick_evaluation``), and the model metadata lists what was use
 ``binaural_ssl.localization.training.fit_model`` fits the model on it.
 """
 
+from dataclasses import replace
 import time
 
+from binaural_ssl.angles import angular_difference_deg, mirror_front_back_deg
 from binaural_ssl.audio import resample
+from binaural_ssl.domain import load_domain
 from binaural_ssl.errors import ParameterError
+from binaural_ssl.lab.sim import tts
+from binaural_ssl.lab.sim.head import load_head
+from binaural_ssl.lab.sim.levels import scale_to_db_spl
+from binaural_ssl.lab.sim.noise import fan_noise
+from binaural_ssl.lab.sim.render import render_source, white_noise_burst
+from binaural_ssl.lab.sim.room import binaural_room_ir, RoomConfig
 from binaural_ssl.localization.features import clip_features, FeatureSpec
+from binaural_ssl.localization.localizer import Localizer, LocalizerConfig
 from binaural_ssl.localization.model import SSLModel
 from binaural_ssl.localization.training import (Dataset, loud_windows, Progress, quiet,
                                                 soft_target, TrainingRecipe)
 import numpy as np
 import numpy.typing as npt
+import scipy.signal
 
 
 def _speech_material(recipe: TrainingRecipe, progress: Progress, n_needed: int
@@ -28,8 +39,6 @@ def _speech_material(recipe: TrainingRecipe, progress: Progress, n_needed: int
     """Return up to ``n_needed`` training utterances (text, voice, mono, rate) and their info."""
     if n_needed == 0:
         return [], {'train_voices': [], 'train_sentences': []}
-    from binaural_ssl.domain import load_domain
-    from binaural_ssl.lab.sim import tts
 
     train_voices, eval_voices = list(tts.TRAIN_VOICES), list(tts.EVAL_VOICES)
     train_sentences, _ = tts.sentence_split(load_domain())
@@ -58,8 +67,6 @@ def _room_pose(room, recipe: TrainingRecipe, *, distance_m: float,
     With probability ``room_default_pose_fraction`` the room and yaw 0 are returned as they
     are (the default pose).
     """
-    from dataclasses import replace
-
     fraction = recipe.room_default_pose_fraction
     if fraction > 0.0 and rng.random() < fraction:
         return room, 0.0
@@ -97,12 +104,6 @@ def _render_posed(mono: npt.NDArray[np.float32], *, azimuth_deg: float, head, ro
     The source stays at head-relative ``azimuth_deg``; ``head_yaw_deg`` turns head and
     source together, so only the room's reflections change direction. Returns (frames, 2).
     """
-    import scipy.signal
-
-    from binaural_ssl.lab.sim.levels import scale_to_db_spl
-    from binaural_ssl.lab.sim.noise import fan_noise
-    from binaural_ssl.lab.sim.room import binaural_room_ir
-
     signal = scale_to_db_spl(np.asarray(mono, np.float64), speech_db_spl,
                              sample_rate_hz=sample_rate_hz).astype(np.float64)
     ir = binaural_room_ir(head, azimuth_deg=azimuth_deg, distance_m=distance_m, room=room,
@@ -130,9 +131,6 @@ def simulated_dataset(recipe: TrainingRecipe, *, progress: Progress = quiet) -> 
     target and only the reflections change direction. Windows more than 10 dB below the
     loudest window of their clip (pauses) are left out.
     """
-    from binaural_ssl.lab.sim.head import load_head
-    from binaural_ssl.lab.sim.render import render_source, white_noise_burst
-
     head = load_head(recipe.head)
     rate = recipe.sample_rate_hz
     spec = FeatureSpec(sample_rate_hz=rate,
@@ -162,7 +160,6 @@ def simulated_dataset(recipe: TrainingRecipe, *, progress: Progress = quiet) -> 
     for c_index, cond in enumerate(recipe.conditions):
         room = None
         if cond.get('rt60_s'):
-            from binaural_ssl.lab.sim.room import RoomConfig
 
             room = RoomConfig(rt60_s=float(cond['rt60_s']))
         # Per trained angle one render (one room IR for all its sources; in a room with
@@ -258,12 +255,6 @@ def quick_evaluation(model: SSLModel, *, conditions: tuple = (), utterances_per_
     the head (full-circle models), the fraction of windows placed nearer the front mirror
     image than the truth (``rear_fb_confusion``) and the fraction flagged ambiguous.
     """
-    from binaural_ssl.angles import angular_difference_deg, mirror_front_back_deg
-    from binaural_ssl.domain import load_domain
-    from binaural_ssl.localization.localizer import Localizer, LocalizerConfig
-    from binaural_ssl.lab.sim import tts
-    from binaural_ssl.lab.sim.render import render_source
-
     import torch
 
     torch.set_num_threads(1)   # the real-time factor is measured on one core
@@ -291,7 +282,6 @@ def quick_evaluation(model: SSLModel, *, conditions: tuple = (), utterances_per_
     for cond in conditions:
         room = None
         if cond.get('rt60_s'):
-            from binaural_ssl.lab.sim.room import RoomConfig
 
             room = RoomConfig(rt60_s=float(cond['rt60_s']))
         errors, hits, rear_confused, rear_flagged, truths = [], [], [], [], []
