@@ -35,6 +35,7 @@ import sys
 import threading
 import time
 
+from binaural_ssl.nodes.startup import parse_ready_line, process_start_time_s
 import numpy as np
 
 CHUNK_FRAMES = 1024
@@ -224,8 +225,6 @@ def node_startup(lines, start_s: float | None) -> dict:
     ``start_s`` is the process start (``/proc``); the phase ends come from the node's ready line
     (cumulated from its own process start); missing phases are left out.
     """
-    from binaural_ssl.nodes.startup import parse_ready_line
-
     for line in lines:
         ends = parse_ready_line(line)
         stamp = _log_stamp_s(line)
@@ -242,8 +241,6 @@ def node_startup(lines, start_s: float | None) -> dict:
 
 
 def _is_ready(lines) -> bool:
-    from binaural_ssl.nodes.startup import parse_ready_line
-
     return any(parse_ready_line(line) is not None for line in list(lines))
 
 
@@ -258,7 +255,6 @@ def measure_startup_once(*, domain_id: int, log_path: Path, timeout_s: float = 9
     ``{'launch': t, 'nodes': {name: {phase: t}}, 'first_utterance': t or None}``.
     """
     from binaural_ssl.lab.demo.run import build_launcher, DemoOptions
-    from binaural_ssl.nodes.startup import process_start_time_s
 
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     env.pop('ROS_LOCALHOST_ONLY', None)
@@ -360,7 +356,6 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.repeats < 1:
         parser.error(f'--repeats must be at least 1, got {args.repeats}')
-    from binaural_ssl.nodes.startup import process_start_time_s
     command_start_s = process_start_time_s() or time.time()
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
