@@ -3,22 +3,19 @@
 import json
 
 from binaural_ssl.errors import DataFormatError, ParameterError
-from binaural_ssl.lab.benchmarks.asr_table import (calibrate, calibrate_to_targets,
-                                                   calibrate_with_margin, evidence_rates,
-                                                   free_as_room_records, margin_gated, record_gap,
+from binaural_ssl.lab.benchmarks.asr_table import (free_as_room_records, record_gap,
                                                    rejection_rates, rendering_evidence,
                                                    room_calibrate, room_decisions, room_summary,
                                                    whisper_margin_evidence)
-from binaural_ssl.speech.docks import DEFAULT_REJECT_THRESHOLD, DocksMatcher
+from binaural_ssl.speech.calibration import (calibrate, calibrate_to_targets,
+                                             calibrate_with_margin, CALIBRATED, calibrated,
+                                             CALIBRATION, evidence_rates, margin_gated,
+                                             NO_REJECTION, Thresholds)
+from binaural_ssl.speech.docks import DocksMatcher
 from binaural_ssl.speech.engines import Hypothesis, PathScore, RecognizerEngine
-from binaural_ssl.speech.pipeline import (calibrated_defaults, channel_azimuth, GRAMMAR_GAP_RULE,
-                                          GRAMMAR_MIN_GAP, GRAMMAR_MIN_MARGIN,
-                                          grammar_path_fails,
-                                          GRAMMAR_REJECT_THRESHOLD, PER_FRAME_MIN_GAP,
-                                          PER_FRAME_REJECT_THRESHOLD, SpeechPipeline,
-                                          WHISPER_GRAMMAR_REJECT_THRESHOLD,
-                                          WHISPER_MIN_MARGIN, WHISPER_REJECT_THRESHOLD)
-from binaural_ssl.speech.verify import DEFAULT_MIN_GAP, nbest_margin, worst_gap
+from binaural_ssl.speech.pipeline import (channel_azimuth, grammar_path_fails, SpeechConfig,
+                                          SpeechPipeline)
+from binaural_ssl.speech.verify import nbest_margin, worst_gap
 import numpy as np
 import pytest
 
@@ -30,7 +27,8 @@ class FixedEngine(RecognizerEngine):
     """An engine returning a fixed N-best list (the decision logic is tested, not decoding)."""
 
     name = 'fixed'
-    scores_paths = True  # stands in for pocketsphinx (calibrated with the N-best margin)
+    calibration = 'pocketsphinx'  # stands in for pocketsphinx: its calibrated defaults
+    scores_paths = True  # (with the N-best margin)
 
     def __init__(self, texts):
         self.texts = texts
@@ -65,71 +63,95 @@ def pipeline():
 def test_mode_defaults_and_validation():
     """Each mode and gap rule gets its calibrated thresholds; bad words are ParameterErrors."""
     engine = FixedEngine([])
-    pure = SpeechPipeline(DOMAIN, engine=engine, grammar_hypothesis=False)
-    assert pure.reject_threshold == DEFAULT_REJECT_THRESHOLD and pure.min_gap == DEFAULT_MIN_GAP
+
+    def config(**settings):
+        return SpeechPipeline(DOMAIN, SpeechConfig(**settings), engine=engine).config
+
+    pure = config(grammar_hypothesis=False)
+    assert pure.thresholds == CALIBRATION['pocketsphinx', False, 'per_frame'] == Thresholds(
+        0.50, -6.06)
     assert pure.gap_rule == 'per_frame'
-    combined = SpeechPipeline(DOMAIN, engine=engine)
-    assert combined.grammar_hypothesis and combined.verifier is not None
-    assert combined.gap_rule == GRAMMAR_GAP_RULE == 'relative'
-    assert combined.reject_threshold == GRAMMAR_REJECT_THRESHOLD
-    assert combined.min_gap == GRAMMAR_MIN_GAP
-    earlier = SpeechPipeline(DOMAIN, engine=engine, gap_rule='per_frame')
-    assert (earlier.reject_threshold, earlier.min_gap) == (PER_FRAME_REJECT_THRESHOLD,
-                                                           PER_FRAME_MIN_GAP) == (0.80, -6.06)
-    mixed = SpeechPipeline(DOMAIN, engine=engine, gap_rule='per_frame', min_gap=-7.1)
-    assert (mixed.reject_threshold, mixed.min_gap) == (PER_FRAME_REJECT_THRESHOLD, -7.1)
-    assert calibrated_defaults(True, 'relative') == (GRAMMAR_REJECT_THRESHOLD, GRAMMAR_MIN_GAP,
-                                                     GRAMMAR_MIN_MARGIN)
-    assert calibrated_defaults(False, 'relative') is None
-    previous = SpeechPipeline(DOMAIN, engine=engine, gap_rule='sqrt_frames')
-    assert (previous.reject_threshold, previous.min_gap, previous.min_margin) == (
-        0.8125, -29.23, -14.28)
-    with pytest.raises(ParameterError, match='pure DOCKS has no calibrated min_gap'):
-        SpeechPipeline(DOMAIN, engine=engine, grammar_hypothesis=False, gap_rule='sqrt_frames')
-    explicit = SpeechPipeline(DOMAIN, engine=engine, grammar_hypothesis=False,
-                              gap_rule='sqrt_frames', min_gap=-30.0)
-    assert explicit.min_gap == -30.0 and explicit.reject_threshold == DEFAULT_REJECT_THRESHOLD
+    combined = config()
+    assert combined.grammar_hypothesis and combined.gap_rule == 'relative'
+    assert combined.thresholds == Thresholds(0.8125, -16.36, -17.16)
+    assert SpeechPipeline(DOMAIN, engine=engine).verifier is not None
+    assert config(gap_rule='per_frame').thresholds == Thresholds(0.80, -6.06)
+    mixed = config(gap_rule='per_frame', min_gap=-7.1)
+    assert (mixed.reject_threshold, mixed.min_gap) == (0.80, -7.1)
+    assert calibrated('pocketsphinx', False, 'relative') is None
+    assert config(gap_rule='sqrt_frames').thresholds == Thresholds(0.8125, -29.23, -14.28)
+    with pytest.raises(ParameterError, match='no calibrated reject_threshold and min_gap and '
+                                             'min_margin for pocketsphinx with grammar_hypothesis'
+                                             "=False and gap_rule 'sqrt_frames': give a value"):
+        config(grammar_hypothesis=False, gap_rule='sqrt_frames')
+    explicit = config(grammar_hypothesis=False, gap_rule='sqrt_frames', min_gap=-30.0,
+                      reject_threshold=0.5, min_margin=None)
+    assert explicit.min_gap == -30.0 and explicit.reject_threshold == 0.5
     with pytest.raises(ParameterError,
                        match='gap_rule must be one of per_frame, sqrt_frames, relative'):
-        SpeechPipeline(DOMAIN, engine=engine, gap_rule='frames')
-    paper = SpeechPipeline(DOMAIN, engine=engine, grammar_hypothesis=False, min_gap=None,
-                           phone_hypothesis=False)
+        SpeechConfig(gap_rule='frames')
+    paper = SpeechPipeline(DOMAIN, SpeechConfig(grammar_hypothesis=False, min_gap=None,
+                                                phone_hypothesis=False), engine=engine)
     assert paper.verifier is None  # the paper's DOCKS needs no verification decode
-    phones = SpeechPipeline(DOMAIN, engine=engine, grammar_hypothesis=False, min_gap=None)
+    phones = SpeechPipeline(DOMAIN, SpeechConfig(grammar_hypothesis=False, min_gap=None),
+                            engine=engine)
     assert phones.verifier is not None  # the phone loop's phones come from it
-    with pytest.raises(ParameterError, match="min_gap must be a number, None or 'default'"):
-        SpeechPipeline(DOMAIN, engine=engine, min_gap='auto')
+    with pytest.raises(ParameterError, match='min_gap must be a finite number, None or '
+                                             'CALIBRATED'):
+        SpeechConfig(min_gap='auto')
+    for bad in (1.5, -0.1, float('nan'), 'low'):
+        with pytest.raises(ParameterError, match='reject_threshold must be between 0 and 1'):
+            SpeechConfig(reject_threshold=bad)
+    with pytest.raises(ParameterError, match='config must be a SpeechConfig'):
+        SpeechPipeline(DOMAIN, {'channel': 'left'}, engine=engine)
+
+
+def test_an_engine_without_calibration_must_be_given_every_setting():
+    """No calibration row: a setting left CALIBRATED is refused in one line; given, it runs."""
+    class OwnEngine(FixedEngine):
+        calibration = None
+
+    with pytest.raises(ParameterError, match='no calibrated decision mode'):
+        SpeechPipeline(DOMAIN, engine=OwnEngine([]))
+    with pytest.raises(ParameterError, match='no calibrated reject_threshold and min_gap and '
+                                             'min_margin for this engine'):
+        SpeechPipeline(DOMAIN, SpeechConfig(grammar_hypothesis=False), engine=OwnEngine([]))
+    given = SpeechPipeline(DOMAIN, SpeechConfig(grammar_hypothesis=False, reject_threshold=0.4,
+                                                min_gap=None, min_margin=None),
+                           engine=OwnEngine([]))
+    assert given.config.thresholds == Thresholds(0.4) and CALIBRATED not in vars(
+        given.config).values()
 
 
 def test_grammar_sentence_wins_and_the_nbest_decides_rejection(pipeline):
     """The grammar sentence is chosen; its distance to the N-best is the rejection test."""
     nbest = ['what is on the chair']
     decision = pipeline.decide(nbest, grammar_sentence='the cup is on the chair', gap=20.0,
-                               reject_threshold=1.0)
+                               thresholds=NO_REJECTION)
     assert decision.candidate == 'the cup is on the chair' and decision.accepted
     assert decision.docks_sentence == 'what is on the chair'  # pure DOCKS would say this
     assert decision.distance > 0 and 0.0 < decision.normalized_distance < 1.0
     strict = pipeline.decide(nbest, grammar_sentence='the cup is on the chair', gap=20.0,
-                             reject_threshold=0.05)
+                             thresholds=Thresholds(0.05))
     assert not strict.accepted and 'phoneme distance' in strict.reason
     low_gap = pipeline.decide(nbest, grammar_sentence='the cup is on the chair', gap=-3.0,
-                              reject_threshold=1.0, min_gap=0.0)
+                              thresholds=Thresholds(1.0, 0.0))
     assert not low_gap.accepted and 'score gap' in low_gap.reason
     pure = pipeline.decide(nbest, grammar_sentence='the cup is on the chair', gap=20.0,
-                           grammar_hypothesis=False, reject_threshold=1.0)
+                           grammar_hypothesis=False, thresholds=NO_REJECTION)
     assert pure.candidate == 'what is on the chair' and pure.distance == 0
 
 
 def test_partial_grammar_sentence_fails_verification(pipeline):
     """A grammar search ending mid-sentence is out of domain; without the gap test, DOCKS."""
     decision = pipeline.decide(['turn left'], grammar_sentence='what is on', gap=30.0,
-                               reject_threshold=1.0, min_gap=0.0)
+                               thresholds=Thresholds(1.0, 0.0))
     assert not decision.accepted and 'partial sentence' in decision.reason
     assert decision.candidate == 'turn left'
     unverified = pipeline.decide(['turn left'], grammar_sentence='what is on', gap=30.0,
-                                 reject_threshold=1.0, min_gap=None)
+                                 thresholds=NO_REJECTION)
     assert unverified.accepted and unverified.candidate == 'turn left'
-    empty = pipeline.decide([], grammar_sentence='', gap=None, reject_threshold=1.0)
+    empty = pipeline.decide([], grammar_sentence='', gap=None, thresholds=NO_REJECTION)
     assert not empty.accepted and empty.candidate is None
 
 
@@ -140,10 +162,10 @@ def test_one_rule_for_a_grammar_path_that_is_no_domain_sentence(pipeline):
     assert pipeline.is_domain_sentence('Turn left.') and not pipeline.is_domain_sentence(None)
     assert not pipeline.is_domain_sentence('what is on')
     not_run = pipeline.decide(['turn left'], grammar_sentence=None, gap=None,
-                              reject_threshold=1.0, min_gap=0.0)
+                              thresholds=Thresholds(1.0, 0.0))
     assert not not_run.accepted and 'partial sentence' in not_run.reason
     pure = pipeline.decide(['turn left'], grammar_sentence='what is on', gap=30.0,
-                           grammar_hypothesis=False, reject_threshold=1.0, min_gap=0.0)
+                           grammar_hypothesis=False, thresholds=Thresholds(1.0, 0.0))
     assert pure.accepted and pure.candidate == 'turn left'
 
 
@@ -151,7 +173,8 @@ def test_ssl_policy_without_an_estimate_uses_the_louder_ear(rng):
     """channel_azimuth gives the ssl policy the median plane; recognize still needs one."""
     assert channel_azimuth('ssl', None) == 0.0 and channel_azimuth('ssl', -30.0) == -30.0
     assert channel_azimuth('louder', None) is None
-    speech = SpeechPipeline(DOMAIN, engine=FixedEngine(['turn left']), channel='ssl')
+    speech = SpeechPipeline(DOMAIN, SpeechConfig(channel='ssl'),
+                            engine=FixedEngine(['turn left']))
     speech.verifier = FixedVerifier('turn left', [(2.4, 25)])
     noise = rng.standard_normal((8000, 2)).astype(np.float32)
     for gains, ear in (((0.2, 0.05), 'left'), ((0.05, 0.2), 'right')):
@@ -175,7 +198,7 @@ def test_recognize_reports_grammar_and_docks_sentences(rng):
     # The default rule scores 2.4 nat/frame over 25 frames as 2.4 * 5.
     assert row['hypotheses'] == ['cup is on the chair'] and row['verification_gap'] == 12.0
     assert row['segment_gaps'] == [[2.4, 25]]
-    speech.verifier = FixedVerifier('the cup is on the chair', [((GRAMMAR_MIN_GAP - 0.5) / 5, 25)])
+    speech.verifier = FixedVerifier('the cup is on the chair', [((-16.36 - 0.5) / 5, 25)])
     assert speech.recognize(audio).sentence is None
 
 
@@ -189,7 +212,8 @@ def accepted_by_rule(rules, cases, rng) -> dict:
     audio = 0.1 * rng.standard_normal((8000, 2)).astype(np.float32)
     accepted = {}
     for rule in rules:
-        speech = SpeechPipeline(DOMAIN, engine=FixedEngine(['turn left']), gap_rule=rule)
+        speech = SpeechPipeline(DOMAIN, SpeechConfig(gap_rule=rule),
+                                engine=FixedEngine(['turn left']))
         for name, segments in cases.items():
             speech.verifier = FixedVerifier('turn left', segments)
             result = speech.recognize(audio)
@@ -321,13 +345,12 @@ def test_room_decisions_summary_and_calibration(pipeline):
                        15.0),
                {'text': 'turn left', 'voice': 'v', 'in_domain': True, 'detected': False,
                 'result': None}]
-    summary = room_summary(room_decisions(records, pipeline=pipeline, reject_threshold=1.0,
-                                          min_gap=None))
+    summary = room_summary(room_decisions(records, pipeline=pipeline, thresholds=NO_REJECTION))
     assert summary['n_in'] == 4 and summary['n_ood'] == 2
     assert summary['ser'] == pytest.approx(50.0) and summary['far'] == pytest.approx(100.0)
     max_d, min_g = room_calibrate(records, pipeline=pipeline, grammar_hypothesis=True)
-    tuned = room_summary(room_decisions(records, pipeline=pipeline, reject_threshold=max_d,
-                                        min_gap=min_g))
+    tuned = room_summary(room_decisions(records, pipeline=pipeline,
+                                        thresholds=Thresholds(max_d, min_g)))
     assert tuned['correct'] == pytest.approx(50.0)  # both right choices still accepted
     assert tuned['far'] == pytest.approx(0.0)  # partial grammar + low gap rejected
 
@@ -359,7 +382,7 @@ def _free_record(pipeline, text, in_domain, nbest, grammar, gap):
     """Return a free-field benchmark record with the same decodes in both conditions."""
     complete = pipeline.is_domain_sentence(grammar)
     decision = pipeline.decide(nbest, grammar_sentence=grammar, grammar_hypothesis=True,
-                               reject_threshold=1.0, min_gap=None)
+                               thresholds=NO_REJECTION)
     condition = {'detected': True, 'nbest': nbest, 'phones': [], 'gap': gap,
                  'segment_gaps': [[gap, 1]],
                  'grammar_complete': complete, 'docks_fsg': decision.candidate,
@@ -448,6 +471,7 @@ class FixedWhisper(FixedEngine):
     """A fixed N-best under Whisper's name, with fixed ``reading_score``s (None: unknown)."""
 
     name = 'whisper'
+    calibration = 'whisper'
     scores_paths = False
     scores_readings = True
 
@@ -470,16 +494,15 @@ class PlainEngine(FixedEngine):
 
 def test_whisper_defaults_are_its_own_calibration():
     """Whisper: pure DOCKS tests distance and its N-best margin; the grammar mode distance only."""
-    pure = SpeechPipeline(DOMAIN, engine=FixedWhisper([]), grammar_hypothesis=False)
-    assert pure.reject_threshold == WHISPER_REJECT_THRESHOLD
-    assert pure.min_gap is None and pure.min_margin == WHISPER_MIN_MARGIN
-    grammar = SpeechPipeline(DOMAIN, engine=FixedWhisper([]), grammar_hypothesis=True)
-    assert grammar.reject_threshold == WHISPER_GRAMMAR_REJECT_THRESHOLD
-    assert grammar.min_gap is None and grammar.min_margin is None
-    gated = SpeechPipeline(DOMAIN, engine=FixedWhisper([]), min_gap=-10.0)
-    assert gated.min_gap == -10.0
+    def config(**settings):
+        return SpeechPipeline(DOMAIN, SpeechConfig(**settings), engine=FixedWhisper([])).config
+
+    assert not config().grammar_hypothesis  # Whisper's calibrated mode: pure DOCKS
+    assert config().thresholds == Thresholds(0.3636, None, -1.886)
+    assert config(grammar_hypothesis=True).thresholds == Thresholds(0.2308)
+    assert config(min_gap=-10.0).min_gap == -10.0
     with pytest.raises(ParameterError, match='min_margin needs an engine that scores word'):
-        SpeechPipeline(DOMAIN, engine=PlainEngine([]), min_margin=-10.0)
+        SpeechPipeline(DOMAIN, SpeechConfig(min_margin=-10.0), engine=PlainEngine([]))
 
 
 def _tone():
@@ -492,9 +515,10 @@ def test_whisper_margin_weighs_the_chosen_sentence_against_the_first_reading_out
     """Margin = score(chosen) - score(first N-best reading outside the domain), nat per token."""
     engine = FixedWhisper(['turn left', 'turn loft', 'burn left'],
                           {'turn left': -0.5, 'turn loft': -0.3, 'burn left': -0.1})
-    speech = SpeechPipeline(DOMAIN, engine=engine, grammar_hypothesis=False,
-                            phone_hypothesis=False, min_gap=None, reject_threshold=0.5,
-                            min_margin=-1.0)
+    speech = SpeechPipeline(DOMAIN, SpeechConfig(grammar_hypothesis=False,
+                                                 phone_hypothesis=False, min_gap=None,
+                                                 reject_threshold=0.5, min_margin=-1.0),
+                            engine=engine)
     result = speech.recognize(_tone())
     # 'turn left' is a domain sentence: it never competes; 'burn left' is not asked.
     assert sorted(engine.asked) == ['turn left', 'turn loft']
@@ -548,26 +572,33 @@ def test_nbest_margin_formula():
 def test_margin_defaults_validation_and_decision():
     """The grammar mode tests the calibrated margin; pure DOCKS has none; bad values refused."""
     engine = FixedEngine([])
-    assert SpeechPipeline(DOMAIN, engine=engine).min_margin == GRAMMAR_MIN_MARGIN
-    assert SpeechPipeline(DOMAIN, engine=engine, grammar_hypothesis=False).min_margin is None
-    assert SpeechPipeline(DOMAIN, engine=engine, gap_rule='per_frame').min_margin is None
+
+    def min_margin(**settings):
+        return SpeechPipeline(DOMAIN, SpeechConfig(**settings), engine=engine).config.min_margin
+
+    assert min_margin() == -17.16
+    assert min_margin(grammar_hypothesis=False) is None
+    assert min_margin(gap_rule='per_frame') is None
     for bad in ('auto', float('nan'), float('inf')):
         with pytest.raises(ParameterError, match='min_margin'):
-            SpeechPipeline(DOMAIN, engine=engine, min_margin=bad)
-    speech = SpeechPipeline(DOMAIN, engine=engine, min_margin=-10.0)
-    common = {'grammar_sentence': 'turn left', 'gap': 0.0, 'reject_threshold': 1.0,
-              'min_gap': -50.0}
-    lost = speech.decide(['turn loft'], margin=-12.0, **common)
+            SpeechConfig(min_margin=bad)
+    speech = SpeechPipeline(DOMAIN, SpeechConfig(min_margin=-10.0), engine=engine)
+    common = {'grammar_sentence': 'turn left', 'gap': 0.0}
+    tested = Thresholds(1.0, -50.0, -10.0)
+    lost = speech.decide(['turn loft'], margin=-12.0, thresholds=tested, **common)
     assert not lost.accepted and 'N-best margin -12.00 < -10.00' in lost.reason
-    assert speech.decide(['turn loft'], margin=-8.0, **common).accepted
-    assert speech.decide(['turn loft'], margin=None, **common).accepted
-    assert speech.decide(['turn loft'], margin=-12.0, min_margin=None, **common).accepted
+    assert speech.decide(['turn loft'], margin=-8.0, thresholds=tested, **common).accepted
+    assert speech.decide(['turn loft'], margin=None, thresholds=tested, **common).accepted
+    assert speech.decide(['turn loft'], margin=-12.0, thresholds=Thresholds(1.0, -50.0),
+                         **common).accepted
+    assert not speech.decide(['turn loft'], margin=-12.0, **common).accepted  # its own
 
 
 def test_recognize_weighs_only_readings_outside_the_domain():
     """The N-best's domain sentences never compete; the margin decides the rejection."""
     engine = ScoringEngine(['turn left', 'turn loft', 'burn left'], score=-10.0)
-    speech = SpeechPipeline(DOMAIN, engine=engine, min_gap=-50.0, min_margin=-0.5)
+    speech = SpeechPipeline(DOMAIN, SpeechConfig(min_gap=-50.0, min_margin=-0.5),
+                            engine=engine)
     speech.verifier = FixedVerifier('turn left', [(-0.1, 40)])
     audio = _tone()
     result = speech.recognize(audio)
@@ -580,7 +611,8 @@ def test_recognize_weighs_only_readings_outside_the_domain():
     assert not result.accepted and 'N-best margin' in result.reason
     assert result.to_dict()['nbest_margin'] == pytest.approx(-4.0 / np.sqrt(40), abs=1e-3)
     # Without a margin test the alternatives are not decoded at all.
-    untested = SpeechPipeline(DOMAIN, engine=engine, min_gap=-50.0, min_margin=None)
+    untested = SpeechPipeline(DOMAIN, SpeechConfig(min_gap=-50.0, min_margin=None),
+                              engine=engine)
     untested.verifier = FixedVerifier('turn left', [(-0.1, 40)])
     engine.asked.clear()
     result = untested.recognize(audio)

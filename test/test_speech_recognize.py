@@ -11,7 +11,7 @@ from binaural_ssl.lab.sim.tts import load_utterance, shipped_utterances
 from binaural_ssl.speech.engines import make_engine
 from binaural_ssl.speech.engines.pocketsphinx import (PocketSphinxConfig, PocketSphinxEngine,
                                                       sentences_jsgf, unigram_arpa)
-from binaural_ssl.speech.pipeline import recognize_file, SpeechPipeline
+from binaural_ssl.speech.pipeline import recognize_file, SpeechConfig, SpeechPipeline
 import numpy as np
 import pytest
 
@@ -188,7 +188,7 @@ def test_recognize_file_errors(tmp_path):
     with pytest.raises(AudioFormatError, match='only silence'):
         recognize_file(silent, domain=['turn left'])
     with pytest.raises(ParameterError, match='channel policy must be one of'):
-        SpeechPipeline(['turn left'], channel='nose')
+        SpeechConfig(channel='nose')
 
 
 def test_engine_modes_and_inputs(tmp_path):
@@ -246,6 +246,6 @@ def test_nbest_margin_of_a_domain_sentence_and_a_near_miss(pipeline, utterances,
                                                           cache_dir=tmp_path)))):
         results[name] = pipeline.recognize(np.stack([audio, audio], axis=1))
     inside, outside = results['domain'], results['near miss']
-    assert inside.accepted and inside.margin >= pipeline.min_margin, inside.to_dict()
+    assert inside.accepted and inside.margin >= pipeline.config.min_margin, inside.to_dict()
     assert outside.margin is not None and outside.margin < inside.margin, outside.to_dict()
     assert outside.alternative and outside.to_dict()['nbest_alternative'] == outside.alternative

@@ -13,7 +13,7 @@ from binaural_ssl.speech.engines import make_engine
 from binaural_ssl.speech.engines.whisper import (clean_text, log_mel_spectrogram,
                                                  MAX_UTTERANCE_S, mel_filterbank, WhisperConfig,
                                                  WhisperEngine)
-from binaural_ssl.speech.pipeline import SpeechPipeline, WHISPER_REJECT_THRESHOLD
+from binaural_ssl.speech.pipeline import SpeechConfig, SpeechPipeline
 import numpy as np
 import pytest
 
@@ -127,7 +127,7 @@ def _padded(mono, rate):
 @pytest.fixture(scope='module')
 def pipeline():
     """Give the speech chain with Whisper and its calibrated defaults (pure DOCKS + phones)."""
-    return SpeechPipeline(load_domain(), engine='whisper', grammar_hypothesis=False)
+    return SpeechPipeline(load_domain(), SpeechConfig(grammar_hypothesis=False), engine='whisper')
 
 
 def test_binaural_domain_sentences_are_accepted_and_others_rejected(pipeline, rng, tmp_path):
@@ -141,8 +141,8 @@ def test_binaural_domain_sentences_are_accepted_and_others_rejected(pipeline, rn
                               ego_noise_db_spl=30.0, rng=rng)
         result = pipeline.recognize(audio)
         assert result.channel == 'left' and result.sentence == key[1], result.to_dict()
-        assert result.normalized_distance <= WHISPER_REJECT_THRESHOLD
-        assert result.margin >= pipeline.min_margin, result.to_dict()
+        assert result.normalized_distance <= pipeline.config.reject_threshold
+        assert result.margin >= pipeline.config.min_margin, result.to_dict()
     for text in ('what is in the fridge', 'set an alarm for seven'):
         mono = _padded(*synthesize(text, voice='flite_rms', cache_dir=tmp_path))
         result = pipeline.recognize(np.stack([mono, mono], axis=1))
@@ -175,5 +175,5 @@ def test_benchmark_workers_decode_with_both_recognizers():
 
     asr_table._init_worker(load_domain(), True)
     assert asr_table._STATE['pipeline'].engine.name == 'pocketsphinx'
-    assert asr_table._STATE['pipeline'].grammar_hypothesis
+    assert asr_table._STATE['pipeline'].config.grammar_hypothesis
     assert asr_table._STATE['whisper'].name == 'whisper'

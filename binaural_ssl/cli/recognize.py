@@ -72,22 +72,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Recognize the file and print one line per utterance."""
     from binaural_ssl.domain import load_domain
-    from binaural_ssl.speech.pipeline import DEFAULT, recognize_file
+    from binaural_ssl.speech.calibration import CALIBRATED
+    from binaural_ssl.speech.pipeline import recognize_file, SpeechConfig
 
     if args.channel != 'ssl' and (args.azimuth_deg is not None or args.model is not None):
         raise ParameterError('--azimuth-deg and --model need --channel ssl')
     domain = load_domain(args.domain)
-    min_gap = None if args.no_verify else (DEFAULT if args.min_gap is None else args.min_gap)
-    min_margin = None if args.no_verify else (DEFAULT if args.min_margin is None
-                                              else args.min_margin)
-    results = recognize_file(args.file, domain=domain, channel=args.channel,
-                             nbest=args.nbest, reject_threshold=args.reject_threshold,
-                             min_gap=min_gap, grammar_hypothesis=(
-                                 False if args.pure_docks else True if args.grammar_hypothesis
-                                 else None),
-                             phone_hypothesis=not args.no_phones,
-                             azimuth_deg=args.azimuth_deg, ssl_model_path=args.model,
-                             min_margin=min_margin, engine=args.engine)
+
+    def setting(value: float | None):
+        return CALIBRATED if value is None else value  # the option not given
+
+    config = SpeechConfig(
+        channel=args.channel, nbest=args.nbest,
+        reject_threshold=setting(args.reject_threshold),
+        min_gap=None if args.no_verify else setting(args.min_gap),
+        min_margin=None if args.no_verify else setting(args.min_margin),
+        grammar_hypothesis=(False if args.pure_docks else True if args.grammar_hypothesis
+                            else CALIBRATED),
+        phone_hypothesis=not args.no_phones)
+    results = recognize_file(args.file, domain=domain, config=config, engine=args.engine,
+                             azimuth_deg=args.azimuth_deg, ssl_model_path=args.model)
     if not results:
         raise AudioFormatError(f'{args.file}: no utterance detected (only noise or silence)')
     for result in results:

@@ -74,18 +74,19 @@ def default_pipeline_factory(*, domain: list[str], sample_rate_hz: int, channel:
     """
     Build the real ``SpeechPipeline`` (recognizer ``engine`` + DOCKS matching).
 
-    A NaN ``reject_threshold``, ``min_gap`` or ``min_margin`` means the pipeline's calibrated
-    default.
+    A NaN ``reject_threshold``, ``min_gap`` or ``min_margin`` (a ROS parameter has no other
+    way to say it) means the engine's calibrated default (``CALIBRATED``).
     """
-    from binaural_ssl.speech import SpeechPipeline
-    from binaural_ssl.speech.pipeline import DEFAULT
+    from binaural_ssl.speech import SpeechConfig, SpeechPipeline
+    from binaural_ssl.speech.calibration import CALIBRATED
 
-    return SpeechPipeline(domain, sample_rate_hz=sample_rate_hz, channel=channel, nbest=nbest,
-                          reject_threshold=None if math.isnan(reject_threshold)
-                          else reject_threshold,
-                          min_gap=DEFAULT if math.isnan(min_gap) else min_gap,
-                          min_margin=DEFAULT if math.isnan(min_margin) else min_margin,
-                          engine=engine)
+    def setting(value: float):
+        return CALIBRATED if math.isnan(value) else value
+
+    config = SpeechConfig(channel=channel, nbest=nbest,
+                          reject_threshold=setting(reject_threshold),
+                          min_gap=setting(min_gap), min_margin=setting(min_margin))
+    return SpeechPipeline(domain, config, engine=engine, sample_rate_hz=sample_rate_hz)
 
 
 def result_status(result: dict) -> str:

@@ -22,16 +22,15 @@ from dataclasses import dataclass
 
 from binaural_ssl.domain import normalize_sentence
 from binaural_ssl.errors import DataFormatError, ParameterError
+from binaural_ssl.speech.calibration import CALIBRATION
 from binaural_ssl.speech.phonemes import default_dictionary, encode_phones, PhonemeDictionary
 import numpy as np
 from rapidfuzz.distance import Levenshtein
 from rapidfuzz.process import cdist
 
-# Normalised phoneme distance above which an utterance is rejected as out of domain (pure
-# DOCKS with the phone loop's phones); calibrated with the verification gap by `binaural-ssl
-# benchmark asr --sentences 48 --ood 16` on the five train voices (lowest FAR at FRR <= 5 % of
-# correct matches); docs/results.md.
-DEFAULT_REJECT_THRESHOLD = 0.50
+# Normalised phoneme distance above which a match is rejected as out of domain: the calibrated
+# one of pure DOCKS with pocketsphinx (``binaural_ssl.speech.calibration``).
+DEFAULT_REJECT_THRESHOLD = CALIBRATION['pocketsphinx', False, 'per_frame'].reject_threshold
 
 
 @dataclass(frozen=True)

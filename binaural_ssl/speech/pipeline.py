@@ -5,8 +5,8 @@ The speech chain: utterance audio -> ear selection -> recognizer N-best -> DOCKS
 detector over a stereo file and recognizes every utterance it finds.
 
 The domain-independent recognizer (``engine``) is Whisper tiny.en by default, or pocketsphinx
-with its general language model. Two decision modes (``grammar_hypothesis``; each engine has
-its calibrated default, ``default_grammar_hypothesis``):
+with its general language model. Two decision modes (``SpeechConfig.grammar_hypothesis``; each
+engine has its calibrated default, ``binaural_ssl.speech.calibration``):
 
 - ``True`` (pocketsphinx's default), the paper's Table I row "Go + Sp-HMM + FSG": the
   sentence of the grammar-constrained decode (which ``GrammarVerifier`` runs anyway for its
@@ -26,114 +26,143 @@ its calibrated default, ``default_grammar_hypothesis``):
   more than ``min_margin`` allows (``reading_margin``). With ``phone_hypothesis`` (default)
   the phone loop's phones join the N-best as a second witness (``DocksMatcher.match``);
   without it this is the paper's DOCKS exactly.
-
-Whisper's calibrated rejection (pure DOCKS) is the phoneme distance and that N-best margin
-(``WHISPER_REJECT_THRESHOLD``, ``WHISPER_MIN_MARGIN``), in the grammar mode the distance alone;
-pocketsphinx's adds the gap and its N-best margin (``GRAMMAR_DEFAULTS``).
 """
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import astuple, dataclass, field, replace
 import math
 from pathlib import Path
 import time
+from typing import Self
 
 from binaural_ssl.audio import read_stereo_wav, resample, validate_sample_rate, validate_stereo
 from binaural_ssl.domain import load_domain
 from binaural_ssl.errors import AudioFormatError, DataFormatError, ParameterError
+from binaural_ssl.speech.calibration import (CALIBRATED, Calibrated, calibrated, default_mode,
+                                             GAP_RULE, Thresholds)
 from binaural_ssl.speech.channels import POLICIES, select_channel
 from binaural_ssl.speech.detector import DetectorConfig, UtteranceDetector
-from binaural_ssl.speech.docks import DEFAULT_REJECT_THRESHOLD, DocksConfig, DocksMatcher
+from binaural_ssl.speech.docks import DocksConfig, DocksMatcher
 from binaural_ssl.speech.engines import (DEFAULT_ENGINE, ENGINE_SAMPLE_RATE_HZ, general_engine,
                                          Hypothesis, PathScore, RecognizerEngine)
 from binaural_ssl.speech.enhance import DenoiseConfig, spectral_subtraction
-from binaural_ssl.speech.verify import (DEFAULT_MIN_GAP, GAP_RULES, GrammarVerifier, nbest_margin,
-                                        worst_gap)
+from binaural_ssl.speech.verify import GAP_RULES, GrammarVerifier, nbest_margin, worst_gap
 import numpy as np
 import numpy.typing as npt
 
 # Peak level below which a whole file counts as digital silence (about -90 dBFS).
 SILENCE_PEAK = 3e-5
 
-# Rejection defaults of the grammar-hypothesis mode: the normalised phoneme distance to the
-# grammar sentence of the closer of its domain-independent witnesses (the general-LM N-best,
-# the phone loop's phones), the worst word's verification score by GRAMMAR_GAP_RULE
-# ('relative': the word's gap minus the median gap of the utterance's other segments, x
-# sqrt(frames), nat per sqrt(frame)), and the N-best margin (the grammar path against the best
-# general-LM reading outside the domain, nat per sqrt(frame); ``binaural_ssl.speech.verify``).
-# Calibrated jointly (lowest FAR at FRR <= 5 % of correct choices) on the five train voices in
-# the free field of `binaural-ssl benchmark asr --full` (185 in-domain + 30 out-of-domain
-# sentences): 0.8125 / -16.367 / -17.168, shipped as 0.8125 / -16.36 / -17.16 (the same train
-# rates; docs/results.md).
-GRAMMAR_GAP_RULE = 'relative'
-GRAMMAR_REJECT_THRESHOLD = 0.8125
-GRAMMAR_MIN_GAP = -16.36
-GRAMMAR_MIN_MARGIN = -17.16
-# The earlier rules of the grammar-hypothesis mode, with their calibrated defaults (on the
-# N-best's distance alone): the worst word's gap x sqrt(frames) and the margin (the same
-# calibration, 0.8125 / -29.228 / -14.285; reverberation lowers the score of right choices
-# too: calibrated on the demo room's train renderings, RT60 0.3 s, distance and gap only, it
-# gave about 0.83 / -32.9), and the worst word's gap in nat per frame (`benchmark asr
-# --sentences 48 --ood 16 --calib-voices <all five train voices>`: 0.800 / -6.06, no margin).
-# With the phone witness they would calibrate differently (docs/results.md).
-SQRT_FRAMES_REJECT_THRESHOLD = 0.8125
-SQRT_FRAMES_MIN_GAP = -29.23
-SQRT_FRAMES_MIN_MARGIN = -14.28
-PER_FRAME_REJECT_THRESHOLD = 0.80
-PER_FRAME_MIN_GAP = -6.06
-# Rejection defaults with Whisper tiny.en as the recognizer (``engine='whisper'``). Pure DOCKS
-# (its default mode): the normalised phoneme distance and Whisper's N-best margin (the chosen
-# sentence's log probability per token against that of Whisper's first reading outside the
-# domain, ``SpeechPipeline.reading_margin``), calibrated as above (lowest FAR at FRR(ok) <= 5 %,
-# train voices of `benchmark asr --full`, "Wh + DOCKS 10-best + phones"): 0.3636 / -1.886.
-# The distance alone calibrated to 0.2308 (no train out-of-domain sentence came closer),
-# which rejected about 6 % of the eval voices' in-domain renderings; the margin lets in-domain
-# speech that Whisper misheard by a few phonemes through (docs/results.md). The grammar mode
-# keeps the distance alone (0.2308 in that calibration; its gap test lowered FAR no further).
-WHISPER_REJECT_THRESHOLD = 0.3636
-WHISPER_MIN_MARGIN = -1.886
-WHISPER_GRAMMAR_REJECT_THRESHOLD = 0.2308
-# (reject_threshold, min_gap, min_margin) of the grammar-hypothesis mode per gap rule.
-GRAMMAR_DEFAULTS = {
-    GRAMMAR_GAP_RULE: (GRAMMAR_REJECT_THRESHOLD, GRAMMAR_MIN_GAP, GRAMMAR_MIN_MARGIN),
-    'sqrt_frames': (SQRT_FRAMES_REJECT_THRESHOLD, SQRT_FRAMES_MIN_GAP, SQRT_FRAMES_MIN_MARGIN),
-    'per_frame': (PER_FRAME_REJECT_THRESHOLD, PER_FRAME_MIN_GAP, None),
-}
-# ``min_gap`` / ``gap_rule`` value meaning "the calibrated default of the decision mode".
-DEFAULT = 'default'
 
-
-def default_grammar_hypothesis(engine: str) -> bool:
+@dataclass(frozen=True)
+class SpeechConfig:
     """
-    Return an engine's default decision mode (``SpeechPipeline``'s ``grammar_hypothesis``).
+    How ``SpeechPipeline`` decides; ``CALIBRATED`` = the engine's calibrated default.
 
-    pocketsphinx: the grammar sentence joins the N-best (its general LM alone rarely carries
-    the sentence); Whisper: pure DOCKS, whose N-best carries it (docs/results.md).
+    A setting left at ``CALIBRATED`` is looked up in ``binaural_ssl.speech.calibration``
+    for the engine, the decision mode and the gap rule (``resolved``).
+
+    Parameters
+    ----------
+    channel
+        Channel policy (``binaural_ssl.speech.channels.POLICIES``).
+    nbest
+        Hypotheses used by DOCKS (the paper: 10).
+    grammar_hypothesis
+        Add the grammar decode's sentence to the DOCKS hypotheses ("Go + Sp-HMM + FSG" of
+        the paper's Table I); ``False`` = pure DOCKS on the engine's N-best.
+    phone_hypothesis
+        Let DOCKS also match the phone loop's phones (``binaural_ssl.speech.verify``); the
+        verification decode then always runs. ``False`` with ``grammar_hypothesis=False``
+        is the paper's DOCKS.
+    gap_rule
+        How a word is scored (``binaural_ssl.speech.verify.GAP_RULES``): ``'relative'``
+        (its gap minus the median gap of the other segments, x sqrt(frames)),
+        ``'sqrt_frames'`` (gap x sqrt(frames)) or ``'per_frame'`` (the gap per frame).
+    reject_threshold
+        Largest accepted normalised phoneme distance (of the N-best to the chosen sentence).
+    min_gap
+        Utterance verification: reject when the worst word's score (grammar against a free
+        phone loop, by ``gap_rule``) is below this; ``None`` switches the gap test off (with
+        ``grammar_hypothesis=False`` the verification decode is then skipped).
+    min_margin
+        Reject when the chosen sentence fits the audio worse than the recognizer's best
+        reading outside the domain by more than this allows. pocketsphinx: the grammar
+        decode's path against the best general-LM reading (``nbest_margin`` of
+        ``binaural_ssl.speech.verify``, one more small decode, run when the grammar decode
+        runs); Whisper: the sentence's log probability per token against that of its first
+        N-best reading outside the domain (``reading_margin``, two forced decodes, run only
+        for a sentence nothing else rejects). ``None`` switches the test off.
+    denoise
+        Spectral subtraction of the steady ego noise on the chosen ear before decoding
+        (``binaural_ssl.speech.enhance``); ``None`` switches it off.
+
     """
-    return engine != 'whisper'
+
+    channel: str = 'louder'
+    nbest: int = 10
+    grammar_hypothesis: bool | Calibrated = CALIBRATED
+    phone_hypothesis: bool = True
+    gap_rule: str | Calibrated = CALIBRATED
+    reject_threshold: float | Calibrated = CALIBRATED
+    min_gap: float | None | Calibrated = CALIBRATED
+    min_margin: float | None | Calibrated = CALIBRATED
+    denoise: DenoiseConfig | None = DenoiseConfig()
+
+    def __post_init__(self) -> None:
+        """Validate every setting that is given; raise ParameterError naming it."""
+        if self.channel not in POLICIES:
+            raise ParameterError(
+                f'channel policy must be one of {", ".join(POLICIES)}, got {self.channel!r}')
+        if isinstance(self.nbest, bool) or not isinstance(self.nbest, int) or self.nbest < 1:
+            raise ParameterError(f'nbest must be a positive integer, got {self.nbest!r}')
+        if self.gap_rule is not CALIBRATED and self.gap_rule not in GAP_RULES:
+            raise ParameterError(f"gap_rule must be one of {', '.join(GAP_RULES)} or "
+                                 f'CALIBRATED, got {self.gap_rule!r}')
+        threshold = self.reject_threshold
+        if threshold is not CALIBRATED and not (_is_number(threshold)
+                                                and 0.0 <= threshold <= 1.0):
+            raise ParameterError(f'reject_threshold must be between 0 and 1, got {threshold!r}')
+        for name in ('min_gap', 'min_margin'):
+            value = getattr(self, name)
+            if value is not CALIBRATED and value is not None and not (
+                    _is_number(value) and math.isfinite(value)):
+                raise ParameterError(f'{name} must be a finite number, None or CALIBRATED, '
+                                     f'got {value!r}')
+        if self.denoise is not None and not isinstance(self.denoise, DenoiseConfig):
+            raise ParameterError(f'denoise must be a DenoiseConfig or None, got {self.denoise!r}')
+
+    def resolved(self, calibration: str | None) -> Self:
+        """
+        Return this configuration with every ``CALIBRATED`` setting looked up.
+
+        ``calibration`` is the engine's (``RecognizerEngine.calibration``); the decision mode
+        comes first, then its gap rule, then the thresholds of the three
+        (``binaural_ssl.speech.calibration.calibrated``). Raises ``ParameterError`` when a
+        setting left to the calibration has none.
+        """
+        mode = self.grammar_hypothesis
+        if mode is CALIBRATED:
+            mode = default_mode(calibration)
+        rule = GAP_RULE[bool(mode)] if self.gap_rule is CALIBRATED else self.gap_rule
+        table = calibrated(calibration, bool(mode), rule)
+        left = [name for name in ('reject_threshold', 'min_gap', 'min_margin')
+                if getattr(self, name) is CALIBRATED]
+        if left and table is None:
+            raise ParameterError(
+                f'no calibrated {" and ".join(left)} for {calibration or "this engine"} with '
+                f'grammar_hypothesis={bool(mode)} and gap_rule {rule!r}: give a value')
+        return replace(self, grammar_hypothesis=bool(mode), gap_rule=rule,
+                       **{name: getattr(table, name) for name in left})
+
+    @property
+    def thresholds(self) -> Thresholds:
+        """Return the three rejection tests of a resolved configuration."""
+        return Thresholds(self.reject_threshold, self.min_gap, self.min_margin)
 
 
-def default_gap_rule(grammar_hypothesis: bool) -> str:
-    """Return the verification rule of a decision mode (``GAP_RULES``)."""
-    return GRAMMAR_GAP_RULE if grammar_hypothesis else 'per_frame'
-
-
-def calibrated_defaults(grammar_hypothesis: bool, gap_rule: str, *,
-                        engine: str = 'pocketsphinx'
-                        ) -> tuple[float, float | None, float | None] | None:
-    """
-    Return the calibrated ``(reject_threshold, min_gap, min_margin)`` of an engine and mode.
-
-    ``None`` in a place: that test is calibrated off. ``None`` instead of the tuple: the gap
-    rule has no calibration (pure DOCKS with pocketsphinx has one for ``'per_frame'`` only).
-    Engines other than ``'whisper'`` have pocketsphinx's.
-    """
-    if engine == 'whisper':
-        return ((WHISPER_GRAMMAR_REJECT_THRESHOLD, None, None) if grammar_hypothesis
-                else (WHISPER_REJECT_THRESHOLD, None, WHISPER_MIN_MARGIN))
-    if grammar_hypothesis:
-        return GRAMMAR_DEFAULTS[gap_rule]
-    return (DEFAULT_REJECT_THRESHOLD, DEFAULT_MIN_GAP, None) if gap_rule == 'per_frame' else None
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
 @dataclass(frozen=True)
@@ -267,124 +296,40 @@ class SpeechPipeline:
     ----------
     domain
         Domain sentences (``binaural_ssl.domain.load_domain``).
-    sample_rate_hz
-        Rate of the utterance audio given to ``recognize`` (resampled to 16 kHz inside).
-    channel
-        Channel policy (``binaural_ssl.speech.channels.POLICIES``).
-    nbest
-        Hypotheses used by DOCKS (the paper: 10).
-    reject_threshold
-        Largest accepted normalised phoneme distance (of the N-best to the chosen sentence);
-        ``None`` = the calibrated default of the mode and ``gap_rule``
-        (``calibrated_defaults``).
+    config
+        How it decides (``SpeechConfig``; default: every setting calibrated for ``engine``);
+        ``self.config`` is the resolved one.
     engine
         The domain-independent recognizer: a ``RecognizerEngine`` or a name of
         ``binaural_ssl.speech.engines.ENGINES`` (``general_engine``): ``'whisper'`` (Whisper
         tiny.en, ``DEFAULT_ENGINE``) or ``'pocketsphinx'`` (its general en-US language
-        model). The decision mode and the calibrated rejection defaults are the engine's
-        (``default_grammar_hypothesis``, ``calibrated_defaults``).
-    denoise
-        Spectral subtraction of the steady ego noise on the chosen ear before decoding
-        (``binaural_ssl.speech.enhance``); ``None`` or ``False`` switches it off.
-    min_gap
-        Utterance verification (``binaural_ssl.speech.verify``): reject when the worst word's
-        score (grammar against a free phone loop, by ``gap_rule``) is below this; ``None``
-        switches the gap test off (with ``grammar_hypothesis=False`` the verification decode
-        is then skipped); ``'default'`` = the calibrated default of the mode and ``gap_rule``
-        (``calibrated_defaults``).
-    gap_rule
-        How a word is scored (``binaural_ssl.speech.verify.GAP_RULES``): ``'relative'``
-        (its gap minus the median gap of the other segments, x sqrt(frames): the grammar
-        mode's default), ``'sqrt_frames'`` (gap x sqrt(frames)) or ``'per_frame'`` (the gap
-        per frame: pure DOCKS's default); the grammar mode's earlier rules have their own
-        defaults (``GRAMMAR_DEFAULTS``); ``'default'`` = ``default_gap_rule`` of the mode.
-    grammar_hypothesis
-        Add the grammar decode's sentence to the DOCKS hypotheses ("Go + Sp-HMM + FSG" of
-        the paper's Table I); ``False`` = pure DOCKS on the engine's N-best; ``None`` = the
-        engine's default (``default_grammar_hypothesis``: pocketsphinx True, Whisper False).
-    phone_hypothesis
-        Let DOCKS also match the phone loop's phones (``binaural_ssl.speech.verify``); the
-        verification decode then always runs. ``False`` with ``grammar_hypothesis=False``
-        is the paper's DOCKS.
-    min_margin
-        Reject when the chosen sentence fits the audio worse than the recognizer's best
-        reading outside the domain by more than this allows. pocketsphinx: the grammar
-        decode's path against the best general-LM reading (``nbest_margin`` of
-        ``binaural_ssl.speech.verify``, one more small decode, run when the grammar decode
-        runs); Whisper: the sentence's log probability per token against that of its first
-        N-best reading outside the domain (``reading_margin``, two forced decodes, run only
-        for a sentence nothing else rejects). ``None`` switches the test off; ``'default'`` =
-        ``calibrated_defaults`` of the engine, mode and ``gap_rule`` (none for pocketsphinx's
-        pure DOCKS and Whisper's grammar mode).
+        model).
+    sample_rate_hz
+        Rate of the utterance audio given to ``recognize`` (resampled to 16 kHz inside).
 
     """
 
-    def __init__(self, domain: list[str], *, sample_rate_hz: int = 16000,
-                 channel: str = 'louder', nbest: int = 10,
-                 reject_threshold: float | None = None,
+    def __init__(self, domain: list[str], config: SpeechConfig | None = None, *,
                  engine: RecognizerEngine | str | None = None,
-                 denoise: DenoiseConfig | bool | None = True,
-                 min_gap: float | str | None = DEFAULT,
-                 grammar_hypothesis: bool | None = None, phone_hypothesis: bool = True,
-                 gap_rule: str = DEFAULT, min_margin: float | str | None = DEFAULT) -> None:
-        if channel not in POLICIES:
-            raise ParameterError(
-                f'channel policy must be one of {", ".join(POLICIES)}, got {channel!r}')
+                 sample_rate_hz: int = 16000) -> None:
         self.sample_rate_hz = validate_sample_rate(sample_rate_hz)
-        self.channel = channel
+        config = SpeechConfig() if config is None else config
+        if not isinstance(config, SpeechConfig):
+            raise ParameterError(f'config must be a SpeechConfig, got {config!r}')
         if engine is None or isinstance(engine, str):
-            engine = general_engine(engine or DEFAULT_ENGINE, nbest=nbest)
+            engine = general_engine(engine or DEFAULT_ENGINE, nbest=config.nbest)
         self.engine = engine
-        if grammar_hypothesis is None:
-            grammar_hypothesis = default_grammar_hypothesis(engine.name)
-        self.grammar_hypothesis = bool(grammar_hypothesis)
-        self.phone_hypothesis = bool(phone_hypothesis)
-        if gap_rule == DEFAULT:
-            gap_rule = default_gap_rule(self.grammar_hypothesis)
-        if gap_rule not in GAP_RULES:
-            raise ParameterError(f"gap_rule must be one of {', '.join(GAP_RULES)} or "
-                                 f"'default', got {gap_rule!r}")
-        self.gap_rule = gap_rule
-        if isinstance(min_gap, str) and min_gap != DEFAULT:
-            raise ParameterError(f"min_gap must be a number, None or 'default', got "
-                                 f'{min_gap!r}')
-        calibrated = calibrated_defaults(self.grammar_hypothesis, gap_rule,
-                                         engine=self.engine.name)
-        if reject_threshold is None:
-            reject_threshold = calibrated[0] if calibrated else DEFAULT_REJECT_THRESHOLD
-        if min_gap == DEFAULT:
-            if calibrated is None:
-                raise ParameterError(f'pure DOCKS has no calibrated min_gap for gap_rule '
-                                     f'{gap_rule!r}; give min_gap')
-            min_gap = calibrated[1]
-        self.matcher = DocksMatcher(domain, config=DocksConfig(
-            reject_threshold=reject_threshold, nbest=nbest))
-        if denoise is True:
-            denoise = DenoiseConfig()
-        self.denoise: DenoiseConfig | None = denoise or None
-        if min_gap is not None and not math.isfinite(min_gap):
-            raise ParameterError(f'min_gap must be a finite number or None, got {min_gap}')
-        self.min_gap = min_gap
-        if min_margin == DEFAULT:
-            min_margin = calibrated[2] if calibrated else None
-        if min_margin is not None and (isinstance(min_margin, str)
-                                       or not math.isfinite(min_margin)):
-            raise ParameterError(f"min_margin must be a finite number, None or 'default', got "
-                                 f'{min_margin!r}')
-        if min_margin is not None and not (self.engine.scores_paths
-                                           or self.engine.scores_readings):
+        self.config = config = config.resolved(engine.calibration)
+        if config.min_margin is not None and not (engine.scores_paths
+                                                  or engine.scores_readings):
             raise ParameterError(f'min_margin needs an engine that scores word sequences '
-                                 f'(pocketsphinx, whisper); {self.engine.name} does not: give '
+                                 f'(pocketsphinx, whisper); {engine.name} does not: give '
                                  f'None')
-        self.min_margin = min_margin
+        self.matcher = DocksMatcher(domain, config=DocksConfig(
+            reject_threshold=config.reject_threshold, nbest=config.nbest))
         self.verifier = (GrammarVerifier(self.matcher.sentences)
-                         if min_gap is not None or self.grammar_hypothesis
-                         or self.phone_hypothesis else None)
-
-    @property
-    def reject_threshold(self) -> float:
-        """Return the largest accepted normalised phoneme distance."""
-        return self.matcher.config.reject_threshold
+                         if config.min_gap is not None or config.grammar_hypothesis
+                         or config.phone_hypothesis else None)
 
     @property
     def domain(self) -> list[str]:
@@ -395,9 +340,9 @@ class SpeechPipeline:
         """Return the chosen ear ``(n,)`` as the engine hears it (16 kHz, denoised)."""
         mono = resample(mono, from_rate_hz=self.sample_rate_hz,
                         to_rate_hz=ENGINE_SAMPLE_RATE_HZ)
-        if self.denoise is not None:
+        if self.config.denoise is not None:
             mono = spectral_subtraction(mono, sample_rate_hz=ENGINE_SAMPLE_RATE_HZ,
-                                        config=self.denoise)
+                                        config=self.config.denoise)
         return mono
 
     def recognize(self, utterance_audio: npt.NDArray, *, start_s: float = 0.0,
@@ -413,7 +358,7 @@ class SpeechPipeline:
         audio = validate_stereo(utterance_audio, name='utterance audio')
         if end_s is None:
             end_s = start_s + audio.shape[0] / self.sample_rate_hz
-        mono, used = select_channel(audio, self.channel, azimuth_deg=azimuth_deg,
+        mono, used = select_channel(audio, self.config.channel, azimuth_deg=azimuth_deg,
                                     noise_floor=noise_floor, sample_rate_hz=self.sample_rate_hz)
         mono = self.prepare(mono)
         hypotheses = self.engine.decode(mono)
@@ -422,19 +367,20 @@ class SpeechPipeline:
         margin, alternative = None, None
         # The paper's DOCKS verifies only a match the phoneme distance accepts (saves two
         # decodes); the other modes need the verification decode's output anyway.
-        if self.verifier is not None and (self.grammar_hypothesis or self.phone_hypothesis or (
-                self.matcher.match(texts).accepted and self.min_gap is not None)):
+        config = self.config
+        if self.verifier is not None and (config.grammar_hypothesis or config.phone_hypothesis or (
+                self.matcher.match(texts).accepted and config.min_gap is not None)):
             verification = self.verifier.verify(mono)
             grammar_sentence = verification.grammar_sentence
             phones, segment_gaps = verification.phones, verification.segment_gaps
-            gap = worst_gap(segment_gaps, self.gap_rule)
-            if self.min_margin is not None and self.engine.scores_paths:
+            gap = worst_gap(segment_gaps, self.config.gap_rule)
+            if self.config.min_margin is not None and self.engine.scores_paths:
                 path, margin = self.nbest_alternative(mono, texts, verification.grammar_path)
                 alternative = path.text if path is not None else None
         evidence = {'grammar_sentence': grammar_sentence, 'gap': gap,
-                    'phones': phones if self.phone_hypothesis else None}
+                    'phones': phones if self.config.phone_hypothesis else None}
         decision = self.decide(texts, margin=margin, **evidence)
-        if (self.min_margin is not None and self.engine.scores_readings
+        if (self.config.min_margin is not None and self.engine.scores_readings
                 and decision.accepted):
             # Whisper's margin needs the sentence chosen: scored only when nothing else
             # rejects it (two forced decodes).
@@ -492,32 +438,28 @@ class SpeechPipeline:
         return True
 
     def decide(self, hypotheses: list[str], *, grammar_sentence: str | None = None,
-               gap: float | None = None, grammar_hypothesis: bool | None = None,
-               reject_threshold: float | None = None,
-               min_gap: float | str | None = DEFAULT,
-               phones: Sequence[str] | None = None, margin: float | None = None,
-               min_margin: float | str | None = DEFAULT) -> Decision:
+               gap: float | None = None, phones: Sequence[str] | None = None,
+               margin: float | None = None, grammar_hypothesis: bool | None = None,
+               thresholds: Thresholds | None = None) -> Decision:
         """
         Return the decision for an N-best list of texts plus the grammar decode's outcome.
 
-        The keyword overrides (``None`` / ``'default'`` = this pipeline's settings) let the
-        benchmark sweep the thresholds over decodes it already has. With ``min_gap`` set, the
+        ``grammar_hypothesis`` and ``thresholds`` (``None``: this pipeline's) let the
+        benchmark sweep the decision over decodes it already has. With a gap test, the
         grammar-hypothesis mode also rejects when ``grammar_sentence`` is not a whole domain
         sentence (``grammar_path_fails``); a gap test with ``gap=None``
         (verification not run) passes. ``grammar_sentence=None`` means the decode did not run.
         ``phones`` (the phone loop's) join the N-best as DOCKS evidence (``DocksMatcher.match``)
         and, in the grammar-hypothesis mode, as the second witness of the distance test
         (``DocksMatcher.distance_to``).
-        ``gap`` is the worst word's score under the rule ``min_gap`` belongs to
-        (``gap_rule``; ``binaural_ssl.speech.verify.worst_gap``); ``margin`` the N-best margin
+        ``gap`` is the worst word's score under the pipeline's ``gap_rule``
+        (``binaural_ssl.speech.verify.worst_gap``); ``margin`` the N-best margin
         (``nbest_alternative``), tested against ``min_margin`` (``margin=None``: passes).
         """
-        combine = self.grammar_hypothesis if grammar_hypothesis is None else grammar_hypothesis
-        threshold = self.reject_threshold if reject_threshold is None else reject_threshold
-        if isinstance(min_gap, str):
-            min_gap = self.min_gap
-        if isinstance(min_margin, str):
-            min_margin = self.min_margin
+        combine = (self.config.grammar_hypothesis if grammar_hypothesis is None
+                   else grammar_hypothesis)
+        threshold, min_gap, min_margin = astuple(self.config.thresholds if thresholds is None
+                                                 else thresholds)
         match = self.matcher.match(hypotheses, phones)
         candidate, distance, norm = match.sentence, match.distance, match.normalized_distance
         confidence = match.confidence
@@ -540,7 +482,7 @@ class SpeechPipeline:
                       f'{grammar_sentence or ""!r}')
         elif min_gap is not None and gap is not None and gap < min_gap:
             reason = (f'out of domain: grammar score gap {gap:.1f} < {min_gap:.1f} '
-                      f'({self.gap_rule} rule, worst word against the phone loop)')
+                      f'({self.config.gap_rule} rule, worst word against the phone loop)')
         elif min_margin is not None and margin is not None and margin < min_margin:
             reason = (f'out of domain: a reading of the recognizer outside the domain fits '
                       f'the audio better (N-best margin {margin:.2f} < {min_margin:.2f})')
@@ -586,7 +528,7 @@ def recognize_audio(audio: npt.NDArray, *, sample_rate_hz: int, pipeline: Speech
     detector = UtteranceDetector(sample_rate_hz=sample_rate_hz, config=detector_config)
     utterances = detector.push(audio) + detector.flush()
     ssl_model = None
-    if pipeline.channel == 'ssl' and azimuth_deg is None and utterances:
+    if pipeline.config.channel == 'ssl' and azimuth_deg is None and utterances:
         from binaural_ssl.localization.model import load_model
 
         ssl_model = load_model(ssl_model_path)  # once for all utterances
@@ -597,26 +539,21 @@ def recognize_audio(audio: npt.NDArray, *, sample_rate_hz: int, pipeline: Speech
             azimuth = utterance_azimuth(u.audio, sample_rate_hz=sample_rate_hz,
                                         model=ssl_model)
         results.append(pipeline.recognize(u.audio, start_s=u.start_s, end_s=u.end_s,
-                                          azimuth_deg=channel_azimuth(pipeline.channel,
+                                          azimuth_deg=channel_azimuth(pipeline.config.channel,
                                                                       azimuth),
                                           noise_floor=u.noise_floor))
     return results
 
 
 def recognize_file(path: str | Path, *, domain: list[str] | None = None,
-                   channel: str = 'louder', nbest: int = 10,
-                   reject_threshold: float | None = None,
-                   min_gap: float | str | None = DEFAULT,
-                   grammar_hypothesis: bool | None = None, phone_hypothesis: bool = True,
-                   gap_rule: str = DEFAULT, azimuth_deg: float | None = None,
-                   ssl_model_path: str | Path | None = None,
-                   min_margin: float | str | None = DEFAULT,
-                   engine: str = DEFAULT_ENGINE) -> list[RecognitionResult]:
+                   config: SpeechConfig | None = None, engine: str = DEFAULT_ENGINE,
+                   azimuth_deg: float | None = None,
+                   ssl_model_path: str | Path | None = None) -> list[RecognitionResult]:
     """
     Recognize every utterance of a 2-channel audio file (any common rate).
 
     ``domain`` defaults to the package domain; ``azimuth_deg`` and ``ssl_model_path`` are
-    ``recognize_audio``'s (``channel='ssl'``), the other options ``SpeechPipeline``'s.
+    ``recognize_audio``'s (``channel='ssl'``), ``config`` and ``engine`` ``SpeechPipeline``'s.
     Raises ``AudioFormatError`` for a file that is
     not stereo or holds only digital silence; returns ``[]`` when no utterance is detected.
     """
@@ -626,11 +563,7 @@ def recognize_file(path: str | Path, *, domain: list[str] | None = None,
     if rate != ENGINE_SAMPLE_RATE_HZ:
         audio = resample(audio, from_rate_hz=rate, to_rate_hz=ENGINE_SAMPLE_RATE_HZ)
         rate = ENGINE_SAMPLE_RATE_HZ
-    pipeline = SpeechPipeline(domain if domain is not None else load_domain(),
-                              sample_rate_hz=rate, channel=channel, nbest=nbest,
-                              reject_threshold=reject_threshold, min_gap=min_gap,
-                              grammar_hypothesis=grammar_hypothesis,
-                              phone_hypothesis=phone_hypothesis, gap_rule=gap_rule,
-                              min_margin=min_margin, engine=engine)
+    pipeline = SpeechPipeline(domain if domain is not None else load_domain(), config,
+                              engine=engine, sample_rate_hz=rate)
     return recognize_audio(audio, sample_rate_hz=rate, pipeline=pipeline,
                            azimuth_deg=azimuth_deg, ssl_model_path=ssl_model_path)

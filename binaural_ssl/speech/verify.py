@@ -56,10 +56,6 @@ from binaural_ssl.speech.phonemes import PHONE_TO_CHAR
 import numpy as np
 import numpy.typing as npt
 
-# Smallest accepted worst-segment gap of pure DOCKS (the 'per_frame' rule, nat per frame);
-# calibrated jointly with DEFAULT_REJECT_THRESHOLD by `binaural-ssl benchmark asr` on the train
-# voices (docs/results.md).
-DEFAULT_MIN_GAP = -6.06
 # Segment scores of ``worst_gap`` (module docstring).
 GAP_RULES = ('per_frame', 'sqrt_frames', 'relative')
 # Segments shorter than this many 10 ms frames are too short to score on their own.

@@ -32,6 +32,7 @@ match a 10-best list against 1000 domain sentences.
 """
 
 import argparse
+from dataclasses import astuple, replace
 import json
 import math
 import multiprocessing
@@ -41,6 +42,10 @@ import time
 
 from binaural_ssl.domain import CONFIG_DIR, default_domain_path, load_domain
 from binaural_ssl.errors import AuditionError, DataFormatError
+from binaural_ssl.speech.calibration import (calibrate, calibrate_to_targets,
+                                             calibrate_with_margin, calibrated, CALIBRATION,
+                                             default_mode, evidence_rates, GAP_RULE,
+                                             margin_gated, MAX_FRR, NO_REJECTION, Thresholds)
 from binaural_ssl.speech.engines import DEFAULT_ENGINE, ENGINES
 import numpy as np
 
@@ -53,9 +58,12 @@ TABLE_ROWS = {'Sp + NG (raw)': 'raw', 'Sp + FSG': 'fsg', 'Sp + WoLi (word list)'
               'Wh + DOCKS 10-best + Sp-FSG': 'wh_docks_fsg'}
 # Systems of the grammar-hypothesis mode (the grammar decode's sentence joins the N-best).
 GRAMMAR_KEYS = ('docks_fsg', 'wh_docks_fsg')
+# Systems whose records carry the N-best margin of their engine's default mode.
+MARGIN_KEYS = ('docks_fsg', 'wh_docks10p')
+# Each engine's N-best in a record.
+NBEST_KEYS = {'pocketsphinx': 'nbest', 'whisper': 'wh_nbest'}
 CONDITIONS = ('clean', 'binaural')
 PAD_S = 0.5
-MAX_FRR = 0.05
 ROOM_DEFAULTS = {'azimuth_deg': 50.0, 'rt60_s': 0.3, 'speech_db': 60.0, 'noise_db': 45.0}
 
 
@@ -112,15 +120,15 @@ _STATE: dict = {}
 def _init_worker(domain: list[str], denoise: bool) -> None:
     from binaural_ssl.speech.engines import make_engine
     from binaural_ssl.speech.engines.pocketsphinx import PocketSphinxConfig
-    from binaural_ssl.speech.pipeline import SpeechPipeline
+    from binaural_ssl.speech.pipeline import SpeechConfig, SpeechPipeline
 
     jsgf = CONFIG_DIR / 'domain.jsgf'
     same_domain = load_domain(default_domain_path()) == domain
     # The pocketsphinx rows' chain (its general-LM N-best, the grammar mode's evidence); the
     # Whisper rows decode the same prepared ear with _STATE['whisper'].
-    _STATE['pipeline'] = SpeechPipeline(domain, reject_threshold=1.0, denoise=denoise,
-                                        min_gap=None, engine='pocketsphinx',
-                                        grammar_hypothesis=True)
+    sweep = SpeechConfig(reject_threshold=1.0, min_gap=None, denoise=_denoise(denoise))
+    _STATE['pipeline'] = SpeechPipeline(domain, replace(sweep, grammar_hypothesis=True),
+                                        engine='pocketsphinx')
     from binaural_ssl.speech.verify import GrammarVerifier
 
     _STATE['verifier'] = GrammarVerifier(domain)
@@ -131,10 +139,15 @@ def _init_worker(domain: list[str], denoise: bool) -> None:
         mode='words', nbest=1), domain=domain)
     _STATE['whisper'] = make_engine('whisper')
     # Whisper's N-best margin of the default system (its own engine, no tests of its own).
-    _STATE['wh_pipeline'] = SpeechPipeline(domain, reject_threshold=1.0, denoise=denoise,
-                                           min_gap=None, engine=_STATE['whisper'],
-                                           grammar_hypothesis=False, phone_hypothesis=False,
-                                           min_margin=None)
+    _STATE['wh_pipeline'] = SpeechPipeline(domain, replace(
+        sweep, grammar_hypothesis=False, phone_hypothesis=False, min_margin=None),
+        engine=_STATE['whisper'])
+
+
+def _denoise(on: bool):
+    from binaural_ssl.speech.enhance import DenoiseConfig
+
+    return DenoiseConfig() if on else None
 
 
 def _run_item(item: tuple) -> dict:
@@ -195,7 +208,7 @@ def _run_item(item: tuple) -> dict:
         # N-best or the phones to it, the gap and the margin.
         combined = pipeline.decide(texts, grammar_sentence=(verification.grammar_sentence
                                                             if verification else None),
-                                   grammar_hypothesis=True, reject_threshold=1.0, min_gap=None,
+                                   grammar_hypothesis=True, thresholds=NO_REJECTION,
                                    phones=phones)
         alternative, margin = pipeline.nbest_alternative(
             ear, texts, verification.grammar_path if verification else None)
@@ -212,7 +225,7 @@ def _run_item(item: tuple) -> dict:
         wh_margin_cpu_s = time.process_time() - t_margin
         wh_combined = pipeline.decide(whisper, grammar_sentence=(
             verification.grammar_sentence if verification else None), grammar_hypothesis=True,
-            reject_threshold=1.0, min_gap=None, phones=phones)
+            thresholds=NO_REJECTION, phones=phones)
         match1 = pipeline.matcher.match(texts[:1])
         fsg = _STATE['fsg'].decode(ear) if detected else []
         words = _STATE['words'].decode(ear) if detected else []
@@ -300,14 +313,14 @@ def rendering_evidence(records: list[dict], key: str = 'docks10',
     Return ``calibrate``'s evidence of every record and condition (``key``: the system).
 
     The gap is the worst word's score under ``gap_rule`` (``record_gap``; ``None``: the
-    system's default, ``default_gap_rule``), -1e6 where verification fails at any gap
+    system's mode's, ``GAP_RULE``), -1e6 where verification fails at any gap
     (``grammar_path_fails``: a partial grammar path in the grammar-hypothesis systems,
     ``GRAMMAR_KEYS``).
     """
-    from binaural_ssl.speech.pipeline import default_gap_rule, grammar_path_fails
+    from binaural_ssl.speech.pipeline import grammar_path_fails
 
     combine = key in GRAMMAR_KEYS
-    rule = default_gap_rule(combine) if gap_rule is None else gap_rule
+    rule = GAP_RULE[combine] if gap_rule is None else gap_rule
     return [(r['in_domain'], r[c][key] == r['text'], r[c][f'{key}_norm_distance'],
              -1e6 if grammar_path_fails(combine, r[c]['grammar_complete'])
              else record_gap(r[c]['segment_gaps'], rule))
@@ -323,74 +336,6 @@ def rendering_margins(records: list[dict]) -> np.ndarray:
     """
     return np.array([r[c].get('nbest_margin', 1e6) for r in records for c in CONDITIONS],
                     dtype=np.float64)
-
-
-def margin_gated(evidence: list[tuple], margins: np.ndarray,
-                 min_margin: float | None) -> list[tuple]:
-    """Return ``evidence`` with the gap of every rendering whose margin < ``min_margin`` failed."""
-    if min_margin is None:
-        return evidence
-    return [(i, ok, d, g if m >= min_margin else -1e6)
-            for (i, ok, d, g), m in zip(evidence, margins)]
-
-
-def margin_candidates(evidence: list[tuple], margins: np.ndarray,
-                      decimals: int | None = 3) -> list[float]:
-    """
-    Return the min margins that each reject one more out-of-domain rendering, ascending.
-
-    Every margin of the out-of-domain renderings (rounded to ``decimals``; None: as they are),
-    moved just above itself; flagged margins (+-1e6: nothing competed) are left out.
-    """
-    ood = np.array([not e[0] for e in evidence], dtype=bool)
-    return sorted({math.nextafter(float(m) if decimals is None else round(float(m), decimals),
-                                  math.inf)
-                   for m in np.asarray(margins)[ood] if abs(m) < 1e6})
-
-
-def error_counts(rows: list[tuple[bool, bool, bool]]) -> tuple[int, int, int, int]:
-    """
-    Return the counts of ``acceptance`` rows that the error rates are made of.
-
-    ``(out-of-domain accepted, out-of-domain, correct in-domain rejected, correct in-domain)``.
-    """
-    return (sum(1 for i, _, a in rows if not i and a), sum(1 for i, _, _ in rows if not i),
-            sum(1 for i, ok, a in rows if i and ok and not a),
-            sum(1 for i, ok, _ in rows if i and ok))
-
-
-def calibrate_with_margin(evidence: list[tuple], margins: np.ndarray, *,
-                          max_frr: float = 100.0 * MAX_FRR) -> tuple[float, float, float | None]:
-    """
-    Return ``(max distance, min gap, min margin)`` with the lowest FAR at FRR(ok) <= max_frr.
-
-    ``calibrate`` on the evidence gated by each candidate margin (``margin_gated``: a rendering
-    below it fails as a failed verification does): ``margin_candidates`` (3 decimals) and None
-    (no margin test). Ties in FAR go to the lowest FRR(ok), then to the lowest margin.
-    """
-    best = None
-    for min_margin in [None] + margin_candidates(evidence, margins):
-        gated = margin_gated(evidence, margins, min_margin)
-        max_d, min_g = calibrate(gated, max_frr=max_frr)
-        far, _, rejected_ok, n_ok = error_counts(acceptance(gated, max_d, min_g))
-        if 100.0 * rejected_ok / max(n_ok, 1) > max_frr:
-            continue
-        if best is None or (far, rejected_ok) < best[0]:
-            best = ((far, rejected_ok), max_d, min_g, min_margin)
-    if best is None:
-        return (*calibrate(evidence, max_frr=max_frr), None)
-    return best[1], best[2], best[3]
-
-
-def acceptance(evidence: list[tuple], max_distance: float,
-               min_gap: float | None) -> list[tuple[bool, bool, bool]]:
-    """
-    Return ``(in_domain, correct, accepted)`` per rendering of ``calibrate``'s evidence.
-
-    Accepted: distance <= ``max_distance`` and gap >= ``min_gap`` (``None``: no gap test).
-    """
-    return [(i, ok, d <= max_distance and (min_gap is None or g >= min_gap))
-            for i, ok, d, g in evidence]
 
 
 def _print_whisper_margin_rejection(records_calib: list[dict], records: list[dict],
@@ -449,71 +394,6 @@ def rejection_rates(records: list[dict], max_distance: float,
     return evidence_rates(evidence, max_distance, min_gap)
 
 
-def evidence_rates(evidence: list[tuple], max_distance: float,
-                   min_gap: float | None) -> tuple[float, float, float]:
-    """Return (FAR, FRR, FRR(ok)) in % of ``calibrate``'s evidence at one setting."""
-    rows = acceptance(evidence, max_distance, min_gap)
-    ood = [a for i, _, a in rows if not i]
-    ind = [a for i, _, a in rows if i]
-    ind_ok = [a for i, ok, a in rows if i and ok]
-    return (100.0 * sum(ood) / max(len(ood), 1),
-            100.0 * (len(ind) - sum(ind)) / max(len(ind), 1),
-            100.0 * (len(ind_ok) - sum(ind_ok)) / max(len(ind_ok), 1))
-
-
-def acceptance_grid(evidence: list[tuple], *, use_gap: bool = True):
-    """
-    Yield the renderings ``calibrate``'s grid accepts, one max distance at a time, ascending.
-
-    The grid: every distance of ``evidence`` (4 decimals) and 1.0, by every gap (3 decimals;
-    without ``use_gap`` or evidence, one gap of -inf: no gap test). Yields ``(max distance,
-    min gaps, accepted in-domain, accepted correct in-domain, accepted out-of-domain)``, the
-    counts one per min gap: renderings at most that far with a gap at least that high.
-    """
-    inside = np.array([e[0] for e in evidence], dtype=bool)
-    ok = inside & np.array([e[1] for e in evidence], dtype=bool)
-    dist = np.array([e[2] for e in evidence], dtype=np.float64)
-    gap = np.array([e[3] for e in evidence], dtype=np.float64)
-    gaps = np.unique(np.round(gap, 3)) if use_gap and gap.size else np.array([-np.inf])
-    for d in np.union1d(np.round(dist, 4), [1.0]):
-        near = dist <= d
-        counts = []
-        for group in (inside, ok, ~inside):
-            sorted_gaps = np.sort(gap[near & group])
-            counts.append(sorted_gaps.size - np.searchsorted(sorted_gaps, gaps, side='left'))
-        yield (float(d), gaps, *counts)
-
-
-def calibrate(evidence: list[tuple], *, use_gap: bool = True,
-              max_frr: float = 100.0 * MAX_FRR) -> tuple[float, float | None]:
-    """
-    Return ``(max distance, min gap)`` with the lowest FAR at FRR(ok) <= ``max_frr`` %.
-
-    ``evidence`` holds one ``(in_domain, correct, distance, gap)`` per rendering: whether the
-    chosen sentence is the one said, its normalised phoneme distance and the verification gap
-    (-1e6 where verification fails at any gap). A rendering is accepted when distance <= max
-    distance and gap >= min gap. FRR(ok) counts the correctly chosen in-domain renderings that
-    are rejected (rejecting a wrong choice is a correct decision), FAR the out-of-domain ones
-    accepted. The grid: every distance of the evidence (4 decimals) and 1.0, by every gap
-    (3 decimals); without ``use_gap`` no gap test (min gap None). Ties in FAR go to the lowest
-    FRR(ok), then to the smallest distance and the smallest gap. When no setting meets
-    ``max_frr``, the loosest of the grid is returned.
-    """
-    n_ok = sum(1 for i, correct, _, _ in evidence if i and correct)
-    best = loosest = None
-    for d, gaps, _, accepted_ok, accepted_ood in acceptance_grid(evidence, use_gap=use_gap):
-        loosest = (d, float(gaps[0]))
-        rejected_ok = n_ok - accepted_ok
-        valid = np.flatnonzero(100.0 * rejected_ok / max(n_ok, 1) <= max_frr)
-        if valid.size == 0:
-            continue
-        k = valid[np.lexsort((valid, rejected_ok[valid], accepted_ood[valid]))[0]]
-        if best is None or (accepted_ood[k], rejected_ok[k]) < best[:2]:
-            best = (int(accepted_ood[k]), int(rejected_ok[k]), d, float(gaps[k]))
-    max_d, min_g = best[2:] if best is not None else loosest
-    return max_d, (min_g if use_gap else None)
-
-
 def whisper_margin_evidence(records: list[dict], key: str = 'wh_docks10p') -> list[tuple]:
     """
     Return ``calibrate``'s evidence of a Whisper system with its N-best margin as the gap.
@@ -523,30 +403,6 @@ def whisper_margin_evidence(records: list[dict], key: str = 'wh_docks10p') -> li
     """
     return [(r['in_domain'], r[c][key] == r['text'], r[c][f'{key}_norm_distance'],
              r[c]['wh_margin']) for r in records for c in CONDITIONS]
-
-
-def calibrate_to_targets(evidence: list[tuple], *, max_far: float = 10.0,
-                         max_frr: float = 100.0 * MAX_FRR) -> tuple[float, float]:
-    """
-    Return ``(max distance, min gap)`` centred in the targets FAR <= max_far, FRR <= max_frr.
-
-    The setting of the smallest ``max(FAR / max_far, FRR / max_frr)``, FRR over every
-    in-domain rendering (a rejected wrong choice counts too), on ``calibrate``'s grid; ties go
-    to the smallest FAR + FRR, then to the smallest distance and gap. ``calibrate`` instead
-    drives FAR as low as FRR(ok) allows, which puts the threshold at the edge of the train
-    voices' out-of-domain renderings.
-    """
-    n_in = max(sum(1 for e in evidence if e[0]), 1)
-    n_ood = max(len(evidence) - sum(1 for e in evidence if e[0]), 1)
-    best = None
-    for d, gaps, accepted_in, _, accepted_ood in acceptance_grid(evidence):
-        far = 100.0 * accepted_ood / n_ood
-        frr = 100.0 - 100.0 * accepted_in / n_in
-        score = np.maximum(far / max_far, frr / max_frr)
-        k = np.lexsort((far + frr, score))[0]
-        if best is None or (score[k], far[k] + frr[k]) < best[0]:
-            best = ((score[k], far[k] + frr[k]), d, float(gaps[k]))
-    return best[1], best[2]
 
 
 def _match_time_ms(domain: list[str]) -> float:
@@ -656,17 +512,13 @@ def _main(args: argparse.Namespace) -> int:
     missed = sum(not r['binaural']['detected'] for r in records)
     print(f'binaural utterances not detected: {missed} of {len(records)}')
 
-    from binaural_ssl.speech.pipeline import (calibrated_defaults, default_gap_rule,
-                                              GRAMMAR_DEFAULTS, GRAMMAR_GAP_RULE)
-
     for system, key, engine in (('DOCKS 10-best + phones', 'docks10p', 'pocketsphinx'),
                                 ('DOCKS 10-best + Sp-FSG', 'docks_fsg', 'pocketsphinx'),
                                 ('Wh + DOCKS 10-best', 'wh_docks10', 'whisper'),
                                 ('Wh + DOCKS 10-best + phones', 'wh_docks10p', 'whisper'),
                                 ('Wh + DOCKS 10-best + Sp-FSG', 'wh_docks_fsg', 'whisper')):
         combine = key in GRAMMAR_KEYS
-        default_d, default_g, default_m = calibrated_defaults(combine, default_gap_rule(combine),
-                                                              engine=engine)
+        default_d, default_g, default_m = astuple(calibrated(engine, combine, GAP_RULE[combine]))
         print(f'\nRejection ({system}; both conditions pooled; FRR(ok) counts only in-domain '
               'utterances matched correctly)')
         evidence = rendering_evidence(records_calib, key)
@@ -686,7 +538,7 @@ def _main(args: argparse.Namespace) -> int:
         if key == 'wh_docks10p':
             _print_whisper_margin_rejection(records_calib, records, (default_d, default_m))
             continue
-        if engine == 'whisper' and default_m is not None:
+        if default_m is not None and key not in MARGIN_KEYS:
             # Whisper's margin is recorded for the default system's sentence only.
             print(f'package defaults of {engine}: not measured for this system (its N-best '
                   'margin is recorded for "Wh + DOCKS 10-best + phones" only)')
@@ -700,9 +552,10 @@ def _main(args: argparse.Namespace) -> int:
               f'{frr_ok_d:.1f} %')
         _print_rates_by_condition(records, lambda single: rejection_rates(
             single, default_d, default_g, key, min_margin=default_m))
-        earlier = [r for r in GRAMMAR_DEFAULTS if r != GRAMMAR_GAP_RULE]
+        earlier = [rule for engine_, mode, rule in CALIBRATION
+                   if (engine_, mode) == ('pocketsphinx', True) and rule != GAP_RULE[True]]
         for rule in earlier if key == 'docks_fsg' else []:
-            max_d, min_g, min_m = GRAMMAR_DEFAULTS[rule]
+            max_d, min_g, min_m = astuple(CALIBRATION['pocketsphinx', True, rule])
             far_d, frr_d, frr_ok_d = rejection_rates(records, max_d, min_g, key, rule,
                                                      min_margin=min_m)
             margin_text = '' if min_m is None else f', min margin {min_m:.2f}'
@@ -863,14 +716,14 @@ def room_decisions(records: list[dict], *, pipeline, **overrides) -> list[dict]:
     """
     Return ``records`` re-decided by ``pipeline.decide(**overrides)`` from their decodes.
 
+    ``overrides``: ``grammar_hypothesis`` and ``thresholds`` (``SpeechPipeline.decide``).
+
     The records must come from a pipeline that ran the grammar decode (the phone loop or the
     grammar hypothesis on) and the margin test, so that every rendering has its N-best,
     grammar sentence, segment gaps and N-best margin; the gap is scored by the rule of the
-    decision's mode (``default_gap_rule``).
+    decision's mode (``GAP_RULE``).
     """
-    from binaural_ssl.speech.pipeline import default_gap_rule
-
-    rule = default_gap_rule(overrides.get('grammar_hypothesis', pipeline.grammar_hypothesis))
+    rule = GAP_RULE[overrides.get('grammar_hypothesis', pipeline.config.grammar_hypothesis)]
     out = []
     for r in records:
         res = r['result']
@@ -894,11 +747,11 @@ def room_calibrate(records: list[dict], *, pipeline, grammar_hypothesis: bool,
 
     Each detected rendering is re-decided by ``pipeline.decide`` without rejection; its chosen
     sentence, that sentence's distance and the verification gap (scored by the mode's rule,
-    ``default_gap_rule``) are the evidence.
+    ``GAP_RULE``) are the evidence.
     """
-    from binaural_ssl.speech.pipeline import default_gap_rule, grammar_path_fails
+    from binaural_ssl.speech.pipeline import grammar_path_fails
 
-    rule = default_gap_rule(grammar_hypothesis)
+    rule = GAP_RULE[grammar_hypothesis]
     evidence = []
     for r in records:
         if r['result'] is None:
@@ -907,8 +760,7 @@ def room_calibrate(records: list[dict], *, pipeline, grammar_hypothesis: bool,
         gap = record_gap(res['segment_gaps'], rule)
         probe = pipeline.decide(res['hypotheses'], grammar_sentence=res['grammar_sentence'],
                                 gap=gap, grammar_hypothesis=grammar_hypothesis,
-                                reject_threshold=1.0, min_gap=None,
-                                phones=res.get('phones', '').split())
+                                thresholds=NO_REJECTION, phones=res.get('phones', '').split())
         fails = grammar_path_fails(grammar_hypothesis,
                                    pipeline.is_domain_sentence(res['grammar_sentence']))
         evidence.append((r['in_domain'], probe.candidate == r['text'],
@@ -926,7 +778,7 @@ def free_as_room_records(records: list[dict], *, engine: str = 'pocketsphinx') -
     grammar sentence is the record's ``docks_fsg`` when the grammar decode was complete and
     ``''`` (partial) otherwise, which ``SpeechPipeline.decide`` treats the same way.
     """
-    nbest_key = 'wh_nbest' if engine == 'whisper' else 'nbest'
+    nbest_key = NBEST_KEYS[engine]
     out = []
     for r in records:
         for condition in CONDITIONS:
@@ -944,7 +796,7 @@ def free_as_room_records(records: list[dict], *, engine: str = 'pocketsphinx') -
 
 def room_main(args: argparse.Namespace) -> int:
     """Measure the closed-loop demo's condition (``--condition room``); return 0."""
-    from binaural_ssl.speech.pipeline import SpeechPipeline
+    from binaural_ssl.speech.pipeline import SpeechConfig, SpeechPipeline
 
     options = {'azimuth_deg': args.azimuth_deg if args.azimuth_deg is not None
                else ROOM_DEFAULTS['azimuth_deg'],
@@ -966,15 +818,12 @@ def room_main(args: argparse.Namespace) -> int:
     # one whose defaults test it: pocketsphinx's grammar path, Whisper's pure-DOCKS sentence);
     # the decisions below choose their own tests. The phone loop runs the grammar decode in
     # either mode, so every record has the grammar sentence.
-    from binaural_ssl.speech.pipeline import (calibrated_defaults, default_gap_rule,
-                                              default_grammar_hypothesis)
-
-    mode = default_grammar_hypothesis(args.engine)
-    pipeline = SpeechPipeline(load_domain(), denoise=not args.no_denoise,
-                              grammar_hypothesis=mode, reject_threshold=1.0, min_gap=None,
-                              gap_rule='per_frame', engine=args.engine,
-                              min_margin=calibrated_defaults(mode, default_gap_rule(mode),
-                                                             engine=args.engine)[2])
+    mode = default_mode(args.engine)
+    pipeline = SpeechPipeline(load_domain(), SpeechConfig(
+        denoise=_denoise(not args.no_denoise), grammar_hypothesis=mode, reject_threshold=1.0,
+        min_gap=None, gap_rule='per_frame',
+        min_margin=calibrated(args.engine, mode, GAP_RULE[mode]).min_margin),
+        engine=args.engine)
     evaluation = room_records(room_material(split='eval', n_ood=n_ood), pipeline=pipeline,
                               seed=args.seed, repeats=args.repeats, **options)
     calibration = room_records(room_material(split='train', n_ood=None, ood_offset=n_ood,
@@ -992,20 +841,19 @@ def room_main(args: argparse.Namespace) -> int:
     # The room calibration fits distance and gap only (``room_calibrate``): no margin test.
     for label, combine in (('pure DOCKS (10-best + phone loop)', False),
                            ('DOCKS + Sp-HMM + FSG (grammar sentence as hypothesis)', True)):
-        default_d, default_g, default_m = calibrated_defaults(
-            combine, default_gap_rule(combine), engine=args.engine)
+        defaults = calibrated(args.engine, combine, GAP_RULE[combine])
+        default_d, default_g, default_m = astuple(defaults)
         print(f'\n{label}, {args.engine}')
         for what, records in (('eval', evaluation), ('train', calibration)):
             print_room_summary(f'  {what}, no rejection', room_summary(room_decisions(
-                records, pipeline=pipeline, grammar_hypothesis=combine, reject_threshold=1.0,
-                min_gap=None, min_margin=None)))
+                records, pipeline=pipeline, grammar_hypothesis=combine,
+                thresholds=NO_REJECTION)))
             gap_text = '' if default_g is None else f', gap {default_g:.2f}'
             margin_text = '' if default_m is None else f', margin {default_m:.2f}'
             print_room_summary(f'  {what}, package defaults (distance {default_d:.4f}'
                                f'{gap_text}{margin_text})', room_summary(room_decisions(
                                    records, pipeline=pipeline, grammar_hypothesis=combine,
-                                   reject_threshold=default_d, min_gap=default_g,
-                                   min_margin=default_m)))
+                                   thresholds=defaults)))
         for what, train in (('room train', calibration), ('room + free-field train', pooled)):
             if what != 'room train' and not args.pool_free:
                 continue
@@ -1013,7 +861,7 @@ def room_main(args: argparse.Namespace) -> int:
             print_room_summary(f'  eval, calibrated on {what} (distance {max_d:.3f}, gap '
                                f'{min_g:.2f})', room_summary(room_decisions(
                                    evaluation, pipeline=pipeline, grammar_hypothesis=combine,
-                                   reject_threshold=max_d, min_gap=min_g, min_margin=None)))
+                                   thresholds=Thresholds(max_d, min_g))))
     if args.json:
         Path(args.json).write_text(json.dumps({'eval': evaluation, 'calibration': calibration},
                                               indent=1), encoding='utf-8')

@@ -6,17 +6,18 @@ Out-of-domain rejection rules of the grammar-hypothesis mode, compared on stored
 again) and prints one markdown table: for each verification score of the worst word
 (``binaural_ssl.speech.verify``) of the ``docks_fsg`` system (DOCKS 10-best + Sp-FSG, the
 pipeline's default), the thresholds calibrated on the train voices' records (``calibration``:
-lowest FAR at FRR(ok) <= 5 %, ``asr_table.calibrate``), the rates on those records, pooled
-over leave-one-train-voice-out folds (calibrated on the other train voices, measured on the
-one left out) and on the eval voices' records (``eval``). This is how the package's rules
-were chosen: gap x sqrt(frames), then the worst word against the others (docs/results.md).
+lowest FAR at FRR(ok) <= 5 %, ``binaural_ssl.speech.calibration.calibrate``), the rates on
+those records, pooled over leave-one-train-voice-out folds (calibrated on the other train
+voices, measured on the one left out) and on the eval voices' records (``eval``). This is how
+the package's rules were chosen: gap x sqrt(frames), then the worst word against the others
+(docs/results.md).
 
 Rules: the worst word's gap x frames ** p for p = 0 (the gap per frame, the earlier rule),
 0.5 (``'sqrt_frames'``), 0.75 and 1 (its total deficit in nat), the second-worst word's gap
 per frame, and the worst word's gap minus the median gap of the other segments, x
 sqrt(frames) (``'relative'``); when the records hold N-best margins (``nbest_margin``, written
 since the margin exists), also the last two with the N-best margin test
-(``asr_table.calibrate_with_margin``): the previous default and the package's rule. Below the
+(``calibrate_with_margin``): the previous default and the package's rule. Below the
 table: the lowest FAR the eval decodes allow at a few false-reject limits, thresholds fitted to
 them (``lowest_far``), of these two scores with and without the margin test.
 """
@@ -29,9 +30,10 @@ from pathlib import Path
 import sys
 
 from binaural_ssl.errors import AuditionError, DataFormatError
-from binaural_ssl.lab.benchmarks.asr_table import (
-    acceptance, calibrate, calibrate_with_margin, CONDITIONS, error_counts, margin_candidates,
-    margin_gated, rendering_evidence, rendering_margins)
+from binaural_ssl.lab.benchmarks.asr_table import (CONDITIONS, rendering_evidence,
+                                                   rendering_margins)
+from binaural_ssl.speech.calibration import (acceptance, calibrate, calibrate_with_margin,
+                                             error_counts, margin_candidates, margin_gated)
 from binaural_ssl.speech.verify import worst_gap, worst_scaled_gap
 import numpy as np
 

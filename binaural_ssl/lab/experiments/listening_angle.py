@@ -24,7 +24,7 @@ of stereo wavs and a ``manifest.csv`` with columns ``file``, ``theta_deg`` (loud
 """
 
 import argparse
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import math
 from pathlib import Path
 
@@ -82,18 +82,19 @@ class Recognizer:
     """The speech pipeline once per channel policy, sharing one recognizer engine."""
 
     def __init__(self, domain: list[str], *, reject_threshold: float = 1.0) -> None:
-        from binaural_ssl.speech.pipeline import SpeechPipeline
+        from binaural_ssl.speech.pipeline import SpeechConfig, SpeechPipeline
 
         # The paper's DOCKS on the paper's kind of recognizer (pocketsphinx's general-LM
         # N-best) only, the closest sentence wins (no grammar or phone hypothesis, no
         # verification decode), so the SER by angle measures what the ear hears.
-        options = {'reject_threshold': reject_threshold, 'grammar_hypothesis': False,
-                   'phone_hypothesis': False, 'min_gap': None}
-        self.left = SpeechPipeline(domain, channel='left', engine='pocketsphinx', **options)
+        paper = SpeechConfig(reject_threshold=reject_threshold, grammar_hypothesis=False,
+                             phone_hypothesis=False, min_gap=None)
+        self.left = SpeechPipeline(domain, replace(paper, channel='left'),
+                                   engine='pocketsphinx')
         self.pipelines = {'left': self.left}
         for channel in ('right', 'mix'):
-            self.pipelines[channel] = SpeechPipeline(
-                domain, channel=channel, engine=self.left.engine, **options)
+            self.pipelines[channel] = SpeechPipeline(domain, replace(paper, channel=channel),
+                                                     engine=self.left.engine)
         self.matcher = self.left.matcher
         self.index = {s: i for i, s in enumerate(self.matcher.sentences)}
 

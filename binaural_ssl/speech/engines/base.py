@@ -84,6 +84,9 @@ class RecognizerEngine:
     scores_paths = False
     # Whether ``reading_score`` scores a given text (Whisper's N-best margin needs it).
     scores_readings = False
+    # The engine's row of ``binaural_ssl.speech.calibration.CALIBRATION`` (its calibrated
+    # decision mode and thresholds); None: not calibrated, every threshold must be given.
+    calibration: str | None = None
 
     @classmethod
     def general(cls, *, nbest: int) -> 'RecognizerEngine':

@@ -137,6 +137,7 @@ class PocketSphinxEngine(RecognizerEngine):
     """
 
     name = 'pocketsphinx'
+    calibration = 'pocketsphinx'
     scores_paths = True
     # Name of the search ``best_path`` adds to the decoder (replaced on every call).
     _ALTERNATIVES = 'alternatives'

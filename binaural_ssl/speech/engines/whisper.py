@@ -218,6 +218,7 @@ class WhisperEngine(RecognizerEngine):
     """
 
     name = 'whisper'
+    calibration = 'whisper'
     scores_readings = True
 
     def __init__(self, config: WhisperConfig | None = None, *,
