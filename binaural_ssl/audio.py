@@ -9,23 +9,20 @@ from math import gcd
 from pathlib import Path
 
 from binaural_ssl.errors import AudioFormatError, ParameterError
+from binaural_ssl.ranges import Range
 import numpy as np
 import numpy.typing as npt
 
 LEFT, RIGHT = 0, 1
-MIN_SAMPLE_RATE_HZ = 8000
-MAX_SAMPLE_RATE_HZ = 192000
+SAMPLE_RATE = Range(8000, 192000, 'Hz', 'audio sample rate')
+"""The sample rates every entry point accepts (``validate_sample_rate``)."""
 
 
 def validate_sample_rate(sample_rate_hz: float) -> int:
     """Return the rate as int, or raise ``ParameterError`` naming the bound."""
     if not np.isfinite(sample_rate_hz) or int(sample_rate_hz) != sample_rate_hz:
         raise ParameterError(f'sample rate must be a whole number of Hz, got {sample_rate_hz}')
-    if not MIN_SAMPLE_RATE_HZ <= sample_rate_hz <= MAX_SAMPLE_RATE_HZ:
-        raise ParameterError(
-            f'sample rate must be between {MIN_SAMPLE_RATE_HZ} and {MAX_SAMPLE_RATE_HZ} Hz, '
-            f'got {sample_rate_hz}')
-    return int(sample_rate_hz)
+    return SAMPLE_RATE.check('sample rate', int(sample_rate_hz))
 
 
 def validate_stereo(audio: npt.ArrayLike, *, name: str = 'audio',

@@ -5,7 +5,7 @@ ssl_node:
     model_path: ''             # '' = the shipped default KEMAR model
     window_s: 0.5              # analysis window (s)
     hop_s: 0.25                # hop between windows = one SSL iteration (s)
-    activity_db: 6.0           # activity gate: dB over the noise floor for a window to count
+    activity_db: 3.5           # activity gate: dB over the noise floor for a window to count
     tracking: false            # temporal smoothing in the localizer
     head_frame: head_link      # frame_id of /ssl/azimuth
     min_confidence: 0.0        # windows less confident than this are not published (0 = all)

@@ -23,8 +23,9 @@ def fresh(controller):
 @pytest.mark.parametrize('changes, match', [
     ({'mode': 'dance'}, 'mode must be one of track, listen, hold'),
     ({'preferred_ear': 'middle'}, 'preferred_ear must be one of'),
-    ({'listening_offset_deg': 120.0}, 'listening_offset_deg must be between 0.0 and 90.0 deg'),
-    ({'max_velocity_deg_s': 0.0}, 'max_velocity_deg_s must be between 1.0 and 720.0'),
+    ({'listening_offset_deg': 120.0},
+     'listening_offset_deg must be between 0 and 90 deg, got 120'),
+    ({'max_velocity_deg_s': 0.0}, 'max_velocity_deg_s must be between 1 and 720 deg/s, got 0'),
     ({'yaw_min_deg': 10.0, 'yaw_max_deg': 0.0}, 'yaw_min_deg must be below yaw_max_deg'),
     ({'dead_band_deg': float('nan')}, 'dead_band_deg must be between'),
     ({'reacquire_count': 1.5}, 'reacquire_count must be an integer'),

@@ -101,5 +101,5 @@ def test_bad_initial_yaw_exits_with_one_line():
          'initial_yaw_deg:=120.0'], capture_output=True, text=True, timeout=60, env=env)
     out = proc.stdout + proc.stderr
     assert proc.returncode == 1
-    assert 'initial_yaw_deg must be between -90.0 and 90.0 deg, got 120.0' in out
+    assert 'initial_yaw_deg must be between -90 and 90 deg, got 120' in out
     assert 'Traceback' not in out

@@ -244,7 +244,7 @@ def test_detector_flush_returns_an_open_utterance_and_int16_works(rng):
 
 def test_detector_config_validation():
     """Out-of-range detector settings name the bound."""
-    with pytest.raises(ParameterError, match='end_silence_s must be between 0.1 and 5.0'):
+    with pytest.raises(ParameterError, match='end_silence_s must be between 0.1 and 5 s, got 9'):
         DetectorConfig(end_silence_s=9)
     with pytest.raises(ParameterError, match='unknown detector parameter'):
         UtteranceDetector(sample_rate_hz=SR, bogus=1)

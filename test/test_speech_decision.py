@@ -99,9 +99,11 @@ def test_mode_defaults_and_validation():
     with pytest.raises(ParameterError, match='min_gap must be a finite number, None or '
                                              'CALIBRATED'):
         SpeechConfig(min_gap='auto')
-    for bad in (1.5, -0.1, float('nan'), 'low'):
+    for bad in (1.5, -0.1, float('nan')):
         with pytest.raises(ParameterError, match='reject_threshold must be between 0 and 1'):
             SpeechConfig(reject_threshold=bad)
+    with pytest.raises(ParameterError, match="reject_threshold must be a number, got 'low'"):
+        SpeechConfig(reject_threshold='low')
     with pytest.raises(ParameterError, match='config must be a SpeechConfig'):
         SpeechPipeline(DOMAIN, {'channel': 'left'}, engine=engine)
 

@@ -281,3 +281,17 @@ def test_out_of_range_override_fails_at_start_up(ros):
     """A window beyond the descriptor's range stops the node at construction."""
     with pytest.raises(rclpy.exceptions.InvalidParameterValueException):
         make_node(ros, overrides=[('window_s', 5.0)])
+
+
+def test_localizer_parameters_are_the_core_defaults_and_bounds(ros):
+    """window_s, hop_s, activity_db: LocalizerConfig's defaults, RANGES' intervals."""
+    from binaural_ssl.localization.localizer import LocalizerConfig, RANGES
+
+    node, _ = make_node(ros)
+    core = LocalizerConfig()
+    for name in ('window_s', 'hop_s', 'activity_db', 'sample_rate_hz'):
+        assert node.get_parameter(name).value == getattr(core, name), name
+        described = node.describe_parameter(name)
+        (interval,) = described.integer_range or described.floating_point_range
+        assert (interval.from_value, interval.to_value) == (RANGES[name].low,
+                                                            RANGES[name].high), name

@@ -13,8 +13,7 @@ import json
 import sys
 
 from binaural_ssl.errors import AudioFormatError, ParameterError
-
-CHANNELS = ('louder', 'left', 'right', 'mix', 'ssl')
+from binaural_ssl.speech import POLICIES
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -24,7 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('file', metavar='FILE.wav', help='2-channel (left, right) audio file')
     parser.add_argument('--domain', metavar='SENTENCES.txt', default=None,
                         help='domain sentences, one per line (default: the package domain)')
-    parser.add_argument('--channel', choices=CHANNELS, default='louder',
+    parser.add_argument('--channel', choices=POLICIES, default='louder',
                         help='ear policy: louder (default), left, right, mix (average), '
                              'ssl (the ear on the side of the talker)')
     parser.add_argument('--azimuth-deg', type=float, default=None,

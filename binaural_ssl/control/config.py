@@ -1,15 +1,16 @@
 """
 The head controller's frozen, self-validating configuration.
 
-One table (``RANGES``) holds the bounds of every numeric field; the dataclass validates against
-it and the ROS node builds its ``ParameterDescriptor`` ranges from it, so a value rejected at
-start-up and a value rejected at run time get the same message.
+One table (``RANGES``, ``binaural_ssl.ranges``) holds the bounds of every numeric field; the
+dataclass validates against it and the ROS node builds its ``ParameterDescriptor`` ranges from
+it, so a value rejected at start-up and a value rejected at run time get the same message.
 """
 
 from dataclasses import dataclass, fields
 import math
 
 from binaural_ssl.errors import ParameterError
+from binaural_ssl.ranges import check_ranges, Range
 
 MODES = ('track', 'listen', 'hold')
 """Controller modes (docs/interfaces.md, "Head controller behaviour")."""
@@ -17,32 +18,32 @@ MODES = ('track', 'listen', 'hold')
 EARS = ('auto', 'left', 'right')
 """Values of ``preferred_ear``."""
 
-# name -> (lowest, highest, unit, meaning); integers are marked by an int bound.
-RANGES: dict[str, tuple[float, float, str, str]] = {
-    'listening_offset_deg': (
+# Field name -> its bounds (``binaural_ssl.ranges``); int bounds mark an integer.
+RANGES: dict[str, Range] = {
+    'listening_offset_deg': Range(
         0.0, 90.0, 'deg',
         'angle between the nose and the talker when presenting an ear in listen mode'),
-    'yaw_min_deg': (-180.0, 180.0, 'deg', 'lowest neck yaw the controller commands'),
-    'yaw_max_deg': (-180.0, 180.0, 'deg', 'highest neck yaw the controller commands'),
-    'max_velocity_deg_s': (1.0, 720.0, 'deg/s', 'neck speed used to time each trajectory'),
-    'dead_band_deg': (
+    'yaw_min_deg': Range(-180.0, 180.0, 'deg', 'lowest neck yaw the controller commands'),
+    'yaw_max_deg': Range(-180.0, 180.0, 'deg', 'highest neck yaw the controller commands'),
+    'max_velocity_deg_s': Range(1.0, 720.0, 'deg/s', 'neck speed used to time each trajectory'),
+    'dead_band_deg': Range(
         0.0, 45.0, 'deg', 'errors up to this are not corrected; the lock criterion'),
-    'reacquire_deg': (
+    'reacquire_deg': Range(
         1.0, 180.0, 'deg', 'talker world-azimuth change that breaks a lock (talker moved)'),
-    'reacquire_count': (
+    'reacquire_count': Range(
         1, 20, '', 'consecutive estimates beyond reacquire_deg needed to break a lock'),
-    'gain': (0.1, 1.0, '', 'fraction of the estimated error corrected per SSL iteration'),
-    'max_std_deg': (
+    'gain': Range(0.1, 1.0, '', 'fraction of the estimated error corrected per SSL iteration'),
+    'max_std_deg': Range(
         0.1, 180.0, 'deg', 'estimates whose standard deviation exceeds this are dropped'),
-    'max_sweep_deg': (
+    'max_sweep_deg': Range(
         0.0, 90.0, 'deg',
         'estimates whose audio window saw the neck sweep more than this are dropped'),
-    'ssl_window_s': (
+    'ssl_window_s': Range(
         0.01, 10.0, 's', 'length of the SSL analysis window (header.stamp is its end)'),
-    'min_move_duration_s': (0.0, 10.0, 's', 'shortest time_from_start of a trajectory'),
-    'joint_state_timeout_s': (
+    'min_move_duration_s': Range(0.0, 10.0, 's', 'shortest time_from_start of a trajectory'),
+    'joint_state_timeout_s': Range(
         0.02, 60.0, 's', '/joint_states older than this: hold still (watchdog)'),
-    'ssl_timeout_s': (0.1, 3600.0, 's', 'no /ssl/azimuth for this long: report no_ssl'),
+    'ssl_timeout_s': Range(0.1, 3600.0, 's', 'no /ssl/azimuth for this long: report no_ssl'),
 }
 
 
@@ -109,17 +110,7 @@ class HeadControllerConfig:
         if self.preferred_ear not in EARS:
             raise ParameterError(
                 f'preferred_ear must be one of {", ".join(EARS)}, got {self.preferred_ear!r}')
-        for name, (low, high, unit, _) in RANGES.items():
-            value = getattr(self, name)
-            integer = isinstance(low, int)
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ParameterError(f'{name} must be a number, got {value!r}')
-            if integer and not isinstance(value, int):
-                raise ParameterError(f'{name} must be an integer, got {value!r}')
-            suffix = f' {unit}' if unit else ''
-            if not math.isfinite(value) or not low <= value <= high:
-                raise ParameterError(
-                    f'{name} must be between {low} and {high}{suffix}, got {value}')
+        check_ranges(self, RANGES)
         if self.yaw_min_deg >= self.yaw_max_deg:
             raise ParameterError(
                 f'yaw_min_deg must be below yaw_max_deg ({self.yaw_max_deg} deg), '

@@ -19,8 +19,8 @@ from pathlib import Path
 import time
 
 from binaural_ssl.angles import mirror_front_back_deg, wrap_deg
-from binaural_ssl.audio import read_stereo_wav, resample, validate_stereo
-from binaural_ssl.errors import ModelError, ParameterError
+from binaural_ssl.audio import read_stereo_wav, resample, SAMPLE_RATE, validate_stereo
+from binaural_ssl.errors import ModelError
 from binaural_ssl.localization.features import spike_features, window_features
 from binaural_ssl.localization.gate import ActivityGate
 from binaural_ssl.localization.ic import channel_softmax, ic_posterior, ic_response
@@ -28,14 +28,33 @@ from binaural_ssl.localization.mlp import MLPClassifier, regression_features, Re
 from binaural_ssl.localization.model import load_model, SSLModel
 from binaural_ssl.localization.spikes import SpikeStream
 from binaural_ssl.localization.tracking import BinTracker
+from binaural_ssl.ranges import check_ranges, Range
 import numpy as np
 import numpy.typing as npt
 
 
-def _check_range(name: str, value: float, low: float, high: float, unit: str = '') -> None:
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or not (
-            math.isfinite(value) and low <= value <= high):
-        raise ParameterError(f'{name} must be between {low:g} and {high:g}{unit}, got {value}')
+# LocalizerConfig's bounds (``binaural_ssl.ranges``; ssl_node's parameters use them too).
+RANGES = {
+    'sample_rate_hz': SAMPLE_RATE,
+    'window_s': Range(0.05, 2.0, 's', 'analysis window'),
+    'hop_s': Range(0.01, 2.0, 's', 'hop between windows (at most window_s): one SSL '
+                   'iteration per hop'),
+    'activity_db': Range(0.0, 40.0, 'dB', 'activity gate: band-power excess over the noise '
+                         'floor that makes a window hold sound; quieter windows give no '
+                         'estimate'),
+    'noise_floor_s': Range(0.05, 60.0, 's', 'history of the noise-floor tracker (at least '
+                           'window_s)'),
+    'silence_db': Range(-200.0, 0.0, 'dB', 'windows whose loudest band is below this (re '
+                        'full scale) are silent'),
+    'tracking_speed_deg_s': Range(0.0, 1000.0, 'deg/s', 'largest expected angular speed of '
+                                  'the talker'),
+    'tracking_jump_probability': Range(0.0, 1.0, '', 'probability per hop that the talker '
+                                       'jumps anywhere'),
+    'regression_min_confidence': Range(0.0, 1.0, '', 'smallest posterior peak for which the '
+                                       'regression head is used'),
+    'ambiguity_ratio': Range(0.0, 1.0, '', 'mirror-direction mass that flags front/back '
+                             'ambiguity'),
+}
 
 
 @dataclass(frozen=True)
@@ -100,18 +119,9 @@ class LocalizerConfig:
 
     def __post_init__(self) -> None:
         """Validate every value against its bound."""
-        _check_range('sample_rate_hz', self.sample_rate_hz, 8000, 192000, ' Hz')
-        _check_range('window_s', self.window_s, 0.05, 2.0, ' s')
-        _check_range('hop_s', self.hop_s, 0.01, self.window_s, ' s (window_s)')
-        _check_range('activity_db', self.activity_db, 0.0, 40.0, ' dB')
-        _check_range('noise_floor_s', self.noise_floor_s, self.window_s, 60.0,
-                     ' s (window_s..60)')
-        _check_range('silence_db', self.silence_db, -200.0, 0.0, ' dB')
-        _check_range('tracking_speed_deg_s', self.tracking_speed_deg_s, 0.0, 1000.0,
-                     ' deg/s')
-        _check_range('tracking_jump_probability', self.tracking_jump_probability, 0.0, 1.0)
-        _check_range('ambiguity_ratio', self.ambiguity_ratio, 0.0, 1.0)
-        _check_range('regression_min_confidence', self.regression_min_confidence, 0.0, 1.0)
+        check_ranges(self, RANGES)
+        RANGES['hop_s'].check('hop_s', self.hop_s, high=self.window_s)
+        RANGES['noise_floor_s'].check('noise_floor_s', self.noise_floor_s, low=self.window_s)
 
 
 @dataclass

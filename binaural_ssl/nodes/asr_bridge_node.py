@@ -32,26 +32,35 @@ import threading
 import time
 from typing import Callable
 
-from binaural_ssl.audio import to_float32, validate_sample_rate
+from binaural_ssl.audio import SAMPLE_RATE, to_float32, validate_sample_rate
 from binaural_ssl.audio_stream import AudioClock, StreamingResampler
 from binaural_ssl.domain import load_domain
 from binaural_ssl.errors import AudioFormatError, AuditionError
 from binaural_ssl.nodes.conversions import msg_to_stereo
 from binaural_ssl.nodes.node_main import spin_node
+from binaural_ssl.nodes.parameters import descriptor
 from binaural_ssl.nodes.startup import log_when_matched, StartupTimer
 from binaural_ssl.nodes.topics import (ASR_RESULT, ASR_SENTENCE, AUDIO, AUDIO_QOS, ESTIMATE_QOS,
                                        RESULT_QOS, SSL_AZIMUTH)
+from binaural_ssl.ranges import Range
+from binaural_ssl.speech import POLICIES
+from binaural_ssl.speech.docks import RANGES as DOCKS_RANGES
 from binaural_ssl.speech.engines import DEFAULT_ENGINE, ENGINES
 from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
-from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Int16MultiArray, String
 
 ASR_RATE_HZ = 16000
-CHANNELS = ('louder', 'left', 'right', 'mix', 'ssl')
+# The node's own parameters (``binaural_ssl.ranges``); the recognizer's come from the core.
+NODE_RANGES = {
+    'queue_size': Range(1, 100, '', 'utterances waiting for recognition before new ones are '
+                        'dropped'),
+    'azimuth_max_age_s': Range(0.0, 60.0, 's', 'ssl channel: ignore /ssl/azimuth older than '
+                               'this before the utterance end'),
+}
 # Why an utterance was not queued for recognition (the reason of its 'dropped' result).
 QUEUE_FULL = 'recognition queue full ({queue_size} utterances waiting)'
 NOT_RUNNING = 'the recognizer process is not running'
@@ -362,54 +371,48 @@ class AsrBridgeNode(Node):
         self._startup = StartupTimer()
         super().__init__('asr_bridge_node', **kwargs)
         self.declare_parameters('', [
-            ('sample_rate_hz', 16000, ParameterDescriptor(
-                description='rate of /audio/stereo (Hz); resampled to 16 kHz for the ASR',
-                read_only=True,
-                integer_range=[IntegerRange(from_value=8000, to_value=192000, step=1)])),
-            ('domain_path', '', ParameterDescriptor(
+            ('sample_rate_hz', ASR_RATE_HZ, descriptor(
+                SAMPLE_RATE, 'rate of /audio/stereo (Hz); resampled to 16 kHz for the ASR',
+                read_only=True)),
+            ('domain_path', '', descriptor(
                 description='domain sentences file; empty = config/domain_sentences.txt',
                 read_only=True)),
-            ('channel', 'louder', ParameterDescriptor(
-                description='ear selection: louder | left | right | mix | ssl', read_only=True)),
-            ('engine', DEFAULT_ENGINE, ParameterDescriptor(
+            ('channel', 'louder', descriptor(
+                description='ear selection: ' + ' | '.join(POLICIES), read_only=True,
+                choices=POLICIES)),
+            ('engine', DEFAULT_ENGINE, descriptor(
                 description='domain-independent recognizer: whisper (Whisper tiny.en, pure '
                             'DOCKS) | pocketsphinx (general en-US LM + grammar hypothesis); '
-                            'NaN thresholds take its calibrated defaults', read_only=True)),
-            ('nbest', 10, ParameterDescriptor(
-                description='N-best hypotheses kept from the recognizer', read_only=True,
-                integer_range=[IntegerRange(from_value=1, to_value=100, step=1)])),
-            ('queue_size', 4, ParameterDescriptor(
-                description='utterances waiting for recognition before new ones are dropped',
-                read_only=True,
-                integer_range=[IntegerRange(from_value=1, to_value=100, step=1)])),
-            ('worker', 'process', ParameterDescriptor(
+                            'NaN thresholds take its calibrated defaults', read_only=True,
+                choices=tuple(sorted(ENGINES)))),
+            ('nbest', 10, descriptor(DOCKS_RANGES['nbest'], read_only=True)),
+            ('queue_size', 4, descriptor(NODE_RANGES['queue_size'], read_only=True)),
+            ('worker', 'process', descriptor(
                 description='where recognition runs: process (default: never starves the '
-                            'audio callback) | thread', read_only=True)),
-            ('reject_threshold', math.nan, ParameterDescriptor(
-                description='largest accepted normalised phoneme distance, 0..1; NaN = the '
+                            'audio callback) | thread', read_only=True,
+                choices=('process', 'thread'))),
+            ('reject_threshold', math.nan, descriptor(
+                description=f'{DOCKS_RANGES["reject_threshold"].meaning}, 0..1; NaN = the '
                             'calibrated default', read_only=True)),
-            ('min_gap', math.nan, ParameterDescriptor(
+            ('min_gap', math.nan, descriptor(
                 description='smallest accepted verification score of the worst word against '
                             'the phone loop (default mode: its gap minus the median of the '
                             "utterance's other words, x sqrt(frames); pure DOCKS: nat per "
                             'frame); NaN = the calibrated default', read_only=True)),
-            ('min_margin', math.nan, ParameterDescriptor(
+            ('min_margin', math.nan, descriptor(
                 description="smallest accepted N-best margin: the chosen sentence's fit "
                             'to the audio minus that of the best reading outside the domain '
                             "(pocketsphinx: the grammar path's acoustic score per sqrt(frame); "
                             'whisper: its log probability per token); NaN = the calibrated '
-                            'default',
-                read_only=True)),
-            ('azimuth_max_age_s', 3.0, ParameterDescriptor(
-                description='ssl channel: ignore /ssl/azimuth older than this before the '
-                            'utterance end (s)')),
+                            'default', read_only=True)),
+            ('azimuth_max_age_s', 3.0, descriptor(NODE_RANGES['azimuth_max_age_s'])),
         ])
         value = self.get_parameter
         self.sample_rate_hz = validate_sample_rate(value('sample_rate_hz').value)
         self.channel = value('channel').value
-        if self.channel not in CHANNELS:
+        if self.channel not in POLICIES:
             raise AuditionError(
-                f'channel must be one of {", ".join(CHANNELS)}, got {self.channel!r}')
+                f'channel must be one of {", ".join(POLICIES)}, got {self.channel!r}')
         engine = value('engine').value
         if engine not in ENGINES:
             raise AuditionError(f'engine must be one of {", ".join(sorted(ENGINES))}, got '

@@ -27,14 +27,15 @@ from binaural_ssl.control import (
 from binaural_ssl.control.config import EARS, MODES, RANGES
 from binaural_ssl.errors import ParameterError
 from binaural_ssl.nodes.node_main import spin_node
+from binaural_ssl.nodes.parameters import descriptor
 from binaural_ssl.nodes.startup import log_when_matched, StartupTimer
 from binaural_ssl.nodes.topics import (COMMAND_QOS, ESTIMATE_QOS, HEAD_GOAL, HEAD_STATUS,
                                        JOINT_STATE_QOS, JOINT_STATES, JOINT_TRAJECTORY,
                                        RVIZ_GOAL, SSL_AZIMUTH, STATUS_QOS)
+from binaural_ssl.ranges import Range
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
-from rcl_interfaces.msg import (
-    FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult)
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -46,22 +47,22 @@ WATCHDOG_PERIOD_S = 0.1
 LOG_THROTTLE_S = 5.0
 
 
+# The node's own parameters beside HeadControllerConfig's (``binaural_ssl.ranges``).
+NODE_RANGES = {
+    'status_rate_hz': Range(0.1, 50.0, 'Hz',
+                            'periodic /head_controller/status rate; also sent on change'),
+    'history_s': Range(1.0, 60.0, 's', 'length of the neck yaw history'),
+}
+
+
 def _descriptor(name: str) -> ParameterDescriptor:
     """Build the descriptor of a config field from the core's RANGES table."""
     if name == 'mode':
-        return ParameterDescriptor(description='track | listen | hold',
-                                   additional_constraints=f'one of {", ".join(MODES)}')
+        return descriptor(description='track | listen | hold', choices=MODES)
     if name == 'preferred_ear':
-        return ParameterDescriptor(
-            description='ear presented in listen mode: auto (smaller turn within the limits) '
-                        '| left | right', additional_constraints=f'one of {", ".join(EARS)}')
-    low, high, unit, meaning = RANGES[name]
-    description = f'{meaning} ({unit})' if unit else meaning
-    if isinstance(low, int):
-        return ParameterDescriptor(description=description, integer_range=[
-            IntegerRange(from_value=low, to_value=high, step=1)])
-    return ParameterDescriptor(description=description, floating_point_range=[
-        FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)])
+        return descriptor(description='ear presented in listen mode: auto (smaller turn within '
+                                      'the limits) | left | right', choices=EARS)
+    return descriptor(RANGES[name])
 
 
 def _stamp_s(stamp) -> float:
@@ -79,17 +80,11 @@ class HeadControllerNode(Node):
             (name, getattr(defaults, name), _descriptor(name))
             for name in HeadControllerConfig.field_names()
         ] + [
-            ('joint_name', 'neck_yaw', ParameterDescriptor(
+            ('joint_name', 'neck_yaw', descriptor(
                 description='neck yaw joint in /joint_states and the trajectory',
                 read_only=True)),
-            ('status_rate_hz', 2.0, ParameterDescriptor(
-                description='periodic /head_controller/status rate (Hz); also sent on change',
-                read_only=True, floating_point_range=[
-                    FloatingPointRange(from_value=0.1, to_value=50.0, step=0.0)])),
-            ('history_s', 5.0, ParameterDescriptor(
-                description='length of the neck yaw history (s)', read_only=True,
-                floating_point_range=[
-                    FloatingPointRange(from_value=1.0, to_value=60.0, step=0.0)])),
+            ('status_rate_hz', 2.0, descriptor(NODE_RANGES['status_rate_hz'], read_only=True)),
+            ('history_s', 5.0, descriptor(NODE_RANGES['history_s'], read_only=True)),
         ])
         self.joint_name = self.get_parameter('joint_name').value
         if not self.joint_name:

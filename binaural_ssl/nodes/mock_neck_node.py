@@ -15,10 +15,11 @@ import math
 from binaural_ssl.control import NeckSimulator
 from binaural_ssl.errors import ParameterError
 from binaural_ssl.nodes.node_main import spin_node
+from binaural_ssl.nodes.parameters import descriptor
 from binaural_ssl.nodes.startup import log_when_matched, StartupTimer
 from binaural_ssl.nodes.topics import (COMMAND_QOS, JOINT_STATE_OUT_QOS, JOINT_STATES,
                                        JOINT_TRAJECTORY)
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from binaural_ssl.ranges import Range
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
@@ -29,8 +30,21 @@ MAX_STEP_S = 0.5   # a longer gap between timer ticks (paused sim time) is not i
 LOG_THROTTLE_S = 5.0
 
 
-def _float_range(low: float, high: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+# The simulated joint's parameters: bounds (``binaural_ssl.ranges``) and defaults.
+RANGES = {
+    'rate_hz': Range(1.0, 1000.0, 'Hz', '/joint_states rate'),
+    'initial_yaw_deg': Range(-180.0, 180.0, 'deg', 'yaw at start-up'),
+    'yaw_min_deg': Range(-180.0, 180.0, 'deg', 'lower joint limit'),
+    'yaw_max_deg': Range(-180.0, 180.0, 'deg', 'upper joint limit'),
+    'max_velocity_deg_s': Range(1.0, 1000.0, 'deg/s', 'velocity limit'),
+    'max_acceleration_deg_s2': Range(1.0, 10000.0, 'deg/s^2', 'acceleration limit'),
+    'latency_s': Range(0.0, 5.0, 's', 'delay between a trajectory and the start of the motion'),
+    'encoder_noise_deg': Range(0.0, 10.0, 'deg', 'standard deviation of the reported yaw noise'),
+    'seed': Range(0, 2 ** 31 - 1, '', 'seed of the encoder noise'),
+}
+DEFAULTS = {'rate_hz': 100.0, 'initial_yaw_deg': 0.0, 'yaw_min_deg': -90.0, 'yaw_max_deg': 90.0,
+            'max_velocity_deg_s': 90.0, 'max_acceleration_deg_s2': 360.0, 'latency_s': 0.0,
+            'encoder_noise_deg': 0.0, 'seed': 0}
 
 
 class MockNeckNode(Node):
@@ -40,36 +54,11 @@ class MockNeckNode(Node):
         self._startup = StartupTimer()
         super().__init__(NODE_NAME, **kwargs)
         self.declare_parameters('', [
-            ('joint_name', 'neck_yaw', ParameterDescriptor(
+            ('joint_name', 'neck_yaw', descriptor(
                 description='name of the simulated joint', read_only=True)),
-            ('rate_hz', 100.0, ParameterDescriptor(
-                description='/joint_states rate (Hz)', read_only=True,
-                floating_point_range=_float_range(1.0, 1000.0))),
-            ('initial_yaw_deg', 0.0, ParameterDescriptor(
-                description='yaw at start-up (deg)', read_only=True,
-                floating_point_range=_float_range(-180.0, 180.0))),
-            ('yaw_min_deg', -90.0, ParameterDescriptor(
-                description='lower joint limit (deg)', read_only=True,
-                floating_point_range=_float_range(-180.0, 180.0))),
-            ('yaw_max_deg', 90.0, ParameterDescriptor(
-                description='upper joint limit (deg)', read_only=True,
-                floating_point_range=_float_range(-180.0, 180.0))),
-            ('max_velocity_deg_s', 90.0, ParameterDescriptor(
-                description='velocity limit (deg/s)', read_only=True,
-                floating_point_range=_float_range(1.0, 1000.0))),
-            ('max_acceleration_deg_s2', 360.0, ParameterDescriptor(
-                description='acceleration limit (deg/s^2)', read_only=True,
-                floating_point_range=_float_range(1.0, 10000.0))),
-            ('latency_s', 0.0, ParameterDescriptor(
-                description='delay between a trajectory and the start of the motion (s)',
-                read_only=True, floating_point_range=_float_range(0.0, 5.0))),
-            ('encoder_noise_deg', 0.0, ParameterDescriptor(
-                description='standard deviation of the reported yaw noise (deg)',
-                read_only=True, floating_point_range=_float_range(0.0, 10.0))),
-            ('seed', 0, ParameterDescriptor(
-                description='seed of the encoder noise', read_only=True,
-                integer_range=[IntegerRange(from_value=0, to_value=2 ** 31 - 1, step=1)])),
-            ('publish_joint_states', True, ParameterDescriptor(
+            *[(name, default, descriptor(RANGES[name], read_only=True))
+              for name, default in DEFAULTS.items()],
+            ('publish_joint_states', True, descriptor(
                 description='false silences /joint_states (fault tests); the joint still '
                             'moves')),
         ])
@@ -81,9 +70,8 @@ class MockNeckNode(Node):
         if low >= high:
             raise ParameterError(
                 f'yaw_min_deg must be below yaw_max_deg ({high} deg), got {low}')
-        if not low <= value('initial_yaw_deg').value <= high:
-            raise ParameterError(f'initial_yaw_deg must be between {low} and {high} deg, '
-                                 f'got {value("initial_yaw_deg").value}')
+        RANGES['initial_yaw_deg'].check('initial_yaw_deg', value('initial_yaw_deg').value,
+                                        low=low, high=high)
         self.neck = NeckSimulator(
             max_velocity_rad_s=math.radians(value('max_velocity_deg_s').value),
             max_acceleration_rad_s2=math.radians(value('max_acceleration_deg_s2').value),

@@ -36,14 +36,15 @@ from binaural_ssl.audio_stream import AudioClock, StreamingResampler
 from binaural_ssl.errors import AudioFormatError, AuditionError
 from binaural_ssl.nodes.conversions import msg_to_stereo, vector_to_msg
 from binaural_ssl.nodes.node_main import spin_node
+from binaural_ssl.nodes.parameters import descriptor
 from binaural_ssl.nodes.startup import log_when_matched, StartupTimer
 from binaural_ssl.nodes.topics import (AUDIO, AUDIO_QOS, ESTIMATE_QOS, SSL_AZIMUTH, SSL_MARKER,
                                        SSL_POSTERIOR)
+from binaural_ssl.ranges import Range
 from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
 import numpy.typing as npt
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.time import Time
 from std_msgs.msg import Float32MultiArray, Int16MultiArray
@@ -51,17 +52,17 @@ from visualization_msgs.msg import Marker
 
 
 CLIP_LEVEL = 32767
-DEFAULTS = {
-    'sample_rate_hz': 16000,
-    'model_path': '',
-    'window_s': 0.5,
-    'hop_s': 0.25,
-    'activity_db': 6.0,
-    'tracking': False,
-    'head_frame': 'head_link',
-    'max_gap_s': 1.0,
-    'min_confidence': 0.0,
+# The node's own parameters; the localizer's come from LocalizerConfig and its RANGES.
+NODE_RANGES = {
+    'min_confidence': Range(0.0, 1.0, '', 'windows whose confidence is below this are not '
+                            'published (0 = all windows that hold sound)'),
+    'max_gap_s': Range(0.1, 60.0, 's', 'audio this far behind the clock counts as a gap: '
+                       're-anchor and reset'),
 }
+NODE_DEFAULTS = {'model_path': '', 'head_frame': 'head_link', 'max_gap_s': 1.0,
+                 'min_confidence': 0.0}
+LOCALIZER_PARAMETERS = ('window_s', 'hop_s', 'activity_db', 'tracking')
+"""The parameters that rebuild the localizer when they change."""
 LocalizerFactory = Callable[..., object]
 
 
@@ -142,44 +143,32 @@ class SslNode(Node):
 
     # -- parameters ------------------------------------------------------------------------
     def _declare_parameters(self) -> None:
-        def describe(text: str, *, read_only: bool = False, low=None, high=None,
-                     integer: bool = False) -> ParameterDescriptor:
-            descriptor = ParameterDescriptor(description=text, read_only=read_only)
-            if integer:
-                descriptor.integer_range = [IntegerRange(from_value=low, to_value=high, step=1)]
-            elif low is not None:
-                descriptor.floating_point_range = [
-                    FloatingPointRange(from_value=low, to_value=high, step=0.0)]
-            return descriptor
+        # The core's defaults and bounds (imported here: it loads torch, after the
+        # dependency check of spin_node).
+        from binaural_ssl.localization.localizer import LocalizerConfig, RANGES
 
+        core = LocalizerConfig()
         self.declare_parameters('', [
-            ('sample_rate_hz', DEFAULTS['sample_rate_hz'], describe(
-                'rate of /audio/stereo (Hz); resampled to the model rate if different',
-                read_only=True, low=8000, high=192000, integer=True)),
-            ('model_path', DEFAULTS['model_path'], describe(
-                'SSL model file (.npz + .json); empty = the shipped default model',
+            ('sample_rate_hz', core.sample_rate_hz, descriptor(
+                RANGES['sample_rate_hz'], 'rate of /audio/stereo (Hz); resampled to the '
+                'model rate if different', read_only=True)),
+            ('model_path', NODE_DEFAULTS['model_path'], descriptor(
+                description='SSL model file (.npz + .json); empty = the shipped default model',
                 read_only=True)),
-            ('window_s', DEFAULTS['window_s'], describe(
-                'analysis window (s)', low=0.05, high=2.0)),
-            ('hop_s', DEFAULTS['hop_s'], describe(
-                'hop between windows (s): one SSL iteration per hop', low=0.01, high=2.0)),
-            ('activity_db', DEFAULTS['activity_db'], describe(
-                'activity gate: band-power excess over the noise floor (dB) that makes a '
-                'window hold sound; quieter windows are not published', low=0.0, high=40.0)),
-            ('tracking', DEFAULTS['tracking'], describe(
-                'smooth estimates over time in the localizer')),
-            ('head_frame', DEFAULTS['head_frame'], describe(
-                'frame_id of /ssl/azimuth and the marker', read_only=True)),
-            ('min_confidence', DEFAULTS['min_confidence'], describe(
-                'windows whose confidence (0..1) is below this are not published (0 = all '
-                'windows that hold sound)', low=0.0, high=1.0)),
-            ('max_gap_s', DEFAULTS['max_gap_s'], describe(
-                'audio this far behind the clock counts as a gap: re-anchor and reset (s)',
-                low=0.1, high=60.0)),
+            ('window_s', core.window_s, descriptor(RANGES['window_s'])),
+            ('hop_s', core.hop_s, descriptor(RANGES['hop_s'])),
+            ('activity_db', core.activity_db, descriptor(RANGES['activity_db'])),
+            ('tracking', core.tracking, descriptor(
+                description='smooth estimates over time in the localizer')),
+            ('head_frame', NODE_DEFAULTS['head_frame'], descriptor(
+                description='frame_id of /ssl/azimuth and the marker', read_only=True)),
+            ('min_confidence', NODE_DEFAULTS['min_confidence'],
+             descriptor(NODE_RANGES['min_confidence'])),
+            ('max_gap_s', NODE_DEFAULTS['max_gap_s'], descriptor(NODE_RANGES['max_gap_s'])),
         ])
 
     def _localizer_kwargs(self, changes: dict) -> dict:
-        names = ('model_path', 'window_s', 'hop_s', 'activity_db', 'tracking')
+        names = ('model_path', *LOCALIZER_PARAMETERS)
         return {name: changes.get(name, self.get_parameter(name).value) for name in names}
 
     def _build_localizer(self, changes: dict):
@@ -202,7 +191,7 @@ class SslNode(Node):
         # applied, so a refused request leaves the node as it was.
         changes = {p.name: p.value for p in params}
         localizer = None
-        if set(changes) & {'window_s', 'hop_s', 'activity_db', 'tracking'}:
+        if set(changes) & set(LOCALIZER_PARAMETERS):
             try:
                 localizer = self._build_localizer(changes)
             except AuditionError as exc:

@@ -15,8 +15,12 @@ and the rest of the pipeline, about a second of start-up.
 
 import importlib
 
+POLICIES = ('louder', 'left', 'right', 'mix', 'ssl')
+"""The ear policies of ``select_channel`` (here, not in ``channels``: the ASR bridge checks its
+``channel`` parameter before it loads scipy)."""
+
 _MODULE_OF = {
-    'POLICIES': 'channels', 'select_channel': 'channels',
+    'select_channel': 'channels',
     'detect_utterances': 'detector', 'DetectorConfig': 'detector', 'Utterance': 'detector',
     'UtteranceDetector': 'detector',
     'CALIBRATED': 'calibration', 'CALIBRATION': 'calibration', 'Thresholds': 'calibration',
@@ -30,7 +34,7 @@ _MODULE_OF = {
     'SpeechPipeline': 'pipeline',
 }
 
-__all__ = sorted(_MODULE_OF)
+__all__ = sorted({'POLICIES', *_MODULE_OF})
 
 
 def __getattr__(name: str):

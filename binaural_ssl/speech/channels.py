@@ -15,11 +15,11 @@ averaging loses SNR. Policies:
 
 from binaural_ssl.audio import validate_sample_rate, validate_stereo
 from binaural_ssl.errors import ParameterError
+from binaural_ssl.speech import POLICIES
 import numpy as np
 import numpy.typing as npt
 import scipy.signal
 
-POLICIES = ('louder', 'left', 'right', 'mix', 'ssl')
 SPEECH_BAND_HZ = (200.0, 4000.0)
 SSL_CENTRE_DEG = 2.0
 FRAME_S = 0.02

@@ -19,6 +19,7 @@ import math
 
 from binaural_ssl.audio import validate_sample_rate, validate_stereo
 from binaural_ssl.errors import ParameterError
+from binaural_ssl.ranges import check_ranges, Range
 from binaural_ssl.speech.channels import speech_band_sos
 import numpy as np
 import numpy.typing as npt
@@ -35,6 +36,24 @@ _SMOOTH = 0.5
 
 def _mel(hz: float) -> float:
     return 2595.0 * math.log10(1.0 + hz / 700.0)
+
+
+# DetectorConfig's bounds (``binaural_ssl.ranges``); off_db, min_speech_s and post_roll_s are
+# also bounded by on_db, frame_s and end_silence_s.
+RANGES = {
+    'frame_s': Range(0.005, 0.05, 's', 'analysis frame and hop'),
+    'n_bands': Range(1, 64, '', 'log-spaced bands of the speech score'),
+    'on_db': Range(0.5, 30.0, 'dB', 'band SNR above which a frame is speech'),
+    'off_db': Range(0.0, 30.0, 'dB', 'band SNR below which a frame is a pause'),
+    'min_speech_s': Range(0.005, 2.0, 's', 'speech that opens an utterance'),
+    'end_silence_s': Range(0.1, 5.0, 's', 'time without speech that closes an utterance'),
+    'pre_roll_s': Range(0.0, 2.0, 's', 'padding kept before the first speech frame'),
+    'post_roll_s': Range(0.0, 5.0, 's', 'padding kept after the last speech frame'),
+    'max_utterance_s': Range(1.0, 120.0, 's', 'longest utterance'),
+    'noise_down_tau_s': Range(0.01, 10.0, 's', 'noise floor time constant going down'),
+    'noise_up_tau_s': Range(0.1, 100.0, 's', 'noise floor time constant going up'),
+    'min_level_dbfs': Range(-140.0, 0.0, 'dB', 'frames quieter than this are never speech'),
+}
 
 
 @dataclass(frozen=True)
@@ -82,19 +101,10 @@ class DetectorConfig:
 
     def __post_init__(self) -> None:
         """Validate the ranges."""
-        checks = [('frame_s', self.frame_s, 0.005, 0.05), ('n_bands', self.n_bands, 1, 64),
-                  ('on_db', self.on_db, 0.5, 30.0), ('off_db', self.off_db, 0.0, self.on_db),
-                  ('min_speech_s', self.min_speech_s, self.frame_s, 2.0),
-                  ('end_silence_s', self.end_silence_s, 0.1, 5.0),
-                  ('pre_roll_s', self.pre_roll_s, 0.0, 2.0),
-                  ('post_roll_s', self.post_roll_s, 0.0, self.end_silence_s),
-                  ('max_utterance_s', self.max_utterance_s, 1.0, 120.0),
-                  ('noise_down_tau_s', self.noise_down_tau_s, 0.01, 10.0),
-                  ('noise_up_tau_s', self.noise_up_tau_s, 0.1, 100.0),
-                  ('min_level_dbfs', self.min_level_dbfs, -140.0, 0.0)]
-        for name, value, low, high in checks:
-            if not (isinstance(value, (int, float)) and low <= value <= high):
-                raise ParameterError(f'{name} must be between {low} and {high}, got {value}')
+        check_ranges(self, RANGES)
+        RANGES['off_db'].check('off_db', self.off_db, high=self.on_db)
+        RANGES['min_speech_s'].check('min_speech_s', self.min_speech_s, low=self.frame_s)
+        RANGES['post_roll_s'].check('post_roll_s', self.post_roll_s, high=self.end_silence_s)
 
 
 @dataclass

@@ -21,7 +21,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from binaural_ssl.domain import normalize_sentence
-from binaural_ssl.errors import DataFormatError, ParameterError
+from binaural_ssl.errors import DataFormatError
+from binaural_ssl.ranges import check_ranges, Range
 from binaural_ssl.speech.calibration import CALIBRATION
 from binaural_ssl.speech.phonemes import default_dictionary, encode_phones, PhonemeDictionary
 import numpy as np
@@ -31,6 +32,13 @@ from rapidfuzz.process import cdist
 # Normalised phoneme distance above which a match is rejected as out of domain: the calibrated
 # one of pure DOCKS with pocketsphinx (``binaural_ssl.speech.calibration``).
 DEFAULT_REJECT_THRESHOLD = CALIBRATION['pocketsphinx', False, 'per_frame'].reject_threshold
+
+
+# DocksConfig's bounds (``binaural_ssl.ranges``; SpeechConfig and asr_bridge_node use them).
+RANGES = {
+    'reject_threshold': Range(0.0, 1.0, '', 'largest accepted normalised phoneme distance'),
+    'nbest': Range(1, 100, '', 'N-best hypotheses kept from the recognizer'),
+}
 
 
 @dataclass(frozen=True)
@@ -53,11 +61,7 @@ class DocksConfig:
 
     def __post_init__(self) -> None:
         """Validate the ranges."""
-        if not 0.0 <= self.reject_threshold <= 1.0:
-            raise ParameterError(
-                f'reject_threshold must be between 0 and 1, got {self.reject_threshold}')
-        if not 1 <= self.nbest <= 100:
-            raise ParameterError(f'nbest must be between 1 and 100, got {self.nbest}')
+        check_ranges(self, RANGES)
 
 
 @dataclass(frozen=True)

@@ -10,10 +10,19 @@ over-subtraction ``over_subtraction`` and a spectral floor ``floor`` (Boll 1979 
 from dataclasses import dataclass
 
 from binaural_ssl.audio import validate_sample_rate
-from binaural_ssl.errors import AudioFormatError, ParameterError
+from binaural_ssl.errors import AudioFormatError
+from binaural_ssl.ranges import check_ranges, Range
 import numpy as np
 import numpy.typing as npt
 import scipy.signal
+
+
+# DenoiseConfig's bounds (``binaural_ssl.ranges``).
+RANGES = {
+    'over_subtraction': Range(1.0, 6.0, '', 'factor on the subtracted noise power'),
+    'floor': Range(0.001, 1.0, '', 'smallest power gain kept per bin'),
+    'noise_quantile': Range(0.02, 0.5, '', 'fraction of the quietest frames that is noise'),
+}
 
 
 @dataclass(frozen=True)
@@ -38,14 +47,7 @@ class DenoiseConfig:
 
     def __post_init__(self) -> None:
         """Validate the ranges."""
-        if not 1.0 <= self.over_subtraction <= 6.0:
-            raise ParameterError(
-                f'over_subtraction must be between 1 and 6, got {self.over_subtraction}')
-        if not 0.001 <= self.floor <= 1.0:
-            raise ParameterError(f'floor must be between 0.001 and 1, got {self.floor}')
-        if not 0.02 <= self.noise_quantile <= 0.5:
-            raise ParameterError(
-                f'noise_quantile must be between 0.02 and 0.5, got {self.noise_quantile}')
+        check_ranges(self, RANGES)
 
 
 def spectral_subtraction(mono: npt.NDArray, *, sample_rate_hz: int,

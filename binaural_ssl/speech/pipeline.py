@@ -42,7 +42,7 @@ from binaural_ssl.speech.calibration import (CALIBRATED, Calibrated, calibrated,
                                              GAP_RULE, Thresholds)
 from binaural_ssl.speech.channels import POLICIES, select_channel
 from binaural_ssl.speech.detector import DetectorConfig, UtteranceDetector
-from binaural_ssl.speech.docks import DocksConfig, DocksMatcher
+from binaural_ssl.speech.docks import DocksConfig, DocksMatcher, RANGES as DOCKS_RANGES
 from binaural_ssl.speech.engines import (DEFAULT_ENGINE, ENGINE_SAMPLE_RATE_HZ, general_engine,
                                          Hypothesis, PathScore, RecognizerEngine)
 from binaural_ssl.speech.enhance import DenoiseConfig, spectral_subtraction
@@ -114,15 +114,12 @@ class SpeechConfig:
         if self.channel not in POLICIES:
             raise ParameterError(
                 f'channel policy must be one of {", ".join(POLICIES)}, got {self.channel!r}')
-        if isinstance(self.nbest, bool) or not isinstance(self.nbest, int) or self.nbest < 1:
-            raise ParameterError(f'nbest must be a positive integer, got {self.nbest!r}')
+        DOCKS_RANGES['nbest'].check('nbest', self.nbest)
         if self.gap_rule is not CALIBRATED and self.gap_rule not in GAP_RULES:
             raise ParameterError(f"gap_rule must be one of {', '.join(GAP_RULES)} or "
                                  f'CALIBRATED, got {self.gap_rule!r}')
-        threshold = self.reject_threshold
-        if threshold is not CALIBRATED and not (_is_number(threshold)
-                                                and 0.0 <= threshold <= 1.0):
-            raise ParameterError(f'reject_threshold must be between 0 and 1, got {threshold!r}')
+        if self.reject_threshold is not CALIBRATED:
+            DOCKS_RANGES['reject_threshold'].check('reject_threshold', self.reject_threshold)
         for name in ('min_gap', 'min_margin'):
             value = getattr(self, name)
             if value is not CALIBRATED and value is not None and not (

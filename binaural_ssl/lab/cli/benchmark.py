@@ -15,6 +15,8 @@ BENCHMARKS = {
     'ssl': ('ssl_benchmark', 'biomimetic SSL against GCC-PHAT, SRP-PHAT and NormMUSIC'),
     'asr': ('asr_table', "the paper's Table I on our material (WER, SER, rejection, RTF)"),
     'nodes': ('node_latency', 'latency, CPU and start-up timeline of the ROS 2 nodes'),
+    'gate': ('activity_gate', "the SSL activity gate's threshold: speech and fan-noise windows "
+                              'published'),
 }
 
 
