@@ -13,6 +13,7 @@ gives the same output as filtering it at once.
 from dataclasses import dataclass
 
 from binaural_ssl.errors import ParameterError
+from binaural_ssl.ranges import check_ranges, Range
 import numpy as np
 import numpy.typing as npt
 import scipy.signal
@@ -58,6 +59,14 @@ def erb_space(low_hz: float, high_hz: float, n_channels: int) -> npt.NDArray[np.
     return scale * np.expm1(np.linspace(erb_lo, erb_hi, n_channels))
 
 
+# FilterbankConfig's bounds (``binaural_ssl.ranges``; low_hz is also below high_hz).
+RANGES = {
+    'n_channels': Range(1, 128, '', 'frequency components I'),
+    'low_hz': Range(20.0, 24000.0, 'Hz', 'lowest centre frequency'),
+    'high_hz': Range(20.0, 24000.0, 'Hz', 'highest centre frequency'),
+}
+
+
 @dataclass(frozen=True)
 class FilterbankConfig:
     """
@@ -78,10 +87,8 @@ class FilterbankConfig:
 
     def __post_init__(self) -> None:
         """Validate the ranges."""
-        if not 1 <= self.n_channels <= 128:
-            raise ParameterError(
-                f'n_channels must be between 1 and 128, got {self.n_channels}')
-        if not 20.0 <= self.low_hz < self.high_hz:
+        check_ranges(self, RANGES)
+        if not self.low_hz < self.high_hz:
             raise ParameterError(
                 f'need 20 Hz <= low_hz < high_hz, got low_hz={self.low_hz}, '
                 f'high_hz={self.high_hz}')

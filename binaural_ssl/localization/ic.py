@@ -22,10 +22,20 @@ Weights are learned from spike counts at the ``K`` trained angles ``theta_k``:
 from dataclasses import asdict, dataclass
 
 from binaural_ssl.errors import ParameterError
+from binaural_ssl.ranges import check_ranges, Range
 import numpy as np
 import numpy.typing as npt
 
 F_TAU_HZ = 1400.0
+
+
+# ICConfig's bounds (``binaural_ssl.ranges``).
+RANGES = {
+    'omega_e_mso': Range(0.0, 1.0, '', 'MSO excitatory pruning threshold (Eq. 6)'),
+    'omega_e_lso': Range(0.0, 1.0, '', 'LSO excitatory pruning threshold (Eq. 7)'),
+    'omega_i_lso': Range(0.0, 1.0, '', 'LSO inhibitory pruning threshold (Eq. 8)'),
+    'f_tau_hz': Range(0.0, 24000.0, 'Hz', 'LSO connections only from channels above this'),
+}
 
 
 @dataclass(frozen=True)
@@ -37,10 +47,8 @@ class ICConfig:
     ----------
     omega_e_mso, omega_e_lso, omega_i_lso : float
         Thresholds in [0, 1], relative to each neuron's largest posterior (the paper gives no
-        values). ``omega_i_lso`` 0.05 instead of 0.2 keeps Eq. (8)'s inhibition only for the
-        angles a neuron almost never fires at: on held-out renderings (seeds 99 and 77, not
-        the benchmark's) bin accuracy rose 97.4 -> 98.0 % iCub-like and 72.4 -> 75.0 % hard,
-        and the off-grid error within 40 deg fell 1.15 -> 1.02 deg Soundman-like.
+        values). ``omega_i_lso`` 0.05 keeps Eq. (8)'s inhibition only for the angles a neuron
+        almost never fires at (why 0.05, not 0.2: docs/results.md).
     f_tau_hz : float
         LSO connections only for channels with ``f_i >= f_tau_hz`` (1400 Hz in the paper).
 
@@ -53,12 +61,7 @@ class ICConfig:
 
     def __post_init__(self) -> None:
         """Validate the thresholds."""
-        for name in ('omega_e_mso', 'omega_e_lso', 'omega_i_lso'):
-            value = getattr(self, name)
-            if not 0.0 <= value <= 1.0:
-                raise ParameterError(f'{name} must be between 0 and 1, got {value}')
-        if not 0.0 <= self.f_tau_hz <= 24000.0:
-            raise ParameterError(f'f_tau_hz must be between 0 and 24000 Hz, got {self.f_tau_hz}')
+        check_ranges(self, RANGES)
 
     def to_dict(self) -> dict:
         """Return a JSON-ready description."""

@@ -89,11 +89,8 @@ class LocalizerConfig:
         when it has one (with the MLP only); False always interpolates the posterior.
     regression_min_confidence : float
         The regression head is used only for windows whose own posterior peak (Eq. 10) is at
-        least this (0..1): on a flat posterior the head is unreliable too. 0.6, not 0.7: a
-        talker between two bins splits the posterior, and at 0.7 the head served only a
-        third of the off-grid windows within 40 deg (with the earlier single head, 0.6 took
-        the iCub-like off-grid error from 2.55 to 2.31 deg and Soundman-like from 1.51 to
-        1.27 deg on the benchmark's full set).
+        least this (0..1): on a flat posterior the head is unreliable too (why 0.6:
+        docs/results.md).
     ambiguity_ratio : float
         Full-circle models: flag front/back ambiguity when the posterior mass around the
         mirror direction is at least this fraction of the mass around the estimate.

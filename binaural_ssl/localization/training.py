@@ -23,7 +23,7 @@ import json
 import math
 from pathlib import Path
 
-from binaural_ssl.audio import read_stereo_wav, resample
+from binaural_ssl.audio import read_stereo_wav, resample, SAMPLE_RATE
 from binaural_ssl.errors import DataFormatError, ParameterError
 from binaural_ssl.localization.features import clip_features, FeatureSpec
 from binaural_ssl.localization.ic import (
@@ -31,6 +31,7 @@ from binaural_ssl.localization.ic import (
 from binaural_ssl.localization.mlp import (
     MLPClassifier, regression_features, Regressor, train_mlp, train_regressor)
 from binaural_ssl.localization.model import SSLModel
+from binaural_ssl.ranges import check_ranges, Range
 import numpy as np
 import numpy.typing as npt
 
@@ -52,6 +53,28 @@ def default_conditions() -> tuple[dict, ...]:
         {'name': 'fan_room03_snr6', 'rt60_s': 0.3, 'ego_noise_db_spl': 60.0,
          'speech_db_spl': 66.0},
     )
+
+
+# TrainingRecipe's bounds (``binaural_ssl.ranges``); the angle step must also divide 180 deg
+# and a regression span be 0 (none) or at least 10 deg.
+RECIPE_RANGES = {
+    'sample_rate_hz': SAMPLE_RATE,
+    'angle_step_deg': Range(1.0, 90.0, 'deg', 'spacing of the trained angles'),
+    'bursts_per_angle': Range(0, 1000, '', 'noise bursts rendered per angle'),
+    'utterances_per_angle': Range(0, 1000, '', 'utterances rendered per angle'),
+    'off_grid_per_condition': Range(0, 1000, '', 'off-grid renderings per condition'),
+    'off_grid_frontal_per_condition': Range(0, 1000, '', 'frontal off-grid renderings'),
+    'epochs': Range(1, 10000, '', 'MLP training epochs'),
+    'mlp_weight_decay': Range(0.0, 0.1, '', 'MLP weight decay'),
+    'regression_span_deg': Range(0.0, 90.0, 'deg', 'span of the regression heads'),
+    'regression_heads': Range(1, 20, '', 'regression heads'),
+    'regression_epochs': Range(1, 10000, '', 'regression training epochs'),
+    'room_poses_per_angle': Range(1, 20, '', 'room head poses per angle'),
+    'room_yaw_range_deg': Range(0.0, 180.0, 'deg', 'head yaw range of the room poses'),
+    'room_default_pose_fraction': Range(0.0, 1.0, '', 'renders at the default pose'),
+    'room_size_jitter': Range(0.0, 0.5, '', 'relative room size jitter'),
+    'room_position_jitter_m': Range(0.0, 3.0, 'm', 'head position jitter'),
+}
 
 
 @dataclass(frozen=True)
@@ -156,50 +179,17 @@ class TrainingRecipe:
 
     def __post_init__(self) -> None:
         """Validate the values."""
-        if not 8000 <= self.sample_rate_hz <= 192000:
-            raise ParameterError(
-                f'sample_rate_hz must be between 8000 and 192000 Hz, got {self.sample_rate_hz}')
-        if not 1.0 <= self.angle_step_deg <= 90.0 or 180.0 % self.angle_step_deg:
+        check_ranges(self, RECIPE_RANGES)
+        if 180.0 % self.angle_step_deg:
             raise ParameterError('angle_step_deg must divide 180 and be between 1 and 90 deg, '
                                  f'got {self.angle_step_deg}')
-        for name in ('bursts_per_angle', 'utterances_per_angle', 'off_grid_per_condition',
-                     'off_grid_frontal_per_condition'):
-            if not 0 <= getattr(self, name) <= 1000:
-                raise ParameterError(f'{name} must be between 0 and 1000, got '
-                                     f'{getattr(self, name)}')
         if self.bursts_per_angle + self.utterances_per_angle == 0:
             raise ParameterError('need at least one burst or utterance per angle')
-        if not 1 <= self.epochs <= 10000:
-            raise ParameterError(f'epochs must be between 1 and 10000, got {self.epochs}')
-        if not 0.0 <= self.mlp_weight_decay <= 0.1:
-            raise ParameterError(f'mlp_weight_decay must be between 0 and 0.1, got '
-                                 f'{self.mlp_weight_decay}')
-        if not (self.regression_span_deg == 0.0 or 10.0 <= self.regression_span_deg <= 90.0):
+        if not (self.regression_span_deg == 0.0 or self.regression_span_deg >= 10.0):
             raise ParameterError(f'regression_span_deg must be 0 or between 10 and 90 deg, '
                                  f'got {self.regression_span_deg}')
-        if not 1 <= self.regression_heads <= 20:
-            raise ParameterError(f'regression_heads must be between 1 and 20, got '
-                                 f'{self.regression_heads}')
-        if not 1 <= self.regression_epochs <= 10000:
-            raise ParameterError(f'regression_epochs must be between 1 and 10000, got '
-                                 f'{self.regression_epochs}')
         if not self.conditions:
             raise ParameterError('need at least one training condition')
-        if not 1 <= self.room_poses_per_angle <= 20:
-            raise ParameterError(f'room_poses_per_angle must be between 1 and 20, got '
-                                 f'{self.room_poses_per_angle}')
-        if not 0.0 <= self.room_yaw_range_deg <= 180.0:
-            raise ParameterError(f'room_yaw_range_deg must be between 0 and 180 deg, got '
-                                 f'{self.room_yaw_range_deg}')
-        if not 0.0 <= self.room_default_pose_fraction <= 1.0:
-            raise ParameterError(f'room_default_pose_fraction must be between 0 and 1, got '
-                                 f'{self.room_default_pose_fraction}')
-        if not 0.0 <= self.room_size_jitter <= 0.5:
-            raise ParameterError(f'room_size_jitter must be between 0 and 0.5, got '
-                                 f'{self.room_size_jitter}')
-        if not 0.0 <= self.room_position_jitter_m <= 3.0:
-            raise ParameterError(f'room_position_jitter_m must be between 0 and 3 m, got '
-                                 f'{self.room_position_jitter_m}')
 
     @property
     def randomizes_room_pose(self) -> bool:

@@ -21,10 +21,21 @@ import threading
 
 from binaural_ssl.errors import ModelError, ParameterError
 from binaural_ssl.model_files import pocketsphinx_model_dir
+from binaural_ssl.ranges import check_ranges, Range
 from binaural_ssl.speech.engines.base import (engine_pcm, ENGINE_SAMPLE_RATE_HZ, Hypothesis,
                                               PathScore, RecognizerEngine)
 import numpy as np
 import numpy.typing as npt
+
+
+MODES = ('lm', 'jsgf', 'words')
+# PocketSphinxConfig's bounds (``binaural_ssl.ranges``).
+RANGES = {
+    'nbest': Range(1, 100, '', 'hypotheses returned'),
+    'maxhmmpf': Range(100, 100000, '', 'active HMMs per frame'),
+    'maxwpf': Range(1, 1000, '', 'words per frame'),
+    'pl_window': Range(0, 20, '', 'phone lookahead window'),
+}
 
 
 @dataclass(frozen=True)
@@ -55,16 +66,9 @@ class PocketSphinxConfig:
 
     def __post_init__(self) -> None:
         """Validate the values."""
-        if self.mode not in ('lm', 'jsgf', 'words'):
+        if self.mode not in MODES:
             raise ParameterError(f"mode must be one of 'lm', 'jsgf', 'words', got {self.mode!r}")
-        if not 1 <= self.nbest <= 100:
-            raise ParameterError(f'nbest must be between 1 and 100, got {self.nbest}')
-        if not 100 <= self.maxhmmpf <= 100000:
-            raise ParameterError(f'maxhmmpf must be between 100 and 100000, got {self.maxhmmpf}')
-        if not 1 <= self.maxwpf <= 1000:
-            raise ParameterError(f'maxwpf must be between 1 and 1000, got {self.maxwpf}')
-        if not 0 <= self.pl_window <= 20:
-            raise ParameterError(f'pl_window must be between 0 and 20, got {self.pl_window}')
+        check_ranges(self, RANGES)
 
 
 def run_utterance(decoder, pcm: npt.NDArray[np.int16]) -> None:

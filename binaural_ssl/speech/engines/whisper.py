@@ -36,6 +36,7 @@ import threading
 from binaural_ssl.domain import normalize_sentence
 from binaural_ssl.errors import AudioFormatError, ModelError, ParameterError
 from binaural_ssl.model_files import whisper_model_dir
+from binaural_ssl.ranges import check_ranges, Range
 from binaural_ssl.speech.engines.base import (engine_pcm, ENGINE_SAMPLE_RATE_HZ, Hypothesis,
                                               RecognizerEngine)
 import numpy as np
@@ -55,6 +56,15 @@ MAX_TEXT_TOKENS = 448
 MODEL_FILES = ('model.bin', 'config.json', 'tokenizer.json')
 # Non-speech tags Whisper writes for noise or music: "[Music]", "(upbeat music)", "*cough*".
 _TAG_RE = re.compile(r'\[[^\]]*\]|\([^)]*\)|\*[^*]*\*')
+
+
+# WhisperConfig's bounds (``binaural_ssl.ranges``; nbest is also at most beam_size).
+RANGES = {
+    'beam_size': Range(1, 64, '', 'beam width of the search'),
+    'nbest': Range(1, 64, '', 'hypotheses returned'),
+    'threads': Range(1, 64, '', 'CPU threads of the model'),
+    'window_s': Range(1.0, MAX_UTTERANCE_S, 's', 'shortest input window of the encoder'),
+}
 
 
 @dataclass(frozen=True)
@@ -93,16 +103,10 @@ class WhisperConfig:
 
     def __post_init__(self) -> None:
         """Validate the values."""
-        if not 1 <= self.beam_size <= 64:
-            raise ParameterError(f'beam_size must be between 1 and 64, got {self.beam_size}')
-        if not 1 <= self.nbest <= self.beam_size:
+        check_ranges(self, RANGES)
+        if self.nbest > self.beam_size:
             raise ParameterError(f'nbest must be between 1 and beam_size ({self.beam_size}), '
                                  f'got {self.nbest}')
-        if not 1 <= self.threads <= 64:
-            raise ParameterError(f'threads must be between 1 and 64, got {self.threads}')
-        if not 1.0 <= self.window_s <= MAX_UTTERANCE_S:
-            raise ParameterError(f'window_s must be between 1 and {MAX_UTTERANCE_S:g} s, got '
-                                 f'{self.window_s}')
 
     def window_frames(self, duration_s: float) -> int:
         """Return the encoder window in 10 ms frames for an utterance of ``duration_s``."""
