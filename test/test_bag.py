@@ -338,7 +338,8 @@ def test_foreign_types_info_works_play_refuses(capsys, bad_bags):
     (['--rate', '0'], '--rate must be between 0.01 and 100'),
     (['--rate', '1000'], '--rate must be between 0.01 and 100'),
     (['--topics', '/not/there'], '/not/there not in bag'),
-    (['--wait-for-subscribers', '-1'], '--wait-for-subscribers must be >= 0'),
+    (['--wait-for-subscribers', '-1'], '--wait-for-subscribers must be between 0 and 100'),
+    (['--wait-timeout-s', '-2'], '--wait-timeout-s must be between 0 and 3600 s, got -2'),
     (['--clock-rate-hz', '5000'], '--clock-rate-hz must be between 0 and 1000'),
 ])
 def test_bad_play_options_give_one_line_errors(capsys, bad_bags, argv, message):

@@ -10,8 +10,6 @@
 import argparse
 import json
 
-from binaural_ssl.errors import ParameterError
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the ``record``, ``play`` and ``info`` sub-commands."""
@@ -56,17 +54,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _play(args) -> int:
     """Run the rclpy player in this process."""
-    from binaural_ssl.nodes.bag_player import check_playable, run
-    if not 0.01 <= args.rate <= 100.0:
-        raise ParameterError(f'--rate must be between 0.01 and 100, got {args.rate:g}')
-    if args.wait_for_subscribers < 0:
-        raise ParameterError(
-            f'--wait-for-subscribers must be >= 0, got {args.wait_for_subscribers}')
-    if not 0.0 <= args.clock_rate_hz <= 1000.0:
-        raise ParameterError(
-            f'--clock-rate-hz must be between 0 and 1000, got {args.clock_rate_hz:g}')
-    if args.wait_timeout_s < 0:
-        raise ParameterError(f'--wait-timeout-s must be >= 0, got {args.wait_timeout_s:g}')
+    from binaural_ssl.nodes.bag_player import check_playable, RANGES, run
+    for name in ('rate', 'wait_for_subscribers', 'clock_rate_hz', 'wait_timeout_s'):
+        RANGES[name].check('--' + name.replace('_', '-'), getattr(args, name))
     check_playable(args.bag, args.topics)  # a bad bag fails here, before rclpy starts
     from rclpy.parameter import Parameter
     params = [

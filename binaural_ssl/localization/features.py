@@ -8,14 +8,18 @@ filterbank, number of neurons, LSO range); it is stored in every model file.
 from dataclasses import asdict, dataclass, field
 import math
 
-from binaural_ssl.audio import validate_stereo
+from binaural_ssl.audio import SAMPLE_RATE, validate_stereo
 from binaural_ssl.errors import ParameterError
 from binaural_ssl.localization.filterbank import FilterbankConfig, GammatoneFilterbank
 from binaural_ssl.localization.lso import DEFAULT_LSO_RANGE_DB, lso_counts
 from binaural_ssl.localization.mso import mso_counts, mso_valid_pairs, n_delay_neurons
 from binaural_ssl.localization.spikes import pair_spikes, phase_locked_spikes, Spikes
+from binaural_ssl.ranges import Range
 import numpy as np
 import numpy.typing as npt
+
+LSO_RANGE = Range(3.0, 60.0, 'dB', 'ILD range the LSO neurons span')
+MAX_ITD = Range(1e-4, 3e-3, 's', 'largest ITD of the MSO delay line (None: the head width)')
 
 
 @dataclass(frozen=True)
@@ -54,23 +58,18 @@ class FeatureSpec:
 
     def __post_init__(self) -> None:
         """Validate the values against each other."""
-        if not 8000 <= self.sample_rate_hz <= 192000:
-            raise ParameterError(
-                f'sample_rate_hz must be between 8000 and 192000 Hz, got {self.sample_rate_hz}')
+        SAMPLE_RATE.check('sample_rate_hz', self.sample_rate_hz)
         if self.filterbank.high_hz >= self.sample_rate_hz / 2:
             raise ParameterError(
                 f'filterbank high_hz must be below {self.sample_rate_hz / 2:g} Hz (Nyquist), '
                 f'got {self.filterbank.high_hz}')
-        if not 3.0 <= self.lso_range_db <= 60.0:
-            raise ParameterError(
-                f'lso_range_db must be between 3 and 60 dB, got {self.lso_range_db}')
+        LSO_RANGE.check('lso_range_db', self.lso_range_db)
         n_delay_neurons(self.interaural_distance_m, sample_rate_hz=self.sample_rate_hz)
         if self.spike_weighting not in ('count', 'energy'):
             raise ParameterError(
                 f"spike_weighting must be 'count' or 'energy', got {self.spike_weighting!r}")
-        if self.max_itd_s is not None and not 1e-4 <= self.max_itd_s <= 3e-3:
-            raise ParameterError(
-                f'max_itd_s must be between 0.0001 and 0.003 s, got {self.max_itd_s}')
+        if self.max_itd_s is not None:
+            MAX_ITD.check('max_itd_s', self.max_itd_s)
 
     @property
     def n_neurons(self) -> int:

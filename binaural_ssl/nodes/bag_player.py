@@ -24,9 +24,10 @@ import time
 from binaural_ssl.bag.read import check_types, open_bag, read_raw
 from binaural_ssl.bag.topics import CLOCK_TOPIC, jazzy_typestore
 from binaural_ssl.errors import AuditionError, DataFormatError, ParameterError
+from binaural_ssl.nodes.parameters import descriptor
+from binaural_ssl.ranges import Range
 import numpy as np
-from rcl_interfaces.msg import (
-    FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult)
+from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.duration import Duration
 from rclpy.exceptions import ParameterUninitializedException
@@ -42,6 +43,17 @@ CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
 # With qos='reliable', every topic is offered RELIABLE (both best-effort and reliable
 # subscribers match) with at least this depth, so a briefly slow subscriber loses nothing.
 MIN_RELIABLE_DEPTH = 100
+# The player's numeric parameters (``binaural_ssl.ranges``; ``binaural-ssl bag play`` checks
+# its options against them too).
+RANGES = {
+    'rate': Range(0.01, 100.0, '', 'playback speed factor'),
+    'clock_rate_hz': Range(0.0, 1000.0, 'Hz', '/clock rate between messages (0: only at '
+                           'message times)'),
+    'wait_for_subscribers': Range(0, 100, '', 'before playing, wait until each wait topic has '
+                                  'this many subscribers'),
+    'wait_timeout_s': Range(0.0, 3600.0, 's', 'give up waiting for subscribers after this '
+                            'long (0: wait forever)'),
+}
 POLL_S = 0.01
 # At the end, wait this long for reliable subscribers to acknowledge the last messages, so
 # that exiting does not destroy data still in flight.
@@ -208,38 +220,31 @@ class BagPlayer(Node):
 
     def _declare(self) -> None:
         """Declare every parameter with its description and range."""
-        def desc(text, **kw):
-            return ParameterDescriptor(description=text, **kw)
-        self.declare_parameter('bag', '', desc('bag directory (or .mcap/.db3) to play',
-                                               read_only=True))
-        self.declare_parameter('rate', 1.0, desc(
-            'playback speed factor', read_only=True, floating_point_range=[
-                FloatingPointRange(from_value=0.01, to_value=100.0)]))
-        self.declare_parameter('loop', False, desc('start again at the end', read_only=True))
-        self.declare_parameter('topics', Parameter.Type.STRING_ARRAY, desc(
-            'topics to play (unset or empty: all)', read_only=True))
-        self.declare_parameter('paused', False, desc(
-            'hold playback (runtime: set false to start a paused player)'))
-        self.declare_parameter('publish_clock', True, desc(
-            'publish /clock with the bag time', read_only=True))
-        self.declare_parameter('clock_rate_hz', 100.0, desc(
-            '/clock rate between messages (0: only at message times)', read_only=True,
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1000.0)]))
-        self.declare_parameter('wait_for_subscribers', 0, desc(
-            'before playing, wait until each wait topic has this many subscribers',
-            read_only=True, integer_range=[IntegerRange(from_value=0, to_value=100)]))
-        self.declare_parameter('wait_topics', Parameter.Type.STRING_ARRAY, desc(
-            'topics that wait_for_subscribers applies to (unset: all played topics)',
-            read_only=True))
-        self.declare_parameter('wait_timeout_s', 0.0, desc(
-            'give up waiting for subscribers after this long (0: wait forever)', read_only=True,
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=3600.0)]))
-        self.declare_parameter('qos', 'reliable', desc(
-            "'reliable': offer RELIABLE on every topic (matches any subscriber); "
-            "'recorded': offer exactly the QoS recorded in the bag", read_only=True))
-        self.declare_parameter('publish_mode', 'raw', desc(
-            "'raw': publish the recorded CDR bytes; 'convert': deserialize then publish",
-            read_only=True))
+        self.declare_parameter('bag', '', descriptor(
+            description='bag directory (or .mcap/.db3) to play', read_only=True))
+        self.declare_parameter('rate', 1.0, descriptor(RANGES['rate'], read_only=True))
+        self.declare_parameter('loop', False, descriptor(
+            description='start again at the end', read_only=True))
+        self.declare_parameter('topics', Parameter.Type.STRING_ARRAY, descriptor(
+            description='topics to play (unset or empty: all)', read_only=True))
+        self.declare_parameter('paused', False, descriptor(
+            description='hold playback (runtime: set false to start a paused player)'))
+        self.declare_parameter('publish_clock', True, descriptor(
+            description='publish /clock with the bag time', read_only=True))
+        for name, default in (('clock_rate_hz', 100.0), ('wait_for_subscribers', 0)):
+            self.declare_parameter(name, default, descriptor(RANGES[name], read_only=True))
+        self.declare_parameter('wait_topics', Parameter.Type.STRING_ARRAY, descriptor(
+            description='topics that wait_for_subscribers applies to (unset: all played '
+                        'topics)', read_only=True))
+        self.declare_parameter('wait_timeout_s', 0.0, descriptor(
+            RANGES['wait_timeout_s'], read_only=True))
+        self.declare_parameter('qos', 'reliable', descriptor(
+            description="'reliable': offer RELIABLE on every topic (matches any subscriber); "
+                        "'recorded': offer exactly the QoS recorded in the bag", read_only=True,
+            choices=('reliable', 'recorded')))
+        self.declare_parameter('publish_mode', 'raw', descriptor(
+            description="'raw': publish the recorded CDR bytes; 'convert': deserialize then "
+                        'publish', read_only=True, choices=('raw', 'convert')))
         for name, allowed in (('qos', ('reliable', 'recorded')),
                               ('publish_mode', ('raw', 'convert'))):
             value = self.get_parameter(name).value
