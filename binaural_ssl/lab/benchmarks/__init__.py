@@ -5,6 +5,26 @@ Benchmark scripts that print figures (not timed tests): ``binaural-ssl benchmark
   simulated audio in three conditions (accuracy, errors, front/back confusion, compute cost).
 - ``asr_table``: the paper's Table I on our own material (speech recognition).
 - ``node_latency``: latency and CPU of the ROS 2 nodes.
+- ``activity_gate``: the SSL activity gate's threshold (speech and fan-noise windows published).
 
 Each module exposes ``main(argv: list[str] | None) -> int``.
 """
+
+import functools
+import sys
+
+from binaural_ssl.errors import AuditionError
+
+
+def one_line_errors(prog: str):
+    """Wrap a benchmark's ``main``: a user error (``AuditionError``) is one line and exit 1."""
+    def wrap(main):
+        @functools.wraps(main)
+        def run(argv: list[str] | None = None) -> int:
+            try:
+                return main(argv)
+            except AuditionError as exc:
+                print(f'{prog}: error: {exc}', file=sys.stderr)
+                return 1
+        return run
+    return wrap

@@ -23,7 +23,7 @@ import math
 import sys
 
 from binaural_ssl.angles import angular_difference_deg
-from binaural_ssl.errors import AuditionError
+from binaural_ssl.lab.benchmarks import one_line_errors
 from binaural_ssl.lab.experiments.common import Condition, CONDITIONS, Progress
 import numpy as np
 
@@ -142,17 +142,10 @@ def gate_figures(speech, pause, threshold_db: float, rng: np.random.Generator) -
             'pause': _rate(noise, rng)}
 
 
+@one_line_errors('benchmark gate')
 def main(argv: list[str] | None = None) -> int:
     """Print the gate table; return 0 (1 on a user error)."""
     args = _parser().parse_args(argv)
-    try:
-        return _main(args)
-    except AuditionError as exc:
-        print(f'benchmark gate: error: {exc}', file=sys.stderr)
-        return 1
-
-
-def _main(args: argparse.Namespace) -> int:
     from binaural_ssl.localization.localizer import localize_array, LocalizerConfig
     from binaural_ssl.localization.model import load_model
 

@@ -41,7 +41,8 @@ import sys
 import time
 
 from binaural_ssl.domain import CONFIG_DIR, default_domain_path, load_domain
-from binaural_ssl.errors import AuditionError, DataFormatError
+from binaural_ssl.errors import DataFormatError
+from binaural_ssl.lab.benchmarks import one_line_errors
 from binaural_ssl.speech.calibration import (calibrate, calibrate_to_targets,
                                              calibrate_with_margin, calibrated, CALIBRATION,
                                              default_mode, evidence_rates, GAP_RULE,
@@ -443,17 +444,10 @@ def _run(items, domain, denoise, jobs):
         return pool.map(_run_item, items, chunksize=2)
 
 
+@one_line_errors('benchmark asr')
 def main(argv: list[str] | None = None) -> int:
     """Print the Table I analog; return 0 (1 on a user error)."""
     args = _parser().parse_args(argv)
-    try:
-        return _main(args)
-    except AuditionError as exc:
-        print(f'benchmark asr: error: {exc}', file=sys.stderr)
-        return 1
-
-
-def _main(args: argparse.Namespace) -> int:
     from binaural_ssl.domain import parse_domain
     from binaural_ssl.lab.sim import tts
 
@@ -810,6 +804,14 @@ def room_main(args: argparse.Namespace) -> int:
           f'{args.repeats} rendering(s) per utterance; eval: shipped eval utterances + '
           f'the first {n_ood} out-of-domain sentences (flite_rms); calibration: shipped train '
           f'utterances + the other out-of-domain sentences (flite_awb)', flush=True)
+    free_records = []    # read first: a bad file fails before minutes of rendering
+    if args.pool_free:
+        try:
+            free = json.loads(Path(args.pool_free).read_text(encoding='utf-8'))
+            free_records = free_as_room_records(free['calibration'], engine=args.engine)
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise DataFormatError(f'{args.pool_free}: not a benchmark asr --json file '
+                                  f'({exc})') from None
     t0 = time.time()
     # One decode pass with every piece of evidence; the decision rules are applied after
     # (gaps re-scored from segment_gaps by each mode's rule; the stored verification_gap stays
@@ -830,14 +832,7 @@ def room_main(args: argparse.Namespace) -> int:
                                              ood_voice='flite_awb'),
                                pipeline=pipeline, seed=args.seed + 500, repeats=args.repeats,
                                **options)
-    pooled = list(calibration)
-    if args.pool_free:
-        try:
-            free = json.loads(Path(args.pool_free).read_text(encoding='utf-8'))
-            pooled += free_as_room_records(free['calibration'], engine=args.engine)
-        except (OSError, ValueError, KeyError, TypeError) as exc:
-            raise DataFormatError(f'{args.pool_free}: not a benchmark asr --json file '
-                                  f'({exc})') from None
+    pooled = calibration + free_records
     # The room calibration fits distance and gap only (``room_calibrate``): no margin test.
     for label, combine in (('pure DOCKS (10-best + phone loop)', False),
                            ('DOCKS + Sp-HMM + FSG (grammar sentence as hypothesis)', True)):
