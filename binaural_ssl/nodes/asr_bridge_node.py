@@ -370,43 +370,7 @@ class AsrBridgeNode(Node):
                  pipeline_factory: Callable | None = None, **kwargs):
         self._startup = StartupTimer()
         super().__init__('asr_bridge_node', **kwargs)
-        self.declare_parameters('', [
-            ('sample_rate_hz', ASR_RATE_HZ, descriptor(
-                SAMPLE_RATE, 'rate of /audio/stereo (Hz); resampled to 16 kHz for the ASR',
-                read_only=True)),
-            ('domain_path', '', descriptor(
-                description='domain sentences file; empty = config/domain_sentences.txt',
-                read_only=True)),
-            ('channel', 'louder', descriptor(
-                description='ear selection: ' + ' | '.join(POLICIES), read_only=True,
-                choices=POLICIES)),
-            ('engine', DEFAULT_ENGINE, descriptor(
-                description='domain-independent recognizer: whisper (Whisper tiny.en, pure '
-                            'DOCKS) | pocketsphinx (general en-US LM + grammar hypothesis); '
-                            'NaN thresholds take its calibrated defaults', read_only=True,
-                choices=tuple(sorted(ENGINES)))),
-            ('nbest', 10, descriptor(DOCKS_RANGES['nbest'], read_only=True)),
-            ('queue_size', 4, descriptor(NODE_RANGES['queue_size'], read_only=True)),
-            ('worker', 'process', descriptor(
-                description='where recognition runs: process (default: never starves the '
-                            'audio callback) | thread', read_only=True,
-                choices=('process', 'thread'))),
-            ('reject_threshold', math.nan, descriptor(
-                description=f'{DOCKS_RANGES["reject_threshold"].meaning}, 0..1; NaN = the '
-                            'calibrated default', read_only=True)),
-            ('min_gap', math.nan, descriptor(
-                description='smallest accepted verification score of the worst word against '
-                            'the phone loop (default mode: its gap minus the median of the '
-                            "utterance's other words, x sqrt(frames); pure DOCKS: nat per "
-                            'frame); NaN = the calibrated default', read_only=True)),
-            ('min_margin', math.nan, descriptor(
-                description="smallest accepted N-best margin: the chosen sentence's fit "
-                            'to the audio minus that of the best reading outside the domain '
-                            "(pocketsphinx: the grammar path's acoustic score per sqrt(frame); "
-                            'whisper: its log probability per token); NaN = the calibrated '
-                            'default', read_only=True)),
-            ('azimuth_max_age_s', 3.0, descriptor(NODE_RANGES['azimuth_max_age_s'])),
-        ])
+        self._declare_parameters()
         value = self.get_parameter
         self.sample_rate_hz = validate_sample_rate(value('sample_rate_hz').value)
         self.channel = value('channel').value
@@ -477,6 +441,45 @@ class AsrBridgeNode(Node):
         # KeyboardInterrupt only between waits.
         self._watch = self.create_timer(0.2, self._check_recognizer,
                                         clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _declare_parameters(self) -> None:
+        self.declare_parameters('', [
+            ('sample_rate_hz', ASR_RATE_HZ, descriptor(
+                SAMPLE_RATE, 'rate of /audio/stereo (Hz); resampled to 16 kHz for the ASR',
+                read_only=True)),
+            ('domain_path', '', descriptor(
+                description='domain sentences file; empty = config/domain_sentences.txt',
+                read_only=True)),
+            ('channel', 'louder', descriptor(
+                description='ear selection: ' + ' | '.join(POLICIES), read_only=True,
+                choices=POLICIES)),
+            ('engine', DEFAULT_ENGINE, descriptor(
+                description='domain-independent recognizer: whisper (Whisper tiny.en, pure '
+                            'DOCKS) | pocketsphinx (general en-US LM + grammar hypothesis); '
+                            'NaN thresholds take its calibrated defaults', read_only=True,
+                choices=tuple(sorted(ENGINES)))),
+            ('nbest', 10, descriptor(DOCKS_RANGES['nbest'], read_only=True)),
+            ('queue_size', 4, descriptor(NODE_RANGES['queue_size'], read_only=True)),
+            ('worker', 'process', descriptor(
+                description='where recognition runs: process (default: never starves the '
+                            'audio callback) | thread', read_only=True,
+                choices=('process', 'thread'))),
+            ('reject_threshold', math.nan, descriptor(
+                description=f'{DOCKS_RANGES["reject_threshold"].meaning}, 0..1; NaN = the '
+                            'calibrated default', read_only=True)),
+            ('min_gap', math.nan, descriptor(
+                description='smallest accepted verification score of the worst word against '
+                            'the phone loop (default mode: its gap minus the median of the '
+                            "utterance's other words, x sqrt(frames); pure DOCKS: nat per "
+                            'frame); NaN = the calibrated default', read_only=True)),
+            ('min_margin', math.nan, descriptor(
+                description="smallest accepted N-best margin: the chosen sentence's fit "
+                            'to the audio minus that of the best reading outside the domain '
+                            "(pocketsphinx: the grammar path's acoustic score per sqrt(frame); "
+                            'whisper: its log probability per token); NaN = the calibrated '
+                            'default', read_only=True)),
+            ('azimuth_max_age_s', 3.0, descriptor(NODE_RANGES['azimuth_max_age_s'])),
+        ])
 
     def _check_recognizer(self) -> None:
         if self._recognizer.startup_error is not None:

@@ -444,6 +444,95 @@ def _run(items, domain, denoise, jobs):
         return pool.map(_run_item, items, chunksize=2)
 
 
+def _print_rejection(records_calib: list[dict], records: list[dict]) -> None:
+    """Print each system's rejection: calibrated on the train voices, measured on eval."""
+    for system, key, engine in (('DOCKS 10-best + phones', 'docks10p', 'pocketsphinx'),
+                                ('DOCKS 10-best + Sp-FSG', 'docks_fsg', 'pocketsphinx'),
+                                ('Wh + DOCKS 10-best', 'wh_docks10', 'whisper'),
+                                ('Wh + DOCKS 10-best + phones', 'wh_docks10p', 'whisper'),
+                                ('Wh + DOCKS 10-best + Sp-FSG', 'wh_docks_fsg', 'whisper')):
+        combine = key in GRAMMAR_KEYS
+        default_d, default_g, default_m = astuple(calibrated(engine, combine, GAP_RULE[combine]))
+        print(f'\nRejection ({system}; both conditions pooled; FRR(ok) counts only in-domain '
+              'utterances matched correctly)')
+        evidence = rendering_evidence(records_calib, key)
+        settings = [('phoneme distance only', (*calibrate(evidence, use_gap=False), None)),
+                    ('distance + verification gap', (*calibrate(evidence), None))]
+        if key == 'docks_fsg':
+            settings.append(('distance + gap + N-best margin', calibrate_with_margin(
+                evidence, rendering_margins(records_calib))))
+        for label, (max_d, min_g, min_m) in settings:
+            gap_text = ('' if min_g is None else ', min gap none (every gap passes)'
+                        if min_g <= -1e6 else f', min gap {min_g:.2f}')
+            margin_text = '' if min_m is None else f', min margin {min_m:.2f}'
+            _print_setting(f'{label}: calibrated max distance {max_d:.4f}{gap_text}'
+                           f'{margin_text}', lambda rs: rejection_rates(
+                               rs, max_d, min_g, key, min_margin=min_m),
+                           records_calib, records)
+        if key == 'wh_docks10p':
+            _print_whisper_margin_rejection(records_calib, records, (default_d, default_m))
+            continue
+        if default_m is not None and key not in MARGIN_KEYS:
+            # Whisper's margin is recorded for the default system's sentence only.
+            print(f'package defaults of {engine}: not measured for this system (its N-best '
+                  'margin is recorded for "Wh + DOCKS 10-best + phones" only)')
+            continue
+        far_d, frr_d, frr_ok_d = rejection_rates(records, default_d, default_g, key,
+                                                 min_margin=default_m)
+        gap_text = '' if default_g is None else f', min gap {default_g:.2f}'
+        margin_text = '' if default_m is None else f', min margin {default_m:.2f}'
+        print(f'package defaults of {engine} (max distance {default_d:.4f}{gap_text}'
+              f'{margin_text}) on eval voices: FAR {far_d:.1f} %, FRR {frr_d:.1f} %, FRR(ok) '
+              f'{frr_ok_d:.1f} %')
+        _print_rates_by_condition(records, lambda single: rejection_rates(
+            single, default_d, default_g, key, min_margin=default_m))
+        earlier = [rule for engine_, mode, rule in CALIBRATION
+                   if (engine_, mode) == ('pocketsphinx', True) and rule != GAP_RULE[True]]
+        for rule in earlier if key == 'docks_fsg' else []:
+            max_d, min_g, min_m = astuple(CALIBRATION['pocketsphinx', True, rule])
+            far_d, frr_d, frr_ok_d = rejection_rates(records, max_d, min_g, key, rule,
+                                                     min_margin=min_m)
+            margin_text = '' if min_m is None else f', min margin {min_m:.2f}'
+            print(f'earlier rule (gap_rule={rule!r}, max distance {max_d:.4f}, min gap '
+                  f'{min_g:.2f}{margin_text}) on eval voices: FAR {far_d:.1f} %, FRR '
+                  f'{frr_d:.1f} %, FRR(ok) {frr_ok_d:.1f} %')
+
+
+def _print_speed(records: list[dict], domain: list[str]) -> None:
+    """Print the chains' real-time factors, DOCKS's match time and the SER per voice."""
+    cpu = sum(r['binaural']['chain_cpu_s'] for r in records)
+    dur = sum(r['binaural']['audio_s'] for r in records)
+    cpu_c = sum(r['clean']['chain_cpu_s'] for r in records)
+    dur_c = sum(r['clean']['audio_s'] for r in records)
+    print('\nSpeed')
+    print(f'chain RTF (binaural: detector + ear + denoise + pocketsphinx 10-best + DOCKS), '
+          f'CPU time on one core / audio: {cpu / max(dur, 1e-9):.3f}')
+    print(f'chain RTF (clean: denoise + pocketsphinx 10-best + DOCKS): '
+          f'{cpu_c / max(dur_c, 1e-9):.3f}')
+    for condition, seconds in (('binaural', dur), ('clean', dur_c)):
+        whisper = sum(r[condition]['wh_chain_cpu_s'] for r in records)
+        loop = sum(r[condition]['verify_cpu_s'] + r[condition]['wh_margin_cpu_s']
+                   for r in records)
+        print(f'chain RTF with Whisper tiny.en ({condition}: front end + Whisper 10-best + '
+              f'DOCKS): {whisper / max(seconds, 1e-9):.3f}; with the phone loop and grammar '
+              f'decode and the N-best margin (the default chain): '
+              f'{(whisper + loop) / max(seconds, 1e-9):.3f}')
+    print(f'DOCKS match of a 10-best list against 1000 sentences: '
+          f'{_match_time_ms(domain):.2f} ms (median of 50)')
+    for row, key in (('DOCKS 10-best', 'docks10'), ('DOCKS 10-best + phones', 'docks10p'),
+                     ('Sp + FSG', 'fsg'), ('Wh + DOCKS 10-best', 'wh_docks10'),
+                     ('Wh + DOCKS 10-best + phones', 'wh_docks10p')):
+        per_voice = {}
+        for r in records:
+            if r['in_domain']:
+                v = per_voice.setdefault(r['voice'], [0, 0, 0])
+                v[0] += 1
+                v[1] += r['clean'][key] != r['text']
+                v[2] += r['binaural'][key] != r['text']
+        print(f'\n{row} SER per eval voice (clean / binaural, %): ' + ', '.join(
+            f'{v}: {100 * c / n:.0f} / {100 * b / n:.0f}' for v, (n, c, b) in per_voice.items()))
+
+
 @one_line_errors('benchmark asr')
 def main(argv: list[str] | None = None) -> int:
     """Print the Table I analog; return 0 (1 on a user error)."""
@@ -506,88 +595,8 @@ def main(argv: list[str] | None = None) -> int:
     missed = sum(not r['binaural']['detected'] for r in records)
     print(f'binaural utterances not detected: {missed} of {len(records)}')
 
-    for system, key, engine in (('DOCKS 10-best + phones', 'docks10p', 'pocketsphinx'),
-                                ('DOCKS 10-best + Sp-FSG', 'docks_fsg', 'pocketsphinx'),
-                                ('Wh + DOCKS 10-best', 'wh_docks10', 'whisper'),
-                                ('Wh + DOCKS 10-best + phones', 'wh_docks10p', 'whisper'),
-                                ('Wh + DOCKS 10-best + Sp-FSG', 'wh_docks_fsg', 'whisper')):
-        combine = key in GRAMMAR_KEYS
-        default_d, default_g, default_m = astuple(calibrated(engine, combine, GAP_RULE[combine]))
-        print(f'\nRejection ({system}; both conditions pooled; FRR(ok) counts only in-domain '
-              'utterances matched correctly)')
-        evidence = rendering_evidence(records_calib, key)
-        settings = [('phoneme distance only', (*calibrate(evidence, use_gap=False), None)),
-                    ('distance + verification gap', (*calibrate(evidence), None))]
-        if key == 'docks_fsg':
-            settings.append(('distance + gap + N-best margin', calibrate_with_margin(
-                evidence, rendering_margins(records_calib))))
-        for label, (max_d, min_g, min_m) in settings:
-            gap_text = ('' if min_g is None else ', min gap none (every gap passes)'
-                        if min_g <= -1e6 else f', min gap {min_g:.2f}')
-            margin_text = '' if min_m is None else f', min margin {min_m:.2f}'
-            _print_setting(f'{label}: calibrated max distance {max_d:.4f}{gap_text}'
-                           f'{margin_text}', lambda rs: rejection_rates(
-                               rs, max_d, min_g, key, min_margin=min_m),
-                           records_calib, records)
-        if key == 'wh_docks10p':
-            _print_whisper_margin_rejection(records_calib, records, (default_d, default_m))
-            continue
-        if default_m is not None and key not in MARGIN_KEYS:
-            # Whisper's margin is recorded for the default system's sentence only.
-            print(f'package defaults of {engine}: not measured for this system (its N-best '
-                  'margin is recorded for "Wh + DOCKS 10-best + phones" only)')
-            continue
-        far_d, frr_d, frr_ok_d = rejection_rates(records, default_d, default_g, key,
-                                                 min_margin=default_m)
-        gap_text = '' if default_g is None else f', min gap {default_g:.2f}'
-        margin_text = '' if default_m is None else f', min margin {default_m:.2f}'
-        print(f'package defaults of {engine} (max distance {default_d:.4f}{gap_text}'
-              f'{margin_text}) on eval voices: FAR {far_d:.1f} %, FRR {frr_d:.1f} %, FRR(ok) '
-              f'{frr_ok_d:.1f} %')
-        _print_rates_by_condition(records, lambda single: rejection_rates(
-            single, default_d, default_g, key, min_margin=default_m))
-        earlier = [rule for engine_, mode, rule in CALIBRATION
-                   if (engine_, mode) == ('pocketsphinx', True) and rule != GAP_RULE[True]]
-        for rule in earlier if key == 'docks_fsg' else []:
-            max_d, min_g, min_m = astuple(CALIBRATION['pocketsphinx', True, rule])
-            far_d, frr_d, frr_ok_d = rejection_rates(records, max_d, min_g, key, rule,
-                                                     min_margin=min_m)
-            margin_text = '' if min_m is None else f', min margin {min_m:.2f}'
-            print(f'earlier rule (gap_rule={rule!r}, max distance {max_d:.4f}, min gap '
-                  f'{min_g:.2f}{margin_text}) on eval voices: FAR {far_d:.1f} %, FRR '
-                  f'{frr_d:.1f} %, FRR(ok) {frr_ok_d:.1f} %')
-
-    cpu = sum(r['binaural']['chain_cpu_s'] for r in records)
-    dur = sum(r['binaural']['audio_s'] for r in records)
-    cpu_c = sum(r['clean']['chain_cpu_s'] for r in records)
-    dur_c = sum(r['clean']['audio_s'] for r in records)
-    print('\nSpeed')
-    print(f'chain RTF (binaural: detector + ear + denoise + pocketsphinx 10-best + DOCKS), '
-          f'CPU time on one core / audio: {cpu / max(dur, 1e-9):.3f}')
-    print(f'chain RTF (clean: denoise + pocketsphinx 10-best + DOCKS): '
-          f'{cpu_c / max(dur_c, 1e-9):.3f}')
-    for condition, seconds in (('binaural', dur), ('clean', dur_c)):
-        whisper = sum(r[condition]['wh_chain_cpu_s'] for r in records)
-        loop = sum(r[condition]['verify_cpu_s'] + r[condition]['wh_margin_cpu_s']
-                   for r in records)
-        print(f'chain RTF with Whisper tiny.en ({condition}: front end + Whisper 10-best + '
-              f'DOCKS): {whisper / max(seconds, 1e-9):.3f}; with the phone loop and grammar '
-              f'decode and the N-best margin (the default chain): '
-              f'{(whisper + loop) / max(seconds, 1e-9):.3f}')
-    print(f'DOCKS match of a 10-best list against 1000 sentences: '
-          f'{_match_time_ms(domain):.2f} ms (median of 50)')
-    for row, key in (('DOCKS 10-best', 'docks10'), ('DOCKS 10-best + phones', 'docks10p'),
-                     ('Sp + FSG', 'fsg'), ('Wh + DOCKS 10-best', 'wh_docks10'),
-                     ('Wh + DOCKS 10-best + phones', 'wh_docks10p')):
-        per_voice = {}
-        for r in records:
-            if r['in_domain']:
-                v = per_voice.setdefault(r['voice'], [0, 0, 0])
-                v[0] += 1
-                v[1] += r['clean'][key] != r['text']
-                v[2] += r['binaural'][key] != r['text']
-        print(f'\n{row} SER per eval voice (clean / binaural, %): ' + ', '.join(
-            f'{v}: {100 * c / n:.0f} / {100 * b / n:.0f}' for v, (n, c, b) in per_voice.items()))
+    _print_rejection(records_calib, records)
+    _print_speed(records, domain)
     print(f'wall time {elapsed:.0f} s with {args.jobs} job(s)')
     if args.json:
         Path(args.json).write_text(json.dumps({'eval': records, 'calibration': records_calib},
