@@ -340,3 +340,60 @@ def test_a_recognizer_that_cannot_start_ends_the_node_in_one_line(ros):
 def test_circular_mean_wraps():
     """Angles either side of 180 deg average to 180, not 0."""
     assert abs(circular_mean_deg([170.0, -170.0])) == pytest.approx(180.0)
+
+
+def test_a_killed_recognizer_is_restarted_and_every_utterance_gets_one_result(ros):
+    """A child killed mid-queue: one drop names the restart, the rest are recognized."""
+    import os
+    import signal
+
+    node = ros.add(AsrBridgeNode(detector_factory=FakeDetector,
+                                 pipeline_factory=slow_pipeline_factory, context=ros.context,
+                                 parameter_overrides=[Parameter('worker', value='process'),
+                                                      Parameter('queue_size', value=8)]))
+    results = ros.collect(String, '/asr/result')
+    statuses = ros.collect(String, '/asr/status')
+    pub = publisher(ros, Int16MultiArray, '/audio/stereo')
+    for _ in range(5):
+        speak(pub, 0.5)
+    assert wait_until(lambda: len(results) == 1, timeout_s=30.0)
+    os.kill(node._recognizer._worker.process.pid, signal.SIGKILL)
+    assert wait_until(lambda: len(results) == 5, timeout_s=60.0)
+    rows = [json.loads(m.data) for m in results]
+    assert [r['status'] for r in rows].count('accepted') == 4
+    (lost,) = [r for r in rows if r['status'] == 'dropped']
+    assert lost['reason'].startswith('dropped: recognizer restarted')
+    assert [r['start_s'] for r in rows] == sorted(r['start_s'] for r in rows)
+    assert node._recognizer.restarts == 1
+    assert wait_until(lambda: statuses and json.loads(statuses[-1].data)['recognizer']
+                      == 'running', timeout_s=10.0)
+    assert 'restarting' in [json.loads(m.data)['recognizer'] for m in statuses]
+    speak(pub, 0.5)                          # recovered: new utterances are recognized
+    assert wait_until(lambda: len(results) == 6, timeout_s=30.0)
+    assert json.loads(results[-1].data)['status'] == 'accepted'
+
+
+def test_stopping_with_a_dead_recognizer_ends_at_once_and_answers_every_utterance(ros):
+    """The child killed with utterances waiting: destroy_node returns within 2 s, none lost."""
+    import os
+    import signal
+
+    node = AsrBridgeNode(detector_factory=FakeDetector, pipeline_factory=slow_pipeline_factory,
+                         context=ros.context,
+                         parameter_overrides=[Parameter('worker', value='process')])
+    answered = []
+    node._publish_result = answered.append
+    try:
+        assert wait_until(lambda: node._recognizer.ready, timeout_s=30.0)
+        for k in range(3):
+            assert node._recognizer.submit((np.zeros(160), float(k), k + 0.5, None, None)) is None
+        os.kill(node._recognizer._worker.process.pid, signal.SIGKILL)
+        assert wait_until(lambda: node._recognizer.state == 'restarting', timeout_s=10.0)
+    finally:
+        started = time.monotonic()
+        node.destroy_node()
+        stopped_s = time.monotonic() - started
+    assert stopped_s < 2.0
+    assert sorted(r['start_s'] for r in answered) == [0.0, 1.0, 2.0]
+    assert {r['reason'].split(' (')[0] for r in answered} <= {
+        'dropped: recognizer restarted', 'dropped: the node is shutting down'}

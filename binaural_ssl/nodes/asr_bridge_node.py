@@ -40,8 +40,8 @@ from binaural_ssl.nodes.conversions import msg_to_stereo
 from binaural_ssl.nodes.node_main import spin_node
 from binaural_ssl.nodes.parameters import descriptor
 from binaural_ssl.nodes.startup import log_when_matched, StartupTimer
-from binaural_ssl.nodes.topics import (ASR_RESULT, ASR_SENTENCE, AUDIO, AUDIO_QOS, ESTIMATE_QOS,
-                                       RESULT_QOS, SSL_AZIMUTH)
+from binaural_ssl.nodes.topics import (ASR_RESULT, ASR_SENTENCE, ASR_STATUS, AUDIO, AUDIO_QOS,
+                                       ESTIMATE_QOS, RESULT_QOS, SSL_AZIMUTH, STATUS_QOS)
 from binaural_ssl.ranges import Range
 from binaural_ssl.speech import POLICIES
 from binaural_ssl.speech.docks import RANGES as DOCKS_RANGES
@@ -64,6 +64,12 @@ NODE_RANGES = {
 # Why an utterance was not queued for recognition (the reason of its 'dropped' result).
 QUEUE_FULL = 'recognition queue full ({queue_size} utterances waiting)'
 NOT_RUNNING = 'the recognizer process is not running'
+RESTARTED = 'dropped: recognizer restarted (it died while decoding this utterance)'
+SHUTTING_DOWN = 'dropped: the node is shutting down'
+RESTART_BACKOFF_S = (0.5, 1.0, 2.0, 4.0, 8.0, 15.0, 30.0)
+"""Wait before restarting a dead recognizer, by consecutive failures."""
+SHUTDOWN_TIMEOUT_S = 1.0
+"""How long a stopping node waits for results still being decoded (SIGINT ends it within 2 s)."""
 # Utterances in flight to the recognizer process at most (queue_size's upper bound, plus the one
 # being decoded); the node's own queue_size is enforced by counting.
 MAX_IN_FLIGHT = 101
@@ -147,6 +153,11 @@ class ThreadRecognizer:
     ready = True            # the pipeline was built in the caller's thread
     startup_error = None
 
+    @property
+    def status(self) -> dict:
+        """Return the state, restarts (a thread never restarts) and utterances waiting."""
+        return {'recognizer': 'running', 'restarts': 0, 'pending': self._queue.qsize()}
+
     def submit(self, item: tuple) -> str | None:
         """Queue an utterance; return None, or why it was not queued."""
         try:
@@ -162,9 +173,12 @@ class ThreadRecognizer:
                 return
             self._on_result(recognize_item(self._pipeline, item, channel=self._channel))
 
-    def close(self, timeout_s: float = 30.0) -> None:
-        """Finish the queued utterances and stop."""
-        self._queue.put(None)
+    def close(self, timeout_s: float = SHUTDOWN_TIMEOUT_S) -> None:
+        """Finish the queued utterances (for at most ``timeout_s``) and stop."""
+        try:
+            self._queue.put(None, timeout=timeout_s)
+        except queue.Full:
+            return
         self._thread.join(timeout=timeout_s)
 
 
@@ -253,114 +267,194 @@ def _take_prestarted() -> RecognizerProcess | None:
 
 class ProcessRecognizer:
     """
-    Recognize queued utterances in a child process (the default).
+    Recognize queued utterances in a supervised child process (the default).
 
     The decoder holds Python's GIL for seconds per utterance; in a thread it would starve the
     DDS callback and audio chunks would be lost. In its own process it cannot.
+
+    Supervision: a child that dies is replaced, after a back-off (``RESTART_BACKOFF_S``, reset
+    once a new child has recognized an utterance). Every utterance submitted gets one result:
+    the one the child was decoding when it died gets ``dropped: recognizer restarted`` (it may
+    be what killed it), the others are sent to the new child; utterances heard meanwhile wait
+    for it, up to the queue's size. ``status`` says whether recognition runs.
     """
 
     def __init__(self, factory: Callable, factory_kwargs: dict, *, maxsize: int, channel: str,
                  on_result: Callable, on_error: Callable, startup_timeout_s: float = 120.0,
                  worker: RecognizerProcess | None = None,
-                 on_ready: Callable[[], None] | None = None):
-        worker = worker or RecognizerProcess()
-        self._requests = worker.requests
-        self._results = worker.results
-        self._process = worker.process
+                 on_ready: Callable[[], None] | None = None,
+                 on_status: Callable[[dict], None] | None = None):
+        self._recipe = (factory, factory_kwargs, channel)
         self._on_result = on_result
         self._on_error = on_error
         self._on_ready = on_ready
+        self._on_status = on_status
+        self._startup_timeout_s = startup_timeout_s
         # Waiting utterances plus the one being decoded, as a queue of ``maxsize`` would hold.
         self._max_in_flight = min(maxsize + 1, MAX_IN_FLIGHT)
-        self._in_flight = 0
-        self._count_lock = threading.Lock()
-        self._startup_timeout_s = startup_timeout_s
+        # Submitted and not yet answered, oldest first: the head is the one being decoded.
+        self._pending: deque[tuple] = deque()
+        self._lock = threading.Lock()
+        self._closing = threading.Event()
         self._ready = threading.Event()
-        # Set when the pipeline could not be built; the node ends with it (one line).
+        self.restarts = 0
+        self.state = 'starting'
+        # Set when the first pipeline could not be built; the node ends with it (one line).
         self.startup_error: str | None = None
-        self._requests.put((factory, factory_kwargs, channel))
+        self._worker = worker or RecognizerProcess()
+        self._worker.requests.put(self._recipe)
         # Utterances may be submitted at once: they wait in the queue while the pipeline builds.
-        self._reader = threading.Thread(target=self._read, name='asr_results', daemon=True)
+        self._reader = threading.Thread(target=self._supervise, name='asr_results', daemon=True)
         self._reader.start()
 
     @property
     def ready(self) -> bool:
-        """Return True once the pipeline is built."""
+        """Return True once the first pipeline is built."""
         return self._ready.is_set()
-
-    def _await_ready(self) -> bool:
-        """In the reader thread: wait for the pipeline; record why it failed, if it did."""
-        deadline = time.monotonic() + self._startup_timeout_s
-        while True:
-            try:
-                kind, payload = self._results.get(timeout=0.5)
-                break
-            except queue.Empty:
-                if not self._process.is_alive():
-                    kind, payload = 'error', f'it exited (code {self._process.exitcode})'
-                    break
-                if time.monotonic() > deadline:
-                    self._process.terminate()
-                    self.startup_error = (f'the recognizer did not start within '
-                                          f'{self._startup_timeout_s:.0f} s')
-                    return False
-        if kind != 'ready':
-            self._process.join(timeout=5.0)
-            self.startup_error = f'the recognizer failed to start: {payload}'
-            return False
-        self._ready.set()
-        if self._on_ready is not None:
-            self._on_ready()
-        return True
-
-    def submit(self, item: tuple) -> str | None:
-        """Queue an utterance; return None, or why it was not queued (full, or gone)."""
-        if not self._process.is_alive():
-            return NOT_RUNNING
-        with self._count_lock:
-            if self._in_flight >= self._max_in_flight:
-                return QUEUE_FULL
-            try:
-                self._requests.put_nowait(item)
-            except queue.Full:
-                return QUEUE_FULL
-            self._in_flight += 1
-        return None
 
     @property
     def alive(self) -> bool:
-        """Return True while the recognizer process runs."""
-        return self._process.is_alive()
+        """Return True while a recognizer process runs."""
+        return self._worker.process.is_alive()
 
-    def _read(self) -> None:
-        if not self._await_ready():
-            return
+    @property
+    def status(self) -> dict:
+        """Return the state (starting, running, restarting, failed), restarts, utterances."""
+        with self._lock:
+            return {'recognizer': self.state, 'restarts': self.restarts,
+                    'pending': len(self._pending)}
+
+    def _set_state(self, state: str) -> None:
+        with self._lock:
+            self.state = state
+        if self._on_status is not None:
+            self._on_status(self.status)
+
+    def submit(self, item: tuple) -> str | None:
+        """Queue an utterance; return None, or why it was not queued (full, or gone)."""
+        with self._lock:
+            if self.state == 'failed':
+                return NOT_RUNNING
+            if len(self._pending) >= self._max_in_flight:
+                return QUEUE_FULL
+            if self.state != 'restarting':     # else the next child gets it
+                try:
+                    self._worker.requests.put_nowait(item)
+                except queue.Full:
+                    return QUEUE_FULL
+            self._pending.append(item)
+        return None
+
+    def _await_ready(self) -> str | None:
+        """In the supervisor: wait for the child's pipeline; return why it failed, or None."""
+        deadline = time.monotonic() + self._startup_timeout_s
+        while not self._closing.is_set():
+            try:
+                kind, payload = self._worker.results.get(timeout=0.2)
+            except queue.Empty:
+                if not self._worker.process.is_alive():
+                    return f'it exited (code {self._worker.process.exitcode})'
+                if time.monotonic() > deadline:
+                    self._worker.process.terminate()
+                    return f'it did not start within {self._startup_timeout_s:.0f} s'
+                continue
+            return None if kind == 'ready' else str(payload)
+        return 'the node is shutting down'
+
+    def _serve(self) -> tuple[bool, int]:
+        """Publish results until the child dies or the node closes: (died, results published)."""
+        published = 0
         while True:
             try:
-                kind, payload = self._results.get(timeout=0.5)
+                kind, payload = self._worker.results.get(timeout=0.2)
             except queue.Empty:
-                if not self._process.is_alive():
-                    self._on_error(f'the recognizer process exited '
-                                   f'(code {self._process.exitcode})')
-                    return
+                if not self._worker.process.is_alive():
+                    return not self._closing.is_set(), published
                 continue
             if kind == 'done':
-                return
-            with self._count_lock:
-                self._in_flight -= 1
+                return False, published
+            with self._lock:
+                if self._pending:
+                    self._pending.popleft()
+            published += 1
             self._on_result(payload)
 
-    def close(self, timeout_s: float = 30.0) -> None:
-        """Finish the queued utterances, stop the process."""
+    def _start_child(self) -> str | None:
+        """Build the pipeline in the current child; send it what waits; return why not."""
+        why = self._await_ready()
+        if why is not None:
+            return why
+        first = not self._ready.is_set()
+        self._ready.set()
+        if first and self._on_ready is not None:
+            self._on_ready()
+        with self._lock:
+            if self.state == 'restarting':    # what waited for this child, oldest first
+                for item in self._pending:
+                    self._worker.requests.put(item)
+            self.state = 'running'
+        self._set_state('running')
+        return None
+
+    def _supervise(self) -> None:
+        failures = 0
+        while True:
+            why = self._start_child()
+            if why is not None and not self._ready.is_set():
+                self.startup_error = f'the recognizer failed to start: {why}'
+                self._set_state('failed')
+                return
+            lost = None
+            if why is None:
+                died, published = self._serve()
+                if not died:
+                    return
+                failures = 0 if published else failures
+                why = f'it died (exit code {self._worker.process.exitcode})'
+                with self._lock:
+                    lost = self._pending.popleft() if self._pending else None
+            if self._closing.is_set():
+                return
+            delay_s = RESTART_BACKOFF_S[failures]
+            failures = min(failures + 1, len(RESTART_BACKOFF_S) - 1)
+            with self._lock:
+                self.restarts += 1
+                waiting = len(self._pending)
+            self._set_state('restarting')
+            self._on_error(f'recognizer down: {why}; restart {self.restarts} in {delay_s:g} s, '
+                           f'{waiting} utterance(s) wait for it')
+            if lost is not None:
+                self._on_result(dropped_result(lost[1], lost[2], RESTARTED))
+            # What the dead child never read must not hold this process at its exit.
+            self._worker.requests.cancel_join_thread()
+            if self._closing.wait(delay_s):
+                return
+            self._worker = RecognizerProcess()
+            self._worker.requests.put(self._recipe)
+
+    def close(self, timeout_s: float = SHUTDOWN_TIMEOUT_S) -> None:
+        """
+        Stop within about ``timeout_s``: results still coming are published, the rest dropped.
+
+        Every utterance still pending then gets ``dropped: the node is shutting down``, so that
+        each one submitted has its result.
+        """
+        self._closing.set()
+        worker = self._worker
         try:
-            self._requests.put(None, timeout=5.0)
+            worker.requests.put_nowait(None)
         except (queue.Full, ValueError, OSError):
             pass
-        self._process.join(timeout=timeout_s)
-        if self._process.is_alive():
-            self._process.terminate()
-            self._process.join(timeout=5.0)
-        self._reader.join(timeout=5.0)
+        worker.requests.cancel_join_thread()   # a dead child never drains it: do not wait
+        self._reader.join(timeout=timeout_s)
+        if worker.process.is_alive():
+            worker.process.terminate()
+            worker.process.join(timeout=0.5)
+        self._reader.join(timeout=0.5)        # it ends once it sees the child gone
+        with self._lock:
+            left, self._pending = list(self._pending), deque()
+        for item in left:
+            self._on_result(dropped_result(item[1], item[2], SHUTTING_DOWN))
 
 
 class AsrBridgeNode(Node):
@@ -387,6 +481,9 @@ class AsrBridgeNode(Node):
         # meanwhile waits in the subscription's history (AUDIO_QOS: 50 chunks, ~3 s).
         self._sentence_pub = self.create_publisher(String, ASR_SENTENCE, RESULT_QOS)
         self._result_pub = self.create_publisher(String, ASR_RESULT, RESULT_QOS)
+        self._status_pub = self.create_publisher(String, ASR_STATUS, STATUS_QOS)
+        self.counts = {'chunks': 0, 'dropped_malformed': 0, 'utterances': 0,
+                       'accepted': 0, 'rejected': 0, 'dropped': 0}
         self._audio_sub = self.create_subscription(
             Int16MultiArray, AUDIO, self._on_audio, AUDIO_QOS)
         if self.channel == 'ssl':
@@ -408,7 +505,7 @@ class AsrBridgeNode(Node):
                 pipeline_factory, pipeline_kwargs, maxsize=value('queue_size').value,
                 channel=self.channel, on_result=self._publish_safely,
                 on_error=lambda text: self.get_logger().error(text), worker=prestarted,
-                on_ready=lambda: self._startup.mark('model'))
+                on_ready=lambda: self._startup.mark('model'), on_status=self._publish_status)
         elif worker == 'thread':
             if prestarted is not None:
                 prestarted.discard()
@@ -428,8 +525,6 @@ class AsrBridgeNode(Node):
         self._audio_clock = AudioClock(sample_rate_hz=self.sample_rate_hz, max_gap_s=1.0)
         self._previous_anchor_s = 0.0
         self._azimuths: deque[tuple[float, float]] = deque(maxlen=200)   # (stamp_s, deg)
-        self.counts = {'chunks': 0, 'dropped_malformed': 0, 'utterances': 0,
-                       'accepted': 0, 'rejected': 0, 'dropped': 0}
 
         self.get_logger().info(
             f'recognizing {len(domain)} domain sentences from /audio/stereo at '
@@ -545,8 +640,18 @@ class AsrBridgeNode(Node):
     def _publish_safely(self, result: dict) -> None:
         try:
             self._publish_result(result)
+            self._publish_status(self._recognizer.status)
         except Exception as exc:   # noqa: B902 - the context may be shutting down
             self.get_logger().warning(f'could not publish a result: {exc}')
+
+    def _publish_status(self, status: dict) -> None:
+        """Publish ``/asr/status``: the recognizer's state, restarts and the node's counts."""
+        with self._lock:
+            counts = dict(self.counts)
+        try:
+            self._status_pub.publish(String(data=json.dumps({**status, **counts})))
+        except Exception:   # noqa: B902 - the context may be shutting down
+            pass
 
     def _publish_result(self, result: dict) -> None:
         status = result_status(result)

@@ -25,6 +25,7 @@ HEAD_GOAL = 'head/goal'
 RVIZ_GOAL = 'goal_pose'
 ASR_SENTENCE = 'asr/sentence'
 ASR_RESULT = 'asr/result'
+ASR_STATUS = 'asr/status'
 SCENE_AZIMUTH = 'scene/source_azimuth'
 SCENE_UTTERANCE = 'scene/utterance'
 
