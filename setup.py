@@ -43,6 +43,7 @@ setup(
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/launch_scripts', glob('launch_scripts/*.py')),
         ('share/' + PACKAGE + '/config', glob('config/*.*')),
+        ('share/' + PACKAGE + '/config/scenes', glob('config/scenes/*.*')),
     ],
     python_requires='>=3.10',
     install_requires=requirements('REQUIRED'),

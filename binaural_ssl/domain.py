@@ -8,17 +8,15 @@ with single spaces, so that the recognizer's output and the domain compare as wo
 from pathlib import Path
 import re
 
+from binaural_ssl.config_files import config_file
 from binaural_ssl.errors import DataFormatError
 
-CONFIG_DIR = Path(__file__).resolve().parents[1] / 'config'
 _WORD_RE = re.compile(r"[^a-z0-9' ]+")
 
 
 def default_domain_path() -> Path:
     """Return the default domain (the expansion of ``config/domain.jsgf``)."""
-    installed = Path(__file__).resolve().parent / 'data' / 'domain_sentences.txt'
-    source_tree = CONFIG_DIR / 'domain_sentences.txt'
-    return source_tree if source_tree.is_file() else installed
+    return config_file('domain_sentences.txt')
 
 
 def normalize_sentence(text: str) -> str:

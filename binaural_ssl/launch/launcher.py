@@ -22,6 +22,7 @@ import threading
 import time
 from typing import Iterable, Mapping, TextIO
 
+from binaural_ssl.config_files import config_dir
 from binaural_ssl.errors import ParameterError
 import yaml
 
@@ -31,20 +32,6 @@ try:  # looked up before any fork: the child only calls it
     _PRCTL = ctypes.CDLL(None, use_errno=True).prctl
 except (OSError, AttributeError):
     _PRCTL = None
-
-
-def config_dir() -> Path | None:
-    """
-    Return the directory holding ``<node>.yaml`` parameter files.
-
-    ``$BINAURAL_SSL_CONFIG_DIR`` if set, else the source checkout's ``config/``, else the
-    installed ``share/binaural_ssl/config`` (colcon or pip data_files); None if none exists.
-    """
-    env = os.environ.get('BINAURAL_SSL_CONFIG_DIR')
-    candidates = [Path(env)] if env else []
-    candidates += [Path(__file__).resolve().parents[2] / 'config',
-                   Path(sys.prefix) / 'share' / 'binaural_ssl' / 'config']
-    return next((c for c in candidates if c.is_dir()), None)
 
 
 def node_command(executable: str, *, module: str | None = None) -> list[str]:

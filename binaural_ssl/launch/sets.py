@@ -11,8 +11,9 @@ import os
 from pathlib import Path
 import sys
 
+from binaural_ssl.config_files import config_dir
 from binaural_ssl.errors import AuditionError, ParameterError
-from binaural_ssl.launch.launcher import config_dir, Launcher
+from binaural_ssl.launch.launcher import Launcher
 import yaml
 
 ROBOT_NODES = ('ssl_node', 'head_controller_node', 'asr_bridge_node')

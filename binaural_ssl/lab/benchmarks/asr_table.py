@@ -40,7 +40,8 @@ from pathlib import Path
 import sys
 import time
 
-from binaural_ssl.domain import CONFIG_DIR, default_domain_path, load_domain
+from binaural_ssl.config_files import config_file
+from binaural_ssl.domain import default_domain_path, load_domain
 from binaural_ssl.errors import DataFormatError
 from binaural_ssl.lab.benchmarks import one_line_errors
 from binaural_ssl.speech.calibration import (calibrate, calibrate_to_targets,
@@ -123,7 +124,7 @@ def _init_worker(domain: list[str], denoise: bool) -> None:
     from binaural_ssl.speech.engines.pocketsphinx import PocketSphinxConfig
     from binaural_ssl.speech.pipeline import SpeechConfig, SpeechPipeline
 
-    jsgf = CONFIG_DIR / 'domain.jsgf'
+    jsgf = config_file('domain.jsgf')
     same_domain = load_domain(default_domain_path()) == domain
     # The pocketsphinx rows' chain (its general-LM N-best, the grammar mode's evidence); the
     # Whisper rows decode the same prepared ear with _STATE['whisper'].
@@ -548,7 +549,7 @@ def main(argv: list[str] | None = None) -> int:
         args.noise_db = 40.0
     full = bool(args.full)
     domain = load_domain()
-    ood_all = parse_domain((CONFIG_DIR / 'out_of_domain.txt').read_text(encoding='utf-8'),
+    ood_all = parse_domain(config_file('out_of_domain.txt').read_text(encoding='utf-8'),
                            source='config/out_of_domain.txt')
     n_sent = args.sentences or (len(domain) if full else 24)
     n_ood = args.ood or (len(ood_all) if full else 10)
@@ -623,7 +624,7 @@ def room_material(*, split: str = 'eval', n_ood: int | None = 8, ood_voice: str 
         if utterance.split == split:
             mono, rate = tts.load_utterance(utterance)
             items.append((utterance.text, utterance.voice, True, mono, rate))
-    ood = parse_domain((CONFIG_DIR / 'out_of_domain.txt').read_text(encoding='utf-8'),
+    ood = parse_domain(config_file('out_of_domain.txt').read_text(encoding='utf-8'),
                        source='config/out_of_domain.txt')
     for text in ood[ood_offset:None if n_ood is None else ood_offset + n_ood]:
         mono, rate = tts.synthesize(text, voice=ood_voice)
