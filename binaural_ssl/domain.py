@@ -1,17 +1,23 @@
 """
 Domain sentence files (docs/interfaces.md): UTF-8 text, one sentence per line.
 
-Blank lines and lines starting with ``#`` are ignored. Sentences are normalised to lower case
-with single spaces, so that the recognizer's output and the domain compare as words.
+Blank lines and lines starting with ``#`` are ignored. Sentences are normalised (Unicode NFKC,
+case-folded, punctuation other than apostrophes removed, single spaces), so that the
+recognizer's output and the domain compare as words. Letters keep their accents ("café" stays
+"café" and never merges with "caf"); the recognizers are English, so a line with letters they
+cannot pronounce (outside the Latin script once accents are removed) is refused in one line
+that names it.
 """
 
 from pathlib import Path
 import re
+import unicodedata
 
 from binaural_ssl.config_files import config_file
 from binaural_ssl.errors import DataFormatError
 
-_WORD_RE = re.compile(r"[^a-z0-9' ]+")
+_PRONOUNCEABLE_RE = re.compile(r"[a-z0-9' ]*")
+_APOSTROPHES = str.maketrans({'\u2019': "'", '\u02bc': "'", '\u2018': "'"})
 
 
 def default_domain_path() -> Path:
@@ -20,8 +26,22 @@ def default_domain_path() -> Path:
 
 
 def normalize_sentence(text: str) -> str:
-    """Lower-case, strip punctuation other than apostrophes, and collapse whitespace."""
-    return ' '.join(_WORD_RE.sub(' ', text.lower()).split())
+    """NFKC, case-fold, keep letters and digits of any script and apostrophes, one space."""
+    text = unicodedata.normalize('NFKC', text).casefold().translate(_APOSTROPHES)
+    kept = ''.join(ch if ch == "'" or unicodedata.category(ch)[0] in 'LNM' else ' '
+                   for ch in text)
+    return ' '.join(unicodedata.normalize('NFC', kept).split())
+
+
+def fold_accents(text: str) -> str:
+    """Return ``text`` without combining marks ("café" -> "cafe"), for pronunciation."""
+    return ''.join(ch for ch in unicodedata.normalize('NFKD', text)
+                   if not unicodedata.combining(ch))
+
+
+def pronounceable(sentence: str) -> bool:
+    """Return True when a normalised sentence is Latin letters, digits and apostrophes."""
+    return _PRONOUNCEABLE_RE.fullmatch(fold_accents(sentence)) is not None
 
 
 def parse_domain(text: str, *, source: str = 'domain') -> list[str]:
@@ -32,11 +52,15 @@ def parse_domain(text: str, *, source: str = 'domain') -> list[str]:
                               'is config/domain.jsgf expanded)')
     sentences: list[str] = []
     seen: set[str] = set()
-    for line in text.splitlines():
+    for number, line in enumerate(text.splitlines(), start=1):
         line = line.strip()
         if not line or line.startswith('#'):
             continue
         sentence = normalize_sentence(line)
+        if sentence and not pronounceable(sentence):
+            raise DataFormatError(
+                f'{source}: line {number}: {line[:60]!r} has letters the recognizers cannot '
+                'pronounce (they are English: Latin letters, accents allowed)')
         if sentence and sentence not in seen:
             seen.add(sentence)
             sentences.append(sentence)

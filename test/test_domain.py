@@ -44,3 +44,22 @@ def test_a_jsgf_grammar_is_refused_in_one_line(repo_root, tmp_path):
     with pytest.raises(DataFormatError, match=r'domain\.jsgf: a JSGF grammar, not a list of '
                                               'sentences'):
         load_domain(repo_root / 'config' / 'domain.jsgf')
+
+
+def test_unicode_lines_are_normalised_kept_apart_or_refused_by_line():
+    """NFKC + case-fold; accents kept (never merged with the bare word); CJK refused in a line."""
+    from binaural_ssl.domain import parse_domain
+
+    assert parse_domain('Café au lait\ncaf\nCAFÉ AU LAIT\nIt’s the ﬁrst\nStraße\n') == [
+        'café au lait', 'caf', "it's the first", 'strasse']
+    with pytest.raises(DataFormatError, match=r"^d.txt: line 2: '猫が好き' has letters the "
+                                              r'recognizers cannot pronounce'):
+        parse_domain('turn left\n猫が好き\n', source='d.txt')
+
+
+def test_accented_words_are_pronounced_as_their_letters():
+    """DOCKS phonemes fold accents: café and cafe have one pronunciation."""
+    from binaural_ssl.speech.phonemes import default_dictionary
+
+    dictionary = default_dictionary()
+    assert dictionary.encode('café') == dictionary.encode('cafe') != ''

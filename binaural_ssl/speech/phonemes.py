@@ -12,6 +12,7 @@ from pathlib import Path
 import re
 import threading
 
+from binaural_ssl.domain import fold_accents
 from binaural_ssl.errors import ModelError
 from binaural_ssl.model_files import pocketsphinx_model_dir
 
@@ -153,8 +154,8 @@ class PhonemeDictionary:
         return word.lower() in self._words
 
     def word_phones(self, word: str) -> tuple[str, ...]:
-        """Return the phones of one word (dictionary, else letter-to-sound)."""
-        key = word.lower()
+        """Return the phones of one word (dictionary, else letter-to-sound; accents folded)."""
+        key = fold_accents(word.lower())
         phones = self._words.get(key)
         if phones is None and "'" in key:
             phones = self._words.get(key.replace("'", ''))
@@ -165,7 +166,7 @@ class PhonemeDictionary:
 
     def pronunciations(self, word: str) -> list[tuple[str, ...]]:
         """Return every pronunciation of a word (dictionary entry and alternates, or LTS)."""
-        key = word.lower()
+        key = fold_accents(word.lower())
         first = self.word_phones(key)
         return [first] + [p for p in self._alternates.get(key, []) if p != first]
 
