@@ -99,5 +99,10 @@ def test_goal_direction():
     assert math.degrees(goal_direction_rad((1.0, 1.0), (0, 0, 0, 1))) == pytest.approx(45.0)
     q = quaternion_from_yaw(math.radians(-30.0))
     assert math.degrees(goal_direction_rad((0.0, 0.0), q)) == pytest.approx(-30.0)
-    with pytest.raises(ParameterError, match='unit quaternion'):
+    with pytest.raises(ParameterError, match='must not be the zero quaternion'):
         goal_direction_rad((0.0, 0.0), (0.0, 0.0, 0.0, 0.0))
+    with pytest.raises(ParameterError, match='orientation must be finite'):
+        goal_direction_rad((0.0, 0.0), (0.0, 0.0, math.inf, 1.0))
+    # Valid but huge components (a quaternion is normalized anyway): no overflow.
+    assert math.degrees(goal_direction_rad((0.0, 0.0), (0.0, 0.0, 1e200, 1e200))) == \
+        pytest.approx(90.0)

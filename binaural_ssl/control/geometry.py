@@ -25,9 +25,11 @@ def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> float:
 
     Raise ParameterError for a zero or non-finite quaternion.
     """
-    norm = math.sqrt(x * x + y * y + z * z + w * w)
-    if not math.isfinite(norm) or norm < TINY:
-        raise ParameterError(f'orientation must be a unit quaternion, got {(x, y, z, w)}')
+    if not all(math.isfinite(v) for v in (x, y, z, w)):
+        raise ParameterError(f'orientation must be finite, got {(x, y, z, w)}')
+    norm = math.hypot(x, y, z, w)     # scaled inside: huge components do not overflow
+    if norm < TINY:
+        raise ParameterError(f'orientation must not be the zero quaternion, got {(x, y, z, w)}')
     x, y, z, w = x / norm, y / norm, z / norm, w / norm
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
