@@ -5,6 +5,7 @@ Arrays are ``(frames, 2)`` with channel 0 = left ear and channel 1 = right ear
 (docs/interfaces.md); samples are float32 in [-1, 1] unless a function says otherwise.
 """
 
+from collections.abc import Iterator
 from math import gcd
 from pathlib import Path
 
@@ -94,8 +95,10 @@ def read_two_channel_file(path: str | Path, *,
     import soundfile
 
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise AudioFormatError(f'{path}: no such file')
+    if not path.is_file():
+        raise AudioFormatError(f'{path}: not a regular file (a directory, FIFO or device)')
     try:
         data, rate = soundfile.read(str(path), dtype=dtype, always_2d=True)
     except (RuntimeError, soundfile.LibsndfileError) as exc:
@@ -104,6 +107,57 @@ def read_two_channel_file(path: str | Path, *,
         raise AudioFormatError(
             f'{path}: expected 2 channels (left, right ear), got {data.shape[1]}')
     return data, int(rate)
+
+
+BLOCK_FRAMES = 1 << 16
+"""Frames per block of ``stereo_blocks`` (4 s at 16 kHz): memory does not grow with a file."""
+
+
+def stereo_blocks(path: str | Path, *, block_frames: int = BLOCK_FRAMES
+                  ) -> tuple[int, Iterator[npt.NDArray[np.float32]]]:
+    """
+    Open a 2-channel audio file for streaming: ``(rate_hz, blocks of float32 (n, 2))``.
+
+    The file is checked before the first block (one ``AudioFormatError`` line for a missing
+    or unreadable file, a FIFO or device, a channel count other than 2, no frames, a rate
+    out of range); each block is checked as it is read (non-finite samples), so a file of any
+    length is read with the memory of one block.
+    """
+    import soundfile
+
+    path = Path(path)
+    if not path.exists():
+        raise AudioFormatError(f'{path}: no such file')
+    if not path.is_file():
+        raise AudioFormatError(f'{path}: not a regular file (a directory, FIFO or device)')
+    try:
+        handle = soundfile.SoundFile(str(path))
+    except (RuntimeError, soundfile.LibsndfileError) as exc:
+        raise AudioFormatError(f'{path}: not a readable audio file ({exc})') from None
+    if handle.channels != 2:
+        handle.close()
+        raise AudioFormatError(
+            f'{path}: expected 2 channels (left, right ear), got {handle.channels}')
+    if handle.frames == 0:
+        handle.close()
+        raise AudioFormatError(f'{path}: the file holds no audio (0 frames)')
+    try:
+        rate = validate_sample_rate(handle.samplerate)
+    except ParameterError:
+        handle.close()
+        raise
+
+    def blocks() -> Iterator[npt.NDArray[np.float32]]:
+        with handle:
+            while True:
+                try:
+                    block = handle.read(block_frames, dtype='float32', always_2d=True)
+                except (RuntimeError, soundfile.LibsndfileError) as exc:
+                    raise AudioFormatError(f'{path}: unreadable audio ({exc})') from None
+                if block.shape[0] == 0:
+                    return
+                yield validate_stereo(block, name=str(path))
+    return rate, blocks()
 
 
 def read_stereo_wav(path: str | Path) -> tuple[npt.NDArray[np.float32], int]:

@@ -27,16 +27,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Localize the file and print the estimates."""
-    from binaural_ssl.localization import load_model, localize_file, LocalizerConfig
+    from binaural_ssl.localization import load_model, LocalizerConfig
+    from binaural_ssl.localization.localizer import iter_localize_file
 
     model = load_model(args.model)
     config = LocalizerConfig(sample_rate_hz=model.sample_rate_hz, window_s=args.window_s,
                              hop_s=args.hop_s, tracking=args.tracking,
                              use_mlp=not args.no_mlp)
-    estimates = localize_file(args.file, model_path=args.model, config=config,
-                              log=lambda text: print(f'binaural-ssl localize: {text}',
-                                                     file=sys.stderr))
-    for est in estimates:
+    estimates = iter_localize_file(args.file, model_path=args.model, config=config,
+                                   log=lambda text: print(f'binaural-ssl localize: {text}',
+                                                          file=sys.stderr))
+    for est in estimates:    # printed as the file streams: memory does not grow with it
         if args.json:
             print(json.dumps(est.to_dict()))
         elif est.active:

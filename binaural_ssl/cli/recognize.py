@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
     """Recognize the file and print one line per utterance."""
     from binaural_ssl.domain import load_domain
     from binaural_ssl.speech.calibration import CALIBRATED
-    from binaural_ssl.speech.pipeline import recognize_file, SpeechConfig
+    from binaural_ssl.speech.pipeline import iter_recognize_file, SpeechConfig
 
     if args.channel != 'ssl' and (args.azimuth_deg is not None or args.model is not None):
         raise ParameterError('--azimuth-deg and --model need --channel ssl')
@@ -89,11 +89,11 @@ def run(args: argparse.Namespace) -> int:
         grammar_hypothesis=(False if args.pure_docks else True if args.grammar_hypothesis
                             else CALIBRATED),
         phone_hypothesis=not args.no_phones)
-    results = recognize_file(args.file, domain=domain, config=config, engine=args.engine,
-                             azimuth_deg=args.azimuth_deg, ssl_model_path=args.model)
-    if not results:
-        raise AudioFormatError(f'{args.file}: no utterance detected (only noise or silence)')
-    for result in results:
+    results = iter_recognize_file(args.file, domain=domain, config=config, engine=args.engine,
+                                  azimuth_deg=args.azimuth_deg, ssl_model_path=args.model)
+    heard = 0
+    for result in results:     # printed as the file streams: memory does not grow with it
+        heard += 1
         if args.json:
             print(json.dumps(result.to_dict()), flush=True)
         else:
@@ -102,5 +102,7 @@ def run(args: argparse.Namespace) -> int:
             print(f'{result.start_s:7.2f}-{result.end_s:7.2f} s  [{result.channel:5s}]  '
                   f'{said}  (heard: {best!r}, distance {result.distance}, '
                   f'confidence {result.confidence:.2f})', flush=True)
+    if not heard:
+        raise AudioFormatError(f'{args.file}: no utterance detected (only noise or silence)')
     sys.stdout.flush()
     return 0

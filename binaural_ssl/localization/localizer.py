@@ -12,14 +12,15 @@ within half a bin spacing, else by interpolating the posterior around its peak. 
 those carry no azimuth.
 """
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 import math
 from pathlib import Path
 import time
 
 from binaural_ssl.angles import mirror_front_back_deg, wrap_deg
-from binaural_ssl.audio import read_stereo_wav, resample, SAMPLE_RATE, validate_stereo
+from binaural_ssl.audio import SAMPLE_RATE, stereo_blocks, validate_stereo
+from binaural_ssl.audio_stream import StreamingResampler
 from binaural_ssl.errors import ModelError
 from binaural_ssl.localization.features import spike_features, window_features
 from binaural_ssl.localization.gate import ActivityGate
@@ -443,19 +444,30 @@ def localize_array(audio: npt.NDArray, *, sample_rate_hz: int, model: SSLModel |
 def localize_file(path: str | Path, *, model_path: str | Path | None = None,
                   config: LocalizerConfig | None = None,
                   log: Callable[[str], None] | None = None) -> list[Estimate]:
-    """
-    Localize a stereo audio file, one estimate per window.
+    """Localize a stereo audio file, one estimate per window (``iter_localize_file``)."""
+    return list(iter_localize_file(path, model_path=model_path, config=config, log=log))
 
-    A file at another sample rate than the model is resampled to the model's rate (reported
-    through ``log``); ``config.sample_rate_hz``, if given, must match the model.
+
+def iter_localize_file(path: str | Path, *, model_path: str | Path | None = None,
+                       config: LocalizerConfig | None = None,
+                       log: Callable[[str], None] | None = None) -> Iterator[Estimate]:
+    """
+    Yield the estimates of a stereo audio file as its blocks are read (memory of one block).
+
+    A file at another sample rate than the model is resampled to the model's rate as it
+    streams (reported through ``log``); ``config.sample_rate_hz``, if given, must match the
+    model.
     """
     model = load_model(model_path)
-    audio, rate = read_stereo_wav(path)
+    rate, blocks = stereo_blocks(path)
+    resampler = None
     if rate != model.sample_rate_hz:
         if log is not None:
             log(f'{path}: resampling {rate} Hz -> {model.sample_rate_hz} Hz (the model rate)')
-        audio = resample(audio, from_rate_hz=rate, to_rate_hz=model.sample_rate_hz)
+        resampler = StreamingResampler(from_rate_hz=rate, to_rate_hz=model.sample_rate_hz)
     if config is None:
         config = LocalizerConfig(sample_rate_hz=model.sample_rate_hz)
-    return localize_array(audio, sample_rate_hz=model.sample_rate_hz, model=model,
-                          config=config)
+    localizer = Localizer(model, config=config)
+    for block in blocks:
+        yield from localizer.process(block if resampler is None else resampler.process(block))
+    yield from localizer.flush()

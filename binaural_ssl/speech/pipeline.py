@@ -28,14 +28,16 @@ engine has its calibrated default, ``binaural_ssl.speech.calibration``):
   without it this is the paper's DOCKS exactly.
 """
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import astuple, dataclass, field, replace
+import itertools
 import math
 from pathlib import Path
 import time
 from typing import Self
 
-from binaural_ssl.audio import read_stereo_wav, resample, validate_sample_rate, validate_stereo
+from binaural_ssl.audio import resample, stereo_blocks, validate_sample_rate, validate_stereo
+from binaural_ssl.audio_stream import StreamingResampler
 from binaural_ssl.domain import load_domain
 from binaural_ssl.errors import AudioFormatError, DataFormatError, ParameterError
 from binaural_ssl.speech.calibration import (CALIBRATED, Calibrated, calibrated, default_mode,
@@ -507,60 +509,85 @@ def recognize_audio(audio: npt.NDArray, *, sample_rate_hz: int, pipeline: Speech
                     detector_config: DetectorConfig | None = None,
                     azimuth_deg: float | None = None,
                     ssl_model_path: str | Path | None = None) -> list[RecognitionResult]:
+    """Detect the utterances of a whole ``(n, 2)`` signal; recognize each (recognize_stream)."""
+    audio = validate_stereo(audio)
+    if float(np.max(np.abs(audio))) < SILENCE_PEAK:
+        raise AudioFormatError('the audio holds only silence (peak below -90 dBFS)')
+    return list(recognize_stream([audio], sample_rate_hz=sample_rate_hz, pipeline=pipeline,
+                                 detector_config=detector_config, azimuth_deg=azimuth_deg,
+                                 ssl_model_path=ssl_model_path))
+
+
+def recognize_stream(blocks: Iterable[npt.NDArray[np.float32]], *, sample_rate_hz: int,
+                     pipeline: SpeechPipeline, detector_config: DetectorConfig | None = None,
+                     azimuth_deg: float | None = None,
+                     ssl_model_path: str | Path | None = None) -> Iterator[RecognitionResult]:
     """
-    Detect the utterances of a whole ``(n, 2)`` signal and recognize each.
+    Yield the recognition of each utterance of a ``(n, 2)`` stream as soon as it ends.
 
     With the ``ssl`` channel policy the ear follows ``azimuth_deg`` (head-relative, REP 103)
     or, when it is ``None``, each utterance's own azimuth from the SSL core
     (``utterance_azimuth``); an utterance without an SSL estimate uses ``louder``.
     """
-    audio = validate_stereo(audio)
-    if float(np.max(np.abs(audio))) < SILENCE_PEAK:
-        raise AudioFormatError('the audio holds only silence (peak below -90 dBFS)')
     if pipeline.sample_rate_hz != sample_rate_hz:
         raise ParameterError(f'pipeline expects {pipeline.sample_rate_hz} Hz audio, '
                              f'got {sample_rate_hz} Hz')
     if azimuth_deg is not None and not math.isfinite(azimuth_deg):
         raise ParameterError(f'azimuth_deg must be finite, got {azimuth_deg}')
     detector = UtteranceDetector(sample_rate_hz=sample_rate_hz, config=detector_config)
-    utterances = detector.push(audio) + detector.flush()
     ssl_model = None
-    if pipeline.config.channel == 'ssl' and azimuth_deg is None and utterances:
-        from binaural_ssl.localization.model import load_model
+    for block in itertools.chain(blocks, [None]):    # None: the end, flush the detector
+        utterances = detector.flush() if block is None else detector.push(block)
+        if utterances and ssl_model is None and pipeline.config.channel == 'ssl' \
+                and azimuth_deg is None:
+            from binaural_ssl.localization.model import load_model
 
-        ssl_model = load_model(ssl_model_path)  # once for all utterances
-    results = []
-    for u in utterances:
-        azimuth = azimuth_deg
-        if ssl_model is not None:
-            azimuth = utterance_azimuth(u.audio, sample_rate_hz=sample_rate_hz,
-                                        model=ssl_model)
-        results.append(pipeline.recognize(u.audio, start_s=u.start_s, end_s=u.end_s,
-                                          azimuth_deg=channel_azimuth(pipeline.config.channel,
-                                                                      azimuth),
-                                          noise_floor=u.noise_floor))
-    return results
+            ssl_model = load_model(ssl_model_path)  # once for all utterances
+        for u in utterances:
+            azimuth = azimuth_deg
+            if ssl_model is not None:
+                azimuth = utterance_azimuth(u.audio, sample_rate_hz=sample_rate_hz,
+                                            model=ssl_model)
+            yield pipeline.recognize(u.audio, start_s=u.start_s, end_s=u.end_s,
+                                     azimuth_deg=channel_azimuth(pipeline.config.channel,
+                                                                 azimuth),
+                                     noise_floor=u.noise_floor)
 
 
-def recognize_file(path: str | Path, *, domain: list[str] | None = None,
-                   config: SpeechConfig | None = None, engine: str = DEFAULT_ENGINE,
-                   azimuth_deg: float | None = None,
-                   ssl_model_path: str | Path | None = None) -> list[RecognitionResult]:
+def recognize_file(path: str | Path, **options) -> list[RecognitionResult]:
+    """Recognize every utterance of a 2-channel audio file (``iter_recognize_file``)."""
+    return list(iter_recognize_file(path, **options))
+
+
+def iter_recognize_file(path: str | Path, *, domain: list[str] | None = None,
+                        config: SpeechConfig | None = None, engine: str = DEFAULT_ENGINE,
+                        azimuth_deg: float | None = None,
+                        ssl_model_path: str | Path | None = None
+                        ) -> Iterator[RecognitionResult]:
     """
-    Recognize every utterance of a 2-channel audio file (any common rate).
+    Yield the recognition of every utterance of a 2-channel audio file (any common rate).
 
-    ``domain`` defaults to the package domain; ``azimuth_deg`` and ``ssl_model_path`` are
-    ``recognize_audio``'s (``channel='ssl'``), ``config`` and ``engine`` ``SpeechPipeline``'s.
-    Raises ``AudioFormatError`` for a file that is
-    not stereo or holds only digital silence; returns ``[]`` when no utterance is detected.
+    The file streams in blocks (``binaural_ssl.audio.stereo_blocks``, resampled to 16 kHz as
+    it goes): memory does not grow with its length. ``domain`` defaults to the package domain;
+    ``azimuth_deg`` and ``ssl_model_path`` are ``recognize_stream``'s (``channel='ssl'``),
+    ``config`` and ``engine`` ``SpeechPipeline``'s. Raises ``AudioFormatError`` for a file
+    that is not stereo or, at its end, held only digital silence; yields nothing when no
+    utterance is detected.
     """
-    audio, rate = read_stereo_wav(path)
-    if float(np.max(np.abs(audio))) < SILENCE_PEAK:
-        raise AudioFormatError(f'{path}: the file holds only silence (peak below -90 dBFS)')
-    if rate != ENGINE_SAMPLE_RATE_HZ:
-        audio = resample(audio, from_rate_hz=rate, to_rate_hz=ENGINE_SAMPLE_RATE_HZ)
-        rate = ENGINE_SAMPLE_RATE_HZ
+    rate, blocks = stereo_blocks(path)
     pipeline = SpeechPipeline(domain if domain is not None else load_domain(), config,
-                              engine=engine, sample_rate_hz=rate)
-    return recognize_audio(audio, sample_rate_hz=rate, pipeline=pipeline,
-                           azimuth_deg=azimuth_deg, ssl_model_path=ssl_model_path)
+                              engine=engine, sample_rate_hz=ENGINE_SAMPLE_RATE_HZ)
+    resampler = (None if rate == ENGINE_SAMPLE_RATE_HZ else
+                 StreamingResampler(from_rate_hz=rate, to_rate_hz=ENGINE_SAMPLE_RATE_HZ))
+    peak = 0.0
+
+    def resampled():
+        nonlocal peak
+        for block in blocks:
+            peak = max(peak, float(np.max(np.abs(block))))
+            yield block if resampler is None else resampler.process(block)
+    yield from recognize_stream(resampled(), sample_rate_hz=ENGINE_SAMPLE_RATE_HZ,
+                                pipeline=pipeline, azimuth_deg=azimuth_deg,
+                                ssl_model_path=ssl_model_path)
+    if peak < SILENCE_PEAK:
+        raise AudioFormatError(f'{path}: the file holds only silence (peak below -90 dBFS)')
