@@ -448,12 +448,15 @@ def test_cli_pure_docks_switch(tmp_path, capsys):
     path = tmp_path / 'one.wav'
     write_wav(path, np.stack([mono, 0.8 * mono], axis=1), rate)
     rows = {}
-    for flag in ([], ['--pure-docks']):
-        assert cli_main(['recognize', str(path), '--json'] + flag) == 0
-        rows[bool(flag)] = json.loads(capsys.readouterr().out.strip().splitlines()[0])
-    assert rows[True]['candidate'] == rows[True]['docks_candidate']
-    assert rows[False]['grammar_sentence'] == 'pick up the green cup'
-    assert rows[False]['sentence'] == 'pick up the green cup'
+    for flag in ('', '--pure-docks', '--grammar-hypothesis'):
+        assert cli_main(['recognize', str(path), '--json'] + ([flag] if flag else [])) == 0
+        rows[flag] = json.loads(capsys.readouterr().out.strip().splitlines()[0])
+    assert rows['--pure-docks']['candidate'] == rows['--pure-docks']['docks_candidate']
+    # Whisper's default is pure DOCKS with the phone loop: the grammar is never decoded.
+    assert rows['']['sentence'] == 'pick up the green cup'
+    assert rows['']['grammar_sentence'] is None and rows['']['phones']
+    assert rows['--grammar-hypothesis']['grammar_sentence'] == 'pick up the green cup'
+    assert rows['--grammar-hypothesis']['sentence'] == 'pick up the green cup'
 
 
 class ScoringEngine(FixedEngine):
@@ -645,3 +648,17 @@ def test_infinite_margins_are_flagged_in_json():
         result = RecognitionResult(start_s=0.0, end_s=1.0, sentence=None, channel='left',
                                    margin=margin)
         assert json.loads(json.dumps(result.to_dict()))['nbest_margin'] == shown
+
+
+def test_pure_docks_without_a_gap_test_never_builds_the_grammar():
+    """Whisper-like pure DOCKS with phones only: the phone loop runs, the grammar does not."""
+    engine = FixedWhisper(['turn left'], {'turn left': -0.1})
+    speech = SpeechPipeline(DOMAIN, SpeechConfig(grammar_hypothesis=False), engine=engine)
+    assert not speech.needs_grammar
+    result = speech.recognize(_tone())
+    assert speech.verifier._grammar is None and result.grammar_sentence is None
+    assert result.gap is None and result.sentence == 'turn left'
+    recorded = SpeechPipeline(DOMAIN, SpeechConfig(grammar_hypothesis=False,
+                                                   decode_grammar=True), engine=engine)
+    recorded.recognize(_tone())
+    assert recorded.verifier._grammar is not None            # the benchmark's records

@@ -98,6 +98,11 @@ class SpeechConfig:
     denoise
         Spectral subtraction of the steady ego noise on the chosen ear before decoding
         (``binaural_ssl.speech.enhance``); ``None`` switches it off.
+    decode_grammar
+        Run the grammar decode even when the decision does not use it (pure DOCKS without a
+        gap test or pocketsphinx's margin only needs the phone loop): the benchmark's
+        records, re-decided later in other modes, need it. Off, a large domain's grammar is
+        never built.
 
     """
 
@@ -110,6 +115,7 @@ class SpeechConfig:
     min_gap: float | None | Calibrated = CALIBRATED
     min_margin: float | None | Calibrated = CALIBRATED
     denoise: DenoiseConfig | None = DenoiseConfig()
+    decode_grammar: bool = False
 
     def __post_init__(self) -> None:
         """Validate every setting that is given; raise ParameterError naming it."""
@@ -329,6 +335,10 @@ class SpeechPipeline:
         self.verifier = (GrammarVerifier(self.matcher.sentences)
                          if config.min_gap is not None or config.grammar_hypothesis
                          or config.phone_hypothesis else None)
+        # Whether the decision uses the grammar decode (else the phone loop alone runs).
+        self.needs_grammar = (config.grammar_hypothesis or config.min_gap is not None
+                              or config.decode_grammar
+                              or (config.min_margin is not None and engine.scores_paths))
 
     @property
     def domain(self) -> list[str]:
@@ -369,10 +379,13 @@ class SpeechPipeline:
         config = self.config
         if self.verifier is not None and (config.grammar_hypothesis or config.phone_hypothesis or (
                 self.matcher.match(texts).accepted and config.min_gap is not None)):
-            verification = self.verifier.verify(mono)
+            if self.needs_grammar:
+                verification = self.verifier.verify(mono)
+                gap = worst_gap(verification.segment_gaps, self.config.gap_rule)
+            else:
+                verification = self.verifier.phones(mono)
             grammar_sentence = verification.grammar_sentence
             phones, segment_gaps = verification.phones, verification.segment_gaps
-            gap = worst_gap(segment_gaps, self.config.gap_rule)
             if self.config.min_margin is not None and self.engine.scores_paths:
                 path, margin = self.nbest_alternative(mono, texts, verification.grammar_path)
                 alternative = path.text if path is not None else None

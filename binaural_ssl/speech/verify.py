@@ -99,24 +99,44 @@ class GrammarVerifier:
 
         model = pocketsphinx_model_dir()
         phone_lm = model / 'en-us/en-us-phone.lm.bin'
-        self._grammar = PocketSphinxEngine(
-            PocketSphinxConfig(mode='jsgf', nbest=1, jsgf_path=jsgf_path), domain=domain)
+        self._domain, self._jsgf_path = domain, jsgf_path
+        self._grammar: PocketSphinxEngine | None = None    # built when first needed
         self._phones = pocketsphinx.Decoder(hmm=str(model / 'en-us/en-us'),
                                             allphone=str(phone_lm), lm=None,
                                             loglevel='FATAL', samprate=16000.0,
                                             maxhmmpf=3000)
         self._lock = threading.Lock()
 
+    def _grammar_decoder(self):
+        if self._grammar is None:
+            self._grammar = PocketSphinxEngine(
+                PocketSphinxConfig(mode='jsgf', nbest=1, jsgf_path=self._jsgf_path),
+                domain=self._domain)
+        return self._grammar._decoder
+
     def verify(self, mono: npt.NDArray) -> Verification:
         """Return the verification of a 16 kHz mono ``(n,)`` utterance (float or int16)."""
         pcm = to_pcm16(mono)
         with self._lock:
-            frames, sentence, words = decode_segments(self._grammar._decoder, pcm)
+            frames, sentence, words = decode_segments(self._grammar_decoder(), pcm)
             _, _, phone_segments = decode_segments(self._phones, pcm)
         phones = tuple(p for p, _, _, _ in phone_segments if p in PHONE_TO_CHAR)
         gaps = segment_gaps(words, phone_segments, frames)
         return Verification(sentence, worst_gap(gaps, 'per_frame'), phones, gaps,
                             PathScore.of_decode(frames, sentence, words))
+
+    def phones(self, mono: npt.NDArray) -> Verification:
+        """
+        Return the phone loop's phones alone (no grammar decode: its fields are empty).
+
+        For a decision that uses the phones as a DOCKS witness and nothing of the grammar
+        (pure DOCKS without a gap or pocketsphinx margin test): the grammar of a large domain
+        is then never built or searched.
+        """
+        with self._lock:
+            _, _, phone_segments = decode_segments(self._phones, to_pcm16(mono))
+        phones = tuple(p for p, _, _, _ in phone_segments if p in PHONE_TO_CHAR)
+        return Verification(None, -math.inf, phones, (), None)
 
 
 def nbest_margin(grammar_path: PathScore | None, alternative: PathScore | None) -> float:

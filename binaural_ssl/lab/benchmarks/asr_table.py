@@ -833,7 +833,7 @@ def room_main(args: argparse.Namespace) -> int:
     mode = default_mode(args.engine)
     pipeline = SpeechPipeline(load_domain(), SpeechConfig(
         denoise=_denoise(not args.no_denoise), grammar_hypothesis=mode, reject_threshold=1.0,
-        min_gap=None, gap_rule='per_frame',
+        min_gap=None, gap_rule='per_frame', decode_grammar=True,
         min_margin=calibrated(args.engine, mode, GAP_RULE[mode]).min_margin),
         engine=args.engine)
     evaluation = room_records(room_material(split='eval', n_ood=n_ood), pipeline=pipeline,

@@ -17,6 +17,8 @@ BENCHMARKS = {
     'nodes': ('node_latency', 'latency, CPU and start-up timeline of the ROS 2 nodes'),
     'gate': ('activity_gate', "the SSL activity gate's threshold: speech and fan-noise windows "
                               'published'),
+    'domain': ('domain_scaling', 'recognition time and memory for domains of 1k to 100k '
+                                 'sentences'),
 }
 
 
