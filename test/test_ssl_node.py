@@ -295,3 +295,13 @@ def test_localizer_parameters_are_the_core_defaults_and_bounds(ros):
         (interval,) = described.integer_range or described.floating_point_range
         assert (interval.from_value, interval.to_value) == (RANGES[name].low,
                                                             RANGES[name].high), name
+
+
+def test_chunks_outside_the_documented_size_are_counted_and_warned(ros):
+    """A 1.5 s message is localized but counted (and named in the summary)."""
+    node, built = make_node(ros)
+    pub = audio_publisher(ros)
+    pub.publish(stereo_to_msg(np.zeros((24000, 2), np.int16)))
+    pub.publish(stereo_to_msg(np.zeros((1024, 2), np.int16)))
+    assert wait_until(lambda: node.chunks == 2)
+    assert node.odd_chunks == 1 and '1 chunks outside 10-1000 ms' in node.summary()

@@ -59,6 +59,10 @@ NODE_RANGES = {
     'max_gap_s': Range(0.1, 60.0, 's', 'audio this far behind the clock counts as a gap: '
                        're-anchor and reset'),
 }
+CHUNK = Range(0.01, 1.0, 's', 'duration of one /audio/stereo message')
+"""Chunks outside this are localized but warned about and counted: thousands of tiny messages
+a second overload DDS (messages are lost), one of over ~500 KiB (about 8 s of 16 kHz stereo)
+exceeds what best-effort delivery carries reliably."""
 NODE_DEFAULTS = {'model_path': '', 'head_frame': 'head_link', 'max_gap_s': 1.0,
                  'min_confidence': 0.0}
 LOCALIZER_PARAMETERS = ('window_s', 'hop_s', 'activity_db', 'tracking')
@@ -117,6 +121,7 @@ class SslNode(Node):
         self._startup.mark('model')
         self._make_stream_state()
         self.dropped_malformed = 0
+        self.odd_chunks = 0
         self.clipped_chunks = 0
         self.gaps = 0
         self.chunks = 0
@@ -221,6 +226,14 @@ class SslNode(Node):
             self._drop('message holds 0 frames')
             return
         self.chunks += 1
+        chunk_s = frames.shape[0] / self.sample_rate_hz
+        if not CHUNK.low <= chunk_s <= CHUNK.high:
+            self.odd_chunks += 1
+            self.get_logger().warning(
+                f'/audio/stereo chunk of {frames.shape[0]} frames ({1e3 * chunk_s:.1f} ms) is '
+                f'outside {1e3 * CHUNK.low:.0f}-{1e3 * CHUNK.high:.0f} ms ({self.odd_chunks} '
+                'so far): messages this size get lost in DDS; publish 20-100 ms chunks',
+                throttle_duration_sec=5.0)
         if np.count_nonzero(np.abs(frames.astype(np.int32)) >= CLIP_LEVEL) > frames.size // 100:
             self.clipped_chunks += 1
             self.get_logger().warning(
@@ -297,6 +310,8 @@ class SslNode(Node):
         text = (f'{self.chunks} chunks, {self.windows} windows, {self.published} estimates '
                 f'published, {self.unconfident} below min_confidence, '
                 f'{self.dropped_malformed} malformed messages dropped, '
+                f'{self.odd_chunks} chunks outside {1e3 * CHUNK.low:.0f}-'
+                f'{1e3 * CHUNK.high:.0f} ms, '
                 f'{self.clipped_chunks} clipped chunks, {self.gaps} gaps, audio clock moved '
                 f'back {self._audio_clock.pulled_back_s:.2f} s for chunks read in a burst')
         if self.latencies_s:
