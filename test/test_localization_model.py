@@ -155,3 +155,16 @@ def test_crafted_model_files_are_refused_before_allocation(model, tmp_path):
         json_path.write_text(json.dumps(dict(meta, **{key: value})))
         with pytest.raises(ModelError, match=message):
             load_model(json_path)
+
+
+@pytest.mark.parametrize('text, kind', [('[' * 100000 + ']' * 100000, 'RecursionError'),
+                                        ('{"format_version": ' + '9' * 5000 + '}', 'ValueError')])
+def test_hostile_model_json_is_one_model_error(tmp_path, text, kind):
+    """Deep nesting and a 5000-digit number: a ModelError naming the cause, no traceback."""
+    from binaural_ssl.errors import ModelError
+    from binaural_ssl.localization.model import load_model
+
+    path = tmp_path / 'model.json'
+    path.write_text(text, encoding='utf-8')
+    with pytest.raises(ModelError, match=f'not a model file \\({kind}'):
+        load_model(path)

@@ -22,6 +22,8 @@ import numpy.typing as npt
 
 FORMAT = 'binaural_ssl.ssl_model'
 FORMAT_VERSION = 1
+MAX_JSON_BYTES = 16 << 20
+"""A model's JSON is a few kB; a larger file is refused before it is read."""
 MODELS_DIR = Path(__file__).resolve().parents[1] / 'data' / 'models'
 DEFAULT_MODEL_NAME = 'kemar_16k'
 FULL_CIRCLE_MODEL_NAME = 'kemar_16k_full'
@@ -139,10 +141,14 @@ def load_model(path: str | Path | None = None) -> SSLModel:
     json_path, npz_path = _paths(default_model_path() if path is None else path)
     if not json_path.is_file():
         raise ModelError(f'{json_path}: no such model file')
+    if json_path.stat().st_size > MAX_JSON_BYTES:
+        raise ModelError(f'{json_path}: {json_path.stat().st_size} bytes, not a model file '
+                         f'(at most {MAX_JSON_BYTES} bytes)')
     try:
         meta = json.loads(json_path.read_text(encoding='utf-8'))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ModelError(f'{json_path}: not a model file ({exc})') from None
+    except (OSError, ValueError, RecursionError) as exc:   # bad JSON, huge numbers, nesting
+        raise ModelError(f'{json_path}: not a model file ({type(exc).__name__}: '
+                         f'{str(exc)[:80]})') from None
     if not isinstance(meta, dict) or meta.get('format') != FORMAT:
         raise ModelError(f'{json_path}: not a binaural_ssl SSL model (format {FORMAT!r})')
     if meta.get('format_version') != FORMAT_VERSION:

@@ -303,7 +303,7 @@ def read_manifest(path: str | Path) -> list[tuple[Path, float]]:
         else:
             with path.open(newline='', encoding='utf-8') as handle:
                 rows = list(csv.DictReader(handle))
-    except (UnicodeDecodeError, json.JSONDecodeError, csv.Error) as exc:
+    except (ValueError, RecursionError, csv.Error) as exc:   # bad text, JSON, nesting
         raise DataFormatError(f'{path}: unreadable manifest ({exc})') from None
     out = []
     for n, row in enumerate(rows, start=1):

@@ -19,6 +19,7 @@ BENCHMARKS = {
                               'published'),
     'domain': ('domain_scaling', 'recognition time and memory for domains of 1k to 100k '
                                  'sentences'),
+    'faults': ('faults', 'hostile files and a killed recognizer: one line, no hang, no loss'),
 }
 
 
