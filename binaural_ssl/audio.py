@@ -109,6 +109,15 @@ def read_two_channel_file(path: str | Path, *,
     return data, int(rate)
 
 
+CLIP_LEVEL = 32767 / 32768
+"""Full scale of 16-bit audio as float: a sample at or above it in magnitude has clipped."""
+
+
+def is_clipped(audio: npt.NDArray[np.float32]) -> bool:
+    """Return True when more than 1 % of the samples sit at full scale (the input clipped)."""
+    return np.count_nonzero(np.abs(audio) >= CLIP_LEVEL) > audio.size // 100
+
+
 BLOCK_FRAMES = 1 << 16
 """Frames per block of ``stereo_blocks`` (4 s at 16 kHz): memory does not grow with a file."""
 

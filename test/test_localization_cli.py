@@ -151,3 +151,12 @@ def test_a_closed_pipe_ends_quietly(tmp_path, rng):
         os.close(write_end)
     assert result.returncode == 1
     assert result.stderr == '', result.stderr
+
+
+def test_clipped_audio_is_localized_with_a_note(tmp_path, rng, capsys):
+    """Audio at full scale in more than 1 % of its samples: estimates, and one note on stderr."""
+    path = tmp_path / 'loud.wav'
+    write_wav(path, np.clip(3.0 * rng.standard_normal((16000, 2)), -1.0, 1.0), 16000)
+    assert main(['localize', str(path)]) == 0
+    captured = capsys.readouterr()
+    assert captured.out and captured.err.count('\n') == 1 and 'the audio clips' in captured.err

@@ -90,7 +90,9 @@ def run(args: argparse.Namespace) -> int:
                             else CALIBRATED),
         phone_hypothesis=not args.no_phones)
     results = iter_recognize_file(args.file, domain=domain, config=config, engine=args.engine,
-                                  azimuth_deg=args.azimuth_deg, ssl_model_path=args.model)
+                                  azimuth_deg=args.azimuth_deg, ssl_model_path=args.model,
+                                  log=lambda text: print(f'binaural-ssl recognize: {text}',
+                                                         file=sys.stderr))
     heard = 0
     for result in results:     # printed as the file streams: memory does not grow with it
         heard += 1

@@ -19,7 +19,8 @@ from pathlib import Path
 import time
 
 from binaural_ssl.angles import mirror_front_back_deg, wrap_deg
-from binaural_ssl.audio import SAMPLE_RATE, stereo_blocks, validate_stereo
+from binaural_ssl.audio import (BLOCK_FRAMES, is_clipped, SAMPLE_RATE, stereo_blocks,
+                                validate_stereo)
 from binaural_ssl.audio_stream import StreamingResampler
 from binaural_ssl.errors import ModelError
 from binaural_ssl.localization.features import spike_features, window_features
@@ -468,6 +469,11 @@ def iter_localize_file(path: str | Path, *, model_path: str | Path | None = None
     if config is None:
         config = LocalizerConfig(sample_rate_hz=model.sample_rate_hz)
     localizer = Localizer(model, config=config)
+    clipped = 0
     for block in blocks:
+        clipped += is_clipped(block)
         yield from localizer.process(block if resampler is None else resampler.process(block))
     yield from localizer.flush()
+    if clipped and log is not None:
+        log(f'{path}: the audio clips (at full scale in {clipped} block(s) of '
+            f'{BLOCK_FRAMES / rate:.1f} s): estimates there may be wrong')

@@ -31,7 +31,7 @@ import math
 import time
 from typing import Callable
 
-from binaural_ssl.audio import to_float32, validate_sample_rate
+from binaural_ssl.audio import is_clipped, to_float32, validate_sample_rate
 from binaural_ssl.audio_stream import AudioClock, StreamingResampler
 from binaural_ssl.errors import AudioFormatError, AuditionError
 from binaural_ssl.nodes.conversions import msg_to_stereo, vector_to_msg
@@ -51,7 +51,6 @@ from std_msgs.msg import Float32MultiArray, Int16MultiArray
 from visualization_msgs.msg import Marker
 
 
-CLIP_LEVEL = 32767
 # The node's own parameters; the localizer's come from LocalizerConfig and its RANGES.
 NODE_RANGES = {
     'min_confidence': Range(0.0, 1.0, '', 'windows whose confidence is below this are not '
@@ -234,7 +233,8 @@ class SslNode(Node):
                 f'outside {1e3 * CHUNK.low:.0f}-{1e3 * CHUNK.high:.0f} ms ({self.odd_chunks} '
                 'so far): messages this size get lost in DDS; publish 20-100 ms chunks',
                 throttle_duration_sec=5.0)
-        if np.count_nonzero(np.abs(frames.astype(np.int32)) >= CLIP_LEVEL) > frames.size // 100:
+        audio = to_float32(frames)
+        if is_clipped(audio):
             self.clipped_chunks += 1
             self.get_logger().warning(
                 f'/audio/stereo is clipping ({self.clipped_chunks} chunks so far): '
@@ -249,7 +249,6 @@ class SslNode(Node):
             self._localizer.reset()
             if self._resampler is not None:
                 self._resampler.reset()
-        audio = to_float32(frames)
         if self._resampler is not None:
             audio = self._resampler.process(audio)
             if audio.shape[0] == 0:

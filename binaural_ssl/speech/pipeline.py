@@ -28,7 +28,7 @@ engine has its calibrated default, ``binaural_ssl.speech.calibration``):
   without it this is the paper's DOCKS exactly.
 """
 
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import astuple, dataclass, field, replace
 import itertools
 import math
@@ -36,7 +36,8 @@ from pathlib import Path
 import time
 from typing import Self
 
-from binaural_ssl.audio import resample, stereo_blocks, validate_sample_rate, validate_stereo
+from binaural_ssl.audio import (is_clipped, resample, stereo_blocks, validate_sample_rate,
+                                validate_stereo)
 from binaural_ssl.audio_stream import StreamingResampler
 from binaural_ssl.domain import load_domain
 from binaural_ssl.errors import AudioFormatError, DataFormatError, ParameterError
@@ -575,7 +576,8 @@ def recognize_file(path: str | Path, **options) -> list[RecognitionResult]:
 def iter_recognize_file(path: str | Path, *, domain: list[str] | None = None,
                         config: SpeechConfig | None = None, engine: str = DEFAULT_ENGINE,
                         azimuth_deg: float | None = None,
-                        ssl_model_path: str | Path | None = None
+                        ssl_model_path: str | Path | None = None,
+                        log: Callable[[str], None] | None = None
                         ) -> Iterator[RecognitionResult]:
     """
     Yield the recognition of every utterance of a 2-channel audio file (any common rate).
@@ -585,22 +587,26 @@ def iter_recognize_file(path: str | Path, *, domain: list[str] | None = None,
     ``azimuth_deg`` and ``ssl_model_path`` are ``recognize_stream``'s (``channel='ssl'``),
     ``config`` and ``engine`` ``SpeechPipeline``'s. Raises ``AudioFormatError`` for a file
     that is not stereo or, at its end, held only digital silence; yields nothing when no
-    utterance is detected.
+    utterance is detected. ``log`` hears that the audio clipped.
     """
     rate, blocks = stereo_blocks(path)
     pipeline = SpeechPipeline(domain if domain is not None else load_domain(), config,
                               engine=engine, sample_rate_hz=ENGINE_SAMPLE_RATE_HZ)
     resampler = (None if rate == ENGINE_SAMPLE_RATE_HZ else
                  StreamingResampler(from_rate_hz=rate, to_rate_hz=ENGINE_SAMPLE_RATE_HZ))
-    peak = 0.0
+    peak, clipped = 0.0, 0
 
     def resampled():
-        nonlocal peak
+        nonlocal peak, clipped
         for block in blocks:
             peak = max(peak, float(np.max(np.abs(block))))
+            clipped += is_clipped(block)
             yield block if resampler is None else resampler.process(block)
     yield from recognize_stream(resampled(), sample_rate_hz=ENGINE_SAMPLE_RATE_HZ,
                                 pipeline=pipeline, azimuth_deg=azimuth_deg,
                                 ssl_model_path=ssl_model_path)
+    if clipped and log is not None:
+        log(f'{path}: the audio clips (at full scale in {clipped} block(s)): recognition '
+            'there may suffer')
     if peak < SILENCE_PEAK:
         raise AudioFormatError(f'{path}: the file holds only silence (peak below -90 dBFS)')
