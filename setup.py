@@ -29,6 +29,7 @@ NODES = {
     'head_controller_node': 'binaural_ssl.nodes.head_controller_node',
     'asr_bridge_node': 'binaural_ssl.nodes.asr_bridge_node',
     'mock_neck_node': 'binaural_ssl.nodes.mock_neck_node',
+    'audio_capture_node': 'binaural_ssl.nodes.audio_capture_node',
     'virtual_room_node': 'binaural_ssl.lab.virtual_room_node',
 }
 

@@ -1,0 +1,131 @@
+"""
+Stereo audio sources for ``audio_capture_node``: a sound card, or a file played in real time.
+
+Both deliver ``(frames, 2)`` int16 chunks (channel 0 = left ear) of ``chunk_frames`` to a
+callback from their own thread, and count what they lose (``overflows``: the sound card's
+input overruns, xruns). ``DeviceSource`` reads the card through PortAudio (``sounddevice``);
+``FileSource`` reads a stereo file block by block at the pace of its own clock, resampled to
+the capture rate, so that everything after the device read is the same code path as on the
+robot.
+"""
+
+from collections.abc import Callable
+import threading
+import time
+
+from binaural_ssl.audio import stereo_blocks, to_int16
+from binaural_ssl.audio_stream import StreamingResampler
+from binaural_ssl.errors import AudioFormatError
+import numpy as np
+import numpy.typing as npt
+
+Chunk = npt.NDArray[np.int16]
+
+
+def find_input_device(device: str):
+    """
+    Return the PortAudio device for ``device`` (an index, or part of a name; '' = default).
+
+    Raises ``AudioFormatError`` in one line naming the input devices there are.
+    """
+    import sounddevice
+
+    try:
+        devices = list(sounddevice.query_devices())
+    except sounddevice.PortAudioError as exc:
+        raise AudioFormatError(f'no sound card found: {exc}') from None
+    inputs = [(i, d['name']) for i, d in enumerate(devices) if d['max_input_channels'] >= 2]
+    names = ', '.join(f'{i}: {name}' for i, name in inputs) or 'none'
+    if device == '':
+        if not inputs:
+            raise AudioFormatError(f'no input device with two channels (devices: {names})')
+        return None
+    if device.isdigit():
+        if int(device) not in {i for i, _ in inputs}:
+            raise AudioFormatError(f'no two-channel input device {device} (there are: {names})')
+        return int(device)
+    matches = [i for i, name in inputs if device.lower() in name.lower()]
+    if len(matches) != 1:
+        what = 'no' if not matches else 'more than one'
+        raise AudioFormatError(f'{what} two-channel input device named like {device!r} '
+                               f'(there are: {names})')
+    return matches[0]
+
+
+class DeviceSource:
+    """Capture two channels from a sound card (PortAudio) in chunks of ``chunk_frames``."""
+
+    def __init__(self, device: str, *, sample_rate_hz: int, chunk_frames: int,
+                 on_chunk: Callable[[Chunk], None]) -> None:
+        import sounddevice
+
+        index = find_input_device(device)
+        try:
+            sounddevice.check_input_settings(device=index, channels=2, dtype='int16',
+                                             samplerate=sample_rate_hz)
+        except (sounddevice.PortAudioError, ValueError) as exc:
+            raise AudioFormatError(f'the input device cannot record 2 channels at '
+                                   f'{sample_rate_hz} Hz: {exc}') from None
+        self.overflows = 0
+
+        def callback(indata, frames, time_info, status) -> None:
+            if status.input_overflow:
+                self.overflows += 1
+            on_chunk(indata.copy())
+        self._stream = sounddevice.InputStream(
+            device=index, channels=2, dtype='int16', samplerate=sample_rate_hz,
+            blocksize=chunk_frames, callback=callback)
+        self._stream.start()
+
+    def close(self) -> None:
+        """Stop capturing."""
+        self._stream.stop()
+        self._stream.close()
+
+
+class FileSource:
+    """Play a stereo file in real time as if a sound card recorded it."""
+
+    def __init__(self, path: str, *, sample_rate_hz: int, chunk_frames: int,
+                 on_chunk: Callable[[Chunk], None], loop: bool = False,
+                 on_end: Callable[[], None] | None = None) -> None:
+        self._path, self._rate, self._chunk = path, sample_rate_hz, chunk_frames
+        self._on_chunk, self._on_end, self._loop = on_chunk, on_end, loop
+        stereo_blocks(path)      # a bad file fails here, in one line, before the thread
+        self.overflows = 0       # a file never overruns; kept for the node's counters
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._play, name='file_source', daemon=True)
+        self._thread.start()
+
+    def _chunks(self):
+        rate, blocks = stereo_blocks(self._path)
+        resampler = (None if rate == self._rate else
+                     StreamingResampler(from_rate_hz=rate, to_rate_hz=self._rate))
+        pending = np.zeros((0, 2), np.float32)
+        for block in blocks:
+            pending = np.concatenate([pending, block if resampler is None
+                                      else resampler.process(block)])
+            while pending.shape[0] >= self._chunk:
+                yield to_int16(pending[:self._chunk])
+                pending = pending[self._chunk:]
+        if pending.shape[0]:
+            yield to_int16(pending)
+
+    def _play(self) -> None:
+        period_s = self._chunk / self._rate
+        next_s = time.monotonic()
+        while not self._stop.is_set():
+            for chunk in self._chunks():
+                next_s += period_s          # a chunk is "recorded" once its time has passed
+                if self._stop.wait(max(0.0, next_s - time.monotonic())):
+                    return
+                self._on_chunk(chunk)
+            if not self._loop:
+                break
+        if self._on_end is not None:
+            self._on_end()
+
+    def close(self) -> None:
+        """Stop playing."""
+        self._stop.set()
+        self._thread.join(timeout=2.0)

@@ -1,0 +1,51 @@
+"""audio_capture_node's file source over DDS into ssl_node, each its own process."""
+
+import math
+
+from binaural_ssl.audio import write_wav
+from geometry_msgs.msg import PoseWithCovarianceStamped
+import numpy as np
+import pytest
+import ros_test_utils
+
+pytestmark = [pytest.mark.ros, pytest.mark.integration]
+ros_domain = ros_test_utils.ros_domain
+ros_harness = ros_test_utils.ros_harness
+node_processes = ros_test_utils.node_processes
+wait_for = ros_test_utils.wait_for
+
+
+def test_a_captured_talker_is_localized_by_the_ssl_node(tmp_path, ros_harness, node_processes):
+    """A talker at +40 deg in a 44.1 kHz file: captured at 16 kHz, localized near +40 deg."""
+    from binaural_ssl.lab.sim.render import render_source
+    from binaural_ssl.lab.sim.tts import load_utterance, shipped_utterances
+
+    mono, rate = load_utterance(shipped_utterances()[0])
+    rng = np.random.default_rng(3)
+    pause = np.zeros(rate, np.float32)
+    ears = render_source(np.concatenate([pause, mono, pause, mono, pause]),
+                         source_rate_hz=rate, azimuth_deg=40.0, sample_rate_hz=44100,
+                         ego_noise_db_spl=40.0, rng=rng)
+    path = tmp_path / 'talker.wav'
+    write_wav(path, ears / max(1.0, float(np.max(np.abs(ears)))), 44100)
+    azimuths = []
+    ros_harness.probe.create_subscription(
+        PoseWithCovarianceStamped, '/ssl/azimuth',
+        lambda m: azimuths.append(math.degrees(2.0 * math.atan2(m.pose.pose.orientation.z,
+                                                                m.pose.pose.orientation.w))),
+        10)
+    ssl = node_processes('ssl_node')
+    ssl.wait_for_output('listening on', timeout_s=60.0)
+    capture = node_processes('audio_capture_node',
+                             params={'source': 'file', 'file': str(path), 'loop': True})
+    capture.wait_for_output('publishing /audio/stereo', timeout_s=60.0)
+    wait_for(lambda: len(azimuths) >= 6, 60.0, what='six /ssl/azimuth estimates')
+    assert abs(float(np.median(azimuths)) - 40.0) < 10.0, azimuths
+
+
+def test_a_missing_device_is_one_line(node_processes):
+    """No such sound card: the node ends with one line naming the devices there are."""
+    capture = node_processes('audio_capture_node', params={'device': 'no-such-card'})
+    assert capture.wait(60.0) == 1
+    lines = [line for line in capture.output().splitlines() if 'error' in line]
+    assert len(lines) == 1 and 'audio_capture_node: error:' in lines[0], capture.output()
