@@ -4,7 +4,7 @@ import ast
 from glob import glob
 from pathlib import Path
 
-from setuptools import find_packages, setup
+from setuptools import find_namespace_packages, setup
 
 PACKAGE = 'binaural_ssl'
 
@@ -36,7 +36,10 @@ NODES = {
 setup(
     name=PACKAGE,
     version='0.1.0',
-    packages=find_packages(exclude=['test', 'test.*']),
+    # Namespace packages, so that the data folders (models, utterances, checksums) are
+    # installed as parts of the package, not as 'data' setuptools warns about.
+    packages=find_namespace_packages(include=[PACKAGE, PACKAGE + '.*'],
+                                     exclude=['*.__pycache__']),
     package_data={PACKAGE: ['data/**/*']},
     include_package_data=True,
     data_files=[
