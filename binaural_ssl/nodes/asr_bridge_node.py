@@ -50,7 +50,6 @@ from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Int16MultiArray, String
 
 ASR_RATE_HZ = 16000
@@ -687,12 +686,10 @@ def _json_default(value):
 
 def main(args: list[str] | None = None) -> int:
     """Run the ASR bridge (``asr_bridge_node --ros-args --params-file ...``)."""
-    # Ctrl-C arrives as KeyboardInterrupt (not as an immediate context shutdown), so the
-    # utterances still being recognized are published before the context goes away (the
-    # node's watch timer wakes the executor for it).
+    # Ctrl-C arrives as KeyboardInterrupt (spin_node), so the utterances still being
+    # recognized are published before the context goes away.
     prestart_recognizer()
-    return spin_node(AsrBridgeNode, name='asr_bridge_node', args=args,
-                     signal_handler_options=SignalHandlerOptions.NO)
+    return spin_node(AsrBridgeNode, name='asr_bridge_node', args=args)
 
 
 if __name__ == '__main__':

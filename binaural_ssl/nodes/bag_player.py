@@ -17,6 +17,7 @@ Parameters (``config/bag_player.yaml``): ``bag``, ``rate``, ``loop``, ``topics``
 import array
 from dataclasses import dataclass
 import importlib
+import signal
 import sys
 import threading
 import time
@@ -35,6 +36,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
 # /clock: reliable depth 1 (matches rclpy's best-effort TimeSource subscription and reliable
@@ -390,7 +392,12 @@ def run(*, ros_args: list[str] | None = None, parameter_overrides: list | None =
 
     Raises the player's ``AuditionError`` (bad bag or parameter) after a clean shutdown.
     """
-    rclpy.init(args=ros_args)
+    # Ctrl-C (and SIGTERM) as KeyboardInterrupt in the playback loop of this thread, then an
+    # orderly stop: rclpy's own handler shut the context down under a publish under way, and
+    # the process sometimes died of it (SIGSEGV).
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     executor = None
     spinner = None

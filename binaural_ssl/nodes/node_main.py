@@ -3,18 +3,41 @@ The one ``main()`` body every node shares (the Jazzy pattern of ros2/demos).
 
 The installed packages' versions are checked first (``binaural_ssl.dependencies``); then
 ``rclpy.init``; build the node; spin until Ctrl-C or an external shutdown; destroy the node
-and ``try_shutdown``. A bad configuration (an ``AuditionError`` from the core's validators, or
-a ``ParameterException`` from rclpy) ends the process with one line and exit code 1.
+and ``try_shutdown``. Ctrl-C arrives as ``KeyboardInterrupt`` (rclpy's own signal handler is
+off: ours asks a steady wake-up timer to raise it between callbacks), so the node still logs
+its summary through a live context (with rclpy's handler every shutdown printed "Failed to
+publish log message to rosout"). SIGTERM does the same. A bad configuration (an
+``AuditionError`` from the core's validators, or a ``ParameterException`` from rclpy) ends the
+process with one line and exit code 1.
 """
 
+import signal
+import threading
 from typing import Callable
 
 from binaural_ssl.dependencies import check_installed
 from binaural_ssl.errors import AuditionError, missing_package
 import rclpy
+from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+WAKE_S = 0.25
+"""How often the executor wakes, so that a Ctrl-C is seen within this time."""
+
+
+_STOP = threading.Event()
+
+
+def _request_stop(signum, frame) -> None:
+    _STOP.set()        # the wake-up timer raises it between callbacks, never inside one
+
+
+def _wake() -> None:
+    if _STOP.is_set():
+        raise KeyboardInterrupt
 
 
 def spin_node(make_node: Callable[[], Node], *, name: str, args: list[str] | None = None,
@@ -41,11 +64,17 @@ def spin_node(make_node: Callable[[], Node], *, name: str, args: list[str] | Non
     except AuditionError as exc:
         print(f'{name}: error: {exc}', flush=True)
         return 1
+    init_kwargs.setdefault('signal_handler_options', SignalHandlerOptions.NO)
+    # SIGINT and SIGTERM end the spin as KeyboardInterrupt, also when the shell that started
+    # the node in the background left SIGINT ignored.
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, _request_stop)
     rclpy.init(args=args, **init_kwargs)
     node = None
     code = 0
     try:
         node = make_node()
+        node.create_timer(WAKE_S, _wake, clock=Clock(clock_type=ClockType.STEADY_TIME))
         if before_spin is not None:
             before_spin(node)
         rclpy.spin(node)
