@@ -92,6 +92,17 @@ def default_localizer_factory(*, model_path: str, window_s: float, hop_s: float,
 _MODELS: dict = {}   # model_path -> loaded model, so a parameter change does not reload it
 
 
+def _model_summary(model) -> str:
+    """Return ' (<head>, <bins> bins over <span>)' of a loaded model, '' for a stand-in."""
+    angles = getattr(model, 'angles_deg', None)
+    if angles is None:
+        return ''
+    meta = getattr(model, 'metadata', None)
+    head = meta.get('head', 'head unknown') if isinstance(meta, dict) else 'head unknown'
+    span = 'the full circle' if getattr(model, 'full_circle', False) else 'the front'
+    return f' ({head}, {len(angles)} bins over {span})'
+
+
 def posterior_label(bin_centres_deg: npt.ArrayLike) -> str:
     """Return the ``layout.dim[0].label`` of ``/ssl/posterior``: ``'azimuth_deg:c0,c1,...'``."""
     return 'azimuth_deg:' + ','.join(f'{c:g}' for c in np.asarray(bin_centres_deg, float))
@@ -142,7 +153,9 @@ class SslNode(Node):
             + (f' (resampled to {self._localizer.sample_rate_hz} Hz)'
                if self._resampler is not None else '')
             + f'; window {self.get_parameter("window_s").value} s, '
-            f'hop {self.get_parameter("hop_s").value} s')
+            f'hop {self.get_parameter("hop_s").value} s; model '
+            f'{self.get_parameter("model_path").value or "the shipped default"}'
+            + _model_summary(getattr(self._localizer, 'model', None)))
         log_when_matched(self, self._startup, lambda: self._audio_sub.get_publisher_count() > 0)
 
     # -- parameters ------------------------------------------------------------------------
