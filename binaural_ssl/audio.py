@@ -84,6 +84,16 @@ def resample(audio: npt.NDArray, *, from_rate_hz: int, to_rate_hz: int) -> npt.N
     return out.astype(np.float32)
 
 
+def regular_file(path: str | Path) -> Path:
+    """Return ``path``, or raise ``AudioFormatError``: missing, or not a regular file."""
+    path = Path(path)
+    if not path.exists():
+        raise AudioFormatError(f'{path}: no such file')
+    if not path.is_file():
+        raise AudioFormatError(f'{path}: not a regular file (a directory, FIFO or device)')
+    return path
+
+
 def read_two_channel_file(path: str | Path, *,
                           dtype: str = 'float32') -> tuple[npt.NDArray, int]:
     """
@@ -94,11 +104,7 @@ def read_two_channel_file(path: str | Path, *,
     """
     import soundfile
 
-    path = Path(path)
-    if not path.exists():
-        raise AudioFormatError(f'{path}: no such file')
-    if not path.is_file():
-        raise AudioFormatError(f'{path}: not a regular file (a directory, FIFO or device)')
+    path = regular_file(path)
     try:
         data, rate = soundfile.read(str(path), dtype=dtype, always_2d=True)
     except (RuntimeError, soundfile.LibsndfileError) as exc:
@@ -134,11 +140,7 @@ def stereo_blocks(path: str | Path, *, block_frames: int = BLOCK_FRAMES
     """
     import soundfile
 
-    path = Path(path)
-    if not path.exists():
-        raise AudioFormatError(f'{path}: no such file')
-    if not path.is_file():
-        raise AudioFormatError(f'{path}: not a regular file (a directory, FIFO or device)')
+    path = regular_file(path)
     try:
         handle = soundfile.SoundFile(str(path))
     except (RuntimeError, soundfile.LibsndfileError) as exc:
