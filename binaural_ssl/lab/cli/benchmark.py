@@ -20,6 +20,7 @@ BENCHMARKS = {
     'domain': ('domain_scaling', 'recognition time and memory for domains of 1k to 100k '
                                  'sentences'),
     'faults': ('faults', 'hostile files and a killed recognizer: one line, no hang, no loss'),
+    'rest': ('cpu_at_rest', 'CPU of the mock neck and the head controller at rest'),
 }
 
 
