@@ -397,3 +397,20 @@ def test_stopping_with_a_dead_recognizer_ends_at_once_and_answers_every_utteranc
     assert sorted(r['start_s'] for r in answered) == [0.0, 1.0, 2.0]
     assert {r['reason'].split(' (')[0] for r in answered} <= {
         'dropped: recognizer restarted', 'dropped: the node is shutting down'}
+
+
+def test_a_recognition_error_is_a_drop_that_says_so():
+    """The pipeline raising on one utterance: status dropped, the reason names the failure."""
+    from binaural_ssl.errors import AudioFormatError
+    from binaural_ssl.nodes.asr_bridge_node import recognize_item, result_status
+
+    class Failing:
+
+        def recognize(self, audio, **kwargs):
+            raise AudioFormatError('utterance audio holds NaN or infinite samples')
+
+    result = recognize_item(Failing(), (np.zeros((160, 2)), 1.0, 1.5, None, None),
+                            channel='louder')
+    assert result_status(result) == 'dropped'
+    assert result['reason'] == ('dropped: recognition failed: utterance audio holds NaN or '
+                                'infinite samples')

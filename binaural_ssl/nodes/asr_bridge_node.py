@@ -132,7 +132,7 @@ def recognize_item(pipeline, item: tuple, *, channel: str) -> dict:
     try:
         result = pipeline.recognize(audio, start_s=start_s, end_s=end_s, **kwargs).to_dict()
     except AuditionError as exc:
-        result = dropped_result(start_s, end_s, f'error: {exc}')
+        result = dropped_result(start_s, end_s, f'dropped: recognition failed: {exc}')
     if channel == 'ssl':
         result.setdefault('azimuth_deg', azimuth_deg)
     return result
