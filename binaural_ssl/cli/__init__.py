@@ -31,6 +31,8 @@ COMMANDS = {
     'localize': ('binaural_ssl.cli.localize',
                  'localize the talker in a stereo wav, one line per window'),
     'recognize': ('binaural_ssl.cli.recognize', 'recognize domain sentences in a stereo wav'),
+    'calibrate': ('binaural_ssl.cli.calibrate',
+                  'rejection thresholds for your own domain, from recordings'),
     'bag': ('binaural_ssl.cli.bag', 'rosbag2 tools: record a scene, play, info'),
     'experiment': (LAB + 'experiment',
                    "run the paper's experiments (listening angle, dynamic SSL)"),

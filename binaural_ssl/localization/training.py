@@ -17,9 +17,7 @@ hold off-grid sources, the regression head on the continuous azimuth of the wind
 """
 
 from collections.abc import Callable
-import csv
 from dataclasses import asdict, dataclass, field
-import json
 import math
 from pathlib import Path
 
@@ -31,6 +29,7 @@ from binaural_ssl.localization.ic import (
 from binaural_ssl.localization.mlp import (
     MLPClassifier, regression_features, Regressor, train_mlp, train_regressor)
 from binaural_ssl.localization.model import SSLModel
+from binaural_ssl.manifests import read_rows
 from binaural_ssl.ranges import check_ranges, Range
 import numpy as np
 import numpy.typing as npt
@@ -292,23 +291,8 @@ def read_manifest(path: str | Path) -> list[tuple[Path, float]]:
     The JSON form is a list of ``{"file": ..., "azimuth_deg": ...}`` objects. File paths are
     relative to the manifest's folder. Raises ``DataFormatError`` with one line.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise DataFormatError(f'{path}: no such manifest')
-    try:
-        if path.suffix.lower() == '.json':
-            rows = json.loads(path.read_text(encoding='utf-8'))
-            if not isinstance(rows, list):
-                raise DataFormatError(f'{path}: the JSON manifest must be a list of objects')
-        else:
-            with path.open(newline='', encoding='utf-8') as handle:
-                rows = list(csv.DictReader(handle))
-    except (ValueError, RecursionError, csv.Error) as exc:   # bad text, JSON, nesting
-        raise DataFormatError(f'{path}: unreadable manifest ({exc})') from None
     out = []
-    for n, row in enumerate(rows, start=1):
-        if not isinstance(row, dict) or 'file' not in row or 'azimuth_deg' not in row:
-            raise DataFormatError(f'{path}: entry {n} needs "file" and "azimuth_deg"')
+    for n, row, file in read_rows(path, ('file', 'azimuth_deg')):
         try:
             azimuth = float(row['azimuth_deg'])
         except (TypeError, ValueError):
@@ -318,12 +302,7 @@ def read_manifest(path: str | Path) -> list[tuple[Path, float]]:
         if not math.isfinite(azimuth) or not -180.0 <= azimuth <= 180.0:
             raise DataFormatError(f'{path}: entry {n}: azimuth_deg must be in -180..180, '
                                   f'got {azimuth}')
-        file = path.parent / str(row['file'])
-        if not file.is_file():
-            raise DataFormatError(f'{path}: entry {n}: {file} does not exist')
         out.append((file, azimuth))
-    if not out:
-        raise DataFormatError(f'{path}: the manifest lists no recordings')
     return out
 
 

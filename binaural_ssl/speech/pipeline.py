@@ -577,7 +577,8 @@ def iter_recognize_file(path: str | Path, *, domain: list[str] | None = None,
                         config: SpeechConfig | None = None, engine: str = DEFAULT_ENGINE,
                         azimuth_deg: float | None = None,
                         ssl_model_path: str | Path | None = None,
-                        log: Callable[[str], None] | None = None
+                        log: Callable[[str], None] | None = None,
+                        pipeline: 'SpeechPipeline | None' = None
                         ) -> Iterator[RecognitionResult]:
     """
     Yield the recognition of every utterance of a 2-channel audio file (any common rate).
@@ -587,11 +588,13 @@ def iter_recognize_file(path: str | Path, *, domain: list[str] | None = None,
     ``azimuth_deg`` and ``ssl_model_path`` are ``recognize_stream``'s (``channel='ssl'``),
     ``config`` and ``engine`` ``SpeechPipeline``'s. Raises ``AudioFormatError`` for a file
     that is not stereo or, at its end, held only digital silence; yields nothing when no
-    utterance is detected. ``log`` hears that the audio clipped.
+    utterance is detected. ``log`` hears that the audio clipped. A 16 kHz ``pipeline`` built
+    once serves many files (``domain``, ``config`` and ``engine`` are then its).
     """
     rate, blocks = stereo_blocks(path)
-    pipeline = SpeechPipeline(domain if domain is not None else load_domain(), config,
-                              engine=engine, sample_rate_hz=ENGINE_SAMPLE_RATE_HZ)
+    if pipeline is None:
+        pipeline = SpeechPipeline(domain if domain is not None else load_domain(), config,
+                                  engine=engine, sample_rate_hz=ENGINE_SAMPLE_RATE_HZ)
     resampler = (None if rate == ENGINE_SAMPLE_RATE_HZ else
                  StreamingResampler(from_rate_hz=rate, to_rate_hz=ENGINE_SAMPLE_RATE_HZ))
     peak, clipped = 0.0, 0

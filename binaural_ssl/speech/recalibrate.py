@@ -1,0 +1,120 @@
+"""
+Rejection thresholds for a domain of your own, from recordings: ``binaural-ssl calibrate``.
+
+The shipped thresholds (``calibration.CALIBRATION``) were calibrated on the default domain.
+For another domain, record (or synthesize) utterances of its sentences and some speech outside
+it, list them in a manifest (``file``, ``text``: what was said), and this module recognizes
+each with the engine's decision mode but no rejection, collects the evidence of every
+recording and calibrates the same tests as the engine's shipped row, by the same rule (lowest
+FAR at FRR(ok) <= 5 %, ``calibration.calibrate``). A recording whose ``text`` is not a domain
+sentence counts as out of domain.
+"""
+
+from collections.abc import Callable
+from dataclasses import dataclass
+import math
+from pathlib import Path
+
+from binaural_ssl.domain import normalize_sentence
+from binaural_ssl.errors import DataFormatError
+from binaural_ssl.manifests import read_rows
+from binaural_ssl.speech.calibration import (calibrate, calibrate_with_margin, calibrated,
+                                             default_mode, evidence_rates, GAP_RULE,
+                                             margin_gated, MAX_FRR, Thresholds)
+from binaural_ssl.speech.verify import worst_gap
+import numpy as np
+
+UNSEEN = -1e6
+"""The gap or margin of a recording whose test cannot pass (``calibrate``'s convention)."""
+SCORE_MARGIN = -1e9
+"""A margin threshold that rejects nothing, so that the margin is computed for every choice."""
+
+
+@dataclass(frozen=True)
+class Recalibration:
+    """The thresholds found, the evidence's counts and the rates on it."""
+
+    thresholds: Thresholds
+    in_domain: int
+    correct: int
+    out_of_domain: int
+    far: float
+    frr: float
+    frr_ok: float
+
+
+def recording_evidence(manifest: str | Path, *, domain: list[str], engine: str,
+                       grammar_hypothesis: bool | None = None,
+                       progress: Callable[[str], None] | None = None):
+    """
+    Return ``(evidence, margins, row, mode)`` of a manifest's recordings.
+
+    ``evidence`` holds ``(in_domain, correct, distance, gap)`` per recording
+    (``calibration.calibrate``), ``margins`` the N-best margins, ``row`` the engine's shipped
+    thresholds (which tests to calibrate) and ``mode`` the decision mode used.
+    """
+    from binaural_ssl.speech.engines import general_engine
+    from binaural_ssl.speech.pipeline import (grammar_path_fails, iter_recognize_file,
+                                              SpeechConfig, SpeechPipeline)
+
+    rows = read_rows(manifest, ('file', 'text'))
+    recognizer = general_engine(engine)
+    mode = default_mode(recognizer.calibration) if grammar_hypothesis is None \
+        else grammar_hypothesis
+    row = calibrated(recognizer.calibration, mode, GAP_RULE[mode])
+    if row is None:
+        raise DataFormatError(f'{engine} has no calibrated row for grammar_hypothesis={mode}')
+    config = SpeechConfig(grammar_hypothesis=mode, reject_threshold=1.0, min_gap=None,
+                          min_margin=None if row.min_margin is None else SCORE_MARGIN,
+                          decode_grammar=True)
+    pipeline = SpeechPipeline(domain, config, engine=recognizer)
+    sentences = set(pipeline.domain)
+    evidence, margins = [], []
+    for n, entry, file in rows:
+        said = normalize_sentence(str(entry['text']))
+        inside = said in sentences
+        heard = list(iter_recognize_file(file, pipeline=pipeline))
+        if not heard:       # nothing detected: a rejection of whatever was said
+            evidence.append((inside, False, 1.0, UNSEEN))
+            margins.append(UNSEEN)
+            continue
+        result = max(heard, key=lambda r: r.end_s - r.start_s)
+        gap = worst_gap(result.segment_gaps, GAP_RULE[mode]) if result.segment_gaps \
+            else -math.inf
+        if grammar_path_fails(mode, pipeline.is_domain_sentence(result.grammar_sentence)) \
+                or not math.isfinite(gap):
+            gap = UNSEEN
+        margin = result.margin if result.margin is not None else UNSEEN
+        evidence.append((inside, result.candidate == said,
+                         1.0 if result.normalized_distance is None
+                         else result.normalized_distance, gap))
+        margins.append(float(np.clip(margin, -1e6, 1e6)))
+        if progress is not None:
+            progress(f'{n}/{len(rows)} {file.name}: {"in" if inside else "out of"} domain, '
+                     f'chose {result.candidate!r}')
+    return evidence, np.asarray(margins), row, mode
+
+
+def recalibrate(evidence: list[tuple], margins: np.ndarray, row: Thresholds, *,
+                max_frr: float = 100.0 * MAX_FRR) -> Recalibration:
+    """Calibrate the tests of ``row`` on the evidence; the rates are on the same evidence."""
+    n_in = sum(1 for e in evidence if e[0])
+    n_ok = sum(1 for e in evidence if e[0] and e[1])
+    n_out = len(evidence) - n_in
+    if n_ok < 2 or n_out < 1:
+        raise DataFormatError(f'need at least 2 in-domain recordings recognized right and 1 '
+                              f'out of domain, got {n_ok} and {n_out}')
+    if row.min_gap is not None and row.min_margin is not None:
+        max_d, min_g, min_m = calibrate_with_margin(evidence, margins, max_frr=max_frr)
+        rated = margin_gated(evidence, margins, min_m)
+    elif row.min_margin is not None:           # the margin takes the gap's place
+        rated = [(i, ok, d, m) for (i, ok, d, _), m in zip(evidence, margins)]
+        max_d, min_m = calibrate(rated, max_frr=max_frr)
+        min_g = None
+    else:
+        max_d, min_g = calibrate(evidence, use_gap=row.min_gap is not None, max_frr=max_frr)
+        min_m, rated = None, evidence
+    far, frr, frr_ok = evidence_rates(rated, max_d, min_g if min_g is not None
+                                      else min_m if row.min_margin is not None else None)
+    return Recalibration(Thresholds(max_d, min_g, min_m), n_in, n_ok, n_out, far, frr,
+                         frr_ok)
