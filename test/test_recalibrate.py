@@ -36,9 +36,11 @@ def test_a_domain_of_half_the_sentences_gets_its_own_thresholds(tmp_path, capsys
     manifest, sentences = _recordings(tmp_path)
     domain = tmp_path / 'domain.txt'
     domain.write_text('\n'.join(sentences[::2]) + '\n', encoding='utf-8')
-    assert main(['calibrate', str(manifest), '--domain', str(domain)]) == 0
+    assert main(['calibrate', str(manifest), '--domain', str(domain), '--eval',
+                 str(manifest)]) == 0
     out = capsys.readouterr().out
     assert 'in domain' in out and 'out of domain' in out
+    assert '  these thresholds: FAR' in out and '  the shipped ones: FAR' in out
     assert 'reject_threshold: 0.' in out and 'min_margin: -' in out
     rates = out.split('on these recordings ')[1]
     far = float(rates.split('FAR ')[1].split(' %')[0])

@@ -29,6 +29,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     mode.add_argument('--pure-docks', action='store_true', help='calibrate pure DOCKS')
     mode.add_argument('--grammar-hypothesis', action='store_true',
                       help='calibrate the grammar-hypothesis mode')
+    parser.add_argument('--eval', metavar='OTHER.csv', default=None,
+                        help='other recordings (same format) to measure the thresholds on')
     parser.add_argument('--max-frr', type=float, default=5.0,
                         help='largest share of right choices rejected, %% (default 5)')
 
@@ -36,15 +38,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Calibrate and print the thresholds."""
     from binaural_ssl.domain import load_domain
-    from binaural_ssl.speech.recalibrate import recalibrate, recording_evidence
+    from binaural_ssl.speech.recalibrate import (held_out_rates, recalibrate,
+                                                 recording_evidence)
 
     if not 0.0 <= args.max_frr <= 50.0:
         raise ParameterError(f'--max-frr must be between 0 and 50 %, got {args.max_frr:g}')
-    evidence, margins, row, mode = recording_evidence(
-        args.manifest, domain=load_domain(args.domain), engine=args.engine,
-        grammar_hypothesis=(False if args.pure_docks else True if args.grammar_hypothesis
-                            else None),
-        progress=lambda text: print(f'binaural-ssl calibrate: {text}', file=sys.stderr))
+    domain = load_domain(args.domain)
+    options = {'domain': domain, 'engine': args.engine,
+               'grammar_hypothesis': (False if args.pure_docks else True
+                                      if args.grammar_hypothesis else None),
+               'progress': lambda text: print(f'binaural-ssl calibrate: {text}',
+                                              file=sys.stderr)}
+    evidence, margins, row, mode = recording_evidence(args.manifest, **options)
     found = recalibrate(evidence, margins, row, max_frr=args.max_frr)
     t = found.thresholds
     print(f'{len(evidence)} recordings: {found.in_domain} in domain ({found.correct} chosen '
@@ -53,6 +58,13 @@ def run(args: argparse.Namespace) -> int:
     print(f'lowest FAR at FRR(ok) <= {args.max_frr:g} %: on these recordings FAR '
           f'{found.far:.1f} %, FRR {found.frr:.1f} %, FRR(ok) {found.frr_ok:.1f} % (rates on '
           'the calibration set itself: measure them on other recordings)')
+    if args.eval is not None:
+        other, other_margins, _, _ = recording_evidence(args.eval, **options)
+        n_in = sum(1 for e in other if e[0])
+        print(f'on {args.eval} ({n_in} in domain, {len(other) - n_in} out of domain):')
+        for label, thresholds in (('these thresholds', t), ('the shipped ones', row)):
+            far, frr, frr_ok = held_out_rates(other, other_margins, row, thresholds)
+            print(f'  {label}: FAR {far:.1f} %, FRR {frr:.1f} %, FRR(ok) {frr_ok:.1f} %')
     print('asr_bridge_node parameters (config/asr_bridge_node.yaml):')
     for name, value in (('reject_threshold', t.reject_threshold), ('min_gap', t.min_gap),
                         ('min_margin', t.min_margin)):

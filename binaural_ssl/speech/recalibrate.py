@@ -95,6 +95,16 @@ def recording_evidence(manifest: str | Path, *, domain: list[str], engine: str,
     return evidence, np.asarray(margins), row, mode
 
 
+def held_out_rates(evidence: list[tuple], margins: np.ndarray, row: Thresholds,
+                   thresholds: Thresholds) -> tuple[float, float, float]:
+    """Return (FAR, FRR, FRR(ok)) in % of other recordings' evidence at ``thresholds``."""
+    if row.min_gap is None and row.min_margin is not None:
+        rated = [(i, ok, d, m) for (i, ok, d, _), m in zip(evidence, margins)]
+        return evidence_rates(rated, thresholds.reject_threshold, thresholds.min_margin)
+    rated = margin_gated(evidence, margins, thresholds.min_margin)
+    return evidence_rates(rated, thresholds.reject_threshold, thresholds.min_gap)
+
+
 def recalibrate(evidence: list[tuple], margins: np.ndarray, row: Thresholds, *,
                 max_frr: float = 100.0 * MAX_FRR) -> Recalibration:
     """Calibrate the tests of ``row`` on the evidence; the rates are on the same evidence."""
