@@ -160,3 +160,25 @@ def test_clipped_audio_is_localized_with_a_note(tmp_path, rng, capsys):
     assert main(['localize', str(path)]) == 0
     captured = capsys.readouterr()
     assert captured.out and captured.err.count('\n') == 1 and 'the audio clips' in captured.err
+
+
+def test_a_model_is_evaluated_on_recordings_at_known_azimuths(tmp_path, capsys):
+    """--evaluate-model --eval-manifest: the shipped model on KEMAR talkers at -30 and +45 deg."""
+    from binaural_ssl.lab.sim.render import render_source
+    from binaural_ssl.lab.sim.tts import load_utterance, shipped_utterances
+    from binaural_ssl.localization import default_model_path
+
+    mono, rate = load_utterance(shipped_utterances()[1])
+    rows = ['file,azimuth_deg']
+    for azimuth in (-30.0, 45.0):
+        ears = render_source(mono, source_rate_hz=rate, azimuth_deg=azimuth,
+                             rng=np.random.default_rng(1))
+        write_wav(tmp_path / f'at_{azimuth:g}.wav', ears / float(np.max(np.abs(ears))), 16000)
+        rows.append(f'at_{azimuth:g}.wav,{azimuth:g}')
+    manifest = tmp_path / 'held_out.csv'
+    manifest.write_text('\n'.join(rows) + '\n', encoding='utf-8')
+    assert main(['train', '--evaluate-model', str(default_model_path()), '--eval-manifest',
+                 str(manifest)]) == 0
+    figures = json.loads(capsys.readouterr().out)
+    assert figures['bin_accuracy'] > 0.8 and figures['mae_deg'] < 10.0, figures
+    assert set(figures['per_azimuth']) == {'-30', '45'}

@@ -451,7 +451,8 @@ def localize_file(path: str | Path, *, model_path: str | Path | None = None,
 
 def iter_localize_file(path: str | Path, *, model_path: str | Path | None = None,
                        config: LocalizerConfig | None = None,
-                       log: Callable[[str], None] | None = None) -> Iterator[Estimate]:
+                       log: Callable[[str], None] | None = None,
+                       model: SSLModel | None = None) -> Iterator[Estimate]:
     """
     Yield the estimates of a stereo audio file as its blocks are read (memory of one block).
 
@@ -459,7 +460,7 @@ def iter_localize_file(path: str | Path, *, model_path: str | Path | None = None
     streams (reported through ``log``); ``config.sample_rate_hz``, if given, must match the
     model.
     """
-    model = load_model(model_path)
+    model = load_model(model_path) if model is None else model
     rate, blocks = stereo_blocks(path)
     resampler = None
     if rate != model.sample_rate_hz:

@@ -446,3 +446,36 @@ def regression_data(data: Dataset, *, span_deg: float,
     if not within.any() or np.mean(~data.on_grid[within]) < min_off_grid_fraction:
         return None
     return within
+
+
+def manifest_evaluation(model: SSLModel, manifest: str | Path, *,
+                        config=None) -> dict:
+    """
+    Return how ``model`` localizes recordings at known azimuths (a held-out manifest).
+
+    Every window that holds sound counts: ``bin_accuracy`` is the share within half the
+    model's angle spacing of the recording's azimuth, ``mae_deg`` the mean absolute error,
+    ``coverage`` the share of windows that hold sound; also per azimuth.
+    """
+    from binaural_ssl.angles import angular_difference_deg
+    from binaural_ssl.localization.localizer import iter_localize_file
+
+    half_bin = float(np.min(np.diff(np.asarray(model.angles_deg)))) / 2.0
+    per_angle: dict[float, list[float]] = {}
+    windows = active = 0
+    for file, azimuth in read_manifest(manifest):
+        for estimate in iter_localize_file(file, model=model, config=config):
+            windows += 1
+            if estimate.active and math.isfinite(estimate.azimuth_deg):
+                active += 1
+                per_angle.setdefault(azimuth, []).append(
+                    abs(angular_difference_deg(estimate.azimuth_deg, azimuth)))
+    errors = np.array([e for values in per_angle.values() for e in values])
+    if errors.size == 0:
+        raise DataFormatError(f'{manifest}: no window of the recordings holds sound')
+    return {'recordings': str(manifest), 'windows': windows,
+            'coverage': round(active / max(windows, 1), 4),
+            'bin_accuracy': round(float(np.mean(errors < half_bin)), 4),
+            'mae_deg': round(float(np.mean(errors)), 3),
+            'per_azimuth': {f'{az:g}': {'windows': len(v), 'mae_deg': round(float(np.mean(v)), 3)}
+                            for az, v in sorted(per_angle.items())}}

@@ -54,6 +54,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--evaluate-model', default=None, metavar='MODEL',
                         help='only evaluate an existing model on held-out speech and print '
                              'the figures as JSON (no training)')
+    parser.add_argument('--eval-manifest', default=None, metavar='HELD_OUT.csv',
+                        help='evaluate on recordings at known azimuths (file, azimuth_deg) '
+                             'instead of simulated speech (with --evaluate-model or --evaluate)')
     parser.add_argument('--eval-utterances', type=int, default=2,
                         help='held-out utterances per angle and condition for evaluation')
     parser.add_argument('--eval-angles', default=None,
@@ -106,6 +109,18 @@ def _progress(text: str) -> None:
     print(f'[train] {text}', file=sys.stderr, flush=True)
 
 
+def _evaluation(model, args: argparse.Namespace, angles, config) -> dict:
+    """Evaluate on the lab's recordings (--eval-manifest), else on simulated held-out speech."""
+    if args.eval_manifest:
+        from binaural_ssl.localization.training import manifest_evaluation
+
+        return manifest_evaluation(model, args.eval_manifest, config=config)
+    from binaural_ssl.lab.training import quick_evaluation
+
+    return quick_evaluation(model, utterances_per_angle=args.eval_utterances,
+                            angles_deg=angles, config=config, progress=_progress)
+
+
 def run(args: argparse.Namespace) -> int:
     """Train and write the model."""
     from binaural_ssl.errors import ParameterError
@@ -122,14 +137,10 @@ def run(args: argparse.Namespace) -> int:
             raise ParameterError(f'--eval-angles must be comma-separated numbers, got '
                                  f'{args.eval_angles!r}') from None
     if args.evaluate_model:
-        from binaural_ssl.lab.training import quick_evaluation
-
         model = load_model(args.evaluate_model)
         config = LocalizerConfig(sample_rate_hz=model.sample_rate_hz,
                                  tracking=args.eval_tracking)
-        figures = quick_evaluation(model, utterances_per_angle=args.eval_utterances,
-                                   angles_deg=angles, config=config, progress=_progress)
-        print(json.dumps(figures, indent=1))
+        print(json.dumps(_evaluation(model, args, angles, config), indent=1))
         return 0
     recipe = _recipe(args)
     if args.manifest and _pose_settings(args):
@@ -157,11 +168,7 @@ def run(args: argparse.Namespace) -> int:
     elapsed = time.monotonic() - started
     model.metadata['training_time_s'] = round(elapsed, 1)
     if args.evaluate:
-        from binaural_ssl.lab.training import quick_evaluation
-
-        model.metadata['evaluation'] = quick_evaluation(
-            model, utterances_per_angle=args.eval_utterances, angles_deg=angles,
-            progress=_progress)
+        model.metadata['evaluation'] = _evaluation(model, args, angles, None)
     json_path, npz_path = model.save(args.out)
     _progress(f'wrote {json_path} and {npz_path.name} (trained in {elapsed:.0f} s)')
     return 0
