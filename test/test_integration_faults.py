@@ -13,6 +13,7 @@ import math
 import signal
 import time
 
+from binaural_ssl.lab.benchmarks.faults import recognizer_children
 from binaural_ssl.nodes.conversions import stereo_to_msg
 from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
@@ -177,22 +178,6 @@ def set_parameter(node, target, name, value):
     assert future.result().results[0].successful, future.result()
 
 
-def _recognizers(pid: int) -> list[int]:
-    """Return the recognizer children of ``pid`` (``ps --ppid``, not the resource tracker)."""
-    from pathlib import Path
-
-    found = []
-    for stat in Path('/proc').glob('[0-9]*/stat'):
-        try:
-            fields = stat.read_text().rsplit(')', 1)[1].split()
-            command = (stat.parent / 'cmdline').read_bytes()
-        except OSError:
-            continue
-        if int(fields[1]) == pid and b'spawn_main' in command:
-            found.append(int(stat.parent.name))
-    return found
-
-
 def test_asr_bridge_survives_its_recognizer_and_stops_on_sigint_within_2_s(ros_harness,
                                                                            node_processes):
     """The real recognizer killed: restarted, said on /asr/status; SIGINT ends it in 2 s."""
@@ -205,13 +190,13 @@ def test_asr_bridge_survives_its_recognizer_and_stops_on_sigint_within_2_s(ros_h
     bridge = node_processes('asr_bridge_node', sigint_timeout_s=10.0)
     ros_harness.publisher(Int16MultiArray, '/audio/stereo', 10)    # its ready line needs one
     bridge.wait_for_output('ready in', timeout_s=90.0)
-    (child,) = _recognizers(bridge.proc.popen.pid)
+    (child,) = recognizer_children(bridge.proc.popen.pid)
     os.kill(child, signal.SIGKILL)
     bridge.wait_for_output('recognizer down: it died (exit code -9)', timeout_s=10.0)
     wait_for(lambda: statuses and json.loads(statuses[-1].data)['recognizer'] == 'running'
              and json.loads(statuses[-1].data)['restarts'] == 1, 90.0,
              what='/asr/status running after one restart')
-    (child,) = _recognizers(bridge.proc.popen.pid)
+    (child,) = recognizer_children(bridge.proc.popen.pid)
     os.kill(child, signal.SIGKILL)            # dead again, and stopped while it is down
     bridge.wait_for_output('restart 2', timeout_s=10.0)
     started = time.monotonic()

@@ -60,6 +60,9 @@ class Thresholds:
 NO_REJECTION = Thresholds(1.0)
 """Thresholds that accept every chosen sentence (the benchmark's sweeps start from here)."""
 
+FAILED = -1e6
+"""The gap (or margin) of a rendering whose test fails at any threshold, e.g. nothing scored."""
+
 MAX_FRR = 0.05
 """The calibration's limit on FRR(ok) (5 % of the correctly chosen in-domain renderings)."""
 
@@ -111,6 +114,11 @@ def margin_gated(evidence: list[tuple], margins: np.ndarray,
         return evidence
     return [(i, ok, d, g if m >= min_margin else -1e6)
             for (i, ok, d, g), m in zip(evidence, margins)]
+
+
+def margin_as_gap(evidence: list[tuple], margins: np.ndarray) -> list[tuple]:
+    """Return ``evidence`` with each rendering's margin in the gap's place (a margin-only test)."""
+    return [(i, ok, d, m) for (i, ok, d, _), m in zip(evidence, margins)]
 
 
 def margin_candidates(evidence: list[tuple], margins: np.ndarray,

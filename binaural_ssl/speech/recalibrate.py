@@ -12,20 +12,20 @@ sentence counts as out of domain.
 
 from collections.abc import Callable
 from dataclasses import dataclass
-import math
 from pathlib import Path
 
 from binaural_ssl.domain import normalize_sentence
 from binaural_ssl.errors import DataFormatError
 from binaural_ssl.manifests import read_rows
 from binaural_ssl.speech.calibration import (calibrate, calibrate_with_margin, calibrated,
-                                             default_mode, evidence_rates, GAP_RULE,
-                                             margin_gated, MAX_FRR, Thresholds)
-from binaural_ssl.speech.verify import worst_gap
+                                             default_mode, evidence_rates, FAILED, GAP_RULE,
+                                             margin_as_gap, margin_gated, MAX_FRR,
+                                             Thresholds)
+from binaural_ssl.speech.verify import scored_gap
 import numpy as np
 
-UNSEEN = -1e6
-"""The gap or margin of a recording whose test cannot pass (``calibrate``'s convention)."""
+UNSEEN = FAILED
+"""The gap or margin of a recording whose test cannot pass."""
 SCORE_MARGIN = -1e9
 """A margin threshold that rejects nothing, so that the margin is computed for every choice."""
 
@@ -79,11 +79,8 @@ def recording_evidence(manifest: str | Path, *, domain: list[str], engine: str,
             margins.append(UNSEEN)
             continue
         result = max(heard, key=lambda r: r.end_s - r.start_s)
-        gap = worst_gap(result.segment_gaps, GAP_RULE[mode]) if result.segment_gaps \
-            else -math.inf
-        if grammar_path_fails(mode, pipeline.is_domain_sentence(result.grammar_sentence)) \
-                or not math.isfinite(gap):
-            gap = UNSEEN
+        gap = (UNSEEN if grammar_path_fails(mode, pipeline.is_domain_sentence(
+            result.grammar_sentence)) else scored_gap(result.segment_gaps, GAP_RULE[mode]))
         margin = result.margin if result.margin is not None else UNSEEN
         evidence.append((inside, result.candidate == said,
                          1.0 if result.normalized_distance is None
@@ -99,7 +96,7 @@ def held_out_rates(evidence: list[tuple], margins: np.ndarray, row: Thresholds,
                    thresholds: Thresholds) -> tuple[float, float, float]:
     """Return (FAR, FRR, FRR(ok)) in % of other recordings' evidence at ``thresholds``."""
     if row.min_gap is None and row.min_margin is not None:
-        rated = [(i, ok, d, m) for (i, ok, d, _), m in zip(evidence, margins)]
+        rated = margin_as_gap(evidence, margins)
         return evidence_rates(rated, thresholds.reject_threshold, thresholds.min_margin)
     rated = margin_gated(evidence, margins, thresholds.min_margin)
     return evidence_rates(rated, thresholds.reject_threshold, thresholds.min_gap)
@@ -118,7 +115,7 @@ def recalibrate(evidence: list[tuple], margins: np.ndarray, row: Thresholds, *,
         max_d, min_g, min_m = calibrate_with_margin(evidence, margins, max_frr=max_frr)
         rated = margin_gated(evidence, margins, min_m)
     elif row.min_margin is not None:           # the margin takes the gap's place
-        rated = [(i, ok, d, m) for (i, ok, d, _), m in zip(evidence, margins)]
+        rated = margin_as_gap(evidence, margins)
         max_d, min_m = calibrate(rated, max_frr=max_frr)
         min_g = None
     else:

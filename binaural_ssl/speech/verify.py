@@ -49,6 +49,7 @@ import threading
 
 from binaural_ssl.errors import ParameterError
 from binaural_ssl.model_files import pocketsphinx_model_dir
+from binaural_ssl.speech.calibration import FAILED
 from binaural_ssl.speech.engines import PathScore, to_pcm16
 from binaural_ssl.speech.engines.pocketsphinx import (decode_segments, PocketSphinxConfig,
                                                       PocketSphinxEngine)
@@ -151,6 +152,19 @@ def nbest_margin(grammar_path: PathScore | None, alternative: PathScore | None) 
     if grammar_path is None or not math.isfinite(grammar_path.score):
         return -math.inf
     return (grammar_path.score - alternative.score) / math.sqrt(max(grammar_path.frames, 1))
+
+
+def scored_gap(segment_gaps, rule) -> float:
+    """
+    Return the worst-word score of stored ``(gap, frames)`` segments, ``FAILED`` if not finite.
+
+    ``rule`` is a name of ``GAP_RULES`` (``worst_gap``) or a function of the segments (the
+    rules ``binaural_ssl.lab.benchmarks.rejection_rules`` compares); ``FAILED`` (nothing
+    scored) is what ``binaural_ssl.speech.calibration.calibrate`` expects.
+    """
+    segments = segment_gaps or ()
+    score = rule(segments) if callable(rule) else worst_gap(segments, rule)
+    return score if math.isfinite(score) else FAILED
 
 
 def worst_gap(segment_gaps, rule: str) -> float:

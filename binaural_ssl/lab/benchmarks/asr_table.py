@@ -297,16 +297,11 @@ def record_gap(segment_gaps, rule) -> float:
     Return a record's worst-word verification score under ``rule``, -1e6 where not finite.
 
     From the stored ``(gap, frames)`` segments, so that records of either rule's pipeline are
-    re-scored by any rule: ``rule`` is a name of ``binaural_ssl.speech.verify.GAP_RULES``
-    (``worst_gap``) or a function of the segments (the rules compared by
-    ``binaural_ssl.lab.benchmarks.rejection_rules``); -1e6 (verification failed: nothing scored)
-    is what ``calibrate`` expects.
+    re-scored by any rule (``binaural_ssl.speech.verify.scored_gap``).
     """
-    from binaural_ssl.speech.verify import worst_gap
+    from binaural_ssl.speech.verify import scored_gap
 
-    segments = segment_gaps or ()
-    score = rule(segments) if callable(rule) else worst_gap(segments, rule)
-    return score if math.isfinite(score) else -1e6
+    return scored_gap(segment_gaps, rule)
 
 
 def rendering_evidence(records: list[dict], key: str = 'docks10',

@@ -20,15 +20,10 @@ NODES = ('mock_neck_node', 'head_controller_node')
 STARTUP_S = 8.0
 
 
-def cpu_seconds(pid: int) -> float:
-    """Return the user + system CPU time of a process, s."""
-    fields = open(f'/proc/{pid}/stat').read().rsplit(')', 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
-
-
 @one_line_errors('benchmark rest')
 def main(argv: list[str] | None = None) -> int:
     """Print each node's CPU share at rest; return 0."""
+    from binaural_ssl.lab.demo.run import read_cpu_s
     from binaural_ssl.launch.launcher import node_command
 
     parser = argparse.ArgumentParser(prog='binaural-ssl benchmark rest',
@@ -42,12 +37,12 @@ def main(argv: list[str] | None = None) -> int:
                                     stderr=subprocess.DEVNULL) for name in NODES}
     try:
         time.sleep(STARTUP_S)
-        start = {name: cpu_seconds(p.pid) for name, p in procs.items()}
+        start = {name: read_cpu_s(p.pid) for name, p in procs.items()}
         t0 = time.monotonic()
         time.sleep(args.seconds)
         elapsed = time.monotonic() - t0
         for name, p in procs.items():
-            share = 100.0 * (cpu_seconds(p.pid) - start[name]) / elapsed
+            share = 100.0 * (read_cpu_s(p.pid) - start[name]) / elapsed
             print(f'{name:22s} {share:5.1f} % of one core at rest (over {elapsed:.0f} s)')
     finally:
         for p in procs.values():

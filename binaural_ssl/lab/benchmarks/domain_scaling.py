@@ -43,7 +43,6 @@ def make_domain(size: int, *, seed: int = 2018) -> list[str]:
 
 def measure_one(size: int) -> dict:
     """In this process: build the pipeline for a domain of ``size``, recognize one utterance."""
-    from binaural_ssl.audio import write_wav
     from binaural_ssl.domain import load_domain
     from binaural_ssl.lab.sim.tts import load_utterance, shipped_utterances
     from binaural_ssl.speech.pipeline import recognize_stream, SpeechPipeline
@@ -56,14 +55,13 @@ def measure_one(size: int) -> dict:
         path = f'{folder}/domain.txt'
         with open(path, 'w', encoding='utf-8') as out:
             out.write('\n'.join(make_domain(size)) + '\n')
-        write_wav(f'{folder}/one.wav', np.stack([mono, 0.8 * mono], axis=1), rate)
         t0 = time.perf_counter()
         pipeline = SpeechPipeline(load_domain(path), sample_rate_hz=rate)
         built_s = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        results = list(recognize_stream([np.stack([mono, 0.8 * mono], axis=1)],
-                                        sample_rate_hz=rate, pipeline=pipeline))
-        utterance_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    results = list(recognize_stream([np.stack([mono, 0.8 * mono], axis=1)],
+                                    sample_rate_hz=rate, pipeline=pipeline))
+    utterance_s = time.perf_counter() - t0
     return {'size': size, 'build_s': built_s, 'utterance_s': utterance_s,
             'peak_mb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
             'sentence': results[0].sentence if results else None}

@@ -166,6 +166,20 @@ def run_case(args: list[str], expected: str) -> dict:
     return {'outcome': outcome, 'seconds': seconds, 'line': err[-1] if err else ''}
 
 
+def recognizer_children(pid: int) -> list[int]:
+    """Return the recognizer processes of ASR bridge ``pid`` (``ps --ppid``, not the tracker)."""
+    found = []
+    for stat in Path('/proc').glob('[0-9]*/stat'):
+        try:
+            ppid = int(stat.read_text().rsplit(')', 1)[1].split()[1])
+            command = (stat.parent / 'cmdline').read_bytes()
+        except (OSError, ValueError, IndexError):
+            continue
+        if ppid == pid and b'spawn_main' in command:
+            found.append(int(stat.parent.name))
+    return found
+
+
 def recognizer_killed() -> dict:
     """Start an ASR bridge, kill its recognizer twice, SIGINT it; the outcome of that."""
     from binaural_ssl.launch.launcher import node_command
@@ -186,24 +200,12 @@ def recognizer_killed() -> dict:
             time.sleep(0.1)
         return False
 
-    def recognizers() -> list[int]:
-        found = []
-        for stat in Path('/proc').glob('[0-9]*/stat'):
-            try:
-                ppid = int(stat.read_text().rsplit(')', 1)[1].split()[1])
-                command = (stat.parent / 'cmdline').read_bytes()
-            except (OSError, ValueError, IndexError):
-                continue
-            if ppid == proc.pid and b'spawn_main' in command:
-                found.append(int(stat.parent.name))
-        return found
-
     outcome, seconds = 'WRONG', 0.0
     try:
         wait_for('recognizing', 60.0)
         time.sleep(3.0)                  # the recognizer loads its model meanwhile
         for attempt in (1, 2):
-            children = recognizers()
+            children = recognizer_children(proc.pid)
             if not children:
                 break
             os.kill(children[0], signal.SIGKILL)
