@@ -18,6 +18,8 @@ from binaural_ssl.errors import DataFormatError, ParameterError
 
 OUT_DIR = Path('out')
 """Root of generated results (ignored by git)."""
+PROGRESS_EVERY_S = 60.0
+"""Longest silence of a progress indicator that is not on a terminal (s)."""
 
 
 @dataclass(frozen=True)
@@ -130,7 +132,9 @@ def condition_in_room(name: str, rt60_s: float | None = None) -> Condition:
 
 class Progress:
     """
-    A one-line progress indicator on stderr (a new line every 10 % when not a terminal).
+    A one-line progress indicator on stderr.
+
+    Not on a terminal, it writes a new line every 10 %, and at least once a minute.
 
     Parameters
     ----------
@@ -151,6 +155,7 @@ class Progress:
         self._tty = bool(getattr(self.stream, 'isatty', lambda: False)())
         self._start = time.monotonic()
         self._last_decile = -1
+        self._last_line = self._start
 
     def step(self, note: str = '') -> None:
         """Count one step and show ``note`` (e.g. the trial just finished)."""
@@ -165,8 +170,10 @@ class Progress:
                 self.stream.write('\n')
         else:
             decile = 10 * self.done // self.total
-            if decile != self._last_decile or self.done >= self.total:
-                self._last_decile = decile
+            now = time.monotonic()
+            if decile != self._last_decile or self.done >= self.total or \
+                    now - self._last_line >= PROGRESS_EVERY_S:
+                self._last_decile, self._last_line = decile, now
                 self.stream.write(line + '\n')
         self.stream.flush()
 

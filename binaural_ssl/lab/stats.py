@@ -1,0 +1,56 @@
+"""
+Bootstrap intervals for the lab's figures: resample the units of a measurement (utterances).
+
+A figure that decides something carries its 95 % interval. The unit resampled is what was
+drawn at random (an utterance: one sentence in one voice with one noise seed, heard at every
+angle or by every policy), so the angles or policies it was heard at stay paired.
+"""
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+BOOTSTRAP = 2000
+"""Resamples per interval."""
+LEVEL = 95.0
+"""Interval level (%)."""
+
+
+def unit_picks(groups: npt.ArrayLike, rng: np.random.Generator, *,
+               resamples: int = BOOTSTRAP) -> npt.NDArray[np.int64]:
+    """
+    Return ``(resamples, n)`` row indices: units resampled with replacement within each group.
+
+    ``groups`` labels each of the ``n`` units (e.g. the head it was heard on), so that a
+    resample keeps every group's size (a stratified bootstrap); one label = a plain bootstrap.
+    """
+    groups = np.asarray(groups)
+    picks = np.empty((resamples, groups.shape[0]), dtype=np.int64)
+    for label in dict.fromkeys(groups.tolist()):
+        members = np.flatnonzero(groups == label)
+        picks[:, members] = members[rng.integers(0, members.shape[0],
+                                                 size=(resamples, members.shape[0]))]
+    return picks
+
+
+def interval(samples: npt.ArrayLike) -> tuple[float, float]:
+    """Return the central ``LEVEL`` % percentile interval of bootstrap samples (NaN-safe)."""
+    samples = np.asarray(samples, dtype=np.float64)
+    samples = samples[np.isfinite(samples)]
+    if samples.size == 0:
+        return math.nan, math.nan
+    tail = (100.0 - LEVEL) / 2.0
+    low, high = np.percentile(samples, [tail, 100.0 - tail])
+    return float(low), float(high)
+
+
+def mean_interval(values: npt.ArrayLike, rng: np.random.Generator, *,
+                  resamples: int = BOOTSTRAP) -> tuple[float, float, float]:
+    """Return the mean of per-unit ``values`` and its bootstrap interval (NaN units ignored)."""
+    values = np.asarray(values, dtype=np.float64)
+    values = values[np.isfinite(values)]
+    if values.size == 0:
+        return math.nan, math.nan, math.nan
+    picks = rng.integers(0, values.size, size=(resamples, values.size))
+    return (float(values.mean()), *interval(values[picks].mean(axis=1)))
