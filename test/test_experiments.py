@@ -5,8 +5,9 @@ import math
 
 from binaural_ssl.cli import main
 from binaural_ssl.errors import DataFormatError, ParameterError
+from binaural_ssl.lab import stats
 from binaural_ssl.lab.benchmarks.ssl_benchmark import score_rows, speech_windows
-from binaural_ssl.lab.experiments import dynamic_ssl, listening_angle
+from binaural_ssl.lab.experiments import dynamic_ssl, ear_policy, listening_angle
 from binaural_ssl.lab.experiments.common import model_training_material, read_manifest
 import numpy as np
 import pytest
@@ -68,36 +69,101 @@ def test_model_training_material_reads_nested_metadata():
     assert model_training_material(None) == (set(), set())
 
 
-def _la_rows(ser_by_channel_theta):
-    """Build listening-angle rows: {channel: {theta: [correct per repetition]}}."""
+def _la_rows(errors_by_channel, thetas, *, recognizer='default', condition='soundman'):
+    """Build listening-angle rows from ``{channel: (units, angles) bool errors}``."""
     rows = []
-    for channel, by_theta in ser_by_channel_theta.items():
-        for theta, outcomes in by_theta.items():
-            for rep, correct in enumerate(outcomes):
-                rows.append({'condition': 'soundman', 'repetition': rep, 'channel': channel,
-                             'theta_lspk_deg': theta, 'correct': correct,
-                             'phoneme_distance': 0 if correct else 6})
+    for channel, errors in errors_by_channel.items():
+        for unit, unit_errors in enumerate(errors):
+            for theta, error in zip(thetas, unit_errors):
+                rows.append({'condition': condition, 'recognizer': recognizer,
+                             'utterance': unit, 'channel': channel, 'theta_lspk_deg': theta,
+                             'correct': not error, 'false_accept': False,
+                             'phoneme_distance': 6 if error else 0})
     return rows
 
 
-def test_listening_angle_summary_finds_delta_best_and_the_ratio():
-    """The louder ear's best angle, its SER ratio to the average and the folded offset."""
-    thetas = (45.0, 90.0, 135.0)
-    data = {
-        'left': {45.0: [False, False], 90.0: [True, False], 135.0: [True, True]},
-        'right': {45.0: [True, True], 90.0: [True, False], 135.0: [False, False]},
-        'mix': {45.0: [True, False], 90.0: [True, False], 135.0: [True, False]},
-        'louder': {45.0: [True, True], 90.0: [True, False], 135.0: [True, False]},
-    }
-    summary = listening_angle.summarize(_la_rows(data))
-    cond = summary['conditions']['soundman']
-    assert cond['thetas_deg'] == list(thetas)
-    assert cond['curves']['louder']['ser'] == [0.0, 0.5, 0.5]
-    assert cond['curves']['left']['ser_std'] == [0.0, 0.5, 0.0]
-    assert cond['delta_best_theta_deg'] == 45.0
-    assert cond['ser_ratio_louder_over_average'] == pytest.approx(0.0)
-    assert cond['listening_offset_deg'] == 45.0
-    assert cond['curves']['mix']['distance'] == [3.0, 3.0, 3.0]
+def test_listening_angle_finds_delta_best_with_its_interval_and_the_ratio():
+    """A clear optimum: its interval is the one offset, the louder/average ratio there is 0."""
+    thetas = (0.0, 45.0, 90.0, 135.0, 180.0)        # offsets 90, 45, 0, 45, 90
+    units = 20
+    half = np.arange(units) % 2 == 0
+    louder = np.stack([half, np.zeros(units, bool), half, np.zeros(units, bool), half], axis=1)
+    mix = np.stack([half, half, half, half, half], axis=1)
+    data = {'left': mix, 'right': mix, 'mix': mix, 'louder': louder}
+    summary = listening_angle.summarize(_la_rows(data, thetas))
+    result = summary['results']['default/soundman']
+    assert result['curves']['louder']['ser'] == [0.5, 0.0, 0.5, 0.0, 0.5]
+    assert result['curves']['louder']['ser_low'][1] == 0.0
+    low, high = result['curves']['mix']['ser_low'][0], result['curves']['mix']['ser_high'][0]
+    assert 0.2 < low < 0.5 < high < 0.8
+    assert result['delta_best_offset_deg'] == 45.0
+    assert result['delta_best_interval_deg'] == [45.0, 45.0]
+    assert result['ser_ratio_louder_over_average'] == pytest.approx(0.0)
+    # Off the nose: louder 0.25 (offset 45: 0, offset 90: 0.5) against the average's 0.5.
+    assert result['ser_ratio_off_nose'] == pytest.approx(0.5)
+    assert summary['offsets']['default']['offset_deg'] == 45.0
+    assert summary['listening_offset_deg'] == 45.0
+
+
+def test_listening_offset_stays_50_while_the_interval_holds_it():
+    """Offsets 45 and 60 equally good: the interval spans both and the shipped 50 stays."""
+    thetas = (30.0, 45.0, 90.0, 135.0, 150.0)       # offsets 60, 45, 0, 45, 60
+    rng = np.random.default_rng(3)
+    errors = rng.random((40, 5)) < 0.2
+    errors[:, 2] = True                              # the nose is worst
+    data = {c: errors for c in ('left', 'right', 'mix', 'louder')}
+    rows = _la_rows(data, thetas) + _la_rows(data, thetas, condition='icub')
+    summary = listening_angle.summarize(rows)
+    pooled = summary['offsets']['default']
+    assert pooled['heads'] == ['soundman', 'icub']
+    assert pooled['low_deg'] == 45.0 and pooled['high_deg'] == 60.0
+    assert summary['listening_offset_deg'] == 50.0
+
+
+def test_unit_picks_keep_each_group_size():
+    """A stratified bootstrap resamples within each head and keeps its number of units."""
+    groups = np.array(['a'] * 3 + ['b'] * 5)
+    picks = stats.unit_picks(groups, np.random.default_rng(0), resamples=50)
+    assert picks.shape == (50, 8)
+    assert set(picks[:, :3].ravel()) <= {0, 1, 2}
+    assert set(picks[:, 3:].ravel()) <= {3, 4, 5, 6, 7}
+    value, low, high = stats.mean_interval([0.0, 1.0] * 20, np.random.default_rng(0))
+    assert value == 0.5 and 0.3 < low < 0.5 < high < 0.7
+
+
+def _policy_rows(name, correct, *, facing=None):
+    return [{'policy': name, 'utterance': k, 'position': k // 2,
+             'correct': ok, 'false_accept': not ok and k % 3 == 0,
+             'rejected': not ok and k % 3 != 0, 'answer_latency_s': 1.0 + 0.1 * k if ok else None,
+             'iterations_to_lock': 2 if facing else None,
+             **({'facing_errors_deg': facing, 'localization_errors_deg': [1.0] * len(facing)}
+                if facing else {})}
+            for k, ok in enumerate(correct)]
+
+
+def test_ear_policy_summary_pairs_utterances_and_counts_convergence():
+    """Right, false accepts, rejections per policy; the paired gain; Fig. 10 over DDS."""
+    base = [True, False] * 10
+    better = [True] * 20
+    rows = (_policy_rows('still-mix', base)
+            + _policy_rows('track', better, facing=[40.0, 20.0])
+            + _policy_rows('listen', better, facing=[40.0, 5.0]))
+    summary = ear_policy.summarize(rows)
+    mix, track = summary['policies']['still-mix'], summary['policies']['track']
+    assert mix['correct'][0] == 0.5 and track['correct'][0] == 1.0
+    assert mix['false_accept'][0] + mix['rejected'][0] == pytest.approx(0.5)
+    gain, low, high = track['correct_minus_still_mix']
+    assert gain == 0.5 and 0.2 <= low < 0.5 < high <= 0.8
+    assert mix['latency_s'][0] == pytest.approx(1.9)     # the ten right ones: 1.0 .. 2.8
+    dynamic = summary['dynamic']['track']
+    assert dynamic['trials'] == 10                # two utterances per position
+    assert dynamic['share_never_facing'] == 1.0   # 40, 20, 40, 20: never within 7.5 deg
+    assert dynamic['mean_facing_error_by_iteration_deg'] == [40.0, 20.0, 40.0, 20.0]
+    assert dynamic['iterations_to_lock_median'] == 2
+    listen = summary['dynamic']['listen']     # 40, 5, 40, 5: facing for good from the 4th
+    assert listen['iterations_to_face_median'] == 3 and listen['share_never_facing'] == 0.0
+    assert listen['localization_error_once_facing_deg'] == 1.0
+    assert 'still-mix' not in summary['dynamic']
 
 
 def test_dynamic_summary_counts_iterations_to_converge():

@@ -53,6 +53,7 @@ def test_summary_reports_truth_recognition_azimuth_and_lock(tmp_path):
     # The head reaches +60 at 2.5 s: estimates stamped 1.5 .. 2.5 s count (5 of them).
     assert first.lock_time_s == pytest.approx(2.5) and first.iterations_to_lock == 5
     assert second.lock_time_s == pytest.approx(8.0)
+    assert first.answer_s == 4.0 and second.answer_s == 9.0     # when each result came
     text = format_summary(summaries)
     assert '1/2 sentences recognized correctly' in text
     plot_timeline(timeline, summaries, tmp_path / 'plot.png')
@@ -71,6 +72,18 @@ def test_controller_status_overrides_the_settling_estimate():
     first, second = summarize(timeline, end_s=11.0, mode='track')
     assert first.iterations_to_lock == 2 and first.lock_time_s == pytest.approx(2.6)
     assert second.lock_time_s == pytest.approx(8.0)    # no new lock reported: settling
+
+
+def test_demo_options_name_a_bad_mode_or_channel():
+    """The options the experiments pass (hold mode, an ear policy) are checked up front."""
+    from binaural_ssl.errors import ParameterError
+    from binaural_ssl.lab.demo.run import DemoOptions
+
+    assert DemoOptions(mode='hold', channel='mix').channel == 'mix'
+    with pytest.raises(ParameterError, match='channel must be one of louder, left'):
+        DemoOptions(channel='both')
+    with pytest.raises(ParameterError, match='mode must be one of track, listen, hold'):
+        DemoOptions(mode='dance')
 
 
 @pytest.mark.integration
@@ -97,3 +110,34 @@ def test_quick_demo_runs_end_to_end(tmp_path):
     assert sum(u['status'] != 'none' for u in utterances) >= 2, utterances
     assert set(summary['cpu']) == {'mock_neck_node', 'virtual_room_node', 'ssl_node',
                                    'head_controller_node', 'asr_bridge_node'}
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_ear_policy_runs_the_nodes_once_per_policy(tmp_path):
+    """``experiment ear-policy --smoke``: each policy is one run of the nodes over DDS."""
+    if shutil.which('ssl_node') is None and not (
+            __import__('pathlib').Path(__import__('sys').executable).parent / 'ssl_node'
+    ).exists():
+        pytest.skip('console scripts are not installed (pip install -e .)')
+    import csv
+
+    from binaural_ssl.cli import main
+    from ros_test_utils import unique_domain_env
+    domain = int(unique_domain_env()['ROS_DOMAIN_ID'])
+    code = main(['experiment', 'ear-policy', '--smoke', '--policies', 'still-mix', 'listen',
+                 '--out', str(tmp_path), '--domain-id', str(domain)])
+    assert code == 0
+    with (tmp_path / 'trials.csv').open() as handle:
+        rows = list(csv.DictReader(handle))
+    assert [r['policy'] for r in rows] == ['still-mix'] * 3 + ['listen'] * 3
+    # The same playlist for both policies: the same sentence from the same talker position.
+    assert [r['sentence'] for r in rows[:3]] == [r['sentence'] for r in rows[3:]]
+    assert [r['talker_deg'] for r in rows[:3]] == [r['talker_deg'] for r in rows[3:]]
+    assert 'channel mix' in (tmp_path / 'still-mix' / 'nodes.log').read_text()
+    assert 'mode hold' in (tmp_path / 'still-mix' / 'nodes.log').read_text()
+    assert 'mode listen' in (tmp_path / 'listen' / 'nodes.log').read_text()
+    summary = json.loads((tmp_path / 'summary.json').read_text())
+    assert set(summary['policies']) == {'still-mix', 'listen'}
+    assert set(summary['dynamic']) == {'listen'}
+    assert (tmp_path / 'ear_policy.png').stat().st_size > 10000

@@ -13,7 +13,7 @@ import math
 import signal
 import time
 
-from binaural_ssl.lab.benchmarks.faults import recognizer_children
+from binaural_ssl.lab.demo.run import recognizer_children
 from binaural_ssl.nodes.conversions import stereo_to_msg
 from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np

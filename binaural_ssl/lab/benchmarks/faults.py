@@ -23,6 +23,7 @@ import threading
 import time
 
 from binaural_ssl.lab.benchmarks import one_line_errors
+from binaural_ssl.lab.demo.run import recognizer_children
 import numpy as np
 
 TIMEOUT_S = 120.0
@@ -164,20 +165,6 @@ def run_case(args: list[str], expected: str) -> dict:
     else:
         outcome = 'ok' if done.returncode == 0 else 'WRONG'
     return {'outcome': outcome, 'seconds': seconds, 'line': err[-1] if err else ''}
-
-
-def recognizer_children(pid: int) -> list[int]:
-    """Return the recognizer processes of ASR bridge ``pid`` (``ps --ppid``, not the tracker)."""
-    found = []
-    for stat in Path('/proc').glob('[0-9]*/stat'):
-        try:
-            ppid = int(stat.read_text().rsplit(')', 1)[1].split()[1])
-            command = (stat.parent / 'cmdline').read_bytes()
-        except (OSError, ValueError, IndexError):
-            continue
-        if ppid == pid and b'spawn_main' in command:
-            found.append(int(stat.parent.name))
-    return found
 
 
 def recognizer_killed() -> dict:

@@ -16,6 +16,8 @@ HELP = {
                        'per ear; prints the listening offset',
     'dynamic-ssl': 'Sec. IV-B, Figs. 10/11: closed-loop SSL with the simulated neck; error by '
                    'iteration and iterations to converge',
+    'ear-policy': 'the real nodes over DDS, talker at 13 positions: head still (mix or louder '
+                  'ear), track or listen; sentences right, false accepts, time to sentence',
 }
 
 

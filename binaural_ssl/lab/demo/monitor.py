@@ -82,7 +82,8 @@ class DemoMonitor(Node):
             result = json.loads(msg.data)
         except json.JSONDecodeError:
             return
-        for key in ('start_s', 'end_s'):
+        for key in ('start_s', 'end_s', 'detected_at', 'recognition_started_at',
+                    'recognition_finished_at'):
             if isinstance(result.get(key), (int, float)):
                 result[key] = float(result[key]) - self.t0_s
         with self.lock:

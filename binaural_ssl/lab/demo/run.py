@@ -23,9 +23,11 @@ import sys
 import threading
 import time
 
+from binaural_ssl.control.config import MODES
 from binaural_ssl.errors import AuditionError, ParameterError
 from binaural_ssl.lab.demo.timeline import (format_summary, plot_timeline, status_line, summarize,
                                             Timeline)
+from binaural_ssl.speech import POLICIES
 from binaural_ssl.speech.engines import DEFAULT_ENGINE
 
 FULL_SEQUENCE = (6, 2, 10, 4, 8)        # loudspeakers at 0, -60, +60, -30, +30 deg
@@ -53,11 +55,16 @@ class DemoOptions:
     rt60_s: float | None = None       # None: the virtual room's configured reverberation
     controller_params: tuple = ()     # extra (name, value) parameters of the head controller
     engine: str = DEFAULT_ENGINE      # the ASR bridge's recognizer (speech.engines.ENGINES)
+    channel: str = 'louder'           # the ASR bridge's ear policy (speech.channels.POLICIES)
+    room_params: tuple = ()           # extra (name, value) parameters of the virtual room
 
     def __post_init__(self) -> None:
         """Validate the choices."""
-        if self.mode not in ('track', 'listen'):
-            raise ParameterError(f'mode must be track or listen, got {self.mode!r}')
+        if self.mode not in MODES:
+            raise ParameterError(f'mode must be one of {", ".join(MODES)}, got {self.mode!r}')
+        if self.channel not in POLICIES:
+            raise ParameterError(f'channel must be one of {", ".join(POLICIES)}, '
+                                 f'got {self.channel!r}')
         if self.domain_id is not None and not 0 <= self.domain_id <= 232:
             raise ParameterError(f'domain id must be between 0 and 232, got {self.domain_id}')
         if self.utterances_per_speaker is not None and self.utterances_per_speaker < 1:
@@ -101,6 +108,7 @@ def build_launcher(options: DemoOptions, *, env: dict, log):
         'min_subscribers': 2,
         'seed': options.seed,
         **({} if options.rt60_s is None else {'rt60_s': float(options.rt60_s)}),
+        **dict(options.room_params),
     })
     # min_confidence 0.6: the onset and tail windows of each utterance (mostly fan noise)
     # give erratic estimates, many with a confidence below 0.6; they must not steer the head.
@@ -111,7 +119,8 @@ def build_launcher(options: DemoOptions, *, env: dict, log):
         **dict(options.controller_params)})
     # A deep queue: on a busy machine decoding lags, and the demo wants every sentence.
     launcher.add_node('asr_bridge_node', required=True,
-                      params={'queue_size': 30, 'engine': options.engine})
+                      params={'queue_size': 30, 'engine': options.engine,
+                              'channel': options.channel})
     return launcher
 
 
@@ -143,7 +152,7 @@ class DemoResult:
 
     timeline: object
     summaries: list
-    cpu: dict            # node name -> {'cpu_s', 'wall_s', 'percent'}
+    cpu: dict            # process -> {'cpu_s', 'wall_s', 'percent'} from the first utterance
     failure: str | None
 
 
@@ -154,6 +163,63 @@ def read_cpu_s(pid: int) -> float | None:
     except (OSError, IndexError):
         return None
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def recognizer_children(pid: int) -> list[int]:
+    """Return the recognizer processes of ASR bridge ``pid`` (``ps --ppid``, not the tracker)."""
+    found = []
+    for stat in Path('/proc').glob('[0-9]*/stat'):
+        try:
+            ppid = int(stat.read_text().rsplit(')', 1)[1].split()[1])
+            command = (stat.parent / 'cmdline').read_bytes()
+        except (OSError, ValueError, IndexError):
+            continue
+        if ppid == pid and b'spawn_main' in command:
+            found.append(int(stat.parent.name))
+    return found
+
+
+RECOGNIZER = 'asr_bridge_node (recognizer)'
+
+
+class CpuMeter:
+    """
+    CPU use of the node processes over an interval: from ``begin`` to ``percent``.
+
+    The ASR bridge's recognizer process (a child, invisible in the node's own figures)
+    counts as ``RECOGNIZER``.
+    """
+
+    def __init__(self, launcher) -> None:
+        self.launcher = launcher
+        self.started: tuple[dict, float] | None = None
+
+    def _sample(self) -> dict:
+        used = {p.name: read_cpu_s(p.pid) for p in self.launcher.processes}
+        for proc in self.launcher.processes:
+            if proc.name == 'asr_bridge_node':
+                children = [read_cpu_s(pid) for pid in recognizer_children(proc.pid)]
+                if children and None not in children:
+                    used[RECOGNIZER] = sum(children)
+        return used
+
+    def begin(self) -> None:
+        """Start the interval (once)."""
+        if self.started is None:
+            self.started = (self._sample(), time.monotonic())
+
+    def percent(self) -> dict:
+        """Return ``{process: {'cpu_s', 'wall_s', 'percent'}}`` since ``begin``."""
+        if self.started is None:
+            return {}
+        start, start_wall = self.started
+        wall = time.monotonic() - start_wall
+        out = {}
+        for name, used in self._sample().items():
+            if used is not None and start.get(name) is not None and wall > 0:
+                out[name] = {'cpu_s': used - start[name], 'wall_s': wall,
+                             'percent': 100.0 * (used - start[name]) / wall}
+        return out
 
 
 def run_demo(options: DemoOptions, *, stream=None) -> int:
@@ -224,15 +290,11 @@ def collect_demo(options: DemoOptions, *, stream=None, show_status: bool = True,
     running = None
     try:
         launcher.start()
-        cpu_start = {p.name: (read_cpu_s(p.pid), time.monotonic()) for p in launcher.processes}
+        meter = CpuMeter(launcher)
         running = _start_monitor(domain_id, t0_s)
-        failure = _wait_until_done(options, launcher, running[0], status, n_utterances)
-        for proc in launcher.processes:
-            used, wall = read_cpu_s(proc.pid), time.monotonic()
-            start_cpu, start_wall = cpu_start[proc.name]
-            if used is not None and start_cpu is not None:
-                cpu[proc.name] = {'cpu_s': used - start_cpu, 'wall_s': wall - start_wall,
-                                  'percent': 100.0 * (used - start_cpu) / (wall - start_wall)}
+        failure = _wait_until_done(options, launcher, running[0], status, n_utterances,
+                                   on_first_utterance=meter.begin)
+        cpu = meter.percent()
     except KeyboardInterrupt:
         failure = 'interrupted'
     finally:
@@ -262,7 +324,8 @@ def collect_demo(options: DemoOptions, *, stream=None, show_status: bool = True,
     return DemoResult(timeline=timeline, summaries=summaries, cpu=cpu, failure=failure)
 
 
-def _wait_until_done(options, launcher, monitor, status, n_utterances) -> str | None:
+def _wait_until_done(options, launcher, monitor, status, n_utterances, *,
+                     on_first_utterance=None) -> str | None:
     """Show the status until every utterance was played and heard; return a failure or None."""
     started = time.monotonic()
     while True:
@@ -280,6 +343,8 @@ def _wait_until_done(options, launcher, monitor, status, n_utterances) -> str | 
             last_result = timeline.asr[-1][0] if results else 0.0
         if played == 0 and time.monotonic() - started > options.startup_timeout_s:
             return f'no utterance started within {options.startup_timeout_s:.0f} s'
+        if played and on_first_utterance is not None:
+            on_first_utterance()
         if played >= n_utterances:
             since = now_s - last_start
             # Done when every utterance has its result; or, if the detector merged some,

@@ -68,6 +68,7 @@ class UtteranceSummary:
     lock_time_s: float | None
     start_offset_deg: float | None = None
     errors_deg: list = field(default_factory=list)
+    answer_s: float | None = None      # when the result was received
 
     @property
     def correct(self) -> bool:
@@ -82,12 +83,13 @@ def circular_median_deg(values_deg) -> float:
     return float(values[int(np.argmin(distances))])
 
 
-def _pick_result(results: list[dict]) -> dict | None:
+def _pick_result(results: list[tuple[float, dict]]) -> tuple[float | None, dict | None]:
+    """Return the (receipt time, result) answering an utterance: the longest accepted one."""
     if not results:
-        return None
-    accepted = [r for r in results if r.get('sentence')]
+        return None, None
+    accepted = [(t, r) for t, r in results if r.get('sentence')]
     pool = accepted or results
-    return max(pool, key=lambda r: float(r.get('end_s', 0)) - float(r.get('start_s', 0)))
+    return max(pool, key=lambda tr: float(tr[1].get('end_s', 0)) - float(tr[1].get('start_s', 0)))
 
 
 def _settled_lock(timeline: Timeline, start_s: float, end_s: float, talker_deg: float, *,
@@ -127,8 +129,8 @@ def summarize(timeline: Timeline, *, end_s: float, mode: str = 'listen',
             owner[k] = int(np.argmax(overlaps))
     for i, (start_s, text) in enumerate(starts):
         stop_s = bounds[i][1]
-        results = [r for k, (_, r) in enumerate(timeline.asr) if owner.get(k) == i]
-        result = _pick_result(results)
+        results = [(t, r) for k, (t, r) in enumerate(timeline.asr) if owner.get(k) == i]
+        answer_s, result = _pick_result(results)
         # The room announces the azimuth with the sentence (just before it, same instant).
         talker_deg = timeline.talker_at(min(start_s + 0.2, stop_s - 1e-3))
         estimates = []
@@ -167,7 +169,7 @@ def summarize(timeline: Timeline, *, end_s: float, mode: str = 'listen',
             recognized=result.get('sentence') if result else None, status=status,
             true_azimuth_deg=talker_deg, estimated_azimuth_deg=estimated,
             iterations_to_lock=iterations, lock_time_s=lock_s, start_offset_deg=offset,
-            errors_deg=errors))
+            errors_deg=errors, answer_s=answer_s))
     return summaries
 
 

@@ -1,0 +1,379 @@
+"""
+The ear and the head for speech, end to end over DDS (the system-level claim of Sec. IV).
+
+The real nodes run as processes talking over DDS (``virtual_room_node``, ``ssl_node``,
+``head_controller_node``, ``mock_neck_node``, ``asr_bridge_node``; ``binaural_ssl.lab.demo``)
+while a talker speaks from each of the 13 loudspeakers in a seeded order, ``per_position``
+sentences each, in the evaluation voices. The same playlist (sentences, voices, noise seed) is
+played once per policy (``POLICIES``):
+
+- ``still-mix``: the head held still (hold mode), both ears averaged (the paper's LRCh);
+- ``still-louder``: the head held still, the louder ear;
+- ``track``: the head turns to face the talker, the louder ear;
+- ``listen``: the head presents an ear at ``listening_offset_deg``, the louder ear.
+
+Per policy: the sentences right, wrong (false accepts) and rejected, each with a 95 % bootstrap
+interval over utterances, and the paired difference of the right ones with ``still-mix``; the
+time from the start of speech (``/scene/utterance``) to the accepted ``/asr/result``. For the
+moving policies, Fig. 10 over DDS: at each new talker position, the SSL iterations the
+controller needed to lock (its ``iterations_to_lock``), the facing error by SSL iteration and
+the localization error once facing, beside the in-process ``dynamic-ssl`` figures when that
+experiment's ``summary.json`` exists.
+"""
+
+import argparse
+import math
+from pathlib import Path
+
+from binaural_ssl.angles import wrap_deg
+from binaural_ssl.errors import ParameterError
+from binaural_ssl.lab.experiments.common import (condition_in_room, CONDITIONS, OUT_DIR,
+                                                 save_figure, write_csv, write_json)
+from binaural_ssl.lab.stats import interval, mean_interval, unit_picks
+import numpy as np
+
+POLICIES = {
+    'still-mix': ('hold', 'mix'),
+    'still-louder': ('hold', 'louder'),
+    'track': ('track', 'louder'),
+    'listen': ('listen', 'louder'),
+}
+"""Policy -> (head controller mode, ASR bridge channel)."""
+POSITIONS = 13
+"""The paper's loudspeakers, -90..+90 deg in 15-degree steps (the virtual room's default)."""
+FACING_DEG = 7.5
+"""Facing the talker (or the listening target): within half a 15-degree bin."""
+IN_PROCESS = OUT_DIR / 'experiments' / 'dynamic-ssl' / 'summary.json'
+
+
+def playlist(*, per_position: int, seed: int,
+             positions: int = POSITIONS) -> tuple[list[int], list[str]]:
+    """Return the loudspeaker order (``positions`` of the 13) and the distinct sentences."""
+    from binaural_ssl.domain import load_domain
+
+    domain = load_domain()
+    count = positions * per_position
+    if not 1 <= per_position <= len(domain) // POSITIONS:
+        raise ParameterError(f'--per-position must be between 1 and {len(domain) // POSITIONS}, '
+                             f'got {per_position}')
+    rng = np.random.default_rng(seed)
+    order = [int(k) for k in rng.permutation(POSITIONS)[:positions]]
+    sentences = [domain[int(i)] for i in rng.permutation(len(domain))[:count]]
+    return order, sentences
+
+
+def run_policy(name: str, *, out_dir: Path, order: list[int], sentences: list[str],
+               per_position: int, condition, listening_offset_deg: float, seed: int,
+               log, domain_id: int | None = None) -> tuple[list[dict], object]:
+    """Run the nodes once with policy ``name``; return its per-utterance rows and timeline."""
+    from binaural_ssl.lab.demo.run import collect_demo, DemoOptions
+    from binaural_ssl.lab.sim import tts
+
+    mode, channel = POLICIES[name]
+    room = (('speech_db_spl', condition.speech_db_spl),
+            ('ego_noise_db_spl', condition.ego_noise_db_spl or 0.0),
+            ('sentences', list(sentences)), ('voices', list(tts.EVAL_VOICES)))
+    options = DemoOptions(out_dir=str(out_dir / name), mode=mode, channel=channel,
+                          speaker_sequence=tuple(order), utterances_per_speaker=per_position,
+                          seed=seed, listening_offset_deg=listening_offset_deg,
+                          rt60_s=condition.rt60_s, room_params=room, startup_timeout_s=120.0,
+                          domain_id=domain_id)
+    result = collect_demo(options, stream=log, show_status=False)
+    if result.failure:
+        raise RuntimeError(f'policy {name}: {result.failure} (see {out_dir / name}/nodes.log)')
+    targets = [0.0] if mode == 'track' else [0.0, listening_offset_deg, -listening_offset_deg]
+    rows = []
+    for index, s in enumerate(result.summaries):
+        accepted = s.recognized is not None
+        row = {'policy': name, 'utterance': index, 'position': index // per_position,
+               'first_at_position': index % per_position == 0, 'sentence': s.true_sentence,
+               'talker_deg': s.true_azimuth_deg, 'recognized': s.recognized or '',
+               'status': s.status, 'correct': s.correct, 'rejected': not accepted,
+               'false_accept': accepted and not s.correct,
+               'answer_latency_s': (s.answer_s - s.start_s if accepted and s.answer_s is not None
+                                    else None),
+               'start_offset_deg': s.start_offset_deg}
+        if mode != 'hold':
+            row['iterations_to_lock'] = s.iterations_to_lock
+            row['lock_latency_s'] = (s.lock_time_s - s.start_s if s.lock_time_s is not None
+                                     else None)
+            facing, localization = ssl_errors(result.timeline, s, targets=targets)
+            row['facing_errors_deg'] = [round(e, 2) for e in facing]
+            row['localization_errors_deg'] = [round(e, 2) for e in localization]
+        rows.append(row)
+    return rows, result.timeline
+
+
+def ssl_errors(timeline, summary, *, targets: list[float]) -> tuple[list[float], list[float]]:
+    """
+    Return, per SSL estimate of one utterance, the facing and the localization error (deg).
+
+    Facing: how far the talker is from the nearest target (the nose; in listen mode also the
+    listening offset on either ear) at the estimate's time. Localization: |estimate - truth|,
+    both head-relative at that time.
+    """
+    facing, localization = [], []
+    talker = summary.true_azimuth_deg
+    if talker is None:
+        return facing, localization
+    for stamp, head_deg, _ in timeline.ssl:
+        yaw = timeline.yaw_at(stamp)
+        if not summary.start_s <= stamp < summary.end_s or yaw is None:
+            continue
+        relative = float(wrap_deg(talker - yaw))
+        facing.append(min(abs(float(wrap_deg(relative - t))) for t in targets))
+        localization.append(abs(float(wrap_deg(head_deg - relative))))
+    return facing, localization
+
+
+def _flags(rows: list[dict], key: str) -> np.ndarray:
+    return np.array([1.0 if r[key] in (True, 'True') else 0.0 for r in rows])
+
+
+def summarize(rows: list[dict], *, seed: int = 0) -> dict:
+    """Return the per-policy figures with intervals (utterances paired across policies)."""
+    rng = np.random.default_rng(seed)
+    out = {'policies': {}, 'dynamic': {}}
+    names = list(dict.fromkeys(r['policy'] for r in rows))
+    by_policy = {n: sorted((r for r in rows if r['policy'] == n),
+                           key=lambda r: int(r['utterance'])) for n in names}
+    for name, sel in by_policy.items():
+        figures = {'utterances': len(sel)}
+        for key in ('correct', 'false_accept', 'rejected'):
+            figures[key] = mean_interval(_flags(sel, key), rng)
+        latency = np.array([float(r['answer_latency_s']) for r in sel
+                            if r['answer_latency_s'] not in (None, '')])
+        figures['latency_s'] = _median_interval(latency, rng)
+        figures['latency_p90_s'] = (float(np.percentile(latency, 90)) if latency.size
+                                    else math.nan)
+        if 'still-mix' in by_policy and name != 'still-mix':
+            figures['correct_minus_still_mix'] = _paired_difference(
+                by_policy['still-mix'], sel, rng)
+        out['policies'][name] = figures
+        moving = [r for r in sel if r.get('facing_errors_deg') is not None]
+        if moving:
+            out['dynamic'][name] = dynamic_figures(moving)
+    return out
+
+
+def _median_interval(values: np.ndarray, rng: np.random.Generator) -> tuple:
+    if values.size == 0:
+        return math.nan, math.nan, math.nan
+    picks = unit_picks(np.zeros(values.size), rng)
+    return (float(np.median(values)), *interval(np.median(values[picks], axis=1)))
+
+
+def _paired_difference(base: list[dict], other: list[dict], rng) -> tuple:
+    """Return the mean (other - base) of per-utterance correctness and its interval."""
+    pairs = {int(r['utterance']): r for r in base}
+    common = [r for r in other if int(r['utterance']) in pairs]
+    diff = _flags(common, 'correct') - _flags([pairs[int(r['utterance'])] for r in common],
+                                              'correct')
+    return mean_interval(diff, rng)
+
+
+def _as_list(value) -> list[float]:
+    if isinstance(value, str):
+        return [float(v) for v in value.split()]
+    return [float(v) for v in value or []]
+
+
+def dynamic_figures(rows: list[dict]) -> dict:
+    """
+    Return Fig. 10's figures over DDS for one moving policy.
+
+    A trial is one talker position: its utterances in order, as the paper's compound sound
+    from one loudspeaker. Per trial: the controller's SSL iterations to lock (its first
+    ``iterations_to_lock`` there), the facing error by published SSL estimate and the
+    estimates until facing within ``FACING_DEG`` for good; the localization error once facing
+    is pooled over every estimate.
+    """
+    trials: dict[int, list[dict]] = {}
+    for r in sorted(rows, key=lambda r: int(r['utterance'])):
+        trials.setdefault(int(r['position']), []).append(r)
+    locks, converge, curves, once = [], [], [], []
+    for stay in trials.values():
+        lock = next((int(r['iterations_to_lock']) for r in stay
+                     if r['iterations_to_lock'] not in (None, '')), None)
+        if lock is not None:
+            locks.append(lock)
+        facing = [e for r in stay for e in _as_list(r['facing_errors_deg'])]
+        local = [e for r in stay for e in _as_list(r['localization_errors_deg'])]
+        curves.append(facing)
+        converge.append(next((k for k in range(len(facing))
+                              if all(e <= FACING_DEG for e in facing[k:])), None)
+                        if facing else None)
+        once.extend(loc for face, loc in zip(facing, local) if face <= FACING_DEG)
+    longest = max((len(c) for c in curves), default=0)
+    mean_curve = [float(np.mean([c[k] for c in curves if len(c) > k]))
+                  for k in range(min(longest, 15))]
+    done = [c for c in converge if c is not None]
+    return {
+        'trials': len(trials),
+        'locked': len(locks),
+        'iterations_to_lock_median': float(np.median(locks)) if locks else math.nan,
+        'share_locked_within_3': (float(np.mean([k <= 3 for k in locks])) if locks
+                                  else math.nan),
+        'iterations_to_face_median': float(np.median(done)) if done else math.nan,
+        'share_never_facing': (float(np.mean([c is None for c in converge])) if converge
+                               else math.nan),
+        'mean_facing_error_by_iteration_deg': mean_curve,
+        'localization_error_once_facing_deg': float(np.mean(once)) if once else math.nan,
+    }
+
+
+def _band(figure) -> str:
+    value, low, high = figure
+    return 'n/a' if not math.isfinite(value) else f'{100 * value:.1f} [{100 * low:.1f}-' \
+                                                  f'{100 * high:.1f}]'
+
+
+def print_summary(summary: dict, *, in_process: dict | None) -> None:
+    """Print the per-policy table and the dynamic figures beside the in-process ones."""
+    print(f'\n{summary["label"]}; {summary["utterances"]} utterances per policy, 95 % '
+          'bootstrap intervals over utterances')
+    print(f'  {"policy":14s} {"right %":>20s} {"false accepts %":>20s} {"rejected %":>20s} '
+          f'{"right - still-mix":>22s}  speech start to sentence (s)')
+    for name, f in summary['policies'].items():
+        lat, low, high = f['latency_s']
+        diff = _band(f['correct_minus_still_mix']) if 'correct_minus_still_mix' in f else '-'
+        latency = ('n/a' if not math.isfinite(lat)
+                   else f'median {lat:.2f} [{low:.2f}-{high:.2f}], p90 {f["latency_p90_s"]:.2f}')
+        print(f'  {name:14s} {_band(f["correct"]):>20s} {_band(f["false_accept"]):>20s} '
+              f'{_band(f["rejected"]):>20s} {diff:>22s}  {latency}')
+    for name, d in summary['dynamic'].items():
+        print(f'\n  {name} over DDS: {d["trials"]} talker positions; controller locked in '
+              f'{d["locked"]}, median {d["iterations_to_lock_median"]:.1f} SSL iterations, '
+              f'{100 * d["share_locked_within_3"]:.0f} % within 3 (paper: <= 3); facing within '
+              f'{FACING_DEG} deg for good after median {d["iterations_to_face_median"]:.1f} '
+              f'published estimates (never: {100 * d["share_never_facing"]:.0f} %); '
+              f'localization error once facing {d["localization_error_once_facing_deg"]:.2f} deg')
+        print('    facing error by SSL iteration (deg): ' + ' '.join(
+            f'{v:.1f}' for v in d['mean_facing_error_by_iteration_deg'][:10]))
+    if in_process:
+        for cname, c in in_process.get('conditions', {}).items():
+            print(f'  in-process dynamic-ssl ({in_process.get("mode", "?")} mode, {cname}): '
+                  f'median {c["iterations_to_converge_median"]:.1f} iterations to converge, '
+                  f'{100 * c["share_converged_within_3"]:.0f} % within 3; localization error '
+                  f'once facing {c["mean_error_once_facing_deg"]:.2f} deg; error by iteration: '
+                  + ' '.join(f'{v:.1f}' for v in c['mean_curve_deg'][:10]))
+
+
+def plot(summary: dict, path: Path, *, in_process: dict | None) -> Path:
+    """Draw the policies' right / false-accept rates with intervals and Fig. 10 over DDS."""
+    import matplotlib
+
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    fig, (bars, curves) = plt.subplots(1, 2, figsize=(12.0, 4.8))
+    names = list(summary['policies'])
+    x = np.arange(len(names))
+    for shift, key, color, label in ((-0.2, 'correct', 'tab:green', 'right'),
+                                     (0.2, 'false_accept', 'tab:red', 'false accepts')):
+        values = np.array([summary['policies'][n][key] for n in names]) * 100.0
+        bars.bar(x + shift, values[:, 0], 0.4, color=color, label=label,
+                 yerr=[values[:, 0] - values[:, 1], values[:, 2] - values[:, 0]], capsize=3)
+    bars.set_xticks(x, names)
+    bars.set_ylabel('% of utterances (95 % bootstrap interval)')
+    bars.set_title(f'{summary["label"]}\n{summary["utterances"]} utterances per policy',
+                   fontsize=8)
+    bars.legend(fontsize=8)
+    bars.grid(alpha=0.3, axis='y')
+    for name, d in summary['dynamic'].items():
+        curve = d['mean_facing_error_by_iteration_deg']
+        curves.plot(np.arange(1, len(curve) + 1), curve, 'o-', label=f'{name}, over DDS')
+    for cname, c in (in_process or {}).get('conditions', {}).items():
+        curve = c['mean_curve_deg']
+        curves.plot(np.arange(1, len(curve) + 1), curve, 's--',
+                    label=f'in-process dynamic-ssl ({cname}; localization error)')
+    curves.set_xlabel('SSL iteration after the talker moved')
+    curves.set_ylabel('error (deg): facing over DDS')
+    curves.set_title('Fig. 10 analog: error by SSL iteration at each new talker position',
+                     fontsize=8)
+    curves.grid(alpha=0.3)
+    curves.legend(fontsize=7)
+    return save_figure(fig, path)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the experiment's options."""
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument('--quick', action='store_true',
+                      help='1 sentence from each of the 13 positions per policy (default)')
+    mode.add_argument('--full', action='store_true',
+                      help='4 sentences from each of the 13 positions per policy')
+    mode.add_argument('--smoke', action='store_true', help=argparse.SUPPRESS)
+    parser.add_argument('--per-position', type=int, default=None,
+                        help='sentences spoken from each position before the talker moves')
+    parser.add_argument('--policies', nargs='+', choices=list(POLICIES), default=None,
+                        help='policies to run (default: all four)')
+    parser.add_argument('--condition', choices=list(CONDITIONS), default='icub',
+                        help='head and noise (default icub: fan 60 dB SPL, speech 80 dB SPL)')
+    parser.add_argument('--rt60', type=float, default=0.25,
+                        help='RT60 of the room (s; default 0.25, as the listening-angle '
+                             'experiment)')
+    parser.add_argument('--listening-offset', type=float, default=None,
+                        help='listen mode offset (deg; default: the head controller default)')
+    parser.add_argument('--in-process', type=Path, default=IN_PROCESS,
+                        help='summary.json of an in-process dynamic-ssl run to print beside')
+    parser.add_argument('--seed', type=int, default=2018)
+    parser.add_argument('--domain-id', type=int, default=None,
+                        help='ROS_DOMAIN_ID of the nodes (default: one derived from the pid)')
+    parser.add_argument('--out', type=Path, default=OUT_DIR / 'experiments' / 'ear-policy')
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run every policy through the nodes; write trials.csv, summary.json and the figure."""
+    import json
+    import sys
+
+    from binaural_ssl.control.config import HeadControllerConfig
+
+    per_position = args.per_position or (4 if args.full else 1)
+    order, sentences = playlist(per_position=per_position, seed=args.seed,
+                                positions=3 if args.smoke else POSITIONS)
+    condition = condition_in_room(args.condition, args.rt60)
+    offset = (HeadControllerConfig().listening_offset_deg if args.listening_offset is None
+              else float(args.listening_offset))
+    if not 0.0 <= offset <= 90.0:
+        raise ParameterError(f'--listening-offset must be between 0 and 90 deg, got {offset}')
+    names = list(args.policies or POLICIES)
+    out_dir = Path(args.out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    print(f'ear-policy: the real nodes over DDS, {condition.label}; talker at {len(order)} '
+          f'positions (order {order}), {per_position} sentence(s) each; policies '
+          f'{", ".join(names)}; listening offset {offset:g} deg', flush=True)
+    rows = []
+    with open(out_dir / 'runs.log', 'w') as log:
+        for k, name in enumerate(names, 1):
+            print(f'  [{k}/{len(names)}] {name} ...', end='', flush=True, file=sys.stderr)
+            got, _ = run_policy(name, out_dir=out_dir, order=order, sentences=sentences,
+                                per_position=per_position, condition=condition,
+                                listening_offset_deg=offset, seed=args.seed, log=log,
+                                domain_id=args.domain_id)
+            rows.extend(got)
+            right = sum(r['correct'] for r in got)
+            print(f' {right}/{len(got)} right', flush=True, file=sys.stderr)
+    summary = summarize(rows, seed=args.seed)
+    summary.update(label=condition.label, utterances=len(order) * per_position,
+                   listening_offset_deg=offset, order=order)
+    in_process = (json.loads(Path(args.in_process).read_text())
+                  if args.in_process and Path(args.in_process).is_file() else None)
+    write_csv(out_dir / 'trials.csv', rows)
+    write_json(out_dir / 'summary.json', replace_nan(summary))
+    figure = plot(summary, out_dir / 'ear_policy.png', in_process=in_process)
+    print_summary(summary, in_process=in_process)
+    print(f'\nwrote {out_dir / "trials.csv"}, {out_dir / "summary.json"}, {figure}')
+    return 0
+
+
+def replace_nan(value):
+    """Return ``value`` with NaN floats as None (JSON has no NaN)."""
+    if isinstance(value, float):
+        return None if math.isnan(value) else value
+    if isinstance(value, dict):
+        return {k: replace_nan(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [replace_nan(v) for v in value]
+    return value
