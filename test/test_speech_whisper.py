@@ -143,6 +143,14 @@ def test_binaural_domain_sentences_are_accepted_and_others_rejected(pipeline, rn
         assert result.channel == 'left' and result.sentence == key[1], result.to_dict()
         assert result.normalized_distance <= pipeline.config.reject_threshold
         assert result.margin >= pipeline.config.min_margin, result.to_dict()
+        # Where the time went, stage by stage, in the order the chain ran them.
+        assert list(result.stages_s) == ['front_end', 'encode', 'beam', 'phone_loop', 'docks',
+                                         'margin']
+        # The phone loop ran beside Whisper: the other stages follow one another.
+        serial = sum(v for k, v in result.stages_s.items() if k != 'phone_loop')
+        assert 0.0 < serial <= result.decode_s
+        assert 0.0 < result.stages_s['phone_loop'] <= result.decode_s
+        assert result.to_dict()['stages_s']['encode'] > 0.0
     for text in ('what is in the fridge', 'set an alarm for seven'):
         mono = _padded(*synthesize(text, voice='flite_rms', cache_dir=tmp_path))
         result = pipeline.recognize(np.stack([mono, mono], axis=1))

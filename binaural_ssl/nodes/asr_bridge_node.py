@@ -123,18 +123,28 @@ def dropped_result(start_s: float, end_s: float, reason: str) -> dict:
 
 
 def recognize_item(pipeline, item: tuple, *, channel: str) -> dict:
-    """Recognize one queued utterance ``(audio, start_s, end_s, azimuth_deg, noise_floor)``."""
+    """
+    Recognize one queued utterance; return its ``/asr/result`` dict.
+
+    ``item`` is ``(audio, start_s, end_s, azimuth_deg, noise_floor[, detected_at])``. The
+    result carries wall-clock stamps (UNIX s) for latency: ``detected_at`` (when the
+    detector closed the utterance, if the item holds it), ``recognition_started_at`` and
+    ``recognition_finished_at``.
+    """
     from binaural_ssl.speech.pipeline import channel_azimuth
 
-    audio, start_s, end_s, azimuth_deg, noise_floor = item
+    audio, start_s, end_s, azimuth_deg, noise_floor, *detected = item
     kwargs = {} if noise_floor is None else {'noise_floor': noise_floor}
     kwargs['azimuth_deg'] = channel_azimuth(channel, azimuth_deg)  # none: the louder ear
+    started = time.time()
     try:
         result = pipeline.recognize(audio, start_s=start_s, end_s=end_s, **kwargs).to_dict()
     except AuditionError as exc:
         result = dropped_result(start_s, end_s, f'dropped: recognition failed: {exc}')
     if channel == 'ssl':
         result.setdefault('azimuth_deg', azimuth_deg)
+    result.update(detected_at=detected[0] if detected else None,
+                  recognition_started_at=started, recognition_finished_at=time.time())
     return result
 
 
@@ -630,7 +640,7 @@ class AsrBridgeNode(Node):
             end_s = anchor_s + float(utterance.end_s)
             azimuth_deg = self._azimuth_for(start_s, end_s) if self.channel == 'ssl' else None
             noise_floor = getattr(utterance, 'noise_floor', None)
-            item = (utterance.audio, start_s, end_s, azimuth_deg, noise_floor)
+            item = (utterance.audio, start_s, end_s, azimuth_deg, noise_floor, time.time())
             refused = self._recognizer.submit(item)
             if refused is not None:
                 self._publish_result(dropped_result(

@@ -209,7 +209,10 @@ class RecognitionResult:
     the processing time; ``margin`` the chosen sentence's fit against ``alternative``, the
     recognizer's best reading outside the domain (pocketsphinx:
     ``binaural_ssl.speech.verify.nbest_margin`` of the grammar path; Whisper:
-    ``SpeechPipeline.reading_margin``; None when not computed, +inf when no reading competes).
+    ``SpeechPipeline.reading_margin``; None when not computed, +inf when no reading competes);
+    ``stages_s`` the seconds of each stage that ran (``front_end``, Whisper's ``encode`` and
+    ``beam`` or another engine's ``decode``, ``phone_loop`` or ``verification``, ``margin``,
+    ``docks``).
     """
 
     start_s: float
@@ -230,6 +233,7 @@ class RecognitionResult:
     decode_s: float = 0.0
     margin: float | None = None
     alternative: str | None = None
+    stages_s: dict = field(default_factory=dict)
 
     @property
     def accepted(self) -> bool:
@@ -262,7 +266,28 @@ class RecognitionResult:
             'nbest_margin': (None if self.margin is None or math.isnan(self.margin)
                              else round(finite_or_flag(self.margin), 3)),
             'nbest_alternative': self.alternative,
+            'decode_s': round(float(self.decode_s), 4),
+            'stages_s': {k: round(float(v), 4) for k, v in self.stages_s.items()},
         }
+
+
+class Stages:
+    """Seconds spent per stage of one recognition, in the order the stages ran."""
+
+    def __init__(self) -> None:
+        self.times: dict[str, float] = {}
+        self._started = self._last = time.perf_counter()
+
+    def lap(self, name: str, *, split: dict[str, float] | None = None) -> None:
+        """Book the time since the last lap to ``name`` (or to the stages of ``split``)."""
+        now = time.perf_counter()
+        for stage, seconds in (split or {name: now - self._last}).items():
+            self.times[stage] = self.times.get(stage, 0.0) + seconds
+        self._last = now
+
+    def total_s(self) -> float:
+        """Return the seconds since the first stage started."""
+        return time.perf_counter() - self._started
 
 
 def finite_or_flag(value: float) -> float:
@@ -346,6 +371,13 @@ class SpeechPipeline:
         """Return the (normalised) domain sentences."""
         return self.matcher.sentences
 
+    def _verify(self, mono: npt.NDArray[np.float32]):
+        """Return the verification decode of the prepared ear and its seconds."""
+        started = time.perf_counter()
+        verification = (self.verifier.verify(mono) if self.needs_grammar
+                        else self.verifier.phones(mono))
+        return verification, time.perf_counter() - started
+
     def prepare(self, mono: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
         """Return the chosen ear ``(n,)`` as the engine hears it (16 kHz, denoised)."""
         mono = resample(mono, from_rate_hz=self.sample_rate_hz,
@@ -364,41 +396,49 @@ class SpeechPipeline:
         ``azimuth_deg`` (head-relative) is used by the ``ssl`` policy; ``noise_floor`` (per-ear
         speech-band noise power, from the detector) by ``louder``.
         """
-        t0 = time.perf_counter()
+        stages = Stages()
         audio = validate_stereo(utterance_audio, name='utterance audio')
         if end_s is None:
             end_s = start_s + audio.shape[0] / self.sample_rate_hz
         mono, used = select_channel(audio, self.config.channel, azimuth_deg=azimuth_deg,
                                     noise_floor=noise_floor, sample_rate_hz=self.sample_rate_hz)
         mono = self.prepare(mono)
+        stages.lap('front_end')
+        config = self.config
+        always = self.verifier is not None and (config.grammar_hypothesis
+                                                or config.phone_hypothesis)
         hypotheses = self.engine.decode(mono)
+        stages.lap('decode', split=self.engine.last_stages_s)
         texts = [h.text for h in hypotheses]
         grammar_sentence, gap, phones, segment_gaps = None, None, (), ()
         margin, alternative = None, None
         # The paper's DOCKS verifies only a match the phoneme distance accepts (saves two
         # decodes); the other modes need the verification decode's output anyway.
-        config = self.config
-        if self.verifier is not None and (config.grammar_hypothesis or config.phone_hypothesis or (
-                self.matcher.match(texts).accepted and config.min_gap is not None)):
+        if always or (self.verifier is not None and config.min_gap is not None
+                      and self.matcher.match(texts).accepted):
+            verification, seconds = self._verify(mono)
+            stages.lap('', split={'verification' if self.needs_grammar else 'phone_loop':
+                                  seconds})
             if self.needs_grammar:
-                verification = self.verifier.verify(mono)
                 gap = worst_gap(verification.segment_gaps, self.config.gap_rule)
-            else:
-                verification = self.verifier.phones(mono)
             grammar_sentence = verification.grammar_sentence
             phones, segment_gaps = verification.phones, verification.segment_gaps
             if self.config.min_margin is not None and self.engine.scores_paths:
                 path, margin = self.nbest_alternative(mono, texts, verification.grammar_path)
                 alternative = path.text if path is not None else None
+                stages.lap('margin')
         evidence = {'grammar_sentence': grammar_sentence, 'gap': gap,
                     'phones': phones if self.config.phone_hypothesis else None}
         decision = self.decide(texts, margin=margin, **evidence)
+        stages.lap('docks')
         if (self.config.min_margin is not None and self.engine.scores_readings
                 and decision.accepted):
             # Whisper's margin needs the sentence chosen: scored only when nothing else
             # rejects it (two forced decodes).
             alternative, margin = self.reading_margin(mono, decision.candidate, texts)
+            stages.lap('margin')
             decision = self.decide(texts, margin=margin, **evidence)
+            stages.lap('docks')
         return RecognitionResult(
             start_s=float(start_s), end_s=float(end_s),
             sentence=decision.candidate if decision.accepted else None, channel=used,
@@ -407,7 +447,8 @@ class SpeechPipeline:
             reason=decision.reason, candidate=decision.candidate, gap=gap,
             grammar_sentence=grammar_sentence, phones=phones, segment_gaps=segment_gaps,
             docks_sentence=decision.docks_sentence,
-            decode_s=time.perf_counter() - t0, margin=margin, alternative=alternative)
+            decode_s=stages.total_s(), margin=margin, alternative=alternative,
+            stages_s=dict(stages.times))
 
     def nbest_alternative(self, mono: npt.NDArray, hypotheses: list[str],
                           grammar_path: PathScore | None) -> tuple[PathScore | None, float]:

@@ -15,6 +15,8 @@ BENCHMARKS = {
     'ssl': ('ssl_benchmark', 'biomimetic SSL against GCC-PHAT, SRP-PHAT and NormMUSIC'),
     'asr': ('asr_table', "the paper's Table I on our material (WER, SER, rejection, RTF)"),
     'nodes': ('node_latency', 'latency, CPU and start-up timeline of the ROS 2 nodes'),
+    'asr-latency': ('asr_latency', 'end of speech to /asr/sentence in the loop, split by '
+                                   'stage; no loss at 2x and 4x real time'),
     'gate': ('activity_gate', "the SSL activity gate's threshold: speech and fan-noise windows "
                               'published'),
     'domain': ('domain_scaling', 'recognition time and memory for domains of 1k to 100k '

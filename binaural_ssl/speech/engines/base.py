@@ -75,7 +75,9 @@ class RecognizerEngine:
     """
     Base class of offline recognizers: validate audio, then ``_decode``.
 
-    Subclasses set ``name`` and implement ``_decode(pcm int16 (n,)) -> list[Hypothesis]``.
+    Subclasses set ``name`` and implement ``_decode(pcm int16 (n,)) -> list[Hypothesis]``;
+    one that decodes in stages reports their seconds in ``last_stages_s`` (Whisper: encode,
+    beam), which ``decode`` empties first.
     """
 
     name = 'base'
@@ -87,6 +89,7 @@ class RecognizerEngine:
     # The engine's row of ``binaural_ssl.speech.calibration.CALIBRATION`` (its calibrated
     # decision mode and thresholds); None: not calibrated, every threshold must be given.
     calibration: str | None = None
+    last_stages_s: dict[str, float] = {}
 
     @classmethod
     def general(cls, *, nbest: int) -> 'RecognizerEngine':
@@ -99,6 +102,7 @@ class RecognizerEngine:
 
         ``audio`` is mono ``(n,)`` at ``sample_rate_hz``, float in [-1, 1] or int16.
         """
+        self.last_stages_s = {}
         return self._decode(engine_pcm(audio))
 
     def best_path(self, audio: npt.NDArray, sentences: list[str]) -> PathScore | None:

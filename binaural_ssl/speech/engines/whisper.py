@@ -32,6 +32,7 @@ import math
 from pathlib import Path
 import re
 import threading
+import time
 
 from binaural_ssl.domain import normalize_sentence
 from binaural_ssl.errors import AudioFormatError, ModelError, ParameterError
@@ -302,10 +303,15 @@ class WhisperEngine(RecognizerEngine):
         cfg = self.config
         duration_s = pcm.size / ENGINE_SAMPLE_RATE_HZ
         with self._lock:
+            started = time.perf_counter()
+            encoded = self._encode(pcm)
+            encoded_at = time.perf_counter()
             result = self._model.generate(
-                self._encode(pcm), [self._prompt], beam_size=cfg.beam_size,
+                encoded, [self._prompt], beam_size=cfg.beam_size,
                 num_hypotheses=cfg.nbest, return_scores=True,
                 max_length=max_tokens(duration_s))[0]
+            self.last_stages_s = {'encode': encoded_at - started,
+                                  'beam': time.perf_counter() - encoded_at}
         out: list[Hypothesis] = []
         seen: set[str] = set()
         for ids, score in zip(result.sequences_ids, result.scores):

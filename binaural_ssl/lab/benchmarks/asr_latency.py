@@ -1,0 +1,345 @@
+"""
+Speech latency in the loop: from the true end of speech to ``/asr/sentence``, and where it goes.
+
+Prints measured figures (a script, not a test):
+
+1. ``live``: the demo's five nodes over DDS (virtual room, SSL, head controller in listen mode,
+   mock neck, ASR bridge; ``binaural_ssl.lab.demo``), a talker saying distinct domain
+   sentences in the evaluation voices from several loudspeakers. Per utterance: the true end
+   of speech (the room's ``/scene/utterance`` + the dry source's last 10 ms frame within 40 dB
+   of its loudest; one 64 ms chunk of resolution), the detector's end (``detected_at`` of the
+   ``/asr/result``), the start and end of recognition and the receipt of the result (published
+   with ``/asr/sentence``). Split: ``detection`` (true end -> detector end), ``queue``
+   (-> recognition start), the pipeline's stages (``stages_s``: front end, Whisper encode and
+   beam or pocketsphinx's decode, phone loop, margin, DOCKS), ``publish`` (recognition end ->
+   receipt). p50 / p95 / max of each, and the CPU of every process while the talker speaks.
+2. ``load``: the same kind of material rendered once into a rosbag2 file, replayed by
+   ``bag_player`` at ``--rates`` (default 2 and 4 x real time) into ``ssl_node`` and
+   ``asr_bridge_node``. Per rate: utterances played, the bridge's detected utterances, and its
+   records: accepted, rejected, dropped (each says why) and detected utterances with no record
+   (silent loss; must be 0).
+"""
+
+import argparse
+from dataclasses import dataclass
+import json
+import math
+import os
+from pathlib import Path
+import sys
+import threading
+import time
+
+from binaural_ssl.errors import ParameterError
+from binaural_ssl.lab.benchmarks import one_line_errors
+from binaural_ssl.speech.engines import ENGINES
+import numpy as np
+
+STAGES = ('front_end', 'encode', 'beam', 'decode', 'phone_loop', 'verification', 'margin',
+          'docks')
+"""The pipeline's stages (``RecognitionResult.stages_s``) in the order they run."""
+SPLIT = ('detection', 'queue', *STAGES, 'publish')
+SPEECH_FLOOR_DB = 40.0
+"""A frame is speech when within this many dB of the source's loudest 10 ms frame."""
+FULL_SEQUENCE = (6, 2, 10, 4, 8)
+QUICK_SEQUENCE = (8, 2)
+
+
+def speech_end_s(mono: np.ndarray, rate_hz: int) -> float:
+    """Return where speech ends in a dry source (s): its last 10 ms frame within 40 dB of peak."""
+    hop = max(1, int(rate_hz * 0.01))
+    frames = np.asarray(mono, np.float64)[:mono.size // hop * hop].reshape(-1, hop)
+    if frames.size == 0:
+        return 0.0
+    level = 10.0 * np.log10(np.mean(frames ** 2, axis=1) + 1e-20)
+    loud = np.flatnonzero(level >= level.max() - SPEECH_FLOOR_DB)
+    return float((loud[-1] + 1) * hop / rate_hz)
+
+
+@dataclass
+class Material:
+    """The talker's sentences, voices and where each one's speech ends (s after its start)."""
+
+    sentences: list[str]
+    voices: list[str]
+    speech_end_s: dict
+
+
+def material(count: int, *, seed: int) -> Material:
+    """Return ``count`` distinct domain sentences in the evaluation voices, with speech ends."""
+    from binaural_ssl.domain import load_domain
+    from binaural_ssl.lab.sim import tts
+    from binaural_ssl.lab.virtual_room_node import synthesize_sources
+
+    domain = load_domain()
+    rng = np.random.default_rng(seed)
+    sentences = [domain[int(i)] for i in rng.permutation(len(domain))[:count]]
+    voices = list(tts.EVAL_VOICES)
+    sources = synthesize_sources(sentences, voices)
+    return Material(sentences, voices, {s.text: speech_end_s(s.mono, s.rate_hz)
+                                        for s in sources})
+
+
+def split_latency(start_s: float, speech_end_after_s: float, receipt_s: float,
+                  result: dict) -> dict:
+    """
+    Return one utterance's latency split (s); all times on the demo's clock.
+
+    ``start_s`` is the ``/scene/utterance`` receipt, ``speech_end_after_s`` where the speech
+    ends after it, ``receipt_s`` the ``/asr/result`` receipt and ``result`` its JSON (with
+    ``detected_at``, ``recognition_started_at``, ``recognition_finished_at`` and
+    ``stages_s``).
+    """
+    true_end = start_s + speech_end_after_s
+    detected = result.get('detected_at')
+    started = result.get('recognition_started_at')
+    finished = result.get('recognition_finished_at')
+    row = {'end_to_result': receipt_s - true_end}
+    if None not in (detected, started, finished):
+        row.update(detection=detected - true_end, queue=started - detected,
+                   recognition=receipt_s - detected, publish=receipt_s - finished)
+    for stage, seconds in (result.get('stages_s') or {}).items():
+        row[stage] = float(seconds)
+    return row
+
+
+def live_rows(timeline, speech_ends: dict) -> list[dict]:
+    """Return the latency split of every utterance answered by an accepted or rejected result."""
+    from binaural_ssl.lab.demo.timeline import summarize
+
+    summaries = summarize(timeline, end_s=math.inf)
+    rows = []
+    for s in summaries:
+        pair = next(((t, r) for t, r in timeline.asr if t == s.answer_s), None)
+        if pair is None or s.true_sentence not in speech_ends:
+            rows.append({'sentence': s.true_sentence, 'status': s.status})
+            continue
+        receipt, result = pair
+        rows.append({'sentence': s.true_sentence, 'status': s.status, 'correct': s.correct,
+                     **split_latency(s.start_s, speech_ends[s.true_sentence], receipt,
+                                     result)})
+    return rows
+
+
+def percentiles(values) -> tuple[float, float, float, int]:
+    """Return p50, p95, max and the count of ``values`` (NaN when empty)."""
+    values = np.asarray([v for v in values if v is not None and math.isfinite(v)])
+    if values.size == 0:
+        return math.nan, math.nan, math.nan, 0
+    return (float(np.percentile(values, 50)), float(np.percentile(values, 95)),
+            float(values.max()), int(values.size))
+
+
+def print_live(rows: list[dict], cpu: dict, *, engine: str) -> None:
+    """Print the split (p50 / p95 / max) and the CPU per process."""
+    answered = [r for r in rows if 'end_to_result' in r]
+    print(f'\nlive loop, {engine}: {len(rows)} utterances, {len(answered)} answered '
+          f'({sum(1 for r in rows if r.get("correct"))} right); seconds, p50 / p95 / max')
+    for key in ('end_to_result', 'recognition', *SPLIT):
+        p50, p95, top, n = percentiles(r.get(key) for r in answered)
+        if n:
+            label = {'end_to_result': 'true end of speech -> /asr/sentence',
+                     'recognition': 'detector end -> /asr/sentence (recognition alone)'}.get(
+                         key, f'  {key}')
+            print(f'  {label:52s} {p50:6.3f} / {p95:6.3f} / {top:6.3f}  (n={n})')
+    print('  CPU while the talker speaks (% of one core): ' + ', '.join(
+        f'{name} {figures["percent"]:.1f}' for name, figures in sorted(cpu.items())))
+
+
+def run_live(*, engine: str, quick: bool, seed: int, out_dir: Path,
+             domain_id: int | None) -> dict:
+    """Run the loop once; return its rows and CPU figures."""
+    from binaural_ssl.lab.demo.run import collect_demo, DemoOptions
+
+    sequence = QUICK_SEQUENCE if quick else FULL_SEQUENCE
+    per_speaker = 2 if quick else 4
+    talk = material(len(sequence) * per_speaker, seed=seed)
+    options = DemoOptions(
+        out_dir=str(out_dir / f'live-{engine}'), speaker_sequence=sequence,
+        utterances_per_speaker=per_speaker, seed=seed, engine=engine, domain_id=domain_id,
+        room_params=(('sentences', talk.sentences), ('voices', talk.voices)),
+        startup_timeout_s=120.0)
+    with open(out_dir / f'live-{engine}.log', 'w') as log:
+        result = collect_demo(options, stream=log, show_status=False)
+    if result.failure:
+        raise RuntimeError(f'the loop stopped early: {result.failure}')
+    rows = live_rows(result.timeline, talk.speech_end_s)
+    return {'rows': rows, 'cpu': result.cpu}
+
+
+def record_bag(path: Path, talk: Material, *, seed: int) -> Path:
+    """Render the talker's sentences (loudspeakers in turn, 0.6 s apart) into a rosbag2."""
+    from binaural_ssl.lab.bag_record import record_scene
+
+    speakers = FULL_SEQUENCE
+    scene = {'name': 'asr-load', 'sample_rate_hz': 16000, 'seed': seed,
+             'room': {'rt60_s': 0.3}, 'ego_noise_db_spl': 45, 'speech_db_spl': 60,
+             'head_yaw_deg': 0, 'tail_s': 2.0,
+             'utterances': [{'text': text, 'voice': talk.voices[k % len(talk.voices)],
+                             'pause_s': 0.6, 'loudspeaker': speakers[k % len(speakers)]}
+                            for k, text in enumerate(talk.sentences)]}
+    if path.exists():
+        import shutil
+
+        shutil.rmtree(path) if path.is_dir() else path.unlink()
+    record_scene(scene, path)
+    return path
+
+
+class LoadMonitor:
+    """Counts what the load run saw: utterances played, results by status, the bridge status."""
+
+    def __init__(self, context) -> None:
+        from rclpy.node import Node
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from std_msgs.msg import String
+
+        self.node = Node('asr_load_monitor', context=context)
+        reliable = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.lock = threading.Lock()
+        self.played, self.results, self.status = 0, [], {}
+        self.node.create_subscription(String, '/scene/utterance', self._on_played, latched)
+        self.node.create_subscription(String, '/asr/result', self._on_result, reliable)
+        self.node.create_subscription(String, '/asr/status', self._on_status, latched)
+
+    def _on_played(self, msg) -> None:
+        with self.lock:
+            self.played += 1
+
+    def _on_result(self, msg) -> None:
+        with self.lock:
+            self.results.append(json.loads(msg.data))
+
+    def _on_status(self, msg) -> None:
+        with self.lock:
+            self.status = json.loads(msg.data)
+
+
+def load_counts(played: int, results: list[dict], status: dict) -> dict:
+    """Return the load figures: played, detected, records by status, records missing."""
+    by_status: dict[str, int] = {}
+    reasons: dict[str, int] = {}
+    for r in results:
+        by_status[r.get('status', '?')] = by_status.get(r.get('status', '?'), 0) + 1
+        if r.get('status') == 'dropped':
+            reason = str(r.get('reason', '')).split(':')[1].strip() if ':' in str(
+                r.get('reason', '')) else str(r.get('reason'))
+            reasons[reason] = reasons.get(reason, 0) + 1
+    detected = int(status.get('utterances', len(results)))
+    return {'played': played, 'detected': detected, 'records': len(results),
+            'accepted': by_status.get('accepted', 0), 'rejected': by_status.get('rejected', 0),
+            'dropped': by_status.get('dropped', 0), 'drop_reasons': reasons,
+            'missing': max(0, detected - len(results))}
+
+
+def run_load(*, rate: float, quick: bool, seed: int, out_dir: Path,
+             domain_id: int | None) -> dict:
+    """Replay the bag at ``rate`` into ssl_node and asr_bridge_node; return the counts."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    from binaural_ssl.lab.demo.run import private_domain_id
+    from binaural_ssl.launch import Launcher
+
+    count = 6 if quick else 20
+    bag = out_dir / f'load-{count}.mcap'
+    if not (bag / 'metadata.yaml').is_file():
+        record_bag(bag, material(count, seed=seed), seed=seed)
+    domain = domain_id if domain_id is not None else private_domain_id()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    env.pop('ROS_LOCALHOST_ONLY', None)
+    context = Context()
+    rclpy.init(context=context, domain_id=domain)
+    monitor = LoadMonitor(context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(monitor.node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    log = open(out_dir / f'load-{rate:g}x.log', 'w', buffering=1)
+    launcher = Launcher(env=env, out=log)
+    launcher.add_node('ssl_node', required=True)
+    launcher.add_node('asr_bridge_node', required=True)
+    launcher.add_node('bag_player', params={
+        'bag': str(bag), 'rate': float(rate), 'wait_for_subscribers': 2,
+        'wait_topics': ['/audio/stereo'], 'wait_timeout_s': 120.0})
+    try:
+        launcher.start()
+        player = next(p for p in launcher.processes if p.name == 'bag_player')
+        while player.running():
+            time.sleep(0.2)
+        # The bag has ended: wait until every detected utterance has its record.
+        quiet_since = time.monotonic()
+        last = -1
+        while time.monotonic() - quiet_since < 20.0:
+            time.sleep(0.2)
+            with monitor.lock:
+                figures = load_counts(monitor.played, list(monitor.results),
+                                      dict(monitor.status))
+            if figures['records'] != last:
+                last, quiet_since = figures['records'], time.monotonic()
+            if figures['missing'] == 0 and monitor.status and \
+                    time.monotonic() - quiet_since > 2.0:
+                break
+    finally:
+        launcher.stop()
+        log.close()
+        executor.shutdown(timeout_sec=2.0)
+        spinner.join(timeout=5.0)
+        monitor.node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    return figures
+
+
+def print_load(figures: dict, *, rate: float) -> None:
+    """Print one rate's counts."""
+    reasons = ', '.join(f'{k}: {v}' for k, v in figures['drop_reasons'].items()) or 'none'
+    print(f'\nbag replayed at {rate:g}x real time: {figures["played"]} utterances played, '
+          f'{figures["detected"]} detected by the bridge; records: {figures["accepted"]} '
+          f'accepted, {figures["rejected"]} rejected, {figures["dropped"]} dropped '
+          f'({reasons}); detected without a record (silent loss): {figures["missing"]}')
+
+
+@one_line_errors
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark (``binaural-ssl benchmark asr-latency [--quick] [--engines ...]``)."""
+    parser = argparse.ArgumentParser(prog='binaural-ssl benchmark asr-latency',
+                                     description=__doc__.split('\n\n')[0])
+    parser.add_argument('--quick', action='store_true',
+                        help='4 utterances per engine and a short bag (default: 20)')
+    parser.add_argument('--engines', nargs='+', choices=list(ENGINES), default=['whisper'],
+                        help='recognizers to measure in the live loop (default: whisper)')
+    parser.add_argument('--parts', nargs='+', choices=('live', 'load'),
+                        default=['live', 'load'])
+    parser.add_argument('--rates', nargs='+', type=float, default=[2.0, 4.0],
+                        help='bag replay rates of the load part (x real time)')
+    parser.add_argument('--seed', type=int, default=7)
+    parser.add_argument('--out', type=Path, default=Path('out/benchmarks/asr-latency'))
+    parser.add_argument('--domain-id', type=int, default=None)
+    args = parser.parse_args(argv)
+    for rate in args.rates:
+        if not 1.0 <= rate <= 16.0:
+            raise ParameterError(f'--rates must be between 1 and 16, got {rate:g}')
+    args.out.mkdir(parents=True, exist_ok=True)
+    report = {}
+    if 'live' in args.parts:
+        for engine in args.engines:
+            figures = run_live(engine=engine, quick=args.quick, seed=args.seed,
+                               out_dir=args.out, domain_id=args.domain_id)
+            print_live(figures['rows'], figures['cpu'], engine=engine)
+            report[f'live-{engine}'] = figures
+    if 'load' in args.parts:
+        for rate in args.rates:
+            figures = run_load(rate=rate, quick=args.quick, seed=args.seed, out_dir=args.out,
+                               domain_id=args.domain_id)
+            print_load(figures, rate=rate)
+            report[f'load-{rate:g}x'] = figures
+    (args.out / 'report.json').write_text(json.dumps(report, indent=1, default=str))
+    print(f'\nwrote {args.out / "report.json"}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,41 @@
+"""The speech-latency benchmark's arithmetic: end of speech, the split, the load counts."""
+
+from binaural_ssl.lab.benchmarks import asr_latency
+import numpy as np
+import pytest
+
+
+def test_speech_end_is_the_last_frame_within_40_db_of_the_peak():
+    """Trailing near-silence (TTS padding) is not speech; a soft tail above -40 dB is."""
+    rate = 16000
+    speech = np.sin(np.arange(rate) * 0.1).astype(np.float32)          # 1 s, peak 1
+    tail = np.full(rate // 2, 0.02, np.float32)                        # -34 dB: speech
+    padding = np.full(rate // 2, 1e-4, np.float32)                     # -80 dB: not
+    mono = np.concatenate([speech, tail, padding])
+    assert asr_latency.speech_end_s(mono, rate) == pytest.approx(1.5, abs=0.011)
+
+
+def test_split_latency_adds_up_from_the_true_end_to_the_result():
+    """Detection + queue + recognition alone span the true end to the receipt."""
+    result = {'detected_at': 10.6, 'recognition_started_at': 10.7,
+              'recognition_finished_at': 11.2, 'stages_s': {'encode': 0.2, 'beam': 0.25}}
+    row = asr_latency.split_latency(8.0, 2.0, 11.25, result)
+    assert row['end_to_result'] == pytest.approx(1.25)
+    assert row['detection'] == pytest.approx(0.6)
+    assert row['queue'] == pytest.approx(0.1)
+    assert row['recognition'] == pytest.approx(0.65)
+    assert row['publish'] == pytest.approx(0.05)
+    assert row['encode'] == 0.2 and row['beam'] == 0.25
+    assert row['detection'] + row['recognition'] == pytest.approx(row['end_to_result'])
+    p50, p95, top, n = asr_latency.percentiles([1.0, 2.0, None, float('nan'), 3.0])
+    assert (p50, top, n) == (2.0, 3.0, 3) and 2.0 < p95 <= 3.0
+
+
+def test_load_counts_find_records_missing_for_detected_utterances():
+    """Every detected utterance needs a record; drops are counted by reason."""
+    results = [{'status': 'accepted'}, {'status': 'rejected'},
+               {'status': 'dropped', 'reason': 'dropped: queue full (4 waiting)'}]
+    figures = asr_latency.load_counts(5, results, {'utterances': 4})
+    assert figures['accepted'] == 1 and figures['rejected'] == 1 and figures['dropped'] == 1
+    assert figures['drop_reasons'] == {'queue full (4 waiting)': 1}
+    assert figures['missing'] == 1 and figures['played'] == 5
