@@ -241,3 +241,20 @@ def test_experiments_smoke(tmp_path, capsys):
     assert len(trials) == 3
     for figure in (la_dir / 'listening_angle.png', dyn_dir / 'dynamic_ssl.png'):
         assert figure.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+
+
+def test_ssl_errors_count_only_the_windows_the_controller_can_act_on():
+    """A window that saw the neck turn is no iteration; the truth is at the window's yaw."""
+    from binaural_ssl.lab.demo.timeline import Timeline, UtteranceSummary
+
+    timeline = Timeline()
+    timeline.yaw = [(0.0, 0.0), (1.0, 0.0), (2.0, 60.0), (4.0, 60.0)]     # turns 1 -> 2 s
+    # Estimates (head-relative) stamped at window ends: still, turning, still again.
+    timeline.ssl = [(0.9, 62.0, 4.0), (1.6, 30.0, 4.0), (3.0, 1.0, 4.0)]
+    utterance = UtteranceSummary(start_s=0.0, end_s=4.0, true_sentence='turn left',
+                                 recognized=None, status='none', true_azimuth_deg=60.0,
+                                 estimated_azimuth_deg=None, iterations_to_lock=None,
+                                 lock_time_s=None)
+    facing, localization = ear_policy.ssl_errors(timeline, utterance, targets=[0.0])
+    assert facing == pytest.approx([60.0, 0.0])
+    assert localization == pytest.approx([2.0, 1.0])

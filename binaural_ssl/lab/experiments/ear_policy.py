@@ -22,11 +22,12 @@ experiment's ``summary.json`` exists.
 """
 
 import argparse
+import json
 import math
 from pathlib import Path
 
 from binaural_ssl.angles import wrap_deg
-from binaural_ssl.errors import ParameterError
+from binaural_ssl.errors import DataFormatError, ParameterError
 from binaural_ssl.lab.experiments.common import (condition_in_room, CONDITIONS, OUT_DIR,
                                                  save_figure, write_csv, write_json)
 from binaural_ssl.lab.stats import interval, mean_interval, unit_picks
@@ -81,9 +82,29 @@ def run_policy(name: str, *, out_dir: Path, order: list[int], sentences: list[st
     result = collect_demo(options, stream=log, show_status=False)
     if result.failure:
         raise RuntimeError(f'policy {name}: {result.failure} (see {out_dir / name}/nodes.log)')
+    return policy_rows(name, result.summaries, result.timeline, per_position=per_position,
+                       listening_offset_deg=listening_offset_deg), result.timeline
+
+
+def saved_run(folder: Path) -> tuple[list, object]:
+    """Return the utterance summaries and the timeline a policy's run saved in ``folder``."""
+    from binaural_ssl.lab.demo.timeline import Timeline, UtteranceSummary
+
+    try:
+        saved = json.loads((folder / 'summary.json').read_text())
+        timeline = Timeline(**json.loads((folder / 'timeline.json').read_text()))
+    except (OSError, ValueError, TypeError) as exc:
+        raise DataFormatError(f'{folder}: not the folder of an ear-policy run ({exc})') from None
+    return [UtteranceSummary(**u) for u in saved['utterances']], timeline
+
+
+def policy_rows(name: str, summaries: list, timeline, *, per_position: int,
+                listening_offset_deg: float) -> list[dict]:
+    """Return one policy's per-utterance rows from its run's summaries and timeline."""
+    mode = POLICIES[name][0]
     targets = [0.0] if mode == 'track' else [0.0, listening_offset_deg, -listening_offset_deg]
     rows = []
-    for index, s in enumerate(result.summaries):
+    for index, s in enumerate(summaries):
         accepted = s.recognized is not None
         row = {'policy': name, 'utterance': index, 'position': index // per_position,
                'first_at_position': index % per_position == 0, 'sentence': s.true_sentence,
@@ -97,21 +118,26 @@ def run_policy(name: str, *, out_dir: Path, order: list[int], sentences: list[st
             row['iterations_to_lock'] = s.iterations_to_lock
             row['lock_latency_s'] = (s.lock_time_s - s.start_s if s.lock_time_s is not None
                                      else None)
-            facing, localization = ssl_errors(result.timeline, s, targets=targets)
+            facing, localization = ssl_errors(timeline, s, targets=targets)
             row['facing_errors_deg'] = [round(e, 2) for e in facing]
             row['localization_errors_deg'] = [round(e, 2) for e in localization]
         rows.append(row)
-    return rows, result.timeline
+    return rows
 
 
 def ssl_errors(timeline, summary, *, targets: list[float]) -> tuple[list[float], list[float]]:
     """
-    Return, per SSL estimate of one utterance, the facing and the localization error (deg).
+    Return, per SSL iteration of one utterance, the facing and the localization error (deg).
 
-    Facing: how far the talker is from the nearest target (the nose; in listen mode also the
-    listening offset on either ear) at the estimate's time. Localization: |estimate - truth|,
-    both head-relative at that time.
+    An iteration is an estimate the controller can act on: its window did not see the neck
+    turn by more than the controller's ``max_sweep_deg`` (as the in-process experiment
+    counts). Facing: how far the talker is from the nearest target (the nose; in listen mode
+    also the listening offset on either ear) at the estimate's time. Localization:
+    |estimate - truth|, head-relative, the truth at the window's mean yaw.
     """
+    from binaural_ssl.control.config import HeadControllerConfig
+
+    limits = HeadControllerConfig()
     facing, localization = [], []
     talker = summary.true_azimuth_deg
     if talker is None:
@@ -120,9 +146,13 @@ def ssl_errors(timeline, summary, *, targets: list[float]) -> tuple[list[float],
         yaw = timeline.yaw_at(stamp)
         if not summary.start_s <= stamp < summary.end_s or yaw is None:
             continue
+        window = [timeline.yaw_at(stamp - limits.ssl_window_s * k / 4.0) for k in range(5)]
+        if max(window) - min(window) > limits.max_sweep_deg:
+            continue
         relative = float(wrap_deg(talker - yaw))
         facing.append(min(abs(float(wrap_deg(relative - t))) for t in targets))
-        localization.append(abs(float(wrap_deg(head_deg - relative))))
+        truth = float(wrap_deg(talker - float(np.mean(window))))
+        localization.append(abs(float(wrap_deg(head_deg - truth))))
     return facing, localization
 
 
@@ -150,9 +180,8 @@ def summarize(rows: list[dict], *, seed: int = 0) -> dict:
             figures['correct_minus_still_mix'] = _paired_difference(
                 by_policy['still-mix'], sel, rng)
         out['policies'][name] = figures
-        moving = [r for r in sel if r.get('facing_errors_deg') is not None]
-        if moving:
-            out['dynamic'][name] = dynamic_figures(moving)
+        if POLICIES.get(name, ('hold',))[0] != 'hold':
+            out['dynamic'][name] = dynamic_figures(sel)
     return out
 
 
@@ -184,14 +213,14 @@ def dynamic_figures(rows: list[dict]) -> dict:
 
     A trial is one talker position: its utterances in order, as the paper's compound sound
     from one loudspeaker. Per trial: the controller's SSL iterations to lock (its first
-    ``iterations_to_lock`` there), the facing error by published SSL estimate and the
-    estimates until facing within ``FACING_DEG`` for good; the localization error once facing
-    is pooled over every estimate.
+    ``iterations_to_lock`` there), the facing and localization errors by SSL iteration
+    (``ssl_errors``) and the iterations until facing within ``FACING_DEG`` for good; the
+    localization error once facing is pooled over every iteration.
     """
     trials: dict[int, list[dict]] = {}
     for r in sorted(rows, key=lambda r: int(r['utterance'])):
         trials.setdefault(int(r['position']), []).append(r)
-    locks, converge, curves, once = [], [], [], []
+    locks, converge, curves, local_curves, once = [], [], [], [], []
     for stay in trials.values():
         lock = next((int(r['iterations_to_lock']) for r in stay
                      if r['iterations_to_lock'] not in (None, '')), None)
@@ -200,13 +229,11 @@ def dynamic_figures(rows: list[dict]) -> dict:
         facing = [e for r in stay for e in _as_list(r['facing_errors_deg'])]
         local = [e for r in stay for e in _as_list(r['localization_errors_deg'])]
         curves.append(facing)
+        local_curves.append(local)
         converge.append(next((k for k in range(len(facing))
                               if all(e <= FACING_DEG for e in facing[k:])), None)
                         if facing else None)
         once.extend(loc for face, loc in zip(facing, local) if face <= FACING_DEG)
-    longest = max((len(c) for c in curves), default=0)
-    mean_curve = [float(np.mean([c[k] for c in curves if len(c) > k]))
-                  for k in range(min(longest, 15))]
     done = [c for c in converge if c is not None]
     return {
         'trials': len(trials),
@@ -217,9 +244,16 @@ def dynamic_figures(rows: list[dict]) -> dict:
         'iterations_to_face_median': float(np.median(done)) if done else math.nan,
         'share_never_facing': (float(np.mean([c is None for c in converge])) if converge
                                else math.nan),
-        'mean_facing_error_by_iteration_deg': mean_curve,
+        'mean_facing_error_by_iteration_deg': _mean_curve(curves),
+        'mean_localization_error_by_iteration_deg': _mean_curve(local_curves),
         'localization_error_once_facing_deg': float(np.mean(once)) if once else math.nan,
     }
+
+
+def _mean_curve(curves: list[list[float]], length: int = 15) -> list[float]:
+    """Return the mean of each iteration over the curves that reach it."""
+    longest = min(max((len(c) for c in curves), default=0), length)
+    return [float(np.mean([c[k] for c in curves if len(c) > k])) for k in range(longest)]
 
 
 def _band(figure) -> str:
@@ -246,10 +280,11 @@ def print_summary(summary: dict, *, in_process: dict | None) -> None:
               f'{d["locked"]}, median {d["iterations_to_lock_median"]:.1f} SSL iterations, '
               f'{100 * d["share_locked_within_3"]:.0f} % within 3 (paper: <= 3); facing within '
               f'{FACING_DEG} deg for good after median {d["iterations_to_face_median"]:.1f} '
-              f'published estimates (never: {100 * d["share_never_facing"]:.0f} %); '
+              f'SSL iterations (never: {100 * d["share_never_facing"]:.0f} %); '
               f'localization error once facing {d["localization_error_once_facing_deg"]:.2f} deg')
-        print('    facing error by SSL iteration (deg): ' + ' '.join(
-            f'{v:.1f}' for v in d['mean_facing_error_by_iteration_deg'][:10]))
+        for key, label in (('facing', 'facing'), ('localization', 'localization')):
+            print(f'    {label} error by SSL iteration (deg): ' + ' '.join(
+                f'{v:.1f}' for v in d[f'mean_{key}_error_by_iteration_deg'][:10]))
     if in_process:
         for cname, c in in_process.get('conditions', {}).items():
             print(f'  in-process dynamic-ssl ({in_process.get("mode", "?")} mode, {cname}): '
@@ -281,16 +316,16 @@ def plot(summary: dict, path: Path, *, in_process: dict | None) -> Path:
     bars.legend(fontsize=8)
     bars.grid(alpha=0.3, axis='y')
     for name, d in summary['dynamic'].items():
-        curve = d['mean_facing_error_by_iteration_deg']
+        curve = d['mean_localization_error_by_iteration_deg']
         curves.plot(np.arange(1, len(curve) + 1), curve, 'o-', label=f'{name}, over DDS')
     for cname, c in (in_process or {}).get('conditions', {}).items():
         curve = c['mean_curve_deg']
         curves.plot(np.arange(1, len(curve) + 1), curve, 's--',
-                    label=f'in-process dynamic-ssl ({cname}; localization error)')
+                    label=f'in-process dynamic-ssl ({cname})')
     curves.set_xlabel('SSL iteration after the talker moved')
-    curves.set_ylabel('error (deg): facing over DDS')
-    curves.set_title('Fig. 10 analog: error by SSL iteration at each new talker position',
-                     fontsize=8)
+    curves.set_ylabel('localization error (deg)')
+    curves.set_title('Fig. 10a analog: localization error by SSL iteration at each new '
+                     'talker position', fontsize=8)
     curves.grid(alpha=0.3)
     curves.legend(fontsize=7)
     return save_figure(fig, path)
@@ -315,6 +350,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              'experiment)')
     parser.add_argument('--listening-offset', type=float, default=None,
                         help='listen mode offset (deg; default: the head controller default)')
+    parser.add_argument('--from-runs', type=Path, default=None,
+                        help="summarize and plot an earlier run again from its folder (the "
+                             "policies' saved timelines)")
     parser.add_argument('--in-process', type=Path, default=IN_PROCESS,
                         help='summary.json of an in-process dynamic-ssl run to print beside')
     parser.add_argument('--seed', type=int, default=2018)
@@ -325,9 +363,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run every policy through the nodes; write trials.csv, summary.json and the figure."""
-    import json
-    import sys
-
     from binaural_ssl.control.config import HeadControllerConfig
 
     per_position = args.per_position or (4 if args.full else 1)
@@ -341,20 +376,18 @@ def run(args: argparse.Namespace) -> int:
     names = list(args.policies or POLICIES)
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
-    print(f'ear-policy: the real nodes over DDS, {condition.label}; talker at {len(order)} '
-          f'positions (order {order}), {per_position} sentence(s) each; policies '
-          f'{", ".join(names)}; listening offset {offset:g} deg', flush=True)
-    rows = []
-    with open(out_dir / 'runs.log', 'w') as log:
-        for k, name in enumerate(names, 1):
-            print(f'  [{k}/{len(names)}] {name} ...', end='', flush=True, file=sys.stderr)
-            got, _ = run_policy(name, out_dir=out_dir, order=order, sentences=sentences,
-                                per_position=per_position, condition=condition,
-                                listening_offset_deg=offset, seed=args.seed, log=log,
-                                domain_id=args.domain_id)
-            rows.extend(got)
-            right = sum(r['correct'] for r in got)
-            print(f' {right}/{len(got)} right', flush=True, file=sys.stderr)
+    if args.from_runs is not None:
+        rows = []
+        for name in names:
+            summaries, timeline = saved_run(Path(args.from_runs) / name)
+            per_position = max(1, len(summaries) // len(order))
+            rows.extend(policy_rows(name, summaries, timeline, per_position=per_position,
+                                    listening_offset_deg=offset))
+    else:
+        rows = run_policies(names, out_dir=out_dir, order=order, sentences=sentences,
+                            per_position=per_position, condition=condition,
+                            listening_offset_deg=offset, seed=args.seed,
+                            domain_id=args.domain_id)
     summary = summarize(rows, seed=args.seed)
     summary.update(label=condition.label, utterances=len(order) * per_position,
                    listening_offset_deg=offset, order=order)
@@ -366,6 +399,29 @@ def run(args: argparse.Namespace) -> int:
     print_summary(summary, in_process=in_process)
     print(f'\nwrote {out_dir / "trials.csv"}, {out_dir / "summary.json"}, {figure}')
     return 0
+
+
+def run_policies(names: list[str], *, out_dir: Path, order: list[int], sentences: list[str],
+                 per_position: int, condition, listening_offset_deg: float, seed: int,
+                 domain_id: int | None) -> list[dict]:
+    """Run every policy in turn (progress on stderr); return all their rows."""
+    import sys
+
+    print(f'ear-policy: the real nodes over DDS, {condition.label}; talker at {len(order)} '
+          f'positions (order {order}), {per_position} sentence(s) each; policies '
+          f'{", ".join(names)}; listening offset {listening_offset_deg:g} deg', flush=True)
+    rows = []
+    with open(out_dir / 'runs.log', 'w') as log:
+        for k, name in enumerate(names, 1):
+            print(f'  [{k}/{len(names)}] {name} ...', end='', flush=True, file=sys.stderr)
+            got, _ = run_policy(name, out_dir=out_dir, order=order, sentences=sentences,
+                                per_position=per_position, condition=condition,
+                                listening_offset_deg=listening_offset_deg, seed=seed, log=log,
+                                domain_id=domain_id)
+            rows.extend(got)
+            right = sum(r['correct'] for r in got)
+            print(f' {right}/{len(got)} right', flush=True, file=sys.stderr)
+    return rows
 
 
 def replace_nan(value):
