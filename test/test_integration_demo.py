@@ -86,6 +86,47 @@ def test_demo_options_name_a_bad_mode_or_channel():
         DemoOptions(mode='dance')
 
 
+class _Process:
+    name = 'ssl_node'
+
+    @staticmethod
+    def running():
+        return True
+
+
+class _Monitor:
+    """A demo monitor whose timeline stands still at ``played`` of 3 announced utterances."""
+
+    def __init__(self, played, now_s, failure=None):
+        import threading
+
+        self.lock = threading.Lock()
+        self.timeline = Timeline()
+        self.timeline.utterances = [(float(k), 'go') for k in range(played)]
+        self.failure = failure
+        self._now_s = now_s
+
+    def now_s(self):
+        return self._now_s
+
+
+def test_the_wait_ends_when_the_monitor_stops_or_the_playlist_is_not_announced():
+    """A monitor that died, or utterances that stop being announced, end the wait with why."""
+    from binaural_ssl.lab.demo import run
+
+    class Status:
+        def show(self, text):
+            pass
+
+    launcher = type('Launcher', (), {'processes': [_Process()]})()
+    options = run.DemoOptions()
+    died = _Monitor(1, 5.0, failure='the demo monitor stopped: KeyError')
+    assert run._wait_until_done(options, launcher, died, Status(), 3) == died.failure
+    silent = _Monitor(2, 2.0 + run.ANNOUNCE_TIMEOUT_S)
+    failure = run._wait_until_done(options, launcher, silent, Status(), 3)
+    assert failure == '2 of 3 utterances were announced on /scene/utterance, none for 60 s'
+
+
 @pytest.mark.integration
 @pytest.mark.slow
 def test_quick_demo_runs_end_to_end(tmp_path):

@@ -31,6 +31,7 @@ class DemoMonitor(Node):
                  status_topic: str = '/head_controller/status', **kwargs):
         super().__init__('demo_monitor', **kwargs)
         self.t0_s = t0_s
+        self.failure: str | None = None     # set when the spinning thread stopped on an error
         self.joint_name = joint_name
         self.timeline = Timeline()
         self.lock = threading.Lock()

@@ -34,6 +34,8 @@ FULL_SEQUENCE = (6, 2, 10, 4, 8)        # loudspeakers at 0, -60, +60, -30, +30 
 QUICK_SEQUENCE = (8, 2, 10)             # +30, -60, +60 deg
 # The lab's node: run as a module, so that it starts wherever its console script is not.
 VIRTUAL_ROOM_MODULE = 'binaural_ssl.lab.virtual_room_node'
+# No utterance lasts this long: a playlist that stops being announced has ended or hung.
+ANNOUNCE_TIMEOUT_S = 60.0
 NODES = ('mock_neck_node', 'virtual_room_node', 'ssl_node', 'head_controller_node',
          'asr_bridge_node')
 
@@ -238,15 +240,26 @@ def _start_monitor(domain_id: int, t0_s: float):
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
 
     from binaural_ssl.lab.demo.monitor import DemoMonitor
 
     context = Context()
-    rclpy.init(context=context, domain_id=domain_id)
+    # Ctrl-C must reach this process's main thread (KeyboardInterrupt), not only shut down
+    # the monitor's context while the wait loop goes on.
+    rclpy.init(context=context, domain_id=domain_id,
+               signal_handler_options=SignalHandlerOptions.NO)
     executor = SingleThreadedExecutor(context=context)
     monitor = DemoMonitor(t0_s=t0_s, context=context)
     executor.add_node(monitor)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
+
+    def spin() -> None:
+        try:
+            executor.spin()
+        except Exception as exc:   # noqa: B902 - reported by the wait loop, not lost
+            monitor.failure = f'the demo monitor stopped: {type(exc).__name__}: {exc}'
+
+    spinner = threading.Thread(target=spin, daemon=True)
     spinner.start()
     return monitor, executor, spinner
 
@@ -333,6 +346,8 @@ def _wait_until_done(options, launcher, monitor, status, n_utterances, *,
         dead = [p.name for p in launcher.processes if not p.running()]
         if dead:
             return f'{", ".join(dead)} exited'
+        if monitor.failure is not None:
+            return monitor.failure
         with monitor.lock:
             timeline = monitor.timeline
             now_s = monitor.now_s()
@@ -345,6 +360,9 @@ def _wait_until_done(options, launcher, monitor, status, n_utterances, *,
             return f'no utterance started within {options.startup_timeout_s:.0f} s'
         if played and on_first_utterance is not None:
             on_first_utterance()
+        if played and played < n_utterances and now_s - last_start > ANNOUNCE_TIMEOUT_S:
+            return (f'{played} of {n_utterances} utterances were announced on '
+                    f'/scene/utterance, none for {ANNOUNCE_TIMEOUT_S:.0f} s')
         if played >= n_utterances:
             since = now_s - last_start
             # Done when every utterance has its result; or, if the detector merged some,
