@@ -4,7 +4,9 @@
 head_controller_node:
   ros__parameters:
     mode: track                   # track | listen | hold
-    listening_offset_deg: 50.0    # talker this far off the nose in listen mode (Sec. IV-A)
+    listening_offset_deg: 50.0    # talker this far off the nose in listen mode (Sec. IV-A);
+                                  # inside the best-offset interval of `binaural-ssl experiment
+                                  # listening-angle --full` (docs/results.md)
     preferred_ear: auto           # auto | left | right
     yaw_min_deg: -90.0
     yaw_max_deg: 90.0

@@ -87,6 +87,9 @@ class HeadControllerConfig:
     """
 
     mode: str = 'track'
+    # Measured: `binaural-ssl experiment listening-angle --full` puts the best offset at
+    # 60 deg [30-75] (the paper's DOCKS) and 75 deg [15-90] (the default chain), both heads
+    # pooled; 50 lies inside both intervals (docs/results.md, "Optimal listening angle").
     listening_offset_deg: float = 50.0
     preferred_ear: str = 'auto'
     yaw_min_deg: float = -90.0
