@@ -39,3 +39,10 @@ def test_load_counts_find_records_missing_for_detected_utterances():
     assert figures['accepted'] == 1 and figures['rejected'] == 1 and figures['dropped'] == 1
     assert figures['drop_reasons'] == {'queue full (4 waiting)': 1}
     assert figures['missing'] == 1 and figures['played'] == 5
+
+
+def test_bad_rates_are_one_line(capsys):
+    """A replay rate out of range is a one-line error, before any node starts."""
+    assert asr_latency.main(['--rates', '50', '--parts', 'load']) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ['benchmark asr-latency: error: --rates must be between 1 and 16, got 50']

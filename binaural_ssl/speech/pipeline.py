@@ -29,6 +29,7 @@ engine has its calibrated default, ``binaural_ssl.speech.calibration``):
 """
 
 from collections.abc import Callable, Iterable, Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import astuple, dataclass, field, replace
 import itertools
 import math
@@ -365,6 +366,7 @@ class SpeechPipeline:
         self.needs_grammar = (config.grammar_hypothesis or config.min_gap is not None
                               or config.decode_grammar
                               or (config.min_margin is not None and engine.scores_paths))
+        self._worker: ThreadPoolExecutor | None = None
 
     @property
     def domain(self) -> list[str]:
@@ -377,6 +379,12 @@ class SpeechPipeline:
         verification = (self.verifier.verify(mono) if self.needs_grammar
                         else self.verifier.phones(mono))
         return verification, time.perf_counter() - started
+
+    def _beside(self) -> ThreadPoolExecutor:
+        """Return the one worker thread that runs the verification beside the recognizer."""
+        if self._worker is None:
+            self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix='phone-loop')
+        return self._worker
 
     def prepare(self, mono: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
         """Return the chosen ear ``(n,)`` as the engine hears it (16 kHz, denoised)."""
@@ -405,8 +413,12 @@ class SpeechPipeline:
         mono = self.prepare(mono)
         stages.lap('front_end')
         config = self.config
+        # The phone loop (and grammar decode) needs only the audio: it runs beside the
+        # recognizer (pocketsphinx holds the GIL, Whisper's CTranslate2 releases it), so the
+        # two cost their longer one rather than their sum on a machine with a free core.
         always = self.verifier is not None and (config.grammar_hypothesis
                                                 or config.phone_hypothesis)
+        pending = self._beside().submit(self._verify, mono) if always else None
         hypotheses = self.engine.decode(mono)
         stages.lap('decode', split=self.engine.last_stages_s)
         texts = [h.text for h in hypotheses]
@@ -416,7 +428,8 @@ class SpeechPipeline:
         # decodes); the other modes need the verification decode's output anyway.
         if always or (self.verifier is not None and config.min_gap is not None
                       and self.matcher.match(texts).accepted):
-            verification, seconds = self._verify(mono)
+            verification, seconds = pending.result() if pending else self._verify(mono)
+            # Booked at its own duration (beside the decode it overlapped, if any).
             stages.lap('', split={'verification' if self.needs_grammar else 'phone_loop':
                                   seconds})
             if self.needs_grammar:

@@ -200,7 +200,7 @@ class LoadMonitor:
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.lock = threading.Lock()
         self.played, self.results, self.status = 0, [], {}
-        self.node.create_subscription(String, '/scene/utterance', self._on_played, latched)
+        self.node.create_subscription(String, '/scene/utterance', self._on_played, reliable)
         self.node.create_subscription(String, '/asr/result', self._on_result, reliable)
         self.node.create_subscription(String, '/asr/status', self._on_status, latched)
 
@@ -302,7 +302,7 @@ def print_load(figures: dict, *, rate: float) -> None:
           f'({reasons}); detected without a record (silent loss): {figures["missing"]}')
 
 
-@one_line_errors
+@one_line_errors('benchmark asr-latency')
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmark (``binaural-ssl benchmark asr-latency [--quick] [--engines ...]``)."""
     parser = argparse.ArgumentParser(prog='binaural-ssl benchmark asr-latency',
