@@ -115,6 +115,7 @@ def test_the_wait_ends_when_the_monitor_stops_or_the_playlist_is_not_announced()
     from binaural_ssl.lab.demo import run
 
     class Status:
+
         def show(self, text):
             pass
 

@@ -351,7 +351,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--listening-offset', type=float, default=None,
                         help='listen mode offset (deg; default: the head controller default)')
     parser.add_argument('--from-runs', type=Path, default=None,
-                        help="summarize and plot an earlier run again from its folder (the "
+                        help='summarize and plot an earlier run again from its folder (the '
                              "policies' saved timelines)")
     parser.add_argument('--in-process', type=Path, default=IN_PROCESS,
                         help='summary.json of an in-process dynamic-ssl run to print beside')
