@@ -150,8 +150,10 @@ def test_quick_demo_runs_end_to_end(tmp_path):
     # The detector may merge two sentences into one utterance (one result for both), but
     # most sentences must come back with a result.
     assert sum(u['status'] != 'none' for u in utterances) >= 2, utterances
+    # Every node, and the ASR bridge's recognizer process beside it.
     assert set(summary['cpu']) == {'mock_neck_node', 'virtual_room_node', 'ssl_node',
-                                   'head_controller_node', 'asr_bridge_node'}
+                                   'head_controller_node', 'asr_bridge_node',
+                                   'asr_bridge_node (recognizer)'}
 
 
 @pytest.mark.integration
