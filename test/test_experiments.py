@@ -127,7 +127,7 @@ def test_unit_picks_keep_each_group_size():
     assert picks.shape == (50, 8)
     assert set(picks[:, :3].ravel()) <= {0, 1, 2}
     assert set(picks[:, 3:].ravel()) <= {3, 4, 5, 6, 7}
-    value, low, high = stats.mean_interval([0.0, 1.0] * 20, np.random.default_rng(0))
+    value, low, high = stats.estimate_interval([0.0, 1.0] * 20, np.random.default_rng(0))
     assert value == 0.5 and 0.3 < low < 0.5 < high < 0.7
 
 

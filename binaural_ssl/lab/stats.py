@@ -45,12 +45,16 @@ def interval(samples: npt.ArrayLike) -> tuple[float, float]:
     return float(low), float(high)
 
 
-def mean_interval(values: npt.ArrayLike, rng: np.random.Generator, *,
-                  resamples: int = BOOTSTRAP) -> tuple[float, float, float]:
-    """Return the mean of per-unit ``values`` and its bootstrap interval (NaN units ignored)."""
+def estimate_interval(values: npt.ArrayLike, rng: np.random.Generator, *, statistic=np.mean,
+                      resamples: int = BOOTSTRAP) -> tuple[float, float, float]:
+    """
+    Return ``statistic`` of per-unit ``values`` and its bootstrap interval (NaN units ignored).
+
+    ``statistic`` reduces along ``axis`` (``np.mean``, ``np.median``).
+    """
     values = np.asarray(values, dtype=np.float64)
     values = values[np.isfinite(values)]
     if values.size == 0:
         return math.nan, math.nan, math.nan
     picks = rng.integers(0, values.size, size=(resamples, values.size))
-    return (float(values.mean()), *interval(values[picks].mean(axis=1)))
+    return (float(statistic(values)), *interval(statistic(values[picks], axis=1)))

@@ -178,6 +178,11 @@ class Progress:
         self.stream.flush()
 
 
+def is_true(value) -> bool:
+    """Return whether a trial row's flag is set: a bool, or its text read back from a CSV."""
+    return value in (True, 'True', 'true', '1', 1)
+
+
 def write_csv(path: Path, rows: list[dict]) -> Path:
     """Write dict rows (the union of their keys as columns, first-seen order)."""
     path.parent.mkdir(parents=True, exist_ok=True)

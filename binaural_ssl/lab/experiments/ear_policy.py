@@ -28,9 +28,9 @@ from pathlib import Path
 
 from binaural_ssl.angles import wrap_deg
 from binaural_ssl.errors import DataFormatError, ParameterError
-from binaural_ssl.lab.experiments.common import (condition_in_room, CONDITIONS, OUT_DIR,
-                                                 save_figure, write_csv, write_json)
-from binaural_ssl.lab.stats import interval, mean_interval, unit_picks
+from binaural_ssl.lab.experiments.common import (condition_in_room, CONDITIONS, is_true,
+                                                 OUT_DIR, save_figure, write_csv, write_json)
+from binaural_ssl.lab.stats import estimate_interval
 import numpy as np
 
 POLICIES = {
@@ -157,7 +157,7 @@ def ssl_errors(timeline, summary, *, targets: list[float]) -> tuple[list[float],
 
 
 def _flags(rows: list[dict], key: str) -> np.ndarray:
-    return np.array([1.0 if r[key] in (True, 'True') else 0.0 for r in rows])
+    return np.array([float(is_true(r[key])) for r in rows])
 
 
 def summarize(rows: list[dict], *, seed: int = 0) -> dict:
@@ -170,10 +170,10 @@ def summarize(rows: list[dict], *, seed: int = 0) -> dict:
     for name, sel in by_policy.items():
         figures = {'utterances': len(sel)}
         for key in ('correct', 'false_accept', 'rejected'):
-            figures[key] = mean_interval(_flags(sel, key), rng)
+            figures[key] = estimate_interval(_flags(sel, key), rng)
         latency = np.array([float(r['answer_latency_s']) for r in sel
                             if r['answer_latency_s'] not in (None, '')])
-        figures['latency_s'] = _median_interval(latency, rng)
+        figures['latency_s'] = estimate_interval(latency, rng, statistic=np.median)
         figures['latency_p90_s'] = (float(np.percentile(latency, 90)) if latency.size
                                     else math.nan)
         if 'still-mix' in by_policy and name != 'still-mix':
@@ -185,20 +185,13 @@ def summarize(rows: list[dict], *, seed: int = 0) -> dict:
     return out
 
 
-def _median_interval(values: np.ndarray, rng: np.random.Generator) -> tuple:
-    if values.size == 0:
-        return math.nan, math.nan, math.nan
-    picks = unit_picks(np.zeros(values.size), rng)
-    return (float(np.median(values)), *interval(np.median(values[picks], axis=1)))
-
-
 def _paired_difference(base: list[dict], other: list[dict], rng) -> tuple:
     """Return the mean (other - base) of per-utterance correctness and its interval."""
     pairs = {int(r['utterance']): r for r in base}
     common = [r for r in other if int(r['utterance']) in pairs]
     diff = _flags(common, 'correct') - _flags([pairs[int(r['utterance'])] for r in common],
                                               'correct')
-    return mean_interval(diff, rng)
+    return estimate_interval(diff, rng)
 
 
 def _as_list(value) -> list[float]:

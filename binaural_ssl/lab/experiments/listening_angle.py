@@ -38,8 +38,8 @@ from binaural_ssl.angles import azimuth_to_theta_deg, PAPER_THETAS_DEG, theta_to
 from binaural_ssl.domain import load_domain, normalize_sentence
 from binaural_ssl.errors import DataFormatError, ParameterError
 from binaural_ssl.lab.experiments.common import (
-    condition_in_room, CONDITIONS, OUT_DIR, Progress, read_manifest, save_figure, write_csv,
-    write_json)
+    condition_in_room, CONDITIONS, is_true, OUT_DIR, Progress, read_manifest, save_figure,
+    write_csv, write_json)
 from binaural_ssl.lab.stats import interval, unit_picks
 import numpy as np
 
@@ -325,10 +325,6 @@ def read_trials(path: Path) -> list[dict]:
     return rows
 
 
-def _flag(value) -> float:
-    return 1.0 if value in (True, 'True', 'true', '1', 1) else 0.0
-
-
 def _mean(values: np.ndarray, axis: int) -> np.ndarray:
     """Return the mean over ``axis`` ignoring NaN cells (NaN where a slice has none)."""
     present = np.isfinite(values)
@@ -365,8 +361,8 @@ class Grid:
                   for name in ('error', 'false_accept', 'distance')}
         for r in rows:
             cell = (unit_index[str(r['utterance'])], theta_index[float(r['theta_lspk_deg'])])
-            arrays['error'][r['channel']][cell] = 1.0 - _flag(r['correct'])
-            arrays['false_accept'][r['channel']][cell] = _flag(r.get('false_accept'))
+            arrays['error'][r['channel']][cell] = 0.0 if is_true(r['correct']) else 1.0
+            arrays['false_accept'][r['channel']][cell] = float(is_true(r.get('false_accept')))
             arrays['distance'][r['channel']][cell] = float(r['phoneme_distance'])
         groups = np.array([str(rows[0]['condition'])] * len(units))
         return cls(thetas, arrays['error'], arrays['false_accept'], arrays['distance'], groups)
@@ -673,7 +669,7 @@ def run(args: argparse.Namespace) -> int:
                         rt60_s=args.rt60, workers=workers if not args.smoke else 1)
     summary = summarize(rows, seed=args.seed)
     summary['labels'] = {name: (condition_in_room(name, args.rt60).label if name in CONDITIONS
-                                else name) for name in {r['condition'] for r in rows}}
+                                else name) for name in dict.fromkeys(r['condition'] for r in rows)}
     summary['mode'] = mode
     summary['paper'] = PAPER
     if args.from_trials is None:
