@@ -252,3 +252,16 @@ def test_detector_config_validation():
         UtteranceDetector(sample_rate_hz=100)
     with pytest.raises(AudioFormatError):
         UtteranceDetector(sample_rate_hz=SR).push(np.full((10, 2), np.nan, np.float32))
+
+
+def test_detector_hears_speech_as_loud_as_the_fan(rng):
+    """At 0 dB SNR the formant bands still rise: the score over the best half finds speech."""
+    audio, truth = _scene_with_pauses(rng, noise_db=66.0)
+    found = detect_utterances(audio, sample_rate_hz=SR)
+    for start, end in truth:
+        covered = sum(max(0.0, min(end, u.end_s) - max(start, u.start_s)) for u in found)
+        assert covered >= 0.8 * (end - start)
+    assert sum(u.end_s - u.start_s for u in found) <= sum(e - s for s, e in truth) + 2.0
+    # The mean over every band (the score before) drowns the formants: nothing is found.
+    assert detect_utterances(audio, sample_rate_hz=SR,
+                             config=DetectorConfig(score_fraction=1.0)) == []

@@ -5,8 +5,10 @@ The stream is cut into 20 ms frames. For each frame and ear the power in ``n_ban
 log-spaced bands (200 Hz .. 5 kHz) is compared with a per-band noise floor that is tracked in
 the log domain, quickly downward and slowly upward (a minimum-statistics-like tracker, frozen
 during speech), so steady fan noise and its blade-pass harmonics become the floor. The frame's
-speech score is the mean over bands of the positive band SNR in dB (taking the better ear per
-band). An utterance starts after ``min_speech_s`` of frames above ``on_db`` and ends after
+speech score is the mean over the best ``score_fraction`` of the bands of the positive band SNR
+in dB (taking the better ear per band): speech is sparse in frequency, so in strong fan noise
+only its formant bands rise above the floor, and the mean over all bands would drown them.
+An utterance starts after ``min_speech_s`` of frames above ``on_db`` and ends after
 ``end_silence_s`` below ``off_db``; it is padded by ``pre_roll_s`` / ``post_roll_s``.
 
 ``push`` accepts chunks of any size and gives the same utterances as one call on the whole
@@ -43,6 +45,8 @@ def _mel(hz: float) -> float:
 RANGES = {
     'frame_s': Range(0.005, 0.05, 's', 'analysis frame and hop'),
     'n_bands': Range(1, 64, '', 'log-spaced bands of the speech score'),
+    'score_fraction': Range(0.05, 1.0, '', 'share of the bands (those of highest SNR) '
+                            'the speech score averages'),
     'on_db': Range(0.5, 30.0, 'dB', 'band SNR above which a frame is speech'),
     'off_db': Range(0.0, 30.0, 'dB', 'band SNR below which a frame is a pause'),
     'min_speech_s': Range(0.005, 2.0, 's', 'speech that opens an utterance'),
@@ -67,6 +71,9 @@ class DetectorConfig:
         Analysis frame (and hop) length.
     n_bands
         Number of log-spaced bands between 200 Hz and min(5 kHz, 0.45 fs).
+    score_fraction
+        The speech score is the mean band SNR over this share of the bands, those of highest
+        SNR (1.0: all bands).
     on_db, off_db
         Mean positive band SNR above which a frame is speech (``on_db``); frames between
         ``off_db`` and ``on_db`` keep an onset alive, frames below ``off_db`` are pauses.
@@ -88,6 +95,7 @@ class DetectorConfig:
 
     frame_s: float = 0.02
     n_bands: int = 12
+    score_fraction: float = 0.5
     on_db: float = 3.5
     off_db: float = 2.0
     min_speech_s: float = 0.15
@@ -166,6 +174,7 @@ class UtteranceDetector:
         self._band_matrix = np.zeros((freqs.size, cfg.n_bands))
         self._band_matrix[np.nonzero(valid)[0], band_of_bin[valid]] = 1.0
         self._band_matrix = self._band_matrix[:, self._band_matrix.sum(axis=0) > 0]
+        self._score_bands = max(1, int(round(cfg.score_fraction * self._band_matrix.shape[1])))
         self._sos = speech_band_sos(self.sample_rate_hz)
         frame_tau = lambda tau: 1.0 - math.exp(-cfg.frame_s / tau)  # noqa: E731
         self._a_down = frame_tau(cfg.noise_down_tau_s)
@@ -269,7 +278,8 @@ class UtteranceDetector:
             self._band_floor_db = band_db.copy()
             self._floor_db = level_db.copy()
         snr = np.maximum(band_db - self._band_floor_db, 0.0).max(axis=1)
-        score = float(np.mean(snr))
+        score = float(np.mean(np.partition(snr, snr.size - self._score_bands)
+                              [snr.size - self._score_bands:]))
         loud_enough = float(np.max(level_db)) > self.config.min_level_dbfs
         self.last_score_db = score
         active = loud_enough and score > self.config.on_db and index >= _WARMUP_FRAMES
