@@ -15,7 +15,7 @@ and the rest of the pipeline, about a second of start-up.
 
 import importlib
 
-POLICIES = ('louder', 'left', 'right', 'mix', 'ssl')
+POLICIES = ('louder', 'left', 'right', 'mix', 'ssl', 'beam')
 """The ear policies of ``select_channel`` (here, not in ``channels``: the ASR bridge checks its
 ``channel`` parameter before it loads scipy)."""
 
