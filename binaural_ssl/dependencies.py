@@ -78,6 +78,10 @@ TEST = {
     'flake8-import-order': '>=0.18,<1',
     'flake8-quotes': '>=3,<4',
     'flake8-class-newline': '>=1.6,<2',
+    # colcon from PyPI, for the test that builds the package in a workspace (colcon-ros: the
+    # package.xml and ament_python support; it brings colcon-python-setup-py and the rest)
+    'colcon-core': '>=0.21,<0.22',
+    'colcon-ros': '>=0.5,<0.6',
 }
 
 _CLAUSE = re.compile(r'^\s*(>=|<=|==|!=|<|>)\s*([0-9][0-9.]*)\s*$')
