@@ -182,3 +182,8 @@ def test_a_model_is_evaluated_on_recordings_at_known_azimuths(tmp_path, capsys):
     figures = json.loads(capsys.readouterr().out)
     assert figures['bin_accuracy'] > 0.8 and figures['mae_deg'] < 10.0, figures
     assert set(figures['per_azimuth']) == {'-30', '45'}
+    assert main(['train', '--evaluate-model', str(default_model_path()), '--eval-manifest',
+                 str(manifest), '--no-eval-regression']) == 0
+    interpolated = json.loads(capsys.readouterr().out)     # the same windows, without the head
+    assert interpolated['windows'] == figures['windows']
+    assert interpolated['per_azimuth']['-30'] != figures['per_azimuth']['-30']

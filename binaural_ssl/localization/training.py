@@ -7,7 +7,8 @@ Two sources of training data:
   TTS speech at the trained and off-grid angles in the conditions of a ``TrainingRecipe``.
 - ``manifest_dataset``: a folder of a lab's own stereo recordings plus a manifest (CSV with
   columns ``file, azimuth_deg``, or a JSON list of such objects): how a lab calibrates the
-  package to its robot head, as the paper trained on iCub recordings.
+  package to its robot head, as the paper trained on iCub recordings. Recordings between the
+  trained angles are its off-grid sources.
 
 ``fit_model`` then fits Eqs. (2)-(8) on the windows at the trained angles and the MLP on all
 windows (off-grid windows with targets split between the two neighbouring angles, which makes
@@ -306,44 +307,66 @@ def read_manifest(path: str | Path) -> list[tuple[Path, float]]:
     return out
 
 
+def trained_angles(azimuths_deg: npt.ArrayLike, step_deg: float) -> npt.NDArray[np.float64]:
+    """Return the distinct azimuths on multiples of ``step_deg`` (trained angles), ascending."""
+    azimuths = np.unique(np.asarray(azimuths_deg, dtype=np.float64))
+    steps = azimuths / step_deg
+    return azimuths[np.abs(steps - np.round(steps)) < 1e-6]
+
+
 def manifest_dataset(manifest: str | Path, *, sample_rate_hz: int = 16000,
                      interaural_distance_m: float = 0.18, window_s: float = 0.5,
-                     hop_s: float = 0.25, progress: Progress = quiet) -> Dataset:
+                     hop_s: float = 0.25, angle_step_deg: float = 15.0,
+                     progress: Progress = quiet) -> Dataset:
     """
     Build a data set from recordings at known azimuths.
 
-    The manifest's distinct azimuths are the trained angles; files at another rate are
-    resampled to ``sample_rate_hz``.
+    The trained angles are the recorded azimuths on multiples of ``angle_step_deg`` (the
+    paper's 15 deg). Recordings between them are off-grid sources, as in the simulated set:
+    their windows' targets are split between the two neighbouring angles (``soft_target``)
+    and, within the regression span, they train the regression head (``fit_model``). Files
+    at another rate are resampled to ``sample_rate_hz``.
     """
     entries = read_manifest(manifest)
-    angles = np.unique(np.array([az for _, az in entries]))
+    RECIPE_RANGES['angle_step_deg'].check('angle_step_deg', angle_step_deg)
+    recorded = np.unique(np.array([az for _, az in entries]))
+    angles = trained_angles(recorded, angle_step_deg)
     if angles.size < 2:
-        raise DataFormatError(f'{manifest}: need recordings at two or more azimuths, '
-                              f'got {angles.tolist()}')
-    full_circle = bool(angles.min() < -90.0 or angles.max() > 90.0)
+        raise DataFormatError(f'{manifest}: need recordings at two or more trained angles '
+                              f'(multiples of {angle_step_deg:g} deg), got {recorded.tolist()}')
+    full_circle = bool(recorded.min() < -90.0 or recorded.max() > 90.0)
+    between = recorded[~np.isin(recorded, angles)]
+    if full_circle and between.size and not np.allclose(np.diff(angles), 360.0 / angles.size):
+        raise DataFormatError(f'{manifest}: recordings between the trained angles over the full '
+                              f'circle need a recording at every {angle_step_deg:g} deg')
+    outside = between[(between < angles.min()) | (between > angles.max())]
+    if not full_circle and outside.size:
+        raise DataFormatError(f'{manifest}: recordings at {outside.tolist()} deg lie beyond the '
+                              f'trained angles {angles.min():g}..{angles.max():g} deg')
     spec = FeatureSpec(sample_rate_hz=sample_rate_hz, interaural_distance_m=interaural_distance_m)
-    mso, lso, targets, azimuths = [], [], [], []
+    mso, lso, targets, azimuths, on_grid = [], [], [], [], []
     for n, (file, azimuth) in enumerate(entries, start=1):
         audio, rate = read_stereo_wav(file)
         if rate != sample_rate_hz:
             audio = resample(audio, from_rate_hz=rate, to_rate_hz=sample_rate_hz)
         a, b, energy = clip_features(audio, spec=spec, window_s=window_s, hop_s=hop_s)
         keep = loud_windows(energy)
+        count = int(keep.sum())
         mso.append(a[keep])
         lso.append(b[keep])
-        k = int(np.argmin(np.abs(angles - azimuth)))
-        target = np.zeros(angles.size)
-        target[k] = 1.0
-        targets.append(np.repeat(target[None], int(keep.sum()), axis=0))
-        azimuths.append(np.full(int(keep.sum()), azimuth))
-        progress(f'recording {n}/{len(entries)}: {file.name} at {azimuth:g} deg, '
-                 f'{int(keep.sum())} windows')
-    targets_all = np.concatenate(targets)
+        target = soft_target(azimuth, angles, full_circle=full_circle)
+        targets.append(np.repeat(target[None], count, axis=0))
+        azimuths.append(np.full(count, azimuth))
+        on_grid.append(np.full(count, azimuth in angles))
+        progress(f'recording {n}/{len(entries)}: {file.name} at {azimuth:g} deg'
+                 f'{"" if azimuth in angles else " (between trained angles)"}, {count} windows')
+    targets_all, grid = np.concatenate(targets), np.concatenate(on_grid)
     return Dataset(s_mso=np.concatenate(mso), s_lso=np.concatenate(lso), targets=targets_all,
-                   on_grid=np.ones(len(targets_all), dtype=bool), angles_deg=angles,
+                   on_grid=grid, angles_deg=angles,
                    spec=spec, window_s=window_s, full_circle=full_circle,
                    info={'manifest': str(manifest), 'n_files': len(entries),
-                         'n_windows': int(len(targets_all))},
+                         'n_windows': int(len(targets_all)), 'angle_step_deg': angle_step_deg,
+                         'n_off_grid_windows': int((~grid).sum())},
                    azimuths_deg=np.concatenate(azimuths))
 
 
@@ -407,6 +430,9 @@ def fit_model(data: Dataset, *, ic_config: ICConfig | None = None, softmax_gain:
     progress(f'MLP: training bin accuracy {100 * mlp_acc:.1f} % on the trained angles')
     regression, reg_figures = None, {}
     chosen = regression_data(data, span_deg=regression_span_deg)
+    if chosen is None and regression_span_deg > 0.0:
+        progress(f'no regression head: too few windows of sources between the trained angles '
+                 f'within {regression_span_deg:g} deg of the nose')
     if chosen is not None:
         progress(f'regression head: {int(chosen.sum())} windows within '
                  f'{regression_span_deg:g} deg of the nose')

@@ -3,9 +3,10 @@
 
 Without ``--manifest`` the simulator renders the training set (the default recipe reproduces
 the shipped KEMAR model from its seed); with ``--manifest`` a folder of the lab's own stereo
-recordings at known azimuths is used (CSV ``file,azimuth_deg`` or a JSON list). The model is
-written as NAME.json + NAME.npz. The recordings path needs none of the lab's packages: the
-simulator is imported only to render or to evaluate.
+recordings at known azimuths is used (CSV ``file,azimuth_deg`` or a JSON list): recordings
+between the trained angles give the model its regression head, as the simulated set's do.
+The model is written as NAME.json + NAME.npz. The recordings path needs none of the lab's
+packages: the simulator is imported only to render or to evaluate.
 """
 
 import argparse
@@ -24,6 +25,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--head', default='kemar', help='simulator head: kemar or a path')
     parser.add_argument('--interaural-distance-m', type=float, default=0.18,
                         help='with --manifest: the distance between the ears (m)')
+    parser.add_argument('--angle-step-deg', type=float, default=None, metavar='DEG',
+                        help='spacing of the trained angles (default 15, as in the paper); with '
+                             '--manifest the recorded azimuths on its multiples are trained '
+                             'angles and recordings between them train the regression head')
     parser.add_argument('--full-circle', action='store_true',
                         help='train angles over 360 deg (tells front from back)')
     parser.add_argument('--seed', type=int, default=2018, help='seed of every random choice')
@@ -64,6 +69,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "model's trained angles")
     parser.add_argument('--eval-tracking', action='store_true',
                         help='evaluate with the Bayesian tracking filter on')
+    parser.add_argument('--eval-regression', action=argparse.BooleanOptionalAction,
+                        default=True, help="evaluate with the model's regression head, if it "
+                                           'has one (default: yes; --no-eval-regression: '
+                                           'posterior interpolation, to compare)')
     parser.add_argument('--evaluate', action='store_true',
                         help='afterwards, measure the model on held-out speech (eval voices '
                              'and sentences) at its angles and store the figures')
@@ -89,6 +98,8 @@ def _recipe(args: argparse.Namespace):
     settings = _pose_settings(args)
     if args.epochs is not None:
         settings['epochs'] = args.epochs
+    if args.angle_step_deg is not None:
+        settings['angle_step_deg'] = args.angle_step_deg
     try:
         recipe = TrainingRecipe(sample_rate_hz=args.sample_rate, head=args.head,
                                 full_circle=args.full_circle, seed=args.seed)
@@ -99,7 +110,7 @@ def _recipe(args: argparse.Namespace):
         return replace(recipe, **settings)
     except ParameterError as exc:
         text = str(exc)
-        for name in POSE_FLAGS + ('epochs',):
+        for name in POSE_FLAGS + ('epochs', 'angle_step_deg'):
             if text.startswith(name + ' '):
                 text = '--' + name.replace('_', '-') + text[len(name):]
         raise ParameterError(text) from None
@@ -121,10 +132,18 @@ def _evaluation(model, args: argparse.Namespace, angles, config) -> dict:
                             angles_deg=angles, config=config, progress=_progress)
 
 
+def _eval_config(model, args: argparse.Namespace):
+    """Return the localizer configuration of an evaluation (the --eval-* switches)."""
+    from binaural_ssl.localization import LocalizerConfig
+
+    return LocalizerConfig(sample_rate_hz=model.sample_rate_hz, tracking=args.eval_tracking,
+                           use_regression=args.eval_regression)
+
+
 def run(args: argparse.Namespace) -> int:
     """Train and write the model."""
     from binaural_ssl.errors import ParameterError
-    from binaural_ssl.localization import load_model, LocalizerConfig
+    from binaural_ssl.localization import load_model
     from binaural_ssl.localization.mlp import resolve_device
     from binaural_ssl.localization.training import fit_model, manifest_dataset
 
@@ -138,9 +157,7 @@ def run(args: argparse.Namespace) -> int:
                                  f'{args.eval_angles!r}') from None
     if args.evaluate_model:
         model = load_model(args.evaluate_model)
-        config = LocalizerConfig(sample_rate_hz=model.sample_rate_hz,
-                                 tracking=args.eval_tracking)
-        print(json.dumps(_evaluation(model, args, angles, config), indent=1))
+        print(json.dumps(_evaluation(model, args, angles, _eval_config(model, args)), indent=1))
         return 0
     recipe = _recipe(args)
     if args.manifest and _pose_settings(args):
@@ -151,7 +168,7 @@ def run(args: argparse.Namespace) -> int:
         data = manifest_dataset(args.manifest, sample_rate_hz=args.sample_rate,
                                 interaural_distance_m=args.interaural_distance_m,
                                 window_s=recipe.window_s, hop_s=recipe.hop_s,
-                                progress=_progress)
+                                angle_step_deg=recipe.angle_step_deg, progress=_progress)
         meta = {'source': 'recordings', 'seed': args.seed}
     else:
         from binaural_ssl.lab.training import simulated_dataset
@@ -168,7 +185,8 @@ def run(args: argparse.Namespace) -> int:
     elapsed = time.monotonic() - started
     model.metadata['training_time_s'] = round(elapsed, 1)
     if args.evaluate:
-        model.metadata['evaluation'] = _evaluation(model, args, angles, None)
+        model.metadata['evaluation'] = _evaluation(model, args, angles,
+                                                   _eval_config(model, args))
     json_path, npz_path = model.save(args.out)
     _progress(f'wrote {json_path} and {npz_path.name} (trained in {elapsed:.0f} s)')
     return 0
