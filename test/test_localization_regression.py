@@ -204,6 +204,9 @@ def test_a_manifest_with_recordings_between_the_angles_trains_the_head(tmp_path,
     assert model.metadata['n_off_grid_windows'] > 0.3 * figures['n_windows']
     # The head fits the azimuths between the bins to under half a bin (7.5 deg).
     assert figures['regression_train_mae_deg'] < 7.5, figures
+    assert main(['train', '--manifest', str(manifest), '--epochs', '3',
+                 '--regression-span-deg', '0', '--out', str(out)]) == 0
+    assert load_model(out).regression is None
 
 
 def test_manifest_angle_errors_are_one_line(tmp_path, capsys):
@@ -225,3 +228,7 @@ def test_manifest_angle_errors_are_one_line(tmp_path, capsys):
                  '--out', out]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and '--angle-step-deg must divide 180' in err[0], err
+    assert main(['train', '--manifest', str(manifest), '--regression-span-deg', '5',
+                 '--out', out]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and '--regression-span-deg must be 0 or between 10' in err[0], err

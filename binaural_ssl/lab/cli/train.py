@@ -29,6 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='spacing of the trained angles (default 15, as in the paper); with '
                              '--manifest the recorded azimuths on its multiples are trained '
                              'angles and recordings between them train the regression head')
+    parser.add_argument('--regression-span-deg', type=float, default=None, metavar='DEG',
+                        help='train the regression head on sources within DEG of the nose, '
+                             '10..90 (default 60); 0: no head')
     parser.add_argument('--full-circle', action='store_true',
                         help='train angles over 360 deg (tells front from back)')
     parser.add_argument('--seed', type=int, default=2018, help='seed of every random choice')
@@ -98,8 +101,9 @@ def _recipe(args: argparse.Namespace):
     settings = _pose_settings(args)
     if args.epochs is not None:
         settings['epochs'] = args.epochs
-    if args.angle_step_deg is not None:
-        settings['angle_step_deg'] = args.angle_step_deg
+    for name in ('angle_step_deg', 'regression_span_deg'):
+        if getattr(args, name) is not None:
+            settings[name] = getattr(args, name)
     try:
         recipe = TrainingRecipe(sample_rate_hz=args.sample_rate, head=args.head,
                                 full_circle=args.full_circle, seed=args.seed)
@@ -110,7 +114,7 @@ def _recipe(args: argparse.Namespace):
         return replace(recipe, **settings)
     except ParameterError as exc:
         text = str(exc)
-        for name in POSE_FLAGS + ('epochs', 'angle_step_deg'):
+        for name in POSE_FLAGS + ('epochs', 'angle_step_deg', 'regression_span_deg'):
             if text.startswith(name + ' '):
                 text = '--' + name.replace('_', '-') + text[len(name):]
         raise ParameterError(text) from None
