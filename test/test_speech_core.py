@@ -265,3 +265,16 @@ def test_detector_hears_speech_as_loud_as_the_fan(rng):
     # The mean over every band (the score before) drowns the formants: nothing is found.
     assert detect_utterances(audio, sample_rate_hz=SR,
                              config=DetectorConfig(score_fraction=1.0)) == []
+
+
+def test_estimated_snr_follows_the_fan_level(rng):
+    """``speech_to_noise_db``: 10 dB more fan, about 10 dB less estimated SNR."""
+    from binaural_ssl.speech.channels import speech_to_noise_db
+
+    estimates = []
+    for noise_db in (50.0, 60.0):
+        audio, _ = _scene_with_pauses(rng, noise_db=noise_db)
+        floor = detect_utterances(audio, sample_rate_hz=SR)[0].noise_floor
+        estimates.append(speech_to_noise_db(audio[int(0.8 * SR):int(2.8 * SR)],
+                                            sample_rate_hz=SR, noise_floor=floor))
+    assert estimates[0] - estimates[1] == pytest.approx(10.0, abs=2.0)

@@ -522,7 +522,8 @@ def test_whisper_margin_weighs_the_chosen_sentence_against_the_first_reading_out
                           {'turn left': -0.5, 'turn loft': -0.3, 'burn left': -0.1})
     speech = SpeechPipeline(DOMAIN, SpeechConfig(grammar_hypothesis=False,
                                                  phone_hypothesis=False, min_gap=None,
-                                                 reject_threshold=0.5, min_margin=-1.0),
+                                                 reject_threshold=0.5, min_margin=-1.0,
+                                                 rescore_min_margin=None),
                             engine=engine)
     result = speech.recognize(_tone())
     # 'turn left' is a domain sentence: it never competes; 'burn left' is not asked.
@@ -662,3 +663,32 @@ def test_pure_docks_without_a_gap_test_never_builds_the_grammar():
                                                    decode_grammar=True), engine=engine)
     recorded.recognize(_tone())
     assert recorded.verifier._grammar is not None            # the benchmark's records
+
+
+def test_rescoring_lets_the_recognizer_weigh_the_closest_sentences():
+    """A drifted N-best: the shortlist's best forced score wins when it beats the free reading."""
+    engine = FixedWhisper(['turn loft please'], {'turn loft please': -1.0, 'turn left': -0.6,
+                                                 'turn right': -1.5})
+    speech = SpeechPipeline(DOMAIN, SpeechConfig(phone_hypothesis=False, reject_threshold=0.2,
+                                                 rescore_size=2, rescore_min_margin=0.1),
+                            engine=engine)
+    result = speech.recognize(_tone())
+    assert result.accepted and result.sentence == 'turn left'
+    assert result.rescored.margin == pytest.approx(0.4) and result.rescored.size == 2
+    assert result.to_dict()['rescored'] == {
+        'sentence': 'turn left', 'size': 2, 'margin': 0.4, 'docks_accepted': False}
+    # Only the two closest sentences were forced (and the free reading, once).
+    assert sorted(engine.asked) == ['turn left', 'turn loft please', 'turn right']
+    # Below the margin: DOCKS's rejection stands and says why the rescoring did not help.
+    engine.scores['turn left'] = -1.2
+    result = speech.recognize(_tone())
+    assert not result.accepted and 'rescored' in result.reason and '-0.20 < 0.10' in result.reason
+    # An exact DOCKS match is not rescored; rescore_min_margin=None switches it off.
+    engine.texts, engine.asked = ['turn left'], []
+    assert speech.recognize(_tone()).rescored is None
+    off = SpeechPipeline(DOMAIN, SpeechConfig(phone_hypothesis=False, reject_threshold=0.2,
+                                              rescore_min_margin=None), engine=engine)
+    engine.texts = ['turn loft please']
+    assert off.recognize(_tone()).rescored is None
+    with pytest.raises(ParameterError, match='rescore_size must be between 1 and 500'):
+        SpeechConfig(rescore_size=0)

@@ -92,6 +92,13 @@ CALIBRATION: dict[tuple[str, bool, str | None], Thresholds] = {
 }
 
 
+# calibration -> the smallest accepted margin of a forced rescoring (``binaural_ssl.speech.
+# rescore``, nat per token); an engine without a row does not rescore. Whisper's: the most right
+# at FAR <= 1 % on the train voices of `benchmark asr --condition fan --sentences 12 --ood 8`
+# (SNR 20, 10, 5, 0 dB pooled; docs/results.md).
+RESCORE_MIN_MARGIN: dict[str, float] = {'whisper': -1.228}
+
+
 def default_mode(calibration: str | None) -> bool:
     """Return the calibrated ``grammar_hypothesis`` of an engine's calibration."""
     if calibration not in DEFAULT_MODE:

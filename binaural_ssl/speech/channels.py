@@ -70,6 +70,22 @@ def speech_energy(audio: npt.NDArray[np.float32], *, sample_rate_hz: int,
     return np.maximum(power.mean(axis=0) - floor, 0.0)
 
 
+def speech_to_noise_db(audio: npt.NDArray[np.float32], *, sample_rate_hz: int,
+                       noise_floor: npt.ArrayLike | None = None) -> float:
+    """
+    Return the utterance's estimated SNR in dB: speech energy over noise floor, better ear.
+
+    ``speech_energy`` over the floor of the same ear (``noise_floor`` as there), clipped to
+    -30..60 dB.
+    """
+    power = frame_band_power(audio, sample_rate_hz=sample_rate_hz)
+    floor = (np.percentile(power, 10, axis=0) if noise_floor is None
+             else np.asarray(noise_floor, dtype=np.float64).reshape(-1))
+    energy = speech_energy(audio, sample_rate_hz=sample_rate_hz, noise_floor=floor)
+    ratio = energy / np.maximum(floor, 1e-20)
+    return float(np.clip(10.0 * np.log10(max(float(ratio.max()), 1e-3)), -30.0, 60.0))
+
+
 def select_channel(audio: npt.NDArray, policy: str = 'louder', *,
                    azimuth_deg: float | None = None, noise_floor: npt.ArrayLike | None = None,
                    sample_rate_hz: int = 16000) -> tuple[npt.NDArray[np.float32], str]:

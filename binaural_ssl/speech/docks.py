@@ -166,6 +166,26 @@ class DocksMatcher:
         return cdist([encoded], self.encoded, scorer=Levenshtein.distance, dtype=np.int32,
                      workers=1)[0]
 
+    def _scores(self, hypotheses: list[str], phones: Sequence[str] | None
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """Return ``(hypotheses x sentences distances, per-sentence score)`` of ``match``."""
+        dist = self.distances(hypotheses)
+        if dist.shape[0] == 0:
+            return dist, np.zeros(0)
+        per_sentence = dist.min(axis=0)
+        if phones:
+            return dist, (per_sentence + self.phone_distances(phones)) / self._lengths
+        return dist, per_sentence.astype(np.float64)
+
+    def shortlist(self, hypotheses: list[str], phones: Sequence[str] | None = None, *,
+                  size: int) -> list[str]:
+        """Return the ``size`` domain sentences ``match`` scores best, best first."""
+        _, score = self._scores(hypotheses, phones)
+        if score.size == 0:
+            return []
+        order = np.argsort(score, kind='stable')[:size]
+        return [self.sentences[i] for i in order]
+
     def match(self, hypotheses: list[str], phones: Sequence[str] | None = None) -> Match:
         """
         Return the domain sentence closest to any of the hypotheses (paper Sec. III-C).
@@ -178,14 +198,10 @@ class DocksMatcher:
         the gap, in phonemes of the winner, between its score ``d1`` and the best score
         ``d2`` of any other sentence (0.5 for a tie).
         """
-        dist = self.distances(hypotheses)
+        dist, score = self._scores(hypotheses, phones)
         if dist.shape[0] == 0:
             return Match(None, None, None, None, 0.0, False, 'no hypothesis from the recognizer')
         per_sentence = dist.min(axis=0)
-        if phones:
-            score = (per_sentence + self.phone_distances(phones)) / self._lengths
-        else:
-            score = per_sentence.astype(np.float64)
         best = int(np.argmin(score))
         d1 = int(per_sentence[best])
         hyp_index = int(np.argmin(dist[:, best]))

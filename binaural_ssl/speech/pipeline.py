@@ -42,20 +42,23 @@ from binaural_ssl.audio import (is_clipped, resample, stereo_blocks, validate_sa
 from binaural_ssl.audio_stream import StreamingResampler
 from binaural_ssl.domain import load_domain
 from binaural_ssl.errors import AudioFormatError, DataFormatError, ParameterError
+from binaural_ssl.ranges import Range
 from binaural_ssl.speech.calibration import (CALIBRATED, Calibrated, calibrated, default_mode,
-                                             GAP_RULE, Thresholds)
-from binaural_ssl.speech.channels import POLICIES, select_channel
+                                             GAP_RULE, RESCORE_MIN_MARGIN, Thresholds)
+from binaural_ssl.speech.channels import POLICIES, select_channel, speech_to_noise_db
 from binaural_ssl.speech.detector import DetectorConfig, UtteranceDetector
 from binaural_ssl.speech.docks import DocksConfig, DocksMatcher, RANGES as DOCKS_RANGES
 from binaural_ssl.speech.engines import (DEFAULT_ENGINE, ENGINE_SAMPLE_RATE_HZ, general_engine,
                                          Hypothesis, PathScore, RecognizerEngine)
 from binaural_ssl.speech.enhance import DenoiseConfig, spectral_subtraction
+from binaural_ssl.speech.rescore import rescore, Rescored
 from binaural_ssl.speech.verify import GAP_RULES, GrammarVerifier, nbest_margin, worst_gap
 import numpy as np
 import numpy.typing as npt
 
 # Peak level below which a whole file counts as digital silence (about -90 dBFS).
 SILENCE_PEAK = 3e-5
+RESCORE_SIZE = Range(1, 500, '', "sentences of DOCKS's shortlist scored by the recognizer")
 
 
 @dataclass(frozen=True)
@@ -100,6 +103,14 @@ class SpeechConfig:
     denoise
         Spectral subtraction of the steady ego noise on the chosen ear before decoding
         (``binaural_ssl.speech.enhance``); ``None`` switches it off.
+    rescore_size
+        Sentences of DOCKS's shortlist the recognizer scores itself when DOCKS alone does not
+        accept an exact match (``binaural_ssl.speech.rescore``; engines that score readings:
+        Whisper).
+    rescore_min_margin
+        Accept the rescored sentence when its score exceeds that of the recognizer's first
+        reading outside the domain by at least this (nat per token); ``None`` switches the
+        rescoring off.
     decode_grammar
         Run the grammar decode even when the decision does not use it (pure DOCKS without a
         gap test or pocketsphinx's margin only needs the phone loop): the benchmark's
@@ -117,6 +128,8 @@ class SpeechConfig:
     min_gap: float | None | Calibrated = CALIBRATED
     min_margin: float | None | Calibrated = CALIBRATED
     denoise: DenoiseConfig | None = DenoiseConfig()
+    rescore_size: int = 10
+    rescore_min_margin: float | None | Calibrated = CALIBRATED
     decode_grammar: bool = False
 
     def __post_init__(self) -> None:
@@ -130,7 +143,8 @@ class SpeechConfig:
                                  f'CALIBRATED, got {self.gap_rule!r}')
         if self.reject_threshold is not CALIBRATED:
             DOCKS_RANGES['reject_threshold'].check('reject_threshold', self.reject_threshold)
-        for name in ('min_gap', 'min_margin'):
+        RESCORE_SIZE.check('rescore_size', self.rescore_size)
+        for name in ('min_gap', 'min_margin', 'rescore_min_margin'):
             value = getattr(self, name)
             if value is not CALIBRATED and value is not None and not (
                     _is_number(value) and math.isfinite(value)):
@@ -159,7 +173,10 @@ class SpeechConfig:
             raise ParameterError(
                 f'no calibrated {" and ".join(left)} for {calibration or "this engine"} with '
                 f'grammar_hypothesis={bool(mode)} and gap_rule {rule!r}: give a value')
+        rescore = (RESCORE_MIN_MARGIN.get(calibration) if self.rescore_min_margin is CALIBRATED
+                   else self.rescore_min_margin)
         return replace(self, grammar_hypothesis=bool(mode), gap_rule=rule,
+                       rescore_min_margin=rescore,
                        **{name: getattr(table, name) for name in left})
 
     @property
@@ -211,9 +228,13 @@ class RecognitionResult:
     recognizer's best reading outside the domain (pocketsphinx:
     ``binaural_ssl.speech.verify.nbest_margin`` of the grammar path; Whisper:
     ``SpeechPipeline.reading_margin``; None when not computed, +inf when no reading competes);
-    ``stages_s`` the seconds of each stage that ran (``front_end``, Whisper's ``encode`` and
-    ``beam`` or another engine's ``decode``, ``phone_loop`` or ``verification``, ``margin``,
-    ``docks``).
+    ``rescored`` the forced rescoring of DOCKS's shortlist when it ran
+    (``binaural_ssl.speech.rescore``) and ``docks_accepted`` whether DOCKS had accepted
+    before it; ``snr_db`` the utterance's estimated SNR
+    (``binaural_ssl.speech.channels.speech_to_noise_db``); ``stages_s`` the seconds of each
+    stage that ran (``front_end``, Whisper's ``encode`` and ``beam`` or another engine's
+    ``decode``,
+    ``phone_loop`` or ``verification``, ``margin``, ``docks``, ``rescore``).
     """
 
     start_s: float
@@ -234,6 +255,9 @@ class RecognitionResult:
     decode_s: float = 0.0
     margin: float | None = None
     alternative: str | None = None
+    rescored: Rescored | None = None
+    docks_accepted: bool | None = None
+    snr_db: float | None = None
     stages_s: dict = field(default_factory=dict)
 
     @property
@@ -267,6 +291,11 @@ class RecognitionResult:
             'nbest_margin': (None if self.margin is None or math.isnan(self.margin)
                              else round(finite_or_flag(self.margin), 3)),
             'nbest_alternative': self.alternative,
+            'snr_db': None if self.snr_db is None else round(self.snr_db, 1),
+            'rescored': None if self.rescored is None else {
+                'sentence': self.rescored.sentence, 'size': self.rescored.size,
+                'margin': round(finite_or_flag(self.rescored.margin), 3),
+                'docks_accepted': self.docks_accepted},
             'decode_s': round(float(self.decode_s), 4),
             'stages_s': {k: round(float(v), 4) for k, v in self.stages_s.items()},
         }
@@ -410,6 +439,8 @@ class SpeechPipeline:
             end_s = start_s + audio.shape[0] / self.sample_rate_hz
         mono, used = select_channel(audio, self.config.channel, azimuth_deg=azimuth_deg,
                                     noise_floor=noise_floor, sample_rate_hz=self.sample_rate_hz)
+        snr_db = speech_to_noise_db(audio, sample_rate_hz=self.sample_rate_hz,
+                                    noise_floor=noise_floor)
         mono = self.prepare(mono)
         stages.lap('front_end')
         config = self.config
@@ -452,6 +483,14 @@ class SpeechPipeline:
             stages.lap('margin')
             decision = self.decide(texts, margin=margin, **evidence)
             stages.lap('docks')
+        rescored, docks_accepted = None, None
+        if self._rescores(decision):
+            docks_accepted = decision.accepted
+            rescored = rescore(self.engine, self.matcher, mono, texts, phones or None,
+                               size=config.rescore_size,
+                               is_domain_sentence=self.is_domain_sentence)
+            stages.lap('rescore')
+            decision = self._rescored_decision(decision, rescored, texts)
         return RecognitionResult(
             start_s=float(start_s), end_s=float(end_s),
             sentence=decision.candidate if decision.accepted else None, channel=used,
@@ -461,7 +500,33 @@ class SpeechPipeline:
             grammar_sentence=grammar_sentence, phones=phones, segment_gaps=segment_gaps,
             docks_sentence=decision.docks_sentence,
             decode_s=stages.total_s(), margin=margin, alternative=alternative,
+            rescored=rescored, docks_accepted=docks_accepted, snr_db=snr_db,
             stages_s=dict(stages.times))
+
+    def _rescores(self, decision: Decision) -> bool:
+        """Return whether the shortlist is rescored: DOCKS did not accept an exact match."""
+        return (self.config.rescore_min_margin is not None and self.engine.scores_readings
+                and not (decision.accepted and decision.normalized_distance == 0))
+
+    def _rescored_decision(self, decision: Decision, rescored: Rescored | None,
+                           hypotheses: list[str]) -> Decision:
+        """
+        Return the decision after a rescoring: its sentence when its margin passes.
+
+        A sentence DOCKS accepted stays accepted (and is kept) when the rescored one does not
+        pass; a rejection keeps DOCKS's candidate and reason and adds the rescoring margin.
+        """
+        minimum = self.config.rescore_min_margin
+        if rescored is None or rescored.margin < minimum:
+            if decision.accepted or rescored is None:
+                return decision
+            return replace(decision, reason=(
+                f'{decision.reason}; rescored, the best of the {rescored.size} closest '
+                f"sentences fits the audio worse than the recognizer's own reading (margin "
+                f'{rescored.margin:.2f} < {minimum:.2f})'))
+        distance, norm = self.matcher.distance_to(hypotheses, rescored.sentence)
+        return replace(decision, candidate=rescored.sentence, accepted=True, reason=None,
+                       distance=distance, normalized_distance=norm)
 
     def nbest_alternative(self, mono: npt.NDArray, hypotheses: list[str],
                           grammar_path: PathScore | None) -> tuple[PathScore | None, float]:
