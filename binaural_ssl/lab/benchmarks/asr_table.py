@@ -86,18 +86,25 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument('--calib-voices', default=None,
                         help='comma-separated voices for threshold calibration '
                              '(default: 2 of tts.TRAIN_VOICES in quick mode, all in full)')
-    parser.add_argument('--condition', choices=('free', 'room'), default='free',
+    parser.add_argument('--condition', choices=('free', 'room', 'fan'), default='free',
                         help='free: Table I in the free field (default); room: the '
                              "closed-loop demo's condition (KEMAR in a room, shipped "
-                             'utterances, pure DOCKS vs. the grammar-hypothesis mode)')
+                             'utterances, pure DOCKS vs. the grammar-hypothesis mode); fan: '
+                             'strong ego noise at the SNRs of --snr, per ear policy')
     parser.add_argument('--azimuth-deg', type=float, default=None,
                         help='head-relative talker azimuth of the binaural condition '
                              "(default 45, the paper's best listening angle; room 50)")
     parser.add_argument('--speech-db', type=float, default=60.0, help='speech level, dB SPL')
     parser.add_argument('--noise-db', type=float, default=None,
                         help='fan ego noise level at the ears, dB SPL (default 40; room 45)')
-    parser.add_argument('--rt60', type=float, default=ROOM_DEFAULTS['rt60_s'],
-                        help='room reverberation time of --condition room, s (default 0.3)')
+    parser.add_argument('--rt60', type=float, nargs='+', default=None,
+                        help='room reverberation time(s), s: --condition room takes one '
+                             '(default 0.3), fan one condition per value (default 0.6)')
+    parser.add_argument('--snr', type=float, nargs='+', default=None,
+                        help='--condition fan: SNRs at the ear facing the talker, dB '
+                             '(default 20 10 5 0)')
+    parser.add_argument('--policies', nargs='+', default=None,
+                        help='--condition fan: ear policies (default louder mix beam)')
     parser.add_argument('--repeats', type=int, default=2,
                         help='renderings per utterance in --condition room (default 2)')
     parser.add_argument('--pool-free', metavar='FREE.json', default=None,
@@ -538,6 +545,10 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.condition == 'room':
         return room_main(args)
+    if args.condition == 'fan':
+        from binaural_ssl.lab.benchmarks.asr_fan import fan_main
+
+        return fan_main(args)
     if args.azimuth_deg is None:
         args.azimuth_deg = 45.0
     if args.noise_db is None:
@@ -799,7 +810,8 @@ def room_main(args: argparse.Namespace) -> int:
 
     options = {'azimuth_deg': args.azimuth_deg if args.azimuth_deg is not None
                else ROOM_DEFAULTS['azimuth_deg'],
-               'rt60_s': args.rt60, 'speech_db': args.speech_db,
+               'rt60_s': args.rt60[0] if args.rt60 else ROOM_DEFAULTS['rt60_s'],
+               'speech_db': args.speech_db,
                'noise_db': args.noise_db if args.noise_db is not None
                else ROOM_DEFAULTS['noise_db']}
     n_ood = args.ood or 8
