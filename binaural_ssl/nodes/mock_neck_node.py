@@ -4,13 +4,18 @@ A simulated neck yaw joint: ``/head_controller/joint_trajectory`` in, ``/joint_s
 Wraps :class:`binaural_ssl.control.NeckSimulator`: trajectories move the joint with velocity
 and acceleration limits inside the joint limits, after an optional latency; ``/joint_states``
 (with encoder noise, seeded) goes out at ``rate_hz`` stamped with the node clock (sim time
-under a bag player). Of a multi-point trajectory only the last point is followed (reached at
-its ``time_from_start``); ``header.stamp`` is ignored (start on receipt). Setting
-``publish_joint_states`` to false at run time silences the joint states (fault tests of the
-controller's stale watchdog) while the joint keeps moving.
+under a bag player). On wall time the ticks run on a thread of their own, paced by the
+monotonic clock, because an executor wake-up per tick costs more CPU than the tick itself;
+under ``use_sim_time`` a ROS timer on the node clock ticks instead. Of a multi-point
+trajectory only the last point is followed (reached at its ``time_from_start``);
+``header.stamp`` is ignored (start on receipt). Setting ``publish_joint_states`` to false at
+run time silences the joint states (fault tests of the controller's stale watchdog) while the
+joint keeps moving.
 """
 
 import math
+import threading
+import time
 
 from binaural_ssl.control import NeckSimulator
 from binaural_ssl.errors import ParameterError
@@ -20,6 +25,8 @@ from binaural_ssl.nodes.startup import log_when_matched, StartupTimer
 from binaural_ssl.nodes.topics import (COMMAND_QOS, JOINT_STATE_OUT_QOS, JOINT_STATES,
                                        JOINT_TRAJECTORY)
 from binaural_ssl.ranges import Range
+from rclpy.exceptions import InvalidHandle
+from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
@@ -83,12 +90,25 @@ class MockNeckNode(Node):
             seed=value('seed').value)
         self.counts = {'trajectories': 0, 'dropped_trajectories': 0, 'joint_states': 0}
         self._last_tick_s: float | None = None
+        # The tick runs 100 times a second: it reads a cached flag and fills one reused
+        # message rather than building a JointState and querying a parameter each time.
+        self._publishing = value('publish_joint_states').value
+        self.add_post_set_parameters_callback(self._on_parameters_set)
+        self._joint_msg = JointState(name=[self.joint_name])
 
         self._joint_pub = self.create_publisher(JointState, JOINT_STATES, JOINT_STATE_OUT_QOS)
         self._trajectory_sub = self.create_subscription(
             JointTrajectory, JOINT_TRAJECTORY, self._on_trajectory,
             COMMAND_QOS)
-        self._timer = self.create_timer(1.0 / value('rate_hz').value, self._on_tick)
+        self._lock = threading.Lock()     # the neck is commanded and stepped on two threads
+        self._stop = threading.Event()
+        period_s = 1.0 / value('rate_hz').value
+        self._ticker = None
+        if self.get_parameter('use_sim_time').value:
+            self._timer = self.create_timer(period_s, self._on_tick)
+        else:
+            self._ticker = threading.Thread(target=self._tick_loop, args=(period_s,),
+                                            name='joint_states')
         self.get_logger().info(
             f'{self.joint_name} at {value("initial_yaw_deg").value:+.1f} deg, limits '
             f'[{value("yaw_min_deg").value}, {value("yaw_max_deg").value}] deg, '
@@ -96,6 +116,8 @@ class MockNeckNode(Node):
         self._startup.mark('setup')
         log_when_matched(self, self._startup,
                          lambda: self._trajectory_sub.get_publisher_count() > 0)
+        if self._ticker is not None:
+            self._ticker.start()
 
     def _on_trajectory(self, msg: JointTrajectory) -> None:
         try:
@@ -103,7 +125,8 @@ class MockNeckNode(Node):
             point = msg.points[-1]
             target_rad = float(point.positions[index])
             duration_s = point.time_from_start.sec + point.time_from_start.nanosec * 1e-9
-            target_rad = self.neck.command(target_rad, duration_s)
+            with self._lock:
+                target_rad = self.neck.command(target_rad, duration_s)
         except (ValueError, IndexError, ParameterError) as exc:
             self.counts['dropped_trajectories'] += 1
             self.get_logger().warning(
@@ -114,21 +137,45 @@ class MockNeckNode(Node):
         self.get_logger().info(
             f'moving to {math.degrees(target_rad):+.1f} deg in {duration_s:.2f} s')
 
+    def _on_parameters_set(self, parameters) -> None:
+        for parameter in parameters:
+            if parameter.name == 'publish_joint_states':
+                self._publishing = bool(parameter.value)
+
+    def _tick_loop(self, period_s: float) -> None:
+        next_s = time.monotonic()
+        while not self._stop.wait(max(0.0, next_s - time.monotonic())):
+            try:
+                self._on_tick()
+            except (InvalidHandle, rclpy_implementation.RCLError):
+                return          # the context was shut down under the node
+            next_s += period_s
+            if time.monotonic() - next_s > MAX_STEP_S:
+                next_s = time.monotonic()     # after a stall, go on from now (no burst)
+
     def _on_tick(self) -> None:
         now = self.get_clock().now()
         now_s = now.nanoseconds * 1e-9
         dt_s = 0.0 if self._last_tick_s is None else now_s - self._last_tick_s
         self._last_tick_s = now_s
-        self.neck.step(min(max(dt_s, 0.0), MAX_STEP_S))
-        if not self.get_parameter('publish_joint_states').value:
+        with self._lock:
+            self.neck.step(min(max(dt_s, 0.0), MAX_STEP_S))
+            yaw_rad, velocity_rad_s = self.neck.measured_yaw_rad(), self.neck.velocity_rad_s
+        if not self._publishing:
             return
-        msg = JointState()
+        msg = self._joint_msg
         msg.header.stamp = now.to_msg()
-        msg.name = [self.joint_name]
-        msg.position = [self.neck.measured_yaw_rad()]
-        msg.velocity = [self.neck.velocity_rad_s]
+        msg.position = [yaw_rad]
+        msg.velocity = [velocity_rad_s]
         self._joint_pub.publish(msg)
         self.counts['joint_states'] += 1
+
+    def destroy_node(self) -> None:
+        """Stop the tick thread, then destroy the node."""
+        self._stop.set()
+        if self._ticker is not None and self._ticker.is_alive():
+            self._ticker.join()
+        super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> int:

@@ -19,6 +19,11 @@ from typing import Callable
 READY_RE = re.compile(r'ready in (?P<total>[\d.]+) s \((?P<phases>[^)]*)\)')
 PHASE_RE = re.compile(r'(?P<name>[a-z]+) (?P<seconds>[\d.]+) s')
 MATCH_POLL_S = 0.02
+MATCH_FAST_S = 3.0
+MATCH_SLOW_POLL_S = 0.5
+"""Poll every MATCH_POLL_S for MATCH_FAST_S, then every MATCH_SLOW_POLL_S: a node left
+without a peer (the head controller at rest, with no SSL node) should not wake 50 times a
+second for it."""
 
 
 def process_start_time_s(pid: int | str = 'self') -> float | None:
@@ -72,12 +77,18 @@ def log_when_matched(node, timer: StartupTimer, matched: Callable[[], bool]) -> 
     Log ``timer``'s ready line once ``matched()`` holds (e.g. every input has a publisher).
 
     A steady-clock timer checks the counts (sim time may not run yet) and is destroyed as soon
-    as the line is logged; until then it costs one cheap count query per tick.
+    as the line is logged; until then it costs one count query and one executor wake-up per
+    tick, so after ``MATCH_FAST_S`` it ticks every ``MATCH_SLOW_POLL_S`` (the ``peers`` phase
+    of a node whose peers come that late is known to that precision).
     """
     from rclpy.clock import Clock, ClockType
 
+    slow_after = time.monotonic() + MATCH_FAST_S
+
     def check() -> None:
         if timer.ready or not matched():
+            if poll.timer_period_ns < MATCH_SLOW_POLL_S * 1e9 and time.monotonic() > slow_after:
+                poll.timer_period_ns = int(MATCH_SLOW_POLL_S * 1e9)
             return
         node.get_logger().info(timer.ready_line())
         node.destroy_timer(poll)
