@@ -5,6 +5,7 @@ Shared by the SSL node and the ASR bridge. ``AudioClock`` turns "a chunk of N fr
 now" into stream time (an anchor plus the samples counted), so that estimates and utterances
 carry the time of their audio, not of their delivery. ``StreamingResampler`` resamples a
 stream chunk by chunk exactly as a batch ``resample_poly`` of the whole stream would.
+``FrameLoss`` counts the frames a publisher's frame counter says never arrived.
 """
 
 import math
@@ -83,6 +84,11 @@ class AudioClock:
         """Return the time of the last sample counted (the anchor must be set)."""
         return self.anchor_s + self.frames / self.sample_rate_hz
 
+    def skip(self, frames: int) -> None:
+        """Account for ``frames`` lost in transit: later samples keep their stream time."""
+        if self.anchor_s is not None:
+            self.anchor_s += frames / self.sample_rate_hz
+
     def push(self, now_s: float, frames: int) -> bool:
         """Account for a chunk of ``frames`` arriving at ``now_s``; True if re-anchored."""
         duration_s = frames / self.sample_rate_hz
@@ -99,3 +105,53 @@ class AudioClock:
             self.pulled_back_s += ahead_s
         self._last_now_s = now_s
         return anchored
+
+
+FIRST_FRAME_PREFIX = 'frames:first_frame='
+"""``/audio/stereo``'s ``layout.dim[0].label`` with a frame counter: this prefix, then the
+stream index of the chunk's first frame (docs/interfaces.md); a plain 'frames' has none."""
+
+
+def frames_label(first_frame: int | None) -> str:
+    """Return the frames label of a chunk starting at stream frame ``first_frame`` (or none)."""
+    return 'frames' if first_frame is None else f'{FIRST_FRAME_PREFIX}{int(first_frame)}'
+
+
+def parse_frames_label(label: str) -> int | None:
+    """Return the frame counter of a frames label, None when it carries none."""
+    if not label.startswith(FIRST_FRAME_PREFIX):
+        return None
+    digits = label[len(FIRST_FRAME_PREFIX):]
+    return int(digits) if digits.isascii() and digits.isdigit() and len(digits) < 20 else None
+
+
+class FrameLoss:
+    """
+    Frames lost between a publisher and this reader, from the publisher's frame counter.
+
+    ``push(first_frame, frames)`` takes each chunk's counter (the stream index of its first
+    frame, None when the publisher marks none) and returns the frames missing before it. A
+    counter that goes back (the publisher restarted, a bag looped) starts counting afresh and
+    is counted in ``restarts``; chunks without a counter are never counted as lost.
+    """
+
+    def __init__(self):
+        self.lost_frames = 0
+        self.lost_chunks = 0
+        self.losses = 0
+        self.restarts = 0
+        self._next: int | None = None
+
+    def push(self, first_frame: int | None, frames: int) -> int:
+        """Account for a chunk of ``frames``; return the frames lost just before it."""
+        lost = 0
+        if first_frame is not None and self._next is not None:
+            if first_frame > self._next:
+                lost = first_frame - self._next
+                self.lost_frames += lost
+                self.lost_chunks += max(1, round(lost / max(frames, 1)))   # chunk size as now
+                self.losses += 1
+            elif first_frame < self._next:
+                self.restarts += 1
+        self._next = None if first_frame is None else first_frame + frames
+        return lost

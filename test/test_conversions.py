@@ -3,7 +3,7 @@
 import array
 
 from binaural_ssl.errors import AudioFormatError
-from binaural_ssl.nodes.conversions import msg_to_stereo, stereo_to_msg
+from binaural_ssl.nodes.conversions import first_frame_of, msg_to_stereo, stereo_to_msg
 import numpy as np
 import pytest
 
@@ -34,3 +34,18 @@ def test_malformed_messages_raise_one_line_errors():
     msg.layout.dim = msg.layout.dim[:1]
     with pytest.raises(AudioFormatError, match='2 dims'):
         msg_to_stereo(msg)
+
+
+def test_frame_counter_rides_in_the_frames_label():
+    """first_frame goes into dim[0].label; plain, foreign or garbled labels carry none."""
+    frames = np.zeros((64, 2), np.int16)
+    msg = stereo_to_msg(frames, first_frame=4096)
+    assert msg.layout.dim[0].label == 'frames:first_frame=4096'
+    assert first_frame_of(msg) == 4096
+    np.testing.assert_array_equal(msg_to_stereo(msg), frames)    # the layout is unchanged
+    msg = stereo_to_msg(frames)
+    assert first_frame_of(msg) is None
+    for label in ('frames:first_frame=', 'frames:first_frame=-3', 'frames:first_frame=1e3',
+                  'frames:first_frame=\u0663', 'time', 'frames:first_frame=' + '9' * 40):
+        msg.layout.dim[0].label = label
+        assert first_frame_of(msg) is None, label

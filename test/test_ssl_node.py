@@ -3,7 +3,7 @@
 from dataclasses import dataclass
 import math
 
-from binaural_ssl.audio_stream import AudioClock, StreamingResampler
+from binaural_ssl.audio_stream import AudioClock, FrameLoss, StreamingResampler
 from binaural_ssl.errors import ParameterError
 from binaural_ssl.nodes.conversions import stereo_to_msg
 from binaural_ssl.nodes.ssl_node import parse_posterior_label, posterior_label, SslNode
@@ -148,6 +148,27 @@ def test_audio_clock_never_stamps_audio_after_it_arrived():
     clock = AudioClock(sample_rate_hz=16000, max_gap_s=1.0)
     clock.push(0.01, 1024)                       # sim time just started: never below 0
     assert clock.anchor_s == 0.0
+
+
+def test_frame_loss_counts_the_frames_a_counter_skips():
+    """Skipped counter values are lost frames; a counter going back is a restart, not a loss."""
+    loss = FrameLoss()
+    assert loss.push(0, 1024) == 0 and loss.push(1024, 1024) == 0
+    assert loss.push(4096, 1024) == 2048                 # two chunks never arrived
+    assert (loss.lost_frames, loss.lost_chunks, loss.losses) == (2048, 2, 1)
+    assert loss.push(0, 1024) == 0 and loss.restarts == 1   # the publisher restarted
+    assert loss.push(None, 1024) == 0 and loss.push(9999, 1024) == 0   # no counter: no loss
+    assert loss.push(11023, 512) == 0 and loss.push(12000, 512) == 465
+    assert (loss.lost_frames, loss.lost_chunks, loss.losses) == (2048 + 465, 3, 2)
+
+
+def test_audio_clock_skips_lost_frames():
+    """Frames lost in transit move the anchor on: later samples keep their stream time."""
+    clock = AudioClock(sample_rate_hz=16000, max_gap_s=1.0)
+    clock.push(10.064, 1024)
+    clock.skip(2048)                                     # 128 ms lost before the next chunk
+    assert not clock.push(10.256, 1024)
+    assert clock.anchor_s == pytest.approx(10.128) and clock.end_s == pytest.approx(10.256)
 
 
 def test_posterior_label_round_trip():
@@ -305,3 +326,19 @@ def test_chunks_outside_the_documented_size_are_counted_and_warned(ros):
     pub.publish(stereo_to_msg(np.zeros((1024, 2), np.int16)))
     assert wait_until(lambda: node.chunks == 2)
     assert node.odd_chunks == 1 and '1 chunks outside 10-1000 ms' in node.summary()
+
+
+def test_chunks_lost_by_the_frame_counter_are_counted_and_warned(ros):
+    """A publisher's counter that skips two chunks: counted, warned, in the summary."""
+    node, built = make_node(ros)
+    pub = audio_publisher(ros)
+    warnings = []
+    node.get_logger().warning = lambda text, **kwargs: warnings.append(text)
+    for index in (0, 1, 4, 5):                           # chunks 2 and 3 never sent
+        pub.publish(stereo_to_msg(np.zeros((1024, 2), np.int16), first_frame=1024 * index))
+    pub.publish(stereo_to_msg(np.zeros((1024, 2), np.int16)))   # no counter: not a loss
+    assert wait_until(lambda: node.chunks == 5)
+    assert (node.loss.lost_chunks, node.loss.lost_frames) == (2, 2048)
+    assert any('2048 frames (128 ms) lost' in text for text in warnings)
+    assert '2 chunks (2048 frames) lost in transit' in node.summary()
+    assert built[-1].frames_seen == 5 * 1024

@@ -30,6 +30,7 @@ from typing import Any, Iterator
 
 from binaural_ssl.angles import wrap_rad
 from binaural_ssl.audio import to_int16, validate_sample_rate, validate_stereo
+from binaural_ssl.audio_stream import frames_label
 from binaural_ssl.bag.topics import (
     AUDIO_TOPIC, jazzy_typestore, JOINT_STATES_TOPIC, SCENE_TOPICS, SOURCE_AZIMUTH_TOPIC,
     UTTERANCE_TOPIC)
@@ -163,9 +164,11 @@ def _audio_events(pcm, rate, cfg, t0_ns, typestore) -> Iterator[tuple[int, int, 
     for start in range(0, pcm.shape[0], cfg.chunk_frames):
         chunk = np.ascontiguousarray(pcm[start:start + cfg.chunk_frames])
         frames = chunk.shape[0]
-        # Same layout as binaural_ssl.nodes.conversions.stereo_to_msg (docs/interfaces.md).
+        # Same layout and frame counter as binaural_ssl.nodes.conversions.stereo_to_msg
+        # (docs/interfaces.md).
         msg = msg_cls(
-            layout=layout_cls(dim=[dim_cls(label='frames', size=frames, stride=2 * frames),
+            layout=layout_cls(dim=[dim_cls(label=frames_label(start), size=frames,
+                                           stride=2 * frames),
                                    dim_cls(label='channels', size=2, stride=2)],
                               data_offset=0),
             data=chunk.reshape(-1))

@@ -186,6 +186,7 @@ class VirtualRoomNode(Node):
         self.joint_states = 0
         self.chunks = 0
         self.skipped_chunks = 0
+        self._next_frame = 0      # the frame counter in each message's label (conversions.py)
         self.next_item = 0
         self.current: PlaylistItem | None = None
         self.finished = False
@@ -272,6 +273,7 @@ class VirtualRoomNode(Node):
             self._started_at += (due - 1) * self.chunk_frames / self.sample_rate_hz / \
                 self.speed
             self.skipped_chunks += due - 1
+            self._next_frame += (due - 1) * self.chunk_frames   # subscribers count them lost
             due = 1
         for _ in range(max(due, 0)):
             self.step()
@@ -281,7 +283,8 @@ class VirtualRoomNode(Node):
         self._advance_playlist()
         yaw_deg = math.degrees(self.head_yaw_rad)
         audio = self._renderer.render(self.chunk_frames, head_yaw_deg=yaw_deg)
-        self._audio_pub.publish(stereo_to_msg(audio))
+        self._audio_pub.publish(stereo_to_msg(audio, first_frame=self._next_frame))
+        self._next_frame += self.chunk_frames
         if self.current is not None:
             self._azimuth_pub.publish(Float64(data=math.radians(self.current.world_azimuth_deg)))
         self.chunks += 1

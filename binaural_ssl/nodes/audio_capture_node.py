@@ -53,6 +53,7 @@ class AudioCaptureNode(Node):
         rate = SAMPLE_RATE.check('sample_rate_hz', value('sample_rate_hz').value)
         chunk_frames = max(1, round(CHUNK.check('chunk_s', value('chunk_s').value) * rate))
         self.chunks = 0
+        self._next_frame = 0      # the frame counter in each message's label (conversions.py)
         self._reported_overflows = 0
         self._pub = self.create_publisher(Int16MultiArray, AUDIO, AUDIO_QOS)
         if source == 'file':
@@ -76,7 +77,8 @@ class AudioCaptureNode(Node):
     def _publish(self, chunk) -> None:
         """In the source's thread: send one ``(frames, 2)`` int16 chunk."""
         try:
-            self._pub.publish(stereo_to_msg(chunk))
+            self._pub.publish(stereo_to_msg(chunk, first_frame=self._next_frame))
+            self._next_frame += chunk.shape[0]
             self.chunks += 1
         except Exception:   # noqa: B902 - the context may be shutting down
             pass

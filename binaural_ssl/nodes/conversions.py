@@ -5,10 +5,17 @@ Message <-> numpy conversion, in this one module and nowhere else.
 ``layout.dim[0] = {'frames', N, 2N}`` and ``layout.dim[1] = {'channels', 2, 2}``
 (docs/interfaces.md). Reading uses ``np.frombuffer``; writing fills ``msg.data`` from an
 ``array.array('h')``, which is ~100x cheaper than assigning an ndarray.
+
+The message has no sequence number, so the publishers of this package mark each chunk's place
+in the stream in the frames label: ``'frames:first_frame=K'``, K = the index of the chunk's
+first frame since the publisher started (an addition to the contract: a reader that ignores
+labels sees the same layout, and a plain ``'frames'`` label, from any other publisher, just
+carries no counter). Subscribers count the frames lost in between (``audio_stream``).
 """
 
 import array
 
+from binaural_ssl.audio_stream import frames_label, parse_frames_label
 from binaural_ssl.errors import AudioFormatError
 import numpy as np
 import numpy.typing as npt
@@ -17,8 +24,13 @@ from std_msgs.msg import Float32MultiArray, Int16MultiArray, MultiArrayDimension
 CHANNELS = 2
 
 
-def stereo_to_msg(audio: npt.NDArray) -> Int16MultiArray:
-    """Build an ``/audio/stereo`` message from ``(frames, 2)`` int16 or float audio."""
+def stereo_to_msg(audio: npt.NDArray, *, first_frame: int | None = None) -> Int16MultiArray:
+    """
+    Build an ``/audio/stereo`` message from ``(frames, 2)`` int16 or float audio.
+
+    ``first_frame`` (the stream index of the chunk's first frame) goes into the frames label
+    as ``'frames:first_frame=K'``, so that subscribers can count lost chunks; None: ``'frames'``.
+    """
     if audio.ndim != 2 or audio.shape[1] != CHANNELS:
         raise AudioFormatError(f'audio must have shape (frames, 2), got {audio.shape}')
     if audio.dtype != np.int16:
@@ -27,7 +39,8 @@ def stereo_to_msg(audio: npt.NDArray) -> Int16MultiArray:
     frames = audio.shape[0]
     msg = Int16MultiArray()
     msg.layout.dim = [
-        MultiArrayDimension(label='frames', size=frames, stride=frames * CHANNELS),
+        MultiArrayDimension(label=frames_label(first_frame), size=frames,
+                            stride=frames * CHANNELS),
         MultiArrayDimension(label='channels', size=CHANNELS, stride=CHANNELS),
     ]
     msg.layout.data_offset = 0
@@ -63,6 +76,12 @@ def msg_to_stereo(msg: Int16MultiArray) -> npt.NDArray[np.int16]:
             f'audio data holds {data.size - offset} samples, layout says {expected} '
             f'({frames_dim.size} frames x 2)')
     return data[offset:].reshape(frames_dim.size, CHANNELS)
+
+
+def first_frame_of(msg: Int16MultiArray) -> int | None:
+    """Return the publisher's frame counter of an ``/audio/stereo`` message, None if absent."""
+    dims = msg.layout.dim
+    return parse_frames_label(dims[0].label) if dims else None
 
 
 def vector_to_msg(values: npt.ArrayLike, *, label: str) -> Float32MultiArray:

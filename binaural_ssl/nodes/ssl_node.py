@@ -24,6 +24,12 @@ spans a gap.
 
 Malformed messages (wrong layout, wrong channel count, empty) are logged (throttled), counted in
 ``dropped_malformed`` and dropped; the node keeps running.
+
+Lost chunks. A publisher that marks its frame counter in the frames label (this package's:
+``conversions.first_frame_of``) lets the node count the chunks that never arrived (best-effort
+delivery, or a queue overwritten while the node was busy): each loss is logged (throttled) with
+the running count, summed in the summary, and moves the audio clock's anchor on by the frames
+lost, so later windows keep the time of their audio. Without a counter nothing is counted.
 """
 
 from collections import deque
@@ -32,9 +38,9 @@ import time
 from typing import Callable
 
 from binaural_ssl.audio import is_clipped, to_float32, validate_sample_rate
-from binaural_ssl.audio_stream import AudioClock, StreamingResampler
+from binaural_ssl.audio_stream import AudioClock, FrameLoss, StreamingResampler
 from binaural_ssl.errors import AudioFormatError, AuditionError
-from binaural_ssl.nodes.conversions import msg_to_stereo, vector_to_msg
+from binaural_ssl.nodes.conversions import first_frame_of, msg_to_stereo, vector_to_msg
 from binaural_ssl.nodes.node_main import spin_node
 from binaural_ssl.nodes.parameters import descriptor
 from binaural_ssl.nodes.startup import log_when_matched, StartupTimer
@@ -135,6 +141,7 @@ class SslNode(Node):
         self.clipped_chunks = 0
         self.gaps = 0
         self.chunks = 0
+        self.loss = FrameLoss()
         self.published = 0
         self.windows = 0
         self.unconfident = 0
@@ -252,6 +259,14 @@ class SslNode(Node):
             self.get_logger().warning(
                 f'/audio/stereo is clipping ({self.clipped_chunks} chunks so far): '
                 'estimates may be wrong; lower the input gain', throttle_duration_sec=5.0)
+        lost = self.loss.push(first_frame_of(msg), frames.shape[0])
+        if lost:
+            self._audio_clock.skip(lost)
+            self.get_logger().warning(
+                f'/audio/stereo: {lost} frames ({1e3 * lost / self.sample_rate_hz:.0f} ms) lost '
+                f'before this chunk by its frame counter ({self.loss.lost_chunks} chunks, '
+                f'{self.loss.lost_frames} frames lost so far): delivery is best effort and the '
+                f'queue holds {AUDIO_QOS.depth} chunks', throttle_duration_sec=2.0)
         now_s = self.get_clock().now().nanoseconds * 1e-9
         if self._audio_clock.push(now_s, frames.shape[0]):
             if self.chunks > 1:
@@ -324,6 +339,8 @@ class SslNode(Node):
                 f'{self.dropped_malformed} malformed messages dropped, '
                 f'{self.odd_chunks} chunks outside {1e3 * CHUNK.low:.0f}-'
                 f'{1e3 * CHUNK.high:.0f} ms, '
+                f'{self.loss.lost_chunks} chunks ({self.loss.lost_frames} frames) lost in '
+                f"transit by the publisher's frame counter, "
                 f'{self.clipped_chunks} clipped chunks, {self.gaps} gaps, audio clock moved '
                 f'back {self._audio_clock.pulled_back_s:.2f} s for chunks read in a burst')
         if self.latencies_s:
