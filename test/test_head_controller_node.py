@@ -12,6 +12,7 @@ from binaural_ssl.control import quaternion_from_yaw
 from binaural_ssl.errors import ParameterError
 from binaural_ssl.nodes.head_controller_node import HeadControllerNode
 from binaural_ssl.nodes.mock_neck_node import MockNeckNode
+from binaural_ssl.nodes.polled_subscription import PolledSubscription
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 import pytest
 from rcl_interfaces.msg import Parameter as ParameterMsg
@@ -324,3 +325,30 @@ def test_closed_loop_with_the_mock_neck_locks(ros):
     finally:
         stop.set()
         feeder.join()
+
+
+def test_joint_states_are_read_by_their_own_thread_not_the_executor(ros):
+    """A polled subscription gets its messages on a node that no executor spins."""
+    from rclpy.node import Node
+    node = Node('unspun', context=ros.context)        # deliberately not added to the executor
+    got = []
+    polled = PolledSubscription(node, JointState, '/joint_states', got.append, 20,
+                                period_s=10.0)   # the thread would take them only in 10 s
+    try:
+        pub = ros.publisher(JointState, '/joint_states', 20)
+        assert wait_until(lambda: polled.subscription.get_publisher_count() > 0)
+        for k in range(3):
+            pub.publish(joint_state(0.1 * k, 0.0))
+
+        def taken():
+            with polled.drained():
+                return len(got) == 3
+        assert wait_until(taken)
+        assert [_stamp(m) for m in got] == pytest.approx([0.0, 0.1, 0.2])
+    finally:
+        polled.close()
+        node.destroy_node()
+
+
+def _stamp(msg):
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9

@@ -16,8 +16,13 @@ commands, reason, drops, yaw_deg, joint_state_age_s, ssl_age_s``.
 Watchdogs: with no ``/joint_states`` for ``joint_state_timeout_s`` every estimate and goal is
 dropped (the head holds still; the neck finishes its last trajectory) and ``reason`` says so;
 no ``/ssl/azimuth`` for ``ssl_timeout_s`` is reported the same way.
+
+``/joint_states`` (100 Hz or more) is read in batches by a thread of its own
+(``polled_subscription``), not by the executor, whose wake-up per message cost more CPU than
+the rest of the node at rest; every other callback takes the queued joint states first.
 """
 
+import functools
 import json
 import math
 
@@ -28,6 +33,7 @@ from binaural_ssl.control.config import EARS, MODES, RANGES
 from binaural_ssl.errors import ParameterError
 from binaural_ssl.nodes.node_main import spin_node
 from binaural_ssl.nodes.parameters import descriptor
+from binaural_ssl.nodes.polled_subscription import PolledSubscription
 from binaural_ssl.nodes.startup import log_when_matched, StartupTimer
 from binaural_ssl.nodes.topics import (COMMAND_QOS, ESTIMATE_QOS, HEAD_GOAL, HEAD_STATUS,
                                        JOINT_STATE_QOS, JOINT_STATES, JOINT_TRAJECTORY,
@@ -44,6 +50,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 NODE_NAME = 'head_controller_node'
 WATCHDOG_PERIOD_S = 0.1
+JOINT_POLL_S = 0.02     # JOINT_STATE_QOS's depth of 20 holds 20 ms of joint states at 1 kHz
 LOG_THROTTLE_S = 5.0
 
 
@@ -67,6 +74,15 @@ def _descriptor(name: str) -> ParameterDescriptor:
 
 def _stamp_s(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
+
+
+def _after_joint_states(method):
+    """Run a callback with every queued /joint_states taken first, under their lock."""
+    @functools.wraps(method)
+    def wrapper(self, *args):
+        with self._joints.drained():
+            return method(self, *args)
+    return wrapper
 
 
 class HeadControllerNode(Node):
@@ -101,8 +117,9 @@ class HeadControllerNode(Node):
         self._trajectory_pub = self.create_publisher(
             JointTrajectory, JOINT_TRAJECTORY, COMMAND_QOS)
         self._status_pub = self.create_publisher(String, HEAD_STATUS, STATUS_QOS)
-        self._joint_sub = self.create_subscription(
-            JointState, JOINT_STATES, self._on_joint_state, JOINT_STATE_QOS)
+        self._joints = PolledSubscription(self, JointState, JOINT_STATES, self._on_joint_state,
+                                          JOINT_STATE_QOS, period_s=JOINT_POLL_S)
+        self._joint_sub = self._joints.subscription
         self._azimuth_sub = self.create_subscription(
             PoseWithCovarianceStamped, SSL_AZIMUTH, self._on_azimuth, ESTIMATE_QOS)
         self._goal_sub = self.create_subscription(
@@ -139,6 +156,7 @@ class HeadControllerNode(Node):
             return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
 
+    @_after_joint_states
     def _apply_parameters(self, parameters) -> None:
         if not any(p.name in HeadControllerConfig.field_names() for p in parameters):
             return
@@ -165,6 +183,7 @@ class HeadControllerNode(Node):
             return
         self._last_joint_state_s = now_s
 
+    @_after_joint_states
     def _on_azimuth(self, msg: PoseWithCovarianceStamped) -> None:
         now_s = self._now_s()
         self._last_ssl_s = now_s
@@ -200,6 +219,7 @@ class HeadControllerNode(Node):
             self._send(target, f'talker at {math.degrees(azimuth_rad):+.1f} deg')
         self._publish_status()
 
+    @_after_joint_states
     def _on_goal(self, msg: PoseStamped) -> None:
         now_s = self._now_s()
         self._update_watchdog(now_s)
@@ -220,6 +240,7 @@ class HeadControllerNode(Node):
         self._send(target, f'goal {math.degrees(direction_rad):+.1f} deg')
         self._publish_status()
 
+    @_after_joint_states
     def _on_watchdog(self) -> None:
         self._update_watchdog(self._now_s())
         reason = self.core.watchdog_reason
@@ -262,6 +283,7 @@ class HeadControllerNode(Node):
             f'{why}: turning to {math.degrees(target_rad):+.1f} deg in {duration_s:.2f} s '
             f'[{self.core.state}]')
 
+    @_after_joint_states
     def status(self) -> dict:
         """Return the JSON-ready state: the core's plus the yaw and the ages of the inputs."""
         now_s = self._now_s()
@@ -275,6 +297,7 @@ class HeadControllerNode(Node):
         })
         return status
 
+    @_after_joint_states
     def _publish_status(self) -> None:
         self._status_pub.publish(String(data=json.dumps(self.status())))
 
@@ -284,6 +307,11 @@ class HeadControllerNode(Node):
 
     def _warn(self, text: str) -> None:
         self.get_logger().warning(text, throttle_duration_sec=LOG_THROTTLE_S)
+
+    def destroy_node(self) -> None:
+        """Stop the joint-state thread, then destroy the node."""
+        self._joints.close()
+        super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> int:
