@@ -50,7 +50,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 NODE_NAME = 'head_controller_node'
 WATCHDOG_PERIOD_S = 0.1
-JOINT_POLL_S = 0.02     # JOINT_STATE_QOS's depth of 20 holds 20 ms of joint states at 1 kHz
+JOINT_POLL_S = 0.05     # JOINT_STATE_QOS's depth of 50 holds 50 ms of joint states at 1 kHz
 LOG_THROTTLE_S = 5.0
 
 

@@ -44,9 +44,10 @@ AUDIO_QOS = _keep_last(50, qos_profile_sensor_data.reliability)
 AUDIO_OUT_QOS = _keep_last(50, ReliabilityPolicy.RELIABLE)
 # Estimates: reliable, small depth (a few per second; each one is an SSL iteration).
 ESTIMATE_QOS = _keep_last(10, ReliabilityPolicy.RELIABLE)
-# Joint states in: best effort like any sensor stream at 50-100 Hz (the newest sample
-# matters); a reliable publisher (the mock neck's, most drivers') matches it too.
-JOINT_STATE_QOS = _keep_last(20, ReliabilityPolicy.BEST_EFFORT)
+# Joint states in: best effort like any sensor stream at 50-1000 Hz (the newest sample
+# matters); a reliable publisher (the mock neck's, most drivers') matches it too. 50 deep:
+# the head controller takes them in batches every 50 ms, which at 1 kHz is 50 messages.
+JOINT_STATE_QOS = _keep_last(50, ReliabilityPolicy.BEST_EFFORT)
 # Joint states out (mock neck): reliable, as joint_state_broadcaster offers them; matches
 # best-effort and reliable subscribers.
 JOINT_STATE_OUT_QOS = _keep_last(10, ReliabilityPolicy.RELIABLE)

@@ -5,7 +5,9 @@ Every case runs a real command (``binaural-ssl localize / recognize / bag info``
 bridge node whose recognizer is killed) in its own process with a time limit, on files this
 script makes in a temporary folder. A case passes when the command ends in time, prints no
 traceback and answers as it should: a clear one-line error (exit 1), a normal result (exit 0)
-or, for the killed recognizer, a restart and a SIGINT that ends the node within 2 s. Printed:
+or, for the killed recognizer, a restart and a SIGINT that ends the node within 2 s; for
+``ssl_node`` fed chunks whose frame counter skips three and then a burst that overflows its
+queue, a summary that accounts for every chunk sent (read or counted lost). Printed:
 one row per case, then the totals of hangs, tracebacks and wrong outcomes (all 0 when the
 package holds).
 """
@@ -14,6 +16,7 @@ import argparse
 import json
 import os
 from pathlib import Path
+import re
 import shutil
 import signal
 import subprocess
@@ -21,12 +24,17 @@ import sys
 import tempfile
 import threading
 import time
+from typing import Callable
 
 from binaural_ssl.lab.benchmarks import one_line_errors
 from binaural_ssl.lab.demo.run import recognizer_children
 import numpy as np
 
 TIMEOUT_S = 120.0
+LOSS_CHUNK = 1024
+LOSS_PACED = 20
+LOSS_SKIPPED = (7, 12, 13)   # chunk slots whose counter values are never sent
+LOSS_BURST = 300
 MODELS = Path(__file__).resolve().parents[2] / 'data' / 'models'
 
 
@@ -221,13 +229,107 @@ def recognizer_killed() -> dict:
             if outcome == 'recovered' else ''.join(log)[-200:].replace('\n', ' ')}
 
 
+def send_lossy_audio(pub, marker_read: Callable[[], bool], *, timeout_s: float = TIMEOUT_S) -> int:
+    """
+    Publish ``/audio/stereo`` chunks that lose some on the way; return the chunk slots sent.
+
+    First ``LOSS_PACED`` paced chunks whose frame counter skips ``LOSS_SKIPPED``, then
+    ``LOSS_BURST`` at once; then a malformed message, again every 2 s until ``marker_read()``
+    (the node logged its drop, so it has read or lost everything before it).
+    """
+    from binaural_ssl.nodes.conversions import stereo_to_msg
+
+    noise = (3000 * np.random.default_rng(3).standard_normal((LOSS_CHUNK, 2))).astype(np.int16)
+    slots = LOSS_PACED + len(LOSS_SKIPPED)
+    for slot in range(slots):
+        if slot not in LOSS_SKIPPED:
+            pub.publish(stereo_to_msg(noise, first_frame=slot * LOSS_CHUNK))
+            time.sleep(0.02)          # paced: a few chunks queued at most, none overwritten
+    for slot in range(slots, slots + LOSS_BURST):
+        pub.publish(stereo_to_msg(noise, first_frame=slot * LOSS_CHUNK))
+    bad = stereo_to_msg(noise)
+    bad.layout.dim[1].size = 3
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        pub.publish(bad)
+        marker_deadline = time.monotonic() + 2.0
+        while time.monotonic() < marker_deadline:
+            if marker_read():
+                return slots + LOSS_BURST
+            time.sleep(0.05)
+    raise TimeoutError('ssl_node never read the end marker')
+
+
+def loss_summary(log: str) -> tuple[int, int, int]:
+    """Return (chunks read, chunks lost, frames lost) from ssl_node's summary line."""
+    read = re.search(r'(\d+) chunks, \d+ windows', log)
+    lost = re.search(r'(\d+) chunks \((\d+) frames\) lost in transit', log)
+    if read is None or lost is None:
+        raise ValueError('no ssl_node summary with lost chunks in the log')
+    return int(read.group(1)), int(lost.group(1)), int(lost.group(2))
+
+
+def audio_lost() -> dict:
+    """Feed an ssl_node lossy audio; the outcome: every chunk read or counted lost."""
+    import rclpy
+    from rclpy.context import Context
+    from std_msgs.msg import Int16MultiArray
+
+    from binaural_ssl.launch.launcher import node_command
+    from binaural_ssl.nodes.topics import AUDIO_OUT_QOS
+
+    domain = 150 + (os.getpid() + 1) % 70
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    proc = subprocess.Popen(node_command('ssl_node'), env=env, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    log: list[str] = []
+    reader = threading.Thread(target=lambda: log.extend(proc.stdout), daemon=True)
+    reader.start()
+    context = Context()
+    rclpy.init(context=context, domain_id=domain)
+    start = time.monotonic()
+    try:
+        node = rclpy.create_node('fault_audio', context=context)
+        pub = node.create_publisher(Int16MultiArray, '/audio/stereo', AUDIO_OUT_QOS)
+        deadline = time.monotonic() + TIMEOUT_S
+        while not any('ready in' in line for line in list(log)):
+            if time.monotonic() > deadline or proc.poll() is not None:
+                return {'outcome': 'HANG' if proc.poll() is None else 'WRONG',
+                        'seconds': time.monotonic() - start, 'line': ''.join(log)[-200:]}
+            time.sleep(0.1)
+        sent = send_lossy_audio(pub, lambda: any('dropped /audio/stereo message' in line
+                                                 for line in list(log)))
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=10.0)
+        reader.join(timeout=2.0)
+    except (TimeoutError, subprocess.TimeoutExpired):
+        return {'outcome': 'HANG', 'seconds': time.monotonic() - start, 'line': ''}
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        rclpy.try_shutdown(context=context)
+    text = ''.join(log)
+    try:
+        read, lost, frames = loss_summary(text)
+    except ValueError as exc:
+        return {'outcome': 'WRONG', 'seconds': time.monotonic() - start, 'line': str(exc)}
+    warned = 'lost before this chunk by its frame counter' in text
+    good = read + lost == sent and lost >= len(LOSS_SKIPPED) and warned and \
+        frames == lost * LOSS_CHUNK
+    return {'outcome': 'TRACEBACK' if 'Traceback' in text else
+            'nothing lost uncounted' if good else 'WRONG',
+            'seconds': time.monotonic() - start,
+            'line': f'{sent} chunks sent: {read} read + {lost} counted lost (logged)'}
+
+
 @one_line_errors('benchmark faults')
 def main(argv: list[str] | None = None) -> int:
     """Print the fault table; return 0 when every case holds, else 1."""
     parser = argparse.ArgumentParser(prog='binaural-ssl benchmark faults',
                                      description=__doc__.split('\n\n')[0])
     parser.add_argument('--no-ros', action='store_true',
-                        help='skip the killed-recognizer case (it starts an ASR bridge)')
+                        help='skip the cases that start nodes (ASR bridge, SSL node)')
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory() as folder:
         files = make_files(Path(folder))
@@ -238,6 +340,8 @@ def main(argv: list[str] | None = None) -> int:
         if not args.no_ros:
             todo.append(('asr_bridge_node: recognizer killed twice, then SIGINT',
                          recognizer_killed))
+            todo.append(('ssl_node: counter skips 3 chunks, then a 300-chunk burst',
+                         audio_lost))
         for name, run in todo:
             row = run()
             rows.append(row)
