@@ -9,6 +9,7 @@ import shutil
 import sys
 
 from binaural_ssl.audio import to_int16
+from binaural_ssl.audio_stream import parse_frames_label
 from binaural_ssl.bag import bag_info, format_info, read_bag, read_raw
 from binaural_ssl.cli import main as cli_main
 from binaural_ssl.errors import AudioFormatError, DataFormatError, ParameterError
@@ -109,7 +110,8 @@ def test_audio_round_trip_is_bit_identical(bag, scene):
     chunks = []
     for topic, stamp, msg in read_bag(bag, topics=['/audio/stereo']):
         frames, channels = msg.layout.dim
-        assert (frames.label, channels.label) == ('frames', 'channels')
+        assert channels.label == 'channels'      # frames carries the frame counter:
+        assert parse_frames_label(frames.label) == sum(c.shape[0] for c in chunks)
         assert (channels.size, channels.stride, frames.stride) == (2, 2, 2 * frames.size)
         chunks.append(np.asarray(msg.data, dtype=np.int16).reshape(frames.size, 2))
     assert [c.shape[0] for c in chunks[:-1]] == [1024] * (len(chunks) - 1)
