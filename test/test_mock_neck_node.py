@@ -6,11 +6,12 @@ import subprocess
 import sys
 
 from binaural_ssl.nodes.mock_neck_node import MockNeckNode
-from builtin_interfaces.msg import Duration
+from builtin_interfaces.msg import Duration, Time
 import pytest
 from rclpy.parameter import Parameter
 import ros_test_utils
 from ros_test_utils import domain_id, wait_until
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
@@ -90,6 +91,22 @@ def test_publishing_can_be_paused_at_run_time(ros):
     assert node.counts['joint_states'] == count
     node.set_parameters([Parameter('publish_joint_states', value=True)])
     assert wait_until(lambda: node.counts['joint_states'] > count)
+
+
+def test_sim_time_ticks_follow_the_clock(ros):
+    """Under use_sim_time a ROS timer ticks on /clock (no tick thread): stamps are sim time."""
+    node, _, states = start(ros, use_sim_time=True)
+    assert node._ticker is None
+    clock = ros.publisher(Clock, '/clock', 10)
+    t_ns = 100 * 10 ** 9
+
+    def ticking():
+        nonlocal t_ns
+        t_ns += 10 ** 7
+        clock.publish(Clock(clock=Time(sec=t_ns // 10 ** 9, nanosec=t_ns % 10 ** 9)))
+        return len(states) >= 3
+    assert wait_until(ticking)
+    assert all(100.0 <= s.header.stamp.sec < 200 for s in states[-3:])
 
 
 def test_bad_initial_yaw_exits_with_one_line():
