@@ -158,10 +158,12 @@ class MockNeckNode(Node):
         now_s = now.nanoseconds * 1e-9
         dt_s = 0.0 if self._last_tick_s is None else now_s - self._last_tick_s
         self._last_tick_s = now_s
+        publishing = self._publishing
         with self._lock:
             self.neck.step(min(max(dt_s, 0.0), MAX_STEP_S))
-            yaw_rad, velocity_rad_s = self.neck.measured_yaw_rad(), self.neck.velocity_rad_s
-        if not self._publishing:
+            if publishing:      # the seeded encoder noise is drawn only for what is published
+                yaw_rad, velocity_rad_s = self.neck.measured_yaw_rad(), self.neck.velocity_rad_s
+        if not publishing:
             return
         msg = self._joint_msg
         msg.header.stamp = now.to_msg()
