@@ -7,6 +7,8 @@ from binaural_ssl.errors import ParameterError
 import pytest
 
 R = math.radians
+# Tests of the lock logic itself start from a talker known to be in front (no exploration).
+FRONT_ONLY = {'explore_step_deg': 0.0}
 
 
 def deg(value_rad):
@@ -98,7 +100,7 @@ def test_uncertain_and_invalid_estimates_are_dropped():
 def test_lock_is_stable_against_one_outlier_and_breaks_on_two():
     """One estimate beyond reacquire_deg is an outlier; reacquire_count of them re-acquire."""
     controller = fresh(HeadController(HeadControllerConfig(reacquire_deg=25.0,
-                                                           reacquire_count=2)))
+                                                           reacquire_count=2, **FRONT_ONLY)))
     controller.on_estimate(R(2.0), yaw_at_window_rad=0.0, stamp_s=1.0)
     assert controller.locked and controller.iterations_to_lock == 1
     assert controller.on_estimate(R(10.0), yaw_at_window_rad=0.0, stamp_s=2.0) is None
@@ -125,7 +127,7 @@ def test_goal_turns_the_head_in_every_mode_clamped(mode, goal_deg, expected_deg)
 
 def test_goal_releases_the_lock_then_track_returns_to_the_talker():
     """After a goal the next estimates re-acquire the talker (track keeps tracking)."""
-    controller = fresh(HeadController())
+    controller = fresh(HeadController(HeadControllerConfig(**FRONT_ONLY)))
     controller.on_estimate(R(1.0), yaw_at_window_rad=0.0, stamp_s=1.0)
     assert controller.locked
     controller.on_goal(R(45.0), now_s=2.0)
@@ -185,7 +187,7 @@ def test_switching_to_listen_while_locked_presents_the_ear():
 
 def test_auto_ear_prefers_the_side_within_limits():
     """A talker at 60 deg: the left-ear yaw 10 is within +-90, the right-ear yaw 110 is not."""
-    controller = fresh(HeadController(HeadControllerConfig(mode='listen')))
+    controller = fresh(HeadController(HeadControllerConfig(mode='listen', **FRONT_ONLY)))
     controller.on_estimate(R(0.0), yaw_at_window_rad=R(60.0), stamp_s=1.0)
     assert controller.ear == 'left' and deg(controller.target_rad) == pytest.approx(10.0)
 

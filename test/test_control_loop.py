@@ -96,7 +96,11 @@ def test_reacquires_when_the_talker_moves(mode, rng):
 
 
 def test_talker_beyond_the_limits_clamps_and_does_not_hunt(rng):
-    """A talker at 150 deg with limits +-90: the head stops at the limit and stays there."""
+    """
+    A talker at 150 deg with limits +-90: the head stops at the limit and stays there.
+
+    Two commands: the exploratory turn (by the lateral angle, 30 deg), then to the limit.
+    """
     controller = HeadController(HeadControllerConfig(mode='track'))
     neck = make_neck(0.0)
 
@@ -106,7 +110,8 @@ def test_talker_beyond_the_limits_clamps_and_does_not_hunt(rng):
     trace = run_closed_loop(controller, neck, talker_world_rad=lambda t: math.radians(150.0),
                             duration_s=10.0, rng=rng, ssl_model=exact)
     assert math.degrees(neck.yaw_rad) == pytest.approx(90.0, abs=0.01)
-    assert not controller.locked and len(trace.commands) == 1
+    assert not controller.locked and len(trace.commands) == 2
+    assert controller.front_back == 'rear'
     assert controller.drops['at_limit'] > 0
 
 
@@ -118,11 +123,19 @@ def test_noisy_ssl_model_is_worse_at_the_sides(rng):
 
 
 def test_lock_statistics_by_start_offset():
-    """Fig. 10a protocol: every trial locks, in 1 iteration at 0 deg and <= 3 everywhere."""
-    stats = lock_statistics((0, 45, 90), trials=4, seed=7, duration_s=8.0)
+    """
+    Fig. 10a protocol: every trial locks within 3 iterations.
+
+    The paper's talkers stand in front: known to be there, 1 iteration at 0 deg. Not known
+    (the default), a talker straight ahead costs the exploratory turn and the turn back.
+    """
+    stats = lock_statistics((0, 45, 90), trials=4, seed=7, duration_s=8.0, explore_step_deg=0.0)
     assert stats[0.0] == [1, 1, 1, 1]
     assert all(r is not None and r <= 3 for runs in stats.values() for r in runs)
     assert np.mean(stats[90.0]) >= np.mean(stats[0.0])
+    explored = lock_statistics((0, 45, 90), trials=4, seed=7, duration_s=8.0)
+    assert explored[0.0] == [3, 3, 3, 3]
+    assert all(r is not None and r <= 3 for runs in explored.values() for r in runs)
 
 
 def lateral_bias_model(head_azimuth_rad, rng):

@@ -35,6 +35,10 @@ RANGES: dict[str, Range] = {
     'gain': Range(0.1, 1.0, '', 'fraction of the estimated error corrected per SSL iteration'),
     'max_std_deg': Range(
         0.1, 180.0, 'deg', 'estimates whose standard deviation exceeds this are dropped'),
+    'explore_step_deg': Range(
+        0.0, 45.0, 'deg',
+        'smallest exploratory turn that tells a talker in front from one behind (0: off, '
+        'every estimate is taken as frontal)'),
     'max_sweep_deg': Range(
         0.0, 90.0, 'deg',
         'estimates whose audio window saw the neck sweep more than this are dropped'),
@@ -75,6 +79,9 @@ class HeadControllerConfig:
         Fraction of the error corrected per SSL iteration (1 = turn by the full estimate).
     max_std_deg
         Estimates with a larger standard deviation are dropped as ``uncertain``.
+    explore_step_deg
+        Smallest exploratory turn made when a talker is first heard, to tell front from back
+        (``binaural_ssl.control.front_back``); 0 turns the exploration off.
     max_sweep_deg
         Estimates whose window saw the neck move more than this are dropped as ``moving``.
     ssl_window_s
@@ -100,6 +107,9 @@ class HeadControllerConfig:
     reacquire_count: int = 2
     gain: float = 1.0
     max_std_deg: float = 45.0
+    # 20 deg moves a frontal and a rear talker's lateral angles 40 deg apart, several
+    # standard deviations of the iCub-like SSL error (docs/results.md, "Talkers behind").
+    explore_step_deg: float = 20.0
     max_sweep_deg: float = 5.0
     ssl_window_s: float = 0.5
     min_move_duration_s: float = 0.1

@@ -17,6 +17,14 @@ Which estimates count (a documented decision, not in the paper):
   ``moving``: the binaural cues of a window recorded while turning are smeared.
 - Every other estimate is interpreted with the yaw at its window (``yaw_at_window_rad``), so a
   window recorded just before a turn started, processed after it, is not misread.
+
+Talkers behind the head (beyond the paper, whose talkers stand in front): two ears cannot tell
+a talker from its front/back mirror, so with ``explore_step_deg`` > 0 every acquisition starts
+with an exploratory turn toward the talker's side (by the estimate, at least
+``explore_step_deg``; it lies on the way to both candidates), and the estimates after it decide
+front or back (``binaural_ssl.control.front_back``). The head then turns toward the talker, to
+the joint limit on its side when it lies beyond it, and later estimates are read as the
+candidate (direct or mirrored) nearest the talker so found.
 """
 
 from collections import Counter
@@ -25,12 +33,21 @@ import math
 
 from binaural_ssl.angles import head_from_world_rad, world_from_head_rad, wrap_rad
 from binaural_ssl.control.config import HeadControllerConfig
+from binaural_ssl.control.front_back import Exploration, lateral_rad, Observation
 from binaural_ssl.errors import ParameterError
 
 # Tolerance below which a new target equals the current one (rad, ~0.1 deg).
 SAME_TARGET_RAD = math.radians(0.1)
 # Slack for comparing window starts with command times (s).
 STAMP_SLACK_S = 1e-6
+# Front/back decision: log-likelihood ratio for a decision (20 : 1), and the most estimates
+# after an exploratory turn before the likelier hemifield is taken anyway.
+DECIDE_LLR = 3.0
+MAX_EXPLORE_ESTIMATES = 3
+# An exploration without a decision this long after its first estimate starts again (s).
+EXPLORE_TIMEOUT_S = 4.0
+# A raw estimate this far from the nose is a full-circle model's rear estimate: taken as such.
+REAR_RAD = math.radians(105.0)
 
 
 class HeadController:
@@ -57,6 +74,12 @@ class HeadController:
         Ear presented in listen mode (``left`` / ``right``).
     drops : collections.Counter
         Dropped estimates by reason.
+    front_back : str
+        ``off`` (no exploration), ``unresolved``, ``exploring``, or the last decision:
+        ``front`` / ``rear`` (the talker was in front of / behind the head when first heard),
+        ``assumed_front`` (no room to turn).
+    front_back_decisions : collections.Counter
+        Decisions by outcome.
 
     """
 
@@ -80,6 +103,12 @@ class HeadController:
         self._outliers = 0
         self._acquisition_start_rad = 0.0
         self._ear_reference_rad: float | None = None
+        self.front_back = 'unresolved'
+        self.front_back_decisions: Counter = Counter()
+        self.front_back_score: float | None = None
+        self.explorations = 0
+        self._hemifield_world_rad: float | None = None
+        self._exploration: Exploration | None = None
 
     @property
     def config(self) -> HeadControllerConfig:
@@ -129,10 +158,13 @@ class HeadController:
             return self.drop('moving')
         self.last_drop = None
         head_azimuth_rad = float(wrap_rad(head_azimuth_rad))
+        obs = Observation(yaw_at_window_rad, head_azimuth_rad, variance_rad2)
+        if self._hemifield_world_rad is not None:
+            head_azimuth_rad = self._unfold(obs)
         world_rad = world_from_head_rad(head_azimuth_rad, yaw_at_window_rad)
         if self.locked:
-            return self._while_locked(world_rad, yaw_at_window_rad, now_s)
-        return self._acquire(head_azimuth_rad, world_rad, yaw_at_window_rad, now_s)
+            return self._while_locked(world_rad, yaw_at_window_rad, now_s, obs)
+        return self._acquire(head_azimuth_rad, world_rad, yaw_at_window_rad, now_s, obs)
 
     def on_goal(self, world_azimuth_rad: float, *, now_s: float | None = None) -> float:
         """
@@ -157,6 +189,8 @@ class HeadController:
         talker again, ``hold`` stops acting on estimates, and new limits clamp the target.
         """
         old, self._config = self._config, config
+        if config.explore_step_deg != old.explore_step_deg:
+            self._reset_hemifield()
         if config.mode != old.mode:
             if config.mode == 'hold':
                 self._unlock()
@@ -245,6 +279,12 @@ class HeadController:
             'commands': self.commands,
             'reason': self.reason,
             'drops': dict(self.drops),
+            'front_back': 'off' if self._config.explore_step_deg == 0 else self.front_back,
+            'front_back_world_deg': deg(self._hemifield_world_rad),
+            'front_back_score': (None if self.front_back_score is None
+                                 else round(self.front_back_score, 2)),
+            'front_back_decisions': dict(self.front_back_decisions),
+            'explorations': self.explorations,
         }
 
     # -- internals ---------------------------------------------------------------------------
@@ -256,6 +296,7 @@ class HeadController:
         return None
 
     def _unlock(self) -> None:
+        self._reset_hemifield()
         self._ear_reference_rad = None
         self.locked = False
         self.iterations = 0
@@ -278,12 +319,31 @@ class HeadController:
         return None
 
     def _acquire(self, head_azimuth_rad: float, world_rad: float, yaw_rad: float,
-                 now_s: float) -> float | None:
-        """One SSL iteration while not locked: lock when within the dead band, else turn."""
+                 now_s: float, obs: Observation) -> float | None:
+        """One SSL iteration while not locked: explore, lock within the dead band, or turn."""
         cfg = self._config
         if self.iterations == 0:
             self._acquisition_start_rad = yaw_rad
+        if cfg.explore_step_deg > 0:
+            if self._hemifield_world_rad is None:
+                return self._explore(obs, now_s)
+            if abs(head_from_world_rad(world_rad, self._hemifield_world_rad)) > \
+                    math.radians(cfg.reacquire_deg):
+                # Far from the talker found: noise, or a new talker once it repeats.
+                self._outliers += 1
+                if self._outliers < cfg.reacquire_count:
+                    return self.drop('outlier')
+                self._reset_hemifield()
+                return self._explore(obs, now_s)
+            self._outliers = 0
+            self._hemifield_world_rad = world_rad
         self.iterations += 1
+        return self._face(head_azimuth_rad, world_rad, yaw_rad, now_s)
+
+    def _face(self, head_azimuth_rad: float, world_rad: float, yaw_rad: float,
+              now_s: float) -> float | None:
+        """Lock when the talker is within the dead band, else turn toward it (clamped)."""
+        cfg = self._config
         if abs(head_azimuth_rad) <= math.radians(cfg.dead_band_deg):
             self.locked = True
             self.locks += 1
@@ -296,12 +356,24 @@ class HeadController:
             return None
         self.state = 'acquiring'
         # Turn by the (gain-scaled) estimate: the paper's robot faces the estimated angle.
-        target = cfg.clamp_rad(yaw_rad + cfg.gain * head_azimuth_rad)
+        target = yaw_rad + cfg.gain * head_azimuth_rad
+        if cfg.clamp_rad(target) != target:
+            # Beyond a limit: the limit nearer the talker's direction, which for a talker
+            # behind is not the one its shorter turn would run into.
+            # Near straight behind, the limit nearer the current target, unless the other is
+            # nearer the talker by the dead band (by reacquire_deg once at a limit).
+            current = yaw_rad if self.target_rad is None else self.target_rad
+            limits = sorted((cfg.yaw_min_rad, cfg.yaw_max_rad), key=lambda lim: abs(lim - current))
+            at_limit = abs(limits[0] - current) <= SAME_TARGET_RAD
+            margin = math.radians(cfg.reacquire_deg if at_limit else cfg.dead_band_deg)
+            near, far = (abs(head_from_world_rad(world_rad, lim)) for lim in limits)
+            target = limits[1] if far < near - margin else limits[0]
         if self.target_rad is not None and abs(target - self.target_rad) <= SAME_TARGET_RAD:
             return self.drop('at_limit')
         return self._command(target, now_s)
 
-    def _while_locked(self, world_rad: float, yaw_rad: float, now_s: float) -> float | None:
+    def _while_locked(self, world_rad: float, yaw_rad: float, now_s: float,
+                      obs: Observation) -> float | None:
         """
         Stay put unless the talker's world azimuth moved for reacquire_count estimates.
 
@@ -327,7 +399,94 @@ class HeadController:
         if self._outliers < cfg.reacquire_count:
             return self.drop('outlier')
         self._unlock()
-        return self._acquire(head_from_world_rad(world_rad, yaw_rad), world_rad, yaw_rad, now_s)
+        return self._acquire(head_from_world_rad(world_rad, yaw_rad), world_rad, yaw_rad, now_s,
+                             obs)
+
+    # -- front or back -----------------------------------------------------------------------
+
+    def _reset_hemifield(self) -> None:
+        self._hemifield_world_rad = None
+        self._exploration = None
+        self.front_back = 'unresolved'
+
+    def _unfold(self, obs: Observation) -> float:
+        """Return the head-relative azimuth of ``obs`` read on the talker's known side."""
+        if abs(obs.azimuth_rad) > REAR_RAD:
+            return obs.azimuth_rad   # a full-circle model's rear estimate means the rear
+        expected = self.talker_world_rad if self.locked else self._hemifield_world_rad
+        return head_from_world_rad(obs.nearest(expected), obs.yaw_rad)
+
+    def _explore(self, obs: Observation, now_s: float) -> float | None:
+        """
+        One SSL iteration of the front/back exploration: turn, then decide from the estimates.
+
+        The first estimate commands the exploratory turn; an estimate whose window was heard
+        before half of that turn adds nothing and is dropped (``exploring``); every later one
+        adds to the log-likelihood ratio (``Exploration.score``) until it reaches
+        ``DECIDE_LLR``, or after ``MAX_EXPLORE_ESTIMATES`` the likelier side is taken. Where
+        both hypotheses put the talker within the dead band of each other (beside the head)
+        the side does not matter and the first later estimate decides.
+        """
+        cfg = self._config
+        ex = self._exploration
+        if ex is not None and now_s - ex.started_s > EXPLORE_TIMEOUT_S:
+            ex = None
+        if ex is None:
+            self.iterations += 1
+            target = self._exploratory_target(obs)
+            if target is None:
+                self._decide('assumed_front', obs.candidates()[0], None)
+                return self._face(obs.azimuth_rad, obs.candidates()[0], obs.yaw_rad, now_s)
+            self._exploration = Exploration(obs, now_s, target - obs.yaw_rad)
+            self.explorations += 1
+            self.front_back = 'exploring'
+            self.state = 'acquiring'
+            return self._command(target, now_s)
+        if abs(obs.yaw_rad - ex.first.yaw_rad) < 0.5 * abs(ex.turn_rad):
+            return self.drop('exploring')
+        if min(abs(r) for r in ex.residuals(obs)) > math.radians(cfg.reacquire_deg):
+            self._exploration = None    # fits neither side: another talker, start again
+            return self._explore(obs, now_s)
+        ex.later.append(obs)
+        self.iterations += 1
+        score = ex.score()
+        beside = abs(head_from_world_rad(ex.world_rad('front'), ex.world_rad('rear'))) <= \
+            math.radians(cfg.dead_band_deg)
+        if not beside and abs(score) < DECIDE_LLR and len(ex.later) < MAX_EXPLORE_ESTIMATES:
+            return None
+        world = ex.world_rad('front' if score >= 0.0 else 'rear')
+        behind = abs(head_from_world_rad(world, ex.first.yaw_rad)) > math.pi / 2
+        self._decide('rear' if behind else 'front', world, score)
+        return self._face(head_from_world_rad(world, obs.yaw_rad), world, obs.yaw_rad, now_s)
+
+    def _decide(self, outcome: str, world_rad: float, score: float | None) -> None:
+        self.front_back = outcome
+        self.front_back_decisions[outcome] += 1
+        self.front_back_score = score
+        self._hemifield_world_rad = world_rad
+        self._exploration = None
+
+    def _exploratory_target(self, obs: Observation) -> float | None:
+        """
+        Return the yaw of the exploratory turn, None when the limits leave no room for it.
+
+        Toward the talker's side (both candidates lie there) by the estimate, at least
+        ``explore_step_deg``; straight ahead or behind (within the dead band) toward the side
+        with more room. Without half a step of room that way, a step the other way.
+        """
+        cfg = self._config
+        step = math.radians(cfg.explore_step_deg)
+        lateral = lateral_rad(obs.azimuth_rad)
+        y = obs.yaw_rad
+        if abs(lateral) > math.radians(cfg.dead_band_deg):
+            side = math.copysign(1.0, lateral)
+        else:
+            side = 1.0 if cfg.yaw_max_rad - y >= y - cfg.yaw_min_rad else -1.0
+        for target in (cfg.clamp_rad(y + side * max(step, cfg.gain * abs(lateral))),
+                       cfg.clamp_rad(y - side * step)):
+            if abs(target - y) >= 0.5 * step:
+                return target
+        return None
 
     def _present_ear(self) -> float:
         """Choose the ear and return the yaw that puts the talker at the listening offset."""

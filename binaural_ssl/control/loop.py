@@ -142,12 +142,15 @@ def _deliver(controller, neck, history, trace, end_s, now_s, window_s, talker_wo
 
 def lock_statistics(offsets_deg=(0, 15, 30, 45, 60, 75, 90), *, trials: int = 20,
                     mode: str = 'track', seed: int = 0, ssl_model: SslModel = noisy_ssl_model,
-                    duration_s: float = 12.0) -> dict[float, list[int | None]]:
+                    duration_s: float = 12.0,
+                    explore_step_deg: float = HeadControllerConfig.explore_step_deg
+                    ) -> dict[float, list[int | None]]:
     """
     Return the SSL iterations to lock per start offset (the paper's Fig. 10a protocol).
 
     For each offset and trial the talker sits at world 0 and the head starts at ``-offset``
     (alternating the side per trial); None marks a trial that never locked.
+    ``explore_step_deg`` 0: the talker is known to be in front, as in the paper.
     """
     rng = np.random.default_rng(seed)
     results: dict[float, list[int | None]] = {}
@@ -155,7 +158,8 @@ def lock_statistics(offsets_deg=(0, 15, 30, 45, 60, 75, 90), *, trials: int = 20
         runs = []
         for trial in range(trials):
             start_deg = -offset if trial % 2 == 0 else offset
-            controller = HeadController(HeadControllerConfig(mode=mode))
+            controller = HeadController(HeadControllerConfig(
+                mode=mode, explore_step_deg=explore_step_deg))
             neck = NeckSimulator(max_velocity_rad_s=math.radians(90.0),
                                  max_acceleration_rad_s2=math.radians(360.0),
                                  yaw_min_rad=-math.pi / 2, yaw_max_rad=math.pi / 2,
