@@ -16,6 +16,7 @@ head_controller_node:
     reacquire_count: 2            # ... in this many consecutive estimates: re-acquire
     gain: 1.0                     # fraction of the estimate turned per SSL iteration
     max_std_deg: 45.0             # drop estimates with a larger standard deviation
+    explore_step_deg: 20.0        # exploratory turn telling front from back; 0 = off
     max_sweep_deg: 5.0            # drop estimates whose window saw the neck move more
     ssl_window_s: 0.5             # must match ssl_node's window_s
     min_move_duration_s: 0.1

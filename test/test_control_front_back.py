@@ -78,9 +78,9 @@ def test_talker_straight_ahead_costs_a_step_and_the_turn_back():
     """Straight ahead (or behind) the step goes toward the roomier side, then back."""
     controller = fresh()
     assert feed(controller, 0.0, 0.0, 1.0) == pytest.approx(20.0)
-    assert feed(controller, 0.0, 20.0, 2.0) == pytest.approx(0.0)
+    assert feed(controller, 0.0, 20.0, 1.5) == pytest.approx(0.0)
     assert controller.front_back == 'front'
-    assert feed(controller, 0.0, 0.0, 3.0) is None and controller.locked
+    assert feed(controller, 0.0, 0.0, 2.0) is None and controller.locked
 
 
 @pytest.mark.parametrize('world_deg, start_deg, limit_deg', [
@@ -91,14 +91,29 @@ def test_rear_talker_goes_to_the_limit_on_its_side(world_deg, start_deg, limit_d
     controller = fresh()
     first = feed(controller, world_deg, start_deg, 1.0)
     assert first is not None and controller.front_back == 'exploring'
-    assert feed(controller, world_deg, first, 2.0) == pytest.approx(limit_deg)
+    assert feed(controller, world_deg, first, 1.5) == pytest.approx(limit_deg)
     status = controller.status()
     assert status['front_back'] == 'rear' and status['state'] == 'acquiring'
     assert status['front_back_world_deg'] == pytest.approx(wrap_deg(world_deg), abs=1e-6)
     # At the limit the talker is heard in front of the head (the frontal model is right
     # there); it is still read as the talker found, so the head stays at the limit.
-    assert feed(controller, world_deg, limit_deg, 3.0) is None
+    assert feed(controller, world_deg, limit_deg, 2.0) is None
     assert controller.drops['at_limit'] == 1 and controller.front_back == 'rear'
+
+
+def test_after_a_silence_a_talker_behind_is_explored_again():
+    """The issue's case: +150 deg, then a new talker at -130 heard alike at the +90 limit."""
+    controller = fresh()
+    feed(controller, 150.0, 0.0, 1.0)
+    assert feed(controller, 150.0, 30.0, 1.5) == pytest.approx(90.0)
+    assert feed(controller, 150.0, 90.0, 2.0) is None      # at the limit, no gap: no step
+    # -130 at yaw 90 is heard at 40 deg, as a talker at 130: 20 deg from the one found.
+    assert frontal(-130.0, 90.0) == pytest.approx(40.0)
+    assert feed(controller, -130.0, 90.0, 3.0) == pytest.approx(70.0)   # after 1 s: step
+    assert controller.front_back == 'exploring' and controller.explorations == 2
+    assert feed(controller, -130.0, 70.0, 3.5) == pytest.approx(-90.0)
+    assert controller.front_back == 'rear'
+    assert controller.status()['front_back_world_deg'] == pytest.approx(-130.0)
 
 
 def test_estimates_before_the_turn_do_not_decide():

@@ -46,6 +46,9 @@ DECIDE_LLR = 3.0
 MAX_EXPLORE_ESTIMATES = 3
 # An exploration without a decision this long after its first estimate starts again (s).
 EXPLORE_TIMEOUT_S = 4.0
+# Silence between estimates this long (s) may end one talker's turn: a talker found behind the
+# head but not faced (at a limit) is explored again, since a new talker there can sound alike.
+REVERIFY_GAP_S = 0.5
 # A raw estimate this far from the nose is a full-circle model's rear estimate: taken as such.
 REAR_RAD = math.radians(105.0)
 
@@ -109,6 +112,7 @@ class HeadController:
         self.explorations = 0
         self._hemifield_world_rad: float | None = None
         self._exploration: Exploration | None = None
+        self._last_stamp_s: float | None = None
 
     @property
     def config(self) -> HeadControllerConfig:
@@ -144,6 +148,7 @@ class HeadController:
         values = (head_azimuth_rad, yaw_at_window_rad, stamp_s, yaw_sweep_rad, variance_rad2)
         if not all(math.isfinite(v) for v in values) or variance_rad2 < 0.0:
             return self.drop('invalid')
+        previous_s, self._last_stamp_s = self._last_stamp_s, stamp_s
         if self.joint_states_stale:
             return self.drop('joint_states_stale')
         if cfg.mode == 'hold':
@@ -159,6 +164,9 @@ class HeadController:
         self.last_drop = None
         head_azimuth_rad = float(wrap_rad(head_azimuth_rad))
         obs = Observation(yaw_at_window_rad, head_azimuth_rad, variance_rad2)
+        if not self.locked and self._hemifield_world_rad is not None and \
+                previous_s is not None and stamp_s - previous_s > REVERIFY_GAP_S + STAMP_SLACK_S:
+            self._reset_hemifield()
         if self._hemifield_world_rad is not None:
             head_azimuth_rad = self._unfold(obs)
         world_rad = world_from_head_rad(head_azimuth_rad, yaw_at_window_rad)
