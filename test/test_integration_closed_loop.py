@@ -141,3 +141,35 @@ def test_listen_presents_the_left_ear_and_reacquires(ros_harness, node_processes
         # The talker sits on the left (positive) side at the listening offset.
         assert abs(relative - offset_deg) <= LOCKED_TOLERANCE_DEG, (talker, yaw)
         assert math.copysign(1.0, relative) > 0
+
+
+def test_rear_talkers_on_each_side_end_with_the_head_on_their_side(ros_harness, node_processes):
+    """
+    Behind the head: +150 deg, then -130 deg (the default frontal model hears both mirrored).
+
+    The first is reached at the +90 deg limit from the front; the second, heard at the +90
+    limit alike to a talker at +130, takes the head to the -90 deg limit (the issue's case).
+    """
+    per_speaker = 3
+    probe = LoopProbe(ros_harness)
+    procs = start_loop(node_processes, mode='track', room={
+        'loudspeakers_deg': [150.0, -130.0], 'speaker_sequence': [0, 1],
+        'utterances_per_speaker': per_speaker, 'seed': 11})
+    wait_for(lambda: len(probe.utterances) == 2 * per_speaker, 120.0, what='the playlist')
+    last = probe.utterances[-1][0]
+    wait_for(lambda: probe.yaw and probe.yaw[-1][0] > last + 3.0, 20.0, what='the end')
+    assert all(p.running() for p in procs.values())
+
+    for (start, end, talker), limit in zip(segments(probe, per_speaker), (90.0, -90.0)):
+        statuses = [s for t, s in probe.status if start <= t < end]
+        trace = sorted({(round(t - start, 1), s['state'], s['front_back'], str(s['target_deg']))
+                        for t, s in probe.status if start <= t < end})
+        ssl = [(round(t - start, 2), round(v)) for t, v in probe.ssl if start <= t < end]
+        yaw = probe_yaw_at(probe, end - 0.2)
+        # On the talker's side: at the limit, or in an exploratory step (20 deg) from it,
+        # which a new utterance after a silence may start.
+        assert math.copysign(1.0, limit) * yaw >= 90.0 - 20.0 - LOCKED_TOLERANCE_DEG, \
+            (talker, yaw, trace, ssl)
+        assert statuses[-1]['front_back_decisions'].get('rear', 0) >= 1, statuses[-1]
+        reached = [t for t, y in probe.yaw if start <= t < end and abs(y - limit) <= 7.5]
+        assert reached and reached[0] - start <= 6.0, (talker, trace)

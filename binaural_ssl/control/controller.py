@@ -48,7 +48,9 @@ MAX_EXPLORE_ESTIMATES = 3
 EXPLORE_TIMEOUT_S = 4.0
 # Silence between estimates this long (s) may end one talker's turn: a talker found behind the
 # head but not faced (at a limit) is explored again, since a new talker there can sound alike.
-REVERIFY_GAP_S = 0.5
+# Over DDS the frontal model's windows of a rear talker come 1-2 s apart within an utterance
+# (most fall below ssl_node's min_confidence), so a parked head may also re-explore mid-way.
+REVERIFY_GAP_S = 1.0
 # A raw estimate this far from the nose is a full-circle model's rear estimate: taken as such.
 REAR_RAD = math.radians(105.0)
 
