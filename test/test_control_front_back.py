@@ -107,11 +107,13 @@ def test_after_a_silence_a_talker_behind_is_explored_again():
     feed(controller, 150.0, 0.0, 1.0)
     assert feed(controller, 150.0, 30.0, 1.5) == pytest.approx(90.0)
     assert feed(controller, 150.0, 90.0, 2.0) is None      # at the limit, no gap: no step
+    # After a silence the same talker is heard where expected: no step either.
+    assert feed(controller, 150.0, 90.0, 3.0, noise_deg=6.0) is None
     # -130 at yaw 90 is heard at 40 deg, as a talker at 130: 20 deg from the one found.
     assert frontal(-130.0, 90.0) == pytest.approx(40.0)
-    assert feed(controller, -130.0, 90.0, 3.5) == pytest.approx(70.0)   # after 1.5 s: step
+    assert feed(controller, -130.0, 90.0, 4.5) == pytest.approx(70.0)   # after 1.5 s: step
     assert controller.front_back == 'exploring' and controller.explorations == 2
-    assert feed(controller, -130.0, 70.0, 4.0) == pytest.approx(-90.0)
+    assert feed(controller, -130.0, 70.0, 5.0) == pytest.approx(-90.0)
     assert controller.front_back == 'rear'
     assert controller.status()['front_back_world_deg'] == pytest.approx(-130.0)
 

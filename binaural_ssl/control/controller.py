@@ -46,11 +46,14 @@ DECIDE_LLR = 3.0
 MAX_EXPLORE_ESTIMATES = 3
 # An exploration without a decision this long after its first estimate starts again (s).
 EXPLORE_TIMEOUT_S = 4.0
-# Silence between estimates this long (s) may end one talker's turn: a talker found behind the
-# head but not faced (at a limit) is explored again, since a new talker there can sound alike.
+# Silence between estimates this long (s) may end one talker's turn: a talker found but not
+# faced (at a limit) is explored again when the next estimate's lateral angle is off the one
+# expected by more than REVERIFY_STEPS exploratory steps, since a new talker there can sound
+# alike (the issue's -130 deg after +150 deg is heard 20 deg off at the +90 deg limit).
 # Over DDS the frontal model's windows of a rear talker come 1-2 s apart within an utterance
 # (most fall below ssl_node's min_confidence), so a parked head may also re-explore mid-way.
 REVERIFY_GAP_S = 1.0
+REVERIFY_STEPS = 0.75
 # A raw estimate this far from the nose is a full-circle model's rear estimate: taken as such.
 REAR_RAD = math.radians(105.0)
 
@@ -168,7 +171,10 @@ class HeadController:
         obs = Observation(yaw_at_window_rad, head_azimuth_rad, variance_rad2)
         if not self.locked and self._hemifield_world_rad is not None and \
                 previous_s is not None and stamp_s - previous_s > REVERIFY_GAP_S + STAMP_SLACK_S:
-            self._reset_hemifield()
+            expected = lateral_rad(self._hemifield_world_rad - yaw_at_window_rad)
+            if abs(lateral_rad(head_azimuth_rad) - expected) > \
+                    REVERIFY_STEPS * math.radians(cfg.explore_step_deg):
+                self._reset_hemifield()
         if self._hemifield_world_rad is not None:
             head_azimuth_rad = self._unfold(obs)
         world_rad = world_from_head_rad(head_azimuth_rad, yaw_at_window_rad)

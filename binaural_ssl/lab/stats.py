@@ -58,3 +58,18 @@ def estimate_interval(values: npt.ArrayLike, rng: np.random.Generator, *, statis
         return math.nan, math.nan, math.nan
     picks = rng.integers(0, values.size, size=(resamples, values.size))
     return (float(statistic(values)), *interval(statistic(values[picks], axis=1)))
+
+
+def share_interval(successes: int, trials: int, *, z: float = 1.96) -> tuple[float, float]:
+    """
+    Return the Wilson score interval (95 % by default) of a share ``successes / trials``.
+
+    Unlike a bootstrap it does not collapse to a point at 0 or 100 %; (NaN, NaN) without trials.
+    """
+    if trials <= 0:
+        return math.nan, math.nan
+    p = successes / trials
+    denominator = 1.0 + z * z / trials
+    centre = (p + z * z / (2 * trials)) / denominator
+    half = z * math.sqrt(p * (1.0 - p) / trials + z * z / (4 * trials * trials)) / denominator
+    return max(0.0, centre - half), min(1.0, centre + half)

@@ -11,7 +11,8 @@ Every field of ``HeadControllerConfig`` is a runtime parameter, validated by the
 dataclass when set (``ros2 param set`` or the teleop). The state goes out as a JSON object on
 ``/head_controller/status`` (std_msgs/String, latched) on every change and periodically:
 ``mode, state, locked, iterations, iterations_to_lock, locks, target_deg, talker_world_deg, ear,
-commands, reason, drops, yaw_deg, joint_state_age_s, ssl_age_s``.
+commands, reason, drops, yaw_deg, joint_state_age_s, ssl_age_s`` and the front/back decision
+(``front_back, front_back_world_deg, front_back_score, front_back_decisions, explorations``).
 
 Watchdogs: with no ``/joint_states`` for ``joint_state_timeout_s`` every estimate and goal is
 dropped (the head holds still; the neck finishes its last trajectory) and ``reason`` says so;

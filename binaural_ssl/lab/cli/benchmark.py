@@ -22,6 +22,8 @@ BENCHMARKS = {
     'domain': ('domain_scaling', 'recognition time and memory for domains of 1k to 100k '
                                  'sentences'),
     'faults': ('faults', 'hostile files and a killed recognizer: one line, no hang, no loss'),
+    'rear': ('rear_talkers', 'talkers all around the head over DDS: the head ends on their side, '
+                             'time to face them'),
     'rest': ('cpu_at_rest', 'CPU of the mock neck and the head controller at rest'),
 }
 
