@@ -31,3 +31,23 @@ def test_share_interval_is_wilson():
     assert (low, high) == pytest.approx((0.926, 1.0), abs=1e-3)
     low, high = share_interval(5, 10)
     assert (low, high) == pytest.approx((0.237, 0.763), abs=1e-3)
+
+
+def test_summary_pools_both_heads_and_reads_back(tmp_path, capsys):
+    """Shares per head and pooled; --from-trials prints the same summary from the CSV."""
+    from binaural_ssl.lab.benchmarks.rear_talkers import main, summarize
+    from binaural_ssl.lab.experiments.common import write_csv
+
+    rows = []
+    for name, outcome in (('icub', 'talker'), ('icub', 'mirror'), ('soundman', 'talker')):
+        rows.append({**score_trial(150.0, [(0.0, 90.0)], 0.0, 1.0), 'condition': name,
+                     'outcome': outcome})
+    summary = summarize(rows)
+    assert summary['icub']['on_talker_side']['share'] == 0.5
+    assert summary['pooled']['rear_on_mirror']['n'] == 3
+    assert summary['pooled']['reached_within_6s']['share'] == 1.0
+    write_csv(tmp_path / 'trials.csv', rows)
+    assert main(['--from-trials', str(tmp_path / 'trials.csv')]) == 0
+    out = capsys.readouterr().out
+    assert 'both heads' in out and '66.7 %' in out and 'MISSED' in out
+    assert main(['--from-trials', str(tmp_path / 'missing.csv')]) == 1

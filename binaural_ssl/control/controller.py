@@ -44,8 +44,10 @@ STAMP_SLACK_S = 1e-6
 # after an exploratory turn before the likelier hemifield is taken anyway.
 DECIDE_LLR = 3.0
 MAX_EXPLORE_ESTIMATES = 3
-# An exploration without a decision this long after its first estimate starts again (s).
-EXPLORE_TIMEOUT_S = 4.0
+# An exploration without a decision this long after its first estimate starts again (s). Over
+# DDS the full-circle model's windows pass ssl_node's min_confidence 0.6 seldom: 4 s between
+# two estimates were seen in the loop, so a shorter timeout threw good evidence away.
+EXPLORE_TIMEOUT_S = 10.0
 # Silence between estimates this long (s) may end one talker's turn: a talker found but not
 # faced (at a limit) is explored again when the next estimate's lateral angle is off the one
 # expected by more than REVERIFY_STEPS exploratory steps, since a new talker there can sound

@@ -215,10 +215,11 @@ def _seconds(value) -> str:
 
 
 def summarize(rows: list[dict]) -> dict:
-    """Return per condition: shares with intervals, the time to reach per start angle."""
+    """Return per condition and pooled: shares with intervals, the time to reach per angle."""
     out = {}
-    for name in dict.fromkeys(r['condition'] for r in rows):
-        mine = [r for r in rows if r['condition'] == name]
+    names = list(dict.fromkeys(r['condition'] for r in rows))
+    for name in names + (['pooled'] if len(names) > 1 else []):
+        mine = [r for r in rows if name in (r['condition'], 'pooled')]
         rear = [r for r in mine if r['rear']]
 
         def share(flags):
@@ -243,12 +244,36 @@ def summarize(rows: list[dict]) -> dict:
     return out
 
 
+def read_trials(path: Path) -> list[dict]:
+    """Read the rows of a run's ``trials.csv`` back (one-line error for a bad file)."""
+    import csv
+
+    from binaural_ssl.errors import DataFormatError
+    from binaural_ssl.lab.experiments.common import is_true
+
+    try:
+        with Path(path).open(newline='') as handle:
+            rows = list(csv.DictReader(handle))
+        for row in rows:
+            row['talker_deg'] = float(row['talker_deg'])
+            row['rear'] = is_true(row['rear'])
+            row['within_6s'] = is_true(row['within_6s'])
+            row['reached_s'] = float(row['reached_s']) if row['reached_s'] else None
+    except (OSError, KeyError, ValueError) as exc:
+        raise DataFormatError(f'{path}: not the trials.csv of a rear benchmark ({exc})') \
+            from None
+    if not rows:
+        raise DataFormatError(f'{path}: no trials')
+    return rows
+
+
 def print_summary(summary: dict) -> None:
     """Print the per-angle table and the targets, met or missed."""
     for name, cond in summary.items():
-        print(f'\n{condition_in_room(name, 0.25).label}')
-        print('  talker deg | reached after (s)        | end')
-        for angle, item in cond['by_angle'].items():
+        print(f'\n{"both heads" if name == "pooled" else condition_in_room(name, 0.25).label}')
+        if name != 'pooled':
+            print('  talker deg | reached after (s)        | end')
+        for angle, item in ({} if name == 'pooled' else cond['by_angle']).items():
             times = ', '.join(_seconds(t) for t in item['reached_s'])
             print(f'  {float(angle):+10.0f} | {times:24s} | {", ".join(item["outcomes"])}')
         side, mirror, fast = (cond['on_talker_side'], cond['rear_on_mirror'],
@@ -258,13 +283,21 @@ def print_summary(summary: dict) -> None:
             return (f'{100 * item["share"]:.1f} % [{100 * item["low"]:.1f}-'
                     f'{100 * item["high"]:.1f}] of {item["n"]}')
 
+        def verdict(met, bounded):
+            if not met:
+                return 'MISSED'
+            return 'met' if bounded else 'met on these trials; the interval does not exclude a miss'
+
+        if name == 'pooled':
+            times = ''
+        else:
+            times = f'; median {cond["reached_s_median"]:.1f} s'
         print(f'  ends on the talker (or its limit): {pct(side)} (target >= 95 %: '
-              f'{"met" if side["share"] >= 0.95 else "MISSED"})')
-        print(f'  rear talkers ending on their mirror: {pct(mirror)} (target 0: '
-              f'{"met" if mirror["share"] == 0 else "MISSED"})')
+              f'{verdict(side["share"] >= 0.95, side["low"] >= 0.95)})')
+        print(f'  rear talkers ending on their mirror: {pct(mirror)} (target never: '
+              f'{verdict(mirror["share"] == 0, False)})')
         print(f'  reached within {TURN_WITHIN_S:.0f} s: {pct(fast)} (target all: '
-              f'{"met" if fast["share"] == 1.0 else "MISSED"}); median '
-              f'{cond["reached_s_median"]:.1f} s')
+              f'{verdict(fast["share"] == 1.0, False)}){times}')
 
 
 def parse_args(argv):
@@ -275,6 +308,8 @@ def parse_args(argv):
     mode.add_argument('--quick', action='store_true',
                       help='every 15 deg, both heads, one trial each (default)')
     mode.add_argument('--full', action='store_true', help='three trials per angle and head')
+    mode.add_argument('--repeats', type=int, default=None,
+                      help='trials per angle and head (another --seed gives other trials)')
     parser.add_argument('--conditions', nargs='+', choices=['icub', 'soundman'],
                         default=['icub', 'soundman'])
     parser.add_argument('--step', type=float, default=15.0, help='talker spacing (deg)')
@@ -283,9 +318,13 @@ def parse_args(argv):
     parser.add_argument('--model', default='', help="ssl_node's model (default: shipped)")
     parser.add_argument('--seed', type=int, default=18)
     parser.add_argument('--out', type=Path, default=OUT_DIR / 'benchmarks' / 'rear')
+    parser.add_argument('--from-trials', type=Path, default=None,
+                        help="print the summary of a run's trials.csv instead of running")
     args = parser.parse_args(argv)
     if not 5.0 <= args.step <= 180.0:
         raise ParameterError(f'--step must be between 5 and 180 deg, got {args.step}')
+    if args.repeats is not None and not 1 <= args.repeats <= 20:
+        raise ParameterError(f'--repeats must be between 1 and 20, got {args.repeats}')
     if not 1 <= args.utterances <= 10:
         raise ParameterError(f'--utterances must be between 1 and 10, got {args.utterances}')
     return args
@@ -295,9 +334,12 @@ def parse_args(argv):
 def main(argv: list[str] | None = None) -> int:
     """Run the trials, print the table and the targets, write trials.csv and summary.json."""
     args = parse_args(argv)
+    if args.from_trials is not None:
+        print_summary(summarize(read_trials(args.from_trials)))
+        return 0
     angles = [float(wrap_deg(a)) for a in np.arange(-180.0 + args.step, 180.0 + 1e-6,
                                                     args.step)]
-    repeats = 3 if args.full else 1
+    repeats = args.repeats or (3 if args.full else 1)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     domain_id = 150 + os.getpid() % 80
