@@ -244,7 +244,7 @@ def test_runtime_parameters_are_validated_by_the_core(ros):
 
 def test_mode_change_while_locked_presents_the_ear(ros):
     """Locked in track, switching to listen turns by the listening offset at once."""
-    node, probe = start(ros)
+    node, probe = start(ros, explore_step_deg=0.0)   # the talker known to be in front
     t0 = ros.now_s()
     probe.hold_yaw(10.0, from_s=t0 - 1.0, to_s=t0)
     probe.azimuth.publish(estimate(t0 - 0.1, 1.0))

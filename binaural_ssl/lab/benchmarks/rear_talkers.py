@@ -149,7 +149,8 @@ def wait(predicate, timeout_s: float, what: str, procs=()) -> None:
 
 
 def run_condition(name: str, angles: list[float], *, repeats: int, utterances: int,
-                  model: str, seed: int, log, domain_id: int) -> list[dict]:
+                  model: str, seed: int, log, domain_id: int,
+                  explore_step_deg: float | None = None) -> list[dict]:
     """Run every trial of one condition; return one row per trial."""
     from binaural_ssl.launch import Launcher
 
@@ -160,7 +161,10 @@ def run_condition(name: str, angles: list[float], *, repeats: int, utterances: i
     nodes.add_node('mock_neck_node', required=True)
     nodes.add_node('ssl_node', required=True, params={'model_path': model,
                                                       'min_confidence': 0.6})
-    nodes.add_node('head_controller_node', required=True, params={'mode': 'track'})
+    controller = {'mode': 'track'}
+    if explore_step_deg is not None:
+        controller['explore_step_deg'] = float(explore_step_deg)
+    nodes.add_node('head_controller_node', required=True, params=controller)
     monitor = Monitor(domain_id)
     rows = []
     try:
@@ -316,6 +320,9 @@ def parse_args(argv):
     parser.add_argument('--utterances', type=int, default=3,
                         help='shipped sentences per trial (about 2 s each)')
     parser.add_argument('--model', default='', help="ssl_node's model (default: shipped)")
+    parser.add_argument('--explore-step', type=float, default=None,
+                        help="the head controller's explore_step_deg (default: its own; 0: "
+                             'off, every estimate taken as frontal)')
     parser.add_argument('--seed', type=int, default=18)
     parser.add_argument('--out', type=Path, default=OUT_DIR / 'benchmarks' / 'rear')
     parser.add_argument('--from-trials', type=Path, default=None,
@@ -345,17 +352,20 @@ def main(argv: list[str] | None = None) -> int:
     domain_id = 150 + os.getpid() % 80
     print(f'benchmark rear: talkers at {len(angles)} azimuths every {args.step:g} deg, '
           f'{repeats} trial(s) each, heads {", ".join(args.conditions)}, model '
-          f'{args.model or "shipped default"}; node logs in {out / "nodes.log"}', flush=True)
+          f'{args.model or "shipped default"}, explore_step_deg '
+          f'{"default" if args.explore_step is None else args.explore_step}; node logs in '
+          f'{out / "nodes.log"}', flush=True)
     started = time.monotonic()
     rows = []
     with open(out / 'nodes.log', 'w', buffering=1) as log:
         for name in args.conditions:
             rows += run_condition(name, angles, repeats=repeats, utterances=args.utterances,
                                   model=args.model, seed=args.seed, log=log,
-                                  domain_id=domain_id)
+                                  domain_id=domain_id, explore_step_deg=args.explore_step)
     summary = summarize(rows)
     write_csv(out / 'trials.csv', rows)
     write_json(out / 'summary.json', {'summary': summary, 'model': args.model,
+                                      'explore_step_deg': args.explore_step,
                                       'wall_s': time.monotonic() - started})
     print_summary(summary)
     print(f'\n{len(rows)} trials in {time.monotonic() - started:.0f} s; wrote '
