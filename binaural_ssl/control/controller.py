@@ -41,9 +41,11 @@ SAME_TARGET_RAD = math.radians(0.1)
 # Slack for comparing window starts with command times (s).
 STAMP_SLACK_S = 1e-6
 # Front/back decision: log-likelihood ratio for a decision (20 : 1), and the most estimates
-# after an exploratory turn before the likelier hemifield is taken anyway.
+# after an exploratory turn before the likelier hemifield is taken anyway: 2, so a talker in
+# front still locks within the paper's 3 SSL iterations (over DDS ssl_node's variances are
+# wide enough that 2 estimates may not reach the ratio).
 DECIDE_LLR = 3.0
-MAX_EXPLORE_ESTIMATES = 3
+MAX_EXPLORE_ESTIMATES = 2
 # An exploration without a decision this long after its first estimate starts again (s). Over
 # DDS the full-circle model's windows pass ssl_node's min_confidence 0.6 seldom: 4 s between
 # two estimates were seen in the loop, so a shorter timeout threw good evidence away.

@@ -290,7 +290,7 @@ def print_summary(summary: dict) -> None:
         def verdict(met, bounded):
             if not met:
                 return 'MISSED'
-            return 'met' if bounded else 'met on these trials; the interval does not exclude a miss'
+            return 'met' if bounded else 'met on these trials; the interval allows a miss'
 
         if name == 'pooled':
             times = ''
