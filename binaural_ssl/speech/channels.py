@@ -50,6 +50,19 @@ def frame_band_power(audio: npt.NDArray[np.float32], *,
     return np.mean(frames.astype(np.float64) ** 2, axis=1)
 
 
+def _energy_and_floor(power: npt.NDArray[np.float64], noise_floor: npt.ArrayLike | None
+                      ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Return ``(speech energy, noise floor)`` per ear from the 20 ms frame powers."""
+    if noise_floor is None:
+        floor = np.percentile(power, 10, axis=0)
+    else:
+        floor = np.asarray(noise_floor, dtype=np.float64).reshape(-1)
+        if floor.shape != (2,) or not np.all(np.isfinite(floor)) or np.any(floor < 0):
+            raise ParameterError(
+                f'noise_floor must be two finite non-negative powers (left, right), got {floor}')
+    return np.maximum(power.mean(axis=0) - floor, 0.0), floor
+
+
 def speech_energy(audio: npt.NDArray[np.float32], *, sample_rate_hz: int,
                   noise_floor: npt.ArrayLike | None = None) -> npt.NDArray[np.float64]:
     """
@@ -60,14 +73,7 @@ def speech_energy(audio: npt.NDArray[np.float32], *, sample_rate_hz: int,
     utterance's 20 ms frame powers (the utterance's pauses and padding hold noise only).
     """
     power = frame_band_power(audio, sample_rate_hz=sample_rate_hz)
-    if noise_floor is None:
-        floor = np.percentile(power, 10, axis=0)
-    else:
-        floor = np.asarray(noise_floor, dtype=np.float64).reshape(-1)
-        if floor.shape != (2,) or not np.all(np.isfinite(floor)) or np.any(floor < 0):
-            raise ParameterError(
-                f'noise_floor must be two finite non-negative powers (left, right), got {floor}')
-    return np.maximum(power.mean(axis=0) - floor, 0.0)
+    return _energy_and_floor(power, noise_floor)[0]
 
 
 def speech_to_noise_db(audio: npt.NDArray[np.float32], *, sample_rate_hz: int,
@@ -79,9 +85,7 @@ def speech_to_noise_db(audio: npt.NDArray[np.float32], *, sample_rate_hz: int,
     -30..60 dB.
     """
     power = frame_band_power(audio, sample_rate_hz=sample_rate_hz)
-    floor = (np.percentile(power, 10, axis=0) if noise_floor is None
-             else np.asarray(noise_floor, dtype=np.float64).reshape(-1))
-    energy = speech_energy(audio, sample_rate_hz=sample_rate_hz, noise_floor=floor)
+    energy, floor = _energy_and_floor(power, noise_floor)
     ratio = energy / np.maximum(floor, 1e-20)
     return float(np.clip(10.0 * np.log10(max(float(ratio.max()), 1e-3)), -30.0, 60.0))
 
