@@ -28,7 +28,8 @@ from binaural_ssl.localization.features import clip_features, FeatureSpec
 from binaural_ssl.localization.localizer import Localizer, LocalizerConfig
 from binaural_ssl.localization.model import SSLModel
 from binaural_ssl.localization.training import (Dataset, loud_windows, Progress, quiet,
-                                                soft_target, TrainingRecipe)
+                                                soft_target, TRAINING_MAX_ASPECT,
+                                                TrainingRecipe)
 import numpy as np
 import numpy.typing as npt
 import scipy.signal
@@ -57,6 +58,30 @@ def _speech_material(recipe: TrainingRecipe, progress: Progress, n_needed: int
     info = {'train_voices': train_voices, 'eval_voices': eval_voices,
             'train_sentences': sorted({m[0] for m in material})}
     return material, info
+
+
+def _drawn_room(room, recipe: TrainingRecipe, rng: np.random.Generator):
+    """
+    Return ``(room, talker distance m)`` with the recipe's drawn box, RT60 and distance.
+
+    Without ``room_size_range_m``, ``room_rt60_range_s`` and ``distance_range_m`` this is the
+    condition's room at 1.6 m (and draws nothing).
+    """
+    distance_m = 1.6
+    if recipe.room_size_range_m:
+        while True:
+            x, y = (float(v) for v in rng.uniform(*recipe.room_size_range_m, 2))
+            if max(x, y) <= TRAINING_MAX_ASPECT * min(x, y):
+                break
+        room = replace(room, size_m=(x, y, float(rng.uniform(2.6, 3.4))),
+                       head_position_m=None)
+    if recipe.room_rt60_range_s:
+        room = replace(room, rt60_s=float(rng.uniform(*recipe.room_rt60_range_s)))
+    if recipe.distance_range_m:
+        low, high = recipe.distance_range_m
+        fits = min(room.size_m[:2]) / 2.0 - 0.5     # a talker in any direction fits
+        distance_m = float(rng.uniform(low, max(low, min(high, fits))))
+    return room, distance_m
 
 
 def _room_pose(room, recipe: TrainingRecipe, *, distance_m: float,
@@ -194,18 +219,22 @@ def simulated_dataset(recipe: TrainingRecipe, *, progress: Progress = quiet) -> 
             pieces = [p / max(float(np.sqrt(np.mean(p ** 2))), 1e-9) for p in pieces]
             mono = np.concatenate([x for p in pieces for x in (p, gap)]).astype(np.float32)
             level = float(cond.get('speech_db_spl', 60.0)) + float(rng.uniform(-3.0, 3.0))
+            fan = cond.get('ego_noise_db_spl')
+            if fan is not None and recipe.fan_level_jitter_db > 0.0:
+                jitter = recipe.fan_level_jitter_db
+                fan = float(fan) + float(pose_rng.uniform(-jitter, jitter))
             if posed:
-                posed_room, yaw = _room_pose(room, recipe, distance_m=distance_m, rng=pose_rng)
+                drawn, drawn_m = _drawn_room(room, recipe, pose_rng)
+                posed_room, yaw = _room_pose(drawn, recipe, distance_m=drawn_m, rng=pose_rng)
                 audio = _render_posed(mono, azimuth_deg=azimuth, head=head, room=posed_room,
                                       head_yaw_deg=yaw, sample_rate_hz=rate,
-                                      speech_db_spl=level,
-                                      ego_noise_db_spl=cond.get('ego_noise_db_spl'),
-                                      distance_m=distance_m, rng=rng)
+                                      speech_db_spl=level, ego_noise_db_spl=fan,
+                                      distance_m=drawn_m, rng=rng)
             else:
                 audio = render_source(mono, source_rate_hz=rate, azimuth_deg=azimuth,
                                       sample_rate_hz=rate, head=head, room=room,
                                       distance_m=distance_m, speech_db_spl=level,
-                                      ego_noise_db_spl=cond.get('ego_noise_db_spl'), rng=rng)
+                                      ego_noise_db_spl=fan, rng=rng)
             a, b, energy = clip_features(audio, spec=spec, window_s=recipe.window_s,
                                          hop_s=recipe.hop_s)
             keep = loud_windows(energy)

@@ -74,7 +74,18 @@ RECIPE_RANGES = {
     'room_default_pose_fraction': Range(0.0, 1.0, '', 'renders at the default pose'),
     'room_size_jitter': Range(0.0, 0.5, '', 'relative room size jitter'),
     'room_position_jitter_m': Range(0.0, 3.0, 'm', 'head position jitter'),
+    'fan_level_jitter_db': Range(0.0, 12.0, 'dB', 'fan level jitter'),
 }
+TRAINING_MAX_ASPECT = 1.6
+"""A drawn training room is at most this many times longer than wide (the unseen-room
+benchmark holds out the longer rooms)."""
+VARIETY_BOUNDS = {'room_size_range_m': (3.0, 12.0), 'room_rt60_range_s': (0.2, 0.9),
+                  'distance_range_m': (0.5, 3.0)}
+"""Where the drawn ranges of a ``TrainingRecipe`` may lie."""
+LAB_VARIETY = {'room_size_range_m': (3.5, 10.0), 'room_rt60_range_s': (0.2, 0.9),
+               'distance_range_m': (0.5, 3.0), 'fan_level_jitter_db': 6.0,
+               'room_position_jitter_m': 3.0, 'room_yaw_range_deg': 180.0}
+"""The recipe fields of ``binaural-ssl train --lab-variety``: the rooms a lab meets."""
 
 
 @dataclass(frozen=True)
@@ -129,6 +140,19 @@ class TrainingRecipe:
     room_keep_default_pose : bool
         With random poses, render each room condition twice: once entirely at the default
         pose (the data of a recipe without poses), once with the random poses.
+    room_size_range_m : tuple of float
+        ``(lo, hi)``: each posed render draws the room's length and width uniform in this
+        range (3..12 m), rejecting boxes longer than ``TRAINING_MAX_ASPECT`` times their
+        width, and the height in 2.6..3.4 m; () = the condition's box (``room_size_jitter``).
+    room_rt60_range_s : tuple of float
+        ``(lo, hi)``: each posed render draws its RT60 uniform in this range (0.2..0.9 s)
+        instead of the condition's; () = the condition's.
+    distance_range_m : tuple of float
+        ``(lo, hi)``: each posed render draws the talker distance uniform in this range
+        (0.5..3 m; capped so the talker fits in the drawn room); () = 1.6 m.
+    fan_level_jitter_db : float
+        Each render of a condition with ego noise moves the fan level by up to +-this
+        (0..12 dB) while the speech level stays: the SNR varies with it.
     epochs : int
         MLP training epochs.
     mlp_weight_decay : float
@@ -170,6 +194,10 @@ class TrainingRecipe:
     room_default_pose_fraction: float = 0.0
     room_size_jitter: float = 0.0
     room_keep_default_pose: bool = True
+    room_size_range_m: tuple = ()
+    room_rt60_range_s: tuple = ()
+    distance_range_m: tuple = ()
+    fan_level_jitter_db: float = 0.0
     epochs: int = 80
     mlp_weight_decay: float = 3e-3
     regression_span_deg: float = 60.0
@@ -190,13 +218,27 @@ class TrainingRecipe:
                                  f'got {self.regression_span_deg}')
         if not self.conditions:
             raise ParameterError('need at least one training condition')
+        for name, (low, high) in VARIETY_BOUNDS.items():
+            value = getattr(self, name)
+            if value in ((), None):
+                object.__setattr__(self, name, ())
+                continue
+            try:
+                pair = tuple(float(v) for v in value)
+            except (TypeError, ValueError):
+                pair = ()
+            if len(pair) != 2 or not low <= pair[0] <= pair[1] <= high:
+                raise ParameterError(f'{name} must be () or (lo, hi) with {low} <= lo <= hi '
+                                     f'<= {high}, got {value!r}')
+            object.__setattr__(self, name, pair)
 
     @property
     def randomizes_room_pose(self) -> bool:
         """Return whether room renders draw a head yaw and position."""
         return (self.room_default_pose_fraction < 1.0
                 and (self.room_yaw_range_deg > 0.0 or self.room_position_jitter_m > 0.0
-                     or self.room_size_jitter > 0.0))
+                     or self.room_size_jitter > 0.0 or bool(self.room_size_range_m)
+                     or bool(self.room_rt60_range_s) or bool(self.distance_range_m)))
 
     def angles_deg(self) -> npt.NDArray[np.float64]:
         """Return the trained azimuths (deg), ascending."""

@@ -13,6 +13,8 @@ from binaural_ssl.errors import AuditionError
 
 BENCHMARKS = {
     'ssl': ('ssl_benchmark', 'biomimetic SSL against GCC-PHAT, SRP-PHAT and NormMUSIC'),
+    'rooms': ('room_benchmark', 'the localizer in rooms drawn from a region no training '
+                                'recipe renders'),
     'asr': ('asr_table', "the paper's Table I on our material (WER, SER, rejection, RTF)"),
     'nodes': ('node_latency', 'latency, CPU and start-up timeline of the ROS 2 nodes'),
     'asr-latency': ('asr_latency', 'end of speech to /asr/sentence in the loop, split by '

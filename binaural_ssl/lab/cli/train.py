@@ -76,6 +76,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         default=True, help="evaluate with the model's regression head, if it "
                                            'has one (default: yes; --no-eval-regression: '
                                            'posterior interpolation, to compare)')
+    parser.add_argument('--lab-variety', action='store_true',
+                        help='posed room renders draw room boxes (3.5-10 m, aspect <= 1.6), '
+                             'RT60 0.2-0.9 s, talker distance 0.5-3 m, any head yaw and '
+                             'position and the fan level +-6 dB (LAB_VARIETY)')
     parser.add_argument('--evaluate', action='store_true',
                         help='afterwards, measure the model on held-out speech (eval voices '
                              'and sentences) at its angles and store the figures')
@@ -96,9 +100,10 @@ def _recipe(args: argparse.Namespace):
     from dataclasses import replace
 
     from binaural_ssl.errors import ParameterError
-    from binaural_ssl.localization.training import TrainingRecipe
+    from binaural_ssl.localization.training import LAB_VARIETY, TrainingRecipe
 
-    settings = _pose_settings(args)
+    settings = dict(LAB_VARIETY) if getattr(args, 'lab_variety', False) else {}
+    settings.update(_pose_settings(args))
     if args.epochs is not None:
         settings['epochs'] = args.epochs
     for name in ('angle_step_deg', 'regression_span_deg'):
@@ -164,7 +169,7 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(_evaluation(model, args, angles, _eval_config(model, args)), indent=1))
         return 0
     recipe = _recipe(args)
-    if args.manifest and _pose_settings(args):
+    if args.manifest and (_pose_settings(args) or args.lab_variety):
         raise ParameterError('--room-* options shape the simulated training set; they do not '
                              'apply to --manifest recordings')
     started = time.monotonic()

@@ -1,0 +1,94 @@
+"""Tests of the unseen-room benchmark: the rooms it draws and the table it prints."""
+
+import math
+
+from binaural_ssl.errors import ParameterError
+from binaural_ssl.lab.benchmarks.room_benchmark import (
+    _figures, draw_rooms, format_table, UNSEEN_MIN_ASPECT, UNSEEN_REGION)
+from binaural_ssl.lab.sim.room import RoomConfig
+from binaural_ssl.lab.training import _drawn_room
+from binaural_ssl.localization.training import LAB_VARIETY, TRAINING_MAX_ASPECT, TrainingRecipe
+import numpy as np
+import pytest
+
+
+def test_unseen_rooms_are_seeded_and_disjoint_from_every_training_draw():
+    """Held-out rooms repeat from a seed, lie in their region and are never a training room."""
+    rooms = draw_rooms(40, seed=3)
+    assert rooms == draw_rooms(40, seed=3) and rooms != draw_rooms(40, seed=4)
+    recipe = TrainingRecipe(**LAB_VARIETY)
+    rng = np.random.default_rng(5)
+    trained = [_drawn_room(RoomConfig(rt60_s=0.4), recipe, rng)[0] for _ in range(300)]
+    assert max(max(r.size_m[:2]) / min(r.size_m[:2]) for r in trained) <= TRAINING_MAX_ASPECT
+    assert TRAINING_MAX_ASPECT < UNSEEN_MIN_ASPECT
+    for room in rooms:
+        length, width, _ = room.size_m
+        assert length / width >= UNSEEN_MIN_ASPECT - 0.01
+        low, high = UNSEEN_REGION['rt60_s']
+        assert low <= room.rt60_s <= high
+        low, high = UNSEEN_REGION['fan_db_spl']
+        assert low <= room.fan_db_spl <= high
+        # Every frontal talker fits 0.3 m from the walls (RoomConfig and the source check).
+        x, y, _ = room.head_position_m
+        d = room.distance_m
+        assert x + d <= length - 0.29 and d + 0.29 <= y <= width - d - 0.29
+        room.room()
+    # The default recipe renders one box, which is none of them.
+    assert all(r.size_m != RoomConfig().size_m for r in rooms)
+    with pytest.raises(ParameterError, match='rooms'):
+        draw_rooms(0, seed=1)
+
+
+def _rows(room, hits, misses, error_deg):
+    """Return grid windows of one room: ``hits`` within the bin, ``misses`` without one."""
+    rows = []
+    for i in range(hits + misses):
+        error = error_deg if i < hits else math.nan
+        rows.append({'room': room, 'trial': i, 'kind': 'grid', 'truth_deg': 0.0,
+                     'estimate_deg': error, 'flagged': False})
+    return rows
+
+
+def test_figures_and_table_report_the_targets_met_or_missed():
+    """Pooled figures carry bootstrap intervals; the verdicts follow the targets."""
+    rng = np.random.default_rng(0)
+    good = _figures(_rows(0, 50, 0, 1.0), rng)
+    assert good['acc_grid'] == 1.0 and good['acc_ci'] == (1.0, 1.0)
+    assert math.isclose(good['mae_40'], 1.0)
+    mixed = _figures(_rows(0, 45, 5, 1.0) + _rows(1, 40, 10, 1.0), rng)
+    assert math.isclose(mixed['acc_grid'], 0.85)
+    assert mixed['acc_ci'][0] < 0.85 < mixed['acc_ci'][1]
+    spec = draw_rooms(1, seed=2)[0].__dict__
+    result = {'per_room': [{'room': 1, 'condition': c, **spec, **good}
+                           for c in ('soundman', 'icub')],
+              'pooled': {'soundman': good, 'icub': mixed}}
+    table = format_table(result)
+    assert table.count('| 1 |') == 2 and 'Soundman-like' in table
+    soundman, icub = [line for line in table.splitlines() if line.startswith('- ')]
+    assert 'target >= 98 %: met' in soundman
+    assert '>= 95 %: MISSED' in icub and 'MAE <= 2 deg: met' in icub
+
+
+@pytest.mark.parametrize('field, value', [('room_size_range_m', (2.0, 5.0)),
+                                          ('room_rt60_range_s', (0.5, 0.3)),
+                                          ('distance_range_m', (0.5,)),
+                                          ('fan_level_jitter_db', 20.0)])
+def test_bad_variety_settings_are_rejected(field, value):
+    """Out-of-range lab-variety settings raise ParameterError naming the field."""
+    with pytest.raises(ParameterError, match=field):
+        TrainingRecipe(**{field: value})
+
+
+def test_lab_variety_draws_rt60_and_distance_and_defaults_draw_nothing():
+    """The variety options draw RT60 and a distance that fits; the default recipe none."""
+    room = RoomConfig(rt60_s=0.4)
+    rng = np.random.default_rng(9)
+    assert _drawn_room(room, TrainingRecipe(), rng) == (room, 1.6)
+    assert rng.random() == np.random.default_rng(9).random()     # nothing was drawn
+    recipe = TrainingRecipe(**LAB_VARIETY)
+    drawn = [_drawn_room(room, recipe, rng) for _ in range(300)]
+    rt60 = np.array([r.rt60_s for r, _ in drawn])
+    distance = np.array([d for _, d in drawn])
+    assert rt60.min() >= 0.2 and rt60.max() <= 0.9 and np.ptp(rt60) > 0.5
+    assert distance.min() >= 0.5 and distance.max() <= 3.0 and np.ptp(distance) > 1.5
+    assert all(d <= min(r.size_m[:2]) / 2.0 - 0.5 + 1e-9 or d == 0.5 for r, d in drawn)
