@@ -92,3 +92,20 @@ def test_lab_variety_draws_rt60_and_distance_and_defaults_draw_nothing():
     assert rt60.min() >= 0.2 and rt60.max() <= 0.9 and np.ptp(rt60) > 0.5
     assert distance.min() >= 0.5 and distance.max() <= 3.0 and np.ptp(distance) > 1.5
     assert all(d <= min(r.size_m[:2]) / 2.0 - 0.5 + 1e-9 or d == 0.5 for r, d in drawn)
+
+
+def test_one_room_end_to_end_writes_the_table(tmp_path):
+    """One drawn room through the shipped model: every row, interval and file is there."""
+    from binaural_ssl.lab.benchmarks.room_benchmark import run_benchmark
+
+    rooms = draw_rooms(1, seed=2018)
+    result = run_benchmark(rooms=rooms, model_path=None, utterances=1, off_grid_deg=(23.0,),
+                           seed=1, out_dir=tmp_path)
+    assert [s['condition'] for s in result['per_room']] == ['soundman', 'icub']
+    for figures in result['pooled'].values():
+        low, high = figures['acc_ci']
+        assert low <= figures['acc_grid'] <= high and figures['n_grid'] > 13
+        # A quiet room 1.3-2.2 m from the talker: most windows fall in the right bin.
+        assert figures['acc_grid'] > 0.5 and figures['mae_40'] < 20.0
+    assert (tmp_path / 'windows.csv').exists() and (tmp_path / 'summary.json').exists()
+    assert format_table(result).count('| 1 |') == 2
