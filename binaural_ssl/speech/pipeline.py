@@ -233,8 +233,7 @@ class RecognitionResult:
     before it; ``snr_db`` the utterance's estimated SNR
     (``binaural_ssl.speech.channels.speech_to_noise_db``); ``stages_s`` the seconds of each
     stage that ran (``front_end``, Whisper's ``encode`` and ``beam`` or another engine's
-    ``decode``,
-    ``phone_loop`` or ``verification``, ``margin``, ``docks``, ``rescore``).
+    ``decode``, ``phone_loop`` or ``verification``, ``margin``, ``docks``, ``rescore``).
     """
 
     start_s: float
@@ -488,7 +487,7 @@ class SpeechPipeline:
             docks_accepted = decision.accepted
             rescored = rescore(self.engine, self.matcher, mono, texts, phones or None,
                                size=config.rescore_size,
-                               is_domain_sentence=self.is_domain_sentence)
+                               outside=self.outside_reading(mono, texts))
             stages.lap('rescore')
             decision = self._rescored_decision(decision, rescored, texts)
         return RecognitionResult(
@@ -553,13 +552,23 @@ class SpeechPipeline:
         of the reading (``reading_score``, nat per token). +inf when no reading lies outside
         the domain (nothing competes), -inf when ``sentence`` cannot be scored.
         """
-        alternative = next((h for h in hypotheses if not self.is_domain_sentence(h)), None)
-        other = (self.engine.reading_score(mono, alternative) if alternative is not None
-                 else None)
+        alternative, other = self.outside_reading(mono, hypotheses)
         if other is None:
             return None, math.inf
         own = self.engine.reading_score(mono, sentence)
         return alternative, (-math.inf if own is None else own - other)
+
+    def outside_reading(self, mono: npt.NDArray,
+                        hypotheses: list[str]) -> tuple[str | None, float | None]:
+        """
+        Return the engine's first N-best reading outside the domain and its ``reading_score``.
+
+        ``(None, None)`` when every reading is a domain sentence or the engine cannot score it.
+        """
+        alternative = next((h for h in hypotheses if not self.is_domain_sentence(h)), None)
+        other = (self.engine.reading_score(mono, alternative) if alternative is not None
+                 else None)
+        return (None, None) if other is None else (alternative, other)
 
     def is_domain_sentence(self, sentence: str | None) -> bool:
         """Return True when ``sentence`` is a whole domain sentence (normalised first)."""

@@ -38,13 +38,14 @@ class Rescored:
 
 def rescore(engine, matcher, mono: npt.NDArray, hypotheses: list[str],
             phones: Sequence[str] | None, *, size: int,
-            is_domain_sentence) -> Rescored | None:
+            outside: tuple[str | None, float | None]) -> Rescored | None:
     """
     Return the best of DOCKS's ``size`` closest sentences by ``engine.reading_score``.
 
     ``matcher`` is the pipeline's ``DocksMatcher``, ``mono`` the prepared ear, ``hypotheses``
-    and ``phones`` the evidence DOCKS ranks by; ``is_domain_sentence`` tells the readings
-    outside the domain. None when nothing could be scored.
+    and ``phones`` the evidence DOCKS ranks by; ``outside`` the recognizer's first reading
+    outside the domain and its score (``SpeechPipeline.outside_reading``). None when nothing
+    could be scored.
     """
     best, best_score = None, -math.inf
     for sentence in matcher.shortlist(hypotheses, phones, size=size):
@@ -53,8 +54,6 @@ def rescore(engine, matcher, mono: npt.NDArray, hypotheses: list[str],
             best, best_score = sentence, score
     if best is None:
         return None
-    alternative = next((h for h in hypotheses if not is_domain_sentence(h)), None)
-    other = engine.reading_score(mono, alternative) if alternative is not None else None
+    alternative, other = outside
     margin = math.inf if other is None else best_score - other
-    return Rescored(best, best_score, alternative if other is not None else None, margin,
-                    min(size, len(matcher.sentences)))
+    return Rescored(best, best_score, alternative, margin, min(size, len(matcher.sentences)))
