@@ -203,3 +203,15 @@ def test_asr_bridge_survives_its_recognizer_and_stops_on_sigint_within_2_s(ros_h
     code = bridge.stop()
     assert time.monotonic() - started < 2.0 and code == 0, bridge.output()
     assert 'Traceback' not in bridge.output()
+
+
+def test_idle_nodes_stop_on_sigint_within_2_s(node_processes):
+    """No timer polls for Ctrl-C: the signal itself wakes the executor, which ends the node."""
+    nodes = {name: node_processes(name) for name in ('mock_neck_node', 'head_controller_node')}
+    nodes['mock_neck_node'].wait_for_output('neck_yaw at', timeout_s=60.0)
+    nodes['head_controller_node'].wait_for_output('mode track', timeout_s=60.0)
+    for name, proc in nodes.items():
+        started = time.monotonic()
+        code = proc.stop()
+        assert time.monotonic() - started < 2.0 and code == 0, (name, proc.output())
+        assert 'Traceback' not in proc.output()

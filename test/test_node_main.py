@@ -1,0 +1,35 @@
+"""node_main.spin_node: no timer polls for Ctrl-C, and the signal still ends the node."""
+
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from ros_test_utils import unique_domain_env
+
+pytestmark = pytest.mark.ros
+
+BARE_NODE = """
+from binaural_ssl.nodes.node_main import spin_node
+from rclpy.node import Node
+raise SystemExit(spin_node(lambda: Node('bare'), name='bare', before_spin=lambda node: print(
+    'timers', len(list(node.timers)), flush=True)))
+"""
+
+
+@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM])
+def test_a_node_with_no_timer_ends_on_a_stop_signal_within_2_s(signum):
+    """The executor waits with nothing to wake it but the signal, and returns exit code 0."""
+    proc = subprocess.Popen([sys.executable, '-c', BARE_NODE], env=unique_domain_env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert proc.stdout.readline().strip() == 'timers 0'
+        started = time.monotonic()
+        proc.send_signal(signum)
+        code = proc.wait(timeout=30.0)
+        assert time.monotonic() - started < 2.0 and code == 0, proc.stdout.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
