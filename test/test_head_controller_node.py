@@ -276,6 +276,18 @@ def test_stale_joint_states_hold_still_then_resume(ros):
     assert probe.last_target_deg() == pytest.approx(30.0)
 
 
+def test_at_rest_no_executor_timer_wakes_the_node(ros):
+    """Once its inputs are matched the node has no timer; its watchdog and status still run."""
+    node, probe = start(ros, joint_state_timeout_s=0.2, status_rate_hz=10.0)
+    t0 = ros.now_s()
+    probe.hold_yaw(0.0, from_s=t0 - 0.5, to_s=t0)
+    assert wait_until(lambda: not list(node.timers), 5.0)      # the ready-line poll is gone
+    assert wait_until(lambda: (probe.status().get('reason') or '')
+                      .startswith('joint_states_stale'), 5.0)
+    published = len(probe.statuses)
+    assert wait_until(lambda: len(probe.statuses) >= published + 3, 5.0)
+
+
 def test_no_ssl_is_reported(ros):
     """No /ssl/azimuth for ssl_timeout_s puts no_ssl in the status."""
     node, probe = start(ros, ssl_timeout_s=0.3)

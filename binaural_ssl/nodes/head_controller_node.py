@@ -20,7 +20,9 @@ no ``/ssl/azimuth`` for ``ssl_timeout_s`` is reported the same way.
 
 ``/joint_states`` (100 Hz or more) is read in batches by a thread of its own
 (``polled_subscription``), not by the executor, whose wake-up per message cost more CPU than
-the rest of the node at rest; every other callback takes the queued joint states first.
+the rest of the node at rest; every other callback takes the queued joint states first. The
+watchdog and the periodic status run on that thread too (on the monotonic clock; the ages
+they report are on the node clock), so at rest no executor timer wakes the node.
 """
 
 import functools
@@ -118,8 +120,12 @@ class HeadControllerNode(Node):
         self._trajectory_pub = self.create_publisher(
             JointTrajectory, JOINT_TRAJECTORY, COMMAND_QOS)
         self._status_pub = self.create_publisher(String, HEAD_STATUS, STATUS_QOS)
-        self._joints = PolledSubscription(self, JointState, JOINT_STATES, self._on_joint_state,
-                                          JOINT_STATE_QOS, period_s=JOINT_POLL_S)
+        status_period_s = 1.0 / self.get_parameter('status_rate_hz').value
+        self._joints = PolledSubscription(
+            self, JointState, JOINT_STATES, self._on_joint_state, JOINT_STATE_QOS,
+            period_s=min(JOINT_POLL_S, status_period_s),
+            every=((WATCHDOG_PERIOD_S, self._on_watchdog),
+                   (status_period_s, self._publish_status)))
         self._joint_sub = self._joints.subscription
         self._azimuth_sub = self.create_subscription(
             PoseWithCovarianceStamped, SSL_AZIMUTH, self._on_azimuth, ESTIMATE_QOS)
@@ -129,9 +135,6 @@ class HeadControllerNode(Node):
             PoseStamped, RVIZ_GOAL, self._on_goal, COMMAND_QOS)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
-        self._watchdog_timer = self.create_timer(WATCHDOG_PERIOD_S, self._on_watchdog)
-        self._status_timer = self.create_timer(
-            1.0 / self.get_parameter('status_rate_hz').value, self._publish_status)
         cfg = self.core.config
         self.get_logger().info(
             f'mode {cfg.mode}, joint {self.joint_name}, limits [{cfg.yaw_min_deg}, '
