@@ -19,6 +19,7 @@ import time
 
 from binaural_ssl.control import NeckSimulator
 from binaural_ssl.errors import ParameterError
+from binaural_ssl.nodes.joint_state_cdr import JointStateSerializer
 from binaural_ssl.nodes.node_main import spin_node
 from binaural_ssl.nodes.parameters import descriptor
 from binaural_ssl.nodes.startup import log_when_matched, StartupTimer
@@ -90,11 +91,10 @@ class MockNeckNode(Node):
             seed=value('seed').value)
         self.counts = {'trajectories': 0, 'dropped_trajectories': 0, 'joint_states': 0}
         self._last_tick_s: float | None = None
-        # The tick runs 100 times a second: it reads a cached flag and fills one reused
-        # message rather than building a JointState and querying a parameter each time.
+        # The tick runs 100 times a second: it reads a cached flag rather than the parameter.
         self._publishing = value('publish_joint_states').value
         self.add_post_set_parameters_callback(self._on_parameters_set)
-        self._joint_msg = JointState(name=[self.joint_name])
+        self._serialize = JointStateSerializer((self.joint_name,))
 
         self._joint_pub = self.create_publisher(JointState, JOINT_STATES, JOINT_STATE_OUT_QOS)
         self._trajectory_sub = self.create_subscription(
@@ -105,7 +105,8 @@ class MockNeckNode(Node):
         period_s = 1.0 / value('rate_hz').value
         self._ticker = None
         if self.get_parameter('use_sim_time').value:
-            self._timer = self.create_timer(period_s, self._on_tick)
+            self._timer = self.create_timer(
+                period_s, lambda: self._on_tick(self.get_clock().now().nanoseconds))
         else:
             self._ticker = threading.Thread(target=self._tick_loop, args=(period_s,),
                                             name='joint_states')
@@ -143,19 +144,22 @@ class MockNeckNode(Node):
                 self._publishing = bool(parameter.value)
 
     def _tick_loop(self, period_s: float) -> None:
+        # time.sleep, not Event.wait: a timed wait on an Event costs a third more per tick.
         next_s = time.monotonic()
-        while not self._stop.wait(max(0.0, next_s - time.monotonic())):
+        while True:
+            time.sleep(max(0.0, next_s - time.monotonic()))
+            if self._stop.is_set():
+                return
             try:
-                self._on_tick()
+                self._on_tick(time.time_ns())       # the node clock is the system clock here
             except (InvalidHandle, rclpy_implementation.RCLError):
                 return          # the context was shut down under the node
             next_s += period_s
             if time.monotonic() - next_s > MAX_STEP_S:
                 next_s = time.monotonic()     # after a stall, go on from now (no burst)
 
-    def _on_tick(self) -> None:
-        now = self.get_clock().now()
-        now_s = now.nanoseconds * 1e-9
+    def _on_tick(self, now_ns: int) -> None:
+        now_s = now_ns * 1e-9
         dt_s = 0.0 if self._last_tick_s is None else now_s - self._last_tick_s
         self._last_tick_s = now_s
         publishing = self._publishing
@@ -165,11 +169,7 @@ class MockNeckNode(Node):
                 yaw_rad, velocity_rad_s = self.neck.measured_yaw_rad(), self.neck.velocity_rad_s
         if not publishing:
             return
-        msg = self._joint_msg
-        msg.header.stamp = now.to_msg()
-        msg.position = [yaw_rad]
-        msg.velocity = [velocity_rad_s]
-        self._joint_pub.publish(msg)
+        self._joint_pub.publish(self._serialize(now_ns, (yaw_rad,), (velocity_rad_s,)))
         self.counts['joint_states'] += 1
 
     def destroy_node(self) -> None:
