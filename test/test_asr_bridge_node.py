@@ -235,6 +235,22 @@ def test_malformed_audio_is_counted_and_dropped(ros):
     assert wait_until(lambda: detectors[-1].chunks == 1)
 
 
+def test_chunks_lost_in_transit_are_counted_by_the_frame_counter(ros):
+    """A counter that skips two chunks: 2 chunks, 2048 frames lost, in the counts and status."""
+    node, detectors, _ = make_bridge(ros)
+    statuses = ros.collect(String, '/asr/status')
+    pub = publisher(ros, Int16MultiArray, '/audio/stereo')
+    quiet = np.zeros((1024, 2), np.int16)
+    for first_frame in (0, 1024, 4096, 5120):           # 2048 and 3072 never sent
+        pub.publish(stereo_to_msg(quiet, first_frame=first_frame))
+    assert wait_until(lambda: detectors[-1].chunks == 4)
+    assert node.counts['lost_chunks'] == 2 and node.counts['lost_frames'] == 2048
+    pub.publish(stereo_to_msg(quiet))                   # no counter: never counted as lost
+    speak(pub, 0.5)                                     # a result publishes the status
+    assert wait_until(lambda: statuses and json.loads(statuses[-1].data).get('utterances'))
+    assert json.loads(statuses[-1].data)['lost_chunks'] == 2
+
+
 @pytest.mark.parametrize('override, message', [(('channel', 'nose'), 'channel must be one of'),
                                                (('engine', 'google'), 'engine must be one of')])
 def test_unknown_channel_policy_or_engine_is_refused(override, message):

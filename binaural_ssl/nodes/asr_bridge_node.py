@@ -18,7 +18,10 @@ facing the talker; with no estimate at all the louder ear is used (``azimuth_deg
 Times in ``/asr/result`` (``start_s``, ``end_s``) are on the node clock (sim time under bag
 replay), from the same audio clock as the SSL node: arrival of the first chunk minus its
 duration, plus samples counted, moved back where chunks arrive in a burst so that no time lies
-after its arrival.
+after its arrival. Chunks that never arrived (the publisher's frame counter skips, as the SSL
+node reads it) are counted (``lost_chunks``, ``lost_frames`` in ``/asr/status`` and the
+summary), warned about, and move the clock on, so later utterances keep the time of their
+audio; an utterance heard across a loss is recognized from what arrived.
 """
 
 from collections import deque
@@ -33,10 +36,10 @@ import time
 from typing import Callable
 
 from binaural_ssl.audio import SAMPLE_RATE, to_float32, validate_sample_rate
-from binaural_ssl.audio_stream import AudioClock, StreamingResampler
+from binaural_ssl.audio_stream import AudioClock, FrameLoss, StreamingResampler
 from binaural_ssl.domain import load_domain
 from binaural_ssl.errors import AudioFormatError, AuditionError
-from binaural_ssl.nodes.conversions import msg_to_stereo
+from binaural_ssl.nodes.conversions import first_frame_of, msg_to_stereo
 from binaural_ssl.nodes.node_main import spin_node
 from binaural_ssl.nodes.parameters import descriptor
 from binaural_ssl.nodes.startup import log_when_matched, StartupTimer
@@ -491,8 +494,9 @@ class AsrBridgeNode(Node):
         self._sentence_pub = self.create_publisher(String, ASR_SENTENCE, RESULT_QOS)
         self._result_pub = self.create_publisher(String, ASR_RESULT, RESULT_QOS)
         self._status_pub = self.create_publisher(String, ASR_STATUS, STATUS_QOS)
-        self.counts = {'chunks': 0, 'dropped_malformed': 0, 'utterances': 0,
-                       'accepted': 0, 'rejected': 0, 'dropped': 0}
+        self.counts = {'chunks': 0, 'dropped_malformed': 0, 'lost_chunks': 0, 'lost_frames': 0,
+                       'utterances': 0, 'accepted': 0, 'rejected': 0, 'dropped': 0}
+        self._loss = FrameLoss()
         self._audio_sub = self.create_subscription(
             Int16MultiArray, AUDIO, self._on_audio, AUDIO_QOS)
         if self.channel == 'ssl':
@@ -618,6 +622,16 @@ class AsrBridgeNode(Node):
                 f'{exc}', throttle_duration_sec=2.0)
             return
         self.counts['chunks'] += 1
+        lost = self._loss.push(first_frame_of(msg), frames.shape[0])
+        if lost:
+            self._audio_clock.skip(lost)
+            with self._lock:
+                self.counts['lost_chunks'] = self._loss.lost_chunks
+                self.counts['lost_frames'] = self._loss.lost_frames
+            self.get_logger().warning(
+                f'/audio/stereo: {lost} frames ({1e3 * lost / self.sample_rate_hz:.0f} ms) lost '
+                f'before this chunk by its frame counter ({self._loss.lost_chunks} chunks, '
+                f'{self._loss.lost_frames} frames lost so far)', throttle_duration_sec=2.0)
         now_s = self.get_clock().now().nanoseconds * 1e-9
         if self._audio_clock.push(now_s, frames.shape[0]):
             # A new stream (start, gap, clock jump): finish what was heard of the old one and
