@@ -89,7 +89,7 @@ def spin_node(make_node: Callable[[], Node], *, name: str, args: list[str] | Non
     args
         Command-line arguments for ``rclpy.init`` (``--ros-args ...``).
     before_spin
-        Called with the node before spinning (e.g. to add a wake-up timer).
+        Called with the node before spinning (e.g. to add a timer or a callback).
     init_kwargs
         Passed to ``rclpy.init`` (e.g. ``signal_handler_options``).
 
