@@ -10,6 +10,7 @@ import math
 import threading
 
 from binaural_ssl.lab.demo.timeline import Timeline, yaw_from_quaternion_deg
+from binaural_ssl.nodes.topics import TRUTH_QOS
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -17,7 +18,10 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
 
 # A reliable reader does not match a best-effort writer: joint states (often published best
-# effort) are read best effort, everything else (reliable publishers) reliably.
+# effort) are read best effort, everything else (reliable publishers) reliably. The scene's
+# truth is read as the room latches it (TRUTH_QOS): the room starts when the SSL node and the
+# ASR bridge hear it, and a monitor whose discovery finishes after the first sentence started
+# still gets that sentence (stamped on arrival, up to the discovery delay late).
 RELIABLE = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                       depth=50)
 BEST_EFFORT = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT,
@@ -35,8 +39,8 @@ class DemoMonitor(Node):
         self.joint_name = joint_name
         self.timeline = Timeline()
         self.lock = threading.Lock()
-        self.create_subscription(String, '/scene/utterance', self._on_utterance, RELIABLE)
-        self.create_subscription(Float64, '/scene/source_azimuth', self._on_talker, RELIABLE)
+        self.create_subscription(String, '/scene/utterance', self._on_utterance, TRUTH_QOS)
+        self.create_subscription(Float64, '/scene/source_azimuth', self._on_talker, TRUTH_QOS)
         self.create_subscription(JointState, '/joint_states', self._on_joints, BEST_EFFORT)
         self.create_subscription(PoseWithCovarianceStamped, '/ssl/azimuth', self._on_ssl,
                                  RELIABLE)

@@ -27,7 +27,7 @@ import math
 from pathlib import Path
 
 from binaural_ssl.angles import wrap_deg
-from binaural_ssl.errors import DataFormatError, ParameterError
+from binaural_ssl.errors import AuditionError, DataFormatError, ParameterError
 from binaural_ssl.lab.experiments.common import (condition_in_room, CONDITIONS, is_true,
                                                  OUT_DIR, save_figure, write_csv, write_json)
 from binaural_ssl.lab.stats import estimate_interval
@@ -81,7 +81,7 @@ def run_policy(name: str, *, out_dir: Path, order: list[int], sentences: list[st
                           domain_id=domain_id)
     result = collect_demo(options, stream=log, show_status=False)
     if result.failure:
-        raise RuntimeError(f'policy {name}: {result.failure} (see {out_dir / name}/nodes.log)')
+        raise AuditionError(f'policy {name}: {result.failure} (see {out_dir / name}/nodes.log)')
     return policy_rows(name, result.summaries, result.timeline, per_position=per_position,
                        listening_offset_deg=listening_offset_deg), result.timeline
 
