@@ -131,6 +131,30 @@ def test_unit_picks_keep_each_group_size():
     assert value == 0.5 and 0.3 < low < 0.5 < high < 0.7
 
 
+def test_cluster_picks_resample_the_clusters_then_their_units():
+    """Two-stage picks: whole clusters drawn with replacement, then units within each."""
+    clusters = np.array([0] * 4 + [1] * 4 + [2] * 4)
+    picks = stats.cluster_picks(clusters, np.random.default_rng(0), resamples=300)
+    assert len(picks) == 300 and all(p.size == 12 for p in picks)
+    # Each block of 4 comes from one cluster; some resamples repeat a cluster.
+    blocks = [{int(clusters[i]) for i in p[k:k + 4]} for p in picks for k in (0, 4, 8)]
+    assert all(len(b) == 1 for b in blocks)
+    assert any(len({min(b) for b in blocks[3 * n:3 * n + 3]}) < 3 for n in range(300))
+    # Clusters that differ while their units agree: the one-stage (stratified) interval is a
+    # point, the two-stage interval covers the draw of the clusters.
+    values = np.repeat([0.0, 0.5, 1.0], 4)
+    one_stage = values[stats.unit_picks(clusters, np.random.default_rng(1))].mean(axis=1)
+    assert stats.interval(one_stage) == (0.5, 0.5)
+    two_stage = [values[p].mean() for p in stats.cluster_picks(clusters,
+                                                               np.random.default_rng(1))]
+    low, high = stats.interval(two_stage)
+    assert low <= 1.0 / 6.0 and high >= 5.0 / 6.0
+    # One cluster: a plain bootstrap of its units (spread from the units alone).
+    single = [np.mean(np.array([0.0, 1.0] * 20)[p])
+              for p in stats.cluster_picks(np.zeros(40), np.random.default_rng(0))]
+    assert 0.3 < stats.interval(single)[0] < 0.5 < stats.interval(single)[1] < 0.7
+
+
 def _policy_rows(name, correct, *, facing=None):
     return [{'policy': name, 'utterance': k, 'position': k // 2,
              'correct': ok, 'false_accept': not ok and k % 3 == 0,

@@ -58,6 +58,11 @@ def test_figures_and_table_report_the_targets_met_or_missed():
     mixed = _figures(_rows(0, 45, 5, 1.0) + _rows(1, 40, 10, 1.0), rng)
     assert math.isclose(mixed['acc_grid'], 0.85)
     assert mixed['acc_ci'][0] < 0.85 < mixed['acc_ci'][1]
+    # Rooms that differ while the utterances within each agree: the pooled interval covers
+    # the draw of the rooms (resampling utterances within the drawn rooms gives a point).
+    apart = _figures(_rows(0, 30, 0, 1.0) + _rows(1, 15, 15, 1.0) + _rows(2, 0, 30, 1.0), rng)
+    assert math.isclose(apart['acc_grid'], 0.5)
+    assert apart['acc_ci'][0] <= 0.2 and apart['acc_ci'][1] >= 0.8
     spec = draw_rooms(1, seed=2)[0].__dict__
     result = {'per_room': [{'room': 1, 'condition': c, **spec, **good}
                            for c in ('soundman', 'icub')],

@@ -3,7 +3,9 @@ Bootstrap intervals for the lab's figures: resample the units of a measurement (
 
 A figure that decides something carries its 95 % interval. The unit resampled is what was
 drawn at random (an utterance: one sentence in one voice with one noise seed, heard at every
-angle or by every policy), so the angles or policies it was heard at stay paired.
+angle or by every policy), so the angles or policies it was heard at stay paired. Where the
+units sit in clusters that were drawn at random too (the rooms of ``benchmark rooms``),
+``cluster_picks`` resamples both stages.
 """
 
 import math
@@ -31,6 +33,28 @@ def unit_picks(groups: npt.ArrayLike, rng: np.random.Generator, *,
         members = np.flatnonzero(groups == label)
         picks[:, members] = members[rng.integers(0, members.shape[0],
                                                  size=(resamples, members.shape[0]))]
+    return picks
+
+
+def cluster_picks(clusters: npt.ArrayLike, rng: np.random.Generator, *,
+                  resamples: int = BOOTSTRAP) -> list[npt.NDArray[np.int64]]:
+    """
+    Return ``resamples`` index arrays of a two-stage bootstrap: clusters, then units in them.
+
+    ``clusters`` labels each unit (e.g. the room it was heard in). A resample draws as many
+    clusters as there are, with replacement, then each drawn cluster's units with
+    replacement (independently for a cluster drawn twice), so its spread covers the draw of
+    the clusters as well as of the units; ``unit_picks`` stratified by cluster covers only
+    the units of the clusters drawn. One cluster = a plain bootstrap of the units.
+    """
+    clusters = np.asarray(clusters)
+    members = [np.flatnonzero(clusters == label)
+               for label in dict.fromkeys(clusters.tolist())]
+    picks = []
+    for chosen in rng.integers(0, len(members), size=(resamples, len(members))):
+        picks.append(np.concatenate([members[c][rng.integers(0, members[c].size,
+                                                             size=members[c].size)]
+                                     for c in chosen]))
     return picks
 
 

@@ -14,9 +14,10 @@ four RT60s, one talker distance and one fan level). In every room the same held-
 at off-grid frontal angles, once Soundman-like (no ego noise, speech 60 dB SPL) and once
 iCub-like (the room's fan level, speech 80 dB SPL), and scored as ``benchmark ssl`` scores
 them (``ssl_benchmark.score_rows``: bin accuracy on the 13 angles, MAE within 40 deg), with the
-Localizer's default configuration without tracking ("bio (MLP)"). Intervals: 95 % bootstrap
-over utterances (every utterance's windows resampled together), within a room and pooled
-(stratified by room).
+Localizer's default configuration without tracking ("bio (MLP)"). Intervals: 95 % bootstrap,
+every utterance's windows resampled together; pooled over the rooms it is two-stage (rooms
+drawn with replacement, then utterances within each drawn room: ``stats.cluster_picks``), so
+it covers the draw of the rooms, which a second seed's rooms showed to dominate.
 """
 
 import argparse
@@ -32,7 +33,7 @@ from binaural_ssl.lab.benchmarks.ssl_benchmark import (
     score_rows, speech_windows)
 from binaural_ssl.lab.experiments.common import (
     model_training_material, OUT_DIR, Progress, write_csv, write_json)
-from binaural_ssl.lab.stats import interval, unit_picks
+from binaural_ssl.lab.stats import cluster_picks, interval
 import numpy as np
 
 UNSEEN_MIN_ASPECT = 1.8
@@ -95,14 +96,14 @@ def draw_rooms(n: int, *, seed: int) -> list[UnseenRoom]:
 
 
 def _figures(rows: list[dict], rng: np.random.Generator) -> dict:
-    """Return bin accuracy and MAE within 40 deg with 95 % intervals over utterances."""
+    """Return bin accuracy and MAE within 40 deg, 95 % intervals over rooms and utterances."""
     point = score_rows(rows)
     units = sorted({(r['room'], r['trial']) for r in rows})
     index = {u: i for i, u in enumerate(units)}
     by_unit: list[list[dict]] = [[] for _ in units]
     for r in rows:
         by_unit[index[(r['room'], r['trial'])]].append(r)
-    picks = unit_picks([u[0] for u in units], rng, resamples=400)
+    picks = cluster_picks([u[0] for u in units], rng, resamples=400)
     samples = np.array([[score_rows([r for i in pick for r in by_unit[i]])[k]
                          for k in ('acc_grid', 'mae_40')] for pick in picks])
     return {'acc_grid': point['acc_grid'], 'acc_ci': interval(samples[:, 0]),
@@ -223,7 +224,7 @@ def main(argv: list[str] | None = None) -> int:
     mode.add_argument('--quick', action='store_true', default=True,
                       help='4 rooms, 13 + 7 off-grid angles, 1 utterance each (default)')
     mode.add_argument('--full', action='store_true',
-                      help='8 rooms, 13 + 13 off-grid angles, 2 utterances each')
+                      help='16 rooms, 13 + 13 off-grid angles, 2 utterances each')
     parser.add_argument('--rooms', type=int, default=None, help='number of rooms drawn')
     parser.add_argument('--utterances', type=int, default=None, help='utterances per angle')
     parser.add_argument('--model', default=None, help='SSL model file (default: shipped)')
@@ -233,7 +234,7 @@ def main(argv: list[str] | None = None) -> int:
                         help='output folder (default out/benchmarks/rooms/<mode>)')
     args = parser.parse_args(argv)
     quick = not args.full
-    n_rooms = args.rooms or (4 if quick else 8)
+    n_rooms = args.rooms or (4 if quick else 16)
     utterances = args.utterances or (1 if quick else 2)
     if not 1 <= utterances <= 20:
         raise ParameterError(f'--utterances must be between 1 and 20, got {utterances}')
