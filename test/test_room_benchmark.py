@@ -1,13 +1,15 @@
 """Tests of the unseen-room benchmark: the rooms it draws and the table it prints."""
 
+from dataclasses import replace
 import math
 
 from binaural_ssl.errors import ParameterError
 from binaural_ssl.lab.benchmarks.room_benchmark import (
     _figures, draw_rooms, format_table, UNSEEN_MIN_ASPECT, UNSEEN_REGION)
 from binaural_ssl.lab.sim.room import RoomConfig
-from binaural_ssl.lab.training import _drawn_room
-from binaural_ssl.localization.training import LAB_VARIETY, TRAINING_MAX_ASPECT, TrainingRecipe
+from binaural_ssl.lab.training import _drawn_room, _talker_near_wall, simulated_dataset
+from binaural_ssl.localization.training import (
+    LAB_VARIETY, TRAINING_MAX_ASPECT, TrainingRecipe, VARIETY_PASS)
 import numpy as np
 import pytest
 
@@ -97,6 +99,41 @@ def test_lab_variety_draws_rt60_and_distance_and_defaults_draw_nothing():
     assert rt60.min() >= 0.2 and rt60.max() <= 0.9 and np.ptp(rt60) > 0.5
     assert distance.min() >= 0.5 and distance.max() <= 3.0 and np.ptp(distance) > 1.5
     assert all(d <= min(r.size_m[:2]) / 2.0 - 0.5 + 1e-9 or d == 0.5 for r, d in drawn)
+
+
+def test_a_talker_near_a_wall_stands_0_3_to_1_m_from_the_wall_it_faces():
+    """The head moves along the axis the talker faces; the talker ends 0.3-1 m from that wall."""
+    room = RoomConfig(rt60_s=0.4, size_m=(8.0, 4.0, 3.0))
+    rng = np.random.default_rng(4)
+    for world_deg, axis, wall in ((90.0, 1, 4.0), (-100.0, 1, 0.0), (170.0, 0, 0.0),
+                                  (30.0, 0, 8.0)):
+        moved = _talker_near_wall(room, world_azimuth_deg=world_deg, distance_m=1.5, rng=rng)
+        angle = math.radians(world_deg)
+        talker = np.array(moved.head_m[:2]) + 1.5 * np.array([math.cos(angle), math.sin(angle)])
+        assert 0.3 <= abs(wall - talker[axis]) <= 1.0
+        assert moved.head_m[1 - axis] == room.head_m[1 - axis]
+    # No room for it (the head would touch the far wall): the room stays as it was.
+    small = RoomConfig(rt60_s=0.3, size_m=(3.5, 3.5, 3.0))
+    assert _talker_near_wall(small, world_azimuth_deg=0.0, distance_m=2.9, rng=rng) == small
+
+
+def test_the_variety_pass_adds_renders_to_the_plain_recipe():
+    """``room_variety_pass``: the plain recipe's windows unchanged, then posed room renders."""
+    conditions = ({'name': 'fan', 'rt60_s': 0.4, 'ego_noise_db_spl': 60.0,
+                   'speech_db_spl': 80.0},
+                  {'name': 'free', 'rt60_s': None, 'ego_noise_db_spl': None,
+                   'speech_db_spl': 60.0})
+    plain = TrainingRecipe(angle_step_deg=90.0, bursts_per_angle=1, utterances_per_angle=0,
+                           off_grid_per_condition=0, off_grid_frontal_per_condition=0,
+                           regression_span_deg=0.0, conditions=conditions,
+                           room_poses_per_angle=1)
+    base = simulated_dataset(plain)
+    more = simulated_dataset(replace(plain, **VARIETY_PASS))
+    n = len(base.targets)
+    # One more render per angle of the one room condition.
+    assert len(more.targets) > n and np.array_equal(more.s_mso[:n], base.s_mso[:n])
+    assert np.array_equal(more.targets[:n], base.targets[:n])
+    assert more.info['n_windows'] == len(more.targets) == len(more.azimuths_deg)
 
 
 def test_one_room_end_to_end_writes_the_table(tmp_path):

@@ -12,6 +12,7 @@ for evaluation (``quick_evaluation``), and the model metadata lists what was use
 """
 
 from dataclasses import replace
+import math
 import time
 
 from binaural_ssl.angles import angular_difference_deg, mirror_front_back_deg
@@ -119,6 +120,28 @@ def _room_pose(room, recipe: TrainingRecipe, *, distance_m: float,
     return replace(room, head_position_m=tuple(float(v) for v in position)), yaw
 
 
+def _talker_near_wall(room, *, world_azimuth_deg: float, distance_m: float,
+                      rng: np.random.Generator):
+    """
+    Return ``room`` with the head moved so that the talker stands 0.3-1 m from a wall.
+
+    The wall is the one the talker's direction faces most; only the head's coordinate along
+    that axis moves (the other keeps the talker inside). The room is returned unchanged when
+    the head would come nearer than 0.5 m to the opposite wall.
+    """
+    direction = np.array([math.cos(math.radians(world_azimuth_deg)),
+                          math.sin(math.radians(world_azimuth_deg))])
+    axis = int(np.argmax(np.abs(direction)))
+    gap = float(rng.uniform(0.3, 1.0))
+    size = float(room.size_m[axis])
+    talker = size - gap if direction[axis] > 0 else gap
+    position = list(room.head_m)
+    position[axis] = talker - distance_m * float(direction[axis])
+    if not 0.5 <= position[axis] <= size - 0.5:
+        return room
+    return replace(room, head_position_m=tuple(float(v) for v in position))
+
+
 def _render_posed(mono: npt.NDArray[np.float32], *, azimuth_deg: float, head, room,
                   head_yaw_deg: float, sample_rate_hz: int, speech_db_spl: float,
                   ego_noise_db_spl: float | None, distance_m: float,
@@ -154,8 +177,12 @@ def simulated_dataset(recipe: TrainingRecipe, *, progress: Progress = quiet) -> 
     own random head yaw and position (``_room_pose``, from a generator of its own seeded
     ``seed + 2``): head and source turn together, so the head-relative azimuth stays the
     target and only the reflections change direction. Windows more than 10 dB below the
-    loudest window of their clip (pauses) are left out.
+    loudest window of their clip (pauses) are left out. With ``room_variety_pass`` the data
+    set is that of the recipe without the variety plus a pass in drawn rooms
+    (``_with_variety_pass``).
     """
+    if recipe.room_variety_pass:
+        return _with_variety_pass(recipe, progress)
     head = load_head(recipe.head)
     rate = recipe.sample_rate_hz
     spec = FeatureSpec(sample_rate_hz=rate,
@@ -226,6 +253,10 @@ def simulated_dataset(recipe: TrainingRecipe, *, progress: Progress = quiet) -> 
             if posed:
                 drawn, drawn_m = _drawn_room(room, recipe, pose_rng)
                 posed_room, yaw = _room_pose(drawn, recipe, distance_m=drawn_m, rng=pose_rng)
+                if (recipe.wall_talker_fraction > 0.0
+                        and pose_rng.random() < recipe.wall_talker_fraction):
+                    posed_room = _talker_near_wall(posed_room, world_azimuth_deg=azimuth + yaw,
+                                                   distance_m=drawn_m, rng=pose_rng)
                 audio = _render_posed(mono, azimuth_deg=azimuth, head=head, room=posed_room,
                                       head_yaw_deg=yaw, sample_rate_hz=rate,
                                       speech_db_spl=level, ego_noise_db_spl=fan,
@@ -255,6 +286,34 @@ def simulated_dataset(recipe: TrainingRecipe, *, progress: Progress = quiet) -> 
                    angles_deg=angles, spec=spec, window_s=recipe.window_s,
                    full_circle=recipe.full_circle, info=info,
                    azimuths_deg=np.concatenate(azimuths))
+
+
+def _with_variety_pass(recipe: TrainingRecipe, progress: Progress) -> Dataset:
+    """
+    Return the renders of ``recipe`` without its variety settings plus a posed pass with them.
+
+    The first part is exactly the data set of that plainer recipe (the default recipe's for
+    ``VARIETY_PASS``); the second renders each room condition once more, every render posed
+    in a drawn room (any yaw, the head anywhere the talker fits) from seed ``seed + 10``.
+    """
+    plain = replace(recipe, room_variety_pass=False, room_size_range_m=(), room_rt60_range_s=(),
+                    distance_range_m=(), fan_level_jitter_db=0.0, wall_talker_fraction=0.0)
+    rooms = tuple(c for c in recipe.conditions if c.get('rt60_s'))
+    parts = [simulated_dataset(plain, progress=progress)]
+    if rooms:
+        variety = replace(recipe, room_variety_pass=False, conditions=rooms,
+                          room_keep_default_pose=False, room_default_pose_fraction=0.0,
+                          room_yaw_range_deg=180.0, room_position_jitter_m=3.0,
+                          seed=recipe.seed + 10)
+        progress(f'variety pass: {len(rooms)} room conditions in drawn rooms')
+        parts.append(simulated_dataset(variety, progress=progress))
+    first = parts[0]
+    info = dict(first.info)
+    info['train_sentences'] = sorted({s for p in parts for s in p.info.get('train_sentences', [])})
+    info['n_windows'] = int(sum(len(p.targets) for p in parts))
+    return replace(first, **{name: np.concatenate([getattr(p, name) for p in parts])
+                             for name in ('s_mso', 's_lso', 'targets', 'on_grid',
+                                          'azimuths_deg')}, info=info)
 
 
 def evaluation_conditions() -> tuple[dict, ...]:

@@ -75,6 +75,7 @@ RECIPE_RANGES = {
     'room_size_jitter': Range(0.0, 0.5, '', 'relative room size jitter'),
     'room_position_jitter_m': Range(0.0, 3.0, 'm', 'head position jitter'),
     'fan_level_jitter_db': Range(0.0, 12.0, 'dB', 'fan level jitter'),
+    'wall_talker_fraction': Range(0.0, 1.0, '', 'posed renders with the talker near a wall'),
 }
 TRAINING_MAX_ASPECT = 1.6
 """A drawn training room is at most this many times longer than wide (the unseen-room
@@ -86,6 +87,11 @@ LAB_VARIETY = {'room_size_range_m': (3.5, 10.0), 'room_rt60_range_s': (0.2, 0.9)
                'distance_range_m': (0.5, 3.0), 'fan_level_jitter_db': 6.0,
                'room_position_jitter_m': 3.0, 'room_yaw_range_deg': 180.0}
 """The recipe fields of ``binaural-ssl train --lab-variety``: the rooms a lab meets."""
+VARIETY_PASS = {'room_size_range_m': (3.5, 10.0), 'room_rt60_range_s': (0.2, 0.9),
+                'distance_range_m': (0.5, 3.0), 'fan_level_jitter_db': 6.0,
+                'wall_talker_fraction': 0.5, 'room_variety_pass': True}
+"""The recipe fields of ``binaural-ssl train --variety-pass``: the default renders plus the
+rooms a lab meets (``room_variety_pass``), half of them with the talker near a wall."""
 
 
 @dataclass(frozen=True)
@@ -153,6 +159,16 @@ class TrainingRecipe:
     fan_level_jitter_db : float
         Each render of a condition with ego noise moves the fan level by up to +-this
         (0..12 dB) while the speech level stays: the SNR varies with it.
+    wall_talker_fraction : float
+        Probability (0..1) that a posed render moves the head so that the talker stands
+        0.3-1 m from the wall it faces (a strong early reflection close behind the direct
+        sound, as at the side of a narrow room).
+    room_variety_pass : bool
+        Keep the renders of the recipe without ``room_size_range_m``, ``room_rt60_range_s``,
+        ``distance_range_m``, ``fan_level_jitter_db`` and ``wall_talker_fraction``, and
+        render every room condition once more, posed in drawn rooms with those settings (any
+        head yaw, the head anywhere the talker fits, seed ``seed + 10``): more data, not the
+        same data spread over more rooms.
     epochs : int
         MLP training epochs.
     mlp_weight_decay : float
@@ -198,6 +214,8 @@ class TrainingRecipe:
     room_rt60_range_s: tuple = ()
     distance_range_m: tuple = ()
     fan_level_jitter_db: float = 0.0
+    wall_talker_fraction: float = 0.0
+    room_variety_pass: bool = False
     epochs: int = 80
     mlp_weight_decay: float = 3e-3
     regression_span_deg: float = 60.0
@@ -238,7 +256,8 @@ class TrainingRecipe:
         return (self.room_default_pose_fraction < 1.0
                 and (self.room_yaw_range_deg > 0.0 or self.room_position_jitter_m > 0.0
                      or self.room_size_jitter > 0.0 or bool(self.room_size_range_m)
-                     or bool(self.room_rt60_range_s) or bool(self.distance_range_m)))
+                     or bool(self.room_rt60_range_s) or bool(self.distance_range_m)
+                     or self.wall_talker_fraction > 0.0))
 
     def angles_deg(self) -> npt.NDArray[np.float64]:
         """Return the trained azimuths (deg), ascending."""
