@@ -3,9 +3,11 @@
 from dataclasses import replace
 import math
 
-from binaural_ssl.errors import ParameterError
+from binaural_ssl.errors import DataFormatError, ParameterError
 from binaural_ssl.lab.benchmarks.room_benchmark import (
-    _figures, draw_rooms, format_table, UNSEEN_MIN_ASPECT, UNSEEN_REGION)
+    _figures, compare, draw_rooms, format_comparison, format_table, read_windows,
+    UNSEEN_MIN_ASPECT, UNSEEN_REGION)
+from binaural_ssl.lab.experiments.common import write_csv
 from binaural_ssl.lab.sim.room import RoomConfig
 from binaural_ssl.lab.training import _drawn_room, _talker_near_wall, simulated_dataset
 from binaural_ssl.localization.training import (
@@ -74,6 +76,36 @@ def test_figures_and_table_report_the_targets_met_or_missed():
     soundman, icub = [line for line in table.splitlines() if line.startswith('- ')]
     assert 'target >= 98 %: met' in soundman
     assert '>= 95 %: MISSED' in icub and 'MAE <= 2 deg: met' in icub
+
+
+def test_compare_pairs_the_same_rooms_and_utterances(tmp_path):
+    """After minus before on the same units, paired; other rooms are a one-line error."""
+    def run(hits):
+        rows = []
+        for room, n in enumerate(hits):
+            for r in _rows(room, n, 20 - n, 2.0):
+                rows += [{**r, 'condition': c, 'voice': 'v'} for c in ('soundman', 'icub')]
+        return rows
+
+    write_csv(tmp_path / 'windows.csv', run([17, 18, 17, 18]))
+    before = read_windows(tmp_path)
+    written = run([17, 18, 17, 18])
+    np.testing.assert_equal([r.pop('estimate_deg') for r in before],
+                            [r.pop('estimate_deg') for r in written])
+    assert before == written
+    before = read_windows(tmp_path)
+    result = compare(before, run([20, 20, 20, 20]), np.random.default_rng(0))
+    icub = result['icub']
+    assert math.isclose(icub['acc_grid'], 10 / 80) and icub['mae_40'] == 0.0
+    assert 0.0 < icub['acc_ci'][0] <= 10 / 80 <= icub['acc_ci'][1]
+    assert 'beyond the interval' in format_comparison(result)
+    assert compare(before, before, np.random.default_rng(0))['icub']['acc_ci'] == (0.0, 0.0)
+    with pytest.raises(DataFormatError, match='same rooms'):
+        compare(before, run([17, 18, 17]), np.random.default_rng(0))
+    (tmp_path / 'bad').mkdir()
+    (tmp_path / 'bad' / 'windows.csv').write_text('room,trial\nx,1\n')
+    with pytest.raises(DataFormatError, match='windows.csv'):
+        read_windows(tmp_path / 'bad')
 
 
 @pytest.mark.parametrize('field, value', [('room_size_range_m', (2.0, 5.0)),

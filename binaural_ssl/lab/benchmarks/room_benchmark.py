@@ -1,7 +1,8 @@
 """
 The unseen-room benchmark: the Localizer in rooms drawn from a region no training recipe renders.
 
-Usage: ``binaural-ssl benchmark rooms [--quick | --full] [--rooms N] [--model PATH]``.
+Usage: ``binaural-ssl benchmark rooms [--quick | --full] [--rooms N] [--model PATH]``;
+``--compare BEFORE AFTER`` prints after minus before of two runs on the same rooms.
 
 ``N`` rooms are drawn with ``--seed`` from ``UNSEEN_REGION``: long, narrow shoeboxes (length
 over width at least ``UNSEEN_MIN_ASPECT``). Every training recipe renders rooms no longer than
@@ -21,18 +22,19 @@ it covers the draw of the rooms, which a second seed's rooms showed to dominate.
 """
 
 import argparse
+import csv
 from dataclasses import dataclass, replace
 import math
 from pathlib import Path
 import sys
 
 from binaural_ssl.angles import PAPER_AZIMUTHS_DEG
-from binaural_ssl.errors import ParameterError
+from binaural_ssl.errors import DataFormatError, ParameterError
 from binaural_ssl.lab.benchmarks.ssl_benchmark import (
     _localizer_runner, evaluation_material, LEAD_S, OFF_GRID_FULL_DEG, OFF_GRID_QUICK_DEG,
     score_rows, speech_windows)
 from binaural_ssl.lab.experiments.common import (
-    model_training_material, OUT_DIR, Progress, write_csv, write_json)
+    is_true, model_training_material, OUT_DIR, Progress, write_csv, write_json)
 from binaural_ssl.lab.stats import cluster_picks, interval
 import numpy as np
 
@@ -95,20 +97,101 @@ def draw_rooms(n: int, *, seed: int) -> list[UnseenRoom]:
     return rooms
 
 
+def _unit_sums(rows: list[dict]) -> tuple[list[tuple], np.ndarray]:
+    """
+    Return the units ``(room, trial)`` and, per unit, the sums the pooled figures divide.
+
+    Columns: windows in their bin and windows at the 13 angles (bin accuracy), summed error
+    and windows with an estimate within 40 deg (MAE); ``score_rows`` scores each unit.
+    """
+    by_unit: dict[tuple, list[dict]] = {}
+    for r in rows:
+        by_unit.setdefault((r['room'], r['trial']), []).append(r)
+    units = sorted(by_unit)
+    sums = np.zeros((len(units), 4))
+    for i, unit in enumerate(units):
+        scores = score_rows(by_unit[unit])
+        n_grid = sum(r['kind'] == 'grid' for r in by_unit[unit])
+        n_40 = sum(r['kind'] != 'rear' and abs(r['truth_deg']) <= 40.0
+                   and math.isfinite(r['estimate_deg']) for r in by_unit[unit])
+        sums[i] = (scores['acc_grid'] * n_grid if n_grid else 0.0, n_grid,
+                   scores['mae_40'] * n_40 if n_40 else 0.0, n_40)
+    return units, sums
+
+
+def _resampled(sums: np.ndarray, picks: list) -> np.ndarray:
+    """Return ``(resamples, 2)``: bin accuracy and MAE within 40 deg of each pick of units."""
+    totals = np.array([sums[pick].sum(axis=0) for pick in picks])
+    with np.errstate(invalid='ignore', divide='ignore'):
+        return np.stack([totals[:, 0] / totals[:, 1], totals[:, 2] / totals[:, 3]], axis=1)
+
+
 def _figures(rows: list[dict], rng: np.random.Generator) -> dict:
     """Return bin accuracy and MAE within 40 deg, 95 % intervals over rooms and utterances."""
     point = score_rows(rows)
-    units = sorted({(r['room'], r['trial']) for r in rows})
-    index = {u: i for i, u in enumerate(units)}
-    by_unit: list[list[dict]] = [[] for _ in units]
-    for r in rows:
-        by_unit[index[(r['room'], r['trial'])]].append(r)
-    picks = cluster_picks([u[0] for u in units], rng, resamples=400)
-    samples = np.array([[score_rows([r for i in pick for r in by_unit[i]])[k]
-                         for k in ('acc_grid', 'mae_40')] for pick in picks])
+    units, sums = _unit_sums(rows)
+    samples = _resampled(sums, cluster_picks([u[0] for u in units], rng))
     return {'acc_grid': point['acc_grid'], 'acc_ci': interval(samples[:, 0]),
             'mae_40': point['mae_40'], 'mae_ci': interval(samples[:, 1]),
             'n_grid': sum(r['kind'] == 'grid' for r in rows)}
+
+
+def compare(before: list[dict], after: list[dict], rng: np.random.Generator) -> dict:
+    """
+    Return, per condition, after minus before with paired two-stage 95 % intervals.
+
+    Both runs must have heard the same rooms and utterances (the same ``--seed`` and mode):
+    each resample picks the same rooms and utterances from both.
+    """
+    out = {}
+    for name in HEADS:
+        a = [r for r in before if r['condition'] == name]
+        b = [r for r in after if r['condition'] == name]
+        heard = {(r['room'], r['trial'], r['truth_deg'], r['voice']) for r in a}
+        if not a or heard != {(r['room'], r['trial'], r['truth_deg'], r['voice']) for r in b}:
+            raise DataFormatError(f'{HEADS[name][0]}: the two runs did not hear the same rooms '
+                                  'and utterances (run both with the same --seed and mode)')
+        units, sums_a = _unit_sums(a)
+        _, sums_b = _unit_sums(b)
+        picks = cluster_picks([u[0] for u in units], rng)
+        diff = _resampled(sums_b, picks) - _resampled(sums_a, picks)
+        point_a, point_b = score_rows(a), score_rows(b)
+        out[name] = {'acc_grid': point_b['acc_grid'] - point_a['acc_grid'],
+                     'acc_ci': interval(diff[:, 0]),
+                     'mae_40': point_b['mae_40'] - point_a['mae_40'],
+                     'mae_ci': interval(diff[:, 1])}
+    return out
+
+
+def read_windows(folder: Path) -> list[dict]:
+    """Read the ``windows.csv`` a run wrote into ``folder``; a bad file is a one-line error."""
+    path = Path(folder) / 'windows.csv'
+    try:
+        with path.open(newline='') as handle:
+            rows = list(csv.DictReader(handle))
+        for r in rows:
+            r['room'], r['trial'] = int(r['room']), int(r['trial'])
+            r['truth_deg'] = float(r['truth_deg'])
+            r['estimate_deg'] = float(r['estimate_deg'] or 'nan')
+            r['flagged'] = is_true(r['flagged'])
+    except (OSError, KeyError, ValueError) as exc:
+        raise DataFormatError(f'{path}: not the windows.csv of a rooms benchmark ({exc})') \
+            from None
+    return rows
+
+
+def format_comparison(result: dict) -> str:
+    """Render after minus before per condition, with whether the interval excludes 0."""
+    lines = []
+    for name, d in result.items():
+        acc = (f"{100 * d['acc_grid']:+.1f} points [{100 * d['acc_ci'][0]:+.1f}, "
+               f"{100 * d['acc_ci'][1]:+.1f}]")
+        mae = f"{d['mae_40']:+.2f} deg [{d['mae_ci'][0]:+.2f}, {d['mae_ci'][1]:+.2f}]"
+        verdicts = ['beyond the interval' if not ci[0] <= 0.0 <= ci[1] else 'within noise'
+                    for ci in (d['acc_ci'], d['mae_ci'])]
+        lines.append(f'- {HEADS[name][0]}: bin accuracy {acc} ({verdicts[0]}), '
+                     f'MAE <= 40 deg {mae} ({verdicts[1]})')
+    return '\n'.join(lines)
 
 
 def run_benchmark(*, rooms: list[UnseenRoom], model_path: str | None, utterances: int,
@@ -232,7 +315,15 @@ def main(argv: list[str] | None = None) -> int:
                         help='seed of the room draw, the material and every rendering')
     parser.add_argument('--out', type=Path, default=None,
                         help='output folder (default out/benchmarks/rooms/<mode>)')
+    parser.add_argument('--compare', type=Path, nargs=2, metavar=('BEFORE', 'AFTER'),
+                        help='no run: after minus before from two output folders of the same '
+                             'rooms (e.g. two --model runs), paired intervals')
     args = parser.parse_args(argv)
+    if args.compare:
+        print(format_comparison(compare(read_windows(args.compare[0]),
+                                        read_windows(args.compare[1]),
+                                        np.random.default_rng(args.seed))))
+        return 0
     quick = not args.full
     n_rooms = args.rooms or (4 if quick else 16)
     utterances = args.utterances or (1 if quick else 2)
