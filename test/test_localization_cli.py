@@ -117,8 +117,8 @@ def test_train_pose_flags_reach_the_recipe():
     assert recipe.room_keep_default_pose is False and recipe.room_size_jitter == 0.2
     assert _recipe(_train_args([])) == TrainingRecipe()
     assert _recipe(_train_args(['--room-keep-default-pose'])) == TrainingRecipe()
-    varied = _recipe(_train_args(['--variety-pass', '--wall-talker-fraction', '0.25']))
-    assert varied.room_variety_pass and varied.wall_talker_fraction == 0.25
+    varied = _recipe(_train_args(['--variety-passes', '2', '--wall-talker-fraction', '0.25']))
+    assert varied.room_variety_passes == 2 and varied.wall_talker_fraction == 0.25
     assert varied.room_rt60_range_s == (0.2, 0.9) and varied.room_yaw_range_deg == 90.0
 
 
@@ -126,7 +126,8 @@ def test_train_pose_flags_reach_the_recipe():
                                          ('--room-position-jitter-m', '-1'),
                                          ('--room-poses-per-angle', '0'),
                                          ('--room-default-pose-fraction', '1.5'),
-                                         ('--wall-talker-fraction', '2')])
+                                         ('--wall-talker-fraction', '2'),
+                                         ('--variety-passes', '11')])
 def test_train_bad_pose_flag_is_a_one_line_error(tmp_path, capsys, flag, value):
     """An out-of-range --room-* value fails before any rendering with one line naming it."""
     out = tmp_path / 'm.json'

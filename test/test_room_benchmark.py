@@ -150,7 +150,7 @@ def test_a_talker_near_a_wall_stands_0_3_to_1_m_from_the_wall_it_faces():
 
 
 def test_the_variety_pass_adds_renders_to_the_plain_recipe():
-    """``room_variety_pass``: the plain recipe's windows unchanged, then posed room renders."""
+    """``room_variety_passes``: the plain recipe's windows unchanged, then posed renders."""
     conditions = ({'name': 'fan', 'rt60_s': 0.4, 'ego_noise_db_spl': 60.0,
                    'speech_db_spl': 80.0},
                   {'name': 'free', 'rt60_s': None, 'ego_noise_db_spl': None,
@@ -166,6 +166,9 @@ def test_the_variety_pass_adds_renders_to_the_plain_recipe():
     assert len(more.targets) > n and np.array_equal(more.s_mso[:n], base.s_mso[:n])
     assert np.array_equal(more.targets[:n], base.targets[:n])
     assert more.info['n_windows'] == len(more.targets) == len(more.azimuths_deg)
+    two = simulated_dataset(replace(plain, **{**VARIETY_PASS, 'room_variety_passes': 2}))
+    assert np.array_equal(two.s_mso[:len(more.targets)], more.s_mso)
+    assert len(two.targets) > len(more.targets)
 
 
 def test_one_room_end_to_end_writes_the_table(tmp_path):

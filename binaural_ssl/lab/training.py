@@ -177,11 +177,11 @@ def simulated_dataset(recipe: TrainingRecipe, *, progress: Progress = quiet) -> 
     own random head yaw and position (``_room_pose``, from a generator of its own seeded
     ``seed + 2``): head and source turn together, so the head-relative azimuth stays the
     target and only the reflections change direction. Windows more than 10 dB below the
-    loudest window of their clip (pauses) are left out. With ``room_variety_pass`` the data
-    set is that of the recipe without the variety plus a pass in drawn rooms
+    loudest window of their clip (pauses) are left out. With ``room_variety_passes`` the data
+    set is that of the recipe without the variety plus passes in drawn rooms
     (``_with_variety_pass``).
     """
-    if recipe.room_variety_pass:
+    if recipe.room_variety_passes:
         return _with_variety_pass(recipe, progress)
     head = load_head(recipe.head)
     rate = recipe.sample_rate_hz
@@ -290,22 +290,24 @@ def simulated_dataset(recipe: TrainingRecipe, *, progress: Progress = quiet) -> 
 
 def _with_variety_pass(recipe: TrainingRecipe, progress: Progress) -> Dataset:
     """
-    Return the renders of ``recipe`` without its variety settings plus a posed pass with them.
+    Return the renders of ``recipe`` without its variety settings plus posed passes with them.
 
     The first part is exactly the data set of that plainer recipe (the default recipe's for
-    ``VARIETY_PASS``); the second renders each room condition once more, every render posed
-    in a drawn room (any yaw, the head anywhere the talker fits) from seed ``seed + 10``.
+    ``VARIETY_PASS``); each of the ``room_variety_passes`` passes renders every room
+    condition once more, every render posed in a drawn room (any yaw, the head anywhere the
+    talker fits), pass ``n`` from seed ``seed + 10 n``.
     """
-    plain = replace(recipe, room_variety_pass=False, room_size_range_m=(), room_rt60_range_s=(),
+    plain = replace(recipe, room_variety_passes=0, room_size_range_m=(), room_rt60_range_s=(),
                     distance_range_m=(), fan_level_jitter_db=0.0, wall_talker_fraction=0.0)
     rooms = tuple(c for c in recipe.conditions if c.get('rt60_s'))
     parts = [simulated_dataset(plain, progress=progress)]
-    if rooms:
-        variety = replace(recipe, room_variety_pass=False, conditions=rooms,
+    for n in range(1, recipe.room_variety_passes + 1) if rooms else ():
+        variety = replace(recipe, room_variety_passes=0, conditions=rooms,
                           room_keep_default_pose=False, room_default_pose_fraction=0.0,
                           room_yaw_range_deg=180.0, room_position_jitter_m=3.0,
-                          seed=recipe.seed + 10)
-        progress(f'variety pass: {len(rooms)} room conditions in drawn rooms')
+                          seed=recipe.seed + 10 * n)
+        progress(f'variety pass {n}/{recipe.room_variety_passes}: {len(rooms)} room '
+                 'conditions in drawn rooms')
         parts.append(simulated_dataset(variety, progress=progress))
     first = parts[0]
     info = dict(first.info)

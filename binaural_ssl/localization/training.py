@@ -76,6 +76,7 @@ RECIPE_RANGES = {
     'room_position_jitter_m': Range(0.0, 3.0, 'm', 'head position jitter'),
     'fan_level_jitter_db': Range(0.0, 12.0, 'dB', 'fan level jitter'),
     'wall_talker_fraction': Range(0.0, 1.0, '', 'posed renders with the talker near a wall'),
+    'room_variety_passes': Range(0, 10, '', 'extra posed passes in drawn rooms'),
 }
 TRAINING_MAX_ASPECT = 1.6
 """A drawn training room is at most this many times longer than wide (the unseen-room
@@ -89,9 +90,9 @@ LAB_VARIETY = {'room_size_range_m': (3.5, 10.0), 'room_rt60_range_s': (0.2, 0.9)
 """The recipe fields of ``binaural-ssl train --lab-variety``: the rooms a lab meets."""
 VARIETY_PASS = {'room_size_range_m': (3.5, 10.0), 'room_rt60_range_s': (0.2, 0.9),
                 'distance_range_m': (0.5, 3.0), 'fan_level_jitter_db': 6.0,
-                'wall_talker_fraction': 0.5, 'room_variety_pass': True}
+                'wall_talker_fraction': 0.5, 'room_variety_passes': 1}
 """The recipe fields of ``binaural-ssl train --variety-pass``: the default renders plus the
-rooms a lab meets (``room_variety_pass``), half of them with the talker near a wall."""
+rooms a lab meets (``room_variety_passes``), half of them with the talker near a wall."""
 
 
 @dataclass(frozen=True)
@@ -163,12 +164,13 @@ class TrainingRecipe:
         Probability (0..1) that a posed render moves the head so that the talker stands
         0.3-1 m from the wall it faces (a strong early reflection close behind the direct
         sound, as at the side of a narrow room).
-    room_variety_pass : bool
-        Keep the renders of the recipe without ``room_size_range_m``, ``room_rt60_range_s``,
-        ``distance_range_m``, ``fan_level_jitter_db`` and ``wall_talker_fraction``, and
-        render every room condition once more, posed in drawn rooms with those settings (any
-        head yaw, the head anywhere the talker fits, seed ``seed + 10``): more data, not the
-        same data spread over more rooms.
+    room_variety_passes : int
+        0..10: keep the renders of the recipe without ``room_size_range_m``,
+        ``room_rt60_range_s``, ``distance_range_m``, ``fan_level_jitter_db`` and
+        ``wall_talker_fraction``, and render every room condition this many times more, posed
+        in drawn rooms with those settings (any head yaw, the head anywhere the talker fits,
+        pass ``n`` from seed ``seed + 10 n``): more data, not the same data spread over more
+        rooms. 0 = the settings apply to the posed renders themselves.
     epochs : int
         MLP training epochs.
     mlp_weight_decay : float
@@ -215,7 +217,7 @@ class TrainingRecipe:
     distance_range_m: tuple = ()
     fan_level_jitter_db: float = 0.0
     wall_talker_fraction: float = 0.0
-    room_variety_pass: bool = False
+    room_variety_passes: int = 0
     epochs: int = 80
     mlp_weight_decay: float = 3e-3
     regression_span_deg: float = 60.0

@@ -80,8 +80,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='posed room renders draw room boxes (3.5-10 m, aspect <= 1.6), '
                              'RT60 0.2-0.9 s, talker distance 0.5-3 m, any head yaw and '
                              'position and the fan level +-6 dB (LAB_VARIETY)')
-    parser.add_argument('--variety-pass', action='store_true',
-                        help='the default renders plus one more posed pass per room in drawn '
+    parser.add_argument('--variety-passes', type=int, default=None, metavar='N',
+                        help='the default renders plus N more posed passes per room in drawn '
                              'rooms as --lab-variety, half with the talker 0.3-1 m from a '
                              'wall (VARIETY_PASS)')
     parser.add_argument('--wall-talker-fraction', type=float, default=None, metavar='P',
@@ -109,11 +109,12 @@ def _recipe(args: argparse.Namespace):
     from binaural_ssl.errors import ParameterError
     from binaural_ssl.localization.training import LAB_VARIETY, TrainingRecipe, VARIETY_PASS
 
-    if getattr(args, 'lab_variety', False) and getattr(args, 'variety_pass', False):
-        raise ParameterError('--lab-variety and --variety-pass are alternatives; give one')
+    passes = getattr(args, 'variety_passes', None)
+    if getattr(args, 'lab_variety', False) and passes is not None:
+        raise ParameterError('--lab-variety and --variety-passes are alternatives; give one')
     settings = dict(LAB_VARIETY) if getattr(args, 'lab_variety', False) else {}
-    if getattr(args, 'variety_pass', False):
-        settings.update(VARIETY_PASS)
+    if passes is not None:
+        settings.update(VARIETY_PASS, room_variety_passes=passes)
     settings.update(_pose_settings(args))
     if getattr(args, 'wall_talker_fraction', None) is not None:
         settings['wall_talker_fraction'] = args.wall_talker_fraction
@@ -133,9 +134,10 @@ def _recipe(args: argparse.Namespace):
     except ParameterError as exc:
         text = str(exc)
         for name in POSE_FLAGS + ('epochs', 'angle_step_deg', 'regression_span_deg',
-                                  'wall_talker_fraction'):
+                                  'wall_talker_fraction', 'room_variety_passes'):
             if text.startswith(name + ' '):
-                text = '--' + name.replace('_', '-') + text[len(name):]
+                flag = 'variety_passes' if name == 'room_variety_passes' else name
+                text = '--' + flag.replace('_', '-') + text[len(name):]
         raise ParameterError(text) from None
 
 
@@ -183,7 +185,7 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(_evaluation(model, args, angles, _eval_config(model, args)), indent=1))
         return 0
     recipe = _recipe(args)
-    if args.manifest and (_pose_settings(args) or args.lab_variety or args.variety_pass
+    if args.manifest and (_pose_settings(args) or args.lab_variety or args.variety_passes
                           or args.wall_talker_fraction is not None):
         raise ParameterError('--room-* options shape the simulated training set; they do not '
                              'apply to --manifest recordings')
