@@ -120,6 +120,9 @@ def test_train_pose_flags_reach_the_recipe():
     varied = _recipe(_train_args(['--variety-passes', '2', '--wall-talker-fraction', '0.25']))
     assert varied.room_variety_passes == 2 and varied.wall_talker_fraction == 0.25
     assert varied.room_rt60_range_s == (0.2, 0.9) and varied.room_yaw_range_deg == 90.0
+    one_box = _recipe(_train_args(['--one-box']))
+    assert one_box.room_variety_passes == 0 and one_box.room_size_range_m == ()
+    assert one_box.mlp_weight_decay == 3e-3 and not TrainingRecipe().room_variety_passes == 0
 
 
 @pytest.mark.parametrize('flag, value', [('--room-yaw-range-deg', '200'),

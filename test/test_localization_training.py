@@ -9,14 +9,14 @@ from binaural_ssl.lab.sim.render import render_source
 from binaural_ssl.lab.sim.room import RoomConfig
 from binaural_ssl.lab.training import _render_posed, _room_pose
 from binaural_ssl.localization import Localizer
-from binaural_ssl.localization.training import TrainingRecipe
+from binaural_ssl.localization.training import ONE_BOX, TrainingRecipe
 import numpy as np
 import pytest
 
 
 def test_room_poses_are_seeded_and_keep_the_source_in_the_room():
     """Poses repeat from a seed, stay in range and leave room for a source at 1.6 m."""
-    recipe = TrainingRecipe(room_yaw_range_deg=180.0, room_position_jitter_m=0.8,
+    recipe = TrainingRecipe(**ONE_BOX, room_yaw_range_deg=180.0, room_position_jitter_m=0.8,
                             room_default_pose_fraction=0.5)
     room = RoomConfig(rt60_s=0.3)
 
@@ -45,7 +45,7 @@ def test_room_poses_are_seeded_and_keep_the_source_in_the_room():
 
 def test_room_size_jitter_draws_other_boxes_and_moves_the_head_with_them():
     """Posed renders scale length and width within +-jitter; the head moves with the box."""
-    recipe = TrainingRecipe(room_yaw_range_deg=0.0, room_position_jitter_m=0.0,
+    recipe = TrainingRecipe(**ONE_BOX, room_yaw_range_deg=0.0, room_position_jitter_m=0.0,
                             room_size_jitter=0.3)
     assert recipe.randomizes_room_pose
     room = RoomConfig(rt60_s=0.4)

@@ -11,7 +11,7 @@ from binaural_ssl.lab.experiments.common import write_csv
 from binaural_ssl.lab.sim.room import RoomConfig
 from binaural_ssl.lab.training import _drawn_room, _talker_near_wall, simulated_dataset
 from binaural_ssl.localization.training import (
-    LAB_VARIETY, TRAINING_MAX_ASPECT, TrainingRecipe, VARIETY_PASS)
+    LAB_VARIETY, ONE_BOX, TRAINING_MAX_ASPECT, TrainingRecipe)
 import numpy as np
 import pytest
 
@@ -20,9 +20,9 @@ def test_unseen_rooms_are_seeded_and_disjoint_from_every_training_draw():
     """Held-out rooms repeat from a seed, lie in their region and are never a training room."""
     rooms = draw_rooms(40, seed=3)
     assert rooms == draw_rooms(40, seed=3) and rooms != draw_rooms(40, seed=4)
-    recipe = TrainingRecipe(**LAB_VARIETY)
     rng = np.random.default_rng(5)
-    trained = [_drawn_room(RoomConfig(rt60_s=0.4), recipe, rng)[0] for _ in range(300)]
+    trained = [_drawn_room(RoomConfig(rt60_s=0.4), recipe, rng)[0] for _ in range(300)
+               for recipe in (TrainingRecipe(), TrainingRecipe(**LAB_VARIETY))]
     assert max(max(r.size_m[:2]) / min(r.size_m[:2]) for r in trained) <= TRAINING_MAX_ASPECT
     assert TRAINING_MAX_ASPECT < UNSEEN_MIN_ASPECT
     for room in rooms:
@@ -119,10 +119,10 @@ def test_bad_variety_settings_are_rejected(field, value):
 
 
 def test_lab_variety_draws_rt60_and_distance_and_defaults_draw_nothing():
-    """The variety options draw RT60 and a distance that fits; the default recipe none."""
+    """The variety options draw RT60 and a distance that fits; the one-box recipe none."""
     room = RoomConfig(rt60_s=0.4)
     rng = np.random.default_rng(9)
-    assert _drawn_room(room, TrainingRecipe(), rng) == (room, 1.6)
+    assert _drawn_room(room, TrainingRecipe(**ONE_BOX), rng) == (room, 1.6)
     assert rng.random() == np.random.default_rng(9).random()     # nothing was drawn
     recipe = TrainingRecipe(**LAB_VARIETY)
     drawn = [_drawn_room(room, recipe, rng) for _ in range(300)]
@@ -155,18 +155,18 @@ def test_the_variety_pass_adds_renders_to_the_plain_recipe():
                    'speech_db_spl': 80.0},
                   {'name': 'free', 'rt60_s': None, 'ego_noise_db_spl': None,
                    'speech_db_spl': 60.0})
-    plain = TrainingRecipe(angle_step_deg=90.0, bursts_per_angle=1, utterances_per_angle=0,
+    small = TrainingRecipe(angle_step_deg=90.0, bursts_per_angle=1, utterances_per_angle=0,
                            off_grid_per_condition=0, off_grid_frontal_per_condition=0,
                            regression_span_deg=0.0, conditions=conditions,
                            room_poses_per_angle=1)
-    base = simulated_dataset(plain)
-    more = simulated_dataset(replace(plain, **VARIETY_PASS))
+    base = simulated_dataset(replace(small, **ONE_BOX))
+    more = simulated_dataset(small)
     n = len(base.targets)
     # One more render per angle of the one room condition.
     assert len(more.targets) > n and np.array_equal(more.s_mso[:n], base.s_mso[:n])
     assert np.array_equal(more.targets[:n], base.targets[:n])
     assert more.info['n_windows'] == len(more.targets) == len(more.azimuths_deg)
-    two = simulated_dataset(replace(plain, **{**VARIETY_PASS, 'room_variety_passes': 2}))
+    two = simulated_dataset(replace(small, room_variety_passes=2))
     assert np.array_equal(two.s_mso[:len(more.targets)], more.s_mso)
     assert len(two.targets) > len(more.targets)
 

@@ -86,13 +86,15 @@ VARIETY_BOUNDS = {'room_size_range_m': (3.0, 12.0), 'room_rt60_range_s': (0.2, 0
 """Where the drawn ranges of a ``TrainingRecipe`` may lie."""
 LAB_VARIETY = {'room_size_range_m': (3.5, 10.0), 'room_rt60_range_s': (0.2, 0.9),
                'distance_range_m': (0.5, 3.0), 'fan_level_jitter_db': 6.0,
-               'room_position_jitter_m': 3.0, 'room_yaw_range_deg': 180.0}
-"""The recipe fields of ``binaural-ssl train --lab-variety``: the rooms a lab meets."""
-VARIETY_PASS = {'room_size_range_m': (3.5, 10.0), 'room_rt60_range_s': (0.2, 0.9),
-                'distance_range_m': (0.5, 3.0), 'fan_level_jitter_db': 6.0,
-                'wall_talker_fraction': 0.5, 'room_variety_passes': 1}
-"""The recipe fields of ``binaural-ssl train --variety-pass``: the default renders plus the
-rooms a lab meets (``room_variety_passes``), half of them with the talker near a wall."""
+               'room_position_jitter_m': 3.0, 'room_yaw_range_deg': 180.0,
+               'wall_talker_fraction': 0.0, 'room_variety_passes': 0, 'mlp_weight_decay': 3e-3}
+"""The recipe fields of ``binaural-ssl train --lab-variety``: the rooms a lab meets, spread over
+the posed renders instead of added to them (measured, not shipped)."""
+ONE_BOX = {'room_size_range_m': (), 'room_rt60_range_s': (), 'distance_range_m': (),
+           'fan_level_jitter_db': 0.0, 'wall_talker_fraction': 0.0, 'room_variety_passes': 0,
+           'mlp_weight_decay': 3e-3}
+"""The recipe fields of ``binaural-ssl train --one-box``: the recipe before the variety pass
+(one room box; ``kemar_16k_full`` and the earlier ``kemar_16k``)."""
 
 
 @dataclass(frozen=True)
@@ -148,9 +150,10 @@ class TrainingRecipe:
         With random poses, render each room condition twice: once entirely at the default
         pose (the data of a recipe without poses), once with the random poses.
     room_size_range_m : tuple of float
-        ``(lo, hi)``: each posed render draws the room's length and width uniform in this
-        range (3..12 m), rejecting boxes longer than ``TRAINING_MAX_ASPECT`` times their
-        width, and the height in 2.6..3.4 m; () = the condition's box (``room_size_jitter``).
+        ``(lo, hi)``: each posed render (of the variety passes, if any) draws the room's
+        length and width uniform in this range (3..12 m), rejecting boxes longer than
+        ``TRAINING_MAX_ASPECT`` times their width, and the height in 2.6..3.4 m; () = the
+        condition's box (``room_size_jitter``).
     room_rt60_range_s : tuple of float
         ``(lo, hi)``: each posed render draws its RT60 uniform in this range (0.2..0.9 s)
         instead of the condition's; () = the condition's.
@@ -174,9 +177,10 @@ class TrainingRecipe:
     epochs : int
         MLP training epochs.
     mlp_weight_decay : float
-        Adam weight decay of the MLP (0..0.1). 3e-3 instead of 1e-4 lifted held-out iCub-like
-        bin accuracy by about 2 points: the rendered windows of one source are correlated and
-        a weakly regularized MLP learned them by heart.
+        Adam weight decay of the MLP (0..0.1). On one room box 3e-3 instead of 1e-4 lifted
+        held-out iCub-like bin accuracy by about 2 points: the rendered windows of one source
+        are correlated and a weakly regularized MLP learned them by heart. With the variety
+        pass (more and more varied windows) 1e-3 fits better.
     regression_span_deg : float
         Train the sub-bin regression head on the windows with ``|azimuth|`` up to this
         (10..90 deg; 0 = no head). It spans more than the localizer's
@@ -212,14 +216,14 @@ class TrainingRecipe:
     room_default_pose_fraction: float = 0.0
     room_size_jitter: float = 0.0
     room_keep_default_pose: bool = True
-    room_size_range_m: tuple = ()
-    room_rt60_range_s: tuple = ()
-    distance_range_m: tuple = ()
-    fan_level_jitter_db: float = 0.0
-    wall_talker_fraction: float = 0.0
-    room_variety_passes: int = 0
+    room_size_range_m: tuple = (3.5, 10.0)
+    room_rt60_range_s: tuple = (0.2, 0.9)
+    distance_range_m: tuple = (0.5, 3.0)
+    fan_level_jitter_db: float = 6.0
+    wall_talker_fraction: float = 0.5
+    room_variety_passes: int = 1
     epochs: int = 80
-    mlp_weight_decay: float = 3e-3
+    mlp_weight_decay: float = 1e-3
     regression_span_deg: float = 60.0
     regression_epochs: int = 40
     regression_heads: int = 5

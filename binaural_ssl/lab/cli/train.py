@@ -80,10 +80,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='posed room renders draw room boxes (3.5-10 m, aspect <= 1.6), '
                              'RT60 0.2-0.9 s, talker distance 0.5-3 m, any head yaw and '
                              'position and the fan level +-6 dB (LAB_VARIETY)')
+    parser.add_argument('--one-box', action='store_true',
+                        help='the recipe before the variety pass: one room box, weight decay '
+                             '3e-3 (ONE_BOX; kemar_16k_full and the earlier kemar_16k)')
     parser.add_argument('--variety-passes', type=int, default=None, metavar='N',
-                        help='the default renders plus N more posed passes per room in drawn '
-                             'rooms as --lab-variety, half with the talker 0.3-1 m from a '
-                             'wall (VARIETY_PASS)')
+                        help='posed passes per room condition in drawn rooms added to the '
+                             'one-box renders, 0..10 (default 1; 0: the drawn rooms replace '
+                             'the posed renders)')
     parser.add_argument('--wall-talker-fraction', type=float, default=None, metavar='P',
                         help='probability 0..1 that a posed render puts the talker 0.3-1 m '
                              'from a wall')
@@ -107,14 +110,19 @@ def _recipe(args: argparse.Namespace):
     from dataclasses import replace
 
     from binaural_ssl.errors import ParameterError
-    from binaural_ssl.localization.training import LAB_VARIETY, TrainingRecipe, VARIETY_PASS
+    from binaural_ssl.localization.training import LAB_VARIETY, ONE_BOX, TrainingRecipe
 
-    passes = getattr(args, 'variety_passes', None)
-    if getattr(args, 'lab_variety', False) and passes is not None:
-        raise ParameterError('--lab-variety and --variety-passes are alternatives; give one')
+    presets = [flag for flag, given in (('--lab-variety', getattr(args, 'lab_variety', False)),
+                                        ('--one-box', getattr(args, 'one_box', False)),
+                                        ('--variety-passes', getattr(args, 'variety_passes', None)
+                                         is not None)) if given]
+    if len(presets) > 1:
+        raise ParameterError(f'{" and ".join(presets)} are alternatives; give one')
     settings = dict(LAB_VARIETY) if getattr(args, 'lab_variety', False) else {}
-    if passes is not None:
-        settings.update(VARIETY_PASS, room_variety_passes=passes)
+    if getattr(args, 'one_box', False):
+        settings.update(ONE_BOX)
+    if getattr(args, 'variety_passes', None) is not None:
+        settings['room_variety_passes'] = args.variety_passes
     settings.update(_pose_settings(args))
     if getattr(args, 'wall_talker_fraction', None) is not None:
         settings['wall_talker_fraction'] = args.wall_talker_fraction
@@ -185,7 +193,8 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(_evaluation(model, args, angles, _eval_config(model, args)), indent=1))
         return 0
     recipe = _recipe(args)
-    if args.manifest and (_pose_settings(args) or args.lab_variety or args.variety_passes
+    if args.manifest and (_pose_settings(args) or args.lab_variety or args.one_box
+                          or args.variety_passes is not None
                           or args.wall_talker_fraction is not None):
         raise ParameterError('--room-* options shape the simulated training set; they do not '
                              'apply to --manifest recordings')
