@@ -155,3 +155,9 @@ class FrameLoss:
                 self.restarts += 1
         self._next = None if first_frame is None else first_frame + frames
         return lost
+
+    def describe(self, lost: int, sample_rate_hz: int) -> str:
+        """Return the log text of ``lost`` frames just lost, with the running totals."""
+        return (f'/audio/stereo: {lost} frames ({1e3 * lost / sample_rate_hz:.0f} ms) lost '
+                f'before this chunk by its frame counter ({self.lost_chunks} chunks, '
+                f'{self.lost_frames} frames lost so far)')

@@ -628,10 +628,8 @@ class AsrBridgeNode(Node):
             with self._lock:
                 self.counts['lost_chunks'] = self._loss.lost_chunks
                 self.counts['lost_frames'] = self._loss.lost_frames
-            self.get_logger().warning(
-                f'/audio/stereo: {lost} frames ({1e3 * lost / self.sample_rate_hz:.0f} ms) lost '
-                f'before this chunk by its frame counter ({self._loss.lost_chunks} chunks, '
-                f'{self._loss.lost_frames} frames lost so far)', throttle_duration_sec=2.0)
+            self.get_logger().warning(self._loss.describe(lost, self.sample_rate_hz),
+                                      throttle_duration_sec=2.0)
         now_s = self.get_clock().now().nanoseconds * 1e-9
         if self._audio_clock.push(now_s, frames.shape[0]):
             # A new stream (start, gap, clock jump): finish what was heard of the old one and

@@ -263,10 +263,8 @@ class SslNode(Node):
         if lost:
             self._audio_clock.skip(lost)
             self.get_logger().warning(
-                f'/audio/stereo: {lost} frames ({1e3 * lost / self.sample_rate_hz:.0f} ms) lost '
-                f'before this chunk by its frame counter ({self.loss.lost_chunks} chunks, '
-                f'{self.loss.lost_frames} frames lost so far): delivery is best effort and the '
-                f'queue holds {AUDIO_QOS.depth} chunks', throttle_duration_sec=2.0)
+                f'{self.loss.describe(lost, self.sample_rate_hz)}: delivery is best effort and '
+                f'the queue holds {AUDIO_QOS.depth} chunks', throttle_duration_sec=2.0)
         now_s = self.get_clock().now().nanoseconds * 1e-9
         if self._audio_clock.push(now_s, frames.shape[0]):
             if self.chunks > 1:
