@@ -7,8 +7,9 @@ import threading
 import time
 
 from binaural_ssl.errors import AuditionError, ModelError
-from binaural_ssl.nodes.asr_bridge_node import AsrBridgeNode, circular_mean_deg
+from binaural_ssl.nodes.asr_bridge_node import AsrBridgeNode
 from binaural_ssl.nodes.conversions import stereo_to_msg
+from binaural_ssl.speech.worker import QueuedUtterance
 from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
 import pytest
@@ -347,15 +348,10 @@ def test_a_recognizer_that_cannot_start_ends_the_node_in_one_line(ros):
                                                 r'/models/model.bin: model file missing$'):
             node._check_recognizer()
         assert wait_until(lambda: not node._recognizer.alive, timeout_s=10.0)
-        assert node._recognizer.submit((np.zeros(160), 0.0, 0.01, None, None)) == \
+        assert node._recognizer.submit(QueuedUtterance(np.zeros(160), 0.0, 0.01)) == \
             'the recognizer process is not running'
     finally:
         node.destroy_node()
-
-
-def test_circular_mean_wraps():
-    """Angles either side of 180 deg average to 180, not 0."""
-    assert abs(circular_mean_deg([170.0, -170.0])) == pytest.approx(180.0)
 
 
 def test_a_killed_recognizer_is_restarted_and_every_utterance_gets_one_result(ros):
@@ -402,7 +398,8 @@ def test_stopping_with_a_dead_recognizer_ends_at_once_and_answers_every_utteranc
     try:
         assert wait_until(lambda: node._recognizer.ready, timeout_s=30.0)
         for k in range(3):
-            assert node._recognizer.submit((np.zeros(160), float(k), k + 0.5, None, None)) is None
+            item = QueuedUtterance(np.zeros(160), float(k), k + 0.5)
+            assert node._recognizer.submit(item) is None
         os.kill(node._recognizer._worker.process.pid, signal.SIGKILL)
         assert wait_until(lambda: node._recognizer.state == 'restarting', timeout_s=10.0)
     finally:
@@ -413,20 +410,3 @@ def test_stopping_with_a_dead_recognizer_ends_at_once_and_answers_every_utteranc
     assert sorted(r['start_s'] for r in answered) == [0.0, 1.0, 2.0]
     assert {r['reason'].split(' (')[0] for r in answered} <= {
         'dropped: recognizer restarted', 'dropped: the node is shutting down'}
-
-
-def test_a_recognition_error_is_a_drop_that_says_so():
-    """The pipeline raising on one utterance: status dropped, the reason names the failure."""
-    from binaural_ssl.errors import AudioFormatError
-    from binaural_ssl.nodes.asr_bridge_node import recognize_item, result_status
-
-    class Failing:
-
-        def recognize(self, audio, **kwargs):
-            raise AudioFormatError('utterance audio holds NaN or infinite samples')
-
-    result = recognize_item(Failing(), (np.zeros((160, 2)), 1.0, 1.5, None, None),
-                            channel='louder')
-    assert result_status(result) == 'dropped'
-    assert result['reason'] == ('dropped: recognition failed: utterance audio holds NaN or '
-                                'infinite samples')

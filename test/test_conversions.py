@@ -1,9 +1,14 @@
-"""The /audio/stereo Int16MultiArray <-> numpy conversion (needs the message packages)."""
+"""The message <-> numpy conversions: /audio/stereo audio, azimuth poses (message packages)."""
 
 import array
 
-from binaural_ssl.errors import AudioFormatError
-from binaural_ssl.nodes.conversions import first_frame_of, msg_to_stereo, stereo_to_msg
+import math
+
+from binaural_ssl.errors import AudioFormatError, ParameterError
+from binaural_ssl.nodes.conversions import (azimuth_of_pose, azimuth_to_pose, first_frame_of,
+                                            msg_to_stereo, stereo_to_msg)
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PoseStamped
 import numpy as np
 import pytest
 
@@ -49,3 +54,27 @@ def test_frame_counter_rides_in_the_frames_label():
                   'frames:first_frame=\u0663', 'time', 'frames:first_frame=' + '9' * 40):
         msg.layout.dim[0].label = label
         assert first_frame_of(msg) is None, label
+
+
+@pytest.mark.parametrize('azimuth_deg', [-179.0, -90.0, -40.0, 0.0, 45.0, 135.0, 180.0])
+def test_an_azimuth_pose_round_trips_as_a_rotation_about_z(azimuth_deg):
+    """/ssl/azimuth: orientation = rotation about z (REP 103), variance in covariance[35]."""
+    pose = azimuth_to_pose(math.radians(azimuth_deg), variance_rad2=0.25,
+                           stamp=Time(sec=3, nanosec=5), frame_id='head_link')
+    q = pose.pose.pose.orientation
+    assert (q.x, q.y) == (0.0, 0.0)
+    assert q.z == pytest.approx(math.sin(math.radians(azimuth_deg) / 2))
+    assert pose.pose.covariance[35] == 0.25 and sum(pose.pose.covariance) == 0.25
+    assert (pose.header.frame_id, pose.header.stamp.sec) == ('head_link', 3)
+    back = math.degrees(azimuth_of_pose(pose))
+    assert math.isclose(math.remainder(back - azimuth_deg, 360.0), 0.0, abs_tol=1e-9)
+
+
+def test_the_azimuth_of_any_pose_message_and_of_a_bad_quaternion():
+    """A PoseStamped reads alike (/head/goal); a zero quaternion is one ParameterError."""
+    goal = PoseStamped()
+    goal.pose.orientation.z, goal.pose.orientation.w = math.sin(0.5), math.cos(0.5)
+    assert azimuth_of_pose(goal) == pytest.approx(1.0)
+    goal.pose.orientation.w = goal.pose.orientation.z = 0.0
+    with pytest.raises(ParameterError, match='zero quaternion'):
+        azimuth_of_pose(goal)

@@ -195,7 +195,7 @@ def test_publishes_pose_posterior_and_stamp_from_the_audio_clock(ros):
     stamps = [p.header.stamp.sec + p.header.stamp.nanosec * 1e-9 for p in poses]
     anchor = 100.0                               # the first chunk's start
     np.testing.assert_allclose(stamps, [anchor + 0.5, anchor + 0.75, anchor + 1.0], atol=1e-6)
-    assert node._audio_clock.pulled_back_s == 0.0
+    assert node._input.clock.pulled_back_s == 0.0
     pose = poses[0]
     assert pose.header.frame_id == 'head_link'
     q = pose.pose.pose.orientation
@@ -218,7 +218,7 @@ def test_publishes_pose_posterior_and_stamp_from_the_audio_clock(ros):
     assert node.gaps == 1 and built[-1].resets == resets + 1
     second = poses[3].header.stamp.sec + poses[3].header.stamp.nanosec * 1e-9
     assert second == pytest.approx(200.0, abs=1e-6)
-    assert node._audio_clock.pulled_back_s == pytest.approx(1.0 - 1000 / 16000, abs=1e-6)
+    assert node._input.clock.pulled_back_s == pytest.approx(1.0 - 1000 / 16000, abs=1e-6)
 
 
 def test_silence_is_not_published(ros):
@@ -286,16 +286,16 @@ def test_parameters_are_validated_by_the_core(ros):
 def test_a_refused_atomic_request_changes_nothing(ros):
     """max_gap_s with an invalid window in one request: refused whole, the clock unchanged."""
     node, built = make_node(ros)
-    gap_s = node._audio_clock.max_gap_s
+    gap_s = node._input.clock.max_gap_s
     result = node.set_parameters_atomically([Parameter('max_gap_s', value=gap_s + 1.0),
                                              Parameter('window_s', value=1.5)])
     assert not result.successful and 'window_s must be between' in result.reason
-    assert node._audio_clock.max_gap_s == gap_s
+    assert node._input.clock.max_gap_s == gap_s
     assert node.get_parameter('max_gap_s').value == gap_s
     result = node.set_parameters_atomically([Parameter('max_gap_s', value=gap_s + 1.0),
                                              Parameter('hop_s', value=0.1)])
     assert result.successful and built[-1].hop == 1600
-    assert node._audio_clock.max_gap_s == gap_s + 1.0
+    assert node._input.clock.max_gap_s == gap_s + 1.0
 
 
 def test_out_of_range_override_fails_at_start_up(ros):
@@ -337,7 +337,8 @@ def test_chunks_lost_by_the_frame_counter_are_counted_and_warned(ros):
     for index in (0, 1, 4, 5):                           # chunks 2 and 3 never sent
         pub.publish(stereo_to_msg(np.zeros((1024, 2), np.int16), first_frame=1024 * index))
     pub.publish(stereo_to_msg(np.zeros((1024, 2), np.int16)))   # no counter: not a loss
-    assert wait_until(lambda: node.chunks == 5)
+    # The localizer reads a chunk after the node counts it: wait for what is asserted last.
+    assert wait_until(lambda: node.chunks == 5 and built[-1].frames_seen == 5 * 1024)
     assert (node.loss.lost_chunks, node.loss.lost_frames) == (2, 2048)
     assert any('2048 frames (128 ms) lost' in text for text in warnings)
     assert '2 chunks (2048 frames) lost in transit' in node.summary()

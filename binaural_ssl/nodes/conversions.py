@@ -11,12 +11,18 @@ in the stream in the frames label: ``'frames:first_frame=K'``, K = the index of 
 first frame since the publisher started (an addition to the contract: a reader that ignores
 labels sees the same layout, and a plain ``'frames'`` label, from any other publisher, just
 carries no counter). Subscribers count the frames lost in between (``audio_stream``).
+
+An azimuth travels as a pose's orientation, a rotation about z (REP 103; ``/ssl/azimuth``,
+``/head/goal``): ``azimuth_to_pose`` and ``azimuth_of_pose`` convert, through
+``control.geometry``'s quaternion functions, for every node and tool.
 """
 
 import array
 
 from binaural_ssl.audio_stream import frames_label, parse_frames_label
+from binaural_ssl.control.geometry import quaternion_from_yaw, yaw_from_quaternion
 from binaural_ssl.errors import AudioFormatError
+from geometry_msgs.msg import PoseWithCovarianceStamped, Quaternion
 import numpy as np
 import numpy.typing as npt
 from std_msgs.msg import Float32MultiArray, Int16MultiArray, MultiArrayDimension
@@ -91,3 +97,40 @@ def vector_to_msg(values: npt.ArrayLike, *, label: str) -> Float32MultiArray:
     msg.layout.dim = [MultiArrayDimension(label=label, size=values.size, stride=values.size)]
     msg.data = array.array('f', values.tobytes())
     return msg
+
+
+def set_yaw(orientation: Quaternion, yaw_rad: float) -> Quaternion:
+    """Fill ``orientation`` (a message's quaternion) with a rotation by ``yaw_rad`` about z."""
+    orientation.x, orientation.y, orientation.z, orientation.w = quaternion_from_yaw(yaw_rad)
+    return orientation
+
+
+def azimuth_to_pose(azimuth_rad: float, *, variance_rad2: float, stamp,
+                    frame_id: str) -> PoseWithCovarianceStamped:
+    """
+    Return the ``/ssl/azimuth`` message of a head-relative azimuth and its variance (rad^2).
+
+    The orientation is the rotation about z by the azimuth; ``covariance[35]`` (yaw) holds the
+    variance; ``stamp`` is a ``builtin_interfaces/Time``.
+    """
+    pose = PoseWithCovarianceStamped()
+    pose.header.stamp = stamp
+    pose.header.frame_id = frame_id
+    set_yaw(pose.pose.pose.orientation, azimuth_rad)
+    covariance = [0.0] * 36
+    covariance[35] = float(variance_rad2)
+    pose.pose.covariance = covariance
+    return pose
+
+
+def azimuth_of_pose(msg) -> float:
+    """
+    Return the azimuth (rad, in [-pi, pi]) of a pose message's orientation.
+
+    ``msg`` is a ``PoseWithCovarianceStamped``, ``PoseStamped`` or ``Pose``. Raise
+    ``ParameterError`` for a zero or non-finite quaternion.
+    """
+    pose = getattr(msg, 'pose', msg)
+    pose = getattr(pose, 'pose', pose)
+    q = pose.orientation
+    return yaw_from_quaternion(q.x, q.y, q.z, q.w)

@@ -30,10 +30,10 @@ import json
 import math
 
 from binaural_ssl.control import (
-    goal_direction_rad, HeadController, HeadControllerConfig, with_changes, yaw_from_quaternion,
-    YawHistory)
+    goal_direction_rad, HeadController, HeadControllerConfig, with_changes, YawHistory)
 from binaural_ssl.control.config import EARS, MODES, RANGES
 from binaural_ssl.errors import ParameterError
+from binaural_ssl.nodes.conversions import azimuth_of_pose
 from binaural_ssl.nodes.node_main import spin_node
 from binaural_ssl.nodes.parameters import descriptor
 from binaural_ssl.nodes.polled_subscription import PolledSubscription
@@ -194,9 +194,8 @@ class HeadControllerNode(Node):
         self.counts['estimates'] += 1
         self._update_watchdog(now_s)
         stamp_s = _stamp_s(msg.header.stamp)
-        q = msg.pose.pose.orientation
         try:
-            azimuth_rad = yaw_from_quaternion(q.x, q.y, q.z, q.w)
+            azimuth_rad = azimuth_of_pose(msg)
         except ParameterError as exc:
             self.core.drop('invalid')
             self._warn(f'/ssl/azimuth dropped: {exc}')

@@ -37,10 +37,10 @@ import math
 import time
 from typing import Callable
 
-from binaural_ssl.audio import is_clipped, to_float32, validate_sample_rate
-from binaural_ssl.audio_stream import AudioClock, FrameLoss, StreamingResampler
+from binaural_ssl.audio import is_clipped, validate_sample_rate
 from binaural_ssl.errors import AudioFormatError, AuditionError
-from binaural_ssl.nodes.conversions import first_frame_of, msg_to_stereo, vector_to_msg
+from binaural_ssl.nodes.audio_input import AudioInput
+from binaural_ssl.nodes.conversions import azimuth_to_pose, vector_to_msg
 from binaural_ssl.nodes.node_main import spin_node
 from binaural_ssl.nodes.parameters import descriptor
 from binaural_ssl.nodes.startup import log_when_matched, StartupTimer
@@ -135,13 +135,13 @@ class SslNode(Node):
         self.head_frame = self.get_parameter('head_frame').value
         self._localizer = self._build_localizer({})
         self._startup.mark('model')
-        self._make_stream_state()
-        self.dropped_malformed = 0
+        self._input = AudioInput(self.get_logger(), sample_rate_hz=self.sample_rate_hz,
+                                 to_rate_hz=int(self._localizer.sample_rate_hz),
+                                 max_gap_s=float(self.get_parameter('max_gap_s').value))
+        self._label = posterior_label(self._localizer.bin_centres_deg)
         self.odd_chunks = 0
         self.clipped_chunks = 0
         self.gaps = 0
-        self.chunks = 0
-        self.loss = FrameLoss()
         self.published = 0
         self.windows = 0
         self.unconfident = 0
@@ -158,7 +158,7 @@ class SslNode(Node):
         self.get_logger().info(
             f'listening on /audio/stereo at {self.sample_rate_hz} Hz'
             + (f' (resampled to {self._localizer.sample_rate_hz} Hz)'
-               if self._resampler is not None else '')
+               if self._input.resampler is not None else '')
             + f'; window {self.get_parameter("window_s").value} s, '
             f'hop {self.get_parameter("hop_s").value} s; model '
             f'{self.get_parameter("model_path").value or "the shipped default"}'
@@ -198,17 +198,20 @@ class SslNode(Node):
     def _build_localizer(self, changes: dict):
         return self._factory(**self._localizer_kwargs(changes))
 
-    def _make_stream_state(self) -> None:
-        model_rate = int(self._localizer.sample_rate_hz)
-        self._resampler = None if model_rate == self.sample_rate_hz else StreamingResampler(
-            from_rate_hz=self.sample_rate_hz, to_rate_hz=model_rate)
-        previous = getattr(self, '_audio_clock', None)
-        self._audio_clock = AudioClock(
-            sample_rate_hz=self.sample_rate_hz,
-            max_gap_s=float(self.get_parameter('max_gap_s').value))
-        if previous is not None:    # the summary counts over the node's life, as gaps does
-            self._audio_clock.pulled_back_s = previous.pulled_back_s
-        self._label = posterior_label(self._localizer.bin_centres_deg)
+    @property
+    def chunks(self) -> int:
+        """Return the ``/audio/stereo`` messages read."""
+        return self._input.chunks
+
+    @property
+    def dropped_malformed(self) -> int:
+        """Return the malformed messages dropped."""
+        return self._input.dropped_malformed
+
+    @property
+    def loss(self):
+        """Return the ``FrameLoss`` of the stream (frames lost by the frame counter)."""
+        return self._input.loss
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         # All or nothing: everything is validated (the localizer built) before anything is
@@ -221,68 +224,45 @@ class SslNode(Node):
             except AuditionError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
             self._localizer = localizer
-            self._make_stream_state()
+            self._input.retarget(int(localizer.sample_rate_hz))  # its windows count from 0
+            self._label = posterior_label(localizer.bin_centres_deg)
             self.get_logger().info(f'localizer rebuilt with {changes}')
-        if 'max_gap_s' in changes:    # after the stream state, which reads the old value
-            self._audio_clock.max_gap_s = float(changes['max_gap_s'])
+        if 'max_gap_s' in changes:
+            self._input.clock.max_gap_s = float(changes['max_gap_s'])
         return SetParametersResult(successful=True)
 
     # -- audio -----------------------------------------------------------------------------
-    def _drop(self, reason: str) -> None:
-        self.dropped_malformed += 1
-        self.get_logger().warning(
-            f'dropped /audio/stereo message ({self.dropped_malformed} so far): {reason}',
-            throttle_duration_sec=2.0)
-
     def _on_audio(self, msg: Int16MultiArray) -> None:
         arrival = time.perf_counter()
-        try:
-            frames = msg_to_stereo(msg)
-        except AudioFormatError as exc:
-            self._drop(str(exc))
+        chunk = self._input.read(msg, self.get_clock().now().nanoseconds * 1e-9)
+        if chunk is None:
             return
-        if frames.shape[0] == 0:
-            self._drop('message holds 0 frames')
-            return
-        self.chunks += 1
-        chunk_s = frames.shape[0] / self.sample_rate_hz
+        chunk_s = chunk.raw.shape[0] / self.sample_rate_hz
         if not CHUNK.low <= chunk_s <= CHUNK.high:
             self.odd_chunks += 1
             self.get_logger().warning(
-                f'/audio/stereo chunk of {frames.shape[0]} frames ({1e3 * chunk_s:.1f} ms) is '
-                f'outside {1e3 * CHUNK.low:.0f}-{1e3 * CHUNK.high:.0f} ms ({self.odd_chunks} '
+                f'/audio/stereo chunk of {chunk.raw.shape[0]} frames ({1e3 * chunk_s:.1f} ms) '
+                f'is outside {1e3 * CHUNK.low:.0f}-{1e3 * CHUNK.high:.0f} ms ({self.odd_chunks} '
                 'so far): messages this size get lost in DDS; publish 20-100 ms chunks',
                 throttle_duration_sec=5.0)
-        audio = to_float32(frames)
-        if is_clipped(audio):
+        if is_clipped(chunk.raw):
             self.clipped_chunks += 1
             self.get_logger().warning(
                 f'/audio/stereo is clipping ({self.clipped_chunks} chunks so far): '
                 'estimates may be wrong; lower the input gain', throttle_duration_sec=5.0)
-        lost = self.loss.push(first_frame_of(msg), frames.shape[0])
-        if lost:
-            self._audio_clock.skip(lost)
-            self.get_logger().warning(
-                f'{self.loss.describe(lost, self.sample_rate_hz)}: delivery is best effort and '
-                f'the queue holds {AUDIO_QOS.depth} chunks', throttle_duration_sec=2.0)
-        now_s = self.get_clock().now().nanoseconds * 1e-9
-        if self._audio_clock.push(now_s, frames.shape[0]):
+        if chunk.new_stream:
             if self.chunks > 1:
                 self.gaps += 1
                 self.get_logger().info(
                     'audio gap or clock jump: audio clock re-anchored, localizer reset',
                     throttle_duration_sec=2.0)
             self._localizer.reset()
-            if self._resampler is not None:
-                self._resampler.reset()
-        if self._resampler is not None:
-            audio = self._resampler.process(audio)
-            if audio.shape[0] == 0:
-                return
+        if chunk.audio.shape[0] == 0:
+            return
         try:
-            estimates = self._localizer.process(audio)
+            estimates = self._localizer.process(chunk.audio)
         except AudioFormatError as exc:
-            self._drop(str(exc))
+            self._input.drop(str(exc))
             return
         min_confidence = self.get_parameter('min_confidence').value
         for estimate in estimates:
@@ -294,18 +274,12 @@ class SslNode(Node):
                 self.latencies_s.append(time.perf_counter() - arrival)
 
     def _publish(self, estimate) -> None:
-        stamp_s = self._audio_clock.anchor_s + float(estimate.t_end_s)
+        stamp_s = self._input.clock.anchor_s + float(estimate.t_end_s)
         stamp = Time(nanoseconds=int(round(stamp_s * 1e9)),
                      clock_type=self.get_clock().clock_type).to_msg()
-        yaw_rad = math.radians(float(estimate.azimuth_deg))
-        pose = PoseWithCovarianceStamped()
-        pose.header.stamp = stamp
-        pose.header.frame_id = self.head_frame
-        pose.pose.pose.orientation.z = math.sin(yaw_rad / 2.0)
-        pose.pose.pose.orientation.w = math.cos(yaw_rad / 2.0)
-        covariance = [0.0] * 36
-        covariance[35] = float(estimate.variance_deg2) * (math.pi / 180.0) ** 2
-        pose.pose.covariance = covariance
+        pose = azimuth_to_pose(math.radians(float(estimate.azimuth_deg)),
+                               variance_rad2=float(estimate.variance_deg2) * (math.pi / 180) ** 2,
+                               stamp=stamp, frame_id=self.head_frame)
         self._azimuth_pub.publish(pose)
 
         posterior = np.asarray(estimate.posterior, dtype=np.float64)
@@ -340,7 +314,7 @@ class SslNode(Node):
                 f'{self.loss.lost_chunks} chunks ({self.loss.lost_frames} frames) lost in '
                 f"transit by the publisher's frame counter, "
                 f'{self.clipped_chunks} clipped chunks, {self.gaps} gaps, audio clock moved '
-                f'back {self._audio_clock.pulled_back_s:.2f} s for chunks read in a burst')
+                f'back {self._input.clock.pulled_back_s:.2f} s for chunks read in a burst')
         if self.latencies_s:
             p50, p99 = np.percentile(np.asarray(self.latencies_s) * 1e3, [50, 99])
             text += (f'; latency from the last sample of a window to /ssl/azimuth: '

@@ -26,6 +26,7 @@ from binaural_ssl.errors import ParameterError
 from binaural_ssl.lab.benchmarks import one_line_errors
 from binaural_ssl.lab.experiments.common import condition_in_room, OUT_DIR, write_csv, write_json
 from binaural_ssl.lab.stats import share_interval
+from binaural_ssl.nodes.conversions import set_yaw
 import numpy as np
 
 FACING_DEG = 7.5
@@ -124,8 +125,7 @@ class Monitor:
     def send_goal_deg(self, yaw_deg: float) -> None:
         """Ask the head controller to look toward world ``yaw_deg``."""
         msg = self._pose()
-        msg.pose.orientation.z = math.sin(math.radians(yaw_deg) / 2.0)
-        msg.pose.orientation.w = math.cos(math.radians(yaw_deg) / 2.0)
+        set_yaw(msg.pose.orientation, math.radians(yaw_deg))
         self._goal_pub.publish(msg)
 
     def close(self) -> None:

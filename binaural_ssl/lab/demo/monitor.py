@@ -9,7 +9,9 @@ import json
 import math
 import threading
 
-from binaural_ssl.lab.demo.timeline import Timeline, yaw_from_quaternion_deg
+from binaural_ssl.errors import ParameterError
+from binaural_ssl.lab.demo.timeline import Timeline
+from binaural_ssl.nodes.conversions import azimuth_of_pose
 from binaural_ssl.nodes.topics import TRUTH_QOS
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from rclpy.node import Node
@@ -75,10 +77,12 @@ class DemoMonitor(Node):
             self.timeline.yaw.append((self._stamp_s(msg.header.stamp), math.degrees(yaw)))
 
     def _on_ssl(self, msg: PoseWithCovarianceStamped) -> None:
-        q = msg.pose.pose.orientation
+        try:
+            azimuth_deg = math.degrees(azimuth_of_pose(msg))
+        except ParameterError:
+            return
         with self.lock:
-            self.timeline.ssl.append((self._stamp_s(msg.header.stamp),
-                                      yaw_from_quaternion_deg(q.z, q.w),
+            self.timeline.ssl.append((self._stamp_s(msg.header.stamp), azimuth_deg,
                                       math.degrees(math.sqrt(max(msg.pose.covariance[35],
                                                                  0.0))) ** 2))
 

@@ -18,7 +18,6 @@ or of the listening offset on either ear (listen).
 """
 
 from dataclasses import dataclass, field
-import math
 
 from binaural_ssl.angles import wrap_deg
 import numpy as np
@@ -259,8 +258,3 @@ def status_line(timeline: Timeline, now_s: float, *, total_utterances: int) -> s
             f'{_deg(talker)} | head {_deg(yaw)} | ssl {_deg(ssl)} ({len(timeline.ssl)}) | '
             f'{state} | heard {heard}')
     return text if len(text) <= 150 else text[:147] + '...'
-
-
-def yaw_from_quaternion_deg(z: float, w: float) -> float:
-    """Return the yaw (deg) of a rotation about z given by its quaternion's z and w."""
-    return math.degrees(2.0 * math.atan2(z, w))

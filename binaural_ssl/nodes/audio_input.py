@@ -1,0 +1,97 @@
+"""
+The audio input of the SSL node and the ASR bridge: ``/audio/stereo`` message -> chunk.
+
+One sequence for both nodes, in the order it must run: read the message (a malformed or empty
+one is logged, throttled, counted in ``dropped_malformed`` and dropped), count the frames the
+publisher's frame counter says were lost (logged; the audio clock moves on by them, so later
+audio keeps its time), put the chunk on the audio clock (``AudioClock``: stream time from the
+node clock plus samples counted; a gap or a clock jump re-anchors it) and resample it to the
+consumer's rate. The node then feeds ``InputChunk.audio`` to its core, resetting the core's
+stream state first when ``new_stream`` says so.
+"""
+
+from typing import NamedTuple
+
+from binaural_ssl.audio import to_float32
+from binaural_ssl.audio_stream import AudioClock, FrameLoss, StreamingResampler
+from binaural_ssl.errors import AudioFormatError
+from binaural_ssl.nodes.conversions import first_frame_of, msg_to_stereo
+from binaural_ssl.nodes.topics import AUDIO_QOS
+import numpy as np
+import numpy.typing as npt
+from std_msgs.msg import Int16MultiArray
+
+WARNING_THROTTLE_S = 2.0
+
+
+class InputChunk(NamedTuple):
+    """One accepted ``/audio/stereo`` message, read and placed on the audio clock."""
+
+    raw: npt.NDArray[np.float32]
+    """``(frames, 2)`` float32 in [-1, 1] at the topic's rate."""
+    audio: npt.NDArray[np.float32]
+    """The same resampled to the consumer's rate (may hold 0 frames while it fills)."""
+    new_stream: bool
+    """The clock was (re-)anchored: the stream started, had a gap or its clock jumped."""
+    previous_anchor_s: float | None
+    """The anchor of the stream before this chunk (the old stream's, when ``new_stream``)."""
+    anchor_s: float
+    """Node-clock time (s) of the current stream's first sample."""
+
+
+class AudioInput:
+    """Read ``/audio/stereo`` messages for one consumer (counts, clock, resampler)."""
+
+    def __init__(self, logger, *, sample_rate_hz: int, to_rate_hz: int, max_gap_s: float):
+        self._logger = logger              # the node's: warnings are throttled there
+        self.sample_rate_hz = int(sample_rate_hz)
+        self.chunks = 0
+        self.dropped_malformed = 0
+        self.loss = FrameLoss()
+        self.clock = AudioClock(sample_rate_hz=self.sample_rate_hz, max_gap_s=max_gap_s)
+        self.retarget(to_rate_hz)
+
+    def retarget(self, to_rate_hz: int) -> None:
+        """Resample to ``to_rate_hz`` from now on, and start a new stream at the next chunk."""
+        self.to_rate_hz = int(to_rate_hz)
+        self.resampler = None if self.to_rate_hz == self.sample_rate_hz else \
+            StreamingResampler(from_rate_hz=self.sample_rate_hz, to_rate_hz=self.to_rate_hz)
+        pulled_back_s = self.clock.pulled_back_s     # counted over the node's life
+        self.clock = AudioClock(sample_rate_hz=self.sample_rate_hz,
+                                max_gap_s=self.clock.max_gap_s)
+        self.clock.pulled_back_s = pulled_back_s
+
+    def drop(self, reason: str) -> None:
+        """Count and log (throttled) a message that cannot be used."""
+        self.dropped_malformed += 1
+        self._logger.warning(
+            f'dropped /audio/stereo message ({self.dropped_malformed} so far): {reason}',
+            throttle_duration_sec=WARNING_THROTTLE_S)
+
+    def read(self, msg: Int16MultiArray, now_s: float) -> InputChunk | None:
+        """Return the message as a chunk arriving at ``now_s``, or None when it is dropped."""
+        try:
+            frames = msg_to_stereo(msg)
+        except AudioFormatError as exc:
+            self.drop(str(exc))
+            return None
+        if frames.shape[0] == 0:
+            self.drop('message holds 0 frames')
+            return None
+        self.chunks += 1
+        previous_anchor_s = self.clock.anchor_s
+        lost = self.loss.push(first_frame_of(msg), frames.shape[0])
+        if lost:
+            self.clock.skip(lost)
+            self._logger.warning(
+                f'{self.loss.describe(lost, self.sample_rate_hz)}: delivery is best effort '
+                f'and the queue holds {AUDIO_QOS.depth} chunks',
+                throttle_duration_sec=WARNING_THROTTLE_S)
+        new_stream = self.clock.push(now_s, frames.shape[0])
+        raw = to_float32(frames)
+        audio = raw
+        if self.resampler is not None:
+            if new_stream:
+                self.resampler.reset()
+            audio = self.resampler.process(raw)
+        return InputChunk(raw, audio, new_stream, previous_anchor_s, self.clock.anchor_s)
