@@ -6,6 +6,8 @@ Benchmark scripts that print figures (not timed tests): ``binaural-ssl benchmark
 - ``asr_table``: the paper's Table I on our own material (speech recognition).
 - ``node_latency``: latency and CPU of the ROS 2 nodes.
 - ``activity_gate``: the SSL activity gate's threshold (speech and fan-noise windows published).
+- ``ear_snr``: each ear's speech-band SNR as the head turns, in the fan, an external noise and
+  babble: what the best yaw buys at most (the physical bound of turning).
 
 Each module exposes ``main(argv: list[str] | None) -> int``.
 """

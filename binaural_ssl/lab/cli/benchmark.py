@@ -27,6 +27,8 @@ BENCHMARKS = {
     'rear': ('rear_talkers', 'talkers all around the head over DDS: the head ends on their side, '
                              'time to face them'),
     'rest': ('cpu_at_rest', 'CPU of the mock neck and the head controller at rest'),
+    'ear-snr': ('ear_snr', "each ear's speech-band SNR as the head turns, in three noise fields: "
+                           'what the best yaw buys'),
 }
 
 

@@ -166,3 +166,27 @@ def fan_noise(n_frames: int, *, sample_rate_hz: int, level_db_spl: float = 60.0,
     """
     return FanNoise(sample_rate_hz=sample_rate_hz, level_db_spl=level_db_spl, rng=rng,
                     config=config).generate(n_frames)
+
+
+def speech_shaped_noise(n_frames: int, *, reference: npt.ArrayLike, sample_rate_hz: int,
+                        rng: np.random.Generator) -> npt.NDArray[np.float32]:
+    """
+    Return ``(n_frames,)`` float32 steady noise with the long-term spectrum of ``reference``.
+
+    White noise is shaped in one FFT by the square root of the reference's Welch power
+    spectrum (random phase, so the noise is stationary and wraps around seamlessly); its RMS
+    is 0.1 (80 dB SPL), as ``render.white_noise_burst``'s. ``reference`` is mono speech
+    ``(frames,)`` at ``sample_rate_hz``, at least 1024 frames.
+    """
+    rate = validate_sample_rate(sample_rate_hz)
+    reference = np.asarray(reference, dtype=np.float64)
+    if reference.ndim != 1 or reference.size < 1024 or not np.any(reference):
+        raise ParameterError(f'reference must be mono speech of at least 1024 frames, got '
+                             f'shape {reference.shape}')
+    if int(n_frames) != n_frames or n_frames < 2:
+        raise ParameterError(f'n_frames must be a whole number >= 2, got {n_frames}')
+    freqs, psd = scipy.signal.welch(reference, fs=rate, nperseg=1024)
+    spectrum = np.fft.rfft(rng.standard_normal(int(n_frames)))
+    gain = np.sqrt(np.interp(np.fft.rfftfreq(int(n_frames), 1.0 / rate), freqs, psd))
+    shaped = np.fft.irfft(spectrum * gain, n=int(n_frames))
+    return (0.1 * shaped / np.sqrt(np.mean(shaped ** 2))).astype(np.float32)

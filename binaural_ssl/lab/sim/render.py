@@ -69,7 +69,8 @@ def render_source(mono: npt.ArrayLike, *, source_rate_hz: int, azimuth_deg: floa
                   sample_rate_hz: int = 16000, head: HeadModel | None = None,
                   room: RoomConfig | None = None, distance_m: float = 1.6,
                   speech_db_spl: float = 60.0, ego_noise_db_spl: float | None = None,
-                  rng: np.random.Generator) -> npt.NDArray[np.float32]:
+                  rng: np.random.Generator, head_yaw_deg: float = 0.0
+                  ) -> npt.NDArray[np.float32]:
     """
     Render a mono source at a head-relative azimuth as the two ear signals.
 
@@ -95,6 +96,10 @@ def render_source(mono: npt.ArrayLike, *, source_rate_hz: int, azimuth_deg: floa
         Level of the fan ego noise at the ears; None = no ego noise.
     rng : numpy.random.Generator
         Randomness (room tail, noise).
+    head_yaw_deg : float
+        Where the head faces in the room: the source stands at world azimuth
+        ``azimuth_deg + head_yaw_deg``, which places its reflections (no effect in the free
+        field).
 
     Returns
     -------
@@ -117,7 +122,8 @@ def render_source(mono: npt.ArrayLike, *, source_rate_hz: int, azimuth_deg: floa
                            sample_rate_hz=rate)
     else:
         ir = binaural_room_ir(head, azimuth_deg=azimuth_deg, distance_m=distance_m,
-                              room=room, sample_rate_hz=rate, rng=rng)
+                              room=room, sample_rate_hz=rate, rng=rng,
+                              head_yaw_deg=head_yaw_deg)
     out = scipy.signal.fftconvolve(signal[:, None], ir.astype(np.float64), axes=0)
     if ego_noise_db_spl is not None:
         out += fan_noise(out.shape[0], sample_rate_hz=rate, level_db_spl=ego_noise_db_spl,
