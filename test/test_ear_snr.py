@@ -77,9 +77,11 @@ def test_the_benchmark_prints_a_row_per_head_field_and_offset(tmp_path, capsys):
 
 
 def test_bad_options_are_one_line_errors(capsys):
-    """A yaw step that does not divide 90 deg or too many utterances: exit 1, one line."""
+    """A yaw step not dividing 90 deg, too many utterances, RT60 5 s: exit 1, one line."""
     assert ear_snr.main(['--yaw-step', '25']) == 1
     assert ear_snr.main(TINY[:-4] + ['--utterances', '999']) == 1
-    assert capsys.readouterr().err.count('error:') == 2
+    assert ear_snr.main(['--rt60', '5']) == 1
+    assert capsys.readouterr().err.count('error:') == 3
+    assert ear_snr.parse_args(['--rt60', '0'])[0].rt60_s == 0.0
     with pytest.raises(ParameterError, match='divide 90'):
         ear_snr.parse_args(['--yaw-step', '7'])

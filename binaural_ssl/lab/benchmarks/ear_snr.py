@@ -16,9 +16,10 @@ on) and heard against noise fields of one fixed level each (``--snr-db`` below t
   room.
 
 The speech and the noise are rendered apart, so each ear's SNR is measured, not estimated: per
-one-third-octave band of 200-5000 Hz, the speech's mean power over the utterance (direct sound
-and room) over the noise's, clipped to [-15, +15] dB as the SII does, weighted by the SII's
-band importance (``BAND_IMPORTANCE``) to one figure per ear. The better ear is the ear with
+one-third-octave band of 200-5000 Hz, the speech's mean power over the utterance's duration
+(direct sound and room: reverberant speech counts as speech) over the noise's, clipped to
+[-15, +15] dB as the SII does, weighted by the SII's band importance (``BAND_IMPORTANCE``) to
+one figure per ear. The better ear is the ear with
 the higher weighted SNR; the per-band better ear takes the higher ear in every band (an upper
 bound for choosing the ear per band).
 
@@ -29,10 +30,11 @@ yaw -90..+90 for each), with 95 % bootstrap intervals over utterances (the best 
 again in every resample); then the per-band gains. The simulator has one measured HRTF, the
 MIT KEMAR: the three heads are the KEMAR in the rooms of their conditions (``HEADS``); a
 folder of HRIRs or a ``.sofa`` file (``sim.head.load_head``) is a head of its own.
+``--rt60 0`` puts every head in the free field, to see how much of the gain the room takes.
 """
 
 import argparse
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import json
 import math
 from pathlib import Path
@@ -43,6 +45,7 @@ from binaural_ssl.errors import ParameterError
 from binaural_ssl.lab import stats
 from binaural_ssl.lab.benchmarks import one_line_errors
 from binaural_ssl.lab.experiments.common import CONDITIONS
+from binaural_ssl.lab.sim.room import RoomConfig
 import numpy as np
 import numpy.typing as npt
 import scipy.signal
@@ -90,9 +93,18 @@ HEADS = {
 }
 
 
-def head_spec(name: str) -> HeadSpec:
-    """Return a named head of ``HEADS``, or a measured head (folder or .sofa) in RT60 0.3 s."""
-    return HEADS.get(name) or HeadSpec(Path(name).stem, name, HEADS['kemar'].rt60_s)
+def head_spec(name: str, rt60_s: float | None = None) -> HeadSpec:
+    """
+    Return a named head of ``HEADS``, or a measured head (folder or .sofa) in RT60 0.3 s.
+
+    ``rt60_s`` replaces its room's reverberation time (0 = the free field).
+    """
+    spec = HEADS.get(name) or HeadSpec(Path(name).stem, name, HEADS['kemar'].rt60_s)
+    return spec if rt60_s is None else replace(spec, rt60_s=float(rt60_s))
+
+
+def _room(spec: HeadSpec) -> str:
+    return 'anechoic' if spec.rt60_s <= 0 else f'RT60 {spec.rt60_s:g} s'
 
 
 @dataclass(frozen=True)
@@ -106,6 +118,7 @@ class Plan:
     noise_s: float = 4.0
     snr_db: float = 0.0
     seed: int = 29
+    rt60_s: float | None = None
 
     @property
     def noise_db_spl(self) -> float:
@@ -223,13 +236,13 @@ def measure(plan: Plan, material: Material) -> dict:
     """
     from binaural_ssl.lab.sim.head import load_head
     from binaural_ssl.lab.sim.levels import SPL_REFERENCE_DB
-    from binaural_ssl.lab.sim.room import RoomConfig
 
     shape = (len(plan.talkers_deg), len(plan.yaws_deg))
     results = {}
     for name in plan.heads:
-        spec = head_spec(name)
-        head, room = load_head(spec.hrtf), RoomConfig(rt60_s=spec.rt60_s)
+        spec = head_spec(name, plan.rt60_s)
+        head = load_head(spec.hrtf)
+        room = RoomConfig(rt60_s=spec.rt60_s) if spec.rt60_s > 0 else None
         for field in FIELDS:
             results[name, field] = {
                 'band_snr': np.zeros(shape + (len(material.speech), 2, BAND_CENTRES_HZ.size)),
@@ -298,7 +311,9 @@ def summarize(results: dict, plan: Plan) -> tuple[list[dict], list[dict]]:
             np.array(yaws) - talker)))
         gain, best, samples = _gain(better[0], facing, picks)
         band = cell['band_snr'][0].max(axis=-2).mean(axis=1)    # (yaws, bands)
-        row = {'head': name, 'field': field, 'talker_deg': talker,
+        spec = head_spec(name, plan.rt60_s)
+        row = {'head': name, 'label': spec.label, 'hrtf': spec.hrtf, 'room': _room(spec),
+               'field': field, 'talker_deg': talker,
                'best_offset_deg': float(wrap_deg(talker - yaws[best])),
                'better_facing_db': float(better[0, facing].mean()),
                'better_best_db': float(better[0, best].mean()),
@@ -329,8 +344,7 @@ def _db(value: float) -> str:
 def print_report(table: list[dict], summary: list[dict]) -> None:
     """Print the offset tables, the summary lines and the per-band gains."""
     for row in summary:
-        spec = head_spec(row['head'])
-        print(f'\n## {spec.label} ({spec.hrtf} HRTF, RT60 {spec.rt60_s:g} s), '
+        print(f'\n## {row["label"]} ({row["hrtf"]} HRTF, {row["room"]}), '
               f'{_label(row["field"])}; talker at {row["talker_deg"]:g} deg (offset = talker '
               '- yaw)')
         print(' offset   yaw  noise L  noise R   SNR L  SNR R  better ear [95 %]     '
@@ -346,8 +360,9 @@ def print_report(table: list[dict], summary: list[dict]) -> None:
           'over utterances, best yaw re-picked])')
     for row in summary:
         gain, low, high = row['gain_over_facing_db']
-        line = (f'{row["head"]:<9} {row["field"]:<13} best offset {row["best_offset_deg"]:+4.0f}:'
-                f' {_db(row["better_best_db"])} vs {_db(row["better_facing_db"])} facing, '
+        line = (f'{row["label"]:<13} {row["field"]:<13} best offset '
+                f'{row["best_offset_deg"]:+4.0f}: {_db(row["better_best_db"])} vs '
+                f'{_db(row["better_facing_db"])} facing, '
                 f'{_db(gain)} [{_db(low)} {_db(high)}]')
         if row['still']:
             gain, low, high = row['gain_over_still_db']
@@ -356,9 +371,9 @@ def print_report(table: list[dict], summary: list[dict]) -> None:
             line += f'; over still at yaw 0 {_db(gain)} [{_db(low)} {_db(high)}] ({each})'
         print(line)
     print('\n## Per band: better-ear band SNR at the best offset minus facing (dB, clipped)')
-    print(f'{"":<23}' + ''.join(f'{c:>6g}' for c in BAND_CENTRES_HZ))
+    print(f'{"":<27}' + ''.join(f'{c:>6g}' for c in BAND_CENTRES_HZ))
     for row in summary:
-        print(f'{row["head"]:<9} {row["field"]:<13}'
+        print(f'{row["label"]:<13} {row["field"]:<13}'
               + ''.join(f'{g:+6.1f}' for g in row['band_gain_db']))
 
 
@@ -378,6 +393,8 @@ def parse_args(argv) -> tuple[Plan, argparse.Namespace]:
     parser.add_argument('--noise-s', type=float, default=None, help='noise measured (s)')
     parser.add_argument('--snr-db', type=float, default=0.0,
                         help='speech (60 dB SPL) over every noise field, at the head (dB)')
+    parser.add_argument('--rt60', type=float, default=None,
+                        help="every head's room RT60 (s) instead of its own; 0 = anechoic")
     parser.add_argument('--seed', type=int, default=29)
     parser.add_argument('--json', type=Path, default=None, help='write the figures here')
     args = parser.parse_args(argv)
@@ -394,17 +411,21 @@ def parse_args(argv) -> tuple[Plan, argparse.Namespace]:
         raise ParameterError(f'--snr-db must be between -30 and 30 dB, got {args.snr_db:g}')
     plan = Plan(tuple(args.heads), tuple(float(y) for y in np.arange(-90.0, 90.0 + 1e-6, step)),
                 talkers, args.utterances or (6 if args.quick else Plan.utterances), noise_s,
-                float(args.snr_db), args.seed)
+                float(args.snr_db), args.seed, args.rt60)
+    if plan.rt60_s:
+        RoomConfig(rt60_s=plan.rt60_s)          # its own range check
     return plan, args
 
 
 @one_line_errors('binaural-ssl benchmark ear-snr')
 def main(argv: list[str] | None = None) -> int:
     """Measure, print the tables and the summary, write ``--json``; return 0."""
-    from binaural_ssl.lab.sim.room import RoomConfig
+    from binaural_ssl.lab.sim.head import load_head
 
     plan, args = parse_args(argv)
     started = time.monotonic()
+    for name in plan.heads:
+        load_head(head_spec(name).hrtf)         # a head that cannot load fails first
     material = load_material(plan)
     print(f'# benchmark ear-snr: {len(material.speech)} shipped utterances '
           f'({len(set(material.voices))} voices), speech {SPEECH_DB_SPL:g} dB SPL at '
@@ -415,9 +436,10 @@ def main(argv: list[str] | None = None) -> int:
           f'{", ".join(f"{t:g}" for t in plan.talkers_deg)} deg; {plan.noise_s:g} s of noise; '
           'SII bands 200-5000 Hz, band SNR clipped to +/-15 dB', flush=True)
     size = ' x '.join(f'{v:g}' for v in RoomConfig().size_m)
-    print('# heads: ' + '; '.join(f'{name} = {head_spec(name).label}: the {head_spec(name).hrtf} '
-                                  f'HRTF in the {size} m room, RT60 {head_spec(name).rt60_s:g} s'
-                                  for name in plan.heads))
+    specs = {name: head_spec(name, plan.rt60_s) for name in plan.heads}
+    print('# heads: ' + '; '.join(f'{name} = {s.label}: the {s.hrtf} HRTF, {_room(s)}'
+                                  for name, s in specs.items())
+          + (f' (room {size} m)' if any(s.rt60_s > 0 for s in specs.values()) else ''))
     results = measure(plan, material)
     table, summary = summarize(results, plan)
     print_report(table, summary)
