@@ -18,13 +18,15 @@ class Range:
     """
     The closed interval ``[low, high]`` of one setting, its unit and what it means.
 
-    Two ``int`` bounds make the setting an integer (``integer``).
+    Two ``int`` bounds make the setting an integer (``integer``); ``allow_nan`` lets NaN
+    stand for "none" (a ROS parameter has no null).
     """
 
     low: float
     high: float
     unit: str = ''
     meaning: str = ''
+    allow_nan: bool = False
 
     @property
     def integer(self) -> bool:
@@ -46,6 +48,8 @@ class Range:
             raise ParameterError(f'{name} must be a number, got {value!r}')
         if self.integer and not isinstance(value, int):
             raise ParameterError(f'{name} must be an integer, got {value!r}')
+        if self.allow_nan and math.isnan(value):
+            return value
         if not (math.isfinite(value) and low <= value <= high):
             raise ParameterError(
                 f'{name} must be between {low:g} and {high:g}{suffix}, got {value:g}')

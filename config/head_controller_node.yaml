@@ -7,6 +7,9 @@ head_controller_node:
     listening_offset_deg: 50.0    # talker this far off the nose in listen mode (Sec. IV-A);
                                   # inside the best-offset interval of `binaural-ssl experiment
                                   # listening-angle --full` (docs/results.md)
+    listening_policy: offset      # offset | snr: the yaw of the best predicted better-ear SNR
+    noise_azimuth_deg: .nan       # snr: world azimuth of a noise source; .nan = none known
+    snr_hysteresis_db: 1.0        # snr: move only for this much more predicted SNR
     preferred_ear: auto           # auto | left | right
     yaw_min_deg: -90.0
     yaw_max_deg: 90.0

@@ -18,11 +18,21 @@ MODES = ('track', 'listen', 'hold')
 EARS = ('auto', 'left', 'right')
 """Values of ``preferred_ear``."""
 
+LISTENING_POLICIES = ('offset', 'snr')
+"""Values of ``listening_policy``: where listen mode holds the head
+(``binaural_ssl.control.listening``)."""
+
 # Field name -> its bounds (``binaural_ssl.ranges``); int bounds mark an integer.
 RANGES: dict[str, Range] = {
     'listening_offset_deg': Range(
         0.0, 90.0, 'deg',
         'angle between the nose and the talker when presenting an ear in listen mode'),
+    'noise_azimuth_deg': Range(
+        -180.0, 180.0, 'deg', 'snr policy: world azimuth of a directional noise source (NaN: '
+        'none known, the noise is diffuse or the fan inside the head)', allow_nan=True),
+    'snr_hysteresis_db': Range(
+        0.0, 20.0, 'dB', 'snr policy: a new listening yaw must predict this much more '
+        'better-ear SNR than the one held'),
     'yaw_min_deg': Range(-180.0, 180.0, 'deg', 'lowest neck yaw the controller commands'),
     'yaw_max_deg': Range(-180.0, 180.0, 'deg', 'highest neck yaw the controller commands'),
     'max_velocity_deg_s': Range(1.0, 720.0, 'deg/s', 'neck speed used to time each trajectory'),
@@ -62,7 +72,15 @@ class HeadControllerConfig:
         ``track`` (face the talker), ``listen`` (face, then present an ear), ``hold``
         (move only on goals).
     listening_offset_deg
-        Where the chosen ear hears best, degrees off the nose (Sec. IV-A: ~45 deg).
+        Where the chosen ear hears best, degrees off the nose (Sec. IV-A: ~45 deg), for the
+        ``offset`` listening policy.
+    listening_policy
+        Where listen mode holds the head: ``offset`` (the talker at ``listening_offset_deg``,
+        the paper's) or ``snr`` (the yaw that maximizes the predicted better-ear SNR,
+        ``binaural_ssl.control.listening``).
+    noise_azimuth_deg, snr_hysteresis_db
+        The ``snr`` policy's directional noise source (world azimuth; NaN: none) and how much
+        better (dB) a new yaw must predict before the head moves to it.
     preferred_ear
         ``auto`` (the ear needing the smaller turn that stays within the limits), ``left``
         or ``right``.
@@ -98,6 +116,9 @@ class HeadControllerConfig:
     # 60 deg [30-75] (the paper's DOCKS) and 75 deg [15-90] (the default chain), both heads
     # pooled; 50 lies inside both intervals (docs/results.md, "Optimal listening angle").
     listening_offset_deg: float = 50.0
+    listening_policy: str = 'offset'
+    noise_azimuth_deg: float = math.nan
+    snr_hysteresis_db: float = 1.0
     preferred_ear: str = 'auto'
     yaw_min_deg: float = -90.0
     yaw_max_deg: float = 90.0
@@ -120,6 +141,9 @@ class HeadControllerConfig:
         """Validate every field; raise ParameterError naming the value and the bound."""
         if self.mode not in MODES:
             raise ParameterError(f'mode must be one of {", ".join(MODES)}, got {self.mode!r}')
+        if self.listening_policy not in LISTENING_POLICIES:
+            raise ParameterError(f'listening_policy must be one of '
+                                 f'{", ".join(LISTENING_POLICIES)}, got {self.listening_policy!r}')
         if self.preferred_ear not in EARS:
             raise ParameterError(
                 f'preferred_ear must be one of {", ".join(EARS)}, got {self.preferred_ear!r}')

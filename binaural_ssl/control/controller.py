@@ -34,6 +34,8 @@ import math
 from binaural_ssl.angles import head_from_world_rad, world_from_head_rad, wrap_rad
 from binaural_ssl.control.config import HeadControllerConfig
 from binaural_ssl.control.front_back import Exploration, lateral_rad, Observation
+from binaural_ssl.control.listening import (best_listening_yaw, better_ear, EarGain,
+                                            ListeningChoice, load_ear_gain)
 from binaural_ssl.errors import ParameterError
 
 # Tolerance below which a new target equals the current one (rad, ~0.1 deg).
@@ -95,8 +97,13 @@ class HeadController:
 
     """
 
-    def __init__(self, config: HeadControllerConfig | None = None) -> None:
+    def __init__(self, config: HeadControllerConfig | None = None, *,
+                 ear_gain: EarGain | None = None) -> None:
         self._config = config if config is not None else HeadControllerConfig()
+        # The snr listening policy's head model (binaural_ssl.control.listening), read when
+        # that policy first needs it.
+        self._ear_gain = ear_gain
+        self.listening: ListeningChoice | None = None
         self.state = 'hold' if self._config.mode == 'hold' else 'idle'
         self.locked = False
         self.iterations = 0
@@ -127,6 +134,13 @@ class HeadController:
     def config(self) -> HeadControllerConfig:
         """Return the current configuration."""
         return self._config
+
+    @property
+    def ear_gain(self) -> EarGain:
+        """Return the head's ear gain table (the shipped KEMAR one unless given)."""
+        if self._ear_gain is None:
+            self._ear_gain = load_ear_gain()
+        return self._ear_gain
 
     # -- inputs ------------------------------------------------------------------------------
 
@@ -221,12 +235,12 @@ class HeadController:
             if self.locked and config.mode == 'track':
                 self.state = 'locked'
                 self.ear = None
+                self.listening = None
                 return self._command(config.clamp_rad(self.talker_world_rad), now_s)
             self._unlock()
             self.state = 'idle'
             return self._clamp_current(now_s)
-        ear_changed = (config.listening_offset_deg, config.preferred_ear) != \
-            (old.listening_offset_deg, old.preferred_ear)
+        ear_changed = _listening_settings(config) != _listening_settings(old)
         if self.locked and config.mode == 'listen' and ear_changed:
             return self._command(self._present_ear(), now_s)
         limits_changed = (config.yaw_min_deg, config.yaw_max_deg) != \
@@ -288,6 +302,12 @@ class HeadController:
             'mode': self._config.mode,
             'preferred_ear': self._config.preferred_ear,
             'listening_offset_deg': self._config.listening_offset_deg,
+            'listening_policy': self._config.listening_policy,
+            'noise_azimuth_deg': (None if math.isnan(self._config.noise_azimuth_deg)
+                                  else self._config.noise_azimuth_deg),
+            'predicted_snr_db': (None if self.listening is None
+                                 else round(self.listening.snr_db, 2)),
+            'predicted_gain_over_facing_db': self._gain_over_facing_db(),
             'state': self.state,
             'locked': self.locked,
             'iterations': self.iterations,
@@ -321,6 +341,7 @@ class HeadController:
         self.locked = False
         self.iterations = 0
         self.ear = None
+        self.listening = None
         self._outliers = 0
 
     def _command(self, target_rad: float, now_s: float | None) -> float:
@@ -508,9 +529,24 @@ class HeadController:
                 return target
         return None
 
+    def _noise_world_rad(self) -> float | None:
+        noise_deg = self._config.noise_azimuth_deg
+        return None if math.isnan(noise_deg) else math.radians(noise_deg)
+
+    def _gain_over_facing_db(self) -> float | None:
+        """Return the predicted better-ear SNR held minus that of facing the talker (dB)."""
+        if self.listening is None or self.talker_world_rad is None:
+            return None
+        facing = better_ear(self.ear_gain, self._config.clamp_rad(self.talker_world_rad),
+                            talker_world_rad=self.talker_world_rad,
+                            noise_world_rad=self._noise_world_rad())
+        return round(self.listening.snr_db - facing.snr_db, 2)
+
     def _present_ear(self) -> float:
-        """Choose the ear and return the yaw that puts the talker at the listening offset."""
+        """Choose the ear and return the yaw of the listening policy."""
         cfg = self._config
+        if cfg.listening_policy == 'snr':
+            return self._present_ear_for_snr()
         offset = math.radians(cfg.listening_offset_deg)
         # Left ear toward the talker: talker at +offset head-relative, so yaw = world - offset.
         candidates = {'left': self.talker_world_rad - offset,
@@ -529,7 +565,39 @@ class HeadController:
             self.ear = cfg.preferred_ear
         self.state = 'listening'
         self._ear_reference_rad = None
+        self.listening = None              # the offset policy predicts nothing
         return cfg.clamp_rad(candidates[self.ear])
+
+    def _present_ear_for_snr(self) -> float:
+        """
+        Return the yaw that maximizes the predicted better-ear SNR (``control.listening``).
+
+        Hysteresis: while listening, the yaw held is kept unless the best one predicts more
+        than ``snr_hysteresis_db`` over it, so estimates and settings that barely change the
+        prediction do not make the head hunt.
+        """
+        cfg = self._config
+        noise = self._noise_world_rad()
+        ears = ('left', 'right') if cfg.preferred_ear == 'auto' else (cfg.preferred_ear,)
+        best = best_listening_yaw(self.ear_gain, talker_world_rad=self.talker_world_rad,
+                                  noise_world_rad=noise, yaw_min_rad=cfg.yaw_min_rad,
+                                  yaw_max_rad=cfg.yaw_max_rad, ears=ears)
+        if self.state == 'listening' and self.target_rad is not None:
+            held = better_ear(self.ear_gain, cfg.clamp_rad(self.target_rad),
+                              talker_world_rad=self.talker_world_rad, noise_world_rad=noise)
+            if held.ear in ears and best.snr_db - held.snr_db <= cfg.snr_hysteresis_db:
+                best = held
+        self.listening, self.ear = best, best.ear
+        self.state = 'listening'
+        self._ear_reference_rad = None
+        return best.yaw_rad
+
+
+def _listening_settings(config: HeadControllerConfig) -> tuple:
+    """Return the settings that choose the listening yaw (NaN made comparable)."""
+    noise = None if math.isnan(config.noise_azimuth_deg) else config.noise_azimuth_deg
+    return (config.listening_offset_deg, config.preferred_ear, config.listening_policy, noise,
+            config.snr_hysteresis_db)
 
 
 def with_changes(config: HeadControllerConfig, **changes) -> HeadControllerConfig:

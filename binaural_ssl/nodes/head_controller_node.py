@@ -31,7 +31,7 @@ import math
 
 from binaural_ssl.control import (
     goal_direction_rad, HeadController, HeadControllerConfig, with_changes, YawHistory)
-from binaural_ssl.control.config import EARS, MODES, RANGES
+from binaural_ssl.control.config import EARS, LISTENING_POLICIES, MODES, RANGES
 from binaural_ssl.errors import ParameterError
 from binaural_ssl.nodes.conversions import azimuth_of_pose
 from binaural_ssl.nodes.node_main import spin_node
@@ -69,6 +69,10 @@ def _descriptor(name: str) -> ParameterDescriptor:
     """Build the descriptor of a config field from the core's RANGES table."""
     if name == 'mode':
         return descriptor(description='track | listen | hold', choices=MODES)
+    if name == 'listening_policy':
+        return descriptor(description='where listen mode holds the head: offset (the talker '
+                                      'at listening_offset_deg) | snr (the yaw of the best '
+                                      'predicted better-ear SNR)', choices=LISTENING_POLICIES)
     if name == 'preferred_ear':
         return descriptor(description='ear presented in listen mode: auto (smaller turn within '
                                       'the limits) | left | right', choices=EARS)

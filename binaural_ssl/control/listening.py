@@ -1,0 +1,133 @@
+"""
+Where to hold the head so that one ear hears the talker best (pure, no rclpy).
+
+The paper presents an ear at a fixed offset off the nose (Sec. IV-A, ~45-60 deg: the pinna's
+gain). The ``snr`` listening policy instead chooses the yaw that maximizes the *predicted
+better-ear SNR*: for an ear ``e`` at neck yaw ``psi``, with the talker at world azimuth
+``theta_t`` and a directional noise source at ``theta_n``,
+
+    SNR_e(psi) = G_e(theta_t - psi) - G_e(theta_n - psi)          (dB, up to a constant)
+
+where ``G_e(alpha)`` is the ear's speech-band gain for a source at head-relative azimuth
+``alpha`` (band-importance weighted, ``EarGain``). A noise with no direction (a diffuse field,
+the head's own fan, which turns with the head) adds the same to every yaw, so the talker's
+term alone decides: the ear's best angle. The better ear is the one with the higher SNR.
+
+``EarGain`` is a table over azimuth for the left ear (the right ear is its mirror image), made
+from a measured head by the lab (``binaural-ssl benchmark ear-snr --write-gain``) and shipped in
+``binaural_ssl/data/ear_gain``.
+"""
+
+from dataclasses import dataclass
+import json
+import math
+from pathlib import Path
+
+from binaural_ssl.angles import wrap_deg
+from binaural_ssl.errors import ModelError
+import numpy as np
+import numpy.typing as npt
+
+GAIN_DIR = Path(__file__).resolve().parents[1] / 'data' / 'ear_gain'
+DEFAULT_HEAD = 'kemar'
+SEARCH_STEP_DEG = 1.0
+"""Resolution of the yaw search."""
+
+
+@dataclass(frozen=True)
+class EarGain:
+    """
+    The left ear's speech-band gain (dB) against a source's head-relative azimuth.
+
+    ``azimuths_deg``: ascending, covering [-180, 180]; ``left_db``: the gain there. The right
+    ear hears a source at ``alpha`` as the left ear hears one at ``-alpha``.
+    """
+
+    azimuths_deg: npt.NDArray[np.float64]
+    left_db: npt.NDArray[np.float64]
+    head: str = ''
+
+    def __post_init__(self) -> None:
+        """Check the table's shape, order and span (ModelError: a broken data file)."""
+        az, gain = np.asarray(self.azimuths_deg, float), np.asarray(self.left_db, float)
+        if az.ndim != 1 or az.shape != gain.shape or az.size < 3:
+            raise ModelError(f'ear gain table needs matching 1-D azimuths and gains, got '
+                             f'{az.shape} and {gain.shape}')
+        if not (np.all(np.isfinite(az)) and np.all(np.isfinite(gain))):
+            raise ModelError('ear gain table holds NaN or infinite values')
+        if np.any(np.diff(az) <= 0) or az[0] > -180.0 or az[-1] < 180.0:
+            raise ModelError(f'ear gain azimuths must ascend over [-180, 180], got '
+                             f'{az[0]:g}..{az[-1]:g}')
+
+    def ear_db(self, ear: str, azimuth_deg: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """Return ear ``'left'`` or ``'right'``'s gain (dB) for sources at ``azimuth_deg``."""
+        azimuth = wrap_deg(np.asarray(azimuth_deg, float))
+        if ear == 'right':
+            azimuth = -azimuth
+        return np.interp(azimuth, self.azimuths_deg, self.left_db)
+
+
+def load_ear_gain(head: str = DEFAULT_HEAD) -> EarGain:
+    """Return the shipped ear gain table of ``head``; ModelError (one line) if missing."""
+    path = GAIN_DIR / f'{head}.json'
+    try:
+        data = json.loads(path.read_text())
+        return EarGain(np.asarray(data['azimuths_deg'], float),
+                       np.asarray(data['left_db'], float), head=str(data.get('head', head)))
+    except FileNotFoundError:
+        raise ModelError(f'{path}: no ear gain table for head {head!r}') from None
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ModelError(f'{path}: not an ear gain table ({exc})') from None
+
+
+@dataclass(frozen=True)
+class ListeningChoice:
+    """The yaw to hold, the ear it presents and the predicted better-ear SNR there (dB)."""
+
+    yaw_rad: float
+    ear: str
+    snr_db: float
+
+
+def predicted_snr_db(gain: EarGain, ear: str, yaw_rad: npt.ArrayLike, *, talker_world_rad: float,
+                     noise_world_rad: float | None) -> npt.NDArray[np.float64]:
+    """Return the predicted SNR (dB, up to a constant) of ``ear`` at neck yaws ``yaw_rad``."""
+    yaw_deg = np.degrees(np.asarray(yaw_rad, float))
+    snr = gain.ear_db(ear, math.degrees(talker_world_rad) - yaw_deg)
+    if noise_world_rad is not None:
+        snr = snr - gain.ear_db(ear, math.degrees(noise_world_rad) - yaw_deg)
+    return snr
+
+
+def better_ear(gain: EarGain, yaw_rad: float, *, talker_world_rad: float,
+               noise_world_rad: float | None) -> ListeningChoice:
+    """Return the better ear at one yaw and its predicted SNR."""
+    snr = {ear: float(predicted_snr_db(gain, ear, yaw_rad, talker_world_rad=talker_world_rad,
+                                       noise_world_rad=noise_world_rad))
+           for ear in ('left', 'right')}
+    ear = max(snr, key=snr.get)
+    return ListeningChoice(float(yaw_rad), ear, snr[ear])
+
+
+def best_listening_yaw(gain: EarGain, *, talker_world_rad: float, noise_world_rad: float | None,
+                       yaw_min_rad: float, yaw_max_rad: float,
+                       ears: tuple[str, ...] = ('left', 'right')) -> ListeningChoice:
+    """
+    Return the yaw within the limits that maximizes the better-ear SNR (Eq. above).
+
+    Ties go to the yaw nearest the talker (the smaller turn away from facing), then the left
+    ear, so the choice is deterministic.
+    """
+    step = math.radians(SEARCH_STEP_DEG)
+    yaws = np.arange(yaw_min_rad, yaw_max_rad + 0.5 * step, step)
+    yaws = np.clip(yaws, yaw_min_rad, yaw_max_rad)
+    best = None
+    for ear in ears:
+        snr = predicted_snr_db(gain, ear, yaws, talker_world_rad=talker_world_rad,
+                               noise_world_rad=noise_world_rad)
+        turn = np.abs(wrap_deg(np.degrees(yaws - talker_world_rad)))
+        k = int(np.lexsort((turn, -np.round(snr, 3)))[0])
+        candidate = ListeningChoice(float(yaws[k]), ear, float(snr[k]))
+        if best is None or round(candidate.snr_db, 3) > round(best.snr_db, 3):
+            best = candidate
+    return best

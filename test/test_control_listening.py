@@ -1,0 +1,124 @@
+"""The snr listening policy: predicted better-ear SNR, the yaw that maximizes it, hysteresis."""
+
+import math
+
+from binaural_ssl.control import HeadController, HeadControllerConfig, with_changes
+from binaural_ssl.control.listening import (best_listening_yaw, better_ear, EarGain,
+                                            load_ear_gain)
+from binaural_ssl.errors import ModelError, ParameterError
+import numpy as np
+import pytest
+
+AZIMUTHS = np.arange(-180.0, 181.0, 10.0)
+
+
+def cardioid(best_deg: float = 60.0, depth_db: float = 10.0) -> EarGain:
+    """Return a left ear hearing best at ``best_deg`` (left), ``depth_db`` less behind."""
+    return EarGain(AZIMUTHS, depth_db / 2 * np.cos(np.radians(AZIMUTHS - best_deg)),
+                   head='cardioid')
+
+
+def test_the_right_ear_mirrors_the_left():
+    gain = cardioid()
+    assert gain.ear_db('left', 60.0) == pytest.approx(5.0)
+    assert gain.ear_db('right', -60.0) == pytest.approx(5.0)
+    assert gain.ear_db('left', 420.0) == pytest.approx(5.0)          # wrapped
+
+
+def test_without_a_directional_noise_the_ears_best_angle_wins():
+    """Diffuse noise or the head's fan: the talker ends at the ear's best angle, in the limits."""
+    choice = best_listening_yaw(cardioid(), talker_world_rad=math.radians(20.0),
+                                noise_world_rad=None, yaw_min_rad=math.radians(-90),
+                                yaw_max_rad=math.radians(90))
+    # Left ear: talker at +60 head-relative means yaw -40; right ear: yaw +80. Both equal;
+    # the tie goes to the smaller turn away from the talker (|-40 - 20| = 60 = |80 - 20|),
+    # then the left ear.
+    assert choice.ear == 'left' and math.degrees(choice.yaw_rad) == pytest.approx(-40.0)
+    assert choice.snr_db == pytest.approx(5.0)
+
+
+def test_a_noise_source_turns_the_better_ear_away_from_it():
+    """Noise at +90 (world), talker at 0: the right ear listens; the best of every yaw."""
+    gain = cardioid(depth_db=20.0)
+    noise = math.radians(90.0)
+    choice = best_listening_yaw(gain, talker_world_rad=0.0, noise_world_rad=noise,
+                                yaw_min_rad=math.radians(-90), yaw_max_rad=math.radians(90))
+    assert choice.ear == 'right'
+    yaws = np.radians(np.arange(-90.0, 90.5, 1.0))
+    brute = max(better_ear(gain, y, talker_world_rad=0.0, noise_world_rad=noise).snr_db
+                for y in yaws)
+    assert choice.snr_db == pytest.approx(brute)
+    facing = better_ear(gain, 0.0, talker_world_rad=0.0, noise_world_rad=noise)
+    assert choice.snr_db >= facing.snr_db
+    # The right ear's gain toward the talker minus toward the noise, at that yaw.
+    yaw_deg = math.degrees(choice.yaw_rad)
+    expected = gain.ear_db('right', -yaw_deg) - gain.ear_db('right', 90.0 - yaw_deg)
+    assert choice.snr_db == pytest.approx(float(expected))
+
+
+def test_the_choice_stays_within_the_limits():
+    choice = best_listening_yaw(cardioid(), talker_world_rad=math.radians(80.0),
+                                noise_world_rad=None, yaw_min_rad=math.radians(-10),
+                                yaw_max_rad=math.radians(10))
+    assert -10.0 - 1e-9 <= math.degrees(choice.yaw_rad) <= 10.0 + 1e-9
+
+
+def test_a_broken_gain_table_is_one_model_error(tmp_path, monkeypatch):
+    with pytest.raises(ModelError, match='ascend over'):
+        EarGain(np.array([0.0, 10.0, 20.0]), np.zeros(3))
+    with pytest.raises(ModelError, match='no ear gain table'):
+        load_ear_gain('no-such-head')
+
+
+def test_the_shipped_kemar_table_has_the_pinna_gain_off_the_nose():
+    """The left ear of KEMAR hears a source on its own side louder than one on the other."""
+    gain = load_ear_gain('kemar')
+    assert float(gain.ear_db('left', 60.0)) > float(gain.ear_db('left', -60.0)) + 3.0
+
+
+def locked_listening(config: HeadControllerConfig, gain: EarGain) -> tuple[HeadController, float]:
+    """Lock a controller in listen mode on a talker straight ahead; return it and its target."""
+    controller = HeadController(config, ear_gain=gain)
+    target = controller.on_estimate(0.0, yaw_at_window_rad=0.0, stamp_s=1.0, now_s=1.0)
+    return controller, target
+
+
+def test_listen_mode_with_the_snr_policy_holds_the_best_yaw_and_reports_it():
+    gain = cardioid()
+    config = HeadControllerConfig(mode='listen', listening_policy='snr', explore_step_deg=0.0,
+                                  noise_azimuth_deg=90.0)
+    controller, target = locked_listening(config, gain)
+    best = best_listening_yaw(gain, talker_world_rad=0.0, noise_world_rad=math.radians(90),
+                              yaw_min_rad=config.yaw_min_rad, yaw_max_rad=config.yaw_max_rad)
+    assert target == pytest.approx(best.yaw_rad) and controller.ear == best.ear
+    status = controller.status()
+    assert status['listening_policy'] == 'snr' and status['noise_azimuth_deg'] == 90.0
+    assert status['predicted_snr_db'] == pytest.approx(best.snr_db, abs=0.01)
+    assert status['predicted_gain_over_facing_db'] >= 0.0
+
+
+def test_hysteresis_keeps_the_yaw_for_a_small_change_and_moves_for_a_large_one():
+    gain = cardioid()
+    config = HeadControllerConfig(mode='listen', listening_policy='snr', explore_step_deg=0.0,
+                                  noise_azimuth_deg=90.0, snr_hysteresis_db=3.0)
+    controller, target = locked_listening(config, gain)
+    controller.target_rad = target
+    small = controller.set_config(with_changes(config, noise_azimuth_deg=85.0), now_s=2.0)
+    assert small is None or small == pytest.approx(target)            # not worth moving
+    large = controller.set_config(with_changes(config, noise_azimuth_deg=-90.0), now_s=3.0)
+    assert large is not None and controller.ear == 'left'             # noise moved across
+
+
+def test_the_offset_policy_is_unchanged_by_default():
+    config = HeadControllerConfig(mode='listen', explore_step_deg=0.0)
+    assert config.listening_policy == 'offset' and math.isnan(config.noise_azimuth_deg)
+    controller, target = locked_listening(config, cardioid())
+    assert abs(math.degrees(target)) == pytest.approx(config.listening_offset_deg)
+
+
+def test_bad_policy_settings_are_one_line_errors():
+    with pytest.raises(ParameterError, match='listening_policy must be one of offset, snr'):
+        HeadControllerConfig(listening_policy='loudest')
+    with pytest.raises(ParameterError, match='noise_azimuth_deg must be between -180 and 180'):
+        HeadControllerConfig(noise_azimuth_deg=200.0)
+    HeadControllerConfig(noise_azimuth_deg=math.nan)                  # NaN: no noise source
