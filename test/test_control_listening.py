@@ -122,3 +122,40 @@ def test_bad_policy_settings_are_one_line_errors():
     with pytest.raises(ParameterError, match='noise_azimuth_deg must be between -180 and 180'):
         HeadControllerConfig(noise_azimuth_deg=200.0)
     HeadControllerConfig(noise_azimuth_deg=math.nan)                  # NaN: no noise source
+
+
+def test_a_steady_source_is_found_and_a_spread_field_is_not():
+    """Estimates that agree make a directional source; spread ones (the fan) do not."""
+    from binaural_ssl.control.listening import NoiseField
+
+    field = NoiseField(memory_s=10.0)
+    for k, deg in enumerate((88.0, 92.0, 90.0)):
+        field.add(math.radians(deg), stamp_s=float(k))
+    assert field.direction_rad() is None                              # three are too few
+    field.add(math.radians(91.0), stamp_s=3.0)
+    assert math.degrees(field.direction_rad()) == pytest.approx(90.25, abs=0.01)
+    spread = NoiseField()
+    for k, deg in enumerate((-60.0, 10.0, 70.0, -20.0, 40.0)):
+        spread.add(math.radians(deg), stamp_s=float(k))
+    assert spread.direction_rad() is None and spread.summary()[1] < 0.9
+    field.add(math.radians(-90.0), stamp_s=30.0)                     # the old ones expire
+    assert field.summary()[2] == 1
+
+
+def test_the_snr_policy_turns_away_from_a_noise_it_measured():
+    """No noise configured: noise estimates that agree (world +90) move the listening yaw."""
+    gain = cardioid(depth_db=20.0)
+    config = HeadControllerConfig(mode='listen', listening_policy='snr', explore_step_deg=0.0)
+    controller, target = locked_listening(config, gain)
+    assert controller.status()['noise_source'] == 'none'
+    moved = None
+    for k in range(4):       # the head still at `target`: head-relative = world - yaw
+        moved = controller.on_noise_estimate(math.radians(90.0) - target, yaw_at_window_rad=target,
+                                             stamp_s=2.0 + k, now_s=2.0 + k) or moved
+    status = controller.status()
+    assert status['noise_source'] == 'measured'
+    assert status['noise_azimuth_deg'] == pytest.approx(90.0, abs=0.01)
+    best = best_listening_yaw(gain, talker_world_rad=0.0, noise_world_rad=math.radians(90),
+                              yaw_min_rad=config.yaw_min_rad, yaw_max_rad=config.yaw_max_rad)
+    assert controller.target_rad == pytest.approx(best.yaw_rad) and controller.ear == best.ear
+    assert moved is not None or target == pytest.approx(best.yaw_rad)

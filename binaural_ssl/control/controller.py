@@ -35,7 +35,7 @@ from binaural_ssl.angles import head_from_world_rad, world_from_head_rad, wrap_r
 from binaural_ssl.control.config import HeadControllerConfig
 from binaural_ssl.control.front_back import Exploration, lateral_rad, Observation
 from binaural_ssl.control.listening import (best_listening_yaw, better_ear, EarGain,
-                                            ListeningChoice, load_ear_gain)
+                                            ListeningChoice, load_ear_gain, NoiseField)
 from binaural_ssl.errors import ParameterError
 
 # Tolerance below which a new target equals the current one (rad, ~0.1 deg).
@@ -104,6 +104,7 @@ class HeadController:
         # that policy first needs it.
         self._ear_gain = ear_gain
         self.listening: ListeningChoice | None = None
+        self.noise_field = NoiseField()
         self.state = 'hold' if self._config.mode == 'hold' else 'idle'
         self.locked = False
         self.iterations = 0
@@ -199,6 +200,25 @@ class HeadController:
         if self.locked:
             return self._while_locked(world_rad, yaw_at_window_rad, now_s, obs)
         return self._acquire(head_azimuth_rad, world_rad, yaw_at_window_rad, now_s, obs)
+
+    def on_noise_estimate(self, head_azimuth_rad: float, *, yaw_at_window_rad: float,
+                          stamp_s: float, now_s: float | None = None) -> float | None:
+        """
+        Take the SSL's estimate of the noise in a speech pause; return a target if it moves.
+
+        The ``snr`` policy, listening and with no ``noise_azimuth_deg`` set, re-chooses its
+        yaw from the measured source (with its hysteresis).
+        """
+        self.noise_field.add(world_from_head_rad(head_azimuth_rad, yaw_at_window_rad),
+                             stamp_s=stamp_s)
+        cfg = self._config
+        if (self.state != 'listening' or cfg.listening_policy != 'snr'
+                or not math.isnan(cfg.noise_azimuth_deg)):
+            return None
+        target = self._present_ear()
+        if self.target_rad is not None and abs(target - self.target_rad) <= SAME_TARGET_RAD:
+            return None
+        return self._command(target, now_s)
 
     def on_goal(self, world_azimuth_rad: float, *, now_s: float | None = None) -> float:
         """
@@ -303,8 +323,12 @@ class HeadController:
             'preferred_ear': self._config.preferred_ear,
             'listening_offset_deg': self._config.listening_offset_deg,
             'listening_policy': self._config.listening_policy,
-            'noise_azimuth_deg': (None if math.isnan(self._config.noise_azimuth_deg)
-                                  else self._config.noise_azimuth_deg),
+            'noise_azimuth_deg': deg(self._noise_world_rad()),
+            'noise_source': ('configured' if not math.isnan(self._config.noise_azimuth_deg)
+                             else 'measured' if self.noise_field.direction_rad() is not None
+                             else 'none'),
+            'noise_concentration': round(self.noise_field.summary()[1], 3),
+            'noise_estimates': self.noise_field.summary()[2],
             'predicted_snr_db': (None if self.listening is None
                                  else round(self.listening.snr_db, 2)),
             'predicted_gain_over_facing_db': self._gain_over_facing_db(),
@@ -530,8 +554,11 @@ class HeadController:
         return None
 
     def _noise_world_rad(self) -> float | None:
+        """Return the noise source's world azimuth: the configured one, else the measured."""
         noise_deg = self._config.noise_azimuth_deg
-        return None if math.isnan(noise_deg) else math.radians(noise_deg)
+        if not math.isnan(noise_deg):
+            return math.radians(noise_deg)
+        return self.noise_field.direction_rad()
 
     def _gain_over_facing_db(self) -> float | None:
         """Return the predicted better-ear SNR held minus that of facing the talker (dB)."""
@@ -586,7 +613,8 @@ class HeadController:
             held = better_ear(self.ear_gain, cfg.clamp_rad(self.target_rad),
                               talker_world_rad=self.talker_world_rad, noise_world_rad=noise)
             if held.ear in ears and best.snr_db - held.snr_db <= cfg.snr_hysteresis_db:
-                best = held
+                self.listening, self.ear = held, held.ear    # the talker's reference stays
+                return held.yaw_rad
         self.listening, self.ear = best, best.ear
         self.state = 'listening'
         self._ear_reference_rad = None

@@ -13,11 +13,16 @@ where ``G_e(alpha)`` is the ear's speech-band gain for a source at head-relative
 the head's own fan, which turns with the head) adds the same to every yaw, so the talker's
 term alone decides: the ear's best angle. The better ear is the one with the higher SNR.
 
+Where the noise source is comes from the user (``noise_azimuth_deg``) or from the SSL in the
+speech pauses (``NoiseField``: the world azimuths of ``/ssl/noise_azimuth``; a source is
+directional when they agree, their mean resultant length at least ``MIN_CONCENTRATION``).
+
 ``EarGain`` is a table over azimuth for the left ear (the right ear is its mirror image), made
 from a measured head by the lab (``binaural-ssl benchmark ear-snr --write-gain``) and shipped in
 ``binaural_ssl/data/ear_gain``.
 """
 
+from collections import deque
 from dataclasses import dataclass
 import json
 import math
@@ -32,6 +37,13 @@ GAIN_DIR = Path(__file__).resolve().parents[1] / 'data' / 'ear_gain'
 DEFAULT_HEAD = 'kemar'
 SEARCH_STEP_DEG = 1.0
 """Resolution of the yaw search."""
+NOISE_MEMORY_S = 10.0
+MIN_NOISE_ESTIMATES = 4
+MIN_CONCENTRATION = 0.9
+"""``NoiseField``: estimates of the last NOISE_MEMORY_S count; at least MIN_NOISE_ESTIMATES
+whose mean resultant length (1 = all alike, 0 = spread evenly) reaches MIN_CONCENTRATION make a
+directional source. A steady source 15 deg wide has about 0.99; the fan inside the head, heard
+alike at both ears, spreads its estimates and stays below."""
 
 
 @dataclass(frozen=True)
@@ -131,3 +143,33 @@ def best_listening_yaw(gain: EarGain, *, talker_world_rad: float, noise_world_ra
         if best is None or round(candidate.snr_db, 3) > round(best.snr_db, 3):
             best = candidate
     return best
+
+
+class NoiseField:
+    """The direction of a steady noise source from the SSL's estimates in speech pauses."""
+
+    def __init__(self, *, memory_s: float = NOISE_MEMORY_S):
+        self.memory_s = memory_s
+        self._estimates: deque[tuple[float, float]] = deque()   # (stamp_s, world rad)
+
+    def add(self, world_rad: float, *, stamp_s: float) -> None:
+        """Remember one estimate (world azimuth) of the noise at ``stamp_s``."""
+        self._estimates.append((stamp_s, world_rad))
+        while self._estimates and self._estimates[0][0] < stamp_s - self.memory_s:
+            self._estimates.popleft()
+
+    def summary(self) -> tuple[float | None, float, int]:
+        """Return ``(world azimuth rad or None, concentration 0..1, estimates)``."""
+        n = len(self._estimates)
+        if n == 0:
+            return None, 0.0, 0
+        angles = np.array([a for _, a in self._estimates])
+        c, s = float(np.cos(angles).mean()), float(np.sin(angles).mean())
+        return math.atan2(s, c), math.hypot(c, s), n
+
+    def direction_rad(self) -> float | None:
+        """Return the source's world azimuth when the estimates make one directional source."""
+        azimuth, concentration, n = self.summary()
+        if n < MIN_NOISE_ESTIMATES or concentration < MIN_CONCENTRATION:
+            return None
+        return azimuth
