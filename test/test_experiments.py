@@ -282,3 +282,46 @@ def test_ssl_errors_count_only_the_windows_the_controller_can_act_on():
     facing, localization = ear_policy.ssl_errors(timeline, utterance, targets=[0.0])
     assert facing == pytest.approx([60.0, 0.0])
     assert localization == pytest.approx([2.0, 1.0])
+
+
+def test_ear_policy_listen_snr_reaches_the_head_controller(tmp_path, monkeypatch):
+    """``listen-snr``: listen mode, the louder ear, ``listening_policy: snr`` on the launch."""
+    import io
+
+    from binaural_ssl.lab.demo import run as demo_run
+    from binaural_ssl.lab.demo.timeline import Timeline
+    from binaural_ssl.lab.experiments.common import condition_in_room
+
+    seen = []
+
+    def collect(options, **_):
+        seen.append(options)
+        return demo_run.DemoResult(timeline=Timeline(), summaries=[], cpu={}, failure=None)
+
+    monkeypatch.setattr(demo_run, 'collect_demo', collect)
+    for name in ('listen', 'listen-snr'):
+        ear_policy.run_policy(name, out_dir=tmp_path, order=[6], sentences=['go'],
+                              per_position=1, condition=condition_in_room('hard', 0.25),
+                              listening_offset_deg=50.0, seed=0, log=io.StringIO())
+    assert [(o.mode, o.channel, o.listening_policy) for o in seen] == [
+        ('listen', 'louder', 'offset'), ('listen', 'louder', 'snr')]
+    launcher = demo_run.build_launcher(seen[1], env={}, log=io.StringIO())
+    head = next(p for p in launcher.processes if p.name == 'head_controller_node')
+    assert 'mode:=listen' in head.cmd and 'listening_policy:=snr' in head.cmd
+    with pytest.raises(ParameterError, match='listening policy must be one of offset, snr'):
+        demo_run.DemoOptions(listening_policy='loud')
+
+
+def test_ear_policy_snr_targets_come_from_the_controller_status():
+    """The snr target is where the controller holds the talker; before it, the table's best."""
+    from binaural_ssl.lab.demo.timeline import Timeline
+
+    timeline = Timeline()
+    timeline.status = [(1.0, {'state': 'acquiring', 'target_deg': 10.0,
+                              'talker_world_deg': 30.0}),
+                       (2.0, {'state': 'listening', 'target_deg': -25.0,
+                              'talker_world_deg': 30.0})]
+    best = ear_policy._table_best_deg()
+    assert 30.0 <= best <= 90.0
+    assert ear_policy.status_targets(timeline, 1.5) == [0.0, best, -best]
+    assert ear_policy.status_targets(timeline, 2.5) == pytest.approx([0.0, 55.0])

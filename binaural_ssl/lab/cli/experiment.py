@@ -17,7 +17,8 @@ HELP = {
     'dynamic-ssl': 'Sec. IV-B, Figs. 10/11: closed-loop SSL with the simulated neck; error by '
                    'iteration and iterations to converge',
     'ear-policy': 'the real nodes over DDS, talker at 13 positions: head still (mix or louder '
-                  'ear), track or listen; sentences right, false accepts, time to sentence',
+                  'ear), track, listen (offset or snr); sentences right, false accepts, time to '
+                  'sentence',
 }
 
 

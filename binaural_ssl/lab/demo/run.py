@@ -23,7 +23,7 @@ import sys
 import threading
 import time
 
-from binaural_ssl.control.config import MODES
+from binaural_ssl.control.config import LISTENING_POLICIES, MODES
 from binaural_ssl.errors import AuditionError, ParameterError
 from binaural_ssl.lab.demo.timeline import (format_summary, plot_timeline, status_line, summarize,
                                             Timeline)
@@ -53,6 +53,7 @@ class DemoOptions:
     domain_id: int | None = None
     startup_timeout_s: float = 60.0
     listening_offset_deg: float = 50.0
+    listening_policy: str = 'offset'  # listen mode: the offset or the predicted-SNR yaw
     model_path: str = ''
     rt60_s: float | None = None       # None: the virtual room's configured reverberation
     controller_params: tuple = ()     # extra (name, value) parameters of the head controller
@@ -64,6 +65,9 @@ class DemoOptions:
         """Validate the choices."""
         if self.mode not in MODES:
             raise ParameterError(f'mode must be one of {", ".join(MODES)}, got {self.mode!r}')
+        if self.listening_policy not in LISTENING_POLICIES:
+            raise ParameterError(f'listening policy must be one of '
+                                 f'{", ".join(LISTENING_POLICIES)}, got {self.listening_policy!r}')
         if self.channel not in POLICIES:
             raise ParameterError(f'channel must be one of {", ".join(POLICIES)}, '
                                  f'got {self.channel!r}')
@@ -118,7 +122,7 @@ def build_launcher(options: DemoOptions, *, env: dict, log):
                                                          'min_confidence': 0.6})
     launcher.add_node('head_controller_node', required=True, params={
         'mode': options.mode, 'listening_offset_deg': options.listening_offset_deg,
-        **dict(options.controller_params)})
+        'listening_policy': options.listening_policy, **dict(options.controller_params)})
     # A deep queue: on a busy machine decoding lags, and the demo wants every sentence.
     launcher.add_node('asr_bridge_node', required=True,
                       params={'queue_size': 30, 'engine': options.engine,

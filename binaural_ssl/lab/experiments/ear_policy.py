@@ -10,7 +10,10 @@ played once per policy (``POLICIES``):
 - ``still-mix``: the head held still (hold mode), both ears averaged (the paper's LRCh);
 - ``still-louder``: the head held still, the louder ear;
 - ``track``: the head turns to face the talker, the louder ear;
-- ``listen``: the head presents an ear at ``listening_offset_deg``, the louder ear.
+- ``listen``: the head presents an ear at ``listening_offset_deg``, the louder ear;
+- ``listen-snr``: listen mode with ``listening_policy: snr``, the head holds the yaw of the best
+  predicted better-ear SNR (its ear gain table; the room's only noise is the head's fan, so the
+  table's best angle), the louder ear.
 
 Per policy: the sentences right, wrong (false accepts) and rejected, each with a 95 % bootstrap
 interval over utterances, and the paired difference of the right ones with ``still-mix``; the
@@ -22,6 +25,7 @@ experiment's ``summary.json`` exists.
 """
 
 import argparse
+import functools
 import json
 import math
 from pathlib import Path
@@ -34,12 +38,13 @@ from binaural_ssl.lab.stats import estimate_interval
 import numpy as np
 
 POLICIES = {
-    'still-mix': ('hold', 'mix'),
-    'still-louder': ('hold', 'louder'),
-    'track': ('track', 'louder'),
-    'listen': ('listen', 'louder'),
+    'still-mix': ('hold', 'mix', 'offset'),
+    'still-louder': ('hold', 'louder', 'offset'),
+    'track': ('track', 'louder', 'offset'),
+    'listen': ('listen', 'louder', 'offset'),
+    'listen-snr': ('listen', 'louder', 'snr'),
 }
-"""Policy -> (head controller mode, ASR bridge channel)."""
+"""Policy -> (head controller mode, ASR bridge channel, head controller listening policy)."""
 POSITIONS = 13
 """The paper's loudspeakers, -90..+90 deg in 15-degree steps (the virtual room's default)."""
 FACING_DEG = 7.5
@@ -70,13 +75,14 @@ def run_policy(name: str, *, out_dir: Path, order: list[int], sentences: list[st
     from binaural_ssl.lab.demo.run import collect_demo, DemoOptions
     from binaural_ssl.lab.sim import tts
 
-    mode, channel = POLICIES[name]
+    mode, channel, listening_policy = POLICIES[name]
     room = (('speech_db_spl', condition.speech_db_spl),
             ('ego_noise_db_spl', condition.ego_noise_db_spl or 0.0),
             ('sentences', list(sentences)), ('voices', list(tts.EVAL_VOICES)))
     options = DemoOptions(out_dir=str(out_dir / name), mode=mode, channel=channel,
                           speaker_sequence=tuple(order), utterances_per_speaker=per_position,
                           seed=seed, listening_offset_deg=listening_offset_deg,
+                          listening_policy=listening_policy,
                           rt60_s=condition.rt60_s, room_params=room, startup_timeout_s=120.0,
                           domain_id=domain_id)
     result = collect_demo(options, stream=log, show_status=False)
@@ -101,8 +107,13 @@ def saved_run(folder: Path) -> tuple[list, object]:
 def policy_rows(name: str, summaries: list, timeline, *, per_position: int,
                 listening_offset_deg: float) -> list[dict]:
     """Return one policy's per-utterance rows from its run's summaries and timeline."""
-    mode = POLICIES[name][0]
-    targets = [0.0] if mode == 'track' else [0.0, listening_offset_deg, -listening_offset_deg]
+    mode, _, listening_policy = POLICIES[name]
+    if mode == 'track':
+        targets = [0.0]
+    elif listening_policy == 'snr':
+        targets = None                # the controller's own, from its status
+    else:
+        targets = [0.0, listening_offset_deg, -listening_offset_deg]
     rows = []
     for index, s in enumerate(summaries):
         accepted = s.recognized is not None
@@ -125,15 +136,17 @@ def policy_rows(name: str, summaries: list, timeline, *, per_position: int,
     return rows
 
 
-def ssl_errors(timeline, summary, *, targets: list[float]) -> tuple[list[float], list[float]]:
+def ssl_errors(timeline, summary, *,
+               targets: list[float] | None) -> tuple[list[float], list[float]]:
     """
     Return, per SSL iteration of one utterance, the facing and the localization error (deg).
 
     An iteration is an estimate the controller can act on: its window did not see the neck
     turn by more than the controller's ``max_sweep_deg`` (as the in-process experiment
     counts). Facing: how far the talker is from the nearest target (the nose; in listen mode
-    also the listening offset on either ear) at the estimate's time. Localization:
-    |estimate - truth|, head-relative, the truth at the window's mean yaw.
+    also the listening offset on either ear) at the estimate's time; ``targets`` None: the
+    nose and the listening target the controller last reported (``status_targets``).
+    Localization: |estimate - truth|, head-relative, the truth at the window's mean yaw.
     """
     from binaural_ssl.control.config import HeadControllerConfig
 
@@ -150,10 +163,39 @@ def ssl_errors(timeline, summary, *, targets: list[float]) -> tuple[list[float],
         if max(window) - min(window) > limits.max_sweep_deg:
             continue
         relative = float(wrap_deg(talker - yaw))
-        facing.append(min(abs(float(wrap_deg(relative - t))) for t in targets))
+        aims = status_targets(timeline, stamp) if targets is None else targets
+        facing.append(min(abs(float(wrap_deg(relative - t))) for t in aims))
         truth = float(wrap_deg(talker - float(np.mean(window))))
         localization.append(abs(float(wrap_deg(head_deg - truth))))
     return facing, localization
+
+
+def status_targets(timeline, stamp: float) -> list[float]:
+    """
+    Return the head-relative targets of the talker at ``stamp`` for the snr listening policy.
+
+    The nose (listen mode faces the talker before it presents an ear), and where the
+    controller last held the talker: its latest ``/head_controller/status`` up to ``stamp``
+    with a listening target, ``talker_world_deg - target_deg``. Before any such status (or in
+    a timeline without statuses): the best angle of the head's ear gain table, either ear.
+    """
+    for t, status in reversed(timeline.status):
+        if t > stamp or status.get('state') != 'listening':
+            continue
+        target, talker = status.get('target_deg'), status.get('talker_world_deg')
+        if target is not None and talker is not None:
+            return [0.0, float(wrap_deg(float(talker) - float(target)))]
+    best = _table_best_deg()
+    return [0.0, best, -best]
+
+
+@functools.lru_cache(maxsize=1)
+def _table_best_deg() -> float:
+    """Return the head-relative azimuth at which the left ear's table gain peaks (deg)."""
+    from binaural_ssl.control.listening import load_ear_gain
+
+    gain = load_ear_gain()
+    return float(gain.azimuths_deg[int(np.argmax(gain.left_db))])
 
 
 def _flags(rows: list[dict], key: str) -> np.ndarray:
@@ -335,7 +377,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--per-position', type=int, default=None,
                         help='sentences spoken from each position before the talker moves')
     parser.add_argument('--policies', nargs='+', choices=list(POLICIES), default=None,
-                        help='policies to run (default: all four)')
+                        help='policies to run (default: all)')
     parser.add_argument('--condition', choices=list(CONDITIONS), default='icub',
                         help='head and noise (default icub: fan 60 dB SPL, speech 80 dB SPL)')
     parser.add_argument('--rt60', type=float, default=0.25,
