@@ -65,11 +65,6 @@ def to_int16(audio: npt.NDArray[np.floating]) -> npt.NDArray[np.int16]:
     return np.clip(np.round(np.asarray(audio) * 32768.0), -32768, 32767).astype(np.int16)
 
 
-def clipped_fraction(audio: npt.NDArray[np.float32], *, level: float = 0.999) -> float:
-    """Fraction of samples at or beyond full scale (a clipped recording)."""
-    return float(np.mean(np.abs(audio) >= level)) if audio.size else 0.0
-
-
 def resample(audio: npt.NDArray, *, from_rate_hz: int, to_rate_hz: int) -> npt.NDArray[np.float32]:
     """Polyphase resampling along axis 0 (anti-aliased), float32 out."""
     if from_rate_hz == to_rate_hz:

@@ -1,7 +1,7 @@
 """Tests of the MSO: Jeffress coincidence detection of interaural delays."""
 
 from binaural_ssl.localization.features import FeatureSpec, window_features
-from binaural_ssl.localization.mso import delay_of_neuron_s, max_itd_s, n_delay_neurons
+from binaural_ssl.localization.mso import max_itd_s, n_delay_neurons
 import numpy as np
 import pytest
 
@@ -12,8 +12,6 @@ def test_number_of_delay_neurons_follows_head_and_rate():
     assert n_delay_neurons(0.18, sample_rate_hz=16000) == 23
     assert n_delay_neurons(0.18, sample_rate_hz=48000) == 67
     assert n_delay_neurons(0.30, sample_rate_hz=16000) > 23
-    delays = delay_of_neuron_s(23, sample_rate_hz=16000)
-    assert delays[11] == 0.0 and delays[12] == pytest.approx(1 / 16000)
 
 
 def _delayed_noise(rng, delay: int, n: int = 8000):

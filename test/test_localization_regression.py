@@ -5,7 +5,7 @@ import json
 
 from binaural_ssl.errors import ModelError, ParameterError
 from binaural_ssl.lab.benchmarks.ssl_benchmark import score_rows
-from binaural_ssl.localization import load_model, Localizer, LocalizerConfig
+from binaural_ssl.localization import load_model, localize_array, Localizer, LocalizerConfig
 from binaural_ssl.localization.features import FeatureSpec
 from binaural_ssl.localization.mlp import (
     regression_features, RegressionWeights, Regressor, train_regressor)
@@ -120,9 +120,10 @@ def test_head_round_trips_and_files_without_one_still_load(tmp_path):
     assert 'regression' not in json.loads(old_json.read_text())
     old = load_model(old_json)
     assert old.regression is None
-    audio = np.random.default_rng(0).standard_normal((16000, 2)).astype(np.float32) * 0.1
-    estimate, = Localizer(old).classify_windows([audio])
-    assert estimate.active and np.isfinite(estimate.azimuth_deg)
+    audio = np.random.default_rng(0).standard_normal((32000, 2)).astype(np.float32) * 0.1
+    audio[:16000] *= 1e-3           # a quiet second, then a source: the gate opens
+    estimates = localize_array(audio, sample_rate_hz=16000, model=old)
+    assert any(e.active and np.isfinite(e.azimuth_deg) for e in estimates)
     bad = replace(with_head, regression=replace(with_head.regression,
                                                 w1=np.zeros((4, 7), np.float32)))
     bad_json, _ = bad.save(tmp_path / 'bad.json')

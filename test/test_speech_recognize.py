@@ -11,7 +11,7 @@ from binaural_ssl.lab.sim.tts import load_utterance, shipped_utterances
 from binaural_ssl.speech.engines import make_engine
 from binaural_ssl.speech.engines.pocketsphinx import (PocketSphinxConfig, PocketSphinxEngine,
                                                       sentences_jsgf, unigram_arpa)
-from binaural_ssl.speech.pipeline import recognize_file, SpeechConfig, SpeechPipeline
+from binaural_ssl.speech.pipeline import iter_recognize_file, SpeechConfig, SpeechPipeline
 import numpy as np
 import pytest
 
@@ -186,7 +186,7 @@ def test_recognize_file_errors(tmp_path):
     silent = tmp_path / 'silent.wav'
     write_wav(silent, np.zeros((SR, 2)), SR)
     with pytest.raises(AudioFormatError, match='only silence'):
-        recognize_file(silent, domain=['turn left'])
+        list(iter_recognize_file(silent, domain=['turn left']))
     with pytest.raises(ParameterError, match='channel policy must be one of'):
         SpeechConfig(channel='nose')
 

@@ -7,7 +7,6 @@ Every set takes ``--param NODE:NAME:=VALUE`` (one parameter of one node, YAML va
 """
 
 import argparse
-import os
 from pathlib import Path
 import sys
 
@@ -110,11 +109,3 @@ def main_guard(build) -> int:
     except AuditionError as exc:
         print(f'{Path(sys.argv[0]).name}: error: {exc}', file=sys.stderr)
         return 1
-
-
-def existing_bag(path: str) -> str:
-    """Return ``path`` if it is a bag directory or storage file, else raise."""
-    from binaural_ssl.bag import open_bag
-    with open_bag(path):
-        pass
-    return os.fspath(path)

@@ -12,7 +12,7 @@ within half a bin spacing, else by interpolating the posterior around its peak. 
 those carry no azimuth.
 """
 
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 import math
 from pathlib import Path
@@ -23,7 +23,7 @@ from binaural_ssl.audio import (BLOCK_FRAMES, is_clipped, SAMPLE_RATE, stereo_bl
                                 validate_stereo)
 from binaural_ssl.audio_stream import StreamingResampler
 from binaural_ssl.errors import ModelError
-from binaural_ssl.localization.features import spike_features, window_features
+from binaural_ssl.localization.features import spike_features
 from binaural_ssl.localization.gate import ActivityGate
 from binaural_ssl.localization.ic import channel_softmax, ic_posterior, ic_response
 from binaural_ssl.localization.mlp import MLPClassifier, regression_features, Regressor
@@ -312,13 +312,11 @@ class Localizer:
         self.reset()
         return out
 
-    def _classify(self, s_mso: npt.NDArray[np.float64], s_lso: npt.NDArray[np.float64],
-                  use_mlp: bool) -> tuple[npt.NDArray[np.float64], npt.NDArray | None]:
+    def _classify(self, s_mso: npt.NDArray[np.float64], s_lso: npt.NDArray[np.float64]
+                  ) -> tuple[npt.NDArray[np.float64], npt.NDArray | None]:
         """Return the posterior over the bins and the Eq. (9) inputs (None without MLP)."""
         s_ic = ic_response(s_mso, s_lso, self.model.ic)                        # Eq. (1)
-        if use_mlp:
-            if self._mlp is None:
-                self._mlp = MLPClassifier(self.model.mlp, device=self.config.device)
+        if self._mlp is not None:
             inputs = channel_softmax(s_ic, gain=self.model.softmax_gain)        # Eq. (9)
             return self._mlp.posterior(inputs[None])[0], inputs                 # Eq. (10)
         return ic_posterior(s_ic, gain=self.model.ic_gain), None
@@ -349,35 +347,25 @@ class Localizer:
 
     def _estimate_stream(self, start: int, power: npt.NDArray[np.float64]) -> Estimate:
         """Estimate the window ``start..start+win`` of the stream (gated, tracked)."""
-        def features():
-            return spike_features(self._spikes[0].window(start, start + self._win),
-                                  self._spikes[1].window(start, start + self._win),
-                                  n_samples=self._win, spec=self.model.spec,
-                                  centres_hz=self._filterbank.centres_hz)
-        return self._estimate(features, power, end_sample=start + self._win, gated=True)
-
-    def _estimate(self, features, power: npt.NDArray[np.float64], *, end_sample: int,
-                  gated: bool, use_mlp: bool | None = None) -> Estimate:
         started = time.perf_counter()
-        if gated:
-            active, excess_db = self._gate.decide(power, end_sample=end_sample)
-        else:
-            loud = 10.0 * math.log10(float(np.max(power)) + 1e-20)
-            active, excess_db = loud >= self.config.silence_db, float('nan')
+        end_sample = start + self._win
+        active, excess_db = self._gate.decide(power, end_sample=end_sample)
         n_bins = self.bin_centres_deg.size
         if not active:
-            if self.config.tracking and gated:
+            if self.config.tracking:
                 self._tracker.predict()
             return Estimate(t_end_s=end_sample / self.sample_rate_hz, azimuth_deg=float('nan'),
                             confidence=0.0, variance_deg2=float('inf'),
                             posterior=np.full(n_bins, 1.0 / n_bins), active=False,
                             front_back_ambiguous=False,
                             compute_s=time.perf_counter() - started, excess_db=excess_db)
-        s_mso, s_lso = features()
-        window_posterior, inputs = self._classify(
-            s_mso, s_lso, self.config.use_mlp if use_mlp is None else use_mlp)
+        s_mso, s_lso = spike_features(self._spikes[0].window(start, end_sample),
+                                      self._spikes[1].window(start, end_sample),
+                                      n_samples=self._win, spec=self.model.spec,
+                                      centres_hz=self._filterbank.centres_hz)
+        window_posterior, inputs = self._classify(s_mso, s_lso)
         posterior = window_posterior
-        if self.config.tracking and gated:
+        if self.config.tracking:
             posterior = self._tracker.update(window_posterior).copy()
         azimuth, confidence, variance = summarize_posterior(
             posterior, centres_deg=self.bin_centres_deg, full_circle=self.full_circle)
@@ -398,30 +386,6 @@ class Localizer:
         near_mirror = np.abs(wrap_deg(self.bin_centres_deg - mirror)) <= self._spacing
         return bool(posterior[near_mirror].sum()
                     >= self.config.ambiguity_ratio * posterior[near].sum())
-
-    def classify_windows(self, windows: Sequence[npt.NDArray], *,
-                         use_mlp: bool | None = None) -> list[Estimate]:
-        """
-        Classify independent clips, each as one window filtered from rest (no gate, no tracking).
-
-        This is the batch interface for benchmarks: each clip (shape (n, 2) at the model's
-        rate) gives one ``Estimate`` whose ``compute_s`` includes the filtering.
-        ``use_mlp`` overrides the configuration (False: IC posterior only).
-        """
-        out = []
-        for clip in windows:
-            audio = validate_stereo(clip, name='window')
-            started = time.perf_counter()
-            bank = self.model.spec.make_filterbank()
-            bands = bank.process(audio)
-            power = np.mean(np.square(bands, dtype=np.float64), axis=(0, 2))
-            est = self._estimate(
-                lambda: window_features(bands, spec=self.model.spec,
-                                        centres_hz=bank.centres_hz),
-                power, end_sample=audio.shape[0], gated=False, use_mlp=use_mlp)
-            est.compute_s = time.perf_counter() - started
-            out.append(est)
-        return out
 
 
 def localize_array(audio: npt.NDArray, *, sample_rate_hz: int, model: SSLModel | None = None,

@@ -37,12 +37,6 @@ def n_delay_neurons(interaural_distance_m: float, *, sample_rate_hz: float) -> i
     return 2 * int(math.ceil(max_itd_s(interaural_distance_m) * sample_rate_hz)) + 1
 
 
-def delay_of_neuron_s(n_neurons: int, *, sample_rate_hz: float) -> npt.NDArray[np.float64]:
-    """Return the preferred ITD (s, right minus left) of each MSO neuron, shape (J,)."""
-    half = (n_neurons - 1) // 2
-    return (np.arange(n_neurons) - half) / float(sample_rate_hz)
-
-
 def mso_counts(pairs: SpikePairs, *, centres_hz: npt.NDArray[np.float64], n_neurons: int,
                sample_rate_hz: float, weights: npt.NDArray[np.float64] | None = None
                ) -> npt.NDArray[np.float64]:

@@ -43,7 +43,6 @@ from std_msgs.msg import String
 
 EXIT_ERROR = 1
 EXIT_USAGE = 2
-REFRESH_S = 0.2
 
 
 class ControllerUnavailable(AuditionError):

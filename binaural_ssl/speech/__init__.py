@@ -30,7 +30,7 @@ _MODULE_OF = {
     'PocketSphinxConfig': 'engines.pocketsphinx', 'PocketSphinxEngine': 'engines.pocketsphinx',
     'RecognizerEngine': 'engines',
     'Decision': 'pipeline', 'SpeechConfig': 'pipeline',
-    'RecognitionResult': 'pipeline', 'recognize_audio': 'pipeline', 'recognize_file': 'pipeline',
+    'RecognitionResult': 'pipeline', 'iter_recognize_file': 'pipeline',
     'SpeechPipeline': 'pipeline',
 }
 

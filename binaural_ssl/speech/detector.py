@@ -203,7 +203,6 @@ class UtteranceDetector:
         self._start_frame = 0
         self._last_active = 0
         self._utterance_floor = np.zeros(2)
-        self.last_score_db = 0.0
 
     @property
     def noise_floor(self) -> np.ndarray:
@@ -211,11 +210,6 @@ class UtteranceDetector:
         if self._floor_db is None:
             return np.zeros(2)
         return 10.0 ** (self._floor_db / 10.0)
-
-    @property
-    def in_speech(self) -> bool:
-        """Return True while an utterance is open."""
-        return self._in_speech
 
     def push(self, chunk: npt.NDArray) -> list[Utterance]:
         """Feed ``(n, 2)`` audio (float or int16); return the utterances completed by it."""
@@ -281,7 +275,6 @@ class UtteranceDetector:
         score = float(np.mean(np.partition(snr, snr.size - self._score_bands)
                               [snr.size - self._score_bands:]))
         loud_enough = float(np.max(level_db)) > self.config.min_level_dbfs
-        self.last_score_db = score
         active = loud_enough and score > self.config.on_db and index >= _WARMUP_FRAMES
         pause = (not loud_enough) or score < self.config.off_db
         # The floor follows the noise outside speech and (20x slower) inside it.

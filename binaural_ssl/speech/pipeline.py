@@ -1,8 +1,8 @@
 """
 The speech chain: utterance audio -> ear selection -> recognizer N-best -> DOCKS sentence.
 
-``SpeechPipeline`` recognizes one detected utterance; ``recognize_file`` runs the utterance
-detector over a stereo file and recognizes every utterance it finds.
+``SpeechPipeline`` recognizes one detected utterance; ``iter_recognize_file`` runs the
+utterance detector over a stereo file and recognizes every utterance it finds.
 
 The domain-independent recognizer (``engine``) is Whisper tiny.en by default, or pocketsphinx
 with its general language model. Two decision modes (``SpeechConfig.grammar_hypothesis``; each
@@ -647,19 +647,6 @@ def utterance_azimuth(audio: npt.NDArray, *, sample_rate_hz: int,
     return float(np.median(azimuths)) if azimuths else None
 
 
-def recognize_audio(audio: npt.NDArray, *, sample_rate_hz: int, pipeline: SpeechPipeline,
-                    detector_config: DetectorConfig | None = None,
-                    azimuth_deg: float | None = None,
-                    ssl_model_path: str | Path | None = None) -> list[RecognitionResult]:
-    """Detect the utterances of a whole ``(n, 2)`` signal; recognize each (recognize_stream)."""
-    audio = validate_stereo(audio)
-    if float(np.max(np.abs(audio))) < SILENCE_PEAK:
-        raise AudioFormatError('the audio holds only silence (peak below -90 dBFS)')
-    return list(recognize_stream([audio], sample_rate_hz=sample_rate_hz, pipeline=pipeline,
-                                 detector_config=detector_config, azimuth_deg=azimuth_deg,
-                                 ssl_model_path=ssl_model_path))
-
-
 def recognize_stream(blocks: Iterable[npt.NDArray[np.float32]], *, sample_rate_hz: int,
                      pipeline: SpeechPipeline, detector_config: DetectorConfig | None = None,
                      azimuth_deg: float | None = None,
@@ -694,11 +681,6 @@ def recognize_stream(blocks: Iterable[npt.NDArray[np.float32]], *, sample_rate_h
                                      azimuth_deg=channel_azimuth(pipeline.config.channel,
                                                                  azimuth),
                                      noise_floor=u.noise_floor)
-
-
-def recognize_file(path: str | Path, **options) -> list[RecognitionResult]:
-    """Recognize every utterance of a 2-channel audio file (``iter_recognize_file``)."""
-    return list(iter_recognize_file(path, **options))
 
 
 def iter_recognize_file(path: str | Path, *, domain: list[str] | None = None,

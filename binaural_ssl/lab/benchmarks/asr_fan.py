@@ -120,15 +120,14 @@ def _init_worker(policies: tuple[str, ...]) -> None:
 
 def _run_job(job: tuple) -> list[dict]:
     """Render one item in one condition and recognize it with every policy."""
-    from binaural_ssl.speech.detector import UtteranceDetector
+    from binaural_ssl.speech.detector import detect_utterances
 
     (text, voice, in_domain, mono16), (snr_db, rt60_s), seed = job
     rng = np.random.default_rng(seed)
     azimuth = float(rng.uniform(*AZIMUTH_RANGE_DEG)) * (1 if rng.random() < 0.5 else -1)
     binaural = render_at_snr(mono16, azimuth_deg=azimuth, rt60_s=rt60_s, snr_db=snr_db,
                              rng=rng)
-    detector = UtteranceDetector(sample_rate_hz=RATE_HZ)
-    utterances = detector.push(binaural) + detector.flush()
+    utterances = detect_utterances(binaural, sample_rate_hz=RATE_HZ)
     rows = []
     for policy, pipeline in _STATE['pipelines'].items():
         row = {'text': text, 'voice': voice, 'in_domain': in_domain, 'snr_db': snr_db,

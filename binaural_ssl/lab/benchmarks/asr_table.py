@@ -164,7 +164,7 @@ def _run_item(item: tuple) -> dict:
     from binaural_ssl.audio import resample
     from binaural_ssl.lab.sim.render import render_source
     from binaural_ssl.speech.channels import select_channel
-    from binaural_ssl.speech.detector import UtteranceDetector
+    from binaural_ssl.speech.detector import detect_utterances
     from binaural_ssl.speech.pipeline import finite_or_flag
 
     text, voice, in_domain, mono, rate, seed, options = item
@@ -189,8 +189,7 @@ def _run_item(item: tuple) -> dict:
                                      ego_noise_db_spl=options['noise_db'], rng=rng)
             audio_s = binaural.shape[0] / 16000
             t_cpu = time.process_time()
-            detector = UtteranceDetector(sample_rate_hz=16000)
-            utterances = detector.push(binaural) + detector.flush()
+            utterances = detect_utterances(binaural, sample_rate_hz=16000)
             detected = bool(utterances)
             if utterances:
                 first, last = utterances[0], utterances[-1]
@@ -654,7 +653,7 @@ def room_records(items, *, pipeline, seed: int = 2018, repeats: int = 1,
     from binaural_ssl.audio import resample
     from binaural_ssl.lab.sim.render import render_source
     from binaural_ssl.lab.sim.room import RoomConfig
-    from binaural_ssl.speech.detector import UtteranceDetector
+    from binaural_ssl.speech.detector import detect_utterances
 
     room = RoomConfig(rt60_s=rt60_s)
     pad = np.zeros(int(PAD_S * 16000), np.float32)
@@ -667,8 +666,7 @@ def room_records(items, *, pipeline, seed: int = 2018, repeats: int = 1,
                                      azimuth_deg=azimuth_deg, room=room,
                                      speech_db_spl=speech_db, ego_noise_db_spl=noise_db,
                                      rng=rng)
-            detector = UtteranceDetector(sample_rate_hz=16000)
-            utterances = detector.push(binaural) + detector.flush()
+            utterances = detect_utterances(binaural, sample_rate_hz=16000)
             record = {'text': text, 'voice': voice, 'in_domain': in_domain, 'repeat': rep,
                       'detected': bool(utterances), 'result': None}
             if utterances:
