@@ -103,7 +103,7 @@ def _train_args(argv):
 def test_train_pose_flags_reach_the_recipe():
     """The --room-* options set the recipe's pose fields; absent ones keep the defaults."""
     from binaural_ssl.lab.cli.train import _recipe
-    from binaural_ssl.localization.training import TrainingRecipe
+    from binaural_ssl.lab.recipe import TrainingRecipe
 
     recipe = _recipe(_train_args(['--full-circle', '--room-yaw-range-deg', '180',
                                   '--room-position-jitter-m', '0.8',

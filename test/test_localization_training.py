@@ -4,12 +4,12 @@ from dataclasses import replace
 
 from binaural_ssl.audio import resample
 from binaural_ssl.errors import ParameterError
+from binaural_ssl.lab.recipe import ONE_BOX, TrainingRecipe
 from binaural_ssl.lab.sim.head import load_head
 from binaural_ssl.lab.sim.render import render_source
 from binaural_ssl.lab.sim.room import RoomConfig
 from binaural_ssl.lab.training import _render_posed, _room_pose
 from binaural_ssl.localization import Localizer
-from binaural_ssl.localization.training import ONE_BOX, TrainingRecipe
 import numpy as np
 import pytest
 

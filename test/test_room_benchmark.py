@@ -8,10 +8,9 @@ from binaural_ssl.lab.benchmarks.room_benchmark import (
     _figures, compare, draw_rooms, format_comparison, format_table, read_windows,
     UNSEEN_MIN_ASPECT, UNSEEN_REGION)
 from binaural_ssl.lab.experiments.common import write_csv
+from binaural_ssl.lab.recipe import LAB_VARIETY, ONE_BOX, TRAINING_MAX_ASPECT, TrainingRecipe
 from binaural_ssl.lab.sim.room import RoomConfig
 from binaural_ssl.lab.training import _drawn_room, _talker_near_wall, simulated_dataset
-from binaural_ssl.localization.training import (
-    LAB_VARIETY, ONE_BOX, TRAINING_MAX_ASPECT, TrainingRecipe)
 import numpy as np
 import pytest
 

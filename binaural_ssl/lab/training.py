@@ -1,7 +1,8 @@
 """
 Training on simulated scenes (the lab's side of ``binaural_ssl.localization.training``).
 
-The data set the shipped models are trained on, and their quick evaluation on held-out speech.
+The data set the shipped models are trained on (as a ``binaural_ssl.lab.recipe.TrainingRecipe``
+describes it), and their quick evaluation on held-out speech.
 
 ``simulated_dataset``: the simulator renders white-noise bursts (as Fig. 6) and TTS speech at
 the trained angles and at random off-grid angles, in several conditions (free field, rooms,
@@ -19,6 +20,7 @@ from binaural_ssl.angles import angular_difference_deg, mirror_front_back_deg
 from binaural_ssl.audio import resample
 from binaural_ssl.domain import load_domain
 from binaural_ssl.errors import ParameterError
+from binaural_ssl.lab.recipe import TRAINING_MAX_ASPECT, TrainingRecipe
 from binaural_ssl.lab.sim import tts
 from binaural_ssl.lab.sim.head import load_head
 from binaural_ssl.lab.sim.levels import scale_to_db_spl
@@ -29,8 +31,7 @@ from binaural_ssl.localization.features import clip_features, FeatureSpec
 from binaural_ssl.localization.localizer import Localizer, LocalizerConfig
 from binaural_ssl.localization.model import SSLModel
 from binaural_ssl.localization.training import (Dataset, loud_windows, Progress, quiet,
-                                                soft_target, TRAINING_MAX_ASPECT,
-                                                TrainingRecipe)
+                                                soft_target)
 import numpy as np
 import numpy.typing as npt
 import scipy.signal

@@ -6,7 +6,7 @@ Usage: ``binaural-ssl benchmark rooms [--quick | --full] [--rooms N] [--model PA
 
 ``N`` rooms are drawn with ``--seed`` from ``UNSEEN_REGION``: long, narrow shoeboxes (length
 over width at least ``UNSEEN_MIN_ASPECT``). Every training recipe renders rooms no longer than
-``binaural_ssl.localization.training.TRAINING_MAX_ASPECT`` times their width (the default
+``binaural_ssl.lab.recipe.TRAINING_MAX_ASPECT`` times their width (the default
 recipe one 6 x 5 x 3 m box, the lab-variety options boxes of aspect at most 1.6), so the two
 regions are disjoint by room shape; RT60, head position, talker distance and fan level are
 drawn within each room as well (continuous draws the default recipe never renders: it uses

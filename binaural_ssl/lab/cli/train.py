@@ -110,7 +110,7 @@ def _recipe(args: argparse.Namespace):
     from dataclasses import replace
 
     from binaural_ssl.errors import ParameterError
-    from binaural_ssl.localization.training import LAB_VARIETY, ONE_BOX, TrainingRecipe
+    from binaural_ssl.lab.recipe import LAB_VARIETY, ONE_BOX, TrainingRecipe
 
     presets = [flag for flag, given in (('--lab-variety', getattr(args, 'lab_variety', False)),
                                         ('--one-box', getattr(args, 'one_box', False)),
