@@ -4,6 +4,7 @@ import json
 
 from binaural_ssl.lab.benchmarks import rejection_rules
 from binaural_ssl.lab.benchmarks.rejection_rules import Counts, evaluate_rule, RULES
+from binaural_ssl.speech.calibration import Evidence
 
 
 def _record(voice, in_domain, ok, distance, segments, complete=True):
@@ -122,8 +123,8 @@ def test_lowest_far_by_hand():
     # the lowest gap must stay (both out-of-domain accepted); rejecting one in-domain (FRR
     # 50 %) lets a min score of 3 drop the out-of-domain 2 (FAR 50 %). Margins separate the
     # out-of-domain 4 as well.
-    evidence = [(True, True, 0.1, 1.0), (True, True, 0.1, 3.0), (False, False, 0.1, 2.0),
-                (False, False, 0.1, 4.0)]
+    evidence = [Evidence(*e) for e in [(True, True, 0.1, 1.0), (True, True, 0.1, 3.0),
+                                       (False, False, 0.1, 2.0), (False, False, 0.1, 4.0)]]
     margins = [1.0, 1.0, 2.0, -1.0]
     assert rejection_rules.lowest_far(evidence, margins, (0.0, 50.0)) == [100.0, 50.0]
     assert rejection_rules.lowest_far(evidence, margins, (0.0, 50.0),

@@ -9,8 +9,8 @@ from binaural_ssl.lab.benchmarks.asr_table import (free_as_room_records, record_
                                                    whisper_margin_evidence)
 from binaural_ssl.speech.calibration import (calibrate, calibrate_to_targets,
                                              calibrate_with_margin, CALIBRATED, calibrated,
-                                             CALIBRATION, evidence_rates, margin_gated,
-                                             NO_REJECTION, Thresholds)
+                                             CALIBRATION, Evidence, evidence_rates,
+                                             margin_gated, NO_REJECTION, Thresholds)
 from binaural_ssl.speech.docks import DocksMatcher
 from binaural_ssl.speech.engines import Hypothesis, PathScore, RecognizerEngine
 from binaural_ssl.speech.pipeline import (channel_azimuth, grammar_path_fails, SpeechConfig,
@@ -68,8 +68,8 @@ def test_mode_defaults_and_validation():
         return SpeechPipeline(DOMAIN, SpeechConfig(**settings), engine=engine).config
 
     pure = config(grammar_hypothesis=False)
-    assert pure.thresholds == CALIBRATION['pocketsphinx', False, 'per_frame'] == Thresholds(
-        0.50, -6.06)
+    assert pure.thresholds == CALIBRATION['pocketsphinx'].thresholds[False, 'per_frame'] == (
+        Thresholds(0.50, -6.06))
     assert pure.gap_rule == 'per_frame'
     combined = config()
     assert combined.grammar_hypothesis and combined.gap_rule == 'relative'
@@ -359,9 +359,10 @@ def test_room_decisions_summary_and_calibration(pipeline):
 
 def test_calibrate_takes_the_lowest_far_then_the_lowest_frr():
     """Among settings with FAR 0, the one rejecting no right choice wins (not the first)."""
-    evidence = [(True, True, 0.1, 5.0), (True, True, 0.2, 5.0), (True, True, 0.4, 5.0),
-                (True, False, 0.9, -3.0),   # a wrong choice: rejecting it costs nothing
-                (False, False, 0.3, 1.0)]
+    evidence = [Evidence(*e) for e in [
+        (True, True, 0.1, 5.0), (True, True, 0.2, 5.0), (True, True, 0.4, 5.0),
+        (True, False, 0.9, -3.0),   # a wrong choice: rejecting it costs nothing
+        (False, False, 0.3, 1.0)]]
     # Distance 0.2 alone reaches FAR 0 too, but rejects a right choice (FRR(ok) 33 %).
     assert calibrate(evidence, max_frr=40.0) == (0.4, 5.0)
     # Without the gap test only the distance can reject: 0.2 (one right choice of three lost).
@@ -375,7 +376,8 @@ def test_calibrate_takes_the_lowest_far_then_the_lowest_frr():
 
 def test_calibrate_never_accepts_a_failed_verification_with_the_gap_test():
     """Evidence with gap -1e6 (partial grammar path) is rejected by any gap above it."""
-    evidence = [(True, True, 0.2, 2.0), (True, True, 0.3, 1.5), (False, False, 0.1, -1e6)]
+    evidence = [Evidence(True, True, 0.2, 2.0), Evidence(True, True, 0.3, 1.5),
+                Evidence(False, False, 0.1, -1e6)]
     max_d, min_g = calibrate(evidence, max_frr=0.0)
     assert min_g > -1e6 and max_d >= 0.3
 
@@ -547,15 +549,16 @@ def test_whisper_margin_weighs_the_chosen_sentence_against_the_first_reading_out
 
 def test_calibration_centred_in_the_targets_spends_the_frr_budget_less():
     """Lowest FAR takes a threshold at the out-of-domain edge; the centred one leaves room."""
-    evidence = ([(True, True, 0.1, 0.0)] * 18 + [(True, True, 0.3, 0.0), (True, True, 0.35, 0.0)]
-                + [(False, False, 0.32, 0.0)] + [(False, False, 0.8, 0.0)] * 19)
+    evidence = ([Evidence(True, True, 0.1, 0.0)] * 18
+                + [Evidence(True, True, 0.3, 0.0), Evidence(True, True, 0.35, 0.0)]
+                + [Evidence(False, False, 0.32, 0.0)] + [Evidence(False, False, 0.8, 0.0)] * 19)
     assert calibrate(evidence, use_gap=False) == (0.3, None)
     max_d, min_g = calibrate_to_targets(evidence)
     assert max_d == 0.35 and min_g == 0.0
     assert evidence_rates(evidence, max_d, min_g) == (5.0, 0.0, 0.0)
     assert evidence_rates(evidence, 0.3, None) == (0.0, 5.0, 5.0)
     # A margin test separates what the distance cannot.
-    evidence[20] = (False, False, 0.32, -5.0)
+    evidence[20] = Evidence(False, False, 0.32, -5.0)
     assert calibrate_to_targets(evidence) == (0.35, 0.0)
     assert evidence_rates(evidence, 0.35, 0.0)[:2] == (0.0, 0.0)
     record = {'text': 'turn left', 'in_domain': True,
@@ -627,13 +630,13 @@ def test_recognize_weighs_only_readings_outside_the_domain():
 
 def test_calibrate_with_margin_finds_the_margin_only_it_separates():
     """An out-of-domain rendering with a domain-like distance and gap goes by its margin."""
-    evidence = [(True, True, 0.1, 5.0), (True, True, 0.2, 4.0), (True, True, 0.3, 3.0),
-                (False, False, 0.2, 4.5)]
+    evidence = [Evidence(*e) for e in [(True, True, 0.1, 5.0), (True, True, 0.2, 4.0),
+                                       (True, True, 0.3, 3.0), (False, False, 0.2, 4.5)]]
     margins = np.array([1.0, 0.5, 2.0, -3.0])
     max_d, min_g, min_m = calibrate_with_margin(evidence, margins, max_frr=0.0)
     assert -3.0 < min_m <= 0.5
     rows = margin_gated(evidence, margins, min_m)
-    assert [g > -1e6 for *_, g in rows] == [True, True, True, False]
+    assert [e.gap > -1e6 for e in rows] == [True, True, True, False]
     assert max_d >= 0.3 and min_g <= 3.0
     # Margins that cannot help leave the two-threshold calibration (no margin test).
     assert calibrate_with_margin(evidence[:3], margins[:3], max_frr=0.0)[2] is None

@@ -24,6 +24,7 @@ _MODULE_OF = {
     'detect_utterances': 'detector', 'DetectorConfig': 'detector', 'Utterance': 'detector',
     'UtteranceDetector': 'detector',
     'CALIBRATED': 'calibration', 'CALIBRATION': 'calibration', 'Thresholds': 'calibration',
+    'EngineCalibration': 'calibration',
     'DocksConfig': 'docks', 'DocksMatcher': 'docks',
     'Match': 'docks',
     'ENGINES': 'engines', 'Hypothesis': 'engines', 'make_engine': 'engines',

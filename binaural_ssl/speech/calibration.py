@@ -5,14 +5,15 @@ The speech decision as data: the calibrated rejection thresholds, and how they a
 its normalised phoneme distance to the recognizer's hypotheses, the grammar path's worst word
 against a free phone loop (the gap, by a rule of ``binaural_ssl.speech.verify.GAP_RULES``) and
 the N-best margin. Their calibrated values depend on the recognizer, the decision mode
-(``grammar_hypothesis``) and the gap rule, and live in one table, ``CALIBRATION``; a setting
-left at ``CALIBRATED`` takes its value from there (``SpeechConfig.resolved``).
+(``grammar_hypothesis``) and the gap rule, and live in one table, ``CALIBRATION``, one record
+per engine (``EngineCalibration``: its decision mode, its thresholds, its rescoring margin); a
+setting left at ``CALIBRATED`` takes its value from there (``SpeechConfig.resolved``).
 
-An engine names the row it was calibrated as by its ``calibration`` attribute
+An engine names the record it was calibrated as by its ``calibration`` attribute
 (``RecognizerEngine``): this module never tests an engine's name. An engine without one has no
 calibrated defaults and must be given every threshold.
 
-The calibration itself: every rendering of a calibration set gives one piece of evidence
+The calibration itself: every rendering of a calibration set gives one piece of ``Evidence``
 ``(in_domain, correct, distance, gap)`` (the margin is folded into the gap by
 ``margin_gated``); ``calibrate`` returns the thresholds with the lowest false-accept rate (FAR,
 out-of-domain renderings accepted) at a false-reject rate of correctly chosen in-domain
@@ -23,6 +24,7 @@ train voices of ``binaural-ssl benchmark asr --full`` (docs/results.md has each 
 from dataclasses import dataclass
 import enum
 import math
+from typing import NamedTuple
 
 from binaural_ssl.errors import ParameterError
 import numpy as np
@@ -69,66 +71,102 @@ MAX_FRR = 0.05
 GAP_RULE = {True: 'relative', False: 'per_frame'}
 """The calibrated gap rule of each decision mode (``grammar_hypothesis``)."""
 
-DEFAULT_MODE = {'pocketsphinx': True, 'whisper': False}
-"""Each calibration's decision mode: pocketsphinx's general LM rarely carries the sentence, so
-the grammar decode's sentence joins its N-best; Whisper's N-best carries it (pure DOCKS)."""
-
 ANY_RULE = None
-"""The gap-rule key of a row that tests no gap (any rule gets it)."""
+"""The gap-rule key of thresholds that test no gap (any rule gets them)."""
 
-# (calibration, grammar_hypothesis, gap rule) -> the calibrated thresholds. The gap is in nat
-# per frame ('per_frame') or per sqrt(frame); Whisper's margin in nat per token.
-CALIBRATION: dict[tuple[str, bool, str | None], Thresholds] = {
-    # pocketsphinx, grammar decode's sentence as a hypothesis ("Go + Sp-HMM + FSG").
-    ('pocketsphinx', True, 'relative'): Thresholds(0.8125, -16.36, -17.16),
-    ('pocketsphinx', True, 'sqrt_frames'): Thresholds(0.8125, -29.23, -14.28),
-    ('pocketsphinx', True, 'per_frame'): Thresholds(0.80, -6.06),
-    # pocketsphinx, pure DOCKS with the phone loop (`benchmark asr --sentences 48 --ood 16`).
-    ('pocketsphinx', False, 'per_frame'): Thresholds(0.50, -6.06),
-    # Whisper tiny.en: pure DOCKS tests the distance and its N-best margin; the grammar mode
-    # the distance alone (its gap test lowered FAR no further).
-    ('whisper', False, ANY_RULE): Thresholds(0.3636, None, -1.886),
-    ('whisper', True, ANY_RULE): Thresholds(0.2308),
+
+@dataclass(frozen=True)
+class EngineCalibration:
+    """
+    One engine's calibrated decision: a record of ``CALIBRATION``.
+
+    ``grammar_hypothesis`` is its decision mode; ``thresholds`` the calibrated ``Thresholds``
+    of each ``(grammar_hypothesis, gap rule)`` (rule ``ANY_RULE``: thresholds without a gap
+    test, for any rule); ``rescore_min_margin`` the smallest accepted margin of a forced
+    rescoring (``binaural_ssl.speech.rescore``, nat per token; None: the engine does not
+    rescore).
+    """
+
+    grammar_hypothesis: bool
+    thresholds: dict[tuple[bool, str | None], Thresholds]
+    rescore_min_margin: float | None = None
+
+    def thresholds_of(self, grammar_hypothesis: bool, gap_rule: str) -> Thresholds | None:
+        """Return the calibrated thresholds of a mode and gap rule; None: none."""
+        return (self.thresholds.get((grammar_hypothesis, gap_rule))
+                or self.thresholds.get((grammar_hypothesis, ANY_RULE)))
+
+
+# calibration -> its record. The gap is in nat per frame ('per_frame') or per sqrt(frame);
+# Whisper's margins in nat per token.
+CALIBRATION: dict[str, EngineCalibration] = {
+    # pocketsphinx's general LM rarely carries the sentence, so the grammar decode's sentence
+    # joins its N-best.
+    'pocketsphinx': EngineCalibration(grammar_hypothesis=True, thresholds={
+        # The grammar decode's sentence as a hypothesis ("Go + Sp-HMM + FSG").
+        (True, 'relative'): Thresholds(0.8125, -16.36, -17.16),
+        (True, 'sqrt_frames'): Thresholds(0.8125, -29.23, -14.28),
+        (True, 'per_frame'): Thresholds(0.80, -6.06),
+        # Pure DOCKS with the phone loop (`benchmark asr --sentences 48 --ood 16`).
+        (False, 'per_frame'): Thresholds(0.50, -6.06),
+    }),
+    # Whisper tiny.en: its N-best carries the sentence (pure DOCKS), which tests the distance and
+    # its N-best margin; the grammar mode the distance alone (its gap test lowered FAR no
+    # further). Its rescoring margin: the most right at FAR <= 1 % on the train voices of
+    # `benchmark asr --condition fan --sentences 12 --ood 8` (SNR 20, 10, 5, 0 dB pooled;
+    # docs/results.md).
+    'whisper': EngineCalibration(grammar_hypothesis=False, thresholds={
+        (False, ANY_RULE): Thresholds(0.3636, None, -1.886),
+        (True, ANY_RULE): Thresholds(0.2308),
+    }, rescore_min_margin=-1.228),
 }
-
-
-# calibration -> the smallest accepted margin of a forced rescoring (``binaural_ssl.speech.
-# rescore``, nat per token); an engine without a row does not rescore. Whisper's: the most right
-# at FAR <= 1 % on the train voices of `benchmark asr --condition fan --sentences 12 --ood 8`
-# (SNR 20, 10, 5, 0 dB pooled; docs/results.md).
-RESCORE_MIN_MARGIN: dict[str, float] = {'whisper': -1.228}
 
 
 def default_mode(calibration: str | None) -> bool:
     """Return the calibrated ``grammar_hypothesis`` of an engine's calibration."""
-    if calibration not in DEFAULT_MODE:
+    if calibration not in CALIBRATION:
         raise ParameterError(f'the engine has no calibrated decision mode (calibration '
                              f'{calibration!r}); give grammar_hypothesis')
-    return DEFAULT_MODE[calibration]
+    return CALIBRATION[calibration].grammar_hypothesis
 
 
 def calibrated(calibration: str | None, grammar_hypothesis: bool,
                gap_rule: str) -> Thresholds | None:
     """Return the calibrated thresholds of a calibration, mode and gap rule; None: none."""
-    return (CALIBRATION.get((calibration, grammar_hypothesis, gap_rule))
-            or CALIBRATION.get((calibration, grammar_hypothesis, ANY_RULE)))
+    record = CALIBRATION.get(calibration)
+    return None if record is None else record.thresholds_of(grammar_hypothesis, gap_rule)
 
 
-def margin_gated(evidence: list[tuple], margins: np.ndarray,
-                 min_margin: float | None) -> list[tuple]:
+class Evidence(NamedTuple):
+    """
+    One rendering (or recording) as the calibration sees it (``calibrate``).
+
+    ``in_domain``: what was said is a domain sentence; ``correct``: the chosen sentence is the
+    one said; ``distance``: the chosen sentence's normalised phoneme distance; ``gap``: the
+    verification gap, ``FAILED`` where verification fails at any gap (a margin-only test puts
+    the margin here: ``margin_as_gap``).
+    """
+
+    in_domain: bool
+    correct: bool
+    distance: float
+    gap: float
+
+
+def margin_gated(evidence: list[Evidence], margins: np.ndarray,
+                 min_margin: float | None) -> list[Evidence]:
     """Return ``evidence`` with the gap of every rendering whose margin < ``min_margin`` failed."""
     if min_margin is None:
         return evidence
-    return [(i, ok, d, g if m >= min_margin else -1e6)
-            for (i, ok, d, g), m in zip(evidence, margins)]
+    return [e if m >= min_margin else e._replace(gap=FAILED) for e, m in zip(evidence, margins)]
 
 
-def margin_as_gap(evidence: list[tuple], margins: np.ndarray) -> list[tuple]:
+def margin_as_gap(evidence: list[Evidence], margins: np.ndarray) -> list[Evidence]:
     """Return ``evidence`` with each rendering's margin in the gap's place (a margin-only test)."""
-    return [(i, ok, d, m) for (i, ok, d, _), m in zip(evidence, margins)]
+    return [e._replace(gap=m) for e, m in zip(evidence, margins)]
 
 
-def margin_candidates(evidence: list[tuple], margins: np.ndarray,
+def margin_candidates(evidence: list[Evidence], margins: np.ndarray,
                       decimals: int | None = 3) -> list[float]:
     """
     Return the min margins that each reject one more out-of-domain rendering, ascending.
@@ -136,21 +174,22 @@ def margin_candidates(evidence: list[tuple], margins: np.ndarray,
     Every margin of the out-of-domain renderings (rounded to ``decimals``; None: as they are),
     moved just above itself; flagged margins (+-1e6: nothing competed) are left out.
     """
-    ood = np.array([not e[0] for e in evidence], dtype=bool)
+    ood = np.array([not e.in_domain for e in evidence], dtype=bool)
     return sorted({math.nextafter(float(m) if decimals is None else round(float(m), decimals),
                                   math.inf)
                    for m in np.asarray(margins)[ood] if abs(m) < 1e6})
 
 
-def acceptance(evidence: list[tuple], max_distance: float,
+def acceptance(evidence: list[Evidence], max_distance: float,
                min_gap: float | None) -> list[tuple[bool, bool, bool]]:
     """
     Return ``(in_domain, correct, accepted)`` per rendering of ``calibrate``'s evidence.
 
     Accepted: distance <= ``max_distance`` and gap >= ``min_gap`` (``None``: no gap test).
     """
-    return [(i, ok, d <= max_distance and (min_gap is None or g >= min_gap))
-            for i, ok, d, g in evidence]
+    return [(e.in_domain, e.correct,
+             e.distance <= max_distance and (min_gap is None or e.gap >= min_gap))
+            for e in evidence]
 
 
 def error_counts(rows: list[tuple[bool, bool, bool]]) -> tuple[int, int, int, int]:
@@ -164,7 +203,7 @@ def error_counts(rows: list[tuple[bool, bool, bool]]) -> tuple[int, int, int, in
             sum(1 for i, ok, _ in rows if i and ok))
 
 
-def evidence_rates(evidence: list[tuple], max_distance: float,
+def evidence_rates(evidence: list[Evidence], max_distance: float,
                    min_gap: float | None) -> tuple[float, float, float]:
     """Return (FAR, FRR, FRR(ok)) in % of ``calibrate``'s evidence at one setting."""
     rows = acceptance(evidence, max_distance, min_gap)
@@ -176,7 +215,7 @@ def evidence_rates(evidence: list[tuple], max_distance: float,
             100.0 * (len(ind_ok) - sum(ind_ok)) / max(len(ind_ok), 1))
 
 
-def acceptance_grid(evidence: list[tuple], *, use_gap: bool = True):
+def acceptance_grid(evidence: list[Evidence], *, use_gap: bool = True):
     """
     Yield the renderings ``calibrate``'s grid accepts, one max distance at a time, ascending.
 
@@ -185,10 +224,10 @@ def acceptance_grid(evidence: list[tuple], *, use_gap: bool = True):
     min gaps, accepted in-domain, accepted correct in-domain, accepted out-of-domain)``, the
     counts one per min gap: renderings at most that far with a gap at least that high.
     """
-    inside = np.array([e[0] for e in evidence], dtype=bool)
-    ok = inside & np.array([e[1] for e in evidence], dtype=bool)
-    dist = np.array([e[2] for e in evidence], dtype=np.float64)
-    gap = np.array([e[3] for e in evidence], dtype=np.float64)
+    inside = np.array([e.in_domain for e in evidence], dtype=bool)
+    ok = inside & np.array([e.correct for e in evidence], dtype=bool)
+    dist = np.array([e.distance for e in evidence], dtype=np.float64)
+    gap = np.array([e.gap for e in evidence], dtype=np.float64)
     gaps = np.unique(np.round(gap, 3)) if use_gap and gap.size else np.array([-np.inf])
     for d in np.union1d(np.round(dist, 4), [1.0]):
         near = dist <= d
@@ -199,22 +238,20 @@ def acceptance_grid(evidence: list[tuple], *, use_gap: bool = True):
         yield (float(d), gaps, *counts)
 
 
-def calibrate(evidence: list[tuple], *, use_gap: bool = True,
+def calibrate(evidence: list[Evidence], *, use_gap: bool = True,
               max_frr: float = 100.0 * MAX_FRR) -> tuple[float, float | None]:
     """
     Return ``(max distance, min gap)`` with the lowest FAR at FRR(ok) <= ``max_frr`` %.
 
-    ``evidence`` holds one ``(in_domain, correct, distance, gap)`` per rendering: whether the
-    chosen sentence is the one said, its normalised phoneme distance and the verification gap
-    (-1e6 where verification fails at any gap). A rendering is accepted when distance <= max
-    distance and gap >= min gap. FRR(ok) counts the correctly chosen in-domain renderings that
-    are rejected (rejecting a wrong choice is a correct decision), FAR the out-of-domain ones
-    accepted. The grid: every distance of the evidence (4 decimals) and 1.0, by every gap
-    (3 decimals); without ``use_gap`` no gap test (min gap None). Ties in FAR go to the lowest
-    FRR(ok), then to the smallest distance and the smallest gap. When no setting meets
-    ``max_frr``, the loosest of the grid is returned.
+    ``evidence`` holds one ``Evidence`` per rendering. A rendering is accepted when its
+    distance <= max distance and its gap >= min gap. FRR(ok) counts the correctly chosen
+    in-domain renderings that are rejected (rejecting a wrong choice is a correct decision),
+    FAR the out-of-domain ones accepted. The grid: every distance of the evidence (4 decimals)
+    and 1.0, by every gap (3 decimals); without ``use_gap`` no gap test (min gap None). Ties in
+    FAR go to the lowest FRR(ok), then to the smallest distance and the smallest gap. When no
+    setting meets ``max_frr``, the loosest of the grid is returned.
     """
-    n_ok = sum(1 for i, correct, _, _ in evidence if i and correct)
+    n_ok = sum(1 for e in evidence if e.in_domain and e.correct)
     best = loosest = None
     for d, gaps, _, accepted_ok, accepted_ood in acceptance_grid(evidence, use_gap=use_gap):
         loosest = (d, float(gaps[0]))
@@ -229,7 +266,7 @@ def calibrate(evidence: list[tuple], *, use_gap: bool = True,
     return max_d, (min_g if use_gap else None)
 
 
-def calibrate_with_margin(evidence: list[tuple], margins: np.ndarray, *,
+def calibrate_with_margin(evidence: list[Evidence], margins: np.ndarray, *,
                           max_frr: float = 100.0 * MAX_FRR) -> tuple[float, float, float | None]:
     """
     Return ``(max distance, min gap, min margin)`` with the lowest FAR at FRR(ok) <= max_frr.
@@ -252,7 +289,7 @@ def calibrate_with_margin(evidence: list[tuple], margins: np.ndarray, *,
     return best[1], best[2], best[3]
 
 
-def calibrate_to_targets(evidence: list[tuple], *, max_far: float = 10.0,
+def calibrate_to_targets(evidence: list[Evidence], *, max_far: float = 10.0,
                          max_frr: float = 100.0 * MAX_FRR) -> tuple[float, float]:
     """
     Return ``(max distance, min gap)`` centred in the targets FAR <= max_far, FRR <= max_frr.
@@ -263,8 +300,8 @@ def calibrate_to_targets(evidence: list[tuple], *, max_far: float = 10.0,
     drives FAR as low as FRR(ok) allows, which puts the threshold at the edge of the train
     voices' out-of-domain renderings.
     """
-    n_in = max(sum(1 for e in evidence if e[0]), 1)
-    n_ood = max(len(evidence) - sum(1 for e in evidence if e[0]), 1)
+    n_in = max(sum(1 for e in evidence if e.in_domain), 1)
+    n_ood = max(len(evidence) - sum(1 for e in evidence if e.in_domain), 1)
     best = None
     for d, gaps, accepted_in, _, accepted_ood in acceptance_grid(evidence):
         far = 100.0 * accepted_ood / n_ood

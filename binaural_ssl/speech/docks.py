@@ -31,7 +31,8 @@ from rapidfuzz.process import cdist
 
 # Normalised phoneme distance above which a match is rejected as out of domain: the calibrated
 # one of pure DOCKS with pocketsphinx (``binaural_ssl.speech.calibration``).
-DEFAULT_REJECT_THRESHOLD = CALIBRATION['pocketsphinx', False, 'per_frame'].reject_threshold
+DEFAULT_REJECT_THRESHOLD = (CALIBRATION['pocketsphinx'].thresholds[False, 'per_frame']
+                            .reject_threshold)
 
 
 # DocksConfig's bounds (``binaural_ssl.ranges``; SpeechConfig and asr_bridge_node use them).

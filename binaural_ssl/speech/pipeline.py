@@ -43,8 +43,8 @@ from binaural_ssl.audio_stream import StreamingResampler
 from binaural_ssl.domain import load_domain
 from binaural_ssl.errors import AudioFormatError, DataFormatError, ParameterError
 from binaural_ssl.ranges import Range
-from binaural_ssl.speech.calibration import (CALIBRATED, Calibrated, calibrated, default_mode,
-                                             GAP_RULE, RESCORE_MIN_MARGIN, Thresholds)
+from binaural_ssl.speech.calibration import (CALIBRATED, Calibrated, calibrated, CALIBRATION,
+                                             default_mode, GAP_RULE, Thresholds)
 from binaural_ssl.speech.channels import POLICIES, select_channel, speech_to_noise_db
 from binaural_ssl.speech.detector import DetectorConfig, UtteranceDetector
 from binaural_ssl.speech.docks import DocksConfig, DocksMatcher, RANGES as DOCKS_RANGES
@@ -173,8 +173,9 @@ class SpeechConfig:
             raise ParameterError(
                 f'no calibrated {" and ".join(left)} for {calibration or "this engine"} with '
                 f'grammar_hypothesis={bool(mode)} and gap_rule {rule!r}: give a value')
-        rescore = (RESCORE_MIN_MARGIN.get(calibration) if self.rescore_min_margin is CALIBRATED
-                   else self.rescore_min_margin)
+        record = CALIBRATION.get(calibration)
+        rescore = ((record.rescore_min_margin if record is not None else None)
+                   if self.rescore_min_margin is CALIBRATED else self.rescore_min_margin)
         return replace(self, grammar_hypothesis=bool(mode), gap_rule=rule,
                        rescore_min_margin=rescore,
                        **{name: getattr(table, name) for name in left})

@@ -18,8 +18,8 @@ from binaural_ssl.domain import normalize_sentence
 from binaural_ssl.errors import DataFormatError
 from binaural_ssl.manifests import read_rows
 from binaural_ssl.speech.calibration import (calibrate, calibrate_with_margin, calibrated,
-                                             default_mode, evidence_rates, FAILED, GAP_RULE,
-                                             margin_as_gap, margin_gated, MAX_FRR,
+                                             default_mode, Evidence, evidence_rates, FAILED,
+                                             GAP_RULE, margin_as_gap, margin_gated, MAX_FRR,
                                              Thresholds)
 from binaural_ssl.speech.verify import scored_gap
 import numpy as np
@@ -49,9 +49,9 @@ def recording_evidence(manifest: str | Path, *, domain: list[str], engine: str,
     """
     Return ``(evidence, margins, row, mode)`` of a manifest's recordings.
 
-    ``evidence`` holds ``(in_domain, correct, distance, gap)`` per recording
-    (``calibration.calibrate``), ``margins`` the N-best margins, ``row`` the engine's shipped
-    thresholds (which tests to calibrate) and ``mode`` the decision mode used.
+    ``evidence`` holds one ``calibration.Evidence`` per recording (``calibration.calibrate``),
+    ``margins`` the N-best margins, ``row`` the engine's shipped thresholds (which tests to
+    calibrate) and ``mode`` the decision mode used.
     """
     from binaural_ssl.speech.engines import general_engine
     from binaural_ssl.speech.pipeline import (grammar_path_fails, iter_recognize_file,
@@ -75,16 +75,16 @@ def recording_evidence(manifest: str | Path, *, domain: list[str], engine: str,
         inside = said in sentences
         heard = list(iter_recognize_file(file, pipeline=pipeline))
         if not heard:       # nothing detected: a rejection of whatever was said
-            evidence.append((inside, False, 1.0, UNSEEN))
+            evidence.append(Evidence(inside, False, 1.0, UNSEEN))
             margins.append(UNSEEN)
             continue
         result = max(heard, key=lambda r: r.end_s - r.start_s)
         gap = (UNSEEN if grammar_path_fails(mode, pipeline.is_domain_sentence(
             result.grammar_sentence)) else scored_gap(result.segment_gaps, GAP_RULE[mode]))
         margin = result.margin if result.margin is not None else UNSEEN
-        evidence.append((inside, result.candidate == said,
-                         1.0 if result.normalized_distance is None
-                         else result.normalized_distance, gap))
+        evidence.append(Evidence(inside, result.candidate == said,
+                                 1.0 if result.normalized_distance is None
+                                 else result.normalized_distance, gap))
         margins.append(float(np.clip(margin, -1e6, 1e6)))
         if progress is not None:
             progress(f'{n}/{len(rows)} {file.name}: {"in" if inside else "out of"} domain, '
@@ -92,7 +92,7 @@ def recording_evidence(manifest: str | Path, *, domain: list[str], engine: str,
     return evidence, np.asarray(margins), row, mode
 
 
-def held_out_rates(evidence: list[tuple], margins: np.ndarray, row: Thresholds,
+def held_out_rates(evidence: list[Evidence], margins: np.ndarray, row: Thresholds,
                    thresholds: Thresholds) -> tuple[float, float, float]:
     """Return (FAR, FRR, FRR(ok)) in % of other recordings' evidence at ``thresholds``."""
     if row.min_gap is None and row.min_margin is not None:
@@ -102,11 +102,11 @@ def held_out_rates(evidence: list[tuple], margins: np.ndarray, row: Thresholds,
     return evidence_rates(rated, thresholds.reject_threshold, thresholds.min_gap)
 
 
-def recalibrate(evidence: list[tuple], margins: np.ndarray, row: Thresholds, *,
+def recalibrate(evidence: list[Evidence], margins: np.ndarray, row: Thresholds, *,
                 max_frr: float = 100.0 * MAX_FRR) -> Recalibration:
     """Calibrate the tests of ``row`` on the evidence; the rates are on the same evidence."""
-    n_in = sum(1 for e in evidence if e[0])
-    n_ok = sum(1 for e in evidence if e[0] and e[1])
+    n_in = sum(1 for e in evidence if e.in_domain)
+    n_ok = sum(1 for e in evidence if e.in_domain and e.correct)
     n_out = len(evidence) - n_in
     if n_ok < 2 or n_out < 1:
         raise DataFormatError(f'need at least 2 in-domain recordings recognized right and 1 '

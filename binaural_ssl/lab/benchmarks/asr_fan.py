@@ -26,7 +26,7 @@ from binaural_ssl.lab import stats
 from binaural_ssl.lab.sim.room import RoomConfig
 from binaural_ssl.ranges import Range
 from binaural_ssl.speech import POLICIES as EAR_POLICIES
-from binaural_ssl.speech.calibration import RESCORE_MIN_MARGIN
+from binaural_ssl.speech.calibration import CALIBRATION
 import numpy as np
 
 SNR_DB = (20.0, 10.0, 5.0, 0.0)
@@ -293,7 +293,7 @@ def fan_main(args) -> int:
     calib_rows = run(calibration, conditions, policies, seed=args.seed + 50000, jobs=args.jobs)
     rows = run(evaluation, conditions, policies, seed=args.seed, jobs=args.jobs)
     tuned = calibrate_margin(calib_rows)
-    shipped = RESCORE_MIN_MARGIN['whisper']
+    shipped = CALIBRATION['whisper'].rescore_min_margin
     print(f'# rescoring margin: shipped {shipped:g}; calibrated on the calibration voices '
           f'(most right at FAR <= {CALIBRATION_FAR:g} %, all conditions and policies pooled) '
           f'{tuned:g}')

@@ -46,8 +46,9 @@ from binaural_ssl.errors import DataFormatError
 from binaural_ssl.lab.benchmarks import one_line_errors
 from binaural_ssl.speech.calibration import (calibrate, calibrate_to_targets,
                                              calibrate_with_margin, calibrated, CALIBRATION,
-                                             default_mode, evidence_rates, GAP_RULE,
-                                             margin_gated, MAX_FRR, NO_REJECTION, Thresholds)
+                                             default_mode, Evidence, evidence_rates, FAILED,
+                                             GAP_RULE, margin_gated, MAX_FRR, NO_REJECTION,
+                                             Thresholds)
 from binaural_ssl.speech.engines import DEFAULT_ENGINE, ENGINES
 import numpy as np
 
@@ -311,7 +312,7 @@ def record_gap(segment_gaps, rule) -> float:
 
 
 def rendering_evidence(records: list[dict], key: str = 'docks10',
-                       gap_rule=None) -> list[tuple]:
+                       gap_rule=None) -> list[Evidence]:
     """
     Return ``calibrate``'s evidence of every record and condition (``key``: the system).
 
@@ -324,9 +325,9 @@ def rendering_evidence(records: list[dict], key: str = 'docks10',
 
     combine = key in GRAMMAR_KEYS
     rule = GAP_RULE[combine] if gap_rule is None else gap_rule
-    return [(r['in_domain'], r[c][key] == r['text'], r[c][f'{key}_norm_distance'],
-             -1e6 if grammar_path_fails(combine, r[c]['grammar_complete'])
-             else record_gap(r[c]['segment_gaps'], rule))
+    return [Evidence(r['in_domain'], r[c][key] == r['text'], r[c][f'{key}_norm_distance'],
+                     FAILED if grammar_path_fails(combine, r[c]['grammar_complete'])
+                     else record_gap(r[c]['segment_gaps'], rule))
             for r in records for c in CONDITIONS]
 
 
@@ -397,15 +398,16 @@ def rejection_rates(records: list[dict], max_distance: float,
     return evidence_rates(evidence, max_distance, min_gap)
 
 
-def whisper_margin_evidence(records: list[dict], key: str = 'wh_docks10p') -> list[tuple]:
+def whisper_margin_evidence(records: list[dict], key: str = 'wh_docks10p'
+                            ) -> list[Evidence]:
     """
     Return ``calibrate``'s evidence of a Whisper system with its N-best margin as the gap.
 
     The margin (``SpeechPipeline.reading_margin``, stored as ``wh_margin``) is tested as the
     gap is: accepted at >= the minimum; -1e6 where nothing was decoded.
     """
-    return [(r['in_domain'], r[c][key] == r['text'], r[c][f'{key}_norm_distance'],
-             r[c]['wh_margin']) for r in records for c in CONDITIONS]
+    return [Evidence(r['in_domain'], r[c][key] == r['text'], r[c][f'{key}_norm_distance'],
+                     r[c]['wh_margin']) for r in records for c in CONDITIONS]
 
 
 def _match_time_ms(domain: list[str]) -> float:
@@ -488,10 +490,10 @@ def _print_rejection(records_calib: list[dict], records: list[dict]) -> None:
               f'{frr_ok_d:.1f} %')
         _print_rates_by_condition(records, lambda single: rejection_rates(
             single, default_d, default_g, key, min_margin=default_m))
-        earlier = [rule for engine_, mode, rule in CALIBRATION
-                   if (engine_, mode) == ('pocketsphinx', True) and rule != GAP_RULE[True]]
+        rows = CALIBRATION['pocketsphinx'].thresholds
+        earlier = [rule for mode, rule in rows if mode and rule != GAP_RULE[True]]
         for rule in earlier if key == 'docks_fsg' else []:
-            max_d, min_g, min_m = astuple(CALIBRATION['pocketsphinx', True, rule])
+            max_d, min_g, min_m = astuple(rows[True, rule])
             far_d, frr_d, frr_ok_d = rejection_rates(records, max_d, min_g, key, rule,
                                                      min_margin=min_m)
             margin_text = '' if min_m is None else f', min margin {min_m:.2f}'
@@ -771,10 +773,10 @@ def room_calibrate(records: list[dict], *, pipeline, grammar_hypothesis: bool,
                                 thresholds=NO_REJECTION, phones=res.get('phones', '').split())
         fails = grammar_path_fails(grammar_hypothesis,
                                    pipeline.is_domain_sentence(res['grammar_sentence']))
-        evidence.append((r['in_domain'], probe.candidate == r['text'],
-                         1.0 if probe.normalized_distance is None
-                         else probe.normalized_distance,
-                         -1e6 if fails else gap))
+        evidence.append(Evidence(r['in_domain'], probe.candidate == r['text'],
+                                 1.0 if probe.normalized_distance is None
+                                 else probe.normalized_distance,
+                                 FAILED if fails else gap))
     return calibrate(evidence, max_frr=max_frr)
 
 

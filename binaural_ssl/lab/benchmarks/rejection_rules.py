@@ -33,7 +33,8 @@ from binaural_ssl.errors import AuditionError, DataFormatError
 from binaural_ssl.lab.benchmarks.asr_table import (CONDITIONS, rendering_evidence,
                                                    rendering_margins)
 from binaural_ssl.speech.calibration import (acceptance, calibrate, calibrate_with_margin,
-                                             error_counts, margin_candidates, margin_gated)
+                                             error_counts, Evidence, margin_candidates,
+                                             margin_gated)
 from binaural_ssl.speech.verify import worst_gap, worst_scaled_gap
 import numpy as np
 
@@ -97,7 +98,7 @@ class RuleResult:
     min_margin: float | None = None
 
 
-def rule_evidence(records: list[dict], score) -> tuple[list[tuple], list[float]]:
+def rule_evidence(records: list[dict], score) -> tuple[list[Evidence], list[float]]:
     """
     Return ``calibrate``'s evidence of the ``docks_fsg`` renderings and their N-best margins.
 
@@ -108,7 +109,7 @@ def rule_evidence(records: list[dict], score) -> tuple[list[tuple], list[float]]
     return rendering_evidence(records, KEY, score), list(rendering_margins(records))
 
 
-def fitted(evidence: list[tuple], margins: list[float],
+def fitted(evidence: list[Evidence], margins: list[float],
            with_margin: bool) -> tuple[float, float, float | None]:
     """Return the calibrated (max distance, min score, min margin or None) of the evidence."""
     if with_margin:
@@ -116,7 +117,7 @@ def fitted(evidence: list[tuple], margins: list[float],
     return (*calibrate(evidence), None)
 
 
-def counts(evidence: list[tuple], margins: list[float], max_distance: float, min_score: float,
+def counts(evidence: list[Evidence], margins: list[float], max_distance: float, min_score: float,
            min_margin: float | None = None) -> Counts:
     """Count false accepts and rejected correct matches at one setting (``acceptance``)."""
     return Counts(*error_counts(acceptance(margin_gated(evidence, margins, min_margin),
@@ -178,7 +179,7 @@ def load_records(path: str) -> tuple[list[dict], list[dict]]:
 FRR_LIMITS = (4.0, 5.0, 6.0, 7.0, 8.0)
 
 
-def lowest_far(evidence: list[tuple], margins, limits=FRR_LIMITS,
+def lowest_far(evidence: list[Evidence], margins, limits=FRR_LIMITS,
                with_margin: bool = False) -> list[float]:
     """
     Return the lowest FAR (%) at FRR <= each limit (% of all in-domain) over all thresholds.
@@ -188,9 +189,9 @@ def lowest_far(evidence: list[tuple], margins, limits=FRR_LIMITS,
     this evidence (thresholds fitted to it), not a calibrated result. 100 where no setting
     meets a limit.
     """
-    inside = np.array([e[0] for e in evidence], dtype=bool)
-    dist = np.array([e[2] for e in evidence], dtype=np.float64)
-    gap = np.array([e[3] for e in evidence], dtype=np.float64)
+    inside = np.array([e.in_domain for e in evidence], dtype=bool)
+    dist = np.array([e.distance for e in evidence], dtype=np.float64)
+    gap = np.array([e.gap for e in evidence], dtype=np.float64)
     margins = np.asarray(margins, dtype=np.float64)
     n_in, n_ood = max(int(inside.sum()), 1), max(int((~inside).sum()), 1)
     candidates = [-np.inf]

@@ -86,7 +86,7 @@ class RecognizerEngine:
     scores_paths = False
     # Whether ``reading_score`` scores a given text (Whisper's N-best margin needs it).
     scores_readings = False
-    # The engine's row of ``binaural_ssl.speech.calibration.CALIBRATION`` (its calibrated
+    # The engine's record of ``binaural_ssl.speech.calibration.CALIBRATION`` (its calibrated
     # decision mode and thresholds); None: not calibrated, every threshold must be given.
     calibration: str | None = None
     last_stages_s: dict[str, float] = {}
