@@ -131,7 +131,7 @@ def test_grammar_sentence_wins_and_the_nbest_decides_rejection(pipeline):
     decision = pipeline.decide(nbest, grammar_sentence='the cup is on the chair', gap=20.0,
                                thresholds=NO_REJECTION)
     assert decision.candidate == 'the cup is on the chair' and decision.accepted
-    assert decision.docks_sentence == 'what is on the chair'  # pure DOCKS would say this
+    assert decision.docks_candidate == 'what is on the chair'  # pure DOCKS would say this
     assert decision.distance > 0 and 0.0 < decision.normalized_distance < 1.0
     strict = pipeline.decide(nbest, grammar_sentence='the cup is on the chair', gap=20.0,
                              thresholds=Thresholds(0.05))
@@ -220,7 +220,7 @@ def accepted_by_rule(rules, cases, rng) -> dict:
             speech.verifier = FixedVerifier('turn left', segments)
             result = speech.recognize(audio)
             accepted[rule, name] = result.accepted
-            assert result.gap == pytest.approx(worst_gap(segments, rule))
+            assert result.verification_gap == pytest.approx(worst_gap(segments, rule))
             assert result.accepted or f'{rule} rule' in result.reason
     return accepted
 
@@ -531,7 +531,7 @@ def test_whisper_margin_weighs_the_chosen_sentence_against_the_first_reading_out
     # 'turn left' is a domain sentence: it never competes; 'burn left' is not asked.
     assert sorted(engine.asked) == ['turn left', 'turn loft']
     assert result.accepted and result.sentence == 'turn left'
-    assert result.margin == pytest.approx(-0.2) and result.alternative == 'turn loft'
+    assert result.nbest_margin == pytest.approx(-0.2) and result.nbest_alternative == 'turn loft'
     engine.scores['turn left'] = -3.0
     result = speech.recognize(_tone())
     assert not result.accepted and 'N-best margin -2.70 < -1.00' in result.reason
@@ -540,7 +540,7 @@ def test_whisper_margin_weighs_the_chosen_sentence_against_the_first_reading_out
     assert not speech.recognize(_tone()).accepted and engine.asked == []
     engine.texts = ['turn left']
     result = speech.recognize(_tone())
-    assert result.accepted and result.margin == np.inf and engine.asked == []
+    assert result.accepted and result.nbest_margin == np.inf and engine.asked == []
     # A sentence the engine cannot score loses to a reading it can.
     engine.texts, engine.scores = ['turn loft'], {'turn loft': -0.3}
     assert speech.reading_margin(np.zeros(1600, np.float32), 'turn left',
@@ -613,8 +613,8 @@ def test_recognize_weighs_only_readings_outside_the_domain():
     result = speech.recognize(audio)
     assert engine.asked == [['turn loft', 'burn left']]
     # The fixed verifier's grammar path scores -4 over 40 frames; the alternative -10.
-    assert result.margin == pytest.approx((-4.0 + 10.0) / np.sqrt(40))
-    assert result.accepted and result.alternative == 'turn loft'
+    assert result.nbest_margin == pytest.approx((-4.0 + 10.0) / np.sqrt(40))
+    assert result.accepted and result.nbest_alternative == 'turn loft'
     engine.score = 0.0
     result = speech.recognize(audio)
     assert not result.accepted and 'N-best margin' in result.reason
@@ -625,7 +625,7 @@ def test_recognize_weighs_only_readings_outside_the_domain():
     untested.verifier = FixedVerifier('turn left', [(-0.1, 40)])
     engine.asked.clear()
     result = untested.recognize(audio)
-    assert engine.asked == [] and result.margin is None and result.accepted
+    assert engine.asked == [] and result.nbest_margin is None and result.accepted
 
 
 def test_calibrate_with_margin_finds_the_margin_only_it_separates():
@@ -650,7 +650,7 @@ def test_infinite_margins_are_flagged_in_json():
     assert finite_or_flag(-3.5) == -3.5
     for margin, shown in ((np.inf, 1e6), (-np.inf, -1e6), (-2.34567, -2.346), (None, None)):
         result = RecognitionResult(start_s=0.0, end_s=1.0, sentence=None, channel='left',
-                                   margin=margin)
+                                   nbest_margin=margin)
         assert json.loads(json.dumps(result.to_dict()))['nbest_margin'] == shown
 
 
@@ -658,10 +658,10 @@ def test_pure_docks_without_a_gap_test_never_builds_the_grammar():
     """Whisper-like pure DOCKS with phones only: the phone loop runs, the grammar does not."""
     engine = FixedWhisper(['turn left'], {'turn left': -0.1})
     speech = SpeechPipeline(DOMAIN, SpeechConfig(grammar_hypothesis=False), engine=engine)
-    assert not speech.needs_grammar
+    assert not speech.plan.grammar
     result = speech.recognize(_tone())
     assert speech.verifier._grammar is None and result.grammar_sentence is None
-    assert result.gap is None and result.sentence == 'turn left'
+    assert result.verification_gap is None and result.sentence == 'turn left'
     recorded = SpeechPipeline(DOMAIN, SpeechConfig(grammar_hypothesis=False,
                                                    decode_grammar=True), engine=engine)
     recorded.recognize(_tone())

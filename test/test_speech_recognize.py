@@ -246,6 +246,9 @@ def test_nbest_margin_of_a_domain_sentence_and_a_near_miss(pipeline, utterances,
                                                           cache_dir=tmp_path)))):
         results[name] = pipeline.recognize(np.stack([audio, audio], axis=1))
     inside, outside = results['domain'], results['near miss']
-    assert inside.accepted and inside.margin >= pipeline.config.min_margin, inside.to_dict()
-    assert outside.margin is not None and outside.margin < inside.margin, outside.to_dict()
-    assert outside.alternative and outside.to_dict()['nbest_alternative'] == outside.alternative
+    assert inside.accepted and inside.nbest_margin >= pipeline.config.min_margin, (
+        inside.to_dict())
+    assert outside.nbest_margin is not None and outside.nbest_margin < inside.nbest_margin, (
+        outside.to_dict())
+    assert outside.nbest_alternative and (
+        outside.to_dict()['nbest_alternative'] == outside.nbest_alternative)

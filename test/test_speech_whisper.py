@@ -142,7 +142,7 @@ def test_binaural_domain_sentences_are_accepted_and_others_rejected(pipeline, rn
         result = pipeline.recognize(audio)
         assert result.channel == 'left' and result.sentence == key[1], result.to_dict()
         assert result.normalized_distance <= pipeline.config.reject_threshold
-        assert result.margin >= pipeline.config.min_margin, result.to_dict()
+        assert result.nbest_margin >= pipeline.config.min_margin, result.to_dict()
         # Where the time went, stage by stage, in the order the chain ran them.
         assert list(result.stages_s) == ['front_end', 'encode', 'beam', 'phone_loop', 'docks',
                                          'margin']

@@ -5,8 +5,11 @@ Pure core, no rclpy: ``UtteranceDetector`` cuts the binaural stream into utteran
 steady ego noise, ``select_channel`` picks the ear, a ``RecognizerEngine`` (``engines``:
 Whisper or pocketsphinx) gives an N-best list and ``DocksMatcher`` maps it to the closest
 domain sentence in phoneme space or rejects it as out of domain. ``SpeechPipeline`` chains
-them; by default it adds the sentence of the grammar-constrained decode as one more DOCKS
-hypothesis (``pipeline``).
+them (``pipeline``): by default Whisper's N-best and the free phone loop's phones are matched
+(pure DOCKS with a second witness), DOCKS's shortlist is rescored by Whisper when no sentence
+matches exactly, and the sentence is rejected by its phoneme distance or its N-best margin;
+with pocketsphinx the sentence of the grammar-constrained decode joins the
+N-best as one more DOCKS hypothesis. Each engine's calibrated defaults: ``calibration``.
 
 The names below are imported on first use (PEP 562): ``from binaural_ssl.speech.engines import
 DEFAULT_ENGINE`` (the demo's and the nodes' command lines) then does not pay for scipy.signal

@@ -198,7 +198,7 @@ class Decision:
     ``candidate`` is the chosen domain sentence (also when rejected), ``distance`` and
     ``normalized_distance`` the general-LM N-best's phoneme distance to it (in the
     grammar-hypothesis mode with phones, that of the phone loop's phones when closer:
-    ``DocksMatcher.distance_to``), ``docks_sentence`` the pure-DOCKS choice from the N-best
+    ``DocksMatcher.distance_to``), ``docks_candidate`` the pure-DOCKS choice from the N-best
     alone, ``reason`` why it was rejected.
     """
 
@@ -208,33 +208,34 @@ class Decision:
     normalized_distance: float | None
     confidence: float
     reason: str | None
-    docks_sentence: str | None
+    docks_candidate: str | None
 
 
 @dataclass
 class RecognitionResult:
     """
-    The outcome for one utterance (``to_dict`` gives the /asr/result JSON object).
+    The outcome for one utterance: the /asr/result JSON object (``to_dict``), field by key.
 
-    ``sentence`` is the matched domain sentence or ``None`` when rejected; ``candidate`` is
-    the closest sentence even when rejected; ``distance`` the phoneme Levenshtein distance
-    (``Decision``);
-    ``confidence`` 0..1; ``reason`` why it was rejected; ``gap`` the worst word's verification
-    score under the pipeline's ``gap_rule`` (``binaural_ssl.speech.verify.worst_gap``, None
-    when not computed); ``grammar_sentence`` the sentence of the grammar-constrained decode
-    (None when not run); ``phones`` the phone loop's phones (empty when not run);
-    ``segment_gaps`` the ``(gap, frames)`` of each grammar segment
-    (``binaural_ssl.speech.verify``); ``docks_sentence`` the pure-DOCKS choice; ``decode_s``
-    the processing time; ``margin`` the chosen sentence's fit against ``alternative``, the
+    ``sentence`` is the matched domain sentence or ``None`` when rejected; ``hypotheses`` the
+    recognizer's N-best (JSON: their texts, and their ``scores``); ``distance`` the phoneme
+    Levenshtein distance (``Decision``); ``confidence`` 0..1; ``candidate`` the closest
+    sentence even when rejected; ``verification_gap`` the worst word's verification score
+    under the pipeline's ``gap_rule`` (``binaural_ssl.speech.verify.worst_gap``, None when not
+    computed); ``reason`` why it was rejected; ``grammar_sentence`` the sentence of the
+    grammar-constrained decode (None when not run); ``phones`` the phone loop's phones (empty
+    when not run); ``segment_gaps`` the ``(gap, frames)`` of each grammar segment
+    (``binaural_ssl.speech.verify``); ``docks_candidate`` the pure-DOCKS choice;
+    ``nbest_margin`` the chosen sentence's fit against ``nbest_alternative``, the
     recognizer's best reading outside the domain (pocketsphinx:
     ``binaural_ssl.speech.verify.nbest_margin`` of the grammar path; Whisper:
     ``SpeechPipeline.reading_margin``; None when not computed, +inf when no reading competes);
-    ``rescored`` the forced rescoring of DOCKS's shortlist when it ran
-    (``binaural_ssl.speech.rescore``) and ``docks_accepted`` whether DOCKS had accepted
-    before it; ``snr_db`` the utterance's estimated SNR
-    (``binaural_ssl.speech.channels.speech_to_noise_db``); ``stages_s`` the seconds of each
-    stage that ran (``front_end``, Whisper's ``encode`` and ``beam`` or another engine's
-    ``decode``, ``phone_loop`` or ``verification``, ``margin``, ``docks``, ``rescore``).
+    ``snr_db`` the utterance's estimated SNR
+    (``binaural_ssl.speech.channels.speech_to_noise_db``); ``rescored`` the forced rescoring of
+    DOCKS's shortlist when it ran (``binaural_ssl.speech.rescore``) and ``docks_accepted``
+    (JSON: inside ``rescored``) whether DOCKS had accepted before it; ``decode_s`` the
+    processing time; ``stages_s`` the seconds of each stage that ran (``front_end``, Whisper's
+    ``encode`` and ``beam`` or another engine's ``decode``, ``phone_loop`` or
+    ``verification``, ``margin``, ``docks``, ``rescore``).
     """
 
     start_s: float
@@ -245,19 +246,19 @@ class RecognitionResult:
     distance: int | None = None
     normalized_distance: float | None = None
     confidence: float = 0.0
-    reason: str | None = None
     candidate: str | None = None
-    gap: float | None = None
+    verification_gap: float | None = None
+    reason: str | None = None
     grammar_sentence: str | None = None
     phones: tuple[str, ...] = ()
     segment_gaps: tuple[tuple[float, int], ...] = ()
-    docks_sentence: str | None = None
-    decode_s: float = 0.0
-    margin: float | None = None
-    alternative: str | None = None
+    docks_candidate: str | None = None
+    nbest_margin: float | None = None
+    nbest_alternative: str | None = None
+    snr_db: float | None = None
     rescored: Rescored | None = None
     docks_accepted: bool | None = None
-    snr_db: float | None = None
+    decode_s: float = 0.0
     stages_s: dict = field(default_factory=dict)
 
     @property
@@ -266,7 +267,8 @@ class RecognitionResult:
         return self.sentence is not None
 
     def to_dict(self) -> dict:
-        """Return a JSON-ready dict (keys of docs/interfaces.md plus extras)."""
+        """Return a JSON-ready dict (keys of docs/interfaces.md plus extras), rounded."""
+        gap, margin = self.verification_gap, self.nbest_margin
         return {
             'start_s': round(float(self.start_s), 3),
             'end_s': round(float(self.end_s), 3),
@@ -281,16 +283,15 @@ class RecognitionResult:
             'confidence': round(float(self.confidence), 4),
             'accepted': self.accepted,
             'candidate': self.candidate,
-            'verification_gap': (None if self.gap is None or not math.isfinite(self.gap)
-                                 else round(self.gap, 3)),
+            'verification_gap': None if gap is None or not math.isfinite(gap) else round(gap, 3),
             'reason': self.reason,
             'grammar_sentence': self.grammar_sentence,
             'phones': ' '.join(self.phones),
             'segment_gaps': [[round(g, 3), n] for g, n in self.segment_gaps],
-            'docks_candidate': self.docks_sentence,
-            'nbest_margin': (None if self.margin is None or math.isnan(self.margin)
-                             else round(finite_or_flag(self.margin), 3)),
-            'nbest_alternative': self.alternative,
+            'docks_candidate': self.docks_candidate,
+            'nbest_margin': (None if margin is None or math.isnan(margin)
+                             else round(finite_or_flag(margin), 3)),
+            'nbest_alternative': self.nbest_alternative,
             'snr_db': None if self.snr_db is None else round(self.snr_db, 1),
             'rescored': None if self.rescored is None else {
                 'sentence': self.rescored.sentence, 'size': self.rescored.size,
@@ -349,6 +350,86 @@ def channel_azimuth(channel: str, azimuth_deg: float | None) -> float | None:
     return 0.0 if channel == 'ssl' and azimuth_deg is None else azimuth_deg
 
 
+@dataclass(frozen=True)
+class DecodePlan:
+    """
+    Which decodes ``SpeechPipeline.recognize`` runs: decided once per pipeline (``of``).
+
+    Parameters
+    ----------
+    verify_beside
+        The verification decode (the free phone loop, and the grammar search with
+        ``grammar``) runs beside the recognizer for every utterance: the grammar-hypothesis
+        mode and the phone witness use its output whatever DOCKS says.
+    verify_if_matched
+        Otherwise it runs after the recognizer, only for an N-best that DOCKS accepts: the
+        paper's DOCKS with a gap test (the decode is saved where the distance rejects).
+    grammar
+        The verification decode also searches the domain grammar: the grammar-hypothesis
+        mode, a gap test, pocketsphinx's N-best margin and ``decode_grammar`` need it; else
+        the phone loop runs alone and a large domain's grammar is never built.
+    path_margin
+        pocketsphinx's N-best margin: the grammar path against the best N-best reading outside
+        the domain (one more small decode, after the verification).
+    reading_margin
+        Whisper's margin: the chosen sentence forced through the recognizer against its first
+        reading outside the domain (two forced decodes, for a sentence nothing else rejects).
+    rescore
+        DOCKS's shortlist is forced through the recognizer when DOCKS accepts no exact match
+        (``binaural_ssl.speech.rescore``).
+
+    """
+
+    verify_beside: bool
+    verify_if_matched: bool
+    grammar: bool
+    path_margin: bool
+    reading_margin: bool
+    rescore: bool
+
+    @classmethod
+    def of(cls, config: SpeechConfig, engine: RecognizerEngine) -> Self:
+        """Return the plan of a resolved configuration with ``engine``."""
+        beside = config.grammar_hypothesis or config.phone_hypothesis
+        margin = config.min_margin is not None
+        return cls(verify_beside=beside,
+                   verify_if_matched=not beside and config.min_gap is not None,
+                   grammar=(config.grammar_hypothesis or config.min_gap is not None
+                            or config.decode_grammar or (margin and engine.scores_paths)),
+                   path_margin=margin and engine.scores_paths,
+                   reading_margin=margin and engine.scores_readings,
+                   rescore=config.rescore_min_margin is not None and engine.scores_readings)
+
+    @property
+    def verifies(self) -> bool:
+        """Return whether the verification decode ever runs (a ``GrammarVerifier`` is needed)."""
+        return self.verify_beside or self.verify_if_matched
+
+
+@dataclass
+class Decodes:
+    """
+    What the decodes of one utterance gave: the evidence ``SpeechPipeline.decide`` weighs.
+
+    Named as ``RecognitionResult``'s fields: ``hypotheses`` (and their ``texts``); the
+    verification decode's ``grammar_sentence``, ``phones``, ``segment_gaps`` and
+    ``verification_gap`` (with the grammar search), empty where it did not run; the N-best
+    margin ``nbest_margin`` and the reading it weighs, ``nbest_alternative``; ``rescored``, the
+    forced rescoring, when it ran, and ``docks_accepted``, whether DOCKS had accepted before.
+    """
+
+    hypotheses: list[Hypothesis]
+    texts: list[str]
+    grammar_sentence: str | None = None
+    phones: tuple[str, ...] = ()
+    segment_gaps: tuple[tuple[float, int], ...] = ()
+    verification_gap: float | None = None
+    nbest_margin: float | None = None
+    nbest_alternative: str | None = None
+    rescored: Rescored | None = None
+    docks_accepted: bool | None = None
+
+
 class SpeechPipeline:
     """
     Recognize domain sentences in binaural utterances (ear selection + recognizer + DOCKS).
@@ -388,13 +469,8 @@ class SpeechPipeline:
                                  f'None')
         self.matcher = DocksMatcher(domain, config=DocksConfig(
             reject_threshold=config.reject_threshold, nbest=config.nbest))
-        self.verifier = (GrammarVerifier(self.matcher.sentences)
-                         if config.min_gap is not None or config.grammar_hypothesis
-                         or config.phone_hypothesis else None)
-        # Whether the decision uses the grammar decode (else the phone loop alone runs).
-        self.needs_grammar = (config.grammar_hypothesis or config.min_gap is not None
-                              or config.decode_grammar
-                              or (config.min_margin is not None and engine.scores_paths))
+        self.plan = DecodePlan.of(config, engine)
+        self.verifier = GrammarVerifier(self.matcher.sentences) if self.plan.verifies else None
         self._worker: ThreadPoolExecutor | None = None
 
     @property
@@ -405,7 +481,7 @@ class SpeechPipeline:
     def _verify(self, mono: npt.NDArray[np.float32]):
         """Return the verification decode of the prepared ear and its seconds."""
         started = time.perf_counter()
-        verification = (self.verifier.verify(mono) if self.needs_grammar
+        verification = (self.verifier.verify(mono) if self.plan.grammar
                         else self.verifier.phones(mono))
         return verification, time.perf_counter() - started
 
@@ -431,7 +507,8 @@ class SpeechPipeline:
         Recognize one utterance ``(n, 2)`` at ``sample_rate_hz``.
 
         ``azimuth_deg`` (head-relative) is used by the ``ssl`` policy; ``noise_floor`` (per-ear
-        speech-band noise power, from the detector) by ``louder``.
+        speech-band noise power, from the detector) by ``louder``. The decodes run as
+        ``self.plan`` says.
         """
         stages = Stages()
         audio = validate_stereo(utterance_audio, name='utterance audio')
@@ -443,70 +520,78 @@ class SpeechPipeline:
                                     noise_floor=noise_floor)
         mono = self.prepare(mono)
         stages.lap('front_end')
-        config = self.config
-        # The phone loop (and grammar decode) needs only the audio: it runs beside the
-        # recognizer (pocketsphinx holds the GIL, Whisper's CTranslate2 releases it), so the
-        # two cost their longer one rather than their sum on a machine with a free core.
-        always = self.verifier is not None and (config.grammar_hypothesis
-                                                or config.phone_hypothesis)
-        pending = self._beside().submit(self._verify, mono) if always else None
-        hypotheses = self.engine.decode(mono)
-        stages.lap('decode', split=self.engine.last_stages_s)
-        texts = [h.text for h in hypotheses]
-        grammar_sentence, gap, phones, segment_gaps = None, None, (), ()
-        margin, alternative = None, None
-        # The paper's DOCKS verifies only a match the phoneme distance accepts (saves two
-        # decodes); the other modes need the verification decode's output anyway.
-        if always or (self.verifier is not None and config.min_gap is not None
-                      and self.matcher.match(texts).accepted):
-            verification, seconds = pending.result() if pending else self._verify(mono)
-            # Booked at its own duration (beside the decode it overlapped, if any).
-            stages.lap('', split={'verification' if self.needs_grammar else 'phone_loop':
-                                  seconds})
-            if self.needs_grammar:
-                gap = worst_gap(verification.segment_gaps, self.config.gap_rule)
-            grammar_sentence = verification.grammar_sentence
-            phones, segment_gaps = verification.phones, verification.segment_gaps
-            if self.config.min_margin is not None and self.engine.scores_paths:
-                path, margin = self.nbest_alternative(mono, texts, verification.grammar_path)
-                alternative = path.text if path is not None else None
-                stages.lap('margin')
-        evidence = {'grammar_sentence': grammar_sentence, 'gap': gap,
-                    'phones': phones if self.config.phone_hypothesis else None}
-        decision = self.decide(texts, margin=margin, **evidence)
-        stages.lap('docks')
-        if (self.config.min_margin is not None and self.engine.scores_readings
-                and decision.accepted):
-            # Whisper's margin needs the sentence chosen: scored only when nothing else
-            # rejects it (two forced decodes).
-            alternative, margin = self.reading_margin(mono, decision.candidate, texts)
-            stages.lap('margin')
-            decision = self.decide(texts, margin=margin, **evidence)
-            stages.lap('docks')
-        rescored, docks_accepted = None, None
-        if self._rescores(decision):
-            docks_accepted = decision.accepted
-            rescored = rescore(self.engine, self.matcher, mono, texts, phones or None,
-                               size=config.rescore_size,
-                               outside=self.outside_reading(mono, texts))
-            stages.lap('rescore')
-            decision = self._rescored_decision(decision, rescored, texts)
+        decodes = self._decode(mono, stages)
+        decision = self._weigh(mono, decodes, stages)
         return RecognitionResult(
             start_s=float(start_s), end_s=float(end_s),
             sentence=decision.candidate if decision.accepted else None, channel=used,
-            hypotheses=hypotheses, distance=decision.distance,
+            hypotheses=decodes.hypotheses, distance=decision.distance,
             normalized_distance=decision.normalized_distance, confidence=decision.confidence,
-            reason=decision.reason, candidate=decision.candidate, gap=gap,
-            grammar_sentence=grammar_sentence, phones=phones, segment_gaps=segment_gaps,
-            docks_sentence=decision.docks_sentence,
-            decode_s=stages.total_s(), margin=margin, alternative=alternative,
-            rescored=rescored, docks_accepted=docks_accepted, snr_db=snr_db,
-            stages_s=dict(stages.times))
+            candidate=decision.candidate, verification_gap=decodes.verification_gap,
+            reason=decision.reason, grammar_sentence=decodes.grammar_sentence,
+            phones=decodes.phones, segment_gaps=decodes.segment_gaps,
+            docks_candidate=decision.docks_candidate, nbest_margin=decodes.nbest_margin,
+            nbest_alternative=decodes.nbest_alternative, snr_db=snr_db,
+            rescored=decodes.rescored, docks_accepted=decodes.docks_accepted,
+            decode_s=stages.total_s(), stages_s=dict(stages.times))
 
-    def _rescores(self, decision: Decision) -> bool:
-        """Return whether the shortlist is rescored: DOCKS did not accept an exact match."""
-        return (self.config.rescore_min_margin is not None and self.engine.scores_readings
-                and not (decision.accepted and decision.normalized_distance == 0))
+    def _decode(self, mono: npt.NDArray[np.float32], stages: Stages) -> Decodes:
+        """Run the recognizer on the prepared ear and, as planned, the verification decode."""
+        plan = self.plan
+        # The phone loop (and grammar decode) needs only the audio: it runs beside the
+        # recognizer (pocketsphinx holds the GIL, Whisper's CTranslate2 releases it), so the
+        # two cost their longer one rather than their sum on a machine with a free core.
+        pending = self._beside().submit(self._verify, mono) if plan.verify_beside else None
+        hypotheses = self.engine.decode(mono)
+        stages.lap('decode', split=self.engine.last_stages_s)
+        decodes = Decodes(hypotheses, [h.text for h in hypotheses])
+        # The paper's DOCKS verifies only a match the phoneme distance accepts (saves two
+        # decodes); the other modes need the verification decode's output anyway.
+        if pending is None and not (plan.verify_if_matched
+                                    and self.matcher.match(decodes.texts).accepted):
+            return decodes
+        verification, seconds = pending.result() if pending else self._verify(mono)
+        # Booked at its own duration (beside the decode it overlapped, if any).
+        stages.lap('', split={'verification' if plan.grammar else 'phone_loop': seconds})
+        decodes.grammar_sentence = verification.grammar_sentence
+        decodes.phones, decodes.segment_gaps = verification.phones, verification.segment_gaps
+        if plan.grammar:
+            decodes.verification_gap = worst_gap(verification.segment_gaps, self.config.gap_rule)
+        if plan.path_margin:
+            path, decodes.nbest_margin = self.nbest_alternative(mono, decodes.texts,
+                                                                verification.grammar_path)
+            decodes.nbest_alternative = path.text if path is not None else None
+            stages.lap('margin')
+        return decodes
+
+    def _decide(self, decodes: Decodes, stages: Stages) -> Decision:
+        """Return ``decide``'s decision on an utterance's decodes (booked as ``docks``)."""
+        decision = self.decide(decodes.texts, grammar_sentence=decodes.grammar_sentence,
+                               gap=decodes.verification_gap, margin=decodes.nbest_margin,
+                               phones=decodes.phones if self.config.phone_hypothesis else None)
+        stages.lap('docks')
+        return decision
+
+    def _weigh(self, mono: npt.NDArray[np.float32], decodes: Decodes,
+               stages: Stages) -> Decision:
+        """Return the decision on the decodes, after Whisper's margin and the rescoring."""
+        decision = self._decide(decodes, stages)
+        if self.plan.reading_margin and decision.accepted:
+            # Whisper's margin needs the sentence chosen: scored only when nothing else
+            # rejects it (two forced decodes).
+            decodes.nbest_alternative, decodes.nbest_margin = self.reading_margin(
+                mono, decision.candidate, decodes.texts)
+            stages.lap('margin')
+            decision = self._decide(decodes, stages)
+        if self.plan.rescore and not (decision.accepted and decision.normalized_distance == 0):
+            # DOCKS accepted no exact match: the recognizer weighs DOCKS's shortlist itself.
+            decodes.docks_accepted = decision.accepted
+            decodes.rescored = rescore(self.engine, self.matcher, mono, decodes.texts,
+                                       decodes.phones or None, size=self.config.rescore_size,
+                                       outside=self.outside_reading(mono, decodes.texts))
+            stages.lap('rescore')
+            decision = self._rescored_decision(decision, decodes.rescored, decodes.texts)
+        return decision
 
     def _rescored_decision(self, decision: Decision, rescored: Rescored | None,
                            hypotheses: list[str]) -> Decision:

@@ -81,7 +81,7 @@ def recording_evidence(manifest: str | Path, *, domain: list[str], engine: str,
         result = max(heard, key=lambda r: r.end_s - r.start_s)
         gap = (UNSEEN if grammar_path_fails(mode, pipeline.is_domain_sentence(
             result.grammar_sentence)) else scored_gap(result.segment_gaps, GAP_RULE[mode]))
-        margin = result.margin if result.margin is not None else UNSEEN
+        margin = result.nbest_margin if result.nbest_margin is not None else UNSEEN
         evidence.append(Evidence(inside, result.candidate == said,
                                  1.0 if result.normalized_distance is None
                                  else result.normalized_distance, gap))
