@@ -9,8 +9,8 @@ from binaural_ssl.lab.benchmarks.asr_table import (free_as_room_records, record_
                                                    whisper_margin_evidence)
 from binaural_ssl.speech.calibration import (calibrate, calibrate_to_targets,
                                              calibrate_with_margin, CALIBRATED, calibrated,
-                                             CALIBRATION, evidence_rates, margin_gated,
-                                             NO_REJECTION, Thresholds)
+                                             CALIBRATION, Evidence, evidence_rates,
+                                             margin_gated, NO_REJECTION, Thresholds)
 from binaural_ssl.speech.docks import DocksMatcher
 from binaural_ssl.speech.engines import Hypothesis, PathScore, RecognizerEngine
 from binaural_ssl.speech.pipeline import (channel_azimuth, grammar_path_fails, SpeechConfig,
@@ -68,8 +68,8 @@ def test_mode_defaults_and_validation():
         return SpeechPipeline(DOMAIN, SpeechConfig(**settings), engine=engine).config
 
     pure = config(grammar_hypothesis=False)
-    assert pure.thresholds == CALIBRATION['pocketsphinx', False, 'per_frame'] == Thresholds(
-        0.50, -6.06)
+    assert pure.thresholds == CALIBRATION['pocketsphinx'].thresholds[False, 'per_frame'] == (
+        Thresholds(0.50, -6.06))
     assert pure.gap_rule == 'per_frame'
     combined = config()
     assert combined.grammar_hypothesis and combined.gap_rule == 'relative'
@@ -131,7 +131,7 @@ def test_grammar_sentence_wins_and_the_nbest_decides_rejection(pipeline):
     decision = pipeline.decide(nbest, grammar_sentence='the cup is on the chair', gap=20.0,
                                thresholds=NO_REJECTION)
     assert decision.candidate == 'the cup is on the chair' and decision.accepted
-    assert decision.docks_sentence == 'what is on the chair'  # pure DOCKS would say this
+    assert decision.docks_candidate == 'what is on the chair'  # pure DOCKS would say this
     assert decision.distance > 0 and 0.0 < decision.normalized_distance < 1.0
     strict = pipeline.decide(nbest, grammar_sentence='the cup is on the chair', gap=20.0,
                              thresholds=Thresholds(0.05))
@@ -220,7 +220,7 @@ def accepted_by_rule(rules, cases, rng) -> dict:
             speech.verifier = FixedVerifier('turn left', segments)
             result = speech.recognize(audio)
             accepted[rule, name] = result.accepted
-            assert result.gap == pytest.approx(worst_gap(segments, rule))
+            assert result.verification_gap == pytest.approx(worst_gap(segments, rule))
             assert result.accepted or f'{rule} rule' in result.reason
     return accepted
 
@@ -359,9 +359,10 @@ def test_room_decisions_summary_and_calibration(pipeline):
 
 def test_calibrate_takes_the_lowest_far_then_the_lowest_frr():
     """Among settings with FAR 0, the one rejecting no right choice wins (not the first)."""
-    evidence = [(True, True, 0.1, 5.0), (True, True, 0.2, 5.0), (True, True, 0.4, 5.0),
-                (True, False, 0.9, -3.0),   # a wrong choice: rejecting it costs nothing
-                (False, False, 0.3, 1.0)]
+    evidence = [Evidence(*e) for e in [
+        (True, True, 0.1, 5.0), (True, True, 0.2, 5.0), (True, True, 0.4, 5.0),
+        (True, False, 0.9, -3.0),   # a wrong choice: rejecting it costs nothing
+        (False, False, 0.3, 1.0)]]
     # Distance 0.2 alone reaches FAR 0 too, but rejects a right choice (FRR(ok) 33 %).
     assert calibrate(evidence, max_frr=40.0) == (0.4, 5.0)
     # Without the gap test only the distance can reject: 0.2 (one right choice of three lost).
@@ -375,7 +376,8 @@ def test_calibrate_takes_the_lowest_far_then_the_lowest_frr():
 
 def test_calibrate_never_accepts_a_failed_verification_with_the_gap_test():
     """Evidence with gap -1e6 (partial grammar path) is rejected by any gap above it."""
-    evidence = [(True, True, 0.2, 2.0), (True, True, 0.3, 1.5), (False, False, 0.1, -1e6)]
+    evidence = [Evidence(True, True, 0.2, 2.0), Evidence(True, True, 0.3, 1.5),
+                Evidence(False, False, 0.1, -1e6)]
     max_d, min_g = calibrate(evidence, max_frr=0.0)
     assert min_g > -1e6 and max_d >= 0.3
 
@@ -529,7 +531,7 @@ def test_whisper_margin_weighs_the_chosen_sentence_against_the_first_reading_out
     # 'turn left' is a domain sentence: it never competes; 'burn left' is not asked.
     assert sorted(engine.asked) == ['turn left', 'turn loft']
     assert result.accepted and result.sentence == 'turn left'
-    assert result.margin == pytest.approx(-0.2) and result.alternative == 'turn loft'
+    assert result.nbest_margin == pytest.approx(-0.2) and result.nbest_alternative == 'turn loft'
     engine.scores['turn left'] = -3.0
     result = speech.recognize(_tone())
     assert not result.accepted and 'N-best margin -2.70 < -1.00' in result.reason
@@ -538,7 +540,7 @@ def test_whisper_margin_weighs_the_chosen_sentence_against_the_first_reading_out
     assert not speech.recognize(_tone()).accepted and engine.asked == []
     engine.texts = ['turn left']
     result = speech.recognize(_tone())
-    assert result.accepted and result.margin == np.inf and engine.asked == []
+    assert result.accepted and result.nbest_margin == np.inf and engine.asked == []
     # A sentence the engine cannot score loses to a reading it can.
     engine.texts, engine.scores = ['turn loft'], {'turn loft': -0.3}
     assert speech.reading_margin(np.zeros(1600, np.float32), 'turn left',
@@ -547,15 +549,16 @@ def test_whisper_margin_weighs_the_chosen_sentence_against_the_first_reading_out
 
 def test_calibration_centred_in_the_targets_spends_the_frr_budget_less():
     """Lowest FAR takes a threshold at the out-of-domain edge; the centred one leaves room."""
-    evidence = ([(True, True, 0.1, 0.0)] * 18 + [(True, True, 0.3, 0.0), (True, True, 0.35, 0.0)]
-                + [(False, False, 0.32, 0.0)] + [(False, False, 0.8, 0.0)] * 19)
+    evidence = ([Evidence(True, True, 0.1, 0.0)] * 18
+                + [Evidence(True, True, 0.3, 0.0), Evidence(True, True, 0.35, 0.0)]
+                + [Evidence(False, False, 0.32, 0.0)] + [Evidence(False, False, 0.8, 0.0)] * 19)
     assert calibrate(evidence, use_gap=False) == (0.3, None)
     max_d, min_g = calibrate_to_targets(evidence)
     assert max_d == 0.35 and min_g == 0.0
     assert evidence_rates(evidence, max_d, min_g) == (5.0, 0.0, 0.0)
     assert evidence_rates(evidence, 0.3, None) == (0.0, 5.0, 5.0)
     # A margin test separates what the distance cannot.
-    evidence[20] = (False, False, 0.32, -5.0)
+    evidence[20] = Evidence(False, False, 0.32, -5.0)
     assert calibrate_to_targets(evidence) == (0.35, 0.0)
     assert evidence_rates(evidence, 0.35, 0.0)[:2] == (0.0, 0.0)
     record = {'text': 'turn left', 'in_domain': True,
@@ -610,8 +613,8 @@ def test_recognize_weighs_only_readings_outside_the_domain():
     result = speech.recognize(audio)
     assert engine.asked == [['turn loft', 'burn left']]
     # The fixed verifier's grammar path scores -4 over 40 frames; the alternative -10.
-    assert result.margin == pytest.approx((-4.0 + 10.0) / np.sqrt(40))
-    assert result.accepted and result.alternative == 'turn loft'
+    assert result.nbest_margin == pytest.approx((-4.0 + 10.0) / np.sqrt(40))
+    assert result.accepted and result.nbest_alternative == 'turn loft'
     engine.score = 0.0
     result = speech.recognize(audio)
     assert not result.accepted and 'N-best margin' in result.reason
@@ -622,18 +625,18 @@ def test_recognize_weighs_only_readings_outside_the_domain():
     untested.verifier = FixedVerifier('turn left', [(-0.1, 40)])
     engine.asked.clear()
     result = untested.recognize(audio)
-    assert engine.asked == [] and result.margin is None and result.accepted
+    assert engine.asked == [] and result.nbest_margin is None and result.accepted
 
 
 def test_calibrate_with_margin_finds_the_margin_only_it_separates():
     """An out-of-domain rendering with a domain-like distance and gap goes by its margin."""
-    evidence = [(True, True, 0.1, 5.0), (True, True, 0.2, 4.0), (True, True, 0.3, 3.0),
-                (False, False, 0.2, 4.5)]
+    evidence = [Evidence(*e) for e in [(True, True, 0.1, 5.0), (True, True, 0.2, 4.0),
+                                       (True, True, 0.3, 3.0), (False, False, 0.2, 4.5)]]
     margins = np.array([1.0, 0.5, 2.0, -3.0])
     max_d, min_g, min_m = calibrate_with_margin(evidence, margins, max_frr=0.0)
     assert -3.0 < min_m <= 0.5
     rows = margin_gated(evidence, margins, min_m)
-    assert [g > -1e6 for *_, g in rows] == [True, True, True, False]
+    assert [e.gap > -1e6 for e in rows] == [True, True, True, False]
     assert max_d >= 0.3 and min_g <= 3.0
     # Margins that cannot help leave the two-threshold calibration (no margin test).
     assert calibrate_with_margin(evidence[:3], margins[:3], max_frr=0.0)[2] is None
@@ -647,7 +650,7 @@ def test_infinite_margins_are_flagged_in_json():
     assert finite_or_flag(-3.5) == -3.5
     for margin, shown in ((np.inf, 1e6), (-np.inf, -1e6), (-2.34567, -2.346), (None, None)):
         result = RecognitionResult(start_s=0.0, end_s=1.0, sentence=None, channel='left',
-                                   margin=margin)
+                                   nbest_margin=margin)
         assert json.loads(json.dumps(result.to_dict()))['nbest_margin'] == shown
 
 
@@ -655,10 +658,10 @@ def test_pure_docks_without_a_gap_test_never_builds_the_grammar():
     """Whisper-like pure DOCKS with phones only: the phone loop runs, the grammar does not."""
     engine = FixedWhisper(['turn left'], {'turn left': -0.1})
     speech = SpeechPipeline(DOMAIN, SpeechConfig(grammar_hypothesis=False), engine=engine)
-    assert not speech.needs_grammar
+    assert not speech.plan.grammar
     result = speech.recognize(_tone())
     assert speech.verifier._grammar is None and result.grammar_sentence is None
-    assert result.gap is None and result.sentence == 'turn left'
+    assert result.verification_gap is None and result.sentence == 'turn left'
     recorded = SpeechPipeline(DOMAIN, SpeechConfig(grammar_hypothesis=False,
                                                    decode_grammar=True), engine=engine)
     recorded.recognize(_tone())
