@@ -364,3 +364,22 @@ def test_joint_states_are_read_by_their_own_thread_not_the_executor(ros):
 
 def _stamp(msg):
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+def test_the_snr_policy_takes_the_noise_source_it_hears_in_the_pauses(ros):
+    """Listening (snr), noise estimates from world +90 deg: the status says measured, +90."""
+    node, probe = start(ros, explore_step_deg=0.0, mode='listen', listening_policy='snr')
+    noise = ros.publisher(PoseWithCovarianceStamped, '/ssl/noise_azimuth')
+    assert wait_until(lambda: node.count_publishers('/ssl/noise_azimuth') > 0)
+    t0 = ros.now_s()
+    probe.hold_yaw(0.0, from_s=t0 - 1.0, to_s=t0)
+    probe.azimuth.publish(estimate(t0 - 0.1, 0.0))
+    assert wait_until(lambda: node.core.state == 'listening')
+    yaw_deg = math.degrees(node.core.target_rad)
+    probe.hold_yaw(yaw_deg, from_s=t0, to_s=t0 + 1.0)
+    for k in range(5):                       # the source at world +90 seen from the held yaw
+        noise.publish(estimate(t0 + 0.2 + 0.15 * k, 90.0 - yaw_deg))
+    assert wait_until(lambda: node.counts['noise_estimates'] == 5)
+    assert wait_until(lambda: probe.status().get('noise_source') == 'measured')
+    assert probe.status()['noise_azimuth_deg'] == pytest.approx(90.0, abs=0.5)
+    assert probe.status()['listening_policy'] == 'snr'

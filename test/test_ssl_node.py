@@ -5,7 +5,7 @@ import math
 
 from binaural_ssl.audio_stream import AudioClock, FrameLoss, StreamingResampler
 from binaural_ssl.errors import ParameterError
-from binaural_ssl.nodes.conversions import stereo_to_msg
+from binaural_ssl.nodes.conversions import azimuth_of_pose, stereo_to_msg
 from binaural_ssl.nodes.ssl_node import parse_posterior_label, posterior_label, SslNode
 from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
@@ -37,12 +37,14 @@ class FakeEstimate:
     posterior: np.ndarray
     active: bool
     front_back_ambiguous: bool = False
+    noise: bool = False
 
 
 class FakeLocalizer:
     """Emit one estimate per hop at a fixed azimuth; active when the window's RMS > 0.01."""
 
-    def __init__(self, *, window_s, hop_s, azimuth_deg=30.0, sample_rate_hz=16000):
+    def __init__(self, *, window_s, hop_s, azimuth_deg=30.0, sample_rate_hz=16000,
+                 noise_every=0):
         if window_s > 1.0:
             raise ParameterError(f'window_s must be between 0.05 and 1.0 s, got {window_s}')
         self.sample_rate_hz = sample_rate_hz
@@ -50,6 +52,7 @@ class FakeLocalizer:
         self.window = int(window_s * sample_rate_hz)
         self.hop = int(hop_s * sample_rate_hz)
         self.azimuth_deg = azimuth_deg
+        self.noise_every = noise_every
         self.resets = 0
         self.frames_seen = 0
         self.reset()
@@ -72,7 +75,8 @@ class FakeLocalizer:
             out.append(FakeEstimate(
                 t_end_s=(self.consumed + self.window) / self.sample_rate_hz,
                 azimuth_deg=self.azimuth_deg, confidence=0.8, variance_deg2=25.0,
-                posterior=posterior * 3.0, active=rms > 0.01))
+                posterior=posterior * 3.0, active=rms > 0.01,
+                noise=bool(self.noise_every) and 0.0 < rms <= 0.01))
             self.buffer = self.buffer[self.hop:]
             self.consumed += self.hop
         return out
@@ -82,9 +86,9 @@ def make_node(ros, *, overrides=(), azimuth_deg=30.0, model_rate_hz=16000):
     """Start an SslNode with a FakeLocalizer; return (node, list of fakes built)."""
     built = []
 
-    def factory(*, model_path, window_s, hop_s, activity_db, tracking):
+    def factory(*, model_path, window_s, hop_s, activity_db, tracking, noise_every):
         fake = FakeLocalizer(window_s=window_s, hop_s=hop_s, azimuth_deg=azimuth_deg,
-                             sample_rate_hz=model_rate_hz)
+                             sample_rate_hz=model_rate_hz, noise_every=noise_every)
         built.append(fake)
         return fake
 
@@ -343,3 +347,17 @@ def test_chunks_lost_by_the_frame_counter_are_counted_and_warned(ros):
     assert any('2048 frames (128 ms) lost' in text for text in warnings)
     assert '2 chunks (2048 frames) lost in transit' in node.summary()
     assert built[-1].frames_seen == 5 * 1024
+
+
+def test_noise_estimates_go_to_their_own_topic_only_when_asked(ros):
+    """noise_every > 0: the localizer's noise estimates on /ssl/noise_azimuth, not /ssl/azimuth."""
+    node, built = make_node(ros, overrides=[('noise_every', 2)], azimuth_deg=-70.0)
+    noise = ros.collect(PoseWithCovarianceStamped, '/ssl/noise_azimuth')
+    poses = ros.collect(PoseWithCovarianceStamped, '/ssl/azimuth')
+    pub = audio_publisher(ros)
+    quiet = (np.full((16000, 2), 0.005) * 32767).astype(np.int16)      # a steady floor
+    pub.publish(stereo_to_msg(quiet))
+    assert wait_until(lambda: node.noise_published >= 3 and len(noise) == node.noise_published)
+    assert built[-1].noise_every == 2 and poses == []
+    assert math.degrees(azimuth_of_pose(noise[0])) == pytest.approx(-70.0)
+    assert f'{node.noise_published} noise estimates' in node.summary()

@@ -56,6 +56,8 @@ RANGES = {
                                        'regression head is used'),
     'ambiguity_ratio': Range(0.0, 1.0, '', 'mirror-direction mass that flags front/back '
                              'ambiguity'),
+    'noise_every': Range(0, 1000, '', 'classify every Nth window of the noise floor (inactive, '
+                         'not silent) as the direction of the noise; 0 = never'),
 }
 
 
@@ -98,6 +100,10 @@ class LocalizerConfig:
         mirror direction is at least this fraction of the mass around the estimate.
     device : str
         torch device of the MLP ('cpu' or 'cuda').
+    noise_every : int
+        Classify every Nth inactive, non-silent window too, as an estimate of where the steady
+        noise comes from (``Estimate.noise``; the ``snr`` listening policy's noise source,
+        ``binaural_ssl.control.listening``); 0 never does (no cost).
 
     """
 
@@ -115,6 +121,7 @@ class LocalizerConfig:
     regression_min_confidence: float = 0.6
     ambiguity_ratio: float = 0.5
     device: str = 'cpu'
+    noise_every: int = 0
 
     def __post_init__(self) -> None:
         """Validate every value against its bound."""
@@ -151,6 +158,10 @@ class Estimate:
         Processing time of this window (features, classification, tracking), s.
     excess_db : float
         Band-power excess over the noise floor (activity gate), dB.
+    noise : bool
+        An inactive window classified as the direction of the noise floor
+        (``LocalizerConfig.noise_every``): azimuth, confidence, variance and posterior are
+        the noise's, ``active`` stays False.
 
     """
 
@@ -163,6 +174,7 @@ class Estimate:
     front_back_ambiguous: bool
     compute_s: float = 0.0
     excess_db: float = field(default=float('nan'))
+    noise: bool = False
 
     def to_dict(self) -> dict:
         """Return the docs/interfaces.md JSON keys (``t_s, azimuth_deg, confidence, active``)."""
@@ -252,6 +264,7 @@ class Localizer:
             stream.reset()
         self._total = 0
         self._next_end = self._win
+        self._inactive = 0
         self.timing = {'compute_s': 0.0, 'audio_s': 0.0, 'windows': 0}
 
     def process(self, chunk: npt.NDArray) -> list[Estimate]:
@@ -354,16 +367,17 @@ class Localizer:
         if not active:
             if self.config.tracking:
                 self._tracker.predict()
+            self._inactive += 1
+            every = self.config.noise_every
+            if every and self._inactive % every == 0 and \
+                    10.0 * math.log10(float(np.max(power)) + 1e-20) >= self.config.silence_db:
+                return self._noise_estimate(start, started, excess_db)
             return Estimate(t_end_s=end_sample / self.sample_rate_hz, azimuth_deg=float('nan'),
                             confidence=0.0, variance_deg2=float('inf'),
                             posterior=np.full(n_bins, 1.0 / n_bins), active=False,
                             front_back_ambiguous=False,
                             compute_s=time.perf_counter() - started, excess_db=excess_db)
-        s_mso, s_lso = spike_features(self._spikes[0].window(start, end_sample),
-                                      self._spikes[1].window(start, end_sample),
-                                      n_samples=self._win, spec=self.model.spec,
-                                      centres_hz=self._filterbank.centres_hz)
-        window_posterior, inputs = self._classify(s_mso, s_lso)
+        window_posterior, inputs = self._window_posterior(start)
         posterior = window_posterior
         if self.config.tracking:
             posterior = self._tracker.update(window_posterior).copy()
@@ -374,6 +388,26 @@ class Localizer:
                         confidence=confidence, variance_deg2=variance, posterior=posterior,
                         active=True, front_back_ambiguous=self._ambiguous(azimuth, posterior),
                         compute_s=time.perf_counter() - started, excess_db=excess_db)
+
+    def _window_posterior(self, start: int
+                          ) -> tuple[npt.NDArray[np.float64], npt.NDArray | None]:
+        """Return the posterior (Eqs. 1-10) of the window from ``start`` and its MLP inputs."""
+        end_sample = start + self._win
+        s_mso, s_lso = spike_features(self._spikes[0].window(start, end_sample),
+                                      self._spikes[1].window(start, end_sample),
+                                      n_samples=self._win, spec=self.model.spec,
+                                      centres_hz=self._filterbank.centres_hz)
+        return self._classify(s_mso, s_lso)
+
+    def _noise_estimate(self, start: int, started: float, excess_db: float) -> Estimate:
+        """Classify an inactive window as the noise's direction (no tracking, no regression)."""
+        posterior, _ = self._window_posterior(start)
+        azimuth, confidence, variance = summarize_posterior(
+            posterior, centres_deg=self.bin_centres_deg, full_circle=self.full_circle)
+        return Estimate(t_end_s=(start + self._win) / self.sample_rate_hz, azimuth_deg=azimuth,
+                        confidence=confidence, variance_deg2=variance, posterior=posterior,
+                        active=False, front_back_ambiguous=self._ambiguous(azimuth, posterior),
+                        compute_s=time.perf_counter() - started, excess_db=excess_db, noise=True)
 
     def _ambiguous(self, azimuth: float, posterior: npt.NDArray[np.float64]) -> bool:
         mirror = float(mirror_front_back_deg(azimuth))

@@ -40,7 +40,7 @@ from binaural_ssl.nodes.polled_subscription import PolledSubscription
 from binaural_ssl.nodes.startup import log_when_matched, StartupTimer
 from binaural_ssl.nodes.topics import (COMMAND_QOS, ESTIMATE_QOS, HEAD_GOAL, HEAD_STATUS,
                                        JOINT_STATE_QOS, JOINT_STATES, JOINT_TRAJECTORY,
-                                       RVIZ_GOAL, SSL_AZIMUTH, STATUS_QOS)
+                                       RVIZ_GOAL, SSL_AZIMUTH, SSL_NOISE_AZIMUTH, STATUS_QOS)
 from binaural_ssl.ranges import Range
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
@@ -114,7 +114,7 @@ class HeadControllerNode(Node):
             raise ParameterError('joint_name must not be empty')
         self.core = HeadController(self._config_from_parameters())
         self.history = YawHistory(self.get_parameter('history_s').value)
-        self.counts = {'estimates': 0, 'goals': 0, 'trajectories': 0,
+        self.counts = {'estimates': 0, 'noise_estimates': 0, 'goals': 0, 'trajectories': 0,
                        'dropped_joint_states': 0, 'dropped_goals': 0}
         self._start_s = self._now_s()
         self._last_joint_state_s: float | None = None
@@ -133,6 +133,8 @@ class HeadControllerNode(Node):
         self._joint_sub = self._joints.subscription
         self._azimuth_sub = self.create_subscription(
             PoseWithCovarianceStamped, SSL_AZIMUTH, self._on_azimuth, ESTIMATE_QOS)
+        self._noise_sub = self.create_subscription(
+            PoseWithCovarianceStamped, SSL_NOISE_AZIMUTH, self._on_noise, ESTIMATE_QOS)
         self._goal_sub = self.create_subscription(
             PoseStamped, HEAD_GOAL, self._on_goal, COMMAND_QOS)
         self._rviz_goal_sub = self.create_subscription(
@@ -224,6 +226,26 @@ class HeadControllerNode(Node):
             self.get_logger().info('talker moved: re-acquiring')
         if target is not None:
             self._send(target, f'talker at {math.degrees(azimuth_rad):+.1f} deg')
+        self._publish_status()
+
+    @_after_joint_states
+    def _on_noise(self, msg: PoseWithCovarianceStamped) -> None:
+        """Take where the SSL heard the steady noise in a pause (the snr listening policy)."""
+        stamp_s = _stamp_s(msg.header.stamp)
+        yaw_rad = self.history.at(stamp_s)
+        try:
+            azimuth_rad = azimuth_of_pose(msg)
+        except ParameterError as exc:
+            self._warn(f'/ssl/noise_azimuth dropped: {exc}')
+            return
+        if yaw_rad is None:
+            return                   # no yaw known at its window: it cannot be placed
+        self.counts['noise_estimates'] += 1
+        target = self.core.on_noise_estimate(azimuth_rad, yaw_at_window_rad=yaw_rad,
+                                             stamp_s=stamp_s, now_s=self._now_s())
+        if target is not None:
+            source_rad = self.core.noise_field.summary()[0]
+            self._send(target, f'noise source at {math.degrees(source_rad):+.1f} deg (world)')
         self._publish_status()
 
     @_after_joint_states

@@ -11,6 +11,10 @@ model's) and, for every analysis window that holds sound, publishes
   bin centres in ``layout.dim[0].label`` as ``'azimuth_deg:-90,-75,...,90'``;
 - ``/ssl/marker`` (visualization_msgs/Marker): an arrow for RViz, longer when more confident.
 
+With ``noise_every`` N > 0 it also classifies every Nth window of the noise floor (a speech
+pause that is not silent) and publishes it on ``/ssl/noise_azimuth`` (as ``/ssl/azimuth``):
+where a steady noise source stands, for the head controller's ``snr`` listening policy.
+
 Time stamps. ``Int16MultiArray`` has no header, so the node keeps an *audio clock*: at the first
 chunk it anchors ``t0 = now - chunk_duration`` (now = the node clock, i.e. sim time under bag
 replay with ``use_sim_time``), then counts samples; a window ending ``t_end_s`` seconds into the
@@ -45,7 +49,7 @@ from binaural_ssl.nodes.node_main import spin_node
 from binaural_ssl.nodes.parameters import descriptor
 from binaural_ssl.nodes.startup import log_when_matched, StartupTimer
 from binaural_ssl.nodes.topics import (AUDIO, AUDIO_QOS, ESTIMATE_QOS, SSL_AZIMUTH, SSL_MARKER,
-                                       SSL_POSTERIOR)
+                                       SSL_NOISE_AZIMUTH, SSL_POSTERIOR)
 from binaural_ssl.ranges import Range
 from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
@@ -70,13 +74,13 @@ a second overload DDS (messages are lost), one of over ~500 KiB (about 8 s of 16
 exceeds what best-effort delivery carries reliably."""
 NODE_DEFAULTS = {'model_path': '', 'head_frame': 'head_link', 'max_gap_s': 1.0,
                  'min_confidence': 0.0}
-LOCALIZER_PARAMETERS = ('window_s', 'hop_s', 'activity_db', 'tracking')
+LOCALIZER_PARAMETERS = ('window_s', 'hop_s', 'activity_db', 'tracking', 'noise_every')
 """The parameters that rebuild the localizer when they change."""
 LocalizerFactory = Callable[..., object]
 
 
 def default_localizer_factory(*, model_path: str, window_s: float, hop_s: float,
-                              activity_db: float, tracking: bool):
+                              activity_db: float, tracking: bool, noise_every: int = 0):
     """
     Build the real streaming ``Localizer`` (imported here so tests can run without it).
 
@@ -91,7 +95,8 @@ def default_localizer_factory(*, model_path: str, window_s: float, hop_s: float,
         _MODELS[key] = load_model(model_path or None)
     model = _MODELS[key]
     config = LocalizerConfig(sample_rate_hz=model.sample_rate_hz, window_s=window_s,
-                             hop_s=hop_s, activity_db=activity_db, tracking=tracking)
+                             hop_s=hop_s, activity_db=activity_db, tracking=tracking,
+                             noise_every=noise_every)
     return Localizer(model, config=config)
 
 
@@ -153,6 +158,9 @@ class SslNode(Node):
         self._posterior_pub = self.create_publisher(
             Float32MultiArray, SSL_POSTERIOR, ESTIMATE_QOS)
         self._marker_pub = self.create_publisher(Marker, SSL_MARKER, ESTIMATE_QOS)
+        self._noise_pub = self.create_publisher(
+            PoseWithCovarianceStamped, SSL_NOISE_AZIMUTH, ESTIMATE_QOS)
+        self.noise_published = 0
         self._audio_sub = self.create_subscription(
             Int16MultiArray, AUDIO, self._on_audio, AUDIO_QOS)
         self.get_logger().info(
@@ -184,6 +192,7 @@ class SslNode(Node):
             ('activity_db', core.activity_db, descriptor(RANGES['activity_db'])),
             ('tracking', core.tracking, descriptor(
                 description='smooth estimates over time in the localizer')),
+            ('noise_every', core.noise_every, descriptor(RANGES['noise_every'])),
             ('head_frame', NODE_DEFAULTS['head_frame'], descriptor(
                 description='frame_id of /ssl/azimuth and the marker', read_only=True)),
             ('min_confidence', NODE_DEFAULTS['min_confidence'],
@@ -272,14 +281,21 @@ class SslNode(Node):
             elif estimate.active:
                 self._publish(estimate)
                 self.latencies_s.append(time.perf_counter() - arrival)
+            elif getattr(estimate, 'noise', False):
+                self._noise_pub.publish(self._pose(estimate))
+                self.noise_published += 1
 
-    def _publish(self, estimate) -> None:
+    def _pose(self, estimate) -> PoseWithCovarianceStamped:
+        """Return an estimate as a pose stamped with its window's end on the audio clock."""
         stamp_s = self._input.clock.anchor_s + float(estimate.t_end_s)
         stamp = Time(nanoseconds=int(round(stamp_s * 1e9)),
                      clock_type=self.get_clock().clock_type).to_msg()
-        pose = azimuth_to_pose(math.radians(float(estimate.azimuth_deg)),
+        return azimuth_to_pose(math.radians(float(estimate.azimuth_deg)),
                                variance_rad2=float(estimate.variance_deg2) * (math.pi / 180) ** 2,
                                stamp=stamp, frame_id=self.head_frame)
+
+    def _publish(self, estimate) -> None:
+        pose = self._pose(estimate)
         self._azimuth_pub.publish(pose)
 
         posterior = np.asarray(estimate.posterior, dtype=np.float64)
@@ -313,7 +329,8 @@ class SslNode(Node):
                 f'{1e3 * CHUNK.high:.0f} ms, '
                 f'{self.loss.lost_chunks} chunks ({self.loss.lost_frames} frames) lost in '
                 f"transit by the publisher's frame counter, "
-                f'{self.clipped_chunks} clipped chunks, {self.gaps} gaps, audio clock moved '
+                f'{self.clipped_chunks} clipped chunks, {self.noise_published} noise estimates, '
+                f'{self.gaps} gaps, audio clock moved '
                 f'back {self._input.clock.pulled_back_s:.2f} s for chunks read in a burst')
         if self.latencies_s:
             p50, p99 = np.percentile(np.asarray(self.latencies_s) * 1e3, [50, 99])

@@ -17,6 +17,8 @@ AUDIO = 'audio/stereo'
 SSL_AZIMUTH = 'ssl/azimuth'
 SSL_POSTERIOR = 'ssl/posterior'
 SSL_MARKER = 'ssl/marker'
+# Where the steady noise comes from, from windows of the speech pauses (ssl_node noise_every).
+SSL_NOISE_AZIMUTH = 'ssl/noise_azimuth'
 JOINT_STATES = 'joint_states'
 JOINT_TRAJECTORY = 'head_controller/joint_trajectory'
 HEAD_STATUS = 'head_controller/status'
