@@ -6,7 +6,8 @@ head_controller_node:
     mode: track                   # track | listen | hold
     listening_offset_deg: 50.0    # talker this far off the nose in listen mode (Sec. IV-A);
                                   # inside the best-offset interval of `binaural-ssl experiment
-                                  # listening-angle --full` (docs/results.md)
+                                  # listening-angle --full` (docs/results.md, 'Optimal
+                                  # listening angle')
     listening_policy: offset      # offset | snr: the yaw of the best predicted better-ear SNR
     noise_azimuth_deg: .nan       # snr: world azimuth of a noise source; .nan = none known
     snr_hysteresis_db: 1.0        # snr: move only for this much more predicted SNR

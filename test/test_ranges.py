@@ -54,7 +54,7 @@ def test_descriptors_carry_the_core_bounds():
 
 
 def test_localizer_config_is_the_ssl_node_default():
-    """The gate threshold has one value (measured: docs/results.md); dependent bounds hold."""
+    """The gate threshold has one value (docs/results.md, 'The activity gate'); bounds hold."""
     assert LocalizerConfig().activity_db == 3.5
     with pytest.raises(ParameterError, match='hop_s must be between 0.01 and 0.5 s'):
         LocalizerConfig(hop_s=0.75)

@@ -129,7 +129,7 @@ class HeadControllerConfig:
     gain: float = 1.0
     max_std_deg: float = 45.0
     # 20 deg moves a frontal and a rear talker's lateral angles 40 deg apart, several
-    # standard deviations of the iCub-like SSL error (docs/results.md, "Talkers behind").
+    # standard deviations of the iCub-like SSL error (docs/results.md, "Known gaps").
     explore_step_deg: float = 20.0
     max_sweep_deg: float = 5.0
     ssl_window_s: float = 0.5

@@ -48,7 +48,8 @@ class ICConfig:
     omega_e_mso, omega_e_lso, omega_i_lso : float
         Thresholds in [0, 1], relative to each neuron's largest posterior (the paper gives no
         values). ``omega_i_lso`` 0.05 keeps Eq. (8)'s inhibition only for the angles a neuron
-        almost never fires at (why 0.05, not 0.2: docs/results.md).
+        almost never fires at (why 0.05, not 0.2: docs/results.md, 'Why the localizer departs
+        from the paper').
     f_tau_hz : float
         LSO connections only for channels with ``f_i >= f_tau_hz`` (1400 Hz in the paper).
 

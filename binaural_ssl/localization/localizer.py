@@ -94,7 +94,7 @@ class LocalizerConfig:
     regression_min_confidence : float
         The regression head is used only for windows whose own posterior peak (Eq. 10) is at
         least this (0..1): on a flat posterior the head is unreliable too (why 0.6:
-        docs/results.md).
+        docs/results.md, 'Why the localizer departs from the paper').
     ambiguity_ratio : float
         Full-circle models: flag front/back ambiguity when the posterior mass around the
         mirror direction is at least this fraction of the mass around the estimate.

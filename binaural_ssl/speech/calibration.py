@@ -18,7 +18,8 @@ The calibration itself: every rendering of a calibration set gives one piece of 
 ``margin_gated``); ``calibrate`` returns the thresholds with the lowest false-accept rate (FAR,
 out-of-domain renderings accepted) at a false-reject rate of correctly chosen in-domain
 renderings, FRR(ok), of at most ``MAX_FRR``. Every shipped value was calibrated so on the five
-train voices of ``binaural-ssl benchmark asr --full`` (docs/results.md has each run).
+train voices of ``binaural-ssl benchmark asr --full`` (docs/results.md, 'Calibrated rejection
+thresholds').
 """
 
 from dataclasses import dataclass

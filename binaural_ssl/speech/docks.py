@@ -14,7 +14,8 @@ model's words are wrong (an unfamiliar voice), the phones often still carry the 
 
 Unlike the paper, out-of-domain speech is rejected:
 the winning distance divided by the winner's phoneme count (the normalised distance) must not
-exceed ``reject_threshold`` (calibrated by ``binaural-ssl benchmark asr``, see docs/results.md).
+exceed ``reject_threshold`` (calibrated by ``binaural-ssl benchmark asr``: docs/results.md,
+'Calibrated rejection thresholds').
 """
 
 from collections.abc import Sequence

@@ -8,9 +8,9 @@ frames; out-of-domain speech forces at least one poor word (or a silence/filler 
 speech). Each segment's gap, ``(grammar word acoustic score - phone loop acoustic score over
 its frames) / frames`` in natural log units per 10 ms frame, is therefore high in domain and
 low outside it; ``SpeechPipeline`` rejects an utterance whose worst segment scores below
-``min_gap`` (calibrated in ``binaural-ssl benchmark asr``). A gap over the whole utterance, as
-a first version had, dilutes one wrong word ("what is in the fridge" decoded as "what is on
-the floor") and accepted many more out-of-domain sentences (docs/results.md).
+``min_gap`` (calibrated in ``binaural-ssl benchmark asr``). A gap over the whole utterance
+would dilute one wrong word ("what is in the fridge" decoded as "what is on the floor") and
+accepts many more out-of-domain sentences (docs/results.md, 'Rejecting out-of-domain speech').
 
 Rules score a segment (``worst_gap``): ``'per_frame'``, its gap, and ``'sqrt_frames'``,
 its gap times the square root of its frames, i.e. its total deficit over ``n`` frames divided
@@ -19,7 +19,7 @@ would grow as ``sqrt(n)``: the score is the deficit in units of its own noise, s
 with a very low gap (little evidence) weighs less and a long word that fits badly throughout
 more. On the full benchmark's train voices it gave the lower false-accept rate at the same
 false-reject limit, also pooled over held-out train voices (each left out of the calibration
-in turn; docs/results.md).
+in turn; docs/results.md, 'Rejecting out-of-domain speech').
 
 The rule ``'relative'`` (the grammar mode's default) measures each segment against the rest
 of its own utterance: ``(gap - median gap of the other segments) * sqrt(frames)``. A voice that
@@ -27,7 +27,8 @@ the acoustic model fits poorly throughout (espeak's formant voices) lowers every
 alike, so by the absolute rules a right sentence fails as out-of-domain speech does; relative to
 its neighbours only the word that does not belong stands out. On the full benchmark it lowered
 the false-accept rate on the train voices, pooled over held-out train voices and on the eval
-voices, and the false-reject rate on the eval voices (docs/results.md).
+voices, and the false-reject rate on the eval voices (docs/results.md, 'Rejecting
+out-of-domain speech').
 
 A further test weighs the grammar's whole path against the recognizer's own N-best
 (``nbest_margin``): the general-LM hypotheses that are not domain sentences are decoded as a
@@ -37,7 +38,8 @@ scaling). A near miss such as "stop the music" (flite_rms, clean), forced onto "
 loses to its own N-best reading "stop to music", while for a domain sentence the N-best's
 misreadings ("ticket to read cup") fit the audio no better than the grammar's path does. The
 phone loop is no such competitor: it fits any speech better than words do. On the full
-benchmark the margin lowers the false-accept rate at every false-reject rate (docs/results.md).
+benchmark the margin lowers the false-accept rate on the train voices and on a held-out one
+(docs/results.md, 'Rejecting out-of-domain speech').
 
 The phone loop's phones are returned too: a domain-independent hypothesis in phoneme space
 that DOCKS uses beside the N-best (``binaural_ssl.speech.docks``).

@@ -6,7 +6,8 @@ at 100 Hz, nothing to localize) on a private domain, waits out their start-up, t
 the CPU time each used over ``--seconds`` as a share of one core (from ``/proc/<pid>/stat``).
 Each of ``--repeats`` runs starts the pair afresh; the median and the range over the runs are
 printed beside the target (3 % each) and the machine's load, which moves the figures (a busy
-machine evicts the nodes' caches between ticks). docs/results.md has the figures.
+machine evicts the nodes' caches between ticks). The figures: docs/results.md, 'The nodes:
+latency and CPU'.
 """
 
 import argparse

@@ -8,16 +8,16 @@ again) and prints one markdown table: for each verification score of the worst w
 pipeline's default), the thresholds calibrated on the train voices' records (``calibration``:
 lowest FAR at FRR(ok) <= 5 %, ``binaural_ssl.speech.calibration.calibrate``), the rates on
 those records, pooled over leave-one-train-voice-out folds (calibrated on the other train
-voices, measured on the one left out) and on the eval voices' records (``eval``). This is how
-the package's rules were chosen: gap x sqrt(frames), then the worst word against the others
-(docs/results.md).
+voices, measured on the one left out) and on the eval voices' records (``eval``). The
+package's rule, ``'relative'`` with the N-best margin, was chosen with it (docs/results.md,
+'Rejecting out-of-domain speech').
 
-Rules: the worst word's gap x frames ** p for p = 0 (the gap per frame, the earlier rule),
+Rules: the worst word's gap x frames ** p for p = 0 (the gap per frame, ``'per_frame'``),
 0.5 (``'sqrt_frames'``), 0.75 and 1 (its total deficit in nat), the second-worst word's gap
 per frame, and the worst word's gap minus the median gap of the other segments, x
-sqrt(frames) (``'relative'``); when the records hold N-best margins (``nbest_margin``, written
-since the margin exists), also the last two with the N-best margin test
-(``calibrate_with_margin``): the previous default and the package's rule. Below the
+sqrt(frames) (``'relative'``); when the records hold N-best margins (``nbest_margin``; older
+records have none), also ``'sqrt_frames'`` and ``'relative'`` with the N-best margin test
+(``calibrate_with_margin``), the latter the package's rule. Below the
 table: the lowest FAR the eval decodes allow at a few false-reject limits, thresholds fitted to
 them (``lowest_far``), of these two scores with and without the margin test.
 """
@@ -58,7 +58,7 @@ RULES = {
     'worst word against the others, (gap - their median) x sqrt(frames)':
         lambda s: worst_gap(s, 'relative'),
 }
-# The rules with the N-best margin test: the previous default, then the package's rule.
+# The rules with the N-best margin test: 'sqrt_frames', then the package's rule ('relative').
 MARGIN_RULES = (('worst word, gap x sqrt(frames) + N-best margin (previous default)',
                  RULES['worst word, gap x sqrt(frames)']),
                 ('worst word against the others + N-best margin (default)',

@@ -81,8 +81,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              'RT60 0.2-0.9 s, talker distance 0.5-3 m, any head yaw and '
                              'position and the fan level +-6 dB (LAB_VARIETY)')
     parser.add_argument('--one-box', action='store_true',
-                        help='the recipe before the variety pass: one room box, weight decay '
-                             '3e-3 (ONE_BOX; kemar_16k_full and the earlier kemar_16k)')
+                        help='one room box, no variety pass, weight decay 3e-3 (ONE_BOX; the '
+                             'recipe of kemar_16k_full)')
     parser.add_argument('--variety-passes', type=int, default=None, metavar='N',
                         help='posed passes per room condition in drawn rooms added to the '
                              'one-box renders, 0..10 (default 1; 0: the drawn rooms replace '

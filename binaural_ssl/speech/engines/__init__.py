@@ -17,7 +17,7 @@ from binaural_ssl.speech.engines.base import (engine_pcm, ENGINE_SAMPLE_RATE_HZ,
 
 # The package's domain-independent recognizer: Whisper tiny.en. With it DOCKS picks the right
 # sentence as often as pocketsphinx with the grammar hypothesis does, and out-of-domain speech
-# keeps its own words, far from every domain sentence (docs/results.md).
+# keeps its own words, far from every domain sentence (docs/results.md, 'Table I').
 DEFAULT_ENGINE = 'whisper'
 
 

@@ -90,8 +90,8 @@ class WhisperConfig:
         Shortest input window of the encoder (1..30 s): the utterance padded with silence to
         this length, or to the next second above its own up to 30 s. Whisper was trained on
         30 s windows; a 15 s one costs 2.5x less (the encoder's time grows with it) at about
-        the same DOCKS sentence error on the train voices (docs/results.md), and may repeat
-        a phrase in lower hypotheses.
+        the same DOCKS sentence error on the train voices (docs/results.md, 'Real-time
+        factors'), and may repeat a phrase in lower hypotheses.
 
     """
 
@@ -150,7 +150,7 @@ def mel_filterbank(*, sample_rate_hz: int = ENGINE_SAMPLE_RATE_HZ, n_fft: int = 
 
 # Sparse (each band spans a few FFT bins): the product then runs without BLAS, whose idle
 # worker threads would spin on the other core beside the decoder (about 0.1 s CPU per
-# utterance, docs/results.md).
+# utterance).
 _MEL = scipy.sparse.csr_matrix(mel_filterbank())
 
 
