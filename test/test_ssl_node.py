@@ -281,8 +281,14 @@ def test_parameters_are_validated_by_the_core(ros):
     result = node.set_parameters([Parameter('window_s', value=1.5)])[0]
     assert not result.successful and 'window_s must be between' in result.reason
     assert node.get_parameter('window_s').value == 0.5
+    pub = audio_publisher(ros)
+    pub.publish(stereo_to_msg(np.zeros((1024, 2), np.int16)))
+    assert wait_until(lambda: node.chunks == 1 and built[-1].frames_seen == 1024)
     result = node.set_parameters([Parameter('hop_s', value=0.1)])[0]
     assert result.successful and built[-1].hop == 1600
+    pub.publish(stereo_to_msg(np.zeros((1024, 2), np.int16)))    # the rebuilt localizer's
+    assert wait_until(lambda: node.chunks == 2 and built[-1].frames_seen == 1024)   # stream
+    assert node.gaps == 0 and '0 gaps' in node.summary()          # is not a gap
     result = node.set_parameters([Parameter('sample_rate_hz', value=8000)])[0]
     assert not result.successful
 

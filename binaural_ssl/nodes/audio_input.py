@@ -33,6 +33,9 @@ class InputChunk(NamedTuple):
     """The same resampled to the consumer's rate (may hold 0 frames while it fills)."""
     new_stream: bool
     """The clock was (re-)anchored: the stream started, had a gap or its clock jumped."""
+    gap: bool
+    """A new stream that the input did not start itself: a gap or a clock jump (not the
+    first chunk, nor the first after ``retarget``)."""
     previous_anchor_s: float | None
     """The anchor of the stream before this chunk (the old stream's, when ``new_stream``)."""
     anchor_s: float
@@ -46,6 +49,7 @@ class AudioInput:
         self._logger = logger              # the node's: warnings are throttled there
         self.sample_rate_hz = int(sample_rate_hz)
         self.chunks = 0
+        self.gaps = 0
         self.dropped_malformed = 0
         self.loss = FrameLoss()
         self.clock = AudioClock(sample_rate_hz=self.sample_rate_hz, max_gap_s=max_gap_s)
@@ -60,6 +64,7 @@ class AudioInput:
         self.clock = AudioClock(sample_rate_hz=self.sample_rate_hz,
                                 max_gap_s=self.clock.max_gap_s)
         self.clock.pulled_back_s = pulled_back_s
+        self._starting = True              # the next chunk starts a stream: not a gap
 
     def drop(self, reason: str) -> None:
         """Count and log (throttled) a message that cannot be used."""
@@ -88,10 +93,13 @@ class AudioInput:
                 f'and the queue holds {AUDIO_QOS.depth} chunks',
                 throttle_duration_sec=WARNING_THROTTLE_S)
         new_stream = self.clock.push(now_s, frames.shape[0])
+        gap = new_stream and not self._starting
+        self.gaps += gap
+        self._starting = False
         raw = to_float32(frames)
         audio = raw
         if self.resampler is not None:
             if new_stream:
                 self.resampler.reset()
             audio = self.resampler.process(raw)
-        return InputChunk(raw, audio, new_stream, previous_anchor_s, self.clock.anchor_s)
+        return InputChunk(raw, audio, new_stream, gap, previous_anchor_s, self.clock.anchor_s)

@@ -146,7 +146,6 @@ class SslNode(Node):
         self._label = posterior_label(self._localizer.bin_centres_deg)
         self.odd_chunks = 0
         self.clipped_chunks = 0
-        self.gaps = 0
         self.published = 0
         self.windows = 0
         self.unconfident = 0
@@ -218,6 +217,11 @@ class SslNode(Node):
         return self._input.dropped_malformed
 
     @property
+    def gaps(self) -> int:
+        """Return the gaps and clock jumps that re-anchored the stream."""
+        return self._input.gaps
+
+    @property
     def loss(self):
         """Return the ``FrameLoss`` of the stream (frames lost by the frame counter)."""
         return self._input.loss
@@ -260,8 +264,7 @@ class SslNode(Node):
                 f'/audio/stereo is clipping ({self.clipped_chunks} chunks so far): '
                 'estimates may be wrong; lower the input gain', throttle_duration_sec=5.0)
         if chunk.new_stream:
-            if self.chunks > 1:
-                self.gaps += 1
+            if chunk.gap:
                 self.get_logger().info(
                     'audio gap or clock jump: audio clock re-anchored, localizer reset',
                     throttle_duration_sec=2.0)
