@@ -14,6 +14,9 @@ virtual_room_node:
     speech_db_spl: 60.0
     ego_noise_db_spl: 45.0       # fan noise in the head; 0 = none
     rt60_s: 0.3                  # reverberation; 0 = anechoic
+    noise_source_azimuth_deg: .nan   # a steady external noise source (world deg); .nan = none
+    noise_source_db_spl: 55.0    # its level at the head centre
+    noise_source_distance_m: 2.0
     head: kemar
     joint_name: neck_yaw
     seed: 0

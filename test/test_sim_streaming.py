@@ -129,3 +129,28 @@ def test_stop_and_bad_inputs(rng):
                       speech_db_spl=300)
     with pytest.raises(ParameterError, match='Generator'):
         StreamingRenderer(None, sample_rate_hz=RATE, rng=1)
+
+
+@pytest.mark.parametrize('room', [None, RoomConfig(rt60_s=0.3)])
+def test_looping_noise_source_is_steady_world_fixed_and_not_busy(room):
+    """A looping noise on the left: louder at the left ear, for ever, even once faced."""
+    from binaural_ssl.lab.sim.noise import speech_shaped_noise
+
+    mono, rate = load_utterance(shipped_utterances()[0])
+    noise = speech_shaped_noise(RATE, reference=mono, sample_rate_hz=RATE,
+                                rng=np.random.default_rng(4))
+    renderer = StreamingRenderer(None, sample_rate_hz=RATE, room=room,
+                                 rng=np.random.default_rng(5))
+    renderer.play(noise, source_rate_hz=RATE, world_azimuth_deg=90.0, speech_db_spl=60.0,
+                  distance_m=2.0, loop=True)
+    assert not renderer.busy                       # a steady source never ends a playlist
+    still = np.concatenate([renderer.render(1024, head_yaw_deg=0.0) for _ in range(40)])
+    power = np.mean(still[RATE // 2:].astype(np.float64) ** 2, axis=0)
+    assert 10 * np.log10(power[0] / power[1]) > 2.0     # the left ear nearer the source
+    assert abs(level_db_spl(still[RATE // 2:]) - 60.0) < 6.0
+    faced = np.concatenate([renderer.render(1024, head_yaw_deg=90.0) for _ in range(20)])
+    power = np.mean(faced[RATE // 2:].astype(np.float64) ** 2, axis=0)
+    assert abs(10 * np.log10(power[0] / power[1])) < 1.5    # now in front of the nose
+    # Seamless: with the head still, the output repeats with the signal's 1-s period.
+    np.testing.assert_allclose(still[4000:4000 + RATE], still[4000 + RATE:4000 + 2 * RATE],
+                               atol=1e-6)

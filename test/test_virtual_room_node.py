@@ -110,3 +110,47 @@ def test_bad_loudspeaker_index_fails_at_start_up(ros):
         VirtualRoomNode(renderer_factory=FakeRenderer,
                         source_loader=lambda sentences, voices: SOURCES, context=ros.context,
                         parameter_overrides=[Parameter('speaker_sequence', value=[13])])
+
+
+def _left_over_right_db(audio):
+    power = np.mean(np.asarray(audio, np.float64) ** 2, axis=0)
+    return 10 * np.log10(power[0] / power[1])
+
+
+def test_noise_source_is_heard_from_its_side_and_nan_changes_nothing(ros):
+    """The real renderer: a source on the left is louder at the left ear; NaN = no source."""
+    from binaural_ssl.lab.virtual_room_node import default_renderer_factory
+
+    common = [('rt60_s', 0.0), ('ego_noise_db_spl', 0.0), ('start_delay_s', 5.0),
+              ('chunk_frames', 1024)]
+
+    voiced = [Source(f'noise {i}', 'kal', np.random.default_rng(i).normal(
+        0.0, 0.1, 16000).astype(np.float32), 16000) for i in range(3)]
+
+    def node(extra):
+        return VirtualRoomNode(source_loader=lambda sentences, voices: voiced,
+                               context=ros.context, parameter_overrides=[
+                                   Parameter(n, value=v) for n, v in common + extra])
+
+    silent = node([])
+    reference = default_renderer_factory(sample_rate_hz=16000, rt60_s=0.0,
+                                         ego_noise_db_spl=None, head='kemar',
+                                         rng=np.random.default_rng(1))
+    try:
+        for _ in range(3):                       # the start delay: the room's own output only
+            expected = reference.render(1024, head_yaw_deg=0.0)
+            np.testing.assert_array_equal(silent.step(), expected)
+        assert not np.any(expected)
+    finally:
+        silent.destroy_node()
+    left = node([('noise_source_azimuth_deg', 90.0), ('noise_source_db_spl', 60.0)])
+    try:
+        audio = np.concatenate([left.step() for _ in range(12)])[4096:]
+        assert _left_over_right_db(audio) > 6.0
+        left.head_yaw_rad = math.radians(90.0)     # the head turns to face it
+        audio = np.concatenate([left.step() for _ in range(12)])[4096:]
+        assert abs(_left_over_right_db(audio)) < 3.0
+    finally:
+        left.destroy_node()
+    with pytest.raises(ParameterError, match='noise_source_azimuth_deg'):
+        node([('noise_source_azimuth_deg', 200.0)])

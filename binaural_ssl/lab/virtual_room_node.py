@@ -13,6 +13,15 @@ with every audio chunk while a playlist runs) and ``/scene/utterance`` (String, 
 each utterance). Everything random (sentence order, noise) comes from ``seed``: the same
 parameters give the same audio for the same head trajectory.
 
+An external noise source (an air conditioner, a TV) can stand in the room: a steady
+speech-shaped noise (``sim.noise.speech_shaped_noise``, the long-term spectrum of the
+playlist's sentences) at world azimuth ``noise_source_azimuth_deg`` (NaN = none, the default),
+``noise_source_distance_m`` from the head, ``noise_source_db_spl`` at the head centre (head
+absent). It plays from the start and never stops (an ``NOISE_PERIOD_S`` loop) and is rendered
+by the same ``StreamingRenderer`` as the talker, for the current yaw (direct sound, early
+reflections and tail). Its truth goes out once on the latched ``/scene/noise_azimuth``
+(Float64, world rad).
+
 Sentences: ``sentences`` empty = the shipped pre-synthesized utterances
 (``binaural_ssl.lab.sim.tts.shipped_utterances``); otherwise each sentence is synthesized with the
 offline TTS (``voices``, cycled).
@@ -30,7 +39,8 @@ from binaural_ssl.nodes.conversions import stereo_to_msg
 from binaural_ssl.nodes.node_main import spin_node
 from binaural_ssl.nodes.startup import StartupTimer
 from binaural_ssl.nodes.topics import (AUDIO, AUDIO_OUT_QOS, JOINT_STATE_QOS, JOINT_STATES,
-                                       SCENE_AZIMUTH, SCENE_UTTERANCE, TRUTH_QOS)
+                                       SCENE_AZIMUTH, SCENE_NOISE_AZIMUTH, SCENE_UTTERANCE,
+                                       TRUTH_QOS)
 import numpy as np
 import numpy.typing as npt
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -42,6 +52,8 @@ from std_msgs.msg import Float64, Int16MultiArray, String
 # Behind real time by more than this (a busy machine), the room skips ahead instead of
 # catching up: the subscribers see a gap rather than a long burst of stale audio.
 MAX_LAG_S = 1.0
+NOISE_PERIOD_S = 8.0
+"""The external noise source's signal repeats after this long (it wraps around seamlessly)."""
 
 
 @dataclass(frozen=True)
@@ -119,6 +131,19 @@ def synthesize_sources(sentences: list[str], voices: list[str]) -> list[Source]:
     return sources
 
 
+def noise_source_signal(sources: list[Source], *, sample_rate_hz: int,
+                        rng: np.random.Generator) -> npt.NDArray[np.float32]:
+    """Return ``NOISE_PERIOD_S`` of steady noise shaped like the sentences' spectrum."""
+    from binaural_ssl.audio import resample
+    from binaural_ssl.lab.sim.noise import speech_shaped_noise
+
+    reference = np.concatenate([
+        resample(np.asarray(s.mono, np.float64), from_rate_hz=s.rate_hz,
+                 to_rate_hz=sample_rate_hz) for s in sources])
+    return speech_shaped_noise(int(round(NOISE_PERIOD_S * sample_rate_hz)), reference=reference,
+                               sample_rate_hz=sample_rate_hz, rng=rng)
+
+
 def default_renderer_factory(*, sample_rate_hz: int, rt60_s: float,
                              ego_noise_db_spl: float | None, head: str,
                              rng: np.random.Generator):
@@ -146,6 +171,7 @@ class VirtualRoomNode(Node):
         self._audio_pub = self.create_publisher(Int16MultiArray, AUDIO, AUDIO_OUT_QOS)
         self._azimuth_pub = self.create_publisher(Float64, SCENE_AZIMUTH, TRUTH_QOS)
         self._utterance_pub = self.create_publisher(String, SCENE_UTTERANCE, TRUTH_QOS)
+        self._noise_pub = self.create_publisher(Float64, SCENE_NOISE_AZIMUTH, TRUTH_QOS)
         value = lambda name: self.get_parameter(name).value   # noqa: E731
         self.sample_rate_hz = validate_sample_rate(value('sample_rate_hz'))
         self.chunk_frames = int(value('chunk_frames'))
@@ -180,6 +206,18 @@ class VirtualRoomNode(Node):
             sample_rate_hz=self.sample_rate_hz, rt60_s=float(value('rt60_s')),
             ego_noise_db_spl=ego if ego > 0 else None, head=value('head'),
             rng=np.random.default_rng(seed + 1))
+        self.noise_source_azimuth_deg = float(value('noise_source_azimuth_deg'))
+        if math.isfinite(self.noise_source_azimuth_deg):
+            if abs(self.noise_source_azimuth_deg) > 180.0:
+                raise ParameterError('noise_source_azimuth_deg must be between -180 and 180 deg '
+                                     f'or NaN (none), got {self.noise_source_azimuth_deg}')
+            noise = noise_source_signal(sources, sample_rate_hz=self.sample_rate_hz,
+                                        rng=np.random.default_rng(seed + 2))
+            self._renderer.play(noise, source_rate_hz=self.sample_rate_hz,
+                                world_azimuth_deg=self.noise_source_azimuth_deg,
+                                speech_db_spl=float(value('noise_source_db_spl')),
+                                distance_m=float(value('noise_source_distance_m')), loop=True)
+            self._noise_pub.publish(Float64(data=math.radians(self.noise_source_azimuth_deg)))
         self._startup.mark('model')
 
         self.head_yaw_rad = 0.0
@@ -197,10 +235,13 @@ class VirtualRoomNode(Node):
             JointState, JOINT_STATES, self._on_joint_states, JOINT_STATE_QOS)
         period_s = self.chunk_frames / self.sample_rate_hz / self.speed
         self._timer = self.create_timer(period_s / 2.0, self._on_timer)
+        noise = ('' if not math.isfinite(self.noise_source_azimuth_deg) else
+                 f'; steady noise source at {self.noise_source_azimuth_deg:+g} deg, '
+                 f'{float(value("noise_source_db_spl")):g} dB SPL')
         self.get_logger().info(
             f'{loudspeakers_deg.size} loudspeakers, playlist of {len(self.playlist)} '
             f'utterances from speakers {sequence}; {self.chunk_frames}-frame chunks at '
-            f'{self.sample_rate_hz} Hz, {self.speed:g} x real time')
+            f'{self.sample_rate_hz} Hz, {self.speed:g} x real time{noise}')
 
     def _declare_parameters(self) -> None:
         def describe(text, *, low=None, high=None, integer=False, read_only=True):
@@ -237,6 +278,12 @@ class VirtualRoomNode(Node):
                 'fan (ego) noise level (dB SPL); 0 = none', low=0.0, high=100.0)),
             ('rt60_s', 0.3, describe('room reverberation time (s); 0 = anechoic',
                                      low=0.0, high=2.0)),
+            ('noise_source_azimuth_deg', math.nan, describe(
+                'world azimuth of a steady external noise source (deg, REP 103); NaN = none')),
+            ('noise_source_db_spl', 55.0, describe(
+                'its level at the head centre, head absent (dB SPL)', low=20.0, high=100.0)),
+            ('noise_source_distance_m', 2.0, describe(
+                'its distance from the head centre (m)', low=0.3, high=10.0)),
             ('head', 'kemar', describe('head model: kemar or a folder/SOFA file')),
             ('joint_name', 'neck_yaw', describe('neck yaw joint in /joint_states')),
             ('seed', 0, describe('seed of sentence order and noise', low=0, high=2 ** 31 - 1,

@@ -28,6 +28,7 @@ ASR_RESULT = 'asr/result'
 ASR_STATUS = 'asr/status'
 SCENE_AZIMUTH = 'scene/source_azimuth'
 SCENE_UTTERANCE = 'scene/utterance'
+SCENE_NOISE_AZIMUTH = 'scene/noise_azimuth'
 
 
 def _keep_last(depth: int, reliability: ReliabilityPolicy, *,

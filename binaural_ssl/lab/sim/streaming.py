@@ -15,7 +15,11 @@ turns. Each source is filtered by
   source and head-fixed (a diffuse field is the same in every direction, so turning the head
   does not change it statistically); the whole source is filtered by it once, at ``play``.
 
-The head's fan ego noise (a continuous ``FanNoise`` stream) is added on top.
+The head's fan ego noise (a continuous ``FanNoise`` stream) is added on top. A source played
+with ``loop=True`` (a steady noise standing in the room: an air conditioner, a TV) repeats its
+signal for ever, through the same filters; its signal must wrap around seamlessly (as
+``noise.speech_shaped_noise``'s does), and the tail is then a circular convolution. It never
+ends, so it does not count in ``busy``.
 """
 
 from dataclasses import dataclass, field
@@ -42,6 +46,8 @@ REFLECTION_YAW_STEP_DEG = 2.0
 """The early reflections follow the head yaw in steps of this size (cross-faded)."""
 MOVE_RESOLUTION_DEG = 1.0
 """A moving source's room reflections are recomputed every this many degrees."""
+LOOP_FRAMES = 2 ** 62
+"""The frames a looping source still produces (never ends)."""
 
 
 @dataclass
@@ -51,6 +57,8 @@ class _Source:
     ident: int
     signal: npt.NDArray[np.float64]          # resampled, level-set, with the travel delay
     azimuth: float | AzimuthTrajectory
+    distance_m: float = 1.6
+    loop: bool = False                       # the signal repeats for ever (period its size)
     position: int = 0                        # next sample of ``signal`` to feed
     early_taps: int = 0
     filters: dict = field(default_factory=dict)   # name -> (key, ir (taps, 2))
@@ -71,6 +79,8 @@ class _Source:
     @property
     def remaining_frames(self) -> int:
         """Return how many output frames the source still produces (signal + filter tails)."""
+        if self.loop:
+            return LOOP_FRAMES
         taps = max(self.early_taps, 0 if self.late is None else self.late.shape[0])
         return max(0, self.signal.size - self.position + taps - 1)
 
@@ -121,7 +131,7 @@ class StreamingRenderer:
     @property
     def busy(self) -> bool:
         """Return True while a source still sounds (its signal or its reverberation)."""
-        return any(source.remaining_frames > 0 for source in self._sources)
+        return any(source.remaining_frames > 0 for source in self._sources if not source.loop)
 
     @property
     def time_s(self) -> float:
@@ -129,7 +139,8 @@ class StreamingRenderer:
         return self.frames_rendered / self.sample_rate_hz
 
     def play(self, mono: npt.ArrayLike, *, source_rate_hz: int,
-             world_azimuth_deg: float | AzimuthTrajectory, speech_db_spl: float = 60.0) -> int:
+             world_azimuth_deg: float | AzimuthTrajectory, speech_db_spl: float = 60.0,
+             distance_m: float | None = None, loop: bool = False) -> int:
         """
         Start a source now; return its id (for ``stop``).
 
@@ -144,6 +155,11 @@ class StreamingRenderer:
             the time since the start (s) for a moving talker.
         speech_db_spl : float
             Active level at the head position (``binaural_ssl.lab.sim.render``).
+        distance_m : float or None
+            Its distance from the head centre; None = the renderer's ``distance_m``.
+        loop : bool
+            Repeat the signal for ever (a steady noise; the signal must wrap around
+            seamlessly). A looping source is not counted in ``busy``.
 
         """
         signal = validate_mono(mono)
@@ -151,11 +167,14 @@ class StreamingRenderer:
         level = validate_speech_level(speech_db_spl)
         signal = resample(signal, from_rate_hz=source_rate, to_rate_hz=self.sample_rate_hz)
         signal = scale_to_db_spl(signal, level, sample_rate_hz=self.sample_rate_hz)
-        source = _Source(self._next_id, signal.astype(np.float64), world_azimuth_deg)
+        distance = self.distance_m if distance_m is None else validate_distance(distance_m)
+        source = _Source(self._next_id, signal.astype(np.float64), world_azimuth_deg,
+                         distance_m=distance, loop=bool(loop))
         world = source.world_azimuth_deg(0.0)
         if self.room is None:
-            delay = int(round(self.distance_m / SPEED_OF_SOUND_M_S * self.sample_rate_hz))
-            source.signal = np.concatenate([np.zeros(delay), source.signal])
+            delay = int(round(distance / SPEED_OF_SOUND_M_S * self.sample_rate_hz))
+            source.signal = (np.roll(source.signal, delay) if source.loop else
+                             np.concatenate([np.zeros(delay), source.signal]))
             source.early_taps = self._taps
         else:
             self._update_response(source, world)
@@ -163,6 +182,13 @@ class StreamingRenderer:
             # The tail filter never changes: filter the whole signal once, now.
             source.late_out = scipy.signal.fftconvolve(source.signal[:, None], source.late,
                                                        axes=0)
+            if source.loop:              # circular: the tail of one period falls on the next
+                period = source.signal.size
+                folded = np.zeros((period, 2))
+                for start in range(0, source.late_out.shape[0], period):
+                    part = source.late_out[start:start + period]
+                    folded[:part.shape[0]] += part
+                source.late_out = folded
         self._next_id += 1
         self._sources.append(source)
         return source.ident
@@ -173,7 +199,7 @@ class StreamingRenderer:
 
     def _update_response(self, source: _Source, world_deg: float) -> None:
         source.response = room_response(self.room, world_azimuth_deg=world_deg,
-                                        distance_m=self.distance_m,
+                                        distance_m=source.distance_m,
                                         sample_rate_hz=self.sample_rate_hz, rng=self._rng)
         source.response_world_deg = world_deg
         source.early_taps = source.response.early_length + self._taps - 1
@@ -251,7 +277,10 @@ class StreamingRenderer:
             wanted['reflections'] = self._reflection_filter(source, world, yaw)
         wanted['direct'] = self._direct_filter(source, relative)
         begin = source.position
-        block = source.signal[begin:begin + n]
+        if source.loop:
+            block = np.take(source.signal, np.arange(begin, begin + n), mode='wrap')
+        else:
+            block = source.signal[begin:begin + n]
         if block.size < n:
             block = np.concatenate([block, np.zeros(n - block.size)])
         source.position += n
@@ -278,7 +307,9 @@ class StreamingRenderer:
                 out = previous + (out - previous) * ramp
             result += out
         source.filters = wanted
-        if source.late_out is not None:
+        if source.late_out is not None and source.loop:
+            result += np.take(source.late_out, np.arange(begin, begin + n), axis=0, mode='wrap')
+        elif source.late_out is not None:
             late = source.late_out[begin:begin + n]
             result[:late.shape[0]] += late
         return result
