@@ -312,6 +312,40 @@ def test_ear_policy_listen_snr_reaches_the_head_controller(tmp_path, monkeypatch
         demo_run.DemoOptions(listening_policy='loud')
 
 
+def test_ear_policy_noise_source_reaches_the_room_and_the_oracle_the_snr_policy(
+        tmp_path, monkeypatch):
+    """``--noise-source-deg``: the room stands the source; only listen-snr is told where."""
+    import io
+
+    from binaural_ssl.lab.demo import run as demo_run
+    from binaural_ssl.lab.demo.timeline import Timeline
+    from binaural_ssl.lab.experiments.common import condition_in_room
+
+    seen = []
+
+    def collect(options, **_):
+        seen.append(options)
+        return demo_run.DemoResult(timeline=Timeline(), summaries=[], cpu={}, failure=None)
+
+    monkeypatch.setattr(demo_run, 'collect_demo', collect)
+    noise = ear_policy.NoiseSource(90.0, 60.0)
+    for name in ('listen', 'listen-snr'):
+        ear_policy.run_policy(name, out_dir=tmp_path, order=[6], sentences=['go'],
+                              per_position=1, condition=condition_in_room('hard', 0.25),
+                              listening_offset_deg=50.0, seed=0, log=io.StringIO(), noise=noise)
+    for options in seen:
+        assert dict(options.room_params)['noise_source_azimuth_deg'] == 90.0
+        assert dict(options.room_params)['noise_source_db_spl'] == 60.0
+    assert [dict(o.controller_params) for o in seen] == [{}, {'noise_azimuth_deg': 90.0}]
+    launcher = demo_run.build_launcher(seen[1], env={}, log=io.StringIO())
+    head = next(p for p in launcher.processes if p.name == 'head_controller_node')
+    room = next(p for p in launcher.processes if p.name == 'virtual_room_node')
+    assert 'noise_azimuth_deg:=90.0' in head.cmd
+    assert 'noise_source_azimuth_deg:=90.0' in room.cmd
+    with pytest.raises(ParameterError, match='noise-source-deg'):
+        ear_policy.NoiseSource(270.0, 60.0)
+
+
 def test_ear_policy_snr_targets_come_from_the_controller_status():
     """The snr target is where the controller holds the talker; before it, the table's best."""
     from binaural_ssl.lab.demo.timeline import Timeline

@@ -12,8 +12,14 @@ played once per policy (``POLICIES``):
 - ``track``: the head turns to face the talker, the louder ear;
 - ``listen``: the head presents an ear at ``listening_offset_deg``, the louder ear;
 - ``listen-snr``: listen mode with ``listening_policy: snr``, the head holds the yaw of the best
-  predicted better-ear SNR (its ear gain table; the room's only noise is the head's fan, so the
-  table's best angle), the louder ear.
+  predicted better-ear SNR (its ear gain table; with the head's fan alone, the table's best
+  angle), the louder ear.
+
+``--noise-source-deg A`` stands a steady speech-shaped noise in the room at world azimuth
+``A`` (the virtual room's ``noise_source_azimuth_deg``), ``--noise-source-snr-db`` below the
+speech at the head centre; ``--fan-off`` silences the head's fan so that the external source
+dominates. The listen-snr policy is then given the source's true direction
+(``noise_azimuth_deg`` of the head controller: an oracle, not a measurement).
 
 Per policy: the sentences right, wrong (false accepts) and rejected, each with a 95 % bootstrap
 interval over utterances, and the paired difference of the right ones with ``still-mix``; the
@@ -25,6 +31,7 @@ experiment's ``summary.json`` exists.
 """
 
 import argparse
+from dataclasses import dataclass, replace
 import functools
 import json
 import math
@@ -50,6 +57,37 @@ POSITIONS = 13
 FACING_DEG = 7.5
 """Facing the talker (or the listening target): within half a 15-degree bin."""
 IN_PROCESS = OUT_DIR / 'experiments' / 'dynamic-ssl' / 'summary.json'
+NOISE_SOURCE_DISTANCE_M = 2.0
+"""The external noise source's distance from the head (as ``benchmark ear-snr``'s)."""
+
+
+@dataclass(frozen=True)
+class NoiseSource:
+    """A steady external noise at world azimuth ``azimuth_deg``, ``db_spl`` at the head."""
+
+    azimuth_deg: float
+    db_spl: float
+
+    def __post_init__(self) -> None:
+        """Check the azimuth and the level."""
+        if not -180.0 <= self.azimuth_deg <= 180.0:
+            raise ParameterError(f'--noise-source-deg must be between -180 and 180 deg, got '
+                                 f'{self.azimuth_deg:g}')
+        if not 20.0 <= self.db_spl <= 100.0:
+            raise ParameterError(f'the noise source must be between 20 and 100 dB SPL (speech '
+                                 f'level - --noise-source-snr-db), got {self.db_spl:g}')
+
+    def room_params(self) -> tuple:
+        """Return the virtual room's parameters for the source."""
+        return (('noise_source_azimuth_deg', float(self.azimuth_deg)),
+                ('noise_source_db_spl', float(self.db_spl)),
+                ('noise_source_distance_m', NOISE_SOURCE_DISTANCE_M))
+
+    def label(self, speech_db_spl: float) -> str:
+        """Return a description for the table's title."""
+        return (f'steady noise at {self.azimuth_deg:+g} deg world, {NOISE_SOURCE_DISTANCE_M:g} m, '
+                f'{self.db_spl:g} dB SPL (speech {speech_db_spl - self.db_spl:+g} dB over it); '
+                'listen-snr told its true direction (oracle)')
 
 
 def playlist(*, per_position: int, seed: int,
@@ -70,7 +108,8 @@ def playlist(*, per_position: int, seed: int,
 
 def run_policy(name: str, *, out_dir: Path, order: list[int], sentences: list[str],
                per_position: int, condition, listening_offset_deg: float, seed: int,
-               log, domain_id: int | None = None) -> tuple[list[dict], object]:
+               log, domain_id: int | None = None,
+               noise: NoiseSource | None = None) -> tuple[list[dict], object]:
     """Run the nodes once with policy ``name``; return its per-utterance rows and timeline."""
     from binaural_ssl.lab.demo.run import collect_demo, DemoOptions
     from binaural_ssl.lab.sim import tts
@@ -79,12 +118,17 @@ def run_policy(name: str, *, out_dir: Path, order: list[int], sentences: list[st
     room = (('speech_db_spl', condition.speech_db_spl),
             ('ego_noise_db_spl', condition.ego_noise_db_spl or 0.0),
             ('sentences', list(sentences)), ('voices', list(tts.EVAL_VOICES)))
+    controller = ()
+    if noise is not None:
+        room += noise.room_params()
+        if listening_policy == 'snr':        # the oracle: the source's true direction
+            controller = (('noise_azimuth_deg', float(noise.azimuth_deg)),)
     options = DemoOptions(out_dir=str(out_dir / name), mode=mode, channel=channel,
                           speaker_sequence=tuple(order), utterances_per_speaker=per_position,
                           seed=seed, listening_offset_deg=listening_offset_deg,
                           listening_policy=listening_policy,
                           rt60_s=condition.rt60_s, room_params=room, startup_timeout_s=120.0,
-                          domain_id=domain_id)
+                          domain_id=domain_id, controller_params=controller)
     result = collect_demo(options, stream=log, show_status=False)
     if result.failure:
         raise AuditionError(f'policy {name}: {result.failure} (see {out_dir / name}/nodes.log)')
@@ -383,6 +427,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--rt60', type=float, default=0.25,
                         help='RT60 of the room (s; default 0.25, as the listening-angle '
                              'experiment)')
+    parser.add_argument('--noise-source-deg', type=float, default=None,
+                        help='a steady speech-shaped noise standing in the room at this world '
+                             'azimuth (deg, REP 103: +90 = left of the head at rest; default: '
+                             'none); listen-snr is told its true direction (oracle)')
+    parser.add_argument('--noise-source-snr-db', type=float, default=5.0,
+                        help='speech over that noise at the head centre (dB; default 5)')
+    parser.add_argument('--fan-off', action='store_true',
+                        help="silence the head's fan (the external source then dominates)")
     parser.add_argument('--listening-offset', type=float, default=None,
                         help='listen mode offset (deg; default: the head controller default)')
     parser.add_argument('--from-runs', type=Path, default=None,
@@ -404,6 +456,15 @@ def run(args: argparse.Namespace) -> int:
     order, sentences = playlist(per_position=per_position, seed=args.seed,
                                 positions=3 if args.smoke else POSITIONS)
     condition = condition_in_room(args.condition, args.rt60)
+    if args.fan_off:
+        condition = replace(condition, ego_noise_db_spl=None,
+                            label=f'{condition.label}, fan off')
+    noise = (None if args.noise_source_deg is None else
+             NoiseSource(float(args.noise_source_deg),
+                         condition.speech_db_spl - float(args.noise_source_snr_db)))
+    if noise is not None:
+        condition = replace(condition,
+                            label=f'{condition.label}; {noise.label(condition.speech_db_spl)}')
     offset = (HeadControllerConfig().listening_offset_deg if args.listening_offset is None
               else float(args.listening_offset))
     if not 0.0 <= offset <= 90.0:
@@ -422,10 +483,12 @@ def run(args: argparse.Namespace) -> int:
         rows = run_policies(names, out_dir=out_dir, order=order, sentences=sentences,
                             per_position=per_position, condition=condition,
                             listening_offset_deg=offset, seed=args.seed,
-                            domain_id=args.domain_id)
+                            domain_id=args.domain_id, noise=noise)
     summary = summarize(rows, seed=args.seed)
     summary.update(label=condition.label, utterances=len(order) * per_position,
-                   listening_offset_deg=offset, order=order)
+                   listening_offset_deg=offset, order=order,
+                   noise_source=None if noise is None else noise.__dict__,
+                   fan=condition.ego_noise_db_spl)
     in_process = (json.loads(Path(args.in_process).read_text())
                   if args.in_process and Path(args.in_process).is_file() else None)
     write_csv(out_dir / 'trials.csv', rows)
@@ -438,7 +501,7 @@ def run(args: argparse.Namespace) -> int:
 
 def run_policies(names: list[str], *, out_dir: Path, order: list[int], sentences: list[str],
                  per_position: int, condition, listening_offset_deg: float, seed: int,
-                 domain_id: int | None) -> list[dict]:
+                 domain_id: int | None, noise: NoiseSource | None = None) -> list[dict]:
     """Run every policy in turn (progress on stderr); return all their rows."""
     import sys
 
@@ -452,7 +515,7 @@ def run_policies(names: list[str], *, out_dir: Path, order: list[int], sentences
             got, _ = run_policy(name, out_dir=out_dir, order=order, sentences=sentences,
                                 per_position=per_position, condition=condition,
                                 listening_offset_deg=listening_offset_deg, seed=seed, log=log,
-                                domain_id=domain_id)
+                                domain_id=domain_id, noise=noise)
             rows.extend(got)
             right = sum(r['correct'] for r in got)
             print(f' {right}/{len(got)} right', flush=True, file=sys.stderr)
