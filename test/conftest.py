@@ -1,4 +1,12 @@
-"""Shared fixtures: a seeded rng (as librosa's tests) and paths to shipped data."""
+"""
+What every floor's tests share: a seeded rng (as librosa's tests) and the repository root.
+
+The tests sit by floor, each folder with its own ``conftest.py``: ``runtime/`` (the pure
+core, as ``pip install .`` gives it), ``nodes/`` (the runtime's nodes in-process),
+``lab/``, ``integration/`` (nodes as processes over DDS) and ``architecture/`` (the tree as
+a whole). Helpers shared across folders sit here: ``ros_test_utils.py``,
+``scene_test_utils.py``; data in ``data/``.
+"""
 
 from pathlib import Path
 

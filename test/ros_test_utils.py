@@ -14,9 +14,8 @@ Shared helpers for tests that talk DDS: a private domain, waiting, processes, in
   teardown. In-process node tests ``add()`` the nodes under test and use its ``probe`` node
   (``collect()``, ``publisher()``, ``now_s()``).
 
-Import the fixtures into a test module with
-``ros_harness = ros_test_utils.ros_harness`` or ``ros = ros_test_utils.ros`` (and
-``ros_domain``, which both use).
+The ``conftest.py`` of ``nodes/``, ``lab/``, ``integration/`` and ``architecture/`` import the
+fixtures their tests use, so a test names a fixture as an argument and nothing else.
 """
 
 import fcntl

@@ -18,16 +18,12 @@ import sys
 from binaural_ssl.audio import write_wav
 import numpy as np
 import pytest
-import ros_test_utils
+from ros_test_utils import wait_for
 import soundfile
 
 pytestmark = [pytest.mark.ros, pytest.mark.integration, pytest.mark.slow]
-ros_domain = ros_test_utils.ros_domain
-ros_harness = ros_test_utils.ros_harness
-node_processes = ros_test_utils.node_processes
-wait_for = ros_test_utils.wait_for
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PACKAGE = 'binaural_ssl'
 # What a checkout holds besides the package's sources: not part of the build
 NOT_SOURCE = {'.git', '.venv', '.cache', '.pytest_cache', 'build', 'install', 'log', 'out',

@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PATHS = [str(ROOT / name) for name in ('binaural_ssl', 'launch_scripts', 'test', 'setup.py')
          if (ROOT / name).exists()]
 

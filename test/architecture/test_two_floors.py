@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-PACKAGE = Path(__file__).resolve().parents[1] / 'binaural_ssl'
+PACKAGE = Path(__file__).resolve().parents[2] / 'binaural_ssl'
 LAB = 'binaural_ssl.lab'
 # The one runtime module that names lab modules: the CLI's command registry, which imports a
 # lab command's module by its path only when the user runs that command.

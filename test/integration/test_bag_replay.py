@@ -1,7 +1,7 @@
 """
 A bag replayed across processes arrives complete, in order, bit-identical, with its timing.
 
-Timeline of the tiny bag (TinyScene of test_bag, 2.5 s): /joint_states every 20 ms from
+Timeline of the tiny bag (scene_test_utils.TinyScene, 2.5 s): /joint_states every 20 ms from
 t = 0, /audio/stereo at the end of each 1024-frame chunk (64 ms, ..., 2.5 s; 40 chunks),
 ground truth at 0.25 s and 1.5 s. The player runs as its own process
 (``binaural-ssl bag play``) on a private ROS domain; it waits for our subscriptions, starts
@@ -15,14 +15,9 @@ from binaural_ssl.bag import read_raw
 from binaural_ssl.lab.bag_record import record_scene
 import numpy as np
 import pytest
-import ros_test_utils
 from ros_test_utils import cli_command, wait_for
-from test_bag import T0_NS, TinyScene
+from scene_test_utils import T0_NS, TinyScene
 
-# The shared fixtures (assigned, so that flake8 does not see unused imports).
-ros_domain = ros_test_utils.ros_domain
-ros_harness = ros_test_utils.ros_harness
-node_processes = ros_test_utils.node_processes
 
 pytestmark = [pytest.mark.ros, pytest.mark.integration]
 

@@ -12,15 +12,11 @@ counted lost.
 from binaural_ssl.lab.benchmarks.faults import LOSS_CHUNK, LOSS_SKIPPED, loss_summary, \
     send_lossy_audio
 import pytest
-import ros_test_utils
+from ros_test_utils import wait_for
 from std_msgs.msg import Int16MultiArray
 from test_integration_helpers import RELIABLE, ssl_params
 
 pytestmark = [pytest.mark.ros, pytest.mark.integration]
-ros_domain = ros_test_utils.ros_domain
-ros_harness = ros_test_utils.ros_harness
-node_processes = ros_test_utils.node_processes
-wait_for = ros_test_utils.wait_for
 
 
 def test_lost_chunks_are_counted_and_logged(ros_harness, node_processes):

@@ -17,16 +17,11 @@ from binaural_ssl.domain import load_domain
 from binaural_ssl.lab.bag_record import record_scene
 import numpy as np
 import pytest
-import ros_test_utils
 from ros_test_utils import cli_command, wait_for
 from std_msgs.msg import String
 from test_integration_helpers import RELIABLE, ssl_params, yaw_deg
 
 pytestmark = [pytest.mark.ros, pytest.mark.integration]
-# The shared fixtures, bound to module names so pytest finds them.
-ros_domain = ros_test_utils.ros_domain
-ros_harness = ros_test_utils.ros_harness
-node_processes = ros_test_utils.node_processes
 
 RATE_HZ = 16000
 T0_NS = 1_000_000_000_000          # bag time of the scene's t = 0 (1000 s)

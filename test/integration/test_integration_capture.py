@@ -6,13 +6,9 @@ from binaural_ssl.audio import write_wav
 from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
 import pytest
-import ros_test_utils
+from ros_test_utils import wait_for
 
 pytestmark = [pytest.mark.ros, pytest.mark.integration]
-ros_domain = ros_test_utils.ros_domain
-ros_harness = ros_test_utils.ros_harness
-node_processes = ros_test_utils.node_processes
-wait_for = ros_test_utils.wait_for
 
 
 def test_a_captured_talker_is_localized_by_the_ssl_node(tmp_path, ros_harness, node_processes):

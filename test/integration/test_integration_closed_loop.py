@@ -16,14 +16,10 @@ mock_neck_node -> /joint_states -> virtual_room_node (renders for the new yaw).
 import math
 
 import pytest
-import ros_test_utils
+from ros_test_utils import wait_for
 from test_integration_helpers import LoopProbe, start_loop
 
 pytestmark = [pytest.mark.ros, pytest.mark.integration, pytest.mark.slow]
-ros_domain = ros_test_utils.ros_domain
-ros_harness = ros_test_utils.ros_harness
-node_processes = ros_test_utils.node_processes
-wait_for = ros_test_utils.wait_for
 
 # Talker at 0, +30, 0, +60, 0, +90, 0 deg: the head (locked on the previous talker) starts
 # each acquisition at 0, +30, -30, +60, -60, +90, -90 deg from the new one.

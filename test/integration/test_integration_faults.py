@@ -19,15 +19,12 @@ from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
 import pytest
 import ros_test_utils
+from ros_test_utils import wait_for
 from std_msgs.msg import Int16MultiArray
 from test_integration_helpers import (explained, LoopProbe, RELIABLE, ssl_params,
                                       start_loop)
 
 pytestmark = [pytest.mark.ros, pytest.mark.integration]
-ros_domain = ros_test_utils.ros_domain
-ros_harness = ros_test_utils.ros_harness
-node_processes = ros_test_utils.node_processes
-wait_for = ros_test_utils.wait_for
 
 
 def teleop(node_processes, *args):

@@ -8,16 +8,12 @@ from binaural_ssl.nodes.conversions import msg_to_stereo
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
-import ros_test_utils
 from ros_test_utils import wait_until
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Int16MultiArray, String
 
 pytestmark = pytest.mark.ros
 
-# The shared fixtures (assigned, so that flake8 does not see unused imports).
-ros_domain = ros_test_utils.ros_domain
-ros = ros_test_utils.ros
 SOURCES = [Source(f'sentence {i}', 'kal', np.full(1600, 0.1, np.float32), 16000)
            for i in range(5)]
 

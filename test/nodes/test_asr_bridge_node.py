@@ -14,16 +14,11 @@ from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
-import ros_test_utils
 from ros_test_utils import domain_id, wait_until
 from std_msgs.msg import Int16MultiArray, String
 
 pytestmark = pytest.mark.ros
 RATE = 16000
-
-# The shared fixtures (assigned, so that flake8 does not see unused imports).
-ros_domain = ros_test_utils.ros_domain
-ros = ros_test_utils.ros
 
 
 @dataclass

@@ -23,17 +23,12 @@ from rclpy.context import Context
 from rclpy.exceptions import ParameterException
 from rclpy.parameter import Parameter
 from rclpy.time import Time
-import ros_test_utils
 from ros_test_utils import domain_id, wait_until
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
 pytestmark = pytest.mark.ros
-
-# The shared fixtures (assigned, so that flake8 does not see unused imports).
-ros_domain = ros_test_utils.ros_domain
-ros = ros_test_utils.ros
 
 
 def stamp(t_s):

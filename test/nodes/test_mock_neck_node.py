@@ -9,17 +9,12 @@ from binaural_ssl.nodes.mock_neck_node import MockNeckNode
 from builtin_interfaces.msg import Duration, Time
 import pytest
 from rclpy.parameter import Parameter
-import ros_test_utils
 from ros_test_utils import domain_id, wait_until
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 pytestmark = pytest.mark.ros
-
-# The shared fixtures (assigned, so that flake8 does not see unused imports).
-ros_domain = ros_test_utils.ros_domain
-ros = ros_test_utils.ros
 
 
 def trajectory(target_deg, duration_s, joint='neck_yaw'):

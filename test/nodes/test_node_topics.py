@@ -5,13 +5,9 @@ from binaural_ssl.nodes.head_controller_node import HeadControllerNode
 from binaural_ssl.nodes.mock_neck_node import MockNeckNode
 from binaural_ssl.nodes.ssl_node import SslNode
 import pytest
-import ros_test_utils
 
 pytestmark = pytest.mark.ros
 
-# The shared fixtures (assigned, so that flake8 does not see unused imports).
-ros_domain = ros_test_utils.ros_domain
-ros = ros_test_utils.ros
 
 NAMES = [value for name, value in vars(topics).items() if name.isupper() and
          isinstance(value, str)]

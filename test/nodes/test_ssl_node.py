@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 import rclpy
 from rclpy.parameter import Parameter
-import ros_test_utils
 from ros_test_utils import wait_until
 from rosgraph_msgs.msg import Clock
 import scipy.signal
@@ -20,10 +19,6 @@ from std_msgs.msg import Float32MultiArray, Int16MultiArray
 
 pytestmark = pytest.mark.ros
 BINS_DEG = np.arange(-90.0, 91.0, 15.0)
-
-# The shared fixtures (assigned, so that flake8 does not see unused imports).
-ros_domain = ros_test_utils.ros_domain
-ros = ros_test_utils.ros
 
 
 @dataclass

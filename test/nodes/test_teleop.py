@@ -16,14 +16,9 @@ from binaural_ssl.nodes.head_controller_node import HeadControllerNode
 from binaural_ssl.nodes.teleop import ControllerUnavailable, TeleopNode
 import pytest
 from rclpy.parameter import Parameter
-import ros_test_utils
 from ros_test_utils import domain_id, wait_until
 from sensor_msgs.msg import JointState
 from test_head_controller_node import joint_state
-
-# The shared fixtures (assigned, so that flake8 does not see unused imports).
-ros_domain = ros_test_utils.ros_domain
-ros = ros_test_utils.ros
 
 
 def test_decode_keys():

@@ -9,7 +9,7 @@ from binaural_ssl.errors import DependencyError, ModelError
 from binaural_ssl.localization.model import load_model
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.parametrize('version, spec, inside', [

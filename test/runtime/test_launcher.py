@@ -12,9 +12,9 @@ from binaural_ssl.launch import config_dir, Launcher, node_command, ros_value
 import numpy as np
 import pytest
 from ros_test_utils import python_command, unique_domain_env, wait_for
-from test_bag import T0_NS, TinyScene
+from scene_test_utils import T0_NS, TinyScene
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 # A child that says when its SIGINT handler is in place, then reports the signal and exits 0.
 POLITE = ('import signal, sys, time\n'
