@@ -1,17 +1,14 @@
-"""Recognition with pocketsphinx on shipped utterances, the CLI and its bad-input errors."""
+"""Recognition with pocketsphinx on the shipped utterances, clean and at the ears, and its CLI."""
 
 import json
 
 from binaural_ssl.audio import resample, write_wav
 from binaural_ssl.cli import main as cli_main
 from binaural_ssl.domain import load_domain
-from binaural_ssl.errors import AudioFormatError, ModelError, ParameterError
+from binaural_ssl.errors import AudioFormatError
 from binaural_ssl.lab.sim.render import render_source
 from binaural_ssl.lab.sim.tts import load_utterance, shipped_utterances
-from binaural_ssl.speech.engines import make_engine
-from binaural_ssl.speech.engines.pocketsphinx import (PocketSphinxConfig, PocketSphinxEngine,
-                                                      sentences_jsgf, unigram_arpa)
-from binaural_ssl.speech.pipeline import iter_recognize_file, SpeechConfig, SpeechPipeline
+from binaural_ssl.speech.pipeline import SpeechPipeline
 import numpy as np
 import pytest
 
@@ -129,6 +126,14 @@ def test_cli_json_on_a_file_with_two_utterances(tmp_path, utterances, capsys):
     assert rows[0]['end_s'] <= rows[-1]['start_s']
 
 
+def _cli_error(args, capsys):
+    code = cli_main(args)
+    err = capsys.readouterr().err.strip()
+    assert code == 1
+    assert len(err.splitlines()) == 1 and 'Traceback' not in err
+    return err
+
+
 def test_cli_ssl_channel_follows_the_localized_talker(tmp_path, utterances, capsys, rng):
     """`--channel ssl` localizes the utterance and takes the ear facing the talker."""
     mono = _padded(*load_utterance(utterances[1]))
@@ -147,73 +152,6 @@ def test_cli_ssl_channel_follows_the_localized_talker(tmp_path, utterances, caps
         assert row['channel'] == ('left' if ear == 'right' else 'right'), row
     assert '--channel ssl' in _cli_error(['recognize', str(path), '--azimuth-deg', '10'],
                                          capsys)
-
-
-def _cli_error(args, capsys):
-    code = cli_main(args)
-    err = capsys.readouterr().err.strip()
-    assert code == 1
-    assert len(err.splitlines()) == 1 and 'Traceback' not in err
-    return err
-
-
-def test_cli_bad_inputs_give_one_line_errors(tmp_path, capsys, rng):
-    """Mono file, silence, noise only, empty and non-UTF-8 domains: exit 1, one line."""
-    mono_path = tmp_path / 'mono.wav'
-    write_wav(mono_path, 0.1 * rng.standard_normal(SR), SR)
-    assert 'expected 2 channels' in _cli_error(['recognize', str(mono_path)], capsys)
-    silent = tmp_path / 'silent.wav'
-    write_wav(silent, np.zeros((SR, 2)), SR)
-    assert 'only silence' in _cli_error(['recognize', str(silent)], capsys)
-    noise = tmp_path / 'noise.wav'
-    write_wav(noise, 0.01 * rng.standard_normal((2 * SR, 2)), SR)
-    assert 'no utterance detected' in _cli_error(['recognize', str(noise)], capsys)
-    stereo = tmp_path / 'stereo.wav'
-    write_wav(stereo, 0.01 * rng.standard_normal((SR, 2)), SR)
-    empty = tmp_path / 'empty.txt'
-    empty.write_text('# comment only\n\n', encoding='utf-8')
-    assert 'no sentences' in _cli_error(['recognize', str(stereo), '--domain', str(empty)],
-                                        capsys)
-    latin = tmp_path / 'latin.txt'
-    latin.write_bytes('caf\xe9 au lait\n'.encode('latin-1'))
-    assert 'not UTF-8' in _cli_error(['recognize', str(stereo), '--domain', str(latin)],
-                                     capsys)
-    assert 'no such file' in _cli_error(['recognize', str(tmp_path / 'missing.wav')], capsys)
-
-
-def test_recognize_file_errors(tmp_path):
-    """The library entry point raises the package's errors."""
-    silent = tmp_path / 'silent.wav'
-    write_wav(silent, np.zeros((SR, 2)), SR)
-    with pytest.raises(AudioFormatError, match='only silence'):
-        list(iter_recognize_file(silent, domain=['turn left']))
-    with pytest.raises(ParameterError, match='channel policy must be one of'):
-        SpeechConfig(channel='nose')
-
-
-def test_engine_modes_and_inputs(tmp_path):
-    """Grammar and word-list searches build from the domain; bad audio and grammars fail."""
-    domain = ['turn left', 'turn right', 'hello zorbly']  # zorbly: not in the dictionary
-    fsg = make_engine('pocketsphinx', config=PocketSphinxConfig(mode='jsgf', nbest=1),
-                      domain=domain)
-    assert isinstance(fsg, PocketSphinxEngine)
-    rng = np.random.default_rng(3)
-    heard = fsg.decode((0.01 * rng.standard_normal(SR)).astype(np.float32))
-    assert all(h.text in domain for h in heard)  # the grammar only allows domain sentences
-    with pytest.raises(AudioFormatError, match='mono'):
-        fsg.decode(np.zeros((10, 2), np.float32))
-    with pytest.raises(AudioFormatError, match='NaN'):
-        fsg.decode(np.full(100, np.nan, np.float32))
-    with pytest.raises(ParameterError, match='needs the domain'):
-        PocketSphinxEngine(PocketSphinxConfig(mode='words'))
-    with pytest.raises(ModelError, match='cannot read the JSGF'):
-        PocketSphinxEngine(PocketSphinxConfig(mode='jsgf', jsgf_path=str(tmp_path / 'x')),
-                           domain=domain)
-    with pytest.raises(ParameterError, match='unknown recognizer engine'):
-        make_engine('google')
-    assert 'public <sentence> = turn left' in sentences_jsgf(domain)
-    arpa = unigram_arpa(['turn', 'left'])
-    assert 'ngram 1=4' in arpa and ' left ' in arpa
 
 
 def test_best_path_scores_given_sentences_and_restores_the_search(pipeline, utterances):

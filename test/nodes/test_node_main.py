@@ -1,10 +1,11 @@
-"""node_main.spin_node: no timer polls for Ctrl-C, and the signal still ends the node."""
+"""node_main.spin_node: a package outside its range refuses first; a stop signal ends a node."""
 
 import signal
 import subprocess
 import sys
 import time
 
+from binaural_ssl import dependencies
 import pytest
 from ros_test_utils import unique_domain_env
 
@@ -33,3 +34,13 @@ def test_a_node_with_no_timer_ends_on_a_stop_signal_within_2_s(signum):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_a_node_refuses_before_rclpy_init(monkeypatch, capsys):
+    from binaural_ssl.nodes.node_main import spin_node
+
+    monkeypatch.setitem(dependencies.REQUIRED, 'tokenizers', '<0')
+    built = []
+    assert spin_node(lambda: built.append(1), name='ssl_node', args=[]) == 1
+    assert built == []
+    assert capsys.readouterr().out.startswith('ssl_node: error: tokenizers ')

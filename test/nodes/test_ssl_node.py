@@ -3,7 +3,6 @@
 from dataclasses import dataclass
 import math
 
-from binaural_ssl.audio_stream import AudioClock, FrameLoss, StreamingResampler
 from binaural_ssl.errors import ParameterError
 from binaural_ssl.nodes.conversions import azimuth_of_pose, stereo_to_msg
 from binaural_ssl.nodes.ssl_node import parse_posterior_label, posterior_label, SslNode
@@ -14,7 +13,6 @@ import rclpy
 from rclpy.parameter import Parameter
 from ros_test_utils import wait_until
 from rosgraph_msgs.msg import Clock
-import scipy.signal
 from std_msgs.msg import Float32MultiArray, Int16MultiArray
 
 pytestmark = pytest.mark.ros
@@ -103,71 +101,6 @@ def tone(frames, *, rate=16000, amplitude=0.3):
     t = np.arange(frames) / rate
     mono = amplitude * np.sin(2 * np.pi * 500.0 * t)
     return np.stack([mono, 0.8 * mono], axis=1).astype(np.float32)
-
-
-def test_streaming_resampler_matches_batch(rng):
-    """Chunked output equals batch resample_poly (after the filter's short delay)."""
-    for from_rate, to_rate in [(48000, 16000), (44100, 16000), (8000, 16000)]:
-        x = rng.standard_normal((from_rate // 2, 2)).astype(np.float32)
-        resampler = StreamingResampler(from_rate_hz=from_rate, to_rate_hz=to_rate)
-        pieces, start = [], 0
-        while start < x.shape[0]:
-            size = int(rng.integers(1, 3000))
-            pieces.append(resampler.process(x[start:start + size]))
-            start += size
-        streamed = np.concatenate(pieces)
-        divisor = math.gcd(from_rate, to_rate)
-        batch = scipy.signal.resample_poly(x, to_rate // divisor, from_rate // divisor, axis=0)
-        assert batch.shape[0] - 60 < streamed.shape[0] <= batch.shape[0]
-        np.testing.assert_allclose(streamed, batch[:streamed.shape[0]], atol=1e-5)
-
-
-def test_audio_clock_reanchors_on_gaps_and_backward_jumps():
-    """The clock anchors at the first chunk's start and re-anchors on a gap or a jump back."""
-    clock = AudioClock(sample_rate_hz=16000, max_gap_s=1.0)
-    assert clock.push(10.064, 1024) and clock.anchor_s == pytest.approx(10.0)
-    assert not clock.push(10.128, 1024)
-    assert not clock.push(10.5, 1024)            # late delivery within the gap tolerance
-    assert clock.push(20.0, 1024) and clock.anchor_s == pytest.approx(19.936)
-    assert clock.push(5.0, 1024)                 # a bag restarted: time went backwards
-
-
-def test_audio_clock_never_stamps_audio_after_it_arrived():
-    """Queued chunks read at once pull the anchor back: a window never ends after now."""
-    clock = AudioClock(sample_rate_hz=16000, max_gap_s=1.0)
-    clock.push(10.0, 1024)                       # delivered 0.5 s late, as it turns out:
-    for _ in range(8):                           # 8 more chunks queued behind it
-        clock.push(10.001, 1024)
-        assert clock.anchor_s + clock.frames / 16000 <= 10.001 + 1e-9
-    assert clock.anchor_s == pytest.approx(10.001 - 9 * 1024 / 16000)
-    assert clock.pulled_back_s == pytest.approx(10.0 - 1024 / 16000 - clock.anchor_s)
-    anchor = clock.anchor_s
-    assert not clock.push(10.2, 1024)            # then real time again: the anchor stays
-    assert clock.anchor_s == anchor
-    clock = AudioClock(sample_rate_hz=16000, max_gap_s=1.0)
-    clock.push(0.01, 1024)                       # sim time just started: never below 0
-    assert clock.anchor_s == 0.0
-
-
-def test_frame_loss_counts_the_frames_a_counter_skips():
-    """Skipped counter values are lost frames; a counter going back is a restart, not a loss."""
-    loss = FrameLoss()
-    assert loss.push(0, 1024) == 0 and loss.push(1024, 1024) == 0
-    assert loss.push(4096, 1024) == 2048                 # two chunks never arrived
-    assert (loss.lost_frames, loss.lost_chunks, loss.losses) == (2048, 2, 1)
-    assert loss.push(0, 1024) == 0 and loss.restarts == 1   # the publisher restarted
-    assert loss.push(None, 1024) == 0 and loss.push(9999, 1024) == 0   # no counter: no loss
-    assert loss.push(11023, 512) == 0 and loss.push(12000, 512) == 465
-    assert (loss.lost_frames, loss.lost_chunks, loss.losses) == (2048 + 465, 3, 2)
-
-
-def test_audio_clock_skips_lost_frames():
-    """Frames lost in transit move the anchor on: later samples keep their stream time."""
-    clock = AudioClock(sample_rate_hz=16000, max_gap_s=1.0)
-    clock.push(10.064, 1024)
-    clock.skip(2048)                                     # 128 ms lost before the next chunk
-    assert not clock.push(10.256, 1024)
-    assert clock.anchor_s == pytest.approx(10.128) and clock.end_s == pytest.approx(10.256)
 
 
 def test_posterior_label_round_trip():

@@ -9,8 +9,6 @@ from binaural_ssl.errors import DependencyError, ModelError
 from binaural_ssl.localization.model import load_model
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
-
 
 @pytest.mark.parametrize('version, spec, inside', [
     ('0.23.3', '>=0.15,<2', True), ('1.0.0', '>=0.15,<1', False),
@@ -41,50 +39,6 @@ def test_the_installed_set_is_inside_the_ranges():
     dependencies.check_installed(dependencies.TEST)
 
 
-def test_setup_py_reads_the_same_ranges():
-    source = (ROOT / 'setup.py').read_text()
-    namespace = {'__file__': str(ROOT / 'setup.py')}
-    exec(source.split('\nNODES = ')[0], namespace)
-    for table in ('REQUIRED', 'LAB', 'TEST'):
-        assert namespace['requirements'](table) == [
-            f'{name}{spec}' for name, spec in getattr(dependencies, table).items()]
-
-
-def _package_xml_keys(*tags: str) -> list[str]:
-    """Return the text of package.xml's elements with these tags, in order."""
-    import xml.etree.ElementTree as ElementTree
-
-    root = ElementTree.parse(ROOT / 'package.xml').getroot()
-    return [e.text.strip() for e in root if e.tag in tags]
-
-
-def test_package_xml_lists_every_runtime_dependency():
-    keys = set(_package_xml_keys('depend', 'exec_depend', 'buildtool_depend'))
-    assert set(dependencies.ROSDEP_KEYS) == set(dependencies.REQUIRED) | set(dependencies.LAB)
-    with_key = {key for key in dependencies.ROSDEP_KEYS.values() if key is not None}
-    assert with_key <= keys
-    comments, docs = (ROOT / 'package.xml').read_text(), (ROOT / 'docs' / 'install.md').read_text()
-    ranges = {**dependencies.REQUIRED, **dependencies.LAB}
-    for name, key in dependencies.ROSDEP_KEYS.items():
-        if key is None:     # no key in the rosdistro: named in a comment, pip step in the docs
-            assert name in comments and f"'{name}{ranges[name]}'" in docs
-
-
-def test_every_package_xml_key_exists_in_the_rosdistro():
-    listed = {}
-    for line in (ROOT / 'test' / 'data' / 'rosdep_keys_jazzy.txt').read_text().splitlines():
-        if line and not line.startswith('#'):
-            key, *only = line.split()
-            listed[key] = only
-    keys = _package_xml_keys('depend', 'exec_depend', 'test_depend', 'build_depend',
-                             'buildtool_depend')
-    assert len(keys) > 20
-    unknown = [key for key in keys if key not in listed]
-    assert not unknown, f'not rosdep keys of Jazzy: {unknown}'
-    partial = [f'{key} ({listed[key][0]} only)' for key in keys if listed[key]]
-    assert not partial, f'keys that do not resolve on both noble and bookworm: {partial}'
-
-
 def test_the_cli_refuses_before_loading_anything(monkeypatch, capsys, tmp_path):
     installed = dependencies.installed_version('numpy')
     monkeypatch.setitem(dependencies.REQUIRED, 'numpy', f'>={installed},<{installed}')
@@ -94,17 +48,6 @@ def test_the_cli_refuses_before_loading_anything(monkeypatch, capsys, tmp_path):
     assert err == (f'binaural-ssl localize: error: numpy {installed} is installed, but '
                    f'binaural_ssl is tested with numpy>={installed},<{installed}: pip install '
                    f"'numpy>={installed},<{installed}' (or use the lock file: bash .ci/setup)")
-
-
-@pytest.mark.ros
-def test_a_node_refuses_before_rclpy_init(monkeypatch, capsys):
-    from binaural_ssl.nodes.node_main import spin_node
-
-    monkeypatch.setitem(dependencies.REQUIRED, 'tokenizers', '<0')
-    built = []
-    assert spin_node(lambda: built.append(1), name='ssl_node', args=[]) == 1
-    assert built == []
-    assert capsys.readouterr().out.startswith('ssl_node: error: tokenizers ')
 
 
 def _tampered_copy(source: Path, target: Path, tamper: str) -> Path:

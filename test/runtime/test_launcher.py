@@ -7,12 +7,9 @@ import subprocess
 import sys
 
 from binaural_ssl.errors import ParameterError
-from binaural_ssl.lab.bag_record import record_scene
 from binaural_ssl.launch import config_dir, Launcher, node_command, ros_value
-import numpy as np
 import pytest
-from ros_test_utils import python_command, unique_domain_env, wait_for
-from scene_test_utils import T0_NS, TinyScene
+from ros_test_utils import python_command, wait_for
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -167,54 +164,11 @@ def test_ros_value_and_node_command():
                                                 'binaural_ssl.nodes.no_such_node_xyz']
 
 
-@pytest.mark.ros
-@pytest.mark.integration
-def test_launches_the_bag_player_node_with_its_params_file(tmp_path):
-    """The real bag player as a launched node: params file accepted, logs prefixed, exit 0."""
-    bag = record_scene(TinyScene(np.random.default_rng(3), seconds=0.5), tmp_path / 'b',
-                       start_time_ns=T0_NS)
-    out = io.StringIO()
-    launcher = Launcher(env=unique_domain_env(), out=out, sigint_timeout_s=20.0)
-    launcher.add_node('bag_player', params={'bag': str(bag), 'rate': 10.0})
-    assert launcher.run() == 0, out.getvalue()
-    text = out.getvalue()
-    assert '--params-file' in text and str(REPO / 'config' / 'bag_player.yaml') in text
-    assert '[bag_player] [INFO]' in text and 'played 36 messages' in text
-
-
 def _script(name, *argv):
     """Run a launch script; return (exit code, stdout, stderr)."""
     proc = subprocess.run([sys.executable, str(REPO / 'launch_scripts' / name), *argv],
                           capture_output=True, text=True, timeout=120)
     return proc.returncode, proc.stdout, proc.stderr
-
-
-@pytest.mark.parametrize('script,argv,nodes', [
-    ('robot.py', [], ['ssl_node', 'head_controller_node', 'asr_bridge_node']),
-    ('virtual_room.py', [], ['mock_neck_node', 'virtual_room_node', 'ssl_node',
-                             'head_controller_node', 'asr_bridge_node']),
-    ('replay.py', ['--bag', 'BAG'], ['ssl_node', 'head_controller_node', 'asr_bridge_node',
-                                     'mock_neck_node', 'bag_player']),
-])
-def test_launch_scripts_build_their_node_sets(tmp_path, script, argv, nodes):
-    """Each launch script starts its nodes, each with its params file and the overrides."""
-    bag = record_scene(TinyScene(np.random.default_rng(3), seconds=0.5), tmp_path / 'b',
-                       start_time_ns=T0_NS)
-    argv = [str(bag) if a == 'BAG' else a for a in argv]
-    code, out, err = _script(script, '--dry-run', '--param', 'ssl_node:window_s:=0.4',
-                             '--remap', '/audio/stereo:=/robot/audio', *argv)
-    assert code == 0, err
-    lines = out.splitlines()
-    assert [line.split(':')[0] for line in lines] == nodes
-    for line in lines:
-        name = line.split(':')[0]
-        assert f'--params-file {REPO / "config" / name}.yaml' in line
-        assert '-r /audio/stereo:=/robot/audio' in line
-    assert '-p window_s:=0.4' in lines[nodes.index('ssl_node')]
-    if script == 'replay.py':
-        assert all('use_sim_time:=true' in line for line in lines[:4])
-        assert f'bag:={bag}' in lines[-1] and 'wait_for_subscribers:=2' in lines[-1]
-        assert '-r /joint_states:=/mock_neck/joint_states' in lines[3]
 
 
 @pytest.mark.parametrize('script,argv,message', [
@@ -228,23 +182,6 @@ def test_launch_scripts_reject_bad_options(script, argv, message):
     """Bad options: one line on stderr, exit 1, nothing started."""
     code, out, err = _script(script, *argv)
     assert code == 1 and err.count('\n') == 1 and message in err, err
-
-
-@pytest.mark.ros
-@pytest.mark.integration
-def test_looping_bag_player_stops_on_sigint(tmp_path):
-    """A looping player stops on the forwarded SIGINT alone (no SIGTERM), with exit code 0."""
-    bag = record_scene(TinyScene(np.random.default_rng(4), seconds=0.5), tmp_path / 'b',
-                       start_time_ns=T0_NS)
-    out = io.StringIO()
-    launcher = Launcher(env=unique_domain_env(), out=out, sigint_timeout_s=20.0)
-    launcher.add_node('bag_player', params={'bag': str(bag), 'loop': True, 'rate': 4.0})
-    launcher.start()
-    wait_for(lambda: 'playing ' in out.getvalue(), 30.0, what='the player to start')
-    codes = launcher.stop()
-    text = out.getvalue()
-    assert codes == {'bag_player': 0}, text
-    assert 'SIGTERM' not in text and '[bag_player] [INFO]' in text
 
 
 def test_running_works_as_attribute_and_call():

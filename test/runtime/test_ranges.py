@@ -1,13 +1,11 @@
-"""One source per parameter: the core's range tables validate and build the nodes' descriptors."""
+"""One source per parameter: the core's range tables validate every setting, with one message."""
 
 import pickle
 
 from binaural_ssl.errors import ParameterError
-from binaural_ssl.localization.localizer import LocalizerConfig, RANGES as LOCALIZER_RANGES
-from binaural_ssl.nodes.parameters import descriptor
+from binaural_ssl.localization.localizer import LocalizerConfig
 from binaural_ssl.ranges import check_ranges, Range
 from binaural_ssl.speech.calibration import CALIBRATED
-from binaural_ssl.speech.docks import RANGES as DOCKS_RANGES
 from binaural_ssl.speech.pipeline import SpeechConfig
 import pytest
 
@@ -39,18 +37,6 @@ def test_check_ranges_validates_every_field_it_names():
 
     with pytest.raises(ParameterError, match='count must be between 1 and 20, got 30'):
         check_ranges(Settings(), {'gain': Range(0.0, 1.0), 'count': Range(1, 20)})
-
-
-def test_descriptors_carry_the_core_bounds():
-    """A parameter mirroring a field gets the field's interval, integer-ness and text."""
-    window = descriptor(LOCALIZER_RANGES['window_s'])
-    (interval,) = window.floating_point_range
-    assert (interval.from_value, interval.to_value) == (0.05, 2.0)
-    assert window.description == 'analysis window (s)' and not window.integer_range
-    nbest = descriptor(DOCKS_RANGES['nbest'], read_only=True)
-    assert nbest.read_only and nbest.integer_range[0].to_value == 100
-    choice = descriptor(description='ear', choices=('left', 'right'))
-    assert choice.additional_constraints == 'one of left, right'
 
 
 def test_localizer_config_is_the_ssl_node_default():

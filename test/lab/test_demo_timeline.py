@@ -1,0 +1,125 @@
+"""The demo without its nodes: the per-utterance summary, the plot, options, the wait's end."""
+
+from binaural_ssl.lab.demo.timeline import format_summary, plot_timeline, summarize, Timeline
+import pytest
+
+
+def synthetic_timeline():
+    """Return a timeline: talker at +60 then -30, head turning to face then presenting."""
+    timeline = Timeline()
+    timeline.utterances = [(1.0, 'turn left'), (6.0, 'go to the kitchen')]
+    timeline.talker = [(1.0, 60.0), (6.0, -30.0)]
+    for i in range(0, 110):
+        t = i * 0.1
+        if t < 1.5:
+            yaw = 0.0
+        elif t < 2.5:
+            yaw = 60.0 * (t - 1.5)
+        elif t < 6.5:
+            yaw = 60.0
+        elif t < 8.0:
+            yaw = 60.0 - 60.0 * (t - 6.5)
+        else:
+            yaw = -30.0
+        timeline.yaw.append((t, max(yaw, -30.0)))
+    # SSL: head-relative = talker - yaw, one per 0.25 s while speaking.
+    for k in range(12):
+        stamp = 1.5 + 0.25 * k
+        timeline.ssl.append((stamp, 60.0 - timeline.yaw_at(stamp), 4.0))
+    for k in range(12):
+        stamp = 6.5 + 0.25 * k
+        timeline.ssl.append((stamp, -30.0 - timeline.yaw_at(stamp), 4.0))
+    timeline.asr = [(4.0, {'start_s': 1.1, 'end_s': 3.0, 'sentence': 'turn left',
+                           'status': 'accepted'}),
+                    (9.0, {'start_s': 6.1, 'end_s': 8.5, 'sentence': None,
+                           'status': 'rejected', 'reason': 'too far'})]
+    return timeline
+
+
+def test_summary_reports_truth_recognition_azimuth_and_lock(tmp_path):
+    """Each utterance gets its sentence, result, azimuths and iterations until locked."""
+    timeline = synthetic_timeline()
+    summaries = summarize(timeline, end_s=11.0, mode='track')
+    assert [s.true_sentence for s in summaries] == ['turn left', 'go to the kitchen']
+    first, second = summaries
+    assert first.correct and first.recognized == 'turn left'
+    assert second.recognized is None and second.status == 'rejected'
+    assert first.true_azimuth_deg == 60.0 and second.true_azimuth_deg == -30.0
+    assert first.estimated_azimuth_deg == pytest.approx(60.0)
+    assert second.estimated_azimuth_deg == pytest.approx(-30.0)
+    # The head reaches +60 at 2.5 s: estimates stamped 1.5 .. 2.5 s count (5 of them).
+    assert first.lock_time_s == pytest.approx(2.5) and first.iterations_to_lock == 5
+    assert second.lock_time_s == pytest.approx(8.0)
+    assert first.answer_s == 4.0 and second.answer_s == 9.0     # when each result came
+    text = format_summary(summaries)
+    assert '1/2 sentences recognized correctly' in text
+    plot_timeline(timeline, summaries, tmp_path / 'plot.png')
+    assert (tmp_path / 'plot.png').stat().st_size > 10000
+
+
+def test_controller_status_overrides_the_settling_estimate():
+    """When the controller reports iterations_to_lock, the summary uses it."""
+    timeline = synthetic_timeline()
+    timeline.status = [(0.5, {'state': 'locked', 'locked': True, 'locks': 3,
+                              'iterations_to_lock': 7}),
+                       (1.2, {'state': 'locked', 'locked': True, 'locks': 3,
+                              'iterations_to_lock': 7}),
+                       (2.6, {'state': 'locked', 'locked': True, 'locks': 4,
+                              'iterations_to_lock': 2})]
+    first, second = summarize(timeline, end_s=11.0, mode='track')
+    assert first.iterations_to_lock == 2 and first.lock_time_s == pytest.approx(2.6)
+    assert second.lock_time_s == pytest.approx(8.0)    # no new lock reported: settling
+
+
+def test_demo_options_name_a_bad_mode_or_channel():
+    """The options the experiments pass (hold mode, an ear policy) are checked up front."""
+    from binaural_ssl.errors import ParameterError
+    from binaural_ssl.lab.demo.run import DemoOptions
+
+    assert DemoOptions(mode='hold', channel='mix').channel == 'mix'
+    with pytest.raises(ParameterError, match='channel must be one of louder, left'):
+        DemoOptions(channel='both')
+    with pytest.raises(ParameterError, match='mode must be one of track, listen, hold'):
+        DemoOptions(mode='dance')
+
+
+class _Process:
+    name = 'ssl_node'
+
+    @staticmethod
+    def running():
+        return True
+
+
+class _Monitor:
+    """A demo monitor whose timeline stands still at ``played`` of 3 announced utterances."""
+
+    def __init__(self, played, now_s, failure=None):
+        import threading
+
+        self.lock = threading.Lock()
+        self.timeline = Timeline()
+        self.timeline.utterances = [(float(k), 'go') for k in range(played)]
+        self.failure = failure
+        self._now_s = now_s
+
+    def now_s(self):
+        return self._now_s
+
+
+def test_the_wait_ends_when_the_monitor_stops_or_the_playlist_is_not_announced():
+    """A monitor that died, or utterances that stop being announced, end the wait with why."""
+    from binaural_ssl.lab.demo import run
+
+    class Status:
+
+        def show(self, text):
+            pass
+
+    launcher = type('Launcher', (), {'processes': [_Process()]})()
+    options = run.DemoOptions()
+    died = _Monitor(1, 5.0, failure='the demo monitor stopped: KeyError')
+    assert run._wait_until_done(options, launcher, died, Status(), 3) == died.failure
+    silent = _Monitor(2, 2.0 + run.ANNOUNCE_TIMEOUT_S)
+    failure = run._wait_until_done(options, launcher, silent, Status(), 3)
+    assert failure == '2 of 3 utterances were announced on /scene/utterance, none for 60 s'

@@ -1,0 +1,47 @@
+"""The launch scripts' node sets as --dry-run prints them (replay.py plays a bag of the lab)."""
+
+from pathlib import Path
+import subprocess
+import sys
+
+from binaural_ssl.lab.bag_record import record_scene
+import numpy as np
+import pytest
+from scene_test_utils import T0_NS, TinyScene
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _script(name, *argv):
+    """Run a launch script; return (exit code, stdout, stderr)."""
+    proc = subprocess.run([sys.executable, str(REPO / 'launch_scripts' / name), *argv],
+                          capture_output=True, text=True, timeout=120)
+    return proc.returncode, proc.stdout, proc.stderr
+
+
+@pytest.mark.parametrize('script,argv,nodes', [
+    ('robot.py', [], ['ssl_node', 'head_controller_node', 'asr_bridge_node']),
+    ('virtual_room.py', [], ['mock_neck_node', 'virtual_room_node', 'ssl_node',
+                             'head_controller_node', 'asr_bridge_node']),
+    ('replay.py', ['--bag', 'BAG'], ['ssl_node', 'head_controller_node', 'asr_bridge_node',
+                                     'mock_neck_node', 'bag_player']),
+])
+def test_launch_scripts_build_their_node_sets(tmp_path, script, argv, nodes):
+    """Each launch script starts its nodes, each with its params file and the overrides."""
+    bag = record_scene(TinyScene(np.random.default_rng(3), seconds=0.5), tmp_path / 'b',
+                       start_time_ns=T0_NS)
+    argv = [str(bag) if a == 'BAG' else a for a in argv]
+    code, out, err = _script(script, '--dry-run', '--param', 'ssl_node:window_s:=0.4',
+                             '--remap', '/audio/stereo:=/robot/audio', *argv)
+    assert code == 0, err
+    lines = out.splitlines()
+    assert [line.split(':')[0] for line in lines] == nodes
+    for line in lines:
+        name = line.split(':')[0]
+        assert f'--params-file {REPO / "config" / name}.yaml' in line
+        assert '-r /audio/stereo:=/robot/audio' in line
+    assert '-p window_s:=0.4' in lines[nodes.index('ssl_node')]
+    if script == 'replay.py':
+        assert all('use_sim_time:=true' in line for line in lines[:4])
+        assert f'bag:={bag}' in lines[-1] and 'wait_for_subscribers:=2' in lines[-1]
+        assert '-r /joint_states:=/mock_neck/joint_states' in lines[3]
