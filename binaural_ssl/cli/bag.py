@@ -58,24 +58,23 @@ def _play(args) -> int:
     for name in ('rate', 'wait_for_subscribers', 'clock_rate_hz', 'wait_timeout_s'):
         RANGES[name].check('--' + name.replace('_', '-'), getattr(args, name))
     check_playable(args.bag, args.topics)  # a bad bag fails here, before rclpy starts
-    from rclpy.parameter import Parameter
-    params = [
-        Parameter('bag', value=str(args.bag)),
-        Parameter('rate', value=float(args.rate)),
-        Parameter('loop', value=bool(args.loop)),
-        Parameter('paused', value=bool(args.start_paused)),
-        Parameter('publish_clock', value=not args.no_clock),
-        Parameter('clock_rate_hz', value=float(args.clock_rate_hz)),
-        Parameter('wait_for_subscribers', value=int(args.wait_for_subscribers)),
-        Parameter('wait_timeout_s', value=float(args.wait_timeout_s)),
-        Parameter('qos', value=args.qos),
-        Parameter('publish_mode', value=args.publish_mode),
-    ]
+    params = {
+        'bag': str(args.bag),
+        'rate': float(args.rate),
+        'loop': bool(args.loop),
+        'paused': bool(args.start_paused),
+        'publish_clock': not args.no_clock,
+        'clock_rate_hz': float(args.clock_rate_hz),
+        'wait_for_subscribers': int(args.wait_for_subscribers),
+        'wait_timeout_s': float(args.wait_timeout_s),
+        'qos': args.qos,
+        'publish_mode': args.publish_mode,
+    }
     if args.topics:
-        params.append(Parameter('topics', value=list(args.topics)))
+        params['topics'] = list(args.topics)
     if args.wait_topics:
-        params.append(Parameter('wait_topics', value=list(args.wait_topics)))
-    return run(ros_args=['binaural-ssl'], parameter_overrides=params)
+        params['wait_topics'] = list(args.wait_topics)
+    return run(ros_args=['binaural-ssl'], parameters=params)
 
 
 def _info(args) -> int:

@@ -386,11 +386,13 @@ class BagPlayer(Node):
         return acked
 
 
-def run(*, ros_args: list[str] | None = None, parameter_overrides: list | None = None) -> int:
+def run(*, ros_args: list[str] | None = None, parameters: dict | None = None) -> int:
     """
     Initialise rclpy, play the bag, shut down; return the exit code.
 
-    Raises the player's ``AuditionError`` (bad bag or parameter) after a clean shutdown.
+    ``parameters`` maps a parameter's name to its value (turned into rclpy Parameters here, so
+    that ``binaural-ssl bag play`` needs no rclpy of its own). Raises the player's
+    ``AuditionError`` (bad bag or parameter) after a clean shutdown.
     """
     # Ctrl-C (and SIGTERM) as KeyboardInterrupt in the playback loop of this thread, then an
     # orderly stop: rclpy's own handler shut the context down under a publish under way, and
@@ -402,7 +404,8 @@ def run(*, ros_args: list[str] | None = None, parameter_overrides: list | None =
     executor = None
     spinner = None
     try:
-        node = BagPlayer(parameter_overrides=parameter_overrides or [])
+        node = BagPlayer(parameter_overrides=[Parameter(name, value=value) for name, value
+                                              in (parameters or {}).items()])
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         spinner = threading.Thread(target=_spin, args=(executor,), daemon=True)
