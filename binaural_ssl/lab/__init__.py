@@ -5,8 +5,8 @@ The binaural scene simulator (``sim``: KEMAR and other heads, rooms, fan noise, 
 training on simulated scenes and the CLI's lab commands (``cli``: simulate, synthesize, train,
 experiment, benchmark, demo, bag record), the baselines (GCC-PHAT, SRP-PHAT, NormMUSIC), the
 benchmarks, the paper's experiments, the closed-loop demo and its virtual room node. The lab
-imports the runtime; the runtime never imports the lab (``test/test_two_floors.py``). Its
-packages come with the ``lab`` extra: ``pip install '.[lab]'``.
+imports the runtime; the runtime never imports the lab (``test/architecture/test_two_floors.py``).
+Its packages come with the ``lab`` extra: ``pip install '.[lab]'``.
 """
 
 from importlib.util import find_spec
