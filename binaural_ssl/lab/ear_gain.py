@@ -9,7 +9,7 @@ table is centred on its mean (the policy uses differences only) and written as J
 
     python -m binaural_ssl.lab.ear_gain --head kemar --out binaural_ssl/data/ear_gain/kemar.json
 
-The shipped KEMAR table is made so; ``test/test_lab_ear_gain.py`` checks that this code
+The shipped KEMAR table is made so; ``test/lab/test_lab_ear_gain.py`` checks that this code
 reproduces it.
 """
 

@@ -11,7 +11,7 @@ import re
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 RESULTS = ROOT / 'docs' / 'results.md'
 
 DATE = re.compile(r'\b(19|20)\d\d-[01]\d-[0-3]\d\b')
