@@ -8,27 +8,10 @@ from binaural_ssl.lab.benchmarks.asr_table import (free_as_room_records, record_
                                                    whisper_margin_evidence)
 from binaural_ssl.speech.calibration import (calibrate, calibrate_to_targets, Evidence,
                                              evidence_rates, NO_REJECTION, Thresholds)
-from binaural_ssl.speech.engines import Hypothesis, RecognizerEngine
 from binaural_ssl.speech.pipeline import SpeechPipeline
 import numpy as np
 import pytest
-
-DOMAIN = ['pick up the red cup', 'pick up the red ball', 'turn left', 'turn right',
-          'what is on the chair', 'the cup is on the chair']
-
-
-class FixedEngine(RecognizerEngine):
-    """An engine returning a fixed N-best list (the decision logic is tested, not decoding)."""
-
-    name = 'fixed'
-    calibration = 'pocketsphinx'  # stands in for pocketsphinx: its calibrated defaults
-    scores_paths = True  # (with the N-best margin)
-
-    def __init__(self, texts):
-        self.texts = texts
-
-    def _decode(self, pcm):
-        return [Hypothesis(t, -1.0) for t in self.texts]
+from speech_test_utils import DOMAIN, FixedEngine
 
 
 @pytest.fixture(scope='module')

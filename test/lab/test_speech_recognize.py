@@ -11,6 +11,7 @@ from binaural_ssl.lab.sim.tts import load_utterance, shipped_utterances
 from binaural_ssl.speech.pipeline import SpeechPipeline
 import numpy as np
 import pytest
+from speech_test_utils import cli_error
 
 SR = 16000
 # Shipped utterances by voices pocketsphinx's en-US model understands well (the diphone and
@@ -126,14 +127,6 @@ def test_cli_json_on_a_file_with_two_utterances(tmp_path, utterances, capsys):
     assert rows[0]['end_s'] <= rows[-1]['start_s']
 
 
-def _cli_error(args, capsys):
-    code = cli_main(args)
-    err = capsys.readouterr().err.strip()
-    assert code == 1
-    assert len(err.splitlines()) == 1 and 'Traceback' not in err
-    return err
-
-
 def test_cli_ssl_channel_follows_the_localized_talker(tmp_path, utterances, capsys, rng):
     """`--channel ssl` localizes the utterance and takes the ear facing the talker."""
     mono = _padded(*load_utterance(utterances[1]))
@@ -150,8 +143,8 @@ def test_cli_ssl_channel_follows_the_localized_talker(tmp_path, utterances, caps
                          str(-azimuth), '--json']) == 0
         row = json.loads(capsys.readouterr().out.strip().splitlines()[0])
         assert row['channel'] == ('left' if ear == 'right' else 'right'), row
-    assert '--channel ssl' in _cli_error(['recognize', str(path), '--azimuth-deg', '10'],
-                                         capsys)
+    assert '--channel ssl' in cli_error(['recognize', str(path), '--azimuth-deg', '10'],
+                                        capsys)
 
 
 def test_best_path_scores_given_sentences_and_restores_the_search(pipeline, utterances):

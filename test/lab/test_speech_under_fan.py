@@ -5,31 +5,18 @@ from binaural_ssl.speech.channels import select_channel
 from binaural_ssl.speech.detector import detect_utterances, DetectorConfig, UtteranceDetector
 import numpy as np
 import pytest
+from speech_test_utils import speech_like, stereo
 
 SR = 16000
-
-
-def _speech_like(duration_s, rng, *, syllable_hz=4.0):
-    """Return a harmonic complex with a syllabic envelope (a stand-in for speech)."""
-    t = np.arange(int(duration_s * SR)) / SR
-    f0 = 140.0 + 20.0 * np.sin(2 * np.pi * 0.7 * t)
-    phase = 2 * np.pi * np.cumsum(f0) / SR
-    voiced = sum(np.sin(k * phase) / k for k in range(1, 25))
-    envelope = np.clip(np.sin(np.pi * syllable_hz * t), 0, None) ** 0.5
-    return (voiced * envelope + 0.05 * rng.standard_normal(t.size)).astype(np.float32)
-
-
-def _stereo(mono, left_gain, right_gain):
-    return np.stack([mono * left_gain, mono * right_gain], axis=1).astype(np.float32)
 
 
 @pytest.mark.parametrize('louder', ['left', 'right'])
 def test_louder_policy_picks_the_ear_with_more_speech(rng, louder):
     """The ear with 10 dB more speech wins; the noise is the same in both ears."""
-    speech = _speech_like(1.0, rng)
+    speech = speech_like(1.0, rng)
     gains = (0.3, 0.095) if louder == 'left' else (0.095, 0.3)
     noise = fan_noise(speech.size, sample_rate_hz=SR, level_db_spl=55.0, rng=rng)
-    audio = _stereo(speech, *gains) + noise
+    audio = stereo(speech, *gains) + noise
     mono, channel = select_channel(audio, 'louder')
     assert channel == louder
     np.testing.assert_array_equal(mono, audio[:, 0 if louder == 'left' else 1])
@@ -43,13 +30,13 @@ def _scene_with_pauses(rng, noise_db=55.0):
         t = start_s
         begin = t
         for k, part in enumerate(parts):
-            seg = _speech_like(part, rng)
+            seg = speech_like(part, rng)
             i = int(t * SR)
             total[i:i + seg.size] += 0.05 * seg
             t += part + (0.2 if k < len(parts) - 1 else 0.0)  # 0.2 s pause inside
         truth.append((begin, t))
     noise = fan_noise(total.size, sample_rate_hz=SR, level_db_spl=noise_db, rng=rng)
-    audio = _stereo(total, 1.0, 0.5) + noise
+    audio = stereo(total, 1.0, 0.5) + noise
     return audio, truth
 
 

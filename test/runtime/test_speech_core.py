@@ -8,6 +8,7 @@ from binaural_ssl.speech.phonemes import (default_dictionary, letter_to_sound, P
                                           PHONE_TO_CHAR, PHONES)
 import numpy as np
 import pytest
+from speech_test_utils import speech_like, stereo
 
 SR = 16000
 DOMAIN = ['bring me the red cup', 'bring me the blue ball', 'put the book on the shelf',
@@ -108,26 +109,12 @@ def test_docks_config_and_domain_validation():
         DocksMatcher(['', '  '])
 
 
-def _speech_like(duration_s, rng, *, syllable_hz=4.0):
-    """Return a harmonic complex with a syllabic envelope (a stand-in for speech)."""
-    t = np.arange(int(duration_s * SR)) / SR
-    f0 = 140.0 + 20.0 * np.sin(2 * np.pi * 0.7 * t)
-    phase = 2 * np.pi * np.cumsum(f0) / SR
-    voiced = sum(np.sin(k * phase) / k for k in range(1, 25))
-    envelope = np.clip(np.sin(np.pi * syllable_hz * t), 0, None) ** 0.5
-    return (voiced * envelope + 0.05 * rng.standard_normal(t.size)).astype(np.float32)
-
-
-def _stereo(mono, left_gain, right_gain):
-    return np.stack([mono * left_gain, mono * right_gain], axis=1).astype(np.float32)
-
-
 def test_louder_policy_compensates_the_noise_floor(rng):
     """A noisier ear is not chosen only because it holds more noise energy."""
-    speech = _speech_like(1.0, rng)
+    speech = speech_like(1.0, rng)
     noise = 0.002 * rng.standard_normal((speech.size, 2))
     noise[:, 1] *= 8.0  # right ear: 18 dB more noise, less speech
-    audio = (_stereo(speech, 0.02, 0.014) + noise).astype(np.float32)
+    audio = (stereo(speech, 0.02, 0.014) + noise).astype(np.float32)
     floor = np.mean(noise ** 2, axis=0) * 0.75  # about the in-band share of white noise
     raw = np.mean(audio.astype(np.float64) ** 2, axis=0)
     assert raw[1] > raw[0]

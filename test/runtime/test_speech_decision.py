@@ -7,29 +7,13 @@ from binaural_ssl.speech.calibration import (calibrate, calibrate_with_margin, C
                                              calibrated, CALIBRATION, Evidence, margin_gated,
                                              NO_REJECTION, Thresholds)
 from binaural_ssl.speech.docks import DocksMatcher
-from binaural_ssl.speech.engines import Hypothesis, PathScore, RecognizerEngine
+from binaural_ssl.speech.engines import PathScore
 from binaural_ssl.speech.pipeline import (channel_azimuth, grammar_path_fails, SpeechConfig,
                                           SpeechPipeline)
 from binaural_ssl.speech.verify import nbest_margin, worst_gap
 import numpy as np
 import pytest
-
-DOMAIN = ['pick up the red cup', 'pick up the red ball', 'turn left', 'turn right',
-          'what is on the chair', 'the cup is on the chair']
-
-
-class FixedEngine(RecognizerEngine):
-    """An engine returning a fixed N-best list (the decision logic is tested, not decoding)."""
-
-    name = 'fixed'
-    calibration = 'pocketsphinx'  # stands in for pocketsphinx: its calibrated defaults
-    scores_paths = True  # (with the N-best margin)
-
-    def __init__(self, texts):
-        self.texts = texts
-
-    def _decode(self, pcm):
-        return [Hypothesis(t, -1.0) for t in self.texts]
+from speech_test_utils import DOMAIN, FixedEngine
 
 
 class FixedVerifier:

@@ -1,7 +1,6 @@
 """pocketsphinx's search modes and the recognize command's and library's bad-input errors."""
 
 from binaural_ssl.audio import write_wav
-from binaural_ssl.cli import main as cli_main
 from binaural_ssl.errors import AudioFormatError, ModelError, ParameterError
 from binaural_ssl.speech.engines import make_engine
 from binaural_ssl.speech.engines.pocketsphinx import (PocketSphinxConfig, PocketSphinxEngine,
@@ -9,40 +8,33 @@ from binaural_ssl.speech.engines.pocketsphinx import (PocketSphinxConfig, Pocket
 from binaural_ssl.speech.pipeline import iter_recognize_file, SpeechConfig
 import numpy as np
 import pytest
+from speech_test_utils import cli_error
 
 SR = 16000
-
-
-def _cli_error(args, capsys):
-    code = cli_main(args)
-    err = capsys.readouterr().err.strip()
-    assert code == 1
-    assert len(err.splitlines()) == 1 and 'Traceback' not in err
-    return err
 
 
 def test_cli_bad_inputs_give_one_line_errors(tmp_path, capsys, rng):
     """Mono file, silence, noise only, empty and non-UTF-8 domains: exit 1, one line."""
     mono_path = tmp_path / 'mono.wav'
     write_wav(mono_path, 0.1 * rng.standard_normal(SR), SR)
-    assert 'expected 2 channels' in _cli_error(['recognize', str(mono_path)], capsys)
+    assert 'expected 2 channels' in cli_error(['recognize', str(mono_path)], capsys)
     silent = tmp_path / 'silent.wav'
     write_wav(silent, np.zeros((SR, 2)), SR)
-    assert 'only silence' in _cli_error(['recognize', str(silent)], capsys)
+    assert 'only silence' in cli_error(['recognize', str(silent)], capsys)
     noise = tmp_path / 'noise.wav'
     write_wav(noise, 0.01 * rng.standard_normal((2 * SR, 2)), SR)
-    assert 'no utterance detected' in _cli_error(['recognize', str(noise)], capsys)
+    assert 'no utterance detected' in cli_error(['recognize', str(noise)], capsys)
     stereo = tmp_path / 'stereo.wav'
     write_wav(stereo, 0.01 * rng.standard_normal((SR, 2)), SR)
     empty = tmp_path / 'empty.txt'
     empty.write_text('# comment only\n\n', encoding='utf-8')
-    assert 'no sentences' in _cli_error(['recognize', str(stereo), '--domain', str(empty)],
-                                        capsys)
+    assert 'no sentences' in cli_error(['recognize', str(stereo), '--domain', str(empty)],
+                                       capsys)
     latin = tmp_path / 'latin.txt'
     latin.write_bytes('caf\xe9 au lait\n'.encode('latin-1'))
-    assert 'not UTF-8' in _cli_error(['recognize', str(stereo), '--domain', str(latin)],
-                                     capsys)
-    assert 'no such file' in _cli_error(['recognize', str(tmp_path / 'missing.wav')], capsys)
+    assert 'not UTF-8' in cli_error(['recognize', str(stereo), '--domain', str(latin)],
+                                    capsys)
+    assert 'no such file' in cli_error(['recognize', str(tmp_path / 'missing.wav')], capsys)
 
 
 def test_recognize_file_errors(tmp_path):
