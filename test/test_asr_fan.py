@@ -76,3 +76,44 @@ def test_bad_options_are_one_line(capsys, argv, message):
     assert main(['--condition', 'fan', *argv]) == 1
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
+
+
+def test_observation_adding_policies_keep_the_ear_and_add_the_noisy_share():
+    """``EAR+oa`` is ear policy EAR with OA_SHARE of the noisy ear; plain names are unchanged."""
+    from binaural_ssl.speech.pipeline import SpeechConfig
+
+    assert asr_fan.ear_policy('bands+oa') == ('bands', True)
+    assert asr_fan.ear_policy('louder') == ('louder', False)
+    base = SpeechConfig()
+    adding = asr_fan.policy_config(base, 'louder+oa')
+    assert adding.channel == 'louder' and adding.denoise.noisy_share == asr_fan.OA_SHARE
+    assert adding.denoise.over_subtraction == base.denoise.over_subtraction
+    plain = asr_fan.policy_config(base, 'bands')
+    assert plain.channel == 'bands' and plain.denoise == base.denoise
+    assert main(['--condition', 'fan', '--policies', 'ssl+oa']) == 1
+
+
+def test_word_accuracy_and_paired_differences():
+    """1 - WER of the first hypothesis; the differences pair renderings by text, voice, seed."""
+    def row(text, hypothesis, sentence, seed):
+        return {'text': text, 'voice': 'v', 'seed': seed, 'in_domain': True, 'detected': True,
+                'result': {'hypotheses': [hypothesis], 'sentence': sentence,
+                           'docks_candidate': sentence, 'rescored': None}}
+
+    assert asr_fan.word_accuracy(row('pick up the cup', 'pick up a cup', None, 0)) == 75.0
+    assert asr_fan.word_accuracy(row('pick up the cup', 'pick up the cup', None, 0)) == 100.0
+    assert asr_fan.word_accuracy({'text': 'a b', 'result': None, 'detected': False}) == 0.0
+    baseline = [row('a b', 'a b', 'a b', 1), row('c d', 'x', None, 2)]
+    better = [row('c d', 'c d', 'c d', 2), row('a b', 'a b', 'a b', 1)]
+    d = asr_fan.paired_difference(better, baseline, np.random.default_rng(0), None)
+    assert d['right'][0] == 50.0 and d['words'][0] == 50.0 and d['wrong'][0] == 0.0
+    assert math.isnan(d['far'][0])
+    # Unpaired renderings (another seed) are left out.
+    assert asr_fan.paired_difference([row('c d', 'c d', 'c d', 9)], baseline,
+                                     np.random.default_rng(0), None)['right'][0] != 50.0
+
+
+def test_a_missing_whisper_model_folder_is_one_line(capsys, tmp_path):
+    """--whisper-model DIR without model.bin stops before any rendering."""
+    assert main(['--condition', 'fan', '--whisper-model', str(tmp_path)]) == 1
+    assert 'model.bin missing' in capsys.readouterr().err

@@ -185,3 +185,26 @@ def test_benchmark_workers_decode_with_both_recognizers():
     assert asr_table._STATE['pipeline'].engine.name == 'pocketsphinx'
     assert asr_table._STATE['pipeline'].config.grammar_hypothesis
     assert asr_table._STATE['whisper'].name == 'whisper'
+
+
+def test_the_prompt_names_english_and_transcription_for_a_multilingual_model():
+    """English-only: start, no timestamps; multilingual: start, <|en|>, transcribe, no stamps."""
+    from binaural_ssl.errors import ModelError
+    from binaural_ssl.speech.engines.whisper import whisper_prompt
+
+    class Vocabulary:
+
+        def __init__(self, ids):
+            self.ids = ids
+
+        def token_to_id(self, token):
+            return self.ids.get(token)
+
+    ids = {'<|startoftranscript|>': 1, '<|en|>': 2, '<|transcribe|>': 3, '<|notimestamps|>': 4}
+    assert whisper_prompt(Vocabulary(ids), 'm', multilingual=False) == [1, 4]
+    assert whisper_prompt(Vocabulary(ids), 'm', multilingual=True) == [1, 2, 3, 4]
+    with pytest.raises(ModelError, match='without <|en|>'):
+        whisper_prompt(Vocabulary({k: v for k, v in ids.items() if k != '<|en|>'}), 'm',
+                       multilingual=True)
+    with pytest.raises(ModelError, match='not a Whisper tokenizer'):
+        whisper_prompt(Vocabulary({'<|en|>': 2}), 'm', multilingual=False)

@@ -18,7 +18,7 @@ and the rest of the pipeline, about a second of start-up.
 
 import importlib
 
-POLICIES = ('louder', 'left', 'right', 'mix', 'ssl', 'beam')
+POLICIES = ('louder', 'left', 'right', 'mix', 'ssl', 'beam', 'bands')
 """The ear policies of ``select_channel`` (here, not in ``channels``: the ASR bridge checks its
 ``channel`` parameter before it loads scipy)."""
 

@@ -12,12 +12,16 @@ averaging loses SNR. Policies:
 - ``ssl``: the ear on the side of a given azimuth (REP 103: azimuth > 0 = left); an azimuth
   within ``SSL_CENTRE_DEG`` of the median plane falls back to ``louder``;
 - ``beam``: both ears through an MVDR beamformer that keeps the talker as the louder ear (or,
-  given an azimuth, the ear on its side) hears it (``binaural_ssl.speech.beam``).
+  given an azimuth, the ear on its side) hears it (``binaural_ssl.speech.beam``);
+- ``bands``: each third-octave band from the ear with the higher estimated SNR in it, ties
+  and too short utterances to the louder ear (or, given an azimuth, the ear on its side)
+  (``binaural_ssl.speech.bands``).
 """
 
 from binaural_ssl.audio import validate_sample_rate, validate_stereo
 from binaural_ssl.errors import ParameterError
 from binaural_ssl.speech import POLICIES
+from binaural_ssl.speech.bands import better_ear_bands
 from binaural_ssl.speech.beam import mvdr
 import numpy as np
 import numpy.typing as npt
@@ -96,17 +100,18 @@ def select_channel(audio: npt.NDArray, policy: str = 'louder', *,
     """
     Reduce ``(n, 2)`` binaural audio to mono ``(n,)`` float32 by a channel policy.
 
-    Returns ``(mono, channel)`` with ``channel`` in {'left', 'right', 'mix', 'beam'}.
+    Returns ``(mono, channel)`` with ``channel`` in {'left', 'right', 'mix', 'beam', 'bands'}.
     ``azimuth_deg`` (head-relative, REP 103) is required by ``policy='ssl'``; ``'beam'`` takes
-    its reference ear from it when given, else from ``louder``.
+    its reference ear from it when given, else from ``louder``, and ``'bands'`` its ear for
+    ties and too short utterances likewise.
     """
     audio = validate_stereo(audio)
     sample_rate_hz = validate_sample_rate(sample_rate_hz)
     if policy not in POLICIES:
         raise ParameterError(
             f'channel policy must be one of {", ".join(POLICIES)}, got {policy!r}')
-    beam = policy == 'beam'
-    if beam:
+    beam, bands = policy == 'beam', policy == 'bands'
+    if beam or bands:
         policy = 'louder' if azimuth_deg is None or not np.isfinite(azimuth_deg) else 'ssl'
     if policy == 'ssl':
         if azimuth_deg is None or not np.isfinite(azimuth_deg):
@@ -120,6 +125,9 @@ def select_channel(audio: npt.NDArray, policy: str = 'louder', *,
     if policy == 'louder':
         energy = speech_energy(audio, sample_rate_hz=sample_rate_hz, noise_floor=noise_floor)
         policy = 'left' if energy[0] >= energy[1] else 'right'
+    if bands:
+        return better_ear_bands(audio, sample_rate_hz=sample_rate_hz,
+                                fallback=0 if policy == 'left' else 1)[0], 'bands'
     if beam:
         return mvdr(audio, sample_rate_hz=sample_rate_hz,
                     reference=0 if policy == 'left' else 1), 'beam'

@@ -22,6 +22,8 @@ RANGES = {
     'over_subtraction': Range(1.0, 6.0, '', 'factor on the subtracted noise power'),
     'floor': Range(0.001, 1.0, '', 'smallest power gain kept per bin'),
     'noise_quantile': Range(0.02, 0.5, '', 'fraction of the quietest frames that is noise'),
+    'noisy_share': Range(0.0, 1.0, '', 'share of the noisy input added back (observation '
+                                       'adding)'),
 }
 
 
@@ -38,12 +40,16 @@ class DenoiseConfig:
         Smallest power gain kept per bin (0.001..1), against musical noise.
     noise_quantile
         Fraction of the quietest frames whose mean spectrum is the noise estimate.
+    noisy_share
+        Share of the noisy input in the output (0..1, observation adding): 0 = the enhanced
+        signal alone, 1 = no enhancement.
 
     """
 
     over_subtraction: float = 3.0
     floor: float = 0.05
     noise_quantile: float = 0.1
+    noisy_share: float = 0.0
 
     def __post_init__(self) -> None:
         """Validate the ranges."""
@@ -75,4 +81,6 @@ def spectral_subtraction(mono: npt.NDArray, *, sample_rate_hz: int,
     out = out[:mono.size]
     if out.size < mono.size:
         out = np.pad(out, (0, mono.size - out.size))
+    if config.noisy_share > 0.0:
+        out = (1.0 - config.noisy_share) * out + config.noisy_share * mono
     return out.astype(np.float32)

@@ -6,10 +6,15 @@ sentences from 45-60 deg off the nose (either side, drawn per rendering) in a ro
 ``--rt60``, KEMAR head, 1.6 m). The fan's level is set per rendering so that the speech's
 active level over the fan's level at the ear facing the talker is the condition's SNR (dB,
 broadband). Each rendering is cut by the utterance detector and recognized by the package's
-default chain once per ear policy (``--policies``: louder, mix, beam, ...). Printed per
-condition and policy: SER (rejections count as errors), accepted right, accepted wrong and
-FAR, with 95 % bootstrap intervals over renderings, and the chain's real-time factor (CPU s on
-one core per s of audio, front end to decision).
+default chain once per ear policy (``--policies``: louder, mix, beam, bands, ...; ``EAR+oa``
+is policy ``EAR`` with observation adding, ``OA_SHARE`` of the noisy ear added back to the
+denoised one, ``binaural_ssl.speech.enhance``). Printed per condition and policy: SER
+(rejections count as errors), accepted right, accepted wrong and FAR, with 95 % bootstrap
+intervals over renderings, the word accuracy of Whisper's first hypothesis on the in-domain
+renderings (1 - WER), and the chain's real-time factor (CPU s on one core per s of audio,
+front end to decision); then each policy's paired differences from the first (the same
+renderings, a paired bootstrap). ``--whisper-model DIR`` swaps in another CTranslate2 Whisper
+model folder (e.g. a larger one) for the default ``tiny.en``.
 """
 
 from dataclasses import replace
@@ -31,6 +36,9 @@ import numpy as np
 
 SNR_DB = (20.0, 10.0, 5.0, 0.0)
 POLICIES = ('louder', 'mix', 'beam')
+OA_SUFFIX = '+oa'
+OA_SHARE = 0.5
+"""Observation adding of the ``EAR+oa`` policies: the noisy ear's share in what Whisper hears."""
 AZIMUTH_RANGE_DEG = (45.0, 60.0)
 PAD_S = 0.5
 RATE_HZ = 16000
@@ -104,18 +112,39 @@ def material(*, split: str, n_sentences: int | None, n_ood: int | None, voices,
 _STATE: dict = {}
 
 
-def _init_worker(policies: tuple[str, ...]) -> None:
-    from binaural_ssl.speech.engines import general_engine
-    from binaural_ssl.speech.pipeline import SpeechPipeline
+def ear_policy(policy: str) -> tuple[str, bool]:
+    """Return ``(ear policy, observation adding)`` of a policy name: ``EAR`` or ``EAR+oa``."""
+    if policy.endswith(OA_SUFFIX):
+        return policy[:-len(OA_SUFFIX)], True
+    return policy, False
 
-    engine = general_engine('whisper')
-    domain = load_domain()
-    base = SpeechPipeline(domain, engine=engine).config
+
+def policy_config(base, policy: str):
+    """Return the ``SpeechConfig`` of a benchmark policy from the default one ``base``."""
+    from binaural_ssl.speech.enhance import DenoiseConfig
+
+    channel, adding = ear_policy(policy)
+    denoise = base.denoise
+    if adding:
+        denoise = replace(denoise if denoise is not None else DenoiseConfig(),
+                          noisy_share=OA_SHARE)
     # Every rescoring is accepted here (RECORD): the thresholds are applied afterwards
     # (``decide``), and the rescoring runs whatever its threshold, so the CPU time is the
     # default chain's.
-    _STATE['pipelines'] = {policy: SpeechPipeline(domain, replace(
-        base, channel=policy, rescore_min_margin=RECORD), engine=engine) for policy in policies}
+    return replace(base, channel=channel, denoise=denoise, rescore_min_margin=RECORD)
+
+
+def _init_worker(policies: tuple[str, ...], model_path: str | None = None) -> None:
+    from binaural_ssl.speech.engines import general_engine
+    from binaural_ssl.speech.engines.whisper import WhisperConfig, WhisperEngine
+    from binaural_ssl.speech.pipeline import SpeechPipeline
+
+    engine = (general_engine('whisper') if model_path is None
+              else WhisperEngine(WhisperConfig(model_path=model_path)))
+    domain = load_domain()
+    base = SpeechPipeline(domain, engine=engine).config
+    _STATE['pipelines'] = {policy: SpeechPipeline(domain, policy_config(base, policy),
+                                                  engine=engine) for policy in policies}
 
 
 def _run_job(job: tuple) -> list[dict]:
@@ -148,16 +177,16 @@ def _run_job(job: tuple) -> list[dict]:
 
 
 def run(items: list[tuple], conditions: list[tuple[float, float]], policies: tuple[str, ...],
-        *, seed: int, jobs: int = 1) -> list[dict]:
+        *, seed: int, jobs: int = 1, model_path: str | None = None) -> list[dict]:
     """Return one row per item, condition and policy (``_run_job``)."""
     work = [(item, condition, seed + 1000 * c + k)
             for c, condition in enumerate(conditions) for k, item in enumerate(items)]
     if jobs <= 1:
-        _init_worker(policies)
+        _init_worker(policies, model_path)
         nested = [_run_job(job) for job in work]
     else:
         with multiprocessing.get_context('fork').Pool(jobs, initializer=_init_worker,
-                                                      initargs=(policies,)) as pool:
+                                                      initargs=(policies, model_path)) as pool:
             nested = pool.map(_run_job, work, chunksize=1)
     return [row for rows in nested for row in rows]
 
@@ -208,6 +237,56 @@ def calibrate_margin(rows: list[dict], *, max_far: float = CALIBRATION_FAR) -> f
     return best
 
 
+def word_accuracy(row: dict) -> float:
+    """
+    Return 100 * (1 - WER) of the first hypothesis against the sentence (NaN: not recorded).
+
+    Word-level Levenshtein distance over the sentence's word count; no hypothesis is all
+    deletions (0 %), and a long wrong one can go below 0 %.
+    """
+    result = row['result']
+    if result is None:
+        return 0.0 if row.get('detected') is False else math.nan
+    if 'hypotheses' not in result:
+        return math.nan
+    ref = row['text'].split()
+    hyp = result['hypotheses'][0].split() if result['hypotheses'] else []
+    previous = list(range(len(hyp) + 1))
+    for i, word in enumerate(ref, 1):
+        current = [i]
+        for j, other in enumerate(hyp, 1):
+            current.append(min(previous[j] + 1, current[j - 1] + 1,
+                               previous[j - 1] + (word != other)))
+        previous = current
+    return 100.0 * (1.0 - previous[-1] / max(len(ref), 1))
+
+
+def paired_difference(rows: list[dict], baseline: list[dict], rng: np.random.Generator,
+                      min_margin: float | None) -> dict:
+    """
+    Return ``rows`` minus ``baseline`` in points, ``(value, low, high)`` each, paired.
+
+    Renderings are paired by ``(text, voice, seed)`` (the same audio heard by two policies)
+    and resampled together: ``right`` accepted right and ``wrong`` accepted wrong of the
+    in-domain ones, ``far`` of the out-of-domain ones, ``words`` the word accuracy.
+    """
+    base = {(r['text'], r['voice'], r['seed']): r for r in baseline}
+    pairs = [(r, base[(r['text'], r['voice'], r['seed'])]) for r in rows
+             if (r['text'], r['voice'], r['seed']) in base]
+
+    def delta(kind, in_domain, wanted):
+        if kind == 'words':
+            values = [word_accuracy(a) - word_accuracy(b) for a, b in pairs if a['in_domain']]
+        else:
+            values = [100.0 * ((outcome(a, min_margin) in wanted)
+                               - (outcome(b, min_margin) in wanted))
+                      for a, b in pairs if a['in_domain'] == in_domain]
+        return stats.estimate_interval(values, rng) if values else (np.nan,) * 3
+
+    return {'right': delta('right', True, ('right',)), 'wrong': delta('wrong', True, ('wrong',)),
+            'far': delta('far', False, ('right', 'wrong')), 'words': delta('words', True, ())}
+
+
 def summarize(rows: list[dict], rng: np.random.Generator, min_margin: float | None) -> dict:
     """
     Return the figures of one condition and policy, each ``(value, low, high)`` in %.
@@ -225,7 +304,9 @@ def summarize(rows: list[dict], rng: np.random.Generator, min_margin: float | No
         return stats.estimate_interval(values, rng) if values else (np.nan,) * 3
 
     audio = sum(r['audio_s'] for r in rows)
+    words = [word_accuracy(r) for r in rows if r['in_domain']]
     return {'n_in': len(ind), 'n_ood': len(ood),
+            'words': stats.estimate_interval(words, rng) if words else (np.nan,) * 3,
             'ser': share(ind, ('wrong', 'rejected')), 'right': share(ind, ('right',)),
             'wrong': share(ind, ('wrong',)), 'far': share(ood, ('right', 'wrong')),
             'rtf': sum(r['cpu_s'] for r in rows) / audio if audio else np.nan}
@@ -236,11 +317,17 @@ def _fmt(figure: tuple) -> str:
     return f'{value:5.1f} [{low:4.1f}-{high:5.1f}]'
 
 
+def _fmt_signed(figure: tuple) -> str:
+    value, low, high = figure
+    return f'{value:+5.1f} [{low:+5.1f} {high:+5.1f}]'
+
+
 def print_table(rows: list[dict], systems: dict[str, float | None], *, seed: int) -> None:
     """Print one line per condition, policy and system (label -> rescoring margin)."""
     rng = np.random.default_rng(seed)
-    print(f'{"SNR dB":>6} {"RT60":>4} {"policy":<7} {"system":<16} {"SER %":<18} '
-          f'{"accepted right %":<18} {"accepted wrong %":<18} {"FAR %":<18} {"RTF":>5}')
+    print(f'{"SNR dB":>6} {"RT60":>4} {"policy":<10} {"system":<16} {"SER %":<18} '
+          f'{"accepted right %":<18} {"accepted wrong %":<18} {"FAR %":<18} '
+          f'{"words %":<18} {"RTF":>5}')
     conditions = list(dict.fromkeys((r['snr_db'], r['rt60_s']) for r in rows))
     policies = list(dict.fromkeys(r['policy'] for r in rows))
     for snr_db, rt60_s in conditions:
@@ -249,14 +336,30 @@ def print_table(rows: list[dict], systems: dict[str, float | None], *, seed: int
                     if (r['snr_db'], r['rt60_s'], r['policy']) == (snr_db, rt60_s, policy)]
             for label, margin in systems.items():
                 s = summarize(cell, rng, margin)
-                print(f'{snr_db:6g} {rt60_s:4g} {policy:<7} {label:<16} {_fmt(s["ser"]):<18} '
+                print(f'{snr_db:6g} {rt60_s:4g} {policy:<10} {label:<16} {_fmt(s["ser"]):<18} '
                       f'{_fmt(s["right"]):<18} {_fmt(s["wrong"]):<18} {_fmt(s["far"]):<18} '
-                      f'{s["rtf"]:5.3f}', flush=True)
+                      f'{_fmt(s["words"]):<18} {s["rtf"]:5.3f}', flush=True)
     cells = max(len(conditions) * len(policies), 1)
     n_in = sum(r['in_domain'] for r in rows) // cells
     print(f'# per cell: {n_in} in-domain and {len(rows) // cells - n_in} out-of-domain '
-          'renderings; [95 % bootstrap interval over renderings]; RTF: CPU s per s of audio, '
+          'renderings; [95 % bootstrap interval over renderings]; words: word accuracy of '
+          "Whisper's first hypothesis (1 - WER, in-domain); RTF: CPU s per s of audio, "
           'front end to decision (rescoring included)')
+    if len(policies) < 2:
+        return
+    print(f'# paired differences from {policies[0]} (points; the same renderings, paired '
+          'bootstrap)')
+    print(f'{"SNR dB":>6} {"RT60":>4} {"policy":<10} {"system":<16} {"d right":<20} '
+          f'{"d wrong":<20} {"d FAR":<20} {"d words":<20}')
+    for snr_db, rt60_s in conditions:
+        cells = {policy: [r for r in rows if (r['snr_db'], r['rt60_s'], r['policy'])
+                          == (snr_db, rt60_s, policy)] for policy in policies}
+        for policy in policies[1:]:
+            for label, margin in systems.items():
+                d = paired_difference(cells[policy], cells[policies[0]], rng, margin)
+                print(f'{snr_db:6g} {rt60_s:4g} {policy:<10} {label:<16} '
+                      + ' '.join(f'{_fmt_signed(d[k]):<20}'
+                                 for k in ('right', 'wrong', 'far', 'words')), flush=True)
 
 
 def fan_main(args) -> int:
@@ -268,10 +371,20 @@ def fan_main(args) -> int:
     snrs = args.snr or list(SNR_DB)
     rt60s = args.rt60 or [0.6]
     policies = tuple(args.policies or POLICIES)
-    unknown = [p for p in policies if p not in EAR_POLICIES or p == 'ssl']
+    unknown = [p for p in policies if ear_policy(p)[0] not in EAR_POLICIES
+               or ear_policy(p)[0] == 'ssl']
     if unknown:
         raise ParameterError(f'--policies: unknown or azimuth-bound policy {unknown[0]!r} '
-                             f'(one of {", ".join(p for p in EAR_POLICIES if p != "ssl")})')
+                             f'(one of {", ".join(p for p in EAR_POLICIES if p != "ssl")}, '
+                             f'each also as EAR{OA_SUFFIX})')
+    model_path = getattr(args, 'whisper_model', None)
+    if model_path is not None:
+        from binaural_ssl.speech.engines.whisper import MODEL_FILES
+
+        missing = [f for f in MODEL_FILES if not (Path(model_path) / f).is_file()]
+        if missing:
+            raise ParameterError(f'--whisper-model: {Path(model_path) / missing[0]} missing '
+                                 '(a CTranslate2 Whisper model folder)')
     for snr in snrs:
         SNR_RANGE.check('--snr', snr)
     for rt60 in rt60s:
@@ -287,11 +400,14 @@ def fan_main(args) -> int:
     print(f'# binaural-ssl benchmark asr --condition fan: {len(evaluation)} eval utterances '
           f'({", ".join(voices)}), {len(calibration)} calibration utterances '
           f'({", ".join(calib_voices)}) x {len(conditions)} conditions x policies '
-          f'{", ".join(policies)}; talker {AZIMUTH_RANGE_DEG[0]:g}-{AZIMUTH_RANGE_DEG[1]:g} deg '
+          f'{", ".join(policies)}{"; Whisper model " + model_path if model_path else ""}'
+          f'; talker {AZIMUTH_RANGE_DEG[0]:g}-{AZIMUTH_RANGE_DEG[1]:g} deg '
           'off the nose, KEMAR in a room, SNR at the ear facing the talker', flush=True)
     t0 = time.time()
-    calib_rows = run(calibration, conditions, policies, seed=args.seed + 50000, jobs=args.jobs)
-    rows = run(evaluation, conditions, policies, seed=args.seed, jobs=args.jobs)
+    calib_rows = run(calibration, conditions, policies, seed=args.seed + 50000, jobs=args.jobs,
+                     model_path=model_path)
+    rows = run(evaluation, conditions, policies, seed=args.seed, jobs=args.jobs,
+               model_path=model_path)
     tuned = calibrate_margin(calib_rows)
     shipped = CALIBRATION['whisper'].rescore_min_margin
     print(f'# rescoring margin: shipped {shipped:g}; calibrated on the calibration voices '

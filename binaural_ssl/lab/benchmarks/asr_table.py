@@ -105,7 +105,11 @@ def _parser() -> argparse.ArgumentParser:
                         help='--condition fan: SNRs at the ear facing the talker, dB '
                              '(default 20 10 5 0)')
     parser.add_argument('--policies', nargs='+', default=None,
-                        help='--condition fan: ear policies (default louder mix beam)')
+                        help='--condition fan: ear policies (default louder mix beam; '
+                             'bands too; EAR+oa: with observation adding)')
+    parser.add_argument('--whisper-model', metavar='DIR', default=None,
+                        help='--condition fan: a CTranslate2 Whisper model folder instead of '
+                             'the shipped tiny.en')
     parser.add_argument('--repeats', type=int, default=2,
                         help='renderings per utterance in --condition room (default 2)')
     parser.add_argument('--pool-free', metavar='FREE.json', default=None,

@@ -204,6 +204,28 @@ def max_tokens(duration_s: float) -> int:
     return min(MAX_TEXT_TOKENS, 16 + int(math.ceil(8.0 * duration_s)))
 
 
+def whisper_prompt(tokenizer, path: Path, *, multilingual: bool) -> list[int]:
+    """
+    Return the decoder prompt: start of transcript, [English, transcribe,] no timestamps.
+
+    An English-only model (``tiny.en``) is prompted without language or task tokens (as
+    openai/whisper's ``sot_sequence``); a ``multilingual`` one (e.g. ``base``) is told English
+    and transcription, so it neither detects the language nor translates.
+    """
+    start, plain = (tokenizer.token_to_id(t)
+                    for t in ('<|startoftranscript|>', '<|notimestamps|>'))
+    if start is None or plain is None:
+        raise ModelError(f'{path}: not a Whisper tokenizer (no <|startoftranscript|> or '
+                         '<|notimestamps|>)')
+    if not multilingual:
+        return [start, plain]
+    language, task = (tokenizer.token_to_id(t) for t in ('<|en|>', '<|transcribe|>'))
+    if language is None or task is None:
+        raise ModelError(f'{path}: a multilingual Whisper tokenizer without <|en|> or '
+                         '<|transcribe|>')
+    return [start, language, task, plain]
+
+
 def clean_text(text: str) -> str:
     """Return a Whisper transcript as domain text: tags removed, ``normalize_sentence``."""
     return normalize_sentence(_TAG_RE.sub(' ', text))
@@ -245,11 +267,8 @@ class WhisperEngine(RecognizerEngine):
         except (RuntimeError, ValueError) as exc:
             raise ModelError(f'{path}: cannot load the Whisper model ({exc})') from None
         self._tokenizer = load_tokenizer(path / 'tokenizer.json')
-        prompt = [self._tokenizer.token_to_id(t)
-                  for t in ('<|startoftranscript|>', '<|notimestamps|>')]
-        if None in prompt:
-            raise ModelError(f'{path}: not an English-only Whisper tokenizer')
-        self._prompt = prompt
+        self._prompt = whisper_prompt(self._tokenizer, path, multilingual=bool(
+            getattr(self._model, 'is_multilingual', False)))
         self._storage_view = ctranslate2.StorageView
         self._lock = threading.Lock()
         # The last utterance's samples and encoder output (reading_score reuses them).
@@ -295,7 +314,8 @@ class WhisperEngine(RecognizerEngine):
         with self._lock:
             encoded = self._encode(pcm)
             frames = min(WINDOW_FRAMES, max(1, pcm.size // HOP))
-            probs = self._model.align(encoded, self._prompt[:1], [tokens], [frames])[0]
+            # The start sequence without <|notimestamps|> (faster-whisper's sot_sequence).
+            probs = self._model.align(encoded, self._prompt[:-1], [tokens], [frames])[0]
         logp = np.log(np.maximum(np.asarray(probs.text_token_probs, np.float64), 1e-30))
         return float(np.mean(logp))
 
