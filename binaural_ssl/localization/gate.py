@@ -40,6 +40,7 @@ class ActivityGate:
         self._partial = np.zeros(self.n_channels)
         self._partial_n = 0
         self._samples = 0
+        self.floor: npt.NDArray[np.float64] | None = None
 
     def push(self, bands: npt.NDArray[np.floating]) -> npt.NDArray[np.float64]:
         """Add band signals of shape (2, I, n); return their power (I, n), ears averaged."""
@@ -95,7 +96,20 @@ class ActivityGate:
             floor = np.percentile(np.stack(history), self.percentile, axis=0)
         else:
             floor = window_power
+        self.floor = floor
         excess = 10.0 * np.log10((window_power + tiny) / (floor + tiny))
         excess_db = float(np.mean(np.sort(excess)[-self.n_top:]))
         loud = 10.0 * np.log10(float(np.max(window_power)) + tiny)
         return bool(excess_db >= self.activity_db and loud >= self.silence_db), excess_db
+
+    def channel_excess_db(self, window_power: npt.NDArray[np.float64]
+                          ) -> npt.NDArray[np.float64]:
+        """
+        Return each band's excess over the noise floor of the last ``decide``, dB, shape (I,).
+
+        Before any ``decide`` the floor is unknown and every excess is 0 dB.
+        """
+        if self.floor is None:
+            return np.zeros(self.n_channels)
+        tiny = 1e-20
+        return 10.0 * np.log10((window_power + tiny) / (self.floor + tiny))

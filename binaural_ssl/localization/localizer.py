@@ -58,6 +58,9 @@ RANGES = {
                              'ambiguity'),
     'noise_every': Range(0, 1000, '', 'classify every Nth window of the noise floor (inactive, '
                          'not silent) as the direction of the noise; 0 = never'),
+    'channel_snr_db': Range(0.0, 40.0, 'dB', 'drop the evidence of the channels whose window '
+                            'power exceeds their noise floor by less than this (noise-dominated '
+                            'channels); 0 = keep every channel'),
 }
 
 
@@ -104,6 +107,12 @@ class LocalizerConfig:
         Classify every Nth inactive, non-silent window too, as an estimate of where the steady
         noise comes from (``Estimate.noise``; the ``snr`` listening policy's noise source,
         ``binaural_ssl.control.listening``); 0 never does (no cost).
+    channel_snr_db : float
+        Per-channel SNR masking (channel selection as in May, van de Par and Kohlrausch
+        2011): in an active window, a channel whose band power exceeds the activity gate's
+        noise floor of that channel by less than this (dB) is dominated by the steady noise;
+        its MSO/LSO counts are dropped, so that Eq. (9) gives it a uniform distribution (as
+        a channel without spikes). 0 keeps every channel (the default).
 
     """
 
@@ -122,6 +131,7 @@ class LocalizerConfig:
     ambiguity_ratio: float = 0.5
     device: str = 'cpu'
     noise_every: int = 0
+    channel_snr_db: float = 0.0
 
     def __post_init__(self) -> None:
         """Validate every value against its bound."""
@@ -377,7 +387,10 @@ class Localizer:
                             posterior=np.full(n_bins, 1.0 / n_bins), active=False,
                             front_back_ambiguous=False,
                             compute_s=time.perf_counter() - started, excess_db=excess_db)
-        window_posterior, inputs = self._window_posterior(start)
+        dropped = None
+        if self.config.channel_snr_db > 0.0:
+            dropped = self._gate.channel_excess_db(power) < self.config.channel_snr_db
+        window_posterior, inputs = self._window_posterior(start, dropped=dropped)
         posterior = window_posterior
         if self.config.tracking:
             posterior = self._tracker.update(window_posterior).copy()
@@ -389,14 +402,21 @@ class Localizer:
                         active=True, front_back_ambiguous=self._ambiguous(azimuth, posterior),
                         compute_s=time.perf_counter() - started, excess_db=excess_db)
 
-    def _window_posterior(self, start: int
+    def _window_posterior(self, start: int, *, dropped: npt.NDArray[np.bool_] | None = None
                           ) -> tuple[npt.NDArray[np.float64], npt.NDArray | None]:
-        """Return the posterior (Eqs. 1-10) of the window from ``start`` and its MLP inputs."""
+        """
+        Return the posterior (Eqs. 1-10) of the window from ``start`` and its MLP inputs.
+
+        ``dropped`` (shape (I,)) marks channels whose counts are zeroed (no evidence).
+        """
         end_sample = start + self._win
         s_mso, s_lso = spike_features(self._spikes[0].window(start, end_sample),
                                       self._spikes[1].window(start, end_sample),
                                       n_samples=self._win, spec=self.model.spec,
                                       centres_hz=self._filterbank.centres_hz)
+        if dropped is not None and np.any(dropped):
+            s_mso = np.where(dropped[:, None], 0.0, s_mso)
+            s_lso = np.where(dropped[:, None], 0.0, s_lso)
         return self._classify(s_mso, s_lso)
 
     def _noise_estimate(self, start: int, started: float, excess_db: float) -> Estimate:

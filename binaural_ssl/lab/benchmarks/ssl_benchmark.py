@@ -113,13 +113,16 @@ def _baseline_runner(baseline):
     return run
 
 
-def _localizer_variants(model_path, notes: list[str]):
+def _localizer_variants(model_path, notes: list[str], config_overrides: dict | None = None):
     """Build the Localizer with and without the MLP (and regression head) and tracking."""
     from binaural_ssl.localization import Localizer, LocalizerConfig
 
     names = {f.name for f in fields(LocalizerConfig)}
     base = Localizer.from_file(model_path)
-    config = base.config
+    config = replace(base.config, **(config_overrides or {}))
+    if config_overrides:
+        notes.append('every bio variant with ' + ', '.join(
+            f'{k}={v!r}' for k, v in config_overrides.items()))
     variants = [('bio (MLP)', {'tracking': False}), ('bio (MLP) + tracking', {'tracking': True})]
     if 'use_regression' in names and getattr(base.model, 'regression', None) is not None:
         variants.insert(1, ('bio (MLP, no regression head)',
@@ -317,7 +320,7 @@ def _render_trials(condition, material, angle_sets, *, per_angle, head, sample_r
 
 def run_benchmark(*, quick: bool, conditions: list[str], model_path: str | None,
                   baselines: list[str], seed: int, out_dir: Path,
-                  utterances: int | None = None) -> dict:
+                  utterances: int | None = None, config_overrides: dict | None = None) -> dict:
     """
     Run the benchmark and return ``{'summary': [...], 'notes': [...]}`` (also written out).
 
@@ -337,6 +340,8 @@ def run_benchmark(*, quick: bool, conditions: list[str], model_path: str | None,
         Where windows.csv, summary.csv and summary.json go.
     utterances : int, optional
         Utterances per angle (default 1 quick, 3 full).
+    config_overrides : dict, optional
+        ``LocalizerConfig`` fields set in every bio variant (e.g. ``channel_snr_db``).
 
     """
     import torch
@@ -345,7 +350,7 @@ def run_benchmark(*, quick: bool, conditions: list[str], model_path: str | None,
 
     torch.set_num_threads(1)
     notes: list[str] = []
-    localizer, methods = _localizer_variants(model_path, notes)
+    localizer, methods = _localizer_variants(model_path, notes, config_overrides)
     meta = getattr(localizer, 'metadata', None) or getattr(
         getattr(localizer, 'model', None), 'metadata', None)
     exclude_voices, exclude_sentences = model_training_material(meta)
@@ -473,6 +478,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--utterances', type=int, default=None,
                         help='utterances per angle (default 1 quick, 3 full)')
     parser.add_argument('--seed', type=int, default=2018)
+    parser.add_argument('--channel-snr-db', type=float, default=None,
+                        help='LocalizerConfig.channel_snr_db of every bio variant (per-channel '
+                        'SNR masking; default: the config default)')
     parser.add_argument('--out', type=Path, default=None,
                         help='output folder (default out/benchmarks/ssl/<mode>)')
     args = parser.parse_args(argv)
@@ -483,7 +491,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         result = run_benchmark(quick=quick, conditions=args.conditions, model_path=args.model,
                                baselines=args.baselines, seed=args.seed, out_dir=out_dir,
-                               utterances=args.utterances)
+                               utterances=args.utterances,
+                               config_overrides=(None if args.channel_snr_db is None else
+                                                 {'channel_snr_db': args.channel_snr_db}))
     except ImportError as exc:
         raise ModelError(f'a dependency of the benchmark is missing: {exc}') from None
     print(f"SSL benchmark ({result['mode']} mode): {result['sample_rate_hz']} Hz, window "

@@ -13,6 +13,8 @@ from binaural_ssl.errors import AuditionError
 
 BENCHMARKS = {
     'ssl': ('ssl_benchmark', 'biomimetic SSL against GCC-PHAT, SRP-PHAT and NormMUSIC'),
+    'ssl-noise': ('ssl_noise_source', 'the localizer against a steady directional noise source '
+                                      '(capture of the estimate; channel SNR masking)'),
     'rooms': ('room_benchmark', 'the localizer in rooms drawn from a region no training '
                                 'recipe renders'),
     'asr': ('asr_table', "the paper's Table I on our material (WER, SER, rejection, RTF)"),
