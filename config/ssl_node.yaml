@@ -8,6 +8,7 @@ ssl_node:
     activity_db: 3.5           # activity gate: dB over the noise floor for a window to count
     tracking: false            # temporal smoothing in the localizer
     noise_every: 0             # every Nth speech-pause window -> /ssl/noise_azimuth; 0 = off
+    channel_snr_db: 0.0        # drop channels this close to the noise floor; 0 = off
     head_frame: head_link      # frame_id of /ssl/azimuth
     min_confidence: 0.0        # windows less confident than this are not published (0 = all)
     max_gap_s: 1.0             # audio this far behind the clock = a gap: re-anchor, reset

@@ -74,13 +74,15 @@ a second overload DDS (messages are lost), one of over ~500 KiB (about 8 s of 16
 exceeds what best-effort delivery carries reliably."""
 NODE_DEFAULTS = {'model_path': '', 'head_frame': 'head_link', 'max_gap_s': 1.0,
                  'min_confidence': 0.0}
-LOCALIZER_PARAMETERS = ('window_s', 'hop_s', 'activity_db', 'tracking', 'noise_every')
+LOCALIZER_PARAMETERS = ('window_s', 'hop_s', 'activity_db', 'tracking', 'noise_every',
+                        'channel_snr_db')
 """The parameters that rebuild the localizer when they change."""
 LocalizerFactory = Callable[..., object]
 
 
 def default_localizer_factory(*, model_path: str, window_s: float, hop_s: float,
-                              activity_db: float, tracking: bool, noise_every: int = 0):
+                              activity_db: float, tracking: bool, noise_every: int = 0,
+                              channel_snr_db: float = 0.0):
     """
     Build the real streaming ``Localizer`` (imported here so tests can run without it).
 
@@ -96,7 +98,7 @@ def default_localizer_factory(*, model_path: str, window_s: float, hop_s: float,
     model = _MODELS[key]
     config = LocalizerConfig(sample_rate_hz=model.sample_rate_hz, window_s=window_s,
                              hop_s=hop_s, activity_db=activity_db, tracking=tracking,
-                             noise_every=noise_every)
+                             noise_every=noise_every, channel_snr_db=channel_snr_db)
     return Localizer(model, config=config)
 
 
@@ -192,6 +194,7 @@ class SslNode(Node):
             ('tracking', core.tracking, descriptor(
                 description='smooth estimates over time in the localizer')),
             ('noise_every', core.noise_every, descriptor(RANGES['noise_every'])),
+            ('channel_snr_db', core.channel_snr_db, descriptor(RANGES['channel_snr_db'])),
             ('head_frame', NODE_DEFAULTS['head_frame'], descriptor(
                 description='frame_id of /ssl/azimuth and the marker', read_only=True)),
             ('min_confidence', NODE_DEFAULTS['min_confidence'],

@@ -346,6 +346,35 @@ def test_ear_policy_noise_source_reaches_the_room_and_the_oracle_the_snr_policy(
         ear_policy.NoiseSource(270.0, 60.0)
 
 
+def test_ear_policy_measured_noise_and_the_channel_mask_reach_the_ssl_node(
+        tmp_path, monkeypatch):
+    """``--measure-noise``: listen-snr is told nothing, ssl_node measures; the mask passes."""
+    import io
+
+    from binaural_ssl.lab.demo import run as demo_run
+    from binaural_ssl.lab.demo.timeline import Timeline
+    from binaural_ssl.lab.experiments.common import condition_in_room
+
+    seen = []
+
+    def collect(options, **_):
+        seen.append(options)
+        return demo_run.DemoResult(timeline=Timeline(), summaries=[], cpu={}, failure=None)
+
+    monkeypatch.setattr(demo_run, 'collect_demo', collect)
+    noise = ear_policy.NoiseSource(90.0, 60.0, oracle=False)
+    ssl_params = (('channel_snr_db', 3.0), ('noise_every', ear_policy.NOISE_EVERY))
+    ear_policy.run_policy('listen-snr', out_dir=tmp_path, order=[6], sentences=['go'],
+                          per_position=1, condition=condition_in_room('hard', 0.25),
+                          listening_offset_deg=50.0, seed=0, log=io.StringIO(), noise=noise,
+                          ssl_params=ssl_params)
+    assert dict(seen[0].controller_params) == {}
+    launcher = demo_run.build_launcher(seen[0], env={}, log=io.StringIO())
+    ssl = next(p for p in launcher.processes if p.name == 'ssl_node')
+    assert 'channel_snr_db:=3.0' in ssl.cmd and 'noise_every:=4' in ssl.cmd
+    assert 'measures its direction' in noise.label(65.0)
+
+
 def test_ear_policy_snr_targets_come_from_the_controller_status():
     """The snr target is where the controller holds the talker; before it, the table's best."""
     from binaural_ssl.lab.demo.timeline import Timeline

@@ -79,7 +79,8 @@ def make_node(ros, *, overrides=(), azimuth_deg=30.0, model_rate_hz=16000):
     """Start an SslNode with a FakeLocalizer; return (node, list of fakes built)."""
     built = []
 
-    def factory(*, model_path, window_s, hop_s, activity_db, tracking, noise_every):
+    def factory(*, model_path, window_s, hop_s, activity_db, tracking, noise_every,
+                channel_snr_db):
         fake = FakeLocalizer(window_s=window_s, hop_s=hop_s, azimuth_deg=azimuth_deg,
                              sample_rate_hz=model_rate_hz, noise_every=noise_every)
         built.append(fake)

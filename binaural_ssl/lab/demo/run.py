@@ -60,6 +60,7 @@ class DemoOptions:
     engine: str = DEFAULT_ENGINE      # the ASR bridge's recognizer (speech.engines.ENGINES)
     channel: str = 'louder'           # the ASR bridge's ear policy (speech.channels.POLICIES)
     room_params: tuple = ()           # extra (name, value) parameters of the virtual room
+    ssl_params: tuple = ()            # extra (name, value) parameters of the SSL node
 
     def __post_init__(self) -> None:
         """Validate the choices."""
@@ -119,7 +120,8 @@ def build_launcher(options: DemoOptions, *, env: dict, log):
     # min_confidence 0.6: the onset and tail windows of each utterance (mostly fan noise)
     # give erratic estimates, many with a confidence below 0.6; they must not steer the head.
     launcher.add_node('ssl_node', required=True, params={'model_path': options.model_path,
-                                                         'min_confidence': 0.6})
+                                                         'min_confidence': 0.6,
+                                                         **dict(options.ssl_params)})
     launcher.add_node('head_controller_node', required=True, params={
         'mode': options.mode, 'listening_offset_deg': options.listening_offset_deg,
         'listening_policy': options.listening_policy, **dict(options.controller_params)})

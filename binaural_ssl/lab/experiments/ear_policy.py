@@ -59,6 +59,8 @@ FACING_DEG = 7.5
 IN_PROCESS = OUT_DIR / 'experiments' / 'dynamic-ssl' / 'summary.json'
 NOISE_SOURCE_DISTANCE_M = 2.0
 """The external noise source's distance from the head (as ``benchmark ear-snr``'s)."""
+NOISE_EVERY = 4
+"""With --measure-noise: ssl_node classifies every 4th noise-floor window (one a second)."""
 
 
 @dataclass(frozen=True)
@@ -67,6 +69,8 @@ class NoiseSource:
 
     azimuth_deg: float
     db_spl: float
+    oracle: bool = True
+    """listen-snr is told the source's true direction; False: it measures it."""
 
     def __post_init__(self) -> None:
         """Check the azimuth and the level."""
@@ -87,7 +91,8 @@ class NoiseSource:
         """Return a description for the table's title."""
         return (f'steady noise at {self.azimuth_deg:+g} deg world, {NOISE_SOURCE_DISTANCE_M:g} m, '
                 f'{self.db_spl:g} dB SPL (speech {speech_db_spl - self.db_spl:+g} dB over it); '
-                'listen-snr told its true direction (oracle)')
+                + ('listen-snr told its true direction (oracle)' if self.oracle else
+                   'listen-snr measures its direction (/ssl/noise_azimuth)'))
 
 
 def playlist(*, per_position: int, seed: int,
@@ -108,8 +113,8 @@ def playlist(*, per_position: int, seed: int,
 
 def run_policy(name: str, *, out_dir: Path, order: list[int], sentences: list[str],
                per_position: int, condition, listening_offset_deg: float, seed: int,
-               log, domain_id: int | None = None,
-               noise: NoiseSource | None = None) -> tuple[list[dict], object]:
+               log, domain_id: int | None = None, noise: NoiseSource | None = None,
+               ssl_params: tuple = ()) -> tuple[list[dict], object]:
     """Run the nodes once with policy ``name``; return its per-utterance rows and timeline."""
     from binaural_ssl.lab.demo.run import collect_demo, DemoOptions
     from binaural_ssl.lab.sim import tts
@@ -121,14 +126,15 @@ def run_policy(name: str, *, out_dir: Path, order: list[int], sentences: list[st
     controller = ()
     if noise is not None:
         room += noise.room_params()
-        if listening_policy == 'snr':        # the oracle: the source's true direction
+        if listening_policy == 'snr' and noise.oracle:    # the source's true direction
             controller = (('noise_azimuth_deg', float(noise.azimuth_deg)),)
     options = DemoOptions(out_dir=str(out_dir / name), mode=mode, channel=channel,
                           speaker_sequence=tuple(order), utterances_per_speaker=per_position,
                           seed=seed, listening_offset_deg=listening_offset_deg,
                           listening_policy=listening_policy,
                           rt60_s=condition.rt60_s, room_params=room, startup_timeout_s=120.0,
-                          domain_id=domain_id, controller_params=controller)
+                          domain_id=domain_id, controller_params=controller,
+                          ssl_params=ssl_params)
     result = collect_demo(options, stream=log, show_status=False)
     if result.failure:
         raise AuditionError(f'policy {name}: {result.failure} (see {out_dir / name}/nodes.log)')
@@ -433,6 +439,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              'none); listen-snr is told its true direction (oracle)')
     parser.add_argument('--noise-source-snr-db', type=float, default=5.0,
                         help='speech over that noise at the head centre (dB; default 5)')
+    parser.add_argument('--measure-noise', action='store_true',
+                        help='listen-snr is not told the source: the SSL measures it in the '
+                             f'speech pauses (ssl_node noise_every {NOISE_EVERY})')
+    parser.add_argument('--ssl-channel-snr-db', type=float, default=0.0,
+                        help="ssl_node's channel_snr_db: drop channels this close to the noise "
+                             'floor (dB; default 0: off)')
     parser.add_argument('--fan-off', action='store_true',
                         help="silence the head's fan (the external source then dominates)")
     parser.add_argument('--listening-offset', type=float, default=None,
@@ -461,7 +473,15 @@ def run(args: argparse.Namespace) -> int:
                             label=f'{condition.label}, fan off')
     noise = (None if args.noise_source_deg is None else
              NoiseSource(float(args.noise_source_deg),
-                         condition.speech_db_spl - float(args.noise_source_snr_db)))
+                         condition.speech_db_spl - float(args.noise_source_snr_db),
+                         oracle=not args.measure_noise))
+    if args.measure_noise and noise is None:
+        raise ParameterError('--measure-noise needs --noise-source-deg')
+    ssl_params = (('channel_snr_db', float(args.ssl_channel_snr_db)),
+                  ('noise_every', NOISE_EVERY if args.measure_noise else 0))
+    if args.ssl_channel_snr_db:
+        condition = replace(condition, label=f'{condition.label}; ssl_node channel_snr_db '
+                                             f'{float(args.ssl_channel_snr_db):g} dB')
     if noise is not None:
         condition = replace(condition,
                             label=f'{condition.label}; {noise.label(condition.speech_db_spl)}')
@@ -483,7 +503,7 @@ def run(args: argparse.Namespace) -> int:
         rows = run_policies(names, out_dir=out_dir, order=order, sentences=sentences,
                             per_position=per_position, condition=condition,
                             listening_offset_deg=offset, seed=args.seed,
-                            domain_id=args.domain_id, noise=noise)
+                            domain_id=args.domain_id, noise=noise, ssl_params=ssl_params)
     summary = summarize(rows, seed=args.seed)
     summary.update(label=condition.label, utterances=len(order) * per_position,
                    listening_offset_deg=offset, order=order,
@@ -501,7 +521,8 @@ def run(args: argparse.Namespace) -> int:
 
 def run_policies(names: list[str], *, out_dir: Path, order: list[int], sentences: list[str],
                  per_position: int, condition, listening_offset_deg: float, seed: int,
-                 domain_id: int | None, noise: NoiseSource | None = None) -> list[dict]:
+                 domain_id: int | None, noise: NoiseSource | None = None,
+                 ssl_params: tuple = ()) -> list[dict]:
     """Run every policy in turn (progress on stderr); return all their rows."""
     import sys
 
@@ -515,7 +536,7 @@ def run_policies(names: list[str], *, out_dir: Path, order: list[int], sentences
             got, _ = run_policy(name, out_dir=out_dir, order=order, sentences=sentences,
                                 per_position=per_position, condition=condition,
                                 listening_offset_deg=listening_offset_deg, seed=seed, log=log,
-                                domain_id=domain_id, noise=noise)
+                                domain_id=domain_id, noise=noise, ssl_params=ssl_params)
             rows.extend(got)
             right = sum(r['correct'] for r in got)
             print(f' {right}/{len(got)} right', flush=True, file=sys.stderr)
