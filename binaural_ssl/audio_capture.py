@@ -15,11 +15,12 @@ import time
 
 from binaural_ssl.audio import stereo_blocks, to_int16
 from binaural_ssl.audio_stream import StreamingResampler
-from binaural_ssl.errors import AudioFormatError
+from binaural_ssl.errors import AudioFormatError, AuditionError
 import numpy as np
 import numpy.typing as npt
 
 Chunk = npt.NDArray[np.int16]
+START_POLL_S = 0.02   # how often a file source waiting to start checks
 
 
 def find_input_device(device: str):
@@ -84,17 +85,40 @@ class DeviceSource:
 
 
 class FileSource:
-    """Play a stereo file in real time as if a sound card recorded it."""
+    """
+    Play a stereo file in real time as if a sound card recorded it.
+
+    A file shorter than one chunk (at the capture rate) is refused at start-up. With
+    ``start_when`` the playing thread first waits (up to ``start_timeout_s``) for it to hold,
+    e.g. for a subscriber to be matched so that nothing of the file is lost at the start,
+    then calls ``on_start(held)``. Each chunk is paced by its own length, a short last chunk
+    included. An error while playing (a NaN sample, the file gone while looping) ends the
+    thread and reaches ``on_error`` as one line; without ``on_error`` it is raised there.
+    """
 
     def __init__(self, path: str, *, sample_rate_hz: int, chunk_frames: int,
                  on_chunk: Callable[[Chunk], None], loop: bool = False,
-                 on_end: Callable[[], None] | None = None) -> None:
+                 on_end: Callable[[], None] | None = None,
+                 on_error: Callable[[str], None] | None = None,
+                 start_when: Callable[[], bool] | None = None, start_timeout_s: float = 0.0,
+                 on_start: Callable[[bool], None] | None = None) -> None:
+        import soundfile
+
         self._path, self._rate, self._chunk = path, sample_rate_hz, chunk_frames
         self._on_chunk, self._on_end, self._loop = on_chunk, on_end, loop
-        stereo_blocks(path)      # a bad file fails here, in one line, before the thread
+        self._on_error, self._on_start = on_error, on_start
+        self._start_when, self._start_timeout_s = start_when, start_timeout_s
+        rate, blocks = stereo_blocks(path)  # a bad file fails here, in one line, before the thread
+        blocks.close()
+        frames = soundfile.info(str(path)).frames
+        if frames * sample_rate_hz < chunk_frames * rate:
+            raise AudioFormatError(
+                f'{path}: {frames} frames ({1e3 * frames / rate:.1f} ms) is shorter than one '
+                f'chunk ({chunk_frames} frames at {sample_rate_hz} Hz, '
+                f'{1e3 * chunk_frames / sample_rate_hz:.1f} ms)')
         self.overflows = 0       # a file never overruns; kept for the node's counters
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._play, name='file_source', daemon=True)
+        self._thread = threading.Thread(target=self._run, name='file_source', daemon=True)
         self._thread.start()
 
     def _chunks(self):
@@ -111,15 +135,36 @@ class FileSource:
         if pending.shape[0]:
             yield to_int16(pending)
 
+    def _run(self) -> None:
+        try:
+            self._play()
+        except Exception as exc:   # noqa: B902 - any failure of the thread is reported
+            if self._on_error is None:
+                raise
+            what = str(exc) if isinstance(exc, AuditionError) else \
+                f'{self._path}: {type(exc).__name__}: {exc}'
+            self._on_error(f'the file source stopped playing: {what}')
+
     def _play(self) -> None:
-        period_s = self._chunk / self._rate
+        if self._start_when is not None:
+            deadline_s = time.monotonic() + self._start_timeout_s
+            while not self._start_when() and time.monotonic() < deadline_s:
+                if self._stop.wait(START_POLL_S):
+                    return
+            held = self._start_when()
+            if self._on_start is not None:
+                self._on_start(held)
         next_s = time.monotonic()
         while not self._stop.is_set():
+            played = 0
             for chunk in self._chunks():
-                next_s += period_s          # a chunk is "recorded" once its time has passed
+                next_s += chunk.shape[0] / self._rate    # "recorded" once its time has passed
                 if self._stop.wait(max(0.0, next_s - time.monotonic())):
                     return
                 self._on_chunk(chunk)
+                played += 1
+            if not played:          # never after the start-up check; no busy loop if it did
+                raise AudioFormatError(f'{self._path}: the file gave no audio chunk')
             if not self._loop:
                 break
         if self._on_end is not None:

@@ -7,3 +7,4 @@ audio_capture_node:
     loop: false                # source file: start again at its end
     sample_rate_hz: 16000      # capture rate (the file is resampled to it)
     chunk_s: 0.064             # audio per /audio/stereo message (10-500 ms)
+    wait_subscriber_s: 10.0    # source file: longest wait for a subscriber before playing (0 = at once)

@@ -8,12 +8,15 @@ by ``device`` (an index or part of its name; '' = the default input); ``source: 
 ``file`` at its real pace, resampled to ``sample_rate_hz`` (tests, demos without a card:
 everything after the read is the same code path). Input overruns of the card (xruns) are
 counted and logged; a device that does not exist or cannot record two channels at the rate
-ends the node in one line.
+ends the node in one line. The file source refuses a file shorter than one chunk, waits up to
+``wait_subscriber_s`` for a subscriber to be matched before it plays (so nothing of the file
+is lost at the start; past the bound it plays anyway and says so), and an error while it plays
+(a NaN sample, the file gone while looping) ends the node with one line and exit code 1.
 """
 
 from binaural_ssl.audio import SAMPLE_RATE
 from binaural_ssl.audio_capture import DeviceSource, FileSource
-from binaural_ssl.errors import ParameterError
+from binaural_ssl.errors import AudioFormatError, ParameterError
 from binaural_ssl.nodes.conversions import stereo_to_msg
 from binaural_ssl.nodes.node_main import spin_node
 from binaural_ssl.nodes.parameters import descriptor
@@ -26,6 +29,8 @@ from std_msgs.msg import Int16MultiArray
 NODE_NAME = 'audio_capture_node'
 SOURCES = ('device', 'file')
 CHUNK = Range(0.01, 0.5, 's', 'audio per /audio/stereo message')
+WAIT_SUBSCRIBER = Range(0.0, 600.0, 's', 'source file: longest wait for a subscriber before '
+                        'playing (0 = play at once)')
 
 
 class AudioCaptureNode(Node):
@@ -45,6 +50,7 @@ class AudioCaptureNode(Node):
                                        read_only=True)),
             ('sample_rate_hz', 16000, descriptor(SAMPLE_RATE, read_only=True)),
             ('chunk_s', 0.064, descriptor(CHUNK, read_only=True)),
+            ('wait_subscriber_s', 10.0, descriptor(WAIT_SUBSCRIBER, read_only=True)),
         ])
         value = self.get_parameter
         source = value('source').value
@@ -56,13 +62,20 @@ class AudioCaptureNode(Node):
         self._next_frame = 0      # the frame counter in each message's label (conversions.py)
         self._reported_overflows = 0
         self._pub = self.create_publisher(Int16MultiArray, AUDIO, AUDIO_QOS)
+        self._failure: str | None = None
+        self._failed = self.create_guard_condition(self._raise_failure)
         if source == 'file':
             if not value('file').value:
                 raise ParameterError('source file needs the parameter file')
+            wait_s = WAIT_SUBSCRIBER.check('wait_subscriber_s', value('wait_subscriber_s').value)
             self._source = FileSource(value('file').value, sample_rate_hz=rate,
                                       chunk_frames=chunk_frames, on_chunk=self._publish,
                                       loop=value('loop').value,
-                                      on_end=lambda: self.get_logger().info('file played'))
+                                      on_end=lambda: self.get_logger().info('file played'),
+                                      on_error=self._fail,
+                                      start_when=lambda: self._pub.get_subscription_count() > 0,
+                                      start_timeout_s=wait_s,
+                                      on_start=lambda held: self._log_start(held, wait_s))
             what = f'file {value("file").value}'
         else:
             self._source = DeviceSource(value('device').value, sample_rate_hz=rate,
@@ -82,6 +95,24 @@ class AudioCaptureNode(Node):
             self.chunks += 1
         except Exception:   # noqa: B902 - the context may be shutting down
             pass
+
+    def _log_start(self, matched: bool, wait_s: float) -> None:
+        """In the source's thread: say whether the file starts with a subscriber."""
+        if matched:
+            self.get_logger().info('a subscriber is matched: playing the file')
+        elif wait_s > 0.0:
+            self.get_logger().warning(f'no subscriber matched in {wait_s:g} s: playing the file '
+                                      'anyway (what is published before one matches is lost)')
+
+    def _fail(self, line: str) -> None:
+        """In the source's thread: hand a playback error to the executor, which ends the node."""
+        self._failure = line
+        self._failed.trigger()
+
+    def _raise_failure(self) -> None:
+        """In the executor: raise the source's error (``spin_node`` prints it and exits 1)."""
+        if self._failure is not None:
+            raise AudioFormatError(self._failure)
 
     def _report_overflows(self) -> None:
         overflows = self._source.overflows

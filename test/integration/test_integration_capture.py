@@ -45,3 +45,36 @@ def test_a_missing_device_is_one_line(node_processes):
     assert capture.wait(60.0) == 1
     lines = [line for line in capture.output().splitlines() if 'error' in line]
     assert len(lines) == 1 and 'audio_capture_node: error:' in lines[0], capture.output()
+
+
+def test_a_two_second_file_arrives_whole(tmp_path, ros_harness, node_processes):
+    """The file source waits for its subscriber: all 32 chunks of a 2 s file arrive, in order."""
+    from binaural_ssl.audio_stream import parse_frames_label
+    from binaural_ssl.nodes.topics import AUDIO, AUDIO_QOS
+    from std_msgs.msg import Int16MultiArray
+
+    path = tmp_path / 'two_s.wav'
+    write_wav(path, np.full((32000, 2), 0.1), 16000)
+    received = ros_harness.collect(Int16MultiArray, AUDIO, AUDIO_QOS)
+    capture = node_processes('audio_capture_node',
+                             params={'source': 'file', 'file': str(path)})
+    capture.wait_for_output('file played', timeout_s=60.0)
+    wait_for(lambda: len(received) >= 32, 5.0, what='32 chunks')
+    assert 'a subscriber is matched: playing the file' in capture.output()
+    firsts = [parse_frames_label(m.layout.dim[0].label) for m in received]
+    assert firsts == [1024 * i for i in range(32)], firsts
+
+
+def test_a_file_gone_while_looping_ends_the_node_in_one_line(tmp_path, node_processes):
+    """The looped file removed: one error line naming it, exit code 1 (not a silent thread)."""
+    path = tmp_path / 'gone.wav'
+    write_wav(path, np.full((1600, 2), 0.1), 16000)
+    capture = node_processes('audio_capture_node', params={
+        'source': 'file', 'file': str(path), 'loop': True, 'wait_subscriber_s': 0.0})
+    capture.wait_for_output('publishing /audio/stereo', timeout_s=60.0)
+    path.unlink()
+    assert capture.wait(30.0) == 1, capture.output()
+    lines = [line for line in capture.output().splitlines() if 'error' in line.lower()]
+    assert len(lines) == 1, capture.output()
+    assert lines[0].startswith('audio_capture_node: error: the file source stopped playing: ')
+    assert 'no such file' in lines[0] and 'Traceback' not in capture.output()

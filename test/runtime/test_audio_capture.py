@@ -3,7 +3,7 @@
 import threading
 import time
 
-from binaural_ssl.audio import write_wav
+from binaural_ssl.audio import stereo_blocks, write_wav
 from binaural_ssl.audio_capture import FileSource, find_input_device
 from binaural_ssl.errors import AudioFormatError
 import numpy as np
@@ -34,3 +34,97 @@ def test_bad_sources_are_one_line():
                    on_chunk=print)
     with pytest.raises(AudioFormatError, match="named like 'no-such-card'"):
         find_input_device('no-such-card')
+
+
+def _wait(predicate, timeout_s: float = 5.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.005)
+    return True
+
+
+def test_a_nan_sample_while_playing_is_one_error_line(tmp_path, monkeypatch):
+    """A NaN past the first block: on_error gets one line naming the file; the thread ends."""
+    import soundfile
+
+    from binaural_ssl import audio_capture
+
+    audio = np.full((4000, 2), 0.1, np.float32)
+    audio[3000, 0] = np.nan
+    path = tmp_path / 'nan.wav'
+    soundfile.write(str(path), audio, 16000, subtype='FLOAT')
+    monkeypatch.setattr(audio_capture, 'stereo_blocks',
+                        lambda p: stereo_blocks(p, block_frames=1600))
+    errors, chunks = [], []
+    source = FileSource(str(path), sample_rate_hz=16000, chunk_frames=160,
+                        on_chunk=chunks.append, on_error=errors.append)
+    assert _wait(lambda: errors)
+    source.close()
+    assert not source._thread.is_alive()
+    assert len(errors) == 1 and '\n' not in errors[0] and str(path) in errors[0], errors
+    assert 'finite' in errors[0] or 'NaN' in errors[0], errors
+    assert sum(c.shape[0] for c in chunks) == 1600       # the first block played, then it stopped
+
+
+def test_a_looping_file_deleted_is_one_error_line(tmp_path):
+    """The file removed while looping: the next pass reports it once, no traceback."""
+    path = tmp_path / 'gone.wav'
+    write_wav(path, np.full((800, 2), 0.1), 16000)
+    errors, chunks = [], []
+    source = FileSource(str(path), sample_rate_hz=16000, chunk_frames=160,
+                        on_chunk=chunks.append, on_error=errors.append, loop=True)
+    assert _wait(lambda: chunks)
+    path.unlink()
+    assert _wait(lambda: errors)
+    source.close()
+    assert len(errors) == 1 and 'no such file' in errors[0], errors
+
+
+@pytest.mark.parametrize('frames, rate', [(1, 44100), (10, 16000), (1023, 16000)])
+def test_a_file_shorter_than_one_chunk_is_refused(tmp_path, frames, rate):
+    """One frame at 44.1 kHz would loop without a chunk, spinning a core: refused in one line."""
+    path = tmp_path / 'short.wav'
+    write_wav(path, np.full((frames, 2), 0.1), rate)
+    with pytest.raises(AudioFormatError, match='shorter than one chunk'):
+        FileSource(str(path), sample_rate_hz=16000, chunk_frames=1024, on_chunk=print,
+                   loop=True)
+
+
+def test_a_short_looping_file_plays_in_real_time(tmp_path):
+    """1.1 chunks looped (chunks of 1024 and 102 frames): each paced by its own length."""
+    path = tmp_path / 'short.wav'
+    write_wav(path, np.full((1126, 2), 0.1), 16000)
+    chunks = []
+    started = time.monotonic()
+    source = FileSource(str(path), sample_rate_hz=16000, chunk_frames=1024,
+                        on_chunk=chunks.append, loop=True)
+    assert _wait(lambda: len(chunks) >= 20)
+    elapsed = time.monotonic() - started
+    source.close()
+    played_s = sum(c.shape[0] for c in chunks[:20]) / 16000    # 0.70 s; 1.28 s of wall before
+    assert played_s - 0.05 < elapsed < played_s + 0.25, (played_s, elapsed)
+
+
+def test_a_file_waits_to_start_until_asked_then_says_so(tmp_path):
+    """start_when: nothing plays before it holds; past start_timeout_s it plays anyway."""
+    path = tmp_path / 'a.wav'
+    write_wav(path, np.full((1600, 2), 0.1), 16000)
+    matched, starts, chunks = threading.Event(), [], []
+    source = FileSource(str(path), sample_rate_hz=16000, chunk_frames=160,
+                        on_chunk=chunks.append, start_when=matched.is_set,
+                        start_timeout_s=30.0, on_start=starts.append)
+    time.sleep(0.3)
+    assert chunks == [] and starts == []
+    matched.set()
+    assert _wait(lambda: len(chunks) == 10)
+    source.close()
+    assert starts == [True]
+    starts, chunks = [], []
+    source = FileSource(str(path), sample_rate_hz=16000, chunk_frames=160,
+                        on_chunk=chunks.append, start_when=lambda: False,
+                        start_timeout_s=0.2, on_start=starts.append)
+    assert _wait(lambda: len(chunks) == 10)
+    source.close()
+    assert starts == [False]
