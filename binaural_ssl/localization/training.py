@@ -130,6 +130,8 @@ def read_manifest(path: str | Path) -> list[tuple[Path, float]]:
     out = []
     for n, row, file in read_rows(path, ('file', 'azimuth_deg')):
         try:
+            if isinstance(row['azimuth_deg'], bool):     # JSON true is no angle (float() takes it)
+                raise TypeError
             azimuth = float(row['azimuth_deg'])
         except (TypeError, ValueError):
             raise DataFormatError(
@@ -140,6 +142,31 @@ def read_manifest(path: str | Path) -> list[tuple[Path, float]]:
                                   f'got {azimuth}')
         out.append((file, azimuth))
     return out
+
+
+MAX_RECORDING_S = 300.0
+"""Longest recording ``manifest_dataset`` reads (5 min): a file is filtered whole, at about
+3 MB of memory per second at 16 kHz, so a longer one is refused before it is read (split it
+into several rows at the same azimuth)."""
+SILENT_PEAK = 1.0 / 32768.0
+"""A recording whose peak stays below one 16-bit step holds no sound to train on."""
+
+
+def check_recording_lengths(entries: list[tuple[Path, float]], manifest: str | Path) -> None:
+    """Refuse, from the files' headers alone, a recording longer than ``MAX_RECORDING_S``."""
+    import soundfile
+
+    for n, (file, _) in enumerate(entries, start=1):
+        try:
+            info = soundfile.info(str(file))
+        except (RuntimeError, soundfile.LibsndfileError) as exc:
+            raise DataFormatError(f'{manifest}: entry {n}: {file} is not a readable audio file '
+                                  f'({exc})') from None
+        duration_s = info.frames / info.samplerate
+        if duration_s > MAX_RECORDING_S:
+            raise DataFormatError(
+                f'{manifest}: entry {n}: {file} lasts {duration_s:.0f} s, more than the '
+                f'{MAX_RECORDING_S:.0f} s a recording may (split it into several rows)')
 
 
 def trained_angles(azimuths_deg: npt.ArrayLike, step_deg: float) -> npt.NDArray[np.float64]:
@@ -160,7 +187,9 @@ def manifest_dataset(manifest: str | Path, *, sample_rate_hz: int = 16000,
     paper's 15 deg). Recordings between them are off-grid sources, as in the simulated set:
     their windows' targets are split between the two neighbouring angles (``soft_target``)
     and, within the regression span, they train the regression head (``fit_model``). Files
-    at another rate are resampled to ``sample_rate_hz``.
+    at another rate are resampled to ``sample_rate_hz``. A recording longer than
+    ``MAX_RECORDING_S`` (checked from the headers, before any file is read) or silent is a
+    one-line ``DataFormatError`` naming the entry.
     """
     entries = read_manifest(manifest)
     ANGLE_STEP.check('angle_step_deg', angle_step_deg)
@@ -178,10 +207,14 @@ def manifest_dataset(manifest: str | Path, *, sample_rate_hz: int = 16000,
     if not full_circle and outside.size:
         raise DataFormatError(f'{manifest}: recordings at {outside.tolist()} deg lie beyond the '
                               f'trained angles {angles.min():g}..{angles.max():g} deg')
+    check_recording_lengths(entries, manifest)
     spec = FeatureSpec(sample_rate_hz=sample_rate_hz, interaural_distance_m=interaural_distance_m)
     mso, lso, targets, azimuths, on_grid = [], [], [], [], []
     for n, (file, azimuth) in enumerate(entries, start=1):
         audio, rate = read_stereo_wav(file)
+        if float(np.max(np.abs(audio))) < SILENT_PEAK:
+            raise DataFormatError(f'{manifest}: entry {n}: {file} is silent (no sample reaches '
+                                  'one 16-bit step): a recording at a known azimuth needs sound')
         if rate != sample_rate_hz:
             audio = resample(audio, from_rate_hz=rate, to_rate_hz=sample_rate_hz)
         a, b, energy = clip_features(audio, spec=spec, window_s=window_s, hop_s=hop_s)
