@@ -1,8 +1,9 @@
 """
 Manifests of recordings: a CSV with a header, or a JSON list of objects, one row per file.
 
-File paths are relative to the manifest's folder. Used by ``train --manifest`` (``file``,
-``azimuth_deg``) and ``calibrate`` (``file``, ``text``).
+File paths are relative to the manifest's folder; the text is UTF-8, with or without the
+byte-order mark Excel writes. Used by ``train --manifest`` (``file``, ``azimuth_deg``) and
+``calibrate`` (``file``, ``text``).
 """
 
 import csv
@@ -24,11 +25,11 @@ def read_rows(path: str | Path, required: tuple[str, ...]) -> list[tuple[int, di
         raise DataFormatError(f'{path}: no such manifest')
     try:
         if path.suffix.lower() == '.json':
-            rows = json.loads(path.read_text(encoding='utf-8'))
+            rows = json.loads(path.read_text(encoding='utf-8-sig'))
             if not isinstance(rows, list):
                 raise DataFormatError(f'{path}: the JSON manifest must be a list of objects')
         else:
-            with path.open(newline='', encoding='utf-8') as handle:
+            with path.open(newline='', encoding='utf-8-sig') as handle:   # Excel writes a BOM
                 rows = list(csv.DictReader(handle))
     except (ValueError, RecursionError, csv.Error) as exc:   # bad text, JSON, nesting
         raise DataFormatError(f'{path}: unreadable manifest ({exc})') from None

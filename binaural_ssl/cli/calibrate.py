@@ -21,7 +21,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Declare the options of ``binaural-ssl calibrate``."""
     from binaural_ssl.speech.engines import DEFAULT_ENGINE, ENGINES
 
-    parser.add_argument('manifest', help='CSV or JSON of recordings: file, text (what was said)')
+    parser.add_argument('manifest', help='CSV or JSON of recordings: file, text (what was said; '
+                        'a sentence outside the domain = out of domain; never empty)')
     parser.add_argument('--domain', default=None,
                         help='domain sentence file (default: the package domain)')
     parser.add_argument('--engine', choices=sorted(ENGINES), default=DEFAULT_ENGINE)

@@ -7,7 +7,9 @@ it, list them in a manifest (``file``, ``text``: what was said), and this module
 each with the engine's decision mode but no rejection, collects the evidence of every
 recording and calibrates the same tests as the engine's shipped row, by the same rule (lowest
 FAR at FRR(ok) <= 5 %, ``calibration.calibrate``). A recording whose ``text`` is not a domain
-sentence counts as out of domain.
+sentence counts as out of domain; a ``text`` that is missing, empty (no word), null or not a
+string (a JSON number, NaN) is a one-line error naming the entry, never the words "none" or
+"nan".
 """
 
 from collections.abc import Callable
@@ -43,6 +45,19 @@ class Recalibration:
     frr_ok: float
 
 
+def said_text(manifest: str | Path, n: int, text) -> str:
+    """Return entry ``n``'s normalized ``text``; a missing, empty or non-string one is an error."""
+    if not isinstance(text, str):
+        what = 'missing' if text is None else f'not a string ({text!r})'
+        raise DataFormatError(f'{manifest}: entry {n}: text is {what}: write what was said '
+                              '(speech outside the domain: the sentence said)')
+    said = normalize_sentence(text)
+    if not said:
+        raise DataFormatError(f'{manifest}: entry {n}: text {text!r} holds no word: write what '
+                              'was said (speech outside the domain: the sentence said)')
+    return said
+
+
 def recording_evidence(manifest: str | Path, *, domain: list[str], engine: str,
                        grammar_hypothesis: bool | None = None,
                        progress: Callable[[str], None] | None = None):
@@ -58,6 +73,7 @@ def recording_evidence(manifest: str | Path, *, domain: list[str], engine: str,
                                               SpeechConfig, SpeechPipeline)
 
     rows = read_rows(manifest, ('file', 'text'))
+    said_in = [said_text(manifest, n, entry['text']) for n, entry, _ in rows]
     recognizer = general_engine(engine)
     mode = default_mode(recognizer.calibration) if grammar_hypothesis is None \
         else grammar_hypothesis
@@ -70,8 +86,7 @@ def recording_evidence(manifest: str | Path, *, domain: list[str], engine: str,
     pipeline = SpeechPipeline(domain, config, engine=recognizer)
     sentences = set(pipeline.domain)
     evidence, margins = [], []
-    for n, entry, file in rows:
-        said = normalize_sentence(str(entry['text']))
+    for (n, entry, file), said in zip(rows, said_in):
         inside = said in sentences
         heard = list(iter_recognize_file(file, pipeline=pipeline))
         if not heard:       # nothing detected: a rejection of whatever was said
