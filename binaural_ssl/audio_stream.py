@@ -125,17 +125,25 @@ def parse_frames_label(label: str) -> int | None:
     return int(digits) if digits.isascii() and digits.isdigit() and len(digits) < 20 else None
 
 
+MAX_LOST_S = 3600.0
+"""The longest gap a frame counter's jump may count as lost: beyond an hour of audio the
+counter is taken as restarted (forged or flapping counters would count 10^15 frames)."""
+
+
 class FrameLoss:
     """
     Frames lost between a publisher and this reader, from the publisher's frame counter.
 
     ``push(first_frame, frames)`` takes each chunk's counter (the stream index of its first
     frame, None when the publisher marks none) and returns the frames missing before it. A
-    counter that goes back (the publisher restarted, a bag looped) starts counting afresh and
-    is counted in ``restarts``; chunks without a counter are never counted as lost.
+    counter that goes back (the publisher restarted, a bag looped), or jumps ahead by more
+    than ``max_lost_frames`` (an hour of audio at 48 kHz unless given), starts counting afresh
+    and is counted in ``restarts``, not as a loss; chunks without a counter are never counted
+    as lost.
     """
 
-    def __init__(self):
+    def __init__(self, *, max_lost_frames: int = int(MAX_LOST_S * 48000)):
+        self.max_lost_frames = int(max_lost_frames)
         self.lost_frames = 0
         self.lost_chunks = 0
         self.losses = 0
@@ -146,12 +154,12 @@ class FrameLoss:
         """Account for a chunk of ``frames``; return the frames lost just before it."""
         lost = 0
         if first_frame is not None and self._next is not None:
-            if first_frame > self._next:
+            if self._next < first_frame <= self._next + self.max_lost_frames:
                 lost = first_frame - self._next
                 self.lost_frames += lost
                 self.lost_chunks += max(1, round(lost / max(frames, 1)))   # chunk size as now
                 self.losses += 1
-            elif first_frame < self._next:
+            elif first_frame != self._next:
                 self.restarts += 1
         self._next = None if first_frame is None else first_frame + frames
         return lost

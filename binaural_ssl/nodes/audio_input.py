@@ -13,7 +13,7 @@ stream state first when ``new_stream`` says so.
 from typing import NamedTuple
 
 from binaural_ssl.audio import to_float32
-from binaural_ssl.audio_stream import AudioClock, FrameLoss, StreamingResampler
+from binaural_ssl.audio_stream import AudioClock, FrameLoss, MAX_LOST_S, StreamingResampler
 from binaural_ssl.errors import AudioFormatError
 from binaural_ssl.nodes.conversions import first_frame_of, msg_to_stereo
 from binaural_ssl.nodes.topics import AUDIO_QOS
@@ -51,7 +51,7 @@ class AudioInput:
         self.chunks = 0
         self.gaps = 0
         self.dropped_malformed = 0
-        self.loss = FrameLoss()
+        self.loss = FrameLoss(max_lost_frames=int(MAX_LOST_S * self.sample_rate_hz))
         self.clock = AudioClock(sample_rate_hz=self.sample_rate_hz, max_gap_s=max_gap_s)
         self.retarget(to_rate_hz)
 

@@ -71,3 +71,17 @@ def test_audio_clock_skips_lost_frames():
     clock.skip(2048)                                     # 128 ms lost before the next chunk
     assert not clock.push(10.256, 1024)
     assert clock.anchor_s == pytest.approx(10.128) and clock.end_s == pytest.approx(10.256)
+
+
+def test_frame_loss_takes_a_jump_beyond_the_bound_as_a_restart():
+    """Forged or flapping counters: a jump over an hour of audio is a restart, not a loss."""
+    loss = FrameLoss()                                   # an hour at 48 kHz
+    assert loss.push(0, 1024) == 0
+    for _ in range(100):                                 # flapping between 10^18 and 0
+        assert loss.push(10 ** 18, 1024) == 0 and loss.push(0, 1024) == 0
+    assert (loss.lost_frames, loss.lost_chunks, loss.losses, loss.restarts) == (0, 0, 0, 200)
+    assert loss.push(10 ** 19 - 1, 1024) == 0 and loss.restarts == 201
+    hour = FrameLoss(max_lost_frames=3600 * 16000)       # as the nodes make it at 16 kHz
+    hour.push(0, 1024)
+    assert hour.push(1024 + 3600 * 16000, 1024) == 3600 * 16000   # an hour is still a loss
+    assert hour.push(2048 + 2 * 3600 * 16000 + 1, 1024) == 0 and hour.restarts == 1
