@@ -41,7 +41,7 @@ def find_input_device(device: str):
         if not inputs:
             raise AudioFormatError(f'no input device with two channels (devices: {names})')
         return None
-    if device.isdigit():
+    if device.isascii() and device.isdigit():     # '²'.isdigit(), but int('²') fails
         if int(device) not in {i for i, _ in inputs}:
             raise AudioFormatError(f'no two-channel input device {device} (there are: {names})')
         return int(device)

@@ -128,3 +128,9 @@ def test_a_file_waits_to_start_until_asked_then_says_so(tmp_path):
     assert _wait(lambda: len(chunks) == 10)
     source.close()
     assert starts == [False]
+
+
+def test_a_device_of_unicode_digits_is_one_line():
+    """device:=² is a digit to str.isdigit() but no index: the named-like error, not int()."""
+    with pytest.raises(AudioFormatError, match="named like '²'"):
+        find_input_device('²')
