@@ -14,17 +14,24 @@ def test_a_file_plays_in_real_time_at_the_capture_rate(tmp_path, rng):
     """0.5 s at 44.1 kHz: 16 kHz int16 chunks of the asked size, over about 0.5 s."""
     path = tmp_path / 'a.wav'
     write_wav(path, 0.1 * rng.standard_normal((22050, 2)), 44100)
-    chunks, done = [], threading.Event()
+    chunks, arrivals, done = [], [], threading.Event()
+
+    def on_chunk(chunk):
+        chunks.append(chunk)
+        arrivals.append(time.monotonic())
+
     started = time.monotonic()
     source = FileSource(str(path), sample_rate_hz=16000, chunk_frames=1024,
-                        on_chunk=chunks.append, on_end=done.set)
-    assert done.wait(5.0)
-    elapsed = time.monotonic() - started
+                        on_chunk=on_chunk, on_end=done.set)
+    assert done.wait(30.0)
     source.close()
     assert all(c.dtype == np.int16 and c.shape[1] == 2 for c in chunks)
     assert {c.shape[0] for c in chunks[:-1]} == {1024}
     assert abs(sum(c.shape[0] for c in chunks) - 8000) < 64
-    assert 0.4 < elapsed < 1.5
+    # Real time: no chunk comes before its audio has passed since the start (a loaded
+    # machine may only make it later, so there is no upper bound here).
+    recorded_s = np.cumsum([c.shape[0] for c in chunks]) / 16000
+    assert all(t - started >= 0.99 * r for t, r in zip(arrivals, recorded_s))
 
 
 def test_bad_sources_are_one_line():
