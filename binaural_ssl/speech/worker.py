@@ -259,11 +259,13 @@ class ProcessRecognizer:
     The decoder holds Python's GIL for seconds per utterance; in a thread it would starve the
     DDS callback and audio chunks would be lost. In its own process it cannot.
 
-    Supervision: a child that dies is replaced, after a back-off (``RESTART_BACKOFF_S``, reset
-    once a new child has recognized an utterance). Every utterance submitted gets one result:
-    the one the child was decoding when it died gets ``dropped: recognizer restarted`` (it may
-    be what killed it), the others are sent to the new child; utterances heard meanwhile wait
-    for it, up to the queue's size. ``status`` says whether recognition runs.
+    Supervision: a child that dies, also while it loads its model, is replaced after a back-off
+    (``RESTART_BACKOFF_S``, reset once a new child has recognized an utterance); a pipeline that
+    cannot be built (it raises) is final: ``startup_error`` says why. Every utterance submitted
+    gets one result: the one the child was decoding when it died gets ``dropped: recognizer
+    restarted`` (it may be what killed it), the others are sent to the new child; utterances
+    heard meanwhile wait for it, up to the queue's size. ``status`` says whether recognition
+    runs.
     """
 
     def __init__(self, factory: Callable, factory_kwargs: dict, *, maxsize: int, channel: str,
@@ -332,21 +334,27 @@ class ProcessRecognizer:
             self._pending.append(item)
         return None
 
-    def _await_ready(self) -> str | None:
-        """In the supervisor: wait for the child's pipeline; return why it failed, or None."""
+    def _await_ready(self) -> tuple[str | None, bool]:
+        """
+        In the supervisor: wait for the child's pipeline; return ``(why it failed, died)``.
+
+        ``died``: the child ended without a word (killed, crashed), which a restart may mend;
+        a pipeline that raised, or one that did not start in time, is reported and final.
+        """
         deadline = time.monotonic() + self._startup_timeout_s
         while not self._closing.is_set():
             try:
                 kind, payload = self._worker.results.get(timeout=0.2)
             except queue.Empty:
                 if not self._worker.process.is_alive():
-                    return f'it exited (code {self._worker.process.exitcode})'
+                    code = self._worker.process.exitcode
+                    return f'it died while loading (exit code {code})', True
                 if time.monotonic() > deadline:
                     self._worker.process.terminate()
-                    return f'it did not start within {self._startup_timeout_s:.0f} s'
+                    return f'it did not start within {self._startup_timeout_s:.0f} s', False
                 continue
-            return None if kind == 'ready' else str(payload)
-        return 'the node is shutting down'
+            return (None if kind == 'ready' else str(payload)), False
+        return 'the node is shutting down', False
 
     def _serve(self) -> tuple[bool, int]:
         """Publish results until the child dies or the node closes: (died, results published)."""
@@ -366,11 +374,11 @@ class ProcessRecognizer:
             published += 1
             self._on_result(payload)
 
-    def _start_child(self) -> str | None:
-        """Build the pipeline in the current child; send it what waits; return why not."""
-        why = self._await_ready()
+    def _start_child(self) -> tuple[str | None, bool]:
+        """Build the pipeline in the current child; send it what waits; ``_await_ready``'s."""
+        why, died = self._await_ready()
         if why is not None:
-            return why
+            return why, died
         first = not self._ready.is_set()
         self._ready.set()
         if first and self._on_ready is not None:
@@ -381,13 +389,13 @@ class ProcessRecognizer:
                     self._worker.requests.put(item)
             self.state = 'running'
         self._set_state('running')
-        return None
+        return None, False
 
     def _supervise(self) -> None:
         failures = 0
         while True:
-            why = self._start_child()
-            if why is not None and not self._ready.is_set():
+            why, died_loading = self._start_child()
+            if why is not None and not died_loading and not self._ready.is_set():
                 self.startup_error = f'the recognizer failed to start: {why}'
                 self._set_state('failed')
                 return

@@ -160,3 +160,28 @@ def test_the_talker_azimuth_during_an_utterance():
     assert history.during(9.0, 9.5, max_age_s=3.0) is None           # too old
     history.add(6.0, 10.0)             # maxlen 3: the estimate at 0.5 s is forgotten
     assert history.during(0.45, 0.55, max_age_s=0.0) == 10.0         # none inside: the latest
+
+
+def slow_loading_factory(**kwargs):
+    """Build an EchoPipeline after 1.5 s, as a real recognizer loads its model."""
+    time.sleep(1.5)
+    return EchoPipeline(**kwargs)
+
+
+def test_a_child_killed_while_loading_is_restarted_and_the_utterance_kept():
+    """Killed before its pipeline was built: restarted, not failed; what waited is answered."""
+    results, on_result, wait = collector()
+    errors = []
+    worker = ProcessRecognizer(slow_loading_factory, {}, maxsize=4, channel='louder',
+                               on_result=on_result, on_error=errors.append)
+    try:
+        assert worker.submit(utterance(0)) is None
+        time.sleep(0.5)                          # importing or building: not ready yet
+        assert not worker.ready
+        os.kill(worker._worker.process.pid, signal.SIGKILL)
+        assert wait(1, timeout_s=60.0)
+        assert worker.startup_error is None and worker.restarts == 1
+        assert result_status(results[0]) == 'accepted' and results[0]['start_s'] == 0.0
+        assert 'died while loading' in errors[0]
+    finally:
+        worker.close(timeout_s=5.0)
