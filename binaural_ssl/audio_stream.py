@@ -169,3 +169,61 @@ class FrameLoss:
         return (f'/audio/stereo: {lost} frames ({1e3 * lost / sample_rate_hz:.0f} ms) lost '
                 f'before this chunk by its frame counter ({self.lost_chunks} chunks, '
                 f'{self.lost_frames} frames lost so far)')
+
+
+SHORTFALL_WINDOW_S = 5.0
+SHORTFALL_MIN_SHARE = 0.9
+"""``ArrivalShortfall``: a window of the node clock this long that brings less than this share
+of the frames the rate promises is short; two short windows in a row are a loss."""
+
+
+class ArrivalShortfall:
+    """
+    Frames lost by a publisher without a frame counter, estimated from their arrival rate.
+
+    ``push(now_s, frames)`` counts each chunk's frames against the node clock in windows of
+    ``window_s``. A window that brings less than ``min_share`` of ``rate x its length`` is
+    short; a burst after a stall fills the next window, so a loss is taken only when two
+    windows in a row are short: what both lack is returned (and summed in
+    ``estimated_lost_frames``). ``reset()`` starts afresh (a new stream).
+    """
+
+    def __init__(self, *, sample_rate_hz: int, window_s: float = SHORTFALL_WINDOW_S,
+                 min_share: float = SHORTFALL_MIN_SHARE):
+        self.sample_rate_hz = sample_rate_hz
+        self.window_s = window_s
+        self.min_share = min_share
+        self.estimated_lost_frames = 0
+        self.shortfalls = 0
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the windows (the stream restarted, or a counter now marks the chunks)."""
+        self._start_s: float | None = None
+        self._frames = 0
+        self._pending_short = 0
+
+    def push(self, now_s: float, frames: int) -> int:
+        """Account for a chunk of ``frames`` ending at ``now_s``; return the frames lost."""
+        if self._start_s is None or now_s < self._start_s:
+            self._start_s, self._frames = now_s, 0   # the first chunk's audio precedes now
+            return 0
+        lost = 0
+        elapsed_s = now_s - self._start_s
+        if elapsed_s >= self.window_s:
+            expected = elapsed_s * self.sample_rate_hz
+            short = int(round(expected - self._frames - frames))
+            if self._frames + frames < self.min_share * expected:
+                if self._pending_short:
+                    lost = self._pending_short + short
+                    self.estimated_lost_frames += lost
+                    self.shortfalls += 1
+                    self._pending_short = 0
+                else:
+                    self._pending_short = short
+            else:
+                self._pending_short = 0
+            self._start_s, self._frames = now_s, 0
+            return lost
+        self._frames += frames
+        return 0

@@ -190,7 +190,8 @@ class AsrBridgeNode(Node):
             outcomes = dict(self._outcomes)
         return {'chunks': self._input.chunks, 'dropped_malformed': self._input.dropped_malformed,
                 'lost_chunks': self._input.loss.lost_chunks,
-                'lost_frames': self._input.loss.lost_frames, **outcomes}
+                'lost_frames': self._input.loss.lost_frames,
+                'estimated_lost_frames': self._input.shortfall.estimated_lost_frames, **outcomes}
 
     # -- callbacks (DDS thread: cheap only) -------------------------------------------------
     def _on_azimuth(self, msg: PoseWithCovarianceStamped) -> None:

@@ -13,7 +13,8 @@ stream state first when ``new_stream`` says so.
 from typing import NamedTuple
 
 from binaural_ssl.audio import to_float32
-from binaural_ssl.audio_stream import AudioClock, FrameLoss, MAX_LOST_S, StreamingResampler
+from binaural_ssl.audio_stream import (ArrivalShortfall, AudioClock, FrameLoss, MAX_LOST_S,
+                                       StreamingResampler)
 from binaural_ssl.errors import AudioFormatError
 from binaural_ssl.nodes.conversions import first_frame_of, msg_to_stereo
 from binaural_ssl.nodes.topics import AUDIO_QOS
@@ -52,6 +53,7 @@ class AudioInput:
         self.gaps = 0
         self.dropped_malformed = 0
         self.loss = FrameLoss(max_lost_frames=int(MAX_LOST_S * self.sample_rate_hz))
+        self.shortfall = ArrivalShortfall(sample_rate_hz=self.sample_rate_hz)
         self.clock = AudioClock(sample_rate_hz=self.sample_rate_hz, max_gap_s=max_gap_s)
         self.retarget(to_rate_hz)
 
@@ -73,6 +75,17 @@ class AudioInput:
             f'dropped /audio/stereo message ({self.dropped_malformed} so far): {reason}',
             throttle_duration_sec=WARNING_THROTTLE_S)
 
+    def _estimate_loss(self, now_s: float, frames: int) -> None:
+        """Count, log and skip on the clock the frames the arrival rate says are missing."""
+        lost = self.shortfall.push(now_s, frames)
+        if lost:
+            self.clock.skip(lost)
+            self._logger.warning(
+                f'/audio/stereo: about {1e3 * lost / self.sample_rate_hz:.0f} ms of audio '
+                f'missing against the clock over the last {2 * self.shortfall.window_s:g} s '
+                f'(the publisher marks no frame counter; {self.shortfall.estimated_lost_frames} '
+                'frames estimated lost so far)', throttle_duration_sec=WARNING_THROTTLE_S)
+
     def read(self, msg: Int16MultiArray, now_s: float) -> InputChunk | None:
         """Return the message as a chunk arriving at ``now_s``, or None when it is dropped."""
         try:
@@ -85,14 +98,20 @@ class AudioInput:
             return None
         self.chunks += 1
         previous_anchor_s = self.clock.anchor_s
-        lost = self.loss.push(first_frame_of(msg), frames.shape[0])
+        first_frame = first_frame_of(msg)
+        lost = self.loss.push(first_frame, frames.shape[0])
         if lost:
             self.clock.skip(lost)
             self._logger.warning(
                 f'{self.loss.describe(lost, self.sample_rate_hz)}: delivery is best effort '
                 f'and the queue holds {AUDIO_QOS.depth} chunks',
                 throttle_duration_sec=WARNING_THROTTLE_S)
-        new_stream = self.clock.push(now_s, frames.shape[0])
+        if first_frame is None:          # no counter: the arrival rate tells what is missing
+            self._estimate_loss(now_s, frames.shape[0])
+        else:
+            self.shortfall.reset()
+        new_stream = self.clock.push(now_s, frames.shape[0])   # a gap keeps the windows:
+        # a stream that stopped fills its next window, a lossy one (re-anchoring) does not
         gap = new_stream and not self._starting
         self.gaps += gap
         self._starting = False

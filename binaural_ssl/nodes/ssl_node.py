@@ -333,6 +333,8 @@ class SslNode(Node):
                 f'{self.dropped_malformed} malformed messages dropped, '
                 f'{self.odd_chunks} chunks outside {1e3 * CHUNK.low:.0f}-'
                 f'{1e3 * CHUNK.high:.0f} ms, '
+                f'{self._input.shortfall.estimated_lost_frames} frames estimated lost by the '
+                'arrival rate (no frame counter), '
                 f'{self.loss.lost_chunks} chunks ({self.loss.lost_frames} frames) lost in '
                 f"transit by the publisher's frame counter, "
                 f'{self.clipped_chunks} clipped chunks, {self.noise_published} noise estimates, '

@@ -85,3 +85,29 @@ def test_frame_loss_takes_a_jump_beyond_the_bound_as_a_restart():
     hour.push(0, 1024)
     assert hour.push(1024 + 3600 * 16000, 1024) == 3600 * 16000   # an hour is still a loss
     assert hour.push(2048 + 2 * 3600 * 16000 + 1, 1024) == 0 and hour.restarts == 1
+
+
+def test_the_arrival_rate_tells_a_loss_without_a_frame_counter():
+    """A quarter of the chunks never arrive: two short windows, the missing frames counted."""
+    from binaural_ssl.audio_stream import ArrivalShortfall
+
+    full, lossy = ArrivalShortfall(sample_rate_hz=16000), ArrivalShortfall(sample_rate_hz=16000)
+    lost = 0
+    for k in range(1, 400):                    # 1024-frame chunks, 64 ms each, ~25 s
+        now_s = k * 1024 / 16000
+        assert full.push(now_s, 1024) == 0
+        if k % 4:
+            lost += lossy.push(now_s, 1024)
+    assert full.estimated_lost_frames == 0
+    missing = 1024 * (399 // 4)
+    assert lossy.estimated_lost_frames == lost and 0.6 * missing <= lost <= 1.1 * missing
+
+
+def test_a_stall_then_a_burst_is_no_loss():
+    """Chunks delayed by a busy reader arrive at once: the next window makes up for them."""
+    from binaural_ssl.audio_stream import ArrivalShortfall
+
+    shortfall = ArrivalShortfall(sample_rate_hz=16000)
+    arrivals = [k * 0.064 for k in range(1, 300)]
+    arrivals = [t if not 60 <= k < 100 else 100 * 0.064 for k, t in enumerate(arrivals)]
+    assert sum(shortfall.push(t, 1024) for t in arrivals) == 0
