@@ -50,6 +50,7 @@ from binaural_ssl.speech.detector import DetectorConfig, UtteranceDetector
 from binaural_ssl.speech.docks import DocksConfig, DocksMatcher, RANGES as DOCKS_RANGES
 from binaural_ssl.speech.engines import (DEFAULT_ENGINE, ENGINE_SAMPLE_RATE_HZ, general_engine,
                                          Hypothesis, PathScore, RecognizerEngine)
+from binaural_ssl.speech.engines.pocketsphinx import MAX_GRAMMAR_SENTENCES
 from binaural_ssl.speech.enhance import DenoiseConfig, spectral_subtraction
 from binaural_ssl.speech.rescore import rescore, Rescored
 from binaural_ssl.speech.verify import GAP_RULES, GrammarVerifier, nbest_margin, worst_gap
@@ -470,6 +471,11 @@ class SpeechPipeline:
         self.matcher = DocksMatcher(domain, config=DocksConfig(
             reject_threshold=config.reject_threshold, nbest=config.nbest))
         self.plan = DecodePlan.of(config, engine)
+        if self.plan.grammar and len(self.matcher.sentences) > MAX_GRAMMAR_SENTENCES:
+            raise ParameterError(
+                f'this decision searches the domain grammar, which takes at most '
+                f'{MAX_GRAMMAR_SENTENCES} sentences; the domain has '
+                f'{len(self.matcher.sentences)}: use engine whisper (pure DOCKS) for it')
         self.verifier = GrammarVerifier(self.matcher.sentences) if self.plan.verifies else None
         self._worker: ThreadPoolExecutor | None = None
 

@@ -543,3 +543,12 @@ def test_rescoring_lets_the_recognizer_weigh_the_closest_sentences():
     assert off.recognize(_tone()).rescored is None
     with pytest.raises(ParameterError, match='rescore_size must be between 1 and 500'):
         SpeechConfig(rescore_size=0)
+
+
+def test_a_domain_too_large_for_the_grammar_search_is_refused_at_once():
+    """A decision that searches the domain grammar refuses a domain beyond its bound."""
+    from binaural_ssl.speech.engines.pocketsphinx import MAX_GRAMMAR_SENTENCES
+
+    large = [f'turn left number {k}' for k in range(MAX_GRAMMAR_SENTENCES + 1)]
+    with pytest.raises(ParameterError, match=f'at most {MAX_GRAMMAR_SENTENCES} sentences'):
+        SpeechPipeline(large, engine=FixedEngine([]))

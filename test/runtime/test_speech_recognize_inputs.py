@@ -67,6 +67,9 @@ def test_engine_modes_and_inputs(tmp_path):
                            domain=domain)
     with pytest.raises(ParameterError, match='unknown recognizer engine'):
         make_engine('google')
+    with pytest.raises(ParameterError, match='at most 10000 sentences, got 200000'):
+        PocketSphinxEngine(PocketSphinxConfig(mode='jsgf'),      # refused before it is built
+                           domain=[f'turn left {k}' for k in range(200000)])
     assert 'public <sentence> = turn left' in sentences_jsgf(domain)
     arpa = unigram_arpa(['turn', 'left'])
     assert 'ngram 1=4' in arpa and ' left ' in arpa

@@ -71,6 +71,11 @@ class PocketSphinxConfig:
         check_ranges(self, RANGES)
 
 
+MAX_GRAMMAR_SENTENCES = 10000
+"""Largest domain pocketsphinx's grammar search takes: its cost grows with the domain, to
+seconds and gigabytes per utterance beyond this (``binaural-ssl benchmark domain``)."""
+
+
 def run_utterance(decoder, pcm: npt.NDArray[np.int16]) -> None:
     """Decode one whole utterance with a pocketsphinx decoder's active search."""
     # pocketsphinx 5.1 carries cepstral mean state across utterances: reset it so that each
@@ -176,6 +181,11 @@ class PocketSphinxEngine(RecognizerEngine):
                     raise ModelError(f'{path}: cannot read the JSGF grammar ({exc})') from None
                 words |= jsgf_words(grammar_text)
             else:
+                if len(domain) > MAX_GRAMMAR_SENTENCES:
+                    raise ParameterError(
+                        f"pocketsphinx's domain grammar takes at most {MAX_GRAMMAR_SENTENCES} "
+                        f'sentences, got {len(domain)}: use engine whisper for a domain this '
+                        'large')
                 grammar_text = sentences_jsgf(domain or [])
         # A dictionary of only the words the search can produce: pocketsphinx builds its
         # search over the whole dictionary, which costs ~5 s for the 134k-word CMU dict.
