@@ -28,10 +28,13 @@ they report are on the node clock), so at rest no executor timer wakes the node.
 import functools
 import json
 import math
+import time
 
+from binaural_ssl.angles import wrap_rad
 from binaural_ssl.control import (
     goal_direction_rad, HeadController, HeadControllerConfig, with_changes, YawHistory)
 from binaural_ssl.control.config import EARS, LISTENING_POLICIES, MODES, RANGES
+from binaural_ssl.control.controller import SAME_TARGET_RAD
 from binaural_ssl.errors import ParameterError
 from binaural_ssl.nodes.conversions import azimuth_of_pose
 from binaural_ssl.nodes.node_main import spin_node
@@ -55,6 +58,7 @@ NODE_NAME = 'head_controller_node'
 WATCHDOG_PERIOD_S = 0.1
 JOINT_POLL_S = 0.05     # JOINT_STATE_QOS's depth of 50 holds 50 ms of joint states at 1 kHz
 LOG_THROTTLE_S = 5.0
+GOAL_INTERVAL_S = 0.1   # at most one trajectory per 100 ms from goals; the latest goal wins
 
 
 # The node's own parameters beside HeadControllerConfig's (``binaural_ssl.ranges``).
@@ -115,7 +119,10 @@ class HeadControllerNode(Node):
         self.core = HeadController(self._config_from_parameters())
         self.history = YawHistory(self.get_parameter('history_s').value)
         self.counts = {'estimates': 0, 'noise_estimates': 0, 'goals': 0, 'trajectories': 0,
-                       'dropped_joint_states': 0, 'dropped_goals': 0}
+                       'dropped_joint_states': 0, 'dropped_goals': 0, 'repeated_goals': 0,
+                       'deferred_goals': 0}
+        self._last_goal_sent_s = -math.inf       # monotonic time of the last goal trajectory
+        self._pending_goal_rad: float | None = None
         self._start_s = self._now_s()
         self._last_joint_state_s: float | None = None
         self._last_ssl_s: float | None = None
@@ -250,6 +257,13 @@ class HeadControllerNode(Node):
 
     @_after_joint_states
     def _on_goal(self, msg: PoseStamped) -> None:
+        """
+        Turn toward a goal; a flood is throttled (warnings) and rate-limited (trajectories).
+
+        A goal on the target already in flight sends nothing; goals closer than
+        ``GOAL_INTERVAL_S`` to the last goal trajectory wait, the latest replacing the earlier,
+        and the watchdog tick sends it.
+        """
         now_s = self._now_s()
         self._update_watchdog(now_s)
         self.counts['goals'] += 1
@@ -258,20 +272,39 @@ class HeadControllerNode(Node):
             direction_rad = goal_direction_rad((p.x, p.y), (q.x, q.y, q.z, q.w))
         except ParameterError as exc:
             self.counts['dropped_goals'] += 1
-            self.get_logger().warning(f'/head/goal ignored: {exc}')
+            self._warn(f'/head/goal ignored: {exc}')
             return
         if self.core.joint_states_stale:
             self.counts['dropped_goals'] += 1
-            self.get_logger().warning(
-                f'/head/goal ignored: {self.core.watchdog_reason}')
+            self._warn(f'/head/goal ignored: {self.core.watchdog_reason}')
             return
-        target = self.core.on_goal(direction_rad, now_s=now_s)
+        if time.monotonic() - self._last_goal_sent_s < GOAL_INTERVAL_S:
+            if self._pending_goal_rad is not None:
+                self.counts['deferred_goals'] += 1      # replaced by this one, never sent
+            self._pending_goal_rad = direction_rad
+            return
+        self._pending_goal_rad = None
+        self._turn_to_goal(direction_rad)
+
+    def _turn_to_goal(self, direction_rad: float) -> None:
+        in_flight = self.core.target_rad if self.core.state in ('goal', 'hold') else None
+        target = self.core.config.clamp_rad(float(wrap_rad(direction_rad)))
+        if in_flight is not None and abs(target - in_flight) <= SAME_TARGET_RAD:
+            self.counts['repeated_goals'] += 1      # the head is already going there
+            return
+        target = self.core.on_goal(direction_rad, now_s=self._now_s())
+        self._last_goal_sent_s = time.monotonic()
         self._send(target, f'goal {math.degrees(direction_rad):+.1f} deg')
         self._publish_status()
 
     @_after_joint_states
     def _on_watchdog(self) -> None:
         self._update_watchdog(self._now_s())
+        if self._pending_goal_rad is not None and \
+                time.monotonic() - self._last_goal_sent_s >= GOAL_INTERVAL_S:
+            direction_rad, self._pending_goal_rad = self._pending_goal_rad, None
+            if not self.core.joint_states_stale:
+                self._turn_to_goal(direction_rad)
         reason = self.core.watchdog_reason
         kind = None if reason is None else reason.split(':')[0]
         if kind != self._last_reason:

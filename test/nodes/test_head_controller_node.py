@@ -223,6 +223,45 @@ def test_rvizs_goal_pose_is_a_head_goal(ros):
     assert probe.last_target_deg() == pytest.approx(45.0)
 
 
+def test_a_goal_flood_is_throttled_and_rate_limited(ros):
+    """
+    A flood of goals (issue 35): throttled warnings, one trajectory per target, latest wins.
+
+    It gave 612 unthrottled warnings and 1,270 trajectories in 5 s.
+    """
+    node, probe = start(ros, mode='hold', joint_state_timeout_s=10.0)
+    warnings = []
+    node.get_logger().warning = lambda text, **kwargs: warnings.append((text, kwargs))
+    t0 = ros.now_s()
+    probe.hold_yaw(0.0, from_s=t0 - 0.2, to_s=t0)
+    bad = goal(yaw_deg=0.0)
+    bad.pose.orientation.w = math.nan
+    for _ in range(50):
+        probe.goal.publish(bad)
+        time.sleep(0.002)
+    assert wait_until(lambda: node.counts['dropped_goals'] == 50)
+    ignored = [kwargs for text, kwargs in warnings if text.startswith('/head/goal ignored')]
+    assert ignored and all(kw.get('throttle_duration_sec') for kw in ignored)
+    # The same goal again and again: one trajectory.
+    for _ in range(100):
+        probe.goal.publish(goal(yaw_deg=30.0))
+        time.sleep(0.002)
+    assert wait_until(lambda: node.counts['goals'] == 150)
+    time.sleep(0.3)
+    assert len(probe.trajectories) == 1 and probe.last_target_deg() == pytest.approx(30.0)
+    # Goals that differ: at most one trajectory per 100 ms, the last goal wins.
+    start_s = time.monotonic()
+    for i in range(100):
+        probe.goal.publish(goal(yaw_deg=10.0 + (i % 2) * 10.0 + i * 0.1))
+        time.sleep(0.002)
+    assert wait_until(lambda: node.counts['goals'] == 250)
+    elapsed_s = time.monotonic() - start_s
+    assert node.counts['dropped_goals'] == 50
+    assert wait_until(lambda: probe.last_target_deg() == pytest.approx(29.9))
+    time.sleep(0.3)
+    assert 2 <= len(probe.trajectories) - 1 <= elapsed_s / 0.1 + 2
+
+
 def test_runtime_parameters_are_validated_by_the_core(ros):
     """Set parameters through the service: good ones apply, bad ones fail with the reason."""
     node, probe = start(ros)
