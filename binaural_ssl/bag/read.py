@@ -17,6 +17,11 @@ from rosbags.rosbag2 import Reader
 import yaml
 
 STORAGE_SUFFIXES = ('.mcap', '.db3')
+# rosbag2 writes a few kB of metadata.yaml; a larger one than this is refused before it is
+# parsed (`bag info` took 26 s on 16 MB, 1.7 s on a value just under this bound), and so is
+# nesting deeper than rosbag2's (about 6 levels), which overflowed PyYAML's recursive composer.
+MAX_METADATA_BYTES = 1 << 20
+MAX_METADATA_DEPTH = 32
 
 
 def _one_line(exc: BaseException) -> str:
@@ -30,10 +35,15 @@ def _check_path(path: Path) -> None:
     if not path.exists():
         raise DataFormatError(f'no bag at {path}: no such file or directory')
     if path.is_dir():
-        if not (path / 'metadata.yaml').is_file():
+        meta_path = path / 'metadata.yaml'
+        if not meta_path.is_file():
             raise DataFormatError(
                 f'{path} is not a rosbag2: no metadata.yaml in it (an interrupted recording '
                 f'can be repaired with `ros2 bag reindex`)')
+        if meta_path.stat().st_size > MAX_METADATA_BYTES:
+            raise DataFormatError(
+                f'{meta_path} is not rosbag2 metadata: {meta_path.stat().st_size} bytes, more '
+                f'than the {MAX_METADATA_BYTES} a rosbag2 writes')
         for storage in path.iterdir():
             if storage.suffix in STORAGE_SUFFIXES and not storage.is_file():
                 raise DataFormatError(f'{storage} is not a regular file (a FIFO or a device?): '
@@ -56,6 +66,7 @@ def open_bag(path: str | Path) -> Iterator[Reader]:
     """
     path = Path(path)
     _check_path(path)
+    _metadata_yaml(path)     # bounded (depth, aliases) before rosbags parses it unbounded
     try:
         reader = Reader(path)
         reader.open()
@@ -130,17 +141,26 @@ def read_bag(path: str | Path, *, topics: Iterable[str] | None = None
 
 class _NoAliasLoader(yaml.SafeLoader):
     """
-    ``yaml.safe_load`` without aliases.
+    ``yaml.safe_load`` without aliases and nesting at most ``MAX_METADATA_DEPTH`` deep.
 
-    rosbag2 never writes them, and a billion laughs in ``custom_data`` would expand to
-    gigabytes when printed.
+    rosbag2 never writes aliases, and a billion laughs in ``custom_data`` would expand to
+    gigabytes when printed; nesting 50,000 deep overflowed the stack (a RecursionError).
     """
 
+    _depth = 0
+
     def compose_node(self, parent, index):
-        """Refuse an alias (``*name``) before it is resolved."""
+        """Refuse an alias (``*name``) before it is resolved, and too deep a nesting."""
         if self.check_event(yaml.AliasEvent):
             raise yaml.YAMLError('YAML aliases (*name) are not allowed in rosbag2 metadata')
-        return super().compose_node(parent, index)
+        if self._depth >= MAX_METADATA_DEPTH:
+            raise yaml.YAMLError(f'nested deeper than {MAX_METADATA_DEPTH} levels (rosbag2 '
+                                 'writes about 6)')
+        self._depth += 1
+        try:
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
 
 
 def _metadata_yaml(path: Path) -> dict:

@@ -296,6 +296,36 @@ def test_a_billion_laughs_in_the_metadata_is_one_line(capsys, bad_bags):
         assert 'YAML aliases (*name) are not allowed' in err
 
 
+def _with_custom_data(good, path, value):
+    """Copy a bag with ``value`` (YAML text) as its metadata's custom_data."""
+    shutil.copytree(good, path)
+    meta = (path / 'metadata.yaml').read_text()
+    meta = '\n'.join(line for line in meta.splitlines() if 'custom_data' not in line)
+    (path / 'metadata.yaml').write_text(meta.replace(
+        'rosbag2_bagfile_information:', f'rosbag2_bagfile_information:\n  custom_data: {value}',
+        1))
+    return path
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize('command', ['info', 'play'])
+def test_too_deep_or_too_large_metadata_is_one_line(capsys, bad_bags, tmp_path, command):
+    """
+    Metadata nested 50,000 deep or larger than 1 MiB (issue 35): one line, in bounded time.
+
+    ``bag info`` printed a 2,999-line RecursionError on the first and took 26 s on 16 MB.
+    """
+    deep = _with_custom_data(bad_bags['good'], tmp_path / 'deep',
+                             '{k: ' + '[' * 50000 + ']' * 50000 + '}')
+    code, out, err = _cli(capsys, 'bag', command, str(deep))
+    assert code == 1 and err.count('\n') == 1, err[-500:]
+    assert 'nested deeper than 32 levels' in err
+    huge = _with_custom_data(bad_bags['good'], tmp_path / 'huge', '{k: ' + 'x' * (2 << 20) + '}')
+    code, out, err = _cli(capsys, 'bag', command, str(huge))
+    assert code == 1 and err.count('\n') == 1, err[-500:]
+    assert 'more than the 1048576 a rosbag2 writes' in err
+
+
 def test_foreign_types_info_works_play_refuses(capsys, bad_bags):
     """A bag with unknown types: info summarises it, play refuses with one line."""
     code, out, err = _cli(capsys, 'bag', 'info', str(bad_bags['foreign']))
