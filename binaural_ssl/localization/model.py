@@ -163,6 +163,9 @@ def load_model(path: str | Path | None = None) -> SSLModel:
         raise ModelError(f'{npz_path}: the model arrays file is missing')
     verify_shipped_ssl_model(json_path, npz_path)
     arrays = read_arrays(npz_path)
+    if not isinstance(meta.get('full_circle'), bool):      # bool('false') is True
+        raise ModelError(f"{json_path}: 'full_circle' must be true or false, got "
+                         f'{str(meta.get("full_circle"))[:40]!r}')
     try:
         spec = FeatureSpec.from_dict(meta['feature_spec'])
         ic_config = ICConfig(**meta['ic_config'])
@@ -235,6 +238,14 @@ def _check_values(model: SSLModel, meta: dict, where: Path) -> None:
               'i_lso': model.ic.i_lso, **model.mlp.arrays()}
     if model.regression is not None:
         arrays.update(model.regression.arrays())
+    if model.regression is not None:      # they scale, or gate, every frontal estimate
+        head = {'scale_deg': (model.regression.scale_deg, 360.0),
+                'span_deg': (model.regression.span_deg, 180.0),
+                'within_deg': (model.regression_within_deg, 180.0)}
+        for name, (value, high) in head.items():
+            if not 0.0 < value <= high:     # also False for NaN
+                raise ModelError(f'{where}: regression {name} must be in (0, {high:g}] deg, '
+                                 f'got {value}')
     for name, values in arrays.items():
         if not np.all(np.isfinite(values)):
             raise ModelError(f'{where}: the array {name} holds NaN or infinite values')

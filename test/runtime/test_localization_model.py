@@ -129,3 +129,34 @@ def test_hostile_model_json_is_one_model_error(tmp_path, text, kind):
     path.write_text(text, encoding='utf-8')
     with pytest.raises(ModelError, match=f'not a model file \\({kind}'):
         load_model(path)
+
+
+@pytest.mark.parametrize('path, value, message', [
+    (('regression', 'scale_deg'), float('nan'), r'regression scale_deg must be in \(0, 360\]'),
+    (('regression', 'scale_deg'), -60.0, r'regression scale_deg must be in \(0, 360\]'),
+    (('regression', 'span_deg'), 0.0, r'regression span_deg must be in \(0, 180\]'),
+    (('regression', 'within_deg'), float('nan'), r'regression within_deg must be in'),
+    (('regression', 'within_deg'), 1e9, r'regression within_deg must be in'),
+    (('full_circle',), 'false', "'full_circle' must be true or false, got 'false'"),
+])
+def test_model_fields_that_change_estimates_are_validated(tmp_path, path, value, message):
+    """
+    A crafted copy of the shipped model (issue 35): the fields that change estimates.
+
+    The regression head's scale multiplies and its ``within_deg`` gates every frontal
+    estimate, and ``full_circle`` ('false' read as true) mirrors the posterior; NaN, negative
+    or absurd values loaded without a word.
+    """
+    import shutil
+
+    shipped = default_model_path()
+    shutil.copy(shipped.with_suffix('.npz'), tmp_path / shipped.with_suffix('.npz').name)
+    meta = json.loads(shipped.read_text())
+    target = meta
+    for key in path[:-1]:
+        target = target[key]
+    target[path[-1]] = value
+    json_path = tmp_path / shipped.name
+    json_path.write_text(json.dumps(meta))
+    with pytest.raises(ModelError, match=message):
+        load_model(json_path)
