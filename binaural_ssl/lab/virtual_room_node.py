@@ -226,6 +226,8 @@ class VirtualRoomNode(Node):
         self.skipped_chunks = 0
         self._next_frame = 0      # the frame counter in each message's label (conversions.py)
         self.next_item = 0
+        self.started = 0          # utterances started, over every loop of the playlist
+        self.loops = 0            # times the playlist started again (``loop``)
         self.current: PlaylistItem | None = None
         self.finished = False
         self._silence_frames = int(round(self.start_delay_s * self.sample_rate_hz))
@@ -347,8 +349,10 @@ class VirtualRoomNode(Node):
                 self.get_logger().info('playlist finished')
                 return
             self.next_item = 0
+            self.loops += 1
         item = self.playlist[self.next_item]
         self.next_item += 1
+        self.started += 1
         self.current = item
         self._renderer.play(item.source.mono, source_rate_hz=item.source.rate_hz,
                             world_azimuth_deg=item.world_azimuth_deg,
@@ -365,12 +369,19 @@ class VirtualRoomNode(Node):
             f'at {item.world_azimuth_deg:+.0f} deg (head-relative {relative:+.0f}): '
             f'"{item.source.text}"')
 
+    def summary(self) -> str:
+        """Return what was played: chunks, and the utterances started over every loop."""
+        started = f'{self.started}/{len(self.playlist)} utterances started'
+        if self.loops:
+            started = (f'{self.started} utterances started ({len(self.playlist)} in the '
+                       f'playlist, looped {self.loops} times)')
+        return (f'{self.chunks} chunks published, {self.skipped_chunks} skipped (behind real '
+                f'time), {started}')
+
     def destroy_node(self) -> None:
         """Log what was played and destroy the node."""
         try:
-            self.get_logger().info(
-                f'{self.chunks} chunks published, {self.skipped_chunks} skipped (behind real '
-                f'time), {self.next_item}/{len(self.playlist)} utterances started')
+            self.get_logger().info(self.summary())
         except Exception:   # noqa: B902 - logging may be gone at interpreter exit
             pass
         super().destroy_node()

@@ -100,6 +100,37 @@ def test_node_publishes_chunks_truth_and_follows_the_head_yaw(ros):
     assert renderers[0].yaws and all(y == pytest.approx(-30.0) for y in renderers[0].yaws)
 
 
+def test_a_looped_playlist_counts_every_utterance_started(ros):
+    """
+    With ``loop`` the closing summary counts what was started over all loops (issue 35).
+
+    It said "3/10 utterances started" after 203.
+    """
+    renderers = []
+
+    def factory(**kwargs):
+        renderers.append(FakeRenderer(**kwargs))
+        return renderers[-1]
+
+    overrides = [('speaker_sequence', [4, 8]), ('utterances_per_speaker', 1), ('loop', True),
+                 ('speed', 10.0), ('start_delay_s', 0.0), ('gap_s', 0.05),
+                 ('chunk_frames', 512), ('min_subscribers', 1)]
+    node = ros.add(VirtualRoomNode(
+        renderer_factory=factory, source_loader=lambda sentences, voices: SOURCES,
+        context=ros.context, parameter_overrides=[Parameter(n, value=v) for n, v in overrides]))
+    ros.collect(Int16MultiArray, '/audio/stereo')     # min_subscribers: the room starts
+    assert wait_until(lambda: len(renderers[0].played) >= 5, timeout_s=30.0)
+    logged = []
+    node.get_logger().info = lambda text, **kwargs: logged.append(text)
+    ros.executor.remove_node(node)
+    ros.nodes.remove(node)
+    node.destroy_node()
+    started = len(renderers[0].played)
+    assert not node.finished
+    assert logged[-1].endswith(f'{started} utterances started (2 in the playlist, looped '
+                               f'{(started - 1) // 2} times)'), logged[-1]
+
+
 def test_bad_loudspeaker_index_fails_at_start_up(ros):
     """An index beyond the loudspeakers is a one-line ParameterError."""
     with pytest.raises(ParameterError, match='speaker_sequence index'):
