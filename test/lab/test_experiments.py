@@ -284,13 +284,11 @@ def test_ssl_errors_count_only_the_windows_the_controller_can_act_on():
     assert localization == pytest.approx([2.0, 1.0])
 
 
-def test_ear_policy_listen_snr_reaches_the_head_controller(tmp_path, monkeypatch):
-    """``listen-snr``: listen mode, the louder ear, ``listening_policy: snr`` on the launch."""
-    import io
-
+@pytest.fixture
+def demo_options(monkeypatch):
+    """Record the DemoOptions each policy run asks for, instead of running the nodes."""
     from binaural_ssl.lab.demo import run as demo_run
     from binaural_ssl.lab.demo.timeline import Timeline
-    from binaural_ssl.lab.experiments.common import condition_in_room
 
     seen = []
 
@@ -299,6 +297,17 @@ def test_ear_policy_listen_snr_reaches_the_head_controller(tmp_path, monkeypatch
         return demo_run.DemoResult(timeline=Timeline(), summaries=[], cpu={}, failure=None)
 
     monkeypatch.setattr(demo_run, 'collect_demo', collect)
+    return seen
+
+
+def test_ear_policy_listen_snr_reaches_the_head_controller(tmp_path, demo_options):
+    """``listen-snr``: listen mode, the louder ear, ``listening_policy: snr`` on the launch."""
+    import io
+
+    from binaural_ssl.lab.demo import run as demo_run
+    from binaural_ssl.lab.experiments.common import condition_in_room
+
+    seen = demo_options
     for name in ('listen', 'listen-snr'):
         ear_policy.run_policy(name, out_dir=tmp_path, order=[6], sentences=['go'],
                               per_position=1, condition=condition_in_room('hard', 0.25),
@@ -313,21 +322,14 @@ def test_ear_policy_listen_snr_reaches_the_head_controller(tmp_path, monkeypatch
 
 
 def test_ear_policy_noise_source_reaches_the_room_and_the_oracle_the_snr_policy(
-        tmp_path, monkeypatch):
+        tmp_path, demo_options):
     """``--noise-source-deg``: the room stands the source; only listen-snr is told where."""
     import io
 
     from binaural_ssl.lab.demo import run as demo_run
-    from binaural_ssl.lab.demo.timeline import Timeline
     from binaural_ssl.lab.experiments.common import condition_in_room
 
-    seen = []
-
-    def collect(options, **_):
-        seen.append(options)
-        return demo_run.DemoResult(timeline=Timeline(), summaries=[], cpu={}, failure=None)
-
-    monkeypatch.setattr(demo_run, 'collect_demo', collect)
+    seen = demo_options
     noise = ear_policy.NoiseSource(90.0, 60.0)
     for name in ('listen', 'listen-snr'):
         ear_policy.run_policy(name, out_dir=tmp_path, order=[6], sentences=['go'],
@@ -347,21 +349,14 @@ def test_ear_policy_noise_source_reaches_the_room_and_the_oracle_the_snr_policy(
 
 
 def test_ear_policy_measured_noise_and_the_channel_mask_reach_the_ssl_node(
-        tmp_path, monkeypatch):
+        tmp_path, demo_options):
     """``--measure-noise``: listen-snr is told nothing, ssl_node measures; the mask passes."""
     import io
 
     from binaural_ssl.lab.demo import run as demo_run
-    from binaural_ssl.lab.demo.timeline import Timeline
     from binaural_ssl.lab.experiments.common import condition_in_room
 
-    seen = []
-
-    def collect(options, **_):
-        seen.append(options)
-        return demo_run.DemoResult(timeline=Timeline(), summaries=[], cpu={}, failure=None)
-
-    monkeypatch.setattr(demo_run, 'collect_demo', collect)
+    seen = demo_options
     noise = ear_policy.NoiseSource(90.0, 60.0, oracle=False)
     ssl_params = (('channel_snr_db', 3.0), ('noise_every', ear_policy.NOISE_EVERY))
     ear_policy.run_policy('listen-snr', out_dir=tmp_path, order=[6], sentences=['go'],
