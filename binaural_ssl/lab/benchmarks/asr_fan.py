@@ -112,6 +112,54 @@ def material(*, split: str, n_sentences: int | None, n_ood: int | None, voices,
 _STATE: dict = {}
 
 
+def item_kind(in_domain: bool) -> str:
+    """Return the class of a ``material`` item: ``domain`` or ``unrelated``."""
+    return 'domain' if in_domain else 'unrelated'
+
+
+def negative_material(*, split: str, per_class: int, n_noise: int, voices,
+                      seed: int) -> list[tuple]:
+    """
+    Return the hard negatives of ``split``: ``(text, voice, False, mono16, kind)`` items.
+
+    Near misses (``near_miss.near_misses``, ``per_class`` per class) of the split's domain
+    sentences (``tts.sentence_split``: held out for eval), each spoken by every voice; then
+    ``n_noise`` babble items (three of the split's out-of-domain sentences by three of its
+    voices at once) and ``n_noise`` music-like items (``near_miss.music``), text
+    ``'<kind> <k>'``, voice ``'-'``.
+    """
+    from binaural_ssl.audio import resample
+    from binaural_ssl.lab.benchmarks import near_miss
+    from binaural_ssl.lab.sim import tts
+
+    rng = np.random.default_rng(seed)
+    domain = load_domain()
+    train, held_out = tts.sentence_split(domain)
+    misses = near_miss.near_misses(held_out if split == 'eval' else train, domain,
+                                   per_class=per_class, rng=rng)
+    kinds = {text: kind for text, kind, _ in misses}
+    items = []
+
+    def mono16_of(mono, rate):
+        mono16 = resample(np.asarray(mono, np.float32), from_rate_hz=rate, to_rate_hz=RATE_HZ)
+        return mono16 / max(float(np.abs(mono16).max()), 1e-9) * 0.3
+
+    for text, voice, mono, rate in tts.corpus_audio(list(kinds), voices, skip_missing=True):
+        items.append((text, voice, False, mono16_of(mono, rate), kinds[text]))
+    ood = parse_domain(config_file('out_of_domain.txt').read_text(encoding='utf-8'),
+                       source='config/out_of_domain.txt')
+    ood = ood[0::2] if split == 'eval' else ood[1::2]
+    voices = list(voices)
+    for k in range(n_noise):
+        talkers = [mono16_of(*tts.find_audio(ood[int(i)], voice=voices[j % len(voices)]))
+                   for j, i in enumerate(rng.permutation(len(ood))[:3])]
+        items.append((f'babble {k}', '-', False, near_miss.babble(talkers, rng=rng), 'babble'))
+        items.append((f'music {k}', '-', False,
+                      near_miss.music(float(rng.uniform(1.5, 2.5)), sample_rate_hz=RATE_HZ,
+                                      rng=rng), 'music'))
+    return items
+
+
 def ear_policy(policy: str) -> tuple[str, bool]:
     """Return ``(ear policy, observation adding)`` of a policy name: ``EAR`` or ``EAR+oa``."""
     if policy.endswith(OA_SUFFIX):
@@ -151,7 +199,7 @@ def _run_job(job: tuple) -> list[dict]:
     """Render one item in one condition and recognize it with every policy."""
     from binaural_ssl.speech.detector import detect_utterances
 
-    (text, voice, in_domain, mono16), (snr_db, rt60_s), seed = job
+    (text, voice, in_domain, mono16, *kind), (snr_db, rt60_s), seed = job
     rng = np.random.default_rng(seed)
     azimuth = float(rng.uniform(*AZIMUTH_RANGE_DEG)) * (1 if rng.random() < 0.5 else -1)
     binaural = render_at_snr(mono16, azimuth_deg=azimuth, rt60_s=rt60_s, snr_db=snr_db,
@@ -162,7 +210,7 @@ def _run_job(job: tuple) -> list[dict]:
         row = {'text': text, 'voice': voice, 'in_domain': in_domain, 'snr_db': snr_db,
                'rt60_s': rt60_s, 'azimuth_deg': round(azimuth, 2), 'policy': policy,
                'seed': seed, 'detected': bool(utterances), 'result': None, 'cpu_s': 0.0,
-               'audio_s': 0.0}
+               'audio_s': 0.0, 'kind': kind[0] if kind else item_kind(in_domain)}
         if utterances:
             start = int(round(utterances[0].start_s * RATE_HZ))
             end = int(round(utterances[-1].end_s * RATE_HZ))
@@ -215,6 +263,69 @@ def outcome(row: dict, min_margin: float | None) -> str:
     if sentence is None:
         return 'rejected'
     return 'right' if sentence == row['text'] else 'wrong'
+
+
+def before_system(min_margin: float | None):
+    """Return today's decision as a system of ``print_negatives_table``: ``said`` only."""
+    def system(row: dict) -> tuple[str, str | None]:
+        sentence = said(row, min_margin)
+        return ('rejected', None) if sentence is None else ('accepted', sentence)
+    return system
+
+
+def status_outcome(row: dict, system) -> str:
+    """Return ``right``, ``wrong``, ``confirm`` or ``rejected`` of a row under ``system``."""
+    status, sentence = system(row)
+    if status != 'accepted':
+        return status
+    return 'right' if sentence == row['text'] else 'wrong'
+
+
+NEGATIVE_KINDS = ('sub_in', 'sub_out', 'delete', 'insert', 'near', 'unrelated', 'babble',
+                  'music')
+"""The negative classes of ``print_negatives_table`` (``near``: the four near-miss ones)."""
+
+
+def print_negatives_table(rows: list[dict], systems: dict, *, seed: int) -> None:
+    """
+    Print the in-domain outcomes and the FAR of every negative class per SNR and system.
+
+    ``systems``: label -> ``system(row) -> (status, sentence)``. Per SNR (policies pooled):
+    the in-domain renderings' accepted right, accepted wrong and confirm shares; each
+    negative class's accepted share (FAR) and confirm share; 95 % bootstrap intervals over
+    renderings.
+    """
+    rng = np.random.default_rng(seed)
+
+    def share(outcomes, wanted):
+        values = [100.0 * (o in wanted) for o in outcomes]
+        return stats.estimate_interval(values, rng) if values else (np.nan,) * 3
+
+    print(f'{"SNR dB":>6} {"system":<22} {"set":<10} {"n":>4} {"accepted right/FAR %":<21} '
+          f'{"accepted wrong %":<18} {"confirm %":<18}')
+    for snr_db in dict.fromkeys(r['snr_db'] for r in rows):
+        cell = [r for r in rows if r['snr_db'] == snr_db]
+        for label, system in systems.items():
+            for kind in ('domain',) + NEGATIVE_KINDS:
+                group = [r for r in cell if r['kind'] == kind
+                         or (kind == 'near' and r['kind'] in near_miss_kinds())]
+                if not group:
+                    continue
+                outs = [status_outcome(r, system) for r in group]
+                first = share(outs, ('right',) if kind == 'domain' else ('right', 'wrong'))
+                wrong = _fmt(share(outs, ('wrong',))) if kind == 'domain' else '-'
+                print(f'{snr_db:6g} {label:<22} {kind:<10} {len(group):4d} {_fmt(first):<21} '
+                      f'{wrong:<18} {_fmt(share(outs, ("confirm",))):<18}', flush=True)
+    print('# FAR: accepted (published on /asr/sentence) out of the class; confirm: the '
+          'sentence offered for confirmation, not published; [95 % bootstrap interval over '
+          'renderings]; near: sub_in + sub_out + delete + insert')
+
+
+def near_miss_kinds() -> tuple[str, ...]:
+    """Return the near-miss classes (``near_miss.CLASSES``)."""
+    from binaural_ssl.lab.benchmarks.near_miss import CLASSES
+
+    return CLASSES
 
 
 def calibrate_margin(rows: list[dict], *, max_far: float = CALIBRATION_FAR) -> float:
@@ -397,6 +508,13 @@ def fan_main(args) -> int:
                           seed=args.seed)
     calibration = material(split='train', n_sentences=n_sentences, n_ood=n_ood,
                            voices=calib_voices, seed=args.seed + 1)
+    negatives = getattr(args, 'negatives', None)
+    if negatives:
+        per_class = getattr(args, 'per_class', None) or (12 if full else 4)
+        evaluation += negative_material(split='eval', per_class=per_class, n_noise=3,
+                                        voices=voices, seed=args.seed + 2)
+        calibration += negative_material(split='train', per_class=per_class, n_noise=3,
+                                         voices=calib_voices, seed=args.seed + 3)
     print(f'# binaural-ssl benchmark asr --condition fan: {len(evaluation)} eval utterances '
           f'({", ".join(voices)}), {len(calibration)} calibration utterances '
           f'({", ".join(calib_voices)}) x {len(conditions)} conditions x policies '
@@ -413,8 +531,12 @@ def fan_main(args) -> int:
     print(f'# rescoring margin: shipped {shipped:g}; calibrated on the calibration voices '
           f'(most right at FAR <= {CALIBRATION_FAR:g} %, all conditions and policies pooled) '
           f'{tuned:g}')
-    print_table(rows, {'DOCKS': None, f'rescored {shipped:g}': shipped,
-                       f'rescored {tuned:g}': tuned}, seed=args.seed)
+    if negatives:
+        print_negatives_table(rows, {f'today {shipped:g}': before_system(shipped)},
+                              seed=args.seed)
+    else:
+        print_table(rows, {'DOCKS': None, f'rescored {shipped:g}': shipped,
+                           f'rescored {tuned:g}': tuned}, seed=args.seed)
     print(f'wall time {time.time() - t0:.0f} s')
     if args.json:
         Path(args.json).write_text(json.dumps({'eval': rows, 'calibration': calib_rows},

@@ -107,6 +107,12 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument('--policies', nargs='+', default=None,
                         help='--condition fan: ear policies (default louder mix beam; '
                              'bands too; EAR+oa: with observation adding)')
+    parser.add_argument('--negatives', choices=('near-miss',), default=None,
+                        help='--condition fan: add hard negatives made from the domain (near '
+                             'misses: one content word substituted, deleted or inserted; '
+                             'babble; music) and print FAR per class and SNR')
+    parser.add_argument('--per-class', type=int, default=None,
+                        help='--negatives: near misses per class and split (quick 4)')
     parser.add_argument('--whisper-model', metavar='DIR', default=None,
                         help='--condition fan: a CTranslate2 Whisper model folder instead of '
                              'the shipped tiny.en')
