@@ -85,12 +85,15 @@ class EngineCalibration:
     of each ``(grammar_hypothesis, gap rule)`` (rule ``ANY_RULE``: thresholds without a gap
     test, for any rule); ``rescore_min_margin`` the smallest accepted margin of a forced
     rescoring (``binaural_ssl.speech.rescore``, nat per token; None: the engine does not
-    rescore).
+    rescore); ``span_min_margin`` the smallest span margin (``binaural_ssl.speech.rescore.
+    span_margin``, nat) on which a sentence that is not what the engine read is acted on
+    (below: ``confirm``; None: no span test).
     """
 
     grammar_hypothesis: bool
     thresholds: dict[tuple[bool, str | None], Thresholds]
     rescore_min_margin: float | None = None
+    span_min_margin: float | None = None
 
     def thresholds_of(self, grammar_hypothesis: bool, gap_rule: str) -> Thresholds | None:
         """Return the calibrated thresholds of a mode and gap rule; None: none."""

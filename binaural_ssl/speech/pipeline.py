@@ -51,7 +51,7 @@ from binaural_ssl.speech.docks import DocksConfig, DocksMatcher, RANGES as DOCKS
 from binaural_ssl.speech.engines import (DEFAULT_ENGINE, ENGINE_SAMPLE_RATE_HZ, general_engine,
                                          Hypothesis, PathScore, RecognizerEngine)
 from binaural_ssl.speech.enhance import DenoiseConfig, spectral_subtraction
-from binaural_ssl.speech.rescore import rescore, Rescored
+from binaural_ssl.speech.rescore import rescore, Rescored, Span, span_margin
 from binaural_ssl.speech.verify import GAP_RULES, GrammarVerifier, nbest_margin, worst_gap
 import numpy as np
 import numpy.typing as npt
@@ -111,6 +111,13 @@ class SpeechConfig:
         Accept the rescored sentence when its score exceeds that of the recognizer's first
         reading outside the domain by at least this (nat per token); ``None`` switches the
         rescoring off.
+    span_min_margin
+        Act on a sentence that is not what the recognizer read (DOCKS's inexact match or the
+        rescoring's choice) only when the words in which it differs from the recognizer's
+        first reading outside the domain fit the audio at least this well against that
+        reading's words (``binaural_ssl.speech.rescore.span_margin``, nat); below, the
+        outcome is ``confirm`` (the sentence is offered, not published). ``None`` switches
+        the test off.
     decode_grammar
         Run the grammar decode even when the decision does not use it (pure DOCKS without a
         gap test or pocketsphinx's margin only needs the phone loop): the benchmark's
@@ -130,6 +137,7 @@ class SpeechConfig:
     denoise: DenoiseConfig | None = DenoiseConfig()
     rescore_size: int = 10
     rescore_min_margin: float | None | Calibrated = CALIBRATED
+    span_min_margin: float | None | Calibrated = CALIBRATED
     decode_grammar: bool = False
 
     def __post_init__(self) -> None:
@@ -144,7 +152,7 @@ class SpeechConfig:
         if self.reject_threshold is not CALIBRATED:
             DOCKS_RANGES['reject_threshold'].check('reject_threshold', self.reject_threshold)
         RESCORE_SIZE.check('rescore_size', self.rescore_size)
-        for name in ('min_gap', 'min_margin', 'rescore_min_margin'):
+        for name in ('min_gap', 'min_margin', 'rescore_min_margin', 'span_min_margin'):
             value = getattr(self, name)
             if value is not CALIBRATED and value is not None and not (
                     _is_number(value) and math.isfinite(value)):
@@ -176,8 +184,10 @@ class SpeechConfig:
         record = CALIBRATION.get(calibration)
         rescore = ((record.rescore_min_margin if record is not None else None)
                    if self.rescore_min_margin is CALIBRATED else self.rescore_min_margin)
+        span = ((record.span_min_margin if record is not None else None)
+                if self.span_min_margin is CALIBRATED else self.span_min_margin)
         return replace(self, grammar_hypothesis=bool(mode), gap_rule=rule,
-                       rescore_min_margin=rescore,
+                       rescore_min_margin=rescore, span_min_margin=span,
                        **{name: getattr(table, name) for name in left})
 
     @property
@@ -199,7 +209,8 @@ class Decision:
     ``normalized_distance`` the general-LM N-best's phoneme distance to it (in the
     grammar-hypothesis mode with phones, that of the phone loop's phones when closer:
     ``DocksMatcher.distance_to``), ``docks_candidate`` the pure-DOCKS choice from the N-best
-    alone, ``reason`` why it was rejected.
+    alone, ``reason`` why it was rejected (or why it is only offered for confirmation);
+    ``confirm``: accepted by every test but the span test (``SpeechConfig.span_min_margin``).
     """
 
     candidate: str | None
@@ -209,6 +220,16 @@ class Decision:
     confidence: float
     reason: str | None
     docks_candidate: str | None
+    confirm: bool = False
+
+    @property
+    def status(self) -> str:
+        """Return ``accepted``, ``confirm`` or ``rejected`` (``STATUSES``)."""
+        return 'confirm' if self.confirm else 'accepted' if self.accepted else 'rejected'
+
+
+STATUSES = ('accepted', 'confirm', 'rejected')
+"""The outcomes of a recognition: acted on, offered for confirmation, or nothing said."""
 
 
 @dataclass
@@ -232,7 +253,11 @@ class RecognitionResult:
     ``snr_db`` the utterance's estimated SNR
     (``binaural_ssl.speech.channels.speech_to_noise_db``); ``rescored`` the forced rescoring of
     DOCKS's shortlist when it ran (``binaural_ssl.speech.rescore``) and ``docks_accepted``
-    (JSON: inside ``rescored``) whether DOCKS had accepted before it; ``decode_s`` the
+    (JSON: inside ``rescored``) whether DOCKS had accepted before it; ``status`` one of
+    ``STATUSES`` (``sentence`` is set only when ``accepted``; a ``confirm`` names its sentence
+    in ``candidate``); ``span`` the evidence for the words in which the candidate differs
+    from the recognizer's reading when it was weighed (``binaural_ssl.speech.rescore.Span``,
+    ``SpeechConfig.span_min_margin``); ``decode_s`` the
     processing time; ``stages_s`` the seconds of each stage that ran (``front_end``, Whisper's
     ``encode`` and ``beam`` or another engine's ``decode``, ``phone_loop`` or
     ``verification``, ``margin``, ``docks``, ``rescore``).
@@ -258,8 +283,15 @@ class RecognitionResult:
     snr_db: float | None = None
     rescored: Rescored | None = None
     docks_accepted: bool | None = None
+    status: str = ''
+    span: Span | None = None
     decode_s: float = 0.0
     stages_s: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        """Default ``status`` from ``sentence``: ``accepted`` when set, else ``rejected``."""
+        if not self.status:
+            self.status = 'accepted' if self.sentence is not None else 'rejected'
 
     @property
     def accepted(self) -> bool:
@@ -282,6 +314,7 @@ class RecognitionResult:
                                     else round(self.normalized_distance, 4)),
             'confidence': round(float(self.confidence), 4),
             'accepted': self.accepted,
+            'status': self.status,
             'candidate': self.candidate,
             'verification_gap': None if gap is None or not math.isfinite(gap) else round(gap, 3),
             'reason': self.reason,
@@ -296,7 +329,11 @@ class RecognitionResult:
             'rescored': None if self.rescored is None else {
                 'sentence': self.rescored.sentence, 'size': self.rescored.size,
                 'margin': round(finite_or_flag(self.rescored.margin), 3),
+                'runner_up': round(finite_or_flag(self.rescored.runner_up), 3),
                 'docks_accepted': self.docks_accepted},
+            'span': None if self.span is None else {
+                'words': ' '.join(self.span.words), 'read': ' '.join(self.span.read),
+                'margin': round(finite_or_flag(self.span.margin), 3)},
             'decode_s': round(float(self.decode_s), 4),
             'stages_s': {k: round(float(v), 4) for k, v in self.stages_s.items()},
         }
@@ -377,6 +414,9 @@ class DecodePlan:
     rescore
         DOCKS's shortlist is forced through the recognizer when DOCKS accepts no exact match
         (``binaural_ssl.speech.rescore``).
+    span
+        A sentence accepted that is not what the recognizer read is weighed on the words that
+        differ (``SpeechConfig.span_min_margin``: two forced decodes).
 
     """
 
@@ -386,6 +426,7 @@ class DecodePlan:
     path_margin: bool
     reading_margin: bool
     rescore: bool
+    span: bool = False
 
     @classmethod
     def of(cls, config: SpeechConfig, engine: RecognizerEngine) -> Self:
@@ -398,7 +439,8 @@ class DecodePlan:
                             or config.decode_grammar or (margin and engine.scores_paths)),
                    path_margin=margin and engine.scores_paths,
                    reading_margin=margin and engine.scores_readings,
-                   rescore=config.rescore_min_margin is not None and engine.scores_readings)
+                   rescore=config.rescore_min_margin is not None and engine.scores_readings,
+                   span=config.span_min_margin is not None and engine.scores_readings)
 
     @property
     def verifies(self) -> bool:
@@ -428,6 +470,7 @@ class Decodes:
     nbest_alternative: str | None = None
     rescored: Rescored | None = None
     docks_accepted: bool | None = None
+    span: Span | None = None
 
 
 class SpeechPipeline:
@@ -524,7 +567,7 @@ class SpeechPipeline:
         decision = self._weigh(mono, decodes, stages)
         return RecognitionResult(
             start_s=float(start_s), end_s=float(end_s),
-            sentence=decision.candidate if decision.accepted else None, channel=used,
+            sentence=decision.candidate if decision.status == 'accepted' else None, channel=used,
             hypotheses=decodes.hypotheses, distance=decision.distance,
             normalized_distance=decision.normalized_distance, confidence=decision.confidence,
             candidate=decision.candidate, verification_gap=decodes.verification_gap,
@@ -533,7 +576,8 @@ class SpeechPipeline:
             docks_candidate=decision.docks_candidate, nbest_margin=decodes.nbest_margin,
             nbest_alternative=decodes.nbest_alternative, snr_db=snr_db,
             rescored=decodes.rescored, docks_accepted=decodes.docks_accepted,
-            decode_s=stages.total_s(), stages_s=dict(stages.times))
+            status=decision.status, span=decodes.span, decode_s=stages.total_s(),
+            stages_s=dict(stages.times))
 
     def _decode(self, mono: npt.NDArray[np.float32], stages: Stages) -> Decodes:
         """Run the recognizer on the prepared ear and, as planned, the verification decode."""
@@ -591,7 +635,31 @@ class SpeechPipeline:
                                        outside=self.outside_reading(mono, decodes.texts))
             stages.lap('rescore')
             decision = self._rescored_decision(decision, decodes.rescored, decodes.texts)
+        if self.plan.span and decision.accepted and decision.normalized_distance != 0:
+            # Not what the recognizer read: act only on evidence for the words that differ.
+            decodes.span = self.span_evidence(mono, decision.candidate, decodes.texts)
+            stages.lap('span')
+            if decodes.span.margin < self.config.span_min_margin:
+                decision = replace(decision, confirm=True, reason=(
+                    f'confirm: the words {" ".join(decodes.span.words) or "-"!r} fit the '
+                    f"audio worse than the recognizer's {' '.join(decodes.span.read) or '-'!r} "
+                    f'(span margin {decodes.span.margin:.2f} < '
+                    f'{self.config.span_min_margin:.2f})'))
         return decision
+
+    def span_evidence(self, mono: npt.NDArray, sentence: str, hypotheses: list[str]) -> Span:
+        """
+        Return the evidence for the words in which ``sentence`` differs from what was read.
+
+        ``span_margin`` of ``sentence`` forced on the prepared ear ``mono`` against the
+        engine's first N-best reading outside the domain; an empty span (margin +inf) when
+        every reading is a domain sentence.
+        """
+        alternative = next((h for h in hypotheses if not self.is_domain_sentence(h)), None)
+        if alternative is None:
+            return Span((), (), math.inf)
+        return span_margin(self.engine.reading_word_scores(mono, sentence),
+                           self.engine.reading_word_scores(mono, alternative))
 
     def _rescored_decision(self, decision: Decision, rescored: Rescored | None,
                            hypotheses: list[str]) -> Decision:

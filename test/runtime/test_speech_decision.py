@@ -527,7 +527,8 @@ def test_rescoring_lets_the_recognizer_weigh_the_closest_sentences():
     assert result.accepted and result.sentence == 'turn left'
     assert result.rescored.margin == pytest.approx(0.4) and result.rescored.size == 2
     assert result.to_dict()['rescored'] == {
-        'sentence': 'turn left', 'size': 2, 'margin': 0.4, 'docks_accepted': False}
+        'sentence': 'turn left', 'size': 2, 'margin': 0.4, 'runner_up': 0.9,
+        'docks_accepted': False}
     # Only the two closest sentences were forced (and the free reading, once).
     assert sorted(engine.asked) == ['turn left', 'turn loft please', 'turn right']
     # Below the margin: DOCKS's rejection stands and says why the rescoring did not help.

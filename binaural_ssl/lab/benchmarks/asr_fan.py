@@ -176,10 +176,11 @@ def policy_config(base, policy: str):
     if adding:
         denoise = replace(denoise if denoise is not None else DenoiseConfig(),
                           noisy_share=OA_SHARE)
-    # Every rescoring is accepted here (RECORD): the thresholds are applied afterwards
-    # (``decide``), and the rescoring runs whatever its threshold, so the CPU time is the
-    # default chain's.
-    return replace(base, channel=channel, denoise=denoise, rescore_min_margin=RECORD)
+    # Every rescoring is accepted here (RECORD), and every span weighed passes: the thresholds
+    # are applied afterwards (``said``, ``span_system``), and the rescoring and the span run
+    # whatever their thresholds, so the CPU time is the default chain's.
+    return replace(base, channel=channel, denoise=denoise, rescore_min_margin=RECORD,
+                   span_min_margin=RECORD)
 
 
 def _init_worker(policies: tuple[str, ...], model_path: str | None = None) -> None:
@@ -271,6 +272,95 @@ def before_system(min_margin: float | None):
         sentence = said(row, min_margin)
         return ('rejected', None) if sentence is None else ('accepted', sentence)
     return system
+
+
+def span_of(row: dict, sentence: str) -> float | None:
+    """
+    Return the recorded span margin of ``sentence`` in a row; None: not weighed.
+
+    +inf for a sentence the recognizer read (an exact DOCKS match: no span to weigh).
+    """
+    result = row['result']
+    if result.get('normalized_distance') == 0 and sentence == result.get('candidate'):
+        return math.inf
+    span = result.get('span')
+    if span is None or sentence != result.get('candidate'):
+        return None
+    return span['margin']
+
+
+def span_system(min_margin: float | None, span_min: float):
+    """
+    Return the three-outcome decision of a recorded row: today's, then the span test.
+
+    Today's sentence (``said`` with ``min_margin``) is ``accepted`` when it is what the
+    recognizer read or its span margin reaches ``span_min``; else ``confirm``. A sentence
+    whose span was not recorded (DOCKS's inexact choice kept over a failed rescoring) is a
+    ``confirm``.
+    """
+    def system(row: dict) -> tuple[str, str | None]:
+        sentence = said(row, min_margin)
+        if sentence is None:
+            return 'rejected', None
+        span = span_of(row, sentence)
+        return ('accepted' if span is not None and span >= span_min else 'confirm'), sentence
+    return system
+
+
+def calibrate_span(rows: list[dict], min_margin: float | None, *,
+                   max_far: float = CALIBRATION_FAR) -> float:
+    """
+    Return the span threshold with the most in-domain right at near-miss FAR <= ``max_far``.
+
+    Over the recorded span margins of ``rows`` (SNRs and policies pooled; the near-miss
+    classes pooled); ties go to the larger (safer) threshold.
+    """
+    near = near_miss_kinds()
+    spans = sorted({s for r in rows if r['result'] and said(r, min_margin) is not None
+                    for s in [span_of(r, said(r, min_margin))] if s is not None
+                    and math.isfinite(s)})
+    best, best_right = math.inf, -1
+    n_near = max(sum(r['kind'] in near for r in rows), 1)
+    for threshold in [-math.inf] + [math.nextafter(s, math.inf) for s in spans]:
+        system = span_system(min_margin, threshold)
+        outs = [(r['kind'], status_outcome(r, system)) for r in rows]
+        far = 100.0 * sum(k in near and o in ('right', 'wrong') for k, o in outs) / n_near
+        right = sum(k == 'domain' and o == 'right' for k, o in outs)
+        if far <= max_far and right >= best_right:
+            best, best_right = threshold, right
+    return best
+
+
+def print_separation(rows: list[dict], min_margin: float | None) -> None:
+    """
+    Print what separates near misses from right sentences among today's accepted ones.
+
+    Of the renderings today's decision accepts without an exact match, per group (in-domain
+    right, in-domain wrong, near miss, other negatives): the quantiles (10, 25, 50, 75, 90 %)
+    of the span margin, the rescoring margin and the margin to the runner-up.
+    """
+    near = near_miss_kinds()
+    groups: dict[str, list] = {'right': [], 'wrong': [], 'near miss': [], 'other neg.': []}
+    for r in rows:
+        sentence = said(r, min_margin) if r['result'] else None
+        span = None if sentence is None else span_of(r, sentence)
+        if sentence is None or span == math.inf:
+            continue
+        group = ('right' if sentence == r['text'] else 'wrong') if r['kind'] == 'domain' \
+            else 'near miss' if r['kind'] in near else 'other neg.'
+        rescored = r['result'].get('rescored') or {}
+        groups[group].append((span if span is not None else np.nan,
+                              rescored.get('margin', np.nan), rescored.get('runner_up', np.nan)))
+    print(f'{"accepted, inexact":<18} {"n":>4}  ' + '  '.join(
+        f'{name + " q10/25/50/75/90":<36}' for name in ('span', 'margin', 'runner-up')))
+    for group, values in groups.items():
+        v = np.array(values, np.float64).reshape(-1, 3)
+        cells = []
+        for k in range(3):
+            x = v[:, k][np.isfinite(v[:, k]) & (np.abs(v[:, k]) < 1e5)]
+            q = np.percentile(x, [10, 25, 50, 75, 90]) if x.size else [np.nan] * 5
+            cells.append(' '.join(f'{value:6.2f}' for value in q))
+        print(f'{group:<18} {len(values):4d}  ' + '  '.join(f'{c:<36}' for c in cells))
 
 
 def status_outcome(row: dict, system) -> str:
@@ -532,8 +622,20 @@ def fan_main(args) -> int:
           f'(most right at FAR <= {CALIBRATION_FAR:g} %, all conditions and policies pooled) '
           f'{tuned:g}')
     if negatives:
-        print_negatives_table(rows, {f'today {shipped:g}': before_system(shipped)},
-                              seed=args.seed)
+        span_shipped = CALIBRATION['whisper'].span_min_margin
+        span_tuned = calibrate_span(calib_rows, shipped)
+        print(f'# span margin: shipped {span_shipped}; calibrated on the calibration voices '
+              f'(most right at near-miss FAR <= {CALIBRATION_FAR:g} %, SNRs pooled) '
+              f'{span_tuned:g}')
+        print('# calibration voices:')
+        print_separation(calib_rows, shipped)
+        print('# eval voices:')
+        print_separation(rows, shipped)
+        systems = {f'today {shipped:g}': before_system(shipped)}
+        if span_shipped is not None:
+            systems[f'span {span_shipped:g}'] = span_system(shipped, span_shipped)
+        systems[f'span {span_tuned:g}'] = span_system(shipped, span_tuned)
+        print_negatives_table(rows, systems, seed=args.seed)
     else:
         print_table(rows, {'DOCKS': None, f'rescored {shipped:g}': shipped,
                            f'rescored {tuned:g}': tuned}, seed=args.seed)

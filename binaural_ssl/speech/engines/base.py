@@ -113,5 +113,15 @@ class RecognizerEngine:
         """Return how well ``text`` fits an utterance (log score per token); None: cannot."""
         return None
 
+    def reading_word_scores(self, audio: npt.NDArray,
+                            text: str) -> list[tuple[str, float]] | None:
+        """
+        Return ``(word, log score)`` per word of ``text`` forced on an utterance; None: cannot.
+
+        The evidence for the words in which a domain sentence differs from the recognizer's
+        own reading (``binaural_ssl.speech.rescore.span_margin``).
+        """
+        return None
+
     def _decode(self, pcm: npt.NDArray[np.int16]) -> list[Hypothesis]:
         raise NotImplementedError

@@ -273,6 +273,7 @@ class WhisperEngine(RecognizerEngine):
         self._lock = threading.Lock()
         # The last utterance's samples and encoder output (reading_score reuses them).
         self._encoded: tuple[npt.NDArray[np.int16], object] | None = None
+        self._pieces: dict[int, str] = {}
 
     @classmethod
     def general(cls, *, nbest: int) -> 'WhisperEngine':
@@ -303,6 +304,30 @@ class WhisperEngine(RecognizerEngine):
         (module docstring). ``None`` when the text is empty after normalisation or longer
         than Whisper's context (``MAX_TEXT_TOKENS``).
         """
+        forced = self._forced(audio, text)
+        return None if forced is None else float(np.mean(forced[1]))
+
+    def reading_word_scores(self, audio: npt.NDArray,
+                            text: str) -> list[tuple[str, float]] | None:
+        """
+        Return ``(word, log probability)`` per word of ``text`` forced on an utterance.
+
+        A word's log probability (nat) is the sum over its tokens; the closing full stop
+        counts to the last word. ``None`` as ``reading_score``.
+        """
+        forced = self._forced(audio, text)
+        if forced is None:
+            return None
+        words, logp = forced[0].split(), forced[1]
+        out: list[list] = []
+        for piece, value in zip(forced[2], logp):
+            if not out or (piece.startswith(' ') and len(out) < len(words)):
+                out.append([words[len(out)], 0.0])
+            out[-1][1] += float(value)
+        return [(word, value) for word, value in out]
+
+    def _forced(self, audio: npt.NDArray, text: str):
+        """Return ``(words, token log probabilities, token pieces)`` of ``text``; None: cannot."""
         words = clean_text(text)
         if not words:
             return None
@@ -317,7 +342,14 @@ class WhisperEngine(RecognizerEngine):
             # The start sequence without <|notimestamps|> (faster-whisper's sot_sequence).
             probs = self._model.align(encoded, self._prompt[:-1], [tokens], [frames])[0]
         logp = np.log(np.maximum(np.asarray(probs.text_token_probs, np.float64), 1e-30))
-        return float(np.mean(logp))
+        return words, logp, [self._piece(t) for t in tokens]
+
+    def _piece(self, token: int) -> str:
+        """Return a token's text (cached); a word's first token starts with a space."""
+        piece = self._pieces.get(token)
+        if piece is None:
+            piece = self._pieces[token] = self._tokenizer.decode([token])
+        return piece
 
     def _decode(self, pcm: npt.NDArray[np.int16]) -> list[Hypothesis]:
         cfg = self.config
