@@ -5,7 +5,8 @@
 each utterance's azimuth from the SSL core (``--model``, default the shipped model).
 
 One line per detected utterance; with ``--json`` one JSON object per line (keys start_s,
-end_s, sentence (null when rejected), channel, hypotheses, distance, plus confidence, reason).
+end_s, sentence (null unless accepted), channel, hypotheses, distance, plus status (accepted,
+confirm or rejected), candidate, confidence, reason).
 """
 
 import argparse
@@ -99,7 +100,9 @@ def run(args: argparse.Namespace) -> int:
         if args.json:
             print(json.dumps(result.to_dict()), flush=True)
         else:
-            said = result.sentence if result.accepted else f'(rejected: {result.reason})'
+            said = (result.sentence if result.accepted
+                    else f'(confirm? {result.candidate!r}: {result.reason})'
+                    if result.status == 'confirm' else f'(rejected: {result.reason})')
             best = result.hypotheses[0].text if result.hypotheses else ''
             print(f'{result.start_s:7.2f}-{result.end_s:7.2f} s  [{result.channel:5s}]  '
                   f'{said}  (heard: {best!r}, distance {result.distance}, '

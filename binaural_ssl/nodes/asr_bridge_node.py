@@ -7,7 +7,8 @@ on the audio clock, resampled to 16 kHz) and pushes it into the streaming
 being decoded. Each detected utterance goes to the recognizer worker
 (``binaural_ssl.speech.worker``: by default a supervised child process running
 ``SpeechPipeline.recognize``). Every detected utterance yields exactly one ``/asr/result``
-(std_msgs/String, a JSON object): accepted, rejected (``sentence`` null, ``reason`` says why) or
+(std_msgs/String, a JSON object): accepted, confirm (a likely sentence in ``candidate``, too
+uncertain to act on: ``sentence`` null), rejected (``sentence`` null, ``reason`` says why) or
 dropped (``reason`` starts with ``dropped``: queue full, recognizer restarted, shutting down).
 Accepted sentences also go out on ``/asr/sentence``.
 
@@ -90,7 +91,8 @@ class AsrBridgeNode(Node):
         self._status_pub = self.create_publisher(String, ASR_STATUS, STATUS_QOS)
         self._input = AudioInput(self.get_logger(), sample_rate_hz=self.sample_rate_hz,
                                  to_rate_hz=ASR_RATE_HZ, max_gap_s=1.0)
-        self._outcomes = {'utterances': 0, 'accepted': 0, 'rejected': 0, 'dropped': 0}
+        self._outcomes = {'utterances': 0, 'accepted': 0, 'confirm': 0, 'rejected': 0,
+                          'dropped': 0}
         self._audio_sub = self.create_subscription(
             Int16MultiArray, AUDIO, self._on_audio, AUDIO_QOS)
         if self.channel == 'ssl':

@@ -87,13 +87,16 @@ class EngineCalibration:
     rescoring (``binaural_ssl.speech.rescore``, nat per token; None: the engine does not
     rescore); ``span_min_margin`` the smallest span margin (``binaural_ssl.speech.rescore.
     span_margin``, nat) on which a sentence that is not what the engine read is acted on
-    (below: ``confirm``; None: no span test).
+    (below: ``confirm``; None: no span test); ``span_confidence`` the ``(intercept, slope)``
+    of the logistic that turns a span margin into the probability that the sentence is the one
+    said (``span_confidence``; None: the confidence stays DOCKS's).
     """
 
     grammar_hypothesis: bool
     thresholds: dict[tuple[bool, str | None], Thresholds]
     rescore_min_margin: float | None = None
     span_min_margin: float | None = None
+    span_confidence: tuple[float, float] | None = None
 
     def thresholds_of(self, grammar_hypothesis: bool, gap_rule: str) -> Thresholds | None:
         """Return the calibrated thresholds of a mode and gap rule; None: none."""
@@ -124,6 +127,21 @@ CALIBRATION: dict[str, EngineCalibration] = {
         (True, ANY_RULE): Thresholds(0.2308),
     }, rescore_min_margin=-1.228),
 }
+
+
+def span_confidence(calibration: str | None, margin: float) -> float | None:
+    """
+    Return the calibrated probability that a sentence weighed on its span is the one said.
+
+    ``1 / (1 + exp(-(intercept + slope * margin)))`` of the engine's record
+    (``EngineCalibration.span_confidence``); None when the record has none.
+    """
+    record = CALIBRATION.get(calibration)
+    if record is None or record.span_confidence is None:
+        return None
+    intercept, slope = record.span_confidence
+    z = intercept + slope * max(min(margin, 1e3), -1e3)
+    return float(1.0 / (1.0 + math.exp(-z))) if z > -700 else 0.0
 
 
 def default_mode(calibration: str | None) -> bool:

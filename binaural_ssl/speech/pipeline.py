@@ -44,7 +44,8 @@ from binaural_ssl.domain import load_domain
 from binaural_ssl.errors import AudioFormatError, DataFormatError, ParameterError
 from binaural_ssl.ranges import Range
 from binaural_ssl.speech.calibration import (CALIBRATED, Calibrated, calibrated, CALIBRATION,
-                                             default_mode, GAP_RULE, Thresholds)
+                                             default_mode, GAP_RULE, span_confidence,
+                                             Thresholds)
 from binaural_ssl.speech.channels import POLICIES, select_channel, speech_to_noise_db
 from binaural_ssl.speech.detector import DetectorConfig, UtteranceDetector
 from binaural_ssl.speech.docks import DocksConfig, DocksMatcher, RANGES as DOCKS_RANGES
@@ -639,6 +640,9 @@ class SpeechPipeline:
             # Not what the recognizer read: act only on evidence for the words that differ.
             decodes.span = self.span_evidence(mono, decision.candidate, decodes.texts)
             stages.lap('span')
+            confidence = span_confidence(self.engine.calibration, decodes.span.margin)
+            if confidence is not None:
+                decision = replace(decision, confidence=confidence)
             if decodes.span.margin < self.config.span_min_margin:
                 decision = replace(decision, confirm=True, reason=(
                     f'confirm: the words {" ".join(decodes.span.words) or "-"!r} fit the '

@@ -88,10 +88,17 @@ def default_pipeline_factory(*, domain: list[str], sample_rate_hz: int, channel:
 
 
 def result_status(result: dict) -> str:
-    """Return 'accepted', 'rejected' or 'dropped' for an ``/asr/result`` dict."""
+    """
+    Return 'accepted', 'confirm', 'rejected' or 'dropped' for an ``/asr/result`` dict.
+
+    Only 'accepted' carries a ``sentence`` to act on; 'confirm' (the pipeline's ``status``)
+    names a likely sentence, too uncertain to act on, in ``candidate``.
+    """
     if result.get('sentence') is not None:
         return 'accepted'
-    return 'dropped' if str(result.get('reason') or '').startswith('dropped') else 'rejected'
+    if str(result.get('reason') or '').startswith('dropped'):
+        return 'dropped'
+    return 'confirm' if result.get('status') == 'confirm' else 'rejected'
 
 
 def dropped_result(start_s: float, end_s: float, reason: str) -> dict:

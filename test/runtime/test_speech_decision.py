@@ -1,5 +1,6 @@
 """SpeechPipeline's decision rules (grammar hypothesis, pure DOCKS), calibration, margins."""
 
+from dataclasses import replace
 import json
 
 from binaural_ssl.errors import DataFormatError, ParameterError
@@ -544,3 +545,62 @@ def test_rescoring_lets_the_recognizer_weigh_the_closest_sentences():
     assert off.recognize(_tone()).rescored is None
     with pytest.raises(ParameterError, match='rescore_size must be between 1 and 500'):
         SpeechConfig(rescore_size=0)
+
+
+def test_the_span_margin_weighs_only_the_words_that_differ():
+    """Substitution, insertion, deletion: the differing words and the word after each."""
+    from binaural_ssl.speech.rescore import span_margin
+
+    own = [('bring', -0.1), ('me', -0.1), ('the', -0.1), ('blue', -0.2), ('book', -6.0)]
+    read = [('bring', -0.1), ('me', -0.1), ('the', -0.1), ('blue', -0.2), ('plate', -0.5)]
+    span = span_margin(own, read)
+    assert span.words == ('book',) and span.read == ('plate',)
+    assert span.margin == pytest.approx(-5.5)
+    # An insertion in the reading ("big"): the next common word is the context both sides.
+    inserted = read[:3] + [('big', -0.3), ('blue', -0.4), ('book', -0.2)]
+    span = span_margin(own, inserted)
+    assert span.words == () and span.read == ('big',)
+    assert span.margin == pytest.approx(-0.2 - (-0.3 - 0.4))
+    # A deletion (the reading lacks "blue").
+    span = span_margin(own, read[:3] + [('book', -0.1)])
+    assert span.words == ('blue',) and span.margin == pytest.approx(-6.2 + 0.1)
+    assert span_margin(own, own).margin == 0.0 and span_margin(None, own).margin == -np.inf
+
+
+class WordWhisper(FixedWhisper):
+    """FixedWhisper with fixed per-word scores (``reading_word_scores``)."""
+
+    def __init__(self, texts, scores, words):
+        super().__init__(texts, scores)
+        self.words = words
+
+    def reading_word_scores(self, audio, text):
+        """Return the fixed per-word scores of ``text``."""
+        return self.words.get(text)
+
+
+def test_a_sentence_not_read_is_acted_on_only_on_evidence_for_its_words():
+    """The rescored sentence: accepted above the span margin, confirm below (never published)."""
+    engine = WordWhisper(['turn loft please'], {'turn loft please': -1.0, 'turn left': -0.6,
+                                                'turn right': -1.5},
+                         {'turn left': [('turn', -0.1), ('left', -2.0)],
+                          'turn loft please': [('turn', -0.1), ('loft', -1.0),
+                                               ('please', -0.5)]})
+    config = SpeechConfig(phone_hypothesis=False, reject_threshold=0.2, rescore_size=2,
+                          rescore_min_margin=0.1, span_min_margin=-3.0)
+    result = SpeechPipeline(DOMAIN, config, engine=engine).recognize(_tone())
+    assert result.status == 'accepted' and result.sentence == 'turn left'
+    assert result.span.words == ('left',) and result.span.margin == pytest.approx(-0.5)
+    assert result.to_dict()['span'] == {'words': 'left', 'read': 'loft please', 'margin': -0.5}
+    strict = SpeechPipeline(DOMAIN, replace(config, span_min_margin=0.0), engine=engine)
+    result = strict.recognize(_tone())
+    assert result.status == 'confirm' and result.sentence is None and not result.accepted
+    assert result.candidate == 'turn left' and result.reason.startswith('confirm: ')
+    assert result.to_dict()['status'] == 'confirm'
+    # An exact match is what the recognizer read: no span is weighed.
+    engine.texts = ['turn left']
+    result = strict.recognize(_tone())
+    assert result.status == 'accepted' and result.span is None
+    # None switches the test off; the calibrated default is the engine's record.
+    assert not SpeechPipeline(DOMAIN, replace(config, span_min_margin=None),
+                              engine=engine).plan.span

@@ -160,3 +160,12 @@ def test_the_talker_azimuth_during_an_utterance():
     assert history.during(9.0, 9.5, max_age_s=3.0) is None           # too old
     history.add(6.0, 10.0)             # maxlen 3: the estimate at 0.5 s is forgotten
     assert history.during(0.45, 0.55, max_age_s=0.0) == 10.0         # none inside: the latest
+
+
+def test_a_confirm_is_its_own_status_and_never_carries_a_sentence():
+    """The pipeline's confirm: status confirm; a result without a status stays rejected."""
+    confirm = {'sentence': None, 'status': 'confirm', 'candidate': 'turn left',
+               'reason': 'confirm: ...'}
+    assert result_status(confirm) == 'confirm'
+    assert result_status({'sentence': None, 'reason': 'out of domain'}) == 'rejected'
+    assert result_status({'sentence': 'turn left', 'status': 'accepted'}) == 'accepted'

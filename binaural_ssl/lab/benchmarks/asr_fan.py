@@ -331,6 +331,64 @@ def calibrate_span(rows: list[dict], min_margin: float | None, *,
     return best
 
 
+def span_points(rows: list[dict], min_margin: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return ``(span margins, right)`` of the rows today's decision accepts on an inexact match.
+
+    ``right``: the sentence is the one said (never for a negative).
+    """
+    x, y = [], []
+    for r in rows:
+        sentence = said(r, min_margin) if r['result'] else None
+        span = None if sentence is None else span_of(r, sentence)
+        if span is not None and math.isfinite(span) and abs(span) < 1e5:
+            x.append(span)
+            y.append(float(sentence == r['text']))
+    return np.array(x, np.float64), np.array(y, np.float64)
+
+
+def fit_logistic(x: np.ndarray, y: np.ndarray, *, ridge: float = 1e-3) -> tuple[float, float]:
+    """Return ``(intercept, slope)`` of a logistic regression of ``y`` (0/1) on ``x``."""
+    design = np.column_stack([np.ones_like(x), x])
+    w = np.zeros(2)
+    for _ in range(50):
+        p = 1.0 / (1.0 + np.exp(-np.clip(design @ w, -50, 50)))
+        gradient = design.T @ (p - y) + ridge * w
+        hessian = (design * (p * (1 - p))[:, None]).T @ design + ridge * np.eye(2)
+        w -= np.linalg.solve(hessian, gradient)
+    return float(w[0]), float(w[1])
+
+
+def print_reliability(x: np.ndarray, y: np.ndarray, coefficients: tuple[float, float]) -> None:
+    """Print the calibrated confidence against the share right, in four bins."""
+    confidence = 1.0 / (1.0 + np.exp(-(coefficients[0] + coefficients[1] * x)))
+    print(f'{"confidence":<12} {"n":>4} {"mean confidence":>16} {"share right":>12}')
+    for low, high in ((0.0, 0.5), (0.5, 0.8), (0.8, 0.95), (0.95, 1.01)):
+        inside = (confidence >= low) & (confidence < high)
+        if inside.any():
+            print(f'{low:4.2f}-{min(high, 1.0):4.2f}    {int(inside.sum()):4d} '
+                  f'{confidence[inside].mean():16.3f} {y[inside].mean():12.3f}')
+
+
+def print_roc(rows: list[dict], min_margin: float | None) -> None:
+    """Print, per span threshold, the in-domain right kept and the near misses accepted (%)."""
+    near = near_miss_kinds()
+    print(f'{"span >=":>8} {"right kept %":>13} {"near FAR %":>11} {"other FAR %":>12}')
+    n_right = max(sum(status_outcome(r, before_system(min_margin)) == 'right'
+                      for r in rows if r['kind'] == 'domain'), 1)
+    n_near = max(sum(r['kind'] in near for r in rows), 1)
+    n_other = max(sum(r['kind'] not in near and r['kind'] != 'domain' for r in rows), 1)
+    for threshold in (-math.inf, -12.0, -10.0, -8.0, -6.0, -5.0, -4.0, -3.0, -2.0, -1.0, 0.0):
+        outs = [(r['kind'], status_outcome(r, span_system(min_margin, threshold)))
+                for r in rows]
+        right = sum(k == 'domain' and o == 'right' for k, o in outs)
+        near_far = sum(k in near and o in ('right', 'wrong') for k, o in outs)
+        other = sum(k not in near and k != 'domain' and o in ('right', 'wrong')
+                    for k, o in outs)
+        print(f'{threshold:8g} {100.0 * right / n_right:13.1f} {100.0 * near_far / n_near:11.1f} '
+              f'{100.0 * other / n_other:12.1f}')
+
+
 def print_separation(rows: list[dict], min_margin: float | None) -> None:
     """
     Print what separates near misses from right sentences among today's accepted ones.
@@ -631,6 +689,14 @@ def fan_main(args) -> int:
         print_separation(calib_rows, shipped)
         print('# eval voices:')
         print_separation(rows, shipped)
+        print('# span threshold against the right sentences kept and the negatives accepted '
+              '(eval voices, SNRs pooled; kept: of those today accepts right)')
+        print_roc(rows, shipped)
+        coefficients = fit_logistic(*span_points(calib_rows, shipped))
+        print(f'# span confidence: logistic fitted on the calibration voices '
+              f'(intercept, slope) = ({coefficients[0]:.3f}, {coefficients[1]:.3f}); shipped '
+              f'{CALIBRATION["whisper"].span_confidence}; on the eval voices:')
+        print_reliability(*span_points(rows, shipped), coefficients)
         systems = {f'today {shipped:g}': before_system(shipped)}
         if span_shipped is not None:
             systems[f'span {span_shipped:g}'] = span_system(shipped, span_shipped)

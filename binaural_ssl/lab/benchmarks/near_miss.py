@@ -77,7 +77,8 @@ def near_miss(sentence: str, kind: str, *, domain: set[str], vocab: list[str],
             new = words[:i] + words[i + 1:]
         else:
             i = len(words) - 1
-            new = words[:i] + [str(rng.choice(INSERTED_WORDS))] + words[i:]
+            pool = [w for w in INSERTED_WORDS if w not in vocab]
+            new = words[:i] + [str(rng.choice(pool))] + words[i:]
         text = ' '.join(new)
         if len(new) >= 2 and text not in domain:
             return text
