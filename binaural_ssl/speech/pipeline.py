@@ -290,7 +290,7 @@ class RecognitionResult:
     stages_s: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        """Default ``status`` from ``sentence``: ``accepted`` when set, else ``rejected``."""
+        """Set a missing ``status`` from ``sentence``: ``accepted`` when set, else ``rejected``."""
         if not self.status:
             self.status = 'accepted' if self.sentence is not None else 'rejected'
 
