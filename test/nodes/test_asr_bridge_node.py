@@ -67,7 +67,7 @@ class FakeDetector:
 
 @dataclass
 class FakeResult:
-    """A recognition result: accepted when the utterance was loud (amplitude > 0.2)."""
+    """A recognition result: accepted when loud (amplitude > 0.2), a confirm when medium."""
 
     values: dict
 
@@ -95,7 +95,14 @@ class FakePipeline:
         self.entered.set()
         self.gate.wait(30.0)
         self.calls.append(azimuth_deg)
-        loud = float(np.max(np.abs(audio))) > 0.2
+        peak = float(np.max(np.abs(audio)))
+        loud = peak > 0.2
+        if 0.1 < peak <= 0.2:
+            return FakeResult({
+                'start_s': start_s, 'end_s': end_s, 'sentence': None, 'channel': 'left',
+                'hypotheses': ['a hypothesis'], 'distance': 0.2, 'confidence': 0.5,
+                'status': 'confirm', 'candidate': self.domain[0],
+                'reason': 'confirm: the words fit the audio worse than the reading'})
         return FakeResult({
             'start_s': start_s, 'end_s': end_s,
             'sentence': self.domain[0] if loud else None, 'channel': 'left',
@@ -160,6 +167,26 @@ def test_every_utterance_gets_a_result_and_accepted_ones_a_sentence(ros):
     assert wait_until(lambda: len(sentences) == 1)
     assert sentences[0].data == pipeline.domain[0]
     assert node.counts['accepted'] == 1 and node.counts['rejected'] == 1
+
+
+def test_a_confirm_is_offered_in_the_result_and_never_published_as_a_sentence(ros):
+    """A confirm: its candidate in /asr/result, nothing on /asr/sentence, counted apart."""
+    node, _, pipeline = make_bridge(ros)
+    results = ros.collect(String, '/asr/result')
+    sentences = ros.collect(String, '/asr/sentence')
+    pub = publisher(ros, Int16MultiArray, '/audio/stereo')
+    speak(pub, 0.15)
+    speak(pub, 0.5)
+    assert wait_until(lambda: len(results) == 2)
+    first, second = (json.loads(m.data) for m in results)
+    assert first['status'] == 'confirm' and first['sentence'] is None
+    assert first['candidate'] == pipeline.domain[0]
+    assert second['status'] == 'accepted'
+    assert wait_until(lambda: len(sentences) == 1)
+    time.sleep(0.2)
+    assert [m.data for m in sentences] == [pipeline.domain[0]]
+    assert node.counts['confirm'] == 1 and node.counts['accepted'] == 1
+    assert node.counts['rejected'] == 0
 
 
 def test_decoding_never_blocks_audio_and_a_full_queue_reports_drops(ros):
