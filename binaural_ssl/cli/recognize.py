@@ -53,6 +53,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              'whisper: its log probability per token) (default: the calibrated '
                              'one; none for pocketsphinx with --pure-docks and for whisper '
                              'with --grammar-hypothesis)')
+    parser.add_argument('--span-min-margin', type=float, default=None,
+                        help='act on a sentence that is not what whisper read only when its '
+                             "differing words fit the audio at least this well against whisper's "
+                             'own words (nat); below, the outcome is confirm (default: the '
+                             'calibrated one: off for whisper today)')
     parser.add_argument('--no-verify', action='store_true',
                         help='reject by the phoneme distance only (no gap or margin test)')
     mode = parser.add_mutually_exclusive_group()
@@ -89,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
         min_margin=None if args.no_verify else setting(args.min_margin),
         grammar_hypothesis=(False if args.pure_docks else True if args.grammar_hypothesis
                             else CALIBRATED),
-        phone_hypothesis=not args.no_phones)
+        phone_hypothesis=not args.no_phones, span_min_margin=setting(args.span_min_margin))
     results = iter_recognize_file(args.file, domain=domain, config=config, engine=args.engine,
                                   azimuth_deg=args.azimuth_deg, ssl_model_path=args.model,
                                   log=lambda text: print(f'binaural-ssl recognize: {text}',

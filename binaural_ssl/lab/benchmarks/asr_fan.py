@@ -44,6 +44,8 @@ PAD_S = 0.5
 RATE_HZ = 16000
 RECORD = -1e6
 CALIBRATION_FAR = 1.0
+SPAN_CALIBRATION_FARS = (1.0, 5.0)
+"""The near-miss FAR limits (%) the span threshold is calibrated at on the train voices."""
 """The calibration's FAR limit (%) on the train voices: 1 %, so that new voices stay under 5 %."""
 SNR_RANGE = Range(-20.0, 60.0, 'dB', 'speech over fan at the ear facing the talker')
 
@@ -670,10 +672,19 @@ def fan_main(args) -> int:
           f'; talker {AZIMUTH_RANGE_DEG[0]:g}-{AZIMUTH_RANGE_DEG[1]:g} deg '
           'off the nose, KEMAR in a room, SNR at the ear facing the talker', flush=True)
     t0 = time.time()
-    calib_rows = run(calibration, conditions, policies, seed=args.seed + 50000, jobs=args.jobs,
-                     model_path=model_path)
-    rows = run(evaluation, conditions, policies, seed=args.seed, jobs=args.jobs,
-               model_path=model_path)
+    records = getattr(args, 'records', None)
+    if records:
+        # A recorded run decided again (its --json file): nothing is rendered.
+        recorded = json.loads(Path(records).read_text(encoding='utf-8'))
+        calib_rows, rows = recorded['calibration'], recorded['eval']
+        print(f'# decided again from the records of {records}: {len(rows)} eval and '
+              f'{len(calib_rows)} calibration rows (the options above describe this run, '
+              'not necessarily the recorded one)')
+    else:
+        calib_rows = run(calibration, conditions, policies, seed=args.seed + 50000,
+                         jobs=args.jobs, model_path=model_path)
+        rows = run(evaluation, conditions, policies, seed=args.seed, jobs=args.jobs,
+                   model_path=model_path)
     tuned = calibrate_margin(calib_rows)
     shipped = CALIBRATION['whisper'].rescore_min_margin
     print(f'# rescoring margin: shipped {shipped:g}; calibrated on the calibration voices '
@@ -681,10 +692,11 @@ def fan_main(args) -> int:
           f'{tuned:g}')
     if negatives:
         span_shipped = CALIBRATION['whisper'].span_min_margin
-        span_tuned = calibrate_span(calib_rows, shipped)
+        span_tuned = {far: calibrate_span(calib_rows, shipped, max_far=far)
+                      for far in SPAN_CALIBRATION_FARS}
         print(f'# span margin: shipped {span_shipped}; calibrated on the calibration voices '
-              f'(most right at near-miss FAR <= {CALIBRATION_FAR:g} %, SNRs pooled) '
-              f'{span_tuned:g}')
+              '(most right at near-miss FAR <= the limit, SNRs pooled) '
+              + ', '.join(f'{value:g} (FAR <= {far:g} %)' for far, value in span_tuned.items()))
         print('# calibration voices:')
         print_separation(calib_rows, shipped)
         print('# eval voices:')
@@ -697,10 +709,14 @@ def fan_main(args) -> int:
               f'(intercept, slope) = ({coefficients[0]:.3f}, {coefficients[1]:.3f}); shipped '
               f'{CALIBRATION["whisper"].span_confidence}; on the eval voices:')
         print_reliability(*span_points(rows, shipped), coefficients)
+        if CALIBRATION['whisper'].span_confidence is not None:
+            print('# the shipped span confidence on the eval voices:')
+            print_reliability(*span_points(rows, shipped), CALIBRATION['whisper'].span_confidence)
         systems = {f'today {shipped:g}': before_system(shipped)}
         if span_shipped is not None:
             systems[f'span {span_shipped:g}'] = span_system(shipped, span_shipped)
-        systems[f'span {span_tuned:g}'] = span_system(shipped, span_tuned)
+        for far, value in span_tuned.items():
+            systems[f'span {value:g} (<={far:g}%)'] = span_system(shipped, value)
         print_negatives_table(rows, systems, seed=args.seed)
     else:
         print_table(rows, {'DOCKS': None, f'rescored {shipped:g}': shipped,

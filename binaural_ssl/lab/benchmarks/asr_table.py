@@ -113,6 +113,9 @@ def _parser() -> argparse.ArgumentParser:
                              'babble; music) and print FAR per class and SNR')
     parser.add_argument('--per-class', type=int, default=None,
                         help='--negatives: near misses per class and split (quick 4)')
+    parser.add_argument('--records', metavar='RUN.json', default=None,
+                        help='--condition fan: decide the records of an earlier run (its '
+                             '--json file) again instead of rendering')
     parser.add_argument('--whisper-model', metavar='DIR', default=None,
                         help='--condition fan: a CTranslate2 Whisper model folder instead of '
                              'the shipped tiny.en')
