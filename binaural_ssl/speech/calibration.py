@@ -121,14 +121,14 @@ CALIBRATION: dict[str, EngineCalibration] = {
     # its N-best margin; the grammar mode the distance alone (its gap test lowered FAR no
     # further). Its rescoring margin: the most right at FAR <= 1 % on the train voices of
     # `benchmark asr --condition fan --sentences 12 --ood 8` (SNR 20, 10, 5, 0 dB pooled;
-    # docs/results.md).
+    # docs/results.md). The span test (issue 30) is off: no threshold met both targets on the
+    # eval voices of `benchmark asr --condition fan --negatives near-miss` (near-miss FAR <= 2 %
+    # at 10 dB with at most 3 points fewer sentences accepted right); --span-min-margin or
+    # SpeechConfig turn it on. Its confidence: the logistic fitted on the train voices of that
+    # run.
     'whisper': EngineCalibration(grammar_hypothesis=False, thresholds={
         (False, ANY_RULE): Thresholds(0.3636, None, -1.886),
         (True, ANY_RULE): Thresholds(0.2308),
-    # The span test (issue 30) is off: no threshold met both targets on the eval voices of
-    # `benchmark asr --condition fan --negatives near-miss` (near-miss FAR <= 2 % at 10 dB
-    # with at most 3 points fewer sentences accepted right); --span-min-margin / SpeechConfig
-    # turn it on. Its confidence: the logistic fitted on the train voices of that run.
     }, rescore_min_margin=-1.228, span_min_margin=None, span_confidence=(1.937, 0.333)),
 }
 

@@ -15,6 +15,15 @@ renderings (1 - WER), and the chain's real-time factor (CPU s on one core per s 
 front end to decision); then each policy's paired differences from the first (the same
 renderings, a paired bootstrap). ``--whisper-model DIR`` swaps in another CTranslate2 Whisper
 model folder (e.g. a larger one) for the default ``tiny.en``.
+
+``--negatives near-miss`` adds hard negatives made from the domain (``near_miss``: one content
+word substituted, deleted or inserted; babble; music) of the train sentences and voices to the
+calibration set and of the held-out ones to the evaluation set, and prints instead the
+in-domain outcomes (right, wrong, confirm) and each negative class's FAR per SNR, for today's
+decision (``before_system``) and with the span test (``span_system``, its threshold calibrated
+on the train voices, ``calibrate_span``), with what separates near misses from right
+sentences (``print_separation``, ``print_roc``) and the span confidence's fit. ``--records``
+decides a recorded run again.
 """
 
 from dataclasses import replace
