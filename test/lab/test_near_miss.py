@@ -86,3 +86,18 @@ def test_the_calibrated_span_threshold_keeps_the_near_misses_out():
     x, y = asr_fan.span_points(rows, None)
     intercept, slope = asr_fan.fit_logistic(x, y)
     assert slope > 0 and 1 / (1 + np.exp(-(intercept + slope * -1.0))) > 0.9
+
+
+def test_near_misses_do_not_depend_on_the_order_of_a_set():
+    """The same seed gives the same near misses in every process (no set iteration order)."""
+    import subprocess
+    import sys
+
+    code = ('import numpy as np; from binaural_ssl.domain import load_domain; '
+            'from binaural_ssl.lab.benchmarks.near_miss import near_misses; d = load_domain(); '
+            'print(near_misses(d[:60], d, per_class=3, rng=np.random.default_rng(7)))')
+    outputs = {subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                              check=True, env={**__import__('os').environ,
+                                               'PYTHONHASHSEED': seed}).stdout
+               for seed in ('1', '2', '3')}
+    assert len(outputs) == 1

@@ -63,7 +63,7 @@ def near_miss(sentence: str, kind: str, *, domain: set[str], vocab: list[str],
     for _ in range(20):
         i = int(rng.choice(positions))
         if kind == 'sub_in':
-            slot = [w for s in domain for w in s.split()[i:i + 1]
+            slot = [w for s in sorted(domain) for w in s.split()[i:i + 1]
                     if w in vocab and w != words[i]]
             fits = [w for w in dict.fromkeys(slot)
                     if ' '.join(words[:i] + [w] + words[i + 1:]) not in domain]
