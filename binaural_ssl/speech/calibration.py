@@ -129,7 +129,7 @@ CALIBRATION: dict[str, EngineCalibration] = {
     'whisper': EngineCalibration(grammar_hypothesis=False, thresholds={
         (False, ANY_RULE): Thresholds(0.3636, None, -1.886),
         (True, ANY_RULE): Thresholds(0.2308),
-    }, rescore_min_margin=-1.228, span_min_margin=None, span_confidence=(1.937, 0.333)),
+    }, rescore_min_margin=-1.228, span_min_margin=None, span_confidence=(1.335, 0.244)),
 }
 
 
