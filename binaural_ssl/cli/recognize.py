@@ -5,7 +5,8 @@
 each utterance's azimuth from the SSL core (``--model``, default the shipped model).
 
 One line per detected utterance; with ``--json`` one JSON object per line (keys start_s,
-end_s, sentence (null when rejected), channel, hypotheses, distance, plus confidence, reason).
+end_s, sentence (null unless accepted), channel, hypotheses, distance, plus status (accepted,
+confirm or rejected), candidate, confidence, reason).
 """
 
 import argparse
@@ -52,6 +53,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              'whisper: its log probability per token) (default: the calibrated '
                              'one; none for pocketsphinx with --pure-docks and for whisper '
                              'with --grammar-hypothesis)')
+    parser.add_argument('--span-min-margin', type=float, default=None,
+                        help='act on a sentence that is not what whisper read only when its '
+                             "differing words fit the audio at least this well against whisper's "
+                             'own words (nat); below, the outcome is confirm (default: the '
+                             'calibrated one: off for whisper today)')
     parser.add_argument('--no-verify', action='store_true',
                         help='reject by the phoneme distance only (no gap or margin test)')
     mode = parser.add_mutually_exclusive_group()
@@ -88,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
         min_margin=None if args.no_verify else setting(args.min_margin),
         grammar_hypothesis=(False if args.pure_docks else True if args.grammar_hypothesis
                             else CALIBRATED),
-        phone_hypothesis=not args.no_phones)
+        phone_hypothesis=not args.no_phones, span_min_margin=setting(args.span_min_margin))
     results = iter_recognize_file(args.file, domain=domain, config=config, engine=args.engine,
                                   azimuth_deg=args.azimuth_deg, ssl_model_path=args.model,
                                   log=lambda text: print(f'binaural-ssl recognize: {text}',
@@ -99,7 +105,9 @@ def run(args: argparse.Namespace) -> int:
         if args.json:
             print(json.dumps(result.to_dict()), flush=True)
         else:
-            said = result.sentence if result.accepted else f'(rejected: {result.reason})'
+            said = (result.sentence if result.accepted
+                    else f'(confirm? {result.candidate!r}: {result.reason})'
+                    if result.status == 'confirm' else f'(rejected: {result.reason})')
             best = result.hypotheses[0].text if result.hypotheses else ''
             print(f'{result.start_s:7.2f}-{result.end_s:7.2f} s  [{result.channel:5s}]  '
                   f'{said}  (heard: {best!r}, distance {result.distance}, '

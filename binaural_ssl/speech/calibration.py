@@ -85,12 +85,18 @@ class EngineCalibration:
     of each ``(grammar_hypothesis, gap rule)`` (rule ``ANY_RULE``: thresholds without a gap
     test, for any rule); ``rescore_min_margin`` the smallest accepted margin of a forced
     rescoring (``binaural_ssl.speech.rescore``, nat per token; None: the engine does not
-    rescore).
+    rescore); ``span_min_margin`` the smallest span margin (``binaural_ssl.speech.rescore.
+    span_margin``, nat) on which a sentence that is not what the engine read is acted on
+    (below: ``confirm``; None: no span test); ``span_confidence`` the ``(intercept, slope)``
+    of the logistic that turns a span margin into the probability that the sentence is the one
+    said (``span_confidence``; None: the confidence stays DOCKS's).
     """
 
     grammar_hypothesis: bool
     thresholds: dict[tuple[bool, str | None], Thresholds]
     rescore_min_margin: float | None = None
+    span_min_margin: float | None = None
+    span_confidence: tuple[float, float] | None = None
 
     def thresholds_of(self, grammar_hypothesis: bool, gap_rule: str) -> Thresholds | None:
         """Return the calibrated thresholds of a mode and gap rule; None: none."""
@@ -115,12 +121,31 @@ CALIBRATION: dict[str, EngineCalibration] = {
     # its N-best margin; the grammar mode the distance alone (its gap test lowered FAR no
     # further). Its rescoring margin: the most right at FAR <= 1 % on the train voices of
     # `benchmark asr --condition fan --sentences 12 --ood 8` (SNR 20, 10, 5, 0 dB pooled;
-    # docs/results.md).
+    # docs/results.md). The span test (issue 30) is off: no threshold met both targets on the
+    # eval voices of `benchmark asr --condition fan --negatives near-miss` (near-miss FAR <= 2 %
+    # at 10 dB with at most 3 points fewer sentences accepted right); --span-min-margin or
+    # SpeechConfig turn it on. Its confidence: the logistic fitted on the train voices of that
+    # run.
     'whisper': EngineCalibration(grammar_hypothesis=False, thresholds={
         (False, ANY_RULE): Thresholds(0.3636, None, -1.886),
         (True, ANY_RULE): Thresholds(0.2308),
-    }, rescore_min_margin=-1.228),
+    }, rescore_min_margin=-1.228, span_min_margin=None, span_confidence=(1.335, 0.244)),
 }
+
+
+def span_confidence(calibration: str | None, margin: float) -> float | None:
+    """
+    Return the calibrated probability that a sentence weighed on its span is the one said.
+
+    ``1 / (1 + exp(-(intercept + slope * margin)))`` of the engine's record
+    (``EngineCalibration.span_confidence``); None when the record has none.
+    """
+    record = CALIBRATION.get(calibration)
+    if record is None or record.span_confidence is None:
+        return None
+    intercept, slope = record.span_confidence
+    z = intercept + slope * max(min(margin, 1e3), -1e3)
+    return float(1.0 / (1.0 + math.exp(-z))) if z > -700 else 0.0
 
 
 def default_mode(calibration: str | None) -> bool:

@@ -185,3 +185,12 @@ def test_a_child_killed_while_loading_is_restarted_and_the_utterance_kept():
         assert 'died while loading' in errors[0]
     finally:
         worker.close(timeout_s=5.0)
+
+
+def test_a_confirm_is_its_own_status_and_never_carries_a_sentence():
+    """The pipeline's confirm: status confirm; a result without a status stays rejected."""
+    confirm = {'sentence': None, 'status': 'confirm', 'candidate': 'turn left',
+               'reason': 'confirm: ...'}
+    assert result_status(confirm) == 'confirm'
+    assert result_status({'sentence': None, 'reason': 'out of domain'}) == 'rejected'
+    assert result_status({'sentence': 'turn left', 'status': 'accepted'}) == 'accepted'
