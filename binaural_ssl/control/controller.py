@@ -323,12 +323,7 @@ class HeadController:
             'preferred_ear': self._config.preferred_ear,
             'listening_offset_deg': self._config.listening_offset_deg,
             'listening_policy': self._config.listening_policy,
-            'noise_azimuth_deg': deg(self._noise_world_rad()),
-            'noise_source': ('configured' if not math.isnan(self._config.noise_azimuth_deg)
-                             else 'measured' if self.noise_field.direction_rad() is not None
-                             else 'none'),
-            'noise_concentration': round(self.noise_field.summary()[1], 3),
-            'noise_estimates': self.noise_field.summary()[2],
+            **self._noise_status(),
             'predicted_snr_db': (None if self.listening is None
                                  else round(self.listening.snr_db, 2)),
             'predicted_gain_over_facing_db': self._gain_over_facing_db(),
@@ -552,6 +547,20 @@ class HeadController:
             if abs(target - y) >= 0.5 * step:
                 return target
         return None
+
+    def _noise_status(self) -> dict:
+        """Return the status entries of the noise source, reading the noise field once."""
+        measured_rad, concentration, estimates = self.noise_field.summary()
+        if not self.noise_field.is_directional(concentration, estimates):
+            measured_rad = None
+        configured = not math.isnan(self._config.noise_azimuth_deg)
+        source_rad = math.radians(self._config.noise_azimuth_deg) if configured else measured_rad
+        return {'noise_azimuth_deg': None if source_rad is None
+                else round(math.degrees(source_rad), 2),
+                'noise_source': ('configured' if configured else
+                                 'measured' if measured_rad is not None else 'none'),
+                'noise_concentration': round(concentration, 3),
+                'noise_estimates': estimates}
 
     def _noise_world_rad(self) -> float | None:
         """Return the noise source's world azimuth: the configured one, else the measured."""

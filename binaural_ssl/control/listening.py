@@ -167,9 +167,12 @@ class NoiseField:
         c, s = float(np.cos(angles).mean()), float(np.sin(angles).mean())
         return math.atan2(s, c), math.hypot(c, s), n
 
+    @staticmethod
+    def is_directional(concentration: float, estimates: int) -> bool:
+        """Tell if ``summary()``'s concentration and count make one directional source."""
+        return estimates >= MIN_NOISE_ESTIMATES and concentration >= MIN_CONCENTRATION
+
     def direction_rad(self) -> float | None:
         """Return the source's world azimuth when the estimates make one directional source."""
         azimuth, concentration, n = self.summary()
-        if n < MIN_NOISE_ESTIMATES or concentration < MIN_CONCENTRATION:
-            return None
-        return azimuth
+        return azimuth if self.is_directional(concentration, n) else None
