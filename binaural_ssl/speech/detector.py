@@ -11,6 +11,13 @@ only its formant bands rise above the floor, and the mean over all bands would d
 An utterance starts after ``min_speech_s`` of frames above ``on_db`` and ends after
 ``end_silence_s`` below ``off_db``; it is padded by ``pre_roll_s`` / ``post_roll_s``.
 
+A floor frozen during speech cannot follow a noise that grows while an utterance is open (a
+head turning an ear toward a steady noise source, a fan speeding up), and would hold the
+utterance open until ``max_utterance_s``. So the floor is also held, at every frame, at least at
+the minimum of the last ``floor_window_s`` of power plus the noise's own spread between its
+mean and that minimum (learned outside speech; minimum statistics, Martin 2001): speech leaves
+dips in every band within a second or two, a grown noise does not.
+
 ``push`` accepts chunks of any size and gives the same utterances as one call on the whole
 signal (the processing is frame-synchronous).
 """
@@ -57,7 +64,12 @@ RANGES = {
     'noise_down_tau_s': Range(0.01, 10.0, 's', 'noise floor time constant going down'),
     'noise_up_tau_s': Range(0.1, 100.0, 's', 'noise floor time constant going up'),
     'min_level_dbfs': Range(-140.0, 0.0, 'dB', 'frames quieter than this are never speech'),
+    'floor_window_s': Range(0.0, 10.0, 's', 'the noise floor is held at least at the minimum '
+                            'power of this much history (0 = off)'),
 }
+DEFAULT_SPREAD_DB = 3.0
+"""The noise's mean minus its minimum over ``floor_window_s`` before the detector has measured
+it: 2-4 dB for the smoothed bands of steady noise over 1-2 s."""
 
 
 @dataclass(frozen=True)
@@ -90,6 +102,11 @@ class DetectorConfig:
     min_level_dbfs
         Frames whose speech-band power is below this level (dB re full-scale mean square)
         are never speech (digital silence, dither).
+    floor_window_s
+        The floor is held at least at the minimum power of this much history plus the noise's
+        spread (see the module docstring), inside speech too; 0 turns it off. Longer than
+        any stretch of speech without a dip in a band, shorter than the utterances it must
+        end.
 
     """
 
@@ -106,6 +123,7 @@ class DetectorConfig:
     noise_down_tau_s: float = 0.15
     noise_up_tau_s: float = 1.0
     min_level_dbfs: float = -75.0
+    floor_window_s: float = 1.5
 
     def __post_init__(self) -> None:
         """Validate the ranges."""
@@ -185,6 +203,7 @@ class UtteranceDetector:
         self._frames_pre = int(round(cfg.pre_roll_s / cfg.frame_s))
         self._frames_post = int(round(cfg.post_roll_s / cfg.frame_s))
         self._frames_max = max(self._frames_min + 1, int(round(cfg.max_utterance_s / cfg.frame_s)))
+        self._frames_window = int(round(cfg.floor_window_s / cfg.frame_s))
         self.reset()
 
     def reset(self) -> None:
@@ -203,6 +222,8 @@ class UtteranceDetector:
         self._start_frame = 0
         self._last_active = 0
         self._utterance_floor = np.zeros(2)
+        self._recent: deque = deque(maxlen=max(1, self._frames_window))  # (band_db, level_db)
+        self._spread = (DEFAULT_SPREAD_DB, DEFAULT_SPREAD_DB)
 
     @property
     def noise_floor(self) -> np.ndarray:
@@ -264,6 +285,22 @@ class UtteranceDetector:
         rate = np.where(value < floor - 3.0, max(self._a_down, up), up)
         return floor + rate * (value - floor)
 
+    def _hold_at_recent_minimum(self, band_db: np.ndarray, level_db: np.ndarray,
+                                busy: bool) -> None:
+        """Raise the floors to the recent minimum plus the noise's spread (minimum statistics)."""
+        self._recent.append((band_db, level_db))
+        if len(self._recent) < self._frames_window:
+            return
+        lows = (np.min([b for b, _ in self._recent], axis=0),
+                np.min([v for _, v in self._recent], axis=0))
+        floors = (self._band_floor_db, self._floor_db)
+        if not busy:      # the noise alone: learn how far its minimum lies below its mean
+            self._spread = tuple(spread + self._a_up * ((floor - low) - spread)
+                                 for spread, floor, low in zip(self._spread, floors, lows))
+        self._band_floor_db, self._floor_db = (
+            np.maximum(floor, low + spread)
+            for floor, low, spread in zip(floors, lows, self._spread))
+
     def _step(self, frame: np.ndarray, band_db: np.ndarray, level_db: np.ndarray):
         index = self._next_frame
         self._next_frame += 1
@@ -281,6 +318,8 @@ class UtteranceDetector:
         busy = self._in_speech or self._candidate is not None or active
         self._band_floor_db = self._track(self._band_floor_db, band_db, busy, index)
         self._floor_db = self._track(self._floor_db, level_db, busy, index)
+        if self._frames_window:
+            self._hold_at_recent_minimum(band_db, level_db, busy)
         utterance = None
         if not self._in_speech:
             if active:

@@ -112,3 +112,25 @@ def test_estimated_snr_follows_the_fan_level(rng):
         estimates.append(speech_to_noise_db(audio[int(0.8 * SR):int(2.8 * SR)],
                                             sample_rate_hz=SR, noise_floor=floor))
     assert estimates[0] - estimates[1] == pytest.approx(10.0, abs=2.0)
+
+
+def _noise_grows_during_speech(rng):
+    """Return 12 s: fan noise; at 2 s one utterance, and the left ear's noise grows 10 dB."""
+    total = np.zeros(12 * SR, dtype=np.float32)
+    total[2 * SR:2 * SR + int(1.2 * SR)] = 0.05 * speech_like(1.2, rng)
+    noise = fan_noise(total.size, sample_rate_hz=SR, level_db_spl=50.0, rng=rng)
+    noise[2 * SR:, 0] *= 10.0 ** (10.0 / 20.0)   # a head turning that ear to a noise source
+    return stereo(total, 1.0, 0.5) + noise
+
+
+def test_a_noise_that_grows_during_an_utterance_does_not_hold_it_open(rng):
+    """The floor rises to the grown noise inside speech: the utterance ends, none follows."""
+    audio = _noise_grows_during_speech(rng)
+    found = detect_utterances(audio, sample_rate_hz=SR)
+    assert len(found) == 1
+    assert found[0].start_s == pytest.approx(2.0, abs=0.35)
+    assert found[0].end_s < 6.0
+    # A floor frozen during speech (the tracker alone) holds it open to the end.
+    frozen = detect_utterances(audio, sample_rate_hz=SR,
+                               config=DetectorConfig(floor_window_s=0.0))
+    assert frozen[0].end_s > 8.0
