@@ -13,6 +13,7 @@ from binaural_ssl.errors import ParameterError
 from binaural_ssl.nodes.head_controller_node import HeadControllerNode
 from binaural_ssl.nodes.mock_neck_node import MockNeckNode
 from binaural_ssl.nodes.polled_subscription import PolledSubscription
+from binaural_ssl.nodes.topics import COMMAND_QOS
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 import pytest
 from rcl_interfaces.msg import Parameter as ParameterMsg
@@ -223,6 +224,24 @@ def test_rvizs_goal_pose_is_a_head_goal(ros):
     assert probe.last_target_deg() == pytest.approx(45.0)
 
 
+def _flood(node, probe, goals) -> None:
+    """
+    Publish ``goals`` 2 ms apart, in bursts no deeper than the goal subscription's queue.
+
+    A reliable keep-last reader overwrites what it has not taken yet: on a busy machine a
+    longer burst loses goals before the node reads them. Each burst is waited on until the node
+    has counted it (taken or dropped).
+    """
+    depth = COMMAND_QOS.depth
+    for first in range(0, len(goals), depth):
+        before = node.counts['goals']
+        burst = goals[first:first + depth]
+        for message in burst:
+            probe.goal.publish(message)
+            time.sleep(0.002)
+        assert wait_until(lambda: node.counts['goals'] == before + len(burst))
+
+
 def test_a_goal_flood_is_throttled_and_rate_limited(ros):
     """
     A flood of goals (issue 35): throttled warnings, one trajectory per target, latest wins.
@@ -236,27 +255,19 @@ def test_a_goal_flood_is_throttled_and_rate_limited(ros):
     probe.hold_yaw(0.0, from_s=t0 - 0.2, to_s=t0)
     bad = goal(yaw_deg=0.0)
     bad.pose.orientation.w = math.nan
-    for _ in range(50):
-        probe.goal.publish(bad)
-        time.sleep(0.002)
-    assert wait_until(lambda: node.counts['dropped_goals'] == 50)
+    _flood(node, probe, [bad] * 50)
+    assert node.counts['dropped_goals'] == 50
     ignored = [kwargs for text, kwargs in warnings if text.startswith('/head/goal ignored')]
     assert ignored and all(kw.get('throttle_duration_sec') for kw in ignored)
     # The same goal again and again: one trajectory.
-    for _ in range(100):
-        probe.goal.publish(goal(yaw_deg=30.0))
-        time.sleep(0.002)
-    assert wait_until(lambda: node.counts['goals'] == 150)
+    _flood(node, probe, [goal(yaw_deg=30.0)] * 100)
     time.sleep(0.3)
     assert len(probe.trajectories) == 1 and probe.last_target_deg() == pytest.approx(30.0)
     # Goals that differ: at most one trajectory per 100 ms, the last goal wins.
     start_s = time.monotonic()
-    for i in range(100):
-        probe.goal.publish(goal(yaw_deg=10.0 + (i % 2) * 10.0 + i * 0.1))
-        time.sleep(0.002)
-    assert wait_until(lambda: node.counts['goals'] == 250)
+    _flood(node, probe, [goal(yaw_deg=10.0 + (i % 2) * 10.0 + i * 0.1) for i in range(100)])
     elapsed_s = time.monotonic() - start_s
-    assert node.counts['dropped_goals'] == 50
+    assert node.counts['goals'] == 250 and node.counts['dropped_goals'] == 50
     assert wait_until(lambda: probe.last_target_deg() == pytest.approx(29.9))
     time.sleep(0.3)
     assert 2 <= len(probe.trajectories) - 1 <= elapsed_s / 0.1 + 2
