@@ -9,7 +9,9 @@ head_controller_node:
                                   # listening-angle --full` (docs/results.md, 'Optimal
                                   # listening angle')
     listening_policy: offset      # offset | snr: the yaw of the best predicted better-ear SNR
-    noise_azimuth_deg: .nan       # snr: world azimuth of a noise source; .nan = none known
+    noise_azimuth_deg: .nan       # world azimuth of a noise source; .nan = none known (then
+                                  # measured, when ssl_node has noise_every)
+    noise_exclusion_deg: 0.0      # drop estimates this close (lateral) to that source; 0 = off
     snr_hysteresis_db: 1.0        # snr: move only for this much more predicted SNR
     preferred_ear: auto           # auto | left | right
     yaw_min_deg: -90.0

@@ -30,6 +30,10 @@ RANGES: dict[str, Range] = {
     'noise_azimuth_deg': Range(
         -180.0, 180.0, 'deg', 'snr policy: world azimuth of a directional noise source (NaN: '
         'none known, the noise is diffuse or the fan inside the head)', allow_nan=True),
+    'noise_exclusion_deg': Range(
+        0.0, 90.0, 'deg', 'estimates whose lateral angle lies this close to that of the known '
+        'noise source (noise_azimuth_deg, else measured) are the source, not the talker: '
+        'dropped (0: off)'),
     'snr_hysteresis_db': Range(
         0.0, 20.0, 'dB', 'snr policy: a new listening yaw must predict this much more '
         'better-ear SNR than the one held'),
@@ -79,8 +83,16 @@ class HeadControllerConfig:
         the paper's) or ``snr`` (the yaw that maximizes the predicted better-ear SNR,
         ``binaural_ssl.control.listening``).
     noise_azimuth_deg, snr_hysteresis_db
-        The ``snr`` policy's directional noise source (world azimuth; NaN: none) and how much
-        better (dB) a new yaw must predict before the head moves to it.
+        A directional noise source (world azimuth; NaN: none configured, measured by the SSL
+        in speech pauses when ``ssl_node`` has ``noise_every``) and how much better (dB) a new
+        yaw of the ``snr`` policy must predict before the head moves to it.
+    noise_exclusion_deg
+        Any mode: an estimate whose lateral angle (front/back folded, as a frontal model
+        reports a source behind) lies within this of the noise source's is dropped as
+        ``noise_source``: a steady source captures the SSL's windows where the talker is
+        weak, and the head must not turn to it. 0 turns it off; it acts only while a source
+        is known (configured or measured). A talker standing in the source's direction is
+        not heard either.
     preferred_ear
         ``auto`` (the ear needing the smaller turn that stays within the limits), ``left``
         or ``right``.
@@ -118,6 +130,7 @@ class HeadControllerConfig:
     listening_offset_deg: float = 50.0
     listening_policy: str = 'offset'
     noise_azimuth_deg: float = math.nan
+    noise_exclusion_deg: float = 0.0
     snr_hysteresis_db: float = 1.0
     preferred_ear: str = 'auto'
     yaw_min_deg: float = -90.0

@@ -185,6 +185,8 @@ class HeadController:
             return self.drop('superseded')
         if abs(yaw_sweep_rad) > math.radians(cfg.max_sweep_deg):
             return self.drop('moving')
+        if self._is_noise_source(head_azimuth_rad, yaw_at_window_rad):
+            return self.drop('noise_source')
         self.last_drop = None
         head_azimuth_rad = float(wrap_rad(head_azimuth_rad))
         obs = Observation(yaw_at_window_rad, head_azimuth_rad, variance_rad2)
@@ -209,8 +211,7 @@ class HeadController:
         The ``snr`` policy, listening and with no ``noise_azimuth_deg`` set, re-chooses its
         yaw from the measured source (with its hysteresis).
         """
-        self.noise_field.add(world_from_head_rad(head_azimuth_rad, yaw_at_window_rad),
-                             stamp_s=stamp_s)
+        self.noise_field.add(head_azimuth_rad, yaw_rad=yaw_at_window_rad, stamp_s=stamp_s)
         cfg = self._config
         if (self.state != 'listening' or cfg.listening_policy != 'snr'
                 or not math.isnan(cfg.noise_azimuth_deg)):
@@ -561,6 +562,15 @@ class HeadController:
                                  'measured' if measured_rad is not None else 'none'),
                 'noise_concentration': round(concentration, 3),
                 'noise_estimates': estimates}
+
+    def _is_noise_source(self, head_azimuth_rad: float, yaw_rad: float) -> bool:
+        """Tell if an estimate points at the known noise source (``noise_exclusion_deg``)."""
+        exclusion = math.radians(self._config.noise_exclusion_deg)
+        noise_rad = self._noise_world_rad() if exclusion > 0.0 else None
+        if noise_rad is None:
+            return False
+        source = lateral_rad(head_from_world_rad(noise_rad, yaw_rad))
+        return abs(lateral_rad(head_azimuth_rad) - source) < exclusion
 
     def _noise_world_rad(self) -> float | None:
         """Return the noise source's world azimuth: the configured one, else the measured."""

@@ -28,7 +28,7 @@ import json
 import math
 from pathlib import Path
 
-from binaural_ssl.angles import wrap_deg
+from binaural_ssl.angles import wrap_deg, wrap_rad
 from binaural_ssl.errors import ModelError
 import numpy as np
 import numpy.typing as npt
@@ -37,13 +37,15 @@ GAIN_DIR = Path(__file__).resolve().parents[1] / 'data' / 'ear_gain'
 DEFAULT_HEAD = 'kemar'
 SEARCH_STEP_DEG = 1.0
 """Resolution of the yaw search."""
-NOISE_MEMORY_S = 10.0
+NOISE_MEMORY_S = 60.0
 MIN_NOISE_ESTIMATES = 4
 MIN_CONCENTRATION = 0.9
-"""``NoiseField``: estimates of the last NOISE_MEMORY_S count; at least MIN_NOISE_ESTIMATES
-whose mean resultant length (1 = all alike, 0 = spread evenly) reaches MIN_CONCENTRATION make a
-directional source. A steady source 15 deg wide has about 0.99; the fan inside the head, heard
-alike at both ears, spreads its estimates and stays below."""
+"""``NoiseField``: estimates of the last NOISE_MEMORY_S count (a source that stands still, an air
+conditioner or a TV, is measured in the few pauses of a conversation); at least
+MIN_NOISE_ESTIMATES whose mean resultant length (1 = all alike, 0 = spread evenly) reaches
+MIN_CONCENTRATION make a directional source. A steady source 15 deg wide has about 0.99; the fan
+inside the head, heard alike at both ears, spreads its estimates and stays below (uniform
+frontal estimates: 0.56-0.67 with the front/back candidates of ``NoiseField``)."""
 
 
 @dataclass(frozen=True)
@@ -146,15 +148,28 @@ def best_listening_yaw(gain: EarGain, *, talker_world_rad: float, noise_world_ra
 
 
 class NoiseField:
-    """The direction of a steady noise source from the SSL's estimates in speech pauses."""
+    """
+    The direction of a steady noise source from the SSL's estimates in speech pauses.
+
+    Two ears hear a source and its front/back mirror alike, and a frontal model reports the
+    mirror of a source behind the nose's plane: once the neck has turned, the same source is
+    reported at two different world azimuths. Each frontal estimate (within +-90 deg of the
+    nose) is therefore kept with both world candidates, and the field takes, of every estimate,
+    the candidate nearer the field's mean (two passes from the estimates' direct reading); an
+    estimate further back (a full-circle model's rear estimate) has one.
+    """
 
     def __init__(self, *, memory_s: float = NOISE_MEMORY_S):
         self.memory_s = memory_s
-        self._estimates: deque[tuple[float, float]] = deque()   # (stamp_s, world rad)
+        self._estimates: deque[tuple[float, tuple[float, ...]]] = deque()  # stamp, world rad
 
-    def add(self, world_rad: float, *, stamp_s: float) -> None:
-        """Remember one estimate (world azimuth) of the noise at ``stamp_s``."""
-        self._estimates.append((stamp_s, world_rad))
+    def add(self, head_azimuth_rad: float, *, yaw_rad: float, stamp_s: float) -> None:
+        """Remember one estimate (head-relative, the neck yaw at its window) at ``stamp_s``."""
+        direct = float(wrap_rad(yaw_rad + head_azimuth_rad))
+        candidates = (direct,)
+        if abs(wrap_rad(head_azimuth_rad)) <= math.pi / 2:
+            candidates += (float(wrap_rad(yaw_rad + math.pi - head_azimuth_rad)),)
+        self._estimates.append((stamp_s, candidates))
         while self._estimates and self._estimates[0][0] < stamp_s - self.memory_s:
             self._estimates.popleft()
 
@@ -163,8 +178,12 @@ class NoiseField:
         n = len(self._estimates)
         if n == 0:
             return None, 0.0, 0
-        angles = np.array([a for _, a in self._estimates])
-        c, s = float(np.cos(angles).mean()), float(np.sin(angles).mean())
+        picked = np.array([c[0] for _, c in self._estimates])
+        for _ in range(2):
+            mean = math.atan2(np.sin(picked).mean(), np.cos(picked).mean())
+            picked = np.array([min(c, key=lambda a: abs(wrap_rad(a - mean)))
+                               for _, c in self._estimates])
+        c, s = float(np.cos(picked).mean()), float(np.sin(picked).mean())
         return math.atan2(s, c), math.hypot(c, s), n
 
     @staticmethod

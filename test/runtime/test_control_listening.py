@@ -130,16 +130,27 @@ def test_a_steady_source_is_found_and_a_spread_field_is_not():
 
     field = NoiseField(memory_s=10.0)
     for k, deg in enumerate((88.0, 92.0, 90.0)):
-        field.add(math.radians(deg), stamp_s=float(k))
+        field.add(math.radians(deg), yaw_rad=0.0, stamp_s=float(k))
     assert field.direction_rad() is None                              # three are too few
-    field.add(math.radians(91.0), stamp_s=3.0)
-    assert math.degrees(field.direction_rad()) == pytest.approx(90.25, abs=0.01)
+    field.add(math.radians(91.0), yaw_rad=0.0, stamp_s=3.0)
+    assert math.degrees(field.direction_rad()) == pytest.approx(90.0, abs=1.5)
     spread = NoiseField()
     for k, deg in enumerate((-60.0, 10.0, 70.0, -20.0, 40.0)):
-        spread.add(math.radians(deg), stamp_s=float(k))
+        spread.add(math.radians(deg), yaw_rad=0.0, stamp_s=float(k))
     assert spread.direction_rad() is None and spread.summary()[1] < 0.9
-    field.add(math.radians(-90.0), stamp_s=30.0)                     # the old ones expire
+    field.add(math.radians(-90.0), yaw_rad=0.0, stamp_s=30.0)       # the old ones expire
     assert field.summary()[2] == 1
+
+
+def test_a_source_behind_the_nose_plane_stays_one_source_as_the_head_turns():
+    """A frontal model reports a source at world +120 as +60 at rest and +60 at yaw +60."""
+    from binaural_ssl.control.listening import NoiseField
+
+    field = NoiseField()
+    for k, (yaw_deg, head_deg) in enumerate(((0.0, 60.0), (0.0, 61.0), (60.0, 60.0),
+                                             (60.0, 59.0), (30.0, 89.0))):
+        field.add(math.radians(head_deg), yaw_rad=math.radians(yaw_deg), stamp_s=float(k))
+    assert math.degrees(field.direction_rad()) == pytest.approx(120.0, abs=1.0)
 
 
 def test_the_snr_policy_turns_away_from_a_noise_it_measured():
@@ -159,3 +170,32 @@ def test_the_snr_policy_turns_away_from_a_noise_it_measured():
                               yaw_min_rad=config.yaw_min_rad, yaw_max_rad=config.yaw_max_rad)
     assert controller.target_rad == pytest.approx(best.yaw_rad) and controller.ear == best.ear
     assert moved is not None or target == pytest.approx(best.yaw_rad)
+
+
+@pytest.mark.parametrize('head_deg', [90.0, 85.0, 95.0])
+def test_estimates_at_the_known_noise_source_are_dropped_not_followed(head_deg):
+    """A source at world +90 (head at rest): estimates there or at its mirror do not move it."""
+    config = HeadControllerConfig(explore_step_deg=0.0, noise_azimuth_deg=90.0,
+                                  noise_exclusion_deg=15.0)
+    controller = HeadController(config)
+    for k in range(3):
+        assert controller.on_estimate(math.radians(head_deg), yaw_at_window_rad=0.0,
+                                      stamp_s=1.0 + k) is None
+    assert controller.drops['noise_source'] == 3 and controller.target_rad is None
+    target = controller.on_estimate(math.radians(40.0), yaw_at_window_rad=0.0, stamp_s=5.0)
+    assert target == pytest.approx(math.radians(40.0))                # the talker is followed
+    # After the turn the source lies at +50 deg head-relative, and is still recognized.
+    assert controller.on_estimate(math.radians(50.0), yaw_at_window_rad=target,
+                                  stamp_s=9.0) is None
+    assert controller.drops['noise_source'] == 4
+
+
+def test_noise_exclusion_needs_a_known_source_and_is_off_by_default():
+    """Off by default; on, without a configured or measured source nothing is dropped."""
+    assert HeadControllerConfig().noise_exclusion_deg == 0.0
+    config = HeadControllerConfig(explore_step_deg=0.0, noise_exclusion_deg=15.0)
+    controller = HeadController(config)
+    target = controller.on_estimate(math.radians(90.0), yaw_at_window_rad=0.0, stamp_s=1.0)
+    assert target == pytest.approx(math.radians(90.0))
+    with pytest.raises(ParameterError, match='noise_exclusion_deg must be between 0 and 90'):
+        HeadControllerConfig(noise_exclusion_deg=120.0)
