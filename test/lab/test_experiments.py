@@ -348,6 +348,40 @@ def test_ear_policy_noise_source_reaches_the_room_and_the_oracle_the_snr_policy(
         ear_policy.NoiseSource(270.0, 60.0)
 
 
+def test_ear_policy_noise_exclusion_tells_every_moving_policy_the_source(
+        tmp_path, demo_options):
+    """``--noise-exclusion``: track and listen get it and the source; the still head does not."""
+    import io
+
+    from binaural_ssl.lab.experiments.common import condition_in_room
+
+    seen = demo_options
+    noise = ear_policy.NoiseSource(90.0, 60.0)
+    for name in ('still-louder', 'track', 'listen-snr'):
+        ear_policy.run_policy(name, out_dir=tmp_path, order=[6], sentences=['go'],
+                              per_position=1, condition=condition_in_room('hard', 0.25),
+                              listening_offset_deg=50.0, seed=0, log=io.StringIO(), noise=noise,
+                              noise_exclusion_deg=15.0)
+    told = {'noise_exclusion_deg': 15.0, 'noise_azimuth_deg': 90.0}
+    assert [dict(o.controller_params) for o in seen] == [{}, told, told]
+
+
+def test_ear_policy_snr_sets_the_fan_or_the_source():
+    """``--snr-db``: the fan at speech - S without a source; the source at speech - S with one."""
+    import argparse
+
+    parser = argparse.ArgumentParser()
+    ear_policy.add_arguments(parser)
+    condition, noise = ear_policy.condition_at_snr(parser.parse_args(['--condition', 'icub']), 0.0)
+    assert condition.ego_noise_db_spl == condition.speech_db_spl and noise is None
+    args = parser.parse_args(['--condition', 'icub', '--noise-source-deg', '90'])
+    condition, noise = ear_policy.condition_at_snr(args, 10.0)
+    assert condition.ego_noise_db_spl == 60.0                    # the fan as the condition has it
+    assert noise.db_spl == condition.speech_db_spl - 10.0 and noise.azimuth_deg == 90.0
+    with pytest.raises(ParameterError, match='not with --fan-off'):
+        ear_policy.condition_at_snr(parser.parse_args(['--fan-off']), 5.0)
+
+
 def test_ear_policy_measured_noise_and_the_channel_mask_reach_the_ssl_node(
         tmp_path, demo_options):
     """``--measure-noise``: listen-snr is told nothing, ssl_node measures; the mask passes."""

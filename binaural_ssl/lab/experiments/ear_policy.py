@@ -19,7 +19,11 @@ played once per policy (``POLICIES``):
 ``A`` (the virtual room's ``noise_source_azimuth_deg``), ``--noise-source-snr-db`` below the
 speech at the head centre; ``--fan-off`` silences the head's fan so that the external source
 dominates. The listen-snr policy is then given the source's true direction
-(``noise_azimuth_deg`` of the head controller: an oracle, not a measurement).
+(``noise_azimuth_deg`` of the head controller: an oracle, not a measurement), or with
+``--measure-noise`` finds it (``ssl_node`` classifies the speech pauses, ``noise_every``).
+``--noise-exclusion D`` gives every moving policy the controller's ``noise_exclusion_deg``
+(estimates pointing at the source are dropped), with the source told as for listen-snr or
+measured.
 
 Per policy: the sentences right, wrong (false accepts) and rejected, each with a 95 % bootstrap
 interval over utterances, and the paired difference of the right ones with ``still-mix``; the
@@ -114,7 +118,8 @@ def playlist(*, per_position: int, seed: int,
 def run_policy(name: str, *, out_dir: Path, order: list[int], sentences: list[str],
                per_position: int, condition, listening_offset_deg: float, seed: int,
                log, domain_id: int | None = None, noise: NoiseSource | None = None,
-               ssl_params: tuple = ()) -> tuple[list[dict], object]:
+               ssl_params: tuple = (), noise_exclusion_deg: float = 0.0
+               ) -> tuple[list[dict], object]:
     """Run the nodes once with policy ``name``; return its per-utterance rows and timeline."""
     from binaural_ssl.lab.demo.run import collect_demo, DemoOptions
     from binaural_ssl.lab.sim import tts
@@ -124,10 +129,13 @@ def run_policy(name: str, *, out_dir: Path, order: list[int], sentences: list[st
             ('ego_noise_db_spl', condition.ego_noise_db_spl or 0.0),
             ('sentences', list(sentences)), ('voices', list(tts.EVAL_VOICES)))
     controller = ()
+    excluding = noise_exclusion_deg > 0.0 and mode != 'hold'
+    if excluding:
+        controller = (('noise_exclusion_deg', float(noise_exclusion_deg)),)
     if noise is not None:
         room += noise.room_params()
-        if listening_policy == 'snr' and noise.oracle:    # the source's true direction
-            controller = (('noise_azimuth_deg', float(noise.azimuth_deg)),)
+        if (listening_policy == 'snr' or excluding) and noise.oracle:   # its true direction
+            controller += (('noise_azimuth_deg', float(noise.azimuth_deg)),)
     options = DemoOptions(out_dir=str(out_dir / name), mode=mode, channel=channel,
                           speaker_sequence=tuple(order), utterances_per_speaker=per_position,
                           seed=seed, listening_offset_deg=listening_offset_deg,
@@ -442,6 +450,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--measure-noise', action='store_true',
                         help='listen-snr is not told the source: the SSL measures it in the '
                              f'speech pauses (ssl_node noise_every {NOISE_EVERY})')
+    parser.add_argument('--snr-db', type=float, nargs='+', default=None,
+                        help='speech over the noise (dB) at the head centre, one condition each: '
+                             "the source's with --noise-source-deg (replacing "
+                             "--noise-source-snr-db), else the fan's (default: the condition's)")
+    parser.add_argument('--jobs', type=int, default=1,
+                        help='SNR conditions run at once, each in its own process and ROS '
+                             'domain (default 1)')
+    parser.add_argument('--noise-exclusion', type=float, default=0.0,
+                        help="the moving policies' noise_exclusion_deg: estimates this close "
+                             "(lateral) to the noise source's are dropped, the source told "
+                             '(oracle) or measured (--measure-noise) (deg; default 0: off)')
     parser.add_argument('--ssl-channel-snr-db', type=float, default=0.0,
                         help="ssl_node's channel_snr_db: drop channels this close to the noise "
                              'floor (dB; default 0: off)')
@@ -461,24 +480,67 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run every policy through the nodes; write trials.csv, summary.json and the figure."""
+    """Run every policy through the nodes, per SNR; write trials.csv, summary.json, figures."""
+    import time
+
+    snrs = [None] if not args.snr_db else [float(v) for v in args.snr_db]
+    if args.jobs < 1:
+        raise ParameterError(f'--jobs must be at least 1, got {args.jobs}')
+    started = time.monotonic()
+    if len(snrs) == 1:
+        summaries = [run_condition(args, snrs[0], out_dir=Path(args.out))]
+    else:
+        import concurrent.futures
+        import multiprocessing
+
+        # Each SNR in its own process: its nodes on their own domain (derived from the pid).
+        context = multiprocessing.get_context('spawn')
+        with concurrent.futures.ProcessPoolExecutor(max_workers=args.jobs,
+                                                    mp_context=context) as pool:
+            futures = [pool.submit(run_condition, args, snr,
+                                   out_dir=Path(args.out) / f'snr{snr:g}') for snr in snrs]
+            summaries = [f.result() for f in futures]
+        print_grid(summaries)
+        write_json(Path(args.out) / 'grid.json', replace_nan(summaries))
+    print(f'\nwall time {time.monotonic() - started:.0f} s ({len(snrs)} condition(s), '
+          f'{args.jobs} job(s))')
+    return 0
+
+
+def condition_at_snr(args: argparse.Namespace, snr_db: float | None):
+    """Return the condition, and the noise source, of the options at one SNR (None: as set)."""
+    condition = condition_in_room(args.condition, args.rt60)
+    if snr_db is not None and args.noise_source_deg is None:
+        if args.fan_off:
+            raise ParameterError('--snr-db without --noise-source-deg sets the fan: not with '
+                                 '--fan-off')
+        condition = replace(condition, ego_noise_db_spl=condition.speech_db_spl - snr_db,
+                            label=f'{condition.label}, fan at speech - {snr_db:g} dB')
+    if args.fan_off:
+        condition = replace(condition, ego_noise_db_spl=None,
+                            label=f'{condition.label}, fan off')
+    source_snr = float(args.noise_source_snr_db if snr_db is None else snr_db)
+    noise = (None if args.noise_source_deg is None else
+             NoiseSource(float(args.noise_source_deg), condition.speech_db_spl - source_snr,
+                         oracle=not args.measure_noise))
+    if args.measure_noise and noise is None:
+        raise ParameterError('--measure-noise needs --noise-source-deg')
+    return condition, noise
+
+
+def run_condition(args: argparse.Namespace, snr_db: float | None, *, out_dir: Path) -> dict:
+    """Run (or, with --from-runs, read) every policy in one condition; return its summary."""
     from binaural_ssl.control.config import HeadControllerConfig
 
     per_position = args.per_position or (4 if args.full else 1)
     order, sentences = playlist(per_position=per_position, seed=args.seed,
                                 positions=3 if args.smoke else POSITIONS)
-    condition = condition_in_room(args.condition, args.rt60)
-    if args.fan_off:
-        condition = replace(condition, ego_noise_db_spl=None,
-                            label=f'{condition.label}, fan off')
-    noise = (None if args.noise_source_deg is None else
-             NoiseSource(float(args.noise_source_deg),
-                         condition.speech_db_spl - float(args.noise_source_snr_db),
-                         oracle=not args.measure_noise))
-    if args.measure_noise and noise is None:
-        raise ParameterError('--measure-noise needs --noise-source-deg')
+    condition, noise = condition_at_snr(args, snr_db)
     ssl_params = (('channel_snr_db', float(args.ssl_channel_snr_db)),
                   ('noise_every', NOISE_EVERY if args.measure_noise else 0))
+    if args.noise_exclusion:
+        condition = replace(condition, label=f'{condition.label}; noise_exclusion_deg '
+                                             f'{float(args.noise_exclusion):g}')
     if args.ssl_channel_snr_db:
         condition = replace(condition, label=f'{condition.label}; ssl_node channel_snr_db '
                                              f'{float(args.ssl_channel_snr_db):g} dB')
@@ -490,12 +552,12 @@ def run(args: argparse.Namespace) -> int:
     if not 0.0 <= offset <= 90.0:
         raise ParameterError(f'--listening-offset must be between 0 and 90 deg, got {offset}')
     names = list(args.policies or POLICIES)
-    out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
     if args.from_runs is not None:
         rows = []
+        runs = Path(args.from_runs) / out_dir.relative_to(args.out)
         for name in names:
-            summaries, timeline = saved_run(Path(args.from_runs) / name)
+            summaries, timeline = saved_run(runs / name)
             per_position = max(1, len(summaries) // len(order))
             rows.extend(policy_rows(name, summaries, timeline, per_position=per_position,
                                     listening_offset_deg=offset))
@@ -503,10 +565,11 @@ def run(args: argparse.Namespace) -> int:
         rows = run_policies(names, out_dir=out_dir, order=order, sentences=sentences,
                             per_position=per_position, condition=condition,
                             listening_offset_deg=offset, seed=args.seed,
-                            domain_id=args.domain_id, noise=noise, ssl_params=ssl_params)
+                            domain_id=args.domain_id, noise=noise, ssl_params=ssl_params,
+                            noise_exclusion_deg=float(args.noise_exclusion))
     summary = summarize(rows, seed=args.seed)
     summary.update(label=condition.label, utterances=len(order) * per_position,
-                   listening_offset_deg=offset, order=order,
+                   listening_offset_deg=offset, order=order, snr_db=snr_db,
                    noise_source=None if noise is None else noise.__dict__,
                    fan=condition.ego_noise_db_spl)
     in_process = (json.loads(Path(args.in_process).read_text())
@@ -516,13 +579,33 @@ def run(args: argparse.Namespace) -> int:
     figure = plot(summary, out_dir / 'ear_policy.png', in_process=in_process)
     print_summary(summary, in_process=in_process)
     print(f'\nwrote {out_dir / "trials.csv"}, {out_dir / "summary.json"}, {figure}')
-    return 0
+    return summary
+
+
+def print_grid(summaries: list[dict]) -> None:
+    """Print right % [95 %] and the paired difference with still-mix, per policy and SNR."""
+    print('\nright % [95 %] (paired difference with still-mix, points), false accepts %:')
+    names = list(dict.fromkeys(n for s in summaries for n in s['policies']))
+    print(f'  {"policy":14s}' + ''.join(f'{"SNR " + format(s["snr_db"], "g") + " dB":>44s}'
+                                        for s in summaries))
+    for name in names:
+        cells = []
+        for s in summaries:
+            f = s['policies'].get(name)
+            if f is None:
+                cells.append(f'{"-":>44s}')
+                continue
+            diff = (f' ({_band(f["correct_minus_still_mix"])})'
+                    if 'correct_minus_still_mix' in f else '')
+            cell = f'{_band(f["correct"])}{diff}, FA {100 * f["false_accept"][0]:.1f}'
+            cells.append(f'{cell:>44s}')
+        print(f'  {name:14s}' + ''.join(cells))
 
 
 def run_policies(names: list[str], *, out_dir: Path, order: list[int], sentences: list[str],
                  per_position: int, condition, listening_offset_deg: float, seed: int,
                  domain_id: int | None, noise: NoiseSource | None = None,
-                 ssl_params: tuple = ()) -> list[dict]:
+                 ssl_params: tuple = (), noise_exclusion_deg: float = 0.0) -> list[dict]:
     """Run every policy in turn (progress on stderr); return all their rows."""
     import sys
 
@@ -536,7 +619,8 @@ def run_policies(names: list[str], *, out_dir: Path, order: list[int], sentences
             got, _ = run_policy(name, out_dir=out_dir, order=order, sentences=sentences,
                                 per_position=per_position, condition=condition,
                                 listening_offset_deg=listening_offset_deg, seed=seed, log=log,
-                                domain_id=domain_id, noise=noise, ssl_params=ssl_params)
+                                domain_id=domain_id, noise=noise, ssl_params=ssl_params,
+                                noise_exclusion_deg=noise_exclusion_deg)
             rows.extend(got)
             right = sum(r['correct'] for r in got)
             print(f' {right}/{len(got)} right', flush=True, file=sys.stderr)
