@@ -35,7 +35,8 @@ from binaural_ssl.angles import head_from_world_rad, world_from_head_rad, wrap_r
 from binaural_ssl.control.config import HeadControllerConfig
 from binaural_ssl.control.front_back import Exploration, lateral_rad, Observation
 from binaural_ssl.control.listening import (best_listening_yaw, better_ear, EarGain,
-                                            ListeningChoice, load_ear_gain, NoiseField)
+                                            ListeningChoice, load_ear_gain, NoiseField,
+                                            points_at_source)
 from binaural_ssl.errors import ParameterError
 
 # Tolerance below which a new target equals the current one (rad, ~0.1 deg).
@@ -569,8 +570,8 @@ class HeadController:
         noise_rad = self._noise_world_rad() if exclusion > 0.0 else None
         if noise_rad is None:
             return False
-        source = lateral_rad(head_from_world_rad(noise_rad, yaw_rad))
-        return abs(lateral_rad(head_azimuth_rad) - source) < exclusion
+        return points_at_source(head_azimuth_rad, head_from_world_rad(noise_rad, yaw_rad),
+                                exclusion_rad=exclusion)
 
     def _noise_world_rad(self) -> float | None:
         """Return the noise source's world azimuth: the configured one, else the measured."""

@@ -29,6 +29,7 @@ import math
 from pathlib import Path
 
 from binaural_ssl.angles import wrap_deg, wrap_rad
+from binaural_ssl.control.front_back import lateral_rad
 from binaural_ssl.errors import ModelError
 import numpy as np
 import numpy.typing as npt
@@ -145,6 +146,17 @@ def best_listening_yaw(gain: EarGain, *, talker_world_rad: float, noise_world_ra
         if best is None or round(candidate.snr_db, 3) > round(best.snr_db, 3):
             best = candidate
     return best
+
+
+def points_at_source(head_azimuth_rad: float, source_head_rad: float, *,
+                     exclusion_rad: float) -> bool:
+    """
+    Tell if an SSL estimate points at a noise source (both head-relative, rad).
+
+    Their lateral angles are compared (the front/back mirror folded): a frontal model reports
+    a source behind the nose's plane at its mirror, and two ears cannot tell them apart.
+    """
+    return abs(lateral_rad(head_azimuth_rad) - lateral_rad(source_head_rad)) < exclusion_rad
 
 
 class NoiseField:

@@ -43,3 +43,21 @@ def test_without_noise_every_nothing_changes(model):
     assert [e.active for e in plain] == [e.active for e in noisy]
     assert [e.azimuth_deg for e in plain if e.active] == [e.azimuth_deg for e in noisy
                                                           if e.active]
+
+
+def test_the_benchmarks_exclusion_drops_windows_at_the_measured_source():
+    """``benchmark ssl-noise``'s exclusion: windows near the pauses' source go, others stay."""
+    from binaural_ssl.lab.benchmarks.ssl_noise_source import _excluding
+    from binaural_ssl.localization.localizer import Estimate
+
+    def estimate(t_s, azimuth_deg, *, active=True, noise=False):
+        return Estimate(t_end_s=t_s, azimuth_deg=azimuth_deg, confidence=0.9,
+                        variance_deg2=4.0, posterior=np.ones(13) / 13, active=active,
+                        front_back_ambiguous=False, noise=noise)
+
+    estimates = [estimate(0.5, 88.0, active=False, noise=True),
+                 estimate(0.75, 92.0, active=False, noise=True),
+                 estimate(1.0, 85.0), estimate(1.25, -30.0), estimate(1.5, 60.0)]
+    kept = _excluding(estimates, exclusion_deg=15.0, rate=RATE)
+    assert kept == {20000: -30.0, 24000: 60.0}
+    assert len(_excluding(estimates[2:], exclusion_deg=15.0, rate=RATE)) == 3   # no pauses

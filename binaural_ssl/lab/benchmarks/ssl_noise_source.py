@@ -22,7 +22,14 @@ active. Methods:
 - ``mask D dB``: ``LocalizerConfig(channel_snr_db=D)``, per-channel SNR masking;
 - ``spatial``: the baseline's posterior down-weighted near the noise's own posterior, learnt
   from the noise-floor windows (``noise_every=1``, mean of their posteriors q):
-  ``p * (1 - SPATIAL_STRENGTH * q / max q)``, renormalized (a lab experiment, not an option).
+  ``p * (1 - SPATIAL_STRENGTH * q / max q)``, renormalized (a lab experiment, not an option);
+- ``exclusion D deg``: the head controller's ``noise_exclusion_deg``
+  (``control.listening.points_at_source``) on the baseline: windows whose lateral angle lies
+  within D of the source's, measured from the noise-floor windows (their circular mean), are
+  the source's and give no estimate (they count against coverage, not against accuracy).
+
+``within 7.5 deg`` is the share of the scored windows within half a bin of the talker (issue
+32's target for a source 15-20 dB below the speech).
 """
 
 import argparse
@@ -85,6 +92,20 @@ def _spatial(estimates, localizer):
     return out
 
 
+def _excluding(estimates, *, exclusion_deg: float, rate: int):
+    """Return ``{end frame: azimuth}`` of the active windows not pointing at the noise."""
+    from binaural_ssl.control.listening import points_at_source
+
+    noise = [math.radians(e.azimuth_deg) for e in estimates if e.noise]
+    active = {int(round(e.t_end_s * rate)): e.azimuth_deg for e in estimates if e.active}
+    if not noise:
+        return active
+    source = math.atan2(np.mean(np.sin(noise)), np.mean(np.cos(noise)))
+    return {end: az for end, az in active.items()
+            if not points_at_source(math.radians(az), source,
+                                    exclusion_rad=math.radians(exclusion_deg))}
+
+
 def _score(rows):
     """Accuracy, MAE, near-noise share and coverage of rows (truth, estimate or NaN, noise)."""
     active = [r for r in rows if math.isfinite(r[1])]
@@ -92,13 +113,15 @@ def _score(rows):
     far = [r for r in active if abs(angular_difference_deg(r[0], r[2])) > FAR_FROM_NOISE_DEG]
     near = [abs(angular_difference_deg(e, n)) <= NEAR_NOISE_DEG for _, e, n in far]
     return {'acc': float(np.mean(err < BIN_HALF_WIDTH_DEG)) if err.size else float('nan'),
+            'within_7_5': float(np.mean(err <= 7.5)) if err.size else float('nan'),
             'mae': float(np.mean(err)) if err.size else float('nan'),
             'near': float(np.mean(near)) if near else float('nan'),
             'coverage': len(active) / len(rows) if rows else float('nan'),
             'n': len(active)}
 
 
-def run(*, snrs_db, noise_azimuths_deg, utterances, mask_db, rt60_s, model_path, seed):
+def run(*, snrs_db, noise_azimuths_deg, utterances, mask_db, rt60_s, model_path, seed,
+        exclusion_deg=(15.0,)):
     """Render, localize and score; return ``(table rows, notes)``."""
     import torch
 
@@ -156,7 +179,9 @@ def run(*, snrs_db, noise_azimuths_deg, utterances, mask_db, rt60_s, model_path,
                               rng=np.random.default_rng([seed, 1000 + n_index]))
         for snr in snrs_db:
             gain = 10.0 ** (-snr / 20.0)
-            scored: dict[str, list] = {name: [] for name in list(methods) + ['spatial']}
+            excluding = [f'exclusion {d:g} deg' for d in exclusion_deg]
+            scored: dict[str, list] = {name: [] for name in
+                                       list(methods) + ['spatial'] + excluding}
             lead_active = dict.fromkeys(scored, 0)
             for truth, speech, marks in talkers:
                 mix = speech + gain * noise[:speech.shape[0]]
@@ -166,6 +191,8 @@ def run(*, snrs_db, noise_azimuths_deg, utterances, mask_db, rt60_s, model_path,
                                   for e in estimates if e.active}}
                     if name == 'baseline':
                         per['spatial'] = _spatial(estimates, localizer)
+                        for d, key in zip(exclusion_deg, excluding):
+                            per[key] = _excluding(estimates, exclusion_deg=d, rate=rate)
                     for key, found in per.items():
                         lead_active[key] += sum(end <= lead for end in found)
                         for end, is_speech in marks.items():
@@ -184,13 +211,15 @@ def format_table(rows) -> str:
     def pct(x):
         return '-' if not math.isfinite(x) else f'{100 * x:.1f}'
 
-    lines = ['| noise az deg | SNR dB | method | acc % | MAE deg | within 15 deg of noise % | '
-             'coverage % | active windows | active in noise-only lead |',
-             '|---|---|---|---|---|---|---|---|---|']
+    lines = ['| noise az deg | SNR dB | method | acc % | within 7.5 deg % | MAE deg | '
+             'within 15 deg of noise % | coverage % | active windows | active in noise-only '
+             'lead |',
+             '|---|---|---|---|---|---|---|---|---|---|']
     for r in rows:
         mae = '-' if not math.isfinite(r['mae']) else f"{r['mae']:.1f}"
         lines.append(f"| {r['noise_deg']:+g} | {r['snr_db']:g} | {r['method']} | "
-                     f"{pct(r['acc'])} | {mae} | {pct(r['near'])} | {pct(r['coverage'])} | "
+                     f"{pct(r['acc'])} | {pct(r['within_7_5'])} | {mae} | {pct(r['near'])} | "
+                     f"{pct(r['coverage'])} | "
                      f"{r['n']} | {r['lead_active']} |")
     return '\n'.join(lines)
 
@@ -205,6 +234,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--utterances', type=int, default=1, help='utterances per angle')
     parser.add_argument('--channel-snr-db', type=float, nargs='*', default=[3.0],
                         help='channel_snr_db values to compare with the baseline')
+    parser.add_argument('--exclusion-deg', type=float, nargs='*', default=[15.0],
+                        help="the head controller's noise_exclusion_deg values to compare")
     parser.add_argument('--rt60', type=float, default=0.3)
     parser.add_argument('--model', default=None)
     parser.add_argument('--seed', type=int, default=2018)
@@ -216,7 +247,8 @@ def main(argv: list[str] | None = None) -> int:
     started = time.perf_counter()
     rows, notes = run(snrs_db=args.snr_db, noise_azimuths_deg=args.noise_azimuths,
                       utterances=args.utterances, mask_db=args.channel_snr_db,
-                      rt60_s=args.rt60, model_path=args.model, seed=args.seed)
+                      rt60_s=args.rt60, model_path=args.model, seed=args.seed,
+                      exclusion_deg=args.exclusion_deg)
     print(f'SSL against a steady noise source: RT60 {args.rt60:g} s, talkers -90..+90 deg at '
           f'{TALKER_DISTANCE_M:g} m, noise at {NOISE_DISTANCE_M:g} m, {args.utterances} '
           f'utterance(s) per angle, seed {args.seed}')
