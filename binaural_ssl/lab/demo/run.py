@@ -36,6 +36,9 @@ QUICK_SEQUENCE = (8, 2, 10)             # +30, -60, +60 deg
 VIRTUAL_ROOM_MODULE = 'binaural_ssl.lab.virtual_room_node'
 # No utterance lasts this long: a playlist that stops being announced has ended or hung.
 ANNOUNCE_TIMEOUT_S = 60.0
+# After the last utterance, the nodes run on while results keep coming (each within 20 s of the
+# one before), up to this long: a recognizer with a backlog answers it all.
+DRAIN_LIMIT_S = 900.0
 NODES = ('mock_neck_node', 'virtual_room_node', 'ssl_node', 'head_controller_node',
          'asr_bridge_node')
 
@@ -372,7 +375,8 @@ def _wait_until_done(options, launcher, monitor, status, n_utterances, *,
         if played >= n_utterances:
             since = now_s - last_start
             # Done when every utterance has its result; or, if the detector merged some,
-            # when no result came for a while; recognition lags on a busy machine.
-            if (results >= n_utterances and since > 3.0) or since > 90.0 or \
-                    (since > 8.0 and now_s - last_result > 20.0):
+            # when no result came for a while. Recognition lags on a busy machine (a backlog of
+            # minutes was seen): while results keep coming, the nodes are not stopped.
+            if (results >= n_utterances and since > 3.0) or since > DRAIN_LIMIT_S or \
+                    (since > 8.0 and now_s - max(last_result, last_start) > 20.0):
                 return None
