@@ -38,9 +38,11 @@ class Timeline:
         """Return the neck yaw (deg) at ``t_s``, linearly interpolated; None before any."""
         if not self.yaw:
             return None
-        times = np.array([t for t, _ in self.yaw])
-        values = np.array([v for _, v in self.yaw])
-        return float(np.interp(t_s, times, values))
+        cached = self.__dict__.get('_yaw_arrays')       # not a field: asdict() leaves it out
+        if cached is None or cached[0].size != len(self.yaw):
+            cached = (np.array([t for t, _ in self.yaw]), np.array([v for _, v in self.yaw]))
+            self.__dict__['_yaw_arrays'] = cached
+        return float(np.interp(t_s, *cached))
 
     def talker_at(self, t_s: float) -> float | None:
         """Return the talker's world azimuth (deg) last announced at or before ``t_s``."""
@@ -134,8 +136,8 @@ def summarize(timeline: Timeline, *, end_s: float, mode: str = 'listen',
         talker_deg = timeline.talker_at(min(start_s + 0.2, stop_s - 1e-3))
         estimates = []
         for stamp, head_deg, _ in timeline.ssl:
-            yaw = timeline.yaw_at(stamp)
-            if start_s <= stamp < stop_s and yaw is not None:
+            yaw = timeline.yaw_at(stamp) if start_s <= stamp < stop_s else None
+            if yaw is not None:
                 estimates.append((stamp, float(wrap_deg(head_deg + yaw))))
         estimated = circular_median_deg([w for _, w in estimates]) if estimates else None
 

@@ -214,8 +214,10 @@ def ssl_errors(timeline, summary, *,
     if talker is None:
         return facing, localization
     for stamp, head_deg, _ in timeline.ssl:
+        if not summary.start_s <= stamp < summary.end_s:
+            continue
         yaw = timeline.yaw_at(stamp)
-        if not summary.start_s <= stamp < summary.end_s or yaw is None:
+        if yaw is None:
             continue
         window = [timeline.yaw_at(stamp - limits.ssl_window_s * k / 4.0) for k in range(5)]
         if max(window) - min(window) > limits.max_sweep_deg:
