@@ -45,7 +45,9 @@ def find_input_device(device: str):
         if int(device) not in {i for i, _ in inputs}:
             raise AudioFormatError(f'no two-channel input device {device} (there are: {names})')
         return int(device)
-    matches = [i for i, name in inputs if device.lower() in name.lower()]
+    # An exact name wins over the names it is part of ('default' beside 'sysdefault').
+    matches = ([i for i, name in inputs if device.lower() == name.lower()]
+               or [i for i, name in inputs if device.lower() in name.lower()])
     if len(matches) != 1:
         what = 'no' if not matches else 'more than one'
         raise AudioFormatError(f'{what} two-channel input device named like {device!r} '
@@ -54,10 +56,15 @@ def find_input_device(device: str):
 
 
 class DeviceSource:
-    """Capture two channels from a sound card (PortAudio) in chunks of ``chunk_frames``."""
+    """
+    Capture two channels from a sound card (PortAudio) in chunks of ``chunk_frames``.
+
+    A stream that ends by itself (the card unplugged, its sound server gone) reaches
+    ``on_error`` as one line, from PortAudio's thread.
+    """
 
     def __init__(self, device: str, *, sample_rate_hz: int, chunk_frames: int,
-                 on_chunk: Callable[[Chunk], None]) -> None:
+                 on_chunk: Callable[[Chunk], None], on_error: Callable[[str], None]) -> None:
         import sounddevice
 
         index = find_input_device(device)
@@ -68,18 +75,26 @@ class DeviceSource:
             raise AudioFormatError(f'the input device cannot record 2 channels at '
                                    f'{sample_rate_hz} Hz: {exc}') from None
         self.overflows = 0
+        self._closing = False
+        name = sounddevice.query_devices(index, 'input')['name']
 
         def callback(indata, frames, time_info, status) -> None:
             if status.input_overflow:
                 self.overflows += 1
             on_chunk(indata.copy())
+
+        def finished() -> None:
+            if not self._closing:
+                on_error(f'the input device {name!r} stopped delivering audio (unplugged, or '
+                         'its sound server ended)')
         self._stream = sounddevice.InputStream(
             device=index, channels=2, dtype='int16', samplerate=sample_rate_hz,
-            blocksize=chunk_frames, callback=callback)
+            blocksize=chunk_frames, callback=callback, finished_callback=finished)
         self._stream.start()
 
     def close(self) -> None:
         """Stop capturing."""
+        self._closing = True
         self._stream.stop()
         self._stream.close()
 

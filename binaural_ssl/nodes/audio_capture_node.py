@@ -4,14 +4,16 @@ The microphones: a stereo sound card (or a file in real time) -> ``/audio/stereo
 Publishes ``std_msgs/Int16MultiArray`` in the layout of docs/interfaces.md (two dims,
 ``frames`` then ``channels``, interleaved, channel 0 = left ear) with sensor-data QoS, one
 message per ``chunk_s`` of audio. ``source: device`` records from the PortAudio device named
-by ``device`` (an index or part of its name; '' = the default input); ``source: file`` plays
-``file`` at its real pace, resampled to ``sample_rate_hz`` (tests, demos without a card:
-everything after the read is the same code path). Input overruns of the card (xruns) are
-counted and logged; a device that does not exist or cannot record two channels at the rate
-ends the node in one line. The file source refuses a file shorter than one chunk, waits up to
-``wait_subscriber_s`` for a subscriber to be matched before it plays (so nothing of the file
-is lost at the start; past the bound it plays anyway and says so), and an error while it plays
-(a NaN sample, the file gone while looping) ends the node with one line and exit code 1.
+by ``device`` (an index, its name, or part of its name; '' = the default input); ``source:
+file`` plays ``file`` at its real pace, resampled to ``sample_rate_hz`` (tests, demos without
+a card: everything after the read is the same code path). Input overruns of the card (xruns)
+are counted and logged; a device that does not exist or cannot record two channels at the
+rate ends the node in one line, and so does a stream that ends by itself (the card unplugged,
+its sound server gone: exit code 1, not a node that publishes nothing). The file source
+refuses a file shorter than one chunk, waits up to ``wait_subscriber_s`` for a subscriber to
+be matched before it plays (so nothing of the file is lost at the start; past the bound it
+plays anyway and says so), and an error while it plays (a NaN sample, the file gone while
+looping) ends the node with one line and exit code 1.
 """
 
 from binaural_ssl.audio import SAMPLE_RATE
@@ -79,7 +81,8 @@ class AudioCaptureNode(Node):
             what = f'file {value("file").value}'
         else:
             self._source = DeviceSource(value('device').value, sample_rate_hz=rate,
-                                        chunk_frames=chunk_frames, on_chunk=self._publish)
+                                        chunk_frames=chunk_frames, on_chunk=self._publish,
+                                        on_error=self._fail)
             what = f'device {value("device").value or "(default)"}'
         self._timer = self.create_timer(5.0, self._report_overflows)
         self.get_logger().info(f'publishing /audio/stereo from {what}: {rate} Hz, '
@@ -105,7 +108,7 @@ class AudioCaptureNode(Node):
                                       'anyway (what is published before one matches is lost)')
 
     def _fail(self, line: str) -> None:
-        """In the source's thread: hand a playback error to the executor, which ends the node."""
+        """In the source's thread: hand its error to the executor, which ends the node."""
         self._failure = line
         self._failed.trigger()
 

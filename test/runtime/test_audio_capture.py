@@ -141,3 +141,17 @@ def test_a_device_of_unicode_digits_is_one_line():
     """device:=² is a digit to str.isdigit() but no index: the named-like error, not int()."""
     with pytest.raises(AudioFormatError, match="named like '²'"):
         find_input_device('²')
+
+
+def test_an_exact_device_name_wins_over_longer_names(monkeypatch):
+    """On ALSA, PortAudio lists 'sysdefault' beside 'default': device:=default is 'default'."""
+    import sounddevice
+
+    names = ['HDA Intel PCH: ALC892 Analog (hw:0,0)', 'sysdefault', 'pulse', 'default']
+    monkeypatch.setattr(sounddevice, 'query_devices',
+                        lambda: [{'name': n, 'max_input_channels': 2} for n in names])
+    assert find_input_device('default') == 3
+    assert find_input_device('DEFAULT') == 3
+    assert find_input_device('hw:0') == 0
+    with pytest.raises(AudioFormatError, match="more than one .* named like 'def'"):
+        find_input_device('def')
