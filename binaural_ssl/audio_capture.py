@@ -3,17 +3,17 @@ Stereo audio sources for ``audio_capture_node``: a sound card, or a file played 
 
 Both deliver ``(frames, 2)`` int16 chunks (channel 0 = left ear) of ``chunk_frames`` to a
 callback from their own thread, and count what they lose (``overflows``: the sound card's
-input overruns, xruns). ``DeviceSource`` reads the card through PortAudio (``sounddevice``);
-``FileSource`` reads a stereo file block by block at the pace of its own clock, resampled to
-the capture rate, so that everything after the device read is the same code path as on the
-robot.
+input overruns, xruns). ``DeviceSource`` reads the card through PortAudio (``sounddevice``),
+at its own rate and resampled when it cannot record at the capture rate; ``FileSource`` reads
+a stereo file block by block at the pace of its own clock, resampled to the capture rate, so
+that everything after the device read is the same code path as on the robot.
 """
 
 from collections.abc import Callable
 import threading
 import time
 
-from binaural_ssl.audio import stereo_blocks, to_int16
+from binaural_ssl.audio import stereo_blocks, to_float32, to_int16
 from binaural_ssl.audio_stream import StreamingResampler
 from binaural_ssl.errors import AudioFormatError, AuditionError
 import numpy as np
@@ -21,6 +21,32 @@ import numpy.typing as npt
 
 Chunk = npt.NDArray[np.int16]
 START_POLL_S = 0.02   # how often a file source waiting to start checks
+
+
+class Rechunker:
+    """Resample float32 ``(n, 2)`` blocks and cut them into int16 chunks of ``chunk_frames``."""
+
+    def __init__(self, *, from_rate_hz: int, to_rate_hz: int, chunk_frames: int) -> None:
+        self._resampler = (None if from_rate_hz == to_rate_hz else
+                           StreamingResampler(from_rate_hz=from_rate_hz, to_rate_hz=to_rate_hz))
+        self._chunk = chunk_frames
+        self._pending = np.zeros((0, 2), np.float32)
+
+    def push(self, block: npt.NDArray[np.float32]) -> list[Chunk]:
+        """Take one block; return the chunks now complete."""
+        if self._resampler is not None:
+            block = self._resampler.process(block)
+        self._pending = np.concatenate([self._pending, block])
+        count = self._pending.shape[0] // self._chunk
+        chunks = [to_int16(self._pending[k * self._chunk:(k + 1) * self._chunk])
+                  for k in range(count)]
+        self._pending = self._pending[count * self._chunk:]
+        return chunks
+
+    def rest(self) -> list[Chunk]:
+        """Return what is left as one short chunk (none if nothing is)."""
+        rest, self._pending = self._pending, self._pending[:0]
+        return [to_int16(rest)] if rest.shape[0] else []
 
 
 def find_input_device(device: str):
@@ -59,8 +85,10 @@ class DeviceSource:
     """
     Capture two channels from a sound card (PortAudio) in chunks of ``chunk_frames``.
 
-    A stream that ends by itself (the card unplugged, its sound server gone) reaches
-    ``on_error`` as one line, from PortAudio's thread.
+    A card that cannot record at ``sample_rate_hz`` (many record only 44.1 or 48 kHz) records
+    at its default rate, ``device_rate_hz``, resampled. A stream that ends by itself (the card
+    unplugged, its sound server gone) reaches ``on_error`` as one line, from PortAudio's
+    thread.
     """
 
     def __init__(self, device: str, *, sample_rate_hz: int, chunk_frames: int,
@@ -68,28 +96,42 @@ class DeviceSource:
         import sounddevice
 
         index = find_input_device(device)
-        try:
-            sounddevice.check_input_settings(device=index, channels=2, dtype='int16',
-                                             samplerate=sample_rate_hz)
-        except (sounddevice.PortAudioError, ValueError) as exc:
-            raise AudioFormatError(f'the input device cannot record 2 channels at '
-                                   f'{sample_rate_hz} Hz: {exc}') from None
+        info = sounddevice.query_devices(index, 'input')
+        name = info['name']
+        refused = []
+        for rate in dict.fromkeys([sample_rate_hz, round(info['default_samplerate'])]):
+            try:
+                sounddevice.check_input_settings(device=index, channels=2, dtype='int16',
+                                                 samplerate=rate)
+                break
+            except (sounddevice.PortAudioError, ValueError) as exc:
+                refused.append(f'{rate} Hz ({exc})')
+        else:
+            raise AudioFormatError(f'the input device {name!r} cannot record 2 channels at '
+                                   f'{" or ".join(refused)}')
+        self.device_rate_hz = rate
         self.overflows = 0
         self._closing = False
-        name = sounddevice.query_devices(index, 'input')['name']
+        chunker = Rechunker(from_rate_hz=rate, to_rate_hz=sample_rate_hz,
+                            chunk_frames=chunk_frames)
 
         def callback(indata, frames, time_info, status) -> None:
             if status.input_overflow:
                 self.overflows += 1
-            on_chunk(indata.copy())
+            if rate == sample_rate_hz:
+                on_chunk(indata.copy())
+                return
+            for chunk in chunker.push(to_float32(indata)):
+                on_chunk(chunk)
 
         def finished() -> None:
             if not self._closing:
                 on_error(f'the input device {name!r} stopped delivering audio (unplugged, or '
                          'its sound server ended)')
         self._stream = sounddevice.InputStream(
-            device=index, channels=2, dtype='int16', samplerate=sample_rate_hz,
-            blocksize=chunk_frames, callback=callback, finished_callback=finished)
+            device=index, channels=2, dtype='int16', samplerate=rate,
+            blocksize=round(chunk_frames * rate / sample_rate_hz), callback=callback,
+            finished_callback=finished)
         self._stream.start()
 
     def close(self) -> None:
@@ -138,17 +180,10 @@ class FileSource:
 
     def _chunks(self):
         rate, blocks = stereo_blocks(self._path)
-        resampler = (None if rate == self._rate else
-                     StreamingResampler(from_rate_hz=rate, to_rate_hz=self._rate))
-        pending = np.zeros((0, 2), np.float32)
+        chunker = Rechunker(from_rate_hz=rate, to_rate_hz=self._rate, chunk_frames=self._chunk)
         for block in blocks:
-            pending = np.concatenate([pending, block if resampler is None
-                                      else resampler.process(block)])
-            while pending.shape[0] >= self._chunk:
-                yield to_int16(pending[:self._chunk])
-                pending = pending[self._chunk:]
-        if pending.shape[0]:
-            yield to_int16(pending)
+            yield from chunker.push(block)
+        yield from chunker.rest()
 
     def _run(self) -> None:
         try:

@@ -6,8 +6,9 @@ Publishes ``std_msgs/Int16MultiArray`` in the layout of docs/interfaces.md (two 
 message per ``chunk_s`` of audio. ``source: device`` records from the PortAudio device named
 by ``device`` (an index, its name, or part of its name; '' = the default input); ``source:
 file`` plays ``file`` at its real pace, resampled to ``sample_rate_hz`` (tests, demos without
-a card: everything after the read is the same code path). Input overruns of the card (xruns)
-are counted and logged; a device that does not exist or cannot record two channels at the
+a card: everything after the read is the same code path); a card that cannot record at
+``sample_rate_hz`` records at its default rate, resampled. Input overruns of the card (xruns)
+are counted and logged; a device that does not exist or cannot record two channels at either
 rate ends the node in one line, and so does a stream that ends by itself (the card unplugged,
 its sound server gone: exit code 1, not a node that publishes nothing). The file source
 refuses a file shorter than one chunk, waits up to ``wait_subscriber_s`` for a subscriber to
@@ -84,6 +85,8 @@ class AudioCaptureNode(Node):
                                         chunk_frames=chunk_frames, on_chunk=self._publish,
                                         on_error=self._fail)
             what = f'device {value("device").value or "(default)"}'
+            if self._source.device_rate_hz != rate:
+                what += f' (it records at {self._source.device_rate_hz} Hz: resampled)'
         self._timer = self.create_timer(5.0, self._report_overflows)
         self.get_logger().info(f'publishing /audio/stereo from {what}: {rate} Hz, '
                                f'{chunk_frames} frames per message')

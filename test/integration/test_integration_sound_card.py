@@ -156,8 +156,9 @@ def test_a_talker_played_into_a_sound_card_is_localized(tmp_path, sound_card, ro
     received, wall_s = list(chunks), time.monotonic() - first
     capture.stop()
     summary = [line for line in capture.output().splitlines() if 'chunks published' in line]
-    print(f'{rate_hz} Hz: {len(azimuths)} azimuths, median {np.median(azimuths):.2f} deg;',
-          summary)
+    errors = np.abs(np.array(azimuths) - 60.0)
+    print(f'{rate_hz} Hz: {len(azimuths)} azimuths, median {np.median(azimuths):.2f} deg, '
+          f'|error| median {np.median(errors):.2f} max {errors.max():.2f} deg;', summary)
     assert abs(float(np.median(azimuths)) - 60.0) < 10.0, azimuths
     frames = sum(m.layout.dim[0].size for m in received)
     assert frames / rate_hz > 0.8 * wall_s, (frames, wall_s)

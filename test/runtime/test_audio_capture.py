@@ -155,3 +155,87 @@ def test_an_exact_device_name_wins_over_longer_names(monkeypatch):
     assert find_input_device('hw:0') == 0
     with pytest.raises(AudioFormatError, match="more than one .* named like 'def'"):
         find_input_device('def')
+
+
+class _FakeStream:
+    """A PortAudio input stream that a test drives by calling its callback."""
+
+    def __init__(self, streams, **settings):
+        self.settings = settings
+        streams.append(self)
+
+    def start(self):
+        pass
+
+    def stop(self):
+        self.settings['finished_callback']()       # as PortAudio does once a stream stops
+
+    def close(self):
+        pass
+
+
+@pytest.fixture
+def card_of_48k_only(monkeypatch):
+    """Give the streams opened on a fake card that records 44.1 or 48 kHz (48 kHz default)."""
+    import sounddevice
+
+    def check_input_settings(*, samplerate, **settings):
+        if samplerate not in (44100, 48000):
+            raise sounddevice.PortAudioError('Invalid sample rate [PaErrorCode -9997]')
+    device = {'name': 'USB Audio: - (hw:1,0)', 'max_input_channels': 2,
+              'default_samplerate': 48000.0}
+    streams = []
+    monkeypatch.setattr(sounddevice, 'query_devices', lambda *index: [device] if not index
+                        else device)
+    monkeypatch.setattr(sounddevice, 'check_input_settings', check_input_settings)
+    monkeypatch.setattr(sounddevice, 'InputStream',
+                        lambda **settings: _FakeStream(streams, **settings))
+    return streams
+
+
+def test_a_card_that_cannot_record_at_the_rate_is_resampled(card_of_48k_only):
+    """16 kHz asked of a 48 kHz card: it records at 48 kHz; 16 kHz chunks of the asked size."""
+    from types import SimpleNamespace
+
+    from binaural_ssl.audio import resample
+    from binaural_ssl.audio_capture import DeviceSource
+
+    chunks, errors = [], []
+    source = DeviceSource('USB', sample_rate_hz=16000, chunk_frames=1024,
+                          on_chunk=chunks.append, on_error=errors.append)
+    stream, = card_of_48k_only
+    assert source.device_rate_hz == 48000
+    assert stream.settings['samplerate'] == 48000 and stream.settings['blocksize'] == 3072
+    t = np.arange(48000) / 48000
+    tone = (0.25 * np.sin(2 * np.pi * 440 * t)[:, None] * [1, -1]).astype(np.float32)
+    recorded = np.round(tone * 32768).astype(np.int16)
+    for k in range(15):
+        stream.settings['callback'](recorded[3072 * k:3072 * (k + 1)], 3072, None,
+                                    SimpleNamespace(input_overflow=k == 3))
+    assert source.overflows == 1
+    assert all(c.dtype == np.int16 and c.shape == (1024, 2) for c in chunks)
+    assert len(chunks) == 14                   # 15 blocks of 64 ms, less the resampler's delay
+    got = np.concatenate(chunks).astype(np.float32) / 32768
+    want = resample(tone[:15 * 3072], from_rate_hz=48000, to_rate_hz=16000)[:got.shape[0]]
+    assert np.max(np.abs(got - want)) < 1e-3
+    source.close()
+    assert errors == []                        # stopped by close(): not a failure
+
+
+def test_a_card_that_refuses_both_rates_is_one_line(card_of_48k_only, monkeypatch):
+    """The asked rate and the default refused: one line naming the card and both rates."""
+    import sounddevice
+
+    from binaural_ssl.audio_capture import DeviceSource
+
+    def refuse(**settings):
+        raise sounddevice.PortAudioError('Invalid number of channels [PaErrorCode -9998]')
+    monkeypatch.setattr(sounddevice, 'check_input_settings', refuse)
+    with pytest.raises(AudioFormatError) as error:
+        DeviceSource('USB', sample_rate_hz=16000, chunk_frames=1024, on_chunk=print,
+                     on_error=print)
+    assert str(error.value) == (
+        "the input device 'USB Audio: - (hw:1,0)' cannot record 2 channels at 16000 Hz "
+        '(Invalid number of channels [PaErrorCode -9998]) or 48000 Hz (Invalid number of '
+        'channels [PaErrorCode -9998])')
+    assert card_of_48k_only == []
