@@ -121,11 +121,13 @@ def _talker(path: Path, azimuth_deg: float, rate_hz: int) -> None:
 
 
 def _azimuths(ros_harness) -> list:
+    """Collect ``(azimuth, sd)`` in degrees from ``/ssl/azimuth``."""
     azimuths = []
     ros_harness.probe.create_subscription(
         PoseWithCovarianceStamped, '/ssl/azimuth',
-        lambda m: azimuths.append(math.degrees(2.0 * math.atan2(m.pose.pose.orientation.z,
-                                                                m.pose.pose.orientation.w))),
+        lambda m: azimuths.append((
+            math.degrees(2.0 * math.atan2(m.pose.pose.orientation.z, m.pose.pose.orientation.w)),
+            math.degrees(math.sqrt(m.pose.covariance[35])))),
         10)
     return azimuths
 
@@ -137,6 +139,8 @@ def test_a_talker_played_into_a_sound_card_is_localized(tmp_path, sound_card, ro
     +60 deg played into the card, captured at 16 kHz or 48 kHz: ssl_node near +60 deg.
 
     The card delivers audio at the pace of the wall clock, and no input overrun is counted.
+    (Windows that hold little speech are uncertain, sd > 40 deg, and may be anywhere: the
+    median is checked; ``-s`` prints the errors of all and of the confident estimates.)
     """
     from binaural_ssl.nodes.topics import AUDIO, AUDIO_QOS
     from std_msgs.msg import Int16MultiArray
@@ -156,10 +160,13 @@ def test_a_talker_played_into_a_sound_card_is_localized(tmp_path, sound_card, ro
     received, wall_s = list(chunks), time.monotonic() - first
     capture.stop()
     summary = [line for line in capture.output().splitlines() if 'chunks published' in line]
-    errors = np.abs(np.array(azimuths) - 60.0)
-    print(f'{rate_hz} Hz: {len(azimuths)} azimuths, median {np.median(azimuths):.2f} deg, '
-          f'|error| median {np.median(errors):.2f} max {errors.max():.2f} deg;', summary)
-    assert abs(float(np.median(azimuths)) - 60.0) < 10.0, azimuths
+    azimuth, sd = np.array(azimuths).T
+    error, sure = np.abs(azimuth - 60.0), sd < 10.0
+    print(f'\n{rate_hz} Hz: {len(azimuth)} estimates, median {np.median(azimuth):.2f} deg, '
+          f'|error| median {np.median(error):.2f} max {error.max():.2f} deg; {sure.sum()} '
+          f'with sd < 10 deg: |error| max {error[sure].max(initial=0.0):.2f} deg; '
+          f'{summary[-1:]}')
+    assert abs(float(np.median(azimuth)) - 60.0) < 10.0, azimuths
     frames = sum(m.layout.dim[0].size for m in received)
     assert frames / rate_hz > 0.8 * wall_s, (frames, wall_s)
     assert len(summary) == 1 and summary[0].endswith(' 0 input overruns'), capture.output()
