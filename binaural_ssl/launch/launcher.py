@@ -95,6 +95,7 @@ class ManagedProcess:
     popen: subprocess.Popen | None = None
     lines: deque = field(default_factory=lambda: deque(maxlen=2000))
     stop_requested: bool = False
+    needed_term: bool = False
     needed_kill: bool = False
     _reader: threading.Thread | None = None
 
@@ -300,6 +301,7 @@ class Launcher:
             self._say(f'still running after {self.sigint_timeout_s:g} s: SIGTERM to '
                       f'{", ".join(p.name for p in alive)}')
             for proc in alive:
+                proc.needed_term = True
                 proc.signal(signal.SIGTERM)
             alive = self._wait_all(alive, self.sigterm_timeout_s)
         if alive:
