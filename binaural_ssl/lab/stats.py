@@ -97,3 +97,18 @@ def share_interval(successes: int, trials: int, *, z: float = 1.96) -> tuple[flo
     centre = (p + z * z / (2 * trials)) / denominator
     half = z * math.sqrt(p * (1.0 - p) / trials + z * z / (4 * trials * trials)) / denominator
     return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def poisson_interval(count: int, *, level: float = LEVEL) -> tuple[float, float]:
+    """
+    Return the exact (Garwood) interval of a Poisson mean from one ``count`` of events.
+
+    Divide by the exposure (hours of audio) for a rate; the lower bound is 0 for no event.
+    """
+    from scipy.stats import chi2
+
+    if int(count) != count or count < 0:
+        raise ValueError(f'count must be a whole number >= 0, got {count}')
+    tail = (1.0 - level / 100.0) / 2.0
+    lower = 0.0 if count == 0 else float(chi2.ppf(tail, 2 * count)) / 2.0
+    return lower, float(chi2.ppf(1.0 - tail, 2 * count + 2)) / 2.0

@@ -31,6 +31,9 @@ BENCHMARKS = {
     'rest': ('cpu_at_rest', 'CPU of the mock neck and the head controller at rest'),
     'ear-snr': ('ear_snr', "each ear's speech-band SNR as the head turns, in three noise fields: "
                            'what the best yaw buys'),
+    'far-hour': ('far_per_hour', 'false accepts per hour of continuous non-domain audio '
+                                 '(speech, babble, music, the fan) through the detector and '
+                                 'the recognizer'),
     'soak': ('soak', 'an hour of the looped virtual-room loop: RSS and CPU per node, losses, '
                      'warnings'),
 }
