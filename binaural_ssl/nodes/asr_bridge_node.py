@@ -32,6 +32,7 @@ from typing import Callable
 from binaural_ssl.audio import SAMPLE_RATE, validate_sample_rate
 from binaural_ssl.domain import load_domain
 from binaural_ssl.errors import AuditionError, ParameterError
+from binaural_ssl.nodes.asr_services import AsrServices
 from binaural_ssl.nodes.audio_input import AudioInput
 from binaural_ssl.nodes.conversions import azimuth_of_pose
 from binaural_ssl.nodes.node_main import spin_node
@@ -83,6 +84,10 @@ class AsrBridgeNode(Node):
             raise AuditionError(f'engine must be one of {", ".join(sorted(ENGINES))}, got '
                                 f'{engine!r}')
         domain = load_domain(value('domain_path').value or None)
+        # The domain swap and muting (services, domain_path at run time; in /asr/status).
+        self._controls = AsrServices(
+            self, sentences=domain, path=value('domain_path').value,
+            on_change=lambda: self._publish_status(self._recognizer.status))
         # Topics first, so that discovery runs while the detector and the recognizer load. No
         # callback runs before the constructor returns (spinning starts after it); audio sent
         # meanwhile waits in the subscription's history (AUDIO_QOS: 50 chunks, ~3 s).
@@ -114,13 +119,15 @@ class AsrBridgeNode(Node):
                 pipeline_factory, pipeline_kwargs, maxsize=value('queue_size').value,
                 channel=self.channel, on_result=self._publish_safely,
                 on_error=lambda text: self.get_logger().error(text), worker=prestarted,
-                on_ready=lambda: self._startup.mark('model'), on_status=self._publish_status)
+                on_ready=lambda: self._startup.mark('model'), on_status=self._publish_status,
+                on_domain=self._controls.on_domain)
         elif worker == 'thread':
             if prestarted is not None:
                 prestarted.discard()
             self._recognizer = ThreadRecognizer(
                 pipeline_factory(**pipeline_kwargs), maxsize=value('queue_size').value,
-                channel=self.channel, on_result=self._publish_safely)
+                channel=self.channel, on_result=self._publish_safely,
+                on_domain=self._controls.on_domain)
         else:
             raise AuditionError(f'worker must be process or thread, got {worker!r}')
         # The detector is built, and /audio/stereo heard, while the recognizer process still
@@ -130,6 +137,7 @@ class AsrBridgeNode(Node):
             self._startup.mark('model')
         self._queue_size = value('queue_size').value
         self._azimuths = AzimuthHistory()
+        self._controls.start(self._recognizer)
 
         self.get_logger().info(
             f'recognizing {len(domain)} domain sentences from /audio/stereo at '
@@ -148,8 +156,8 @@ class AsrBridgeNode(Node):
                 SAMPLE_RATE, 'rate of /audio/stereo (Hz); resampled to 16 kHz for the ASR',
                 read_only=True)),
             ('domain_path', '', descriptor(
-                description='domain sentences file; empty = config/domain_sentences.txt',
-                read_only=True)),
+                description='domain sentences file; empty = config/domain_sentences.txt; set '
+                            'at run time: checked, then swapped in between two utterances')),
             ('channel', 'louder', descriptor(
                 description='ear selection: ' + ' | '.join(POLICIES), read_only=True,
                 choices=POLICIES)),
@@ -213,15 +221,20 @@ class AsrBridgeNode(Node):
             # restart the detector so its times count from the new anchor.
             self._submit_all(self._detector.flush(), anchor_s=chunk.previous_anchor_s)
             self._detector = self._detector_factory(sample_rate_hz=ASR_RATE_HZ)
+            self._controls.mute.new_stream()
+        self._controls.mute.heard(chunk.audio.shape[0] / ASR_RATE_HZ)   # the detector's time
         if chunk.audio.shape[0]:
             self._submit_all(self._detector.push(chunk.audio), anchor_s=chunk.anchor_s)
 
     def _submit_all(self, utterances, *, anchor_s: float | None) -> None:
         for utterance in utterances:
-            with self._lock:
-                self._outcomes['utterances'] += 1
+            if not self._controls.mute.admits(utterance.start_s, utterance.end_s):
+                self._publish_status(self._recognizer.status)   # heard while muted: counted
+                continue
             start_s = anchor_s + float(utterance.start_s)
             end_s = anchor_s + float(utterance.end_s)
+            with self._lock:
+                self._outcomes['utterances'] += 1
             azimuth_deg = None
             if self.channel == 'ssl':
                 azimuth_deg = self._azimuths.during(
@@ -243,7 +256,8 @@ class AsrBridgeNode(Node):
     def _publish_status(self, status: dict) -> None:
         """Publish ``/asr/status``: the recognizer's state, restarts and the node's counts."""
         try:
-            self._status_pub.publish(String(data=json.dumps({**status, **self.counts})))
+            self._status_pub.publish(String(data=json.dumps(
+                {**status, **self.counts, **self._controls.status})))
         except Exception:   # noqa: B902 - the context may be shutting down
             pass
 

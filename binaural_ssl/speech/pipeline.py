@@ -30,6 +30,7 @@ engine has its calibrated default, ``binaural_ssl.speech.calibration``):
 
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
+import copy
 from dataclasses import astuple, dataclass, field, replace
 import itertools
 import math
@@ -512,16 +513,36 @@ class SpeechPipeline:
             raise ParameterError(f'min_margin needs an engine that scores word sequences '
                                  f'(pocketsphinx, whisper); {engine.name} does not: give '
                                  f'None')
-        self.matcher = DocksMatcher(domain, config=DocksConfig(
-            reject_threshold=config.reject_threshold, nbest=config.nbest))
         self.plan = DecodePlan.of(config, engine)
-        if self.plan.grammar and len(self.matcher.sentences) > MAX_GRAMMAR_SENTENCES:
+        self.matcher = self._matcher(domain)
+        self.verifier = GrammarVerifier(self.matcher.sentences) if self.plan.verifies else None
+        self._worker: ThreadPoolExecutor | None = None
+
+    def _matcher(self, domain: list[str]) -> DocksMatcher:
+        """Return the DOCKS matcher of ``domain``; raise when this decision cannot take it."""
+        matcher = DocksMatcher(domain, config=DocksConfig(
+            reject_threshold=self.config.reject_threshold, nbest=self.config.nbest))
+        if self.plan.grammar and len(matcher.sentences) > MAX_GRAMMAR_SENTENCES:
             raise ParameterError(
                 f'this decision searches the domain grammar, which takes at most '
                 f'{MAX_GRAMMAR_SENTENCES} sentences; the domain has '
-                f'{len(self.matcher.sentences)}: use engine whisper (pure DOCKS) for it')
-        self.verifier = GrammarVerifier(self.matcher.sentences) if self.plan.verifies else None
-        self._worker: ThreadPoolExecutor | None = None
+                f'{len(matcher.sentences)}: use engine whisper (pure DOCKS) for it')
+        return matcher
+
+    def with_domain(self, domain: list[str]) -> Self:
+        """
+        Return this pipeline for another domain, sharing the engine and the phone loop.
+
+        A dialogue manager's domain swap (``asr_bridge_node``): no model is loaded again; the
+        domain is checked first (``DataFormatError``, ``ParameterError``) and this pipeline is
+        left as it was.
+        """
+        matcher = self._matcher(domain)
+        swapped = copy.copy(self)
+        swapped.matcher = matcher
+        if self.verifier is not None:
+            swapped.verifier = self.verifier.with_domain(matcher.sentences)
+        return swapped
 
     @property
     def domain(self) -> list[str]:

@@ -45,6 +45,7 @@ The phone loop's phones are returned too: a domain-independent hypothesis in pho
 that DOCKS uses beside the N-best (``binaural_ssl.speech.docks``).
 """
 
+import copy
 from dataclasses import dataclass
 import math
 import threading
@@ -109,6 +110,12 @@ class GrammarVerifier:
                                             loglevel='FATAL', samprate=16000.0,
                                             maxhmmpf=3000)
         self._lock = threading.Lock()
+
+    def with_domain(self, domain: list[str]) -> 'GrammarVerifier':
+        """Return a verifier of another domain sharing this one's phone loop (and its lock)."""
+        swapped = copy.copy(self)
+        swapped._domain, swapped._jsgf_path, swapped._grammar = domain, None, None
+        return swapped
 
     def _grammar_decoder(self):
         if self._grammar is None:

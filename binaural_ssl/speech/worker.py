@@ -44,6 +44,22 @@ class QueuedUtterance(NamedTuple):
     """Wall clock (UNIX s) when the detector closed it, for latency."""
 
 
+class DomainSwap(NamedTuple):
+    """A new domain for the recognizer, taken between two utterances in the queue's order."""
+
+    serial: int
+    """Counts the swaps of a node (1, 2, ...); the recognizer answers with it."""
+    sentences: list[str]
+
+
+def apply_swap(pipeline, swap: DomainSwap):
+    """Return ``(pipeline, None)`` for the swap's domain, or ``(the old pipeline, why)``."""
+    try:
+        return pipeline.with_domain(swap.sentences), None
+    except AuditionError as exc:
+        return pipeline, str(exc)
+
+
 # Why an utterance was not queued for recognition (the reason of its 'dropped' result).
 QUEUE_FULL = 'recognition queue full ({queue_size} utterances waiting)'
 NOT_RUNNING = 'the recognizer process is not running'
@@ -56,6 +72,8 @@ SHUTDOWN_TIMEOUT_S = 1.0
 # Utterances in flight to the recognizer process at most (queue_size's upper bound, plus the one
 # being decoded); the node's own queue_size is enforced by counting.
 MAX_IN_FLIGHT = 101
+MAX_SWAPS_WAITING = 16
+SWAPS_FULL = f'{MAX_SWAPS_WAITING} domain swaps wait for the recognizer already'
 
 
 def default_detector_factory(*, sample_rate_hz: int):
@@ -135,11 +153,16 @@ def recognize_item(pipeline, item: 'QueuedUtterance', *, channel: str) -> dict:
 class ThreadRecognizer:
     """Recognize queued utterances on a thread of this process (fakes in tests, light work)."""
 
-    def __init__(self, pipeline, *, maxsize: int, channel: str, on_result: Callable):
+    def __init__(self, pipeline, *, maxsize: int, channel: str, on_result: Callable,
+                 on_domain: Callable[[int, str | None], None] | None = None):
         self._pipeline = pipeline
         self._channel = channel
         self._on_result = on_result
-        self._queue: queue.Queue = queue.Queue(maxsize=maxsize)
+        self._on_domain = on_domain
+        self._maxsize = maxsize
+        self._waiting = 0                   # utterances queued (swaps do not count)
+        self._lock = threading.Lock()
+        self._queue: queue.Queue = queue.Queue()
         self._thread = threading.Thread(target=self._work, name='asr_worker', daemon=True)
         self._thread.start()
 
@@ -149,14 +172,21 @@ class ThreadRecognizer:
     @property
     def status(self) -> dict:
         """Return the state, restarts (a thread never restarts) and utterances waiting."""
-        return {'recognizer': 'running', 'restarts': 0, 'pending': self._queue.qsize()}
+        with self._lock:
+            return {'recognizer': 'running', 'restarts': 0, 'pending': self._waiting}
 
     def submit(self, item: QueuedUtterance) -> str | None:
         """Queue an utterance; return None, or why it was not queued."""
-        try:
-            self._queue.put_nowait(item)
-        except queue.Full:
-            return QUEUE_FULL
+        with self._lock:
+            if self._waiting >= self._maxsize:
+                return QUEUE_FULL
+            self._waiting += 1
+        self._queue.put(item)
+        return None
+
+    def swap_domain(self, swap: DomainSwap) -> str | None:
+        """Queue a new domain for the utterances submitted after it; None (always taken)."""
+        self._queue.put(swap)
         return None
 
     def _work(self) -> None:
@@ -164,14 +194,18 @@ class ThreadRecognizer:
             item = self._queue.get()
             if item is None:
                 return
+            if isinstance(item, DomainSwap):
+                self._pipeline, error = apply_swap(self._pipeline, item)
+                if self._on_domain is not None:
+                    self._on_domain(item.serial, error)
+                continue
+            with self._lock:
+                self._waiting -= 1
             self._on_result(recognize_item(self._pipeline, item, channel=self._channel))
 
     def close(self, timeout_s: float = SHUTDOWN_TIMEOUT_S) -> None:
         """Finish the queued utterances (for at most ``timeout_s``) and stop."""
-        try:
-            self._queue.put(None, timeout=timeout_s)
-        except queue.Full:
-            return
+        self._queue.put(None)
         self._thread.join(timeout=timeout_s)
 
 
@@ -191,7 +225,8 @@ def _recognizer_main(requests, results) -> None:
 
     The process starts before the node knows its parameters (``prestart_recognizer``), so the
     speech modules are imported while the node starts; the first request is
-    ``(factory, factory_kwargs, channel)``, then utterances follow, ``None`` ends.
+    ``(factory, factory_kwargs, channel)``, then utterances and domain swaps follow (each swap
+    answered with ``('domain', (serial, error or None))``), ``None`` ends.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # the parent shuts us down in order
     parent = os.getppid()
@@ -215,6 +250,10 @@ def _recognizer_main(requests, results) -> None:
         if item is None:
             results.put(('done', None))
             return
+        if isinstance(item, DomainSwap):
+            pipeline, error = apply_swap(pipeline, item)
+            results.put(('domain', (item.serial, error)))
+            continue
         results.put(('result', recognize_item(pipeline, item, channel=channel)))
 
 
@@ -223,7 +262,7 @@ class RecognizerProcess:
 
     def __init__(self) -> None:
         context = multiprocessing.get_context('spawn')
-        self.requests = context.Queue(maxsize=MAX_IN_FLIGHT)
+        self.requests = context.Queue(maxsize=MAX_IN_FLIGHT + MAX_SWAPS_WAITING)
         self.results = context.Queue()
         self.process = context.Process(target=_recognizer_main, name='asr_recognizer',
                                        daemon=True, args=(self.requests, self.results))
@@ -272,15 +311,24 @@ class ProcessRecognizer:
     gets one result: the one the child was decoding when it died gets ``dropped: recognizer
     restarted`` (it may be what killed it), the others are sent to the new child; utterances
     heard meanwhile wait for it, up to the queue's size. ``status`` says whether recognition
-    runs.
+    runs. A domain swap (``swap_domain``) goes down the same queue, so the utterances submitted
+    before it keep the old domain; the recipe takes the new domain at once, so a child started
+    later is built with it, and a swap the child refuses puts the recipe back.
     """
 
     def __init__(self, factory: Callable, factory_kwargs: dict, *, maxsize: int, channel: str,
                  on_result: Callable, on_error: Callable, startup_timeout_s: float = 120.0,
                  worker: RecognizerProcess | None = None,
                  on_ready: Callable[[], None] | None = None,
-                 on_status: Callable[[dict], None] | None = None):
+                 on_status: Callable[[dict], None] | None = None,
+                 on_domain: Callable[[int, str | None], None] | None = None):
         self._recipe = (factory, factory_kwargs, channel)
+        self._on_domain = on_domain
+        # Domain swaps, as (serial, sentences): the recipe's serial, the domain the current child
+        # was built with and the one it uses, the swaps not yet answered.
+        self._recipe_serial = 0
+        self._built = self._in_use = (0, factory_kwargs.get('domain'))
+        self._swaps: dict[int, list[str]] = {}
         self._on_result = on_result
         self._on_error = on_error
         self._on_ready = on_ready
@@ -341,6 +389,37 @@ class ProcessRecognizer:
             self._pending.append(item)
         return None
 
+    def swap_domain(self, swap: DomainSwap) -> str | None:
+        """Send a new domain for the utterances submitted after it; None, or why it is not."""
+        with self._lock:
+            if self.state == 'failed':
+                return NOT_RUNNING
+            if len(self._swaps) >= MAX_SWAPS_WAITING:
+                return SWAPS_FULL
+            try:                             # a dead child's queue: the next child is built
+                self._worker.requests.put_nowait(swap)   # from the recipe instead
+            except queue.Full:
+                return SWAPS_FULL
+            self._swaps[swap.serial] = swap.sentences
+            self._set_recipe_domain(swap.serial, swap.sentences)
+        return None
+
+    def _set_recipe_domain(self, serial: int, sentences: list[str]) -> None:
+        factory, kwargs, channel = self._recipe
+        self._recipe = (factory, {**kwargs, 'domain': sentences}, channel)
+        self._recipe_serial = serial
+
+    def _answered(self, serial: int, error: str | None) -> None:
+        """Take the child's answer to a swap (the recipe goes back if it was refused)."""
+        with self._lock:
+            sentences = self._swaps.pop(serial, None)
+            if error is None:
+                self._in_use = (serial, sentences)
+            elif serial == self._recipe_serial:
+                self._set_recipe_domain(*self._in_use)
+        if self._on_domain is not None:
+            self._on_domain(serial, error)
+
     def _await_ready(self) -> tuple[str | None, bool]:
         """
         In the supervisor: wait for the child's pipeline; return ``(why it failed, died)``.
@@ -375,6 +454,9 @@ class ProcessRecognizer:
                 continue
             if kind == 'done':
                 return False, published
+            if kind == 'domain':
+                self._answered(*payload)
+                continue
             with self._lock:
                 if self._pending:
                     self._pending.popleft()
@@ -391,10 +473,19 @@ class ProcessRecognizer:
         if first and self._on_ready is not None:
             self._on_ready()
         with self._lock:
-            if self.state == 'restarting':    # what waited for this child, oldest first
+            restarted = self.state == 'restarting'
+            if restarted:                     # what waited for this child, oldest first
                 for item in self._pending:
                     self._worker.requests.put(item)
             self.state = 'running'
+            # Built from the recipe: every swap up to its serial is in effect.
+            superseded = [serial for serial in self._swaps if serial <= self._built[0]]
+            for serial in superseded:
+                del self._swaps[serial]
+            if superseded:
+                self._in_use = self._built
+        if superseded and self._on_domain is not None:
+            self._on_domain(self._built[0], None)
         self._set_state('running')
         return None, False
 
@@ -431,8 +522,11 @@ class ProcessRecognizer:
             self._worker.requests.cancel_join_thread()
             if self._closing.wait(delay_s):
                 return
-            self._worker = RecognizerProcess()
-            self._worker.requests.put(self._recipe)
+            worker = RecognizerProcess()
+            with self._lock:                  # the recipe with the latest domain swap
+                self._worker = worker
+                worker.requests.put(self._recipe)
+                self._built = (self._recipe_serial, self._recipe[1].get('domain'))
 
     def close(self, timeout_s: float = SHUTDOWN_TIMEOUT_S) -> None:
         """
