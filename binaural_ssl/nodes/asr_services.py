@@ -46,13 +46,19 @@ class AsrServices:
     def on_domain(self, serial: int, error: str | None) -> None:
         """Take the recognizer's answer to a domain swap (its thread): log it, new status."""
         applied, line = self.domain.applied(serial, error)
-        if line:
-            (self._node.get_logger().info if applied else self._node.get_logger().error)(line)
+        # One severity per call site (rclpy refuses a logging call that changes it).
+        if line and applied:
+            self._node.get_logger().info(line)
+        elif line:
+            self._node.get_logger().error(line)
         self._on_change()
 
     def _request(self, path: str) -> tuple[bool, str]:
         sent, line = self.domain.request(path, self._recognizer)
-        (self._node.get_logger().info if sent else self._node.get_logger().warning)(line)
+        if sent:
+            self._node.get_logger().info(line)
+        else:
+            self._node.get_logger().warning(line)
         self._on_change()
         return sent, line
 

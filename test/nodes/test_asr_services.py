@@ -199,3 +199,11 @@ def test_the_thread_worker_takes_a_swap_between_utterances_in_queue_order():
     recognizer.close()
     assert [r['status'] for r in results] == ['accepted', 'rejected']
     assert answers[0] == (1, None) and answers[1][0] == 2 and 'no sentences' in answers[1][1]
+
+
+def test_a_refusal_after_a_swap_is_answered_too(ros, tmp_path):
+    """A good file then a bad one: both answered (each logged at its own level)."""
+    bridge = Bridge(ros, tmp_path)
+    assert bridge.set_domain_path(write_domain(tmp_path / 'second.txt', OTHER_DOMAIN)).successful
+    assert not bridge.set_domain_path(str(tmp_path / 'missing.txt')).successful
+    assert bridge.set_domain_path(bridge.path).successful
