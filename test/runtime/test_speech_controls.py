@@ -97,8 +97,8 @@ def test_with_domain_shares_the_engine_and_leaves_the_old_pipeline_as_it_was(rng
                           rescore_min_margin=None, span_min_margin=None, denoise=None)
     pipeline = SpeechPipeline(DOMAIN, config, engine=FixedEngine(['turn left']))
     swapped = pipeline.with_domain(['turn right', 'go to the kitchen'])
-    assert swapped.engine is pipeline.engine and swapped.domain == ['turn right',
-                                                                   'go to the kitchen']
+    assert swapped.engine is pipeline.engine
+    assert swapped.domain == ['turn right', 'go to the kitchen']
     assert swapped.verifier._phones is pipeline.verifier._phones
     audio = stereo(speech_like(1.0, rng), 1.0, 0.8)
     assert pipeline.recognize(audio).sentence == 'turn left'
