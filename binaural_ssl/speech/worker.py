@@ -54,6 +54,8 @@ class DomainSwap(NamedTuple):
 
 def apply_swap(pipeline, swap: DomainSwap):
     """Return ``(pipeline, None)`` for the swap's domain, or ``(the old pipeline, why)``."""
+    if not hasattr(pipeline, 'with_domain'):
+        return pipeline, f'{type(pipeline).__name__} cannot swap its domain'
     try:
         return pipeline.with_domain(swap.sentences), None
     except AuditionError as exc:

@@ -320,11 +320,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({'summary': summary, **out}, indent=1,
-                                        default=_finite) + '\n', encoding='utf-8')
+                                        default=_json_number) + '\n', encoding='utf-8')
     return 0
 
 
-def _finite(value):
+def _json_number(value):
     if isinstance(value, np.generic):
         return value.item()
     raise TypeError(f'not JSON serializable: {type(value).__name__}')
