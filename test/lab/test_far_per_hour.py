@@ -46,6 +46,7 @@ def test_a_minute_with_injected_domain_sentences_counts_them_apart(tmp_path, cap
     summary, rows = run['summary'], run['rows']
     assert summary['injected'] == {'sentences': 2, 'accepted_right': 2}
     accepted = [r for r in rows if r['status'] == 'accepted']
+    assert sum(r['kind'] == 'domain' for r in accepted) == 2     # attributed to the injection
     assert summary['false_accepts']['count'] == sum(r['kind'] != 'domain' for r in accepted)
     assert 0.9 < summary['hours'] * 60 < 1.1
     assert np.isclose(summary['false_accepts']['per_hour'],
