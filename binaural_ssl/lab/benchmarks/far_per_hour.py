@@ -27,7 +27,8 @@ the node, not the node itself (no DDS, no ``AudioInput``, no recognizer child pr
 those are tested over DDS elsewhere). Each result is attributed to the segment it overlaps
 most. Printed: per class the minutes, utterances and outcomes; false accepts (``accepted``
 outside an injected sentence) and confirms per hour of non-domain audio with exact Poisson
-95 % intervals; the injected sentences' outcomes; wall and CPU time.
+95 % intervals; the injected sentences' outcomes; wall and CPU time (CPU of this process,
+the recognizer's threads included).
 """
 
 import argparse
@@ -295,8 +296,8 @@ def print_summary(summary: dict, run_out: dict) -> None:
               f'{injected["sentences"]} accepted right')
     audio_s = run_out['minutes'] * 60.0
     print(f'wall {summary["wall_s"]:.0f} s, CPU {summary["cpu_s"]:.0f} s '
-          f'({summary["cpu_s"] / audio_s:.3f} CPU s per s of audio), recognition '
-          f'{summary["decode_s"]:.0f} s')
+          f'({summary["cpu_s"] / audio_s:.3f} CPU s per s of audio), of the wall '
+          f'{summary["decode_s"]:.0f} s inside the pipeline\'s recognize')
 
 
 @one_line_errors('benchmark far-hour')
