@@ -128,9 +128,10 @@ def build_launcher(options: DemoOptions, *, env: dict, log):
     launcher.add_node('head_controller_node', required=True, params={
         'mode': options.mode, 'listening_offset_deg': options.listening_offset_deg,
         'listening_policy': options.listening_policy, **dict(options.controller_params)})
-    # A deep queue: on a busy machine decoding lags, and the demo wants every sentence.
+    # The deepest queue: on a busy machine decoding lags (a backlog of 40 utterances was
+    # seen), and an evaluation wants every sentence recognized, late or not.
     launcher.add_node('asr_bridge_node', required=True,
-                      params={'queue_size': 30, 'engine': options.engine,
+                      params={'queue_size': 100, 'engine': options.engine,
                               'channel': options.channel})
     return launcher
 

@@ -20,6 +20,7 @@ or of the listening offset on either ear (listen).
 from dataclasses import dataclass, field
 
 from binaural_ssl.angles import wrap_deg
+from binaural_ssl.speech.worker import result_status
 import numpy as np
 
 
@@ -163,8 +164,7 @@ def summarize(timeline: Timeline, *, end_s: float, mode: str = 'listen',
         errors = [] if talker_deg is None else [
             round(abs(float(wrap_deg(talker_deg - timeline.yaw_at(stamp)))), 2)
             for stamp, _ in estimates]
-        status = 'accepted' if result and result.get('sentence') else (
-            result.get('status', 'rejected') if result else 'none')
+        status = result_status(result) if result else 'none'
         summaries.append(UtteranceSummary(
             start_s=start_s, end_s=stop_s, true_sentence=text,
             recognized=result.get('sentence') if result else None, status=status,

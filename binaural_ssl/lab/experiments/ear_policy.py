@@ -179,6 +179,7 @@ def policy_rows(name: str, summaries: list, timeline, *, per_position: int,
                'first_at_position': index % per_position == 0, 'sentence': s.true_sentence,
                'talker_deg': s.true_azimuth_deg, 'recognized': s.recognized or '',
                'status': s.status, 'correct': s.correct, 'rejected': not accepted,
+               'dropped': s.status == 'dropped',
                'false_accept': accepted and not s.correct,
                'answer_latency_s': (s.answer_s - s.start_s if accepted and s.answer_s is not None
                                     else None),
@@ -270,7 +271,8 @@ def summarize(rows: list[dict], *, seed: int = 0) -> dict:
     by_policy = {n: sorted((r for r in rows if r['policy'] == n),
                            key=lambda r: int(r['utterance'])) for n in names}
     for name, sel in by_policy.items():
-        figures = {'utterances': len(sel)}
+        figures = {'utterances': len(sel),
+                   'dropped': int(sum(is_true(r.get('dropped', False)) for r in sel))}
         for key in ('correct', 'false_accept', 'rejected'):
             figures[key] = estimate_interval(_flags(sel, key), rng)
         latency = np.array([float(r['answer_latency_s']) for r in sel
@@ -370,6 +372,10 @@ def print_summary(summary: dict, *, in_process: dict | None) -> None:
                    else f'median {lat:.2f} [{low:.2f}-{high:.2f}], p90 {f["latency_p90_s"]:.2f}')
         print(f'  {name:14s} {_band(f["correct"]):>20s} {_band(f["false_accept"]):>20s} '
               f'{_band(f["rejected"]):>20s} {diff:>22s}  {latency}')
+    for name, f in summary['policies'].items():
+        if f.get('dropped'):
+            print(f'  {name}: {f["dropped"]} utterance(s) dropped by the recognizer (queue full '
+                  'or shut down: the machine was overloaded), counted as not recognized')
     for name, d in summary['dynamic'].items():
         print(f'\n  {name} over DDS: {d["trials"]} talker positions; controller locked in '
               f'{d["locked"]}, median {d["iterations_to_lock_median"]:.1f} SSL iterations, '
