@@ -30,6 +30,8 @@ NODES = {
     'asr_bridge_node': 'binaural_ssl.nodes.asr_bridge_node',
     'mock_neck_node': 'binaural_ssl.nodes.mock_neck_node',
     'audio_capture_node': 'binaural_ssl.nodes.audio_capture_node',
+    # Optional: needs an audio_common_msgs built in the workspace (docs/interfaces.md).
+    'binaural_ssl_audio_common_relay': 'binaural_ssl.nodes.audio_common_relay',
     'virtual_room_node': 'binaural_ssl.lab.virtual_room_node',
 }
 

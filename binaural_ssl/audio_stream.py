@@ -227,3 +227,35 @@ class ArrivalShortfall:
             return lost
         self._frames += frames
         return 0
+
+
+class StampedFrameCounter:
+    """
+    A frame counter for a stream whose chunks carry header stamps but no counter.
+
+    ``push(stamp_ns, frames)`` returns the chunk's first frame: the frames counted so far plus
+    the frames the stamps say never arrived. A chunk stamped at least half a chunk later than
+    the previous one's stamp plus its duration follows a loss of that many frames (stamps only
+    jitter by a part of a chunk, and each chunk is measured from the previous stamp, so the
+    jitter never adds up); an earlier, equal or unset (0) stamp counts nothing. Readers then
+    count the loss from the counter (``FrameLoss``).
+    """
+
+    def __init__(self, *, sample_rate_hz: int):
+        self.sample_rate_hz = int(sample_rate_hz)
+        self.next_frame = 0
+        self.lost_frames = 0
+        self._expected_ns: int | None = None
+
+    def push(self, stamp_ns: int, frames: int) -> int:
+        """Account for a chunk of ``frames`` stamped ``stamp_ns``; return its first frame."""
+        if stamp_ns > 0 and self._expected_ns is not None:
+            gap = round((stamp_ns - self._expected_ns) * self.sample_rate_hz / 1e9)
+            if 2 * gap >= frames > 0:
+                self.next_frame += gap
+                self.lost_frames += gap
+        first = self.next_frame
+        self.next_frame += frames
+        self._expected_ns = (stamp_ns + round(frames * 1e9 / self.sample_rate_hz)
+                             if stamp_ns > 0 else None)
+        return first

@@ -12,6 +12,11 @@ first frame since the publisher started (an addition to the contract: a reader t
 labels sees the same layout, and a plain ``'frames'`` label, from any other publisher, just
 carries no counter). Subscribers count the frames lost in between (``audio_stream``).
 
+audio_common's messages (docs/interfaces.md, ``audio_common_relay``) become the same frames:
+ros-drivers' ``AudioDataStamped`` (bytes of S16LE PCM, described by a separate ``AudioInfo``)
+and mgonzs13's ``AudioStamped`` (``int16_data`` with its own ``info``). Their readers take
+only attributes, so rosbags' message dataclasses work as well as rclpy's messages.
+
 An azimuth travels as a pose's orientation, a rotation about z (REP 103; ``/ssl/azimuth``,
 ``/head/goal``): ``azimuth_to_pose`` and ``azimuth_of_pose`` convert, through
 ``control.geometry``'s quaternion functions, for every node and tool.
@@ -134,3 +139,68 @@ def azimuth_of_pose(msg) -> float:
     pose = getattr(pose, 'pose', pose)
     q = pose.orientation
     return yaw_from_quaternion(q.x, q.y, q.z, q.w)
+
+
+PA_INT16 = 8
+"""PortAudio's ``paInt16``: the ``info.format`` of mgonzs13's int16 ``AudioStamped``."""
+PCM_CODINGS = ('wave', 'raw')
+"""ros-drivers' ``AudioInfo.coding_format`` of uncompressed PCM (its capture node says wave)."""
+
+
+def _samples(values, dtype) -> npt.NDArray:
+    """Return a message's number array (bytes, ``array.array``, numpy or list) as numpy."""
+    if isinstance(values, (bytes, bytearray, memoryview, array.array)):
+        return np.frombuffer(values, dtype=dtype)
+    return np.asarray(values, dtype=dtype)
+
+
+def stamp_ns(header) -> int:
+    """Return a header's stamp in nanoseconds."""
+    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+
+
+def check_audio_info(info, *, sample_rate_hz: int) -> None:
+    """
+    Raise ``AudioFormatError`` unless a ros-drivers ``AudioInfo`` describes what is relayed.
+
+    That is 2 channels (left, right) of S16LE PCM (coding ``wave`` or ``raw``) at
+    ``sample_rate_hz``; the error names what the info says and what is expected.
+    """
+    if (info.channels, info.sample_rate) == (CHANNELS, sample_rate_hz) \
+            and info.sample_format.upper() == 'S16LE' \
+            and info.coding_format.lower() in PCM_CODINGS:
+        return
+    raise AudioFormatError(
+        f'AudioInfo says {info.channels} channel(s) at {info.sample_rate} Hz, sample format '
+        f'{info.sample_format!r}, coding {info.coding_format!r}; expected 2 channels (left, '
+        f'right) of S16LE PCM (wave) at sample_rate_hz {sample_rate_hz}')
+
+
+def audio_data_to_stereo(audio) -> npt.NDArray[np.int16]:
+    """Return the ``(frames, 2)`` int16 frames of a ros-drivers ``AudioData`` (S16LE bytes)."""
+    raw = _samples(audio.data, np.uint8)
+    if raw.size % (2 * CHANNELS):
+        raise AudioFormatError(
+            f'AudioData holds {raw.size} bytes, not whole frames of 2 int16 channels '
+            f'(4 bytes each)')
+    return raw.view('<i2').astype(np.int16, copy=False).reshape(-1, CHANNELS)
+
+
+def audio_stamped_to_stereo(audio, *, sample_rate_hz: int) -> npt.NDArray[np.int16]:
+    """
+    Return the ``(frames, 2)`` int16 frames of mgonzs13's ``Audio`` (an ``AudioStamped.audio``).
+
+    Its ``info`` must say int16 (``format`` paInt16 = 8), 2 interleaved channels (left, right)
+    and ``sample_rate_hz``; otherwise ``AudioFormatError`` names what it says.
+    """
+    info = audio.info
+    if (info.format, info.channels, info.rate) != (PA_INT16, CHANNELS, sample_rate_hz):
+        raise AudioFormatError(
+            f'AudioStamped info says format {info.format}, {info.channels} channel(s) at '
+            f'{info.rate} Hz; expected int16 (format {PA_INT16}, paInt16), 2 channels (left, '
+            f'right) at sample_rate_hz {sample_rate_hz}')
+    samples = _samples(audio.audio_data.int16_data, np.int16)
+    if samples.size % CHANNELS:
+        raise AudioFormatError(
+            f'AudioStamped holds {samples.size} int16 samples, not whole frames of 2 channels')
+    return samples.reshape(-1, CHANNELS)

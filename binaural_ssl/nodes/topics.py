@@ -31,6 +31,11 @@ ASR_STATUS = 'asr/status'
 SCENE_AZIMUTH = 'scene/source_azimuth'
 SCENE_UTTERANCE = 'scene/utterance'
 SCENE_NOISE_AZIMUTH = 'scene/noise_azimuth'
+# audio_common's topics, as its capture nodes name them (audio_common_relay reads them):
+# ros-drivers' AudioDataStamped and AudioInfo, mgonzs13's AudioStamped.
+AUDIO_COMMON_STAMPED = 'audio_stamped'
+AUDIO_COMMON_INFO = 'audio_info'
+AUDIO_COMMON_AUDIO = 'audio'
 
 
 def _keep_last(depth: int, reliability: ReliabilityPolicy, *,
@@ -42,8 +47,12 @@ def _keep_last(depth: int, reliability: ReliabilityPolicy, *,
 # Audio in: best effort as qos_profile_sensor_data (a late chunk is worth nothing), but a
 # deeper queue (50 chunks, ~3 s) so that a burst (bag replay, a busy machine) is not dropped.
 AUDIO_QOS = _keep_last(50, qos_profile_sensor_data.reliability)
-# Audio out (virtual room): reliable with room for ~3 s, so both best-effort (sensor data)
-# subscribers and reliable ones (a bag recorder) can listen; a slow reader does not stall it.
+# audio_common's AudioInfo (ros-drivers): best effort matches its reliable publisher (depth 1,
+# every 5 s) and any other; only the latest matters.
+AUDIO_INFO_QOS = _keep_last(1, ReliabilityPolicy.BEST_EFFORT)
+# Audio out (virtual room, audio_common relay): reliable with room for ~3 s, so both
+# best-effort (sensor data) subscribers and reliable ones (a bag recorder) can listen; a slow
+# reader does not stall it.
 AUDIO_OUT_QOS = _keep_last(50, ReliabilityPolicy.RELIABLE)
 # Estimates: reliable, small depth (a few per second; each one is an SSL iteration).
 ESTIMATE_QOS = _keep_last(10, ReliabilityPolicy.RELIABLE)

@@ -26,6 +26,7 @@ NODES = {
     'mock_neck_node': 'binaural_ssl.nodes.mock_neck_node:MockNeckNode',
     'audio_capture_node': 'binaural_ssl.nodes.audio_capture_node:AudioCaptureNode',
     'bag_player': 'binaural_ssl.nodes.bag_player:BagPlayer',
+    'audio_common_relay': 'binaural_ssl.nodes.audio_common_relay:AudioCommonRelay',
     'virtual_room_node': 'binaural_ssl.lab.virtual_room_node:VirtualRoomNode',
 }
 # Declared, but not in the YAML, on purpose.
