@@ -235,10 +235,11 @@ class StampedFrameCounter:
 
     ``push(stamp_ns, frames)`` returns the chunk's first frame: the frames counted so far plus
     the frames the stamps say never arrived. A chunk stamped at least half a chunk later than
-    the previous one's stamp plus its duration follows a loss of that many frames (stamps only
-    jitter by a part of a chunk, and each chunk is measured from the previous stamp, so the
-    jitter never adds up); an earlier, equal or unset (0) stamp counts nothing. Readers then
-    count the loss from the counter (``FrameLoss``).
+    the previous one's stamp plus its duration follows a loss of that many frames; an earlier
+    or unset (0) stamp counts nothing. Each chunk is measured from the previous stamp, so
+    neither jitter nor a drift of the driver's clock adds up, and stamps that jitter by less
+    than a quarter of a chunk never count a loss. Readers count it from the counter
+    (``FrameLoss``).
     """
 
     def __init__(self, *, sample_rate_hz: int):

@@ -16,6 +16,7 @@ import subprocess
 import sys
 
 from binaural_ssl.audio import write_wav
+from colcon_test_utils import colcon_build, dsv_environment
 import numpy as np
 import pytest
 from ros_test_utils import wait_for
@@ -39,51 +40,12 @@ def _copy_source(target: Path) -> None:
     shutil.copytree(ROOT, target, ignore=ignored)
 
 
-def dsv_environment(prefix: Path, package: str, base: dict) -> dict:
-    """
-    Return ``base`` with the variables a package's colcon hooks set (its ``package.dsv``).
-
-    Each line is ``TYPE;NAME;VALUE`` (VALUE relative to the package's prefix, empty for the
-    prefix itself) or ``source;FILE`` of a further ``.dsv`` (other shells' files are the same
-    hooks and are skipped), as colcon's ``_local_setup_util`` reads them.
-    """
-    env = dict(base)
-
-    def read(dsv: Path) -> None:
-        for line in dsv.read_text().splitlines():
-            kind, _, rest = line.partition(';')
-            if kind == 'source':
-                if rest.endswith('.dsv'):
-                    read(prefix / rest)
-                continue
-            name, _, value = rest.partition(';')
-            values = [str(prefix / v) if v else str(prefix) for v in value.split(';')]
-            if kind.endswith('-if-exists'):
-                values = [v for v in values if Path(v).exists()]
-            old = [p for p in env.get(name, '').split(os.pathsep) if p]
-            if kind.startswith('prepend-non-duplicate'):
-                env[name] = os.pathsep.join(values + [p for p in old if p not in values])
-            elif kind.startswith('append-non-duplicate'):
-                env[name] = os.pathsep.join(old + [v for v in values if v not in old])
-            elif kind == 'set' or (kind == 'set-if-unset' and name not in env):
-                env[name] = values[0]
-    read(prefix / 'share' / package / 'package.dsv')
-    return env
-
-
 @pytest.fixture(scope='module')
 def workspace(tmp_path_factory):
     """Build the package with colcon (no --symlink-install); give (install prefix, env)."""
-    colcon = Path(sys.executable).parent / 'colcon'
-    if not colcon.is_file():
-        pytest.fail(f'{colcon}: colcon is part of the test extra (bash .ci/setup installs it)')
     ws = tmp_path_factory.mktemp('colcon_ws')
     _copy_source(ws / 'src' / PACKAGE)
-    build = subprocess.run(
-        [str(colcon), '--log-base', str(ws / 'log'), 'build', '--base-paths', str(ws / 'src'),
-         '--build-base', str(ws / 'build'), '--install-base', str(ws / 'install')],
-        cwd=ws, capture_output=True, text=True, timeout=300)
-    assert build.returncode == 0, build.stdout[-3000:] + build.stderr[-3000:]
+    colcon_build(ws)
     prefix = ws / 'install' / PACKAGE
     env = dsv_environment(prefix, PACKAGE, {k: v for k, v in os.environ.items()
                                             if k not in ('PYTHONPATH', 'AMENT_PREFIX_PATH')})

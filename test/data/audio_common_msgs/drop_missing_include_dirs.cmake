@@ -1,0 +1,20 @@
+# A CMake project include (CMAKE_PROJECT_INCLUDE) for building ROS messages against the ROS
+# wheels of the package index: their exported targets (std_msgs::std_msgs__rosidl_generator_py)
+# name the include folder of the Python that built the wheel (/opt/python/...), which CMake
+# refuses as missing. At the end of the project, drop missing folders from imported targets.
+function(_drop_missing_include_dirs)
+  get_property(targets DIRECTORY PROPERTY IMPORTED_TARGETS)
+  foreach(target ${targets})
+    get_target_property(dirs ${target} INTERFACE_INCLUDE_DIRECTORIES)
+    if(dirs)
+      set(kept "")
+      foreach(dir ${dirs})
+        if(EXISTS "${dir}" OR dir MATCHES "[$]<")
+          list(APPEND kept "${dir}")
+        endif()
+      endforeach()
+      set_target_properties(${target} PROPERTIES INTERFACE_INCLUDE_DIRECTORIES "${kept}")
+    endif()
+  endforeach()
+endfunction()
+cmake_language(DEFER CALL _drop_missing_include_dirs)
