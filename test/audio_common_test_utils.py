@@ -145,3 +145,16 @@ def build_messages(flavor: str, root: Path) -> dict:
         f'-DPython3_EXECUTABLE={sys.executable}', '-DBUILD_TESTING=OFF',
         f'-DCMAKE_PROJECT_INCLUDE={DATA / "drop_missing_include_dirs.cmake"}'])
     return dsv_environment(install / PACKAGE, PACKAGE, os.environ)
+
+
+@pytest.fixture(scope='session')
+def audio_common_env(tmp_path_factory):
+    """Give ``flavor -> env`` with that flavor built (once per test session, when first asked)."""
+    root = tmp_path_factory.mktemp('audio_common_msgs')
+    built = {}
+
+    def env(flavor: str) -> dict:
+        if flavor not in built:
+            built[flavor] = build_messages(flavor, root)
+        return built[flavor]
+    return env
