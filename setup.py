@@ -48,6 +48,8 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/launch_scripts', glob('launch_scripts/*.py')),
+        # ros2 launch files of the same sets (they run launch_scripts/, installed beside them)
+        ('share/' + PACKAGE + '/launch', glob('launch/*.launch.py')),
         ('share/' + PACKAGE + '/config', glob('config/*.*')),
         ('share/' + PACKAGE + '/config/scenes', glob('config/scenes/*.*')),
     ],

@@ -7,7 +7,9 @@ The bag player publishes the bag's topics and ``/clock``; every node runs with
 (the yaw the audio was rendered for) and the mock neck, still taking the head controller's
 commands, publishes its own on ``/mock_neck/joint_states``; with ``--neck mock`` the bag's
 ``/joint_states`` are left out and the mock neck's are used (the audio then does not follow
-the head). The player starts once ssl_node and asr_bridge_node subscribe to the audio.
+the head). The player starts once ssl_node and asr_bridge_node subscribe to the audio. A bag
+of audio_common messages: ``--audio-common TYPE`` adds ``audio_common_relay`` (the player then
+waits for it, and it for the two nodes).
 
 Example: ``python launch_scripts/replay.py --bag out/bags/turning_head --rate 1``
 """
@@ -16,7 +18,8 @@ import sys
 
 from binaural_ssl.bag import AUDIO_TOPIC, bag_info, JOINT_STATES_TOPIC, open_bag
 from binaural_ssl.errors import ParameterError
-from binaural_ssl.launch.sets import common_parser, main_guard, NodeSet, ROBOT_NODES
+from binaural_ssl.launch.sets import (add_audio_common_option, AUDIO_COMMON_TOPICS,
+                                      common_parser, main_guard, NodeSet, ROBOT_NODES)
 
 
 def build(argv=None) -> int:
@@ -29,13 +32,16 @@ def build(argv=None) -> int:
                         help="whose /joint_states the nodes see (default: the bag's)")
     parser.add_argument('--exit-with-bag', action='store_true',
                         help='stop every node when the bag has been played')
+    add_audio_common_option(parser)
     args = parser.parse_args(argv)
     if not 0.01 <= args.rate <= 100.0:
         raise ParameterError(f'--rate must be between 0.01 and 100, got {args.rate:g}')
     with open_bag(args.bag) as reader:
         topics = sorted({c.topic for c in reader.connections})
-    if AUDIO_TOPIC not in topics:
-        raise ParameterError(f'bag {args.bag} has no {AUDIO_TOPIC} to replay')
+    audio_topics = AUDIO_COMMON_TOPICS[args.audio_common] if args.audio_common else [AUDIO_TOPIC]
+    missing = [t for t in audio_topics if t not in topics]
+    if missing:
+        raise ParameterError(f'bag {args.bag} has no {", ".join(missing)} to replay')
     # A bag recorded by `binaural-ssl bag record` says its audio rate.
     rate_hz = bag_info(args.bag, verify=False)['custom_data'].get('binaural_ssl.sample_rate_hz')
     nodes = NodeSet(args)
@@ -46,11 +52,14 @@ def build(argv=None) -> int:
                                                else {})}, required=True)
     neck_remap = {JOINT_STATES_TOPIC: '/mock_neck/joint_states'} if args.neck == 'bag' else {}
     nodes.add('mock_neck_node', params=sim_time, remaps=neck_remap, required=True)
+    if args.audio_common:
+        nodes.add_audio_common_relay(args.audio_common, min_subscribers=2)
     played = topics if args.neck == 'bag' else [t for t in topics if t != JOINT_STATES_TOPIC]
     nodes.add('bag_player',
               required=args.exit_with_bag and not args.loop, params={
                   'bag': str(args.bag), 'rate': args.rate, 'loop': args.loop,
-                  'topics': played, 'wait_for_subscribers': 2, 'wait_topics': [AUDIO_TOPIC]})
+                  'topics': played, 'wait_for_subscribers': 1 if args.audio_common else 2,
+                  'wait_topics': audio_topics})
     return nodes.run()
 
 

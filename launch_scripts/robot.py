@@ -4,14 +4,17 @@ Launch the real-robot set: ssl_node, head_controller_node, asr_bridge_node.
 
 Each node runs as its own process with ``--ros-args --params-file config/<node>.yaml``; the
 robot's audio driver publishes ``/audio/stereo`` and its neck driver ``/joint_states`` and
-takes ``/head_controller/joint_trajectory``. Ctrl-C stops all nodes cleanly.
+takes ``/head_controller/joint_trajectory``. Ctrl-C stops all nodes cleanly. A driver of
+audio_common messages: ``--audio-common AudioDataStamped`` (or ``AudioStamped``) adds
+``audio_common_relay``, at the rate given to ssl_node (``--param ssl_node:sample_rate_hz:=...``).
 
 Example: ``python launch_scripts/robot.py --param head_controller_node:mode:=listen``
 """
 
 import sys
 
-from binaural_ssl.launch.sets import common_parser, main_guard, NodeSet, ROBOT_NODES
+from binaural_ssl.launch.sets import (add_audio_common_option, common_parser, main_guard,
+                                      NodeSet, ROBOT_NODES)
 
 
 def build(argv=None) -> int:
@@ -19,11 +22,14 @@ def build(argv=None) -> int:
     parser = common_parser(__doc__.strip().splitlines()[0])
     parser.add_argument('--use-sim-time', action='store_true',
                         help='all nodes follow /clock (e.g. a bag player elsewhere)')
+    add_audio_common_option(parser)
     args = parser.parse_args(argv)
     nodes = NodeSet(args)
     extra = {'use_sim_time': True} if args.use_sim_time else {}
     for name in ROBOT_NODES:
         nodes.add(name, params=extra, required=True)
+    if args.audio_common:
+        nodes.add_audio_common_relay(args.audio_common)
     return nodes.run()
 
 

@@ -65,7 +65,8 @@ def test_the_install_holds_the_package_and_its_data(workspace, tmp_path):
     assert Path(out.stdout.strip()).is_relative_to(prefix), out.stdout
     share = prefix / 'share' / PACKAGE
     for name in ('config/domain_sentences.txt', 'config/ssl_node.yaml',
-                 'config/scenes', 'launch_scripts/robot.py', 'package.xml'):
+                 'config/scenes', 'launch_scripts/robot.py', 'launch/robot.launch.py',
+                 'package.xml'):
         assert (share / name).exists(), name
     for name in ('lib/binaural_ssl/binaural-ssl', 'lib/binaural_ssl/ssl_node'):
         assert os.access(prefix / name, os.X_OK), name
