@@ -63,3 +63,14 @@ def test_an_mgonzs13_chunk_must_say_int16_stereo_at_the_rate(frames, field, valu
     setattr(msg.audio.info, field, value)
     with pytest.raises(AudioFormatError, match=f'{said}.*expected int16'):
         audio_stamped_to_stereo(msg.audio, sample_rate_hz=RATE_HZ)
+
+
+def test_the_launch_scripts_know_the_relays_inputs_and_topics():
+    """sets.py (no rclpy) names the relay's inputs and the topics it reads as the node does."""
+    from binaural_ssl.launch.sets import AUDIO_COMMON_TOPICS
+    from binaural_ssl.nodes import topics
+    from binaural_ssl.nodes.audio_common_relay import INPUTS
+    assert AUDIO_COMMON_TOPICS == {
+        'AudioDataStamped': [f'/{topics.AUDIO_COMMON_STAMPED}', f'/{topics.AUDIO_COMMON_INFO}'],
+        'AudioStamped': [f'/{topics.AUDIO_COMMON_AUDIO}']}
+    assert set(INPUTS) == set(AUDIO_COMMON_TOPICS)
