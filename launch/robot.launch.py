@@ -1,5 +1,5 @@
 """
-ros2 launch: the real-robot set: ssl_node, head_controller_node, asr_bridge_node (launch_scripts/robot.py).
+ros2 launch: the real-robot set, ssl_node, head_controller_node and asr_bridge_node.
 
 The nodes, parameter files, parameters and remaps are those of ``launch_scripts/robot.py``, and
 its options are the launch arguments (``binaural_ssl.nodes.launch_description``). Example:

@@ -18,9 +18,9 @@ import sys
 from types import ModuleType, SimpleNamespace
 
 from audio_common_test_utils import write_bag
+from binaural_ssl.lab.bag_record import record_scene
 from binaural_ssl.launch import Launcher
 from binaural_ssl.launch.sets import _load_script
-from binaural_ssl.lab.bag_record import record_scene
 import numpy as np
 import pytest
 from scene_test_utils import T0_NS, TinyScene
@@ -37,6 +37,8 @@ class _Recorded:
 
 
 class _LaunchConfiguration:
+    """``launch.substitutions.LaunchConfiguration``: the context's value of the argument."""
+
     def __init__(self, variable_name, *, default=None):
         self.name = variable_name
 
@@ -84,7 +86,7 @@ def launched(name: str, arguments: dict[str, str]) -> tuple[dict, list[dict]]:
 
 
 def launcher_commands(name: str, argv: list[str], monkeypatch) -> dict[str, dict]:
-    """Return per node what ``launch_scripts/<name>.py`` would run: module, file, params, remaps."""
+    """Return per node what ``launch_scripts/<name>.py`` runs: module, file, params, remaps."""
     started = []
     monkeypatch.setattr(Launcher, 'run', lambda self: started.extend(self.processes) or 0)
     assert _load_script(ROOT / 'launch_scripts' / f'{name}.py').build(argv) == 0

@@ -5,8 +5,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-PATHS = [str(ROOT / name) for name in ('binaural_ssl', 'launch_scripts', 'test', 'setup.py')
-         if (ROOT / name).exists()]
+FOLDERS = ('binaural_ssl', 'launch', 'launch_scripts', 'test', 'setup.py')
+PATHS = [str(ROOT / name) for name in FOLDERS if (ROOT / name).exists()]
 
 
 @pytest.mark.linter

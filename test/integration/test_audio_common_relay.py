@@ -29,7 +29,7 @@ MISSING = 10           # the chunk the live publisher leaves out
 T0_NS = 1_000_000_000_000
 RELAY = node_command('audio_common_relay')
 
-PUBLISHER = '''
+PUBLISHER = """
 import sys, time
 import numpy as np
 import rclpy
@@ -71,7 +71,7 @@ for k in range(first, first + count):
     time.sleep(0.02)
 time.sleep(0.5)
 print('published', flush=True)
-'''.replace('{chunk}', str(CHUNK))
+""".replace('{chunk}', str(CHUNK))
 
 
 def _chunks(first: int, count: int) -> list[np.ndarray]:
@@ -143,7 +143,7 @@ def _speech(rate_hz: int, rng) -> tuple[np.ndarray, float, float]:
 
 @pytest.mark.parametrize('flavor, rate_hz', [('ros_drivers', 16000), ('mgonzs13', 48000)])
 def test_a_bag_of_audio_common_reaches_ssl_node(flavor, rate_hz, audio_common_env,
-                                               ros_harness, node_processes, tmp_path, rng):
+                                                ros_harness, node_processes, tmp_path, rng):
     """The bag player -> relay -> ssl_node: estimates at +45 deg, nothing lost."""
     from geometry_msgs.msg import PoseWithCovarianceStamped
     env = audio_common_env(flavor)
