@@ -16,9 +16,11 @@ PACKAGE = Path(__file__).resolve().parents[2] / 'binaural_ssl'
 # Where rclpy may be imported: the nodes, and the lab beside the runtime.
 ALLOWED = ('binaural_ssl.nodes', 'binaural_ssl.lab')
 # ROS 2's Python packages by name: rclpy and its client libraries, the middleware, rosidl,
-# ament, launch; interface packages end in _msgs, _srvs, _interfaces.
+# ament, launch, the message build's CMake helpers; interface packages end in _msgs, _srvs,
+# _interfaces.
 ROS_PREFIXES = ('rclpy', 'rcl', 'rmw', 'rosidl', 'rcutils', 'rcpputils', 'rpyutils', 'ament_',
-                'launch', 'fastrtps', 'fastcdr', 'tracetools', 'ros_wheels')
+                'launch', 'fastrtps', 'fastcdr', 'tracetools', 'ros_wheels', 'domain_coordinator',
+                'python_cmake_module')
 ROS_SUFFIXES = ('_msgs', '_srvs', '_interfaces', '_vendor')
 
 
