@@ -30,6 +30,8 @@ NODES = {
     'asr_bridge_node': 'binaural_ssl.nodes.asr_bridge_node',
     'mock_neck_node': 'binaural_ssl.nodes.mock_neck_node',
     'audio_capture_node': 'binaural_ssl.nodes.audio_capture_node',
+    # Optional: needs an audio_common_msgs built in the workspace (docs/interfaces.md).
+    'binaural_ssl_audio_common_relay': 'binaural_ssl.nodes.audio_common_relay',
     'virtual_room_node': 'binaural_ssl.lab.virtual_room_node',
 }
 
@@ -46,6 +48,8 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/launch_scripts', glob('launch_scripts/*.py')),
+        # ros2 launch files of the same sets (they run launch_scripts/, installed beside them)
+        ('share/' + PACKAGE + '/launch', glob('launch/*.launch.py')),
         ('share/' + PACKAGE + '/config', glob('config/*.*')),
         ('share/' + PACKAGE + '/config/scenes', glob('config/scenes/*.*')),
     ],
