@@ -22,7 +22,7 @@ hold. Printed: case, mutation, whether the case failed. The node cases use the e
 """
 
 import argparse
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import json
 import os
 from pathlib import Path
@@ -42,7 +42,7 @@ from binaural_ssl.lab.demo.run import recognizer_children
 import numpy as np
 
 TIMEOUT_S = 120.0
-MUTANT_TIMEOUT_S = 45.0       # a mutant that runs longer has failed its case (a hang)
+FIFO_HANG_S = 30.0     # a mutant of a FIFO case reads the FIFO: blocked that long, it hangs
 TALKER_DEG = 30.0
 LOSS_CHUNK = 1024
 LOSS_PACED = 20
@@ -60,7 +60,8 @@ class Case:
     A CLI case holds when it exits with ``code``, its last stderr line starts with ``line``
     (``''``: nothing on stderr; with ``code`` 1 that line is all it prints) and ``results``
     (given stdout: ``(held, what)``) holds. ``run(mutation, timeout_s)`` returns a row itself.
-    ``mutations``: breaks of the code the case guards, each of which must make it fail.
+    ``mutations``: breaks of the code the case guards, each of which must make it fail;
+    ``fifo``: its input is a FIFO, which a mutant blocks on (a hang after ``FIFO_HANG_S``).
     """
 
     name: str
@@ -70,6 +71,7 @@ class Case:
     line: str = ''
     results: Callable[[str], tuple[bool, str]] | None = None
     run: Callable[..., dict] | None = field(default=None, compare=False)
+    fifo: bool = False
 
 
 def make_files(folder: Path) -> dict[str, Path]:
@@ -309,8 +311,8 @@ def cases(files: dict[str, Path]) -> list[Case]:
              f'{bag}{f["fifo_bag"]} is not a regular file (a FIFO or a device?): not a rosbag2 '
              'storage file'),
     ]
-    return [row if row.code == 0 else
-            Case(row.name, row.mutations, row.args, row.code, row.line, _no_results)
+    fifos = (f['fifo'], f['fifo_bag'])
+    return [replace(row, results=_no_results, fifo=row.args[-1] in fifos) if row.code else row
             for row in rows]
 
 
@@ -446,10 +448,20 @@ class _NodeRun:
         return code, seconds, sent_at
 
     def kill(self) -> None:
-        """End the node for good (a case that went wrong)."""
+        """End the node for good (a case that went wrong), SIGTERM first, and its children."""
         if self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait()
+            children = recognizer_children(self.proc.pid)
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=10.0)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+            for pid in children:      # a recognizer left behind by a SIGKILL
+                try:
+                    os.kill(pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
 
 
 class _Probe:
@@ -477,7 +489,8 @@ class _Probe:
         self._rclpy.try_shutdown(context=self.context)
 
 
-UTTERANCES = 5           # the first 3 must be recognized; 4 and 5 meet the SIGINT
+UTTERANCES = 7           # 1-3 recognized, 4 drained at SIGINT, 5-7 dropped
+DRAIN_MARGIN_S = 0.5     # SIGINT this long before utterance 4's decode should end
 CLOSE_LIMIT_S = 2.0      # SIGINT to the summary line: the results drained or dropped
 SEND_SPEEDUP = 8.0       # audio sent at 8x real time (its clock is the frame count)
 
@@ -499,10 +512,11 @@ def recognizer_killed(mutation: Mutation | None = None, timeout_s: float = TIMEO
     Feed an ASR bridge utterances, kill its recognizer twice, SIGINT it; the outcome of that.
 
     1 is recognized; the recognizer is killed and restarts; 2 is recognized; killed again,
-    3-5 are sent while it restarts (they wait for it); once 3 is recognized, SIGINT (4 is
-    being decoded, 5 waits). It holds when 1-3 have results that are not drops, the bridge
-    logs its summary within ``CLOSE_LIMIT_S`` and exits 0, and the summary counts 5 utterances
-    with 5 outcomes, the drops all "shutting down".
+    3-7 are sent while it restarts (they wait for it: the queue's 4 plus one); once 3 is
+    recognized and 4 is about ``DRAIN_MARGIN_S`` from done (it takes as long as 3 took),
+    SIGINT. It holds when 1-3 have results that are not drops, the first result after SIGINT
+    is 4's (the drain), the bridge logs its summary within ``CLOSE_LIMIT_S`` and exits 0, and
+    the summary counts 7 utterances with 7 outcomes, the drops all "shutting down".
     """
     from std_msgs.msg import Int16MultiArray, String
 
@@ -553,6 +567,11 @@ def recognizer_killed(mutation: Mutation | None = None, timeout_s: float = TIMEO
             send(index)
         waited = statuses[-1]['recognizer'] == 'restarting'
         bridge.wait(lambda: len(results) >= 3, timeout_s, 'result of utterance 3')
+        # 4 was next in the queue: its decode began as 3's ended and takes about as long.
+        third = results[2]
+        decode_s = third.get('recognition_finished_at', 0) - third.get('recognition_started_at', 0)
+        time.sleep(max(0.0, third.get('recognition_finished_at', 0) + decode_s - DRAIN_MARGIN_S
+                       - time.time()))
         code, stop_s, sigint_at = bridge.stop()
     except _Missing as exc:
         return {'outcome': 'WRONG', 'seconds': time.monotonic() - start,
@@ -565,17 +584,22 @@ def recognizer_killed(mutation: Mutation | None = None, timeout_s: float = TIMEO
                     if re.search(r'\d+ utterances', line)), '')
     counts = {key: int(value) for value, key in re.findall(
         r'(\d+) (utterances|accepted|confirm|rejected|dropped)\b', summary)}
-    stamp = re.search(r'\[(\d+\.\d+)\]', summary)
-    close_s = float(stamp.group(1)) - sigint_at if stamp else float('inf')
+    close_s = _stamp(summary) - sigint_at
     outcomes = sum(counts.get(key, 0) for key in ('accepted', 'confirm', 'rejected', 'dropped'))
     shutdown_drops = log.count(SHUTTING_DOWN)
-    said = (f'results 1-3: {", ".join(r["status"] for r in results[:3])}; after SIGINT all '
-            f'results out in {close_s:.2f} s, exit {code} in {stop_s:.2f} s; {shutdown_drops} '
-            f'dropped as shutting down; summary: {counts}')
+    after = [line for line in log.splitlines() if _stamp(line) > sigint_at
+             and re.search(r'\]: (heard: |rejected: |confirm: |dropped: )', line)]
+    drained = bool(after) and 'dropped: ' not in after[0]
+    said = (f'results 1-3: {", ".join(r["status"] for r in results[:3])}; SIGINT '
+            f'{decode_s - DRAIN_MARGIN_S:.2f} s after 3, then {len(after)} results, the first '
+            f'{"not " if not drained else ""}drained, {shutdown_drops} dropped as shutting '
+            f'down, all out in {close_s:.2f} s, exit {code} in {stop_s:.2f} s; summary: {counts}')
     why = next((why for bad, why in (
-        (not waited, 'the recognizer was back before utterances 3-5 were sent'),
+        (not waited, 'the recognizer was back before utterances 3-7 were sent'),
         (any(r['status'] == 'dropped' for r in results[:3]), 'utterances 1-3 not all '
          'recognized'),
+        (not drained, 'utterance 4, being decoded at SIGINT, was not drained'),
+        (not shutdown_drops, 'nothing was left to drop at shutdown'),
         (code != 0 or close_s >= CLOSE_LIMIT_S, f'SIGINT did not end it (exit 0, every '
          f'result out within {CLOSE_LIMIT_S:g} s)'),
         (counts.get('utterances') != UTTERANCES or outcomes != UTTERANCES,
@@ -585,6 +609,12 @@ def recognizer_killed(mutation: Mutation | None = None, timeout_s: float = TIMEO
     outcome = 'TRACEBACK' if 'Traceback' in log else 'WRONG' if why else 'recovered'
     return {'outcome': outcome, 'seconds': time.monotonic() - start,
             'line': f'{why}: {said}' if why else said}
+
+
+def _stamp(line: str) -> float:
+    """Return the time stamp of a ROS log line (UNIX s), or inf."""
+    found = re.search(r'\[(\d+\.\d+)\]', line)
+    return float(found.group(1)) if found else float('inf')
 
 
 def send_lossy_audio(pub, marker_read: Callable[[], bool], *, timeout_s: float = TIMEOUT_S) -> int:
@@ -709,7 +739,7 @@ def mutation_rows(todo: list[Case], report: Callable[[str], None] = print) -> li
     for case in todo:
         plain = run_case(case)
         for mutation in case.mutations:
-            row = run_case(case, mutation, timeout_s=MUTANT_TIMEOUT_S) \
+            row = run_case(case, mutation, timeout_s=FIFO_HANG_S if case.fifo else TIMEOUT_S) \
                 if plain['outcome'] in HELD else {'outcome': 'not run', 'seconds': 0.0,
                                                   'line': f'unmutated: {plain["line"]}'}
             row.update(case=case.name, mutation=str(mutation),
