@@ -6,13 +6,13 @@ over DDS) in its own process with a time limit, on files this script makes in a 
 folder, and holds only when the command ends in time, prints no traceback and answers exactly
 as it should: the exit code, the one line it prints (its content, not only that there is
 one) and the results (the talker's azimuth, the counts). The node cases: an ASR bridge fed
-five utterances whose recognizer is killed twice and which is then stopped by SIGINT (every
-utterance gets one result: the ones sent while it was down are recognized by the restarted
-recognizer, those still queued at the end are dropped with the shutdown reason, all out
-within 2 s, exit 0), and ``ssl_node`` fed chunks whose frame counter skips three and then a
-burst that overflows its queue (its summary accounts for every chunk sent). Printed: one row
-per case, then the totals of hangs, tracebacks and wrong outcomes (all 0 when the package
-holds).
+seven utterances whose recognizer is killed twice and which is then stopped by SIGINT (every
+utterance gets one result: those sent while it was down are recognized by the restarted
+recognizer, the one being decoded at SIGINT is drained, the rest are dropped with the
+shutdown reason, all within 2 s, exit 0), and ``ssl_node`` fed chunks whose frame counter
+skips three and then a burst that overflows its queue (its summary accounts for every chunk
+sent). Printed: one row per case, then the totals of hangs, tracebacks and wrong outcomes
+(all 0 when the package holds).
 
 ``--mutations`` proves that each case can fail: for each case, a small deliberate break of
 the code it guards (``Case.mutations``: one function recompiled with a piece of its source
@@ -702,7 +702,7 @@ def ros_cases() -> list[Case]:
     """Return the node cases (they run ``recognizer_killed`` and ``audio_lost``)."""
     worker = 'binaural_ssl.speech.worker:ProcessRecognizer'
     return [
-        Case('asr_bridge_node: 5 utterances, recognizer killed twice, then SIGINT', (
+        Case('asr_bridge_node: 7 utterances, recognizer killed twice, then SIGINT', (
             Mutation(f'{worker}._start_child', 'self._worker.requests.put(item)', 'pass'),
             Mutation(f'{worker}.close', 'self._on_result(dropped_result(item.start_s, '
                      'item.end_s, SHUTTING_DOWN))', 'pass'),
