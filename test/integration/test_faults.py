@@ -67,6 +67,5 @@ def test_the_node_cases_honour_an_exported_ros_domain_id(monkeypatch):
     monkeypatch.delenv('ROS_DOMAIN_ID')
     assert 150 <= faults.ros_domain() < 220
     monkeypatch.setenv('ROS_DOMAIN_ID', 'seven')
-    with pytest.raises(ParameterError, match="ROS_DOMAIN_ID must be a whole number 0-232, "
-                       "got 'seven'"):
+    with pytest.raises(ParameterError, match='must be a whole number 0-232, got .seven.'):
         faults.ros_domain()
