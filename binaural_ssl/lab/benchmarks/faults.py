@@ -357,7 +357,7 @@ def run_cli(case: Case, mutation: Mutation | None = None, *, timeout_s: float = 
         outcome, said = 'WRONG', what
     else:
         outcome = 'clear error' if case.code == 1 else 'ok'
-        said = ' | '.join(s for s in (said, what) if s)
+        said = '; '.join(s for s in (said, what) if s)
     return {'outcome': outcome, 'seconds': seconds, 'line': said}
 
 
@@ -781,7 +781,7 @@ def main(argv: list[str] | None = None) -> int:
             row = run_case(case)
             rows.append(row)
             print(f'| {case.name} | {row["outcome"]} | {row["seconds"]:.1f} | '
-                  f'{row["line"][:140]} |', flush=True)
+                  f'{row["line"][:240]} |', flush=True)
     counts = {kind: sum(r['outcome'] == kind for r in rows)
               for kind in ('HANG', 'TRACEBACK', 'WRONG')}
     print(f'{len(rows)} cases: {counts["HANG"]} hangs, {counts["TRACEBACK"]} tracebacks, '
