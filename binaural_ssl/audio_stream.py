@@ -89,6 +89,10 @@ class AudioClock:
         if self.anchor_s is not None:
             self.anchor_s += frames / self.sample_rate_hz
 
+    def restart(self) -> None:
+        """Start the stream afresh: the next chunk re-anchors the clock (a long loss)."""
+        self.anchor_s = None
+
     def push(self, now_s: float, frames: int) -> bool:
         """Account for a chunk of ``frames`` arriving at ``now_s``; True if re-anchored."""
         duration_s = frames / self.sample_rate_hz

@@ -21,6 +21,8 @@ replay), from the same audio clock as the SSL node. Chunks that never arrived (t
 publisher's frame counter skips) are counted (``lost_chunks``, ``lost_frames`` in
 ``/asr/status`` and the summary), warned about, and move the clock on, so later utterances
 keep the time of their audio; an utterance heard across a loss is recognized from what arrived.
+A loss longer than ``max_gap_s`` (1 s; a link down) ends the stream: one ``dropped`` result
+covers the lost span and the utterance it cut off (not recognized: half a sentence is not one).
 """
 
 import json
@@ -83,9 +85,7 @@ class AsrBridgeNode(Node):
             raise AuditionError(f'engine must be one of {", ".join(sorted(ENGINES))}, got '
                                 f'{engine!r}')
         domain = load_domain(value('domain_path').value or None)
-        # Topics first, so that discovery runs while the detector and the recognizer load. No
-        # callback runs before the constructor returns (spinning starts after it); audio sent
-        # meanwhile waits in the subscription's history (AUDIO_QOS: 50 chunks, ~3 s).
+        # Publishers first, so that discovery runs while the detector and the recognizer load.
         self._sentence_pub = self.create_publisher(String, ASR_SENTENCE, RESULT_QOS)
         self._result_pub = self.create_publisher(String, ASR_RESULT, RESULT_QOS)
         self._status_pub = self.create_publisher(String, ASR_STATUS, STATUS_QOS)
@@ -93,11 +93,6 @@ class AsrBridgeNode(Node):
                                  to_rate_hz=ASR_RATE_HZ, max_gap_s=1.0)
         self._outcomes = {'utterances': 0, 'accepted': 0, 'confirm': 0, 'rejected': 0,
                           'dropped': 0}
-        self._audio_sub = self.create_subscription(
-            Int16MultiArray, AUDIO, self._on_audio, AUDIO_QOS)
-        if self.channel == 'ssl':
-            self._azimuth_sub = self.create_subscription(
-                PoseWithCovarianceStamped, SSL_AZIMUTH, self._on_azimuth, ESTIMATE_QOS)
         detector_factory = detector_factory or default_detector_factory
         pipeline_factory = pipeline_factory or default_pipeline_factory
         self._detector_factory = detector_factory
@@ -130,6 +125,15 @@ class AsrBridgeNode(Node):
             self._startup.mark('model')
         self._queue_size = value('queue_size').value
         self._azimuths = AzimuthHistory()
+        # The subscriptions last: no callback runs before the constructor returns, and audio
+        # sent earlier would wait in a history of 50 chunks (~3 s), which a busy machine
+        # outlasts (9 s seen at load 20: two sentences never heard, uncounted). A source that
+        # waits for its subscribers (the virtual room) now waits for the bridge to listen.
+        self._audio_sub = self.create_subscription(
+            Int16MultiArray, AUDIO, self._on_audio, AUDIO_QOS)
+        if self.channel == 'ssl':
+            self._azimuth_sub = self.create_subscription(
+                PoseWithCovarianceStamped, SSL_AZIMUTH, self._on_azimuth, ESTIMATE_QOS)
 
         self.get_logger().info(
             f'recognizing {len(domain)} domain sentences from /audio/stereo at '
@@ -211,10 +215,28 @@ class AsrBridgeNode(Node):
         if chunk.new_stream:
             # A new stream (start, gap, clock jump): finish what was heard of the old one and
             # restart the detector so its times count from the new anchor.
-            self._submit_all(self._detector.flush(), anchor_s=chunk.previous_anchor_s)
+            heard = self._detector.flush()
             self._detector = self._detector_factory(sample_rate_hz=ASR_RATE_HZ)
+            if chunk.gap and chunk.lost_frames and chunk.lost_from_s is not None:
+                self._drop_lost_span(chunk, heard)
+            else:
+                self._submit_all(heard, anchor_s=chunk.previous_anchor_s)
         if chunk.audio.shape[0]:
             self._submit_all(self._detector.push(chunk.audio), anchor_s=chunk.anchor_s)
+
+    def _drop_lost_span(self, chunk, cut_off) -> None:
+        """Give a long loss, and the utterance it cut off (if any), one ``dropped`` result."""
+        lost_s = chunk.lost_frames / self.sample_rate_hz
+        starts = [chunk.previous_anchor_s + float(u.start_s) for u in cut_off]
+        with self._lock:
+            self._outcomes['utterances'] += len(cut_off)
+        what = 'the utterance it cut off is not recognized' if cut_off else \
+            'nothing said then was heard'
+        start_s = min(starts, default=chunk.lost_from_s)
+        # Up to where the audio resumed: the new stream's anchor.
+        self._publish_result(dropped_result(
+            start_s, max(start_s, chunk.anchor_s),
+            f'dropped: {lost_s:.1f} s of audio lost in transit ({what})'))
 
     def _submit_all(self, utterances, *, anchor_s: float | None) -> None:
         for utterance in utterances:

@@ -4,7 +4,8 @@ The audio input of the SSL node and the ASR bridge: ``/audio/stereo`` message ->
 One sequence for both nodes, in the order it must run: read the message (a malformed or empty
 one is logged, throttled, counted in ``dropped_malformed`` and dropped), count the frames the
 publisher's frame counter says were lost (logged; the audio clock moves on by them, so later
-audio keeps its time), put the chunk on the audio clock (``AudioClock``: stream time from the
+audio keeps its time; a loss longer than ``max_gap_s`` is a gap: the clock re-anchors), put the
+chunk on the audio clock (``AudioClock``: stream time from the
 node clock plus samples counted; a gap or a clock jump re-anchors it) and resample it to the
 consumer's rate. The node then feeds ``InputChunk.audio`` to its core, resetting the core's
 stream state first when ``new_stream`` says so.
@@ -41,6 +42,10 @@ class InputChunk(NamedTuple):
     """The anchor of the stream before this chunk (the old stream's, when ``new_stream``)."""
     anchor_s: float
     """Node-clock time (s) of the current stream's first sample."""
+    lost_frames: int = 0
+    """Frames the frame counter says were lost just before this chunk."""
+    lost_from_s: float | None = None
+    """Node-clock time (s) where those frames began (the end of the audio before them)."""
 
 
 class AudioInput:
@@ -100,8 +105,13 @@ class AudioInput:
         previous_anchor_s = self.clock.anchor_s
         first_frame = first_frame_of(msg)
         lost = self.loss.push(first_frame, frames.shape[0])
+        lost_from_s = None
         if lost:
-            self.clock.skip(lost)
+            lost_from_s = None if self.clock.anchor_s is None else self.clock.end_s
+            if lost > self.clock.max_gap_s * self.sample_rate_hz:
+                self.clock.restart()       # a long loss is a gap: the stream starts afresh
+            else:
+                self.clock.skip(lost)
             self._logger.warning(
                 f'{self.loss.describe(lost, self.sample_rate_hz)}: delivery is best effort '
                 f'and the queue holds {AUDIO_QOS.depth} chunks',
@@ -121,4 +131,5 @@ class AudioInput:
             if new_stream:
                 self.resampler.reset()
             audio = self.resampler.process(raw)
-        return InputChunk(raw, audio, new_stream, gap, previous_anchor_s, self.clock.anchor_s)
+        return InputChunk(raw, audio, new_stream, gap, previous_anchor_s, self.clock.anchor_s,
+                          lost, lost_from_s)

@@ -123,3 +123,22 @@ def test_the_wait_ends_when_the_monitor_stops_or_the_playlist_is_not_announced()
     silent = _Monitor(2, 2.0 + run.ANNOUNCE_TIMEOUT_S)
     failure = run._wait_until_done(options, launcher, silent, Status(), 3)
     assert failure == '2 of 3 utterances were announced on /scene/utterance, none for 60 s'
+
+
+def test_the_demo_waits_for_every_utterance_to_be_answered():
+    """
+    Each utterance must overlap a result; a result may answer two (merged, a lost span).
+
+    A recognizer that has not answered yet 9 s after the last sentence is waited for, 20 s.
+    """
+    from binaural_ssl.lab.demo.run import playlist_answered
+
+    timeline = Timeline()
+    timeline.utterances = [(0.0, 'a'), (2.0, 'b'), (4.0, 'c')]
+    assert not playlist_answered(timeline, 13.0)
+    assert playlist_answered(timeline, 24.5)
+    timeline.asr = [(5.0, {'start_s': 0.1, 'end_s': 1.5}), (9.0, {'start_s': 2.1, 'end_s': 5.0})]
+    assert playlist_answered(timeline, 7.5)
+    timeline.asr = [(5.0, {'start_s': 0.1, 'end_s': 1.5}), (6.0, {'start_s': 2.1, 'end_s': 3.0})]
+    assert not playlist_answered(timeline, 7.5)          # 'c' not answered, results recent
+    assert playlist_answered(timeline, 26.5)             # none for 20 s: the end

@@ -432,3 +432,60 @@ def test_stopping_with_a_dead_recognizer_ends_at_once_and_answers_every_utteranc
     assert sorted(r['start_s'] for r in answered) == [0.0, 1.0, 2.0]
     assert {r['reason'].split(' (')[0] for r in answered} <= {
         'dropped: recognizer restarted', 'dropped: the node is shutting down'}
+
+
+def test_a_link_down_gives_the_lost_span_and_the_utterance_it_cut_off_one_drop(ros):
+    """
+    5 s lost by the frame counter: one 'dropped' result spans the cut utterance and the loss.
+
+    Half a sentence is not recognized; a loss in silence is reported too; audio after it is
+    recognized as usual.
+    """
+    node, detectors, pipeline = make_bridge(ros)
+    results = ros.collect(String, '/asr/result')
+    pub = publisher(ros, Int16MultiArray, '/audio/stereo')
+    t = np.arange(1024) / RATE
+    tone = np.repeat((0.5 * np.sin(2 * np.pi * 300 * t))[:, None], 2, axis=1)
+    quiet = np.zeros((1024, 2), np.float32)
+    frame = 0
+
+    def send(chunks, *, skip_s=0.0):
+        nonlocal frame
+        frame += int(skip_s * RATE)
+        for chunk in chunks:
+            pub.publish(stereo_to_msg((chunk * 32767).astype(np.int16), first_frame=frame))
+            frame += 1024
+    send([quiet] * 2 + [tone] * 4)                        # speaking when the link goes down
+    send([quiet] * 2 + [tone] * 8 + [quiet] * 2, skip_s=5.0)
+    send([quiet] * 4, skip_s=3.0)                         # a loss in silence
+    send([tone] * 8 + [quiet] * 2)
+    assert wait_until(lambda: len(results) == 4)
+    got = [json.loads(m.data) for m in results]
+    assert sorted(r['status'] for r in got) == ['accepted', 'accepted', 'dropped', 'dropped']
+    assert sorted(r['reason'] for r in got if r['status'] == 'dropped') == [
+        'dropped: 3.0 s of audio lost in transit (nothing said then was heard)',
+        'dropped: 5.0 s of audio lost in transit (the utterance it cut off is not recognized)']
+    assert all(r['start_s'] <= r['end_s'] for r in got)
+    assert len(pipeline.calls) == 2                       # the cut-off tone never reached it
+    assert node.counts['utterances'] == 3 and node.counts['dropped'] == 2
+
+
+def test_the_bridge_listens_only_once_it_can_read_the_audio(ros):
+    """
+    While the constructor runs, a source sees no subscriber: a room that waits for its
+    listeners never plays into a queue nobody reads (9 s at load 20 outlasted its ~3 s).
+    """
+    pub = ros.probe.create_publisher(Int16MultiArray, '/audio/stereo', 50)
+    matched_while_building = []
+
+    def detector_factory(**kwargs):
+        matched_while_building.append(
+            wait_until(lambda: pub.get_subscription_count() > 0, timeout_s=1.0))
+        return FakeDetector(**kwargs)
+
+    node = AsrBridgeNode(detector_factory=detector_factory, pipeline_factory=FakePipeline,
+                         context=ros.context,
+                         parameter_overrides=[Parameter('worker', value='thread')])
+    ros.add(node)
+    assert matched_while_building == [False]
+    assert wait_until(lambda: pub.get_subscription_count() == 1)

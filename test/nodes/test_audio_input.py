@@ -3,6 +3,7 @@
 from binaural_ssl.nodes.audio_input import AudioInput
 from binaural_ssl.nodes.conversions import stereo_to_msg
 import numpy as np
+import pytest
 
 
 class Logger:
@@ -50,3 +51,22 @@ def test_a_full_stream_without_a_counter_is_no_loss():
     audio_input = AudioInput(logger, sample_rate_hz=16000, to_rate_hz=16000, max_gap_s=1.0)
     feed(audio_input, counter=False, keep=lambda k: True)
     assert audio_input.shortfall.estimated_lost_frames == 0 and logger.warnings == []
+
+
+def test_a_loss_longer_than_the_gap_restarts_the_stream_and_says_where_it_began():
+    """5 s lost (a link down): a gap, re-anchored at the arrival; 64 ms lost: the clock skips."""
+    audio_input = AudioInput(Logger(), sample_rate_hz=16000, to_rate_hz=16000, max_gap_s=1.0)
+    quiet = np.zeros((1024, 2), np.int16)
+    for k in range(10):
+        chunk = audio_input.read(stereo_to_msg(quiet, first_frame=1024 * k), (k + 1) * 0.064)
+    assert not chunk.new_stream and chunk.lost_frames == 0 and chunk.lost_from_s is None
+    short = audio_input.read(stereo_to_msg(quiet, first_frame=1024 * 11), 12 * 0.064)
+    assert not short.new_stream and short.lost_frames == 1024
+    assert short.lost_from_s == pytest.approx(10 * 0.064)
+    end_s = audio_input.clock.end_s
+    lost = 5 * 16000
+    long = audio_input.read(stereo_to_msg(quiet, first_frame=1024 * 12 + lost), end_s + 5.064)
+    assert long.new_stream and long.gap and long.lost_frames == lost
+    assert long.lost_from_s == pytest.approx(end_s)
+    assert long.anchor_s == pytest.approx(end_s + 5.0)
+    assert audio_input.gaps == 1 and audio_input.loss.lost_frames == 1024 + lost

@@ -34,7 +34,7 @@ SIGINT_TIMEOUT_S = 60.0
 PER_SPEAKER = 3
 # ``[name] [LEVEL] [stamp] [logger]: message`` as the launcher writes the nodes' lines.
 LOG_LINE = re.compile(r'^\[(?P<proc>[^\]]+)\] (?:\[(?P<level>DEBUG|INFO|WARN|ERROR|FATAL)\] '
-                      r'\[[\d.]+\] \[[^\]]*\]: )?(?P<message>.*)$')
+                      r'\[(?P<stamp>[\d.]+)\] \[[^\]]*\]: )?(?P<message>.*)$')
 UTTERANCE = re.compile(r'^utterance \d+/\d+ from loudspeaker')
 ROOM_SUMMARY = re.compile(r'^(?P<chunks>\d+) chunks published, (?P<skipped>\d+) skipped')
 SSL_FIELDS = {'chunks': r'^(\d+) chunks, ', 'published': r'(\d+) estimates published',

@@ -33,6 +33,8 @@ BENCHMARKS = {
                            'what the best yaw buys'),
     'soak': ('soak', 'an hour of the looped virtual-room loop: RSS and CPU per node, losses, '
                      'warnings'),
+    'two-machines': ('two_machines', 'the loop split over two network namespaces (the '
+                                     'recognizer on another host), UDP only, a cut link'),
 }
 
 

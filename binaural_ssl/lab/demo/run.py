@@ -11,8 +11,9 @@ started (:func:`run_demo`).
 
 Start-up: the nodes are launched first, and this process sets up rclpy and its monitor while
 they load. The room starts the talker once ``/audio/stereo`` has its two subscribers: the SSL
-node subscribes after its model loaded; the ASR bridge listens at once and queues what it
-hears until its recognizer is built. The first sentence follows a short lead-in of fan noise.
+node subscribes after its model loaded; the ASR bridge once it can read the audio (its
+detector built), and it queues what it hears until its recognizer is built. The first sentence
+follows a short lead-in of fan noise.
 """
 
 from dataclasses import asdict, dataclass
@@ -36,6 +37,8 @@ QUICK_SEQUENCE = (8, 2, 10)             # +30, -60, +60 deg
 VIRTUAL_ROOM_MODULE = 'binaural_ssl.lab.virtual_room_node'
 # No utterance lasts this long: a playlist that stops being announced has ended or hung.
 ANNOUNCE_TIMEOUT_S = 60.0
+# The demo's DDS: discovery on this machine only (a private ROS_DOMAIN_ID beside it).
+LOCAL_DISCOVERY = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
 NODES = ('mock_neck_node', 'virtual_room_node', 'ssl_node', 'head_controller_node',
          'asr_bridge_node')
 
@@ -280,21 +283,26 @@ def _stop_monitor(monitor, executor, spinner) -> None:
 
 
 def collect_demo(options: DemoOptions, *, stream=None, show_status: bool = True,
-                 t0_s: float | None = None) -> DemoResult:
+                 t0_s: float | None = None, ros_env: dict | None = None, place=None,
+                 watch=None) -> DemoResult:
     """
     Run the demo, print and write its summary and plot; return what was measured.
 
     Times in the timeline are seconds since ``t0_s`` (wall clock; default: now).
+    ``ros_env`` is the DDS environment of the nodes and of this process's monitor (default
+    ``LOCAL_DISCOVERY``); ``place(launcher)`` may change the nodes' commands before they start
+    and ``watch(monitor)`` runs every 0.1 s while the demo runs (the two-machines benchmark
+    puts the nodes in network namespaces and cuts the link between them).
     """
     t0_s = time.time() if t0_s is None else t0_s
     stream = stream or sys.stdout
     out_dir = Path(options.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     domain_id = options.domain_id if options.domain_id is not None else private_domain_id()
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id),
-               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    ros_env = LOCAL_DISCOVERY if ros_env is None else ros_env
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), **ros_env)
     env.pop('ROS_LOCALHOST_ONLY', None)
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    os.environ.update(ros_env)
     n_utterances = len(options.sequence) * options.per_speaker
     print(f'binaural-ssl demo: {n_utterances} utterances from loudspeakers '
           f'{list(options.sequence)}, head in {options.mode} mode, recognizer '
@@ -303,6 +311,8 @@ def collect_demo(options: DemoOptions, *, stream=None, show_status: bool = True,
 
     log = open(out_dir / 'nodes.log', 'w', buffering=1)
     launcher = build_launcher(options, env=env, log=log)
+    if place is not None:
+        place(launcher)
     status = _Status(stream if show_status else open(os.devnull, 'w'))
     failure = None
     cpu = {}
@@ -312,7 +322,7 @@ def collect_demo(options: DemoOptions, *, stream=None, show_status: bool = True,
         meter = CpuMeter(launcher)
         running = _start_monitor(domain_id, t0_s)
         failure = _wait_until_done(options, launcher, running[0], status, n_utterances,
-                                   on_first_utterance=meter.begin)
+                                   on_first_utterance=meter.begin, on_tick=watch)
         cpu = meter.percent()
     except KeyboardInterrupt:
         failure = 'interrupted'
@@ -343,12 +353,39 @@ def collect_demo(options: DemoOptions, *, stream=None, show_status: bool = True,
     return DemoResult(timeline=timeline, summaries=summaries, cpu=cpu, failure=failure)
 
 
+def playlist_answered(timeline, now_s: float) -> bool:
+    """
+    Tell whether the demo may end after its last utterance started.
+
+    Done when every utterance overlaps a result (one result may answer two the detector
+    merged, or a lost span); or when no result came for 20 s (recognition lags on a busy
+    machine: counted from the last utterance while none came at all); or after 90 s.
+    """
+    last_start = timeline.utterances[-1][0]
+    since = now_s - last_start
+    spans = []
+    for _, result in timeline.asr:
+        try:
+            spans.append((float(result['start_s']), float(result['end_s'])))
+        except (KeyError, TypeError, ValueError):
+            continue
+    starts = [t for t, _ in timeline.utterances]
+    ends = starts[1:] + [float('inf')]
+    answered = all(any(r_start < end and r_end > start for r_start, r_end in spans)
+                   for start, end in zip(starts, ends))
+    last_result = max([timeline.asr[-1][0], last_start] if timeline.asr else [last_start])
+    return (answered and since > 3.0) or since > 90.0 or \
+        (since > 8.0 and now_s - last_result > 20.0)
+
+
 def _wait_until_done(options, launcher, monitor, status, n_utterances, *,
-                     on_first_utterance=None) -> str | None:
+                     on_first_utterance=None, on_tick=None) -> str | None:
     """Show the status until every utterance was played and heard; return a failure or None."""
     started = time.monotonic()
     while True:
         time.sleep(0.1)
+        if on_tick is not None:
+            on_tick(monitor)
         dead = [p.name for p in launcher.processes if not p.running()]
         if dead:
             return f'{", ".join(dead)} exited'
@@ -360,8 +397,7 @@ def _wait_until_done(options, launcher, monitor, status, n_utterances, *,
             status.show(status_line(timeline, now_s, total_utterances=n_utterances))
             played = len(timeline.utterances)
             last_start = timeline.utterances[-1][0] if played else None
-            results = len(timeline.asr)
-            last_result = timeline.asr[-1][0] if results else 0.0
+            done = played >= n_utterances and playlist_answered(timeline, now_s)
         if played == 0 and time.monotonic() - started > options.startup_timeout_s:
             return f'no utterance started within {options.startup_timeout_s:.0f} s'
         if played and on_first_utterance is not None:
@@ -369,10 +405,5 @@ def _wait_until_done(options, launcher, monitor, status, n_utterances, *,
         if played and played < n_utterances and now_s - last_start > ANNOUNCE_TIMEOUT_S:
             return (f'{played} of {n_utterances} utterances were announced on '
                     f'/scene/utterance, none for {ANNOUNCE_TIMEOUT_S:.0f} s')
-        if played >= n_utterances:
-            since = now_s - last_start
-            # Done when every utterance has its result; or, if the detector merged some,
-            # when no result came for a while; recognition lags on a busy machine.
-            if (results >= n_utterances and since > 3.0) or since > 90.0 or \
-                    (since > 8.0 and now_s - last_result > 20.0):
-                return None
+        if done:
+            return None
