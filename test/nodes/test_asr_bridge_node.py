@@ -472,8 +472,10 @@ def test_a_link_down_gives_the_lost_span_and_the_utterance_it_cut_off_one_drop(r
 
 def test_the_bridge_listens_only_once_it_can_read_the_audio(ros):
     """
-    While the constructor runs, a source sees no subscriber: a room that waits for its
-    listeners never plays into a queue nobody reads (9 s at load 20 outlasted its ~3 s).
+    While the constructor runs, a source sees no subscriber.
+
+    A room that waits for its listeners never plays into a queue nobody reads (9 s at load 20
+    outlasted its ~3 s).
     """
     pub = ros.probe.create_publisher(Int16MultiArray, '/audio/stereo', 50)
     matched_while_building = []

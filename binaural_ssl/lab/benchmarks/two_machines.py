@@ -51,7 +51,8 @@ MULTICAST = '224.0.0.0/4'
 CLONE_NEWNET = 0x40000000
 # A Fast DDS shared-memory segment (transport or data sharing) in /proc/PID/maps.
 SHM_SEGMENT = re.compile(r'/dev/shm/(fastrtps_|fast_datasharing)')
-LOST = re.compile(r'/audio/stereo: (\d+) frames \(\d+ ms\) lost before this chunk')
+LOST = re.compile(r'lost before this chunk by its frame counter \(\d+ chunks, (\d+) frames lost '
+                  r'so far\)')
 # After the link comes back, losses counted this long after are the cut's (the first chunk
 # through tells what is missing).
 CUT_GRACE_S = 3.0
@@ -234,8 +235,8 @@ class Cut:
             record.down_s = now_s
         elif record.down_s is not None and record.up_s is None and \
                 now_s - record.down_s >= self.length_s:
+            record.up_s = now_s
             self.net.restore()
-            record.up_s = monitor.now_s()
 
 
 def phase_of(t_s: float, cut: CutRecord, *, grace_s: float = 0.0) -> str:
@@ -247,9 +248,16 @@ def phase_of(t_s: float, cut: CutRecord, *, grace_s: float = 0.0) -> str:
     return 'after'
 
 
-def losses_by_phase(lines, cut: CutRecord, *, t0_s: float) -> dict:
-    """Return ``{node: {phase: frames}}`` from the nodes' frame-counter loss warnings."""
-    out = {}
+def losses_by_phase(lines, cut: CutRecord, *, t0_s: float, totals: dict) -> dict:
+    """
+    Return ``{node: {phase: frames}}``: the frame-counter losses before, at and after the cut.
+
+    From the running total in each node's loss warnings (throttled to one per 2 s, so a loss
+    just before the cut may count at it) and ``totals`` (``{node: lost_frames}`` of the
+    summaries): the last total before the cut, the growth until ``CUT_GRACE_S`` after it, the
+    rest after.
+    """
+    seen = {}
     for raw in lines:
         match = LOG_LINE.match(raw.rstrip('\n'))
         if match is None or match.group('level') != 'WARN':
@@ -257,8 +265,15 @@ def losses_by_phase(lines, cut: CutRecord, *, t0_s: float) -> dict:
         lost = LOST.search(match.group('message'))
         if lost:
             phase = phase_of(float(match.group('stamp')) - t0_s, cut, grace_s=CUT_GRACE_S)
-            counts = out.setdefault(match.group('proc'), {'before': 0, 'cut': 0, 'after': 0})
-            counts[phase] += int(lost.group(1))
+            marks = seen.setdefault(match.group('proc'), {'before': 0, 'cut': 0})
+            if phase in marks:
+                marks[phase] = max(marks[phase], int(lost.group(1)))
+    out = {}
+    for node, total in totals.items():
+        marks = seen.get(node, {'before': 0, 'cut': 0})
+        at_cut = max(marks['cut'], marks['before'])
+        out[node] = {'before': marks['before'], 'cut': at_cut - marks['before'],
+                     'after': max(0, total - at_cut)}
     return out
 
 
@@ -293,12 +308,14 @@ def during_cut(timeline, cut: CutRecord) -> dict:
     up_s = cut.up_s if cut.up_s is not None else float('inf')
     yaws = [y for t, y in timeline.yaw if cut.down_s <= t <= up_s]
     results = [(t, r) for t, r in timeline.asr if cut.down_s <= t <= up_s]
-    after = [t for t, _ in timeline.asr if t > up_s]
+    after = [(t, r) for t, r in timeline.asr if t > up_s]
     return {'down_s': cut.down_s, 'up_s': cut.up_s,
             'ssl_estimates': sum(cut.down_s <= t <= up_s for t, _, _ in timeline.ssl),
             'head_moved_deg': max(yaws) - min(yaws) if yaws else None,
             'results_received': len(results),
-            'first_result_after_s': after[0] - up_s if after else None}
+            'first_result_after_s': after[0][0] - up_s if after else None,
+            'first_result_after': after[0][1].get('reason') or after[0][1].get('sentence')
+            if after else None}
 
 
 def format_report(run: dict) -> str:
@@ -308,7 +325,8 @@ def format_report(run: dict) -> str:
         for side, nodes in run['sides'].items()),
         'DDS: UDPv4 only (FASTDDS_BUILTIN_TRANSPORTS=UDPv4), discovery SUBNET; Fast DDS '
         'shared-memory segments mapped: ' + ', '.join(
-            f'{name} {"-" if n is None else n}' for name, n in run['shm'].items())]
+            f'{name} {"-" if n is None else n}' for name, n in run['shm'].items())
+        + ('' if run['shm'] else 'not read (no utterance started)')]
     cut = run['cut']
     for i, row in enumerate(run['utterances'], 1):
         heard = f'"{row["recognized"]}"' if row['recognized'] else \
@@ -327,12 +345,12 @@ def format_report(run: dict) -> str:
         by_when[row['when']] = (right + row['correct'], total + 1)
     lines.append('sentences right: ' + ', '.join(
         f'{right}/{total} {when}' for when, (right, total) in by_when.items()))
-    statuses = {}
+    statuses = {'accepted': 0, 'confirm': 0, 'rejected': 0, 'dropped': 0, 'none': 0}
     for row in run['utterances']:
         statuses[row['status']] = statuses.get(row['status'], 0) + 1
     lines.append(f'{len(run["utterances"])} utterances: ' + ', '.join(
-        f'{n} {status}' for status, n in sorted(statuses.items()))
-        + f' (none: no result and no reason); {len(run["results"])} /asr/result received')
+        f'{n} {status}' for status, n in statuses.items())
+        + f' (none: no result, no reason); {len(run["results"])} /asr/result received')
     log = run['log']
     ssl, asr, room = log['ssl'], log['asr'], log['room']
     lines.append('loss counters: ' + '; '.join([
@@ -356,7 +374,8 @@ def format_report(run: dict) -> str:
             f'meanwhile the robot published {seen["ssl_estimates"]} SSL estimates, its head '
             f'moved {seen["head_moved_deg"] or 0:.0f} deg, {seen["results_received"]} results '
             'came from the recognizer; first result after the link came back: '
-            + ('none' if first is None else f'{first:.1f} s later'))
+            + ('none' if first is None else
+               f'{first:.1f} s later ({seen["first_result_after"]})'))
     else:
         lines.append('the cut: not made (the run ended before utterance '
                      f'{cut["at_utterance"]})')
@@ -387,7 +406,10 @@ def run_two_machines(options, *, cut_at: int, cut_after_s: float, cut_s: float) 
         'shm': cut.shm, 'cut': asdict(cut.record), 'failure': result.failure,
         'utterances': utterance_rows(result.summaries, result.timeline, cut.record),
         'results': [r for _, r in result.timeline.asr],
-        'losses': losses_by_phase(lines, cut.record, t0_s=t0_s),
+        'losses': losses_by_phase(lines, cut.record, t0_s=t0_s, totals={
+            name: log[key]['lost_frames'] for name, key in (('ssl_node', 'ssl'),
+                                                            ('asr_bridge_node', 'asr'))
+            if 'lost_frames' in log[key]}),
         'during_cut': during_cut(result.timeline, cut.record),
         'log': {**log, 'warning_texts': {p: dict(c) for p, c in log['warning_texts'].items()}},
         'wall_s': time.time() - t0_s}
