@@ -54,10 +54,12 @@ def test_what_the_robot_did_during_the_cut():
     timeline = Timeline(yaw=[(9.0, 0.0), (11.0, 10.0), (14.0, -50.0), (16.0, -60.0)],
                         ssl=[(9.5, 1.0, 1.0), (12.0, -60.0, 1.0), (13.0, -55.0, 1.0)],
                         asr=[(12.0, {'sentence': 'go'}),
-                             (15.2, {'reason': 'dropped: 5.0 s of audio lost in transit'})])
+                             (15.2, {'reason': 'dropped: 5.0 s of audio lost in transit'}),
+                             (17.0, {'sentence': 'go', 'recognition_finished_at': 13.0})])
     seen = two_machines.during_cut(timeline, cut)
     assert seen['ssl_estimates'] == 2 and seen['head_moved_deg'] == 60.0
     assert seen['results_received'] == 1
+    assert seen['results_held'] == 1 and seen['held_delivered_s'] == pytest.approx(2.0)
     assert seen['first_result_after_s'] == pytest.approx(0.2)
     assert seen['first_result_after'] == 'dropped: 5.0 s of audio lost in transit'
     assert two_machines.during_cut(timeline, CutRecord(at_utterance=9)) == {}

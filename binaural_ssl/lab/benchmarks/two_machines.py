@@ -309,10 +309,15 @@ def during_cut(timeline, cut: CutRecord) -> dict:
     yaws = [y for t, y in timeline.yaw if cut.down_s <= t <= up_s]
     results = [(t, r) for t, r in timeline.asr if cut.down_s <= t <= up_s]
     after = [(t, r) for t, r in timeline.asr if t > up_s]
+    # Recognized while the link was down (the monitor's times), delivered once it was back.
+    held = [t - up_s for t, r in after
+            if isinstance(r.get('recognition_finished_at'), float)
+            and cut.down_s <= r['recognition_finished_at'] <= up_s]
     return {'down_s': cut.down_s, 'up_s': cut.up_s,
             'ssl_estimates': sum(cut.down_s <= t <= up_s for t, _, _ in timeline.ssl),
             'head_moved_deg': max(yaws) - min(yaws) if yaws else None,
-            'results_received': len(results),
+            'results_received': len(results), 'results_held': len(held),
+            'held_delivered_s': max(held) if held else None,
             'first_result_after_s': after[0][0] - up_s if after else None,
             'first_result_after': after[0][1].get('reason') or after[0][1].get('sentence')
             if after else None}
@@ -373,7 +378,10 @@ def format_report(run: dict) -> str:
             f'{seen["up_s"] - seen["down_s"]:.1f} s (during utterance {cut["at_utterance"]}); '
             f'meanwhile the robot published {seen["ssl_estimates"]} SSL estimates, its head '
             f'moved {seen["head_moved_deg"] or 0:.0f} deg, {seen["results_received"]} results '
-            'came from the recognizer; first result after the link came back: '
+            f'came from the recognizer ({seen["results_held"]} recognized meanwhile arrived '
+            'when it was back' + ('' if seen['held_delivered_s'] is None else
+                                  f', the last {seen["held_delivered_s"]:.1f} s after')
+            + '); first result after the link came back: '
             + ('none' if first is None else
                f'{first:.1f} s later ({seen["first_result_after"]})'))
     else:
