@@ -38,7 +38,7 @@ import subprocess
 import sys
 import time
 
-from binaural_ssl.errors import AuditionError
+from binaural_ssl.errors import AuditionError, ParameterError
 from binaural_ssl.lab.benchmarks import one_line_errors
 from binaural_ssl.lab.benchmarks.soak import LOG_LINE, parse_log
 
@@ -448,9 +448,11 @@ def main(argv: list[str] | None = None) -> int:
                         help='where nodes.log, demo.txt and the plot go')
     parser.add_argument('--json', default=None, help='also write the figures to this file')
     args = parser.parse_args(argv)
+    exported = os.environ.get('ROS_DOMAIN_ID') or str(private_domain_id())
+    if not exported.isdigit():
+        raise ParameterError(f'ROS_DOMAIN_ID must be a number, got {exported!r}')
     options = DemoOptions(out_dir=args.out_dir, quick=args.quick,
-                          utterances_per_speaker=2 if args.quick else 3,
-                          domain_id=int(os.environ.get('ROS_DOMAIN_ID') or private_domain_id()),
+                          utterances_per_speaker=2 if args.quick else 3, domain_id=int(exported),
                           **({} if args.engine is None else {'engine': args.engine}))
     total = len(options.sequence) * options.per_speaker
     cut_at = args.cut_at if args.cut_at is not None else total // 2
