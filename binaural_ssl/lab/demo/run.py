@@ -37,6 +37,9 @@ QUICK_SEQUENCE = (8, 2, 10)             # +30, -60, +60 deg
 VIRTUAL_ROOM_MODULE = 'binaural_ssl.lab.virtual_room_node'
 # No utterance lasts this long: a playlist that stops being announced has ended or hung.
 ANNOUNCE_TIMEOUT_S = 60.0
+# After the last utterance, the nodes run on while results keep coming (each within 20 s of the
+# one before), up to this long: a recognizer with a backlog answers it all.
+DRAIN_LIMIT_S = 900.0
 # The demo's DDS: discovery on this machine only (a private ROS_DOMAIN_ID beside it).
 LOCAL_DISCOVERY = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
 NODES = ('mock_neck_node', 'virtual_room_node', 'ssl_node', 'head_controller_node',
@@ -358,8 +361,9 @@ def playlist_answered(timeline, now_s: float) -> bool:
     Tell whether the demo may end after its last utterance started.
 
     Done when every utterance overlaps a result (one result may answer two the detector
-    merged, or a lost span); or when no result came for 20 s (recognition lags on a busy
-    machine: counted from the last utterance while none came at all); or after 90 s.
+    merged, or a lost span); or when no result came for 20 s (counted from the last utterance
+    while none came at all); or after ``DRAIN_LIMIT_S``. Recognition lags on a busy machine
+    (a backlog of minutes was seen): while results keep coming, the nodes are not stopped.
     """
     last_start = timeline.utterances[-1][0]
     since = now_s - last_start
@@ -374,7 +378,7 @@ def playlist_answered(timeline, now_s: float) -> bool:
     answered = all(any(r_start < end and r_end > start for r_start, r_end in spans)
                    for start, end in zip(starts, ends))
     last_result = max([timeline.asr[-1][0], last_start] if timeline.asr else [last_start])
-    return (answered and since > 3.0) or since > 90.0 or \
+    return (answered and since > 3.0) or since > DRAIN_LIMIT_S or \
         (since > 8.0 and now_s - last_result > 20.0)
 
 
