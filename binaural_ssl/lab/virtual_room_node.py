@@ -24,7 +24,8 @@ reflections and tail). Its truth goes out once on the latched ``/scene/noise_azi
 
 Sentences: ``sentences`` empty = the shipped pre-synthesized utterances
 (``binaural_ssl.lab.sim.tts.shipped_utterances``); otherwise each sentence is synthesized with the
-offline TTS (``voices``, cycled).
+offline TTS (``voices``, cycled); a ``|`` in one is a hesitation (``tts.HESITATION``), and the
+sentence goes out on ``/scene/utterance`` without it.
 """
 
 from dataclasses import dataclass
@@ -120,6 +121,7 @@ def load_shipped_sources() -> list[Source]:
 
 def synthesize_sources(sentences: list[str], voices: list[str]) -> list[Source]:
     """Synthesize ``sentences`` with the offline TTS, cycling through ``voices`` (cached)."""
+    from binaural_ssl.domain import normalize_sentence
     from binaural_ssl.lab.sim.tts import synthesize, VOICES
 
     voices = list(voices) or list(VOICES)
@@ -127,7 +129,8 @@ def synthesize_sources(sentences: list[str], voices: list[str]) -> list[Source]:
     for i, text in enumerate(sentences):
         voice = voices[i % len(voices)]
         mono, rate = synthesize(text, voice=voice)
-        sources.append(Source(text, voice, np.asarray(mono, np.float32), int(rate)))
+        sources.append(Source(normalize_sentence(text), voice, np.asarray(mono, np.float32),
+                              int(rate)))
     return sources
 
 

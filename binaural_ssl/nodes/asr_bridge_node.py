@@ -10,7 +10,9 @@ being decoded. Each detected utterance goes to the recognizer worker
 (std_msgs/String, a JSON object): accepted, confirm (a likely sentence in ``candidate``, too
 uncertain to act on: ``sentence`` null), rejected (``sentence`` null, ``reason`` says why) or
 dropped (``reason`` starts with ``dropped``: queue full, recognizer restarted, shutting down).
-Accepted sentences also go out on ``/asr/sentence``.
+Accepted sentences also go out on ``/asr/sentence``. With ``early_end_pause_s`` an utterance is
+also recognized after a short pause and may end there (``binaural_ssl.speech.endpoint``); those
+recognitions that do not end it go out on ``/asr/partial`` (not final).
 
 With ``channel: ssl`` the bridge also listens to ``/ssl/azimuth`` and passes the head-relative
 azimuth of the talker during the utterance (``speech.azimuths``) so the pipeline can pick the
@@ -37,12 +39,16 @@ from binaural_ssl.nodes.conversions import azimuth_of_pose
 from binaural_ssl.nodes.node_main import spin_node
 from binaural_ssl.nodes.parameters import descriptor
 from binaural_ssl.nodes.startup import log_when_matched, StartupTimer
-from binaural_ssl.nodes.topics import (ASR_RESULT, ASR_SENTENCE, ASR_STATUS, AUDIO, AUDIO_QOS,
-                                       ESTIMATE_QOS, RESULT_QOS, SSL_AZIMUTH, STATUS_QOS)
+from binaural_ssl.nodes.topics import (ASR_PARTIAL, ASR_RESULT, ASR_SENTENCE, ASR_STATUS, AUDIO,
+                                       AUDIO_QOS, ESTIMATE_QOS, RESULT_QOS, SSL_AZIMUTH,
+                                       STATUS_QOS)
 from binaural_ssl.ranges import Range
 from binaural_ssl.speech import POLICIES
 from binaural_ssl.speech.azimuths import AzimuthHistory
 from binaural_ssl.speech.docks import RANGES as DOCKS_RANGES
+from binaural_ssl.speech.endpoint import (EARLY, EARLY_MIN_MARGIN, EarlyCommitRule,
+                                          Endpointer, HELD, PARTIAL, RANGES as ENDPOINT_RANGES,
+                                          SNAPSHOTS)
 from binaural_ssl.speech.engines import DEFAULT_ENGINE, ENGINES
 from binaural_ssl.speech.worker import (default_detector_factory, default_pipeline_factory,
                                         dropped_result, prestart_recognizer, ProcessRecognizer,
@@ -88,11 +94,12 @@ class AsrBridgeNode(Node):
         # meanwhile waits in the subscription's history (AUDIO_QOS: 50 chunks, ~3 s).
         self._sentence_pub = self.create_publisher(String, ASR_SENTENCE, RESULT_QOS)
         self._result_pub = self.create_publisher(String, ASR_RESULT, RESULT_QOS)
+        self._partial_pub = self.create_publisher(String, ASR_PARTIAL, RESULT_QOS)
         self._status_pub = self.create_publisher(String, ASR_STATUS, STATUS_QOS)
         self._input = AudioInput(self.get_logger(), sample_rate_hz=self.sample_rate_hz,
                                  to_rate_hz=ASR_RATE_HZ, max_gap_s=1.0)
         self._outcomes = {'utterances': 0, 'accepted': 0, 'confirm': 0, 'rejected': 0,
-                          'dropped': 0}
+                          'dropped': 0, 'snapshots': 0, 'early': 0}
         self._audio_sub = self.create_subscription(
             Int16MultiArray, AUDIO, self._on_audio, AUDIO_QOS)
         if self.channel == 'ssl':
@@ -100,7 +107,6 @@ class AsrBridgeNode(Node):
                 PoseWithCovarianceStamped, SSL_AZIMUTH, self._on_azimuth, ESTIMATE_QOS)
         detector_factory = detector_factory or default_detector_factory
         pipeline_factory = pipeline_factory or default_pipeline_factory
-        self._detector_factory = detector_factory
         pipeline_kwargs = {'domain': domain, 'sample_rate_hz': ASR_RATE_HZ,
                            'channel': self.channel, 'nbest': value('nbest').value,
                            'reject_threshold': value('reject_threshold').value,
@@ -125,7 +131,13 @@ class AsrBridgeNode(Node):
             raise AuditionError(f'worker must be process or thread, got {worker!r}')
         # The detector is built, and /audio/stereo heard, while the recognizer process still
         # builds the pipeline: utterances wait in its queue, so the talker need not wait.
-        self._detector = detector_factory(sample_rate_hz=ASR_RATE_HZ)
+        pause_s, every_s = value('early_end_pause_s').value, value('partial_every_s').value
+        self._endpoint = Endpointer(
+            detector_factory, sample_rate_hz=ASR_RATE_HZ,
+            rule=EarlyCommitRule.for_domain(domain,
+                                            min_margin=value('early_end_min_margin').value),
+            **({'early_pause_s': pause_s} if pause_s > 0 else {}),
+            **({'partial_every_s': every_s} if every_s > 0 else {}))
         if worker == 'thread':
             self._startup.mark('model')
         self._queue_size = value('queue_size').value
@@ -179,6 +191,12 @@ class AsrBridgeNode(Node):
                             'whisper: its log probability per token); NaN = the calibrated '
                             'default', read_only=True)),
             ('azimuth_max_age_s', 3.0, descriptor(NODE_RANGES['azimuth_max_age_s'])),
+            ('early_end_pause_s', 0.0, descriptor(ENDPOINT_RANGES['early_end_pause_s'],
+                                                  read_only=True)),
+            ('early_end_min_margin', EARLY_MIN_MARGIN, descriptor(
+                ENDPOINT_RANGES['early_end_min_margin'], read_only=True)),
+            ('partial_every_s', 0.0, descriptor(ENDPOINT_RANGES['partial_every_s'],
+                                                read_only=True)),
         ])
 
     def _check_recognizer(self) -> None:
@@ -211,15 +229,23 @@ class AsrBridgeNode(Node):
         if chunk.new_stream:
             # A new stream (start, gap, clock jump): finish what was heard of the old one and
             # restart the detector so its times count from the new anchor.
-            self._submit_all(self._detector.flush(), anchor_s=chunk.previous_anchor_s)
-            self._detector = self._detector_factory(sample_rate_hz=ASR_RATE_HZ)
+            self._submit_all(self._endpoint.restart(), anchor_s=chunk.previous_anchor_s)
         if chunk.audio.shape[0]:
-            self._submit_all(self._detector.push(chunk.audio), anchor_s=chunk.anchor_s)
+            # A snapshot is recognized only by an idle recognizer: it never waits in line.
+            utterances, ready = self._endpoint.push(
+                chunk.audio, anchor_s=chunk.anchor_s,
+                idle=not self._recognizer.status['pending'])
+            self._submit_all(utterances, anchor_s=chunk.anchor_s)
+            for where, result in ready:
+                self._publish(where, result)
 
     def _submit_all(self, utterances, *, anchor_s: float | None) -> None:
         for utterance in utterances:
+            kind = getattr(utterance, 'kind', 'final')
             with self._lock:
-                self._outcomes['utterances'] += 1
+                self._outcomes['snapshots' if kind in SNAPSHOTS else 'utterances'] += 1
+            if kind == HELD:
+                continue    # its snapshot's recognition answers it
             start_s = anchor_s + float(utterance.start_s)
             end_s = anchor_s + float(utterance.end_s)
             azimuth_deg = None
@@ -227,11 +253,12 @@ class AsrBridgeNode(Node):
                 azimuth_deg = self._azimuths.during(
                     start_s, end_s, max_age_s=self.get_parameter('azimuth_max_age_s').value)
             item = QueuedUtterance(utterance.audio, start_s, end_s, azimuth_deg,
-                                   getattr(utterance, 'noise_floor', None), time.time())
+                                   getattr(utterance, 'noise_floor', None), time.time(), kind)
             refused = self._recognizer.submit(item)
             if refused is not None:
                 self._publish_result(dropped_result(
-                    start_s, end_s, f'dropped: {refused.format(queue_size=self._queue_size)}'))
+                    start_s, end_s, f'dropped: {refused.format(queue_size=self._queue_size)}',
+                    kind=kind))
 
     def _publish_safely(self, result: dict) -> None:
         try:
@@ -248,9 +275,20 @@ class AsrBridgeNode(Node):
             pass
 
     def _publish_result(self, result: dict) -> None:
+        """Publish a recognition (or a drop) where ``Endpointer.settle`` says it goes."""
+        for where, settled in self._endpoint.settle(result):
+            self._publish(where, settled)
+
+    def _publish(self, where: str, result: dict) -> None:
+        if where == PARTIAL:
+            self._partial_pub.publish(String(data=json.dumps(result, default=_json_default)))
+            return
         status = result_status(result)
         with self._lock:
             self._outcomes[status] += 1
+            if where == EARLY:
+                self._outcomes['utterances'] += 1
+                self._outcomes['early'] += 1
         result = dict(result, status=status)
         self._result_pub.publish(String(data=json.dumps(result, default=_json_default)))
         if status == 'accepted':

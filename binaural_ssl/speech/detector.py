@@ -13,6 +13,14 @@ An utterance starts after ``min_speech_s`` of frames above ``on_db`` and ends af
 
 ``push`` accepts chunks of any size and gives the same utterances as one call on the whole
 signal (the processing is frame-synchronous).
+
+Early end (``early_pause_s``, off by default): when an open utterance has been quiet for this
+short pause, ``push`` also returns a snapshot of it (``Utterance.kind`` ``'pause'``: the audio
+so far), for a speculative recognition; ``commit`` then ends the utterance there if no speech
+came since, and it is never returned whole (``Utterance.speech_end_s`` tells whether speech came
+after a snapshot). ``partial_every_s`` returns a ``'running'``
+snapshot every so often while it lasts (partial results only). Without a commit the utterance
+goes on and ends as before.
 """
 
 from collections import deque
@@ -54,6 +62,10 @@ RANGES = {
     'pre_roll_s': Range(0.0, 2.0, 's', 'padding kept before the first speech frame'),
     'post_roll_s': Range(0.0, 5.0, 's', 'padding kept after the last speech frame'),
     'max_utterance_s': Range(1.0, 120.0, 's', 'longest utterance'),
+    'early_pause_s': Range(0.02, 5.0, 's', 'pause that snapshots an open utterance for an '
+                           'early end', allow_nan=True),
+    'partial_every_s': Range(0.1, 120.0, 's', 'interval of the running snapshots of an open '
+                             'utterance', allow_nan=True),
     'noise_down_tau_s': Range(0.01, 10.0, 's', 'noise floor time constant going down'),
     'noise_up_tau_s': Range(0.1, 100.0, 's', 'noise floor time constant going up'),
     'min_level_dbfs': Range(-140.0, 0.0, 'dB', 'frames quieter than this are never speech'),
@@ -90,6 +102,13 @@ class DetectorConfig:
     min_level_dbfs
         Frames whose speech-band power is below this level (dB re full-scale mean square)
         are never speech (digital silence, dither).
+    early_pause_s
+        A pause this long (at most ``end_silence_s``) in an open utterance returns a
+        ``'pause'`` snapshot of it, which ``UtteranceDetector.commit`` may end it at; ``None``
+        (or NaN): off.
+    partial_every_s
+        Return a ``'running'`` snapshot of an open utterance every this many seconds of it;
+        ``None`` (or NaN): off.
 
     """
 
@@ -106,10 +125,20 @@ class DetectorConfig:
     noise_down_tau_s: float = 0.15
     noise_up_tau_s: float = 1.0
     min_level_dbfs: float = -75.0
+    early_pause_s: float | None = None
+    partial_every_s: float | None = None
 
     def __post_init__(self) -> None:
         """Validate the ranges."""
-        check_ranges(self, RANGES)
+        for name in ('early_pause_s', 'partial_every_s'):
+            value = getattr(self, name)
+            if value is not None and not isinstance(value, bool) and \
+                    isinstance(value, (int, float)) and math.isnan(value):
+                object.__setattr__(self, name, None)
+        check_ranges(self, {k: v for k, v in RANGES.items() if getattr(self, k) is not None})
+        if self.early_pause_s is not None:
+            RANGES['early_pause_s'].check('early_pause_s', self.early_pause_s,
+                                          high=self.end_silence_s)
         RANGES['off_db'].check('off_db', self.off_db, high=self.on_db)
         RANGES['min_speech_s'].check('min_speech_s', self.min_speech_s, low=self.frame_s)
         RANGES['post_roll_s'].check('post_roll_s', self.post_roll_s, high=self.end_silence_s)
@@ -123,7 +152,11 @@ class Utterance:
     ``audio`` is ``(n, 2)`` float32 including the padding; ``start_s`` / ``end_s`` are the
     times of its first and one-past-last sample since the first sample pushed; ``noise_floor``
     is the per-ear speech-band noise power ``(2,)`` at its start (see
-    ``binaural_ssl.speech.channels.speech_energy``).
+    ``binaural_ssl.speech.channels.speech_energy``); ``kind`` is ``'final'`` for a whole
+    utterance, ``'pause'`` or ``'running'`` for a snapshot of an open one (``DetectorConfig``
+    ``early_pause_s``, ``partial_every_s``), whose ``end_s`` is the time of the snapshot;
+    ``speech_end_s`` is the end of its last speech frame (a snapshot and its whole utterance
+    share it when no speech came after the snapshot).
     """
 
     start_s: float
@@ -131,6 +164,8 @@ class Utterance:
     audio: npt.NDArray[np.float32]
     noise_floor: npt.NDArray[np.float64] = field(default_factory=lambda: np.zeros(2))
     sample_rate_hz: int = 16000
+    kind: str = 'final'
+    speech_end_s: float | None = None
 
 
 class UtteranceDetector:
@@ -185,6 +220,10 @@ class UtteranceDetector:
         self._frames_pre = int(round(cfg.pre_roll_s / cfg.frame_s))
         self._frames_post = int(round(cfg.post_roll_s / cfg.frame_s))
         self._frames_max = max(self._frames_min + 1, int(round(cfg.max_utterance_s / cfg.frame_s)))
+        self._frames_early = (None if cfg.early_pause_s is None
+                              else max(1, int(round(cfg.early_pause_s / cfg.frame_s))))
+        self._frames_partial = (None if cfg.partial_every_s is None
+                                else max(1, int(round(cfg.partial_every_s / cfg.frame_s))))
         self.reset()
 
     def reset(self) -> None:
@@ -314,22 +353,52 @@ class UtteranceDetector:
                 utterance = self._emit(self._last_active + 1 + self._frames_post)
             elif index + 1 - self._start_frame >= self._frames_max:
                 utterance = self._emit(index + 1)
+            elif index - self._last_active == self._frames_early:
+                utterance = self._cut(index + 1, kind='pause')
+            elif self._frames_partial and active and \
+                    (index + 1 - self._start_frame) % self._frames_partial == 0:
+                utterance = self._cut(index + 1, kind='running')
         return utterance
 
-    def _emit(self, end_frame: int, *, tail: np.ndarray | None = None) -> Utterance:
+    def commit(self, snapshot: Utterance) -> bool:
+        """
+        End the open utterance at its ``'pause'`` ``snapshot``.
+
+        Return True when it ended so (it is then never returned whole; what follows is a new
+        utterance), False when speech came after the snapshot or the utterance already ended.
+        """
+        if not (self._in_speech and snapshot.start_s == self._time_s(self._start_frame)
+                and snapshot.speech_end_s == self._time_s(self._last_active + 1)):
+            return False
+        self._close(self._last_active + 1 + self._frames_post)
+        return True
+
+    def _time_s(self, frame: int) -> float:
+        return frame * self.hop / self.sample_rate_hz
+
+    def _cut(self, end_frame: int, *, kind: str = 'final',
+             tail: np.ndarray | None = None) -> Utterance:
+        """Return the open utterance's frames up to ``end_frame`` (and ``tail``)."""
         parts = [f for i, f in self._frames if self._start_frame <= i < end_frame]
         if tail is not None and tail.size and end_frame >= self._next_frame:
             parts.append(tail)
         audio = np.concatenate(parts).astype(np.float32, copy=False)
-        start_s = self._start_frame * self.hop / self.sample_rate_hz
-        utterance = Utterance(start_s=start_s,
-                              end_s=start_s + audio.shape[0] / self.sample_rate_hz,
-                              audio=audio, noise_floor=np.asarray(self._utterance_floor),
-                              sample_rate_hz=self.sample_rate_hz)
+        start_s = self._time_s(self._start_frame)
+        return Utterance(start_s=start_s, end_s=start_s + audio.shape[0] / self.sample_rate_hz,
+                         audio=audio, noise_floor=np.asarray(self._utterance_floor),
+                         sample_rate_hz=self.sample_rate_hz, kind=kind,
+                         speech_end_s=self._time_s(self._last_active + 1))
+
+    def _close(self, end_frame: int) -> None:
+        """End the open utterance at ``end_frame``, keeping the pre-roll of the next one."""
         while self._frames and self._frames[0][0] < end_frame - self._frames_pre:
             self._frames.popleft()
         self._in_speech = False
         self._candidate = None
+
+    def _emit(self, end_frame: int, *, tail: np.ndarray | None = None) -> Utterance:
+        utterance = self._cut(end_frame, tail=tail)
+        self._close(end_frame)
         return utterance
 
 

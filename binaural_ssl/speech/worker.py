@@ -42,6 +42,8 @@ class QueuedUtterance(NamedTuple):
     """The detector's noise-floor estimate at its start (the pipeline's SNR), if any."""
     detected_at: float | None = None
     """Wall clock (UNIX s) when the detector closed it, for latency."""
+    kind: str = 'final'
+    """``final`` (a whole utterance) or a snapshot of an open one (``speech.detector``)."""
 
 
 # Why an utterance was not queued for recognition (the reason of its 'dropped' result).
@@ -58,11 +60,11 @@ SHUTDOWN_TIMEOUT_S = 1.0
 MAX_IN_FLIGHT = 101
 
 
-def default_detector_factory(*, sample_rate_hz: int):
+def default_detector_factory(*, sample_rate_hz: int, **overrides):
     """Build the real ``UtteranceDetector`` (imported here so tests can run without it)."""
     from binaural_ssl.speech import UtteranceDetector
 
-    return UtteranceDetector(sample_rate_hz=sample_rate_hz)
+    return UtteranceDetector(sample_rate_hz=sample_rate_hz, **overrides)
 
 
 def default_pipeline_factory(*, domain: list[str], sample_rate_hz: int, channel: str,
@@ -101,10 +103,11 @@ def result_status(result: dict) -> str:
     return 'confirm' if result.get('status') == 'confirm' else 'rejected'
 
 
-def dropped_result(start_s: float, end_s: float, reason: str) -> dict:
+def dropped_result(start_s: float, end_s: float, reason: str, *, kind: str = 'final') -> dict:
     """Return the ``/asr/result`` of an utterance that was not recognized (dropped, error)."""
     return {'start_s': start_s, 'end_s': end_s, 'sentence': None, 'channel': None,
-            'hypotheses': [], 'distance': None, 'confidence': 0.0, 'reason': reason}
+            'hypotheses': [], 'distance': None, 'confidence': 0.0, 'reason': reason,
+            'kind': kind}
 
 
 def recognize_item(pipeline, item: 'QueuedUtterance', *, channel: str) -> dict:
@@ -127,7 +130,7 @@ def recognize_item(pipeline, item: 'QueuedUtterance', *, channel: str) -> dict:
         result = dropped_result(item.start_s, item.end_s, f'dropped: recognition failed: {exc}')
     if channel == 'ssl':
         result.setdefault('azimuth_deg', item.azimuth_deg)
-    result.update(detected_at=item.detected_at, recognition_started_at=started,
+    result.update(kind=item.kind, detected_at=item.detected_at, recognition_started_at=started,
                   recognition_finished_at=time.time())
     return result
 
@@ -426,7 +429,8 @@ class ProcessRecognizer:
             self._on_error(f'recognizer down: {why}; restart {self.restarts} in {delay_s:g} s, '
                            f'{waiting} utterance(s) wait for it')
             if lost is not None:
-                self._on_result(dropped_result(lost.start_s, lost.end_s, RESTARTED))
+                self._on_result(dropped_result(lost.start_s, lost.end_s, RESTARTED,
+                                               kind=lost.kind))
             # What the dead child never read must not hold this process at its exit.
             self._worker.requests.cancel_join_thread()
             if self._closing.wait(delay_s):
@@ -456,4 +460,5 @@ class ProcessRecognizer:
         with self._lock:
             left, self._pending = list(self._pending), deque()
         for item in left:
-            self._on_result(dropped_result(item.start_s, item.end_s, SHUTTING_DOWN))
+            self._on_result(dropped_result(item.start_s, item.end_s, SHUTTING_DOWN,
+                                           kind=item.kind))

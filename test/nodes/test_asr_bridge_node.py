@@ -432,3 +432,82 @@ def test_stopping_with_a_dead_recognizer_ends_at_once_and_answers_every_utteranc
     assert sorted(r['start_s'] for r in answered) == [0.0, 1.0, 2.0]
     assert {r['reason'].split(' (')[0] for r in answered} <= {
         'dropped: recognizer restarted', 'dropped: the node is shutting down'}
+
+
+class FakeEarlyDetector(FakeDetector):
+    """The first quiet chunk after a loud run gives a 'pause' snapshot, the second the end."""
+
+    def __init__(self, *, sample_rate_hz, early_pause_s):
+        super().__init__(sample_rate_hz=sample_rate_hz)
+        self.quiet = 0
+
+    def push(self, chunk):
+        """Return the snapshot or the utterance that ``chunk`` brings."""
+        loud = float(np.sqrt(np.mean(chunk ** 2))) > 0.01
+        self.quiet = 0 if loud else self.quiet + 1
+        if self.start is not None and self.quiet == 1:
+            self.frames += chunk.shape[0]
+            audio = np.concatenate(self.current)
+            return [FakeSnapshot(self.start / self.sample_rate_hz,
+                                 (self.start + audio.shape[0]) / self.sample_rate_hz, audio)]
+        return super().push(chunk)
+
+    def commit(self, snapshot):
+        """End the open utterance (that ``snapshot`` is of) now."""
+        if self.start is None or snapshot.start_s != self.start / self.sample_rate_hz:
+            return False
+        self.current, self.start = [], None
+        return True
+
+
+@dataclass
+class FakeSnapshot(FakeUtterance):
+    """A pause snapshot of the core's Utterance."""
+
+    kind: str = 'pause'
+
+
+class FakeExactPipeline(FakePipeline):
+    """Loud (> 0.4): the first reading is the domain sentence, margin 2: safe to end early."""
+
+    def recognize(self, audio, **kwargs):
+        """Return FakePipeline's result, exact and clear when very loud."""
+        result = super().recognize(audio, **kwargs)
+        if float(np.max(np.abs(audio))) > 0.4:
+            result.values.update(hypotheses=[self.domain[0]], normalized_distance=0.0,
+                                 nbest_margin=2.0, status='accepted')
+        return result
+
+
+@pytest.mark.parametrize('amplitude, early', [(0.5, True), (0.3, False)])
+def test_a_safe_pause_ends_the_utterance_early_and_an_unsafe_one_is_partial(ros, amplitude,
+                                                                            early):
+    """Safe: one early result, nothing partial; unsafe: a partial, then the final result."""
+    node = ros.add(AsrBridgeNode(
+        detector_factory=FakeEarlyDetector, pipeline_factory=FakeExactPipeline,
+        context=ros.context, parameter_overrides=[
+            Parameter('worker', value='thread'), Parameter('early_end_pause_s', value=0.1),
+            Parameter('domain_path', value=''), Parameter('queue_size', value=4)]))
+    results = ros.collect(String, '/asr/result')
+    partials = ros.collect(String, '/asr/partial')
+    pub = publisher(ros, Int16MultiArray, '/audio/stereo')
+    t = np.arange(8 * 1024) / RATE
+    mono = amplitude * np.sin(2 * np.pi * 300 * t)
+    for start in range(0, mono.size, 1024):
+        pub.publish(stereo_to_msg(np.stack([mono, mono], axis=1)[start:start + 1024]))
+    pub.publish(stereo_to_msg(np.zeros((1024, 2), np.int16)))   # the short pause
+    # The first recognition imports the pipeline's modules: seconds on a busy machine.
+    assert wait_until(lambda: len(results) + len(partials) == 1, timeout_s=120.0)
+    pub.publish(stereo_to_msg(np.zeros((1024, 2), np.int16)))   # the long pause
+    assert wait_until(lambda: node.counts['utterances'] == 1 and len(results) == 1)
+    result = json.loads(results[0].data)
+    assert result['final'] and result['early'] is early and result['status'] == 'accepted'
+    if early:
+        time.sleep(0.3)
+        assert not partials and len(results) == 1 and node.counts['early'] == 1
+    else:
+        partial = json.loads(partials[0].data)
+        assert partial['final'] is False and partial['status'] == 'partial'
+        assert partial['sentence'] is None and partial['candidate'] is None
+        assert partial['early_end'] == 'not what the recognizer read first'
+        assert node.counts['early'] == 0 and node.counts['snapshots'] == 1

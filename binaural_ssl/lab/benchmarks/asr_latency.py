@@ -13,6 +13,15 @@ Prints measured figures (a script, not a test):
    (-> recognition start), the pipeline's stages (``stages_s``: front end, Whisper encode and
    beam or pocketsphinx's decode, phone loop, margin, DOCKS), ``publish`` (recognition end ->
    receipt). p50 / p95 / max of each, and the CPU of every process while the talker speaks.
+   The playlist (``playlist``) holds prefix-sharing sentences (``PREFIX_PAIRS``: "turn left" /
+   "turn left again", added to the package domain for the run), half of the long ones spoken
+   with a hesitation where the short one ends, domain sentences with a hesitation inside them,
+   out-of-domain sentences and out-of-domain speech that goes on after a pause from a whole
+   domain sentence ("hello robot | how are you"). One loop per ``--early-end`` pause (the
+   bridge's ``early_end_pause_s``; 0 = the long pause only), each with: the utterances ended
+   early and how many of them were wrong (a sentence not the one said, or any out-of-domain
+   utterance committed), sentence accuracy and FAR with Wilson 95 % intervals, and the
+   recognizer's CPU seconds against the first loop's.
 2. ``load``: the same kind of material rendered once into a rosbag2 file, replayed by
    ``bag_player`` at ``--rates`` (default 2 and 4 x real time) into ``ssl_node`` and
    ``asr_bridge_node``. Per rate: utterances played, the bridge's detected utterances, and its
@@ -32,6 +41,7 @@ import time
 
 from binaural_ssl.errors import ParameterError
 from binaural_ssl.lab.benchmarks import one_line_errors
+from binaural_ssl.lab.demo.run import RECOGNIZER
 from binaural_ssl.speech.engines import ENGINES
 import numpy as np
 
@@ -43,6 +53,24 @@ SPEECH_FLOOR_DB = 40.0
 """A frame is speech when within this many dB of the source's loudest 10 ms frame."""
 FULL_SEQUENCE = (6, 2, 10, 4, 8)
 QUICK_SEQUENCE = (8, 2)
+HESITATE = ' | '
+"""A hesitation in a playlist text (``lab.sim.tts.HESITATION``)."""
+PREFIX_PAIRS = (
+    ('go to the kitchen', 'and wait'), ('follow me', 'to the kitchen'), ('turn left', 'again'),
+    ('pick up the red cup', 'on the table'), ('look at me', 'please'),
+    ('go to the office', 'and wait'), ('come here', 'and sit down'), ('turn right', 'again'),
+    ('bring me the blue book', 'from the shelf'), ('find the green ball', 'under the sofa'))
+"""Domain sentences and what a longer sentence, added to the domain, says after them; the
+second half's long sentences are spoken with a hesitation where the short one ends."""
+HESITANT_IN_DOMAIN = ('bring me | the red cup', 'show me the | yellow box',
+                      'where is | the ball', 'put the cup | on the table')
+"""Domain sentences spoken with a hesitation inside them."""
+OUT_OF_DOMAIN = ('turn on the light', 'open the door please', 'hello robot | how are you',
+                 'what time is it | in london', 'thank you robot | that was great',
+                 'stop moving | the chair')
+"""Out-of-domain speech; the last four go on after a pause from a whole domain sentence."""
+QUICK_PLAYLIST = ('turn left', 'turn left again', 'come here', 'come here | and sit down',
+                  'show me the | yellow box', 'hello robot | how are you')
 
 
 def speech_end_s(mono: np.ndarray, rate_hz: int) -> float:
@@ -65,19 +93,43 @@ class Material:
     speech_end_s: dict
 
 
-def material(count: int, *, seed: int) -> Material:
-    """Return ``count`` distinct domain sentences in the evaluation voices, with speech ends."""
-    from binaural_ssl.domain import load_domain
+def playlist(*, quick: bool) -> tuple[list[str], list[str]]:
+    """Return the live loop's texts (``HESITATE`` marks a pause) and the sentences to add."""
+    longer = [f'{short} {rest}' for short, rest in PREFIX_PAIRS]
+    if quick:
+        return list(QUICK_PLAYLIST), longer
+    texts = [text for k, (short, rest) in enumerate(PREFIX_PAIRS)
+             for text in (short, f'{short}{HESITATE if k >= len(PREFIX_PAIRS) // 2 else " "}'
+                                 f'{rest}')]
+    return texts + list(HESITANT_IN_DOMAIN) + list(OUT_OF_DOMAIN), longer
+
+
+def material(count: int, *, seed: int, texts: list[str] | None = None) -> Material:
+    """
+    Return the talker's sentences in the evaluation voices, with speech ends.
+
+    ``texts`` (``HESITATE`` marks a pause), or ``count`` distinct domain sentences.
+    """
+    from binaural_ssl.domain import load_domain, normalize_sentence
     from binaural_ssl.lab.sim import tts
     from binaural_ssl.lab.virtual_room_node import synthesize_sources
 
-    domain = load_domain()
-    rng = np.random.default_rng(seed)
-    sentences = [domain[int(i)] for i in rng.permutation(len(domain))[:count]]
+    if texts is None:
+        domain = load_domain()
+        rng = np.random.default_rng(seed)
+        texts = [domain[int(i)] for i in rng.permutation(len(domain))[:count]]
     voices = list(tts.EVAL_VOICES)
-    sources = synthesize_sources(sentences, voices)
-    return Material(sentences, voices, {s.text: speech_end_s(s.mono, s.rate_hz)
-                                        for s in sources})
+    sources = synthesize_sources(texts, voices)
+    return Material(list(texts), voices, {normalize_sentence(t): speech_end_s(s.mono, s.rate_hz)
+                                          for t, s in zip(texts, sources)})
+
+
+def write_domain(path: Path, extra: list[str]) -> Path:
+    """Write the package domain plus ``extra`` sentences to ``path``; return it."""
+    from binaural_ssl.domain import load_domain
+
+    path.write_text('\n'.join([*load_domain(), *extra]) + '\n', encoding='utf-8')
+    return path
 
 
 def split_latency(start_s: float, speech_end_after_s: float, receipt_s: float,
@@ -94,7 +146,7 @@ def split_latency(start_s: float, speech_end_after_s: float, receipt_s: float,
     detected = result.get('detected_at')
     started = result.get('recognition_started_at')
     finished = result.get('recognition_finished_at')
-    row = {'end_to_result': receipt_s - true_end}
+    row = {'end_to_result': receipt_s - true_end, 'early': bool(result.get('early'))}
     if None not in (detected, started, finished):
         row.update(detection=detected - true_end, queue=started - detected,
                    recognition=receipt_s - detected, publish=receipt_s - finished)
@@ -103,22 +155,55 @@ def split_latency(start_s: float, speech_end_after_s: float, receipt_s: float,
     return row
 
 
-def live_rows(timeline, speech_ends: dict) -> list[dict]:
-    """Return the latency split of every utterance answered by an accepted or rejected result."""
+def live_rows(timeline, speech_ends: dict, domain: set | None = None) -> list[dict]:
+    """
+    Return the latency split of every utterance answered by an accepted or rejected result.
+
+    ``domain`` (normalised sentences) tells in-domain utterances from the others
+    (``in_domain``; None: all in the domain); ``early`` says that an early end answered it.
+    """
     from binaural_ssl.lab.demo.timeline import summarize
 
     summaries = summarize(timeline, end_s=math.inf)
     rows = []
     for s in summaries:
+        head = {'sentence': s.true_sentence, 'status': s.status,
+                'in_domain': domain is None or s.true_sentence in domain}
         pair = next(((t, r) for t, r in timeline.asr if t == s.answer_s), None)
         if pair is None or s.true_sentence not in speech_ends:
-            rows.append({'sentence': s.true_sentence, 'status': s.status})
+            rows.append(head)
             continue
         receipt, result = pair
-        rows.append({'sentence': s.true_sentence, 'status': s.status, 'correct': s.correct,
+        rows.append({**head, 'correct': s.correct,
                      **split_latency(s.start_s, speech_ends[s.true_sentence], receipt,
                                      result)})
     return rows
+
+
+def outcome_figures(rows: list[dict]) -> dict:
+    """
+    Return accuracy, FAR and the early ends of a loop's rows, shares with Wilson intervals.
+
+    An early end is wrong when its sentence is not the one said, or when the utterance was out
+    of the domain (it was accepted, a false accept).
+    """
+    from binaural_ssl.lab.stats import share_interval
+
+    inside = [r for r in rows if r['in_domain']]
+    outside = [r for r in rows if not r['in_domain']]
+    right = sum(1 for r in inside if r.get('correct'))
+    accepted_out = sum(1 for r in outside if r.get('status') == 'accepted')
+    early = [r for r in rows if r.get('early')]
+    wrong = sum(1 for r in early if not (r['in_domain'] and r.get('correct')))
+    return {'in_domain': len(inside), 'right': right,
+            'accuracy': (right / len(inside) if inside else math.nan,
+                         *share_interval(right, len(inside))),
+            'out_of_domain': len(outside), 'false_accepts': accepted_out,
+            'far': (accepted_out / len(outside) if outside else math.nan,
+                    *share_interval(accepted_out, len(outside))),
+            'early': len(early), 'wrong_early': wrong,
+            'wrong_early_share': (wrong / len(rows) if rows else math.nan,
+                                  *share_interval(wrong, len(rows)))}
 
 
 def percentiles(values) -> tuple[float, float, float, int]:
@@ -130,10 +215,12 @@ def percentiles(values) -> tuple[float, float, float, int]:
             float(values.max()), int(values.size))
 
 
-def print_live(rows: list[dict], cpu: dict, *, engine: str) -> None:
-    """Print the split (p50 / p95 / max) and the CPU per process."""
+def print_live(rows: list[dict], cpu: dict, *, engine: str, early_end_s: float = 0.0,
+               base_cpu_s: float | None = None) -> None:
+    """Print the split (p50 / p95 / max), the outcomes, the early ends and the CPU."""
     answered = [r for r in rows if 'end_to_result' in r]
-    print(f'\nlive loop, {engine}: {len(rows)} utterances, {len(answered)} answered '
+    pause = f'early end after {early_end_s:g} s' if early_end_s else 'the long pause only'
+    print(f'\nlive loop, {engine}, {pause}: {len(rows)} utterances, {len(answered)} answered '
           f'({sum(1 for r in rows if r.get("correct"))} right); seconds, p50 / p95 / max')
     for key in ('end_to_result', 'recognition', *SPLIT):
         p50, p95, top, n = percentiles(r.get(key) for r in answered)
@@ -142,29 +229,47 @@ def print_live(rows: list[dict], cpu: dict, *, engine: str) -> None:
                      'recognition': 'detector end -> /asr/sentence (recognition alone)'}.get(
                          key, f'  {key}')
             print(f'  {label:52s} {p50:6.3f} / {p95:6.3f} / {top:6.3f}  (n={n})')
+    figures = outcome_figures(rows)
+    share = '{:.0%} [{:.0%}, {:.0%}]'.format
+    print(f'  sentence accuracy {figures["right"]} / {figures["in_domain"]} '
+          f'{share(*figures["accuracy"])}, FAR {figures["false_accepts"]} / '
+          f'{figures["out_of_domain"]} {share(*figures["far"])}; ended early '
+          f'{figures["early"]}, wrong early ends {figures["wrong_early"]} / {len(rows)} '
+          f'utterances {share(*figures["wrong_early_share"])}')
+    recognizer = cpu.get(RECOGNIZER, {}).get('cpu_s')
+    if recognizer is not None:
+        ratio = '' if not base_cpu_s else f' ({recognizer / base_cpu_s:.2f}x the first loop)'
+        print(f'  recognizer CPU {recognizer:.1f} s{ratio}')
     print('  CPU while the talker speaks (% of one core): ' + ', '.join(
         f'{name} {figures["percent"]:.1f}' for name, figures in sorted(cpu.items())))
 
 
 def run_live(*, engine: str, quick: bool, seed: int, out_dir: Path,
-             domain_id: int | None) -> dict:
-    """Run the loop once; return its rows and CPU figures."""
+             domain_id: int | None, early_end_s: float = 0.0) -> dict:
+    """Run the loop once (the bridge's ``early_end_pause_s``); return its rows and CPU."""
+    from binaural_ssl.domain import load_domain, normalize_sentence
     from binaural_ssl.lab.demo.run import collect_demo, DemoOptions
 
     sequence = QUICK_SEQUENCE if quick else FULL_SEQUENCE
-    per_speaker = 2 if quick else 4
-    talk = material(len(sequence) * per_speaker, seed=seed)
+    texts, longer = playlist(quick=quick)
+    per_speaker = math.ceil(len(texts) / len(sequence))
+    talk = material(len(texts), seed=seed, texts=texts)
+    domain_path = write_domain(out_dir / 'domain.txt', longer)
+    name = f'live-{engine}-early-{early_end_s:g}'
     options = DemoOptions(
-        out_dir=str(out_dir / f'live-{engine}'), speaker_sequence=sequence,
+        out_dir=str(out_dir / name), speaker_sequence=sequence,
         utterances_per_speaker=per_speaker, seed=seed, engine=engine, domain_id=domain_id,
         room_params=(('sentences', talk.sentences), ('voices', talk.voices)),
+        bridge_params=(('domain_path', str(domain_path)),
+                       ('early_end_pause_s', float(early_end_s))),
         startup_timeout_s=120.0)
-    with open(out_dir / f'live-{engine}.log', 'w') as log:
+    with open(out_dir / f'{name}.log', 'w') as log:
         result = collect_demo(options, stream=log, show_status=False)
     if result.failure:
         raise RuntimeError(f'the loop stopped early: {result.failure}')
-    rows = live_rows(result.timeline, talk.speech_end_s)
-    return {'rows': rows, 'cpu': result.cpu}
+    domain = {normalize_sentence(s) for s in load_domain(domain_path)}
+    rows = live_rows(result.timeline, talk.speech_end_s, domain)
+    return {'rows': rows, 'cpu': result.cpu, 'early_end_s': early_end_s}
 
 
 def record_bag(path: Path, talk: Material, *, seed: int) -> Path:
@@ -315,6 +420,9 @@ def main(argv: list[str] | None = None) -> int:
                         default=['live', 'load'])
     parser.add_argument('--rates', nargs='+', type=float, default=[2.0, 4.0],
                         help='bag replay rates of the load part (x real time)')
+    parser.add_argument('--early-end', nargs='+', type=float, default=[0.0, 0.15],
+                        help="the bridge's early_end_pause_s of each live loop (s; 0 = the "
+                             'long pause only; default: 0 and 0.15)')
     parser.add_argument('--seed', type=int, default=7)
     parser.add_argument('--out', type=Path, default=Path('out/benchmarks/asr-latency'))
     parser.add_argument('--domain-id', type=int, default=None)
@@ -322,14 +430,22 @@ def main(argv: list[str] | None = None) -> int:
     for rate in args.rates:
         if not 1.0 <= rate <= 16.0:
             raise ParameterError(f'--rates must be between 1 and 16, got {rate:g}')
+    for pause in args.early_end:
+        if not (pause == 0 or 0.02 <= pause <= 0.5):
+            raise ParameterError(f'--early-end must be 0 or between 0.02 and 0.5, got {pause:g}')
     args.out.mkdir(parents=True, exist_ok=True)
     report = {}
     if 'live' in args.parts:
         for engine in args.engines:
-            figures = run_live(engine=engine, quick=args.quick, seed=args.seed,
-                               out_dir=args.out, domain_id=args.domain_id)
-            print_live(figures['rows'], figures['cpu'], engine=engine)
-            report[f'live-{engine}'] = figures
+            base_cpu_s = None
+            for pause in args.early_end:
+                figures = run_live(engine=engine, quick=args.quick, seed=args.seed,
+                                   out_dir=args.out, domain_id=args.domain_id,
+                                   early_end_s=pause)
+                print_live(figures['rows'], figures['cpu'], engine=engine, early_end_s=pause,
+                           base_cpu_s=base_cpu_s)
+                base_cpu_s = base_cpu_s or figures['cpu'].get(RECOGNIZER, {}).get('cpu_s')
+                report[f'live-{engine}-early-{pause:g}'] = figures
     if 'load' in args.parts:
         for rate in args.rates:
             figures = run_load(rate=rate, quick=args.quick, seed=args.seed, out_dir=args.out,

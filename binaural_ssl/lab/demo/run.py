@@ -61,6 +61,7 @@ class DemoOptions:
     channel: str = 'louder'           # the ASR bridge's ear policy (speech.channels.POLICIES)
     room_params: tuple = ()           # extra (name, value) parameters of the virtual room
     ssl_params: tuple = ()            # extra (name, value) parameters of the SSL node
+    bridge_params: tuple = ()         # extra (name, value) parameters of the ASR bridge
 
     def __post_init__(self) -> None:
         """Validate the choices."""
@@ -128,7 +129,7 @@ def build_launcher(options: DemoOptions, *, env: dict, log):
     # A deep queue: on a busy machine decoding lags, and the demo wants every sentence.
     launcher.add_node('asr_bridge_node', required=True,
                       params={'queue_size': 30, 'engine': options.engine,
-                              'channel': options.channel})
+                              'channel': options.channel, **dict(options.bridge_params)})
     return launcher
 
 

@@ -92,6 +92,9 @@ EVAL_SENTENCE_EVERY = 5
 UTTERANCES_DIR = Path(__file__).resolve().parents[2] / 'data' / 'utterances'
 MANIFEST_NAME = 'manifest.json'
 _TIMEOUT_S = 60.0
+HESITATION = '|'
+HESITATION_S = 0.35
+"""A ``|`` in a text to synthesize is a pause this long (a talker hesitating mid-sentence)."""
 _TRIM_MARGIN_S = 0.05
 
 
@@ -226,7 +229,8 @@ def synthesize(text: str, *, voice: str, cache_dir: str | Path | None = None
     -------
     tuple
         ``(mono, rate_hz)``: ``(frames,)`` float32 with leading/trailing silence trimmed to
-        50 ms, at the voice's own rate (8-32 kHz).
+        50 ms, at the voice's own rate (8-32 kHz). A text with ``HESITATION`` marks is
+        synthesized in parts joined by ``HESITATION_S`` of silence.
 
     Raises
     ------
@@ -234,6 +238,11 @@ def synthesize(text: str, *, voice: str, cache_dir: str | Path | None = None
         The synthesizer is not installed or failed.
 
     """
+    if isinstance(text, str) and HESITATION in text:
+        parts = [synthesize(part, voice=voice, cache_dir=cache_dir)
+                 for part in text.split(HESITATION)]
+        gap = np.zeros(int(round(HESITATION_S * parts[0][1])), np.float32)
+        return np.concatenate([x for mono, _ in parts for x in (gap, mono)][1:]), parts[0][1]
     normalised = _validate_text(text)
     info = validate_voice(voice)
     cached = cache_path(normalised, voice=voice, cache_dir=cache_dir)
