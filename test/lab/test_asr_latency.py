@@ -46,3 +46,29 @@ def test_bad_rates_are_one_line(capsys):
     assert asr_latency.main(['--rates', '50', '--parts', 'load']) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ['benchmark asr-latency: error: --rates must be between 1 and 16, got 50']
+
+
+def test_the_playlist_holds_prefix_pairs_hesitations_and_out_of_domain_speech():
+    """Every short sentence of a pair is in the domain and begins a longer one added to it."""
+    texts, longer = asr_latency.playlist(quick=False)
+    assert len(texts) == len(set(texts)) == 30
+    shorts = [short for short, _ in asr_latency.PREFIX_PAIRS]
+    assert all(any(t.startswith(s + ' ') for t in longer) for s in shorts)
+    assert sum(1 for t in texts if asr_latency.HESITATE in t) == 5 + 4 + 4
+    quick, _ = asr_latency.playlist(quick=True)
+    assert set(quick) <= set(texts)
+
+
+def test_outcomes_count_wrong_early_ends_and_false_accepts():
+    """An early end is wrong when its sentence is wrong or the speech was out of the domain."""
+    rows = [{'in_domain': True, 'correct': True, 'early': True, 'status': 'accepted'},
+            {'in_domain': True, 'correct': False, 'early': True, 'status': 'accepted'},
+            {'in_domain': True, 'correct': True, 'early': False, 'status': 'accepted'},
+            {'in_domain': False, 'correct': False, 'early': True, 'status': 'accepted'},
+            {'in_domain': False, 'status': 'rejected'}]
+    figures = asr_latency.outcome_figures(rows)
+    assert figures['right'] == 2 and figures['in_domain'] == 3
+    assert figures['false_accepts'] == 1 and figures['out_of_domain'] == 2
+    assert figures['early'] == 3 and figures['wrong_early'] == 2
+    share, low, high = figures['wrong_early_share']
+    assert share == 0.4 and low < 0.4 < high

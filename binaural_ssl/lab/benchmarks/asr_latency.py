@@ -24,9 +24,16 @@ Prints measured figures (a script, not a test):
    recognizer's CPU seconds against the first loop's.
 2. ``load``: the same kind of material rendered once into a rosbag2 file, replayed by
    ``bag_player`` at ``--rates`` (default 2 and 4 x real time) into ``ssl_node`` and
-   ``asr_bridge_node``. Per rate: utterances played, the bridge's detected utterances, and its
-   records: accepted, rejected, dropped (each says why) and detected utterances with no record
-   (silent loss; must be 0).
+   ``asr_bridge_node`` (with the largest ``--early-end``). Per rate: utterances played, the
+   bridge's detected utterances, and its records: accepted, rejected, dropped (each says why)
+   and detected utterances with no record (silent loss; must be 0).
+3. ``replay``: the loop's playlist in every evaluation voice (90 utterances; ``--quick``: one
+   voice), rendered once in the demo's condition (KEMAR, talker at 50 deg, RT60 0.3 s, fan
+   45 dB SPL, 1.5 s between sentences) and streamed in 64 ms chunks through the bridge's
+   detector and ``speech.endpoint.Endpointer`` in this process, one recognition at a time on
+   the audio clock (each takes what it measured), for each ``--early-end``: more utterances
+   than the loop, no DDS, for the wrong early ends. Figures as the loop's, the recognizer's
+   busy seconds as its CPU.
 """
 
 import argparse
@@ -272,6 +279,138 @@ def run_live(*, engine: str, quick: bool, seed: int, out_dir: Path,
     return {'rows': rows, 'cpu': result.cpu, 'early_end_s': early_end_s}
 
 
+def replay_scene(*, quick: bool, seed: int) -> tuple[dict, dict]:
+    """Return the replay's scene (one dict) and the true end of each text's speech per voice."""
+    from binaural_ssl.domain import normalize_sentence
+    from binaural_ssl.lab.sim import tts
+
+    texts, _ = playlist(quick=quick)
+    voices = tts.EVAL_VOICES[:1] if quick else tts.EVAL_VOICES
+    pairs = [(t, v) for t in texts for v in voices]
+    pairs = [pairs[int(i)] for i in np.random.default_rng(seed).permutation(len(pairs))]
+    ends = {}
+    for text, voice in pairs:
+        mono, rate = tts.synthesize(text, voice=voice)
+        ends[(normalize_sentence(text), voice)] = speech_end_s(mono, rate)
+    scene = {'name': 'asr-latency-replay', 'sample_rate_hz': 16000, 'seed': seed,
+             'room': {'rt60_s': 0.3}, 'ego_noise_db_spl': 45, 'speech_db_spl': 60,
+             'head_yaw_deg': 0, 'tail_s': 2.0,
+             'utterances': [{'text': t, 'voice': v, 'pause_s': 1.5, 'azimuth_deg': 50.0}
+                            for t, v in pairs]}
+    return scene, ends
+
+
+def replay_stream(audio: np.ndarray, endpoint, pipeline, *, chunk: int = 1024,
+                  rate_hz: int = 16000) -> tuple[list, float]:
+    """
+    Stream ``audio`` through ``endpoint`` with one recognizer on the audio clock.
+
+    Return the published ``(time_s, where, result)`` and the recognizer's busy seconds. An
+    utterance is recognized when the recognizer is free (at once, here) and its result counts
+    as arriving after the seconds it took.
+    """
+    from binaural_ssl.speech.endpoint import HELD
+    from binaural_ssl.speech.worker import QueuedUtterance, recognize_item
+
+    busy_until, busy_s, inflight, published = 0.0, 0.0, [], []
+
+    def deliver(until_s: float) -> None:
+        for done in sorted((d for d in inflight if d[0] <= until_s), key=lambda d: d[0]):
+            inflight.remove(done)
+            published.extend((done[0], where, r) for where, r in endpoint.settle(done[1]))
+
+    for k in range(0, audio.shape[0], chunk):
+        now = min(k + chunk, audio.shape[0]) / rate_hz
+        deliver(now)
+        utterances, ready = endpoint.push(audio[k:k + chunk], anchor_s=0.0, idle=not inflight)
+        published.extend((now, where, r) for where, r in ready)
+        for u in utterances:
+            if u.kind == HELD:
+                continue
+            result = recognize_item(pipeline, QueuedUtterance(
+                u.audio, u.start_s, u.end_s, None, u.noise_floor, None, u.kind), channel='louder')
+            took = result['recognition_finished_at'] - result['recognition_started_at']
+            busy_until, busy_s = max(now, busy_until) + took, busy_s + took
+            inflight.append((busy_until, result))
+    deliver(math.inf)
+    return published, busy_s
+
+
+def replay_rows(published: list, segments: list, ends: dict, domain: set) -> list[dict]:
+    """Return a row per segment (as ``live_rows``): its answer, latency and early end."""
+    from binaural_ssl.domain import normalize_sentence
+    from binaural_ssl.speech.endpoint import PARTIAL
+
+    answers: dict[int, list] = {}
+    for t, where, r in published:
+        if where == PARTIAL:
+            continue
+        overlaps = [min(r['end_s'], g.end_s) - max(r['start_s'], g.start_s) for g in segments]
+        if max(overlaps) > 0:
+            answers.setdefault(int(np.argmax(overlaps)), []).append((t, r))
+    rows = []
+    for k, g in enumerate(segments):
+        text = normalize_sentence(g.text)
+        row = {'sentence': text, 'in_domain': text in domain, 'status': 'none'}
+        pool = answers.get(k, [])
+        if pool:
+            t, r = max([a for a in pool if a[1].get('sentence')] or pool,
+                       key=lambda a: a[1]['end_s'] - a[1]['start_s'])
+            row.update(status=r.get('status') if not r.get('sentence') else 'accepted',
+                       correct=r.get('sentence') == text, early=bool(r.get('early')),
+                       end_to_result=t - (g.start_s + ends[(text, g.voice)]))
+        rows.append(row)
+    return rows
+
+
+def run_replay(*, quick: bool, seed: int, out_dir: Path, early_ends: list[float]) -> dict:
+    """Render the replay once; stream it for each early-end pause; return rows and seconds."""
+    from binaural_ssl.domain import load_domain, normalize_sentence
+    from binaural_ssl.lab.sim.scene import load_scene, render_scene
+    from binaural_ssl.speech.endpoint import EarlyCommitRule, Endpointer
+    from binaural_ssl.speech.worker import default_detector_factory, default_pipeline_factory
+
+    scene, ends = replay_scene(quick=quick, seed=seed)
+    rendered = render_scene(load_scene(scene))
+    _, longer = playlist(quick=quick)
+    domain = load_domain(write_domain(out_dir / 'domain.txt', longer))
+    pipeline = default_pipeline_factory(domain=domain, sample_rate_hz=16000, channel='louder',
+                                        nbest=10)
+    first = rendered.segments[0]    # loads the models: the bridge's are loaded before it talks
+    pipeline.recognize(rendered.audio[int(first.start_s * 16000):int(first.end_s * 16000)])
+    report = {}
+    for pause in early_ends:
+        endpoint = Endpointer(default_detector_factory, sample_rate_hz=16000,
+                              rule=EarlyCommitRule.for_domain(domain),
+                              **({'early_pause_s': pause} if pause else {}))
+        published, busy_s = replay_stream(rendered.audio, endpoint, pipeline)
+        rows = replay_rows(published, rendered.segments, ends,
+                           {normalize_sentence(s) for s in domain})
+        report[pause] = {'rows': rows, 'busy_s': busy_s}
+    return report
+
+
+def print_replay(report: dict) -> None:
+    """Print each pause's latency, outcomes and recognizer seconds."""
+    base = None
+    for pause, figures in report.items():
+        rows = figures['rows']
+        p50, p95, top, n = percentiles(r.get('end_to_result') for r in rows)
+        label = f'early end after {pause:g} s' if pause else 'the long pause only'
+        print(f'\nreplay, {label}: {len(rows)} utterances; true end of speech -> result '
+              f'p50 / p95 / max {p50:.3f} / {p95:.3f} / {top:.3f} s (n={n})')
+        outcomes = outcome_figures(rows)
+        share = '{:.1%} [{:.1%}, {:.1%}]'.format
+        print(f'  sentence accuracy {outcomes["right"]} / {outcomes["in_domain"]} '
+              f'{share(*outcomes["accuracy"])}, FAR {outcomes["false_accepts"]} / '
+              f'{outcomes["out_of_domain"]} {share(*outcomes["far"])}; ended early '
+              f'{outcomes["early"]}, wrong early ends {outcomes["wrong_early"]} / {len(rows)} '
+              f'{share(*outcomes["wrong_early_share"])}')
+        base = base or figures['busy_s']
+        print(f'  recognizer busy {figures["busy_s"]:.1f} s ({figures["busy_s"] / base:.2f}x '
+              f'the first)')
+
+
 def record_bag(path: Path, talk: Material, *, seed: int) -> Path:
     """Render the talker's sentences (loudspeakers in turn, 0.6 s apart) into a rosbag2."""
     from binaural_ssl.lab.bag_record import record_scene
@@ -340,7 +479,7 @@ def load_counts(played: int, results: list[dict], status: dict) -> dict:
 
 
 def run_load(*, rate: float, quick: bool, seed: int, out_dir: Path,
-             domain_id: int | None) -> dict:
+             domain_id: int | None, early_end_s: float = 0.0) -> dict:
     """Replay the bag at ``rate`` into ssl_node and asr_bridge_node; return the counts."""
     import rclpy
     from rclpy.context import Context
@@ -366,7 +505,8 @@ def run_load(*, rate: float, quick: bool, seed: int, out_dir: Path,
     log = open(out_dir / f'load-{rate:g}x.log', 'w', buffering=1)
     launcher = Launcher(env=env, out=log)
     launcher.add_node('ssl_node', required=True)
-    launcher.add_node('asr_bridge_node', required=True)
+    launcher.add_node('asr_bridge_node', required=True,
+                      params={'early_end_pause_s': float(early_end_s)})
     launcher.add_node('bag_player', params={
         'bag': str(bag), 'rate': float(rate), 'wait_for_subscribers': 2,
         'wait_topics': ['/audio/stereo'], 'wait_timeout_s': 120.0})
@@ -398,10 +538,11 @@ def run_load(*, rate: float, quick: bool, seed: int, out_dir: Path,
     return figures
 
 
-def print_load(figures: dict, *, rate: float) -> None:
+def print_load(figures: dict, *, rate: float, early_end_s: float = 0.0) -> None:
     """Print one rate's counts."""
     reasons = ', '.join(f'{k}: {v}' for k, v in figures['drop_reasons'].items()) or 'none'
-    print(f'\nbag replayed at {rate:g}x real time: {figures["played"]} utterances played, '
+    pause = f', early end after {early_end_s:g} s' if early_end_s else ''
+    print(f'\nbag replayed at {rate:g}x real time{pause}: {figures["played"]} utterances played, '
           f'{figures["detected"]} detected by the bridge; records: {figures["accepted"]} '
           f'accepted, {figures["rejected"]} rejected, {figures["dropped"]} dropped '
           f'({reasons}); detected without a record (silent loss): {figures["missing"]}')
@@ -413,10 +554,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='binaural-ssl benchmark asr-latency',
                                      description=__doc__.split('\n\n')[0])
     parser.add_argument('--quick', action='store_true',
-                        help='4 utterances per engine and a short bag (default: 20)')
+                        help='6 utterances per loop and a short bag (default: 30 and 20)')
     parser.add_argument('--engines', nargs='+', choices=list(ENGINES), default=['whisper'],
                         help='recognizers to measure in the live loop (default: whisper)')
-    parser.add_argument('--parts', nargs='+', choices=('live', 'load'),
+    parser.add_argument('--parts', nargs='+', choices=('live', 'load', 'replay'),
                         default=['live', 'load'])
     parser.add_argument('--rates', nargs='+', type=float, default=[2.0, 4.0],
                         help='bag replay rates of the load part (x real time)')
@@ -449,9 +590,14 @@ def main(argv: list[str] | None = None) -> int:
     if 'load' in args.parts:
         for rate in args.rates:
             figures = run_load(rate=rate, quick=args.quick, seed=args.seed, out_dir=args.out,
-                               domain_id=args.domain_id)
-            print_load(figures, rate=rate)
+                               domain_id=args.domain_id, early_end_s=max(args.early_end))
+            print_load(figures, rate=rate, early_end_s=max(args.early_end))
             report[f'load-{rate:g}x'] = figures
+    if 'replay' in args.parts:
+        figures = run_replay(quick=args.quick, seed=args.seed, out_dir=args.out,
+                             early_ends=args.early_end)
+        print_replay(figures)
+        report['replay'] = {f'early-{k:g}': v for k, v in figures.items()}
     (args.out / 'report.json').write_text(json.dumps(report, indent=1, default=str))
     print(f'\nwrote {args.out / "report.json"}')
     return 0
