@@ -31,8 +31,9 @@ Prints measured figures (a script, not a test):
    voice), rendered once in the demo's condition (KEMAR, talker at 50 deg, RT60 0.3 s, fan
    45 dB SPL, 1.5 s between sentences) and streamed in 64 ms chunks through the bridge's
    detector and ``speech.endpoint.Endpointer`` in this process, one recognition at a time on
-   the audio clock (each takes what it measured), for each ``--early-end``: more utterances
-   than the loop, no DDS, for the wrong early ends. Figures as the loop's, the recognizer's
+   the audio clock (each takes what it measured), for each ``--early-end`` in lockstep (chunk
+   by chunk, so that all share the machine's load): more utterances than the loop, no DDS,
+   for the wrong early ends. Figures as the loop's, the recognizer's
    busy seconds as its CPU.
 """
 
@@ -60,6 +61,8 @@ SPEECH_FLOOR_DB = 40.0
 """A frame is speech when within this many dB of the source's loudest 10 ms frame."""
 FULL_SEQUENCE = (6, 2, 10, 4, 8)
 QUICK_SEQUENCE = (8, 2)
+LIVE_START_DELAY_S = 25.0
+"""Fan noise before the live loop's first sentence (s), while the recognizer loads."""
 HESITATE = ' | '
 """A hesitation in a playlist text (``lab.sim.tts.HESITATION``)."""
 PREFIX_PAIRS = (
@@ -266,7 +269,10 @@ def run_live(*, engine: str, quick: bool, seed: int, out_dir: Path,
     options = DemoOptions(
         out_dir=str(out_dir / name), speaker_sequence=sequence,
         utterances_per_speaker=per_speaker, seed=seed, engine=engine, domain_id=domain_id,
-        room_params=(('sentences', talk.sentences), ('voices', talk.voices)),
+        # The talker waits for the recognizer's model (17 s to load on a busy machine): else
+        # the first sentences queue behind its loading and the backlog is what is measured.
+        room_params=(('sentences', talk.sentences), ('voices', talk.voices),
+                     ('start_delay_s', LIVE_START_DELAY_S)),
         bridge_params=(('domain_path', str(domain_path)),
                        ('early_end_pause_s', float(early_end_s))),
         startup_timeout_s=120.0)
@@ -300,40 +306,49 @@ def replay_scene(*, quick: bool, seed: int) -> tuple[dict, dict]:
     return scene, ends
 
 
-def replay_stream(audio: np.ndarray, endpoint, pipeline, *, chunk: int = 1024,
-                  rate_hz: int = 16000) -> tuple[list, float]:
+def replay_stream(audio: np.ndarray, endpoints: list, pipeline, *, chunk: int = 1024,
+                  rate_hz: int = 16000) -> list[tuple[list, float]]:
     """
-    Stream ``audio`` through ``endpoint`` with one recognizer on the audio clock.
+    Stream ``audio`` through each of ``endpoints``, each with one recognizer on the audio clock.
 
-    Return the published ``(time_s, where, result)`` and the recognizer's busy seconds. An
-    utterance is recognized when the recognizer is free (at once, here) and its result counts
-    as arriving after the seconds it took.
+    Return per endpoint the published ``(time_s, where, result)`` and its recognizer's busy
+    seconds. An utterance is recognized when its recognizer is free (at once, here) and its
+    result arrives after the seconds it took. The endpoints take each chunk in turn, so that
+    their recognitions share the machine's load of the moment.
     """
     from binaural_ssl.speech.endpoint import HELD
     from binaural_ssl.speech.worker import QueuedUtterance, recognize_item
 
-    busy_until, busy_s, inflight, published = 0.0, 0.0, [], []
+    states = [{'busy_until': 0.0, 'busy_s': 0.0, 'inflight': [], 'published': []}
+              for _ in endpoints]
 
-    def deliver(until_s: float) -> None:
-        for done in sorted((d for d in inflight if d[0] <= until_s), key=lambda d: d[0]):
-            inflight.remove(done)
-            published.extend((done[0], where, r) for where, r in endpoint.settle(done[1]))
+    def deliver(endpoint, state, until_s: float) -> None:
+        for done in sorted((d for d in state['inflight'] if d[0] <= until_s),
+                           key=lambda d: d[0]):
+            state['inflight'].remove(done)
+            state['published'].extend((done[0], where, r)
+                                      for where, r in endpoint.settle(done[1]))
 
     for k in range(0, audio.shape[0], chunk):
         now = min(k + chunk, audio.shape[0]) / rate_hz
-        deliver(now)
-        utterances, ready = endpoint.push(audio[k:k + chunk], anchor_s=0.0, idle=not inflight)
-        published.extend((now, where, r) for where, r in ready)
-        for u in utterances:
-            if u.kind == HELD:
-                continue
-            result = recognize_item(pipeline, QueuedUtterance(
-                u.audio, u.start_s, u.end_s, None, u.noise_floor, None, u.kind), channel='louder')
-            took = result['recognition_finished_at'] - result['recognition_started_at']
-            busy_until, busy_s = max(now, busy_until) + took, busy_s + took
-            inflight.append((busy_until, result))
-    deliver(math.inf)
-    return published, busy_s
+        for endpoint, state in zip(endpoints, states):
+            deliver(endpoint, state, now)
+            utterances, ready = endpoint.push(audio[k:k + chunk], anchor_s=0.0,
+                                              idle=not state['inflight'])
+            state['published'].extend((now, where, r) for where, r in ready)
+            for u in utterances:
+                if u.kind == HELD:
+                    continue
+                result = recognize_item(pipeline, QueuedUtterance(
+                    u.audio, u.start_s, u.end_s, None, u.noise_floor, None, u.kind),
+                    channel='louder')
+                took = result['recognition_finished_at'] - result['recognition_started_at']
+                state['busy_until'] = max(now, state['busy_until']) + took
+                state['busy_s'] += took
+                state['inflight'].append((state['busy_until'], result))
+    for endpoint, state in zip(endpoints, states):
+        deliver(endpoint, state, math.inf)
+    return [(state['published'], state['busy_s']) for state in states]
 
 
 def replay_rows(published: list, segments: list, ends: dict, domain: set) -> list[dict]:
@@ -378,15 +393,18 @@ def run_replay(*, quick: bool, seed: int, out_dir: Path, early_ends: list[float]
                                         nbest=10)
     first = rendered.segments[0]    # loads the models: the bridge's are loaded before it talks
     pipeline.recognize(rendered.audio[int(first.start_s * 16000):int(first.end_s * 16000)])
+    endpoints = [Endpointer(default_detector_factory, sample_rate_hz=16000,
+                            rule=EarlyCommitRule.for_domain(domain),
+                            **({'early_pause_s': pause} if pause else {}))
+                 for pause in early_ends]
     report = {}
-    for pause in early_ends:
-        endpoint = Endpointer(default_detector_factory, sample_rate_hz=16000,
-                              rule=EarlyCommitRule.for_domain(domain),
-                              **({'early_pause_s': pause} if pause else {}))
-        published, busy_s = replay_stream(rendered.audio, endpoint, pipeline)
+    for pause, (published, busy_s) in zip(early_ends, replay_stream(rendered.audio, endpoints,
+                                                                    pipeline)):
         rows = replay_rows(published, rendered.segments, ends,
                            {normalize_sentence(s) for s in domain})
-        report[pause] = {'rows': rows, 'busy_s': busy_s}
+        report[pause] = {'rows': rows, 'busy_s': busy_s,
+                         'held': sum(1 for _, _, r in published if r.get('kind') == 'pause'
+                                     and not r.get('early') and r.get('final'))}
     return report
 
 
@@ -407,8 +425,9 @@ def print_replay(report: dict) -> None:
               f'{outcomes["early"]}, wrong early ends {outcomes["wrong_early"]} / {len(rows)} '
               f'{share(*outcomes["wrong_early_share"])}')
         base = base or figures['busy_s']
-        print(f'  recognizer busy {figures["busy_s"]:.1f} s ({figures["busy_s"] / base:.2f}x '
-              f'the first)')
+        print(f'  answered by the recognition of their pause snapshot at the long pause '
+              f'{figures["held"]}; recognizer busy {figures["busy_s"]:.1f} s '
+              f'({figures["busy_s"] / base:.2f}x the first)')
 
 
 def record_bag(path: Path, talk: Material, *, seed: int) -> Path:
