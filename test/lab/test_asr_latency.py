@@ -72,3 +72,40 @@ def test_outcomes_count_wrong_early_ends_and_false_accepts():
     assert figures['early'] == 3 and figures['wrong_early'] == 2
     share, low, high = figures['wrong_early_share']
     assert share == 0.4 and low < 0.4 < high
+
+
+class ExactPipeline:
+    """Recognize every utterance at once as 'turn left', read exactly, with a clear margin."""
+
+    def recognize(self, audio, **kwargs):
+        """Return the result (an object with ``to_dict``, as the pipeline's)."""
+        result = {'start_s': kwargs['start_s'], 'end_s': kwargs['end_s'],
+                  'sentence': 'turn left', 'candidate': 'turn left', 'status': 'accepted',
+                  'hypotheses': ['turn left'], 'normalized_distance': 0.0, 'nbest_margin': 1.0}
+        return type('Result', (), {'to_dict': lambda self: result})()
+
+
+def test_the_replay_ends_a_safe_sentence_at_the_short_pause():
+    """One recognizer on the audio clock: the early end answers about 0.35 s sooner."""
+    from binaural_ssl.speech.endpoint import EarlyCommitRule, Endpointer
+    from binaural_ssl.speech.worker import default_detector_factory
+    from speech_test_utils import speech_like, stereo
+
+    rng = np.random.default_rng(1)
+    mono = np.concatenate([np.zeros(16000), 0.05 * speech_like(1.0, rng, syllable_hz=10.0),
+                           np.zeros(32000)]).astype(np.float32)
+    audio = stereo(mono, 1.0, 0.8) + 0.001 * rng.standard_normal((mono.size, 2))
+    rule = EarlyCommitRule.for_domain(['turn left', 'turn right'])
+    endpoints = [Endpointer(default_detector_factory, sample_rate_hz=16000, rule=rule,
+                            **kwargs) for kwargs in ({}, {'early_pause_s': 0.15})]
+    (late, _), (early, _) = asr_latency.replay_stream(audio.astype(np.float32), endpoints,
+                                                      ExactPipeline())
+    assert [(where, r['early']) for _, where, r in late] == [('result', False)]
+    assert [(where, r['early']) for _, where, r in early] == [('early', True)]
+    assert late[0][0] - early[0][0] == pytest.approx(0.35, abs=0.07)
+    segment = type('Segment', (), {'start_s': 1.0, 'end_s': 2.0, 'text': 'turn left',
+                                   'voice': 'v'})()
+    [row] = asr_latency.replay_rows(early, [segment], {('turn left', 'v'): 1.0}, {'turn left'},
+                                    rule)
+    assert row['correct'] and row['early'] and row['would_end_early']
+    assert 0.1 < row['end_to_result'] < 0.4    # the pause, the chunk and the smoothing

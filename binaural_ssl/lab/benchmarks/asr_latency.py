@@ -351,8 +351,15 @@ def replay_stream(audio: np.ndarray, endpoints: list, pipeline, *, chunk: int = 
     return [(state['published'], state['busy_s']) for state in states]
 
 
-def replay_rows(published: list, segments: list, ends: dict, domain: set) -> list[dict]:
-    """Return a row per segment (as ``live_rows``): its answer, latency and early end."""
+def replay_rows(published: list, segments: list, ends: dict, domain: set,
+                rule=None) -> list[dict]:
+    """
+    Return a row per segment (as ``live_rows``): its answer, latency and early end.
+
+    ``would_end_early``: the answer is its pause snapshot's recognition, which ``rule`` (an
+    ``EarlyCommitRule``) finds safe: it would have ended early had it been in before the long
+    pause (on a faster machine).
+    """
     from binaural_ssl.domain import normalize_sentence
     from binaural_ssl.speech.endpoint import PARTIAL
 
@@ -373,7 +380,10 @@ def replay_rows(published: list, segments: list, ends: dict, domain: set) -> lis
                        key=lambda a: a[1]['end_s'] - a[1]['start_s'])
             row.update(status=r.get('status') if not r.get('sentence') else 'accepted',
                        correct=r.get('sentence') == text, early=bool(r.get('early')),
-                       end_to_result=t - (g.start_s + ends[(text, g.voice)]))
+                       end_to_result=t - (g.start_s + ends[(text, g.voice)]),
+                       would_end_early=bool(r.get('early')) or (
+                           rule is not None and r.get('kind') == 'pause'
+                           and rule.why_not(r) is None))
         rows.append(row)
     return rows
 
@@ -401,7 +411,8 @@ def run_replay(*, quick: bool, seed: int, out_dir: Path, early_ends: list[float]
     for pause, (published, busy_s) in zip(early_ends, replay_stream(rendered.audio, endpoints,
                                                                     pipeline)):
         rows = replay_rows(published, rendered.segments, ends,
-                           {normalize_sentence(s) for s in domain})
+                           {normalize_sentence(s) for s in domain},
+                           EarlyCommitRule.for_domain(domain))
         report[pause] = {'rows': rows, 'busy_s': busy_s,
                          'held': sum(1 for _, _, r in published if r.get('kind') == 'pause'
                                      and not r.get('early') and r.get('final'))}
@@ -410,6 +421,8 @@ def run_replay(*, quick: bool, seed: int, out_dir: Path, early_ends: list[float]
 
 def print_replay(report: dict) -> None:
     """Print each pause's latency, outcomes and recognizer seconds."""
+    from binaural_ssl.lab.stats import share_interval
+
     base = None
     for pause, figures in report.items():
         rows = figures['rows']
@@ -424,6 +437,13 @@ def print_replay(report: dict) -> None:
               f'{outcomes["out_of_domain"]} {share(*outcomes["far"])}; ended early '
               f'{outcomes["early"]}, wrong early ends {outcomes["wrong_early"]} / {len(rows)} '
               f'{share(*outcomes["wrong_early_share"])}')
+        would = [r for r in rows if r.get('would_end_early')]
+        wrong = sum(1 for r in would if not (r['in_domain'] and r.get('correct')))
+        outside = sum(1 for r in would if not r['in_domain'])
+        print(f'  the rule finds safe to end early {len(would)} (had the recognition been in '
+              f'before the long pause), wrong {wrong} / {len(rows)} '
+              f'{share(wrong / len(rows), *share_interval(wrong, len(rows)))}, of them out of '
+              f'the domain {outside}')
         base = base or figures['busy_s']
         print(f'  answered by the recognition of their pause snapshot at the long pause '
               f'{figures["held"]}; recognizer busy {figures["busy_s"]:.1f} s '
