@@ -8,6 +8,6 @@ asr_bridge_node:
     nbest: 10                  # N-best hypotheses passed to the DOCKS matcher
     queue_size: 4              # utterances waiting for recognition; beyond: 'dropped' results
     azimuth_max_age_s: 3.0     # ssl channel: newest /ssl/azimuth must be at most this old (s)
-    early_end_pause_s: 0.0     # recognize after this short pause and end there if safe (s; 0 = off)
+    early_end_pause_s: 0.15    # recognize after this short pause and end there if safe (s; 0 = off)
     early_end_min_margin: 0.15 # early end: smallest N-best margin (nat per token)
     partial_every_s: 0.0       # /asr/partial also every this many s of speech (0 = at pauses only)

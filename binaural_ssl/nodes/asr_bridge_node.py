@@ -10,9 +10,9 @@ being decoded. Each detected utterance goes to the recognizer worker
 (std_msgs/String, a JSON object): accepted, confirm (a likely sentence in ``candidate``, too
 uncertain to act on: ``sentence`` null), rejected (``sentence`` null, ``reason`` says why) or
 dropped (``reason`` starts with ``dropped``: queue full, recognizer restarted, shutting down).
-Accepted sentences also go out on ``/asr/sentence``. With ``early_end_pause_s`` an utterance is
-also recognized after a short pause and may end there (``binaural_ssl.speech.endpoint``); those
-recognitions that do not end it go out on ``/asr/partial`` (not final).
+Accepted sentences also go out on ``/asr/sentence``. An utterance is also recognized after a
+short pause (``early_end_pause_s``, 0.15 s) and may end there (``binaural_ssl.speech.endpoint``);
+a recognition that does not end it goes out on ``/asr/partial`` (not final).
 
 With ``channel: ssl`` the bridge also listens to ``/ssl/azimuth`` and passes the head-relative
 azimuth of the talker during the utterance (``speech.azimuths``) so the pipeline can pick the
@@ -46,7 +46,8 @@ from binaural_ssl.ranges import Range
 from binaural_ssl.speech import POLICIES
 from binaural_ssl.speech.azimuths import AzimuthHistory
 from binaural_ssl.speech.docks import RANGES as DOCKS_RANGES
-from binaural_ssl.speech.endpoint import (EARLY, EARLY_MIN_MARGIN, EarlyCommitRule,
+from binaural_ssl.speech.endpoint import (EARLY, EARLY_MIN_MARGIN, EARLY_PAUSE_S,
+                                          EarlyCommitRule,
                                           Endpointer, HELD, PARTIAL, RANGES as ENDPOINT_RANGES,
                                           SNAPSHOTS)
 from binaural_ssl.speech.engines import DEFAULT_ENGINE, ENGINES
@@ -191,8 +192,8 @@ class AsrBridgeNode(Node):
                             'whisper: its log probability per token); NaN = the calibrated '
                             'default', read_only=True)),
             ('azimuth_max_age_s', 3.0, descriptor(NODE_RANGES['azimuth_max_age_s'])),
-            ('early_end_pause_s', 0.0, descriptor(ENDPOINT_RANGES['early_end_pause_s'],
-                                                  read_only=True)),
+            ('early_end_pause_s', EARLY_PAUSE_S, descriptor(
+                ENDPOINT_RANGES['early_end_pause_s'], read_only=True)),
             ('early_end_min_margin', EARLY_MIN_MARGIN, descriptor(
                 ENDPOINT_RANGES['early_end_min_margin'], read_only=True)),
             ('partial_every_s', 0.0, descriptor(ENDPOINT_RANGES['partial_every_s'],

@@ -31,6 +31,8 @@ RANGES = {
     'partial_every_s': Range(0.0, 120.0, 's', 'interval of the partial results while an '
                              'utterance lasts (0 = at its pauses only)'),
 }
+EARLY_PAUSE_S = 0.15
+"""The default ``early_end_pause_s``."""
 EARLY_MIN_MARGIN = 0.15
 """The default ``early_end_min_margin``: the sentence must fit better than any reading outside
 the domain (on the benchmark's playlist the recognizer's exact first readings had 0.17-1.1)."""

@@ -33,7 +33,7 @@ class FakeUtterance:
 class FakeDetector:
     """An utterance is a run of loud chunks (RMS > 0.01) ended by a quiet chunk."""
 
-    def __init__(self, *, sample_rate_hz):
+    def __init__(self, *, sample_rate_hz, **options):
         self.sample_rate_hz = sample_rate_hz
         self.frames = 0
         self.current = []
@@ -437,7 +437,7 @@ def test_stopping_with_a_dead_recognizer_ends_at_once_and_answers_every_utteranc
 class FakeEarlyDetector(FakeDetector):
     """The first quiet chunk after a loud run gives a 'pause' snapshot, the second the end."""
 
-    def __init__(self, *, sample_rate_hz, early_pause_s):
+    def __init__(self, *, sample_rate_hz, early_pause_s, **options):
         super().__init__(sample_rate_hz=sample_rate_hz)
         self.quiet = 0
 
