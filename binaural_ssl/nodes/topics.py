@@ -31,6 +31,7 @@ ASR_STATUS = 'asr/status'
 # The ASR bridge's services (std_srvs): mute/unmute (SetBool), re-read domain_path (Trigger).
 ASR_MUTE = 'asr/mute'
 ASR_RELOAD_DOMAIN = 'asr/reload_domain'
+ASR_PARTIAL = 'asr/partial'
 SCENE_AZIMUTH = 'scene/source_azimuth'
 SCENE_UTTERANCE = 'scene/utterance'
 SCENE_NOISE_AZIMUTH = 'scene/noise_azimuth'
