@@ -275,17 +275,16 @@ class AsrBridgeNode(Node):
     def _submit_all(self, utterances, *, anchor_s: float | None) -> None:
         for utterance in utterances:
             kind = getattr(utterance, 'kind', 'final')
+            if not self._controls.mute.admits(utterance.start_s, utterance.end_s,
+                                              count=kind not in SNAPSHOTS):
+                self._publish_status(self._recognizer.status)   # heard while muted: counted
+                continue
             with self._lock:
                 self._outcomes['snapshots' if kind in SNAPSHOTS else 'utterances'] += 1
             if kind == HELD:
                 continue    # its snapshot's recognition answers it
-            if not self._controls.mute.admits(utterance.start_s, utterance.end_s):
-                self._publish_status(self._recognizer.status)   # heard while muted: counted
-                continue
             start_s = anchor_s + float(utterance.start_s)
             end_s = anchor_s + float(utterance.end_s)
-            with self._lock:
-                self._outcomes['utterances'] += 1
             azimuth_deg = None
             if self.channel == 'ssl':
                 azimuth_deg = self._azimuths.during(

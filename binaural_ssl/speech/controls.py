@@ -151,11 +151,15 @@ class MuteGate:
             self._unmuted_at_s = -math.inf
             self._muted_at_s = 0.0 if self.muted else math.inf
 
-    def admits(self, start_s: float, end_s: float) -> bool:
-        """Return whether an utterance (detector times) may be recognized; else count it."""
+    def admits(self, start_s: float, end_s: float, *, count: bool = True) -> bool:
+        """
+        Return whether an utterance (detector times) may be recognized; else count it.
+
+        ``count`` False: a snapshot of an utterance still open (its whole is counted later).
+        """
         with self._lock:
             admitted = start_s >= self._unmuted_at_s and end_s <= self._muted_at_s
-            self.utterances += not admitted
+            self.utterances += count and not admitted
         return admitted
 
     @property
