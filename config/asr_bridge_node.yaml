@@ -8,3 +8,5 @@ asr_bridge_node:
     nbest: 10                  # N-best hypotheses passed to the DOCKS matcher
     queue_size: 4              # utterances waiting for recognition; beyond: 'dropped' results
     azimuth_max_age_s: 3.0     # ssl channel: newest /ssl/azimuth must be at most this old (s)
+    shutdown_timeout_s: 1.0    # on SIGINT, wait this long for pending results (replay.py
+                               # --exit-with-bag: 30); the rest get 'dropped'

@@ -7,16 +7,24 @@ The bag player publishes the bag's topics and ``/clock``; every node runs with
 (the yaw the audio was rendered for) and the mock neck, still taking the head controller's
 commands, publishes its own on ``/mock_neck/joint_states``; with ``--neck mock`` the bag's
 ``/joint_states`` are left out and the mock neck's are used (the audio then does not follow
-the head). The player starts once ssl_node and asr_bridge_node subscribe to the audio.
+the head). The player starts once ssl_node and asr_bridge_node subscribe to the audio and
+say they are ready (their latched ``~/ready``), so no audio is sent before they read it. The
+audio's rate comes from the bag's metadata, ``--sample-rate-hz`` or, failing both, is measured
+from the frames against the bag clock; a given rate that disagrees with the measured one by more
+than a few percent is refused (``binaural_ssl.bag.rate``). With ``--exit-with-bag`` the ASR
+bridge answers every utterance still pending (for at most ``--drain-timeout-s``) before it stops.
 
 Example: ``python launch_scripts/replay.py --bag out/bags/turning_head --rate 1``
 """
 
 import sys
 
-from binaural_ssl.bag import AUDIO_TOPIC, bag_info, JOINT_STATES_TOPIC, open_bag
+from binaural_ssl.bag import AUDIO_TOPIC, JOINT_STATES_TOPIC, open_bag
+from binaural_ssl.bag.rate import bag_audio_rate_hz
 from binaural_ssl.errors import ParameterError
 from binaural_ssl.launch.sets import common_parser, main_guard, NodeSet, ROBOT_NODES
+
+DRAIN_TIMEOUT_S = 30.0
 
 
 def build(argv=None) -> int:
@@ -29,21 +37,40 @@ def build(argv=None) -> int:
                         help="whose /joint_states the nodes see (default: the bag's)")
     parser.add_argument('--exit-with-bag', action='store_true',
                         help='stop every node when the bag has been played')
+    parser.add_argument('--drain-timeout-s', type=float, default=DRAIN_TIMEOUT_S,
+                        help='with --exit-with-bag: wait at most this long for the results '
+                             f'still pending (default {DRAIN_TIMEOUT_S:g})')
+    parser.add_argument('--topics', nargs='+', metavar='TOPIC',
+                        help='replay only these topics (default: all; topics whose type is '
+                             'not installed are skipped)')
+    parser.add_argument('--sample-rate-hz', type=int, default=None,
+                        help="the audio's rate (default: the bag's metadata, else measured)")
     args = parser.parse_args(argv)
     if not 0.01 <= args.rate <= 100.0:
         raise ParameterError(f'--rate must be between 0.01 and 100, got {args.rate:g}')
+    if not 0.0 <= args.drain_timeout_s <= 300.0:
+        raise ParameterError(
+            f'--drain-timeout-s must be between 0 and 300 s, got {args.drain_timeout_s:g}')
     with open_bag(args.bag) as reader:
-        topics = sorted({c.topic for c in reader.connections})
+        present = {c.topic for c in reader.connections}
+    missing = sorted(set(args.topics or ()) - present)
+    if missing:
+        raise ParameterError(f'topic(s) {", ".join(missing)} not in bag {args.bag} (it has '
+                             f'{", ".join(sorted(present))})')
+    topics = sorted(args.topics or present)
     if AUDIO_TOPIC not in topics:
-        raise ParameterError(f'bag {args.bag} has no {AUDIO_TOPIC} to replay')
-    # A bag recorded by `binaural-ssl bag record` says its audio rate.
-    rate_hz = bag_info(args.bag, verify=False)['custom_data'].get('binaural_ssl.sample_rate_hz')
+        raise ParameterError(f'bag {args.bag}: no {AUDIO_TOPIC} to replay')
+    rate_hz = bag_audio_rate_hz(args.bag, given_hz=args.sample_rate_hz)
+    if args.exit_with_bag:     # SIGINT must leave the bridge the time to drain
+        args.sigint_timeout_s = max(args.sigint_timeout_s, args.drain_timeout_s + 5.0)
     nodes = NodeSet(args)
     sim_time = {'use_sim_time': True}
-    audio_rate = {'sample_rate_hz': int(rate_hz)} if rate_hz else {}
+    audio_rate = {'sample_rate_hz': rate_hz}
+    drain = {'shutdown_timeout_s': args.drain_timeout_s} if args.exit_with_bag else {}
     for name in ROBOT_NODES:
-        nodes.add(name, params={**sim_time, **(audio_rate if name != 'head_controller_node'
-                                               else {})}, required=True)
+        extra = {} if name == 'head_controller_node' else audio_rate
+        nodes.add(name, params={**sim_time, **extra,
+                                **(drain if name == 'asr_bridge_node' else {})}, required=True)
     neck_remap = {JOINT_STATES_TOPIC: '/mock_neck/joint_states'} if args.neck == 'bag' else {}
     nodes.add('mock_neck_node', params=sim_time, remaps=neck_remap, required=True)
     played = topics if args.neck == 'bag' else [t for t in topics if t != JOINT_STATES_TOPIC]

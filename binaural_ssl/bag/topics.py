@@ -28,12 +28,13 @@ CLOCK_TOPIC = '/clock'
 INFINITE = QosTime(9223372036, 854775807)
 
 
-def qos(*, reliable: bool, depth: int) -> Qos:
-    """Return a KEEP_LAST, VOLATILE, AUTOMATIC-liveliness profile (rosbags' ``Qos``)."""
+def qos(*, reliable: bool, depth: int, latched: bool = False) -> Qos:
+    """Return a KEEP_LAST, AUTOMATIC-liveliness profile (rosbags' ``Qos``), volatile or not."""
     return Qos(
         QosHistory.KEEP_LAST, depth,
         QosReliability.RELIABLE if reliable else QosReliability.BEST_EFFORT,
-        QosDurability.VOLATILE, INFINITE, INFINITE, QosLiveliness.AUTOMATIC, INFINITE, False)
+        QosDurability.TRANSIENT_LOCAL if latched else QosDurability.VOLATILE, INFINITE,
+        INFINITE, QosLiveliness.AUTOMATIC, INFINITE, False)
 
 
 @dataclass(frozen=True)
@@ -46,12 +47,15 @@ class TopicSpec:
 
 
 # Audio as a driver publishes it (rclpy's qos_profile_sensor_data: best effort, depth 5);
-# joint states as joint_state_broadcaster (reliable, depth 10); ground truth reliable.
+# joint states as joint_state_broadcaster (reliable, depth 10); ground truth as the virtual
+# room offers it (nodes/topics.py TRUTH_QOS: reliable, transient local, depth 20), so that its
+# replay reaches the same latched subscribers.
 SCENE_TOPICS = (
     TopicSpec(AUDIO_TOPIC, 'std_msgs/msg/Int16MultiArray', qos(reliable=False, depth=5)),
     TopicSpec(JOINT_STATES_TOPIC, 'sensor_msgs/msg/JointState', qos(reliable=True, depth=10)),
-    TopicSpec(SOURCE_AZIMUTH_TOPIC, 'std_msgs/msg/Float64', qos(reliable=True, depth=10)),
-    TopicSpec(UTTERANCE_TOPIC, 'std_msgs/msg/String', qos(reliable=True, depth=10)),
+    TopicSpec(SOURCE_AZIMUTH_TOPIC, 'std_msgs/msg/Float64',
+              qos(reliable=True, depth=20, latched=True)),
+    TopicSpec(UTTERANCE_TOPIC, 'std_msgs/msg/String', qos(reliable=True, depth=20, latched=True)),
 )
 
 _TYPESTORE = None

@@ -46,8 +46,8 @@ from binaural_ssl.speech.docks import RANGES as DOCKS_RANGES
 from binaural_ssl.speech.engines import DEFAULT_ENGINE, ENGINES
 from binaural_ssl.speech.worker import (default_detector_factory, default_pipeline_factory,
                                         dropped_result, prestart_recognizer, ProcessRecognizer,
-                                        QueuedUtterance, result_status, take_prestarted,
-                                        ThreadRecognizer)
+                                        QueuedUtterance, result_status, SHUTDOWN_TIMEOUT_S,
+                                        take_prestarted, ThreadRecognizer)
 from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
 from rclpy.clock import Clock, ClockType
@@ -61,6 +61,8 @@ NODE_RANGES = {
                         'dropped'),
     'azimuth_max_age_s': Range(0.0, 60.0, 's', 'ssl channel: ignore /ssl/azimuth older than '
                                'this before the utterance end'),
+    'shutdown_timeout_s': Range(0.0, 300.0, 's', 'on SIGINT, wait this long for the results '
+                                'still pending (then they are dropped)'),
 }
 
 
@@ -83,9 +85,9 @@ class AsrBridgeNode(Node):
             raise AuditionError(f'engine must be one of {", ".join(sorted(ENGINES))}, got '
                                 f'{engine!r}')
         domain = load_domain(value('domain_path').value or None)
-        # Topics first, so that discovery runs while the detector and the recognizer load. No
-        # callback runs before the constructor returns (spinning starts after it); audio sent
-        # meanwhile waits in the subscription's history (AUDIO_QOS: 50 chunks, ~3 s).
+        # Publishers first, so that discovery runs while the detector and the recognizer load;
+        # the subscriptions last: no callback runs before the constructor returns, and audio
+        # sent meanwhile would wait in a history of 50 chunks (~3 s).
         self._sentence_pub = self.create_publisher(String, ASR_SENTENCE, RESULT_QOS)
         self._result_pub = self.create_publisher(String, ASR_RESULT, RESULT_QOS)
         self._status_pub = self.create_publisher(String, ASR_STATUS, STATUS_QOS)
@@ -93,11 +95,6 @@ class AsrBridgeNode(Node):
                                  to_rate_hz=ASR_RATE_HZ, max_gap_s=1.0)
         self._outcomes = {'utterances': 0, 'accepted': 0, 'confirm': 0, 'rejected': 0,
                           'dropped': 0}
-        self._audio_sub = self.create_subscription(
-            Int16MultiArray, AUDIO, self._on_audio, AUDIO_QOS)
-        if self.channel == 'ssl':
-            self._azimuth_sub = self.create_subscription(
-                PoseWithCovarianceStamped, SSL_AZIMUTH, self._on_azimuth, ESTIMATE_QOS)
         detector_factory = detector_factory or default_detector_factory
         pipeline_factory = pipeline_factory or default_pipeline_factory
         self._detector_factory = detector_factory
@@ -134,6 +131,11 @@ class AsrBridgeNode(Node):
         self.get_logger().info(
             f'recognizing {len(domain)} domain sentences from /audio/stereo at '
             f'{self.sample_rate_hz} Hz, channel {self.channel}, in a {worker}')
+        self._audio_sub = self.create_subscription(
+            Int16MultiArray, AUDIO, self._on_audio, AUDIO_QOS)
+        if self.channel == 'ssl':
+            self._azimuth_sub = self.create_subscription(
+                PoseWithCovarianceStamped, SSL_AZIMUTH, self._on_azimuth, ESTIMATE_QOS)
         log_when_matched(self, self._startup, lambda: self._recognizer.ready
                          and self._audio_sub.get_publisher_count() > 0)
         # Ends the node (one line, exit 1) if the pipeline cannot be built; on the steady clock,
@@ -179,6 +181,8 @@ class AsrBridgeNode(Node):
                             'whisper: its log probability per token); NaN = the calibrated '
                             'default', read_only=True)),
             ('azimuth_max_age_s', 3.0, descriptor(NODE_RANGES['azimuth_max_age_s'])),
+            ('shutdown_timeout_s', SHUTDOWN_TIMEOUT_S, descriptor(
+                NODE_RANGES['shutdown_timeout_s'], read_only=True)),
         ])
 
     def _check_recognizer(self) -> None:
@@ -263,7 +267,9 @@ class AsrBridgeNode(Node):
 
     def destroy_node(self) -> None:
         """Stop the worker (after the queued utterances), log the counters, destroy the node."""
-        self._recognizer.close()
+        if self._input.clock.anchor_s is not None:    # an utterance cut short is still heard
+            self._submit_all(self._detector.flush(), anchor_s=self._input.clock.anchor_s)
+        self._recognizer.close(self.get_parameter('shutdown_timeout_s').value)
         try:
             self.get_logger().info(', '.join(f'{v} {k}' for k, v in self.counts.items()))
         except Exception:   # noqa: B902 - logging may be gone at interpreter exit

@@ -38,6 +38,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Bool
 
 # /clock: reliable depth 1 (matches rclpy's best-effort TimeSource subscription and reliable
 # ones); only the latest time matters.
@@ -57,6 +58,12 @@ RANGES = {
                             'long (0: wait forever)'),
 }
 POLL_S = 0.01
+# A node's ready state (nodes/startup.py, nodes/topics.py STATUS_QOS): latched, so it arrives
+# whenever the player subscribes. A subscriber whose node offers none within the grace period
+# is another package's, taken as ready once subscribed.
+READY_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+READY_GRACE_S = 2.0
 # At the end, wait this long for reliable subscribers to acknowledge the last messages, so
 # that exiting does not destroy data still in flight.
 ACK_TIMEOUT_S = 5.0
@@ -92,11 +99,34 @@ def message_class(msgtype: str):
             f'with --topics') from None
 
 
+def split_playable(connections, *, convert: bool = False) -> tuple[list, list[str]]:
+    """
+    Split a bag's connections into those this player can publish and one line per other topic.
+
+    A topic whose type rclpy cannot import here (every robot bag has ``/tf``, and
+    ``tf2_msgs`` may not be installed) is skipped, as ``ros2 bag play`` does, not a refusal of
+    the whole bag; with ``convert`` so is a type outside ROS 2 Jazzy's interfaces.
+    """
+    typestore = jazzy_typestore() if convert else None
+    playable, skipped = [], {}
+    for c in connections:
+        try:
+            message_class(c.msgtype)
+            if typestore is not None:
+                check_types([c], typestore)
+            playable.append(c)
+        except DataFormatError:
+            skipped[c.topic] = (f'skipping {c.topic}: its type {c.msgtype} is not installed '
+                                'for rclpy')
+    return playable, [skipped[t] for t in sorted(skipped)]
+
+
 def check_playable(bag: str, topics: list[str] | None = None) -> list[str]:
     """
-    Check, without rclpy running, that ``bag`` opens and its topics' types are installed.
+    Check, without rclpy running, that ``bag`` opens and holds topics it can play.
 
-    Returns the topics that would be played; raises ``DataFormatError`` otherwise.
+    Returns the topics that would be played (topics of types not installed are skipped);
+    raises ``DataFormatError`` otherwise.
     """
     with open_bag(bag) as reader:
         conns = [c for c in reader.connections if topics is None or c.topic in topics]
@@ -105,19 +135,11 @@ def check_playable(bag: str, topics: list[str] | None = None) -> list[str]:
             raise DataFormatError(
                 f'topic(s) {", ".join(missing)} not in bag {bag} (it has '
                 f'{", ".join(sorted({c.topic for c in reader.connections}))})')
-        if not conns:
-            raise DataFormatError(f'bag {bag} holds no topics to play')
-        unknown = []
-        for c in conns:
-            try:
-                message_class(c.msgtype)
-            except DataFormatError:
-                unknown.append(f'{c.topic} ({c.msgtype})')
-        if unknown:
-            raise DataFormatError(
-                f'message type(s) not installed for rclpy: {", ".join(sorted(set(unknown)))}; '
-                f'leave them out with --topics')
-        return sorted({c.topic for c in conns})
+        playable, skipped = split_playable(conns)
+        if not playable:
+            raise DataFormatError(f'bag {bag} holds no topics to play' + (
+                f' ({"; ".join(skipped)})' if skipped else ''))
+        return sorted({c.topic for c in playable})
 
 
 def to_rclpy(src, cls):
@@ -145,9 +167,13 @@ def _qos_from_recorded(profiles, *, reliable: bool) -> QoSProfile:
     """Return the QoS to offer for a topic from its recorded offers (rosbags ``Qos``)."""
     depth = max([p.depth for p in profiles] + [1])
     if reliable:
+        # Latched as recorded: a transient-local subscriber (ground truth, a status) matches
+        # only a transient-local publisher.
+        latched = any(p.durability.name == 'TRANSIENT_LOCAL' for p in profiles)
         return QoSProfile(depth=max(depth, MIN_RELIABLE_DEPTH),
                           reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.VOLATILE)
+                          durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
+                                      else DurabilityPolicy.VOLATILE))
     if not profiles:
         return QoSProfile(depth=10)
     p = profiles[0]
@@ -193,11 +219,13 @@ class BagPlayer(Node):
             missing = sorted(set(self.topics or ()) - {c.topic for c in conns})
             if missing:
                 raise DataFormatError(f'topic(s) {", ".join(missing)} not in bag {self.bag}')
-            if self.convert:
-                check_types(conns)
+            conns, skipped = split_playable(conns, convert=self.convert)
+            self._first_stamp_ns = reader.start_time if reader.message_count else 0
             by_topic = {}
             for c in conns:
                 by_topic.setdefault(c.topic, []).append(c)
+        for line in skipped:
+            self.get_logger().warning(line)
         if not by_topic:
             raise DataFormatError(f'bag {self.bag} holds no messages to play')
         self._pubs = {}
@@ -272,21 +300,61 @@ class BagPlayer(Node):
         return SetParametersResult(successful=True)
 
     def wait_for_subscriptions(self) -> bool:
-        """Block until each wait topic has ``wait_for_subscribers`` subscribers (or timeout)."""
+        """
+        Block until each wait topic has its subscribers and each of their nodes is ready.
+
+        A matched subscription is not enough: a node may read its inputs seconds later (the
+        ASR bridge loads its recognizer), and what is sent meanwhile overflows its queue. So
+        each subscribing node's latched ``<node>/ready`` (``nodes.startup``) must say true; a
+        node that offers no ready state within ``READY_GRACE_S`` of being seen (another
+        package's) is taken as ready once subscribed. False on ``wait_timeout_s``.
+        """
         if self.wait_for_subscribers <= 0:
             return True
         topics = self.wait_topics or list(self._pubs)
         deadline = time.monotonic() + self.wait_timeout_s if self.wait_timeout_s else None
         self.get_logger().info(
-            f'waiting for {self.wait_for_subscribers} subscriber(s) on {", ".join(topics)}')
+            f'waiting for {self.wait_for_subscribers} subscriber(s) on {", ".join(topics)}, '
+            'and for their nodes to be ready')
+        self._publish_clock(self._first_stamp_ns)   # sim-time nodes see bag time, not 0
+        ready: dict[str, list] = {}     # node -> [state (None: none seen), first seen, sub]
         while self.context.ok():
-            if all(self._pubs[t].get_subscription_count() >= self.wait_for_subscribers
-                   for t in topics):
+            subscribed = all(self._pubs[t].get_subscription_count() >= self.wait_for_subscribers
+                             for t in topics)
+            nodes = self._subscriber_nodes(topics)
+            for name in (nodes or set()) - set(ready):
+                ready[name] = [None, time.monotonic(), None]
+                ready[name][2] = self.create_subscription(
+                    Bool, f'{name}/ready', self._ready_callback(ready[name]), READY_QOS)
+            waiting = sorted(name for name, (state, seen, sub) in ready.items()
+                             if not state and (state is not None or sub.get_publisher_count()
+                                               or time.monotonic() - seen < READY_GRACE_S))
+            if subscribed and nodes is not None and not waiting:
+                self.get_logger().info(f'{", ".join(sorted(ready)) or "subscribers"} ready: '
+                                       'playing')
                 return True
             if deadline is not None and time.monotonic() > deadline:
+                self.get_logger().error(f'not ready within {self.wait_timeout_s:g} s: '
+                                        f'{", ".join(waiting) or "subscribers missing"}')
                 return False
             time.sleep(POLL_S)
         return False
+
+    def _subscriber_nodes(self, topics) -> set[str] | None:
+        """Return the full names of the nodes subscribing to ``topics``; None while unknown."""
+        names = set()
+        for topic in topics:
+            for info in self.get_subscriptions_info_by_topic(self._pubs[topic].topic_name):
+                if info.node_name.startswith('_NODE_NAME_UNKNOWN'):
+                    return None       # discovery has the endpoint, not yet its node
+                names.add(f'{info.node_namespace.rstrip("/")}/{info.node_name}')
+        return names
+
+    @staticmethod
+    def _ready_callback(entry: list):
+        def callback(msg: Bool) -> None:
+            entry[0] = bool(msg.data)
+        return callback
 
     def _publish_clock(self, stamp_ns: int) -> None:
         """Publish ``/clock`` = ``stamp_ns`` unless time would not advance."""

@@ -76,14 +76,22 @@ def log_when_matched(node, timer: StartupTimer, matched: Callable[[], bool]) -> 
     """
     Log ``timer``'s ready line once ``matched()`` holds (e.g. every input has a publisher).
 
-    A steady-clock timer checks the counts (sim time may not run yet) and is destroyed as soon
-    as the line is logged; until then it costs one count query and one executor wake-up per
-    tick, so after ``MATCH_FAST_S`` it ticks every ``MATCH_SLOW_POLL_S`` (the ``peers`` phase
-    of a node whose peers come that late is known to that precision).
+    The same moment goes out on the node's latched ready state ``~/ready`` (std_msgs/Bool,
+    reliable, transient local, depth 1: false from now, true once ready), which the bag
+    player waits for before it plays (``nodes.bag_player``): it is set from the executor,
+    so the node then reads its inputs. A steady-clock timer checks the counts (sim time may not
+    run yet) and is destroyed as soon as the line is logged; until then it costs one count
+    query and one executor wake-up per tick, so after ``MATCH_FAST_S`` it ticks every
+    ``MATCH_SLOW_POLL_S`` (the ``peers`` phase of a node whose peers come that late is known
+    to that precision).
     """
+    from binaural_ssl.nodes.topics import READY, STATUS_QOS
     from rclpy.clock import Clock, ClockType
+    from std_msgs.msg import Bool
 
     slow_after = time.monotonic() + MATCH_FAST_S
+    ready_pub = node.create_publisher(Bool, READY, STATUS_QOS)
+    ready_pub.publish(Bool(data=False))
 
     def check() -> None:
         if timer.ready or not matched():
@@ -91,6 +99,7 @@ def log_when_matched(node, timer: StartupTimer, matched: Callable[[], bool]) -> 
                 poll.timer_period_ns = int(MATCH_SLOW_POLL_S * 1e9)
             return
         node.get_logger().info(timer.ready_line())
+        ready_pub.publish(Bool(data=True))
         node.destroy_timer(poll)
 
     poll = node.create_timer(MATCH_POLL_S, check, clock=Clock(clock_type=ClockType.STEADY_TIME))

@@ -31,6 +31,8 @@ ASR_STATUS = 'asr/status'
 SCENE_AZIMUTH = 'scene/source_azimuth'
 SCENE_UTTERANCE = 'scene/utterance'
 SCENE_NOISE_AZIMUTH = 'scene/noise_azimuth'
+# Each node's latched ready state (std_msgs/Bool, STATUS_QOS): the bag player waits for it.
+READY = '~/ready'
 
 
 def _keep_last(depth: int, reliability: ReliabilityPolicy, *,
