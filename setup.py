@@ -64,8 +64,11 @@ setup(
         'console_scripts': [
             f'{name}={module}:main' for name, module in NODES.items()
         ] + [
-            'teleop=binaural_ssl.nodes.teleop:main',
-            'bag_player=binaural_ssl.nodes.bag_player:main',
+            'binaural_ssl_teleop=binaural_ssl.nodes.teleop:main',
+            'binaural_ssl_bag_player=binaural_ssl.nodes.bag_player:main',
+            # The old generic names, for one release (they say so on stderr).
+            'teleop=binaural_ssl.nodes.teleop:main_by_old_name',
+            'bag_player=binaural_ssl.nodes.bag_player:main_by_old_name',
             'binaural-ssl=binaural_ssl.cli:main',
         ],
     },

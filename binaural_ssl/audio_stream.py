@@ -164,6 +164,10 @@ class FrameLoss:
         self._next = None if first_frame is None else first_frame + frames
         return lost
 
+    def expect(self, next_frame: int) -> None:
+        """Take ``next_frame`` as the counter the next chunk should carry."""
+        self._next = int(next_frame)
+
     def describe(self, lost: int, sample_rate_hz: int) -> str:
         """Return the log text of ``lost`` frames just lost, with the running totals."""
         return (f'/audio/stereo: {lost} frames ({1e3 * lost / sample_rate_hz:.0f} ms) lost '
@@ -227,3 +231,55 @@ class ArrivalShortfall:
             return lost
         self._frames += frames
         return 0
+
+
+RATE_TOLERANCE = 0.05
+"""``RateCheck``: the largest share by which the frames may outrun the clock."""
+RATE_MIN_SPAN_S = 2.0
+"""``RateCheck``: the shortest span of the node clock it judges."""
+
+
+class RateCheck:
+    """
+    A stream whose frames outrun the clock: its audio is at a higher rate than the one declared.
+
+    ``Int16MultiArray`` says no rate, so 48 kHz audio read as 16 kHz only shows as frames
+    arriving 3 times faster than the clock runs. ``push(now_s, frames)`` counts the frames of
+    the chunks after the stream's first against the node clock since that first one arrived
+    and returns True from the first chunk on which they have run ahead by more than
+    ``burst_s`` (a queue read at once: the subscriber's depth in chunks) plus ``tolerance``
+    of the span, once the span is at least ``RATE_MIN_SPAN_S``. The clock going back (a bag
+    looped, sim time restarted) starts afresh. A stream slower than its rate is a loss to the
+    reader (``ArrivalShortfall``, ``FrameLoss``), not judged here.
+    """
+
+    def __init__(self, *, sample_rate_hz: int, tolerance: float = RATE_TOLERANCE):
+        self.sample_rate_hz = sample_rate_hz
+        self.tolerance = tolerance
+        self.mismatch = False
+        self.measured_hz: float | None = None
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the stream."""
+        self._start_s: float | None = None
+        self._frames = 0
+        self._last_s = -math.inf
+        self.mismatch = False
+
+    def push(self, now_s: float, frames: int, *, burst_s: float) -> bool:
+        """Account for ``frames`` arriving at ``now_s``; return True once they outrun it."""
+        if now_s < self._last_s:
+            self.reset()
+        self._last_s = now_s
+        if self._start_s is None:      # the frames after the first chunk, over the span since
+            self._start_s = now_s
+            return False
+        self._frames += frames
+        span_s = now_s - self._start_s
+        if not self.mismatch and span_s >= RATE_MIN_SPAN_S:
+            ahead_s = self._frames / self.sample_rate_hz - span_s
+            if ahead_s > burst_s + self.tolerance * span_s:
+                self.mismatch = True
+                self.measured_hz = self._frames / span_s
+        return self.mismatch

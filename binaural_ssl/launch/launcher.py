@@ -34,16 +34,23 @@ except (OSError, AttributeError):
     _PRCTL = None
 
 
+# Executables whose console script carries the package's prefix (a venv's bin/ is shared by
+# every package); the old names stay as aliases for one release.
+PREFIXED = {'bag_player': 'binaural_ssl_bag_player', 'teleop': 'binaural_ssl_teleop'}
+
+
 def node_command(executable: str, *, module: str | None = None) -> list[str]:
     """
     Return the command that starts a node: its console script, or ``python -m``.
 
-    The console script is looked up next to the running interpreter (a venv's ``bin/``) and
-    in a colcon install's ``lib/binaural_ssl/``; otherwise the module
-    ``binaural_ssl.nodes.<executable>`` (or ``module``) is run with this interpreter.
+    The console script (``PREFIXED`` names for the generic ones) is looked up next to the
+    running interpreter (a venv's ``bin/``) and in a colcon install's ``lib/binaural_ssl/``;
+    otherwise the module ``binaural_ssl.nodes.<executable>`` (or ``module``) is run with this
+    interpreter.
     """
     bin_dir = Path(sys.executable).parent
-    for script in (bin_dir / executable, Path(sys.prefix) / 'lib' / 'binaural_ssl' / executable):
+    name = PREFIXED.get(executable, executable)
+    for script in (bin_dir / name, Path(sys.prefix) / 'lib' / 'binaural_ssl' / name):
         if module is None and script.is_file() and os.access(script, os.X_OK):
             return [str(script)]
     return [sys.executable, '-m', module or f'binaural_ssl.nodes.{executable}']

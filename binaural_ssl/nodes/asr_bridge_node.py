@@ -195,6 +195,8 @@ class AsrBridgeNode(Node):
         with self._lock:
             outcomes = dict(self._outcomes)
         return {'chunks': self._input.chunks, 'dropped_malformed': self._input.dropped_malformed,
+                'dropped_no_clock': self._input.dropped_no_clock,
+                'dropped_rate_mismatch': self._input.dropped_rate_mismatch,
                 'lost_chunks': self._input.loss.lost_chunks,
                 'lost_frames': self._input.loss.lost_frames,
                 'estimated_lost_frames': self._input.shortfall.estimated_lost_frames, **outcomes}
@@ -267,7 +269,8 @@ class AsrBridgeNode(Node):
 
     def destroy_node(self) -> None:
         """Stop the worker (after the queued utterances), log the counters, destroy the node."""
-        if self._input.clock.anchor_s is not None:    # an utterance cut short is still heard
+        if self._input.clock.anchor_s is not None and not self._input.rate_check.mismatch:
+            # an utterance cut short by the stop is still heard
             self._submit_all(self._detector.flush(), anchor_s=self._input.clock.anchor_s)
         self._recognizer.close(self.get_parameter('shutdown_timeout_s').value)
         try:

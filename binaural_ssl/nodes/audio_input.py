@@ -10,11 +10,12 @@ consumer's rate. The node then feeds ``InputChunk.audio`` to its core, resetting
 stream state first when ``new_stream`` says so.
 """
 
+import time
 from typing import NamedTuple
 
 from binaural_ssl.audio import to_float32
 from binaural_ssl.audio_stream import (ArrivalShortfall, AudioClock, FrameLoss, MAX_LOST_S,
-                                       StreamingResampler)
+                                       RateCheck, StreamingResampler)
 from binaural_ssl.errors import AudioFormatError
 from binaural_ssl.nodes.conversions import first_frame_of, msg_to_stereo
 from binaural_ssl.nodes.topics import AUDIO_QOS
@@ -52,6 +53,10 @@ class AudioInput:
         self.chunks = 0
         self.gaps = 0
         self.dropped_malformed = 0
+        self.dropped_no_clock = 0
+        self.dropped_rate_mismatch = 0
+        self.rate_check = RateCheck(sample_rate_hz=self.sample_rate_hz)
+        self.started_s = time.monotonic()    # steady clock: when the input began to listen
         self.loss = FrameLoss(max_lost_frames=int(MAX_LOST_S * self.sample_rate_hz))
         self.shortfall = ArrivalShortfall(sample_rate_hz=self.sample_rate_hz)
         self.clock = AudioClock(sample_rate_hz=self.sample_rate_hz, max_gap_s=max_gap_s)
@@ -86,6 +91,46 @@ class AudioInput:
                 f'(the publisher marks no frame counter; {self.shortfall.estimated_lost_frames} '
                 'frames estimated lost so far)', throttle_duration_sec=WARNING_THROTTLE_S)
 
+    def _first_loss(self, first_frame: int | None) -> None:
+        """
+        Count what a stream's counter says was sent before its first chunk read, after we began.
+
+        A counter of K on the first chunk means K frames came before it. When they span no
+        more than the time since this input began to listen (steady clock), they were sent to
+        it and lost (a queue overwritten while the node was not reading yet); a longer stream
+        was running before the node started, and its past is not a loss.
+        """
+        if first_frame and first_frame / self.sample_rate_hz <= time.monotonic() - self.started_s:
+            self.loss.expect(0)
+
+    def _refuse(self, now_s: float, frames: int) -> bool:
+        """
+        Return True (logged once, counted) for a chunk that cannot be put on the clock.
+
+        A clock at 0 is sim time before any ``/clock`` (``use_sim_time`` without a bag player
+        or a simulator): stamps would be from 1970. Frames that outrun the clock are audio at
+        another rate than ``sample_rate_hz`` (``RateCheck``): localizing or recognizing them
+        as if they were at it gives scattered azimuths and sentences "heard" in garbage.
+        """
+        if now_s <= 0.0:
+            if not self.dropped_no_clock:
+                self._logger.warning(
+                    'the node clock reads 0: use_sim_time is set but no /clock has arrived; '
+                    '/audio/stereo is dropped (counted) until it does')
+            self.dropped_no_clock += 1
+            return True
+        if self.rate_check.push(now_s, frames, burst_s=AUDIO_QOS.depth * frames
+                                / self.sample_rate_hz):
+            if not self.dropped_rate_mismatch:
+                self._logger.error(
+                    f'/audio/stereo brings {self.rate_check.measured_hz:.0f} frames per second '
+                    f'of the node clock, but sample_rate_hz is {self.sample_rate_hz}: the audio '
+                    'is at another rate; it is dropped (counted), not read at the wrong one. '
+                    'Set sample_rate_hz to the rate of the audio')
+            self.dropped_rate_mismatch += 1
+            return True
+        return False
+
     def read(self, msg: Int16MultiArray, now_s: float) -> InputChunk | None:
         """Return the message as a chunk arriving at ``now_s``, or None when it is dropped."""
         try:
@@ -96,9 +141,13 @@ class AudioInput:
         if frames.shape[0] == 0:
             self.drop('message holds 0 frames')
             return None
+        if self._refuse(now_s, frames.shape[0]):
+            return None
+        first_frame = first_frame_of(msg)
+        if not self.chunks:
+            self._first_loss(first_frame)
         self.chunks += 1
         previous_anchor_s = self.clock.anchor_s
-        first_frame = first_frame_of(msg)
         lost = self.loss.push(first_frame, frames.shape[0])
         if lost:
             self.clock.skip(lost)

@@ -28,6 +28,10 @@ import numpy.typing as npt
 from std_msgs.msg import Float32MultiArray, Int16MultiArray, MultiArrayDimension
 
 CHANNELS = 2
+UNKNOWN_VARIANCE = 1e9
+"""Variance of a quantity not measured (here m^2: the talker's position, which two ears do not
+give): large, as robot_localization users mark what a sensor does not measure. -1 flags "no
+estimate" only in sensor_msgs/Imu; a negative variance breaks PoseWithCovariance consumers."""
 
 
 def stereo_to_msg(audio: npt.NDArray, *, first_frame: int | None = None) -> Int16MultiArray:
@@ -111,13 +115,18 @@ def azimuth_to_pose(azimuth_rad: float, *, variance_rad2: float, stamp,
     Return the ``/ssl/azimuth`` message of a head-relative azimuth and its variance (rad^2).
 
     The orientation is the rotation about z by the azimuth; ``covariance[35]`` (yaw) holds the
-    variance; ``stamp`` is a ``builtin_interfaces/Time``.
+    variance; ``stamp`` is a ``builtin_interfaces/Time``. Two ears measure a direction, no
+    position: the variances of x, y and z are ``UNKNOWN_VARIANCE`` (0 would claim the
+    position known exactly); roll and pitch are 0, the estimate lying in the head's horizontal
+    plane by construction.
     """
     pose = PoseWithCovarianceStamped()
     pose.header.stamp = stamp
     pose.header.frame_id = frame_id
     set_yaw(pose.pose.pose.orientation, azimuth_rad)
     covariance = [0.0] * 36
+    for axis in range(3):           # x, y, z
+        covariance[7 * axis] = UNKNOWN_VARIANCE
     covariance[35] = float(variance_rad2)
     pose.pose.covariance = covariance
     return pose

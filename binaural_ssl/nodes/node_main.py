@@ -14,6 +14,7 @@ same. A bad configuration (an ``AuditionError`` from the core's validators, or a
 import os
 import select
 import signal
+import sys
 import threading
 from typing import Callable
 
@@ -131,3 +132,10 @@ def spin_node(make_node: Callable[[], Node], *, name: str, args: list[str] | Non
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+def run_by_old_name(old: str, new: str, main: Callable[[], int]) -> int:
+    """Say on stderr that console script ``old`` is now ``new``, then run ``main()``."""
+    print(f'{old}: this name is deprecated and goes in the next release: use {new}',
+          file=sys.stderr, flush=True)
+    return main()

@@ -331,6 +331,8 @@ class SslNode(Node):
         text = (f'{self.chunks} chunks, {self.windows} windows, {self.published} estimates '
                 f'published, {self.unconfident} below min_confidence, '
                 f'{self.dropped_malformed} malformed messages dropped, '
+                f'{self._input.dropped_no_clock} chunks dropped before /clock, '
+                f'{self._input.dropped_rate_mismatch} at another rate, '
                 f'{self.odd_chunks} chunks outside {1e3 * CHUNK.low:.0f}-'
                 f'{1e3 * CHUNK.high:.0f} ms, '
                 f'{self._input.shortfall.estimated_lost_frames} frames estimated lost by the '

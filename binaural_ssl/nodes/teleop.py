@@ -309,5 +309,11 @@ def main(args: list[str] | None = None) -> int:
     return code
 
 
+def main_by_old_name() -> int:
+    """Console script ``teleop``: the old name of ``binaural_ssl_teleop`` (one more release)."""
+    from binaural_ssl.nodes.node_main import run_by_old_name
+    return run_by_old_name('teleop', 'binaural_ssl_teleop', main)
+
+
 if __name__ == '__main__':
     raise SystemExit(main())

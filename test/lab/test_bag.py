@@ -58,7 +58,10 @@ def test_metadata_is_version_9_with_type_hashes_and_qos(bag, scene):
         assert md['type_description_hash'] == _type_hash_installed(md['type'])
         (profile,) = md['offered_qos_profiles']
         assert profile['history'] == 'keep_last'
-        assert profile['durability'] == 'volatile'
+        # Ground truth latched as the virtual room offers it (TRUTH_QOS), the rest volatile.
+        assert (profile['durability'], profile['depth']) == (
+            ('transient_local', 20) if name.startswith('/scene/') else ('volatile',
+                                                                      profile['depth']))
         assert profile['reliability'] == ('best_effort' if name == '/audio/stereo'
                                           else 'reliable')
         assert profile['deadline'] == {'sec': 9223372036, 'nsec': 854775807}
@@ -327,7 +330,7 @@ def test_too_deep_or_too_large_metadata_is_one_line(capsys, bad_bags, tmp_path, 
 
 
 def test_foreign_types_info_works_play_refuses(capsys, bad_bags):
-    """A bag with unknown types: info summarises it, play refuses with one line."""
+    """A bag with nothing but an unknown type: info summarises it, play has nothing to play."""
     code, out, err = _cli(capsys, 'bag', 'info', str(bad_bags['foreign']))
     assert code == 0, err
     assert 'acme_msgs/msg/Blob' in out and 'not in ROS 2 Jazzy' in out

@@ -432,3 +432,25 @@ def test_stopping_with_a_dead_recognizer_ends_at_once_and_answers_every_utteranc
     assert sorted(r['start_s'] for r in answered) == [0.0, 1.0, 2.0]
     assert {r['reason'].split(' (')[0] for r in answered} <= {
         'dropped: recognizer restarted', 'dropped: the node is shutting down'}
+
+
+def test_stopping_answers_every_pending_utterance_within_shutdown_timeout_s(ros):
+    """
+    replay.py --exit-with-bag stops the nodes as the bag ends (issue 36: all 3 utterances
+    'dropped: the node is shutting down'): with shutdown_timeout_s the bridge answers them.
+    """
+    node = AsrBridgeNode(detector_factory=FakeDetector, pipeline_factory=slow_pipeline_factory,
+                         context=ros.context,
+                         parameter_overrides=[Parameter('worker', value='process'),
+                                              Parameter('shutdown_timeout_s', value=20.0)])
+    answered = []
+    node._publish_result = answered.append
+    try:
+        assert wait_until(lambda: node._recognizer.ready, timeout_s=30.0)
+        for k in range(3):                   # 1 s of decoding each
+            assert node._recognizer.submit(QueuedUtterance(np.zeros(160), float(k), k + 0.5)) \
+                is None
+    finally:
+        node.destroy_node()
+    from binaural_ssl.domain import load_domain
+    assert [(r['sentence'], r['reason']) for r in answered] == [(load_domain()[0], None)] * 3

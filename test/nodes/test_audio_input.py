@@ -50,3 +50,76 @@ def test_a_full_stream_without_a_counter_is_no_loss():
     audio_input = AudioInput(logger, sample_rate_hz=16000, to_rate_hz=16000, max_gap_s=1.0)
     feed(audio_input, counter=False, keep=lambda k: True)
     assert audio_input.shortfall.estimated_lost_frames == 0 and logger.warnings == []
+
+
+class Logged(Logger):
+    """Also keep errors."""
+
+    def __init__(self):
+        super().__init__()
+        self.errors = []
+
+    def error(self, text, **_):
+        """Keep the text."""
+        self.errors.append(text)
+
+
+def _input(logger, rate_hz=16000):
+    return AudioInput(logger, sample_rate_hz=rate_hz, to_rate_hz=16000, max_gap_s=1.0)
+
+
+def test_audio_at_another_rate_than_declared_is_flagged_once_counted_and_dropped():
+    """48 kHz chunks read as 16 kHz (issue 36: scattered azimuths, a false sentence): refused."""
+    logger = Logged()
+    audio_input = _input(logger)
+    chunk = np.zeros((3072, 2), np.int16)            # 64 ms at 48 kHz
+    read = [audio_input.read(stereo_to_msg(chunk), 100.0 + (k + 1) * 0.064) is not None
+            for k in range(125)]                     # 8 s
+    assert len(logger.errors) == 1 and 'sample_rate_hz is 16000' in logger.errors[0]
+    assert '48000 frames per second' in logger.errors[0]
+    # Refused once the frames run a full queue (50 chunks, 9.6 s at 16 kHz) ahead of the clock
+    # plus 5 %: after about 5 s. A queue read at once looks the same before (next test).
+    first_refused = read.index(False)
+    assert first_refused * 0.064 <= 5.5 and not any(read[first_refused:])
+    assert audio_input.dropped_rate_mismatch == 125 - first_refused
+
+
+def test_a_queue_read_at_once_is_no_rate_mismatch():
+    """A node started on a running stream reads its 50 queued chunks at once: no flag."""
+    logger = Logged()
+    audio_input = _input(logger)
+    chunk = np.zeros((1024, 2), np.int16)
+    for k in range(50):
+        assert audio_input.read(stereo_to_msg(chunk), 100.0 + k * 1e-4) is not None
+    for k in range(200):                                 # then 12.8 s at the right pace
+        assert audio_input.read(stereo_to_msg(chunk), 100.0 + (k + 1) * 0.064) is not None
+    assert logger.errors == [] and audio_input.dropped_rate_mismatch == 0
+
+
+def test_a_clock_at_zero_is_one_warning_and_no_stamps_from_1970():
+    """use_sim_time without /clock: the node clock reads 0; one warning, chunks counted."""
+    logger = Logged()
+    audio_input = _input(logger)
+    chunk = np.zeros((1024, 2), np.int16)
+    assert all(audio_input.read(stereo_to_msg(chunk), 0.0) is None for _ in range(5))
+    assert audio_input.dropped_no_clock == 5 and len(logger.warnings) == 1
+    assert 'no /clock has arrived' in logger.warnings[0]
+    assert audio_input.read(stereo_to_msg(chunk), 1000.0).anchor_s > 999.0
+
+
+def test_chunks_lost_before_the_first_read_are_counted():
+    """
+    A queue overwritten before the node read it (issue 36: 41 of 99 chunks lost, 0 counted).
+
+    The first chunk read carries counter 41 x 1024, sent after the input began to listen: 41
+    chunks lost. A stream running long before the node started is not a loss.
+    """
+    import time
+    chunk = np.zeros((1024, 2), np.int16)
+    late = _input(Logged())
+    late.started_s = time.monotonic() - 5.0              # listening for 5 s
+    late.read(stereo_to_msg(chunk, first_frame=41 * 1024), 10.0)
+    assert (late.loss.lost_chunks, late.loss.lost_frames) == (41, 41 * 1024)
+    running = _input(Logged())
+    running.read(stereo_to_msg(chunk, first_frame=16000 * 600), 10.0)   # 10 min of stream
+    assert running.loss.lost_frames == 0

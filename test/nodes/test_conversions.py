@@ -58,13 +58,20 @@ def test_frame_counter_rides_in_the_frames_label():
 
 @pytest.mark.parametrize('azimuth_deg', [-179.0, -90.0, -40.0, 0.0, 45.0, 135.0, 180.0])
 def test_an_azimuth_pose_round_trips_as_a_rotation_about_z(azimuth_deg):
-    """/ssl/azimuth: orientation = rotation about z (REP 103), variance in covariance[35]."""
+    """
+    /ssl/azimuth: orientation = rotation about z (REP 103), variance in covariance[35].
+
+    The position variances say "unknown" (two ears give no position), not 0 (issue 36).
+    """
     pose = azimuth_to_pose(math.radians(azimuth_deg), variance_rad2=0.25,
                            stamp=Time(sec=3, nanosec=5), frame_id='head_link')
     q = pose.pose.pose.orientation
     assert (q.x, q.y) == (0.0, 0.0)
     assert q.z == pytest.approx(math.sin(math.radians(azimuth_deg) / 2))
-    assert pose.pose.covariance[35] == 0.25 and sum(pose.pose.covariance) == 0.25
+    covariance = np.reshape(pose.pose.covariance, (6, 6))
+    assert covariance[5, 5] == 0.25
+    assert all(variance >= 1e6 for variance in np.diag(covariance)[:3])
+    assert np.count_nonzero(covariance) == 4                  # no correlations, roll/pitch 0
     assert (pose.header.frame_id, pose.header.stamp.sec) == ('head_link', 3)
     back = math.degrees(azimuth_of_pose(pose))
     assert math.isclose(math.remainder(back - azimuth_deg, 360.0), 0.0, abs_tol=1e-9)

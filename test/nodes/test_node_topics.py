@@ -29,6 +29,8 @@ def test_a_namespace_moves_every_topic(ros, node_class, namespace):
     node = node_class(context=ros.context, namespace=namespace)
     try:
         resolved = endpoint_topics(node)
-        assert resolved and resolved <= {f'{namespace}/{name}' for name in NAMES}
+        # Private names (the ready state, ~/ready) move with the node's full name.
+        expected = {f'{namespace}/{name}'.replace('/~', f'/{node.get_name()}') for name in NAMES}
+        assert resolved and resolved <= expected
     finally:
         node.destroy_node()

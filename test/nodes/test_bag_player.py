@@ -1,0 +1,95 @@
+"""
+The bag player in-process: foreign topics skipped, latched QoS as recorded, ready before play.
+
+The bags are written here with rosbags (as another robot's recorder would), tiny and in
+``tmp_path``; the player runs in the private context of the ``ros`` fixture.
+"""
+
+import threading
+
+from binaural_ssl.bag.topics import jazzy_typestore, qos, SCENE_TOPICS
+from binaural_ssl.nodes.bag_player import _qos_from_recorded, BagPlayer, check_playable
+from binaural_ssl.nodes.topics import STATUS_QOS, TRUTH_QOS
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy
+from ros_test_utils import wait_until
+from std_msgs.msg import Bool, Int16MultiArray
+
+pytestmark = pytest.mark.ros
+T0_NS = 1_000_000_000_000
+
+
+def robot_bag(path):
+    """Write /audio/stereo (2 chunks), /tf (tf2_msgs: not installed here) and /acme/blob."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    store = jazzy_typestore()
+    types = store.types
+    layout = types['std_msgs/msg/MultiArrayLayout'](dim=[], data_offset=0)
+    audio = types['std_msgs/msg/Int16MultiArray'](layout=layout, data=np.zeros(64, np.int16))
+    tf = types['tf2_msgs/msg/TFMessage'](transforms=[])
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        conns = {
+            'audio': writer.add_connection('/audio/stereo', 'std_msgs/msg/Int16MultiArray',
+                                           typestore=store,
+                                           offered_qos_profiles=[qos(reliable=False, depth=5)]),
+            'tf': writer.add_connection('/tf', 'tf2_msgs/msg/TFMessage', typestore=store),
+            'blob': writer.add_connection('/acme/blob', 'acme_msgs/msg/Blob',
+                                          msgdef='int32 x\n', rihs01='RIHS01_' + '0' * 64),
+        }
+        for k in range(2):
+            t_ns = T0_NS + k * 10_000_000
+            writer.write(conns['audio'], t_ns, store.serialize_cdr(audio, audio.__msgtype__))
+            writer.write(conns['tf'], t_ns, store.serialize_cdr(tf, tf.__msgtype__))
+            writer.write(conns['blob'], t_ns, b'\x00\x01\x00\x00\x07\x00\x00\x00')
+    return path
+
+
+def test_topics_of_types_not_installed_are_skipped_not_a_refusal(tmp_path):
+    """Every robot bag has /tf (issue 36: one foreign type refused the whole bag)."""
+    assert check_playable(robot_bag(tmp_path / 'bag')) == ['/audio/stereo']
+
+
+def test_the_recorded_ground_truth_is_latched_as_the_room_offers_it():
+    """
+    /scene/* is recorded transient local, depth 20, and the player offers it so.
+
+    Issue 36: recorded reliable/volatile/10, the package's own latched truth subscribers got
+    0 of 3 messages on replay (a volatile publisher does not match a transient-local reader).
+    """
+    truth = {spec.name: spec.offered_qos for spec in SCENE_TOPICS
+             if spec.name.startswith('/scene/')}
+    assert set(truth) == {'/scene/source_azimuth', '/scene/utterance'}
+    for profile in truth.values():
+        assert (profile.durability.name, profile.depth) == ('TRANSIENT_LOCAL', TRUTH_QOS.depth)
+        offered = _qos_from_recorded([profile], reliable=True)
+        assert offered.durability == DurabilityPolicy.TRANSIENT_LOCAL
+
+
+def test_the_player_waits_until_each_node_it_feeds_says_it_is_ready(ros, tmp_path):
+    """
+    A matched subscription is not enough (issue 36: the bridge read audio 4.4-6 s later).
+
+    A stand-in node subscribes to the audio and latches ~/ready false: the player keeps
+    waiting (past the grace it gives nodes without a ready state) until it says true.
+    """
+    player = ros.add(BagPlayer(context=ros.context, parameter_overrides=[
+        Parameter('bag', value=str(robot_bag(tmp_path / 'bag'))),
+        Parameter('wait_for_subscribers', value=1), Parameter('wait_timeout_s', value=60.0)]))
+    listener = ros.create_node('listener')
+    listener.create_subscription(Int16MultiArray, '/audio/stereo', lambda m: None, 10)
+    ready = listener.create_publisher(Bool, '~/ready', STATUS_QOS)
+    ready.publish(Bool(data=False))
+    done = []
+    waiter = threading.Thread(target=lambda: done.append(player.wait_for_subscriptions()))
+    waiter.start()
+    try:
+        assert wait_until(lambda: player._pubs['/audio/stereo'].get_subscription_count() == 1,
+                          timeout_s=10.0)
+        assert not wait_until(lambda: done, timeout_s=3.0)     # 2 s grace, then some
+        ready.publish(Bool(data=True))
+        assert wait_until(lambda: done, timeout_s=10.0) and done == [True]
+    finally:
+        ready.publish(Bool(data=True))
+        waiter.join(timeout=20.0)
