@@ -519,7 +519,7 @@ def main(args=None) -> int:
 
 
 def main_by_old_name() -> int:
-    """Console script ``bag_player``: the old name of ``binaural_ssl_bag_player`` (one more release)."""
+    """Console script ``bag_player``, the old name of ``binaural_ssl_bag_player``."""
     from binaural_ssl.nodes.node_main import run_by_old_name
     return run_by_old_name('bag_player', 'binaural_ssl_bag_player', main)
 

@@ -310,7 +310,7 @@ def main(args: list[str] | None = None) -> int:
 
 
 def main_by_old_name() -> int:
-    """Console script ``teleop``: the old name of ``binaural_ssl_teleop`` (one more release)."""
+    """Console script ``teleop``, the old name of ``binaural_ssl_teleop``."""
     from binaural_ssl.nodes.node_main import run_by_old_name
     return run_by_old_name('teleop', 'binaural_ssl_teleop', main)
 

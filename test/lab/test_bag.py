@@ -59,9 +59,9 @@ def test_metadata_is_version_9_with_type_hashes_and_qos(bag, scene):
         (profile,) = md['offered_qos_profiles']
         assert profile['history'] == 'keep_last'
         # Ground truth latched as the virtual room offers it (TRUTH_QOS), the rest volatile.
-        assert (profile['durability'], profile['depth']) == (
-            ('transient_local', 20) if name.startswith('/scene/') else ('volatile',
-                                                                      profile['depth']))
+        latched = name.startswith('/scene/')
+        assert profile['durability'] == ('transient_local' if latched else 'volatile')
+        assert not latched or profile['depth'] == 20
         assert profile['reliability'] == ('best_effort' if name == '/audio/stereo'
                                           else 'reliable')
         assert profile['deadline'] == {'sec': 9223372036, 'nsec': 854775807}

@@ -436,8 +436,10 @@ def test_stopping_with_a_dead_recognizer_ends_at_once_and_answers_every_utteranc
 
 def test_stopping_answers_every_pending_utterance_within_shutdown_timeout_s(ros):
     """
+    Stopped with 3 s of decoding pending, the bridge answers every utterance.
+
     replay.py --exit-with-bag stops the nodes as the bag ends (issue 36: all 3 utterances
-    'dropped: the node is shutting down'): with shutdown_timeout_s the bridge answers them.
+    'dropped: the node is shutting down'); shutdown_timeout_s gives the bridge the time.
     """
     node = AsrBridgeNode(detector_factory=FakeDetector, pipeline_factory=slow_pipeline_factory,
                          context=ros.context,
