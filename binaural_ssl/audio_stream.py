@@ -68,7 +68,8 @@ class AudioClock:
     (re)started, fell behind ``now`` by more than ``max_gap_s`` or the clock went backwards. A
     chunk that would end after ``now`` (it was queued: the anchor came from a late delivery)
     moves the anchor back instead, so the anchor follows the earliest delivery seen;
-    ``pulled_back_s`` sums those moves.
+    ``pulled_back_s`` sums those moves, and ``burst`` says the last chunk was read in a burst
+    (the anchor is still moving: times computed from it now come out late).
     """
 
     def __init__(self, *, sample_rate_hz: int, max_gap_s: float):
@@ -77,6 +78,7 @@ class AudioClock:
         self.anchor_s: float | None = None
         self.frames = 0
         self.pulled_back_s = 0.0
+        self.burst = False
         self._last_now_s = -math.inf
 
     @property
@@ -100,6 +102,9 @@ class AudioClock:
         self.frames += frames
         # Stamps are never negative (a clock at 0 before sim time arrives), hence min().
         ahead_s = min(self.end_s - now_s, self.anchor_s)
+        # Read in a burst: the chunk came at least half its length sooner than its audio could
+        # (a queue read at once), not a delivery a little earlier than the ones before.
+        self.burst = ahead_s > 0.5 * duration_s
         if ahead_s > 0.0:
             self.anchor_s -= ahead_s
             self.pulled_back_s += ahead_s

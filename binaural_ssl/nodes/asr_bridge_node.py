@@ -126,6 +126,7 @@ class AsrBridgeNode(Node):
         if worker == 'thread':
             self._startup.mark('model')
         self._queue_size = value('queue_size').value
+        self._held = []                 # utterances heard in a burst, waiting for its end
         self._azimuths = AzimuthHistory()
 
         self.get_logger().info(
@@ -188,6 +189,13 @@ class AsrBridgeNode(Node):
     def _check_recognizer(self) -> None:
         if self._recognizer.startup_error is not None:
             raise AuditionError(self._recognizer.startup_error)
+        if self._held and self._input.settled():
+            self._release(self._input.clock.anchor_s)     # the burst is over
+
+    def _release(self, anchor_s: float | None) -> None:
+        """Submit the utterances held while a burst moved the audio clock's anchor."""
+        held, self._held = self._held, []
+        self._submit_all(held, anchor_s=anchor_s)
 
     @property
     def counts(self) -> dict:
@@ -217,10 +225,15 @@ class AsrBridgeNode(Node):
         if chunk.new_stream:
             # A new stream (start, gap, clock jump): finish what was heard of the old one and
             # restart the detector so its times count from the new anchor.
-            self._submit_all(self._detector.flush(), anchor_s=chunk.previous_anchor_s)
+            self._held += self._detector.flush()
+            self._release(chunk.previous_anchor_s)
             self._detector = self._detector_factory(sample_rate_hz=ASR_RATE_HZ)
         if chunk.audio.shape[0]:
-            self._submit_all(self._detector.push(chunk.audio), anchor_s=chunk.anchor_s)
+            # Utterances heard in a burst wait for its end: timed from the anchor it is still
+            # moving, they would be stamped late, overlapping those after it.
+            self._held += self._detector.push(chunk.audio)
+        if not chunk.burst:
+            self._release(chunk.anchor_s)
 
     def _submit_all(self, utterances, *, anchor_s: float | None) -> None:
         for utterance in utterances:
@@ -270,8 +283,8 @@ class AsrBridgeNode(Node):
     def destroy_node(self) -> None:
         """Stop the worker (after the queued utterances), log the counters, destroy the node."""
         if self._input.clock.anchor_s is not None and not self._input.rate_check.mismatch:
-            # an utterance cut short by the stop is still heard
-            self._submit_all(self._detector.flush(), anchor_s=self._input.clock.anchor_s)
+            self._held += self._detector.flush()       # an utterance cut short is still heard
+            self._release(self._input.clock.anchor_s)
         self._recognizer.close(self.get_parameter('shutdown_timeout_s').value)
         try:
             self.get_logger().info(', '.join(f'{v} {k}' for k, v in self.counts.items()))

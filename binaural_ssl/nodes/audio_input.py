@@ -10,6 +10,7 @@ consumer's rate. The node then feeds ``InputChunk.audio`` to its core, resetting
 stream state first when ``new_stream`` says so.
 """
 
+import math
 import time
 from typing import NamedTuple
 
@@ -24,6 +25,9 @@ import numpy.typing as npt
 from std_msgs.msg import Int16MultiArray
 
 WARNING_THROTTLE_S = 2.0
+BURST_END_S = 0.25
+"""A burst (a queue read at once, maybe with pauses) is over when no chunk came in one for
+this long (steady clock)."""
 
 
 class InputChunk(NamedTuple):
@@ -42,6 +46,10 @@ class InputChunk(NamedTuple):
     """The anchor of the stream before this chunk (the old stream's, when ``new_stream``)."""
     anchor_s: float
     """Node-clock time (s) of the current stream's first sample."""
+    burst: bool = False
+    """Read in a burst, or within ``BURST_END_S`` of a chunk read in one (``AudioClock.burst``):
+    ``anchor_s`` may still move back, so what is timed from it should wait until
+    ``AudioInput.settled()``."""
 
 
 class AudioInput:
@@ -57,6 +65,7 @@ class AudioInput:
         self.dropped_rate_mismatch = 0
         self.rate_check = RateCheck(sample_rate_hz=self.sample_rate_hz)
         self.started_s = time.monotonic()    # steady clock: when the input began to listen
+        self._last_burst_s = -math.inf       # steady clock: the last chunk read in a burst
         self.loss = FrameLoss(max_lost_frames=int(MAX_LOST_S * self.sample_rate_hz))
         self.shortfall = ArrivalShortfall(sample_rate_hz=self.sample_rate_hz)
         self.clock = AudioClock(sample_rate_hz=self.sample_rate_hz, max_gap_s=max_gap_s)
@@ -170,4 +179,11 @@ class AudioInput:
             if new_stream:
                 self.resampler.reset()
             audio = self.resampler.process(raw)
-        return InputChunk(raw, audio, new_stream, gap, previous_anchor_s, self.clock.anchor_s)
+        if self.clock.burst:
+            self._last_burst_s = time.monotonic()
+        return InputChunk(raw, audio, new_stream, gap, previous_anchor_s, self.clock.anchor_s,
+                          not self.settled())
+
+    def settled(self) -> bool:
+        """Return True unless a chunk was read in a burst within ``BURST_END_S`` (steady)."""
+        return time.monotonic() - self._last_burst_s > BURST_END_S

@@ -421,7 +421,8 @@ class BagPlayer(Node):
                     break
                 if bag0 is None:
                     bag0, wall0 = stamp, time.monotonic_ns()
-                    self._last_clock_ns = -1
+                    if stats.loops:          # /clock jumps back to the bag's start
+                        self._last_clock_ns = -1
                 target = wall0 + int((stamp - bag0) / self.rate)
                 shift = self._wait_until(target, wall0, bag0)
                 wall0 += shift

@@ -49,3 +49,15 @@ def test_every_package_xml_key_exists_in_the_rosdistro():
     assert not unknown, f'not rosdep keys of Jazzy: {unknown}'
     partial = [f'{key} ({listed[key][0]} only)' for key in keys if listed[key]]
     assert not partial, f'keys that do not resolve on both noble and bookworm: {partial}'
+
+
+def test_the_generic_console_names_carry_the_package_prefix():
+    """
+    teleop and bag_player share a venv's bin/ with every package (issue 36).
+
+    Each gets the package's prefix; the old name stays one release, saying it is deprecated.
+    """
+    text = (ROOT / 'setup.py').read_text()
+    for name in ('teleop', 'bag_player'):
+        assert f"'binaural_ssl_{name}=binaural_ssl.nodes.{name}:main'" in text
+        assert f"'{name}=binaural_ssl.nodes.{name}:main_by_old_name'" in text

@@ -456,3 +456,22 @@ def test_stopping_answers_every_pending_utterance_within_shutdown_timeout_s(ros)
         node.destroy_node()
     from binaural_ssl.domain import load_domain
     assert [(r['sentence'], r['reason']) for r in answered] == [(load_domain()[0], None)] * 3
+
+
+def test_utterances_read_in_a_burst_keep_the_time_of_their_audio(ros):
+    """
+    Two utterances read in one burst (a queue read at once) are stamped as their audio lies.
+
+    Issue 36: stamped 0.85-3.3 s late, overlapping and out of order, as the first was timed
+    from an anchor the burst was still moving back. Now the second starts 2 chunks after the
+    first ends, as in the audio, and nothing ends after it arrived.
+    """
+    node, _, _ = make_bridge(ros)
+    results = ros.collect(String, '/asr/result')
+    pub = publisher(ros, Int16MultiArray, '/audio/stereo')
+    speak(pub, 0.5)
+    speak(pub, 0.5)
+    assert wait_until(lambda: len(results) == 2, timeout_s=30.0)   # imports the pipeline
+    first, second = (json.loads(m.data) for m in results)
+    assert second['start_s'] - first['end_s'] == pytest.approx(2 * 1024 / RATE, abs=1e-6)
+    assert second['end_s'] <= ros.now_s() + 1e-6

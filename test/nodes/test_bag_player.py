@@ -21,8 +21,12 @@ pytestmark = pytest.mark.ros
 T0_NS = 1_000_000_000_000
 
 
-def robot_bag(path):
-    """Write /audio/stereo (2 chunks), /tf (tf2_msgs: not installed here) and /acme/blob."""
+def robot_bag(path, *, foreign: bool = True):
+    """
+    Write /audio/stereo (2 chunks) and, if ``foreign``, /tf and /acme/blob.
+
+    tf2_msgs is not installed for rclpy here; no package defines acme_msgs.
+    """
     from rosbags.rosbag2 import StoragePlugin, Writer
     store = jazzy_typestore()
     types = store.types
@@ -30,19 +34,20 @@ def robot_bag(path):
     audio = types['std_msgs/msg/Int16MultiArray'](layout=layout, data=np.zeros(64, np.int16))
     tf = types['tf2_msgs/msg/TFMessage'](transforms=[])
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-        conns = {
-            'audio': writer.add_connection('/audio/stereo', 'std_msgs/msg/Int16MultiArray',
-                                           typestore=store,
-                                           offered_qos_profiles=[qos(reliable=False, depth=5)]),
-            'tf': writer.add_connection('/tf', 'tf2_msgs/msg/TFMessage', typestore=store),
-            'blob': writer.add_connection('/acme/blob', 'acme_msgs/msg/Blob',
-                                          msgdef='int32 x\n', rihs01='RIHS01_' + '0' * 64),
-        }
+        audio_conn = writer.add_connection(
+            '/audio/stereo', 'std_msgs/msg/Int16MultiArray', typestore=store,
+            offered_qos_profiles=[qos(reliable=False, depth=5)])
+        messages = [(audio_conn, store.serialize_cdr(audio, audio.__msgtype__))]
+        if foreign:
+            messages += [
+                (writer.add_connection('/tf', 'tf2_msgs/msg/TFMessage', typestore=store),
+                 store.serialize_cdr(tf, tf.__msgtype__)),
+                (writer.add_connection('/acme/blob', 'acme_msgs/msg/Blob', msgdef='int32 x\n',
+                                       rihs01='RIHS01_' + '0' * 64),
+                 b'\x00\x01\x00\x00\x07\x00\x00\x00')]
         for k in range(2):
-            t_ns = T0_NS + k * 10_000_000
-            writer.write(conns['audio'], t_ns, store.serialize_cdr(audio, audio.__msgtype__))
-            writer.write(conns['tf'], t_ns, store.serialize_cdr(tf, tf.__msgtype__))
-            writer.write(conns['blob'], t_ns, b'\x00\x01\x00\x00\x07\x00\x00\x00')
+            for conn, data in messages:
+                writer.write(conn, T0_NS + k * 10_000_000, data)
     return path
 
 
@@ -75,7 +80,7 @@ def test_the_player_waits_until_each_node_it_feeds_says_it_is_ready(ros, tmp_pat
     waiting (past the grace it gives nodes without a ready state) until it says true.
     """
     player = ros.add(BagPlayer(context=ros.context, parameter_overrides=[
-        Parameter('bag', value=str(robot_bag(tmp_path / 'bag'))),
+        Parameter('bag', value=str(robot_bag(tmp_path / 'bag', foreign=False))),
         Parameter('wait_for_subscribers', value=1), Parameter('wait_timeout_s', value=60.0)]))
     listener = ros.create_node('listener')
     listener.create_subscription(Int16MultiArray, '/audio/stereo', lambda m: None, 10)

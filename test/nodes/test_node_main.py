@@ -44,3 +44,12 @@ def test_a_node_refuses_before_rclpy_init(monkeypatch, capsys):
     assert spin_node(lambda: built.append(1), name='ssl_node', args=[]) == 1
     assert built == []
     assert capsys.readouterr().out.startswith('ssl_node: error: tokenizers ')
+
+
+def test_an_old_console_name_says_it_is_deprecated_then_runs(capsys):
+    """The aliases teleop and bag_player: one line on stderr, then the node's main."""
+    from binaural_ssl.nodes.node_main import run_by_old_name
+    assert run_by_old_name('teleop', 'binaural_ssl_teleop', lambda: 3) == 3
+    err = capsys.readouterr().err
+    assert err == ('teleop: this name is deprecated and goes in the next release: use '
+                   'binaural_ssl_teleop\n')
