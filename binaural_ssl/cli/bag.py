@@ -32,7 +32,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     play.add_argument('--start-paused', action='store_true',
                       help='wait until parameter paused of /bag_player is set to false')
     play.add_argument('--wait-for-subscribers', type=int, default=0, metavar='N',
-                      help='before playing, wait until every played topic has N subscribers')
+                      help='before playing, wait until every played topic has N subscribers '
+                           'and each of their nodes says it is ready (its latched ~/ready)')
     play.add_argument('--wait-topics', nargs='+', metavar='TOPIC',
                       help='topics --wait-for-subscribers applies to (default: all played)')
     play.add_argument('--wait-timeout-s', type=float, default=0.0,
