@@ -53,7 +53,7 @@ def test_every_package_xml_key_exists_in_the_rosdistro():
 
 def test_the_generic_console_names_carry_the_package_prefix():
     """
-    teleop and bag_player share a venv's bin/ with every package (issue 36).
+    The console scripts teleop and bag_player share a bin/ with every package (issue 36).
 
     Each gets the package's prefix; the old name stays one release, saying it is deprecated.
     """
