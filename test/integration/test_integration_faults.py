@@ -185,6 +185,7 @@ def test_asr_bridge_survives_its_recognizer_and_stops_on_sigint_within_2_s(ros_h
 
     statuses = ros_harness.collect(String, '/asr/status')
     bridge = node_processes('asr_bridge_node', sigint_timeout_s=10.0)
+    bridge.wait_for_output('recognizing', timeout_s=90.0)    # it subscribes last, right after
     ros_harness.publisher(Int16MultiArray, '/audio/stereo', 10)    # its ready line needs one
     bridge.wait_for_output('ready in', timeout_s=90.0)
     (child,) = recognizer_children(bridge.proc.popen.pid)
