@@ -68,7 +68,8 @@ class AudioClock:
     (re)started, fell behind ``now`` by more than ``max_gap_s`` or the clock went backwards. A
     chunk that would end after ``now`` (it was queued: the anchor came from a late delivery)
     moves the anchor back instead, so the anchor follows the earliest delivery seen;
-    ``pulled_back_s`` sums those moves.
+    ``pulled_back_s`` sums those moves, and ``burst`` says the last chunk was read in a burst
+    (the anchor is still moving: times computed from it now come out late).
     """
 
     def __init__(self, *, sample_rate_hz: int, max_gap_s: float):
@@ -77,6 +78,7 @@ class AudioClock:
         self.anchor_s: float | None = None
         self.frames = 0
         self.pulled_back_s = 0.0
+        self.burst = False
         self._last_now_s = -math.inf
 
     @property
@@ -104,6 +106,9 @@ class AudioClock:
         self.frames += frames
         # Stamps are never negative (a clock at 0 before sim time arrives), hence min().
         ahead_s = min(self.end_s - now_s, self.anchor_s)
+        # Read in a burst: the chunk came at least half its length sooner than its audio could
+        # (a queue read at once), not a delivery a little earlier than the ones before.
+        self.burst = ahead_s > 0.5 * duration_s
         if ahead_s > 0.0:
             self.anchor_s -= ahead_s
             self.pulled_back_s += ahead_s
@@ -167,6 +172,10 @@ class FrameLoss:
                 self.restarts += 1
         self._next = None if first_frame is None else first_frame + frames
         return lost
+
+    def expect(self, next_frame: int) -> None:
+        """Take ``next_frame`` as the counter the next chunk should carry."""
+        self._next = int(next_frame)
 
     def describe(self, lost: int, sample_rate_hz: int) -> str:
         """Return the log text of ``lost`` frames just lost, with the running totals."""
@@ -264,3 +273,55 @@ class StampedFrameCounter:
         self._expected_ns = (stamp_ns + round(frames * 1e9 / self.sample_rate_hz)
                              if stamp_ns > 0 else None)
         return first
+
+
+RATE_TOLERANCE = 0.05
+"""``RateCheck``: the largest share by which the frames may outrun the clock."""
+RATE_MIN_SPAN_S = 2.0
+"""``RateCheck``: the shortest span of the node clock it judges."""
+
+
+class RateCheck:
+    """
+    A stream whose frames outrun the clock: its audio is at a higher rate than the one declared.
+
+    ``Int16MultiArray`` says no rate, so 48 kHz audio read as 16 kHz only shows as frames
+    arriving 3 times faster than the clock runs. ``push(now_s, frames)`` counts the frames of
+    the chunks after the stream's first against the node clock since that first one arrived
+    and returns True from the first chunk on which they have run ahead by more than
+    ``burst_s`` (a queue read at once: the subscriber's depth in chunks) plus ``tolerance``
+    of the span, once the span is at least ``RATE_MIN_SPAN_S``. The clock going back (a bag
+    looped, sim time restarted) starts afresh. A stream slower than its rate is a loss to the
+    reader (``ArrivalShortfall``, ``FrameLoss``), not judged here.
+    """
+
+    def __init__(self, *, sample_rate_hz: int, tolerance: float = RATE_TOLERANCE):
+        self.sample_rate_hz = sample_rate_hz
+        self.tolerance = tolerance
+        self.mismatch = False
+        self.measured_hz: float | None = None
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the stream."""
+        self._start_s: float | None = None
+        self._frames = 0
+        self._last_s = -math.inf
+        self.mismatch = False
+
+    def push(self, now_s: float, frames: int, *, burst_s: float) -> bool:
+        """Account for ``frames`` arriving at ``now_s``; return True once they outrun it."""
+        if now_s < self._last_s:
+            self.reset()
+        self._last_s = now_s
+        if self._start_s is None:      # the frames after the first chunk, over the span since
+            self._start_s = now_s
+            return False
+        self._frames += frames
+        span_s = now_s - self._start_s
+        if not self.mismatch and span_s >= RATE_MIN_SPAN_S:
+            ahead_s = self._frames / self.sample_rate_hz - span_s
+            if ahead_s > burst_s + self.tolerance * span_s:
+                self.mismatch = True
+                self.measured_hz = self._frames / span_s
+        return self.mismatch

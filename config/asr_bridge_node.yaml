@@ -11,3 +11,5 @@ asr_bridge_node:
     early_end_pause_s: 0.15    # recognize after this short pause and end there if safe (s; 0 = off)
     early_end_min_margin: 0.15 # early end: smallest N-best margin (nat per token)
     partial_every_s: 0.0       # /asr/partial also every this many s of speech (0 = at pauses only)
+    shutdown_timeout_s: 1.0    # on SIGINT, wait this long for pending results (replay.py
+                               # --exit-with-bag: 30); the rest get 'dropped'

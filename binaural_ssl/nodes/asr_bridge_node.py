@@ -56,8 +56,8 @@ from binaural_ssl.speech.endpoint import (EARLY, EARLY_MIN_MARGIN, EARLY_PAUSE_S
 from binaural_ssl.speech.engines import DEFAULT_ENGINE, ENGINES
 from binaural_ssl.speech.worker import (default_detector_factory, default_pipeline_factory,
                                         dropped_result, prestart_recognizer, ProcessRecognizer,
-                                        QueuedUtterance, result_status, take_prestarted,
-                                        ThreadRecognizer)
+                                        QueuedUtterance, result_status, SHUTDOWN_TIMEOUT_S,
+                                        take_prestarted, ThreadRecognizer)
 from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
 from rclpy.clock import Clock, ClockType
@@ -71,6 +71,8 @@ NODE_RANGES = {
                         'dropped'),
     'azimuth_max_age_s': Range(0.0, 60.0, 's', 'ssl channel: ignore /ssl/azimuth older than '
                                'this before the utterance end'),
+    'shutdown_timeout_s': Range(0.0, 300.0, 's', 'on SIGINT, wait this long for the results '
+                                'still pending (then they are dropped)'),
 }
 
 
@@ -97,7 +99,9 @@ class AsrBridgeNode(Node):
         self._controls = AsrServices(
             self, sentences=domain, path=value('domain_path').value,
             on_change=lambda: self._publish_status(self._recognizer.status))
-        # Publishers first, so that discovery runs while the detector and the recognizer load.
+        # Publishers first, so that discovery runs while the detector and the recognizer load;
+        # the subscriptions last: no callback runs before the constructor returns, and audio
+        # sent meanwhile would wait in a history of 50 chunks (~3 s).
         self._sentence_pub = self.create_publisher(String, ASR_SENTENCE, RESULT_QOS)
         self._result_pub = self.create_publisher(String, ASR_RESULT, RESULT_QOS)
         self._partial_pub = self.create_publisher(String, ASR_PARTIAL, RESULT_QOS)
@@ -144,6 +148,7 @@ class AsrBridgeNode(Node):
         if worker == 'thread':
             self._startup.mark('model')
         self._queue_size = value('queue_size').value
+        self._held = []                 # utterances heard in a burst, waiting for its end
         self._azimuths = AzimuthHistory()
         self._controls.start(self._recognizer)
         # The subscriptions last: no callback runs before the constructor returns, and audio
@@ -210,11 +215,20 @@ class AsrBridgeNode(Node):
                 ENDPOINT_RANGES['early_end_min_margin'], read_only=True)),
             ('partial_every_s', 0.0, descriptor(ENDPOINT_RANGES['partial_every_s'],
                                                 read_only=True)),
+            ('shutdown_timeout_s', SHUTDOWN_TIMEOUT_S, descriptor(
+                NODE_RANGES['shutdown_timeout_s'], read_only=True)),
         ])
 
     def _check_recognizer(self) -> None:
         if self._recognizer.startup_error is not None:
             raise AuditionError(self._recognizer.startup_error)
+        if self._held and self._input.settled():
+            self._release(self._input.clock.anchor_s)     # the burst is over
+
+    def _release(self, anchor_s: float | None) -> None:
+        """Submit the utterances held while a burst moved the audio clock's anchor."""
+        held, self._held = self._held, []
+        self._submit_all(held, anchor_s=anchor_s)
 
     @property
     def counts(self) -> dict:
@@ -222,6 +236,8 @@ class AsrBridgeNode(Node):
         with self._lock:
             outcomes = dict(self._outcomes)
         return {'chunks': self._input.chunks, 'dropped_malformed': self._input.dropped_malformed,
+                'dropped_no_clock': self._input.dropped_no_clock,
+                'dropped_rate_mismatch': self._input.dropped_rate_mismatch,
                 'lost_chunks': self._input.loss.lost_chunks,
                 'lost_frames': self._input.loss.lost_frames,
                 'estimated_lost_frames': self._input.shortfall.estimated_lost_frames, **outcomes}
@@ -243,6 +259,7 @@ class AsrBridgeNode(Node):
             # A new stream (start, gap, clock jump): finish what was heard of the old one and
             # restart the detector so its times count from the new anchor.
             heard = self._endpoint.restart()
+            self._release(chunk.previous_anchor_s)           # what a burst held, first
             if chunk.gap and chunk.lost_frames and chunk.lost_from_s is not None:
                 self._drop_lost_span(chunk, heard)
             else:
@@ -251,12 +268,16 @@ class AsrBridgeNode(Node):
         self._controls.mute.heard(chunk.audio.shape[0] / ASR_RATE_HZ)   # the detector's time
         if chunk.audio.shape[0]:
             # A snapshot is recognized only by an idle recognizer: it never waits in line.
+            # Utterances heard in a burst wait for its end: timed from the anchor it is still
+            # moving, they would be stamped late, overlapping those after it.
             utterances, ready = self._endpoint.push(
                 chunk.audio, anchor_s=chunk.anchor_s,
                 idle=not self._recognizer.status['pending'])
-            self._submit_all(utterances, anchor_s=chunk.anchor_s)
+            self._held += utterances
             for where, result in ready:
                 self._publish(where, result)
+        if not chunk.burst:
+            self._release(chunk.anchor_s)
 
     def _drop_lost_span(self, chunk, cut_off) -> None:
         """Give a long loss, and the utterance it cut off (if any), one ``dropped`` result."""
@@ -339,7 +360,10 @@ class AsrBridgeNode(Node):
 
     def destroy_node(self) -> None:
         """Stop the worker (after the queued utterances), log the counters, destroy the node."""
-        self._recognizer.close()
+        if self._input.clock.anchor_s is not None and not self._input.rate_check.mismatch:
+            self._held += self._endpoint.restart()     # an utterance cut short is still heard
+            self._release(self._input.clock.anchor_s)
+        self._recognizer.close(self.get_parameter('shutdown_timeout_s').value)
         try:
             self.get_logger().info(', '.join(f'{v} {k}' for k, v in self.counts.items()))
         except Exception:   # noqa: B902 - logging may be gone at interpreter exit

@@ -40,6 +40,8 @@ SCENE_NOISE_AZIMUTH = 'scene/noise_azimuth'
 AUDIO_COMMON_STAMPED = 'audio_stamped'
 AUDIO_COMMON_INFO = 'audio_info'
 AUDIO_COMMON_AUDIO = 'audio'
+# Each node's latched ready state (std_msgs/Bool, STATUS_QOS): the bag player waits for it.
+READY = '~/ready'
 
 
 def _keep_last(depth: int, reliability: ReliabilityPolicy, *,

@@ -570,3 +570,46 @@ def test_a_safe_pause_ends_the_utterance_early_and_an_unsafe_one_is_partial(ros,
         assert partial['sentence'] is None and partial['candidate'] is None
         assert partial['early_end'] == 'not what the recognizer read first'
         assert node.counts['early'] == 0 and node.counts['snapshots'] == 1
+
+
+def test_stopping_answers_every_pending_utterance_within_shutdown_timeout_s(ros):
+    """
+    Stopped with 3 s of decoding pending, the bridge answers every utterance.
+
+    replay.py --exit-with-bag stops the nodes as the bag ends (issue 36: all 3 utterances
+    'dropped: the node is shutting down'); shutdown_timeout_s gives the bridge the time.
+    """
+    node = AsrBridgeNode(detector_factory=FakeDetector, pipeline_factory=slow_pipeline_factory,
+                         context=ros.context,
+                         parameter_overrides=[Parameter('worker', value='process'),
+                                              Parameter('shutdown_timeout_s', value=20.0)])
+    answered = []
+    node._publish_result = answered.append
+    try:
+        assert wait_until(lambda: node._recognizer.ready, timeout_s=30.0)
+        for k in range(3):                   # 1 s of decoding each
+            assert node._recognizer.submit(QueuedUtterance(np.zeros(160), float(k), k + 0.5)) \
+                is None
+    finally:
+        node.destroy_node()
+    from binaural_ssl.domain import load_domain
+    assert [(r['sentence'], r['reason']) for r in answered] == [(load_domain()[0], None)] * 3
+
+
+def test_utterances_read_in_a_burst_keep_the_time_of_their_audio(ros):
+    """
+    Two utterances read in one burst (a queue read at once) are stamped as their audio lies.
+
+    Issue 36: stamped 0.85-3.3 s late, overlapping and out of order, as the first was timed
+    from an anchor the burst was still moving back. Now the second starts 2 chunks after the
+    first ends, as in the audio, and nothing ends after it arrived.
+    """
+    node, _, _ = make_bridge(ros)
+    results = ros.collect(String, '/asr/result')
+    pub = publisher(ros, Int16MultiArray, '/audio/stereo')
+    speak(pub, 0.5)
+    speak(pub, 0.5)
+    assert wait_until(lambda: len(results) == 2, timeout_s=30.0)   # imports the pipeline
+    first, second = (json.loads(m.data) for m in results)
+    assert second['start_s'] - first['end_s'] == pytest.approx(2 * 1024 / RATE, abs=1e-6)
+    assert second['end_s'] <= ros.now_s() + 1e-6
