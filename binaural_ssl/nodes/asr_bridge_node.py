@@ -267,13 +267,16 @@ class AsrBridgeNode(Node):
             self._controls.mute.new_stream()
         self._controls.mute.heard(chunk.audio.shape[0] / ASR_RATE_HZ)   # the detector's time
         if chunk.audio.shape[0]:
-            # A snapshot is recognized only by an idle recognizer: it never waits in line.
-            # Utterances heard in a burst wait for its end: timed from the anchor it is still
-            # moving, they would be stamped late, overlapping those after it.
+            # A snapshot is recognized only by an idle recognizer: it never waits in line, and
+            # goes at once (its recognition is matched to its utterance by the anchor it was
+            # taken at). Whole utterances heard in a burst wait for its end: timed from the
+            # anchor it is still moving, they would be stamped late, overlapping those after.
             utterances, ready = self._endpoint.push(
                 chunk.audio, anchor_s=chunk.anchor_s,
                 idle=not self._recognizer.status['pending'])
-            self._held += utterances
+            snapshots = [u for u in utterances if getattr(u, 'kind', 'final') in SNAPSHOTS]
+            self._submit_all(snapshots, anchor_s=chunk.anchor_s)
+            self._held += [u for u in utterances if getattr(u, 'kind', 'final') not in SNAPSHOTS]
             for where, result in ready:
                 self._publish(where, result)
         if not chunk.burst:

@@ -8,6 +8,7 @@ it, so what the bridge recognizes says which domain is in use.
 """
 
 import json
+import time
 
 from binaural_ssl.nodes.asr_bridge_node import AsrBridgeNode
 from binaural_ssl.nodes.conversions import stereo_to_msg
@@ -61,11 +62,13 @@ class Bridge:
 
     def speak(self):
         """Publish 1 s of silence, 1 s of stand-in speech and 1 s of silence in 64 ms chunks."""
+        assert wait_until(lambda: self.audio.get_subscription_count() > 0, 30.0)
         quiet = np.zeros(SR, np.float32)
         mono = np.concatenate([quiet, 0.3 * speech_like(1.0, self.rng), quiet])
         audio = stereo(mono + 1e-3 * self.rng.standard_normal(mono.size), 1.0, 0.8)
-        for start in range(0, audio.shape[0], 1024):
+        for start in range(0, audio.shape[0], 1024):    # at its pace: faster is another rate
             self.audio.publish(stereo_to_msg(audio[start:start + 1024]))
+            time.sleep(1024 / SR)
 
     def heard(self, count, timeout_s=30.0):
         """Wait for ``count`` results in all; return the last one."""
