@@ -37,7 +37,7 @@ from binaural_ssl.angles import PAPER_AZIMUTHS_DEG, wrap_deg
 from binaural_ssl.audio import validate_sample_rate
 from binaural_ssl.errors import ParameterError
 from binaural_ssl.nodes.conversions import stereo_to_msg
-from binaural_ssl.nodes.node_main import spin_node
+from binaural_ssl.nodes.node_main import log_at_exit, spin_node
 from binaural_ssl.nodes.startup import StartupTimer
 from binaural_ssl.nodes.topics import (AUDIO, AUDIO_OUT_QOS, JOINT_STATE_QOS, JOINT_STATES,
                                        SCENE_AZIMUTH, SCENE_NOISE_AZIMUTH, SCENE_UTTERANCE,
@@ -383,10 +383,7 @@ class VirtualRoomNode(Node):
 
     def destroy_node(self) -> None:
         """Log what was played and destroy the node."""
-        try:
-            self.get_logger().info(self.summary())
-        except Exception:   # noqa: B902 - logging may be gone at interpreter exit
-            pass
+        log_at_exit(self, self.summary)
         super().destroy_node()
 
 

@@ -39,7 +39,7 @@ from binaural_ssl.errors import AuditionError, ParameterError
 from binaural_ssl.nodes.asr_services import AsrServices
 from binaural_ssl.nodes.audio_input import AudioInput
 from binaural_ssl.nodes.conversions import azimuth_of_pose
-from binaural_ssl.nodes.node_main import spin_node
+from binaural_ssl.nodes.node_main import log_at_exit, spin_node
 from binaural_ssl.nodes.parameters import descriptor
 from binaural_ssl.nodes.startup import log_when_matched, StartupTimer
 from binaural_ssl.nodes.topics import (ASR_PARTIAL, ASR_RESULT, ASR_SENTENCE, ASR_STATUS, AUDIO,
@@ -367,10 +367,7 @@ class AsrBridgeNode(Node):
             self._held += self._endpoint.restart()     # an utterance cut short is still heard
             self._release(self._input.clock.anchor_s)
         self._recognizer.close(self.get_parameter('shutdown_timeout_s').value)
-        try:
-            self.get_logger().info(', '.join(f'{v} {k}' for k, v in self.counts.items()))
-        except Exception:   # noqa: B902 - logging may be gone at interpreter exit
-            pass
+        log_at_exit(self, lambda: ', '.join(f'{v} {k}' for k, v in self.counts.items()))
         super().destroy_node()
 
 

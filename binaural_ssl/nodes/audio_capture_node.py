@@ -21,7 +21,7 @@ from binaural_ssl.audio import SAMPLE_RATE
 from binaural_ssl.audio_capture import DeviceSource, FileSource
 from binaural_ssl.errors import AudioFormatError, ParameterError
 from binaural_ssl.nodes.conversions import stereo_to_msg
-from binaural_ssl.nodes.node_main import spin_node
+from binaural_ssl.nodes.node_main import log_at_exit, spin_node
 from binaural_ssl.nodes.parameters import descriptor
 from binaural_ssl.nodes.startup import log_when_matched, StartupTimer
 from binaural_ssl.nodes.topics import AUDIO, AUDIO_QOS
@@ -131,11 +131,8 @@ class AudioCaptureNode(Node):
     def destroy_node(self) -> None:
         """Stop the source, log the counters, destroy the node."""
         self._source.close()
-        try:
-            self.get_logger().info(f'{self.chunks} chunks published, '
-                                   f'{self._source.overflows} input overruns')
-        except Exception:   # noqa: B902 - logging may be gone at interpreter exit
-            pass
+        log_at_exit(self, lambda: f'{self.chunks} chunks published, '
+                                  f'{self._source.overflows} input overruns')
         super().destroy_node()
 
 

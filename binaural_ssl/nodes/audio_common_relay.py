@@ -26,7 +26,7 @@ from binaural_ssl.audio_stream import StampedFrameCounter
 from binaural_ssl.errors import AudioFormatError, AuditionError, ParameterError
 from binaural_ssl.nodes.conversions import (audio_data_to_stereo, audio_stamped_to_stereo,
                                             check_audio_info, stamp_ns, stereo_to_msg)
-from binaural_ssl.nodes.node_main import spin_node
+from binaural_ssl.nodes.node_main import log_at_exit, spin_node
 from binaural_ssl.nodes.parameters import descriptor
 from binaural_ssl.nodes.topics import (AUDIO, AUDIO_COMMON_AUDIO, AUDIO_COMMON_INFO,
                                        AUDIO_COMMON_STAMPED, AUDIO_INFO_QOS, AUDIO_OUT_QOS,
@@ -182,10 +182,7 @@ class AudioCommonRelay(Node):
 
     def destroy_node(self) -> None:
         """Log the summary and destroy the node."""
-        try:
-            self.get_logger().info(self.summary())
-        except Exception:   # noqa: B902 - logging may be gone at interpreter exit
-            pass
+        log_at_exit(self, self.summary)
         super().destroy_node()
 
 

@@ -76,6 +76,14 @@ class _SignalWake:
         os.close(self._read_fd)
 
 
+def log_at_exit(node: Node, text: Callable[[], str]) -> None:
+    """Log ``text()`` (a node's summary) at info; at interpreter exit logging may be gone."""
+    try:
+        node.get_logger().info(text())
+    except Exception:   # noqa: B902 - logging may be gone at interpreter exit
+        pass
+
+
 def spin_node(make_node: Callable[[], Node], *, name: str, args: list[str] | None = None,
               before_spin: Callable[[Node], None] | None = None, **init_kwargs) -> int:
     """

@@ -45,7 +45,7 @@ from binaural_ssl.audio import is_clipped, validate_sample_rate
 from binaural_ssl.errors import AudioFormatError, AuditionError
 from binaural_ssl.nodes.audio_input import AudioInput
 from binaural_ssl.nodes.conversions import azimuth_to_pose, vector_to_msg
-from binaural_ssl.nodes.node_main import spin_node
+from binaural_ssl.nodes.node_main import log_at_exit, spin_node
 from binaural_ssl.nodes.parameters import descriptor
 from binaural_ssl.nodes.startup import log_when_matched, StartupTimer
 from binaural_ssl.nodes.topics import (AUDIO, AUDIO_QOS, ESTIMATE_QOS, SSL_AZIMUTH, SSL_MARKER,
@@ -350,10 +350,7 @@ class SslNode(Node):
 
     def destroy_node(self) -> None:
         """Log the summary and destroy the node."""
-        try:
-            self.get_logger().info(self.summary())
-        except Exception:   # noqa: B902 - logging may be gone at interpreter exit
-            pass
+        log_at_exit(self, self.summary)
         super().destroy_node()
 
 
