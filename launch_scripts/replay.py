@@ -14,8 +14,8 @@ from the frames against the bag clock; a given rate that disagrees with the meas
 than a few percent is refused (``binaural_ssl.bag.rate``). With ``--exit-with-bag`` the ASR
 bridge answers every utterance still pending (for at most ``--drain-timeout-s``) before it stops.
 A bag of audio_common messages: ``--audio-common TYPE`` adds ``audio_common_relay`` (the player
-then waits for it, and it for the two nodes); its rate is ``--sample-rate-hz`` (or the bag's
-metadata).
+then waits for it, and it for the two nodes); its rate is ``--sample-rate-hz``, else the bag's
+metadata, else the nodes' default (16 kHz).
 
 Example: ``python launch_scripts/replay.py --bag out/bags/turning_head --rate 1``
 """
@@ -67,12 +67,9 @@ def build(argv=None) -> int:
     missing = [t for t in audio_topics if t not in topics]
     if missing:
         raise ParameterError(f'bag {args.bag} has no {", ".join(missing)} to replay')
-    if args.audio_common:      # the relay's rate: given, or the bag's own metadata
+    if args.audio_common:      # given, the bag's own metadata, else the nodes' defaults
         rate_hz = args.sample_rate_hz or bag_info(args.bag, verify=False)['custom_data'].get(
             'binaural_ssl.sample_rate_hz')
-        if rate_hz is None:
-            raise ParameterError(f'bag {args.bag}: give the rate of its audio_common audio '
-                                 '(--sample-rate-hz)')
     else:
         rate_hz = bag_audio_rate_hz(args.bag, given_hz=args.sample_rate_hz)
     if args.exit_with_bag:     # SIGINT must leave the bridge the time to drain

@@ -162,11 +162,19 @@ def test_each_launch_file_starts_what_its_script_starts(name, arguments, argv, b
         got[scripts[node['executable']]] = {
             'file': files[0] if files else None, 'params': values[0] if values else {},
             'remaps': node['remappings']}
-        assert node['sigterm_timeout'] == str(float(arguments.get('sigint_timeout_s', 5)))
+        assert node['sigterm_timeout'] == str(sigint_timeout_s(name, arguments))
     runs = {v['run']: v for v in expected.values()}
     runs = {scripts.get(run, run): v for run, v in runs.items()}   # console script -> module
     assert got == {module: {k: v for k, v in spec.items() if k != 'run'}
                    for module, spec in runs.items()}
+
+
+def sigint_timeout_s(name: str, arguments: dict) -> float:
+    """Return the SIGINT timeout a launch should give: replay --exit-with-bag leaves the drain."""
+    given = float(arguments.get('sigint_timeout_s', 5))
+    if name == 'replay' and arguments.get('exit_with_bag') == 'true':
+        return max(given, 30.0 + 5.0)        # replay.py: --drain-timeout-s 30, plus 5 s
+    return given
 
 
 def test_required_nodes_end_the_launch(bags, fake_launch):
