@@ -238,8 +238,10 @@ class RosHarness:
         pub = self.probe.create_publisher(msg_type, topic, qos)
         readers = [sub for node in self.nodes if node is not self.probe
                    for sub in node.subscriptions if sub.topic_name == pub.topic_name]
+        # Another process's reader may appear late on a busy machine (a node that subscribes
+        # after loading its model): wait on the match itself, generously.
         assert wait_until(lambda: pub.get_subscription_count() > 0
-                          and all(sub.get_publisher_count() > 0 for sub in readers)), \
+                          and all(sub.get_publisher_count() > 0 for sub in readers), 60.0), \
             f'no subscriber matched the probe on {topic}'
         return pub
 

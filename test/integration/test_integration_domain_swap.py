@@ -57,6 +57,7 @@ def test_the_real_bridge_swaps_its_domain_while_running(ros_harness, node_proces
     results = ros_harness.collect(String, '/asr/result')
     statuses = ros_harness.collect(String, '/asr/status', 1)
     bridge = node_processes('asr_bridge_node', sigint_timeout_s=10.0)
+    bridge.wait_for_output('recognizing', timeout_s=120.0)     # it subscribes last
     pub = ros_harness.publisher(Int16MultiArray, '/audio/stereo', 50)
     bridge.wait_for_output('ready in', timeout_s=120.0)
     audio = utterance_audio()

@@ -704,8 +704,7 @@ def ros_cases() -> list[Case]:
     return [
         Case('asr_bridge_node: 7 utterances, recognizer killed twice, then SIGINT', (
             Mutation(f'{worker}._start_child', 'self._worker.requests.put(item)', 'pass'),
-            Mutation(f'{worker}.close', 'self._on_result(dropped_result(item.start_s, '
-                     'item.end_s, SHUTTING_DOWN))', 'pass'),
+            Mutation(f'{worker}.close', 'for item in left:', 'for item in ():'),
             Mutation(f'{worker}.close', 'self._reader.join(timeout=timeout_s)',
                      'self._reader.join(timeout=0.0)')), run=recognizer_killed),
         Case('ssl_node: counter skips 3 chunks, then a 300-chunk burst', (
