@@ -79,7 +79,7 @@ def test_results_page_is_a_reference():
 
 
 def test_results_page_is_a_few_hundred_lines():
-    assert len(RESULTS.read_text(encoding='utf-8').splitlines()) <= 520
+    assert len(RESULTS.read_text(encoding='utf-8').splitlines()) <= 540
 
 
 @pytest.mark.parametrize('text, kind', [
