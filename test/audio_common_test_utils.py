@@ -9,6 +9,8 @@ named ``audio_common_msgs``, so each is built in a workspace of its own.
 
 - ``typestore(flavor)``: rosbags' Jazzy types plus that flavor's messages (from the .msg text).
 - ``chunk_message(flavor, store, frames, ...)``: one audio message of int16 ``(N, 2)`` frames.
+- ``audio_events(flavor, store, pcm, ...)``, ``audio_connections(flavor, writer, store)``:
+  the driver's messages and topics, for a bag that holds other topics too.
 - ``write_bag(flavor, path, pcm, ...)``: a bag of the driver's topics, as ``ros2 bag record``
   of that driver would hold it, written with rosbags.
 - ``build_messages(flavor, root)``: ``colcon build`` of the package from its sources, with
@@ -88,20 +90,21 @@ def info_message(store, *, rate_hz: int, channels: int = 2, sample_format: str =
         bitrate=rate_hz * channels * 16, coding_format=coding_format)
 
 
-def write_bag(flavor: str, path: Path, pcm: np.ndarray, *, rate_hz: int, t0_ns: int,
-              chunk_frames: int = 1024) -> Path:
-    """
-    Write ``pcm`` (int16 ``(N, 2)``) as the driver's bag: each chunk recorded at its end.
+def audio_connections(flavor: str, writer, store) -> dict:
+    """Add the driver's topics to a rosbags ``writer``; return ``topic -> connection``."""
+    return {topic: writer.add_connection(topic, f'{PACKAGE}/msg/{name}', typestore=store,
+                                         offered_qos_profiles=[offered])
+            for topic, (name, offered) in TOPICS[flavor].items()}
 
-    Header stamps are each chunk's start (the driver's buffer time); ros-drivers' AudioInfo is
-    recorded at t0 and every ``INFO_PERIOD_S``. Returns ``path``.
+
+def audio_events(flavor: str, store, pcm: np.ndarray, *, rate_hz: int, t0_ns: int,
+                 chunk_frames: int = 1024) -> list[tuple[int, str, bytes]]:
     """
-    store = typestore(flavor)
-    writer = Writer(path, version=9)
-    writer.open()
-    conns = {topic: writer.add_connection(topic, f'{PACKAGE}/msg/{name}', typestore=store,
-                                          offered_qos_profiles=[offered])
-             for topic, (name, offered) in TOPICS[flavor].items()}
+    Return ``pcm`` (int16 ``(N, 2)``) as the driver's ``(bag time ns, topic, CDR)`` messages.
+
+    Each chunk is recorded at its end, its header stamp is its start (the driver's buffer
+    time); ros-drivers' AudioInfo is recorded at t0 and every ``INFO_PERIOD_S``.
+    """
     events = []
     if flavor == 'ros_drivers':
         info = info_message(store, rate_hz=rate_hz)
@@ -115,9 +118,21 @@ def write_bag(flavor: str, path: Path, pcm: np.ndarray, *, rate_hz: int, t0_ns: 
         end = t0_ns + (start + chunk.shape[0]) * NS_PER_S // rate_hz
         events.append((end, topic, chunk_message(flavor, store, chunk, stamp_ns=stamp,
                                                  rate_hz=rate_hz)))
-    for stamp, name, msg in sorted(events, key=lambda e: e[0]):
-        msgtype = conns[name].msgtype
-        writer.write(conns[name], stamp, bytes(store.serialize_cdr(msg, msgtype)))
+    return [(t_ns, name, bytes(store.serialize_cdr(msg, msg.__msgtype__)))
+            for t_ns, name, msg in events]
+
+
+def write_bag(flavor: str, path: Path, pcm: np.ndarray, *, rate_hz: int, t0_ns: int,
+              chunk_frames: int = 1024) -> Path:
+    """Write ``pcm`` (int16 ``(N, 2)``) as the driver's bag (``audio_events``); return ``path``."""
+    store = typestore(flavor)
+    writer = Writer(path, version=9)
+    writer.open()
+    conns = audio_connections(flavor, writer, store)
+    for stamp, name, data in sorted(audio_events(flavor, store, pcm, rate_hz=rate_hz,
+                                                 t0_ns=t0_ns, chunk_frames=chunk_frames),
+                                    key=lambda e: e[0]):
+        writer.write(conns[name], stamp, data)
     writer.close()
     return path
 

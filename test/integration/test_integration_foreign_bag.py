@@ -17,7 +17,9 @@ import re
 import subprocess
 import sys
 
+import audio_common_test_utils as audio_common
 from binaural_ssl.audio import resample, to_int16
+from binaural_ssl.bag import AUDIO_TOPIC
 from binaural_ssl.bag.topics import jazzy_typestore, qos
 from binaural_ssl.domain import load_domain
 import numpy as np
@@ -54,15 +56,20 @@ def _scene_audio(rng):
     return np.concatenate(pieces).astype(np.float32), [u.text for u in utterances]
 
 
-def write_foreign_bag(path: Path, *, rate_hz: int) -> list[str]:
-    """Write the bag (see the module docstring) at ``rate_hz``; return the sentences spoken."""
+def write_foreign_bag(path: Path, *, rate_hz: int, flavor: str | None = None) -> list[str]:
+    """
+    Write the bag (see the module docstring) at ``rate_hz``; return the sentences spoken.
+
+    With ``flavor`` the audio is that audio_common driver's messages and topics
+    (``audio_common_test_utils``) instead of ``/audio/stereo``.
+    """
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     audio, sentences = _scene_audio(np.random.default_rng(5))
     if rate_hz != RENDER_HZ:
         audio = resample(audio, from_rate_hz=RENDER_HZ, to_rate_hz=rate_hz)
     pcm = to_int16(audio)
-    store = jazzy_typestore()
+    store = audio_common.typestore(flavor) if flavor else jazzy_typestore()
     msg = store.types
     Header, Time = msg['std_msgs/msg/Header'], msg['builtin_interfaces/msg/Time']
     Multi, Dim = msg['std_msgs/msg/MultiArrayLayout'], msg['std_msgs/msg/MultiArrayDimension']
@@ -70,21 +77,25 @@ def write_foreign_bag(path: Path, *, rate_hz: int) -> list[str]:
     def stamp(ns):
         return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
-    messages = []        # (bag time ns, connection key, CDR bytes)
+    messages = []        # (bag time ns, topic, CDR bytes)
     chunk = int(round(CHUNK_S * rate_hz))
-    for start in range(0, pcm.shape[0] - chunk + 1, chunk):
-        frames = pcm[start:start + chunk]
-        layout = Multi(dim=[Dim(label='frames', size=chunk, stride=2 * chunk),
-                            Dim(label='channels', size=2, stride=2)], data_offset=0)
-        data = msg['std_msgs/msg/Int16MultiArray'](layout=layout, data=frames.reshape(-1))
-        t_ns = T0_NS + (start + chunk) * 1_000_000_000 // rate_hz
-        messages.append((t_ns, 'audio', store.serialize_cdr(data, data.__msgtype__)))
-    end_ns = messages[-1][0]
+    if flavor:
+        messages += audio_common.audio_events(flavor, store, pcm[:pcm.shape[0] // chunk * chunk],
+                                              rate_hz=rate_hz, t0_ns=T0_NS, chunk_frames=chunk)
+    else:
+        for start in range(0, pcm.shape[0] - chunk + 1, chunk):
+            frames = pcm[start:start + chunk]
+            layout = Multi(dim=[Dim(label='frames', size=chunk, stride=2 * chunk),
+                                Dim(label='channels', size=2, stride=2)], data_offset=0)
+            data = msg['std_msgs/msg/Int16MultiArray'](layout=layout, data=frames.reshape(-1))
+            t_ns = T0_NS + (start + chunk) * 1_000_000_000 // rate_hz
+            messages.append((t_ns, AUDIO_TOPIC, store.serialize_cdr(data, data.__msgtype__)))
+    end_ns = max(t_ns for t_ns, _, _ in messages)
     for t_ns in range(T0_NS, end_ns, 20_000_000):
         js = msg['sensor_msgs/msg/JointState'](
             header=Header(stamp=stamp(t_ns), frame_id=''), name=['neck_yaw'],
             position=np.array([0.0]), velocity=np.array([0.0]), effort=np.array([0.0]))
-        messages.append((t_ns, 'joints', store.serialize_cdr(js, js.__msgtype__)))
+        messages.append((t_ns, '/joint_states', store.serialize_cdr(js, js.__msgtype__)))
     T, V, Q = (msg['geometry_msgs/msg/TransformStamped'], msg['geometry_msgs/msg/Vector3'],
                msg['geometry_msgs/msg/Quaternion'])
     for t_ns in range(T0_NS, end_ns, 100_000_000):
@@ -92,41 +103,42 @@ def write_foreign_bag(path: Path, *, rate_hz: int) -> list[str]:
             header=Header(stamp=stamp(t_ns), frame_id='base_link'), child_frame_id='head_link',
             transform=msg['geometry_msgs/msg/Transform'](
                 translation=V(x=0.0, y=0.0, z=1.2), rotation=Q(x=0.0, y=0.0, z=0.0, w=1.0)))])
-        messages.append((t_ns, 'tf', store.serialize_cdr(tf, tf.__msgtype__)))
+        messages.append((t_ns, '/tf', store.serialize_cdr(tf, tf.__msgtype__)))
     for t_ns in range(T0_NS, end_ns, 500_000_000):
-        messages.append((t_ns, 'blob', b'\x00\x01\x00\x00\x07\x00\x00\x00'))
+        messages.append((t_ns, '/acme/blob', b'\x00\x01\x00\x00\x07\x00\x00\x00'))
 
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-        conns = {
-            'audio': writer.add_connection('/audio/stereo', 'std_msgs/msg/Int16MultiArray',
-                                           typestore=store, offered_qos_profiles=[
-                                               qos(reliable=False, depth=5)]),
-            'joints': writer.add_connection('/joint_states', 'sensor_msgs/msg/JointState',
-                                            typestore=store, offered_qos_profiles=[
-                                                qos(reliable=True, depth=10)]),
-            'tf': writer.add_connection('/tf', 'tf2_msgs/msg/TFMessage', typestore=store,
-                                        offered_qos_profiles=[qos(reliable=True, depth=100)]),
-            'blob': writer.add_connection('/acme/blob', 'acme_msgs/msg/Blob',
-                                          msgdef='int32 x\n', rihs01='RIHS01_' + '0' * 64),
-        }
-        for t_ns, key, data in sorted(messages, key=lambda m: m[0]):
-            writer.write(conns[key], t_ns, data)
+        conns = audio_common.audio_connections(flavor, writer, store) if flavor else {
+            AUDIO_TOPIC: writer.add_connection(AUDIO_TOPIC, 'std_msgs/msg/Int16MultiArray',
+                                               typestore=store, offered_qos_profiles=[
+                                                   qos(reliable=False, depth=5)])}
+        conns.update({
+            '/joint_states': writer.add_connection('/joint_states', 'sensor_msgs/msg/JointState',
+                                                   typestore=store, offered_qos_profiles=[
+                                                       qos(reliable=True, depth=10)]),
+            '/tf': writer.add_connection('/tf', 'tf2_msgs/msg/TFMessage', typestore=store,
+                                         offered_qos_profiles=[qos(reliable=True, depth=100)]),
+            '/acme/blob': writer.add_connection('/acme/blob', 'acme_msgs/msg/Blob',
+                                                msgdef='int32 x\n', rihs01='RIHS01_' + '0' * 64),
+        })
+        for t_ns, topic, data in sorted(messages, key=lambda m: m[0]):
+            writer.write(conns[topic], t_ns, data)
     return sentences
 
 
-@pytest.mark.timeout(180)
-@pytest.mark.parametrize('rate_hz', [16000, 48000])
-def test_foreign_bag_replays_with_every_utterance_answered(tmp_path, rate_hz):
-    """Foreign topics skipped, rate measured, every utterance answered, every sentence right."""
-    bag = tmp_path / f'robot_{rate_hz}'
-    sentences = write_foreign_bag(bag, rate_hz=rate_hz)
+def _replay(bag: Path, *options: str, env: dict | None = None) -> str:
+    """Run ``replay.py --bag BAG --exit-with-bag OPTIONS``; check exit 0; return its output."""
     proc = subprocess.run(
         [sys.executable, str(REPO / 'launch_scripts' / 'replay.py'), '--bag', str(bag),
-         '--exit-with-bag'], env=unique_domain_env(), capture_output=True, text=True,
-        timeout=170)
+         '--exit-with-bag', *options], env=unique_domain_env(env), capture_output=True,
+        text=True, timeout=170)
     out = proc.stdout + proc.stderr
     assert proc.returncode == 0, out[-6000:]
-    assert f'sample_rate_hz:={rate_hz}' in out          # measured: the bag does not say it
+    return out
+
+
+def _check_answered(out: str, sentences: list[str]) -> None:
+    """Check the foreign topics skipped once each and every utterance answered right."""
     for line in ('skipping /acme/blob: its type acme_msgs/msg/Blob is not installed',
                  'skipping /tf: its type tf2_msgs/msg/TFMessage is not installed'):
         assert out.count(line) == 1, out[-6000:]
@@ -137,3 +149,30 @@ def test_foreign_bag_replays_with_every_utterance_answered(tmp_path, rate_hz):
     assert counts['utterances'] == counts['accepted'] == len(sentences), summary
     assert counts['dropped'] == 0 and counts['lost_chunks'] == 0, summary
     assert counts['estimated_lost_frames'] == 0, summary
+
+
+@pytest.mark.timeout(180)
+@pytest.mark.parametrize('rate_hz', [16000, 48000])
+def test_foreign_bag_replays_with_every_utterance_answered(tmp_path, rate_hz):
+    """Foreign topics skipped, rate measured, every utterance answered, every sentence right."""
+    bag = tmp_path / f'robot_{rate_hz}'
+    sentences = write_foreign_bag(bag, rate_hz=rate_hz)
+    out = _replay(bag)
+    assert f'sample_rate_hz:={rate_hz}' in out          # measured: the bag does not say it
+    _check_answered(out, sentences)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize('flavor, rate_hz', [('ros_drivers', 16000), ('mgonzs13', 48000)])
+def test_foreign_bag_of_audio_common_replays_with_every_utterance_answered(
+        tmp_path, flavor, rate_hz, audio_common_env):
+    """The same bag with the audio as audio_common messages, through the relay."""
+    env = audio_common_env(flavor)
+    bag = tmp_path / f'robot_{flavor}_{rate_hz}'
+    sentences = write_foreign_bag(bag, rate_hz=rate_hz, flavor=flavor)
+    out = _replay(bag, '--audio-common', audio_common.FLAVORS[flavor], '--sample-rate-hz',
+                  str(rate_hz), env=env)
+    _check_answered(out, sentences)
+    assert re.search(r'\[audio_common_relay\] .* \d+ chunks relayed, 0 dropped, 0 frames lost',
+                     out), out[-6000:]
