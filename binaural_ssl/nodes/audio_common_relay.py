@@ -17,6 +17,9 @@ Out: ``/audio/stereo`` (docs/interfaces.md) with the frame counter of ``nodes/co
 the frames relayed plus those the header stamps say never arrived (``StampedFrameCounter``),
 so the SSL node and the ASR bridge count every chunk lost on either side of the relay.
 Set the same ``sample_rate_hz`` on them (the launch scripts' ``--audio-common`` does).
+Its latched ``~/ready`` says true once ``/audio/stereo`` has ``min_subscribers`` and each of
+their nodes says it is ready (``nodes.startup.SubscribersReady``): a bag player waiting for the
+relay then plays only when the ASR bridge has its recognizer.
 """
 
 import importlib
@@ -28,6 +31,7 @@ from binaural_ssl.nodes.conversions import (audio_data_to_stereo, audio_stamped_
                                             check_audio_info, stamp_ns, stereo_to_msg)
 from binaural_ssl.nodes.node_main import log_at_exit, spin_node
 from binaural_ssl.nodes.parameters import descriptor
+from binaural_ssl.nodes.startup import log_when_matched, StartupTimer, SubscribersReady
 from binaural_ssl.nodes.topics import (AUDIO, AUDIO_COMMON_AUDIO, AUDIO_COMMON_INFO,
                                        AUDIO_COMMON_STAMPED, AUDIO_INFO_QOS, AUDIO_OUT_QOS,
                                        AUDIO_QOS)
@@ -76,6 +80,7 @@ class AudioCommonRelay(Node):
     """Republish audio_common chunks as ``/audio/stereo`` with a frame counter."""
 
     def __init__(self, **kwargs):
+        self._startup = StartupTimer()
         super().__init__(NODE_NAME, **kwargs)
         self.declare_parameters('', [
             ('input', 'AudioDataStamped', descriptor(
@@ -105,6 +110,11 @@ class AudioCommonRelay(Node):
         self._pub = self.create_publisher(Int16MultiArray, AUDIO, AUDIO_OUT_QOS)
         self._subs = []
         self._waiting = self.create_timer(POLL_S, self._subscribe_when_heard)
+        self._startup.mark('setup')
+        # Ready (its latched ~/ready, which a bag player waits for) once the nodes it feeds
+        # are: a player would otherwise play into an ASR bridge still loading its recognizer.
+        log_when_matched(self, self._startup,
+                         SubscribersReady(self, [self._pub], self.min_subscribers).check)
         self.get_logger().info(
             f'relaying {self.input} to {self._pub.topic_name} at {self.sample_rate_hz} Hz'
             + (f' once it has {self.min_subscribers} subscriber(s)' if self.min_subscribers

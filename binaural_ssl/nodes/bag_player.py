@@ -26,6 +26,7 @@ from binaural_ssl.bag.read import check_types, open_bag, read_raw
 from binaural_ssl.bag.topics import CLOCK_TOPIC, jazzy_typestore
 from binaural_ssl.errors import AuditionError, DataFormatError, ParameterError
 from binaural_ssl.nodes.parameters import descriptor
+from binaural_ssl.nodes.startup import SubscribersReady
 from binaural_ssl.ranges import Range
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
@@ -38,7 +39,6 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import Bool
 
 # /clock: reliable depth 1 (matches rclpy's best-effort TimeSource subscription and reliable
 # ones); only the latest time matters.
@@ -58,12 +58,6 @@ RANGES = {
                             'long (0: wait forever)'),
 }
 POLL_S = 0.01
-# A node's ready state (nodes/startup.py, nodes/topics.py STATUS_QOS): latched, so it arrives
-# whenever the player subscribes. A subscriber whose node offers none within the grace period
-# is another package's, taken as ready once subscribed.
-READY_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
-READY_GRACE_S = 2.0
 # At the end, wait this long for reliable subscribers to acknowledge the last messages, so
 # that exiting does not destroy data still in flight.
 ACK_TIMEOUT_S = 5.0
@@ -303,11 +297,8 @@ class BagPlayer(Node):
         """
         Block until each wait topic has its subscribers and each of their nodes is ready.
 
-        A matched subscription is not enough: a node may read its inputs seconds later (the
-        ASR bridge loads its recognizer), and what is sent meanwhile overflows its queue. So
-        each subscribing node's latched ``<node>/ready`` (``nodes.startup``) must say true; a
-        node that offers no ready state within ``READY_GRACE_S`` of being seen (another
-        package's) is taken as ready once subscribed. False on ``wait_timeout_s``.
+        Ready as ``nodes.startup.SubscribersReady`` says (the node's latched ``<node>/ready``);
+        False on ``wait_timeout_s``.
         """
         if self.wait_for_subscribers <= 0:
             return True
@@ -317,44 +308,19 @@ class BagPlayer(Node):
             f'waiting for {self.wait_for_subscribers} subscriber(s) on {", ".join(topics)}, '
             'and for their nodes to be ready')
         self._publish_clock(self._first_stamp_ns)   # sim-time nodes see bag time, not 0
-        ready: dict[str, list] = {}     # node -> [state (None: none seen), first seen, sub]
+        ready = SubscribersReady(self, [self._pubs[t] for t in topics],
+                                 self.wait_for_subscribers)
         while self.context.ok():
-            subscribed = all(self._pubs[t].get_subscription_count() >= self.wait_for_subscribers
-                             for t in topics)
-            nodes = self._subscriber_nodes(topics)
-            for name in (nodes or set()) - set(ready):
-                ready[name] = [None, time.monotonic(), None]
-                ready[name][2] = self.create_subscription(
-                    Bool, f'{name}/ready', self._ready_callback(ready[name]), READY_QOS)
-            waiting = sorted(name for name, (state, seen, sub) in ready.items()
-                             if not state and (state is not None or sub.get_publisher_count()
-                                               or time.monotonic() - seen < READY_GRACE_S))
-            if subscribed and nodes is not None and not waiting:
-                self.get_logger().info(f'{", ".join(sorted(ready)) or "subscribers"} ready: '
+            if ready.check():
+                self.get_logger().info(f'{", ".join(ready.names) or "subscribers"} ready: '
                                        'playing')
                 return True
             if deadline is not None and time.monotonic() > deadline:
                 self.get_logger().error(f'not ready within {self.wait_timeout_s:g} s: '
-                                        f'{", ".join(waiting) or "subscribers missing"}')
+                                        f'{", ".join(ready.waiting) or "subscribers missing"}')
                 return False
             time.sleep(POLL_S)
         return False
-
-    def _subscriber_nodes(self, topics) -> set[str] | None:
-        """Return the full names of the nodes subscribing to ``topics``; None while unknown."""
-        names = set()
-        for topic in topics:
-            for info in self.get_subscriptions_info_by_topic(self._pubs[topic].topic_name):
-                if info.node_name.startswith('_NODE_NAME_UNKNOWN'):
-                    return None       # discovery has the endpoint, not yet its node
-                names.add(f'{info.node_namespace.rstrip("/")}/{info.node_name}')
-        return names
-
-    @staticmethod
-    def _ready_callback(entry: list):
-        def callback(msg: Bool) -> None:
-            entry[0] = bool(msg.data)
-        return callback
 
     def _publish_clock(self, stamp_ns: int) -> None:
         """Publish ``/clock`` = ``stamp_ns`` unless time would not advance."""

@@ -105,6 +105,67 @@ def log_when_matched(node, timer: StartupTimer, matched: Callable[[], bool]) -> 
     poll = node.create_timer(MATCH_POLL_S, check, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
+READY_GRACE_S = 2.0
+"""A subscriber whose node offers no ready state within this long of being seen is another
+package's, taken as ready once subscribed."""
+
+
+class SubscribersReady:
+    """
+    Whether publishers have their subscribers and each subscribing node says it is ready.
+
+    A matched subscription is not enough: a node may read its inputs seconds later (the ASR
+    bridge loads its recognizer). So each subscribing node's latched ``<node>/ready``
+    (``log_when_matched``) must say true; a node that offers none within ``READY_GRACE_S`` of
+    being seen is taken as ready once subscribed. ``check()`` polls (the ready states arrive
+    through ``node``'s executor); ``names`` and ``waiting`` say who was seen and who is awaited.
+    """
+
+    def __init__(self, node, publishers, min_subscribers: int) -> None:
+        from binaural_ssl.nodes.topics import STATUS_QOS
+
+        self._node, self._pubs, self._min = node, list(publishers), min_subscribers
+        self._qos = STATUS_QOS
+        self._ready: dict[str, list] = {}   # node -> [state (None: none seen), seen, sub]
+        self.waiting: list[str] = []
+
+    @property
+    def names(self) -> list[str]:
+        """Return the full names of the subscribing nodes seen so far."""
+        return sorted(self._ready)
+
+    def check(self) -> bool:
+        """Return whether every publisher has its subscribers, each of whose node is ready."""
+        from std_msgs.msg import Bool
+
+        subscribed = all(p.get_subscription_count() >= self._min for p in self._pubs)
+        nodes = self._subscriber_nodes()
+        for name in (nodes or set()) - set(self._ready):
+            entry = self._ready[name] = [None, time.monotonic(), None]
+            entry[2] = self._node.create_subscription(
+                Bool, f'{name}/ready', self._callback(entry), self._qos)
+        self.waiting = sorted(name for name, (state, seen, sub) in self._ready.items()
+                              if not state and (state is not None or sub.get_publisher_count()
+                                                or time.monotonic() - seen < READY_GRACE_S))
+        return subscribed and nodes is not None and not self.waiting
+
+    def _subscriber_nodes(self) -> set[str] | None:
+        """Return the full names of the nodes subscribing; None while unknown."""
+        names = set()
+        for pub in self._pubs:
+            for info in self._node.get_subscriptions_info_by_topic(pub.topic_name):
+                if info.node_name.startswith('_NODE_NAME_UNKNOWN'):
+                    return None       # discovery has the endpoint, not yet its node
+                names.add(f'{info.node_namespace.rstrip("/")}/{info.node_name}')
+        return names
+
+    @staticmethod
+    def _callback(entry: list):
+        def callback(msg) -> None:
+            entry[0] = bool(msg.data)
+        return callback
+
+
 def parse_ready_line(line: str) -> dict | None:
     """
     Return the phases of a ready line as seconds after the process start, or None.

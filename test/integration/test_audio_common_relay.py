@@ -19,7 +19,7 @@ from audio_common_test_utils import FLAVORS, write_bag
 from binaural_ssl.launch import node_command
 import numpy as np
 import pytest
-from ros_test_utils import cli_command, python_command, wait_for
+from ros_test_utils import cli_command, python_command, wait_for, wait_until
 from test_integration_helpers import RELIABLE, ssl_params, yaw_deg
 
 pytestmark = [pytest.mark.ros, pytest.mark.integration, pytest.mark.slow]
@@ -121,6 +121,32 @@ def test_live_messages_are_relayed_frame_for_frame(flavor, audio_common_env, ros
     relayed = int(log.split(' chunks relayed')[0].split()[-1])
     assert relayed == len(received) and f'{24 - relayed} dropped' in log, log
     assert relayed < 24      # the ros-drivers relay drops from the first AudioInfo that disagrees
+
+
+def test_the_relay_is_ready_once_the_nodes_it_feeds_are(audio_common_env, ros_harness,
+                                                         node_processes):
+    """
+    Its latched ~/ready says true only once its subscribers' nodes say they are ready.
+
+    Issue 36: the bag player, waiting for the relay (which offered no ready state), played
+    into an ASR bridge still loading its recognizer; the first sentence was never answered.
+    """
+    from binaural_ssl.nodes.topics import STATUS_QOS
+    from std_msgs.msg import Bool, Int16MultiArray
+    fed = ros_harness.create_node('fed_node')
+    fed.create_subscription(Int16MultiArray, '/audio/stereo', lambda m: None, RELIABLE)
+    fed_ready = fed.create_publisher(Bool, '~/ready', STATUS_QOS)
+    fed_ready.publish(Bool(data=False))
+    states = ros_harness.collect(Bool, '/audio_common_relay/ready', STATUS_QOS)
+    relay = node_processes(cmd=RELAY + ['--ros-args', '-p', 'input:=AudioStamped',
+                                        '-p', 'min_subscribers:=1'],
+                           env=audio_common_env('mgonzs13'))
+    relay.wait_for_output('listening on /audio', 60.0)      # its subscriber is there
+    wait_for(lambda: states, 30.0, what="the relay's ready state")
+    assert not wait_until(lambda: states[-1].data, 3.0), relay.output()  # past the 2 s grace
+    fed_ready.publish(Bool(data=True))
+    wait_for(lambda: states[-1].data, 30.0, what='the relay ready')
+    assert 'ready in' in relay.output()
 
 
 def _speech(rate_hz: int, rng) -> tuple[np.ndarray, float, float]:

@@ -19,7 +19,7 @@ import sys
 
 import audio_common_test_utils as audio_common
 from binaural_ssl.audio import resample, to_int16
-from binaural_ssl.bag import AUDIO_TOPIC
+from binaural_ssl.bag import AUDIO_TOPIC, open_bag
 from binaural_ssl.bag.topics import jazzy_typestore, qos
 from binaural_ssl.domain import load_domain
 import numpy as np
@@ -174,5 +174,10 @@ def test_foreign_bag_of_audio_common_replays_with_every_utterance_answered(
     out = _replay(bag, '--audio-common', audio_common.FLAVORS[flavor], '--sample-rate-hz',
                   str(rate_hz), env=env)
     _check_answered(out, sentences)
-    assert re.search(r'\[audio_common_relay\] .* \d+ chunks relayed, 0 dropped, 0 frames lost',
-                     out), out[-6000:]
+    with open_bag(bag) as reader:        # every chunk of the bag relayed, and read by both
+        (chunks,) = [c.msgcount for c in reader.connections
+                     if c.topic == next(iter(audio_common.TOPICS[flavor]))]
+    for node, summary in (('audio_common_relay', f'{chunks} chunks relayed, 0 dropped, 0 frames'),
+                          ('ssl_node', rf'{chunks} chunks, .* 0 chunks \(0 frames\) lost in'),
+                          ('asr_bridge_node', f'{chunks} chunks, ')):
+        assert re.search(rf'\[{node}\] .*\]: {summary}', out), (node, out[-6000:])
