@@ -123,8 +123,8 @@ def test_live_messages_are_relayed_frame_for_frame(flavor, audio_common_env, ros
     assert relayed < 24      # the ros-drivers relay drops from the first AudioInfo that disagrees
 
 
-def test_the_relay_is_ready_once_the_nodes_it_feeds_are(audio_common_env, ros_harness,
-                                                         node_processes):
+def test_the_relay_is_ready_once_the_nodes_it_feeds_are(
+        audio_common_env, ros_harness, node_processes):
     """
     Its latched ~/ready says true only once its subscribers' nodes say they are ready.
 

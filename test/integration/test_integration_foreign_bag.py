@@ -10,6 +10,10 @@ starting at 1.0 s and from +30 deg, each followed by 2 s of noise (about 9 s in 
 every 20 ms, ``/tf`` every 100 ms, ``/acme/blob`` every 0.5 s. The replay must skip the two
 foreign topics with one line each, take the rate measured from the bag, start the player only
 once the nodes are ready, and answer every utterance with the right sentence before it exits.
+The same bag with its audio as an audio_common driver's messages (``audio_common_test_utils``:
+ros-drivers' at 16 kHz, mgonzs13's at 48 kHz, built with colcon) goes through
+``--audio-common`` and the relay, which is ready only once both nodes are: every chunk reaches
+both nodes and every sentence is right.
 """
 
 from pathlib import Path
