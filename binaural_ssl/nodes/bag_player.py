@@ -58,6 +58,7 @@ RANGES = {
                             'long (0: wait forever)'),
 }
 POLL_S = 0.01
+WAIT_CLOCK_PERIOD_S = 0.1     # /clock = the bag's start this often while waiting to play
 # At the end, wait this long for reliable subscribers to acknowledge the last messages, so
 # that exiting does not destroy data still in flight.
 ACK_TIMEOUT_S = 5.0
@@ -307,10 +308,17 @@ class BagPlayer(Node):
         self.get_logger().info(
             f'waiting for {self.wait_for_subscribers} subscriber(s) on {", ".join(topics)}, '
             'and for their nodes to be ready')
-        self._publish_clock(self._first_stamp_ns)   # sim-time nodes see bag time, not 0
         ready = SubscribersReady(self, [self._pubs[t] for t in topics],
                                  self.wait_for_subscribers)
+        next_clock = 0.0
         while self.context.ok():
+            if time.monotonic() >= next_clock:
+                # Sim-time nodes see bag time, not 0, and every node that came up while the
+                # player waited has it before the first message (the chunk of a node whose
+                # clock still reads 0 is dropped): /clock keeps no history for late joiners.
+                self._last_clock_ns = -1
+                self._publish_clock(self._first_stamp_ns)
+                next_clock = time.monotonic() + WAIT_CLOCK_PERIOD_S
             if ready.check():
                 self.get_logger().info(f'{", ".join(ready.names) or "subscribers"} ready: '
                                        'playing')
