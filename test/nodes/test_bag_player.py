@@ -98,3 +98,25 @@ def test_the_player_waits_until_each_node_it_feeds_says_it_is_ready(ros, tmp_pat
     finally:
         ready.publish(Bool(data=True))
         waiter.join(timeout=20.0)
+
+
+def test_a_node_that_comes_up_while_the_player_waits_gets_the_bag_time(ros, tmp_path):
+    """/clock keeps no history: the bag's start goes out all the while the player waits."""
+    from rosgraph_msgs.msg import Clock
+    player = ros.add(BagPlayer(context=ros.context, parameter_overrides=[
+        Parameter('bag', value=str(robot_bag(tmp_path / 'bag', foreign=False))),
+        Parameter('wait_for_subscribers', value=1), Parameter('wait_timeout_s', value=60.0)]))
+    done = []
+    waiter = threading.Thread(target=lambda: done.append(player.wait_for_subscriptions()))
+    waiter.start()
+    try:
+        assert wait_until(lambda: player._last_clock_ns == T0_NS, timeout_s=10.0)
+        late = ros.create_node('late')
+        clock = []
+        late.create_subscription(Clock, '/clock', clock.append, 10)
+        assert wait_until(lambda: clock, timeout_s=10.0) and not done
+        assert clock[0].clock.sec * 10**9 + clock[0].clock.nanosec == T0_NS
+    finally:
+        late_audio = ros.create_node('audio_listener')
+        late_audio.create_subscription(Int16MultiArray, '/audio/stereo', lambda m: None, 10)
+        waiter.join(timeout=20.0)
