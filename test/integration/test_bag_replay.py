@@ -117,10 +117,14 @@ def test_replay_complete_bit_identical_and_timed(tiny_bag, ros_harness, node_pro
     print(f'rate {rate:g}: audio arrival minus schedule (ms): median '
           f'{np.median(lateness_ms):.2f}, p99 {np.percentile(lateness_ms, 99):.2f}, '
           f'min {lateness_ms.min():.2f}, max {lateness_ms.max():.2f}')
-    # /clock: bag time, never backwards, ends at the last message's stamp.
+    # /clock: bag time, never backwards, ends at the last message's stamp. While the player
+    # waits for its nodes it repeats the bag's start (a node that comes up late gets it);
+    # once it plays, time only moves on.
     clock = np.array(probe.clock_ns, dtype=np.int64)
-    assert len(clock) > total / 2
-    assert np.all(np.diff(clock) > 0)
+    playing = clock[clock > clock[0]]
+    assert len(playing) > total / 2
+    assert np.all(clock[:clock.size - playing.size] == clock[0])
+    assert np.all(np.diff(playing) > 0)
     last_stamp = max(s[-1] for s in stamps.values())
     assert clock[0] >= T0_NS and clock[-1] == last_stamp
 
