@@ -103,6 +103,10 @@ def test_live_messages_are_relayed_frame_for_frame(flavor, audio_common_env, ros
     received = ros_harness.collect(Int16MultiArray, '/audio/stereo', RELIABLE)
     relay = node_processes(cmd=RELAY + ['--ros-args', '-p', f'input:={FLAVORS[flavor]}',
                                         '-p', 'min_subscribers:=1'], env=env)
+    # The relay reads the driver once it sees the probe's reader; the probe's reader may match
+    # the relay's writer later (discovery is not symmetric), and chunks sent before are lost.
+    wait_for(lambda: ros_harness.probe.count_publishers('/audio/stereo') > 0, 60.0,
+             what="the probe matched to the relay's /audio/stereo")
     driver = node_processes(cmd=python_command(PUBLISHER) + [flavor, '16000', '0', '20',
                                                              str(MISSING)], env=env)
     assert driver.wait(90.0) == 0, driver.output() + relay.output()
@@ -187,6 +191,10 @@ def test_a_bag_of_audio_common_reaches_ssl_node(flavor, rate_hz, audio_common_en
     relay = node_processes(cmd=RELAY + [
         '--ros-args', '-p', f'input:={FLAVORS[flavor]}', '-p', f'sample_rate_hz:={rate_hz}',
         '-p', 'min_subscribers:=1'], env=env)
+    # The player waits for the relay and the relay for ssl_node; the probe's own reader of
+    # /ssl/azimuth must have matched too, or the first estimates are lost.
+    wait_for(lambda: ros_harness.probe.count_publishers('/ssl/azimuth') > 0, 60.0,
+             what="the probe matched to ssl_node's /ssl/azimuth")
     player = node_processes(cmd=cli_command('bag', 'play', str(bag), '--wait-for-subscribers',
                                             '1'), env=env)
     assert player.wait(120.0) == 0, player.output() + relay.output()
