@@ -18,42 +18,22 @@ The ``conftest.py`` of ``nodes/``, ``lab/``, ``integration/`` and ``architecture
 fixtures their tests use, so a test names a fixture as an argument and nothing else.
 """
 
-import fcntl
 import os
 from pathlib import Path
 import sys
-import tempfile
 import threading
 import time
 
 from binaural_ssl.launch import clean_fastdds_shm, cli_command, Launcher, node_command
+from binaural_ssl.launch.domains import reserve_domain_id
 import pytest
 
 DOMAIN_MIN, DOMAIN_MAX = 1, 101
-_DOMAIN = None
-_DOMAIN_LOCK = None
 
 
 def domain_id() -> int:
     """Return this test run's ROS_DOMAIN_ID, reserved with a lock file for the process."""
-    global _DOMAIN, _DOMAIN_LOCK
-    if _DOMAIN is not None:
-        return _DOMAIN
-    span = DOMAIN_MAX - DOMAIN_MIN + 1
-    first = os.getpid() % span
-    lock_dir = Path(tempfile.gettempdir())
-    for k in range(span):
-        candidate = DOMAIN_MIN + (first + k) % span
-        fd = os.open(lock_dir / f'binaural_ssl_ros_domain_{candidate}.lock',
-                     os.O_CREAT | os.O_RDWR, 0o666)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)
-            continue
-        _DOMAIN, _DOMAIN_LOCK = candidate, fd  # the lock lives as long as this process
-        return _DOMAIN
-    raise RuntimeError(f'all ROS domain ids {DOMAIN_MIN}..{DOMAIN_MAX} are in use by tests')
+    return reserve_domain_id(DOMAIN_MIN, DOMAIN_MAX)
 
 
 def unique_domain_env(base: dict | None = None) -> dict:

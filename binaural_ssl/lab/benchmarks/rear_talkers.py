@@ -24,6 +24,7 @@ import time
 from binaural_ssl.angles import mirror_front_back_deg, wrap_deg
 from binaural_ssl.errors import ParameterError
 from binaural_ssl.lab.benchmarks import one_line_errors
+from binaural_ssl.lab.demo.run import private_domain_id
 from binaural_ssl.lab.experiments.common import condition_in_room, OUT_DIR, write_csv, write_json
 from binaural_ssl.lab.stats import share_interval
 from binaural_ssl.nodes.conversions import set_yaw
@@ -349,7 +350,7 @@ def main(argv: list[str] | None = None) -> int:
     repeats = args.repeats or (3 if args.full else 1)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    domain_id = 150 + os.getpid() % 80
+    domain_id = private_domain_id()
     print(f'benchmark rear: talkers at {len(angles)} azimuths every {args.step:g} deg, '
           f'{repeats} trial(s) each, heads {", ".join(args.conditions)}, model '
           f'{args.model or "shipped default"}, explore_step_deg '

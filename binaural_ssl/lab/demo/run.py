@@ -101,8 +101,10 @@ class DemoOptions:
 
 
 def private_domain_id() -> int:
-    """Return a ROS_DOMAIN_ID in 150..229 derived from the pid (unlikely to collide)."""
-    return 150 + os.getpid() % 80
+    """Return a ROS_DOMAIN_ID in 150..229 that no other run on this machine holds."""
+    from binaural_ssl.launch.domains import reserve_domain_id
+
+    return reserve_domain_id(150, 229)
 
 
 def build_launcher(options: DemoOptions, *, env: dict, log):
