@@ -148,7 +148,6 @@ class AsrBridgeNode(Node):
         if worker == 'thread':
             self._startup.mark('model')
         self._queue_size = value('queue_size').value
-        self._held = []                 # utterances heard in a burst, waiting for its end
         self._azimuths = AzimuthHistory()
         self._controls.start(self._recognizer)
         # The subscriptions last: no callback runs before the constructor returns, and audio
@@ -222,13 +221,13 @@ class AsrBridgeNode(Node):
     def _check_recognizer(self) -> None:
         if self._recognizer.startup_error is not None:
             raise AuditionError(self._recognizer.startup_error)
-        if self._held and self._input.settled():
-            self._release(self._input.clock.anchor_s)     # the burst is over
+        if self._input.settled():
+            self._release()                # the burst is over
 
-    def _release(self, anchor_s: float | None) -> None:
-        """Submit the utterances held while a burst moved the audio clock's anchor."""
-        held, self._held = self._held, []
-        self._submit_all(held, anchor_s=anchor_s)
+    def _release(self) -> None:
+        """Submit the utterances held (``AudioInput.hold``), each dated from its anchor now."""
+        for utterance, anchor_s in self._input.release():
+            self._submit_all([utterance], anchor_s=anchor_s)
 
     @property
     def counts(self) -> dict:
@@ -259,7 +258,7 @@ class AsrBridgeNode(Node):
             # A new stream (start, gap, clock jump): finish what was heard of the old one and
             # restart the detector so its times count from the new anchor.
             heard = self._endpoint.restart()
-            self._release(chunk.previous_anchor_s)           # what a burst held, first
+            self._release()                                   # what a burst held, first
             if chunk.gap and chunk.lost_frames and chunk.lost_from_s is not None:
                 self._drop_lost_span(chunk, heard)
             else:
@@ -276,11 +275,13 @@ class AsrBridgeNode(Node):
                 idle=not self._recognizer.status['pending'])
             snapshots = [u for u in utterances if getattr(u, 'kind', 'final') in SNAPSHOTS]
             self._submit_all(snapshots, anchor_s=chunk.anchor_s)
-            self._held += [u for u in utterances if getattr(u, 'kind', 'final') not in SNAPSHOTS]
+            for utterance in utterances:
+                if getattr(utterance, 'kind', 'final') not in SNAPSHOTS:
+                    self._input.hold(utterance)
             for where, result in ready:
                 self._publish(where, result)
         if not chunk.burst:
-            self._release(chunk.anchor_s)
+            self._release()
 
     def _drop_lost_span(self, chunk, cut_off) -> None:
         """Give a long loss, and the utterance it cut off (if any), one ``dropped`` result."""
@@ -364,8 +365,9 @@ class AsrBridgeNode(Node):
     def destroy_node(self) -> None:
         """Stop the worker (after the queued utterances), log the counters, destroy the node."""
         if self._input.clock.anchor_s is not None and not self._input.rate_check.mismatch:
-            self._held += self._endpoint.restart()     # an utterance cut short is still heard
-            self._release(self._input.clock.anchor_s)
+            for utterance in self._endpoint.restart():   # one cut short is still heard
+                self._input.hold(utterance)
+            self._release()
         self._recognizer.close(self.get_parameter('shutdown_timeout_s').value)
         log_at_exit(self, lambda: ', '.join(f'{v} {k}' for k, v in self.counts.items()))
         super().destroy_node()

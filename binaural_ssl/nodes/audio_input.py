@@ -9,6 +9,11 @@ chunk on the audio clock (``AudioClock``: stream time from the
 node clock plus samples counted; a gap or a clock jump re-anchors it) and resample it to the
 consumer's rate. The node then feeds ``InputChunk.audio`` to its core, resetting the core's
 stream state first when ``new_stream`` says so.
+
+What the node times from the clock's anchor (estimates, utterances) goes through ``hold`` and
+``release``: read in a burst, the anchor is still moving back, so it waits until the burst is
+over (``settled``; the node checks on a steady timer) and is then dated from the anchor the
+clock settled on; read in real time, it is released with its own chunk, as it was read.
 """
 
 import math
@@ -53,7 +58,7 @@ class InputChunk(NamedTuple):
     """Node-clock time (s) where those frames began (the end of the audio before them)."""
     burst: bool = False
     """Read in a burst, or within ``BURST_END_S`` of a chunk read in one (``AudioClock.burst``):
-    ``anchor_s`` may still move back, so what is timed from it should wait until
+    ``anchor_s`` may still move back, so what is timed from it waits (``AudioInput.hold``) until
     ``AudioInput.settled()``."""
 
 
@@ -71,6 +76,7 @@ class AudioInput:
         self.rate_check = RateCheck(sample_rate_hz=self.sample_rate_hz)
         self.started_s = time.monotonic()    # steady clock: when the input began to listen
         self._last_burst_s = -math.inf       # steady clock: the last chunk read in a burst
+        self._held = []                      # (item, anchor_s, clock.pulled_back_s) at hold
         self.loss = FrameLoss(max_lost_frames=int(MAX_LOST_S * self.sample_rate_hz))
         self.shortfall = ArrivalShortfall(sample_rate_hz=self.sample_rate_hz)
         self.clock = AudioClock(sample_rate_hz=self.sample_rate_hz, max_gap_s=max_gap_s)
@@ -197,3 +203,21 @@ class AudioInput:
     def settled(self) -> bool:
         """Return True unless a chunk was read in a burst within ``BURST_END_S`` (steady)."""
         return time.monotonic() - self._last_burst_s > BURST_END_S
+
+    def hold(self, item) -> None:
+        """Keep ``item``, timed from the anchor of the chunk just read, until ``release``."""
+        self._held.append((item, self.clock.anchor_s, self.clock.pulled_back_s))
+
+    def release(self) -> list[tuple[object, float]]:
+        """
+        Return the items held, in order, each with the anchor that dates it now; forget them.
+
+        That is the anchor it was read with, moved back as far as the clock was since (a burst
+        still being read): frames lost meanwhile move the anchor on for later audio only. Call
+        it when the burst is over (``settled``), with a chunk read in real time, and before a
+        new stream (``InputChunk.new_stream``) is timed: its anchor dates none of them.
+        """
+        held, self._held = self._held, []
+        pulled_back_s = self.clock.pulled_back_s
+        return [(item, anchor_s - (pulled_back_s - pulled_s))
+                for item, anchor_s, pulled_s in held]

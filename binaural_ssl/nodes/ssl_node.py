@@ -19,9 +19,13 @@ Time stamps. ``Int16MultiArray`` has no header, so the node keeps an *audio cloc
 chunk it anchors ``t0 = now - chunk_duration`` (now = the node clock, i.e. sim time under bag
 replay with ``use_sim_time``), then counts samples; a window ending ``t_end_s`` seconds into the
 stream is stamped ``t0 + t_end_s``. Audio cannot end after it arrived: when chunks queued
-while the node was busy (a node started on a running stream reads up to the queue's depth at
-once) would end after ``now``, ``t0`` moves back so that they do not, and stamps never run
-ahead of the clock (the controller could not read the neck yaw at such a stamp). When the
+while the node was busy (a node started on a running stream, or a bag player's start, reads up
+to the queue's depth at once) would end after ``now``, ``t0`` moves back so that they do not,
+and stamps never run ahead of the clock (the controller could not read the neck yaw at such a
+stamp). While such a burst is read ``t0`` is still moving, so the windows read in it are held
+(``AudioInput.hold``) until it is over (no chunk read in one for ``BURST_END_S``, 0.25 s of the
+steady clock) and then published, stamped from the ``t0`` it settled on: a hop apart, as their
+audio lies, not late and on top of each other. Windows read in real time go out at once. When the
 audio falls behind the clock by more than ``max_gap_s`` (the stream stopped) or the clock jumps
 backwards (a bag restarted), the clock is re-anchored and the localizer reset, so no window
 spans a gap.
@@ -55,6 +59,7 @@ from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
 import numpy.typing as npt
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.time import Time
 from std_msgs.msg import Float32MultiArray, Int16MultiArray
@@ -151,6 +156,7 @@ class SslNode(Node):
         self.published = 0
         self.windows = 0
         self.unconfident = 0
+        self.held = 0
         self.latencies_s: deque[float] = deque(maxlen=10000)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -164,6 +170,10 @@ class SslNode(Node):
         self.noise_published = 0
         self._audio_sub = self.create_subscription(
             Int16MultiArray, AUDIO, self._on_audio, AUDIO_QOS)
+        # Publishes what a burst held once it is over; on the steady clock, as sim time may
+        # stand still.
+        self._settle_timer = self.create_timer(0.1, self._on_settle_timer,
+                                               clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f'listening on /audio/stereo at {self.sample_rate_hz} Hz'
             + (f' (resampled to {self._localizer.sample_rate_hz} Hz)'
@@ -267,15 +277,21 @@ class SslNode(Node):
                 f'/audio/stereo is clipping ({self.clipped_chunks} chunks so far): '
                 'estimates may be wrong; lower the input gain', throttle_duration_sec=5.0)
         if chunk.new_stream:
+            self._publish_held()       # the old stream's, dated from its anchor
             if chunk.gap:
                 self.get_logger().info(
                     'audio gap or clock jump: audio clock re-anchored, localizer reset',
                     throttle_duration_sec=2.0)
             self._localizer.reset()
-        if chunk.audio.shape[0] == 0:
-            return
+        if chunk.audio.shape[0]:
+            self._localize(chunk.audio, arrival, burst=chunk.burst)
+        if not chunk.burst:
+            self._publish_held()
+
+    def _localize(self, audio: npt.NDArray[np.float32], arrival: float, *, burst: bool) -> None:
+        """Localize a chunk; hold the estimates to publish until their anchor is final."""
         try:
-            estimates = self._localizer.process(chunk.audio)
+            estimates = self._localizer.process(audio)
         except AudioFormatError as exc:
             self._input.drop(str(exc))
             return
@@ -284,24 +300,35 @@ class SslNode(Node):
             self.windows += 1
             if estimate.active and estimate.confidence < min_confidence:
                 self.unconfident += 1
-            elif estimate.active:
-                self._publish(estimate)
+            elif estimate.active or getattr(estimate, 'noise', False):
+                self._input.hold((estimate, arrival))
+                self.held += burst
+
+    def _on_settle_timer(self) -> None:
+        if self._input.settled():
+            self._publish_held()          # the burst is over
+
+    def _publish_held(self) -> None:
+        """Publish the estimates held, stamped from the anchor that dates each now."""
+        for (estimate, arrival), anchor_s in self._input.release():
+            if estimate.active:
+                self._publish(estimate, anchor_s)
                 self.latencies_s.append(time.perf_counter() - arrival)
-            elif getattr(estimate, 'noise', False):
-                self._noise_pub.publish(self._pose(estimate))
+            else:
+                self._noise_pub.publish(self._pose(estimate, anchor_s))
                 self.noise_published += 1
 
-    def _pose(self, estimate) -> PoseWithCovarianceStamped:
+    def _pose(self, estimate, anchor_s: float) -> PoseWithCovarianceStamped:
         """Return an estimate as a pose stamped with its window's end on the audio clock."""
-        stamp_s = self._input.clock.anchor_s + float(estimate.t_end_s)
+        stamp_s = anchor_s + float(estimate.t_end_s)
         stamp = Time(nanoseconds=int(round(stamp_s * 1e9)),
                      clock_type=self.get_clock().clock_type).to_msg()
         return azimuth_to_pose(math.radians(float(estimate.azimuth_deg)),
                                variance_rad2=float(estimate.variance_deg2) * (math.pi / 180) ** 2,
                                stamp=stamp, frame_id=self.head_frame)
 
-    def _publish(self, estimate) -> None:
-        pose = self._pose(estimate)
+    def _publish(self, estimate, anchor_s: float) -> None:
+        pose = self._pose(estimate, anchor_s)
         self._azimuth_pub.publish(pose)
 
         posterior = np.asarray(estimate.posterior, dtype=np.float64)
@@ -341,7 +368,8 @@ class SslNode(Node):
                 f"transit by the publisher's frame counter, "
                 f'{self.clipped_chunks} clipped chunks, {self.noise_published} noise estimates, '
                 f'{self.gaps} gaps, audio clock moved '
-                f'back {self._input.clock.pulled_back_s:.2f} s for chunks read in a burst')
+                f'back {self._input.clock.pulled_back_s:.2f} s for chunks read in a burst, '
+                f'{self.held} estimates held until their burst was over')
         if self.latencies_s:
             p50, p99 = np.percentile(np.asarray(self.latencies_s) * 1e3, [50, 99])
             text += (f'; latency from the last sample of a window to /ssl/azimuth: '
@@ -349,7 +377,11 @@ class SslNode(Node):
         return text
 
     def destroy_node(self) -> None:
-        """Log the summary and destroy the node."""
+        """Publish what a burst still holds, log the summary and destroy the node."""
+        try:
+            self._publish_held()
+        except Exception:   # noqa: B902 - the context may be shutting down
+            pass
         log_at_exit(self, self.summary)
         super().destroy_node()
 

@@ -143,3 +143,23 @@ def test_chunks_lost_before_the_first_read_are_counted():
     running = _input(Logged())
     running.read(stereo_to_msg(chunk, first_frame=16000 * 600), 10.0)   # 10 min of stream
     assert running.loss.lost_frames == 0
+
+
+def test_what_a_burst_held_is_dated_as_its_audio_lies_even_across_a_loss():
+    """
+    Ten 64 ms chunks read at once at 100 s, chunks 3 and 4 lost: each chunk's end, held as read.
+
+    Released, each is dated where its audio lies (the last ends at 100 s): the loss moves the
+    anchor on for the audio after it only, so chunks 0-2 are not 128 ms late.
+    """
+    audio_input = AudioInput(Logger(), sample_rate_hz=16000, to_rate_hz=16000, max_gap_s=1.0)
+    for k in (0, 1, 2, 5, 6, 7, 8, 9):
+        chunk = audio_input.read(stereo_to_msg(np.zeros((1024, 2), np.int16),
+                                               first_frame=1024 * k), 100.0)
+        audio_input.hold((k, audio_input.clock.frames / 16000))     # the chunk's end
+        assert chunk.burst == (k > 0)
+    dated = [(k, anchor_s + end_s) for (k, end_s), anchor_s in audio_input.release()]
+    assert [k for k, _ in dated] == [0, 1, 2, 5, 6, 7, 8, 9]
+    np.testing.assert_allclose([t for _, t in dated],
+                               [100.0 - (9 - k) * 1024 / 16000 for k, _ in dated], atol=1e-9)
+    assert audio_input.release() == []

@@ -14,6 +14,7 @@ from rclpy.parameter import Parameter
 from ros_test_utils import wait_until
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float32MultiArray, Int16MultiArray
+from visualization_msgs.msg import Marker
 
 pytestmark = pytest.mark.ros
 BINS_DEG = np.arange(-90.0, 91.0, 15.0)
@@ -141,7 +142,8 @@ def test_publishes_pose_posterior_and_stamp_from_the_audio_clock(ros):
     assert BINS_DEG[int(np.argmax(posterior))] == 30.0
 
     # A jump of the clock (a gap in the audio) re-anchors and resets the localizer; the
-    # second second of audio then arrives at once, at 200 s: no window is stamped after it.
+    # second second of audio then arrives at once, at 200 s: it began at 199 s, and its
+    # windows are stamped so (once the burst is over), none after it arrived.
     resets = built[-1].resets
     clock_pub.publish(Clock(clock=rclpy.time.Time(seconds=200).to_msg()))
     assert wait_until(lambda: node.get_clock().now().nanoseconds == 200 * 10 ** 9)
@@ -149,8 +151,8 @@ def test_publishes_pose_posterior_and_stamp_from_the_audio_clock(ros):
         pub.publish(stereo_to_msg(audio[start:start + 1000]))
     assert wait_until(lambda: len(poses) == 6)
     assert node.gaps == 1 and built[-1].resets == resets + 1
-    second = poses[3].header.stamp.sec + poses[3].header.stamp.nanosec * 1e-9
-    assert second == pytest.approx(200.0, abs=1e-6)
+    second = [p.header.stamp.sec + p.header.stamp.nanosec * 1e-9 for p in poses[3:]]
+    np.testing.assert_allclose(second, [199.5, 199.75, 200.0], atol=1e-6)
     assert node._input.clock.pulled_back_s == pytest.approx(1.0 - 1000 / 16000, abs=1e-6)
 
 
@@ -296,3 +298,38 @@ def test_noise_estimates_go_to_their_own_topic_only_when_asked(ros):
     assert built[-1].noise_every == 2 and poses == []
     assert math.degrees(azimuth_of_pose(noise[0])) == pytest.approx(-70.0)
     assert f'{node.noise_published} noise estimates' in node.summary()
+
+
+def test_estimates_read_in_a_burst_keep_the_time_of_their_audio(ros):
+    """
+    Windows read in a burst (a queue read at once) are stamped as their audio lies, a hop apart.
+
+    Issue 36: stamped from an anchor the burst was still moving back, they all came out at the
+    burst's arrival (late, on top of each other). Now they wait for the burst's end and are
+    stamped from the anchor it settled on; windows read in real time after it go out at once.
+    """
+    node, _ = make_node(ros, overrides=[('use_sim_time', True)])
+    clock_pub = ros.publisher(Clock, '/clock')
+    poses = ros.collect(PoseWithCovarianceStamped, '/ssl/azimuth')
+    markers = ros.collect(Marker, '/ssl/marker')
+    pub = audio_publisher(ros)
+    clock_pub.publish(Clock(clock=rclpy.time.Time(seconds=100).to_msg()))
+    assert wait_until(lambda: node.get_clock().now().nanoseconds == 100 * 10 ** 9)
+    audio = tone(32000)
+    for start in range(0, 24000, 1000):          # 1.5 s read at once at 100 s: it began at 98.5
+        pub.publish(stereo_to_msg(audio[start:start + 1000]))
+    assert wait_until(lambda: len(poses) == 5)
+    stamps = [p.header.stamp.sec + p.header.stamp.nanosec * 1e-9 for p in poses]
+    np.testing.assert_allclose(stamps, 98.5 + np.arange(0.5, 1.6, 0.25), atol=1e-6)
+
+    for k in range(8):                           # then 0.5 s in real time, each chunk as it ends
+        now_ns = 100 * 10 ** 9 + (k + 1) * 62_500_000
+        clock_pub.publish(Clock(clock=rclpy.time.Time(nanoseconds=now_ns).to_msg()))
+        assert wait_until(lambda: node.get_clock().now().nanoseconds == now_ns)
+        pub.publish(stereo_to_msg(audio[24000 + 1000 * k:25000 + 1000 * k]))
+        assert wait_until(lambda: node.chunks == 25 + k)
+    assert wait_until(lambda: len(poses) == 7 and len(markers) == 7)
+    stamps = [p.header.stamp.sec + p.header.stamp.nanosec * 1e-9 for p in poses[5:]]
+    np.testing.assert_allclose(stamps, [100.25, 100.5], atol=1e-6)
+    assert [m.header.stamp for m in markers] == [p.header.stamp for p in poses]
+    assert node.held == 5 and '5 estimates held until their burst was over' in node.summary()
