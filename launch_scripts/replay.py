@@ -14,15 +14,15 @@ from the frames against the bag clock; a given rate that disagrees with the meas
 than a few percent is refused (``binaural_ssl.bag.rate``). With ``--exit-with-bag`` the ASR
 bridge answers every utterance still pending (for at most ``--drain-timeout-s``) before it stops.
 A bag of audio_common messages: ``--audio-common TYPE`` adds ``audio_common_relay`` (the player
-then waits for it, and it for the two nodes); its rate is ``--sample-rate-hz``, else the bag's
-metadata, else the nodes' default (16 kHz).
+then waits for it, and it for the two nodes), at the same rate, which the messages' own
+declaration (ros-drivers' ``AudioInfo``, mgonzs13's ``AudioStamped`` info) must agree with too.
 
 Example: ``python launch_scripts/replay.py --bag out/bags/turning_head --rate 1``
 """
 
 import sys
 
-from binaural_ssl.bag import AUDIO_TOPIC, bag_info, JOINT_STATES_TOPIC, open_bag
+from binaural_ssl.bag import AUDIO_TOPIC, JOINT_STATES_TOPIC, open_bag
 from binaural_ssl.bag.rate import bag_audio_rate_hz
 from binaural_ssl.errors import ParameterError
 from binaural_ssl.launch.sets import (add_audio_common_option, AUDIO_COMMON_TOPICS,
@@ -63,15 +63,13 @@ def build(argv=None) -> int:
         raise ParameterError(f'topic(s) {", ".join(missing)} not in bag {args.bag} (it has '
                              f'{", ".join(sorted(present))})')
     topics = sorted(args.topics or present)
+    # the chunks' topic, then ros-drivers' /audio_info (optional: without it, the rate is measured)
     audio_topics = AUDIO_COMMON_TOPICS[args.audio_common] if args.audio_common else [AUDIO_TOPIC]
-    missing = [t for t in audio_topics if t not in topics]
-    if missing:
-        raise ParameterError(f'bag {args.bag} has no {", ".join(missing)} to replay')
-    if args.audio_common:      # given, the bag's own metadata, else the nodes' defaults
-        rate_hz = args.sample_rate_hz or bag_info(args.bag, verify=False)['custom_data'].get(
-            'binaural_ssl.sample_rate_hz')
-    else:
-        rate_hz = bag_audio_rate_hz(args.bag, given_hz=args.sample_rate_hz)
+    if audio_topics[0] not in topics:
+        raise ParameterError(f'bag {args.bag} has no {audio_topics[0]} to replay')
+    audio_topics = [t for t in audio_topics if t in topics]
+    rate_hz = bag_audio_rate_hz(args.bag, given_hz=args.sample_rate_hz, topic=audio_topics[0],
+                                info_topic=next(iter(audio_topics[1:]), None))
     if args.exit_with_bag:     # SIGINT must leave the bridge the time to drain
         args.sigint_timeout_s = max(args.sigint_timeout_s, args.drain_timeout_s + 5.0)
     nodes = NodeSet(args)

@@ -98,18 +98,21 @@ def audio_connections(flavor: str, writer, store) -> dict:
 
 
 def audio_events(flavor: str, store, pcm: np.ndarray, *, rate_hz: int, t0_ns: int,
-                 chunk_frames: int = 1024) -> list[tuple[int, str, bytes]]:
+                 chunk_frames: int = 1024, declared_hz: int | None = None,
+                 info: bool = True) -> list[tuple[int, str, bytes]]:
     """
     Return ``pcm`` (int16 ``(N, 2)``) as the driver's ``(bag time ns, topic, CDR)`` messages.
 
     Each chunk is recorded at its end, its header stamp is its start (the driver's buffer
-    time); ros-drivers' AudioInfo is recorded at t0 and every ``INFO_PERIOD_S``.
+    time); ros-drivers' AudioInfo is recorded at t0 and every ``INFO_PERIOD_S`` (not at all
+    without ``info``). The messages declare ``declared_hz`` (default ``rate_hz``).
     """
     events = []
-    if flavor == 'ros_drivers':
-        info = info_message(store, rate_hz=rate_hz)
+    declared_hz = declared_hz or rate_hz
+    if flavor == 'ros_drivers' and info:
+        info_msg = info_message(store, rate_hz=declared_hz)
         duration_ns = pcm.shape[0] * NS_PER_S // rate_hz
-        events += [(t0_ns + k, '/audio_info', info)
+        events += [(t0_ns + k, '/audio_info', info_msg)
                    for k in range(0, duration_ns, int(INFO_PERIOD_S * NS_PER_S))]
     topic = next(iter(TOPICS[flavor]))
     for start in range(0, pcm.shape[0], chunk_frames):
@@ -117,20 +120,25 @@ def audio_events(flavor: str, store, pcm: np.ndarray, *, rate_hz: int, t0_ns: in
         stamp = t0_ns + start * NS_PER_S // rate_hz
         end = t0_ns + (start + chunk.shape[0]) * NS_PER_S // rate_hz
         events.append((end, topic, chunk_message(flavor, store, chunk, stamp_ns=stamp,
-                                                 rate_hz=rate_hz)))
+                                                 rate_hz=declared_hz)))
     return [(t_ns, name, bytes(store.serialize_cdr(msg, msg.__msgtype__)))
             for t_ns, name, msg in events]
 
 
 def write_bag(flavor: str, path: Path, pcm: np.ndarray, *, rate_hz: int, t0_ns: int,
-              chunk_frames: int = 1024) -> Path:
-    """Write ``pcm`` (int16 ``(N, 2)``) as the driver's bag (``audio_events``); return ``path``."""
+              chunk_frames: int = 1024, **declared) -> Path:
+    """
+    Write ``pcm`` (int16 ``(N, 2)``) as the driver's bag (``audio_events``); return ``path``.
+
+    ``declared``: ``declared_hz`` and ``info`` of ``audio_events``.
+    """
     store = typestore(flavor)
     writer = Writer(path, version=9)
     writer.open()
     conns = audio_connections(flavor, writer, store)
     for stamp, name, data in sorted(audio_events(flavor, store, pcm, rate_hz=rate_hz,
-                                                 t0_ns=t0_ns, chunk_frames=chunk_frames),
+                                                 t0_ns=t0_ns, chunk_frames=chunk_frames,
+                                                 **declared),
                                     key=lambda e: e[0]):
         writer.write(conns[name], stamp, data)
     writer.close()

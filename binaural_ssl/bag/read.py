@@ -13,7 +13,9 @@ from typing import Any, Iterable, Iterator
 
 from binaural_ssl.bag.topics import jazzy_typestore
 from binaural_ssl.errors import AuditionError, DataFormatError
+from rosbags.interfaces import MessageDefinitionFormat
 from rosbags.rosbag2 import Reader
+from rosbags.typesys import get_types_from_msg, get_typestore, Stores
 import yaml
 
 STORAGE_SUFFIXES = ('.mcap', '.db3')
@@ -123,17 +125,41 @@ def read_raw(path: str | Path, *, topics: Iterable[str] | None = None
             yield conn.topic, conn.msgtype, stamp, bytes(data)
 
 
-def read_bag(path: str | Path, *, topics: Iterable[str] | None = None
-             ) -> Iterator[tuple[str, int, Any]]:
+def _with_bag_types(path: str | Path, connections):
+    """
+    Return Jazzy's typestore plus the types ``connections`` use that the bag itself defines.
+
+    rosbag2 stores each topic's type definition (its ``.msg`` text and those it uses), so a
+    driver's own messages (audio_common's) read without their package installed.
+    """
+    own = [c for c in connections if c.msgtype not in jazzy_typestore().types
+           and c.msgdef.format == MessageDefinitionFormat.MSG]
+    if not own:
+        return jazzy_typestore()
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    for conn in own:
+        try:
+            types = get_types_from_msg(conn.msgdef.data, conn.msgtype)
+            typestore.register({name: value for name, value in types.items()
+                                if name not in typestore.types})
+        except Exception as exc:  # rosbags' parser and code generator: a bad definition
+            raise DataFormatError(f'bag {path}: the definition of {conn.msgtype} it holds does '
+                                  f'not parse: {_one_line(exc)}') from None
+    return typestore
+
+
+def read_bag(path: str | Path, *, topics: Iterable[str] | None = None,
+             bag_types: bool = False) -> Iterator[tuple[str, int, Any]]:
     """
     Yield ``(topic, stamp_ns, msg)`` in bag-time order, deserialized with rosbags.
 
     ``msg`` is a rosbags message dataclass (same field names as the ROS message; arrays of
-    numbers are numpy arrays). Raises ``DataFormatError`` for types outside ROS 2 Jazzy.
+    numbers are numpy arrays). Raises ``DataFormatError`` for types outside ROS 2 Jazzy, or
+    with ``bag_types`` for those the bag does not define either.
     """
-    typestore = jazzy_typestore()
     with open_bag(path) as reader:
         conns = _select(reader, topics)
+        typestore = _with_bag_types(path, conns) if bag_types else jazzy_typestore()
         check_types(conns, typestore)
         for conn, stamp, data in reader.messages(connections=conns):
             yield conn.topic, stamp, typestore.deserialize_cdr(data, conn.msgtype)

@@ -10,10 +10,10 @@ starting at 1.0 s and from +30 deg, each followed by 2 s of noise (about 9 s in 
 every 20 ms, ``/tf`` every 100 ms, ``/acme/blob`` every 0.5 s. The replay must skip the two
 foreign topics with one line each, take the rate measured from the bag, start the player only
 once the nodes are ready, and answer every utterance with the right sentence before it exits.
-The same bag with its audio as an audio_common driver's messages (``audio_common_test_utils``:
-ros-drivers' at 16 kHz, mgonzs13's at 48 kHz, built with colcon) goes through
-``--audio-common`` and the relay, which is ready only once both nodes are: every chunk reaches
-both nodes and every sentence is right.
+The same bag at 48 kHz with its audio as an audio_common driver's messages
+(``audio_common_test_utils``: ros-drivers' and mgonzs13's, built with colcon) goes through
+``--audio-common`` without a rate (the messages declare it) and the relay, which is ready only
+once both nodes are: every chunk reaches both nodes and every sentence is right.
 """
 
 from pathlib import Path
@@ -168,15 +168,21 @@ def test_foreign_bag_replays_with_every_utterance_answered(tmp_path, rate_hz):
 
 @pytest.mark.slow
 @pytest.mark.timeout(300)
-@pytest.mark.parametrize('flavor, rate_hz', [('ros_drivers', 16000), ('mgonzs13', 48000)])
+@pytest.mark.parametrize('flavor', sorted(audio_common.FLAVORS))
 def test_foreign_bag_of_audio_common_replays_with_every_utterance_answered(
-        tmp_path, flavor, rate_hz, audio_common_env):
-    """The same bag with the audio as audio_common messages, through the relay."""
+        tmp_path, flavor, audio_common_env):
+    """
+    The same bag at 48 kHz with the audio as audio_common messages, through the relay.
+
+    No ``--sample-rate-hz``: the rate is the one the messages declare (issue 36: it fell back
+    to 16 kHz, and the relay refused every chunk).
+    """
     env = audio_common_env(flavor)
-    bag = tmp_path / f'robot_{flavor}_{rate_hz}'
-    sentences = write_foreign_bag(bag, rate_hz=rate_hz, flavor=flavor)
-    out = _replay(bag, '--audio-common', audio_common.FLAVORS[flavor], '--sample-rate-hz',
-                  str(rate_hz), env=env)
+    bag = tmp_path / f'robot_{flavor}'
+    sentences = write_foreign_bag(bag, rate_hz=48000, flavor=flavor)
+    out = _replay(bag, '--audio-common', audio_common.FLAVORS[flavor], env=env)
+    for node in ('ssl_node', 'asr_bridge_node', 'audio_common_relay'):
+        assert re.search(rf'started {node} \(pid \d+\): .* -p sample_rate_hz:=48000', out), node
     _check_answered(out, sentences)
     with open_bag(bag) as reader:        # every chunk of the bag relayed, and read by both
         (chunks,) = [c.msgcount for c in reader.connections

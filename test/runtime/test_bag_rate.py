@@ -11,6 +11,7 @@ from pathlib import Path
 import subprocess
 import sys
 
+import audio_common_test_utils as audio_common
 from binaural_ssl.bag.rate import bag_audio_rate_hz
 from binaural_ssl.bag.topics import jazzy_typestore
 from binaural_ssl.errors import DataFormatError
@@ -96,3 +97,50 @@ def test_replay_passes_the_measured_rate_and_plays_the_topics_asked(tmp_path):
     assert code == 1 and err.count('\n') == 1 and 'measured over' in err, err
     code, out, err = _replay('--bag', str(bag), '--topics', '/nope')
     assert code == 1 and err.count('\n') == 1 and '/nope not in bag' in err, err
+
+
+@pytest.mark.parametrize('flavor', sorted(audio_common.FLAVORS))
+def test_an_audio_common_bag_gives_its_rate_by_its_messages_or_is_measured(tmp_path, flavor):
+    """
+    ros-drivers' AudioInfo, mgonzs13's AudioStamped info: read from the bag's own definitions.
+
+    Issue 36: ``replay.py --audio-common`` without ``--sample-rate-hz`` fell back to 16 kHz
+    on a 48 kHz bag, and the relay refused every chunk.
+    """
+    chunk_topic, *info_topic = audio_common.TOPICS[flavor]
+    topics = {'topic': chunk_topic, 'info_topic': next(iter(info_topic), None)}
+    pcm = np.zeros((3 * 48000, 2), np.int16)
+    bag = audio_common.write_bag(flavor, tmp_path / 'b', pcm, rate_hz=48000, t0_ns=T0_NS,
+                                 chunk_frames=3000)
+    assert bag_audio_rate_hz(bag, **topics) == 48000
+    short = audio_common.write_bag(flavor, tmp_path / 's', pcm[:24000], rate_hz=48000,
+                                   t0_ns=T0_NS, chunk_frames=3000)
+    assert bag_audio_rate_hz(short, **topics) == 48000       # declared, too short to measure
+    lying = audio_common.write_bag(flavor, tmp_path / 'l', pcm, rate_hz=48000, t0_ns=T0_NS,
+                                   chunk_frames=3000, declared_hz=16000)
+    with pytest.raises(DataFormatError, match=rf'carries 48000 frames per second of bag time '
+                                              rf'\(measured over 2\.9 s\), but its rate is 16000 '
+                                              rf'Hz by its messages \({info_topic or chunk_topic}'
+                                              rf'.*the relay would refuse every chunk'):
+        bag_audio_rate_hz(lying, **topics)
+    with pytest.raises(DataFormatError, match='16000 Hz by its messages'):
+        bag_audio_rate_hz(lying, given_hz=48000, **topics)
+    if flavor == 'ros_drivers':        # no AudioInfo recorded: measured
+        silent = audio_common.write_bag(flavor, tmp_path / 'n', pcm, rate_hz=44100,
+                                        t0_ns=T0_NS, chunk_frames=3000, info=False)
+        assert bag_audio_rate_hz(silent, **topics) == 44100
+
+
+def test_replay_of_audio_common_passes_the_bag_s_rate_to_every_audio_node(tmp_path):
+    """replay.py --audio-common, no --sample-rate-hz: the 48 kHz of the bag reaches all three."""
+    pcm = np.zeros((3 * 48000, 2), np.int16)
+    bag = audio_common.write_bag('ros_drivers', tmp_path / 'b', pcm, rate_hz=48000,
+                                 t0_ns=T0_NS, chunk_frames=3000)
+    code, out, err = _replay('--bag', str(bag), '--audio-common', 'AudioDataStamped')
+    assert code == 0, err
+    lines = dict(line.split(': ', 1) for line in out.splitlines())
+    for node in ('ssl_node', 'asr_bridge_node', 'audio_common_relay'):
+        assert '-p sample_rate_hz:=48000' in lines[node], lines[node]
+    code, out, err = _replay('--bag', str(bag), '--audio-common', 'AudioDataStamped',
+                             '--sample-rate-hz', '16000')
+    assert code == 1 and err.count('\n') == 1 and 'measured over' in err, err
