@@ -5,7 +5,8 @@ audio_common_relay:
     # AudioStamped (mgonzs13/audio_common)
     input: AudioDataStamped
     # rate of the audio (Hz); the messages must say the same; give it to ssl_node and
-    # asr_bridge_node too (launch scripts: --audio-common TYPE --param ... or --audio-rate-hz)
+    # asr_bridge_node too (robot.py: --param ssl_node:sample_rate_hz:=R --param
+    # asr_bridge_node:sample_rate_hz:=R; replay.py takes a bag's from the bag)
     sample_rate_hz: 16000
     # subscribe to the driver only once /audio/stereo has this many subscribers
     min_subscribers: 0

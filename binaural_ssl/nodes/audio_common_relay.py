@@ -7,7 +7,9 @@ Relay audio_common's audio messages to ``/audio/stereo``, for robots that publis
   their format on ``audio_info`` (``AudioInfo``, which its capture node sends every 5 s).
   Chunks are taken as 2 channels of S16LE at ``sample_rate_hz`` from the first one; an
   ``AudioInfo`` that says otherwise is an ERROR line, and the chunks are dropped (counted)
-  until an ``AudioInfo`` agrees again.
+  until an ``AudioInfo`` agrees again. Another rate: the line names the ``sample_rate_hz`` to
+  restart the relay and its readers with (theirs is read-only, so the relay cannot pass it on;
+  ``launch_scripts/replay.py`` takes a bag's from the bag).
 - ``AudioStamped`` (mgonzs13/audio_common): chunks on ``audio``, each with its own ``info``,
   checked on every message (int16, 2 channels, ``sample_rate_hz``).
 
@@ -142,9 +144,10 @@ class AudioCommonRelay(Node):
         try:
             check_audio_info(msg, sample_rate_hz=self.sample_rate_hz)
         except AudioFormatError as exc:
-            if str(exc) != self._info_error:
-                self.get_logger().error(f'{exc}: dropping the audio until an AudioInfo agrees')
-            self._info_error = str(exc)
+            error = f'{exc}{self._rate_hint(msg.sample_rate)}'
+            if error != self._info_error:
+                self.get_logger().error(f'{error}; dropping the audio until an AudioInfo agrees')
+            self._info_error = error
             return
         if self._info_error is not None:
             self.get_logger().info('AudioInfo agrees again: relaying')
@@ -158,14 +161,26 @@ class AudioCommonRelay(Node):
 
     def _on_audio_stamped(self, msg) -> None:
         self._relay(msg.header, lambda: audio_stamped_to_stereo(
-            msg.audio, sample_rate_hz=self.sample_rate_hz))
+            msg.audio, sample_rate_hz=self.sample_rate_hz), self._rate_hint(msg.audio.info.rate))
 
-    def _relay(self, header, read) -> None:
+    def _rate_hint(self, declared_hz: int) -> str:
+        """
+        Return what to restart with when the driver declares another rate ('' if it does not).
+
+        The relay cannot pass a rate on: its readers' ``sample_rate_hz`` is read-only.
+        """
+        if declared_hz == self.sample_rate_hz:
+            return ''
+        return (f'; to read it, restart the relay, ssl_node and asr_bridge_node with '
+                f'sample_rate_hz:={declared_hz} (robot.py: --param ssl_node:sample_rate_hz:='
+                f'{declared_hz} --param asr_bridge_node:sample_rate_hz:={declared_hz})')
+
+    def _relay(self, header, read, hint: str = '') -> None:
         """Read a chunk (``read()``), number it and publish it; a bad one is dropped."""
         try:
             frames = read()
         except AudioFormatError as exc:
-            self._drop(str(exc))
+            self._drop(f'{exc}{hint}')
             return
         if frames.shape[0] == 0:
             self._drop('the message holds 0 frames')

@@ -8,7 +8,8 @@ environment of that build; this test process never imports it.
 
 - Live: a child publishes real rclpy messages of the flavor (one chunk left out, so its
   header stamps show a gap); the relay's ``/audio/stereo`` holds the same frames, numbered with
-  the gap. Then messages of another rate: each is dropped, counted, with one ERROR line.
+  the gap. Then messages of another rate: each is dropped, counted, with one ERROR line that
+  names the ``sample_rate_hz`` to restart with.
 - Bag: a speech scene (one sentence from +45 deg, fan noise; 16 kHz for ros-drivers, 48 kHz
   for mgonzs13) recorded as the driver's topics with rosbags, played by ``binaural-ssl bag
   play`` (which waits for the relay, which waits for ssl_node): ssl_node's estimates inside
@@ -122,6 +123,8 @@ def test_live_messages_are_relayed_frame_for_frame(flavor, audio_common_env, ros
     assert relay.stop() == 0
     log = relay.output()
     assert log.count('ERROR') >= 1 and 'at 48000 Hz' in log and 'expected' in log, log
+    # the rate to restart with (the readers' rate is read-only: the relay cannot pass it on)
+    assert 'restart the relay, ssl_node and asr_bridge_node with sample_rate_hz:=48000' in log
     relayed = int(log.split(' chunks relayed')[0].split()[-1])
     assert relayed == len(received) and f'{24 - relayed} dropped' in log, log
     assert relayed < 24      # the ros-drivers relay drops from the first AudioInfo that disagrees
