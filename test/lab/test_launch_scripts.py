@@ -72,10 +72,10 @@ def test_audio_common_adds_the_relay_at_ssl_nodes_rate(tmp_path):
 
 
 def test_replay_of_audio_common_refuses_a_bag_without_its_topics(tmp_path):
-    """A bag of /audio/stereo replayed as audio_common: one line naming the missing topics."""
+    """A bag of /audio/stereo replayed as audio_common: one line naming the missing topic."""
     bag = record_scene(TinyScene(np.random.default_rng(3), seconds=0.5), tmp_path / 'b',
                        start_time_ns=T0_NS)
     code, out, err = _script('replay.py', '--bag', str(bag), '--audio-common',
                              'AudioDataStamped')
     assert code == 1 and err.count('\n') == 1, err
-    assert 'has no /audio_stamped, /audio_info to replay' in err
+    assert 'has no /audio_stamped to replay' in err     # /audio_info may be missing

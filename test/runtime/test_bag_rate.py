@@ -142,5 +142,11 @@ def test_replay_of_audio_common_passes_the_bag_s_rate_to_every_audio_node(tmp_pa
     for node in ('ssl_node', 'asr_bridge_node', 'audio_common_relay'):
         assert '-p sample_rate_hz:=48000' in lines[node], lines[node]
     code, out, err = _replay('--bag', str(bag), '--audio-common', 'AudioDataStamped',
+                             '--topics', '/audio_stamped')       # no AudioInfo: measured
+    assert code == 0, err
+    lines = dict(line.split(': ', 1) for line in out.splitlines())
+    assert '-p sample_rate_hz:=48000' in lines['audio_common_relay']
+    assert 'wait_topics:=[/audio_stamped]' in lines['bag_player']
+    code, out, err = _replay('--bag', str(bag), '--audio-common', 'AudioDataStamped',
                              '--sample-rate-hz', '16000')
     assert code == 1 and err.count('\n') == 1 and 'measured over' in err, err
