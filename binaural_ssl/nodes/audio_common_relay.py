@@ -172,8 +172,7 @@ class AudioCommonRelay(Node):
         if declared_hz == self.sample_rate_hz:
             return ''
         return (f'; to read it, restart the relay, ssl_node and asr_bridge_node with '
-                f'sample_rate_hz:={declared_hz} (robot.py: --param ssl_node:sample_rate_hz:='
-                f'{declared_hz} --param asr_bridge_node:sample_rate_hz:={declared_hz})')
+                f'sample_rate_hz:={declared_hz} (robot.py: --sample-rate-hz {declared_hz})')
 
     def _relay(self, header, read, hint: str = '') -> None:
         """Read a chunk (``read()``), number it and publish it; a bad one is dropped."""

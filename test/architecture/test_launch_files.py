@@ -132,6 +132,8 @@ CASES = [
      ['--use-sim-time', '--audio-common', 'AudioStamped', '--sigint-timeout-s', '2', '--param',
       'head_controller_node:mode:=listen', '--param', 'ssl_node:sample_rate_hz:=48000',
       '--remap', '/audio:=/mic/audio']),
+    ('robot', {'audio_common': 'AudioDataStamped', 'sample_rate_hz': '48000'},
+     ['--audio-common', 'AudioDataStamped', '--sample-rate-hz', '48000']),
     ('virtual_room', {}, []),
     ('virtual_room', {'param': 'virtual_room_node:speed:=2.0', 'config_dir': str(ROOT / 'config')},
      ['--param', 'virtual_room_node:speed:=2.0', '--config-dir', str(ROOT / 'config')]),

@@ -71,6 +71,17 @@ def test_audio_common_adds_the_relay_at_ssl_nodes_rate(tmp_path):
     assert 'wait_for_subscribers:=1' in lines['bag_player']
 
 
+def test_robot_sample_rate_reaches_both_nodes_and_the_relay():
+    """robot.py --sample-rate-hz: one option for the rate of every node that reads the audio."""
+    code, out, err = _script('robot.py', '--dry-run', '--audio-common', 'AudioDataStamped',
+                             '--sample-rate-hz', '48000')
+    assert code == 0, err
+    lines = {line.split(':')[0]: line for line in out.splitlines()}
+    for name in ('ssl_node', 'asr_bridge_node', 'audio_common_relay'):
+        assert '-p sample_rate_hz:=48000' in lines[name], lines[name]
+    assert 'sample_rate_hz' not in lines['head_controller_node']
+
+
 def test_replay_of_audio_common_refuses_a_bag_without_its_topics(tmp_path):
     """A bag of /audio/stereo replayed as audio_common: one line naming the missing topic."""
     bag = record_scene(TinyScene(np.random.default_rng(3), seconds=0.5), tmp_path / 'b',
