@@ -96,7 +96,6 @@ class _Snapshot:
     detector: object
     utterance: object     # the detector's snapshot
     result: dict | None = None      # its recognition, held while the utterance is open
-    final: tuple | None = None      # (start_s, end_s) of the whole, withheld for the result
 
     def stands_for(self, utterance, detector) -> bool:
         """Return True when ``utterance`` (whole) is this snapshot's with no speech after it."""
@@ -114,7 +113,9 @@ class Endpointer:
     recognizer is idle (``push(idle=...)``) and is recognized once: if the utterance goes on
     without a commit and no speech comes after the snapshot, its recognition is the whole
     utterance's result (``RESULT``) when the long pause ends it, which is then never
-    recognized again; only speech after the snapshot costs a second recognition.
+    recognized again; only speech after the snapshot costs a second recognition. A whole
+    utterance that waits for its snapshot's recognition is answered by it (or by its drop)
+    whatever comes first: a new stream (``restart``), the next utterance's snapshot.
     """
 
     def __init__(self, detector_factory: Callable, *, sample_rate_hz: int,
@@ -125,6 +126,8 @@ class Endpointer:
         self._lock = threading.Lock()
         self._detector = self._factory()
         self._snapshot: _Snapshot | None = None
+        # Whole utterances waiting for their snapshot's recognition: its key -> (start, end).
+        self._waiting: dict[float, tuple[float, float]] = {}
 
     def push(self, audio, *, anchor_s: float, idle: bool = True) -> tuple[list, list]:
         """
@@ -145,10 +148,10 @@ class Endpointer:
                 elif kind == 'final' and snap is not None and snap.stands_for(u, detector):
                     whole = (anchor_s + float(u.start_s), anchor_s + float(u.end_s))
                     out.append(replace(u, kind=HELD))
+                    self._snapshot = None
                     if snap.result is None:
-                        snap.final = whole          # its snapshot's recognition will answer
+                        self._waiting[snap.key] = whole   # its snapshot's recognition answers
                     else:
-                        self._snapshot = None
                         ready.append(_standing(snap.result, whole))
                     continue
                 elif kind != 'final' and not idle:
@@ -181,12 +184,10 @@ class Endpointer:
         if kind == 'final':
             return [(RESULT, dict(result, final=True, early=False))]
         with self._lock:
-            snap = self._snapshot
-            mine = (kind == PAUSE and snap is not None
-                    and snap.key == round(float(result['start_s']), 3))
-            if mine and snap.final is not None:
-                self._snapshot = None
-                return [_standing(result, snap.final)]
+            snap, key = self._snapshot, round(float(result['start_s']), 3)
+            if kind == PAUSE and key in self._waiting:
+                return [_standing(result, self._waiting.pop(key))]
+            mine = kind == PAUSE and snap is not None and snap.key == key
             if str(result.get('reason') or '').startswith('dropped'):
                 if mine:
                     self._snapshot = None

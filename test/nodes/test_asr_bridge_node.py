@@ -3,6 +3,7 @@
 from dataclasses import dataclass
 import json
 import math
+import os
 import threading
 import time
 
@@ -15,6 +16,7 @@ import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 from ros_test_utils import domain_id, wait_until
+from speech_test_utils import speech_like, stereo
 from std_msgs.msg import Int16MultiArray, String
 
 pytestmark = pytest.mark.ros
@@ -357,6 +359,48 @@ def test_utterances_heard_while_the_recognizer_loads_wait_for_it(ros):
     assert not node._recognizer.ready       # both utterances were heard before it was built
     assert wait_until(lambda: len(results) == 2, timeout_s=30.0)
     assert [json.loads(m.data)['status'] for m in results] == ['accepted', 'accepted']
+
+
+LOADED = 'BINAURAL_SSL_TEST_LOADED'
+
+
+def gated_pipeline_factory(**kwargs):
+    """Build a FakePipeline once the file named by $BINAURAL_SSL_TEST_LOADED exists."""
+    deadline = time.monotonic() + 60.0
+    while not os.path.exists(os.environ[LOADED]) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return FakePipeline(**kwargs)
+
+
+def test_an_utterance_heard_while_the_recognizer_loads_is_answered_when_it_stops(
+        ros, tmp_path, monkeypatch):
+    """
+    The real detector, a recognizer still loading, the node stopped: one drop per utterance.
+
+    Its pause snapshot waited in the queue and the whole utterance for its recognition; the
+    stop's new stream forgot the snapshot, so its drop answered nothing: the summary read
+    '1 utterances, 0 accepted, 0 rejected, 0 dropped'.
+    """
+    monkeypatch.setenv(LOADED, str(tmp_path / 'loaded'))     # never: it is still loading
+    node = AsrBridgeNode(pipeline_factory=gated_pipeline_factory, context=ros.context,
+                         parameter_overrides=[Parameter('worker', value='process'),
+                                              Parameter('shutdown_timeout_s', value=0.5)])
+    answered = []
+    publish = node._publish
+    node._publish = lambda where, result: (answered.append((where, result)),
+                                           publish(where, result))
+    rng = np.random.default_rng(5)
+    mono = np.concatenate([np.zeros(RATE), 0.05 * speech_like(1.0, rng), np.zeros(RATE)])
+    audio = stereo(mono + 0.001 * rng.standard_normal(mono.size), 1.0, 0.8)
+    try:
+        for k in range(0, audio.shape[0], 1024):
+            node._on_audio(stereo_to_msg(audio[k:k + 1024], first_frame=k))
+        assert not node._recognizer.ready and node.counts['snapshots'] == 1
+    finally:
+        node.destroy_node()
+    assert [(where, r['reason']) for where, r in answered] == [
+        ('result', 'dropped: the node is shutting down')]
+    assert node.counts['utterances'] == node.counts['dropped'] == 1
 
 
 def test_a_recognizer_that_cannot_start_ends_the_node_in_one_line(ros):

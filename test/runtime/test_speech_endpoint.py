@@ -141,3 +141,32 @@ def test_a_snapshot_without_speech_after_it_answers_its_utterance_once(rng, resu
     assert result['end_s'] == round(10.0 + whole.end_s, 3) > unsafe['end_s'] - 1.0
     busy = Endpointer(default_detector_factory, sample_rate_hz=SR, early_pause_s=0.15)
     assert [u.kind for u in busy.push(audio, anchor_s=0.0, idle=False)[0]] == ['final']
+
+
+@pytest.mark.parametrize('meanwhile', ['restart', 'next snapshot'])
+def test_a_whole_utterance_waiting_for_its_snapshot_is_answered_whatever_comes_first(
+        rng, meanwhile):
+    """
+    The whole (HELD) waits for its snapshot's recognition: a new stream or snapshot keeps it.
+
+    Audio heard while the recognizer loads: the snapshot waits in its queue, the utterance
+    ends, then a new stream (a long loss, the node stopping) or the next utterance's snapshot
+    came first; the recognition, or its drop, answered nothing (an utterance counted, never
+    answered: '2 utterances, 1 accepted, 0 rejected, 0 dropped').
+    """
+    audio = talk(rng, 1.0, 1.0, 1.0, 1.0, 0.3)
+    endpoint = Endpointer(default_detector_factory, sample_rate_hz=SR,
+                          rule=EarlyCommitRule.for_domain(DOMAIN), early_pause_s=0.15)
+    (snapshot,), _ = endpoint.push(audio[:int(2.3 * SR)], anchor_s=10.0)
+    (whole,), _ = endpoint.push(audio[int(2.3 * SR):int(2.95 * SR)], anchor_s=10.0)
+    assert whole.kind == HELD
+    if meanwhile == 'restart':
+        assert endpoint.restart() == []
+    else:
+        (second,), _ = endpoint.push(audio[int(2.95 * SR):int(4.3 * SR)], anchor_s=10.0)
+        assert second.kind == 'pause' and second.start_s > whole.end_s
+    start = 10.0 + snapshot.start_s
+    [(where, result)] = endpoint.settle(accepted('turn left', margin=0.0, start_s=start))
+    assert where == RESULT and result['sentence'] == 'turn left'
+    assert result['end_s'] == round(10.0 + whole.end_s, 3)
+    assert endpoint.settle(dropped_result(start, start + 1, 'dropped: x', kind='pause')) == []
