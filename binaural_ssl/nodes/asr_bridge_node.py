@@ -164,7 +164,9 @@ class AsrBridgeNode(Node):
             f'recognizing {len(domain)} domain sentences from /audio/stereo at '
             f'{self.sample_rate_hz} Hz, channel {self.channel}, in a {worker}')
         log_when_matched(self, self._startup, lambda: self._recognizer.ready
-                         and self._audio_sub.get_publisher_count() > 0)
+                         and self._audio_sub.get_publisher_count() > 0,
+                         on_ready=lambda: self._input.listening(
+                             self.get_clock().now().nanoseconds * 1e-9))
         # Ends the node (one line, exit 1) if the pipeline cannot be built; on the steady clock,
         # as sim time may stand still. It also wakes the executor, as Python raises
         # KeyboardInterrupt only between waits.

@@ -75,6 +75,8 @@ class AudioInput:
         self.dropped_rate_mismatch = 0
         self.rate_check = RateCheck(sample_rate_hz=self.sample_rate_hz)
         self.started_s = time.monotonic()    # steady clock: when the input began to listen
+        self.listening_node_s: float | None = None   # node clock then (``listening``)
+        self._seen = False                   # a chunk with frames came (read or refused)
         self._last_burst_s = -math.inf       # steady clock: the last chunk read in a burst
         self._held = []                      # (item, anchor_s, clock.pulled_back_s) at hold
         self.loss = FrameLoss(max_lost_frames=int(MAX_LOST_S * self.sample_rate_hz))
@@ -111,16 +113,26 @@ class AudioInput:
                 f'(the publisher marks no frame counter; {self.shortfall.estimated_lost_frames} '
                 'frames estimated lost so far)', throttle_duration_sec=WARNING_THROTTLE_S)
 
-    def _first_loss(self, first_frame: int | None) -> None:
+    def listening(self, now_s: float) -> None:
+        """Note the node clock while the input listens (the node's ready moment), once."""
+        if now_s > 0.0 and self.listening_node_s is None:
+            self.listening_node_s = now_s
+
+    def _first_loss(self, first_frame: int | None, now_s: float) -> None:
         """
-        Count what a stream's counter says was sent before its first chunk read, after we began.
+        Count what a stream's counter says was sent before its first chunk, after we began.
 
         A counter of K on the first chunk means K frames came before it. When they span no
-        more than the time since this input began to listen (steady clock), they were sent to
-        it and lost (a queue overwritten while the node was not reading yet); a longer stream
-        was running before the node started, and its past is not a loss.
+        more than the time since this input began to listen, on the steady clock or on the
+        node clock since ``listening`` (a bag played at 4x sends 4 s of audio a second, and
+        under ``use_sim_time`` the node clock is the bag's), they were sent to it and lost (a
+        queue overwritten while the node was not reading yet); a longer stream was running
+        before the node started, and its past is not a loss.
         """
-        if first_frame and first_frame / self.sample_rate_hz <= time.monotonic() - self.started_s:
+        listened_s = time.monotonic() - self.started_s
+        if self.listening_node_s is not None:
+            listened_s = max(listened_s, now_s - self.listening_node_s)
+        if first_frame and first_frame / self.sample_rate_hz <= listened_s:
             self.loss.expect(0)
 
     def _refuse(self, now_s: float, frames: int) -> bool:
@@ -161,14 +173,16 @@ class AudioInput:
         if frames.shape[0] == 0:
             self.drop('message holds 0 frames')
             return None
+        first_frame = first_frame_of(msg)
+        if not self._seen:
+            self._seen = True
+            self._first_loss(first_frame, now_s)
+        # Before refusing: a refused chunk is counted (dropped), not lost again by the counter.
+        lost = self.loss.push(first_frame, frames.shape[0])
         if self._refuse(now_s, frames.shape[0]):
             return None
-        first_frame = first_frame_of(msg)
-        if not self.chunks:
-            self._first_loss(first_frame)
         self.chunks += 1
         previous_anchor_s = self.clock.anchor_s
-        lost = self.loss.push(first_frame, frames.shape[0])
         lost_from_s = None
         if lost:
             lost_from_s = None if self.clock.anchor_s is None else self.clock.end_s

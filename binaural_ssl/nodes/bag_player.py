@@ -6,7 +6,10 @@ published at once, never skipped. The serialized CDR bytes of the bag are publis
 are (rclpy's raw publishing), so a subscriber receives bit-identical messages; the ``convert``
 mode deserializes with rosbags and fills rclpy messages instead (slower; kept for
 comparison). ``/clock`` carries the bag time: before every message its stamp, and in between
-every 1/``clock_rate_hz`` of wall time the interpolated bag time.
+every 1/``clock_rate_hz`` of wall time the interpolated bag time. One change: an audio chunk
+(``std_msgs/Int16MultiArray`` in ``/audio/stereo``'s layout) that has no frame counter (another
+robot's bag) gets one, the frames played before it on its topic (``conversions.number_chunk``),
+so that its readers count every chunk they lose, also at a rate faster than real time.
 
 Parameters (``config/bag_player.yaml``): ``bag``, ``rate``, ``loop``, ``topics``, ``paused``
 (runtime: set it false to start a player started paused), ``publish_clock``,
@@ -25,6 +28,7 @@ import time
 from binaural_ssl.bag.read import check_types, open_bag, read_raw
 from binaural_ssl.bag.topics import CLOCK_TOPIC, jazzy_typestore
 from binaural_ssl.errors import AuditionError, DataFormatError, ParameterError
+from binaural_ssl.nodes.conversions import number_chunk
 from binaural_ssl.nodes.parameters import descriptor
 from binaural_ssl.nodes.startup import SubscribersReady
 from binaural_ssl.ranges import Range
@@ -37,8 +41,10 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Int16MultiArray
 
 # /clock: reliable depth 1 (matches rclpy's best-effort TimeSource subscription and reliable
 # ones); only the latest time matters.
@@ -231,6 +237,9 @@ class BagPlayer(Node):
             self._types[topic] = (msgtype, message_class(msgtype))
             self._pubs[topic] = self.create_publisher(
                 self._types[topic][1], topic, _qos_from_recorded(profiles, reliable=self.reliable))
+        # Frames played so far on each audio topic: the counter of a chunk that has none.
+        self._frames = {topic: 0 for topic, (msgtype, _) in self._types.items()
+                        if msgtype == 'std_msgs/msg/Int16MultiArray'}
         bad_wait = sorted(set(self.wait_topics) - set(self._pubs))
         if bad_wait:
             raise ParameterError(f'wait_topics {", ".join(bad_wait)} are not played topics')
@@ -405,16 +414,24 @@ class BagPlayer(Node):
                     break
                 self._publish_clock(stamp)
                 if self.convert:
-                    msg = to_rclpy(self._typestore.deserialize_cdr(data, msgtype),
-                                   self._types[topic][1])
-                    self._pubs[topic].publish(msg)
-                else:
-                    self._pubs[topic].publish(data)
+                    data = to_rclpy(self._typestore.deserialize_cdr(data, msgtype),
+                                    self._types[topic][1])
+                self._pubs[topic].publish(self._numbered(topic, data))
                 lateness.append((time.monotonic_ns() - target) / 1e6)
                 stats.messages += 1
             stats.loops += 1
             if not self.loop:
                 break
+
+    def _numbered(self, topic: str, data):
+        """Return the message to publish: an audio chunk without a counter gets one."""
+        if topic not in self._frames:
+            return data
+        msg = data if self.convert else deserialize_message(data, Int16MultiArray)
+        if number_chunk(msg, self._frames[topic]) and not self.convert:
+            data = serialize_message(msg)
+        self._frames[topic] += msg.layout.dim[0].size if msg.layout.dim else 0
+        return data
 
     def flush(self, timeout_s: float = ACK_TIMEOUT_S) -> bool:
         """Wait until reliable subscribers acknowledged everything (before the process ends)."""

@@ -10,7 +10,8 @@ The message has no sequence number, so the publishers of this package mark each 
 in the stream in the frames label: ``'frames:first_frame=K'``, K = the index of the chunk's
 first frame since the publisher started (an addition to the contract: a reader that ignores
 labels sees the same layout, and a plain ``'frames'`` label, from any other publisher, just
-carries no counter). Subscribers count the frames lost in between (``audio_stream``).
+carries no counter; the bag player numbers such chunks as it plays them: ``number_chunk``).
+Subscribers count the frames lost in between (``audio_stream``).
 
 audio_common's messages (docs/interfaces.md, ``audio_common_relay``) become the same frames:
 ros-drivers' ``AudioDataStamped`` (bytes of S16LE PCM, described by a separate ``AudioInfo``)
@@ -97,6 +98,23 @@ def first_frame_of(msg: Int16MultiArray) -> int | None:
     """Return the publisher's frame counter of an ``/audio/stereo`` message, None if absent."""
     dims = msg.layout.dim
     return parse_frames_label(dims[0].label) if dims else None
+
+
+def number_chunk(msg: Int16MultiArray, first_frame: int) -> bool:
+    """
+    Mark an ``/audio/stereo`` message that has no frame counter with ``first_frame``.
+
+    Returns True when it was marked; False (unchanged) when it carries a counter already or is
+    not the layout of ``/audio/stereo`` (``msg_to_stereo`` refuses it: its reader will too).
+    """
+    if first_frame_of(msg) is not None:
+        return False
+    try:
+        msg_to_stereo(msg)
+    except AudioFormatError:
+        return False
+    msg.layout.dim[0].label = frames_label(first_frame)
+    return True
 
 
 def vector_to_msg(values: npt.ArrayLike, *, label: str) -> Float32MultiArray:

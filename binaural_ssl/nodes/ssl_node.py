@@ -182,7 +182,9 @@ class SslNode(Node):
             f'hop {self.get_parameter("hop_s").value} s; model '
             f'{self.get_parameter("model_path").value or "the shipped default"}'
             + _model_summary(getattr(self._localizer, 'model', None)))
-        log_when_matched(self, self._startup, lambda: self._audio_sub.get_publisher_count() > 0)
+        log_when_matched(self, self._startup, lambda: self._audio_sub.get_publisher_count() > 0,
+                         on_ready=lambda: self._input.listening(
+                             self.get_clock().now().nanoseconds * 1e-9))
 
     # -- parameters ------------------------------------------------------------------------
     def _declare_parameters(self) -> None:

@@ -72,9 +72,14 @@ class StartupTimer:
         return f'ready in {previous - self.start_s:.2f} s ({", ".join(durations)})'
 
 
-def log_when_matched(node, timer: StartupTimer, matched: Callable[[], bool]) -> None:
+def log_when_matched(node, timer: StartupTimer, matched: Callable[[], bool],
+                     on_ready: Callable[[], None] | None = None) -> None:
     """
     Log ``timer``'s ready line once ``matched()`` holds (e.g. every input has a publisher).
+
+    Under ``use_sim_time`` the node's clock must also run (a ``/clock`` came; the bag player
+    sends the bag's start while it waits): before, the node drops the audio it reads.
+    ``on_ready`` is called then, just before ``~/ready`` says true.
 
     The same moment goes out on the node's latched ready state ``~/ready`` (std_msgs/Bool,
     reliable, transient local, depth 1: false from now, true once ready), which the bag
@@ -94,11 +99,13 @@ def log_when_matched(node, timer: StartupTimer, matched: Callable[[], bool]) -> 
     ready_pub.publish(Bool(data=False))
 
     def check() -> None:
-        if timer.ready or not matched():
+        if timer.ready or not matched() or not node.get_clock().now().nanoseconds:
             if poll.timer_period_ns < MATCH_SLOW_POLL_S * 1e9 and time.monotonic() > slow_after:
                 poll.timer_period_ns = int(MATCH_SLOW_POLL_S * 1e9)
             return
         node.get_logger().info(timer.ready_line())
+        if on_ready is not None:
+            on_ready()
         ready_pub.publish(Bool(data=True))
         node.destroy_timer(poll)
 

@@ -163,3 +163,35 @@ def test_what_a_burst_held_is_dated_as_its_audio_lies_even_across_a_loss():
     np.testing.assert_allclose([t for _, t in dated],
                                [100.0 - (9 - k) * 1024 / 16000 for k, _ in dated], atol=1e-9)
     assert audio_input.release() == []
+
+
+def test_a_bag_played_fast_counts_what_it_lost_before_the_first_read():
+    """
+    At 4x, 10 s of the bag go out in 2.5 s: a loss longer than the steady time listened.
+
+    The node clock (sim time: the bag's) since the node's ready moment bounds it instead; a
+    stream that ran before the node listened is still no loss.
+    """
+    import time
+    chunk = np.zeros((1024, 2), np.int16)
+    fast = _input(Logged())
+    fast.started_s = time.monotonic() - 2.6              # listening for 2.6 s of the steady clock
+    fast.listening(1000.0)                               # ready at the bag's start
+    fast.read(stereo_to_msg(chunk, first_frame=160 * 1024), 1000.0 + 161 * 0.064)
+    assert (fast.loss.lost_chunks, fast.loss.lost_frames) == (160, 160 * 1024)
+    running = _input(Logged())
+    running.listening(1000.0)
+    running.read(stereo_to_msg(chunk, first_frame=16000 * 600), 1000.5)
+    assert running.loss.lost_frames == 0
+
+
+def test_chunks_dropped_before_the_clock_runs_are_not_counted_lost_as_well():
+    """Chunks refused for a clock at 0 are counted there; the next one read lost nothing."""
+    import time
+    chunk = np.zeros((1024, 2), np.int16)
+    audio_input = _input(Logged())
+    audio_input.started_s = time.monotonic() - 5.0
+    for k in range(3):
+        assert audio_input.read(stereo_to_msg(chunk, first_frame=k * 1024), 0.0) is None
+    assert audio_input.read(stereo_to_msg(chunk, first_frame=3 * 1024), 1000.0) is not None
+    assert audio_input.dropped_no_clock == 3 and audio_input.loss.lost_frames == 0

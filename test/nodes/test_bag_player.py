@@ -120,3 +120,79 @@ def test_a_node_that_comes_up_while_the_player_waits_gets_the_bag_time(ros, tmp_
         late_audio = ros.create_node('audio_listener')
         late_audio.create_subscription(Int16MultiArray, '/audio/stereo', lambda m: None, 10)
         waiter.join(timeout=20.0)
+
+
+CHUNK = 1024
+
+
+def audio_bag(path, chunks: int):
+    """Write ``chunks`` 64 ms chunks of /audio/stereo as another robot's recorder: no counter."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    store = jazzy_typestore()
+    types = store.types
+    dim = types['std_msgs/msg/MultiArrayDimension']
+    layout = types['std_msgs/msg/MultiArrayLayout'](
+        dim=[dim(label='frames', size=CHUNK, stride=2 * CHUNK),
+             dim(label='channels', size=2, stride=2)], data_offset=0)
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        conn = writer.add_connection('/audio/stereo', 'std_msgs/msg/Int16MultiArray',
+                                     typestore=store,
+                                     offered_qos_profiles=[qos(reliable=False, depth=5)])
+        for k in range(chunks):
+            audio = types['std_msgs/msg/Int16MultiArray'](
+                layout=layout, data=np.full(2 * CHUNK, k, np.int16))
+            writer.write(conn, T0_NS + (k + 1) * CHUNK * 10**9 // 16000,
+                         store.serialize_cdr(audio, audio.__msgtype__))
+    return path
+
+
+class StalledReader:
+    """A node of this package's kind (``AudioInput``, its queue, ``~/ready``), stalled once."""
+
+    def __init__(self, ros, *, stall_s: float):
+        from binaural_ssl.nodes.audio_input import AudioInput
+        from binaural_ssl.nodes.startup import log_when_matched, StartupTimer
+        from binaural_ssl.nodes.topics import AUDIO_QOS
+        self.node = ros.create_node('reader', parameter_overrides=[
+            Parameter('use_sim_time', value=True)])
+        self.input = AudioInput(self.node.get_logger(), sample_rate_hz=16000,
+                                to_rate_hz=16000, max_gap_s=1.0)
+        self.stall_s = stall_s
+        sub = self.node.create_subscription(Int16MultiArray, '/audio/stereo', self._on_audio,
+                                            AUDIO_QOS)
+        log_when_matched(self.node, StartupTimer(), lambda: sub.get_publisher_count() > 0,
+                         on_ready=lambda: self.input.listening(self.now_s()))
+
+    def now_s(self) -> float:
+        """Return the node clock (the bag's: use_sim_time)."""
+        return self.node.get_clock().now().nanoseconds * 1e-9
+
+    def _on_audio(self, msg) -> None:
+        import time
+        time.sleep(self.stall_s)              # a busy machine: the first read is late
+        self.stall_s = 0.0
+        self.input.read(msg, self.now_s())
+
+    @property
+    def accounted(self) -> int:
+        """Return the chunks read, dropped (counted) or counted lost."""
+        return self.input.chunks + self.input.dropped_no_clock + self.input.loss.lost_chunks
+
+
+def test_a_bag_without_a_counter_played_fast_loses_nothing_uncounted(ros, tmp_path):
+    """
+    At 8x into a reader stalled 2 s (its queue of 50 chunks overflows): all read or counted.
+
+    The bag has no frame counter; the player numbers its chunks, so the reader counts what
+    its queue lost (before: 150 played, about 60 read, 0 counted lost).
+    """
+    reader = StalledReader(ros, stall_s=2.0)
+    player = ros.add(BagPlayer(context=ros.context, parameter_overrides=[
+        Parameter('bag', value=str(audio_bag(tmp_path / 'bag', 150))),
+        Parameter('rate', value=8.0), Parameter('wait_for_subscribers', value=1),
+        Parameter('wait_timeout_s', value=60.0)]))
+    assert player.wait_for_subscriptions()
+    assert player.play().messages == 150
+    assert wait_until(lambda: reader.accounted == 150, timeout_s=20.0), (
+        reader.input.chunks, reader.input.dropped_no_clock, reader.input.loss.lost_chunks)
+    assert reader.input.loss.lost_chunks > 0            # the queue did overflow

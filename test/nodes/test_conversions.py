@@ -6,11 +6,12 @@ import math
 
 from binaural_ssl.errors import AudioFormatError, ParameterError
 from binaural_ssl.nodes.conversions import (azimuth_of_pose, azimuth_to_pose, first_frame_of,
-                                            msg_to_stereo, stereo_to_msg)
+                                            msg_to_stereo, number_chunk, stereo_to_msg)
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
 import numpy as np
 import pytest
+from std_msgs.msg import Int16MultiArray
 
 
 def test_round_trip_is_bit_identical(rng):
@@ -85,3 +86,13 @@ def test_the_azimuth_of_any_pose_message_and_of_a_bad_quaternion():
     goal.pose.orientation.w = goal.pose.orientation.z = 0.0
     with pytest.raises(ParameterError, match='zero quaternion'):
         azimuth_of_pose(goal)
+
+
+def test_a_chunk_without_a_counter_is_numbered_and_one_with_a_counter_kept():
+    """The bag player's numbering: only /audio/stereo chunks that carry no counter."""
+    audio = np.zeros((64, 2), np.int16)
+    plain, counted = stereo_to_msg(audio), stereo_to_msg(audio, first_frame=7)
+    assert number_chunk(plain, 4096) and first_frame_of(plain) == 4096
+    assert msg_to_stereo(plain).shape == (64, 2)
+    assert not number_chunk(counted, 4096) and first_frame_of(counted) == 7
+    assert not number_chunk(Int16MultiArray(), 0)           # not the layout: left alone

@@ -333,3 +333,23 @@ def test_estimates_read_in_a_burst_keep_the_time_of_their_audio(ros):
     np.testing.assert_allclose(stamps, [100.25, 100.5], atol=1e-6)
     assert [m.header.stamp for m in markers] == [p.header.stamp for p in poses]
     assert node.held == 5 and '5 estimates held until their burst was over' in node.summary()
+
+
+def test_under_sim_time_the_node_is_ready_once_its_clock_runs(ros):
+    """
+    Matched but no /clock yet: not ready, as its audio would be dropped.
+
+    The clock at the ready moment then bounds what a bag played faster than real time lost
+    before the first read.
+    """
+    from binaural_ssl.nodes.topics import STATUS_QOS
+    from std_msgs.msg import Bool
+    node, _ = make_node(ros, overrides=[('use_sim_time', True)])
+    ready = ros.collect(Bool, '/ssl_node/ready', STATUS_QOS)
+    audio_publisher(ros)
+    assert wait_until(lambda: ready and not ready[-1].data)
+    assert not wait_until(lambda: ready[-1].data, timeout_s=0.5)
+    clock_pub = ros.publisher(Clock, '/clock')
+    clock_pub.publish(Clock(clock=rclpy.time.Time(nanoseconds=100 * 10**9).to_msg()))
+    assert wait_until(lambda: ready[-1].data)
+    assert node._input.listening_node_s == 100.0
