@@ -167,6 +167,8 @@ class ThreadRecognizer:
         self._maxsize = maxsize
         self._waiting = 0                   # utterances queued (swaps do not count)
         self._lock = threading.Lock()
+        self._decoding: QueuedUtterance | None = None
+        self._abandoned = False             # closed while decoding: later results are not sent
         self._queue: queue.Queue = queue.Queue()
         self._thread = threading.Thread(target=self._work, name='asr_worker', daemon=True)
         self._thread.start()
@@ -205,13 +207,42 @@ class ThreadRecognizer:
                     self._on_domain(item.serial, error)
                 continue
             with self._lock:
+                abandoned = self._abandoned
                 self._waiting -= 1
-            self._on_result(recognize_item(self._pipeline, item, channel=self._channel))
+                self._decoding = None if abandoned else item
+            if abandoned:           # taken just as close() drained the queue: answer it here
+                self._on_result(dropped_result(item.start_s, item.end_s, SHUTTING_DOWN,
+                                               kind=item.kind))
+                return
+            result = recognize_item(self._pipeline, item, channel=self._channel)
+            with self._lock:
+                if self._abandoned:
+                    return
+                self._decoding = None
+            self._on_result(result)
 
     def close(self, timeout_s: float = SHUTDOWN_TIMEOUT_S) -> None:
-        """Finish the queued utterances (for at most ``timeout_s``) and stop."""
+        """
+        Finish the queued utterances (for at most ``timeout_s``) and stop.
+
+        Those still waiting or being decoded then get ``dropped: the node is shutting down``
+        (the thread cannot be stopped: what it decodes after is not sent).
+        """
         self._queue.put(None)
         self._thread.join(timeout=timeout_s)
+        with self._lock:
+            self._abandoned = True
+            left = [] if self._decoding is None else [self._decoding]
+        while True:
+            try:
+                item = self._queue.get_nowait()
+            except queue.Empty:
+                break
+            if isinstance(item, QueuedUtterance):
+                left.append(item)
+        for item in left:
+            self._on_result(dropped_result(item.start_s, item.end_s, SHUTTING_DOWN,
+                                           kind=item.kind))
 
 
 def _next_request(requests, parent: int):

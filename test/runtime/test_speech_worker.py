@@ -194,3 +194,24 @@ def test_a_confirm_is_its_own_status_and_never_carries_a_sentence():
     assert result_status(confirm) == 'confirm'
     assert result_status({'sentence': None, 'reason': 'out of domain'}) == 'rejected'
     assert result_status({'sentence': 'turn left', 'status': 'accepted'}) == 'accepted'
+
+
+def test_closing_the_thread_worker_answers_what_is_still_pending():
+    """Closed while it decodes: the one decoding and those waiting are dropped, once each."""
+    results, on_result, wait = collector()
+    gate = threading.Event()
+
+    class GatedPipeline(EchoPipeline):
+        def recognize(self, audio, **kwargs):
+            gate.wait(30.0)
+            return super().recognize(audio, **kwargs)
+
+    worker = ThreadRecognizer(GatedPipeline(), maxsize=4, channel='louder', on_result=on_result)
+    for k in range(3):
+        assert worker.submit(utterance(k)) is None
+    worker.close(timeout_s=0.2)
+    assert sorted(r['start_s'] for r in results) == [0.0, 1.0, 2.0]
+    assert {r['reason'] for r in results} == {'dropped: the node is shutting down'}
+    gate.set()                               # the decode it abandoned ends: nothing more
+    worker._thread.join(timeout=5.0)
+    assert not worker._thread.is_alive() and len(results) == 3
