@@ -196,17 +196,25 @@ def test_a_confirm_is_its_own_status_and_never_carries_a_sentence():
     assert result_status({'sentence': 'turn left', 'status': 'accepted'}) == 'accepted'
 
 
+class GatedPipeline(EchoPipeline):
+    """An EchoPipeline that decodes once ``gate`` (an Event) is set."""
+
+    def __init__(self, gate: threading.Event):
+        super().__init__()
+        self.gate = gate
+
+    def recognize(self, audio, **kwargs):
+        """Wait for the gate, then echo."""
+        self.gate.wait(30.0)
+        return super().recognize(audio, **kwargs)
+
+
 def test_closing_the_thread_worker_answers_what_is_still_pending():
     """Closed while it decodes: the one decoding and those waiting are dropped, once each."""
     results, on_result, wait = collector()
     gate = threading.Event()
-
-    class GatedPipeline(EchoPipeline):
-        def recognize(self, audio, **kwargs):
-            gate.wait(30.0)
-            return super().recognize(audio, **kwargs)
-
-    worker = ThreadRecognizer(GatedPipeline(), maxsize=4, channel='louder', on_result=on_result)
+    worker = ThreadRecognizer(GatedPipeline(gate), maxsize=4, channel='louder',
+                              on_result=on_result)
     for k in range(3):
         assert worker.submit(utterance(k)) is None
     worker.close(timeout_s=0.2)
