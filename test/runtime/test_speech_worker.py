@@ -93,19 +93,40 @@ def test_a_recognition_error_is_a_drop_that_says_so():
     assert (result['start_s'], result['end_s'], result['sentence']) == (1.0, 1.5, None)
 
 
+class GatedPipeline(EchoPipeline):
+    """An EchoPipeline that decodes once ``gate`` (an Event) is set."""
+
+    def __init__(self, gate: threading.Event):
+        super().__init__()
+        self.gate = gate
+        self.decoding = threading.Event()
+        """Set once a decode has begun (the worker took an utterance off its queue)."""
+
+    def recognize(self, audio, **kwargs):
+        """Wait for the gate, then echo."""
+        self.decoding.set()
+        self.gate.wait(30.0)
+        return super().recognize(audio, **kwargs)
+
+
 def test_the_thread_worker_answers_in_order_and_refuses_beyond_its_queue():
-    """A queue of 2 behind a slow decode: the fourth utterance is refused, three answered."""
+    """A queue of 2 behind a decode that holds: the fourth utterance is refused, three answered."""
     results, on_result, wait = collector()
-    worker = ThreadRecognizer(EchoPipeline(delay_s=0.3), maxsize=2, channel='louder',
-                              on_result=on_result)
-    refusals = [worker.submit(utterance(k)) for k in range(4)]
-    # The first may already be decoding when the others arrive: at most one more fits then.
-    assert refusals[:3] == [None, None, None] or refusals[:2] == [None, None]
-    assert refusals[-1] is not None and refusals[-1].startswith('recognition queue full')
-    accepted = refusals.count(None)
-    assert wait(accepted)
-    worker.close(timeout_s=5.0)
-    assert [r['start_s'] for r in results] == [float(k) for k in range(accepted)]
+    gate = threading.Event()
+    pipeline = GatedPipeline(gate)
+    worker = ThreadRecognizer(pipeline, maxsize=2, channel='louder', on_result=on_result)
+    try:
+        assert worker.submit(utterance(0)) is None
+        assert pipeline.decoding.wait(30.0)      # the first is decoding: two more fit
+        refusals = [worker.submit(utterance(k)) for k in (1, 2, 3)]
+        assert refusals[:2] == [None, None]
+        assert refusals[2] is not None and refusals[2].startswith('recognition queue full')
+        gate.set()
+        assert wait(3)
+        assert [r['start_s'] for r in results] == [0.0, 1.0, 2.0]
+    finally:
+        gate.set()
+        worker.close(timeout_s=5.0)
 
 
 def test_the_process_worker_survives_a_kill_and_answers_every_utterance():
@@ -194,19 +215,6 @@ def test_a_confirm_is_its_own_status_and_never_carries_a_sentence():
     assert result_status(confirm) == 'confirm'
     assert result_status({'sentence': None, 'reason': 'out of domain'}) == 'rejected'
     assert result_status({'sentence': 'turn left', 'status': 'accepted'}) == 'accepted'
-
-
-class GatedPipeline(EchoPipeline):
-    """An EchoPipeline that decodes once ``gate`` (an Event) is set."""
-
-    def __init__(self, gate: threading.Event):
-        super().__init__()
-        self.gate = gate
-
-    def recognize(self, audio, **kwargs):
-        """Wait for the gate, then echo."""
-        self.gate.wait(30.0)
-        return super().recognize(audio, **kwargs)
 
 
 def test_closing_the_thread_worker_answers_what_is_still_pending():
