@@ -168,21 +168,23 @@ def test_foreign_bag_replays_with_every_utterance_answered(tmp_path, rate_hz):
 
 @pytest.mark.slow
 @pytest.mark.timeout(300)
-@pytest.mark.parametrize('flavor', sorted(audio_common.FLAVORS))
+@pytest.mark.parametrize('flavor, rate_hz', [('mgonzs13', 48000), ('ros_drivers', 16000),
+                                             ('ros_drivers', 48000)])
 def test_foreign_bag_of_audio_common_replays_with_every_utterance_answered(
-        tmp_path, flavor, audio_common_env):
+        tmp_path, flavor, rate_hz, audio_common_env):
     """
-    The same bag at 48 kHz with the audio as audio_common messages, through the relay.
+    The same bag with the audio as audio_common messages, through the relay.
 
     No ``--sample-rate-hz``: the rate is the one the messages declare (issue 36: it fell back
     to 16 kHz, and the relay refused every chunk).
     """
     env = audio_common_env(flavor)
-    bag = tmp_path / f'robot_{flavor}'
-    sentences = write_foreign_bag(bag, rate_hz=48000, flavor=flavor)
+    bag = tmp_path / f'robot_{flavor}_{rate_hz}'
+    sentences = write_foreign_bag(bag, rate_hz=rate_hz, flavor=flavor)
     out = _replay(bag, '--audio-common', audio_common.FLAVORS[flavor], env=env)
     for node in ('ssl_node', 'asr_bridge_node', 'audio_common_relay'):
-        assert re.search(rf'started {node} \(pid \d+\): .* -p sample_rate_hz:=48000', out), node
+        assert re.search(rf'started {node} \(pid \d+\): .* -p sample_rate_hz:={rate_hz}',
+                         out), node
     _check_answered(out, sentences)
     with open_bag(bag) as reader:        # every chunk of the bag relayed, and read by both
         (chunks,) = [c.msgcount for c in reader.connections
