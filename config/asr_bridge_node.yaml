@@ -5,6 +5,7 @@ asr_bridge_node:
     domain_path: ''            # '' = config/domain_sentences.txt (the 185-sentence domain)
     channel: louder            # ear selection: louder | left | right | mix | ssl
     engine: whisper            # domain-independent recognizer: whisper | pocketsphinx
+    whisper_model_path: ''     # '' = the shipped Whisper tiny.en; or a CTranslate2 Whisper folder
     nbest: 10                  # N-best hypotheses passed to the DOCKS matcher
     queue_size: 4              # utterances waiting for recognition; beyond: 'dropped' results
     azimuth_max_age_s: 3.0     # ssl channel: newest /ssl/azimuth must be at most this old (s)

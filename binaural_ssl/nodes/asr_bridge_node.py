@@ -36,6 +36,7 @@ from typing import Callable
 from binaural_ssl.audio import SAMPLE_RATE, validate_sample_rate
 from binaural_ssl.domain import load_domain
 from binaural_ssl.errors import AuditionError, ParameterError
+from binaural_ssl.model_files import whisper_model_folder
 from binaural_ssl.nodes.asr_services import AsrServices
 from binaural_ssl.nodes.audio_input import AudioInput
 from binaural_ssl.nodes.conversions import azimuth_of_pose
@@ -94,6 +95,11 @@ class AsrBridgeNode(Node):
         if engine not in ENGINES:
             raise AuditionError(f'engine must be one of {", ".join(sorted(ENGINES))}, got '
                                 f'{engine!r}')
+        whisper_model_path = value('whisper_model_path').value
+        if whisper_model_path:
+            if engine != 'whisper':
+                raise AuditionError(f'whisper_model_path needs engine whisper, got {engine!r}')
+            whisper_model_folder(whisper_model_path)     # a bad folder: one line, at once
         domain = load_domain(value('domain_path').value or None)
         # The domain swap and muting (services, domain_path at run time; in /asr/status).
         self._controls = AsrServices(
@@ -116,7 +122,8 @@ class AsrBridgeNode(Node):
                            'channel': self.channel, 'nbest': value('nbest').value,
                            'reject_threshold': value('reject_threshold').value,
                            'min_gap': value('min_gap').value,
-                           'min_margin': value('min_margin').value, 'engine': engine}
+                           'min_margin': value('min_margin').value, 'engine': engine,
+                           'whisper_model_path': whisper_model_path}
         worker = value('worker').value
         self._lock = threading.Lock()
         prestarted = take_prestarted()
@@ -162,7 +169,8 @@ class AsrBridgeNode(Node):
 
         self.get_logger().info(
             f'recognizing {len(domain)} domain sentences from /audio/stereo at '
-            f'{self.sample_rate_hz} Hz, channel {self.channel}, in a {worker}')
+            f'{self.sample_rate_hz} Hz, channel {self.channel}, in a {worker}'
+            + (f', Whisper model {whisper_model_path}' if whisper_model_path else ''))
         log_when_matched(self, self._startup, lambda: self._recognizer.ready
                          and self._audio_sub.get_publisher_count() > 0,
                          on_ready=lambda: self._input.listening(
@@ -189,6 +197,10 @@ class AsrBridgeNode(Node):
                             'DOCKS) | pocketsphinx (general en-US LM + grammar hypothesis); '
                             'NaN thresholds take its calibrated defaults', read_only=True,
                 choices=tuple(sorted(ENGINES)))),
+            ('whisper_model_path', '', descriptor(
+                description='engine whisper: a CTranslate2 Whisper model folder (model.bin, '
+                            'config.json, tokenizer.json); empty = the shipped tiny.en. NaN '
+                            "thresholds are tiny.en's", read_only=True)),
             ('nbest', 10, descriptor(DOCKS_RANGES['nbest'], read_only=True)),
             ('queue_size', 4, descriptor(NODE_RANGES['queue_size'], read_only=True)),
             ('worker', 'process', descriptor(

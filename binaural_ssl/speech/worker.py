@@ -23,8 +23,8 @@ import threading
 import time
 from typing import Callable, NamedTuple
 
-from binaural_ssl.errors import AuditionError
-from binaural_ssl.speech.engines import DEFAULT_ENGINE
+from binaural_ssl.errors import AuditionError, ParameterError
+from binaural_ssl.speech.engines import DEFAULT_ENGINE, engine_class
 import numpy as np
 import numpy.typing as npt
 
@@ -90,12 +90,13 @@ def default_detector_factory(*, sample_rate_hz: int, **overrides):
 def default_pipeline_factory(*, domain: list[str], sample_rate_hz: int, channel: str,
                              nbest: int, reject_threshold: float = math.nan,
                              min_gap: float = math.nan, min_margin: float = math.nan,
-                             engine: str = DEFAULT_ENGINE):
+                             engine: str = DEFAULT_ENGINE, whisper_model_path: str = ''):
     """
     Build the real ``SpeechPipeline`` (recognizer ``engine`` + DOCKS matching).
 
     A NaN ``reject_threshold``, ``min_gap`` or ``min_margin`` (a ROS parameter has no other
-    way to say it) means the engine's calibrated default (``CALIBRATED``).
+    way to say it) means the engine's calibrated default (``CALIBRATED``: tiny.en's, also for
+    another ``whisper_model_path``, a CTranslate2 Whisper folder; '' = the shipped tiny.en).
     """
     from binaural_ssl.speech import SpeechConfig, SpeechPipeline
     from binaural_ssl.speech.calibration import CALIBRATED
@@ -106,6 +107,10 @@ def default_pipeline_factory(*, domain: list[str], sample_rate_hz: int, channel:
     config = SpeechConfig(channel=channel, nbest=nbest,
                           reject_threshold=setting(reject_threshold),
                           min_gap=setting(min_gap), min_margin=setting(min_margin))
+    if whisper_model_path:
+        if engine != 'whisper':
+            raise ParameterError(f'whisper_model_path needs engine whisper, got {engine!r}')
+        engine = engine_class(engine).general(nbest=nbest, model_path=whisper_model_path)
     return SpeechPipeline(domain, config, engine=engine, sample_rate_hz=sample_rate_hz)
 
 

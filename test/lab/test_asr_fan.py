@@ -116,4 +116,4 @@ def test_word_accuracy_and_paired_differences():
 def test_a_missing_whisper_model_folder_is_one_line(capsys, tmp_path):
     """--whisper-model DIR without model.bin stops before any rendering."""
     assert main(['--condition', 'fan', '--whisper-model', str(tmp_path)]) == 1
-    assert 'model.bin missing' in capsys.readouterr().err
+    assert 'model.bin: Whisper model file missing' in capsys.readouterr().err

@@ -4,6 +4,8 @@ from dataclasses import dataclass
 import json
 import math
 import os
+import subprocess
+import sys
 import threading
 import time
 
@@ -15,7 +17,7 @@ from geometry_msgs.msg import PoseWithCovarianceStamped
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
-from ros_test_utils import domain_id, wait_until
+from ros_test_utils import domain_id, unique_domain_env, wait_until
 from speech_test_utils import speech_like, stereo
 from std_msgs.msg import Int16MultiArray, String
 
@@ -82,10 +84,11 @@ class FakePipeline:
     """'Recognize' by amplitude; ``gate`` (an Event) blocks decoding until set."""
 
     def __init__(self, *, domain, sample_rate_hz, channel, nbest, reject_threshold, min_gap,
-                 min_margin, engine):
+                 min_margin, engine, whisper_model_path):
         self.domain = domain
         self.channel = channel
         self.engine = engine
+        self.whisper_model_path = whisper_model_path
         self.thresholds = (reject_threshold, min_gap, min_margin)
         self.gate = threading.Event()
         self.gate.set()
@@ -247,6 +250,47 @@ def test_the_engine_parameter_reaches_the_pipeline(ros):
     assert make_bridge(ros, overrides=[('engine', 'pocketsphinx')])[2].engine == 'pocketsphinx'
 
 
+def test_the_whisper_model_path_reaches_the_pipeline(ros, tmp_path):
+    """'' (the shipped tiny.en) by default; a folder of one's own passes through."""
+    from binaural_ssl.model_files import WHISPER_FILES
+
+    assert make_bridge(ros)[2].whisper_model_path == ''
+    for name in WHISPER_FILES:
+        (tmp_path / name).write_text('{}')
+    assert make_bridge(ros, overrides=[('whisper_model_path', str(tmp_path))])[2] \
+        .whisper_model_path == str(tmp_path)
+
+
+def bad_model_folders(tmp_path):
+    """Return (folder, the error it gives): absent, a file missing, not a Whisper model."""
+    from binaural_ssl.model_files import WHISPER_FILES
+
+    empty, garbage = tmp_path / 'empty', tmp_path / 'garbage'
+    empty.mkdir()
+    garbage.mkdir()
+    for name in WHISPER_FILES:
+        (garbage / name).write_text('not a model')
+    return [(tmp_path / 'absent', f'{tmp_path / "absent"}: no such Whisper model folder'),
+            (empty, f'{empty / "model.bin"}: Whisper model file missing'),
+            (garbage, f'the recognizer failed to start: ModelError: {garbage}: cannot load the '
+                      'Whisper model')]
+
+
+def test_a_bad_whisper_model_path_ends_the_node_in_one_line(tmp_path):
+    """A missing folder or file, or a folder that is no Whisper model: exit 1, one line."""
+    for folder, message in bad_model_folders(tmp_path):
+        proc = subprocess.run(
+            [sys.executable, '-m', 'binaural_ssl.nodes.asr_bridge_node', '--ros-args', '-p',
+             f'whisper_model_path:={folder}'], capture_output=True, text=True, timeout=120,
+            env=unique_domain_env())
+        output = proc.stdout + proc.stderr
+        errors = [line for line in output.splitlines() if 'error' in line.lower()]
+        assert proc.returncode == 1, output
+        assert len(errors) == 1 and errors[0].startswith(f'asr_bridge_node: error: {message}'), \
+            output
+        assert 'Traceback' not in output
+
+
 def test_malformed_audio_is_counted_and_dropped(ros):
     """A message with a wrong layout is dropped and counted; the next audio is used."""
     node, detectors, _ = make_bridge(ros)
@@ -276,10 +320,13 @@ def test_chunks_lost_in_transit_are_counted_by_the_frame_counter(ros):
     assert json.loads(statuses[-1].data)['lost_chunks'] == 2
 
 
-@pytest.mark.parametrize('override, message', [(('channel', 'nose'), 'channel must be one of'),
-                                               (('engine', 'google'), 'engine must be one of')])
-def test_unknown_channel_policy_or_engine_is_refused(override, message):
-    """An unknown ear policy or recognizer is a start-up error naming the choices."""
+@pytest.mark.parametrize('overrides, message', [
+    ([('channel', 'nose')], 'channel must be one of'),
+    ([('engine', 'google')], 'engine must be one of'),
+    ([('engine', 'pocketsphinx'), ('whisper_model_path', '/models')],
+     "whisper_model_path needs engine whisper, got 'pocketsphinx'")])
+def test_unknown_channel_policy_or_engine_is_refused(overrides, message):
+    """An unknown ear policy or recognizer (or a Whisper folder for another) is refused."""
     from binaural_ssl.errors import AuditionError
     import rclpy
     from rclpy.context import Context
@@ -288,7 +335,7 @@ def test_unknown_channel_policy_or_engine_is_refused(override, message):
     try:
         with pytest.raises(AuditionError, match=message):
             make_bridge(type('R', (), {'context': context, 'add': None})(),
-                        overrides=[override])
+                        overrides=overrides)
     finally:
         rclpy.try_shutdown(context=context)
 
@@ -297,7 +344,7 @@ class SlowPipeline:
     """Take 1 s of CPU per utterance in pure Python, then accept it."""
 
     def __init__(self, *, domain, sample_rate_hz, channel, nbest, reject_threshold, min_gap,
-                 min_margin, engine):
+                 min_margin, engine, whisper_model_path):
         self.domain = domain
 
     def recognize(self, audio, *, start_s, end_s, azimuth_deg=None, noise_floor=None):

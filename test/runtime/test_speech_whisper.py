@@ -1,10 +1,12 @@
 """The Whisper tiny.en engine: the mel front end, text cleaning, bad input, its window."""
 
 from binaural_ssl.errors import AudioFormatError, ModelError, ParameterError
+from binaural_ssl.model_files import whisper_model_dir
 from binaural_ssl.speech.engines import make_engine
 from binaural_ssl.speech.engines.whisper import (clean_text, log_mel_spectrogram,
                                                  MAX_UTTERANCE_S, mel_filterbank, WhisperConfig,
                                                  WhisperEngine)
+from binaural_ssl.speech.worker import default_pipeline_factory
 import numpy as np
 import pytest
 
@@ -70,6 +72,18 @@ def test_bad_input_and_configuration(engine, tmp_path):
         WhisperConfig(beam_size=0)
     with pytest.raises(ParameterError, match='window_s must be between 1 and 30 s'):
         WhisperConfig(window_s=40.0)
+
+
+def test_a_model_folder_of_ones_own_reaches_the_engine():
+    """The bridge's whisper_model_path (here tiny.en's folder, named) is the engine's model."""
+    folder = str(whisper_model_dir())
+    kwargs = {'domain': ['turn left', 'turn right'], 'sample_rate_hz': SR, 'channel': 'louder',
+              'nbest': 10, 'whisper_model_path': folder}
+    pipeline = default_pipeline_factory(**kwargs)
+    assert pipeline.engine.config.model_path == folder
+    assert pipeline.engine.config.beam_size == 10
+    with pytest.raises(ParameterError, match="needs engine whisper, got 'pocketsphinx'"):
+        default_pipeline_factory(**kwargs, engine='pocketsphinx')
 
 
 def test_window_grows_with_a_long_utterance():

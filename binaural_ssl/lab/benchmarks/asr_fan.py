@@ -35,7 +35,7 @@ import time
 
 from binaural_ssl.config_files import config_file
 from binaural_ssl.domain import load_domain, parse_domain
-from binaural_ssl.errors import ParameterError
+from binaural_ssl.errors import ModelError, ParameterError
 from binaural_ssl.lab import stats
 from binaural_ssl.lab.sim.room import RoomConfig
 from binaural_ssl.ranges import Range
@@ -649,12 +649,12 @@ def fan_main(args) -> int:
                              f'each also as EAR{OA_SUFFIX})')
     model_path = getattr(args, 'whisper_model', None)
     if model_path is not None:
-        from binaural_ssl.speech.engines.whisper import MODEL_FILES
+        from binaural_ssl.model_files import whisper_model_folder
 
-        missing = [f for f in MODEL_FILES if not (Path(model_path) / f).is_file()]
-        if missing:
-            raise ParameterError(f'--whisper-model: {Path(model_path) / missing[0]} missing '
-                                 '(a CTranslate2 Whisper model folder)')
+        try:
+            whisper_model_folder(model_path)
+        except ModelError as exc:
+            raise ParameterError(f'--whisper-model: {exc}') from None
     for snr in snrs:
         SNR_RANGE.check('--snr', snr)
     for rt60 in rt60s:

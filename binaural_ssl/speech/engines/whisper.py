@@ -36,7 +36,7 @@ import time
 
 from binaural_ssl.domain import normalize_sentence
 from binaural_ssl.errors import AudioFormatError, ModelError, ParameterError
-from binaural_ssl.model_files import whisper_model_dir
+from binaural_ssl.model_files import whisper_model_folder
 from binaural_ssl.ranges import check_ranges, Range
 from binaural_ssl.speech.engines.base import (engine_pcm, ENGINE_SAMPLE_RATE_HZ, Hypothesis,
                                               RecognizerEngine)
@@ -53,8 +53,6 @@ WINDOW_FRAMES = 3000
 MAX_UTTERANCE_S = WINDOW_FRAMES * HOP / ENGINE_SAMPLE_RATE_HZ
 # Whisper's longest text (its decoder's context, 448 tokens).
 MAX_TEXT_TOKENS = 448
-# Files a CTranslate2 Whisper model folder holds.
-MODEL_FILES = ('model.bin', 'config.json', 'tokenizer.json')
 # Non-speech tags Whisper writes for noise or music: "[Music]", "(upbeat music)", "*cough*".
 _TAG_RE = re.compile(r'\[[^\]]*\]|\([^)]*\)|\*[^*]*\*')
 
@@ -255,11 +253,7 @@ class WhisperEngine(RecognizerEngine):
             import ctranslate2
         except ImportError as exc:  # pragma: no cover - install requirement
             raise ModelError(f'the Whisper engine needs ctranslate2 ({exc})') from None
-        path = (Path(self.config.model_path) if self.config.model_path is not None
-                else whisper_model_dir())
-        for needed in MODEL_FILES:
-            if not (path / needed).is_file():
-                raise ModelError(f'{path / needed}: Whisper model file missing')
+        path = whisper_model_folder(self.config.model_path)
         try:
             self._model = ctranslate2.models.Whisper(
                 str(path), device='cpu', compute_type=self.config.compute_type,
@@ -276,11 +270,15 @@ class WhisperEngine(RecognizerEngine):
         self._pieces: dict[int, str] = {}
 
     @classmethod
-    def general(cls, *, nbest: int) -> 'WhisperEngine':
-        """Return the domain-independent recognizer with ``nbest`` hypotheses (1..64)."""
+    def general(cls, *, nbest: int, model_path: str | None = None) -> 'WhisperEngine':
+        """
+        Return the domain-independent recognizer with ``nbest`` hypotheses (1..64).
+
+        ``model_path``: another CTranslate2 Whisper model folder (``WhisperConfig``).
+        """
         if not 1 <= nbest <= 64:
             raise ParameterError(f'the whisper engine gives 1 to 64 hypotheses, got nbest={nbest}')
-        return cls(WhisperConfig(nbest=nbest, beam_size=max(nbest, 10)))
+        return cls(WhisperConfig(nbest=nbest, beam_size=max(nbest, 10), model_path=model_path))
 
     def _encode(self, pcm: npt.NDArray[np.int16]):
         """Return the encoder output of an utterance (call with the lock held)."""
