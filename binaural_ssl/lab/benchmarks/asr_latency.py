@@ -21,7 +21,7 @@ Prints measured figures (a script, not a test):
    bridge's ``early_end_pause_s``; 0 = the long pause only), each with: the utterances ended
    early and how many of them were wrong (a sentence not the one said, or any out-of-domain
    utterance committed), sentence accuracy and FAR with Wilson 95 % intervals, and the
-   recognizer's CPU seconds against the first loop's.
+   recognizer's CPU seconds against the first loop's (and per utterance).
 2. ``load``: the same kind of material rendered once into a rosbag2 file, replayed by
    ``bag_player`` at ``--rates`` (default 2 and 4 x real time) into ``ssl_node`` and
    ``asr_bridge_node`` (with the largest ``--early-end``). Per rate: utterances played, the
@@ -35,6 +35,9 @@ Prints measured figures (a script, not a test):
    by chunk, so that all share the machine's load): more utterances than the loop, no DDS,
    for the wrong early ends. Figures as the loop's, the recognizer's
    busy seconds as its CPU.
+
+``--whisper-model DIR`` runs another CTranslate2 Whisper model folder (the bridge's
+``whisper_model_path``) in all three parts, on tiny.en's thresholds.
 """
 
 import argparse
@@ -140,6 +143,12 @@ def write_domain(path: Path, extra: list[str]) -> Path:
 
     path.write_text('\n'.join([*load_domain(), *extra]) + '\n', encoding='utf-8')
     return path
+
+
+def engine_label(engine: str, whisper_model: str) -> str:
+    """Return an engine's name in the report: ``whisper`` or ``whisper-FOLDER`` of its model."""
+    return f'{engine}-{Path(whisper_model).name}' if engine == 'whisper' and whisper_model \
+        else engine
 
 
 def split_latency(start_s: float, speech_end_after_s: float, receipt_s: float,
@@ -249,14 +258,19 @@ def print_live(rows: list[dict], cpu: dict, *, engine: str, early_end_s: float =
     recognizer = cpu.get(RECOGNIZER, {}).get('cpu_s')
     if recognizer is not None:
         ratio = '' if not base_cpu_s else f' ({recognizer / base_cpu_s:.2f}x the first loop)'
-        print(f'  recognizer CPU {recognizer:.1f} s{ratio}')
+        print(f'  recognizer CPU {recognizer:.1f} s{ratio}, '
+              f'{recognizer / max(1, len(answered)):.2f} s per answered utterance')
     print('  CPU while the talker speaks (% of one core): ' + ', '.join(
         f'{name} {figures["percent"]:.1f}' for name, figures in sorted(cpu.items())))
 
 
 def run_live(*, engine: str, quick: bool, seed: int, out_dir: Path,
-             domain_id: int | None, early_end_s: float = 0.0) -> dict:
-    """Run the loop once (the bridge's ``early_end_pause_s``); return its rows and CPU."""
+             domain_id: int | None, early_end_s: float = 0.0, whisper_model: str = '') -> dict:
+    """
+    Run the loop once (the bridge's ``early_end_pause_s``); return its rows and CPU.
+
+    ``whisper_model``: the bridge's ``whisper_model_path`` ('' = the shipped tiny.en).
+    """
     from binaural_ssl.domain import load_domain, normalize_sentence
     from binaural_ssl.lab.demo.run import collect_demo, DemoOptions
 
@@ -265,7 +279,7 @@ def run_live(*, engine: str, quick: bool, seed: int, out_dir: Path,
     per_speaker = math.ceil(len(texts) / len(sequence))
     talk = material(len(texts), seed=seed, texts=texts)
     domain_path = write_domain(out_dir / 'domain.txt', longer)
-    name = f'live-{engine}-early-{early_end_s:g}'
+    name = f'live-{engine_label(engine, whisper_model)}-early-{early_end_s:g}'
     options = DemoOptions(
         out_dir=str(out_dir / name), speaker_sequence=sequence,
         utterances_per_speaker=per_speaker, seed=seed, engine=engine, domain_id=domain_id,
@@ -274,7 +288,8 @@ def run_live(*, engine: str, quick: bool, seed: int, out_dir: Path,
         room_params=(('sentences', talk.sentences), ('voices', talk.voices),
                      ('start_delay_s', LIVE_START_DELAY_S)),
         bridge_params=(('domain_path', str(domain_path)),
-                       ('early_end_pause_s', float(early_end_s))),
+                       ('early_end_pause_s', float(early_end_s)),
+                       ('whisper_model_path', whisper_model)),
         startup_timeout_s=120.0)
     with open(out_dir / f'{name}.log', 'w') as log:
         result = collect_demo(options, stream=log, show_status=False)
@@ -388,7 +403,8 @@ def replay_rows(published: list, segments: list, ends: dict, domain: set,
     return rows
 
 
-def run_replay(*, quick: bool, seed: int, out_dir: Path, early_ends: list[float]) -> dict:
+def run_replay(*, quick: bool, seed: int, out_dir: Path, early_ends: list[float],
+               whisper_model: str = '') -> dict:
     """Render the replay once; stream it for each early-end pause; return rows and seconds."""
     from binaural_ssl.domain import load_domain, normalize_sentence
     from binaural_ssl.lab.sim.scene import load_scene, render_scene
@@ -400,7 +416,7 @@ def run_replay(*, quick: bool, seed: int, out_dir: Path, early_ends: list[float]
     _, longer = playlist(quick=quick)
     domain = load_domain(write_domain(out_dir / 'domain.txt', longer))
     pipeline = default_pipeline_factory(domain=domain, sample_rate_hz=16000, channel='louder',
-                                        nbest=10)
+                                        nbest=10, whisper_model_path=whisper_model)
     first = rendered.segments[0]    # loads the models: the bridge's are loaded before it talks
     pipeline.recognize(rendered.audio[int(first.start_s * 16000):int(first.end_s * 16000)])
     endpoints = [Endpointer(default_detector_factory, sample_rate_hz=16000,
@@ -518,7 +534,7 @@ def load_counts(played: int, results: list[dict], status: dict) -> dict:
 
 
 def run_load(*, rate: float, quick: bool, seed: int, out_dir: Path,
-             domain_id: int | None, early_end_s: float = 0.0) -> dict:
+             domain_id: int | None, early_end_s: float = 0.0, whisper_model: str = '') -> dict:
     """Replay the bag at ``rate`` into ssl_node and asr_bridge_node; return the counts."""
     import rclpy
     from rclpy.context import Context
@@ -545,7 +561,8 @@ def run_load(*, rate: float, quick: bool, seed: int, out_dir: Path,
     launcher = Launcher(env=env, out=log)
     launcher.add_node('ssl_node', required=True)
     launcher.add_node('asr_bridge_node', required=True,
-                      params={'early_end_pause_s': float(early_end_s)})
+                      params={'early_end_pause_s': float(early_end_s),
+                              'whisper_model_path': whisper_model})
     launcher.add_node('bag_player', params={
         'bag': str(bag), 'rate': float(rate), 'wait_for_subscribers': 2,
         'wait_topics': ['/audio/stereo'], 'wait_timeout_s': 120.0})
@@ -603,6 +620,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--early-end', nargs='+', type=float, default=[0.0, 0.15],
                         help="the bridge's early_end_pause_s of each live loop (s; 0 = the "
                              'long pause only; default: 0 and 0.15)')
+    parser.add_argument('--whisper-model', default='', metavar='DIR',
+                        help="whisper: another CTranslate2 Whisper model folder, on tiny.en's "
+                             'thresholds (default: the shipped tiny.en)')
     parser.add_argument('--seed', type=int, default=7)
     parser.add_argument('--out', type=Path, default=Path('out/benchmarks/asr-latency'))
     parser.add_argument('--domain-id', type=int, default=None)
@@ -613,28 +633,35 @@ def main(argv: list[str] | None = None) -> int:
     for pause in args.early_end:
         if not (pause == 0 or 0.02 <= pause <= 0.5):
             raise ParameterError(f'--early-end must be 0 or between 0.02 and 0.5, got {pause:g}')
+    if args.whisper_model:
+        from binaural_ssl.model_files import whisper_model_folder
+
+        whisper_model_folder(args.whisper_model)     # one line now, not from every node
     args.out.mkdir(parents=True, exist_ok=True)
     report = {}
     if 'live' in args.parts:
         for engine in args.engines:
             base_cpu_s = None
             for pause in args.early_end:
+                model = args.whisper_model if engine == 'whisper' else ''
                 figures = run_live(engine=engine, quick=args.quick, seed=args.seed,
                                    out_dir=args.out, domain_id=args.domain_id,
-                                   early_end_s=pause)
-                print_live(figures['rows'], figures['cpu'], engine=engine, early_end_s=pause,
+                                   early_end_s=pause, whisper_model=model)
+                label = engine_label(engine, model)
+                print_live(figures['rows'], figures['cpu'], engine=label, early_end_s=pause,
                            base_cpu_s=base_cpu_s)
                 base_cpu_s = base_cpu_s or figures['cpu'].get(RECOGNIZER, {}).get('cpu_s')
-                report[f'live-{engine}-early-{pause:g}'] = figures
+                report[f'live-{label}-early-{pause:g}'] = figures
     if 'load' in args.parts:
         for rate in args.rates:
             figures = run_load(rate=rate, quick=args.quick, seed=args.seed, out_dir=args.out,
-                               domain_id=args.domain_id, early_end_s=max(args.early_end))
+                               domain_id=args.domain_id, early_end_s=max(args.early_end),
+                               whisper_model=args.whisper_model)
             print_load(figures, rate=rate, early_end_s=max(args.early_end))
             report[f'load-{rate:g}x'] = figures
     if 'replay' in args.parts:
         figures = run_replay(quick=args.quick, seed=args.seed, out_dir=args.out,
-                             early_ends=args.early_end)
+                             early_ends=args.early_end, whisper_model=args.whisper_model)
         print_replay(figures)
         report['replay'] = {f'early-{k:g}': v for k, v in figures.items()}
     (args.out / 'report.json').write_text(json.dumps(report, indent=1, default=str))

@@ -31,6 +31,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='SSL model file (default: the shipped KEMAR model)')
     parser.add_argument('--engine', choices=sorted(ENGINES), default=DEFAULT_ENGINE,
                         help=f'recognizer of the ASR bridge (default {DEFAULT_ENGINE})')
+    parser.add_argument('--whisper-model', default='', metavar='DIR',
+                        help="whisper: the bridge's whisper_model_path, a CTranslate2 Whisper "
+                             "model folder on tiny.en's thresholds (default: the shipped tiny.en)")
     parser.add_argument('--seed', type=int, default=0, help='seed of sentences and noise')
     parser.add_argument('--domain-id', type=int,
                         help='ROS_DOMAIN_ID to use (default: a private one from the pid)')
@@ -48,5 +51,5 @@ def run(args: argparse.Namespace) -> int:
         speaker_sequence=tuple(args.speakers) if args.speakers else None,
         utterances_per_speaker=args.per_speaker, seed=args.seed, domain_id=args.domain_id,
         listening_offset_deg=args.listening_offset_deg, model_path=args.model,
-        engine=args.engine)
+        engine=args.engine, bridge_params=(('whisper_model_path', args.whisper_model),))
     return run_demo(options)
