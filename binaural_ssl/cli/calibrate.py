@@ -26,6 +26,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--domain', default=None,
                         help='domain sentence file (default: the package domain)')
     parser.add_argument('--engine', choices=sorted(ENGINES), default=DEFAULT_ENGINE)
+    parser.add_argument('--whisper-model', default='', metavar='DIR',
+                        help="--engine whisper: another CTranslate2 Whisper model folder (the "
+                             "bridge's whisper_model_path; default: the shipped tiny.en)")
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument('--pure-docks', action='store_true', help='calibrate pure DOCKS')
     mode.add_argument('--grammar-hypothesis', action='store_true',
@@ -44,8 +47,10 @@ def run(args: argparse.Namespace) -> int:
 
     if not 0.0 <= args.max_frr <= 50.0:
         raise ParameterError(f'--max-frr must be between 0 and 50 %, got {args.max_frr:g}')
+    if args.whisper_model and args.engine != 'whisper':
+        raise ParameterError(f'--whisper-model needs --engine whisper, got {args.engine}')
     domain = load_domain(args.domain)
-    options = {'domain': domain, 'engine': args.engine,
+    options = {'domain': domain, 'engine': args.engine, 'whisper_model_path': args.whisper_model,
                'grammar_hypothesis': (False if args.pure_docks else True
                                       if args.grammar_hypothesis else None),
                'progress': lambda text: print(f'binaural-ssl calibrate: {text}',

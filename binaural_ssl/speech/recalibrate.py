@@ -60,21 +60,24 @@ def said_text(manifest: str | Path, n: int, text) -> str:
 
 def recording_evidence(manifest: str | Path, *, domain: list[str], engine: str,
                        grammar_hypothesis: bool | None = None,
-                       progress: Callable[[str], None] | None = None):
+                       progress: Callable[[str], None] | None = None,
+                       whisper_model_path: str = ''):
     """
     Return ``(evidence, margins, row, mode)`` of a manifest's recordings.
 
     ``evidence`` holds one ``calibration.Evidence`` per recording (``calibration.calibrate``),
     ``margins`` the N-best margins, ``row`` the engine's shipped thresholds (which tests to
-    calibrate) and ``mode`` the decision mode used.
+    calibrate) and ``mode`` the decision mode used. ``whisper_model_path``: another
+    CTranslate2 Whisper folder for engine whisper (the bridge's parameter; '' = tiny.en).
     """
-    from binaural_ssl.speech.engines import general_engine
+    from binaural_ssl.speech.engines import engine_class, general_engine
     from binaural_ssl.speech.pipeline import (grammar_path_fails, iter_recognize_file,
                                               SpeechConfig, SpeechPipeline)
 
     rows = read_rows(manifest, ('file', 'text'))
     said_in = [said_text(manifest, n, entry['text']) for n, entry, _ in rows]
-    recognizer = general_engine(engine)
+    recognizer = (engine_class(engine).general(nbest=10, model_path=whisper_model_path)
+                  if whisper_model_path else general_engine(engine))
     mode = default_mode(recognizer.calibration) if grammar_hypothesis is None \
         else grammar_hypothesis
     row = calibrated(recognizer.calibration, mode, GAP_RULE[mode])

@@ -47,3 +47,14 @@ def test_a_manifest_with_a_byte_order_mark_is_read(recordings, name, text):
     manifest.write_text(text, encoding='utf-8-sig')
     rows = read_rows(manifest, ('file', 'text'))
     assert [(n, row['text'], file.name) for n, row, file in rows] == [(1, 'turn left', 'a.wav')]
+
+
+def test_a_bad_whisper_model_folder_is_one_line(recordings, capsys):
+    """--whisper-model: a folder without model.bin, or with another engine, is one line."""
+    manifest = recordings / 'm.csv'
+    manifest.write_text('file,text\na.wav,turn left\nb.wav,hello there\n')
+    assert 'model.bin: Whisper model file missing' in cli_error(
+        ['calibrate', str(manifest), '--whisper-model', str(recordings)], capsys)
+    assert '--whisper-model needs --engine whisper' in cli_error(
+        ['calibrate', str(manifest), '--engine', 'pocketsphinx', '--whisper-model',
+         str(recordings)], capsys)
