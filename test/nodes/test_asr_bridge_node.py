@@ -261,24 +261,18 @@ def test_the_whisper_model_path_reaches_the_pipeline(ros, tmp_path):
         .whisper_model_path == str(tmp_path)
 
 
-def bad_model_folders(tmp_path):
-    """Return (folder, the error it gives): absent, a file missing, not a Whisper model."""
-    from binaural_ssl.model_files import WHISPER_FILES
-
+def test_a_bad_whisper_model_path_ends_the_node_in_one_line(tmp_path):
+    """A missing folder or file, or a folder that is no Whisper model: exit 1, one line."""
     empty, garbage = tmp_path / 'empty', tmp_path / 'garbage'
     empty.mkdir()
     garbage.mkdir()
-    for name in WHISPER_FILES:
+    for name in ('model.bin', 'config.json', 'tokenizer.json'):
         (garbage / name).write_text('not a model')
-    return [(tmp_path / 'absent', f'{tmp_path / "absent"}: no such Whisper model folder'),
+    for folder, message in [
+            (tmp_path / 'absent', f'{tmp_path / "absent"}: no such Whisper model folder'),
             (empty, f'{empty / "model.bin"}: Whisper model file missing'),
             (garbage, f'the recognizer failed to start: ModelError: {garbage}: cannot load the '
-                      'Whisper model')]
-
-
-def test_a_bad_whisper_model_path_ends_the_node_in_one_line(tmp_path):
-    """A missing folder or file, or a folder that is no Whisper model: exit 1, one line."""
-    for folder, message in bad_model_folders(tmp_path):
+                      'Whisper model')]:
         proc = subprocess.run(
             [sys.executable, '-m', 'binaural_ssl.nodes.asr_bridge_node', '--ros-args', '-p',
              f'whisper_model_path:={folder}'], capture_output=True, text=True, timeout=120,
