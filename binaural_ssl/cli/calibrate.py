@@ -27,7 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='domain sentence file (default: the package domain)')
     parser.add_argument('--engine', choices=sorted(ENGINES), default=DEFAULT_ENGINE)
     parser.add_argument('--whisper-model', default='', metavar='DIR',
-                        help="--engine whisper: another CTranslate2 Whisper model folder (the "
+                        help='--engine whisper: another CTranslate2 Whisper model folder (the '
                              "bridge's whisper_model_path; default: the shipped tiny.en)")
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument('--pure-docks', action='store_true', help='calibrate pure DOCKS')
