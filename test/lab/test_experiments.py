@@ -190,6 +190,19 @@ def test_ear_policy_summary_pairs_utterances_and_counts_convergence():
     assert 'still-mix' not in summary['dynamic']
 
 
+def test_ear_policy_summary_pairs_moving_policies_with_the_still_louder_ear():
+    """What the turn adds over choosing the ear: moving policies minus still-louder, paired."""
+    rows = (_policy_rows('still-mix', [False] * 20)
+            + _policy_rows('still-louder', [True, False] * 10)
+            + _policy_rows('listen-snr', [True] * 20, facing=[5.0]))
+    policies = ear_policy.summarize(rows)['policies']
+    gain, low, high = policies['listen-snr']['correct_minus_still_louder']
+    assert gain == 0.5 and 0.2 <= low < 0.5 < high <= 0.8
+    assert policies['listen-snr']['correct_minus_still_mix'][0] == 1.0
+    assert 'correct_minus_still_louder' not in policies['still-louder']
+    assert 'correct_minus_still_louder' not in policies['still-mix']
+
+
 def test_dynamic_summary_counts_iterations_to_converge():
     """Convergence = the first iteration from which the head faces the talker for good."""
     its, trials = [], []

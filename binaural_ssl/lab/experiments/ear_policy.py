@@ -26,7 +26,8 @@ dominates. The listen-snr policy is then given the source's true direction
 measured.
 
 Per policy: the sentences right, wrong (false accepts) and rejected, each with a 95 % bootstrap
-interval over utterances, and the paired difference of the right ones with ``still-mix``; the
+interval over utterances, and the paired difference of the right ones with ``still-mix`` (and,
+for the moving policies, with ``still-louder``: what the turn adds to the ear's choice); the
 time from the start of speech (``/scene/utterance``) to the accepted ``/asr/result``. For the
 moving policies, Fig. 10 over DDS: at each new talker position, the SSL iterations the
 controller needed to lock (its ``iterations_to_lock``), the facing error by SSL iteration and
@@ -266,6 +267,7 @@ def _flags(rows: list[dict], key: str) -> np.ndarray:
 def summarize(rows: list[dict], *, seed: int = 0) -> dict:
     """Return the per-policy figures with intervals (utterances paired across policies)."""
     rng = np.random.default_rng(seed)
+    ear_rng = np.random.default_rng(seed + 1)   # its own draws: still-mix's stay as they were
     out = {'policies': {}, 'dynamic': {}}
     names = list(dict.fromkeys(r['policy'] for r in rows))
     by_policy = {n: sorted((r for r in rows if r['policy'] == n),
@@ -283,8 +285,12 @@ def summarize(rows: list[dict], *, seed: int = 0) -> dict:
         if 'still-mix' in by_policy and name != 'still-mix':
             figures['correct_minus_still_mix'] = _paired_difference(
                 by_policy['still-mix'], sel, rng)
+        moving = POLICIES.get(name, ('hold',))[0] != 'hold'
+        if moving and 'still-louder' in by_policy:   # what the turn adds to the ear's choice
+            figures['correct_minus_still_louder'] = _paired_difference(
+                by_policy['still-louder'], sel, ear_rng)
         out['policies'][name] = figures
-        if POLICIES.get(name, ('hold',))[0] != 'hold':
+        if moving:
             out['dynamic'][name] = dynamic_figures(sel)
     return out
 
@@ -364,14 +370,16 @@ def print_summary(summary: dict, *, in_process: dict | None) -> None:
     print(f'\n{summary["label"]}; {summary["utterances"]} utterances per policy, 95 % '
           'bootstrap intervals over utterances')
     print(f'  {"policy":14s} {"right %":>20s} {"false accepts %":>20s} {"rejected %":>20s} '
-          f'{"right - still-mix":>22s}  speech start to sentence (s)')
+          f'{"right - still-mix":>22s} {"right - still-louder":>22s}  '
+          'speech start to sentence (s)')
     for name, f in summary['policies'].items():
         lat, low, high = f['latency_s']
-        diff = _band(f['correct_minus_still_mix']) if 'correct_minus_still_mix' in f else '-'
+        diffs = [_band(f[key]) if key in f else '-'
+                 for key in ('correct_minus_still_mix', 'correct_minus_still_louder')]
         latency = ('n/a' if not math.isfinite(lat)
                    else f'median {lat:.2f} [{low:.2f}-{high:.2f}], p90 {f["latency_p90_s"]:.2f}')
         print(f'  {name:14s} {_band(f["correct"]):>20s} {_band(f["false_accept"]):>20s} '
-              f'{_band(f["rejected"]):>20s} {diff:>22s}  {latency}')
+              f'{_band(f["rejected"]):>20s} {diffs[0]:>22s} {diffs[1]:>22s}  {latency}')
     for name, f in summary['policies'].items():
         if f.get('dropped'):
             print(f'  {name}: {f["dropped"]} utterance(s) dropped by the recognizer (queue full '
