@@ -83,6 +83,18 @@ def test_demo_options_name_a_bad_mode_or_channel():
         DemoOptions(mode='dance')
 
 
+def test_demo_options_check_another_whisper_model_before_the_nodes_start(tmp_path):
+    """--whisper-model DIR (demo, asr-latency): a folder without the model is one error."""
+    from binaural_ssl.errors import ModelError
+    from binaural_ssl.lab.demo.run import DemoOptions
+
+    assert DemoOptions(bridge_params=(('whisper_model_path', ''),)).bridge_params
+    with pytest.raises(ModelError, match='no such Whisper model folder'):
+        DemoOptions(bridge_params=(('whisper_model_path', str(tmp_path / 'absent')),))
+    with pytest.raises(ModelError, match='model.bin: Whisper model file missing'):
+        DemoOptions(bridge_params=(('whisper_model_path', str(tmp_path)),))
+
+
 class _Process:
     name = 'ssl_node'
 

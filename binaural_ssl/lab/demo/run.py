@@ -84,6 +84,11 @@ class DemoOptions:
         if self.utterances_per_speaker is not None and self.utterances_per_speaker < 1:
             raise ParameterError('utterances per speaker must be at least 1, got '
                                  f'{self.utterances_per_speaker}')
+        whisper_model = dict(self.bridge_params).get('whisper_model_path')
+        if whisper_model:     # checked before five nodes start, not by the bridge after them
+            from binaural_ssl.model_files import whisper_model_folder
+
+            whisper_model_folder(whisper_model)
 
     @property
     def sequence(self) -> tuple[int, ...]:
