@@ -81,7 +81,17 @@ def test_teleop_goals_are_clamped_and_mode_changes_take_effect(ros_harness, node
 
     teleop(node_processes, '--mode', 'track')
     wait_for(lambda: probe.latest('status')['mode'] == 'track', 10.0, what='mode track')
-    estimate(-20.0)
+    sent = len(probe.trajectories)
+
+    def acted_on():
+        """Publish the estimate again until the controller moves on one (load may drop one)."""
+        if len(probe.trajectories) > sent:
+            return True
+        estimate(-20.0)       # head-relative at its stamp: each one still aims at 70 deg
+        time.sleep(0.3)
+        return False
+
+    wait_for(acted_on, 15.0, what='a trajectory toward the estimate in track mode')
     yaw_settles_at(probe, 70.0)
 
 
