@@ -36,7 +36,6 @@ from typing import Callable
 from binaural_ssl.audio import SAMPLE_RATE, validate_sample_rate
 from binaural_ssl.domain import load_domain
 from binaural_ssl.errors import AuditionError, ParameterError
-from binaural_ssl.model_files import whisper_model_folder
 from binaural_ssl.nodes.asr_services import AsrServices
 from binaural_ssl.nodes.audio_input import AudioInput
 from binaural_ssl.nodes.conversions import azimuth_of_pose
@@ -54,7 +53,7 @@ from binaural_ssl.speech.endpoint import (EARLY, EARLY_MIN_MARGIN, EARLY_PAUSE_S
                                           EarlyCommitRule,
                                           Endpointer, HELD, PARTIAL, RANGES as ENDPOINT_RANGES,
                                           SNAPSHOTS)
-from binaural_ssl.speech.engines import DEFAULT_ENGINE, ENGINES
+from binaural_ssl.speech.engines import check_whisper_model, DEFAULT_ENGINE, ENGINES
 from binaural_ssl.speech.worker import (default_detector_factory, default_pipeline_factory,
                                         dropped_result, prestart_recognizer, ProcessRecognizer,
                                         QueuedUtterance, result_status, SHUTDOWN_TIMEOUT_S,
@@ -96,10 +95,7 @@ class AsrBridgeNode(Node):
             raise AuditionError(f'engine must be one of {", ".join(sorted(ENGINES))}, got '
                                 f'{engine!r}')
         whisper_model_path = value('whisper_model_path').value
-        if whisper_model_path:
-            if engine != 'whisper':
-                raise AuditionError(f'whisper_model_path needs engine whisper, got {engine!r}')
-            whisper_model_folder(whisper_model_path)     # a bad folder: one line, at once
+        check_whisper_model(engine, whisper_model_path)     # a bad folder: one line, at once
         domain = load_domain(value('domain_path').value or None)
         # The domain swap and muting (services, domain_path at run time; in /asr/status).
         self._controls = AsrServices(

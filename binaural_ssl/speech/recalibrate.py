@@ -70,14 +70,13 @@ def recording_evidence(manifest: str | Path, *, domain: list[str], engine: str,
     calibrate) and ``mode`` the decision mode used. ``whisper_model_path``: another
     CTranslate2 Whisper folder for engine whisper (the bridge's parameter; '' = tiny.en).
     """
-    from binaural_ssl.speech.engines import engine_class, general_engine
+    from binaural_ssl.speech.engines import general_engine
     from binaural_ssl.speech.pipeline import (grammar_path_fails, iter_recognize_file,
                                               SpeechConfig, SpeechPipeline)
 
     rows = read_rows(manifest, ('file', 'text'))
     said_in = [said_text(manifest, n, entry['text']) for n, entry, _ in rows]
-    recognizer = (engine_class(engine).general(nbest=10, model_path=whisper_model_path)
-                  if whisper_model_path else general_engine(engine))
+    recognizer = general_engine(engine, whisper_model_path=whisper_model_path)
     mode = default_mode(recognizer.calibration) if grammar_hypothesis is None \
         else grammar_hypothesis
     row = calibrated(recognizer.calibration, mode, GAP_RULE[mode])

@@ -23,8 +23,8 @@ import threading
 import time
 from typing import Callable, NamedTuple
 
-from binaural_ssl.errors import AuditionError, ParameterError
-from binaural_ssl.speech.engines import DEFAULT_ENGINE, engine_class
+from binaural_ssl.errors import AuditionError
+from binaural_ssl.speech.engines import DEFAULT_ENGINE, general_engine
 import numpy as np
 import numpy.typing as npt
 
@@ -108,9 +108,7 @@ def default_pipeline_factory(*, domain: list[str], sample_rate_hz: int, channel:
                           reject_threshold=setting(reject_threshold),
                           min_gap=setting(min_gap), min_margin=setting(min_margin))
     if whisper_model_path:
-        if engine != 'whisper':
-            raise ParameterError(f'whisper_model_path needs engine whisper, got {engine!r}')
-        engine = engine_class(engine).general(nbest=nbest, model_path=whisper_model_path)
+        engine = general_engine(engine, nbest=nbest, whisper_model_path=whisper_model_path)
     return SpeechPipeline(domain, config, engine=engine, sample_rate_hz=sample_rate_hz)
 
 

@@ -52,16 +52,39 @@ def make_engine(name: str = 'pocketsphinx', **kwargs) -> RecognizerEngine:
     return engine_class(name)(**kwargs)
 
 
-def general_engine(name: str = DEFAULT_ENGINE, *, nbest: int = 10) -> RecognizerEngine:
+def check_whisper_model(name: str, whisper_model_path: str) -> None:
+    """
+    Check a Whisper model folder of one's own (the bridge's ``whisper_model_path``; '' = none).
+
+    It needs engine whisper and a folder holding the model's files (``ParameterError`` or
+    ``ModelError``, one line), checked before anything loads.
+    """
+    if not whisper_model_path:
+        return
+    if name != 'whisper':
+        raise ParameterError(f'whisper_model_path needs engine whisper, got {name!r}')
+    from binaural_ssl.model_files import whisper_model_folder
+
+    whisper_model_folder(whisper_model_path)
+
+
+def general_engine(name: str = DEFAULT_ENGINE, *, nbest: int = 10,
+                   whisper_model_path: str = '') -> RecognizerEngine:
     """
     Return engine ``name`` as DOCKS's domain-independent recognizer, with an ``nbest`` list.
 
     pocketsphinx with its general en-US language model, or Whisper tiny.en (at most 64
-    hypotheses: its beam, at least 10 wide). An unknown name is ``engine_class``'s error.
+    hypotheses: its beam, at least 10 wide), or another CTranslate2 Whisper model folder
+    (``whisper_model_path``, ``check_whisper_model``). An unknown name is ``engine_class``'s
+    error.
     """
-    return engine_class(name).general(nbest=nbest)
+    if not whisper_model_path:
+        return engine_class(name).general(nbest=nbest)
+    check_whisper_model(name, whisper_model_path)
+    return engine_class(name).general(nbest=nbest, model_path=whisper_model_path)
 
 
 __all__ = ['DEFAULT_ENGINE', 'ENGINE_SAMPLE_RATE_HZ', 'ENGINES', 'Hypothesis', 'PathScore',
-           'RecognizerEngine', 'engine_class', 'engine_pcm', 'general_engine', 'make_engine',
+           'RecognizerEngine', 'check_whisper_model', 'engine_class', 'engine_pcm',
+           'general_engine', 'make_engine',
            'to_pcm16']
